@@ -1,0 +1,1 @@
+"""Command modules of the gcs-planner CLI (one module per subcommand)."""

@@ -1,0 +1,1 @@
+"""asyncio edge: links, vehicle registry, orchestration, control API, journal."""

@@ -1,0 +1,72 @@
+"""The one error hierarchy of gcs-planner.
+
+Every error a user can see derives from GcsPlannerError and carries structured fields, so the CLI can
+print one actionable line and tools can read the fields. The str() of each error is that line.
+"""
+
+from __future__ import annotations
+
+
+class GcsPlannerError(Exception):
+    """Root of every error gcs-planner raises on purpose."""
+
+
+class MissionFileError(GcsPlannerError):
+    """A mission (or world) file is malformed or inconsistent.
+
+    str() reads ``file:line: field: message`` (line and field omitted when unknown).
+    """
+
+    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
+                 field: str | None = None) -> None:
+        self.message = message
+        self.file = file
+        self.line = line
+        self.field = field
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        where = self.file or "<mission>"
+        if self.line is not None:
+            where += f":{self.line}"
+        head = f"{where}: {self.field}: " if self.field else f"{where}: "
+        return head + self.message
+
+
+class InfeasibleMissionError(GcsPlannerError):
+    """No feasible plan exists (or none was found): says which vehicle and why."""
+
+    def __init__(self, reason: str, *, vehicle: str | None = None) -> None:
+        self.reason = reason
+        self.vehicle = vehicle
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        return f"infeasible: vehicle {self.vehicle}: {self.reason}" if self.vehicle else f"infeasible: {self.reason}"
+
+
+class LinkError(GcsPlannerError):
+    """A MAVLink link cannot be opened, or a peer is gone."""
+
+
+class MissionTransferError(GcsPlannerError):
+    """A mission/fence/rally transfer failed; ``result`` is the MAV_MISSION_RESULT when there was one."""
+
+    def __init__(self, reason: str, *, result: int | None = None, sysid: int | None = None) -> None:
+        self.reason = reason
+        self.result = result
+        self.sysid = sysid
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        who = f"vehicle {self.sysid}: " if self.sysid is not None else ""
+        code = f" (MAV_MISSION_RESULT {self.result})" if self.result is not None else ""
+        return f"{who}mission transfer failed: {self.reason}{code}"
+
+
+class CommandError(GcsPlannerError):
+    """A MAVLink command was refused or never acknowledged."""
+
+
+class ApiError(GcsPlannerError):
+    """The control API refused a request or cannot be reached."""

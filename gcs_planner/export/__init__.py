@@ -1,0 +1,1 @@
+"""Exporters: QGC .plan, Mission Planner WPL 110, JSON report, plots."""

@@ -1,0 +1,44 @@
+"""The contract every sans-IO protocol state machine follows.
+
+A machine is driven by three calls, each returning a list of events:
+``start(now)``, ``receive(msg, now)`` (a decoded pymavlink message) and ``on_timer(now)`` (called at or
+after ``deadline()``). Events are ``Send(message)`` (a pymavlink message object to encode and send),
+``Done(value)`` and ``Failed(reason, result)``. After Done or Failed, ``finished`` is true and the
+machine ignores further input. Time is seconds on any monotonic clock the caller chooses.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Protocol, Union
+
+
+@dataclass(frozen=True)
+class Send:
+    message: Any  # a pymavlink MAVLink_message
+
+
+@dataclass(frozen=True)
+class Done:
+    value: Any = None
+
+
+@dataclass(frozen=True)
+class Failed:
+    reason: str
+    result: int | None = None  # MAV_MISSION_RESULT or MAV_RESULT when the peer gave one
+
+
+Event = Union[Send, Done, Failed]
+
+
+class Machine(Protocol):
+    finished: bool
+
+    def start(self, now: float) -> list[Event]: ...
+
+    def receive(self, msg: Any, now: float) -> list[Event]: ...
+
+    def on_timer(self, now: float) -> list[Event]: ...
+
+    def deadline(self) -> float | None: ...

@@ -1,0 +1,1 @@
+"""PURE planning: encoding, smoothing, cost, optimisers, cooperation, emergency replanning."""

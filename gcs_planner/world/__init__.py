@@ -1,0 +1,1 @@
+"""PURE world model: geodesy, buildings, zones, bounds and distance queries (no I/O)."""
