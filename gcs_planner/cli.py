@@ -17,12 +17,24 @@ from gcs_planner.errors import GcsPlannerError
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
-    "demo": ("gcs_planner.commands.demo", "simulated team in-process: plan, fly, pop-up no-fly zone, replan"),
-    "plan": ("gcs_planner.commands.plan", "plan a mission offline and write .plan, .waypoints, report, plot"),
-    "run": ("gcs_planner.commands.run", "the daemon: plan, upload, watch, replan on geofence events"),
+    "demo": (
+        "gcs_planner.commands.demo",
+        "simulated team in-process: plan, fly, pop-up no-fly zone, replan",
+    ),
+    "plan": (
+        "gcs_planner.commands.plan",
+        "plan a mission offline and write .plan, .waypoints, report, plot",
+    ),
+    "run": (
+        "gcs_planner.commands.run",
+        "the daemon: plan, upload, watch, replan on geofence events",
+    ),
     "check": ("gcs_planner.commands.check", "validate a mission file and summarise it"),
     "world": ("gcs_planner.commands.world", "export a mission's world as GeoJSON"),
-    "reference": ("gcs_planner.commands.reference", "reference optimum bounds for each vehicle's path"),
+    "reference": (
+        "gcs_planner.commands.reference",
+        "reference optimum bounds for each vehicle's path",
+    ),
     "status": ("gcs_planner.commands.status", "status of a running daemon (control API)"),
     "nofly": ("gcs_planner.commands.nofly", "add / list / remove no-fly zones on a running daemon"),
     "hold": ("gcs_planner.commands.hold", "tell a running daemon to hold or resume the team"),
@@ -30,9 +42,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 
 def _parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="gcs-planner", description="Cooperative ECM-PIO path planning and MAVLink ground control for UAV teams.")
+    p = argparse.ArgumentParser(
+        prog="gcs-planner",
+        description="Cooperative ECM-PIO path planning and MAVLink ground control for UAV teams.",
+    )
     p.add_argument("--version", action="version", version=f"gcs-planner {__version__}")
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+    p.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)"
+    )
     p.add_argument("--log-json", action="store_true", help="structured JSON log lines on stderr")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
@@ -59,7 +76,9 @@ def main(argv: list[str] | None = None) -> int:
 
     setup_logging(verbosity=args.verbose, json_lines=args.log_json)
     if getattr(args, "_missing", None):
-        print(f"gcs-planner: command '{args.command}' is not available in this build", file=sys.stderr)
+        print(
+            f"gcs-planner: command '{args.command}' is not available in this build", file=sys.stderr
+        )
         return 2
     try:
         return int(args._run(args) or 0)

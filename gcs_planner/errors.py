@@ -17,8 +17,14 @@ class MissionFileError(GcsPlannerError):
     str() reads ``file:line: field: message`` (line and field omitted when unknown).
     """
 
-    def __init__(self, message: str, *, file: str | None = None, line: int | None = None,
-                 field: str | None = None) -> None:
+    def __init__(
+        self,
+        message: str,
+        *,
+        file: str | None = None,
+        line: int | None = None,
+        field: str | None = None,
+    ) -> None:
         self.message = message
         self.file = file
         self.line = line
@@ -42,7 +48,11 @@ class InfeasibleMissionError(GcsPlannerError):
         super().__init__(str(self))
 
     def __str__(self) -> str:
-        return f"infeasible: vehicle {self.vehicle}: {self.reason}" if self.vehicle else f"infeasible: {self.reason}"
+        return (
+            f"infeasible: vehicle {self.vehicle}: {self.reason}"
+            if self.vehicle
+            else f"infeasible: {self.reason}"
+        )
 
 
 class LinkError(GcsPlannerError):

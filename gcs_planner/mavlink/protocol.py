@@ -10,7 +10,7 @@ machine ignores further input. Time is seconds on any monotonic clock the caller
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Protocol, Union
+from typing import Any, Protocol
 
 
 @dataclass(frozen=True)
@@ -29,7 +29,7 @@ class Failed:
     result: int | None = None  # MAV_MISSION_RESULT or MAV_RESULT when the peer gave one
 
 
-Event = Union[Send, Done, Failed]
+Event = Send | Done | Failed
 
 
 class Machine(Protocol):

@@ -28,7 +28,9 @@ class Vehicle:
     descent_rate_mps: float = 3.0
     max_climb_angle_deg: float = 30.0
     takeoff_altitude_m: float = 30.0
-    link: str | None = None  # e.g. "udpin:0.0.0.0:14550", "udpout:127.0.0.1:14551", "tcp:127.0.0.1:5760"
+    link: str | None = (
+        None  # e.g. "udpin:0.0.0.0:14550", "udpout:127.0.0.1:14551", "tcp:127.0.0.1:5760"
+    )
     autopilot: str = "ardupilot"  # "ardupilot" (home placeholder at seq 0) or "px4"
     final_action: str = "land"  # "land", "loiter", "rtl", "none"
     acceptance_radius_m: float = 2.0

@@ -45,4 +45,6 @@ class Plan:
         raise KeyError(sysid)
 
     def replace_vehicle(self, vp: VehiclePlan) -> Plan:
-        return replace(self, vehicles=tuple(vp if v.sysid == vp.sysid else v for v in self.vehicles))
+        return replace(
+            self, vehicles=tuple(vp if v.sysid == vp.sysid else v for v in self.vehicles)
+        )

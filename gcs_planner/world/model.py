@@ -57,7 +57,9 @@ class NoFlyZone:
         assert self.center_m is not None and self.radius_m is not None
         a = np.linspace(0.0, 2 * np.pi, segments, endpoint=False)
         r = self.radius_m / np.cos(np.pi / segments)  # outscribed: the polygon contains the circle
-        return np.asarray(self.center_m, dtype=float) + r * np.stack([np.cos(a), np.sin(a)], axis=-1)
+        return np.asarray(self.center_m, dtype=float) + r * np.stack(
+            [np.cos(a), np.sin(a)], axis=-1
+        )
 
 
 @dataclass(frozen=True, eq=False)
