@@ -1,0 +1,402 @@
+"""PURE vectorised, indexed distance queries over sets of vertical prisms (buildings and zones).
+
+``PrismSet`` owns the geometry of a set of prisms (boxes, polygons, circles between a floor and a
+ceiling) and answers, for arrays of points, path samples or segments, signed distances (negative
+inside), the (point, prism) pairs within a radius, per-path minimum distances to each nearby prism
+(the paper's ``l_i``), segment clearances and penetration depths.
+
+Index: a uniform 2D grid per query radius, built lazily and cached. Each cell lists (padded to the
+longest list with a far-away dummy prism) the prisms whose bounding box, grown by the radius,
+overlaps the cell, so a query is one gather ``points -> cell -> candidates (N, Kmax)`` followed by
+elementwise kernels (``world.sdf``). Candidates are first scored against their bounding boxes (exact
+for axis-aligned rectangles, a lower bound otherwise); only surviving non-box pairs get the exact
+polygon or circle distance. The cost per point depends on the local density, not the city size.
+
+``inflate_m`` grows every prism by a ball of that radius: the signed distance becomes
+``sd - inflate_m`` (rounded edges, exact outside).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from gcs_planner.world import sdf
+from gcs_planner.world.model import Building, NoFlyZone, WindZone
+
+FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
+
+KIND_BOX, KIND_POLYGON, KIND_CIRCLE = 0, 1, 2
+_FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
+_CHUNK = 32768  # points per vectorised pass: keeps the (chunk, Kmax, 6) gathers in cache
+_MAX_CELLS = 4_000_000
+_SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
+
+
+@dataclass(frozen=True)
+class _Grid:
+    x0: float
+    y0: float
+    cell_m: float
+    nx: int
+    ny: int
+    table: NDArray[np.int32]  # (nx * ny + 1, kmax); last row: empty (points outside the grid)
+
+    def candidates(self, x: FloatArray, y: FloatArray) -> NDArray[np.int32]:
+        ix = np.floor((x - self.x0) / self.cell_m)
+        iy = np.floor((y - self.y0) / self.cell_m)
+        ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
+        cell = np.where(ok, ix * self.ny + iy, self.nx * self.ny).astype(np.intp)
+        return self.table[cell]
+
+
+class PrismSet:
+    """An immutable set of vertical prisms with indexed distance queries (see module docstring)."""
+
+    def __init__(
+        self,
+        kinds: Sequence[int],
+        boxes: ArrayLike,
+        polygons: Sequence[FloatArray | None],
+        circles: ArrayLike,
+        *,
+        inflate_m: float = 0.0,
+        cell_m: float | None = None,
+    ) -> None:
+        """Low level: ``boxes`` (n, 6) rows ``cx, cy, hx, hy, floor, ceiling`` (footprint bounding
+        boxes), ``polygons[i]`` the (V, 2) footprint of polygon prisms, ``circles`` (n, 3) rows
+        ``cx, cy, r`` of circle prisms. Prefer the ``from_*`` constructors."""
+        self.n = len(kinds)
+        self.inflate_m = float(inflate_m)
+        self._cell_m = cell_m
+        dummy = np.array([[_FAR_M, _FAR_M, 0.0, 0.0, 0.0, 0.0]])
+        box = np.asarray(boxes, dtype=float).reshape(self.n, 6)
+        self._box = np.ascontiguousarray(np.concatenate([box, dummy]))
+        self._kind = np.concatenate([np.asarray(kinds, dtype=np.int8), [KIND_BOX]]).astype(np.int8)
+        self._circle = np.concatenate(
+            [np.asarray(circles, dtype=float).reshape(self.n, 3), [[0, 0, 0]]]
+        )
+        poly_ids = [i for i in range(self.n) if self._kind[i] == KIND_POLYGON]
+        self._poly_row = np.full(self.n + 1, -1, dtype=np.intp)
+        self._poly_row[poly_ids] = np.arange(len(poly_ids))
+        n_edges = max((len(polygons[i]) for i in poly_ids), default=1)  # type: ignore[arg-type]
+        self._va = np.zeros((len(poly_ids), n_edges, 2))
+        self._ve = np.zeros((len(poly_ids), n_edges, 2))
+        for row, i in enumerate(poly_ids):
+            v = np.asarray(polygons[i], dtype=float)
+            self._va[row] = v[0]  # padding: degenerate edges sitting on the first vertex
+            self._va[row, : len(v)] = v
+            self._ve[row, : len(v)] = np.roll(v, -1, axis=0) - v
+        len2 = np.einsum("ijk,ijk->ij", self._ve, self._ve)
+        self._vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
+        self._grids: dict[float, _Grid] = {}
+        ext = np.maximum(self._box[: self.n, 2], self._box[: self.n, 3]) * 2
+        self._typical_m = float(np.median(ext)) if self.n else 10.0
+
+    # ---- constructors -------------------------------------------------------------------------
+
+    @classmethod
+    def from_polygons(
+        cls,
+        polygons: Iterable[ArrayLike],
+        floors_m: ArrayLike,
+        ceilings_m: ArrayLike,
+        *,
+        inflate_m: float = 0.0,
+        cell_m: float | None = None,
+    ) -> PrismSet:
+        """Polygon prisms; footprints that fill their bounding box are stored as boxes (fast path)."""
+        polys = [np.asarray(p, dtype=float).reshape(-1, 2) for p in polygons]
+        floors = np.broadcast_to(np.asarray(floors_m, dtype=float), (len(polys),))
+        ceilings = np.broadcast_to(np.asarray(ceilings_m, dtype=float), (len(polys),))
+        kinds, boxes = [], []
+        for p, f, c in zip(polys, floors, ceilings, strict=True):
+            lo, hi = p.min(axis=0), p.max(axis=0)
+            boxes.append(
+                [
+                    (lo[0] + hi[0]) / 2,
+                    (lo[1] + hi[1]) / 2,
+                    (hi[0] - lo[0]) / 2,
+                    (hi[1] - lo[1]) / 2,
+                    f,
+                    c,
+                ]
+            )
+            box_area = float(np.prod(hi - lo))
+            kinds.append(
+                KIND_BOX if abs(_area(p) - box_area) <= 1e-9 * max(box_area, 1.0) else KIND_POLYGON
+            )
+        circles = np.zeros((len(polys), 3))
+        return cls(
+            kinds, np.reshape(boxes, (-1, 6)), polys, circles, inflate_m=inflate_m, cell_m=cell_m
+        )
+
+    @classmethod
+    def from_buildings(
+        cls, buildings: Iterable[Building], *, inflate_m: float = 0.0, cell_m: float | None = None
+    ) -> PrismSet:
+        """Buildings as prisms from the ground (floor 0) to their roof."""
+        bs = tuple(buildings)
+        return cls.from_polygons(
+            [b.footprint_m for b in bs],
+            0.0,
+            [b.height_m for b in bs],
+            inflate_m=inflate_m,
+            cell_m=cell_m,
+        )
+
+    @classmethod
+    def from_circles(
+        cls,
+        centers_m: ArrayLike,
+        radii_m: ArrayLike,
+        floors_m: ArrayLike,
+        ceilings_m: ArrayLike,
+        *,
+        inflate_m: float = 0.0,
+        cell_m: float | None = None,
+    ) -> PrismSet:
+        c = np.asarray(centers_m, dtype=float).reshape(-1, 2)
+        n = len(c)
+        r = np.broadcast_to(np.asarray(radii_m, dtype=float), (n,))
+        f = np.broadcast_to(np.asarray(floors_m, dtype=float), (n,))
+        h = np.broadcast_to(np.asarray(ceilings_m, dtype=float), (n,))
+        boxes = np.stack([c[:, 0], c[:, 1], r, r, f, h], axis=-1)
+        circles = np.stack([c[:, 0], c[:, 1], r], axis=-1)
+        return cls(
+            [KIND_CIRCLE] * n, boxes, [None] * n, circles, inflate_m=inflate_m, cell_m=cell_m
+        )
+
+    @classmethod
+    def from_wind_zones(cls, zones: Iterable[WindZone]) -> PrismSet:
+        """Wind zones as circle prisms between their floor and ceiling (no safety margin added)."""
+        zs = tuple(zones)
+        return cls.from_circles(
+            [z.center_m for z in zs],
+            [z.radius_m for z in zs],
+            [z.floor_m for z in zs],
+            [z.ceiling_m for z in zs],
+        )
+
+    @classmethod
+    def from_no_fly_zones(cls, zones: Iterable[NoFlyZone], *, inflate_m: float = 0.0) -> PrismSet:
+        """No-fly zones (polygons or exact circles) between their floor and ceiling."""
+        zs = tuple(zones)
+        polys = PrismSet.from_polygons(
+            [z.polygon_m if z.polygon_m is not None else np.zeros((3, 2)) for z in zs],
+            [z.floor_m for z in zs],
+            [z.ceiling_m for z in zs],
+        )
+        kinds = polys._kind[:-1].copy()
+        boxes = polys._box[:-1].copy()
+        circles = np.zeros((len(zs), 3))
+        polygons: list[FloatArray | None] = []
+        for i, z in enumerate(zs):
+            if z.is_circle:
+                assert z.center_m is not None and z.radius_m is not None
+                cx, cy = (float(v) for v in z.center_m)
+                r = float(z.radius_m)
+                kinds[i] = KIND_CIRCLE
+                boxes[i, :4] = (cx, cy, r, r)
+                circles[i] = (cx, cy, r)
+                polygons.append(None)
+            else:
+                polygons.append(np.asarray(z.polygon_m, dtype=float))
+        return cls(kinds.tolist(), boxes, polygons, circles, inflate_m=inflate_m)
+
+    # ---- index --------------------------------------------------------------------------------
+
+    def _grid(self, radius_m: float) -> _Grid:
+        """The cached grid whose cells list every prism within ``radius_m`` (internal units)."""
+        key = round(float(radius_m), 6)
+        grid = self._grids.get(key)
+        if grid is not None:
+            return grid
+        r = max(key, 0.0)
+        b = self._box[: self.n]
+        lo = b[:, :2] - b[:, 2:4] - r
+        hi = b[:, :2] + b[:, 2:4] + r
+        if self.n == 0:
+            lo = hi = np.zeros((1, 2))
+        x0, y0 = lo.min(axis=0)
+        span = np.maximum(hi.max(axis=0) - lo.min(axis=0), 1e-6)
+        cell = self._cell_m or max(0.5 * self._typical_m, 0.5 * r, 1.0)
+        cell = max(cell, math.sqrt(float(span[0] * span[1]) / _MAX_CELLS))
+        nx, ny = (int(v) for v in np.ceil(span / cell) + 1)
+        ix0 = np.floor((lo[:, 0] - x0) / cell).astype(np.int64)
+        iy0 = np.floor((lo[:, 1] - y0) / cell).astype(np.int64)
+        ix1 = np.minimum(np.floor((hi[:, 0] - x0) / cell).astype(np.int64), nx - 1)
+        iy1 = np.minimum(np.floor((hi[:, 1] - y0) / cell).astype(np.int64), ny - 1)
+        wx, wy = ix1 - ix0 + 1, iy1 - iy0 + 1
+        counts = wx * wy if self.n else np.zeros(0, dtype=np.int64)
+        prism = np.repeat(np.arange(len(counts)), counts)
+        local = np.arange(prism.size) - np.repeat(np.cumsum(counts) - counts, counts)
+        cells = (ix0[prism] + local // wy[prism]) * ny + (iy0[prism] + local % wy[prism])
+        order = np.argsort(cells, kind="stable")
+        cells, prism = cells[order], prism[order]
+        per_cell = np.bincount(cells, minlength=nx * ny)
+        kmax = max(int(per_cell.max(initial=0)), 1)
+        rank = np.arange(cells.size) - np.repeat(np.cumsum(per_cell) - per_cell, per_cell)
+        table = np.full((nx * ny + 1, kmax), self.n, dtype=np.int32)
+        table[cells, rank] = prism
+        grid = _Grid(float(x0), float(y0), float(cell), nx, ny, table)
+        self._grids[key] = grid
+        return grid
+
+    # ---- kernels ------------------------------------------------------------------------------
+
+    def _pair_sd(self, p: FloatArray, ids: NDArray[np.int32], threshold: float) -> FloatArray:
+        """Signed distances (internal: not deflated) between points ``p`` (N, 3) and candidate ids
+        (N, K); exact where below ``threshold``, a lower bound (>= threshold) elsewhere."""
+        b = self._box[ids]
+        x, y, z = p[:, 0:1], p[:, 1:2], p[:, 2:3]
+        dv = sdf.vertical_sd(z, b[..., 4], b[..., 5])
+        d = sdf.combine_3d(sdf.box_sd(x, y, b[..., 0], b[..., 1], b[..., 2], b[..., 3]), dv)
+        if self._poly_row.size and (self._kind != KIND_BOX).any():
+            refine = (d < threshold) & (self._kind[ids] != KIND_BOX)
+            if refine.any():
+                ri, rk = np.nonzero(refine)
+                pid = ids[ri, rk]
+                px, py = p[ri, 0], p[ri, 1]
+                dh = np.empty(pid.size)
+                circ = self._kind[pid] == KIND_CIRCLE
+                if circ.any():
+                    c = self._circle[pid[circ]]
+                    dh[circ] = sdf.circle_sd(px[circ], py[circ], c[:, 0], c[:, 1], c[:, 2])
+                poly = ~circ
+                if poly.any():
+                    row = self._poly_row[pid[poly]]
+                    dh[poly] = sdf.polygon_sd(
+                        px[poly], py[poly], self._va[row], self._ve[row], self._vinv[row]
+                    )
+                d[ri, rk] = sdf.combine_3d(dh, dv[ri, rk])
+        return d
+
+    def _chunks(self, points_m: ArrayLike) -> tuple[FloatArray, list[slice]]:
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        return p, [slice(i, min(i + _CHUNK, len(p))) for i in range(0, len(p), _CHUNK)]
+
+    # ---- queries ------------------------------------------------------------------------------
+
+    def signed_distance(self, points_m: ArrayLike, max_distance_m: float) -> FloatArray:
+        """Signed distance ``(...)`` from points ``(..., 3)`` to the nearest prism, capped at
+        ``max_distance_m`` (anything farther reads as ``max_distance_m``)."""
+        shape = np.shape(points_m)[:-1]
+        p, chunks = self._chunks(points_m)
+        out = np.full(len(p), float(max_distance_m))
+        if self.n == 0:
+            return out.reshape(shape)
+        r = float(max_distance_m) + self.inflate_m
+        grid = self._grid(r)
+        for s in chunks:
+            ids = grid.candidates(p[s, 0], p[s, 1])
+            d = self._pair_sd(p[s], ids, r).min(axis=1) - self.inflate_m
+            out[s] = np.minimum(d, max_distance_m)
+        return out.reshape(shape)
+
+    def penetration(self, points_m: ArrayLike) -> FloatArray:
+        """Depth ``(...) >= 0`` of points ``(..., 3)`` inside any prism (0 outside)."""
+        return np.maximum(-self.signed_distance(points_m, 0.0), 0.0)
+
+    def near_pairs(
+        self, points_m: ArrayLike, radius_m: float
+    ) -> tuple[IntArray, IntArray, FloatArray]:
+        """All (point, prism) pairs with signed distance below ``radius_m``: ``(idx_point (K,),
+        idx_prism (K,), dist (K,))``, sorted by point."""
+        p, chunks = self._chunks(points_m)
+        if self.n == 0 or len(p) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        r = float(radius_m) + self.inflate_m
+        grid = self._grid(r)
+        pts, prs, ds = [], [], []
+        for s in chunks:
+            ids = grid.candidates(p[s, 0], p[s, 1])
+            d = self._pair_sd(p[s], ids, r)
+            i, k = np.nonzero(d < r)
+            pts.append(i + s.start)
+            prs.append(ids[i, k])
+            ds.append(d[i, k] - self.inflate_m)
+        return (
+            np.concatenate(pts).astype(np.int64),
+            np.concatenate(prs).astype(np.int64),
+            np.concatenate(ds),
+        )
+
+    def path_obstacle_distances(
+        self, paths_m: ArrayLike, radius_m: float
+    ) -> tuple[IntArray, IntArray, FloatArray]:
+        """Per path and per prism within ``radius_m`` of it, the minimum signed distance over the
+        path's samples: ``(path_idx (K,), prism_idx (K,), min_dist (K,))`` for paths (P, S, 3),
+        sorted by path then prism. ``min_dist`` is the paper's ``l_i`` (eqs. 9-10)."""
+        paths = np.asarray(paths_m, dtype=float)
+        n_paths, n_samples = paths.shape[0], paths.shape[1]
+        pt, prism, d = self.near_pairs(paths.reshape(-1, 3), radius_m)
+        key = (pt // max(n_samples, 1)) * self.n + prism
+        if n_paths * self.n <= 8_000_000:
+            dense = np.full(n_paths * self.n, np.inf)
+            np.minimum.at(dense, key, d)
+            hit = np.flatnonzero(dense < np.inf)
+            return hit // self.n, hit % self.n, dense[hit]
+        order = np.argsort(key, kind="stable")
+        key, d = key[order], d[order]
+        start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
+        uk = key[start]
+        return uk // self.n, uk % self.n, np.minimum.reduceat(d, start)
+
+    def segment_clearance(
+        self, a_m: ArrayLike, b_m: ArrayLike, max_distance_m: float
+    ) -> FloatArray:
+        """Minimum signed distance along each straight segment ``a -> b`` ((M, 3) each), capped at
+        ``max_distance_m``. Never above the true minimum by more than 0.05 m.
+
+        Branch and bound on the 1-Lipschitz signed distance: an interval of length ``h`` whose end
+        values are ``d0, d1`` cannot dip below ``(d0 + d1 - h) / 2``; intervals that could still
+        beat the best sample by more than the tolerance are halved until none remain.
+        """
+        a = np.asarray(a_m, dtype=float).reshape(-1, 3)
+        b = np.asarray(b_m, dtype=float).reshape(-1, 3)
+        cap = float(max_distance_m)
+        seg_len = np.linalg.norm(b - a, axis=1)
+        # Initial samples every `step`, evaluated with an internal cap of `cap + step`: an interval
+        # whose ends both read that internal cap has a bound >= cap and is done in one pass.
+        step = max(cap, 2.0)
+        inner = cap + step
+        n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
+        seg = np.repeat(np.arange(len(a)), n_int)
+        j = np.arange(seg.size) - np.repeat(np.cumsum(n_int) - n_int, n_int)
+        t0 = j / n_int[seg]
+        t1 = (j + 1) / n_int[seg]
+        d0 = self.signed_distance(a[seg] + t0[:, None] * (b - a)[seg], inner)
+        d1 = self.signed_distance(a[seg] + t1[:, None] * (b - a)[seg], inner)
+        best = np.full(len(a), cap)
+        np.minimum.at(best, seg, np.minimum(d0, d1))
+        while seg.size:
+            h = (t1 - t0) * seg_len[seg]
+            keep = (d0 + d1 - h) / 2.0 < best[seg] - _SEGMENT_TOL_M
+            seg, t0, t1, d0, d1 = seg[keep], t0[keep], t1[keep], d0[keep], d1[keep]
+            if not seg.size:
+                break
+            tm = (t0 + t1) / 2.0
+            dm = self.signed_distance(a[seg] + tm[:, None] * (b - a)[seg], inner)
+            np.minimum.at(best, seg, dm)
+            seg = np.concatenate([seg, seg])
+            t0, t1 = np.concatenate([t0, tm]), np.concatenate([tm, t1])
+            d0, d1 = np.concatenate([d0, dm]), np.concatenate([dm, d1])
+        return best
+
+    def polyline_penetration(self, points_m: ArrayLike) -> float:
+        """Largest penetration depth along a polyline ``(S, 3)`` (0 if it stays outside)."""
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if len(p) < 2:
+            return float(self.penetration(p).max(initial=0.0))
+        return float(max(-self.segment_clearance(p[:-1], p[1:], 0.0).min(), 0.0))
+
+
+def _area(p: FloatArray) -> float:
+    x, y = p[:, 0], p[:, 1]
+    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
