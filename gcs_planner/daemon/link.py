@@ -1,0 +1,380 @@
+"""asyncio MAVLink links (UDP listen, UDP connect, TCP client) and the hub that routes by system id.
+
+pymavlink is used as the codec only: one parser per peer address (so interleaved datagrams from
+several vehicles never corrupt each other's frames) and one encoder per link (its own sequence
+numbers). Bytes that do not parse are counted and logged at debug level, never raised.
+
+URLs: ``udpin:HOST:PORT`` listens (the ground-station convention, default 0.0.0.0:14550; many
+vehicles on one socket, each answered at the source address its packets come from),
+``udpout:HOST:PORT`` sends to one peer, ``tcp:HOST:PORT`` connects to a TCP server such as
+ArduPilot SITL (5760 + 10 N) and reconnects when the connection drops.
+
+The :class:`LinkHub` owns every link, learns which link and address each system id is heard on,
+sends the 1 Hz GCS heartbeat (system 255, component 190, MAV_TYPE_GCS) and fans incoming messages
+out to subscribers.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import os
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+
+from gcs_planner.errors import LinkError  # noqa: E402
+
+log = logging.getLogger(__name__)
+
+GCS_SYSID = 255
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
+DEFAULT_UDP_LISTEN = "udpin:0.0.0.0:14550"
+_MAX_PEERS = 256  # parsers kept per listening socket; bounds memory under a garbage flood
+
+MessageHandler = Callable[[Any, "Link"], None]
+
+
+def new_parser() -> Any:
+    """A pymavlink MAVLink object used only to parse (robust: bad bytes become bad_data)."""
+    mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+    mav.robust_parsing = True
+    return mav
+
+
+@dataclass
+class LinkStats:
+    rx_packets: int = 0
+    rx_bad: int = 0
+    tx_packets: int = 0
+    tx_dropped: int = 0
+    connects: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
+
+
+@dataclass
+class _Encoder:
+    mav: Any = field(default_factory=lambda: mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID))
+
+    def pack(self, msg: Any) -> bytes:
+        data: bytes = msg.pack(self.mav)
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+
+class Link:
+    """Base of every link: parse incoming bytes per peer, deliver messages, encode outgoing ones."""
+
+    kind = "link"
+
+    def __init__(self, url: str, host: str, port: int) -> None:
+        self.url = url
+        self.host = host
+        self.port = port
+        self.stats = LinkStats()
+        self.on_message: MessageHandler | None = None
+        self._encoder = _Encoder()
+        self._parsers: OrderedDict[Any, Any] = OrderedDict()
+
+    # -- receiving ----------------------------------------------------------------------------
+    def _feed(self, data: bytes, addr: Any) -> list[Any]:
+        parser = self._parsers.get(addr)
+        if parser is None:
+            parser = self._parsers[addr] = new_parser()
+            while len(self._parsers) > _MAX_PEERS:
+                self._parsers.popitem(last=False)
+        try:
+            msgs = parser.parse_buffer(data) or []
+        except Exception as exc:  # pymavlink raises on some malformed frames even when robust
+            self.stats.rx_bad += 1
+            log.debug("%s: unparseable bytes from %s: %s", self.url, addr, exc)
+            self._parsers[addr] = new_parser()
+            return []
+        good = []
+        for msg in msgs:
+            if msg.get_type() == "BAD_DATA":
+                self.stats.rx_bad += 1
+                log.debug("%s: bad data from %s: %s", self.url, addr, getattr(msg, "reason", ""))
+                continue
+            self.stats.rx_packets += 1
+            good.append(msg)
+        return good
+
+    def _deliver(self, msgs: list[Any]) -> None:
+        if self.on_message is None:
+            return
+        for msg in msgs:
+            try:
+                self.on_message(msg, self)
+            except Exception:  # a subscriber's bug must not kill the socket
+                log.exception("%s: handler failed on %s", self.url, msg.get_type())
+
+    # -- sending ------------------------------------------------------------------------------
+    def send(self, msg: Any, sysid: int | None = None) -> None:
+        """Send to the peer where ``sysid`` was heard (None: every known peer)."""
+        raise NotImplementedError
+
+    def send_all(self, msg: Any) -> None:
+        self.send(msg, None)
+
+    def sysids(self) -> set[int]:
+        raise NotImplementedError
+
+    async def open(self) -> None:
+        raise NotImplementedError
+
+    async def close(self) -> None:
+        raise NotImplementedError
+
+    @property
+    def local_port(self) -> int | None:
+        return None
+
+
+class _UdpProtocol(asyncio.DatagramProtocol):
+    def __init__(self, link: UdpLink) -> None:
+        self.link = link
+
+    def datagram_received(self, data: bytes, addr: Any) -> None:
+        self.link._datagram(data, addr)
+
+    def error_received(self, exc: Exception) -> None:  # e.g. ICMP port unreachable on loopback
+        log.debug("%s: %s", self.link.url, exc)
+
+
+class UdpLink(Link):
+    """UDP, listening (``udpin``) or connected to one peer (``udpout``)."""
+
+    def __init__(self, url: str, host: str, port: int, *, listen: bool) -> None:
+        super().__init__(url, host, port)
+        self.listen = listen
+        self.kind = "udpin" if listen else "udpout"
+        self._transport: asyncio.DatagramTransport | None = None
+        self._addr_of: dict[int, Any] = {}  # sysid -> source address it was last heard from
+
+    async def open(self) -> None:
+        loop = asyncio.get_running_loop()
+        try:
+            if self.listen:
+                tr, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), local_addr=(self.host, self.port)
+                )
+            else:
+                tr, _ = await loop.create_datagram_endpoint(
+                    lambda: _UdpProtocol(self), remote_addr=(self.host, self.port)
+                )
+        except OSError as exc:
+            raise LinkError(f"{self.url}: cannot open: {exc.strerror or exc}") from exc
+        self._transport = tr
+        self.stats.connects += 1
+        log.info("link %s open (local port %s)", self.url, self.local_port)
+
+    @property
+    def local_port(self) -> int | None:
+        if self._transport is None:
+            return None
+        sock = self._transport.get_extra_info("sockname")
+        return int(sock[1]) if sock else None
+
+    def _datagram(self, data: bytes, addr: Any) -> None:
+        msgs = self._feed(data, addr)
+        for msg in msgs:
+            sysid = msg.get_srcSystem()
+            if sysid != GCS_SYSID and self._addr_of.get(sysid) != addr:
+                if sysid in self._addr_of:
+                    log.info(
+                        "%s: system %d moved %s -> %s", self.url, sysid, self._addr_of[sysid], addr
+                    )
+                self._addr_of[sysid] = addr
+        self._deliver(msgs)
+
+    def sysids(self) -> set[int]:
+        return set(self._addr_of)
+
+    def send(self, msg: Any, sysid: int | None = None) -> None:
+        if self._transport is None or self._transport.is_closing():
+            self.stats.tx_dropped += 1
+            return
+        data = self._encoder.pack(msg)
+        if not self.listen:
+            self._transport.sendto(data)
+            self.stats.tx_packets += 1
+            return
+        addrs = set(self._addr_of.values()) if sysid is None else {self._addr_of.get(sysid)}
+        addrs.discard(None)
+        if not addrs:
+            self.stats.tx_dropped += 1
+        for addr in addrs:
+            self._transport.sendto(data, addr)
+            self.stats.tx_packets += 1
+
+    async def close(self) -> None:
+        if self._transport is not None:
+            self._transport.close()
+            self._transport = None
+
+
+class TcpLink(Link):
+    """TCP client with reconnect (ArduPilot SITL serves MAVLink on TCP 5760 + 10 N)."""
+
+    kind = "tcp"
+
+    def __init__(self, url: str, host: str, port: int, *, retry_s: float = 1.0) -> None:
+        super().__init__(url, host, port)
+        self.retry_s = retry_s
+        self._writer: asyncio.StreamWriter | None = None
+        self._task: asyncio.Task[None] | None = None
+        self._seen: set[int] = set()
+        self._closing = False
+
+    async def open(self) -> None:
+        self._task = asyncio.create_task(self._run(), name=f"tcp {self.url}")
+
+    async def _run(self) -> None:
+        while not self._closing:
+            try:
+                reader, writer = await asyncio.open_connection(self.host, self.port)
+            except OSError as exc:
+                log.debug("%s: connect failed: %s", self.url, exc)
+                await asyncio.sleep(self.retry_s)
+                continue
+            self._writer = writer
+            self._parsers.clear()  # a new stream: no half frame from the old one
+            self.stats.connects += 1
+            log.info("link %s connected", self.url)
+            try:
+                while True:
+                    data = await reader.read(65536)
+                    if not data:
+                        break
+                    msgs = self._feed(data, "tcp")
+                    self._seen.update(m.get_srcSystem() for m in msgs)
+                    self._deliver(msgs)
+            except (OSError, asyncio.IncompleteReadError) as exc:
+                log.info("%s: connection lost: %s", self.url, exc)
+            finally:
+                self._writer = None
+                writer.close()
+                with contextlib.suppress(Exception):
+                    await writer.wait_closed()
+            if not self._closing:
+                log.info("link %s disconnected; reconnecting", self.url)
+                await asyncio.sleep(self.retry_s)
+
+    def sysids(self) -> set[int]:
+        return set(self._seen)
+
+    def send(self, msg: Any, sysid: int | None = None) -> None:
+        if self._writer is None or self._writer.is_closing():
+            self.stats.tx_dropped += 1
+            return
+        self._writer.write(self._encoder.pack(msg))
+        self.stats.tx_packets += 1
+
+    async def close(self) -> None:
+        self._closing = True
+        if self._task is not None:
+            self._task.cancel()
+            with contextlib.suppress(asyncio.CancelledError, Exception):
+                await self._task
+        if self._writer is not None:
+            self._writer.close()
+
+
+def parse_link_url(url: str) -> Link:
+    """``udpin:HOST:PORT`` | ``udpout:HOST:PORT`` | ``tcp:HOST:PORT`` -> an unopened link."""
+    scheme, _, rest = url.partition(":")
+    host, _, port_s = rest.rpartition(":")
+    if scheme not in ("udpin", "udpout", "udp", "tcp") or not host or not port_s.isdigit():
+        raise LinkError(
+            f"bad link '{url}': expected udpin:HOST:PORT, udpout:HOST:PORT or tcp:HOST:PORT"
+        )
+    port = int(port_s)
+    if scheme in ("udpin", "udp"):
+        return UdpLink(url, host, port, listen=True)
+    if scheme == "udpout":
+        return UdpLink(url, host, port, listen=False)
+    return TcpLink(url, host, port)
+
+
+class LinkHub:
+    """Every open link; routes by system id, sends the GCS heartbeat, fans messages out."""
+
+    def __init__(self, heartbeat_hz: float = 1.0) -> None:
+        self.links: list[Link] = []
+        self.heartbeat_period_s = 1.0 / heartbeat_hz
+        self._route: dict[int, Link] = {}
+        self._subscribers: list[Callable[[Any], None]] = []
+        self._hb_task: asyncio.Task[None] | None = None
+        self.heartbeats_sent = 0
+
+    async def add(self, link: Link | str) -> Link:
+        if isinstance(link, str):
+            link = parse_link_url(link)
+        link.on_message = self._on_message
+        await link.open()
+        self.links.append(link)
+        return link
+
+    def subscribe(self, fn: Callable[[Any], None]) -> Callable[[], None]:
+        self._subscribers.append(fn)
+        return lambda: self._subscribers.remove(fn) if fn in self._subscribers else None
+
+    def _on_message(self, msg: Any, link: Link) -> None:
+        sysid = msg.get_srcSystem()
+        if sysid != GCS_SYSID:
+            self._route[sysid] = link
+        for fn in list(self._subscribers):
+            try:
+                fn(msg)
+            except Exception:
+                log.exception("subscriber failed on %s", msg.get_type())
+
+    def send(self, msg: Any, sysid: int) -> bool:
+        """Send to ``sysid`` on the link it was last heard on; False when it was never heard."""
+        link = self._route.get(sysid)
+        if link is None:
+            return False
+        link.send(msg, sysid)
+        return True
+
+    def send_all(self, msg: Any) -> None:
+        for link in self.links:
+            link.send_all(msg)
+
+    def start(self) -> None:
+        self._hb_task = asyncio.create_task(self._heartbeat(), name="gcs heartbeat")
+
+    def heartbeat_message(self) -> Any:
+        return mavlink2.MAVLink_heartbeat_message(
+            mavlink2.MAV_TYPE_GCS,
+            mavlink2.MAV_AUTOPILOT_INVALID,
+            0,
+            0,
+            mavlink2.MAV_STATE_ACTIVE,
+            3,
+        )
+
+    async def _heartbeat(self) -> None:
+        while True:
+            self.send_all(self.heartbeat_message())
+            self.heartbeats_sent += 1
+            await asyncio.sleep(self.heartbeat_period_s)
+
+    def stats(self) -> dict[str, dict[str, int]]:
+        return {link.url: link.stats.as_dict() for link in self.links}
+
+    async def close(self) -> None:
+        if self._hb_task is not None:
+            self._hb_task.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await self._hb_task
+        for link in self.links:
+            await link.close()

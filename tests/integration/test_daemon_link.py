@@ -1,0 +1,191 @@
+"""Links, hub and registry over real UDP on loopback, against scripted pymavlink peers."""
+
+from __future__ import annotations
+
+import asyncio
+import socket
+
+import pytest
+
+from gcs_planner.daemon.link import LinkHub, mavlink2, parse_link_url
+from gcs_planner.daemon.registry import Registry
+from gcs_planner.errors import LinkError
+from gcs_planner.world.geodesy import Origin
+
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+
+
+class FakeVehicle:
+    """A UDP socket that speaks as system ``sysid`` from its own port."""
+
+    def __init__(self, sysid: int, gcs_port: int) -> None:
+        self.sysid = sysid
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.setblocking(False)
+        self.gcs = ("127.0.0.1", gcs_port)
+        self.mav = mavlink2.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        self.parser = mavlink2.MAVLink(None)
+        self.boot_ms = 100000
+
+    def send(self, msg) -> None:
+        self.sock.sendto(msg.pack(self.mav), self.gcs)
+
+    def heartbeat(self, mode: int = 4) -> None:
+        self.send(mavlink2.MAVLink_heartbeat_message(2, 3, 1, mode, 3, 3))
+
+    def position(self, lat: float, lon: float, rel_m: float) -> None:
+        self.boot_ms += 200
+        self.send(
+            mavlink2.MAVLink_global_position_int_message(
+                self.boot_ms,
+                int(lat * 1e7),
+                int(lon * 1e7),
+                0,
+                int(rel_m * 1000),
+                100,
+                200,
+                -50,
+                9000,
+            )
+        )
+
+    def received(self) -> list:
+        out = []
+        while True:
+            try:
+                data = self.sock.recv(65536)
+            except BlockingIOError:
+                return out
+            out += self.parser.parse_buffer(data) or []
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+def test_bad_urls_are_refused() -> None:
+    for url in ("serial:/dev/ttyS0", "udpin:14550", "tcp:host:port"):
+        with pytest.raises(LinkError):
+            parse_link_url(url)
+    assert parse_link_url("tcp:127.0.0.1:5760").kind == "tcp"
+    assert parse_link_url("udpout:127.0.0.1:14551").kind == "udpout"
+
+
+@pytest.mark.timeout(20)
+def test_many_vehicles_on_one_socket_routed_by_sysid() -> None:
+    async def main() -> None:
+        hub = LinkHub(heartbeat_hz=10)
+        link = await hub.add("udpin:127.0.0.1:0")
+        reg = Registry(hub, {1: "a", 2: "b"}, ORIGIN, lost_after_s=0.6)
+        events: list[tuple[str, int]] = []
+        reg.listen(lambda kind, t, info: events.append((kind, t.sysid)))
+        hub.start()
+        reg.start()
+        v1, v2, v9 = (FakeVehicle(s, link.local_port) for s in (1, 2, 9))
+        try:
+            for v in (v1, v2, v9):
+                v.heartbeat()
+            v1.sock.sendto(b"\xfd\x30garbage that is not mavlink" * 3, v1.gcs)
+            v1.position(ORIGIN.lat_deg + 0.001, ORIGIN.lon_deg, 30.0)
+            assert await reg.wait_connected({1, 2}, 3.0) == {1, 2}
+            await asyncio.sleep(0.3)
+            t1 = reg.tracks[1]
+            assert t1.position_m is not None
+            assert abs(t1.position_m[1] - 111.2) < 1.0 and abs(t1.position_m[2] - 30.0) < 1e-6
+            assert t1.velocity_mps[0] == pytest.approx(2.0) and t1.velocity_mps[2] == pytest.approx(
+                0.5
+            )
+            assert 9 not in reg.tracks and reg.unknown_messages >= 1
+            assert link.stats.rx_bad >= 1
+            # each vehicle got its stream requests and heartbeats at its own address, not the other's
+            got1 = [m for m in v1.received() if m.get_type() == "COMMAND_LONG"]
+            got2 = [m for m in v2.received() if m.get_type() == "COMMAND_LONG"]
+            assert got1 and all(m.target_system == 1 for m in got1)
+            assert got2 and all(m.target_system == 2 for m in got2)
+            hub.send(mavlink2.MAVLink_mission_request_list_message(2, 1, 0), 2)
+            await asyncio.sleep(0.1)
+            assert any(m.get_type() == "MISSION_REQUEST_LIST" for m in v2.received())
+            assert not any(m.get_type() == "MISSION_REQUEST_LIST" for m in v1.received())
+            v1.received()
+            # v2 stops: lost; comes back after a reboot (boot clock far back)
+            for _ in range(10):
+                v1.heartbeat()
+                await asyncio.sleep(0.1)
+            assert ("lost", 2) in events and reg.tracks[1].connected
+            v2.boot_ms = 100000
+            v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
+            v2.heartbeat()
+            await asyncio.sleep(0.1)
+            assert ("back", 2) in events
+            v2.boot_ms = 0
+            v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
+            await asyncio.sleep(0.1)
+            assert ("rebooted", 2) in events
+            assert hub.heartbeats_sent >= 5
+        finally:
+            for v in (v1, v2, v9):
+                v.close()
+            await reg.close()
+            await hub.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_gcs_heartbeat_is_mavlink2_from_255_190_over_udpout() -> None:
+    async def main() -> None:
+        peer = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        peer.bind(("127.0.0.1", 0))
+        peer.settimeout(3.0)
+        hub = LinkHub(heartbeat_hz=5)
+        await hub.add(f"udpout:127.0.0.1:{peer.getsockname()[1]}")
+        hub.start()
+        try:
+            data = await asyncio.get_running_loop().run_in_executor(None, peer.recv, 4096)
+            assert data[0] == 0xFD  # MAVLink 2 magic
+            msg = mavlink2.MAVLink(None).parse_buffer(data)[0]
+            assert (msg.get_srcSystem(), msg.get_srcComponent()) == (255, 190)
+            assert msg.get_type() == "HEARTBEAT" and msg.type == mavlink2.MAV_TYPE_GCS
+        finally:
+            peer.close()
+            await hub.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_tcp_link_reconnects() -> None:
+    async def main() -> None:
+        conns: list[asyncio.StreamWriter] = []
+
+        async def on_conn(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            conns.append(writer)
+            mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+            writer.write(mavlink2.MAVLink_heartbeat_message(2, 3, 1, 4, 3, 3).pack(mav))
+            await writer.drain()
+
+        server = await asyncio.start_server(on_conn, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        hub = LinkHub()
+        got: list[int] = []
+        hub.subscribe(lambda m: got.append(m.get_srcSystem()))
+        link = await hub.add(f"tcp:127.0.0.1:{port}")
+        link.retry_s = 0.1
+        try:
+            for _ in range(50):
+                if got:
+                    break
+                await asyncio.sleep(0.05)
+            assert got == [1]
+            conns[0].close()
+            for _ in range(60):
+                if link.stats.connects >= 2 and len(got) >= 2:
+                    break
+                await asyncio.sleep(0.05)
+            assert link.stats.connects >= 2 and len(got) >= 2
+        finally:
+            await hub.close()
+            server.close()
+            await server.wait_closed()
+
+    asyncio.run(main())
