@@ -1,0 +1,150 @@
+"""MAVLink 2 framing for one peer: bytes <-> pymavlink message objects, and the GCS heartbeat.
+
+pymavlink is used as the codec only: no connection objects, no sockets. A ``Codec`` keeps the parser
+state of one byte stream, so the edge keeps one Codec per peer address (partial frames from two
+vehicles must never be spliced together). Decoding never raises: garbage and CRC failures are
+counted in ``bad_packets`` and skipped.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+GCS_SYSTEM_ID = 255
+GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
+
+_MARKER_V1 = 0xFE
+_MARKER_V2 = 0xFD
+_MAX_BUFFER = 1 << 16
+
+
+def _next_marker(buf: bytearray, start: int) -> int:
+    a = buf.find(_MARKER_V2, start)
+    b = buf.find(_MARKER_V1, start)
+    if a < 0:
+        return b
+    if b < 0:
+        return a
+    return min(a, b)
+
+
+def _frame_size(buf: bytearray, i: int) -> int | None:
+    """Total frame length for the frame starting at ``i``, or None while the header is incomplete."""
+    if len(buf) - i < 3:
+        return None
+    length = buf[i + 1]
+    if buf[i] == _MARKER_V2:
+        signed = buf[i + 2] & 0x01
+        return 10 + length + 2 + (13 if signed else 0)
+    return 6 + length + 2
+
+
+class Codec:
+    """Encoder (our ids, our sequence counter) and robust decoder for one peer's byte stream."""
+
+    def __init__(
+        self, src_system: int = GCS_SYSTEM_ID, src_component: int = GCS_COMPONENT_ID
+    ) -> None:
+        self.mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
+        self.mav.robust_parsing = True  # bad bytes become MAVLink_bad_data instead of exceptions
+        self.bad_packets = 0  # garbage, CRC errors, undecodable frames
+        self.unknown_packets = 0  # valid framing but a message id this dialect does not know
+        self.packets_decoded = 0
+        self._buf = bytearray()
+
+    @property
+    def src_system(self) -> int:
+        return int(self.mav.srcSystem)
+
+    @property
+    def src_component(self) -> int:
+        return int(self.mav.srcComponent)
+
+    def encode(self, msg: Any) -> bytes:
+        """Frame ``msg`` as MAVLink 2 with our system/component ids and the next sequence number."""
+        data = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return data
+
+    def decode(self, data: bytes) -> list[Any]:
+        """Feed raw bytes; return the complete, CRC-checked messages they finish (maybe none).
+
+        Framing is done here rather than by pymavlink's parser because that parser skips a whole
+        claimed frame length on a CRC error, which can swallow the good frames after a burst of
+        garbage; we resynchronise one byte after a bad start marker instead.
+        """
+        self._buf.extend(data)
+        out: list[Any] = []
+        i = 0
+        buf = self._buf
+        while True:
+            j = _next_marker(buf, i)
+            if j < 0:
+                if len(buf) > i:
+                    self.bad_packets += 1
+                i = len(buf)
+                break
+            if j > i:
+                self.bad_packets += 1  # bytes before a start marker
+            i = j
+            size = _frame_size(buf, i)
+            if size is None or len(buf) - i < size:
+                # Incomplete: either a real frame still arriving or a fake marker in garbage.
+                # If a complete valid frame starts later in the buffer, the marker was garbage.
+                k = self._later_valid_frame(buf, i + 1)
+                if k is None:
+                    break
+                self.bad_packets += 1
+                i = k
+                continue
+            msg = self._try_decode(buf, i, size)
+            if msg is None:
+                self.bad_packets += 1
+                i += 1  # resynchronise on the next marker
+                continue
+            self.packets_decoded += 1
+            out.append(msg)
+            i += size
+        del buf[:i]
+        if len(buf) > _MAX_BUFFER:
+            self.bad_packets += 1
+            buf.clear()
+        return out
+
+    def _try_decode(self, buf: bytearray, i: int, size: int) -> Any | None:
+        try:
+            msg = self.mav.decode(bytearray(buf[i : i + size]))
+        except Exception:
+            return None
+        kind = msg.get_type()
+        if kind == "BAD_DATA" or kind.startswith("UNKNOWN"):
+            # an unknown id cannot be CRC-checked: treat as noise so it cannot swallow frames
+            self.unknown_packets += 1
+            return None
+        return msg
+
+    def _later_valid_frame(self, buf: bytearray, start: int) -> int | None:
+        k = _next_marker(buf, start)
+        while k >= 0:
+            size = _frame_size(buf, k)
+            if size is not None and len(buf) - k >= size:
+                try:
+                    msg = self.mav.decode(bytearray(buf[k : k + size]))
+                    if not msg.get_type().startswith(("UNKNOWN", "BAD_DATA")):
+                        return k
+                except Exception:
+                    pass
+            k = _next_marker(buf, k + 1)
+        return None
+
+    def heartbeat(self) -> Any:
+        return heartbeat()
+
+
+def heartbeat(system_status: int = mavlink2.MAV_STATE_ACTIVE) -> Any:
+    """The 1 Hz GCS heartbeat: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, no modes."""
+    return mavlink2.MAVLink_heartbeat_message(
+        mavlink2.MAV_TYPE_GCS, mavlink2.MAV_AUTOPILOT_INVALID, 0, 0, system_status, 3
+    )

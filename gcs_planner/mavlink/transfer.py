@@ -1,0 +1,481 @@
+"""PURE sans-IO mission-protocol transfers (ground-station side): upload, download, clear, set current.
+
+Each class follows ``protocol.Machine``: ``start(now)``, ``receive(msg, now)``, ``on_timer(now)`` return
+``Send`` / ``Done`` / ``Failed`` events; ``deadline()`` says when ``on_timer`` is due. Only messages from
+the target system (and, where the message says, for our GCS system id and this mission type) count;
+everything else is ignored, so one daemon can run transfers to many vehicles side by side.
+
+Timeouts: the specification suggests 1.5 s for the handshake and 0.25 s per item. The vehicle drives
+an upload (it re-requests on its own schedule: PX4 every 0.25 s, ArduPilot every 1 s), so our item
+timeout only decides when we resend the last item (which also recovers a lost final ACK); we use
+1.0 s by default so a slow ArduPilot re-request does not eat our retries. Retries are consecutive
+timeouts without progress; any valid answer from the vehicle resets the count.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
+from gcs_planner.mavlink.items import MissionItem
+from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
+
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_DENIED = 14
+MAV_MISSION_OPERATION_CANCELLED = 15
+MISSION_TYPE_ALL = 255
+
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_IN_PROGRESS = 5
+
+
+def mission_result_name(result: int) -> str:
+    entry = mavlink2.enums["MAV_MISSION_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_MISSION_RESULT {result}"
+
+
+def mav_result_name(result: int) -> str:
+    entry = mavlink2.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT {result}"
+
+
+@dataclass(frozen=True)
+class DownloadResult:
+    items: list[MissionItem]
+    opaque_id: int = 0  # 0: the vehicle gives none (ArduPilot); compare items instead
+
+
+class _Transfer:
+    """Shared plumbing: target filtering, deadline, retry counting, finishing."""
+
+    def __init__(
+        self,
+        *,
+        target_system: int,
+        target_component: int,
+        mission_type: int,
+        max_retries: int,
+        gcs_system: int | None,
+    ) -> None:
+        self.target_system = target_system
+        self.target_component = target_component
+        self.mission_type = mission_type
+        self.max_retries = max_retries
+        self.gcs_system = gcs_system
+        self.finished = False
+        self.retries = 0  # consecutive timeouts without progress
+        self.timeouts = 0  # total, for reports
+        self.result: Done | Failed | None = None
+        self._deadline: float | None = None
+
+    def deadline(self) -> float | None:
+        return None if self.finished else self._deadline
+
+    def _from_target(self, msg: Any) -> bool:
+        if msg.get_srcSystem() != self.target_system:
+            return False
+        ts = getattr(msg, "target_system", None)
+        if self.gcs_system is not None and ts not in (None, 0, self.gcs_system):
+            return False  # addressed to another ground station
+        return True
+
+    def _type_matches(self, msg: Any) -> bool:
+        if self.mission_type == MISSION_TYPE_ALL:
+            return True
+        return int(getattr(msg, "mission_type", 0) or 0) == self.mission_type
+
+    def _finish(self, event: Done | Failed) -> list[Event]:
+        self.finished = True
+        self.result = event
+        self._deadline = None
+        return [event]
+
+    def _timed_out(self, now: float) -> bool:
+        """True (and counts a retry) when the deadline has passed."""
+        if self.finished or self._deadline is None or now < self._deadline:
+            return False
+        self.retries += 1
+        self.timeouts += 1
+        return True
+
+
+class MissionUpload(_Transfer):
+    """GCS -> vehicle: MISSION_COUNT, answer each MISSION_REQUEST(_INT), finish on MISSION_ACK.
+
+    Done(value=opaque_id or 0). Failed on an error ACK (INVALID_SEQUENCE is ignored: ArduPilot sends
+    it for a duplicate item and then re-requests), on DENIED (result 14) and when retries are spent.
+    ``all_items_sent`` tells the caller whether the vehicle may hold the whole mission despite a
+    failure (e.g. the final ACK was lost): download and compare before uploading again.
+    """
+
+    def __init__(
+        self,
+        items: Sequence[MissionItem],
+        *,
+        target_system: int,
+        target_component: int = 1,
+        mission_type: int = 0,
+        handshake_timeout_s: float = 1.5,
+        item_timeout_s: float = 1.0,
+        max_retries: int = 5,
+        gcs_system: int | None = GCS_SYSTEM_ID,
+    ) -> None:
+        super().__init__(
+            target_system=target_system,
+            target_component=target_component,
+            mission_type=mission_type,
+            max_retries=max_retries,
+            gcs_system=gcs_system,
+        )
+        self.items = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
+        self.handshake_timeout_s = handshake_timeout_s
+        self.item_timeout_s = item_timeout_s
+        self._sent: set[int] = set()
+        self._last_sent: int | None = None
+        self.requests_answered = 0
+
+    @property
+    def all_items_sent(self) -> bool:
+        return len(self._sent) == len(self.items)
+
+    def _count(self) -> Any:
+        return mavlink2.MAVLink_mission_count_message(
+            self.target_system, self.target_component, len(self.items), self.mission_type
+        )
+
+    def _item(self, seq: int) -> Any:
+        return self.items[seq].to_message(self.target_system, self.target_component)
+
+    def start(self, now: float) -> list[Event]:
+        self._deadline = now + self.handshake_timeout_s
+        return [Send(self._count())]
+
+    def receive(self, msg: Any, now: float) -> list[Event]:
+        if self.finished or not self._from_target(msg) or not self._type_matches(msg):
+            return []
+        kind = msg.get_type()
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST"):
+            seq = int(msg.seq)
+            if not 0 <= seq < len(self.items):
+                return []  # not ours (a stale request from an older, longer transfer)
+            self.retries = 0
+            self._sent.add(seq)
+            # resend target on timeout: the vehicle asks in order, so the highest seq asked for is
+            # where it stands (a late duplicate request must not pull us back)
+            self._last_sent = seq if self._last_sent is None else max(self._last_sent, seq)
+            self.requests_answered += 1
+            self._deadline = now + self.item_timeout_s
+            return [Send(self._item(seq))]
+        if kind == "MISSION_ACK":
+            result = int(msg.type)
+            if result == MAV_MISSION_ACCEPTED:
+                # An ACCEPTED before the last item went out is a stale ACK of an earlier transfer.
+                if self.items and (len(self.items) - 1) not in self._sent:
+                    return []
+                return self._finish(Done(int(getattr(msg, "opaque_id", 0) or 0)))
+            if result == MAV_MISSION_INVALID_SEQUENCE:
+                return []
+            if result == MAV_MISSION_DENIED:
+                return self._finish(
+                    Failed("vehicle denied the upload (another transfer is in progress)", result)
+                )
+            return self._finish(
+                Failed(f"vehicle rejected the upload: {mission_result_name(result)}", result)
+            )
+        return []
+
+    def on_timer(self, now: float) -> list[Event]:
+        if not self._timed_out(now):
+            return []
+        if self.retries > self.max_retries:
+            stage = "MISSION_COUNT" if self._last_sent is None else f"item {self._last_sent}"
+            return self._finish(
+                Failed(f"no answer from the vehicle after {stage} ({self.max_retries} retries)")
+            )
+        if self._last_sent is None:
+            self._deadline = now + self.handshake_timeout_s
+            return [Send(self._count())]
+        self._deadline = now + self.item_timeout_s
+        return [Send(self._item(self._last_sent))]
+
+
+class MissionDownload(_Transfer):
+    """Vehicle -> GCS: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per seq, MISSION_ACK.
+
+    Done(value=DownloadResult(items, opaque_id)). Items are requested one at a time in order;
+    duplicates and out-of-order answers are ignored. Legacy MISSION_ITEM answers are accepted.
+    """
+
+    def __init__(
+        self,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        mission_type: int = 0,
+        handshake_timeout_s: float = 1.5,
+        item_timeout_s: float = 1.0,
+        max_retries: int = 5,
+        gcs_system: int | None = GCS_SYSTEM_ID,
+    ) -> None:
+        super().__init__(
+            target_system=target_system,
+            target_component=target_component,
+            mission_type=mission_type,
+            max_retries=max_retries,
+            gcs_system=gcs_system,
+        )
+        self.handshake_timeout_s = handshake_timeout_s
+        self.item_timeout_s = item_timeout_s
+        self.count: int | None = None
+        self.opaque_id = 0
+        self.items: list[MissionItem] = []
+
+    def _request_list(self) -> Any:
+        return mavlink2.MAVLink_mission_request_list_message(
+            self.target_system, self.target_component, self.mission_type
+        )
+
+    def _request(self, seq: int) -> Any:
+        return mavlink2.MAVLink_mission_request_int_message(
+            self.target_system, self.target_component, seq, self.mission_type
+        )
+
+    def _ack(self) -> Any:
+        return mavlink2.MAVLink_mission_ack_message(
+            self.target_system, self.target_component, MAV_MISSION_ACCEPTED, self.mission_type
+        )
+
+    def start(self, now: float) -> list[Event]:
+        self._deadline = now + self.handshake_timeout_s
+        return [Send(self._request_list())]
+
+    def _complete(self) -> list[Event]:
+        return [
+            Send(self._ack()),
+            *self._finish(Done(DownloadResult(list(self.items), self.opaque_id))),
+        ]
+
+    def receive(self, msg: Any, now: float) -> list[Event]:
+        if self.finished or not self._from_target(msg) or not self._type_matches(msg):
+            return []
+        kind = msg.get_type()
+        if kind == "MISSION_COUNT":
+            if self.count is not None:
+                return []  # duplicate
+            self.count = int(msg.count)
+            self.opaque_id = int(getattr(msg, "opaque_id", 0) or 0)
+            self.retries = 0
+            if self.count == 0:
+                return self._complete()
+            self._deadline = now + self.item_timeout_s
+            return [Send(self._request(0))]
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if self.count is None or int(msg.seq) != len(self.items):
+                return []
+            self.items.append(MissionItem.from_message(msg))
+            self.retries = 0
+            if len(self.items) == self.count:
+                return self._complete()
+            self._deadline = now + self.item_timeout_s
+            return [Send(self._request(len(self.items)))]
+        if kind == "MISSION_ACK":
+            result = int(msg.type)
+            if result in (MAV_MISSION_ACCEPTED, MAV_MISSION_INVALID_SEQUENCE):
+                return []  # not meant for a download (a stale upload ACK)
+            why = (
+                "denied (another transfer is in progress)"
+                if result == MAV_MISSION_DENIED
+                else mission_result_name(result)
+            )
+            return self._finish(Failed(f"vehicle refused the download: {why}", result))
+        return []
+
+    def on_timer(self, now: float) -> list[Event]:
+        if not self._timed_out(now):
+            return []
+        if self.retries > self.max_retries:
+            stage = "MISSION_REQUEST_LIST" if self.count is None else f"item {len(self.items)}"
+            return self._finish(
+                Failed(f"no answer from the vehicle to {stage} ({self.max_retries} retries)")
+            )
+        if self.count is None:
+            self._deadline = now + self.handshake_timeout_s
+            return [Send(self._request_list())]
+        self._deadline = now + self.item_timeout_s
+        return [Send(self._request(len(self.items)))]
+
+
+class MissionClear(_Transfer):
+    """MISSION_CLEAR_ALL -> MISSION_ACK. Done(None) on ACCEPTED, Failed on an error ACK or silence.
+
+    mission_type 255 (ALL) accepts the ACK of any type. ArduPilot refuses a clear while the mission
+    runs (an error ACK).
+    """
+
+    def __init__(
+        self,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        mission_type: int = 0,
+        timeout_s: float = 1.5,
+        max_retries: int = 5,
+        gcs_system: int | None = GCS_SYSTEM_ID,
+    ) -> None:
+        super().__init__(
+            target_system=target_system,
+            target_component=target_component,
+            mission_type=mission_type,
+            max_retries=max_retries,
+            gcs_system=gcs_system,
+        )
+        self.timeout_s = timeout_s
+
+    def _clear(self) -> Any:
+        return mavlink2.MAVLink_mission_clear_all_message(
+            self.target_system, self.target_component, self.mission_type
+        )
+
+    def start(self, now: float) -> list[Event]:
+        self._deadline = now + self.timeout_s
+        return [Send(self._clear())]
+
+    def receive(self, msg: Any, now: float) -> list[Event]:
+        if self.finished or not self._from_target(msg) or not self._type_matches(msg):
+            return []
+        if msg.get_type() != "MISSION_ACK":
+            return []
+        result = int(msg.type)
+        if result == MAV_MISSION_ACCEPTED:
+            return self._finish(Done(None))
+        if result == MAV_MISSION_INVALID_SEQUENCE:
+            return []
+        return self._finish(
+            Failed(f"vehicle refused to clear: {mission_result_name(result)}", result)
+        )
+
+    def on_timer(self, now: float) -> list[Event]:
+        if not self._timed_out(now):
+            return []
+        if self.retries > self.max_retries:
+            return self._finish(
+                Failed(f"no MISSION_ACK to MISSION_CLEAR_ALL ({self.max_retries} retries)")
+            )
+        self._deadline = now + self.timeout_s
+        return [Send(self._clear())]
+
+
+class SetCurrent(_Transfer):
+    """Make ``seq`` the current mission item; Done(seq) only once MISSION_CURRENT reports it.
+
+    Sends COMMAND_LONG DO_SET_MISSION_CURRENT (224) with ``confirmation`` counting resends; an
+    UNSUPPORTED ack switches to the legacy MISSION_SET_CURRENT message. An ACCEPTED ack alone does
+    not finish: the vehicle's MISSION_CURRENT is the confirmation (it may stream at only 1 Hz, so
+    after an ACCEPTED we wait ``confirm_timeout_s`` before resending).
+    """
+
+    def __init__(
+        self,
+        seq: int,
+        *,
+        target_system: int,
+        target_component: int = 1,
+        timeout_s: float = 1.0,
+        confirm_timeout_s: float = 2.5,
+        max_retries: int = 5,
+        reset_jumps: bool = False,
+        gcs_system: int | None = GCS_SYSTEM_ID,
+    ) -> None:
+        super().__init__(
+            target_system=target_system,
+            target_component=target_component,
+            mission_type=0,
+            max_retries=max_retries,
+            gcs_system=gcs_system,
+        )
+        self.seq = int(seq)
+        self.timeout_s = timeout_s
+        self.confirm_timeout_s = confirm_timeout_s
+        self.reset_jumps = reset_jumps
+        self.legacy = False  # MISSION_SET_CURRENT instead of the command
+        self.confirmation = 0
+        self.acked = False
+        self.last_result: int | None = None
+
+    def _request(self) -> Any:
+        if self.legacy:
+            return mavlink2.MAVLink_mission_set_current_message(
+                self.target_system, self.target_component, self.seq
+            )
+        return mavlink2.MAVLink_command_long_message(
+            self.target_system,
+            self.target_component,
+            MAV_CMD_DO_SET_MISSION_CURRENT,
+            min(self.confirmation, 255),
+            float(self.seq),
+            1.0 if self.reset_jumps else 0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+        )
+
+    def start(self, now: float) -> list[Event]:
+        self._deadline = now + self.timeout_s
+        return [Send(self._request())]
+
+    def receive(self, msg: Any, now: float) -> list[Event]:
+        if self.finished or not self._from_target(msg):
+            return []
+        kind = msg.get_type()
+        if kind == "MISSION_CURRENT":
+            if int(msg.seq) == self.seq:
+                return self._finish(Done(self.seq))
+            return []
+        if kind != "COMMAND_ACK" or int(msg.command) != MAV_CMD_DO_SET_MISSION_CURRENT:
+            return []
+        result = int(msg.result)
+        self.last_result = result
+        if result == MAV_RESULT_ACCEPTED:
+            self.acked = True
+            self._deadline = now + self.confirm_timeout_s
+            return []
+        if result == MAV_RESULT_IN_PROGRESS:
+            self._deadline = now + self.confirm_timeout_s
+            return []
+        if result == MAV_RESULT_TEMPORARILY_REJECTED:
+            return []  # resent at the deadline
+        if result == MAV_RESULT_UNSUPPORTED and not self.legacy:
+            self.legacy = True
+            self._deadline = now + self.timeout_s
+            return [Send(self._request())]
+        return self._finish(
+            Failed(
+                f"vehicle refused to set current item {self.seq}: {mav_result_name(result)}", result
+            )
+        )
+
+    def on_timer(self, now: float) -> list[Event]:
+        if not self._timed_out(now):
+            return []
+        if self.retries > self.max_retries:
+            return self._finish(
+                Failed(
+                    f"vehicle never confirmed current item {self.seq} in MISSION_CURRENT "
+                    f"({self.max_retries} retries)",
+                    self.last_result,
+                )
+            )
+        self.confirmation += 1
+        self._deadline = now + self.timeout_s
+        return [Send(self._request())]

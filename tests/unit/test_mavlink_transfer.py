@@ -1,0 +1,484 @@
+"""Mission transfer state machines driven by a scripted vehicle over a simulated lossy link.
+
+No sockets, no clocks: a virtual-time event loop carries encoded frames between the GCS machine and
+a minimal ArduPilot/PX4-like vehicle, with seeded loss, duplication and reordering (random latency).
+"""
+
+from __future__ import annotations
+
+import heapq
+import math
+import random
+from dataclasses import replace
+from typing import Any
+
+import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs_planner.mavlink.codec import Codec
+from gcs_planner.mavlink.items import MissionItem
+from gcs_planner.mavlink.protocol import Done, Failed, Send
+from gcs_planner.mavlink.transfer import (
+    DownloadResult,
+    MissionClear,
+    MissionDownload,
+    MissionUpload,
+    SetCurrent,
+)
+
+VEHICLE = 1
+
+
+def make_items(n: int, mission_type: int = 0) -> list[MissionItem]:
+    out = []
+    for i in range(n):
+        out.append(
+            MissionItem(
+                seq=i, frame=6 if mission_type == 0 else 0, command=16 if mission_type == 0 else 5002,
+                current=1 if i == 0 else 0, autocontinue=1,
+                param1=0.0 if mission_type == 0 else float(n), param2=2.0, param3=0.0,
+                param4=float("nan") if mission_type == 0 else 0.0,
+                x=473977420 + 1000 * i, y=85455940 - 700 * i, z=30.0 + i, mission_type=mission_type,
+            )
+        )
+    return out
+
+
+def same_items(a: list[MissionItem], b: list[MissionItem]) -> bool:
+    """Equal up to float32 rounding of params and z (what the wire does)."""
+    if len(a) != len(b):
+        return False
+    for p, q in zip(a, b, strict=True):
+        if (p.seq, p.frame, p.command, p.x, p.y, p.mission_type) != (
+            q.seq, q.frame, q.command, q.x, q.y, q.mission_type
+        ):
+            return False
+        for u, v in zip((*p.params, p.z), (*q.params, q.z), strict=True):
+            if not (math.isnan(u) and math.isnan(v)) and abs(u - v) > 1e-4:
+                return False
+    return True
+
+
+class FakeVehicle:
+    """The vehicle side of the mission protocol, ArduPilot-like by default.
+
+    Upload: requests items in order (legacy MISSION_REQUEST when ``legacy``), re-requests every
+    ``rerequest_s``, cancels after ``cancel_s``, answers an out-of-order item with INVALID_SEQUENCE,
+    answers a repeated last item after completion with the ACK again.
+    """
+
+    def __init__(
+        self, *, sysid: int = VEHICLE, legacy: bool = False, rerequest_s: float = 1.0,
+        cancel_s: float = 8.0, deny: bool = False, reject_seq: int | None = None,
+        reject_result: int = 1, silent: bool = False, support_cmd_set_current: bool = True,
+        ack_set_current: bool = True, stream_current: bool = True, frame_map: bool = False,
+    ) -> None:
+        self.sysid = sysid
+        self.legacy = legacy
+        self.rerequest_s = rerequest_s
+        self.cancel_s = cancel_s
+        self.deny = deny
+        self.reject_seq = reject_seq
+        self.reject_result = reject_result
+        self.silent = silent
+        self.support_cmd = support_cmd_set_current
+        self.ack_set_current = ack_set_current
+        self.stream_current = stream_current
+        self.frame_map = frame_map
+        self.stores: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
+        self.rx: dict[str, Any] | None = None  # upload in progress
+        self.last_done: dict[int, int] = {}  # mission_type -> count of last completed upload
+        self.current = 0
+        self.next_stream = 0.0
+        self.log: list[str] = []
+        self.set_current_confirmations: list[int] = []
+
+    def _request(self, seq: int, mtype: int) -> Any:
+        cls = mavlink2.MAVLink_mission_request_message if self.legacy else mavlink2.MAVLink_mission_request_int_message
+        return cls(255, 190, seq, mtype)
+
+    def _ack(self, result: int, mtype: int) -> Any:
+        return mavlink2.MAVLink_mission_ack_message(255, 190, result, mtype)
+
+    def deadline(self) -> float | None:
+        times = []
+        if self.rx is not None:
+            times.append(self.rx["next"])
+        if self.stream_current:
+            times.append(self.next_stream)
+        return min(times) if times else None
+
+    def on_timer(self, now: float) -> list[Any]:
+        out: list[Any] = []
+        if self.rx is not None and now >= self.rx["next"]:
+            if now - self.rx["started"] > self.cancel_s:
+                out.append(self._ack(15, self.rx["type"]))
+                self.rx = None
+            else:
+                self.rx["next"] = now + self.rerequest_s
+                out.append(self._request(self.rx["expect"], self.rx["type"]))
+        if self.stream_current and now >= self.next_stream:
+            self.next_stream = now + 1.0
+            out.append(mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0))
+        return out
+
+    def receive(self, msg: Any, now: float) -> list[Any]:
+        if self.silent:
+            return []
+        kind = msg.get_type()
+        self.log.append(kind)
+        if getattr(msg, "target_system", self.sysid) not in (0, self.sysid):
+            return []
+        mtype = int(getattr(msg, "mission_type", 0) or 0)
+        if kind == "MISSION_COUNT":
+            if self.deny:
+                return [self._ack(14, mtype)]
+            if msg.count == 0:
+                self.stores[mtype] = []
+                self.rx = None
+                return [self._ack(0, mtype)]
+            self.rx = dict(n=msg.count, expect=0, items=[], type=mtype, started=now, next=now + self.rerequest_s)
+            return [self._request(0, mtype)]
+        if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
+            if self.rx is None or mtype != self.rx["type"]:
+                if self.last_done.get(mtype) == msg.seq + 1:
+                    return [self._ack(0, mtype)]  # our ACK was lost: say it again
+                return []
+            if msg.seq != self.rx["expect"]:
+                return [self._ack(13, mtype)]
+            if self.reject_seq is not None and msg.seq == self.reject_seq:
+                self.rx = None
+                return [self._ack(self.reject_result, mtype)]
+            self.rx["items"].append(MissionItem.from_message(msg))
+            self.rx["expect"] += 1
+            self.rx["started"] = now
+            if self.rx["expect"] == self.rx["n"]:
+                self.stores[mtype] = self.rx["items"]
+                self.last_done[mtype] = self.rx["n"]
+                self.rx = None
+                return [self._ack(0, mtype)]
+            self.rx["next"] = now + self.rerequest_s
+            return [self._request(self.rx["expect"], mtype)]
+        if kind == "MISSION_REQUEST_LIST":
+            if self.deny or self.rx is not None:
+                return [self._ack(14, mtype)]
+            return [mavlink2.MAVLink_mission_count_message(255, 190, len(self.stores[mtype]), mtype)]
+        if kind == "MISSION_REQUEST_INT":
+            store = self.stores[mtype]
+            if msg.seq >= len(store):
+                return []
+            it = store[msg.seq]
+            if self.frame_map:
+                it = replace(it, frame={6: 3, 5: 0, 11: 10}.get(it.frame, it.frame))
+            return [it.to_message(255, 190)]
+        if kind == "MISSION_CLEAR_ALL":
+            if self.deny:
+                return [self._ack(14, mtype)]
+            self.stores[mtype] = []
+            return [self._ack(0, mtype)]
+        if kind == "COMMAND_LONG" and msg.command == 224:
+            self.set_current_confirmations.append(msg.confirmation)
+            if not self.support_cmd:
+                return [mavlink2.MAVLink_command_ack_message(224, 3, 0, 0, 255, 190)]
+            self.current = int(msg.param1)
+            out = [mavlink2.MAVLink_command_ack_message(224, 0, 0, 0, 255, 190)] if self.ack_set_current else []
+            return out  # MISSION_CURRENT follows on the 1 Hz stream
+        if kind == "MISSION_SET_CURRENT":
+            self.current = int(msg.seq)
+            return [mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0)]
+        return []
+
+
+class Link:
+    """Virtual-time loop: machine <-> vehicle with loss, duplication and random latency."""
+
+    def __init__(self, rng: random.Random, loss: float = 0.0, dup: float = 0.0, latency_s: tuple[float, float] = (0.002, 0.05)) -> None:
+        self.rng = rng
+        self.loss = loss
+        self.dup = dup
+        self.latency_s = latency_s
+        self.gcs_codec = Codec()  # 255/190
+        self.veh_codec = Codec(VEHICLE, 1)
+        self.queue: list[tuple[float, int, str, bytes]] = []
+        self.order = 0
+        self.sent_by_gcs: list[Any] = []
+
+    def _post(self, now: float, dest: str, data: bytes) -> None:
+        if self.rng.random() < self.loss:
+            return
+        copies = 2 if self.rng.random() < self.dup else 1
+        for _ in range(copies):
+            self.order += 1
+            heapq.heappush(self.queue, (now + self.rng.uniform(*self.latency_s), self.order, dest, data))
+
+    def run(self, machine: Any, vehicle: FakeVehicle, *, limit_s: float = 600.0) -> tuple[Any, float]:
+        now = 0.0
+        result = None
+        events = machine.start(now)
+        while True:
+            for ev in events:
+                if isinstance(ev, Send):
+                    self.sent_by_gcs.append(ev.message)
+                    self._post(now, "veh", self.gcs_codec.encode(ev.message))
+                elif isinstance(ev, (Done, Failed)):
+                    result = ev
+            events = []
+            if machine.finished:
+                return result, now
+            times = [t for t in (machine.deadline(), vehicle.deadline()) if t is not None]
+            if self.queue:
+                times.append(self.queue[0][0])
+            assert times, "deadlock: nothing scheduled"
+            now = max(now, min(times))
+            assert now < limit_s, "machine never finished"
+            while self.queue and self.queue[0][0] <= now:
+                _, _, dest, data = heapq.heappop(self.queue)
+                if dest == "veh":
+                    for m in self.veh_codec.decode(data):
+                        for r in vehicle.receive(m, now):
+                            self._post(now, "gcs", self.veh_codec.encode(r))
+                else:
+                    for m in self.gcs_codec.decode(data):
+                        events += machine.receive(m, now)
+            d = vehicle.deadline()
+            if d is not None and now >= d:
+                for r in vehicle.on_timer(now):
+                    self._post(now, "gcs", self.veh_codec.encode(r))
+            d = machine.deadline()
+            if d is not None and now >= d:
+                events += machine.on_timer(now)
+
+
+def test_upload_clean_link() -> None:
+    items = make_items(10)
+    veh = FakeVehicle()
+    res, _ = Link(random.Random(0)).run(MissionUpload(items, target_system=VEHICLE), veh)
+    assert res == Done(0)
+    assert same_items(veh.stores[0], items)
+
+
+def test_upload_answers_legacy_mission_request_with_item_int() -> None:
+    items = make_items(5)
+    veh = FakeVehicle(legacy=True)
+    link = Link(random.Random(0))
+    res, _ = link.run(MissionUpload(items, target_system=VEHICLE), veh)
+    assert isinstance(res, Done)
+    assert veh.log.count("MISSION_ITEM_INT") == 5 and "MISSION_ITEM" not in veh.log
+    assert same_items(veh.stores[0], items)
+
+
+@pytest.mark.parametrize("legacy", [False, True])
+def test_upload_survives_20_percent_loss_duplication_reordering(legacy: bool) -> None:
+    items = make_items(25)
+    done = 0
+    for seed in range(50):
+        veh = FakeVehicle(legacy=legacy, rerequest_s=0.25 if seed % 2 else 1.0)
+        link = Link(random.Random(seed), loss=0.2, dup=0.1, latency_s=(0.001, 0.3))
+        res, _ = link.run(MissionUpload(items, target_system=VEHICLE), veh)
+        if isinstance(res, Done):
+            done += 1
+            assert same_items(veh.stores[0], items), seed
+        else:
+            # a failure is only honest if the vehicle really holds nothing complete
+            assert isinstance(res, Failed)
+            assert not same_items(veh.stores[0], items) or "no answer" in res.reason
+    assert done == 50
+
+
+def test_upload_fence_type_and_ignores_other_types_and_systems() -> None:
+    items = make_items(4, mission_type=1)
+    veh = FakeVehicle()
+    up = MissionUpload(items, target_system=VEHICLE, mission_type=1)
+    up.start(0.0)
+    codec_other = Codec(2, 1)
+    codec_veh = Codec(VEHICLE, 1)
+
+    def via(codec: Codec, msg: Any) -> Any:
+        return Codec().decode(codec.encode(msg))[0]
+
+    # a request from another system, and one of the wrong mission type, are ignored
+    assert up.receive(via(codec_other, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1) == []
+    assert up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 0)), 0.1) == []
+    # addressed to another ground station
+    assert up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(245, 190, 0, 1)), 0.1) == []
+    ev = up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1)
+    assert len(ev) == 1 and ev[0].message.mission_type == 1 and ev[0].message.seq == 0
+    res, _ = Link(random.Random(3)).run(MissionUpload(items, target_system=VEHICLE, mission_type=1), veh)
+    assert isinstance(res, Done) and same_items(veh.stores[1], items) and veh.stores[0] == []
+
+
+def test_upload_recovers_from_invalid_sequence() -> None:
+    items = make_items(3)
+    up = MissionUpload(items, target_system=VEHICLE)
+    veh = Codec(VEHICLE, 1)
+    gcs = Codec()
+
+    def rx(msg: Any, now: float) -> list[Any]:
+        return up.receive(gcs.decode(veh.encode(msg))[0], now)
+
+    up.start(0.0)
+    req = mavlink2.MAVLink_mission_request_message
+    assert len(rx(req(255, 190, 0, 0), 0.1)) == 1
+    assert len(rx(req(255, 190, 1, 0), 0.2)) == 1
+    # ArduPilot complains about a duplicate item mid-transfer, then re-requests: not fatal
+    assert rx(mavlink2.MAVLink_mission_ack_message(255, 190, 13, 0), 0.3) == []
+    assert not up.finished
+    ev = rx(req(255, 190, 1, 0), 0.4)
+    assert ev[0].message.seq == 1
+    assert rx(req(255, 190, 2, 0), 0.5)[0].message.seq == 2
+    assert rx(mavlink2.MAVLink_mission_ack_message(255, 190, 0, 0), 0.6) == [Done(0)]
+
+
+def test_upload_ignores_stale_accept_before_last_item() -> None:
+    items = make_items(3)
+    up = MissionUpload(items, target_system=VEHICLE)
+    veh, gcs = Codec(VEHICLE, 1), Codec()
+    up.start(0.0)
+    assert up.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_ack_message(255, 190, 0, 0)))[0], 0.1) == []
+    assert not up.finished
+
+
+def test_upload_denied_reports_result_14() -> None:
+    res, _ = Link(random.Random(0)).run(MissionUpload(make_items(3), target_system=VEHICLE), FakeVehicle(deny=True))
+    assert isinstance(res, Failed) and res.result == 14 and "denied" in res.reason
+
+
+def test_upload_error_ack_fails_with_result() -> None:
+    veh = FakeVehicle(reject_seq=2, reject_result=2)  # UNSUPPORTED_FRAME on item 2
+    up = MissionUpload(make_items(5), target_system=VEHICLE)
+    res, _ = Link(random.Random(0)).run(up, veh)
+    assert isinstance(res, Failed) and res.result == 2 and "UNSUPPORTED_FRAME" in res.reason
+    assert not up.all_items_sent
+
+
+def test_upload_retries_exhausted_when_vehicle_silent() -> None:
+    link = Link(random.Random(0))
+    up = MissionUpload(make_items(3), target_system=VEHICLE, max_retries=5)
+    res, t = link.run(up, FakeVehicle(silent=True, stream_current=False))
+    assert isinstance(res, Failed) and res.result is None and "MISSION_COUNT" in res.reason
+    counts = [m for m in link.sent_by_gcs if m.get_type() == "MISSION_COUNT"]
+    assert len(counts) == 6  # first try + 5 retries
+    assert t == pytest.approx(6 * 1.5)
+
+
+def test_upload_resends_last_item_when_final_ack_lost() -> None:
+    items = make_items(2)
+    up = MissionUpload(items, target_system=VEHICLE)
+    veh, gcs = Codec(VEHICLE, 1), Codec()
+    up.start(0.0)
+    for s in range(2):
+        up.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_request_int_message(255, 190, s, 0)))[0], 0.1)
+    # the ACK was lost: at the item deadline the last item goes out again
+    ev = up.on_timer(up.deadline() or 0.0)
+    assert len(ev) == 1 and ev[0].message.get_type() == "MISSION_ITEM_INT" and ev[0].message.seq == 1
+    assert up.all_items_sent
+
+
+def test_upload_empty_mission_clears() -> None:
+    veh = FakeVehicle()
+    veh.stores[0] = make_items(3)
+    res, _ = Link(random.Random(0)).run(MissionUpload([], target_system=VEHICLE), veh)
+    assert res == Done(0) and veh.stores[0] == []
+
+
+@pytest.mark.parametrize("max_retries", [5, 12])
+def test_download_round_trip_under_loss(max_retries: int) -> None:
+    """20 % loss each way: a request/answer round trip fails 36 % of the time, so with the
+    specification's 5 retries an item is given up with probability 0.36**6 = 0.2 %. A failure must
+    then be a genuine retry exhaustion; with 12 retries every run must succeed."""
+    items = make_items(30)
+    done = 0
+    for seed in range(50):
+        veh = FakeVehicle()
+        veh.stores[0] = list(items)
+        link = Link(random.Random(100 + seed), loss=0.2, dup=0.1, latency_s=(0.001, 0.3))
+        dl = MissionDownload(target_system=VEHICLE, max_retries=max_retries)
+        res, _ = link.run(dl, veh)
+        if isinstance(res, Done):
+            done += 1
+            assert isinstance(res.value, DownloadResult)
+            assert same_items(res.value.items, items)
+        else:
+            assert isinstance(res, Failed) and "retries" in res.reason
+            assert dl.retries == max_retries + 1
+    assert done >= (45 if max_retries == 5 else 50)
+
+
+def test_download_empty_and_denied() -> None:
+    res, _ = Link(random.Random(0)).run(MissionDownload(target_system=VEHICLE), FakeVehicle())
+    assert res == Done(DownloadResult([], 0))
+    res, _ = Link(random.Random(0)).run(MissionDownload(target_system=VEHICLE), FakeVehicle(deny=True))
+    assert isinstance(res, Failed) and res.result == 14
+
+
+def test_download_accepts_legacy_mission_item() -> None:
+    dl = MissionDownload(target_system=VEHICLE)
+    veh, gcs = Codec(VEHICLE, 1), Codec()
+    dl.start(0.0)
+    ev = dl.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_count_message(255, 190, 1, 0)))[0], 0.1)
+    assert ev[0].message.get_type() == "MISSION_REQUEST_INT"
+    legacy = mavlink2.MAVLink_mission_item_message(255, 190, 0, 3, 16, 0, 1, 0, 2, 0, 0, 47.3977420, 8.5455940, 30.0, 0)
+    ev = dl.receive(gcs.decode(veh.encode(legacy))[0], 0.2)
+    assert ev[0].message.get_type() == "MISSION_ACK"
+    done = ev[1]
+    assert isinstance(done, Done)
+    it = done.value.items[0]
+    # float32 latitude resolution is ~50 degE7 at 47 degrees: the reason MISSION_ITEM_INT exists
+    assert it.frame == 3 and abs(it.x - 473977420) <= 50 and abs(it.y - 85455940) <= 50
+
+
+def test_download_retries_exhausted() -> None:
+    res, _ = Link(random.Random(0)).run(
+        MissionDownload(target_system=VEHICLE, max_retries=3), FakeVehicle(silent=True, stream_current=False)
+    )
+    assert isinstance(res, Failed) and "MISSION_REQUEST_LIST" in res.reason
+
+
+def test_clear_under_loss_and_denied() -> None:
+    for seed in range(20):
+        veh = FakeVehicle()
+        veh.stores[0] = make_items(3)
+        res, _ = Link(random.Random(seed), loss=0.2).run(MissionClear(target_system=VEHICLE), veh)
+        assert res == Done(None) and veh.stores[0] == []
+    res, _ = Link(random.Random(0)).run(MissionClear(target_system=VEHICLE), FakeVehicle(deny=True))
+    assert isinstance(res, Failed) and res.result == 14
+
+
+def test_set_current_confirmed_only_by_mission_current() -> None:
+    sc = SetCurrent(4, target_system=VEHICLE)
+    veh, gcs = Codec(VEHICLE, 1), Codec()
+    ev = sc.start(0.0)
+    assert ev[0].message.command == 224 and ev[0].message.param1 == 4.0
+    ack = mavlink2.MAVLink_command_ack_message(224, 0, 0, 0, 255, 190)
+    assert sc.receive(gcs.decode(veh.encode(ack))[0], 0.1) == []
+    assert not sc.finished  # ACCEPTED alone is not a confirmation
+    cur = mavlink2.MAVLink_mission_current_message(3, 10, 0, 0)
+    assert sc.receive(gcs.decode(veh.encode(cur))[0], 0.5) == []
+    cur = mavlink2.MAVLink_mission_current_message(4, 10, 0, 0)
+    assert sc.receive(gcs.decode(veh.encode(cur))[0], 0.9) == [Done(4)]
+
+
+def test_set_current_under_loss_counts_confirmation() -> None:
+    for seed in range(30):
+        veh = FakeVehicle()
+        veh.stores[0] = make_items(8)
+        res, _ = Link(random.Random(seed), loss=0.2, dup=0.1).run(SetCurrent(5, target_system=VEHICLE), veh)
+        assert res == Done(5), seed
+        assert veh.current == 5
+        assert veh.set_current_confirmations == sorted(veh.set_current_confirmations)
+
+
+def test_set_current_falls_back_to_legacy_message() -> None:
+    veh = FakeVehicle(support_cmd_set_current=False, stream_current=False)
+    link = Link(random.Random(0))
+    res, _ = link.run(SetCurrent(2, target_system=VEHICLE), veh)
+    assert res == Done(2) and veh.current == 2
+    assert "MISSION_SET_CURRENT" in veh.log
+
+
+def test_set_current_fails_when_never_confirmed() -> None:
+    veh = FakeVehicle(stream_current=False)  # acks, but never reports MISSION_CURRENT
+    link = Link(random.Random(0))
+    res, _ = link.run(SetCurrent(2, target_system=VEHICLE, max_retries=3), veh)
+    assert isinstance(res, Failed) and res.result == 0 and "never confirmed" in res.reason
+    assert veh.set_current_confirmations == [0, 1, 2, 3]
