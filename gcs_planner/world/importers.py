@@ -1,0 +1,232 @@
+"""PURE building importers: GeoJSON footprints (OpenStreetMap conventions) and triangle meshes.
+
+Nothing here reads files: callers parse the JSON or load the mesh (``trimesh.load``) and pass the
+result in, so this module stays testable and the file errors stay at the edge.
+
+GeoJSON: a FeatureCollection (or one Feature) of Polygon / MultiPolygon footprints in lon/lat.
+Height from ``height`` (metres; ``"12"``, ``"12 m"``, ``"40 ft"``), else ``building:levels`` times
+the level height, else the default. Outer rings only (courtyards are filled: a drone cannot use
+them anyway). Features of other geometry types, and features whose ``kind`` property says they are
+not a building (zones in our own export), are skipped.
+
+Meshes: ENU metres, z up; each connected body becomes one building with the outline of its
+projection (union of projected triangles) and its highest vertex as the roof.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+import numpy as np
+import shapely
+import trimesh
+from numpy.typing import NDArray
+from shapely.geometry import MultiPolygon, Polygon
+
+from gcs_planner.errors import MissionFileError
+from gcs_planner.world.geodesy import Origin, lonlat_to_en
+from gcs_planner.world.model import Building
+
+FloatArray = NDArray[np.float64]
+
+_HEIGHT_RE = re.compile(r"^\s*([-+]?\d+(?:\.\d+)?)\s*(m|meters?|metres?|ft|feet|')?\s*$", re.I)
+_FT_M = 0.3048
+
+
+def parse_height_m(value: Any) -> float:
+    """An OSM ``height`` value in metres: a number or a string with an optional unit."""
+    if isinstance(value, bool):
+        raise ValueError(f"not a height: {value!r}")
+    if isinstance(value, int | float):
+        h = float(value)
+    else:
+        m = _HEIGHT_RE.match(str(value))
+        if m is None:
+            raise ValueError(f"not a height: {value!r} (expected e.g. 12, '12 m' or '40 ft')")
+        h = float(m.group(1)) * (
+            _FT_M if (m.group(2) or "").lower() in ("ft", "feet", "'") else 1.0
+        )
+    if not math.isfinite(h) or h <= 0:
+        raise ValueError(f"height must be a positive number of metres, got {value!r}")
+    return h
+
+
+def _ccw(fp: FloatArray) -> FloatArray:
+    x, y = fp[:, 0], fp[:, 1]
+    signed = np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))
+    return fp if signed > 0 else fp[::-1].copy()
+
+
+def _ring_m(ring: Any, origin: Origin, field: str) -> FloatArray:
+    try:
+        ll = np.asarray(ring, dtype=float)
+    except (TypeError, ValueError):
+        raise MissionFileError("coordinates must be [lon, lat] number pairs", field=field) from None
+    if ll.ndim != 2 or ll.shape[1] < 2 or not np.all(np.isfinite(ll)):
+        raise MissionFileError("coordinates must be [lon, lat] number pairs", field=field)
+    ll = ll[:, :2]
+    if np.any(np.abs(ll[:, 0]) > 180) or np.any(np.abs(ll[:, 1]) > 90):
+        raise MissionFileError(
+            "coordinates out of range (GeoJSON order is [lon, lat])", field=field
+        )
+    if len(ll) > 1 and np.array_equal(ll[0], ll[-1]):
+        ll = ll[:-1]
+    keep = np.r_[True, np.any(np.diff(ll, axis=0) != 0, axis=1)]  # drop repeated vertices
+    ll = ll[keep]
+    if len(ll) < 3:
+        raise MissionFileError("a footprint needs at least 3 distinct vertices", field=field)
+    en = lonlat_to_en(ll, origin)
+    poly = Polygon(en)
+    if not poly.is_valid or poly.area <= 0:
+        raise MissionFileError(
+            f"footprint is not a simple polygon ({shapely.is_valid_reason(poly)})", field=field
+        )
+    return _ccw(en)
+
+
+def _feature_height_m(
+    props: Mapping[str, Any], default_m: float, level_m: float, field: str
+) -> float:
+    if props.get("height") is not None:
+        try:
+            return parse_height_m(props["height"])
+        except ValueError as exc:
+            raise MissionFileError(str(exc), field=f"{field}.properties.height") from None
+    if props.get("building:levels") is not None:
+        try:
+            levels = float(str(props["building:levels"]).strip())
+        except ValueError:
+            levels = float("nan")
+        if not math.isfinite(levels) or levels <= 0:
+            raise MissionFileError(
+                f"building:levels must be a positive number, got {props['building:levels']!r}",
+                field=f"{field}.properties.building:levels",
+            )
+        return levels * level_m
+    return default_m
+
+
+def buildings_from_geojson(
+    data: Mapping[str, Any],
+    origin: Origin,
+    *,
+    default_height_m: float = 10.0,
+    level_height_m: float = 3.0,
+) -> tuple[Building, ...]:
+    """Buildings from parsed GeoJSON (see module docstring). Raises ``MissionFileError`` with
+    ``field="features[i]..."`` for a malformed feature."""
+    if not isinstance(data, Mapping):
+        raise MissionFileError("GeoJSON must be an object (a FeatureCollection)")
+    if data.get("type") == "Feature":
+        features: Any = [data]
+    elif data.get("type") == "FeatureCollection":
+        features = data.get("features")
+        if not isinstance(features, list):
+            raise MissionFileError("FeatureCollection needs a features list", field="features")
+    else:
+        raise MissionFileError(
+            f"expected a GeoJSON FeatureCollection, got type {data.get('type')!r}", field="type"
+        )
+    out: list[Building] = []
+    for i, feat in enumerate(features):
+        field = f"features[{i}]"
+        if not isinstance(feat, Mapping) or feat.get("type") != "Feature":
+            raise MissionFileError("not a GeoJSON Feature", field=field)
+        props = feat.get("properties") or {}
+        if not isinstance(props, Mapping):
+            raise MissionFileError("properties must be an object", field=f"{field}.properties")
+        if props.get("kind", "building") != "building":
+            continue
+        geom = feat.get("geometry")
+        if not isinstance(geom, Mapping):
+            continue  # features without geometry carry no footprint
+        gtype = geom.get("type")
+        coords = geom.get("coordinates")
+        if gtype == "Polygon":
+            rings = [coords[0] if isinstance(coords, list) and coords else None]
+        elif gtype == "MultiPolygon":
+            if not isinstance(coords, list) or not coords:
+                raise MissionFileError("empty MultiPolygon", field=f"{field}.geometry")
+            rings = [p[0] if isinstance(p, list) and p else None for p in coords]
+        else:
+            continue  # points, lines: not footprints
+        height = _feature_height_m(props, default_height_m, level_height_m, field)
+        name = str(props.get("name") or feat.get("id") or props.get("@id") or f"feature{i}")
+        for j, ring in enumerate(rings):
+            where = f"{field}.geometry.coordinates" + (f"[{j}]" if gtype == "MultiPolygon" else "")
+            if ring is None:
+                raise MissionFileError("polygon without an outer ring", field=where)
+            fp = _ring_m(ring, origin, where)
+            out.append(Building(fp, height, name if len(rings) == 1 else f"{name}#{j}"))
+    return tuple(out)
+
+
+def _outline_parts(vertices_xy: FloatArray, faces: NDArray[np.int64]) -> list[FloatArray]:
+    """Outer rings of the union of a body's projected triangles (walls project to nothing)."""
+    tri = vertices_xy[faces]
+    area2 = np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    tri = tri[area2 > 1e-9]
+    if len(tri) == 0:
+        return []
+    union = shapely.union_all(shapely.polygons(np.concatenate([tri, tri[:, :1]], axis=1)))
+    union = shapely.set_precision(union, 1e-6).simplify(1e-6)
+    polys = list(union.geoms) if isinstance(union, MultiPolygon) else [union]
+    out = []
+    for p in polys:
+        if isinstance(p, Polygon) and p.area > 1e-6:
+            out.append(_ccw(np.asarray(p.exterior.coords, dtype=float)[:-1]))
+    return out
+
+
+def buildings_from_mesh(
+    mesh: trimesh.Trimesh, *, min_height_m: float = 1.0
+) -> tuple[Building, ...]:
+    """One building per connected body of ``mesh`` (ENU metres, z up) whose top is at least
+    ``min_height_m`` (so a ground plane is dropped); footprint = outline of the projection."""
+    out: list[Building] = []
+    bodies = mesh.split(only_watertight=False) if len(mesh.faces) else []
+    for k, body in enumerate(bodies):
+        v = np.asarray(body.vertices, dtype=float)
+        top = float(v[:, 2].max())
+        if top < min_height_m:
+            continue
+        for j, fp in enumerate(_outline_parts(v[:, :2], np.asarray(body.faces))):
+            out.append(Building(fp, top, f"mesh{k}" + (f"#{j}" if j else "")))
+    return tuple(out)
+
+
+def _extrude(fp: FloatArray, height_m: float) -> tuple[FloatArray, NDArray[np.int64]]:
+    """Vertices and outward-facing triangles of one extruded CCW footprint."""
+    n = len(fp)
+    verts = np.concatenate([np.c_[fp, np.zeros(n)], np.c_[fp, np.full(n, height_m)]])
+    i = np.arange(n)
+    j = (i + 1) % n
+    sides = np.concatenate([np.c_[i, j, j + n], np.c_[i, j + n, i + n]])
+    tris = shapely.constrained_delaunay_triangles(Polygon(fp))
+    lookup = {(float(x), float(y)): idx for idx, (x, y) in enumerate(fp)}
+    caps = []
+    for t in tris.geoms:
+        ids = [lookup[(float(x), float(y))] for x, y in np.asarray(t.exterior.coords)[:3]]
+        a, b, c = fp[ids]
+        if np.cross(b - a, c - a) < 0:
+            ids = [ids[0], ids[2], ids[1]]
+        caps.append(ids)
+    cap = np.asarray(caps, dtype=np.int64).reshape(-1, 3)
+    faces = np.concatenate([sides, cap + n, cap[:, ::-1]])
+    return verts, faces
+
+
+def world_to_mesh(buildings: Iterable[Building]) -> trimesh.Trimesh:
+    """Extrude every footprint into a closed prism (ENU metres, z up) in one mesh."""
+    all_v, all_f, offset = [], [], 0
+    for b in buildings:
+        v, f = _extrude(_ccw(np.asarray(b.footprint_m, dtype=float)), float(b.height_m))
+        all_v.append(v)
+        all_f.append(f + offset)
+        offset += len(v)
+    if not all_v:
+        return trimesh.Trimesh(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64))
+    return trimesh.Trimesh(np.concatenate(all_v), np.concatenate(all_f), process=False)
