@@ -1,0 +1,150 @@
+"""Distance-query throughput of world.query.PrismSet vs brute force, for growing cities.
+
+Cities of about 100, 1,000 and 10,000 buildings at constant density (the area grows), swarms of
+random paths through them (50 paths x 400 samples per call, like one cost evaluation of a pigeon
+swarm), queries at the building safety radius (10 m). Brute force scores every sample against every
+building with the same vectorised kernels (numpy broadcasting, chunked). One core, by hand:
+
+    python bench/world.py [--quick]
+
+Prints a Markdown table: buildings, method, samples/s, slowdown vs the 1,000-building city.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from gcs_planner.world import sdf
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.query import PrismSet
+
+RADIUS_M = 10.0
+PATHS, SAMPLES = 50, 400
+LEG_M = 50.0
+
+
+def city(target: int) -> tuple[list, float]:
+    spec = CitySpec()
+    per_block = spec.lots_per_block**2 * spec.density
+    side = (spec.block_m + spec.street_m) * math.ceil(math.sqrt(target / per_block))
+    bs = generate_city(CitySpec(size_m=(side, side)), np.random.default_rng(target))
+    return list(bs), side
+
+
+def swarm(side: float, rng: np.random.Generator) -> np.ndarray:
+    """(PATHS, SAMPLES, 3) wiggly paths between random points, 10-100 m up."""
+    a = np.column_stack([rng.uniform(0, side, (PATHS, 2)), rng.uniform(10, 100, PATHS)])
+    b = np.column_stack([rng.uniform(0, side, (PATHS, 2)), rng.uniform(10, 100, PATHS)])
+    t = np.linspace(0, 1, SAMPLES)[None, :, None]
+    wiggle = 30 * np.sin(np.pi * t * rng.integers(1, 6, (PATHS, 1, 1))) * [1, 1, 0.3]
+    return a[:, None] + t * (b - a)[:, None] + wiggle
+
+
+def brute_near_pairs(ps_box: np.ndarray, points: np.ndarray, radius: float):
+    """Every (sample, building) pair: box kernels broadcast over all buildings, chunked."""
+    out = []
+    chunk = max(1, 2_000_000 // len(ps_box))
+    for s in range(0, len(points), chunk):
+        p = points[s : s + chunk]
+        dh = sdf.box_sd(p[:, :1], p[:, 1:2], ps_box[:, 0], ps_box[:, 1], ps_box[:, 2], ps_box[:, 3])
+        d = sdf.combine_3d(dh, sdf.vertical_sd(p[:, 2:3], ps_box[:, 4], ps_box[:, 5]))
+        i, k = np.nonzero(d < radius)
+        out.append((i + s, k, d[i, k]))
+    return out
+
+
+def rate(fn: Callable[[], object], n_points: int, budget_s: float) -> float:
+    """Points per second from the median call time (robust to other load on the machine)."""
+    fn()  # warm: builds and caches the grid for this radius
+    times: list[float] = []
+    t_end = time.perf_counter() + budget_s
+    while time.perf_counter() < t_end or len(times) < 3:
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return n_points / float(np.median(times))
+
+
+def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list, float]:
+    """Rows (buildings, method, samples/s) for one city, and its index build time."""
+    bs, side = city(target)
+    nb = len(bs)
+    t0 = time.perf_counter()
+    ps = PrismSet.from_buildings(bs)
+    ps._grid(RADIUS_M)  # noqa: SLF001 - the index build, timed apart from the queries
+    build_s = time.perf_counter() - t0
+    paths = swarm(side, rng)
+    flat = paths.reshape(-1, 3)
+    n = len(flat)
+    a = flat[::20]
+    heading = rng.uniform(0, 2 * np.pi, len(a))
+    b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
+    box = ps._box[: ps.n]  # noqa: SLF001 - brute force uses the same per-building parameters
+    sub = flat[: max(200, 4_000_000 // nb)]
+    rows = [
+        (nb, "indexed near_pairs", rate(lambda: ps.near_pairs(flat, RADIUS_M), n, budget)),
+        (
+            nb,
+            "indexed path_obstacle_distances",
+            rate(lambda: ps.path_obstacle_distances(paths, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            "indexed signed_distance",
+            rate(lambda: ps.signed_distance(flat, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            f"indexed segment_clearance ({LEG_M:.0f} m legs/s)",
+            rate(lambda: ps.segment_clearance(a, b, RADIUS_M), len(a), budget),
+        ),
+        (
+            nb,
+            "brute force near_pairs",
+            rate(lambda: brute_near_pairs(box, sub, RADIUS_M), len(sub), budget),
+        ),
+    ]
+    # the two methods must agree, or the speed-up means nothing
+    got = ps.near_pairs(sub, RADIUS_M)
+    ref = np.concatenate([np.c_[i, k] for i, k, _ in brute_near_pairs(box, sub, RADIUS_M)])
+    assert sorted(map(tuple, np.c_[got[0], got[1]].tolist())) == sorted(map(tuple, ref.tolist()))
+    return rows, build_s
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="shorter timing budget")
+    args = ap.parse_args()
+    budget = 0.3 if args.quick else 1.5
+    rng = np.random.default_rng(0)
+    rows: list[tuple[int, str, float]] = []
+    build_s: dict[int, float] = {}
+    for target in (100, 1_000, 10_000):
+        r, t = measure(target, budget, rng)
+        rows += r
+        build_s[r[0][0]] = t
+    mid = sorted(build_s, key=lambda nb: abs(nb - 1000))[0]
+    base = {m: r for nb, m, r in rows if nb == mid}
+    print(
+        f"radius {RADIUS_M} m, calls of {PATHS} paths x {SAMPLES} samples, "
+        f"{len(os.sched_getaffinity(0))} cpus visible, numpy kernels on one core, "
+        "median call time\n"
+    )
+    print("| buildings | method | samples/s | slowdown vs ~1,000 |")
+    print("|---:|---|---:|---:|")
+    for nb, m, r in rows:
+        print(f"| {nb:,} | {m} | {r:,.0f} | {base[m] / r:.2f}x |")
+    print("\n| buildings | index build (s) |")
+    print("|---:|---:|")
+    for nb, s in build_s.items():
+        print(f"| {nb:,} | {s:.3f} |")
+
+
+if __name__ == "__main__":
+    main()
