@@ -190,3 +190,17 @@ def test_mesh_round_trip_keeps_outlines_and_roofs():
 
 def test_empty_mesh_and_world():
     assert buildings_from_mesh(world_to_mesh([])) == ()
+
+
+def test_shipped_downtown_extract_imports():
+    from importlib.resources import files
+
+    data = json.loads(files("gcs_planner.missions").joinpath("downtown.geojson").read_text())
+    bs = buildings_from_geojson(data, ORIGIN)
+    assert 30 <= len(bs) <= 80
+    heights = {b.height_m for b in bs}
+    assert 10.0 in heights and len(heights) > 10  # default, levels and explicit heights all occur
+    xy = np.concatenate([b.footprint_m for b in bs])
+    assert np.all(np.abs(xy) < 600)  # metres about the origin, not degrees
+    union = shapely.union_all([shapely.Polygon(b.footprint_m) for b in bs])
+    assert union.distance(shapely.Point(0, 0)) >= 40  # the launch plaza is open
