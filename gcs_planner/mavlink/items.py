@@ -227,7 +227,7 @@ def mission_items_from_waypoints(
             (0, 0, 0, 0),
             deg_e7(lla[0, 0]),
             deg_e7(lla[0, 1]),
-            float(lla[0, 2]),
+            round(float(lla[0, 2]), 3),
         )
     if takeoff:
         first_alt = float(wps[1, 2]) if wps.shape[0] > 1 else float(wps[0, 2])
