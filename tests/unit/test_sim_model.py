@@ -1,0 +1,101 @@
+"""Kinematic limits of vehicles_sim.model: speed, acceleration, turn radius, climb, ground, wind."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from vehicles_sim import model
+
+DT = 0.1
+
+
+def _fleet(n: int) -> model.FleetState:
+    rng = np.random.default_rng(0)
+    pos = np.zeros((n, 3))
+    pos[:, :2] = rng.uniform(-50, 50, (n, 2))
+    return model.make_fleet(
+        pos,
+        speed_max_mps=np.linspace(8.0, 15.0, n),
+        turn_radius_m=np.linspace(10.0, 25.0, n),
+        climb_rate_mps=4.0,
+        descent_rate_mps=2.0,
+    )
+
+
+@settings(max_examples=25, deadline=None)
+@given(seed=st.integers(0, 10_000), n=st.integers(1, 6))
+def test_limits_never_exceeded_under_random_commands(seed: int, n: int) -> None:
+    rng = np.random.default_rng(seed)
+    s = _fleet(n)
+    wind = model.Wind((2.0, -1.0), gust_sigma_mps=1.0)
+    for _ in range(120):
+        cmd = rng.uniform(-30, 30, (n, 3))
+        new = model.step(s, model.Commands(cmd), DT, wind, rng)
+        v0 = np.hypot(s.vel_mps[:, 0], s.vel_mps[:, 1])
+        v1 = np.hypot(new.vel_mps[:, 0], new.vel_mps[:, 1])
+        assert np.all(v1 <= s.speed_max_mps + 1e-9)
+        # Ground contact stops a copter at once (no sliding); in the air the limit holds.
+        flying = new.pos_m[:, 2] > new.ground_m + 1e-9
+        assert np.all((np.abs(v1 - v0) <= s.accel_mps2 * DT + 1e-9)[flying])
+        assert np.all(new.vel_mps[:, 2] <= s.climb_rate_mps + 1e-9)
+        assert np.all(new.vel_mps[:, 2] >= -s.descent_rate_mps - 1e-9)
+        assert np.all(new.pos_m[:, 2] >= s.ground_m - 1e-9)
+        # Turn rate bound v / R where the vehicle was moving (hover allows turning in place).
+        moving = (v0 > model.HOVER_SPEED_MPS) & (v1 > 1e-6)
+        h0 = np.arctan2(s.vel_mps[:, 1], s.vel_mps[:, 0])
+        h1 = np.arctan2(new.vel_mps[:, 1], new.vel_mps[:, 0])
+        dh = np.abs((h1 - h0 + np.pi) % (2 * np.pi) - np.pi)
+        assert np.all(dh[moving] <= (v1 / s.turn_radius_m * DT)[moving] + 1e-9)
+        s = new
+
+
+def test_turning_circle_is_not_tighter_than_min_radius() -> None:
+    s = model.make_fleet(np.array([[0.0, 0.0, 30.0]]), 12.0, 20.0, 5.0, 3.0)
+    s = model.replace(s, vel_mps=np.array([[12.0, 0.0, 0.0]]), ground_m=np.array([0.0]))
+    track = []
+    for _ in range(400):
+        # Ask for a velocity pointing 80 degrees left of the current track: a continuous hard turn.
+        v = s.vel_mps[0, :2]
+        ang = np.arctan2(v[1], v[0]) + np.radians(80)
+        cmd = np.array([[12.0 * np.cos(ang), 12.0 * np.sin(ang), 0.0]])
+        s = model.step(s, model.Commands(cmd), DT)
+        track.append(s.pos_m[0, :2].copy())
+    pts = np.array(track[50:])
+    # Radius through consecutive triples (circumradius) never below R (discretisation slack 1%).
+    a, b, c = pts[:-2], pts[1:-1], pts[2:]
+    ab, bc, ca = (np.linalg.norm(x, axis=1) for x in (b - a, c - b, a - c))
+    cross = np.abs((b - a)[:, 0] * (c - a)[:, 1] - (b - a)[:, 1] * (c - a)[:, 0])
+    radius = ab * bc * ca / np.maximum(2 * cross, 1e-12)
+    assert radius.min() >= 20.0 * 0.99
+    # And it really turns (the test would pass trivially for a straight line).
+    assert radius.max() < 25.0
+
+
+def test_wind_moves_only_airborne_vehicles_and_gusts_are_seeded() -> None:
+    pos = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 20.0]])
+    s = model.make_fleet(pos, 10.0, 15.0, 5.0, 3.0)
+    s = model.replace(s, ground_m=np.zeros(2))
+    wind = model.Wind((3.0, 0.0), gust_sigma_mps=0.5)
+    hover = model.Commands(np.zeros((2, 3)))
+    a = b = s
+    for _ in range(50):
+        a = model.step(a, hover, DT, wind, np.random.default_rng(1))
+    for _ in range(50):
+        b = model.step(b, hover, DT, wind, np.random.default_rng(1))
+    assert np.allclose(a.pos_m[0], [0, 0, 0])
+    assert a.pos_m[1, 0] > 10.0  # drifted east about 3 m/s * 5 s
+    assert np.allclose(a.pos_m, b.pos_m)
+
+
+def test_pursuit_reaches_target_and_stops() -> None:
+    s = model.make_fleet(np.array([[0.0, 0.0, 0.0]]), 10.0, 15.0, 5.0, 3.0)
+    target = np.array([[80.0, -40.0, 25.0]])
+    for _ in range(400):
+        cmd = model.pursuit_velocity(
+            s, target, np.array([10.0]), np.array([True]), np.array([True])
+        )
+        s = model.step(s, model.Commands(cmd), DT)
+    assert np.linalg.norm(s.pos_m[0] - target[0]) < 0.5
+    assert np.linalg.norm(s.vel_mps[0]) < 0.5

@@ -1,0 +1,553 @@
+"""ArduCopter-like flight modes, arming checks, mission executor and fence logic (pure).
+
+One :class:`Autopilot` per vehicle. Each physics tick the runner calls :meth:`Autopilot.update`
+with the vehicle's position and velocity and the simulated time ``now`` (seconds); it returns a
+:class:`Guidance` (a target point, a speed, whether to stop there) that the vectorised model
+turns into velocity commands for every vehicle at once. Things a ground station should hear
+about (items reached, mode changes, text) queue up as events for the endpoint to encode.
+
+Semantics follow ArduCopter where it matters to a ground station: seq 0 is home when the store
+uses the home placeholder; arming is refused without home and in AUTO (unless AUTO_OPTIONS bit
+0); entering AUTO while armed starts or resumes the mission; a mission changed in flight
+restarts the current nav command; MISSION_ITEM_REACHED is sent for every completed item (DO
+items included, the last one too); a finished mission holds position in AUTO; LAND and RTL end
+landed and disarmed. Difference: DO items run when the sequence reaches them, not when the
+preceding nav command starts (same effect for DO_CHANGE_SPEED placed before its leg).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+from . import items as it
+from .fence import BREACH_NONE, Fence
+from .geo import GeoOrigin, lla_to_enu
+from .params import Params
+
+ON_GROUND_M = 0.05
+TAKEOFF_TOLERANCE_M = 0.5
+HOLD_CAPTURE_MPS = 0.5
+
+
+class Mode(IntEnum):
+    STABILIZE = 0
+    AUTO = 3
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+    BRAKE = 17
+
+
+@dataclass(frozen=True)
+class Guidance:
+    target_m: np.ndarray
+    speed_mps: float
+    stop: bool
+    active: bool
+
+
+@dataclass(frozen=True)
+class ItemReached:
+    seq: int
+
+
+@dataclass(frozen=True)
+class ModeChanged:
+    mode: Mode
+    reason: str
+
+
+@dataclass(frozen=True)
+class ArmedChanged:
+    armed: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class Text:
+    severity: int  # MAV_SEVERITY: 2 critical, 4 warning, 6 info
+    text: str
+
+
+@dataclass(frozen=True)
+class FenceBreached:
+    breach_type: int
+
+
+@dataclass
+class _Nav:
+    seq: int
+    command: int
+    target_m: np.ndarray
+    radius_m: float
+    hold_s: float
+    stop: bool
+    phase: str = "go"
+    t_arrived: float | None = None
+
+
+class Autopilot:
+    """Modes, mission execution and fence of one simulated copter."""
+
+    def __init__(
+        self,
+        origin: GeoOrigin,
+        params: Params,
+        ground_m: float,
+        home_m: np.ndarray | None,
+        home_placeholder: bool = True,
+    ) -> None:
+        self.origin = origin
+        self.params = params
+        self.ground_m = float(ground_m)
+        self.home_m = None if home_m is None else np.asarray(home_m, dtype=float).copy()
+        self.first_seq = 1 if home_placeholder else 0
+        self.mode = Mode.STABILIZE
+        self.armed = False
+        self.landed = True
+        self.items: list[it.MissionItem] = []
+        self.fence = Fence()
+        self.current_seq = 0
+        self.mission_state = it.STATE_NO_MISSION
+        self.running = False
+        self.nav: _Nav | None = None
+        self.speed_mps = self.cruise_default()
+        self.hold_m: np.ndarray | None = None
+        self.guided_target_m: np.ndarray | None = None
+        self.rtl_phase = "climb"
+        self._rtl_up = 0.0
+        self.jumps: dict[int, int] = {}
+        self.breach_type = BREACH_NONE
+        self.breached = False
+        self.breach_count = 0
+        self.breach_time_ms = 0
+        self.events: list[object] = []
+        self.pos_m = np.zeros(3) if home_m is None else self.home_m.copy()
+        self.vel_mps = np.zeros(3)
+
+    # ------------------------------------------------------------------ queries
+    def cruise_default(self) -> float:
+        return max(0.5, self.params.get("WPNAV_SPEED", 1000.0) / 100.0)
+
+    @property
+    def n_commands(self) -> int:
+        return max(0, len(self.items) - self.first_seq)
+
+    def mission_total(self) -> int:
+        """MISSION_CURRENT.total: item count, home excluded when it is stored at seq 0."""
+        return self.n_commands
+
+    def landed_state(self) -> int:
+        """MAV_LANDED_STATE: 1 on ground, 2 in air, 3 taking off, 4 landing."""
+        if self.landed:
+            return 1
+        if self.mode == Mode.LAND or (self.mode == Mode.RTL and self.rtl_phase == "land"):
+            return 4
+        if self.nav is not None and self.nav.command == it.NAV_LAND and self.nav.phase == "descend":
+            return 4
+        if self.nav is not None and self.nav.command == it.NAV_TAKEOFF and self.running:
+            return 3
+        return 2
+
+    def drain_events(self) -> list[object]:
+        out, self.events = self.events, []
+        return out
+
+    # ------------------------------------------------------------------ commands
+    def arm(self, now: float, force: bool = False) -> tuple[int, str]:
+        """COMPONENT_ARM_DISARM(1): (MAV_RESULT, reason)."""
+        if self.armed:
+            return it.RESULT_ACCEPTED, "already armed"
+        if not force:
+            if self.home_m is None:
+                return it.RESULT_FAILED, "PreArm: no home position"
+            if self.mode == Mode.AUTO and not int(self.params.get("AUTO_OPTIONS")) & 1:
+                return it.RESULT_FAILED, "Arm: Mode not armable"
+            if self.mode in (Mode.RTL, Mode.LAND):
+                return it.RESULT_FAILED, "Arm: Mode not armable"
+        if self.landed:
+            # ArduCopter moves home to where it arms.
+            self.home_m = self.pos_m.copy()
+            self.ground_m = float(self.pos_m[2])
+        self.armed = True
+        self.events.append(ArmedChanged(True, "armed"))
+        self.hold_m = None
+        if self.mode == Mode.AUTO:
+            self._start_or_resume(now)
+        return it.RESULT_ACCEPTED, "armed"
+
+    def disarm(self, now: float, force: bool = False, reason: str = "disarmed") -> tuple[int, str]:
+        if not self.armed:
+            return it.RESULT_ACCEPTED, "already disarmed"
+        if not self.landed and not force:
+            return it.RESULT_FAILED, "Disarm: flying (force with 21196)"
+        self.armed = False
+        self.guided_target_m = None
+        if self.running:
+            self.running = False
+            if self.mission_state == it.STATE_ACTIVE:
+                self.mission_state = it.STATE_PAUSED
+        self.events.append(ArmedChanged(False, reason))
+        return it.RESULT_ACCEPTED, reason
+
+    def set_mode(self, mode: int, now: float, reason: str = "GCS") -> bool:
+        try:
+            new = Mode(int(mode))
+        except ValueError:
+            return False
+        if new == Mode.RTL and self.home_m is None:
+            return False
+        old = self.mode
+        if old == Mode.AUTO and new != Mode.AUTO and self.running:
+            self.running = False
+            self.mission_state = it.STATE_PAUSED
+        self.mode = new
+        self.hold_m = None
+        self.guided_target_m = None
+        if new != old:
+            self.events.append(ModeChanged(new, reason))
+        if new == Mode.AUTO:
+            if old != Mode.AUTO:
+                self.speed_mps = self.cruise_default()
+            if self.armed:
+                self._start_or_resume(now)
+        elif new == Mode.RTL:
+            self.rtl_phase = "climb"
+        return True
+
+    def takeoff(self, alt_rel_m: float, now: float) -> tuple[int, str]:
+        """NAV_TAKEOFF as a command (GUIDED)."""
+        if not self.armed:
+            return it.RESULT_FAILED, "Takeoff: not armed"
+        if self.mode != Mode.GUIDED:
+            return it.RESULT_FAILED, "Takeoff: not in GUIDED"
+        if not self.landed:
+            return it.RESULT_FAILED, "Takeoff: already flying"
+        assert self.home_m is not None
+        alt = max(1.0, float(alt_rel_m))
+        self.guided_target_m = np.array([self.pos_m[0], self.pos_m[1], self.home_m[2] + alt])
+        return it.RESULT_ACCEPTED, f"Takeoff to {alt:.1f} m"
+
+    def goto(self, target_m: np.ndarray) -> bool:
+        """GUIDED reposition (SET_POSITION_TARGET_* / DO_REPOSITION)."""
+        if self.mode != Mode.GUIDED or not self.armed:
+            return False
+        self.guided_target_m = np.asarray(target_m, dtype=float).copy()
+        return True
+
+    def mission_start(self, now: float, first: int = 0) -> tuple[int, str]:
+        """MISSION_START (300)."""
+        if self.n_commands == 0:
+            return it.RESULT_DENIED, "Mission: no mission"
+        if not self.armed:
+            return it.RESULT_FAILED, "Mission: not armed"
+        if first >= self.first_seq and first < len(self.items):
+            self.current_seq = first
+            if self.mission_state == it.STATE_COMPLETE:
+                self.mission_state = it.STATE_PAUSED
+        if self.mode != Mode.AUTO:
+            self.set_mode(Mode.AUTO, now, "MISSION_START")
+        elif not self.running:
+            self._start_or_resume(now)
+        return it.RESULT_ACCEPTED, "Mission started"
+
+    def set_current(self, seq: int, now: float) -> bool:
+        """DO_SET_MISSION_CURRENT / MISSION_SET_CURRENT; seq 0 (home) means the first item."""
+        if self.n_commands == 0 or seq < 0 or seq >= len(self.items):
+            return False
+        seq = max(seq, self.first_seq)
+        self.current_seq = seq
+        if self.mode == Mode.AUTO and self.armed:
+            self.running = True
+            self.mission_state = it.STATE_ACTIVE
+            self._start_at(seq, now)
+        else:
+            self.nav = None
+            if self.mission_state == it.STATE_COMPLETE:
+                self.mission_state = it.STATE_PAUSED
+        return True
+
+    def set_mission(self, mission_items: Sequence[it.MissionItem], now: float) -> None:
+        """A completed upload (or a clear): restart the current nav command if flying it."""
+        self.items = list(mission_items)
+        self.jumps.clear()
+        if self.n_commands == 0:
+            self.mission_state = it.STATE_NO_MISSION
+            self.current_seq = 0
+            self.nav = None
+            self.running = False
+            return
+        if self.running:
+            seq = min(max(self.current_seq, self.first_seq), len(self.items) - 1)
+            self._start_at(seq, now)
+            return
+        if self.mission_state in (it.STATE_NO_MISSION, it.STATE_COMPLETE):
+            self.mission_state = it.STATE_NOT_STARTED
+            self.current_seq = self.first_seq
+        elif self.current_seq >= len(self.items):
+            self.current_seq = self.first_seq
+        self.current_seq = max(self.current_seq, self.first_seq)
+
+    def set_fence(self, fence_items: Sequence[it.MissionItem]) -> None:
+        self.fence = Fence.from_items(fence_items, self.origin)
+
+    # ------------------------------------------------------------------ mission executor
+    def _start_or_resume(self, now: float) -> None:
+        if self.n_commands == 0:
+            self.mission_state = it.STATE_NO_MISSION
+            return
+        if self.mission_state in (it.STATE_COMPLETE, it.STATE_NO_MISSION):
+            seq = self.first_seq
+            self.jumps.clear()
+        else:
+            seq = max(self.current_seq, self.first_seq)
+        self.running = True
+        self.mission_state = it.STATE_ACTIVE
+        self._start_at(seq, now)
+
+    def _start_at(self, seq: int, now: float) -> None:
+        """Run DO items from ``seq`` until a nav item, then start it; past the end: complete."""
+        for _ in range(10 * len(self.items) + 10):
+            if seq >= len(self.items):
+                self._complete(now)
+                return
+            item = self.items[seq]
+            self.current_seq = seq
+            if item.command in it.NAV_COMMANDS:
+                self._start_nav(item, now)
+                return
+            seq = self._run_do(item, now)
+        self._complete(now)
+
+    def _run_do(self, item: it.MissionItem, now: float) -> int:
+        """Execute a DO item; returns the next seq."""
+        if item.command == it.DO_CHANGE_SPEED and item.param2 > 0.0:
+            self.speed_mps = float(item.param2)
+        elif item.command == it.DO_JUMP:
+            target, repeat = int(item.param1), int(item.param2)
+            done = self.jumps.get(item.seq, 0)
+            if self.first_seq <= target < len(self.items) and (repeat < 0 or done < repeat):
+                self.jumps[item.seq] = done + 1
+                return target
+        self.events.append(ItemReached(item.seq))
+        return item.seq + 1
+
+    def _item_target(self, item: it.MissionItem) -> np.ndarray:
+        """Item position in ENU; zero lat/lon keeps the current position, zero alt the height."""
+        assert self.home_m is not None
+        target = self.pos_m.copy()
+        if item.x != 0 or item.y != 0:
+            en = lla_to_enu([item.lat_deg, item.lon_deg, self.origin.alt_m], self.origin)
+            target[0], target[1] = en[0], en[1]
+        if item.z != 0.0 and item.frame != it.FRAME_MISSION:
+            if item.frame in it.ABSOLUTE_FRAMES:
+                target[2] = float(item.z) - self.origin.alt_m
+            else:
+                target[2] = self.home_m[2] + float(item.z)
+        elif self.nav is not None:
+            target[2] = self.nav.target_m[2]
+        return target
+
+    def _next_nav_is_waypoint(self, seq: int) -> bool:
+        for nxt in self.items[seq + 1 :]:
+            if nxt.command in it.NAV_COMMANDS:
+                return nxt.command == it.NAV_WAYPOINT
+        return False
+
+    def _start_nav(self, item: it.MissionItem, now: float) -> None:
+        assert self.home_m is not None
+        radius = item.param2 if item.command == it.NAV_WAYPOINT and item.param2 > 0.0 else 0.0
+        radius = radius or self.params.get("WPNAV_RADIUS", 200.0) / 100.0
+        if item.command == it.NAV_TAKEOFF:
+            target = self.pos_m.copy()
+            target[2] = self.home_m[2] + max(1.0, float(item.z))
+            if item.frame in it.ABSOLUTE_FRAMES and item.z != 0.0:
+                target[2] = float(item.z) - self.origin.alt_m
+            self.nav = _Nav(item.seq, item.command, target, TAKEOFF_TOLERANCE_M, 0.0, True)
+        elif item.command == it.NAV_WAYPOINT:
+            hold = max(0.0, float(item.param1))
+            stop = hold > 0.0 or not self._next_nav_is_waypoint(item.seq)
+            self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, stop)
+        elif item.command in (it.NAV_LOITER_TIME, it.NAV_LOITER_UNLIM):
+            hold = float(item.param1) if item.command == it.NAV_LOITER_TIME else float("inf")
+            self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, True)
+        elif item.command == it.NAV_LAND:
+            target = self._item_target(item)
+            target[2] = self.pos_m[2]
+            self.nav = _Nav(item.seq, item.command, target, radius, 0.0, True)
+        else:  # NAV_RETURN_TO_LAUNCH
+            self.rtl_phase = "climb"
+            self.nav = _Nav(item.seq, item.command, self.home_m.copy(), radius, 0.0, True)
+
+    def _complete(self, now: float) -> None:
+        self.nav = None
+        self.running = False
+        self.mission_state = it.STATE_COMPLETE
+        self.current_seq = max(self.first_seq, len(self.items) - 1)
+        self.hold_m = None
+        self.events.append(Text(6, "Mission complete"))
+
+    def _finish_nav(self, now: float) -> None:
+        assert self.nav is not None
+        seq = self.nav.seq
+        self.events.append(ItemReached(seq))
+        self._start_at(seq + 1, now)
+
+    # ------------------------------------------------------------------ per tick
+    def update(self, now: float, pos_m: np.ndarray, vel_mps: np.ndarray) -> Guidance:
+        """Advance modes and mission given the vehicle's state; returns what to fly."""
+        self.pos_m = np.asarray(pos_m, dtype=float)
+        self.vel_mps = np.asarray(vel_mps, dtype=float)
+        on_ground = self.pos_m[2] <= self.ground_m + ON_GROUND_M
+        if self.landed and not on_ground and self.pos_m[2] > self.ground_m + 0.5:
+            self.landed = False
+        if self.armed and bool(self.params.get("FENCE_ENABLE")):
+            self._check_fence(now)
+        if not self.armed:
+            if not on_ground:  # a disarmed copter in the air falls (at the descent limit)
+                return self._fly(self.pos_m - np.array([0.0, 0.0, 100.0]), 0.0, True)
+            self.landed = True
+            return self._idle()
+        if self.mode == Mode.AUTO:
+            return self._update_auto(now, on_ground)
+        if self.mode == Mode.RTL:
+            return self._update_rtl(now, on_ground)
+        if self.mode == Mode.LAND:
+            return self._update_land(now, on_ground, self._hold_point())
+        if self.mode == Mode.GUIDED and self.guided_target_m is not None:
+            return self._fly(self.guided_target_m, self.speed_mps, True)
+        return self._hold()
+
+    def _idle(self) -> Guidance:
+        return Guidance(self.pos_m, 0.0, True, False)
+
+    def _fly(self, target_m: np.ndarray, speed_mps: float, stop: bool) -> Guidance:
+        return Guidance(np.asarray(target_m, dtype=float), float(speed_mps), stop, True)
+
+    def _hold_point(self) -> np.ndarray | None:
+        """Brake to a stop, then hold where the vehicle came to rest."""
+        if self.hold_m is None and float(np.hypot(*self.vel_mps[:2])) < HOLD_CAPTURE_MPS:
+            self.hold_m = self.pos_m.copy()
+        return self.hold_m
+
+    def _hold(self) -> Guidance:
+        if self.landed:
+            return self._idle()
+        point = self._hold_point()
+        return self._fly(
+            self.pos_m if point is None else point, 0.0 if point is None else 2.0, True
+        )
+
+    def _update_land(self, now: float, on_ground: bool, xy: np.ndarray | None) -> Guidance:
+        if on_ground and self.vel_mps[2] <= 0.05:
+            self.landed = True
+            self.hold_m = None
+            if self.mode in (Mode.LAND, Mode.RTL):
+                self.events.append(Text(6, "Land complete"))
+                self.disarm(now, reason="landed")
+            return self._idle()
+        height = float(self.pos_m[2] - self.ground_m)
+        land_mps = self.params.get("LAND_SPEED", 50.0) / 100.0
+        rate = min(
+            max(land_mps, 0.5 * height), float(self.params.get("WPNAV_SPEED_DN", 150.0)) / 100.0 * 2
+        )
+        target = self.pos_m.copy() if xy is None else np.array(xy, dtype=float)
+        target[2] = self.pos_m[2] - rate
+        return self._fly(target, 2.0, True)
+
+    def _update_rtl(self, now: float, on_ground: bool) -> Guidance:
+        assert self.home_m is not None
+        if self.landed and self.rtl_phase != "land":
+            self.disarm(now, reason="landed")
+            return self._idle()
+        rtl_up = self.home_m[2] + self.params.get("RTL_ALT", 1500.0) / 100.0
+        if self.rtl_phase == "climb":
+            target = self.pos_m.copy()
+            target[2] = max(self.pos_m[2], rtl_up)
+            if self.pos_m[2] >= target[2] - TAKEOFF_TOLERANCE_M:
+                self.rtl_phase = "return"
+                self._rtl_up = float(target[2])
+            return self._fly(target, 0.0, True)
+        if self.rtl_phase == "return":
+            target = np.array([self.home_m[0], self.home_m[1], self._rtl_up])
+            if float(np.hypot(*(self.pos_m[:2] - self.home_m[:2]))) < 2.0:
+                self.rtl_phase = "land"
+            return self._fly(target, self.cruise_default(), True)
+        return self._update_land(now, on_ground, self.home_m)
+
+    def _update_auto(self, now: float, on_ground: bool) -> Guidance:
+        nav = self.nav
+        if not self.running or nav is None:
+            return self._hold()
+        if nav.command == it.NAV_TAKEOFF:
+            if self.pos_m[2] >= nav.target_m[2] - TAKEOFF_TOLERANCE_M:
+                self._finish_nav(now)
+                return self._update_auto_next(now, on_ground)
+            return self._fly(nav.target_m, self.speed_mps, True)
+        if nav.command == it.NAV_LAND:
+            if nav.phase == "go":
+                if float(np.hypot(*(self.pos_m[:2] - nav.target_m[:2]))) <= nav.radius_m:
+                    nav.phase = "descend"
+                else:
+                    return self._fly(nav.target_m, self.speed_mps, True)
+            guidance = self._update_land(now, on_ground, nav.target_m)
+            if self.landed:
+                self.disarm(now, reason="landed")
+                self._finish_nav(now)
+            return guidance
+        if nav.command == it.NAV_RETURN_TO_LAUNCH:
+            if self.landed and self.rtl_phase == "land":
+                self.disarm(now, reason="landed")
+                self._finish_nav(now)
+                return self._idle()
+            return self._update_rtl(now, on_ground)
+        # WAYPOINT, LOITER_TIME, LOITER_UNLIM
+        dist = float(np.linalg.norm(self.pos_m - nav.target_m))
+        if nav.t_arrived is None and dist <= nav.radius_m:
+            nav.t_arrived = now
+        if nav.t_arrived is not None and now - nav.t_arrived >= nav.hold_s:
+            self._finish_nav(now)
+            return self._update_auto_next(now, on_ground)
+        return self._fly(nav.target_m, self.speed_mps, nav.stop or nav.t_arrived is not None)
+
+    def _update_auto_next(self, now: float, on_ground: bool) -> Guidance:
+        if self.running and self.nav is not None:
+            return self._fly(self.nav.target_m, self.speed_mps, self.nav.stop)
+        return self._hold()
+
+    # ------------------------------------------------------------------ fence
+    def _check_fence(self, now: float) -> None:
+        assert self.home_m is not None
+        alt_max = None
+        fence_type = int(self.params.get("FENCE_TYPE", 5))
+        if fence_type & 1 and not self.landed:
+            alt_max = float(self.params.get("FENCE_ALT_MAX", 100.0))
+        fence = self.fence if fence_type & 4 else Fence()
+        breach = fence.check(self.pos_m, float(self.home_m[2]), alt_max)
+        if breach == BREACH_NONE:
+            if self.breached:
+                self.events.append(Text(6, "Fence breach cleared"))
+            self.breached = False
+            return
+        if self.breached:
+            return
+        self.breached = True
+        self.breach_type = breach
+        self.breach_count += 1
+        self.breach_time_ms = int(now * 1000.0)
+        self.events.append(FenceBreached(breach))
+        self.events.append(Text(2, "Fence breached"))
+        action = int(self.params.get("FENCE_ACTION", 0))
+        if self.landed or action == 0:
+            return
+        if action == 4:
+            self.set_mode(Mode.BRAKE, now, "fence")
+        elif action == 2:
+            self.set_mode(Mode.LAND, now, "fence")
+        else:
+            self.set_mode(Mode.RTL, now, "fence")

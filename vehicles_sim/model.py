@@ -1,0 +1,214 @@
+"""Kinematic multicopter model, vectorised over every vehicle of a simulation (pure).
+
+One call of :func:`step` advances all vehicles by one fixed step ``dt_s``. The model owns the
+physical limits: horizontal speed and (tangential) acceleration, turn rate derived from the
+minimum turning radius (at speed ``v`` the heading turns at most ``v / R`` rad/s), climb and
+descent rates with a vertical acceleration limit, the ground, and an optional steady wind with
+Ornstein-Uhlenbeck gusts drawn from a seeded ``numpy.random.Generator``.
+
+Frames: ENU metres about the simulation origin. ``vel_mps`` is the air-relative velocity the
+vehicle controls; the ground track adds the wind. ``yaw_rad`` is a compass heading (0 north,
+clockwise positive, as MAVLink reports it). Below ``HOVER_SPEED_MPS`` a copter may rotate in place,
+so the turn-rate limit applies only to a moving vehicle.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+HOVER_SPEED_MPS = 0.5
+AIRBORNE_CLEARANCE_M = 0.1
+
+
+@dataclass(frozen=True)
+class FleetState:
+    """State and limits of ``n`` vehicles; every array has ``n`` rows."""
+
+    pos_m: FloatArray  # (n, 3) ENU
+    vel_mps: FloatArray  # (n, 3) air-relative ENU
+    yaw_rad: FloatArray  # (n,) compass heading
+    ground_m: FloatArray  # (n,) ground height (ENU up) under each vehicle
+    speed_max_mps: FloatArray  # (n,)
+    accel_mps2: FloatArray  # (n,) horizontal tangential acceleration limit
+    turn_radius_m: FloatArray  # (n,)
+    climb_rate_mps: FloatArray  # (n,)
+    descent_rate_mps: FloatArray  # (n,)
+    vert_accel_mps2: FloatArray  # (n,)
+    gust_mps: FloatArray  # (n, 2) current gust on top of the steady wind
+
+    @property
+    def n(self) -> int:
+        return int(self.pos_m.shape[0])
+
+    def airborne(self) -> NDArray[np.bool_]:
+        return self.pos_m[:, 2] > self.ground_m + AIRBORNE_CLEARANCE_M
+
+
+@dataclass(frozen=True)
+class Wind:
+    """Steady wind plus first-order (Ornstein-Uhlenbeck) gusts, horizontal only."""
+
+    steady_mps: tuple[float, float] = (0.0, 0.0)
+    gust_sigma_mps: float = 0.0
+    gust_tau_s: float = 5.0
+
+
+@dataclass(frozen=True)
+class Commands:
+    """What the autopilots ask for: a desired air-relative velocity per vehicle, ENU m/s."""
+
+    vel_mps: FloatArray  # (n, 3)
+    extra: dict[str, FloatArray] = field(default_factory=dict)
+
+
+def make_fleet(
+    pos_m: FloatArray,
+    speed_max_mps: FloatArray,
+    turn_radius_m: FloatArray,
+    climb_rate_mps: FloatArray,
+    descent_rate_mps: FloatArray,
+    accel_mps2: FloatArray | None = None,
+    vert_accel_mps2: FloatArray | None = None,
+) -> FleetState:
+    """A fleet at rest on the ground at ``pos_m`` (its up coordinate is taken as the ground)."""
+    pos = np.asarray(pos_m, dtype=float).reshape(-1, 3).copy()
+    n = pos.shape[0]
+
+    def col(x: FloatArray | None, default: float) -> FloatArray:
+        if x is None:
+            return np.full(n, default)
+        return np.broadcast_to(np.asarray(x, dtype=float), (n,)).copy()
+
+    return FleetState(
+        pos_m=pos,
+        vel_mps=np.zeros((n, 3)),
+        yaw_rad=np.zeros(n),
+        ground_m=pos[:, 2].copy(),
+        speed_max_mps=col(speed_max_mps, 15.0),
+        accel_mps2=col(accel_mps2, 2.5),
+        turn_radius_m=col(turn_radius_m, 15.0),
+        climb_rate_mps=col(climb_rate_mps, 5.0),
+        descent_rate_mps=col(descent_rate_mps, 3.0),
+        vert_accel_mps2=col(vert_accel_mps2, 2.5),
+        gust_mps=np.zeros((n, 2)),
+    )
+
+
+def _wrap(angle_rad: FloatArray) -> FloatArray:
+    return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def step(
+    state: FleetState,
+    commands: Commands,
+    dt_s: float,
+    wind: Wind | None = None,
+    rng: np.random.Generator | None = None,
+) -> FleetState:
+    """Advance every vehicle by ``dt_s`` seconds towards its commanded velocity, within limits."""
+    cmd = np.asarray(commands.vel_mps, dtype=float)
+    v_h = state.vel_mps[:, :2]
+    speed = np.hypot(v_h[:, 0], v_h[:, 1])
+
+    # Desired horizontal velocity, clipped to the speed limit.
+    vd_h = cmd[:, :2]
+    sd = np.hypot(vd_h[:, 0], vd_h[:, 1])
+    scale = np.where(sd > state.speed_max_mps, state.speed_max_mps / np.maximum(sd, 1e-9), 1.0)
+    vd_h = vd_h * scale[:, None]
+    sd = sd * scale
+
+    # Moving: turn the velocity vector at most (v/R) dt and change speed at most a dt. The
+    # vehicle's own controller slows down when the wanted direction is far off its track, so
+    # that a point inside its turning circle is reached by braking, never by orbiting it.
+    theta = np.arctan2(v_h[:, 1], v_h[:, 0])
+    theta_d = np.where(sd > 1e-6, np.arctan2(vd_h[:, 1], vd_h[:, 0]), theta)
+    err = _wrap(theta_d - theta)
+    speed_wanted = sd * np.clip(1.5 * np.cos(err) + 0.5, 0.0, 1.0)
+    dv_max = state.accel_mps2 * dt_s
+    speed_new = speed + np.clip(speed_wanted - speed, -dv_max, dv_max)
+    speed_new = np.clip(speed_new, 0.0, state.speed_max_mps)
+    turn_max = speed_new / state.turn_radius_m * dt_s
+    theta_new = theta + np.clip(err, -turn_max, turn_max)
+    v_moving = speed_new[:, None] * np.stack([np.cos(theta_new), np.sin(theta_new)], axis=1)
+
+    # Hovering: accelerate directly towards the wanted velocity (a copter can go any way).
+    dv = vd_h - v_h
+    dv_norm = np.hypot(dv[:, 0], dv[:, 1])
+    dv_scale = np.where(dv_norm > dv_max, dv_max / np.maximum(dv_norm, 1e-9), 1.0)
+    v_hover = v_h + dv * dv_scale[:, None]
+
+    moving = speed > HOVER_SPEED_MPS
+    v_h_new = np.where(moving[:, None], v_moving, v_hover)
+
+    # Vertical channel.
+    vz_d = np.clip(cmd[:, 2], -state.descent_rate_mps, state.climb_rate_mps)
+    dvz_max = state.vert_accel_mps2 * dt_s
+    vz = state.vel_mps[:, 2]
+    vz_new = vz + np.clip(vz_d - vz, -dvz_max, dvz_max)
+    vz_new = np.clip(vz_new, -state.descent_rate_mps, state.climb_rate_mps)
+
+    # Wind moves only what flies.
+    gust = state.gust_mps
+    wind_h = np.zeros((state.n, 2))
+    if wind is not None:
+        if wind.gust_sigma_mps > 0.0 and rng is not None:
+            a = dt_s / wind.gust_tau_s
+            noise = rng.standard_normal((state.n, 2))
+            gust = gust * (1.0 - a) + wind.gust_sigma_mps * np.sqrt(2.0 * a) * noise
+        wind_h = np.asarray(wind.steady_mps, dtype=float)[None, :] + gust
+    airborne = state.airborne()
+    wind_h = wind_h * airborne[:, None]
+
+    pos = state.pos_m.copy()
+    pos[:, :2] += (v_h_new + wind_h) * dt_s
+    pos[:, 2] += vz_new * dt_s
+    below = pos[:, 2] <= state.ground_m
+    pos[:, 2] = np.maximum(pos[:, 2], state.ground_m)
+    vz_new = np.where(below & (vz_new < 0.0), 0.0, vz_new)
+    # On the ground a copter does not slide.
+    on_ground = pos[:, 2] <= state.ground_m + 1e-9
+    v_h_new = np.where((on_ground & (vz_new <= 0.0))[:, None], 0.0, v_h_new)
+
+    speed_out = np.hypot(v_h_new[:, 0], v_h_new[:, 1])
+    yaw = np.where(
+        speed_out > HOVER_SPEED_MPS, np.arctan2(v_h_new[:, 0], v_h_new[:, 1]), state.yaw_rad
+    )
+    vel = np.concatenate([v_h_new, vz_new[:, None]], axis=1)
+    return replace(state, pos_m=pos, vel_mps=vel, yaw_rad=yaw % (2.0 * np.pi), gust_mps=gust)
+
+
+def pursuit_velocity(
+    state: FleetState,
+    target_m: FloatArray,
+    speed_mps: FloatArray,
+    stop_at_target: NDArray[np.bool_],
+    active: NDArray[np.bool_],
+) -> FloatArray:
+    """Velocity commands that fly each vehicle straight at its target point (vectorised).
+
+    Horizontal speed is ``speed_mps``, reduced near targets where the vehicle must stop so it
+    arrives at rest (sqrt(2 a d)); the vertical rate closes the height error proportionally.
+    Inactive vehicles (disarmed, landed) get zero.
+    """
+    delta = np.asarray(target_m, dtype=float) - state.pos_m
+    dist_h = np.hypot(delta[:, 0], delta[:, 1])
+    dz = delta[:, 2]
+    speed = np.minimum(np.asarray(speed_mps, dtype=float), state.speed_max_mps)
+    stop = np.asarray(stop_at_target, dtype=bool)
+    brake = np.sqrt(2.0 * state.accel_mps2 * 0.8 * dist_h)
+    speed = np.where(stop, np.minimum(speed, np.minimum(brake, dist_h / 0.5)), speed)
+    # Fly a straight 3-D line: the horizontal part waits for the vertical part when the height
+    # to gain or lose is large, so a vehicle does not arrive above or below its target and orbit.
+    rate_z = np.where(dz >= 0.0, state.climb_rate_mps, state.descent_rate_mps)
+    t_z = np.abs(dz) / np.maximum(rate_z, 1e-6)
+    speed = np.minimum(speed, np.where(t_z > 1e-6, dist_h / np.maximum(t_z, 1e-6), np.inf))
+    unit = delta[:, :2] / np.maximum(dist_h, 1e-9)[:, None]
+    v_h = unit * speed[:, None]
+    vz = np.clip(1.0 * dz, -state.descent_rate_mps, state.climb_rate_mps)
+    out = np.concatenate([v_h, vz[:, None]], axis=1)
+    return np.where(np.asarray(active, dtype=bool)[:, None], out, 0.0)
