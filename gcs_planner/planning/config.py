@@ -1,0 +1,64 @@
+"""PURE planner configuration: the mission's PlannerSettings plus every reading of the paper's gaps.
+
+``PlannerSettings`` (mission file) carries the paper's parameters; ``PlannerConfig`` adds each
+ambiguous choice of ALGORITHM.md as a named switch with its default, so an ablation can flip it
+and ``Plan.settings`` records all of them.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, replace
+
+from gcs_planner.mission.model import PlannerSettings
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    settings: PlannerSettings = field(default_factory=PlannerSettings)
+    # encoding
+    encoding: str = "line"  # "line": offsets on planes across the start->goal line; "box"
+    corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
+    lateral_min_m: float = 150.0  # ... but at least this
+    # smoothing / sampling
+    sample_spacing_m: float | None = None  # None: the building safety distance (clamped to 2-20 m)
+    # cost
+    solid_clearance_hard: bool = True  # True: closer than building_safety_m is infeasible
+    wind_inside_infeasible: bool = True  # True: entering a wind zone's cylinder is infeasible
+    epsilon_m: float = 0.5  # clamp of l in 1/l (eqs. 9-10)
+    penalty_scale: float = 1.0  # infeasible cost = C + penalty_scale * violation
+    check_curvature: bool = True
+    # optimiser
+    cauchy_clip: float = 10.0  # |c1|, c2 clipped to this (heavy tails otherwise leave the box)
+    rand_per_dimension: bool = False  # map-and-compass rand: one scalar per pigeon (Duan 2014)
+    pio_min_pigeons: int = 4  # floor of the classic landmark operator's halving
+    init: str = "mixed"  # "random" | "mixed" (straight line, high band, corridor seeds + random)
+    init_line_fraction: float = 0.2
+    init_corridor_fraction: float = 0.2
+    polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
+    # flown legs / cooperation
+    flown_tolerance_m: float = 0.25  # leg clearance may undercut the safety distance by this
+    separation_rounds: int = 3  # prioritised replans of conflicting pairs
+    separation_rule: str = "3d"  # "3d": paths apart by separation_m; "4d": closest approach only
+    loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
+
+    @property
+    def landmark_halving(self) -> bool:
+        h = self.settings.landmark_halving
+        return (self.settings.algorithm == "pio") if h is None else bool(h)
+
+    def spacing_m(self) -> float:
+        if self.sample_spacing_m is not None:
+            return float(self.sample_spacing_m)
+        return float(min(max(self.settings.building_safety_m, 2.0), 20.0))
+
+    def with_settings(self, **changes: object) -> PlannerConfig:
+        return replace(self, settings=replace(self.settings, **changes))  # type: ignore[arg-type]
+
+    def as_dict(self) -> dict[str, object]:
+        d = asdict(self)
+        s = d.pop("settings")
+        out: dict[str, object] = dict(s)
+        out.update(d)
+        out["landmark_halving"] = self.landmark_halving
+        out["sample_spacing_m"] = self.spacing_m()
+        return out

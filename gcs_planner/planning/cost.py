@@ -1,0 +1,230 @@
+"""PURE single-path cost (paper eqs. 9-12) with hard-constraint penalties, vectorised over pigeons.
+
+    f = k1 f_solid + k2 f_wind + k3 f_length                                (eq. 12)
+
+``f_solid = sum_i 1/l_i`` over buildings closer than ``l_solid_safe`` (eq. 10), ``f_wind`` the same
+over wind zones with each zone's ``safety_m`` (eq. 9), ``l`` clamped to ``epsilon_m``;
+``f_length = L / L_max`` (eq. 11, L = length of the smoothed path incl. takeoff/landing columns).
+
+Hard constraints (the paper's singular 1/l and "deny the path"): clearance to buildings (the safety
+distance when ``solid_clearance_hard``, else 0), no-fly zones grown by ``no_fly_margin_m``, inside of
+wind zones (switch), the altitude band, range, climb angle and curvature (1 / turn radius). Their
+violations are summed in metre-like units (depth x length, excess climb, excess length) and an
+infeasible path costs ``C + 1 + penalty_scale * violation + k3 f_length`` where ``C`` bounds every
+feasible cost, so infeasible paths rank below all feasible ones and still among themselves.
+
+Samples are discrete: between two samples ``h`` apart, the distance to a convex obstacle can dip to
+``sqrt(d^2 - h^2 / 4)``, so required clearances are raised per path by that sampling margin.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.mission.model import Vehicle
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.encoding import Encoding
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.smoothing import Smoother
+from gcs_planner.world import sdf
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class Evaluation:
+    cost: FloatArray  # (P,)
+    feasible: NDArray[np.bool_]  # (P,)
+    violation: FloatArray  # (P,) total, metre-like units
+    length_m: FloatArray  # (P,)
+    f_solid: FloatArray
+    f_wind: FloatArray
+    f_length: FloatArray
+    parts: dict[str, FloatArray]  # violation by constraint, (P,) each
+    clip_count: int
+
+
+def sampling_margin(required_m: FloatArray | float, gap_m: FloatArray | float) -> FloatArray:
+    r = np.asarray(required_m, dtype=float)
+    return np.sqrt(r * r + (np.asarray(gap_m) / 2.0) ** 2) - r
+
+
+def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
+    """Distances (N, T) from points (N, 3) to segments a -> b (T, 3)."""
+    ab = b - a
+    l2 = np.einsum("tk,tk->t", ab, ab)
+    ap = p[:, None, :] - a[None]
+    t = np.clip(np.einsum("ntk,tk->nt", ap, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
+    d = ap - t[..., None] * ab[None]
+    return np.sqrt(np.einsum("ntk,ntk->nt", d, d))
+
+
+class PathCost:
+    """Evaluates pigeons (P, n) of one vehicle; ``__call__`` returns the costs (P,)."""
+
+    def __init__(
+        self,
+        vehicle: Vehicle,
+        config: PlannerConfig,
+        encoding: Encoding,
+        smoother: Smoother,
+        geometry: WorldGeometry,
+        *,
+        tubes: Sequence[FloatArray] = (),
+        tube_radius_m: float = 0.0,
+    ) -> None:
+        s = config.settings
+        self.vehicle = vehicle
+        self.config = config
+        self.encoding = encoding
+        self.smoother = smoother
+        self.geometry = geometry
+        self.buildings = geometry.buildings
+        self.no_fly = geometry.no_fly
+        buildings = geometry.buildings
+        self.l_solid_safe = float(s.building_safety_m)
+        self.solid_required = self.l_solid_safe if config.solid_clearance_hard else 0.0
+        self.wind = tuple(geometry.world.wind_zones)
+        self.wind_c = np.array([z.center_m for z in self.wind], dtype=float).reshape(-1, 2)
+        self.wind_r = np.array([z.radius_m for z in self.wind], dtype=float)
+        self.wind_f = np.array([z.floor_m for z in self.wind], dtype=float)
+        self.wind_h = np.array([z.ceiling_m for z in self.wind], dtype=float)
+        self.wind_safe = np.array(
+            [z.safety_m if z.safety_m is not None else s.wind_safety_m for z in self.wind],
+            dtype=float,
+        )
+        segs = [(t[:-1], t[1:]) for t in tubes if len(t) >= 2]
+        self.tube_a = np.concatenate([a for a, _ in segs]) if segs else np.zeros((0, 3))
+        self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))
+        self.tube_radius_m = float(tube_radius_m)
+        eps = config.epsilon_m
+        self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
+        self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
+        self.evaluations = 0
+        self.clip_count = 0
+
+    def __call__(self, x: FloatArray) -> FloatArray:
+        return self.evaluate(x).cost
+
+    def paths(self, x: FloatArray) -> tuple[FloatArray, FloatArray, int]:
+        ctrl, clips = self.encoding.decode(x)
+        pts = self.smoother.full_path(ctrl, self.encoding.start_m, self.encoding.goal_m)
+        return ctrl, pts, clips
+
+    def evaluate(self, x: FloatArray) -> Evaluation:
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        n_p = x.shape[0]
+        self.evaluations += n_p
+        ctrl, pts, clips = self.paths(x)
+        self.clip_count += clips
+        s = self.config.settings
+        n_s = pts.shape[1]
+        seg = np.linalg.norm(np.diff(pts, axis=1), axis=-1)  # (P, N-1)
+        length = seg.sum(axis=1)
+        gap = seg.max(axis=1)
+        h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
+        flat = pts.reshape(-1, 3)
+        owner = np.repeat(np.arange(n_p), n_s)
+        parts: dict[str, FloatArray] = {}
+        eps = self.config.epsilon_m
+
+        # buildings: one near_pairs pass gives both the paper's l_i and the per-sample deficits
+        margin = sampling_margin(max(self.solid_required, 1.0), gap)  # (P,)
+        req = self.solid_required + margin
+        radius = float(max(self.l_solid_safe, float(req.max())))
+        f_solid = np.zeros(n_p)
+        v_solid = np.zeros(n_p)
+        if self.buildings.n:
+            ip, ib, d = self.buildings.near_pairs(flat, radius)
+            path = owner[ip]
+            deficit = np.maximum(req[path] - d, 0.0)
+            v_solid = np.bincount(path, weights=deficit, minlength=n_p) * h
+            close = d < self.l_solid_safe
+            if close.any():
+                key = path[close] * self.buildings.n + ib[close]
+                uk, inv = np.unique(key, return_inverse=True)
+                lmin = np.full(uk.size, np.inf)
+                np.minimum.at(lmin, inv, d[close])
+                f_solid = np.bincount(
+                    uk // self.buildings.n, weights=1.0 / np.maximum(lmin, eps), minlength=n_p
+                ).astype(float)
+        parts["buildings"] = v_solid
+
+        v_nofly = np.zeros(n_p)
+        if self.no_fly is not None and self.no_fly.n:
+            m = sampling_margin(max(s.no_fly_margin_m, 1.0), gap)
+            ip, _, d = self.no_fly.near_pairs(flat, float(m.max()))
+            path = owner[ip]
+            v_nofly = np.bincount(path, weights=np.maximum(m[path] - d, 0.0), minlength=n_p) * h
+        parts["no_fly"] = v_nofly
+
+        f_wind = np.zeros(n_p)
+        v_wind = np.zeros(n_p)
+        if self.wind:
+            dh = np.hypot(
+                pts[..., None, 0] - self.wind_c[:, 0], pts[..., None, 1] - self.wind_c[:, 1]
+            )
+            dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
+            dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
+            lw = dw.min(axis=1)
+            f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
+            if self.config.wind_inside_infeasible:
+                mw = sampling_margin(1.0, gap)[:, None, None]
+                v_wind = np.maximum(mw - dw, 0.0).sum(axis=(1, 2)) * h
+        parts["wind"] = v_wind
+
+        sm = self.smoother
+        sp = pts[:, sm.n_vertical_start : sm.n_vertical_start + sm.n_spline]
+        z = sp[..., 2]
+        lo, hi = s.altitude_min_m, s.altitude_max_m
+        parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
+        parts["range"] = np.maximum(length - self.vehicle.range_m, 0.0)
+        dsp = np.diff(sp, axis=1)
+        parts["climb"] = np.maximum(
+            np.abs(dsp[..., 2]) - self.tan_climb * np.hypot(dsp[..., 0], dsp[..., 1]) - 1e-6, 0.0
+        ).sum(axis=1)
+        if self.config.check_curvature and self.vehicle.turn_radius_m > 0:
+            kappa = sm.curvature(ctrl)[:, 1:-1]  # the end points join the vertical columns
+            over = np.maximum(kappa * self.vehicle.turn_radius_m - 1.0 - 1e-6, 0.0)
+            parts["curvature"] = (over * np.linalg.norm(dsp, axis=-1)[:, 1:]).sum(axis=1)
+        else:
+            parts["curvature"] = np.zeros(n_p)
+        if self.tube_a.size:
+            parts["separation"] = self._tube_violation(flat, owner, n_p, gap) * h
+        violation = np.sum(list(parts.values()), axis=0)
+        f_length = length / self.vehicle.range_m
+        base = s.k1 * f_solid + s.k2 * f_wind + s.k3 * np.minimum(f_length, 1.0)
+        feasible = violation <= 0.0
+        cost = np.where(
+            feasible,
+            base,
+            self.bound + 1.0 + self.config.penalty_scale * violation + s.k3 * f_length,
+        )
+        return Evaluation(
+            cost, feasible, violation, length, f_solid, f_wind, f_length, parts, clips
+        )
+
+    def _tube_violation(
+        self, flat: FloatArray, owner: NDArray[np.int64], n_p: int, gap: FloatArray
+    ) -> FloatArray:
+        """Deficit of distance to the other vehicles' paths (prioritised planning), per pigeon."""
+        r = self.tube_radius_m
+        lo = np.minimum(self.tube_a, self.tube_b) - r - gap.max()
+        hi = np.maximum(self.tube_a, self.tube_b) + r + gap.max()
+        near = np.all((flat[:, None] >= lo[None]) & (flat[:, None] <= hi[None]), axis=-1)
+        ip, it = np.nonzero(near)
+        if not ip.size:
+            return np.zeros(n_p)
+        a, b = self.tube_a[it], self.tube_b[it]
+        ab = b - a
+        l2 = np.einsum("tk,tk->t", ab, ab)
+        ap = flat[ip] - a
+        t = np.clip(np.einsum("tk,tk->t", ap, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
+        d = np.linalg.norm(ap - t[:, None] * ab, axis=-1)
+        path = owner[ip]
+        need = r + sampling_margin(r, gap)[path]
+        return np.bincount(path, weights=np.maximum(need - d, 0.0), minlength=n_p).astype(float)

@@ -1,0 +1,97 @@
+"""PURE selection of what is flown: straight legs along the smoothed curve.
+
+An autopilot flies straight legs between uploaded waypoints, not the spline. From the current
+sample, take the farthest later sample whose chord passes every hard constraint
+(``WorldGeometry.leg_margins >= -tolerance``), then continue from there (greedy string pulling).
+Chords are shorter than the arc they replace, so the flown path is never longer than the spline,
+and a handful of candidate chords per step keeps the count of clearance queries small.
+The vertical takeoff / landing columns are kept as legs of their own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.planning.geometry import WorldGeometry
+
+FloatArray = NDArray[np.float64]
+
+
+def _candidates(i: int, n: int, count: int) -> NDArray[np.int64]:
+    near = np.arange(i + 1, min(i + 5, n))
+    far = np.unique(np.round(np.geomspace(1, n - 1 - i, count)).astype(np.int64) + i)
+    lin = np.unique(np.linspace(i + 1, n - 1, count).astype(np.int64))
+    c = np.unique(np.concatenate([near, far, lin]))
+    return c[(c > i) & (c < n)]
+
+
+def select_legs(
+    samples_m: FloatArray,
+    geometry: WorldGeometry,
+    *,
+    tolerance_m: float = 0.25,
+    candidates: int = 24,
+) -> FloatArray:
+    """Indices into ``samples_m`` (S, 3) of the chosen leg end points (first 0, last S - 1)."""
+    s = np.asarray(samples_m, dtype=float)
+    n = len(s)
+    chosen = [0]
+    i = 0
+    while i < n - 1:
+        cand = _candidates(i, n, candidates)
+        ok = (
+            geometry.leg_margins(np.repeat(s[i : i + 1], len(cand), axis=0), s[cand])
+            >= -tolerance_m
+        )
+        if not ok.any():
+            i += 1  # the spline itself is too close here: keep its own sample spacing
+            chosen.append(i)
+            continue
+        k = int(np.flatnonzero(ok)[-1])
+        j = int(cand[k])
+        if k + 1 < len(cand) and cand[k + 1] > j + 1:  # refine between the last good and next bad
+            fine = np.arange(j + 1, int(cand[k + 1]))
+            if len(fine) > candidates:
+                fine = np.unique(
+                    np.linspace(j + 1, int(cand[k + 1]) - 1, candidates).astype(np.int64)
+                )
+            okf = (
+                geometry.leg_margins(np.repeat(s[i : i + 1], len(fine), axis=0), s[fine])
+                >= -tolerance_m
+            )
+            if okf.any():
+                j = int(fine[np.flatnonzero(okf)[-1]])
+        chosen.append(j)
+        i = j
+    return np.array(chosen, dtype=np.int64)
+
+
+def flown_waypoints(
+    spline_m: FloatArray,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    ground_start: bool,
+    ground_goal: bool,
+    geometry: WorldGeometry,
+    *,
+    tolerance_m: float = 0.25,
+) -> FloatArray:
+    """Waypoints (K, 3): the start (on the ground if it was), the chosen spline samples (the
+    first is the takeoff top), and the goal (after the vertical descent if it is on the ground)."""
+    idx = select_legs(spline_m, geometry, tolerance_m=tolerance_m)
+    pts = [np.asarray(start_m, dtype=float)[None]] if ground_start else []
+    pts.append(spline_m[idx])
+    if ground_goal:
+        pts.append(np.asarray(goal_m, dtype=float)[None])
+    w = np.concatenate(pts)
+    if not ground_start:
+        w[0] = start_m
+    if not ground_goal:
+        w[-1] = goal_m
+    return w
+
+
+def polyline_length(waypoints_m: FloatArray) -> float:
+    w = np.asarray(waypoints_m, dtype=float)
+    return float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()) if len(w) > 1 else 0.0

@@ -1,0 +1,236 @@
+"""PURE single-vehicle planning: build the problem (encoding, smoother, cost, seeds), optimise,
+polish, and turn the best pigeon into flown straight legs.
+
+Seeding (``init = "mixed"``, a documented setting): a fifth of the swarm starts on the straight
+start -> goal line at altitudes spread over the band (climbing vertically to that altitude), a
+fifth on "corridor" paths (a detour to either side at the band's top or mid altitude, so
+flanks of tall clusters are represented), the rest uniformly at random. ``init = "random"`` is the
+paper's uniform initialisation.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.mission.model import Vehicle
+from gcs_planner.planning import optimisers
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.cost import Evaluation, PathCost
+from gcs_planner.planning.encoding import Encoding
+from gcs_planner.planning.flown import flown_waypoints, polyline_length
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.optimisers.base import IterationInfo
+from gcs_planner.planning.problem import Problem
+from gcs_planner.planning.progress import Progress, ProgressEvent
+from gcs_planner.planning.smoothing import Smoother
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class SingleResult:
+    vehicle: Vehicle
+    x_best: FloatArray
+    evaluation: Evaluation  # of x_best alone (P = 1)
+    control_points_m: FloatArray  # (D + 2, 3)
+    smoothed_m: FloatArray  # (N, 3) incl. vertical columns
+    waypoints_m: FloatArray  # (K, 3) flown
+    length_m: float  # flown
+    leg_margin_m: float  # smallest slack of the flown legs over the hard constraints
+    convergence: FloatArray
+    convergence_evaluations: FloatArray
+    evaluations: int
+    stats: dict[str, float]
+
+    @property
+    def feasible(self) -> bool:
+        return bool(self.evaluation.feasible[0])
+
+    @property
+    def cost(self) -> float:
+        return float(self.evaluation.cost[0])
+
+
+def build_cost(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    *,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    lateral_range_m: tuple[float, float] | None = None,
+) -> PathCost:
+    s = config.settings
+    world = geometry.world
+    start = np.asarray(start_m, dtype=float)
+    goal = np.asarray(goal_m, dtype=float)
+    hi = float(min(s.altitude_max_m, world.bounds_max_m[2]))
+    lo = float(max(s.altitude_min_m, world.bounds_min_m[2]))
+    ground_start = bool(start[2] < lo - 1e-6)
+    ground_goal = bool(goal[2] < lo - 1e-6)
+    dist = float(np.hypot(*(goal[:2] - start[:2])))
+    lateral = max(config.corridor_fraction * dist, config.lateral_min_m)
+    enc = Encoding(
+        start,
+        goal,
+        s.waypoints,
+        config.encoding,
+        lateral,
+        lo,
+        hi,
+        max(vehicle.takeoff_altitude_m, lo),
+        np.asarray(world.bounds_min_m, dtype=float),
+        np.asarray(world.bounds_max_m, dtype=float),
+        ground_start,
+        ground_goal,
+        lateral_range_m[0] if lateral_range_m else None,
+        lateral_range_m[1] if lateral_range_m else None,
+    )
+    h = config.spacing_m()
+    est = 1.3 * math.hypot(dist, goal[2] - start[2]) + 2 * (hi - lo)
+    n_spline = int(np.clip(math.ceil(est / h) + 1, 16, 4000))
+    nvs = int(math.ceil((hi - start[2]) / h)) + 1 if ground_start else 0
+    nvg = int(math.ceil((hi - goal[2]) / h)) + 1 if ground_goal else 0
+    sm = Smoother.build(s.waypoints + 2, n_spline, nvs, nvg)
+    return PathCost(vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m)
+
+
+def seeds(cost: PathCost, config: PlannerConfig):  # type: ignore[no-untyped-def]
+    """The initial-swarm sampler for ``Problem.initial`` (see module docstring)."""
+    enc = cost.encoding
+
+    def initial(rng: np.random.Generator, m: int, dim: int) -> FloatArray:
+        x = rng.random((m, dim))
+        if config.init == "random":
+            return x
+        n_line = int(round(config.init_line_fraction * m))
+        n_corr = int(round(config.init_corridor_fraction * m))
+        lo, hi = enc.altitude_lo_m, enc.altitude_hi_m
+        rows = []
+        for a in np.linspace(hi, lo, max(n_line, 1))[:n_line]:
+            rows.append(enc.encode(enc.straight_mid(a), takeoff_m=a, approach_m=a))
+        u, v, n = enc._axes
+        for k in range(n_corr):
+            side = 1.0 if k % 2 == 0 else -1.0
+            amp = enc.lateral_m * (0.15 + 0.7 * rng.random())
+            a = hi - (hi - lo) * 0.5 * rng.random()
+            mid = enc.straight_mid(a)
+            f = enc.fractions()
+            mid[:, :2] += (side * amp * np.sin(np.pi * f))[:, None] * v
+            rows.append(enc.encode(mid, takeoff_m=a, approach_m=a))
+        if rows:
+            seeded = np.array(rows)
+            seeded = np.clip(seeded + 0.005 * rng.standard_normal(seeded.shape), 0.0, 1.0)
+            x[: len(seeded)] = seeded[:m]
+        return x
+
+    return initial
+
+
+def optimise(
+    cost: PathCost,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    *,
+    algorithm: str | None = None,
+    progress: Progress | None = None,
+    label: str | None = None,
+    max_evaluations: int | None = None,
+) -> SingleResult:
+    s = config.settings
+    name = algorithm or s.algorithm
+    common = dict(
+        pigeons=s.pigeons,
+        iterations_geomagnetic=s.iterations_geomagnetic,
+        iterations_landmark=s.iterations_landmark,
+        velocity_limit=s.velocity_limit,
+        map_compass_factor=s.map_compass_factor,
+        min_pigeons=config.pio_min_pigeons,
+        rand_per_dimension=config.rand_per_dimension,
+    )
+    halving = config.landmark_halving if s.landmark_halving is not None else (name == "pio")
+    if name == "ecm-pio":
+        opt = optimisers.make(
+            name, landmark_halving=halving, cauchy_clip=config.cauchy_clip, **common
+        )
+    else:
+        opt = optimisers.make(name, landmark_halving=halving, **common)
+    problem = Problem(cost.encoding.dim, cost, seeds(cost, config), name=label or "")
+
+    def cb(info: IterationInfo) -> None:
+        if progress:
+            progress(
+                ProgressEvent(
+                    info.stage,
+                    label,
+                    info.iteration,
+                    info.iterations,
+                    info.best_cost,
+                    info.evaluations,
+                )
+            )
+
+    res = opt.minimize(problem, rng, max_evaluations=max_evaluations, callback=cb)
+    x, f = res.x_best, res.f_best
+    hist, hist_e = list(res.history), list(res.history_evaluations)
+    if config.polish_evaluations > 0:
+        x, f, spent = optimisers.polish(problem, x, f, rng, config.polish_evaluations)
+        hist.append(f)
+        hist_e.append(hist_e[-1] + spent)
+        cb(IterationInfo("polish", 1, 1, f, problem.evaluations))
+    return finish(
+        cost,
+        config,
+        x,
+        np.array(hist),
+        np.array(hist_e),
+        problem.evaluations,
+        {**res.stats, "encoding_clips": float(cost.clip_count)},
+    )
+
+
+def finish(
+    cost: PathCost,
+    config: PlannerConfig,
+    x: FloatArray,
+    hist: FloatArray,
+    hist_e: FloatArray,
+    evaluations: int,
+    stats: dict[str, float],
+) -> SingleResult:
+    ev = cost.evaluate(x[None])
+    ctrl, pts, _ = cost.paths(x[None])
+    enc, sm = cost.encoding, cost.smoother
+    spline = pts[0, sm.n_vertical_start : sm.n_vertical_start + sm.n_spline]
+    geo = cost.geometry
+    wps = flown_waypoints(
+        spline,
+        enc.start_m,
+        enc.goal_m,
+        enc.ground_start,
+        enc.ground_goal,
+        geo,
+        tolerance_m=config.flown_tolerance_m,
+    )
+    margin = float(geo.leg_margins(wps[:-1], wps[1:]).min()) if len(wps) > 1 else 0.0
+    return SingleResult(
+        cost.vehicle,
+        x,
+        ev,
+        ctrl[0],
+        pts[0],
+        wps,
+        polyline_length(wps),
+        margin,
+        hist,
+        hist_e,
+        evaluations,
+        stats,
+    )

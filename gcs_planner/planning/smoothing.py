@@ -1,0 +1,96 @@
+"""PURE path smoothing: clamped cubic B-splines over the pigeons' control points, vectorised.
+
+The spline's basis (and its first and second derivatives) is computed once per problem as an
+(S, n) matrix; the samples of every pigeon are then one matrix product ``B @ ctrl`` -> (P, S, 3).
+A clamped B-spline starts and ends on its end control points, stays in the convex hull of its
+control polygon and never overshoots, so smoothing cannot add the length an interpolating spline
+would. A ground start/goal adds a vertical segment (takeoff / landing) sampled at the same spacing.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.interpolate import BSpline
+
+FloatArray = NDArray[np.float64]
+
+
+def clamped_knots(n_ctrl: int, degree: int) -> FloatArray:
+    inner = np.linspace(0.0, 1.0, n_ctrl - degree + 1)[1:-1]
+    return np.concatenate([np.zeros(degree + 1), inner, np.ones(degree + 1)])
+
+
+def basis_matrices(n_ctrl: int, n_samples: int, degree: int = 3) -> tuple[FloatArray, ...]:
+    """(B, dB/du, d2B/du2), each (S, n_ctrl), for a clamped B-spline sampled at uniform u in [0, 1]."""
+    k = min(degree, n_ctrl - 1)
+    t = clamped_knots(n_ctrl, k)
+    u = np.linspace(0.0, 1.0, n_samples)
+    spl = BSpline(t, np.eye(n_ctrl), k, extrapolate=False)
+    b0 = spl(u)
+    b0[-1] = 0.0
+    b0[-1, -1] = 1.0  # the right end of a clamped basis evaluates to NaN/0 with extrapolate off
+    b1 = spl.derivative(1)(np.clip(u, 0.0, 1.0 - 1e-12))
+    b2 = spl.derivative(2)(np.clip(u, 0.0, 1.0 - 1e-12)) if k >= 2 else np.zeros_like(b0)
+    return np.nan_to_num(b0), np.nan_to_num(b1), np.nan_to_num(b2)
+
+
+@dataclass(frozen=True, eq=False)
+class Smoother:
+    """Samples (P, n, 3) control points into smoothed paths; precomputed basis (see module doc)."""
+
+    b0: FloatArray
+    b1: FloatArray
+    b2: FloatArray
+    n_vertical_start: int  # samples on the vertical takeoff segment (0 if starting in the air)
+    n_vertical_goal: int
+
+    @classmethod
+    def build(
+        cls, n_ctrl: int, n_samples: int, n_vertical_start: int = 0, n_vertical_goal: int = 0
+    ) -> Smoother:
+        b0, b1, b2 = basis_matrices(n_ctrl, n_samples)
+        return cls(b0, b1, b2, n_vertical_start, n_vertical_goal)
+
+    @property
+    def n_spline(self) -> int:
+        return int(self.b0.shape[0])
+
+    def spline(self, ctrl: FloatArray) -> FloatArray:
+        return np.einsum("sn,pnk->psk", self.b0, ctrl)
+
+    def full_path(self, ctrl: FloatArray, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
+        """(P, Kv + S + Kg, 3): vertical takeoff from ``start_m``, the spline, vertical descent."""
+        sp = self.spline(ctrl)
+        parts = []
+        if self.n_vertical_start:
+            f = np.arange(self.n_vertical_start) / self.n_vertical_start
+            a = np.broadcast_to(start_m, sp[:, :1].shape)
+            parts.append(a + f[None, :, None] * (sp[:, :1] - a))
+        parts.append(sp)
+        if self.n_vertical_goal:
+            f = np.arange(1, self.n_vertical_goal + 1) / self.n_vertical_goal
+            b = np.broadcast_to(goal_m, sp[:, -1:].shape)
+            parts.append(sp[:, -1:] + f[None, :, None] * (b - sp[:, -1:]))
+        return np.concatenate(parts, axis=1) if len(parts) > 1 else sp
+
+    def curvature(self, ctrl: FloatArray) -> FloatArray:
+        """Curvature 1/m (P, S) of the spline: |r' x r''| / |r'|^3 (0 where r' vanishes)."""
+        d1 = np.einsum("sn,pnk->psk", self.b1, ctrl)
+        d2 = np.einsum("sn,pnk->psk", self.b2, ctrl)
+        cr = np.linalg.norm(np.cross(d1, d2), axis=-1)
+        sp = np.linalg.norm(d1, axis=-1)
+        return np.where(sp > 1e-9, cr / np.maximum(sp, 1e-9) ** 3, 0.0)
+
+
+def polyline_lengths(points: FloatArray) -> FloatArray:
+    """Lengths (...) of polylines (..., S, 3)."""
+    return np.linalg.norm(np.diff(points, axis=-2), axis=-1).sum(axis=-1)
+
+
+def climb_angles_rad(points: FloatArray) -> FloatArray:
+    """Signed climb angle (..., S - 1) of each polyline segment (positive up)."""
+    d = np.diff(points, axis=-2)
+    return np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
