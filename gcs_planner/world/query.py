@@ -33,7 +33,8 @@ IntArray = NDArray[np.int64]
 
 KIND_BOX, KIND_POLYGON, KIND_CIRCLE = 0, 1, 2
 _FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
-_CHUNK = 32768  # points per vectorised pass: keeps the (chunk, Kmax, 6) gathers in cache
+_CHUNK = 32768  # most points per vectorised pass
+_PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
 _MAX_CELLS = 4_000_000
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
 
@@ -81,19 +82,29 @@ class PrismSet:
         self._circle = np.concatenate(
             [np.asarray(circles, dtype=float).reshape(self.n, 3), [[0, 0, 0]]]
         )
-        poly_ids = [i for i in range(self.n) if self._kind[i] == KIND_POLYGON]
+        # Polygons are padded per bucket of edge counts (4, 8, 16, ...) so that one detailed
+        # footprint does not make every polygon test pay for its edges.
+        self._poly_bucket = np.full(self.n + 1, -1, dtype=np.intp)
         self._poly_row = np.full(self.n + 1, -1, dtype=np.intp)
-        self._poly_row[poly_ids] = np.arange(len(poly_ids))
-        n_edges = max((len(polygons[i]) for i in poly_ids), default=1)  # type: ignore[arg-type]
-        self._va = np.zeros((len(poly_ids), n_edges, 2))
-        self._ve = np.zeros((len(poly_ids), n_edges, 2))
-        for row, i in enumerate(poly_ids):
-            v = np.asarray(polygons[i], dtype=float)
-            self._va[row] = v[0]  # padding: degenerate edges sitting on the first vertex
-            self._va[row, : len(v)] = v
-            self._ve[row, : len(v)] = np.roll(v, -1, axis=0) - v
-        len2 = np.einsum("ijk,ijk->ij", self._ve, self._ve)
-        self._vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
+        self._buckets: list[tuple[FloatArray, FloatArray, FloatArray]] = []
+        poly_ids = [int(i) for i in np.flatnonzero(self._kind[: self.n] == KIND_POLYGON)]
+        footprints = {i: np.asarray(polygons[i], dtype=float).reshape(-1, 2) for i in poly_ids}
+        sizes = {i: len(footprints[i]) for i in poly_ids}
+        width = {i: max(4, 1 << (sizes[i] - 1).bit_length()) for i in poly_ids}
+        for bucket, e in enumerate(sorted(set(width.values()))):
+            members = [i for i in poly_ids if width[i] == e]
+            va = np.zeros((len(members), e, 2))
+            ve = np.zeros((len(members), e, 2))
+            for row, i in enumerate(members):
+                v = footprints[i]
+                va[row] = v[0]  # padding: degenerate edges sitting on the first vertex
+                va[row, : len(v)] = v
+                ve[row, : len(v)] = np.roll(v, -1, axis=0) - v
+                self._poly_bucket[i], self._poly_row[i] = bucket, row
+            len2 = np.einsum("ijk,ijk->ij", ve, ve)
+            vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
+            self._buckets.append((va, ve, vinv))
+        self._needs_refine = bool((self._kind[: self.n] != KIND_BOX).any())
         self._grids: dict[float, _Grid] = {}
         ext = np.maximum(self._box[: self.n, 2], self._box[: self.n, 3]) * 2
         self._typical_m = float(np.median(ext)) if self.n else 10.0
@@ -257,7 +268,7 @@ class PrismSet:
         x, y, z = p[:, 0:1], p[:, 1:2], p[:, 2:3]
         dv = sdf.vertical_sd(z, b[..., 4], b[..., 5])
         d = sdf.combine_3d(sdf.box_sd(x, y, b[..., 0], b[..., 1], b[..., 2], b[..., 3]), dv)
-        if self._poly_row.size and (self._kind != KIND_BOX).any():
+        if self._needs_refine:
             refine = (d < threshold) & (self._kind[ids] != KIND_BOX)
             if refine.any():
                 ri, rk = np.nonzero(refine)
@@ -268,18 +279,23 @@ class PrismSet:
                 if circ.any():
                     c = self._circle[pid[circ]]
                     dh[circ] = sdf.circle_sd(px[circ], py[circ], c[:, 0], c[:, 1], c[:, 2])
-                poly = ~circ
-                if poly.any():
-                    row = self._poly_row[pid[poly]]
-                    dh[poly] = sdf.polygon_sd(
-                        px[poly], py[poly], self._va[row], self._ve[row], self._vinv[row]
-                    )
+                bucket = self._poly_bucket[pid]
+                for k, (va, ve, vinv) in enumerate(self._buckets):
+                    sel = np.flatnonzero(bucket == k)
+                    if sel.size:
+                        row = self._poly_row[pid[sel]]
+                        dh[sel] = sdf.polygon_sd(px[sel], py[sel], va[row], ve[row], vinv[row])
                 d[ri, rk] = sdf.combine_3d(dh, dv[ri, rk])
         return d
 
-    def _chunks(self, points_m: ArrayLike) -> tuple[FloatArray, list[slice]]:
+    @staticmethod
+    def _chunks(points_m: ArrayLike, grid: _Grid | None) -> tuple[FloatArray, list[slice]]:
+        """Points as (N, 3) and the slices of one vectorised pass each, sized so that the
+        (chunk, Kmax, 6) gathers stay a few MB whatever the query radius."""
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        return p, [slice(i, min(i + _CHUNK, len(p))) for i in range(0, len(p), _CHUNK)]
+        kmax = grid.table.shape[1] if grid is not None else 1
+        step = int(min(max(_PAIRS_PER_PASS // kmax, 64), _CHUNK))
+        return p, [slice(i, min(i + step, len(p))) for i in range(0, len(p), step)]
 
     # ---- queries ------------------------------------------------------------------------------
 
@@ -287,12 +303,12 @@ class PrismSet:
         """Signed distance ``(...)`` from points ``(..., 3)`` to the nearest prism, capped at
         ``max_distance_m`` (anything farther reads as ``max_distance_m``)."""
         shape = np.shape(points_m)[:-1]
-        p, chunks = self._chunks(points_m)
-        out = np.full(len(p), float(max_distance_m))
         if self.n == 0:
-            return out.reshape(shape)
+            return np.full(shape, float(max_distance_m))
         r = float(max_distance_m) + self.inflate_m
         grid = self._grid(r)
+        p, chunks = self._chunks(points_m, grid)
+        out = np.empty(len(p))
         for s in chunks:
             ids = grid.candidates(p[s, 0], p[s, 1])
             d = self._pair_sd(p[s], ids, r).min(axis=1) - self.inflate_m
@@ -308,11 +324,11 @@ class PrismSet:
     ) -> tuple[IntArray, IntArray, FloatArray]:
         """All (point, prism) pairs with signed distance below ``radius_m``: ``(idx_point (K,),
         idx_prism (K,), dist (K,))``, sorted by point."""
-        p, chunks = self._chunks(points_m)
-        if self.n == 0 or len(p) == 0:
+        if self.n == 0 or np.size(points_m) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         r = float(radius_m) + self.inflate_m
         grid = self._grid(r)
+        p, chunks = self._chunks(points_m, grid)
         pts, prs, ds = [], [], []
         for s in chunks:
             ids = grid.candidates(p[s, 0], p[s, 1])

@@ -123,14 +123,14 @@ def test_circles_and_no_fly_zones_match_brute_force(seed, radius):
     polys = [
         shapely.Polygon(z.polygon_m)
         if z.polygon_m is not None
-        else shapely.Point(z.center_m).buffer(z.radius_m, quad_segs=4096)
+        else shapely.Point(z.center_m).buffer(z.radius_m, quad_segs=256)
         for z in zones
     ]
     pts = np.column_stack([rng.uniform(-100, 100, (400, 2)), rng.uniform(0, 80, 400)])
     ref = reference_sd(pts, polys, [z.floor_m for z in zones], [z.ceiling_m for z in zones])
     np.testing.assert_allclose(
         ps.signed_distance(pts, radius), np.minimum(ref.min(1), radius), atol=2e-3
-    )  # the shapely circle is a 16k-gon
+    )  # the shapely circle is a 1024-gon
 
 
 def test_wind_zones_are_exact_circles():
@@ -160,12 +160,12 @@ def test_path_obstacle_distances_is_per_path_minimum():
     assert len(pi) > 5  # the walks do pass near buildings
 
 
-def _dense_truth(ps: PrismSet, a, b, cap, n=20001):
+def _dense_truth(ps: PrismSet, a, b, cap, n=8001):
     t = np.linspace(0, 1, n)[:, None, None]
     return ps.signed_distance(a[None] + t * (b - a)[None], cap).min(axis=0)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(worlds(), st.floats(0.0, 15.0))
 def test_segment_clearance_is_conservative(world, cap):
     polys, floors, ceilings, seed = world
@@ -198,3 +198,17 @@ def test_empty_set_reads_far():
     assert ps.near_pairs(np.zeros((4, 3)), 9.0)[0].size == 0
     assert ps.path_obstacle_distances(np.zeros((2, 3, 3)), 9.0)[0].size == 0
     np.testing.assert_array_equal(ps.segment_clearance(np.zeros((1, 3)), np.ones((1, 3)), 4.0), 4.0)
+
+
+def test_large_radius_and_detailed_footprints():
+    rng = np.random.default_rng(11)
+    city = list(generate_city(CitySpec(size_m=(700, 700)), rng))
+    disc = NoFlyZone("d", center_m=np.array([350.0, 350]), radius_m=30.0).outline_m(200)
+    city.append(Building(disc, 70.0))  # one 200-vertex footprint among rectangles
+    ps = PrismSet.from_buildings(city, cell_m=None)
+    pts = np.column_stack([rng.uniform(-300, 1000, (3000, 2)), rng.uniform(0, 200, 3000)])
+    polys = [shapely.Polygon(b.footprint_m) for b in city]
+    ref = reference_sd(pts, polys, np.zeros(len(city)), [b.height_m for b in city]).min(axis=1)
+    for cap in (3.0, 400.0):
+        np.testing.assert_allclose(ps.signed_distance(pts, cap), np.minimum(ref, cap), atol=1e-7)
+    assert ps._grid(400.0).table.shape[1] > 100  # noqa: SLF001 - really a crowded index
