@@ -70,7 +70,8 @@ def _item_problems(a: MissionItem, b: MissionItem, ardupilot: bool) -> list[str]
         return [*out, f"{where}: command {a.command} sent, {b.command} stored"]
     if a.mission_type != b.mission_type:
         out.append(f"{where}: mission_type {a.mission_type} sent, {b.mission_type} stored")
-    if a.autocontinue != b.autocontinue:
+    if a.mission_type == MISSION_TYPE_MISSION and a.autocontinue != b.autocontinue:
+        # fence and rally items have no "continue": vehicles and MAVSDK store 0 or 1
         out.append(f"{where}: autocontinue {a.autocontinue} sent, {b.autocontinue} stored")
     fa, fb = _frame(a.frame), _frame(b.frame)
     no_position = False
