@@ -36,6 +36,7 @@ _FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
 _CHUNK = 32768  # most points per vectorised pass
 _PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
 _MAX_CELLS = 4_000_000
+_FIRST_RING_M = 16.0  # smallest radius of signed_distance's expanding search
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
 
 
@@ -289,31 +290,44 @@ class PrismSet:
         return d
 
     @staticmethod
-    def _chunks(points_m: ArrayLike, grid: _Grid | None) -> tuple[FloatArray, list[slice]]:
-        """Points as (N, 3) and the slices of one vectorised pass each, sized so that the
-        (chunk, Kmax, 6) gathers stay a few MB whatever the query radius."""
-        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        kmax = grid.table.shape[1] if grid is not None else 1
-        step = int(min(max(_PAIRS_PER_PASS // kmax, 64), _CHUNK))
-        return p, [slice(i, min(i + step, len(p))) for i in range(0, len(p), step)]
+    def _slices(n_points: int, grid: _Grid) -> list[slice]:
+        """Slices of one vectorised pass each, sized so that the (chunk, Kmax, 6) gathers stay a
+        few MB whatever the query radius."""
+        step = int(min(max(_PAIRS_PER_PASS // grid.table.shape[1], 64), _CHUNK))
+        return [slice(i, min(i + step, n_points)) for i in range(0, n_points, step)]
 
     # ---- queries ------------------------------------------------------------------------------
 
     def signed_distance(self, points_m: ArrayLike, max_distance_m: float) -> FloatArray:
         """Signed distance ``(...)`` from points ``(..., 3)`` to the nearest prism, capped at
-        ``max_distance_m`` (anything farther reads as ``max_distance_m``)."""
+        ``max_distance_m`` (anything farther reads as ``max_distance_m``).
+
+        Large caps are answered ring by ring: a pass with a small radius settles every point
+        that has a prism that close, and only the others go on to a 4x larger radius, so a big
+        cap costs little where the city is dense."""
         shape = np.shape(points_m)[:-1]
+        cap = float(max_distance_m)
         if self.n == 0:
-            return np.full(shape, float(max_distance_m))
-        r = float(max_distance_m) + self.inflate_m
-        grid = self._grid(r)
-        p, chunks = self._chunks(points_m, grid)
-        out = np.empty(len(p))
-        for s in chunks:
-            ids = grid.candidates(p[s, 0], p[s, 1])
-            d = self._pair_sd(p[s], ids, r).min(axis=1) - self.inflate_m
-            out[s] = np.minimum(d, max_distance_m)
-        return out.reshape(shape)
+            return np.full(shape, cap)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        out = np.full(len(p), cap)
+        todo = np.arange(len(p))
+        r = min(cap, max(_FIRST_RING_M, self._typical_m))
+        while todo.size:
+            grid = self._grid(r + self.inflate_m)
+            settled = []
+            for s in self._slices(todo.size, grid):
+                q = p[todo[s]]
+                ids = grid.candidates(q[:, 0], q[:, 1])
+                d = self._pair_sd(q, ids, r + self.inflate_m).min(axis=1) - self.inflate_m
+                near = d < r
+                out[todo[s][near]] = d[near]
+                settled.append(near)
+            if r >= cap:
+                break
+            todo = todo[~np.concatenate(settled)]
+            r = min(4.0 * r, cap)
+        return np.minimum(out, cap).reshape(shape)
 
     def penetration(self, points_m: ArrayLike) -> FloatArray:
         """Depth ``(...) >= 0`` of points ``(..., 3)`` inside any prism (0 outside)."""
@@ -328,9 +342,9 @@ class PrismSet:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
         r = float(radius_m) + self.inflate_m
         grid = self._grid(r)
-        p, chunks = self._chunks(points_m, grid)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         pts, prs, ds = [], [], []
-        for s in chunks:
+        for s in self._slices(len(p), grid):
             ids = grid.candidates(p[s, 0], p[s, 1])
             d = self._pair_sd(p[s], ids, r)
             i, k = np.nonzero(d < r)
@@ -380,7 +394,7 @@ class PrismSet:
         seg_len = np.linalg.norm(b - a, axis=1)
         # Initial samples every `step`, evaluated with an internal cap of `cap + step`: an interval
         # whose ends both read that internal cap has a bound >= cap and is done in one pass.
-        step = max(cap, 2.0)
+        step = min(max(cap, 2.0), 50.0)
         inner = cap + step
         n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
         seg = np.repeat(np.arange(len(a)), n_int)
