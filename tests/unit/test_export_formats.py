@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -85,7 +86,7 @@ def test_plan_round_trip(tmp_path: Path) -> None:
     # the file has no home: compare with the home placeholder removed and seqs shifted
     assert len(back) == len(its) - 1
     assert sum(it.current for it in back) == 1 and back[0].current == 1
-    shifted = [type(it)(**{**it.__dict__, "seq": it.seq - 1}) for it in its[1:]]
+    shifted = [replace(it, seq=it.seq - 1) for it in its[1:]]
     assert items_match(shifted, back, autopilot="px4") == []
     assert math.isnan(back[2].param4)
     assert [p.inclusion for p in polygons] == [False] and polygons[0].points_deg.shape == (4, 2)
@@ -191,3 +192,37 @@ def test_wpl_accepts_mavproxy_spacing() -> None:
     text = "QGC WPL 110\n0 1 0 16 0 0 0 0 47.39774200 8.54559400 488.000000 1\n"
     (home,) = parse_wpl(text)
     assert (home.x, home.y, home.z) == (473977420, 85455940, 488.0)
+
+
+def test_wpl_interop_with_pymavlink_mavwp(tmp_path: Path) -> None:
+    """pymavlink's loader (what MAVProxy's `wp load` uses) reads our file, and we read its file."""
+    from pymavlink import mavwp
+
+    its = items()
+    ours_path = tmp_path / "ours.waypoints"
+    write_wpl(ours_path, its)
+    loader = mavwp.MAVWPLoader()
+    assert loader.load(str(ours_path)) == len(its)
+    for it in its:
+        w = loader.wp(it.seq)
+        assert (w.seq, w.command, w.frame, w.current, w.autocontinue) == (
+            it.seq,
+            it.command,
+            it.frame,
+            it.current,
+            it.autocontinue,
+        )
+        if it.frame != 2:
+            assert abs(w.x * 1e7 - it.x) < 0.5 and abs(w.y * 1e7 - it.y) < 0.5
+        assert w.z == pytest.approx(it.z, abs=1e-6)
+        assert (math.isnan(w.param4) and math.isnan(it.param4)) or w.param4 == it.param4
+    theirs_path = tmp_path / "theirs.waypoints"
+    loader.save(str(theirs_path))
+    back = read_wpl(theirs_path)
+    # mavwp writes 6 decimals (0.1 m): positions agree to its rounding, the rest exactly
+    assert len(back) == len(its)
+    for a, b in zip(its, back, strict=True):
+        assert (a.command, a.frame, a.seq) == (b.command, b.frame, b.seq)
+        assert abs(a.x - b.x) <= 5 and abs(a.y - b.y) <= 5
+    coarse = [replace(b, x=a.x, y=a.y) for a, b in zip(its, back, strict=True)]
+    assert items_match(its, coarse, autopilot="px4", skip_home=False) == []
