@@ -37,6 +37,7 @@ class CitySpec:
         tuple[float, float, float], ...
     ] = ()  # (east, north, radius): no buildings there
     seed: int = 0
+    l_shape_fraction: float = 0.0  # share of buildings with one corner cut out (L-shaped polygons)
 
 
 def _heights(u: FloatArray, spec: CitySpec) -> FloatArray:
@@ -80,10 +81,24 @@ def generate_city(spec: CitySpec, rng: np.random.Generator) -> tuple[Building, .
         dx = np.maximum(np.maximum(west - cx, cx - east), 0.0)
         dy = np.maximum(np.maximum(south - cy, cy - north), 0.0)
         ok &= np.hypot(dx, dy) >= radius
+    ell = rng.random(n) < spec.l_shape_fraction
+    corner = rng.integers(0, 4, n)
+    cut = rng.uniform(0.35, 0.6, (n, 2))
     out: list[Building] = []
     for i in np.flatnonzero(ok):
         fp = np.array(
             [[west[i], south[i]], [east[i], south[i]], [east[i], north[i]], [west[i], north[i]]]
         )
+        if ell[i]:
+            fp = _cut_corner(fp, int(corner[i]), float(cut[i, 0]), float(cut[i, 1]))
         out.append(Building(footprint_m=fp, height_m=float(heights[i]), name=f"b{len(out)}"))
     return tuple(out)
+
+
+def _cut_corner(rect: FloatArray, k: int, fa: float, fb: float) -> FloatArray:
+    """The CCW rectangle with the corner ``k`` replaced by a notch (an L-shaped hexagon): the
+    notch spans ``fa`` of the edge towards the previous vertex and ``fb`` towards the next."""
+    v, prev, nxt = rect[k], rect[k - 1], rect[(k + 1) % 4]
+    a = v + fa * (prev - v)
+    b = v + fb * (nxt - v)
+    return np.concatenate([rect[:k], [a, a + fb * (nxt - v), b], rect[k + 1 :]])

@@ -85,3 +85,19 @@ def test_paper_scale_city_has_thousands_of_ccw_rectangles():
     assert np.all(area2 > 0)  # counter-clockwise, as world.model requires
     density = len(city) / (CitySpec().lots_per_block ** 2 * (5000 // 105) ** 2)
     assert 0.6 < density < 0.8
+
+
+def test_l_shapes_are_valid_ccw_and_inside_their_lot():
+    spec = CitySpec(size_m=(800, 800), l_shape_fraction=0.5)
+    city = generate_city(spec, np.random.default_rng(8))
+    plain = generate_city(CitySpec(size_m=(800, 800)), np.random.default_rng(8))
+    ells = [b for b in city if len(b.footprint_m) == 6]
+    assert 0.3 * len(city) < len(ells) < 0.7 * len(city)
+    assert len(city) == len(plain)  # same lots built: the notch never removes a building
+    for b, p in zip(city, plain, strict=True):
+        poly = shapely.Polygon(b.footprint_m)
+        assert poly.is_valid and poly.exterior.is_ccw
+        assert shapely.Polygon(p.footprint_m).contains(poly.buffer(-1e-9))
+        if len(b.footprint_m) == 6:
+            ratio = poly.area / shapely.Polygon(p.footprint_m).area
+            assert 1 - 0.6 * 0.6 <= ratio <= 1 - 0.35 * 0.35
