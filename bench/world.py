@@ -22,6 +22,7 @@ import numpy as np
 
 from gcs_planner.world import sdf
 from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.model import Building
 from gcs_planner.world.query import PrismSet
 
 RADIUS_M = 10.0
@@ -60,7 +61,8 @@ def brute_near_pairs(ps_box: np.ndarray, points: np.ndarray, radius: float):
 
 
 def rate(fn: Callable[[], object], n_points: int, budget_s: float) -> float:
-    """Points per second from the median call time (robust to other load on the machine)."""
+    """Points per second of the best call in ``budget_s`` of repeated calls (other helpers'
+    load on a shared machine only ever slows calls down)."""
     fn()  # warm: builds and caches the grid for this radius
     times: list[float] = []
     t_end = time.perf_counter() + budget_s
@@ -68,7 +70,7 @@ def rate(fn: Callable[[], object], n_points: int, budget_s: float) -> float:
         t0 = time.perf_counter()
         fn()
         times.append(time.perf_counter() - t0)
-    return n_points / float(np.median(times))
+    return n_points / min(times)
 
 
 def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list, float]:
@@ -87,6 +89,9 @@ def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list,
     b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
     box = ps._box[: ps.n]  # noqa: SLF001 - brute force uses the same per-building parameters
     sub = flat[: max(200, 4_000_000 // nb)]
+    turn = np.array([[math.cos(0.21), -math.sin(0.21)], [math.sin(0.21), math.cos(0.21)]])
+    rot = PrismSet.from_buildings([Building(b.footprint_m @ turn.T, b.height_m) for b in bs])
+    flat_rot = np.c_[flat[:, :2] @ turn.T, flat[:, 2]]
     rows = [
         (nb, "indexed near_pairs", rate(lambda: ps.near_pairs(flat, RADIUS_M), n, budget)),
         (
@@ -98,6 +103,11 @@ def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list,
             nb,
             "indexed signed_distance",
             rate(lambda: ps.signed_distance(flat, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            "indexed near_pairs, footprints turned 12 deg (polygon kernel)",
+            rate(lambda: rot.near_pairs(flat_rot, RADIUS_M), n, budget),
         ),
         (
             nb,
@@ -134,7 +144,7 @@ def main() -> None:
     print(
         f"radius {RADIUS_M} m, calls of {PATHS} paths x {SAMPLES} samples, "
         f"{len(os.sched_getaffinity(0))} cpus visible, numpy kernels on one core, "
-        "median call time\n"
+        "best call of repeats\n"
     )
     print("| buildings | method | samples/s | slowdown vs ~1,000 |")
     print("|---:|---|---:|---:|")

@@ -364,15 +364,13 @@ class PrismSet:
         path's samples: ``(path_idx (K,), prism_idx (K,), min_dist (K,))`` for paths (P, S, 3),
         sorted by path then prism. ``min_dist`` is the paper's ``l_i`` (eqs. 9-10)."""
         paths = np.asarray(paths_m, dtype=float)
-        n_paths, n_samples = paths.shape[0], paths.shape[1]
+        n_samples = paths.shape[1]
         pt, prism, d = self.near_pairs(paths.reshape(-1, 3), radius_m)
         key = (pt // max(n_samples, 1)) * self.n + prism
-        if n_paths * self.n <= 8_000_000:
-            dense = np.full(n_paths * self.n, np.inf)
-            np.minimum.at(dense, key, d)
-            hit = np.flatnonzero(dense < np.inf)
-            return hit // self.n, hit % self.n, dense[hit]
-        order = np.argsort(key, kind="stable")
+        if key.size == 0:
+            return key, key.copy(), d
+        # sorting the K pairs beats a dense (paths x prisms) scratch array: K << P * n
+        order = np.argsort(key)
         key, d = key[order], d[order]
         start = np.flatnonzero(np.r_[True, key[1:] != key[:-1]])
         uk = key[start]
