@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import struct
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,6 +39,29 @@ DEFAULT_UDP_LISTEN = "udpin:0.0.0.0:14550"
 _MAX_PEERS = 256  # parsers kept per listening socket; bounds memory under a garbage flood
 
 MessageHandler = Callable[[Any, "Link"], None]
+
+# MAVLink 2 extension fields pymavlink 2.4.x does not know: (name, payload offset, struct format).
+# The payload is zero-padded first (MAVLink 2 truncates trailing zeros).
+_EXTENSIONS: dict[str, tuple[tuple[str, int, str], ...]] = {
+    "MISSION_ACK": (("opaque_id", 4, "<I"),),
+    "MISSION_COUNT": (("opaque_id", 5, "<I"),),
+    "MISSION_CURRENT": (
+        ("mission_id", 6, "<I"),
+        ("fence_id", 10, "<I"),
+        ("rally_points_id", 14, "<I"),
+    ),
+}
+
+
+def add_extensions(msg: Any) -> None:
+    """Read the extension fields above from the raw frame into attributes (0 when absent)."""
+    fields = _EXTENSIONS.get(msg.get_type())
+    if fields is None or hasattr(msg, fields[0][0]):
+        return
+    buf = bytes(msg.get_msgbuf() or b"")
+    payload = buf[10 : 10 + buf[1]] + bytes(24) if len(buf) > 10 and buf[0] == 0xFD else bytes(24)
+    for name, offset, fmt in fields:
+        setattr(msg, name, struct.unpack_from(fmt, payload, offset)[0])
 
 
 def new_parser() -> Any:
@@ -104,6 +128,7 @@ class Link:
                 log.debug("%s: bad data from %s: %s", self.url, addr, getattr(msg, "reason", ""))
                 continue
             self.stats.rx_packets += 1
+            add_extensions(msg)
             good.append(msg)
         return good
 

@@ -79,6 +79,7 @@ class VehicleTrack:
     mission_state: int = 0
     mission_id: int = 0  # opaque ids streamed in MISSION_CURRENT (0: unsupported)
     fence_id: int = 0
+    streams_opaque_ids: bool = False  # its MISSION_CURRENT has carried a nonzero id
     reached: set[int] = field(default_factory=set)
     last_reached: int = -1
     fence_breach: int = 0
@@ -256,7 +257,10 @@ class Registry:
         t.mission_state = getattr(msg, "mission_state", 0)
         t.mission_id = getattr(msg, "mission_id", 0)
         t.fence_id = getattr(msg, "fence_id", 0)
-        if old_total not in (0, _NO_MISSION) and msg.total == _NO_MISSION:
+        t.streams_opaque_ids = t.streams_opaque_ids or bool(t.mission_id or t.fence_id)
+        # 0 means "unsupported" in the spec, but a vehicle that reported a count before and now
+        # says 0 (the simulator, some firmwares) or UINT16_MAX has lost its mission
+        if old_total not in (0, _NO_MISSION) and msg.total in (0, _NO_MISSION):
             self._emit("rebooted", t, reason="vehicle reports no mission")
         if old_seq != msg.seq:
             self._emit("current", t, seq=msg.seq)

@@ -1,0 +1,268 @@
+"""``gcs-planner demo``: the whole story with simulated vehicles, in one process, in about a minute.
+
+Plans the example mission, starts one simulated vehicle per mission vehicle on loopback (ephemeral
+ports), runs the daemon against them (upload, verify, launch), lets the mission's scheduled pop-up
+no-fly zone appear mid-flight, replans and re-uploads, flies to the end, then prints a table per
+vehicle and writes ``report.json`` and ``replan.png`` into ``--out``. Scheduled times are mission
+(simulated) seconds: with a speed-up of 4, ``at_s: 40`` happens 10 s of wall time after launch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import json
+import logging
+import tempfile
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs_planner.errors import GcsPlannerError
+
+HELP = "simulated team in-process: plan, fly, pop-up no-fly zone, replan"
+log = logging.getLogger(__name__)
+TARGET_FLIGHT_WALL_S = 45.0
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mission", type=Path, default=None, help="mission file (default: the embedded small.yaml)"
+    )
+    p.add_argument(
+        "--speedup",
+        type=float,
+        default=None,
+        metavar="X",
+        help=f"simulation speed-up (default: so the flight takes ~{TARGET_FLIGHT_WALL_S:.0f} s)",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=Path("gcs-planner-demo"),
+        metavar="DIR",
+        help="where report.json and replan.png go (default ./gcs-planner-demo)",
+    )
+    p.add_argument(
+        "--loss", type=float, default=0.0, metavar="P", help="simulated packet loss, 0..1"
+    )
+    p.add_argument("--seed", type=int, default=None, help="planner seed (default: the mission's)")
+    p.add_argument(
+        "--timeout", type=float, default=300.0, metavar="S", help="give up after S wall seconds"
+    )
+
+
+def _embedded_mission() -> Path:
+    return Path(str(resources.files("gcs_planner") / "missions" / "small.yaml"))
+
+
+def _auto_speedup(arrival_s: float) -> float:
+    return float(np.clip(round((arrival_s + 15.0) / TARGET_FLIGHT_WALL_S, 1), 1.0, 20.0))
+
+
+def _table(report: dict[str, Any]) -> str:
+    head = (
+        f"{'vehicle':8} {'path m':>7} {'flown m':>8} {'cruise m/s':>10} {'plan arr s':>10} "
+        f"{'actual s':>9} {'clear m':>8} {'replans':>7} {'uploads':>7} {'in zone':>7}"
+    )
+    rows = [head, "-" * len(head)]
+
+    def f(x: Any, nd: int = 1) -> str:
+        return "-" if x is None else f"{x:.{nd}f}"
+
+    for v in report["vehicles"]:
+        rows.append(
+            f"{v['name']:8} {f(v['path_length_m']):>7} {f(v['flown_length_m']):>8} "
+            f"{f(v['cruise_speed_mps'], 2):>10} {f(v['planned_arrival_time_s']):>10} "
+            f"{f(v['arrival_time_s']):>9} {f(v['min_clearance_m']):>8} {v['replans']:>7} "
+            f"{v['uploads']:>7} {'YES' if v['entered_no_fly_zone'] else 'no':>7}"
+        )
+    return "\n".join(rows)
+
+
+async def run_demo(
+    mission: Any,
+    *,
+    out: Path,
+    speedup: float | None,
+    loss: float = 0.0,
+    timeout_s: float = 300.0,
+    quiet: bool = False,
+) -> dict[str, Any]:
+    """Plan, simulate, fly, replan; returns the report (also written to ``out``)."""
+    from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+    from gcs_planner.daemon.planner_pool import PlannerPool
+    from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec  # the demo edge only
+
+    def say(msg: str) -> None:
+        if not quiet:
+            print(msg, flush=True)
+
+    pool = PlannerPool("process")
+    pool.start()
+    t0 = time.monotonic()
+    say(
+        f"planning {len(mission.vehicles)} vehicles ({mission.planner.algorithm}, "
+        f"{mission.planner.pigeons} pigeons) ..."
+    )
+    try:
+        plan = await pool.plan(mission, mission.planner.seed)
+    finally:
+        pool.close()
+    bad = [v for v in plan.vehicles if not v.feasible]
+    if bad:
+        from gcs_planner.errors import InfeasibleMissionError
+
+        raise InfeasibleMissionError(
+            bad[0].infeasible_reason or "no feasible path", vehicle=bad[0].name
+        )
+    speedup = speedup or _auto_speedup(plan.arrival_time_s)
+    say(
+        f"planned in {time.monotonic() - t0:.1f} s: common arrival {plan.arrival_time_s:.1f} s, "
+        f"min separation {plan.min_separation_m:.1f} m; flying at {speedup:g}x"
+    )
+
+    with tempfile.TemporaryDirectory(prefix="gcs-planner-demo-") as state_dir:
+        cfg = DaemonConfig(
+            links=["udpin:127.0.0.1:0"],
+            launch=True,
+            api_port=0,
+            state_dir=Path(state_dir),
+            wait_vehicles_s=20.0,
+            time_scale=speedup,
+            exit_when_done=True,
+            plan=plan,
+            fresh=True,
+            replan_lead_s=0.5,
+        )
+        orch = Orchestrator(mission, cfg)
+        await orch.start()
+        port = orch.gcs_port
+        assert port is not None
+        o = mission.origin
+        sim = Simulation(
+            SimConfig(
+                origin_lat_deg=o.lat_deg,
+                origin_lon_deg=o.lon_deg,
+                origin_alt_m=o.alt_m,
+                vehicles=[
+                    SimVehicleSpec(
+                        sysid=v.sysid,
+                        start_enu_m=tuple(float(x) for x in v.start_m),
+                        name=v.name,
+                        speed_max_mps=v.speed_max_mps,
+                        turn_radius_m=v.turn_radius_m,
+                        climb_rate_mps=v.climb_rate_mps,
+                        descent_rate_mps=v.descent_rate_mps,
+                    )
+                    for v in mission.vehicles
+                ],
+                gcs_host="127.0.0.1",
+                gcs_port=port,
+                base_port=0,
+                speedup=speedup,
+                loss=loss,
+            )
+        )
+        await sim.start()
+        say(
+            f"simulated vehicles on UDP ports {sim.ports}; daemon on {port}; API {orch.api.url if orch.api else '-'}"
+        )
+        watcher = asyncio.create_task(_narrate(orch, say))
+        try:
+            report = await asyncio.wait_for(orch.serve(), timeout_s)
+        except asyncio.TimeoutError as exc:
+            raise GcsPlannerError(f"the demo did not finish within {timeout_s:.0f} s") from exc
+        finally:
+            watcher.cancel()
+            snapshot = sim.snapshot()
+            await sim.stop()
+    report = _full_report(orch, report, snapshot, speedup, out)
+    say("")
+    say(_table(report))
+    for ev in report["events"]:
+        if ev.get("replan_latency_s") is not None:
+            say(
+                f"\nreplan '{ev['zone']}' at {ev['at_s']:.1f} s: affected {ev['affected']}, "
+                f"latency {ev['replan_latency_s']:.2f} s wall (planning {ev['planning_s']:.2f} s)"
+            )
+    arrivals = [v["arrival_time_s"] for v in report["vehicles"] if v["arrival_time_s"] is not None]
+    if arrivals:
+        say(
+            f"arrivals within {max(arrivals) - min(arrivals):.1f} s of each other; "
+            f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}"
+        )
+    say(f"wrote {out / 'report.json'} and {out / 'replan.png'}")
+    return report
+
+
+async def _narrate(orch: Any, say: Any) -> None:
+    seen = 0
+    while True:
+        await asyncio.sleep(0.2)
+        for ev in orch.history[seen:]:
+            extra = ""
+            if ev.get("replan_latency_s") is not None:
+                extra = f" affected {ev['affected']} latency {ev['replan_latency_s']:.2f} s"
+            elif ev["kind"] in ("arrival", "upload_failed"):
+                extra = f" {ev['affected']}"
+            say(f"  t={ev['at_s']:6.1f} s  {ev['kind']}{extra}")
+        seen = len(orch.history)
+
+
+def _full_report(
+    orch: Any, report: dict[str, Any], snapshot: Any, speedup: float, out: Path
+) -> dict[str, Any]:
+    from gcs_planner.daemon.figures import replan_figure
+    from gcs_planner.daemon.journal import plan_to_json
+
+    report = dict(report)
+    report["speedup"] = speedup
+    try:
+        from gcs_planner.export.report import plan_report  # the planner's fields, when available
+
+        report["plan"] = plan_report(orch.initial_plan, orch.mission)
+    except (ImportError, TypeError, AttributeError):
+        report["plan"] = plan_to_json(orch.initial_plan)
+    report["final_plan"] = plan_to_json(orch.plan)
+    report["simulator"] = {
+        str(k): {
+            kk: (np.asarray(vv).tolist() if isinstance(vv, np.ndarray | tuple) else vv)
+            for kk, vv in v.items()
+        }
+        for k, v in (snapshot or {}).items()
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "report.json").write_text(json.dumps(report, indent=1, default=str))
+    tracks = {s: np.asarray([p[1:] for p in tr]) for s, tr in orch.trajectories.items() if tr}
+    zones = [z for z, _ in orch.zones]
+    replan_figure(
+        out / "replan.png",
+        orch.mission.world,
+        orch.initial_plan,
+        orch.plan,
+        zones,
+        tracks,
+        title=f"{orch.mission.name}: pop-up no-fly zone and replanning",
+    )
+    return report
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from gcs_planner.mission import load
+
+    mission = load(str(args.mission or _embedded_mission()))
+    if args.seed is not None:
+        mission = replace(mission, planner=replace(mission.planner, seed=args.seed))
+    report = asyncio.run(
+        run_demo(
+            mission, out=args.out, speedup=args.speedup, loss=args.loss, timeout_s=args.timeout
+        )
+    )
+    ok = all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"])
+    return 0 if ok else 1

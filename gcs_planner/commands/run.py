@@ -1,0 +1,120 @@
+"""``gcs-planner run MISSION.yaml``: the daemon against real links (autopilots, SITL, simulators).
+
+Links come from ``--link`` (repeatable) or the mission's vehicles' ``link`` fields, else the ground
+station default ``udpin:0.0.0.0:14550``. SIGINT/SIGTERM stop it cleanly (the journal is saved; a
+restart with the same ``--state-dir`` resumes the flight).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import contextlib
+import json
+import signal
+from pathlib import Path
+
+from gcs_planner.daemon.api import DEFAULT_API_PORT
+from gcs_planner.daemon.journal import default_state_dir
+from gcs_planner.daemon.link import DEFAULT_UDP_LISTEN
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+
+HELP = "the daemon: plan, upload, watch, replan on geofence events"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", help="mission file (YAML)")
+    p.add_argument(
+        "--link",
+        action="append",
+        metavar="URL",
+        help=f"udpin:HOST:PORT | udpout:HOST:PORT | tcp:HOST:PORT (repeatable; default: the "
+        f"mission's links, else {DEFAULT_UDP_LISTEN})",
+    )
+    p.add_argument(
+        "--launch", action="store_true", help="arm, take off and start the missions together"
+    )
+    p.add_argument(
+        "--api-port",
+        type=int,
+        default=DEFAULT_API_PORT,
+        metavar="N",
+        help=f"control API port on 127.0.0.1 (default {DEFAULT_API_PORT}; 0: any free port)",
+    )
+    p.add_argument("--no-api", action="store_true", help="no control API")
+    p.add_argument(
+        "--state-dir",
+        type=Path,
+        default=None,
+        metavar="D",
+        help=f"journal, token and API address (default {default_state_dir()})",
+    )
+    p.add_argument(
+        "--token-file",
+        type=Path,
+        default=None,
+        metavar="F",
+        help="API bearer token file (default STATE_DIR/api-token, generated, mode 0600)",
+    )
+    p.add_argument("--token", default=None, help="use this API token (written to the token file)")
+    p.add_argument("--fresh", action="store_true", help="ignore the journal: plan and upload anew")
+    p.add_argument(
+        "--wait", type=float, default=60.0, metavar="S", help="wait this long for the vehicles"
+    )
+    p.add_argument(
+        "--time-scale",
+        type=float,
+        default=1.0,
+        metavar="X",
+        help="mission seconds per wall second when no vehicle clock is heard (simulators)",
+    )
+    p.add_argument("--exit-when-done", action="store_true", help="exit once every vehicle arrived")
+    p.add_argument(
+        "--planner-thread", action="store_true", help="plan in a thread, not a worker process"
+    )
+    p.add_argument(
+        "--report", type=Path, default=None, metavar="F", help="write the final report (JSON)"
+    )
+
+
+def links_for(mission, given: list[str] | None) -> list[str]:  # noqa: ANN001
+    if given:
+        return list(dict.fromkeys(given))
+    from_mission = [v.link for v in mission.vehicles if v.link]
+    return list(dict.fromkeys(from_mission)) or [DEFAULT_UDP_LISTEN]
+
+
+async def serve(orch: Orchestrator) -> dict:
+    loop = asyncio.get_running_loop()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        with contextlib.suppress(NotImplementedError, RuntimeError):
+            loop.add_signal_handler(sig, orch.stop)
+    try:
+        return await orch.run()
+    finally:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError):
+                loop.remove_signal_handler(sig)
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs_planner.mission import load
+
+    mission = load(args.mission)
+    cfg = DaemonConfig(
+        links=links_for(mission, args.link),
+        launch=args.launch,
+        api_port=None if args.no_api else args.api_port,
+        state_dir=args.state_dir or default_state_dir(),
+        token=args.token,
+        token_file=args.token_file,
+        wait_vehicles_s=args.wait,
+        time_scale=args.time_scale,
+        planner="thread" if args.planner_thread else "process",
+        exit_when_done=args.exit_when_done,
+        fresh=args.fresh,
+    )
+    report = asyncio.run(serve(Orchestrator(mission, cfg)))
+    if args.report:
+        args.report.write_text(json.dumps(report, indent=1, default=str))
+    return 0

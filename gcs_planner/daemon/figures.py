@@ -1,0 +1,100 @@
+"""The before/after replanning figure (like the paper's Fig. 5), drawn from a daemon run.
+
+Left: the plan as launched, with the pop-up zone where it appeared. Right: what was flown (the
+telemetry tracks), the replanned remaining paths and the zone. Top views in ENU metres.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
+
+from gcs_planner.planning.result import Plan  # noqa: E402
+from gcs_planner.world.model import NoFlyZone, World  # noqa: E402
+
+_COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def _world(ax: plt.Axes, world: World) -> None:
+    for b in world.buildings:
+        ax.add_patch(
+            MplPolygon(np.asarray(b.footprint_m), closed=True, fc="0.75", ec="0.55", lw=0.4)
+        )
+    for w in world.wind_zones:
+        ax.add_patch(
+            Circle(tuple(w.center_m), w.radius_m, fc="#9ecae1", ec="#3182bd", alpha=0.5, lw=0.8)
+        )
+
+
+def _zone(ax: plt.Axes, z: NoFlyZone, label: bool) -> None:
+    kw = dict(
+        fc="#fb6a4a", ec="#a50f15", alpha=0.45, lw=1.2, label=f"no-fly: {z.name}" if label else None
+    )
+    if z.is_circle:
+        ax.add_patch(Circle(tuple(z.center_m), z.radius_m, **kw))  # type: ignore[arg-type]
+    else:
+        ax.add_patch(MplPolygon(np.asarray(z.polygon_m), closed=True, **kw))  # type: ignore[arg-type]
+
+
+def replan_figure(
+    path: Path,
+    world: World,
+    initial: Plan,
+    final: Plan,
+    zones: Sequence[NoFlyZone],
+    tracks: dict[int, np.ndarray],
+    replan_points: dict[int, np.ndarray] | None = None,
+    title: str = "",
+) -> Path:
+    """Write the two-panel figure to ``path`` (PNG) and return it."""
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.3), sharex=True, sharey=True)
+    lo, hi = np.asarray(world.bounds_min_m), np.asarray(world.bounds_max_m)
+    for ax, heading in zip(
+        axes, ("planned at launch", "flown, with the replanned paths"), strict=True
+    ):
+        _world(ax, world)
+        ax.set_title(heading)
+        ax.set_aspect("equal")
+        ax.set_xlim(lo[0], hi[0])
+        ax.set_ylim(lo[1], hi[1])
+        ax.set_xlabel("east (m)")
+    axes[0].set_ylabel("north (m)")
+    for i, vp in enumerate(initial.vehicles):
+        c = _COLOURS[i % len(_COLOURS)]
+        w = np.asarray(vp.waypoints_m)
+        axes[0].plot(w[:, 0], w[:, 1], "-", color=c, lw=1.8, label=vp.name)
+        axes[0].plot(w[0, 0], w[0, 1], "o", color=c)
+        axes[0].plot(w[-1, 0], w[-1, 1], "*", color=c, ms=12)
+        axes[1].plot(w[:, 0], w[:, 1], ":", color=c, lw=1.0, alpha=0.8)
+    for i, vp in enumerate(final.vehicles):
+        c = _COLOURS[i % len(_COLOURS)]
+        w = np.asarray(vp.waypoints_m)
+        axes[1].plot(w[:, 0], w[:, 1], "--", color=c, lw=1.6, label=f"{vp.name} replanned")
+        tr = tracks.get(vp.sysid)
+        if tr is not None and len(tr):
+            axes[1].plot(
+                tr[:, 0], tr[:, 1], "-", color=c, lw=2.2, alpha=0.9, label=f"{vp.name} flown"
+            )
+        if replan_points and vp.sysid in replan_points:
+            p = replan_points[vp.sysid]
+            axes[1].plot(p[0], p[1], "x", color="k", ms=9, mew=2)
+    for k, z in enumerate(zones):
+        _zone(axes[0], z, label=k == 0)
+        _zone(axes[1], z, label=False)
+    axes[0].legend(loc="upper left", fontsize=8)
+    axes[1].legend(loc="upper left", fontsize=7, ncol=1)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path

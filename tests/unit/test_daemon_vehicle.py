@@ -1,0 +1,143 @@
+"""VehicleControl + machines adapter against the simulator's pure mission store, in memory.
+
+Frames are really encoded and decoded on both sides; the 'link' is a queue on the event loop that
+can duplicate packets. No sockets.
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+import numpy as np
+import pytest
+
+from gcs_planner.daemon.link import Link, add_extensions, mavlink2, new_parser
+from gcs_planner.daemon.registry import Registry
+from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
+from gcs_planner.errors import MissionTransferError
+from gcs_planner.mavlink.items import MissionItem, mission_items_from_waypoints, waypoint_seqs
+from gcs_planner.mission.model import Vehicle
+from gcs_planner.world.geodesy import Origin
+from vehicles_sim import items as vit
+from vehicles_sim.codec import Codec as SimCodec
+from vehicles_sim.mission_store import MissionStore
+
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+VEHICLE = Vehicle("uav1", 1, np.zeros(3), np.array([500.0, 500, 40]), 4, 12, 4000, 15)
+
+
+class MemoryHub:
+    """Stands in for LinkHub: our messages go, encoded, to a MissionStore; its answers come back."""
+
+    def __init__(self, store: MissionStore, registry_box: list, duplicate: bool = False) -> None:
+        self.store = store
+        self.box = registry_box
+        self.duplicate = duplicate
+        self.enc = mavlink2.MAVLink(None, 255, 190)
+        self.store_parser = mavlink2.MAVLink(None)
+        self.sim = SimCodec(1)
+        self.back = new_parser()
+        self.sent: list[str] = []
+        self.drop_acks = 0
+
+    def subscribe(self, fn):
+        return lambda: None
+
+    def send(self, msg, sysid: int) -> bool:
+        self.sent.append(msg.get_type())
+        frame = msg.pack(self.enc)
+        loop = asyncio.get_running_loop()
+        for copy in range(2 if self.duplicate else 1):
+            loop.call_later(0.001 * (copy + 1), self._deliver, frame)
+        return True
+
+    def _deliver(self, frame: bytes) -> None:
+        now = asyncio.get_running_loop().time()
+        for m in self.store_parser.parse_buffer(frame) or []:
+            for out in self.store.receive(m, now):
+                if out.get_type() == "MISSION_ACK" and self.drop_acks > 0:
+                    self.drop_acks -= 1
+                    continue
+                data = self.sim.encode(out)
+                asyncio.get_running_loop().call_later(0.001, self._answer, data)
+
+    def _answer(self, data: bytes) -> None:
+        for m in self.back.parse_buffer(data) or []:
+            add_extensions(m)
+            self.box[0]._on_message(m)
+
+
+def _home() -> vit.MissionItem:
+    return vit.MissionItem(0, 0, 16, 0, 1, 0, 0, 0, 0, 473977420, 85455940, 488.0, 0)
+
+
+def _setup(duplicate: bool = False):
+    store = MissionStore(1, _home, rerequest_s=0.05)
+    box: list = []
+    hub = MemoryHub(store, box, duplicate)
+    reg = Registry(hub, {1: "uav1"}, ORIGIN)  # type: ignore[arg-type]
+    box.append(reg)
+    vc = VehicleControl(VEHICLE, reg.tracks[1], hub, reg)  # type: ignore[arg-type]
+    return store, hub, reg, vc
+
+
+def _items() -> list[MissionItem]:
+    wps = np.array([[0.0, 0, 0], [100, 0, 30], [200, 100, 40], [500, 500, 40]])
+    return mission_items_from_waypoints(wps, 9.0, VEHICLE, ORIGIN, takeoff=True)
+
+
+@pytest.mark.timeout(10)
+@pytest.mark.parametrize("duplicate", [False, True])
+def test_upload_is_verified_by_download(duplicate: bool) -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup(duplicate)
+        items = _items()
+        await vc.upload_verified(items)
+        stored = store.items(0)
+        assert len(stored) == len(items)
+        assert [s.command for s in stored[1:]] == [i.command for i in items[1:]]
+        assert "MISSION_REQUEST_LIST" in hub.sent  # no streamed opaque id: verified by download
+        assert vc.verified_by_download == 1
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(10)
+def test_lost_final_ack_is_recovered_by_resending_the_last_item() -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        hub.drop_acks = 1  # the final ACK is lost: we resend the last item, the store ACKs again
+        up_items = _items()
+        await vc.upload_verified(up_items)
+        assert len(store.items(0)) == len(up_items)
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(10)
+def test_denied_upload_raises_with_result() -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        # another ground station is mid-upload: the store denies us
+        other = mavlink2.MAVLink(None, 245, 190)
+        count = mavlink2.MAVLink_mission_count_message(1, 1, 5, 0)
+        p = mavlink2.MAVLink(None)
+        for m in p.parse_buffer(count.pack(other)):
+            store.receive(m, asyncio.get_running_loop().time())
+        with pytest.raises(MissionTransferError) as err:
+            await vc.upload_verified(_items())
+        assert err.value.result == 14 and err.value.sysid == 1
+
+    asyncio.run(main())
+
+
+def test_flown_mission_maps_seqs_to_plan_waypoints() -> None:
+    items = _items()
+    wps = np.array([[0.0, 0, 0], [100, 0, 30], [200, 100, 40], [500, 500, 40]])
+    fm = FlownMission(1, items, wps, 1)
+    seqs = waypoint_seqs(items)
+    assert fm.next_waypoint_index(1) == 1  # on the takeoff: flying to the first waypoint
+    assert [fm.next_waypoint_index(s) for s in seqs] == [1, 2, 3]
+    assert fm.next_waypoint_index(seqs[-1] + 1) == 3  # landing at the goal
+    assert fm.goal_seq == seqs[-1]
+    assert isinstance(Link, type)
