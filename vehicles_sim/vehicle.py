@@ -1,0 +1,483 @@
+"""One simulated vehicle's MAVLink personality: message handlers and telemetry streams.
+
+Glue between the endpoint (bytes), the pure core (autopilot, mission store, params) and the
+shared simulation clock. Handles COMMAND_LONG / COMMAND_INT (with COMMAND_ACK), SET_MODE,
+MISSION_SET_CURRENT, the parameter protocol, TIMESYNC, guided position targets and the mission
+protocol; turns autopilot events into MISSION_ITEM_REACHED, MISSION_CURRENT, STATUSTEXT,
+FENCE_STATUS and an immediate HEARTBEAT on mode or arming changes. Messages addressed to another
+system id are ignored and counted (``counters["other_target"]``).
+
+Telemetry intervals are in wall-clock seconds: a 20x simulation streams as often as a 1x one
+(each message just shows more flight), so ground stations see their usual rates.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mav
+
+from . import items as it
+from .autopilot import ArmedChanged, Autopilot, FenceBreached, ItemReached, Mode, ModeChanged, Text
+from .endpoint import Addr, VehicleEndpoint
+from .geo import GeoOrigin, enu_to_lla, lla_to_enu
+from .mission_store import MissionStore
+from .params import Params
+
+log = logging.getLogger("vehicles_sim")
+
+M = mav
+SENSORS = (
+    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
+    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+    | M.MAV_SYS_STATUS_SENSOR_GPS
+    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
+    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    | M.MAV_SYS_STATUS_AHRS
+    | M.MAV_SYS_STATUS_SENSOR_BATTERY
+    | M.MAV_SYS_STATUS_PREARM_CHECK
+)
+CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+)
+FAST_STREAMS = (
+    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_VFR_HUD,
+)
+SLOW_STREAMS = (
+    M.MAVLINK_MSG_ID_SYS_STATUS,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT,
+    M.MAVLINK_MSG_ID_MISSION_CURRENT,
+    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
+    M.MAVLINK_MSG_ID_FENCE_STATUS,
+    M.MAVLINK_MSG_ID_HOME_POSITION,
+)
+GUIDED_LIKE = (Mode.AUTO, Mode.GUIDED, Mode.RTL, Mode.LAND, Mode.LOITER, Mode.BRAKE)
+
+
+@dataclass
+class Kinematics:
+    """The vehicle's row of the fleet state, plus its geodetic position, for telemetry."""
+
+    pos_m: np.ndarray
+    vel_mps: np.ndarray
+    yaw_rad: float
+    lla: np.ndarray
+
+
+class SimVehicle:
+    """Message handling and telemetry of one vehicle (its physics lives in the fleet arrays)."""
+
+    def __init__(
+        self,
+        index: int,
+        sysid: int,
+        name: str,
+        origin: GeoOrigin,
+        params: Params,
+        autopilot: Autopilot,
+        store: MissionStore,
+        endpoint: VehicleEndpoint,
+        sim_time: Callable[[], float],
+        wall_time: Callable[[], float],
+        telemetry_hz: float,
+    ) -> None:
+        self.index, self.sysid, self.name = index, sysid, name or f"vehicle{sysid}"
+        self.origin = origin
+        self.params = params
+        self.ap = autopilot
+        self.store = store
+        self.endpoint = endpoint
+        self.sim_time = sim_time
+        self.wall_time = wall_time
+        self.boot_sim_s = sim_time()
+        self.kin: Kinematics | None = None
+        self.counters = {"other_target": 0, "commands": 0}
+        self.intervals: dict[int, float] = {}
+        self.next_due: dict[int, float] = {}
+        self.default_intervals(telemetry_hz)
+        self.next_heartbeat = 0.0
+        self._last_current: tuple[int, int, int] = (-1, -1, -1)
+        self.ekf_origin_m = autopilot.pos_m.copy()
+
+    def default_intervals(self, telemetry_hz: float) -> None:
+        fast = 1.0 / telemetry_hz if telemetry_hz > 0 else 0.0
+        slow = 1.0 / min(1.0, telemetry_hz) if telemetry_hz > 0 else 0.0
+        self.defaults = {m: fast for m in FAST_STREAMS} | {m: slow for m in SLOW_STREAMS}
+        self.intervals = dict(self.defaults)
+
+    @property
+    def boot_ms(self) -> int:
+        return int((self.sim_time() - self.boot_sim_s) * 1000.0) & 0xFFFFFFFF
+
+    def send(self, msg: mav.MAVLink_message) -> None:
+        self.endpoint.send(msg)
+
+    # ================================================================ inbound
+    def handle(self, msg: mav.MAVLink_message, addr: Addr) -> None:
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.sysid):
+            self.counters["other_target"] += 1
+            return
+        kind = msg.get_type()
+        now_wall = self.wall_time()
+        if kind.startswith("MISSION_") and kind not in ("MISSION_SET_CURRENT", "MISSION_ACK"):
+            for out in self.store.receive(msg, now_wall):
+                self.send(out)
+            self.apply_store_changes()
+            return
+        handler = getattr(self, "_on_" + kind.lower(), None)
+        if handler is not None:
+            handler(msg)
+
+    def apply_store_changes(self) -> None:
+        now = self.sim_time()
+        for mtype in self.store.drain_changes():
+            if mtype == it.MISSION:
+                self.ap.set_mission(self.store.items(it.MISSION), now)
+                self.params.set("MIS_TOTAL", self.ap.n_commands)
+                log.info("%s: mission stored, %d items", self.name, len(self.store.items()))
+                self.send_mission_current(force=True)
+            elif mtype == it.FENCE:
+                self.ap.set_fence(self.store.items(it.FENCE))
+                log.info("%s: fence stored, %d items", self.name, len(self.store.items(it.FENCE)))
+            else:
+                log.info("%s: rally stored, %d items", self.name, len(self.store.items(it.RALLY)))
+        self.flush_events()
+
+    def _ack(self, msg: mav.MAVLink_message, command: int, result: int) -> None:
+        self.send(
+            mav.MAVLink_command_ack_message(
+                command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        )
+
+    def _on_command_long(self, msg: mav.MAVLink_message) -> None:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7]
+        self._command(msg, int(msg.command), p, None)
+
+    def _on_command_int(self, msg: mav.MAVLink_message) -> None:
+        p = [msg.param1, msg.param2, msg.param3, msg.param4, msg.x, msg.y, msg.z]
+        self._command(msg, int(msg.command), p, int(msg.frame))
+
+    def _command(
+        self, msg: mav.MAVLink_message, cmd: int, p: list[float], frame: int | None
+    ) -> None:
+        self.counters["commands"] += 1
+        now = self.sim_time()
+        result = it.RESULT_ACCEPTED
+        reason = ""
+        if cmd == it.COMPONENT_ARM_DISARM:
+            force = abs(p[1] - 21196.0) < 0.5
+            result, reason = self.ap.arm(now, force) if p[0] > 0.5 else self.ap.disarm(now, force)
+        elif cmd == it.NAV_TAKEOFF:
+            result, reason = self.ap.takeoff(p[6], now)
+        elif cmd == it.DO_SET_MODE:
+            # MAVSDK sends p1 = 129 (custom-mode flag plus armed): test the flag, not equality.
+            ok = int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
+                int(p[1]), now
+            )
+            result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
+        elif cmd == it.MISSION_START:
+            result, reason = self.ap.mission_start(now, int(p[0]))
+        elif cmd == it.DO_SET_MISSION_CURRENT:
+            seq = int(p[0])
+            ok = seq < 0 or self.ap.set_current(seq, now)
+            result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
+            self._ack(msg, cmd, result)
+            self.send_mission_current(force=True)
+            self.flush_events()
+            return
+        elif cmd == it.NAV_RETURN_TO_LAUNCH:
+            result = it.RESULT_ACCEPTED if self.ap.set_mode(Mode.RTL, now) else it.RESULT_FAILED
+        elif cmd == it.NAV_LAND:
+            result = it.RESULT_ACCEPTED if self.ap.set_mode(Mode.LAND, now) else it.RESULT_FAILED
+        elif cmd == it.DO_CHANGE_SPEED:
+            if p[1] > 0:
+                self.ap.speed_mps = float(p[1])
+        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+            result = self._set_interval(int(p[0]), p[1])
+        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+            out = self.build(int(p[0]))
+            result = it.RESULT_ACCEPTED if out is not None else it.RESULT_UNSUPPORTED
+            self._ack(msg, cmd, result)
+            if out is not None:
+                self.send(out)
+            return
+        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+            self._ack(msg, cmd, result)
+            self.send(self.autopilot_version())
+            return
+        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+            self._ack(msg, cmd, result)
+            self.send(self.build(M.MAVLINK_MSG_ID_HOME_POSITION))
+            return
+        elif cmd == M.MAV_CMD_DO_REPOSITION:
+            result = self._reposition(p[4], p[5], p[6], frame)
+        else:
+            result = it.RESULT_UNSUPPORTED
+        if reason and result != it.RESULT_ACCEPTED:
+            self.send(mav.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, reason[:50].encode()))
+        self._ack(msg, cmd, result)
+        self.flush_events()
+
+    def _reposition(self, lat: float, lon: float, alt: float, frame: int | None) -> int:
+        scale = 1e-7 if frame is not None else 1.0
+        target = self._global_to_enu(lat * scale, lon * scale, alt, frame)
+        return it.RESULT_ACCEPTED if self.ap.goto(target) else it.RESULT_FAILED
+
+    def _global_to_enu(self, lat: float, lon: float, alt: float, frame: int | None) -> np.ndarray:
+        enu = lla_to_enu([lat, lon, self.origin.alt_m], self.origin)
+        home_up = 0.0 if self.ap.home_m is None else float(self.ap.home_m[2])
+        up = alt - self.origin.alt_m if frame in it.ABSOLUTE_FRAMES else home_up + alt
+        return np.array([enu[0], enu[1], up])
+
+    def _on_set_position_target_global_int(self, msg: mav.MAVLink_message) -> None:
+        if msg.type_mask & 0b111 == 0b111:
+            return  # position ignored: velocity targets are not simulated
+        target = self._global_to_enu(
+            msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt, msg.coordinate_frame
+        )
+        self.ap.goto(target)
+
+    def _set_interval(self, msg_id: int, interval_us: float) -> int:
+        if self.build(msg_id) is None and msg_id != M.MAVLINK_MSG_ID_HEARTBEAT:
+            return it.RESULT_UNSUPPORTED
+        if interval_us < 0:
+            self.intervals[msg_id] = 0.0
+        elif interval_us == 0:
+            self.intervals[msg_id] = self.defaults.get(msg_id, 1.0)
+        else:
+            self.intervals[msg_id] = float(interval_us) * 1e-6
+        self.next_due[msg_id] = 0.0
+        return it.RESULT_ACCEPTED
+
+    def _on_set_mode(self, msg: mav.MAVLink_message) -> None:
+        ok = msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
+            int(msg.custom_mode), self.sim_time()
+        )
+        self._ack(msg, M.MAVLINK_MSG_ID_SET_MODE, it.RESULT_ACCEPTED if ok else it.RESULT_DENIED)
+        self.flush_events()
+
+    def _on_mission_set_current(self, msg: mav.MAVLink_message) -> None:
+        self.ap.set_current(int(msg.seq), self.sim_time())
+        self.send_mission_current(force=True)
+        self.flush_events()
+
+    def _on_param_request_list(self, msg: mav.MAVLink_message) -> None:
+        for name in self.params.names():
+            self.send(self.param_value(name))
+
+    def _on_param_request_read(self, msg: mav.MAVLink_message) -> None:
+        name = _param_name(msg.param_id)
+        if msg.param_index >= 0:
+            spec = self.params.by_index(int(msg.param_index))
+            name = spec.name if spec is not None else ""
+        if name in self.params:
+            self.send(self.param_value(name))
+
+    def _on_param_set(self, msg: mav.MAVLink_message) -> None:
+        name = _param_name(msg.param_id)
+        if self.params.set(name, float(msg.param_value)):
+            log.info("%s: param %s = %g", self.name, name, self.params[name])
+            self.send(self.param_value(name))
+
+    def _on_timesync(self, msg: mav.MAVLink_message) -> None:
+        if msg.tc1 == 0:
+            now_ns = int(self.wall_time() * 1e9)
+            self.send(mav.MAVLink_timesync_message(now_ns, msg.ts1))
+
+    def param_value(self, name: str) -> mav.MAVLink_message:
+        return mav.MAVLink_param_value_message(
+            name.encode(),
+            self.params[name],
+            self.params.ptype(name),
+            len(self.params),
+            self.params.index(name),
+        )
+
+    # ================================================================ outbound
+    def flush_events(self) -> None:
+        for ev in self.ap.drain_events():
+            if isinstance(ev, ItemReached):
+                log.info("%s: reached item %d", self.name, ev.seq)
+                self.send(mav.MAVLink_mission_item_reached_message(ev.seq))
+            elif isinstance(ev, ModeChanged):
+                log.info("%s: mode %s (%s)", self.name, ev.mode.name, ev.reason)
+                self.send(self.heartbeat())
+            elif isinstance(ev, ArmedChanged):
+                log.info("%s: %s (%s)", self.name, "ARMED" if ev.armed else "DISARMED", ev.reason)
+                self.send(self.heartbeat())
+            elif isinstance(ev, Text):
+                log.info("%s: %s", self.name, ev.text)
+                self.send(mav.MAVLink_statustext_message(ev.severity, ev.text[:50].encode()))
+            elif isinstance(ev, FenceBreached):
+                log.warning("%s: FENCE BREACH type %d", self.name, ev.breach_type)
+                self.send(self.build(M.MAVLINK_MSG_ID_FENCE_STATUS))
+        self.send_mission_current()
+        self.store.mission_busy = self.ap.running
+
+    def send_mission_current(self, force: bool = False) -> None:
+        key = (self.ap.current_seq, self.ap.mission_total(), self.ap.mission_state)
+        if force or key != self._last_current:
+            self._last_current = key
+            self.send(self.build(M.MAVLINK_MSG_ID_MISSION_CURRENT))
+
+    def tick_telemetry(self, now_wall: float) -> None:
+        """Send whatever stream is due (called by the runner every few wall milliseconds)."""
+        for out in self.store.on_timer(now_wall):
+            self.send(out)
+        if self.endpoint.down:
+            return
+        if now_wall >= self.next_heartbeat:
+            self.next_heartbeat = now_wall + 1.0
+            self.send(self.heartbeat())
+        for msg_id, interval in self.intervals.items():
+            if interval <= 0.0 or now_wall < self.next_due.get(msg_id, 0.0):
+                continue
+            self.next_due[msg_id] = now_wall + interval
+            out = self.build(msg_id)
+            if out is not None:
+                self.send(out)
+
+    def heartbeat(self) -> mav.MAVLink_message:
+        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
+        if self.ap.mode in GUIDED_LIKE:
+            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
+        if self.ap.armed:
+            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
+        status = M.MAV_STATE_ACTIVE if self.ap.armed else M.MAV_STATE_STANDBY
+        return mav.MAVLink_heartbeat_message(
+            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(self.ap.mode), status, 3
+        )
+
+    def autopilot_version(self) -> mav.MAVLink_message:
+        return mav.MAVLink_autopilot_version_message(
+            CAPABILITIES, (4 << 24) | (6 << 16) | (0 << 8) | 255, 0, 0, 0,
+            b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5741, 0x5349_4D00 + self.sysid,
+        )  # fmt: skip
+
+    def home_lla(self) -> np.ndarray:
+        home = self.ap.home_m if self.ap.home_m is not None else np.zeros(3)
+        return enu_to_lla(home, self.origin)
+
+    def home_item(self) -> it.MissionItem:
+        """What a download returns at seq 0: the real home, absolute altitude (ArduPilot)."""
+        if self.ap.home_m is None:
+            return it.MissionItem(0, it.FRAME_GLOBAL, it.NAV_WAYPOINT)
+        lat, lon, alt = self.home_lla()
+        return it.MissionItem(
+            0,
+            it.FRAME_GLOBAL,
+            it.NAV_WAYPOINT,
+            x=int(round(lat * 1e7)),
+            y=int(round(lon * 1e7)),
+            z=float(alt),
+        )
+
+    def build(self, msg_id: int) -> mav.MAVLink_message | None:  # noqa: C901 - a flat table
+        ap, k = self.ap, self.kin
+        if k is None:
+            return None
+        t_ms = self.boot_ms
+        pos, vel = k.pos_m, k.vel_mps
+        home = ap.home_m if ap.home_m is not None else pos
+        lat7, lon7 = int(round(k.lla[0] * 1e7)), int(round(k.lla[1] * 1e7))
+        alt_mm = int(round(k.lla[2] * 1000.0))
+        rel_mm = int(round((pos[2] - home[2]) * 1000.0))
+        speed = float(math.hypot(vel[0], vel[1]))
+        yaw = k.yaw_rad
+        hdg_cdeg = int(round(math.degrees(yaw) * 100.0)) % 36000
+        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
+            return mav.MAVLink_global_position_int_message(
+                t_ms, lat7, lon7, alt_mm, rel_mm,
+                int(vel[1] * 100), int(vel[0] * 100), int(-vel[2] * 100), hdg_cdeg,
+            )  # fmt: skip
+        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
+            # Local origin: where the vehicle booted (its EKF origin), as on ArduPilot.
+            d = pos - self.ekf_origin_m
+            return mav.MAVLink_local_position_ned_message(
+                t_ms, d[1], d[0], -d[2], vel[1], vel[0], -vel[2]
+            )
+        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
+            yaw_ned = (yaw + math.pi) % (2 * math.pi) - math.pi
+            return mav.MAVLink_attitude_message(t_ms, 0.0, 0.0, yaw_ned, 0.0, 0.0, 0.0)
+        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
+            throttle = 0 if ap.landed else 50
+            return mav.MAVLink_vfr_hud_message(
+                speed, speed, hdg_cdeg // 100, throttle, k.lla[2], vel[2]
+            )
+        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
+            return mav.MAVLink_sys_status_message(
+                SENSORS, SENSORS, SENSORS, 100, 12600, 1000 if ap.armed else 0, 100,
+                0, 0, 0, 0, 0, 0,
+            )  # fmt: skip
+        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
+            cog = int(round(math.degrees(math.atan2(vel[0], vel[1])) * 100)) % 36000
+            return mav.MAVLink_gps_raw_int_message(
+                int(self.sim_time() * 1e6),
+                3,
+                lat7,
+                lon7,
+                alt_mm,
+                80,
+                120,
+                int(speed * 100),
+                cog,
+                14,
+            )
+        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
+            out = mav.MAVLink_mission_current_message(
+                ap.current_seq,
+                ap.mission_total(),
+                ap.mission_state,
+                1 if ap.mode == Mode.AUTO else 2,
+            )
+            out._mission_id = self.store.opaque_id(it.MISSION)
+            out._fence_id = self.store.opaque_id(it.FENCE)
+            out._rally_id = self.store.opaque_id(it.RALLY)
+            return out
+        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
+            return mav.MAVLink_extended_sys_state_message(0, ap.landed_state())
+        if msg_id == M.MAVLINK_MSG_ID_FENCE_STATUS:
+            mitigation = 1 if int(self.params.get("FENCE_ACTION")) == 0 else 2
+            return mav.MAVLink_fence_status_message(
+                int(ap.breached), ap.breach_count, ap.breach_type, ap.breach_time_ms, mitigation
+            )
+        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
+            lat, lon, alt = self.home_lla()
+            d = home - self.ekf_origin_m
+            return mav.MAVLink_home_position_message(
+                int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+                d[1], d[0], -d[2], [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.sim_time() * 1e6),
+            )  # fmt: skip
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return self.autopilot_version()
+        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
+            return self.heartbeat()
+        return None
+
+
+def _param_name(raw: object) -> str:
+    if isinstance(raw, bytes):
+        raw = raw.decode(errors="replace")
+    return str(raw).rstrip("\x00")
