@@ -135,6 +135,7 @@ def main() -> None:
     rng = np.random.default_rng(0)
     rows: list[tuple[int, str, float]] = []
     build_s: dict[int, float] = {}
+    measure(100, 0.2, np.random.default_rng(1))  # warm-up: first allocations, page faults
     for target in (100, 1_000, 10_000):
         r, t = measure(target, budget, rng)
         rows += r
