@@ -8,17 +8,17 @@ world:
     size_m: [1000, 1000]
     block_m: 90
     street_m: 30
-    height_m: [15, 80]
+    height_m: [20, 100]
     density: 0.6
     keep_clear_m: [[0, 0, 40], [0, 200, 40], [200, 0, 40], [950, 1000, 40], [1000, 950, 40], [1000, 1000, 40]]
   wind_zones:
     - {name: gusts, center_m: [500, 520], radius_m: 35, safety_m: 30}
 vehicles:
-  - {name: uav1, sysid: 1, start_m: [0, 0, 0], goal_m: [950, 1000, 50], speed_mps: {min: 4, max: 12},
+  - {name: uav1, sysid: 1, start_m: [0, 0, 0], goal_m: [950, 1000, 40], speed_mps: {min: 4, max: 12},
      range_m: 4000, turn_radius_m: 15}
-  - {name: uav2, sysid: 2, start_m: [0, 200, 0], goal_m: [1000, 1000, 50], speed_mps: {min: 4, max: 12},
+  - {name: uav2, sysid: 2, start_m: [0, 200, 0], goal_m: [1000, 1000, 40], speed_mps: {min: 4, max: 12},
      range_m: 4000, turn_radius_m: 15}
-  - {name: uav3, sysid: 3, start_m: [200, 0, 0], goal_m: [1000, 950, 50], speed_mps: {min: 4, max: 12},
+  - {name: uav3, sysid: 3, start_m: [200, 0, 0], goal_m: [1000, 950, 40], speed_mps: {min: 4, max: 12},
      range_m: 4000, turn_radius_m: 15}
 planner:
   algorithm: ecm-pio
@@ -28,7 +28,7 @@ planner:
   weights: {k1: 1.0, k2: 1.0, k3: 10.0}
   safety_m: {building: 8, wind: 30, no_fly: 5}
   separation_m: 15
-  altitude_m: {min: 10, max: 120}
+  altitude_m: {min: 10, max: 70}
   seed: 1
 events:
   # the paper's Fig. 4: a no-fly zone pops up across the paths while the team flies
