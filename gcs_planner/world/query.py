@@ -124,29 +124,30 @@ class PrismSet:
     ) -> PrismSet:
         """Polygon prisms; footprints that fill their bounding box are stored as boxes (fast path)."""
         polys = [np.asarray(p, dtype=float).reshape(-1, 2) for p in polygons]
-        floors = np.broadcast_to(np.asarray(floors_m, dtype=float), (len(polys),))
-        ceilings = np.broadcast_to(np.asarray(ceilings_m, dtype=float), (len(polys),))
-        kinds, boxes = [], []
-        for p, f, c in zip(polys, floors, ceilings, strict=True):
-            lo, hi = p.min(axis=0), p.max(axis=0)
-            boxes.append(
-                [
-                    (lo[0] + hi[0]) / 2,
-                    (lo[1] + hi[1]) / 2,
-                    (hi[0] - lo[0]) / 2,
-                    (hi[1] - lo[1]) / 2,
-                    f,
-                    c,
-                ]
+        n = len(polys)
+        boxes = np.zeros((n, 6))
+        boxes[:, 4] = np.broadcast_to(np.asarray(floors_m, dtype=float), (n,))
+        boxes[:, 5] = np.broadcast_to(np.asarray(ceilings_m, dtype=float), (n,))
+        kinds = np.full(n, KIND_POLYGON, dtype=np.int8)
+        by_size: dict[int, list[int]] = {}
+        for i, p in enumerate(polys):
+            by_size.setdefault(len(p), []).append(i)
+        for idx in by_size.values():  # vectorised per vertex count: cities have few distinct ones
+            v = np.stack([polys[i] for i in idx])
+            lo, hi = v.min(axis=1), v.max(axis=1)
+            boxes[idx, :2] = (lo + hi) / 2
+            boxes[idx, 2:4] = (hi - lo) / 2
+            x, y = v[..., 0], v[..., 1]
+            area = (
+                np.abs(np.sum(x * np.roll(y, -1, axis=1) - y * np.roll(x, -1, axis=1), axis=1)) / 2
             )
-            box_area = float(np.prod(hi - lo))
-            kinds.append(
-                KIND_BOX if abs(_area(p) - box_area) <= 1e-9 * max(box_area, 1.0) else KIND_POLYGON
+            box_area = np.prod(hi - lo, axis=1)
+            # a footprint as large as its bounding box is that box: exact on the fast path
+            kinds[idx] = np.where(
+                np.abs(area - box_area) <= 1e-9 * np.maximum(box_area, 1.0), KIND_BOX, KIND_POLYGON
             )
-        circles = np.zeros((len(polys), 3))
-        return cls(
-            kinds, np.reshape(boxes, (-1, 6)), polys, circles, inflate_m=inflate_m, cell_m=cell_m
-        )
+        circles = np.zeros((n, 3))
+        return cls(kinds.tolist(), boxes, polys, circles, inflate_m=inflate_m, cell_m=cell_m)
 
     @classmethod
     def from_buildings(
@@ -423,8 +424,3 @@ class PrismSet:
         if len(p) < 2:
             return float(self.penetration(p).max(initial=0.0))
         return float(max(-self.segment_clearance(p[:-1], p[1:], 0.0).min(), 0.0))
-
-
-def _area(p: FloatArray) -> float:
-    x, y = p[:, 0], p[:, 1]
-    return float(abs(np.dot(x, np.roll(y, -1)) - np.dot(y, np.roll(x, -1))) / 2.0)
