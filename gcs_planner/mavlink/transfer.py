@@ -378,7 +378,8 @@ class SetCurrent(_Transfer):
     """Make ``seq`` the current mission item; Done(seq) only once MISSION_CURRENT reports it.
 
     Sends COMMAND_LONG DO_SET_MISSION_CURRENT (224) with ``confirmation`` counting resends; an
-    UNSUPPORTED ack switches to the legacy MISSION_SET_CURRENT message. An ACCEPTED ack alone does
+    UNSUPPORTED ack switches to the legacy MISSION_SET_CURRENT message, and while no COMMAND_ACK
+    has come at all, each resend carries the legacy message too. An ACCEPTED ack alone does
     not finish: the vehicle's MISSION_CURRENT is the confirmation (it may stream at only 1 Hz, so
     after an ACCEPTED we wait ``confirm_timeout_s`` before resending).
     """
@@ -478,4 +479,11 @@ class SetCurrent(_Transfer):
             )
         self.confirmation += 1
         self._deadline = now + self.timeout_s
+        if self.last_result is None and not self.legacy:
+            # No COMMAND_ACK at all (e.g. MAVSDK's mission server ignores the command): send the
+            # legacy message alongside; both are idempotent and MISSION_CURRENT decides.
+            legacy = mavlink2.MAVLink_mission_set_current_message(
+                self.target_system, self.target_component, self.seq
+            )
+            return [Send(self._request()), Send(legacy)]
         return [Send(self._request())]

@@ -25,6 +25,7 @@ from gcs_planner.mavlink.transfer import (
     MissionUpload,
     SetCurrent,
 )
+from gcs_planner.mavlink.verified_upload import VerifiedUpload, VerifiedUploadResult
 
 VEHICLE = 1
 
@@ -34,11 +35,19 @@ def make_items(n: int, mission_type: int = 0) -> list[MissionItem]:
     for i in range(n):
         out.append(
             MissionItem(
-                seq=i, frame=6 if mission_type == 0 else 0, command=16 if mission_type == 0 else 5002,
-                current=1 if i == 0 else 0, autocontinue=1,
-                param1=0.0 if mission_type == 0 else float(n), param2=2.0, param3=0.0,
+                seq=i,
+                frame=6 if mission_type == 0 else 0,
+                command=16 if mission_type == 0 else 5002,
+                current=1 if i == 0 else 0,
+                autocontinue=1,
+                param1=0.0 if mission_type == 0 else float(n),
+                param2=2.0,
+                param3=0.0,
                 param4=float("nan") if mission_type == 0 else 0.0,
-                x=473977420 + 1000 * i, y=85455940 - 700 * i, z=30.0 + i, mission_type=mission_type,
+                x=473977420 + 1000 * i,
+                y=85455940 - 700 * i,
+                z=30.0 + i,
+                mission_type=mission_type,
             )
         )
     return out
@@ -50,7 +59,12 @@ def same_items(a: list[MissionItem], b: list[MissionItem]) -> bool:
         return False
     for p, q in zip(a, b, strict=True):
         if (p.seq, p.frame, p.command, p.x, p.y, p.mission_type) != (
-            q.seq, q.frame, q.command, q.x, q.y, q.mission_type
+            q.seq,
+            q.frame,
+            q.command,
+            q.x,
+            q.y,
+            q.mission_type,
         ):
             return False
         for u, v in zip((*p.params, p.z), (*q.params, q.z), strict=True):
@@ -68,10 +82,23 @@ class FakeVehicle:
     """
 
     def __init__(
-        self, *, sysid: int = VEHICLE, legacy: bool = False, rerequest_s: float = 1.0,
-        cancel_s: float = 8.0, deny: bool = False, reject_seq: int | None = None,
-        reject_result: int = 1, silent: bool = False, support_cmd_set_current: bool = True,
-        ack_set_current: bool = True, stream_current: bool = True, frame_map: bool = False,
+        self,
+        *,
+        sysid: int = VEHICLE,
+        legacy: bool = False,
+        rerequest_s: float = 1.0,
+        cancel_s: float = 8.0,
+        deny: bool = False,
+        reject_seq: int | None = None,
+        reject_result: int = 1,
+        silent: bool = False,
+        support_cmd_set_current: bool = True,
+        ack_set_current: bool = True,
+        ignore_set_current_cmd: bool = False,
+        reack_last: bool = True,
+        mangle_z_m: float = 0.0,
+        stream_current: bool = True,
+        frame_map: bool = False,
     ) -> None:
         self.sysid = sysid
         self.legacy = legacy
@@ -83,6 +110,10 @@ class FakeVehicle:
         self.silent = silent
         self.support_cmd = support_cmd_set_current
         self.ack_set_current = ack_set_current
+        self.ignore_set_current_cmd = ignore_set_current_cmd
+        self.reack_last = reack_last
+        self.mangle_z_m = mangle_z_m
+        self.completed_uploads = 0
         self.stream_current = stream_current
         self.frame_map = frame_map
         self.stores: dict[int, list[MissionItem]] = {0: [], 1: [], 2: []}
@@ -94,7 +125,11 @@ class FakeVehicle:
         self.set_current_confirmations: list[int] = []
 
     def _request(self, seq: int, mtype: int) -> Any:
-        cls = mavlink2.MAVLink_mission_request_message if self.legacy else mavlink2.MAVLink_mission_request_int_message
+        cls = (
+            mavlink2.MAVLink_mission_request_message
+            if self.legacy
+            else mavlink2.MAVLink_mission_request_int_message
+        )
         return cls(255, 190, seq, mtype)
 
     def _ack(self, result: int, mtype: int) -> Any:
@@ -119,7 +154,9 @@ class FakeVehicle:
                 out.append(self._request(self.rx["expect"], self.rx["type"]))
         if self.stream_current and now >= self.next_stream:
             self.next_stream = now + 1.0
-            out.append(mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0))
+            out.append(
+                mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0)
+            )
         return out
 
     def receive(self, msg: Any, now: float) -> list[Any]:
@@ -137,11 +174,18 @@ class FakeVehicle:
                 self.stores[mtype] = []
                 self.rx = None
                 return [self._ack(0, mtype)]
-            self.rx = dict(n=msg.count, expect=0, items=[], type=mtype, started=now, next=now + self.rerequest_s)
+            self.rx = dict(
+                n=msg.count,
+                expect=0,
+                items=[],
+                type=mtype,
+                started=now,
+                next=now + self.rerequest_s,
+            )
             return [self._request(0, mtype)]
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             if self.rx is None or mtype != self.rx["type"]:
-                if self.last_done.get(mtype) == msg.seq + 1:
+                if self.reack_last and self.last_done.get(mtype) == msg.seq + 1:
                     return [self._ack(0, mtype)]  # our ACK was lost: say it again
                 return []
             if msg.seq != self.rx["expect"]:
@@ -149,12 +193,14 @@ class FakeVehicle:
             if self.reject_seq is not None and msg.seq == self.reject_seq:
                 self.rx = None
                 return [self._ack(self.reject_result, mtype)]
-            self.rx["items"].append(MissionItem.from_message(msg))
+            got = MissionItem.from_message(msg)
+            self.rx["items"].append(replace(got, z=got.z + self.mangle_z_m))
             self.rx["expect"] += 1
             self.rx["started"] = now
             if self.rx["expect"] == self.rx["n"]:
                 self.stores[mtype] = self.rx["items"]
                 self.last_done[mtype] = self.rx["n"]
+                self.completed_uploads += 1
                 self.rx = None
                 return [self._ack(0, mtype)]
             self.rx["next"] = now + self.rerequest_s
@@ -162,14 +208,20 @@ class FakeVehicle:
         if kind == "MISSION_REQUEST_LIST":
             if self.deny or self.rx is not None:
                 return [self._ack(14, mtype)]
-            return [mavlink2.MAVLink_mission_count_message(255, 190, len(self.stores[mtype]), mtype)]
+            return [
+                mavlink2.MAVLink_mission_count_message(255, 190, len(self.stores[mtype]), mtype)
+            ]
         if kind == "MISSION_REQUEST_INT":
             store = self.stores[mtype]
             if msg.seq >= len(store):
                 return []
             it = store[msg.seq]
-            if self.frame_map:
+            if self.frame_map:  # ArduPilot: float frames, frame 2 as 0 with no position, real home
                 it = replace(it, frame={6: 3, 5: 0, 11: 10}.get(it.frame, it.frame))
+                if it.frame == 2:
+                    it = replace(it, frame=0, x=0, y=0, z=0.0)
+                if msg.seq == 0 and mtype == 0:
+                    it = replace(it, x=it.x + 1234, z=491.5)
             return [it.to_message(255, 190)]
         if kind == "MISSION_CLEAR_ALL":
             if self.deny:
@@ -178,21 +230,35 @@ class FakeVehicle:
             return [self._ack(0, mtype)]
         if kind == "COMMAND_LONG" and msg.command == 224:
             self.set_current_confirmations.append(msg.confirmation)
+            if self.ignore_set_current_cmd:
+                return []
             if not self.support_cmd:
                 return [mavlink2.MAVLink_command_ack_message(224, 3, 0, 0, 255, 190)]
             self.current = int(msg.param1)
-            out = [mavlink2.MAVLink_command_ack_message(224, 0, 0, 0, 255, 190)] if self.ack_set_current else []
+            out = (
+                [mavlink2.MAVLink_command_ack_message(224, 0, 0, 0, 255, 190)]
+                if self.ack_set_current
+                else []
+            )
             return out  # MISSION_CURRENT follows on the 1 Hz stream
         if kind == "MISSION_SET_CURRENT":
             self.current = int(msg.seq)
-            return [mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0)]
+            return [
+                mavlink2.MAVLink_mission_current_message(self.current, len(self.stores[0]), 0, 0)
+            ]
         return []
 
 
 class Link:
     """Virtual-time loop: machine <-> vehicle with loss, duplication and random latency."""
 
-    def __init__(self, rng: random.Random, loss: float = 0.0, dup: float = 0.0, latency_s: tuple[float, float] = (0.002, 0.05)) -> None:
+    def __init__(
+        self,
+        rng: random.Random,
+        loss: float = 0.0,
+        dup: float = 0.0,
+        latency_s: tuple[float, float] = (0.002, 0.05),
+    ) -> None:
         self.rng = rng
         self.loss = loss
         self.dup = dup
@@ -209,9 +275,13 @@ class Link:
         copies = 2 if self.rng.random() < self.dup else 1
         for _ in range(copies):
             self.order += 1
-            heapq.heappush(self.queue, (now + self.rng.uniform(*self.latency_s), self.order, dest, data))
+            heapq.heappush(
+                self.queue, (now + self.rng.uniform(*self.latency_s), self.order, dest, data)
+            )
 
-    def run(self, machine: Any, vehicle: FakeVehicle, *, limit_s: float = 600.0) -> tuple[Any, float]:
+    def run(
+        self, machine: Any, vehicle: FakeVehicle, *, limit_s: float = 600.0
+    ) -> tuple[Any, float]:
         now = 0.0
         result = None
         events = machine.start(now)
@@ -297,13 +367,32 @@ def test_upload_fence_type_and_ignores_other_types_and_systems() -> None:
         return Codec().decode(codec.encode(msg))[0]
 
     # a request from another system, and one of the wrong mission type, are ignored
-    assert up.receive(via(codec_other, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1) == []
-    assert up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 0)), 0.1) == []
+    assert (
+        up.receive(
+            via(codec_other, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1
+        )
+        == []
+    )
+    assert (
+        up.receive(
+            via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 0)), 0.1
+        )
+        == []
+    )
     # addressed to another ground station
-    assert up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(245, 190, 0, 1)), 0.1) == []
-    ev = up.receive(via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1)
+    assert (
+        up.receive(
+            via(codec_veh, mavlink2.MAVLink_mission_request_int_message(245, 190, 0, 1)), 0.1
+        )
+        == []
+    )
+    ev = up.receive(
+        via(codec_veh, mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 1)), 0.1
+    )
     assert len(ev) == 1 and ev[0].message.mission_type == 1 and ev[0].message.seq == 0
-    res, _ = Link(random.Random(3)).run(MissionUpload(items, target_system=VEHICLE, mission_type=1), veh)
+    res, _ = Link(random.Random(3)).run(
+        MissionUpload(items, target_system=VEHICLE, mission_type=1), veh
+    )
     assert isinstance(res, Done) and same_items(veh.stores[1], items) and veh.stores[0] == []
 
 
@@ -334,12 +423,19 @@ def test_upload_ignores_stale_accept_before_last_item() -> None:
     up = MissionUpload(items, target_system=VEHICLE)
     veh, gcs = Codec(VEHICLE, 1), Codec()
     up.start(0.0)
-    assert up.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_ack_message(255, 190, 0, 0)))[0], 0.1) == []
+    assert (
+        up.receive(
+            gcs.decode(veh.encode(mavlink2.MAVLink_mission_ack_message(255, 190, 0, 0)))[0], 0.1
+        )
+        == []
+    )
     assert not up.finished
 
 
 def test_upload_denied_reports_result_14() -> None:
-    res, _ = Link(random.Random(0)).run(MissionUpload(make_items(3), target_system=VEHICLE), FakeVehicle(deny=True))
+    res, _ = Link(random.Random(0)).run(
+        MissionUpload(make_items(3), target_system=VEHICLE), FakeVehicle(deny=True)
+    )
     assert isinstance(res, Failed) and res.result == 14 and "denied" in res.reason
 
 
@@ -367,10 +463,15 @@ def test_upload_resends_last_item_when_final_ack_lost() -> None:
     veh, gcs = Codec(VEHICLE, 1), Codec()
     up.start(0.0)
     for s in range(2):
-        up.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_request_int_message(255, 190, s, 0)))[0], 0.1)
+        up.receive(
+            gcs.decode(veh.encode(mavlink2.MAVLink_mission_request_int_message(255, 190, s, 0)))[0],
+            0.1,
+        )
     # the ACK was lost: at the item deadline the last item goes out again
     ev = up.on_timer(up.deadline() or 0.0)
-    assert len(ev) == 1 and ev[0].message.get_type() == "MISSION_ITEM_INT" and ev[0].message.seq == 1
+    assert (
+        len(ev) == 1 and ev[0].message.get_type() == "MISSION_ITEM_INT" and ev[0].message.seq == 1
+    )
     assert up.all_items_sent
 
 
@@ -407,7 +508,9 @@ def test_download_round_trip_under_loss(max_retries: int) -> None:
 def test_download_empty_and_denied() -> None:
     res, _ = Link(random.Random(0)).run(MissionDownload(target_system=VEHICLE), FakeVehicle())
     assert res == Done(DownloadResult([], 0))
-    res, _ = Link(random.Random(0)).run(MissionDownload(target_system=VEHICLE), FakeVehicle(deny=True))
+    res, _ = Link(random.Random(0)).run(
+        MissionDownload(target_system=VEHICLE), FakeVehicle(deny=True)
+    )
     assert isinstance(res, Failed) and res.result == 14
 
 
@@ -415,9 +518,13 @@ def test_download_accepts_legacy_mission_item() -> None:
     dl = MissionDownload(target_system=VEHICLE)
     veh, gcs = Codec(VEHICLE, 1), Codec()
     dl.start(0.0)
-    ev = dl.receive(gcs.decode(veh.encode(mavlink2.MAVLink_mission_count_message(255, 190, 1, 0)))[0], 0.1)
+    ev = dl.receive(
+        gcs.decode(veh.encode(mavlink2.MAVLink_mission_count_message(255, 190, 1, 0)))[0], 0.1
+    )
     assert ev[0].message.get_type() == "MISSION_REQUEST_INT"
-    legacy = mavlink2.MAVLink_mission_item_message(255, 190, 0, 3, 16, 0, 1, 0, 2, 0, 0, 47.3977420, 8.5455940, 30.0, 0)
+    legacy = mavlink2.MAVLink_mission_item_message(
+        255, 190, 0, 3, 16, 0, 1, 0, 2, 0, 0, 47.3977420, 8.5455940, 30.0, 0
+    )
     ev = dl.receive(gcs.decode(veh.encode(legacy))[0], 0.2)
     assert ev[0].message.get_type() == "MISSION_ACK"
     done = ev[1]
@@ -429,7 +536,8 @@ def test_download_accepts_legacy_mission_item() -> None:
 
 def test_download_retries_exhausted() -> None:
     res, _ = Link(random.Random(0)).run(
-        MissionDownload(target_system=VEHICLE, max_retries=3), FakeVehicle(silent=True, stream_current=False)
+        MissionDownload(target_system=VEHICLE, max_retries=3),
+        FakeVehicle(silent=True, stream_current=False),
     )
     assert isinstance(res, Failed) and "MISSION_REQUEST_LIST" in res.reason
 
@@ -462,7 +570,9 @@ def test_set_current_under_loss_counts_confirmation() -> None:
     for seed in range(30):
         veh = FakeVehicle()
         veh.stores[0] = make_items(8)
-        res, _ = Link(random.Random(seed), loss=0.2, dup=0.1).run(SetCurrent(5, target_system=VEHICLE), veh)
+        res, _ = Link(random.Random(seed), loss=0.2, dup=0.1).run(
+            SetCurrent(5, target_system=VEHICLE), veh
+        )
         assert res == Done(5), seed
         assert veh.current == 5
         assert veh.set_current_confirmations == sorted(veh.set_current_confirmations)
@@ -482,3 +592,93 @@ def test_set_current_fails_when_never_confirmed() -> None:
     res, _ = link.run(SetCurrent(2, target_system=VEHICLE, max_retries=3), veh)
     assert isinstance(res, Failed) and res.result == 0 and "never confirmed" in res.reason
     assert veh.set_current_confirmations == [0, 1, 2, 3]
+
+
+def test_set_current_adds_legacy_message_when_command_is_ignored() -> None:
+    # MAVSDK's mission server, for one, never answers DO_SET_MISSION_CURRENT
+    veh = FakeVehicle(ignore_set_current_cmd=True, stream_current=False)
+    link = Link(random.Random(0))
+    res, _ = link.run(SetCurrent(6, target_system=VEHICLE), veh)
+    assert res == Done(6) and veh.current == 6
+    kinds = [m.get_type() for m in link.sent_by_gcs]
+    assert kinds == ["COMMAND_LONG", "COMMAND_LONG", "MISSION_SET_CURRENT"]
+
+
+def test_verified_upload_under_loss() -> None:
+    items = make_items(20)
+    for seed in range(30):
+        veh = FakeVehicle()
+        link = Link(random.Random(500 + seed), loss=0.2, dup=0.1, latency_s=(0.001, 0.2))
+        vu = VerifiedUpload(items, target_system=VEHICLE, autopilot="px4")
+        res, _ = link.run(vu, veh)
+        assert isinstance(res, Done), (seed, res)
+        assert isinstance(res.value, VerifiedUploadResult) and res.value.verified_by == "download"
+        assert same_items(veh.stores[0], items) and same_items(res.value.stored, items)
+
+
+def test_verified_upload_recovers_lost_final_ack_by_download() -> None:
+    """A vehicle that never re-acks a repeated last item, and whose final ACK is lost."""
+    items = make_items(4)
+    veh = FakeVehicle(reack_last=False)
+
+    class DropFinalAck(Link):
+        def _post(self, now: float, dest: str, data: bytes) -> None:
+            msgs = Codec().decode(data)
+            if (
+                dest == "gcs"
+                and msgs
+                and msgs[0].get_type() == "MISSION_ACK"
+                and not getattr(self, "dropped", False)
+            ):
+                self.dropped = True
+                return
+            super()._post(now, dest, data)
+
+    link = DropFinalAck(random.Random(0))
+    vu = VerifiedUpload(items, target_system=VEHICLE, autopilot="px4")
+    res, _ = link.run(vu, veh)
+    assert isinstance(res, Done) and res.value.verified_by == "download"
+    assert vu.uploads_started == 1 and veh.completed_uploads == 1  # nothing was uploaded twice
+
+
+def test_verified_upload_with_ardupilot_download_quirks() -> None:
+    import numpy as np
+
+    from gcs_planner.mavlink.items import mission_items_from_waypoints
+    from gcs_planner.mission.model import Vehicle
+    from gcs_planner.world.geodesy import Origin
+
+    v = Vehicle(
+        name="a",
+        sysid=1,
+        start_m=np.zeros(3),
+        goal_m=np.array([200.0, 100.0, 40.0]),
+        speed_min_mps=4,
+        speed_max_mps=12,
+        range_m=4000,
+        turn_radius_m=15,
+    )
+    wps = np.array([[0.0, 0.0, 0.0], [100.0, 20.0, 35.0], [200.0, 100.0, 40.0]])
+    items = mission_items_from_waypoints(wps, 6.0, v, Origin(47.39, 8.54, 488.0), takeoff=True)
+    veh = FakeVehicle(frame_map=True)
+    res, _ = Link(random.Random(1), loss=0.1).run(
+        VerifiedUpload(items, target_system=VEHICLE, autopilot="ardupilot"), veh
+    )
+    assert isinstance(res, Done), res
+    assert res.value.stored[1].frame == 3  # what came back is ArduPilot's view, and it matched
+
+
+def test_verified_upload_mismatch_retries_then_fails() -> None:
+    veh = FakeVehicle(mangle_z_m=1.0)
+    vu = VerifiedUpload(make_items(3), target_system=VEHICLE, autopilot="px4", attempts=2)
+    res, _ = Link(random.Random(0)).run(vu, veh)
+    assert (
+        isinstance(res, Failed) and "different mission" in res.reason and "altitude" in res.reason
+    )
+    assert vu.uploads_started == 2 and veh.completed_uploads == 2
+
+
+def test_verified_upload_refusal_is_final() -> None:
+    vu = VerifiedUpload(make_items(3), target_system=VEHICLE, autopilot="px4")
+    res, _ = Link(random.Random(0)).run(vu, FakeVehicle(deny=True))
+    assert isinstance(res, Failed) and res.result == 14 and vu.uploads_started == 1
