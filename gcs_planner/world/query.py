@@ -18,14 +18,13 @@ polygon or circle distance. The cost per point depends on the local density, not
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable, Sequence
-from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs_planner.world import sdf
+from gcs_planner.world.grid import BucketGrid
 from gcs_planner.world.model import Building, NoFlyZone, WindZone
 
 FloatArray = NDArray[np.float64]
@@ -35,26 +34,8 @@ KIND_BOX, KIND_POLYGON, KIND_CIRCLE = 0, 1, 2
 _FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
 _CHUNK = 32768  # most points per vectorised pass
 _PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
-_MAX_CELLS = 4_000_000
 _FIRST_RING_M = 16.0  # smallest radius of signed_distance's expanding search
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
-
-
-@dataclass(frozen=True)
-class _Grid:
-    x0: float
-    y0: float
-    cell_m: float
-    nx: int
-    ny: int
-    table: NDArray[np.int32]  # (nx * ny + 1, kmax); last row: empty (points outside the grid)
-
-    def candidates(self, x: FloatArray, y: FloatArray) -> NDArray[np.int32]:
-        ix = np.floor((x - self.x0) / self.cell_m)
-        iy = np.floor((y - self.y0) / self.cell_m)
-        ok = (ix >= 0) & (ix < self.nx) & (iy >= 0) & (iy < self.ny)
-        cell = np.where(ok, ix * self.ny + iy, self.nx * self.ny).astype(np.intp)
-        return self.table[cell]
 
 
 class PrismSet:
@@ -106,7 +87,7 @@ class PrismSet:
             vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
             self._buckets.append((va, ve, vinv))
         self._needs_refine = bool((self._kind[: self.n] != KIND_BOX).any())
-        self._grids: dict[float, _Grid] = {}
+        self._grids: dict[float, BucketGrid] = {}
         ext = np.maximum(self._box[: self.n, 2], self._box[: self.n, 3]) * 2
         self._typical_m = float(np.median(ext)) if self.n else 10.0
 
@@ -224,41 +205,16 @@ class PrismSet:
 
     # ---- index --------------------------------------------------------------------------------
 
-    def _grid(self, radius_m: float) -> _Grid:
+    def _grid(self, radius_m: float) -> BucketGrid:
         """The cached grid whose cells list every prism within ``radius_m`` (internal units)."""
         key = round(float(radius_m), 6)
         grid = self._grids.get(key)
-        if grid is not None:
-            return grid
-        r = max(key, 0.0)
-        b = self._box[: self.n]
-        lo = b[:, :2] - b[:, 2:4] - r
-        hi = b[:, :2] + b[:, 2:4] + r
-        if self.n == 0:
-            lo = hi = np.zeros((1, 2))
-        x0, y0 = lo.min(axis=0)
-        span = np.maximum(hi.max(axis=0) - lo.min(axis=0), 1e-6)
-        cell = self._cell_m or max(0.5 * self._typical_m, 0.5 * r, 1.0)
-        cell = max(cell, math.sqrt(float(span[0] * span[1]) / _MAX_CELLS))
-        nx, ny = (int(v) for v in np.ceil(span / cell) + 1)
-        ix0 = np.floor((lo[:, 0] - x0) / cell).astype(np.int64)
-        iy0 = np.floor((lo[:, 1] - y0) / cell).astype(np.int64)
-        ix1 = np.minimum(np.floor((hi[:, 0] - x0) / cell).astype(np.int64), nx - 1)
-        iy1 = np.minimum(np.floor((hi[:, 1] - y0) / cell).astype(np.int64), ny - 1)
-        wx, wy = ix1 - ix0 + 1, iy1 - iy0 + 1
-        counts = wx * wy if self.n else np.zeros(0, dtype=np.int64)
-        prism = np.repeat(np.arange(len(counts)), counts)
-        local = np.arange(prism.size) - np.repeat(np.cumsum(counts) - counts, counts)
-        cells = (ix0[prism] + local // wy[prism]) * ny + (iy0[prism] + local % wy[prism])
-        order = np.argsort(cells, kind="stable")
-        cells, prism = cells[order], prism[order]
-        per_cell = np.bincount(cells, minlength=nx * ny)
-        kmax = max(int(per_cell.max(initial=0)), 1)
-        rank = np.arange(cells.size) - np.repeat(np.cumsum(per_cell) - per_cell, per_cell)
-        table = np.full((nx * ny + 1, kmax), self.n, dtype=np.int32)
-        table[cells, rank] = prism
-        grid = _Grid(float(x0), float(y0), float(cell), nx, ny, table)
-        self._grids[key] = grid
+        if grid is None:
+            r = max(key, 0.0)
+            b = self._box[: self.n]
+            cell = self._cell_m or max(0.5 * self._typical_m, 0.5 * r, 1.0)
+            grid = BucketGrid.build(b[:, :2] - b[:, 2:4], b[:, :2] + b[:, 2:4], r, cell, self.n)
+            self._grids[key] = grid
         return grid
 
     # ---- kernels ------------------------------------------------------------------------------
@@ -291,10 +247,10 @@ class PrismSet:
         return d
 
     @staticmethod
-    def _slices(n_points: int, grid: _Grid) -> list[slice]:
+    def _slices(n_points: int, grid: BucketGrid) -> list[slice]:
         """Slices of one vectorised pass each, sized so that the (chunk, Kmax, 6) gathers stay a
         few MB whatever the query radius."""
-        step = int(min(max(_PAIRS_PER_PASS // grid.table.shape[1], 64), _CHUNK))
+        step = int(min(max(_PAIRS_PER_PASS // grid.kmax, 64), _CHUNK))
         return [slice(i, min(i + step, n_points)) for i in range(0, n_points, step)]
 
     # ---- queries ------------------------------------------------------------------------------
