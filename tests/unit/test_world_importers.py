@@ -204,3 +204,22 @@ def test_shipped_downtown_extract_imports():
     assert np.all(np.abs(xy) < 600)  # metres about the origin, not degrees
     union = shapely.union_all([shapely.Polygon(b.footprint_m) for b in bs])
     assert union.distance(shapely.Point(0, 0)) >= 40  # the launch plaza is open
+
+
+@pytest.mark.parametrize("file_type", ["stl", "obj", "ply"])
+def test_mesh_file_formats_round_trip(file_type):
+    import io
+
+    import trimesh
+
+    world = _world()
+    blob = world_to_mesh(world.buildings).export(file_type=file_type)
+    data = io.BytesIO(blob.encode() if isinstance(blob, str) else blob)
+    mesh = trimesh.load(data, file_type=file_type, force="mesh")  # as the mission loader does
+    back = buildings_from_mesh(mesh)
+    assert len(back) == len(world.buildings)
+    assert sorted(b.height_m for b in back) == pytest.approx(
+        sorted(b.height_m for b in world.buildings)
+    )
+    area = sum(shapely.Polygon(b.footprint_m).area for b in back)
+    assert area == pytest.approx(sum(shapely.Polygon(b.footprint_m).area for b in world.buildings))
