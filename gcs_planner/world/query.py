@@ -210,7 +210,7 @@ class PrismSet:
         key = round(float(radius_m), 6)
         grid = self._grids.get(key)
         if grid is None:
-            r = max(key, 0.0)
+            r = max(key, 0.0) + 1e-6  # covers radii that round down to this key
             b = self._box[: self.n]
             cell = self._cell_m or max(0.5 * self._typical_m, 0.5 * r, 1.0)
             grid = BucketGrid.build(b[:, :2] - b[:, 2:4], b[:, :2] + b[:, 2:4], r, cell, self.n)
