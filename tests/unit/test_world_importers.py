@@ -7,6 +7,8 @@ import json
 import numpy as np
 import pytest
 import shapely
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gcs_planner.errors import MissionFileError
 from gcs_planner.world.city import CitySpec, generate_city
@@ -223,3 +225,34 @@ def test_mesh_file_formats_round_trip(file_type):
     )
     area = sum(shapely.Polygon(b.footprint_m).area for b in back)
     assert area == pytest.approx(sum(shapely.Polygon(b.footprint_m).area for b in world.buildings))
+
+
+@settings(max_examples=30, deadline=None)
+@given(
+    st.floats(-70, 70),
+    st.floats(-179, 179),
+    st.lists(
+        st.tuples(
+            st.floats(-2500, 2500),
+            st.floats(-2500, 2500),
+            st.floats(0, np.pi),
+            st.floats(2, 60),
+            st.floats(2, 60),
+            st.floats(0.5, 300),
+        ),
+        min_size=1,
+        max_size=8,
+    ),
+)
+def test_geojson_round_trip_anywhere(lat, lon, specs):
+    origin = Origin(lat, lon, 100.0)
+    buildings = []
+    for x, y, a, w, h, height in specs:
+        rot = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]])
+        fp = np.array([[0, 0], [w, 0], [w, h / 2], [w / 2, h / 2], [w / 2, h], [0, h]]) @ rot.T
+        buildings.append(Building(fp + [x, y], height))
+    world = World(tuple(buildings), np.array([-3000.0, -3000, 0]), np.array([3000.0, 3000, 300]))
+    back = buildings_from_geojson(json.loads(json.dumps(world_to_geojson(world, origin))), origin)
+    for a_, b_ in zip(buildings, back, strict=True):
+        assert a_.height_m == b_.height_m
+        assert np.max(np.abs(a_.footprint_m - b_.footprint_m)) < 0.01
