@@ -19,6 +19,7 @@ class PlannerConfig:
     encoding: str = "line"  # "line": offsets on planes across the start->goal line; "box"
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
+    air_columns: bool = True  # starts/goals in the air may climb/descend vertically (multicopter)
     # smoothing / sampling
     sample_spacing_m: float | None = None  # None: the building safety distance (clamped to 2-20 m)
     # cost
@@ -37,7 +38,7 @@ class PlannerConfig:
     polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
     # flown legs / cooperation
     flown_tolerance_m: float = 0.25  # leg clearance may undercut the safety distance by this
-    separation_rounds: int = 3  # prioritised replans of conflicting pairs
+    separation_rounds: int = 6  # prioritised replans of conflicting pairs
     separation_rule: str = "3d"  # "3d": paths apart by separation_m; "4d": closest approach only
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
 

@@ -97,6 +97,7 @@ class PathCost:
             [z.safety_m if z.safety_m is not None else s.wind_safety_m for z in self.wind],
             dtype=float,
         )
+        self.tubes = tuple(np.asarray(t, dtype=float) for t in tubes)
         segs = [(t[:-1], t[1:]) for t in tubes if len(t) >= 2]
         self.tube_a = np.concatenate([a for a, _ in segs]) if segs else np.zeros((0, 3))
         self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))
@@ -104,6 +105,7 @@ class PathCost:
         eps = config.epsilon_m
         self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
         self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
+        self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
         self.clip_count = 0
 
@@ -133,13 +135,19 @@ class PathCost:
         eps = self.config.epsilon_m
 
         # buildings: one near_pairs pass gives both the paper's l_i and the per-sample deficits
+        # one fixed query radius per problem (the index caches a grid per radius); paths whose
+        # sample gaps exceed twice the nominal spacing get a capped margin (they are long detours
+        # whose flown legs are checked exactly anyway)
+        cap_req = self.solid_required + float(
+            sampling_margin(max(self.solid_required, 1.0), self.gap_cap)
+        )
         margin = sampling_margin(max(self.solid_required, 1.0), gap)  # (P,)
-        req = self.solid_required + margin
-        radius = float(max(self.l_solid_safe, float(req.max())))
+        req = np.minimum(self.solid_required + margin, cap_req)
+        radius = max(self.l_solid_safe, cap_req)
         f_solid = np.zeros(n_p)
         v_solid = np.zeros(n_p)
         if self.buildings.n:
-            ip, ib, d = self.buildings.near_pairs(flat, radius)
+            ip, ib, d = self.geometry.near_buildings(flat, radius)
             path = owner[ip]
             deficit = np.maximum(req[path] - d, 0.0)
             v_solid = np.bincount(path, weights=deficit, minlength=n_p) * h
@@ -156,8 +164,9 @@ class PathCost:
 
         v_nofly = np.zeros(n_p)
         if self.no_fly is not None and self.no_fly.n:
-            m = sampling_margin(max(s.no_fly_margin_m, 1.0), gap)
-            ip, _, d = self.no_fly.near_pairs(flat, float(m.max()))
+            m_cap = float(sampling_margin(max(s.no_fly_margin_m, 1.0), self.gap_cap))
+            m = np.minimum(sampling_margin(max(s.no_fly_margin_m, 1.0), gap), m_cap)
+            ip, _, d = self.no_fly.near_pairs(flat, m_cap)
             path = owner[ip]
             v_nofly = np.bincount(path, weights=np.maximum(m[path] - d, 0.0), minlength=n_p) * h
         parts["no_fly"] = v_nofly

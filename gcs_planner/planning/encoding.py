@@ -5,9 +5,11 @@ A pigeon is one path: D intermediate waypoints between a fixed start and a fixed
 ``line`` (default): waypoint k sits on the vertical plane perpendicular to the horizontal
 start -> goal line at fraction k / (D + 1); its decision variables are the lateral offset (within
 +-``lateral_m``) and the altitude (within the altitude band). ``box``: each waypoint is free in the
-mission's bounding box (3 variables). In both, a ground start (z below the altitude band) gets one
-extra variable, the altitude of the vertical takeoff (what NAV_TAKEOFF flies), and a ground goal one
-extra variable, the altitude of the approach point above it from which the vehicle descends.
+mission's bounding box (3 variables). In both, a start below the top of the band gets one extra
+variable, the altitude of a vertical climb column above it (from the ground: the takeoff that
+NAV_TAKEOFF flies, at least the takeoff altitude; in the air: a climb of zero or more metres), and a
+goal below the top one extra variable, the altitude of the approach point above it from which the
+vehicle descends vertically. ``ground_start`` / ``ground_goal`` mean "has such a column".
 
 Decoded points are clipped to the world bounds and the altitude band; ``decode`` counts how many
 coordinates the clip moved (the optimisers clip X itself to [0, 1] and count that separately).
@@ -39,6 +41,7 @@ class Encoding:
     bounds_max_m: FloatArray  # (3,)
     ground_start: bool
     ground_goal: bool
+    approach_lo_m: float = 0.0  # lowest approach altitude above a goal with a column
     lateral_lo_m: float | None = None  # optional corridor restriction (prioritised replanning)
     lateral_hi_m: float | None = None
 
@@ -78,7 +81,7 @@ class Encoding:
             a[:, 2] = lo + x[:, col] * (top - lo)
             col += 1
         if self.ground_goal:
-            lo = min(max(self.altitude_lo_m, self.goal_m[2]), top)
+            lo = min(self.approach_lo_m, top)
             b[:, 2] = lo + x[:, col] * (top - lo)
         return a, b
 
@@ -123,7 +126,7 @@ class Encoding:
             t = takeoff_m if takeoff_m is not None else lo
             parts.append(np.array([(t - lo) / max(top - lo, 1e-9)]))
         if self.ground_goal:
-            lo = min(max(self.altitude_lo_m, self.goal_m[2]), top)
+            lo = min(self.approach_lo_m, top)
             t = approach_m if approach_m is not None else lo
             parts.append(np.array([(t - lo) / max(top - lo, 1e-9)]))
         span_z = max(self.altitude_hi_m - self.altitude_lo_m, 1e-9)

@@ -10,12 +10,31 @@ The vertical takeoff / landing columns are kept as legs of their own.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.separation import segment_distances
 
 FloatArray = NDArray[np.float64]
+Margins = Callable[[FloatArray, FloatArray], FloatArray]
+
+
+def tube_margins(tubes: Sequence[FloatArray], radius_m: float) -> Margins | None:
+    """Leg margins (M,) against other vehicles' paths kept ``radius_m`` away (None: no tubes)."""
+    segs = [(np.asarray(t[:-1], float), np.asarray(t[1:], float)) for t in tubes if len(t) >= 2]
+    if not segs:
+        return None
+    qa = np.concatenate([a for a, _ in segs])
+    qb = np.concatenate([b for _, b in segs])
+
+    def margins(a: FloatArray, b: FloatArray) -> FloatArray:
+        d = segment_distances(a[:, None], b[:, None], qa[None], qb[None])
+        return np.asarray(d.min(axis=1) - radius_m, dtype=float)
+
+    return margins
 
 
 def _candidates(i: int, n: int, count: int) -> NDArray[np.int64]:
@@ -32,6 +51,7 @@ def select_legs(
     *,
     tolerance_m: float = 0.25,
     candidates: int = 24,
+    extra: Margins | None = None,
 ) -> FloatArray:
     """Indices into ``samples_m`` (S, 3) of the chosen leg end points (first 0, last S - 1)."""
     s = np.asarray(samples_m, dtype=float)
@@ -40,10 +60,7 @@ def select_legs(
     i = 0
     while i < n - 1:
         cand = _candidates(i, n, candidates)
-        ok = (
-            geometry.leg_margins(np.repeat(s[i : i + 1], len(cand), axis=0), s[cand])
-            >= -tolerance_m
-        )
+        ok = _margins(geometry, extra, s[i], s[cand]) >= -tolerance_m
         if not ok.any():
             i += 1  # the spline itself is too close here: keep its own sample spacing
             chosen.append(i)
@@ -56,15 +73,20 @@ def select_legs(
                 fine = np.unique(
                     np.linspace(j + 1, int(cand[k + 1]) - 1, candidates).astype(np.int64)
                 )
-            okf = (
-                geometry.leg_margins(np.repeat(s[i : i + 1], len(fine), axis=0), s[fine])
-                >= -tolerance_m
-            )
+            okf = _margins(geometry, extra, s[i], s[fine]) >= -tolerance_m
             if okf.any():
                 j = int(fine[np.flatnonzero(okf)[-1]])
         chosen.append(j)
         i = j
     return np.array(chosen, dtype=np.int64)
+
+
+def _margins(
+    geometry: WorldGeometry, extra: Margins | None, a: FloatArray, b: FloatArray
+) -> FloatArray:
+    aa = np.repeat(a[None], len(b), axis=0)
+    m = geometry.leg_margins(aa, b)
+    return m if extra is None else np.minimum(m, extra(aa, b))
 
 
 def flown_waypoints(
@@ -76,10 +98,11 @@ def flown_waypoints(
     geometry: WorldGeometry,
     *,
     tolerance_m: float = 0.25,
+    extra: Margins | None = None,
 ) -> FloatArray:
     """Waypoints (K, 3): the start (on the ground if it was), the chosen spline samples (the
     first is the takeoff top), and the goal (after the vertical descent if it is on the ground)."""
-    idx = select_legs(spline_m, geometry, tolerance_m=tolerance_m)
+    idx = select_legs(spline_m, geometry, tolerance_m=tolerance_m, extra=extra)
     pts = [np.asarray(start_m, dtype=float)[None]] if ground_start else []
     pts.append(spline_m[idx])
     if ground_goal:
@@ -89,7 +112,9 @@ def flown_waypoints(
         w[0] = start_m
     if not ground_goal:
         w[-1] = goal_m
-    return w
+    # a zero-length column (an air start that does not climb) must not repeat a waypoint
+    keep = np.r_[True, np.linalg.norm(np.diff(w, axis=0), axis=1) > 1e-6]
+    return w[keep]
 
 
 def polyline_length(waypoints_m: FloatArray) -> float:

@@ -10,11 +10,54 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.ndimage import maximum_filter
 
 from gcs_planner.world.model import World
 from gcs_planner.world.query import PrismSet
 
 FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class HeightCap:
+    """A raster of the tallest roof within ``radius_m`` (plus a cell) of each cell: a point at
+    least ``r <= radius_m`` above that roof is farther than ``r`` from every building."""
+
+    x0: float
+    y0: float
+    cell_m: float
+    top_m: NDArray[np.float32]  # (nx, ny)
+    radius_m: float
+
+    @classmethod
+    def build(cls, world: World, *, radius_m: float, cell_m: float = 5.0) -> HeightCap | None:
+        if not world.buildings:
+            return None
+        pad = radius_m + 2 * cell_m  # the raster must cover every footprint grown by the radius
+        lo = np.min([b.footprint_m.min(axis=0) for b in world.buildings], axis=0) - pad
+        hi = np.max([b.footprint_m.max(axis=0) for b in world.buildings], axis=0) + pad
+        span = hi - lo
+        cell = max(cell_m, float(np.sqrt(span[0] * span[1] / 4e6)))
+        nx, ny = (int(v) for v in np.ceil(span / cell) + 1)
+        top = np.zeros((nx, ny), dtype=np.float32)
+        for b in world.buildings:  # build time only: one slice per building
+            i0, j0 = np.floor((b.footprint_m.min(axis=0) - lo) / cell).astype(int)
+            i1, j1 = np.floor((b.footprint_m.max(axis=0) - lo) / cell).astype(int)
+            sl = top[i0 : i1 + 1, j0 : j1 + 1]
+            np.maximum(sl, b.height_m, out=sl)
+        k = int(np.ceil(radius_m / cell)) + 1
+        top = maximum_filter(top, size=2 * k + 1, mode="constant", cval=0.0)
+        return cls(float(lo[0]), float(lo[1]), cell, top, float(radius_m))
+
+    def may_be_near(self, points_m: FloatArray, radius_m: float) -> NDArray[np.bool_]:
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        ix = np.floor((p[:, 0] - self.x0) / self.cell_m).astype(np.intp)
+        iy = np.floor((p[:, 1] - self.y0) / self.cell_m).astype(np.intp)
+        nx, ny = self.top_m.shape
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        top = self.top_m[np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)]
+        # outside the raster there are no buildings (the raster covers every footprint + radius)
+        return inside & (p[:, 2] < top + radius_m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,6 +68,18 @@ class WorldGeometry:
     wind: PrismSet | None  # the raw cylinders
     building_required_m: float  # hard clearance to buildings
     wind_hard: bool
+    cap: HeightCap | None = None
+
+    def near_buildings(
+        self, points_m: FloatArray, radius_m: float
+    ) -> tuple[NDArray[np.int64], NDArray[np.int64], FloatArray]:
+        """``PrismSet.near_pairs`` for the buildings, after dropping the points that the height
+        cap proves clear (most samples of a path flying over the roofs)."""
+        if self.cap is None or radius_m > self.cap.radius_m:
+            return self.buildings.near_pairs(points_m, radius_m)
+        keep = np.flatnonzero(self.cap.may_be_near(points_m, radius_m))
+        ip, ib, d = self.buildings.near_pairs(points_m[keep], radius_m)
+        return keep[ip], ib, d
 
     @classmethod
     def build(
@@ -41,6 +96,7 @@ class WorldGeometry:
             else None
         )
         wz = PrismSet.from_wind_zones(world.wind_zones) if world.wind_zones else None
+        cap = HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0)
         return cls(
             world,
             PrismSet.from_buildings(world.buildings),
@@ -48,6 +104,7 @@ class WorldGeometry:
             wz,
             float(building_required_m),
             wind_hard,
+            cap,
         )
 
     def leg_margins(self, a: FloatArray, b: FloatArray) -> FloatArray:

@@ -25,6 +25,11 @@ class VehiclePlan:
     convergence: FloatArray = field(default_factory=lambda: np.zeros(0))  # best cost per iteration
     evaluations: int = 0
     infeasible_reason: str | None = None
+    convergence_evaluations: FloatArray = field(
+        default_factory=lambda: np.zeros(0)
+    )  # x of convergence
+    loiter_m: float = 0.0  # length added by a coordination loiter (laps flown as straight legs)
+    min_no_fly_clearance_m: float = float("inf")  # to the no-fly zones grown by the margin
 
 
 @dataclass(frozen=True, eq=False)
@@ -37,6 +42,7 @@ class Plan:
     seed: int
     evaluations: int
     settings: dict[str, object] = field(default_factory=dict)  # every reading/ablation switch used
+    notes: tuple[str, ...] = ()  # what the planner did beyond the plain method (loiters, replans)
 
     def vehicle(self, sysid: int) -> VehiclePlan:
         for v in self.vehicles:

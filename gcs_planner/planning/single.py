@@ -22,7 +22,7 @@ from gcs_planner.planning import optimisers
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.cost import Evaluation, PathCost
 from gcs_planner.planning.encoding import Encoding
-from gcs_planner.planning.flown import flown_waypoints, polyline_length
+from gcs_planner.planning.flown import flown_waypoints, polyline_length, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.optimisers.base import IterationInfo
 from gcs_planner.planning.problem import Problem
@@ -73,8 +73,11 @@ def build_cost(
     goal = np.asarray(goal_m, dtype=float)
     hi = float(min(s.altitude_max_m, world.bounds_max_m[2]))
     lo = float(max(s.altitude_min_m, world.bounds_min_m[2]))
-    ground_start = bool(start[2] < lo - 1e-6)
-    ground_goal = bool(goal[2] < lo - 1e-6)
+    # vertical columns (see encoding): always from the ground, in the air when switched on
+    ground_start = bool(start[2] < lo - 1e-6 or (config.air_columns and start[2] < hi - 1.0))
+    ground_goal = bool(goal[2] < lo - 1e-6 or (config.air_columns and goal[2] < hi - 1.0))
+    takeoff_lo = max(vehicle.takeoff_altitude_m, lo) if start[2] < lo - 1e-6 else float(start[2])
+    approach_lo = lo if goal[2] < lo - 1e-6 else float(goal[2])
     dist = float(np.hypot(*(goal[:2] - start[:2])))
     lateral = max(config.corridor_fraction * dist, config.lateral_min_m)
     enc = Encoding(
@@ -85,11 +88,12 @@ def build_cost(
         lateral,
         lo,
         hi,
-        max(vehicle.takeoff_altitude_m, lo),
+        takeoff_lo,
         np.asarray(world.bounds_min_m, dtype=float),
         np.asarray(world.bounds_max_m, dtype=float),
         ground_start,
         ground_goal,
+        approach_lo,
         lateral_range_m[0] if lateral_range_m else None,
         lateral_range_m[1] if lateral_range_m else None,
     )
@@ -218,6 +222,7 @@ def finish(
         enc.ground_goal,
         geo,
         tolerance_m=config.flown_tolerance_m,
+        extra=tube_margins(cost.tubes, cost.tube_radius_m),
     )
     margin = float(geo.leg_margins(wps[:-1], wps[1:]).min()) if len(wps) > 1 else 0.0
     return SingleResult(

@@ -59,7 +59,7 @@ class Smoother:
         return int(self.b0.shape[0])
 
     def spline(self, ctrl: FloatArray) -> FloatArray:
-        return np.einsum("sn,pnk->psk", self.b0, ctrl)
+        return np.matmul(self.b0, ctrl)  # BLAS, batched over pigeons
 
     def full_path(self, ctrl: FloatArray, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
         """(P, Kv + S + Kg, 3): vertical takeoff from ``start_m``, the spline, vertical descent."""
@@ -78,10 +78,13 @@ class Smoother:
 
     def curvature(self, ctrl: FloatArray) -> FloatArray:
         """Curvature 1/m (P, S) of the spline: |r' x r''| / |r'|^3 (0 where r' vanishes)."""
-        d1 = np.einsum("sn,pnk->psk", self.b1, ctrl)
-        d2 = np.einsum("sn,pnk->psk", self.b2, ctrl)
-        cr = np.linalg.norm(np.cross(d1, d2), axis=-1)
-        sp = np.linalg.norm(d1, axis=-1)
+        d1 = np.matmul(self.b1, ctrl)
+        d2 = np.matmul(self.b2, ctrl)
+        cx = d1[..., 1] * d2[..., 2] - d1[..., 2] * d2[..., 1]
+        cy = d1[..., 2] * d2[..., 0] - d1[..., 0] * d2[..., 2]
+        cz = d1[..., 0] * d2[..., 1] - d1[..., 1] * d2[..., 0]
+        cr = np.sqrt(cx * cx + cy * cy + cz * cz)
+        sp = np.sqrt(np.einsum("psk,psk->ps", d1, d1))
         return np.where(sp > 1e-9, cr / np.maximum(sp, 1e-9) ** 3, 0.0)
 
 

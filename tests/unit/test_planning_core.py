@@ -209,7 +209,7 @@ def test_no_fly_zone_margin_range_and_climb_constraints() -> None:
 
 def test_ground_start_gets_a_vertical_takeoff_column() -> None:
     c = make_cost(start_m=np.array([0.0, 0.0, 0.0]))
-    assert c.encoding.ground_start and c.encoding.dim == 2 * 4 + 1
+    assert c.encoding.ground_start and c.encoding.dim == 2 * 4 + 2  # + the goal's column
     x = c.encoding.encode(c.encoding.straight_mid(60.0), takeoff_m=60.0)[None]
     ctrl, pts, _ = c.paths(x)
     np.testing.assert_allclose(pts[0, 0], [0, 0, 0])

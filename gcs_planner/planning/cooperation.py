@@ -1,0 +1,127 @@
+"""PURE time coordination of a team (paper section 3.2, eqs. 13-14) and path lengthening.
+
+With lengths L_i and per-vehicle speed ranges [Vmin_i, Vmax_i], a common arrival time t exists iff
+``max_i L_i / Vmax_i <= min_i L_i / Vmin_i`` (the window). Eq. 13 picks its midpoint
+``t_r = 1/2 (max L / Vmax + min L / Vmin)`` (identical to the paper's formula when all vehicles share
+one speed range) and eq. 14 gives ``V_i = L_i / t_r``.
+
+When the window is empty, the vehicles whose paths are too short get a loiter: laps of a regular
+polygon (a circle the autopilot flies as straight legs, radius at least the turn radius) inserted at
+a point of their path where every leg of it is clear, so that their new length fits the window
+with ``loiter_slack`` of speed margin. If no such loiter is clear, coordination fails.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class Coordination:
+    arrival_time_s: float
+    speeds_mps: tuple[float, ...]
+    window_s: tuple[float, float]  # (earliest common arrival, latest)
+
+
+def time_window(
+    lengths_m: Sequence[float], vmin_mps: Sequence[float], vmax_mps: Sequence[float]
+) -> tuple[float, float]:
+    L = np.asarray(lengths_m, dtype=float)
+    return float(np.max(L / np.asarray(vmax_mps))), float(np.min(L / np.asarray(vmin_mps)))
+
+
+def coordinate(
+    lengths_m: Sequence[float], vmin_mps: Sequence[float], vmax_mps: Sequence[float]
+) -> Coordination | None:
+    """Eqs. 13-14 with per-vehicle limits; None when the window is empty."""
+    lo, hi = time_window(lengths_m, vmin_mps, vmax_mps)
+    if lo > hi * (1 + 1e-9):
+        return None
+    t_r = 0.5 * (lo + hi)
+    speeds = tuple(
+        float(np.clip(L / t_r, a, b)) for L, a, b in zip(lengths_m, vmin_mps, vmax_mps, strict=True)
+    )
+    return Coordination(t_r, speeds, (lo, hi))
+
+
+def required_extra_m(
+    lengths_m: Sequence[float], vmin_mps: Sequence[float], vmax_mps: Sequence[float], slack: float
+) -> FloatArray:
+    """Extra length per vehicle that makes the window non-empty (0 for the long ones)."""
+    lo, _ = time_window(lengths_m, vmin_mps, vmax_mps)
+    need = lo * np.asarray(vmin_mps, dtype=float) * (1.0 + slack)
+    return np.maximum(need - np.asarray(lengths_m, dtype=float), 0.0)
+
+
+def loiter_polygon(
+    at_m: FloatArray,
+    heading: FloatArray,
+    extra_m: float,
+    min_radius_m: float,
+    *,
+    vertices: int = 12,
+    side: float = 1.0,
+    max_radius_m: float = 150.0,
+) -> FloatArray:
+    """Waypoints (n * vertices, 3) of n laps around a regular polygon that starts and ends at
+    ``at_m`` (excluded at the start, included at each lap's end), tangent to ``heading``, with a
+    total length of exactly ``extra_m``."""
+    k = vertices
+    per_radius = 2 * k * math.sin(math.pi / k)  # perimeter / radius
+    laps = max(1, math.ceil(extra_m / (per_radius * max_radius_m)))
+    r = extra_m / (laps * per_radius)
+    while r < min_radius_m and laps > 1:
+        laps -= 1
+        r = extra_m / (laps * per_radius)
+    h = np.asarray(heading[:2], dtype=float)
+    n = float(np.hypot(*h))
+    u = h / n if n > 1e-9 else np.array([1.0, 0.0])
+    normal = side * np.array([-u[1], u[0]])
+    centre = np.asarray(at_m[:2], dtype=float) + r * normal
+    a0 = math.atan2(-normal[1], -normal[0])
+    ang = a0 + side * 2 * math.pi * np.arange(1, k + 1) / k
+    ring = np.stack(
+        [centre[0] + r * np.cos(ang), centre[1] + r * np.sin(ang), np.full(k, float(at_m[2]))],
+        axis=-1,
+    )
+    ring[-1] = at_m
+    return np.tile(ring, (laps, 1))
+
+
+def lengthen(
+    waypoints_m: FloatArray,
+    extra_m: float,
+    min_radius_m: float,
+    legs_clear: Callable[[FloatArray, FloatArray], bool],
+    altitude_min_m: float,
+) -> tuple[FloatArray, int] | None:
+    """Insert a clear loiter of ``extra_m`` into a flown path (K, 3); returns (new waypoints,
+    index of the waypoint the loiter starts at) or None. Tried at each airborne waypoint, the
+    last (closest to the goal) first, on both sides and with smaller radii (more laps)."""
+    w = np.asarray(waypoints_m, dtype=float)
+    if extra_m <= 0:
+        return w, -1
+    order = [i for i in range(len(w) - 1, -1, -1) if w[i, 2] >= altitude_min_m - 1e-6]
+    for i in order:
+        heading = w[i] - w[i - 1] if i > 0 else w[min(i + 1, len(w) - 1)] - w[i]
+        for max_r in (150.0, 80.0, 40.0, max(min_radius_m, 10.0)):
+            for side in (1.0, -1.0):
+                ring = loiter_polygon(
+                    w[i],
+                    heading,
+                    extra_m,
+                    min_radius_m,
+                    side=side,
+                    max_radius_m=max(max_r, min_radius_m),
+                )
+                legs = np.concatenate([w[i : i + 1], ring])
+                if legs_clear(legs[:-1], legs[1:]):
+                    return np.concatenate([w[: i + 1], ring, w[i + 1 :]]), i
+    return None

@@ -1,0 +1,211 @@
+"""PURE emergency replanning (paper section 3.3): a no-fly zone pops up while the team flies.
+
+1. ``affected_vehicles``: whose remaining path (current position, then the waypoints from the one
+   it is flying towards) enters the zone grown by the no-fly margin.
+2. ``replan``: the zone joins the world; each affected vehicle's new start is one minimum turning
+   radius ahead of its position along its current course (velocity direction; the direction to
+   its next waypoint when hovering), because its course cannot change at once. If that point is
+   not clear (inside the grown zone, too close to a building), the nearest clear point along the
+   course (1/2, 1/4 of the radius) is taken, and failing that the current position (the vehicle
+   brakes and turns on the spot, which a multicopter can do); this is recorded in ``notes``.
+   Affected vehicles are planned from there to their goals; the others keep their remaining
+   waypoints. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
+   counted from now, eqs. 13-14, loiters if needed) and separation is enforced by replanning only
+   affected vehicles (prioritised planning against the kept paths).
+
+Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.planner import (
+    Team,
+    assemble,
+    coordinate_team,
+    describe_failure,
+    geometry_for,
+    is_acceptable,
+    plan_vehicle,
+    resolve_separation,
+)
+from gcs_planner.planning.progress import Progress
+from gcs_planner.planning.result import Plan, VehiclePlan
+from gcs_planner.planning.single import SingleResult
+from gcs_planner.world.model import NoFlyZone
+from gcs_planner.world.query import PrismSet
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class VehicleState:
+    sysid: int
+    position_m: FloatArray  # (3,) ENU
+    velocity_mps: FloatArray  # (3,) ENU
+    next_waypoint_index: int  # into that vehicle's VehiclePlan.waypoints_m: the one it flies to
+    arrived: bool = False
+
+
+@dataclass(frozen=True, eq=False)
+class ReplanResult:
+    plan: Plan
+    affected: list[int]
+    new_start_m: dict[int, FloatArray]
+    notes: tuple[str, ...] = field(default_factory=tuple)
+
+
+def remaining_path(vp: VehiclePlan, state: VehicleState) -> FloatArray:
+    """(K, 3): the current position, then the waypoints still to be flown."""
+    pos = np.asarray(state.position_m, dtype=float)[None]
+    if state.arrived:
+        return pos
+    k = int(np.clip(state.next_waypoint_index, 0, len(vp.waypoints_m)))
+    return np.concatenate([pos, np.asarray(vp.waypoints_m[k:], dtype=float)])
+
+
+def _zone_set(zone: NoFlyZone, margin_m: float) -> PrismSet:
+    return PrismSet.from_no_fly_zones([zone], inflate_m=margin_m)
+
+
+def affected_vehicles(
+    plan: Plan, states: Sequence[VehicleState], zone: NoFlyZone, settings: PlannerSettings
+) -> list[int]:
+    """Sysids whose remaining path comes into the zone grown by ``settings.no_fly_margin_m``."""
+    zs = _zone_set(zone, settings.no_fly_margin_m)
+    out = []
+    for st in states:
+        if st.arrived:
+            continue
+        w = remaining_path(plan.vehicle(st.sysid), st)
+        if len(w) < 2:
+            d = float(zs.signed_distance(w, 1.0).min())
+        else:
+            d = float(zs.segment_clearance(w[:-1], w[1:], 1.0).min())
+        if d < 0.0:
+            out.append(st.sysid)
+    return out
+
+
+def course_of(state: VehicleState, vp: VehiclePlan) -> FloatArray | None:
+    """Unit horizontal course: the velocity's, or towards the next waypoint when hovering."""
+    v = np.asarray(state.velocity_mps, dtype=float)[:2]
+    if np.hypot(*v) > 0.5:
+        return v / np.hypot(*v)
+    k = int(np.clip(state.next_waypoint_index, 0, len(vp.waypoints_m) - 1))
+    d = np.asarray(vp.waypoints_m[k], dtype=float)[:2] - np.asarray(state.position_m)[:2]
+    n = float(np.hypot(*d))
+    return d / n if n > 1e-6 else None
+
+
+def start_ahead(
+    state: VehicleState,
+    vp: VehiclePlan,
+    vehicle: Vehicle,
+    geometry: WorldGeometry,
+    tolerance_m: float,
+) -> tuple[FloatArray, str | None]:
+    """The new start one turning radius ahead along the course, or the nearest clear fallback."""
+    pos = np.asarray(state.position_m, dtype=float)
+    u = course_of(state, vp)
+    if u is None:
+        return (
+            pos.copy(),
+            f"{vehicle.name}: no course (hovering at its waypoint): starts where it is",
+        )
+    for frac in (1.0, 0.5, 0.25):
+        p = pos.copy()
+        p[:2] += frac * vehicle.turn_radius_m * u
+        if geometry.leg_margins(pos[None], p[None])[0] >= -tolerance_m:
+            note = (
+                None
+                if frac == 1.0
+                else (
+                    f"{vehicle.name}: the point one turning radius ahead is not clear; "
+                    f"new start {frac:g} R ahead"
+                )
+            )
+            return p, note
+    return pos.copy(), (
+        f"{vehicle.name}: nothing ahead along the course is clear: brakes and "
+        f"replans from its current position"
+    )
+
+
+def replan(
+    mission: Mission,
+    plan: Plan,
+    states: Sequence[VehicleState],
+    zone: NoFlyZone,
+    rng: np.random.Generator,
+    *,
+    progress: Progress | None = None,
+    config: PlannerConfig | None = None,
+) -> ReplanResult:
+    """Replan the team around a new no-fly zone (see module docstring)."""
+    cfg = config or PlannerConfig(settings=mission.planner)
+    s = cfg.settings
+    new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))
+    geo = geometry_for(new_mission, cfg)
+    by_id = {st.sysid: st for st in states}
+    affected = affected_vehicles(plan, states, zone, s)
+    vehicles = list(mission.vehicles)
+    n = len(vehicles)
+    results: list[SingleResult | None] = [None] * n
+    waypoints: list[FloatArray] = []
+    base: list[VehiclePlan | None] = []
+    prefix: list[FloatArray | None] = [None] * n
+    starts: list[FloatArray] = []
+    active: list[bool] = []
+    notes: list[str] = []
+    new_start: dict[int, FloatArray] = {}
+    evaluations = 0
+    for i, v in enumerate(vehicles):
+        vp = plan.vehicle(v.sysid)
+        st = by_id.get(v.sysid)
+        if st is None:  # no telemetry: assume it has not moved along its plan
+            st = VehicleState(v.sysid, vp.waypoints_m[0], np.zeros(3), 1)
+        base.append(vp)
+        active.append(not st.arrived)
+        pos = np.asarray(st.position_m, dtype=float)
+        starts.append(pos)
+        if v.sysid not in affected:
+            waypoints.append(remaining_path(vp, st))
+            continue
+        p0, note = start_ahead(st, vp, v, geo, cfg.flown_tolerance_m)
+        if note:
+            notes.append(note)
+        if geo.leg_margins(p0[None], p0[None])[0] < -cfg.flown_tolerance_m:
+            raise InfeasibleMissionError(
+                f"it is inside no-fly zone {zone.name!r} (or its {s.no_fly_margin_m} m margin) "
+                f"at {np.round(pos, 1).tolist()}: it must leave the zone before a path can be planned",
+                vehicle=v.name,
+            )
+        res = plan_vehicle(v, p0, geo, cfg, rng, progress=progress)
+        evaluations += res.evaluations
+        if not is_acceptable(res, cfg):
+            raise InfeasibleMissionError(
+                describe_failure(res, cfg.flown_tolerance_m), vehicle=v.name
+            )
+        results[i] = res
+        starts[i] = p0
+        new_start[v.sysid] = p0
+        moved = bool(np.linalg.norm(p0 - pos) > 1e-6)
+        prefix[i] = pos[None] if moved else None
+        waypoints.append(np.concatenate([pos[None], res.waypoints_m]) if moved else res.waypoints_m)
+        notes.append(f"{v.name}: replanned around {zone.name!r} from {np.round(p0, 1).tolist()}")
+    team = Team(vehicles, results, waypoints, [0.0] * n, notes, evaluations, base, prefix)
+    co = coordinate_team(team, geo, cfg, active)
+    can = [v.sysid in affected for v in vehicles]
+    co, min3, min4 = resolve_separation(team, geo, cfg, rng, progress, co, active, can, starts)
+    new_plan = assemble(team, co, geo, cfg, min3, min4, active)
+    return ReplanResult(new_plan, affected, new_start, tuple(team.notes))

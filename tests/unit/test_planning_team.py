@@ -1,0 +1,239 @@
+"""Cooperative planning: coordination (eqs. 13-14), loiters, separation, plan(), emergency replan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
+from gcs_planner.planning import cooperation, separation
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.emergency import VehicleState, affected_vehicles, replan
+from gcs_planner.planning.planner import geometry_for, plan
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.geodesy import Origin
+from gcs_planner.world.model import NoFlyZone, World
+
+FAST = PlannerSettings(
+    pigeons=14,
+    iterations_geomagnetic=20,
+    iterations_landmark=10,
+    waypoints=5,
+    building_safety_m=8.0,
+    separation_m=15.0,
+    no_fly_margin_m=5.0,
+    seed=3,
+)
+
+
+def test_coordination_is_the_window_midpoint_of_eq_13() -> None:
+    L, vmin, vmax = [100.0, 150.0, 120.0], [5.0] * 3, [10.0] * 3
+    co = cooperation.coordinate(L, vmin, vmax)
+    assert co is not None
+    assert co.arrival_time_s == pytest.approx(0.5 * (max(L) / 10.0 + min(L) / 5.0))
+    assert co.window_s == pytest.approx((15.0, 20.0))
+    np.testing.assert_allclose(co.speeds_mps, np.array(L) / co.arrival_time_s)
+
+
+def test_coordination_uses_each_vehicles_own_limits() -> None:
+    co = cooperation.coordinate([100.0, 100.0], [2.0, 8.0], [10.0, 20.0])
+    assert co is not None and co.window_s == pytest.approx((10.0, 12.5))
+    assert all(a <= v <= b for v, a, b in zip(co.speeds_mps, [2, 8], [10, 20], strict=True))
+
+
+def test_empty_window_and_the_loiter_that_fixes_it() -> None:
+    L, vmin, vmax = [100.0, 300.0], [5.0, 5.0], [10.0, 10.0]
+    assert cooperation.coordinate(L, vmin, vmax) is None
+    extra = cooperation.required_extra_m(L, vmin, vmax, slack=0.1)
+    assert extra[1] == 0 and extra[0] == pytest.approx(30.0 * 5.0 * 1.1 - 100.0)
+    w = np.array([[0.0, 0.0, 50.0], [100.0, 0.0, 50.0]])
+    got = cooperation.lengthen(w, float(extra[0]), 10.0, lambda a, b: True, 10.0)
+    assert got is not None
+    w2 = got[0]
+    np.testing.assert_allclose(np.linalg.norm(np.diff(w2, axis=0), axis=1).sum(), 100 + extra[0])
+    np.testing.assert_allclose(w2[-1], w[-1])
+    co = cooperation.coordinate(
+        [np.linalg.norm(np.diff(w2, axis=0), axis=1).sum(), 300.0], vmin, vmax
+    )
+    assert co is not None
+    assert cooperation.lengthen(w, 50.0, 10.0, lambda a, b: False, 10.0) is None
+
+
+def test_loiter_polygon_is_closed_with_exact_length_and_min_radius() -> None:
+    at = np.array([10.0, 20.0, 40.0])
+    ring = cooperation.loiter_polygon(at, np.array([1.0, 0.0, 0.0]), 500.0, 30.0)
+    legs = np.concatenate([at[None], ring])
+    assert np.linalg.norm(np.diff(legs, axis=0), axis=1).sum() == pytest.approx(500.0)
+    np.testing.assert_allclose(ring[-1], at)
+    centre = legs[:, :2].mean(axis=0)
+    assert np.linalg.norm(legs[:, :2] - centre, axis=1).min() >= 30.0 * np.cos(np.pi / 12) - 1e-6
+
+
+def test_segment_distances_match_dense_sampling() -> None:
+    rng = np.random.default_rng(0)
+    p0, p1, q0, q1 = (rng.uniform(-10, 10, (60, 3)) for _ in range(4))
+    d = separation.segment_distances(p0, p1, q0, q1)
+    t = np.linspace(0, 1, 101)
+    a = p0[:, None] + t[None, :, None] * (p1 - p0)[:, None]
+    b = q0[:, None] + t[None, :, None] * (q1 - q0)[:, None]
+    brute = np.linalg.norm(a[:, :, None] - b[:, None], axis=-1).min(axis=(1, 2))
+    assert (d <= brute + 1e-9).all() and (brute - d).max() < 0.4
+
+
+def test_closest_approach_sees_time() -> None:
+    """Two paths crossing at one point: 0 m apart in space, but one vehicle passes the crossing
+    long before the other arrives (and then holds its goal 100 m from the crossing)."""
+    a = np.array([[-100.0, 0, 50], [100.0, 0, 50]])
+    b = np.array([[0.0, -1000, 50], [0.0, 100, 50]])
+    assert separation.path_distance(a, b) == pytest.approx(0.0, abs=1e-9)
+    d, t = separation.closest_approach(a, 10.0, b, 10.0)
+    assert d == pytest.approx(100.0)
+    d_same, t_same = separation.closest_approach(
+        a, 10.0, np.array([[0.0, -100, 50], [0, 100, 50]]), 10.0
+    )
+    assert d_same == pytest.approx(0.0, abs=1e-6) and t_same == pytest.approx(10.0)
+
+
+# ---- whole-team planning -------------------------------------------------------------------------
+
+
+def vehicle(i: int, start, goal) -> Vehicle:
+    return Vehicle(
+        f"uav{i}", i, np.array(start, float), np.array(goal, float), 4.0, 12.0, 3000.0, 10.0
+    )
+
+
+def small_city_mission(vehicles, settings=FAST, zones=()) -> Mission:
+    spec = CitySpec(
+        size_m=(400.0, 400.0),
+        block_m=70.0,
+        street_m=30.0,
+        height_min_m=15.0,
+        height_max_m=60.0,
+        density=0.6,
+        keep_clear_m=((0, 0, 30), (400, 400, 30), (0, 400, 30), (400, 0, 30)),
+    )
+    b = generate_city(spec, np.random.default_rng(5))
+    world = World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), (), tuple(zones))
+    return Mission("t", Origin(47.0, 8.0, 400.0), world, tuple(vehicles), settings)
+
+
+@pytest.fixture(scope="module")
+def city_plan():
+    m = small_city_mission(
+        [vehicle(1, [0, 0, 0], [400, 400, 40]), vehicle(2, [400, 0, 0], [0, 400, 40])]
+    )
+    return m, plan(m, np.random.default_rng(m.planner.seed))
+
+
+def test_plan_is_feasible_with_clearance_on_the_flown_legs(city_plan) -> None:
+    m, p = city_plan
+    geo = geometry_for(m, PlannerConfig(settings=m.planner))
+    for vp in p.vehicles:
+        assert vp.feasible
+        assert vp.min_clearance_m >= m.planner.building_safety_m - 0.3
+        w = vp.waypoints_m
+        assert len(w) < 60
+        clear = geo.buildings.segment_clearance(w[:-1], w[1:], 50.0)
+        assert clear.min() >= m.planner.building_safety_m - 0.3
+        np.testing.assert_allclose(w[0], m.vehicle(vp.sysid).start_m)
+        np.testing.assert_allclose(w[-1], m.vehicle(vp.sysid).goal_m)
+        assert vp.length_m == pytest.approx(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+    # one arrival time, speeds within limits
+    for vp in p.vehicles:
+        v = m.vehicle(vp.sysid)
+        assert v.speed_min_mps - 1e-9 <= vp.cruise_speed_mps <= v.speed_max_mps + 1e-9
+        assert vp.length_m / vp.cruise_speed_mps == pytest.approx(p.arrival_time_s, rel=1e-6)
+    assert (
+        p.min_separation_m >= m.planner.separation_m
+        or p.min_approach_4d_m >= m.planner.separation_m
+    )
+    assert p.evaluations > 0 and "landmark_halving" in p.settings
+
+
+def test_plan_is_deterministic_per_seed(city_plan) -> None:
+    m, p = city_plan
+    q = plan(m, np.random.default_rng(m.planner.seed))
+    for a, b in zip(p.vehicles, q.vehicles, strict=True):
+        np.testing.assert_array_equal(a.waypoints_m, b.waypoints_m)
+
+
+def test_crossing_paths_are_separated() -> None:
+    """Two vehicles swapping corners in an empty world, starting and ending at one altitude:
+    their paths must cross in plan view; the planner keeps them separation_m apart in 3D."""
+    s = PlannerSettings(
+        pigeons=14,
+        iterations_geomagnetic=20,
+        iterations_landmark=10,
+        waypoints=5,
+        separation_m=20.0,
+        altitude_min_m=40.0,
+        altitude_max_m=90.0,
+        seed=1,
+    )
+    vs = [vehicle(1, [0, 0, 45], [300, 300, 45]), vehicle(2, [300, 0, 45], [0, 300, 45])]
+    world = World((), np.array([-100.0, -100, 0]), np.array([400.0, 400, 100]))
+    m = Mission("x", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
+    p = plan(m, np.random.default_rng(1))
+    assert p.min_separation_m >= 20.0
+    assert any("replanned around the other paths" in n for n in p.notes)
+
+
+def test_start_inside_a_building_is_reported() -> None:
+    m = small_city_mission([vehicle(1, [0, 0, 0], [400, 400, 40])])
+    b = m.world.buildings[0]
+    inside = np.r_[b.footprint_m.mean(axis=0), 0.0]
+    m2 = small_city_mission([vehicle(1, inside, [400, 400, 40])])
+    with pytest.raises(InfeasibleMissionError, match="start") as e:
+        plan(m2, np.random.default_rng(0))
+    assert e.value.vehicle == "uav1"
+
+
+# ---- emergency ----------------------------------------------------------------------------------
+
+
+def state_at(vp, t_s: float) -> VehicleState:
+    w = vp.waypoints_m
+    seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    cum = np.r_[0.0, np.cumsum(seg)]
+    s = min(t_s * vp.cruise_speed_mps, cum[-1] - 1.0)
+    k = int(np.searchsorted(cum, s, side="right"))
+    f = (s - cum[k - 1]) / seg[k - 1]
+    d = (w[k] - w[k - 1]) / seg[k - 1]
+    return VehicleState(vp.sysid, w[k - 1] + f * (w[k] - w[k - 1]), d * vp.cruise_speed_mps, k)
+
+
+def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
+    m, p = city_plan
+    vp = p.vehicles[0]
+    states = [state_at(v, 12.0) for v in p.vehicles]
+    # a zone across uav1's remaining path, 60% of the way along it
+    w = vp.waypoints_m
+    rem = np.concatenate([states[0].position_m[None], w[states[0].next_waypoint_index :]])
+    cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rem, axis=0), axis=1))]
+    centre = np.array([np.interp(0.6 * cum[-1], cum, rem[:, k]) for k in range(2)])
+    zone = NoFlyZone("fire", center_m=centre, radius_m=25.0, floor_m=0.0, ceiling_m=500.0)
+    assert 1 in affected_vehicles(p, states, zone, m.planner)
+    r = replan(m, p, states, zone, np.random.default_rng(4))
+    assert 1 in r.affected
+    new = r.plan.vehicle(1)
+    np.testing.assert_allclose(new.waypoints_m[0], states[0].position_m)
+    # the new start: one turning radius ahead along the course
+    course = states[0].velocity_mps[:2] / np.linalg.norm(states[0].velocity_mps[:2])
+    expect = states[0].position_m.copy()
+    expect[:2] += m.vehicle(1).turn_radius_m * course
+    np.testing.assert_allclose(r.new_start_m[1], expect, atol=1e-6)
+    np.testing.assert_allclose(new.waypoints_m[1], expect, atol=1e-6)
+    assert new.min_no_fly_clearance_m >= -0.3 and new.feasible
+    np.testing.assert_allclose(new.waypoints_m[-1], m.vehicle(1).goal_m)
+    # every vehicle: remaining path from where it is, all arriving together
+    for vpn, st in zip(r.plan.vehicles, states, strict=True):
+        np.testing.assert_allclose(vpn.waypoints_m[0], st.position_m)
+        assert vpn.length_m / vpn.cruise_speed_mps == pytest.approx(r.plan.arrival_time_s, rel=1e-6)
+    unaffected = [v for v in r.plan.vehicles if v.sysid not in r.affected]
+    for v in unaffected:
+        st = states[v.sysid - 1]
+        np.testing.assert_allclose(
+            v.waypoints_m[1:], p.vehicle(v.sysid).waypoints_m[st.next_waypoint_index :]
+        )
