@@ -19,6 +19,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import time
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -34,7 +35,7 @@ from .vehicle import Kinematics, SimVehicle
 log = logging.getLogger("vehicles_sim")
 
 TELEMETRY_TICK_S = 0.02
-MAX_STEPS_PER_WAKE = 500
+PHYSICS_BUDGET_S = 0.02
 
 
 @dataclass
@@ -85,7 +86,10 @@ class Simulation:
     def __init__(self, cfg: SimConfig) -> None:
         sysids = [v.sysid for v in cfg.vehicles]
         if len(set(sysids)) != len(sysids) or not all(1 <= s <= 254 for s in sysids):
-            raise ValueError(f"vehicle system ids must be unique and in 1..254, got {sysids}")
+            bad = sorted({s for s in sysids if sysids.count(s) > 1 or not 1 <= s <= 254})
+            raise ValueError(
+                f"vehicle system ids must be unique and in 1..254; offending: {bad[:10]}"
+            )
         if cfg.speedup <= 0 or cfg.physics_dt_s <= 0:
             raise ValueError("speedup and physics_dt_s must be positive")
         self.cfg = cfg
@@ -233,11 +237,16 @@ class Simulation:
         tick = max(0.002, min(0.05, dt / speedup))
         while True:
             target = self._sim0 + (self._wall() - self._wall0) * speedup
-            n = 0
-            while self._sim_t + dt <= target + 1e-9 and n < MAX_STEPS_PER_WAKE:
+            # Catch up, but never hold the loop longer than PHYSICS_BUDGET_S: telemetry and
+            # protocol answers are wall-clock bound and must not starve when physics lags.
+            budget_end = time.perf_counter() + PHYSICS_BUDGET_S
+            behind = False
+            while self._sim_t + dt <= target + 1e-9:
+                if time.perf_counter() > budget_end:
+                    behind = True
+                    break
                 self._step()
-                n += 1
-            await asyncio.sleep(tick if n < MAX_STEPS_PER_WAKE else 0)
+            await asyncio.sleep(0 if behind else tick)
 
     def _refresh_kinematics(self) -> None:
         fleet = self.fleet
