@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
 
+import numpy as np
+
 from gcs_planner.mission.model import PlannerSettings
 
 
@@ -17,6 +19,11 @@ class PlannerConfig:
     settings: PlannerSettings = field(default_factory=PlannerSettings)
     # encoding
     encoding: str = "line"  # "line": offsets on planes across the start->goal line; "box"
+    # (the frame switch below may replace "line" by "route" per vehicle)
+    frame: str = "auto"  # "auto": line frame unless only a corridor route is clear; "line"; "route"
+    route_lateral_m: float = 30.0  # route frame: lateral offsets within +- this
+    corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
+    corridor_altitude: str = "top"  # corridor searched at the top of the altitude band
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     air_columns: bool = True  # starts/goals in the air may climb/descend vertically (multicopter)
@@ -46,6 +53,11 @@ class PlannerConfig:
     def landmark_halving(self) -> bool:
         h = self.settings.landmark_halving
         return (self.settings.algorithm == "pio") if h is None else bool(h)
+
+    def corridor_cell(self, span_m: float) -> float:
+        if self.corridor_cell_m is not None:
+            return float(self.corridor_cell_m)
+        return float(np.clip(span_m / 500.0, 4.0, 12.0))
 
     def spacing_m(self) -> float:
         if self.sample_spacing_m is not None:

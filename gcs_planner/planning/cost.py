@@ -98,6 +98,7 @@ class PathCost:
             dtype=float,
         )
         self.tubes = tuple(np.asarray(t, dtype=float) for t in tubes)
+        self.seed_routes: tuple[FloatArray, ...] = ()  # extra seeds (see single.seeds)
         segs = [(t[:-1], t[1:]) for t in tubes if len(t) >= 2]
         self.tube_a = np.concatenate([a for a, _ in segs]) if segs else np.zeros((0, 3))
         self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))

@@ -2,6 +2,9 @@
 
 A pigeon is one path: D intermediate waypoints between a fixed start and a fixed goal.
 
+``route``: like ``line``, but the offsets are taken from a reference route (``corridor``) instead
+of the straight line, and the smoother adds them to the route (see ``smoothing.RouteSmoother``).
+
 ``line`` (default): waypoint k sits on the vertical plane perpendicular to the horizontal
 start -> goal line at fraction k / (D + 1); its decision variables are the lateral offset (within
 +-``lateral_m``) and the altitude (within the altitude band). ``box``: each waypoint is free in the
@@ -47,7 +50,7 @@ class Encoding:
 
     @property
     def dim(self) -> int:
-        per = 2 if self.frame == "line" else 3
+        per = 3 if self.frame == "box" else 2
         return per * self.waypoints + int(self.ground_start) + int(self.ground_goal)
 
     # ---- frame -----------------------------------------------------------------------------
@@ -92,6 +95,16 @@ class Encoding:
         off = int(self.ground_start) + int(self.ground_goal)
         w = x[:, off:]
         a, b = self.endpoints(x)
+        if self.frame == "route":
+            # offsets from the reference route: (lateral, unused, absolute altitude); the ends sit
+            # on the route (lateral 0) at the columns' altitudes
+            lo, hi = self._lateral_range()
+            lat = lo + w[:, 0::2] * (hi - lo)
+            alt = self.altitude_lo_m + w[:, 1::2] * (self.altitude_hi_m - self.altitude_lo_m)
+            mid = np.stack([lat, np.zeros_like(lat), alt], axis=-1)
+            ends_a = np.stack([np.zeros(p), np.zeros(p), a[:, 2]], axis=-1)
+            ends_b = np.stack([np.zeros(p), np.zeros(p), b[:, 2]], axis=-1)
+            return np.concatenate([ends_a[:, None], mid, ends_b[:, None]], axis=1), 0
         if self.frame == "line":
             u, v, n = self._axes
             lo, hi = self._lateral_range()
@@ -144,6 +157,30 @@ class Encoding:
             )
             w[:, 2] = (mid_m[:, 2] - self.altitude_lo_m) / span_z
         parts.append(w.ravel())
+        return np.clip(np.concatenate(parts), 0.0, 1.0)
+
+    def route_seed(
+        self, altitude_m: float, takeoff_m: float | None = None, approach_m: float | None = None
+    ) -> FloatArray:
+        """Route frame: the reference route itself (no lateral offset) at one altitude."""
+        assert self.frame == "route"
+        parts = []
+        top = self.altitude_hi_m
+        if self.ground_start:
+            lo = min(self.takeoff_lo_m, top)
+            t = altitude_m if takeoff_m is None else takeoff_m
+            parts.append(np.array([(t - lo) / max(top - lo, 1e-9)]))
+        if self.ground_goal:
+            lo = min(self.approach_lo_m, top)
+            t = altitude_m if approach_m is None else approach_m
+            parts.append(np.array([(t - lo) / max(top - lo, 1e-9)]))
+        lo, hi = self._lateral_range()
+        lat = np.full(self.waypoints, (0.0 - lo) / max(hi - lo, 1e-9))
+        alt = np.full(
+            self.waypoints,
+            (altitude_m - self.altitude_lo_m) / max(self.altitude_hi_m - self.altitude_lo_m, 1e-9),
+        )
+        parts.append(np.stack([lat, alt], axis=-1).ravel())
         return np.clip(np.concatenate(parts), 0.0, 1.0)
 
     def straight_mid(self, altitude_m: float) -> FloatArray:

@@ -60,9 +60,14 @@ def select_legs(
     i = 0
     while i < n - 1:
         cand = _candidates(i, n, candidates)
-        ok = _margins(geometry, extra, s[i], s[cand]) >= -tolerance_m
+        m = _margins(geometry, extra, s[i], s[cand])
+        ok = m >= -tolerance_m
         if not ok.any():
-            i += 1  # the spline itself is too close here: keep its own sample spacing
+            # the curve itself is too close here: take the longest chord that is no worse than
+            # the next sample step (instead of crawling sample by sample)
+            ok = m >= min(float(m[0]), -tolerance_m) - 0.01
+        if not ok.any():
+            i += 1
             chosen.append(i)
             continue
         k = int(np.flatnonzero(ok)[-1])

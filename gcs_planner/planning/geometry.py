@@ -6,7 +6,8 @@ Buildings (raw footprints), no-fly zones grown by the no-fly margin, wind zones 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -69,6 +70,7 @@ class WorldGeometry:
     building_required_m: float  # hard clearance to buildings
     wind_hard: bool
     cap: HeightCap | None = None
+    route_cache: dict[tuple[float, float], Any] = field(default_factory=dict)  # corridor grids
 
     def near_buildings(
         self, points_m: FloatArray, radius_m: float

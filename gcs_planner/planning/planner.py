@@ -18,12 +18,12 @@ from numpy.typing import NDArray
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, Vehicle
-from gcs_planner.planning import cooperation, separation
+from gcs_planner.planning import cooperation, corridor, separation
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
-from gcs_planner.planning.single import SingleResult, build_cost, optimise
+from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
 
 FloatArray = NDArray[np.float64]
 
@@ -86,10 +86,90 @@ def plan_vehicle(
     tube_radius_m: float = 0.0,
     stage_label: str | None = None,
 ) -> SingleResult:
+    """One vehicle's path. ``frame = "auto"``: a corridor route is searched first; if a
+    deterministic line-frame seed (straight line at some altitude, or the route's line-frame
+    image) already passes every hard constraint the line frame is optimised, else the route
+    frame (offsets from the corridor route). The probe's evaluations are counted."""
+    label = stage_label or vehicle.name
+    route_m = None
+    if config.frame in ("auto", "route"):
+        route_m = corridor_route(vehicle, start_m, geometry, config, tubes, tube_radius_m)
+    if config.frame == "line" or (config.frame == "auto" and route_m is None):
+        cost = build_cost(
+            vehicle,
+            start_m,
+            vehicle.goal_m,
+            geometry,
+            config,
+            frame=None,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+        return optimise(cost, config, rng, progress=progress, label=label)
+    assert route_m is not None
+    if config.frame == "auto":
+        line = build_cost(
+            vehicle,
+            start_m,
+            vehicle.goal_m,
+            geometry,
+            config,
+            frame="line",
+            seed_routes=[route_m],
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+        probe = line.evaluate(deterministic_seeds(line, config))
+        if probe.feasible.any():
+            res = optimise(line, config, rng, progress=progress, label=label)
+            return replace(
+                res,
+                evaluations=res.evaluations + len(probe.cost),
+                stats={**res.stats, "frame_line": 1.0},
+            )
+        spent = len(probe.cost)
+    else:
+        spent = 0
     cost = build_cost(
-        vehicle, start_m, vehicle.goal_m, geometry, config, tubes=tubes, tube_radius_m=tube_radius_m
+        vehicle,
+        start_m,
+        vehicle.goal_m,
+        geometry,
+        config,
+        frame="route",
+        route_m=route_m,
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
     )
-    return optimise(cost, config, rng, progress=progress, label=stage_label or vehicle.name)
+    res = optimise(cost, config, rng, progress=progress, label=label)
+    return replace(
+        res, evaluations=res.evaluations + spent, stats={**res.stats, "frame_route": 1.0}
+    )
+
+
+def corridor_route(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+) -> FloatArray | None:
+    s = config.settings
+    hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
+    span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
+    return corridor.route(
+        geometry,
+        np.asarray(start_m, float),
+        vehicle.goal_m,
+        hi,
+        config.corridor_cell(span),
+        tolerance_m=config.flown_tolerance_m,
+        cache=geometry.route_cache,
+        spacing_m=config.spacing_m(),
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+    )
 
 
 @dataclass

@@ -27,7 +27,7 @@ from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.optimisers.base import IterationInfo
 from gcs_planner.planning.problem import Problem
 from gcs_planner.planning.progress import Progress, ProgressEvent
-from gcs_planner.planning.smoothing import Smoother
+from gcs_planner.planning.smoothing import RouteSmoother, Smoother, control_points_world
 
 FloatArray = NDArray[np.float64]
 
@@ -66,8 +66,17 @@ def build_cost(
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
     lateral_range_m: tuple[float, float] | None = None,
+    frame: str | None = None,
+    route_m: FloatArray | None = None,
+    seed_routes: Sequence[FloatArray] = (),
 ) -> PathCost:
+    """The cost of one vehicle's problem. ``frame`` overrides ``config.encoding``; the route
+    frame needs ``route_m`` (a clear reference route from ``corridor.route``); ``seed_routes``
+    are turned into extra line-frame seeds."""
     s = config.settings
+    fr = frame or config.encoding
+    if fr == "route" and route_m is None:
+        raise ValueError("the route frame needs a reference route")
     world = geometry.world
     start = np.asarray(start_m, dtype=float)
     goal = np.asarray(goal_m, dtype=float)
@@ -80,11 +89,13 @@ def build_cost(
     approach_lo = lo if goal[2] < lo - 1e-6 else float(goal[2])
     dist = float(np.hypot(*(goal[:2] - start[:2])))
     lateral = max(config.corridor_fraction * dist, config.lateral_min_m)
+    if fr == "route":
+        lateral = config.route_lateral_m
     enc = Encoding(
         start,
         goal,
         s.waypoints,
-        config.encoding,
+        fr,
         lateral,
         lo,
         hi,
@@ -102,8 +113,18 @@ def build_cost(
     n_spline = int(np.clip(math.ceil(est / h) + 1, 16, 4000))
     nvs = int(math.ceil((hi - start[2]) / h)) + 1 if ground_start else 0
     nvg = int(math.ceil((hi - goal[2]) / h)) + 1 if ground_goal else 0
-    sm = Smoother.build(s.waypoints + 2, n_spline, nvs, nvg)
-    return PathCost(vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m)
+    sm: Smoother
+    if fr == "route":
+        assert route_m is not None
+        rl = float(np.linalg.norm(np.diff(route_m[:, :2], axis=0), axis=1).sum())
+        est = 1.05 * rl + (hi - lo)
+        n_spline = int(np.clip(math.ceil(est / h) + 1, 16, 6000))
+        sm = RouteSmoother.along(route_m, s.waypoints + 2, n_spline, nvs, nvg)
+    else:
+        sm = Smoother.build(s.waypoints + 2, n_spline, nvs, nvg)
+    cost = PathCost(vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m)
+    cost.seed_routes = tuple(np.asarray(r, dtype=float) for r in seed_routes)
+    return cost
 
 
 def seeds(cost: PathCost, config: PlannerConfig):  # type: ignore[no-untyped-def]
@@ -118,6 +139,22 @@ def seeds(cost: PathCost, config: PlannerConfig):  # type: ignore[no-untyped-def
         n_corr = int(round(config.init_corridor_fraction * m))
         lo, hi = enc.altitude_lo_m, enc.altitude_hi_m
         rows = []
+        if enc.frame == "route":
+            # the route itself at the top of the band, then lower copies and lateral jitter
+            for k in range(n_line + n_corr):
+                a = hi - (hi - lo) * (0.0 if k < max(n_line // 2, 1) else 0.3 * rng.random())
+                r = enc.route_seed(a)
+                if k >= n_line:
+                    r = r + 0.05 * rng.standard_normal(r.shape)
+                rows.append(np.clip(r, 0.0, 1.0))
+            seeded = np.array(rows)
+            x[: len(seeded)] = seeded[:m]
+            return x
+        for route in cost.seed_routes:
+            a = float(route[0, 2])
+            mid = enc.along_polyline(route)
+            rows.append(enc.encode(mid, takeoff_m=a, approach_m=a))
+            rows.append(enc.encode(mid, takeoff_m=a, approach_m=a))
         for a in np.linspace(hi, lo, max(n_line, 1))[:n_line]:
             rows.append(enc.encode(enc.straight_mid(a), takeoff_m=a, approach_m=a))
         u, v, n = enc._axes
@@ -136,6 +173,19 @@ def seeds(cost: PathCost, config: PlannerConfig):  # type: ignore[no-untyped-def
         return x
 
     return initial
+
+
+def deterministic_seeds(cost: PathCost, config: PlannerConfig) -> FloatArray:
+    """The seeds that do not depend on the random stream (probe of the frame choice)."""
+    enc = cost.encoding
+    lo, hi = enc.altitude_lo_m, enc.altitude_hi_m
+    rows = [
+        enc.encode(enc.straight_mid(a), takeoff_m=a, approach_m=a) for a in np.linspace(hi, lo, 5)
+    ]
+    for route in cost.seed_routes:
+        a = float(route[0, 2])
+        rows.append(enc.encode(enc.along_polyline(route), takeoff_m=a, approach_m=a))
+    return np.array(rows)
 
 
 def optimise(
@@ -229,7 +279,7 @@ def finish(
         cost.vehicle,
         x,
         ev,
-        ctrl[0],
+        control_points_world(sm, ctrl)[0],
         pts[0],
         wps,
         polyline_length(wps),

@@ -9,7 +9,7 @@ would. A ground start/goal adds a vertical segment (takeoff / landing) sampled a
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -97,3 +97,63 @@ def climb_angles_rad(points: FloatArray) -> FloatArray:
     """Signed climb angle (..., S - 1) of each polyline segment (positive up)."""
     d = np.diff(points, axis=-2)
     return np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
+
+
+def control_points_world(smoother: Smoother, ctrl: FloatArray) -> FloatArray:
+    """World positions (P, n, 3) of the control points (identity except in the route frame)."""
+    if isinstance(smoother, RouteSmoother):
+        return smoother.offsets_to_world(ctrl)
+    return ctrl
+
+
+@dataclass(frozen=True, eq=False)
+class RouteSmoother(Smoother):
+    """Route frame: the smoothed *offsets* (lateral, -, altitude) are added to a fixed reference
+    route sampled by arclength. The route's corners are waypoints the autopilot turns at, so the
+    spline's curvature is not checked in this frame (``curvature`` returns zeros)."""
+
+    route_xy: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # (S, 2)
+    normal_xy: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))  # (S, 2)
+
+    @classmethod
+    def along(
+        cls,
+        route_m: FloatArray,
+        n_ctrl: int,
+        n_samples: int,
+        n_vertical_start: int = 0,
+        n_vertical_goal: int = 0,
+    ) -> RouteSmoother:
+        b0, b1, b2 = basis_matrices(n_ctrl, n_samples)
+        r = np.asarray(route_m, dtype=float)[:, :2]
+        cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(r, axis=0), axis=1))]
+        s = np.linspace(0.0, cum[-1], n_samples)
+        xy = np.stack([np.interp(s, cum, r[:, 0]), np.interp(s, cum, r[:, 1])], axis=-1)
+        # normals from a moving average of the tangent, so offsets turn smoothly at corners
+        t = np.gradient(xy, axis=0)
+        k = max(n_samples // 200, 1)
+        kernel = np.ones(2 * k + 1) / (2 * k + 1)
+        t = np.stack(
+            [np.convolve(np.pad(t[:, i], k, mode="edge"), kernel, "valid") for i in range(2)],
+            axis=-1,
+        )
+        t /= np.maximum(np.linalg.norm(t, axis=1, keepdims=True), 1e-9)
+        nrm = np.stack([-t[:, 1], t[:, 0]], axis=-1)
+        return cls(b0, b1, b2, n_vertical_start, n_vertical_goal, xy, nrm)
+
+    def spline(self, ctrl: FloatArray) -> FloatArray:
+        off = np.matmul(self.b0, ctrl)  # (P, S, 3): lateral, -, altitude
+        xy = self.route_xy[None] + self.normal_xy[None] * off[..., 0:1]
+        return np.concatenate([xy, off[..., 2:3]], axis=-1)
+
+    def curvature(self, ctrl: FloatArray) -> FloatArray:
+        return np.zeros((ctrl.shape[0], self.n_spline))
+
+    def offsets_to_world(self, ctrl: FloatArray) -> FloatArray:
+        n = ctrl.shape[1]
+        knots = clamped_knots(n, min(3, n - 1))
+        k = min(3, n - 1)
+        greville = np.array([knots[i + 1 : i + k + 1].mean() for i in range(n)])
+        idx = np.clip(np.round(greville * (self.n_spline - 1)).astype(int), 0, self.n_spline - 1)
+        xy = self.route_xy[idx][None] + self.normal_xy[idx][None] * ctrl[..., 0:1]
+        return np.concatenate([xy, ctrl[..., 2:3]], axis=-1)

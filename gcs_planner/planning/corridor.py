@@ -1,0 +1,184 @@
+"""PURE corridor routes: a coarse grid search that finds *a* clear way through a dense city.
+
+A smooth path of D waypoints across a city whose towers reach above the altitude band cannot weave
+through the gaps, and a random swarm rarely finds the one corridor that is open. So, before
+optimising, the planner looks for a corridor: at one altitude (the top of the band by default,
+where the fewest buildings are in the way), cells of a horizontal grid are free when their centre
+is at least ``required + cell * sqrt(2) / 2`` from every building (exact 3D signed distance), from
+the grown no-fly zones and from the wind cylinders; Dijkstra on the 8-connected free cells gives a
+route, which is string-pulled to straight legs that pass the exact leg test.
+
+Those routes are used in two ways (``PlannerConfig.frame``, ``init``): as seeds of the line-frame
+swarm, and as the reference line of the ``route`` frame, in which the pigeons' D waypoints are
+lateral and vertical offsets from the route instead of from the straight start -> goal line.
+This is not in the paper; it is our answer to its "dense obstacles, narrow space" (ALGORITHM.md).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from gcs_planner.planning.cost import sampling_margin
+from gcs_planner.planning.flown import select_legs, tube_margins
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.separation import segment_distances
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class FreeGrid:
+    x0: float
+    y0: float
+    cell_m: float
+    altitude_m: float
+    free: NDArray[np.bool_]  # (nx, ny)
+
+    def centre(self, ix: NDArray[np.int64], iy: NDArray[np.int64]) -> FloatArray:
+        return np.stack(
+            [self.x0 + (ix + 0.5) * self.cell_m, self.y0 + (iy + 0.5) * self.cell_m], -1
+        )
+
+    def index(self, xy: FloatArray) -> tuple[int, int]:
+        nx, ny = self.free.shape
+        ix = int(np.clip((xy[0] - self.x0) // self.cell_m, 0, nx - 1))
+        iy = int(np.clip((xy[1] - self.y0) // self.cell_m, 0, ny - 1))
+        return ix, iy
+
+
+def free_grid(geometry: WorldGeometry, altitude_m: float, cell_m: float) -> FreeGrid:
+    """The free cells at one altitude over the world's bounds (see module docstring)."""
+    w = geometry.world
+    lo = np.asarray(w.bounds_min_m[:2], dtype=float)
+    hi = np.asarray(w.bounds_max_m[:2], dtype=float)
+    nx, ny = (int(v) for v in np.maximum(np.ceil((hi - lo) / cell_m), 1))
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    xy = np.stack([lo[0] + (ix.ravel() + 0.5) * cell_m, lo[1] + (iy.ravel() + 0.5) * cell_m], -1)
+    pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)
+    pad = cell_m * math.sqrt(2.0) / 2.0
+    need = geometry.building_required_m + pad
+    ok = np.ones(len(pts), dtype=bool)
+    if geometry.cap is not None:
+        near = geometry.cap.may_be_near(pts, min(need, geometry.cap.radius_m))
+        idx = np.flatnonzero(near)
+        ok[idx] = geometry.buildings.signed_distance(pts[idx], need + 1.0) >= need
+    elif geometry.buildings.n:
+        ok = geometry.buildings.signed_distance(pts, need + 1.0) >= need
+    if geometry.no_fly is not None:
+        ok &= geometry.no_fly.signed_distance(pts, pad + 1.0) >= pad
+    if geometry.wind is not None and geometry.wind_hard:
+        ok &= geometry.wind.signed_distance(pts, pad + 1.0) >= pad
+    return FreeGrid(
+        float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), ok.reshape(nx, ny)
+    )
+
+
+def grid_route(grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray) -> FloatArray | None:
+    """Cell-centre polyline (K, 2) from start to goal through free cells, or None."""
+    nx, ny = grid.free.shape
+    free = grid.free.copy()
+    s, g = grid.index(start_xy), grid.index(goal_xy)
+    free[s] = free[g] = True  # the ends are checked exactly by the caller's leg test
+    ids = np.full(free.shape, -1, dtype=np.int64)
+    fi, fj = np.nonzero(free)
+    ids[fi, fj] = np.arange(len(fi))
+    rows, cols, wts = [], [], []
+    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+        a = ids[0 : nx - di, max(0, -dj) : ny - max(0, dj)]
+        b = ids[di:nx, max(0, dj) : ny - max(0, -dj)]
+        m = (a >= 0) & (b >= 0)
+        w = grid.cell_m * math.hypot(di, dj)
+        rows.append(a[m])
+        cols.append(b[m])
+        wts.append(np.full(int(m.sum()), w))
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    n = len(fi)
+    graph = coo_matrix((np.concatenate(wts), (r, c)), shape=(n, n)).tocsr()
+    src, dst = int(ids[s]), int(ids[g])
+    dist, pred = dijkstra(graph, directed=False, indices=src, return_predecessors=True)
+    if not np.isfinite(dist[dst]):
+        return None
+    chain = [dst]
+    while chain[-1] != src:
+        chain.append(int(pred[chain[-1]]))
+    chain.reverse()
+    cells = np.array(chain)
+    xy = grid.centre(fi[cells], fj[cells])
+    xy[0], xy[-1] = start_xy, goal_xy
+    return xy
+
+
+def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) -> FreeGrid:
+    """A copy of the grid with the cells near other vehicles' paths (3D, at the grid's altitude)
+    marked occupied, so a separation replan searches a corridor that keeps clear of them."""
+    free = grid.free.copy()
+    nx, ny = free.shape
+    r = radius_m + grid.cell_m * math.sqrt(2.0) / 2.0
+    for t in tubes:
+        t = np.asarray(t, dtype=float)
+        for a, b in zip(t[:-1], t[1:], strict=True):
+            lo = np.minimum(a[:2], b[:2]) - r
+            hi = np.maximum(a[:2], b[:2]) + r
+            i0, j0 = grid.index(lo)
+            i1, j1 = grid.index(hi)
+            ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
+            c = grid.centre(ii.ravel(), jj.ravel())
+            p = np.concatenate([c, np.full((len(c), 1), grid.altitude_m)], axis=1)
+            d = segment_distances(p, p, a[None], b[None])
+            hit = d < r
+            free[ii.ravel()[hit], jj.ravel()[hit]] = False
+    return FreeGrid(grid.x0, grid.y0, grid.cell_m, grid.altitude_m, free)
+
+
+def route(
+    geometry: WorldGeometry,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    altitude_m: float,
+    cell_m: float,
+    *,
+    tolerance_m: float = 0.25,
+    cache: dict[tuple[float, float], FreeGrid] | None = None,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    spacing_m: float = 10.0,
+) -> FloatArray | None:
+    """A string-pulled clear route (K, 3) at ``altitude_m`` from above the start to above the
+    goal, or None when the grid has none. With ``tubes``, also clear of those paths."""
+    key = (round(altitude_m, 3), round(cell_m, 3))
+    grid = cache.get(key) if cache is not None else None
+    if grid is None:
+        grid = free_grid(geometry, altitude_m, cell_m)
+        if cache is not None:
+            cache[key] = grid
+    if tubes:
+        grid = block_tubes(grid, tubes, tube_radius_m)
+    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float))
+    if xy is None:
+        return None
+    # densify to half a cell so the string pulling can choose good corners
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    cum = np.r_[0.0, np.cumsum(seg)]
+    s = np.linspace(0.0, cum[-1], max(int(cum[-1] / (cell_m / 2.0)) + 2, 2))
+    dense = np.stack(
+        [np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1]), np.full(len(s), altitude_m)], -1
+    )
+    # the legs keep a little more than the hard clearance: the optimiser's sampled check asks
+    # for the sampling margin on top (cost.sampling_margin), so the route itself must pass it
+    req = max(geometry.building_required_m, 1.0)
+    extra_m = float(sampling_margin(req, 1.5 * spacing_m)) + 0.3
+    idx = select_legs(
+        dense,
+        geometry,
+        tolerance_m=-extra_m,
+        extra=tube_margins(tubes, tube_radius_m) if tubes else None,
+    )
+    return dense[idx]
