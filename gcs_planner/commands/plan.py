@@ -1,0 +1,135 @@
+"""``gcs-planner plan MISSION --out DIR``: plan offline and write what a ground station loads.
+
+Writes, per vehicle, a QGroundControl ``NAME.plan`` (mission + the no-fly zones as geoFence
+exclusions) and a ``NAME.waypoints`` (QGC WPL 110), plus ``report.json`` and ``plan.png``. A tqdm
+progress bar per vehicle on stderr shows the stage, iteration and best cost.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+HELP = "plan a mission offline and write .plan, .waypoints, report.json and plan.png"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("mission", help="mission YAML file, or the name of an embedded mission")
+    p.add_argument("--out", required=True, help="output directory (created if missing)")
+    p.add_argument("--seed", type=int, default=None, help="random seed (default: the mission's)")
+    p.add_argument(
+        "--algorithm",
+        choices=["ecm-pio", "pio"],
+        default=None,
+        help="optimiser (default: the mission's)",
+    )
+    p.add_argument("--no-plot", action="store_true", help="skip plan.png")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+class _Bars:
+    """One tqdm bar per vehicle, fed by the planner's ProgressEvents."""
+
+    def __init__(self, iterations: int, enabled: bool) -> None:
+        self.iterations = iterations
+        self.enabled = enabled
+        self.bars: dict[str, object] = {}
+
+    def __call__(self, ev: object) -> None:
+        if not self.enabled:
+            return
+        from tqdm import tqdm
+
+        name = getattr(ev, "vehicle", None) or "team"
+        bar = self.bars.get(name)
+        stage = getattr(ev, "stage", "")
+        if bar is None or (
+            stage == "geomagnetic" and getattr(ev, "iteration", 0) == 1 and getattr(bar, "n", 0) > 0
+        ):
+            if bar is not None:
+                bar.close()  # type: ignore[attr-defined]
+            bar = tqdm(
+                total=self.iterations,
+                desc=f"{name:>8}",
+                file=sys.stderr,
+                leave=True,
+                dynamic_ncols=True,
+                bar_format="{desc} {bar} {n_fmt}/{total_fmt} [{elapsed}] {postfix}",
+            )
+            self.bars[name] = bar
+        if stage in ("geomagnetic", "landmark", "polish"):
+            bar.update(1)  # type: ignore[attr-defined]
+            bar.set_postfix_str(  # type: ignore[attr-defined]
+                f"{stage} {ev.iteration}/{ev.iterations} best {ev.best_cost:.4g}", refresh=False
+            )  # type: ignore[attr-defined]
+        elif stage in ("separation", "flown"):
+            bar.set_postfix_str(getattr(ev, "message", stage))  # type: ignore[attr-defined]
+
+    def close(self) -> None:
+        for bar in self.bars.values():
+            bar.close()  # type: ignore[attr-defined]
+
+
+def run(args: argparse.Namespace) -> int:
+    from dataclasses import replace
+
+    from gcs_planner.export.qgc_plan import write_qgc_plan
+    from gcs_planner.export.report import write_report
+    from gcs_planner.export.wpl import write_wpl
+    from gcs_planner.mavlink.items import mission_items
+    from gcs_planner.mission.loader import load_mission
+    from gcs_planner.planning.planner import plan
+    from gcs_planner.world.geodesy import enu_to_lla
+
+    mission = load_mission(args.mission)
+    s = mission.planner
+    if args.seed is not None:
+        s = replace(s, seed=int(args.seed))
+    if args.algorithm:
+        s = replace(s, algorithm=args.algorithm)
+    mission = replace(mission, planner=s)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    bars = _Bars(s.iterations_geomagnetic + s.iterations_landmark + 1, not args.quiet)
+    t0 = time.perf_counter()
+    try:
+        p = plan(mission, np.random.default_rng(s.seed), progress=bars)
+    finally:
+        bars.close()
+    wall = time.perf_counter() - t0
+    write_report(out / "report.json", mission, p, wall_time_s=wall)
+    for vp in p.vehicles:
+        v = mission.vehicle(vp.sysid)
+        items = mission_items(vp, v, mission.origin)
+        home = enu_to_lla(np.asarray(vp.waypoints_m[0], dtype=float), mission.origin)
+        write_qgc_plan(
+            out / f"{vp.name}.plan",
+            items,
+            mission.world.no_fly_zones,
+            mission.origin,
+            cruise_speed_mps=vp.cruise_speed_mps,
+            home_lla=tuple(float(x) for x in home),
+            firmware="px4" if v.autopilot == "px4" else "ardupilot",
+        )
+        write_wpl(out / f"{vp.name}.waypoints", items, home_lla=tuple(float(x) for x in home))
+    if not args.no_plot:
+        from gcs_planner.export.plots import write_plan_png
+
+        write_plan_png(out / "plan.png", mission, p)
+    for vp in p.vehicles:
+        print(
+            f"{vp.name:>8}  {vp.length_m / 1000:7.3f} km  {vp.cruise_speed_mps:5.2f} m/s  "
+            f"{len(vp.waypoints_m):3d} waypoints  clearance {vp.min_clearance_m:6.1f} m  "
+            f"cost {vp.cost:.4f}"
+        )
+    print(
+        f"arrival {p.arrival_time_s:.1f} s  min separation {p.min_separation_m:.1f} m  "
+        f"(4D {p.min_approach_4d_m:.1f} m)  {p.evaluations} evaluations  {wall:.2f} s  -> {out}"
+    )
+    for note in p.notes:
+        print(f"note: {note}")
+    return 0
