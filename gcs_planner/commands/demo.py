@@ -119,6 +119,7 @@ async def run_demo(
         raise InfeasibleMissionError(
             bad[0].infeasible_reason or "no feasible path", vehicle=bad[0].name
         )
+    mission = _zones_across_paths(mission, plan, say)
     speedup = speedup or _auto_speedup(plan.arrival_time_s)
     say(
         f"planned in {time.monotonic() - t0:.1f} s: common arrival {plan.arrival_time_s:.1f} s, "
@@ -197,6 +198,48 @@ async def run_demo(
         )
     say(f"wrote {out / 'report.json'} and {out / 'replan.png'}")
     return report
+
+
+def _along(w: np.ndarray, d: float) -> np.ndarray:
+    from gcs_planner.daemon.progress import walk_along
+
+    return walk_along(np.asarray(w, dtype=float), d)[0]
+
+
+def _zones_across_paths(mission: Any, plan: Any, say: Any) -> Any:
+    """The demo's point is the replan: a scheduled zone that misses every planned path is moved
+    onto the path that has the most flying left at its time (and the move is said out loud)."""
+    from dataclasses import replace
+
+    from gcs_planner.planning.emergency import VehicleState, affected_vehicles
+
+    events = []
+    for ev in mission.events:
+        z = ev.zone
+        if z is None or not z.is_circle:
+            events.append(ev)
+            continue
+        states, rest = [], {}
+        for vp in plan.vehicles:
+            w = np.asarray(vp.waypoints_m, dtype=float)
+            flown = vp.cruise_speed_mps * max(ev.at_s - 10.0, 0.0)  # ~10 s of take-off first
+            seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+            k = int(np.searchsorted(np.cumsum(seg), flown)) + 1
+            pos = _along(w, flown)
+            states.append(VehicleState(vp.sysid, pos, np.zeros(3), min(k, len(w) - 1)))
+            rest[vp.sysid] = (np.vstack([pos[None], w[min(k, len(w) - 1):]]), vp.length_m - flown)
+        if affected_vehicles(plan, states, z, mission.planner):
+            events.append(ev)
+            continue
+        sysid = max(rest, key=lambda s: rest[s][1])
+        path, left = rest[sysid]
+        clear = z.radius_m + mission.planner.no_fly_margin_m + 60.0
+        center = _along(path, min(max(0.45 * left, clear), left - clear))[:2]
+        zone = replace(z, center_m=center)
+        say(f"the scheduled zone '{z.name}' misses every planned path; moved onto "
+            f"{plan.vehicle(sysid).name}'s path at ({center[0]:.0f}, {center[1]:.0f}) m")
+        events.append(replace(ev, zone=zone))
+    return replace(mission, events=tuple(events))
 
 
 async def _narrate(orch: Any, say: Any) -> None:

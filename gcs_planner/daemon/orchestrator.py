@@ -15,9 +15,11 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import importlib
 import logging
 import time
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,7 @@ from gcs_planner.mavlink.items import (
     MissionItem,
     first_waypoint_seq,
     mission_items_from_waypoints,
+    waypoint_seqs,
 )
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
@@ -63,6 +66,9 @@ class DaemonConfig:
     hold_mode: int = MODE_BRAKE
     lost_after_s: float = 5.0
     replan_lead_s: float = 1.0  # wall seconds a replan is expected to take (grows with experience)
+    replan_hold: bool = True  # affected vehicles hold (BRAKE) while their new paths are planned
+    brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
+    arrival_control_s: float | None = 2.0  # wall period of the arrival-time speed trim (None: off)
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
 
 
@@ -73,6 +79,7 @@ class DaemonEvent:
     sysid: int | None = None
     source: str = "api"
     raised_wall_s: float = field(default_factory=time.monotonic)
+    at_s: float | None = None  # mission time it was raised
     done: asyncio.Future[dict[str, Any]] | None = None
 
 
@@ -240,6 +247,9 @@ class Orchestrator:
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
         self.pool.start()
+        # the emergency module is used in the loop's process too (affected vehicles); import it
+        # now rather than when the first zone pops up
+        await asyncio.to_thread(importlib.import_module, "gcs_planner.planning.emergency")
         for url in self.cfg.links:
             await self.hub.add(url)
         self.hub.start()
@@ -257,6 +267,8 @@ class Orchestrator:
             asyncio.create_task(self._event_worker(), name="events"),
             asyncio.create_task(self._scheduler(), name="scheduler"),
         ]
+        if self.cfg.arrival_control_s:
+            self._tasks.append(asyncio.create_task(self._arrival_control(), name="arrival"))
 
     def stop(self) -> None:
         self._stop.set()
@@ -322,7 +334,13 @@ class Orchestrator:
                     self.mission.origin,
                     takeoff=bool(vp.waypoints_m[0, 2] < ON_GROUND_BELOW_M),
                 )
-                vc.wanted = FlownMission(1, items, np.asarray(vp.waypoints_m, dtype=float), 1)
+                vc.wanted = FlownMission(
+                    1,
+                    items,
+                    np.asarray(vp.waypoints_m, dtype=float),
+                    1,
+                    speed_mps=vp.cruise_speed_mps,
+                )
             self.save()
         self.phase = "connecting"
         want = set(self.vehicles)
@@ -389,7 +407,9 @@ class Orchestrator:
             k = fm.next_waypoint_index(t.current_seq) if t.current_seq >= 0 else fm.wp_offset
         pos = t.position_m if t.position_m is not None else fm.waypoints_m[0]
         wps = np.vstack([pos[None, :], fm.waypoints_m[k:]])
-        return self._flown(vc, wps, self.plan.vehicle(vc.sysid).cruise_speed_mps, fm.rev)  # type: ignore[union-attr]
+        return self._flown(
+            vc, wps, fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps, fm.rev
+        )  # type: ignore[union-attr]
 
     def _flown(self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int) -> FlownMission:
         airborne = vc.track.position_m is not None and vc.track.position_m[2] >= ON_GROUND_BELOW_M
@@ -397,9 +417,9 @@ class Orchestrator:
         items = mission_items_from_waypoints(
             wps, speed, vc.vehicle, self.mission.origin, takeoff=not airborne
         )
-        return FlownMission(rev, items, wps, 1, in_flight=in_flight)
+        return FlownMission(rev, items, wps, 1, in_flight=in_flight, speed_mps=speed)
 
-    async def _apply(self, vc: VehicleControl, fm: FlownMission) -> bool:
+    async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool:
         vc.wanted = fm
         async with vc.lock:
             if vc.wanted is not fm:
@@ -410,13 +430,16 @@ class Orchestrator:
                 await vc.upload_with_retries(fm.items, attempts=self.cfg.upload_attempts)
                 if fm.in_flight:
                     await vc.set_current(first_waypoint_seq(fm.items))
+                    if vc.held and not self._team_held:
+                        await vc.set_mode(MODE_AUTO, confirm=False)
+                        vc.held = False
+                    # the current item is past the DO_CHANGE_SPEED item, and entering AUTO may
+                    # reset the speed: say it as a command
+                    await vc.set_speed(fm.speed_mps)
                 vc.track.reached.clear()
                 vc.track.last_reached = -1
                 vc.mission = fm
                 vc.uploads += 1
-                if vc.held and fm.in_flight and not self._team_held:
-                    await vc.set_mode(MODE_AUTO)
-                    vc.held = False
                 vc.state = "flying" if self.clock.launched else "ready"
                 log.info(
                     "vehicle %s: mission revision %d verified (%d items)",
@@ -436,10 +459,15 @@ class Orchestrator:
                         await vc.hold(self.cfg.hold_mode)
                         log.warning("vehicle %s told to hold", vc.vehicle.name)
                 ok = False
-        self.save()
+        if save:
+            self.save()
         if not ok:
             self._tasks.append(asyncio.create_task(self._retry_later(vc, fm)))
         return ok
+
+    async def _timed_apply(self, vc: VehicleControl, fm: FlownMission) -> tuple[bool, float]:
+        ok = await self._apply(vc, fm, save=False)
+        return ok, time.monotonic()
 
     async def _retry_later(self, vc: VehicleControl, fm: FlownMission) -> None:
         while vc.wanted is fm and vc.mission is not fm and not self._stop.is_set():
@@ -464,6 +492,8 @@ class Orchestrator:
                     )
                     vc.fence_items, vc.fence_rev = items, rev
                     vc.fence_uploads += 1
+                    if items and not vc.fence_enabled:
+                        await vc.enable_fence(self.mission.planner.altitude_max_m + 20.0)
                 except GcsPlannerError as exc:
                     log.error("vehicle %s: fence upload failed: %s", vc.vehicle.name, exc)
                     self._event_record("fence_upload_failed", affected=[vc.sysid], error=str(exc))
@@ -508,32 +538,42 @@ class Orchestrator:
             self.save()
 
     _team_held = False
+    _busy = False  # an event is being handled
 
     def _on_vehicle_event(self, kind: str, t: VehicleTrack, info: dict[str, Any]) -> None:
         vc = self.vehicles[t.sysid]
         if kind in ("current", "reached"):
             self._check_arrival(vc)
         elif kind == "back" and self.phase not in ("starting", "planning", "connecting"):
-            self._events.put_nowait(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
+            self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
         elif kind == "discovered" and self.phase in ("flying", "ready"):
-            self._events.put_nowait(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
+            self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
         elif kind == "rebooted":
             self.clock.rebase(t.sysid, t.time_boot_ms / 1000.0, self.mission_time_s())
             vc.mission = None  # whatever it holds now, it is not what we verified
             if self.phase in ("flying", "ready"):
-                self._events.put_nowait(DaemonEvent("resync", sysid=t.sysid, source="reboot"))
+                self._queue(DaemonEvent("resync", sysid=t.sysid, source="reboot"))
         elif kind == "fence_breach" or (
             kind == "mode" and info["new"] in FENCE_MODES and info["new"] != vc.commanded_mode
         ):
-            if self.clock.launched and not vc.arrived and self.phase == "flying":
+            if (
+                self.clock.launched
+                and not vc.arrived
+                and self.phase == "flying"
+                and not vc.breach_pending
+            ):
                 log.warning("vehicle %s: fence breach (%s)", vc.vehicle.name, kind)
-                self._events.put_nowait(
-                    DaemonEvent("fence_breach", sysid=t.sysid, source="vehicle")
-                )
+                vc.breach_pending = True  # one replan per breach, however many ways it is reported
+                self._queue(DaemonEvent("fence_breach", sysid=t.sysid, source="vehicle"))
 
-    # -- events -------------------------------------------------------------------------------
-    def _event_record(self, kind: str, **fields: Any) -> dict[str, Any]:
-        rec = {"at_s": round(self.mission_time_s(), 2), "kind": kind, **fields}
+    def _queue(self, ev: DaemonEvent) -> None:
+        if ev.at_s is None:
+            ev.at_s = self.mission_time_s()
+        self._events.put_nowait(ev)
+
+    def _event_record(self, kind: str, at_s: float | None = None, **fields: Any) -> dict[str, Any]:
+        at = self.mission_time_s() if at_s is None else at_s
+        rec = {"at_s": round(at, 2), "kind": kind, **fields}
         self.history.append(rec)
         with contextlib.suppress(OSError):
             self.journal.append_event(rec)
@@ -549,16 +589,66 @@ class Orchestrator:
                 if i not in self.fired and now >= ev.at_s:
                     self.fired.add(i)
                     log.info("scheduled event %d (%s) at %.1f s", i, ev.kind, now)
-                    self._events.put_nowait(DaemonEvent(ev.kind, zone=ev.zone, source="schedule"))
+                    self._queue(DaemonEvent(ev.kind, zone=ev.zone, source="schedule", at_s=now))
+
+    async def _arrival_control(self) -> None:
+        """Closed-loop trim of each vehicle's speed towards the team's common arrival time:
+        planned speeds assume ideal legs; turns, acceleration and wind make vehicles late or
+        early, and a small DO_CHANGE_SPEED now and then keeps them arriving together."""
+        assert self.cfg.arrival_control_s is not None
+        while True:
+            await asyncio.sleep(self.cfg.arrival_control_s)
+            if (
+                not self.clock.launched
+                or self.phase != "flying"
+                or self._team_held
+                or self.plan is None
+                or self._busy
+                or not self._events.empty()
+            ):
+                continue
+            arrival_s = self.plan_t0_s + self.plan.arrival_time_s
+            now = self.mission_time_s()
+            if arrival_s - now < 5.0:
+                continue
+            for vc in self.vehicles.values():
+                fm = vc.mission
+                if (
+                    fm is None
+                    or vc.arrived
+                    or vc.held
+                    or vc.lock.locked()
+                    or vc.track.custom_mode != MODE_AUTO
+                    or not fm.waypoints_m.size
+                ):
+                    continue
+                seqs = waypoint_seqs(fm.items)
+                if not seqs or vc.track.current_seq < seqs[0]:
+                    continue  # still taking off: the mission's own speed item comes first
+                v = vc.vehicle
+                speed = float(
+                    np.clip(
+                        self._remaining_length_m(vc) / (arrival_s - now),
+                        v.speed_min_mps,
+                        v.speed_max_mps,
+                    )
+                )
+                if abs(speed - fm.speed_mps) > 0.15:
+                    async with vc.lock:
+                        if await vc.set_speed(speed):
+                            fm.speed_mps = speed
 
     async def _event_worker(self) -> None:
         while True:
             ev = await self._events.get()
+            self._busy = True
             try:
                 result = await self._handle(ev)
             except Exception as exc:  # one bad event must not stop the daemon
                 log.exception("event %s failed", ev.kind)
                 result = {"error": str(exc)}
+            finally:
+                self._busy = False
             if ev.done is not None and not ev.done.done():
                 ev.done.set_result(result)
 
@@ -589,10 +679,15 @@ class Orchestrator:
             return {"removed": ev.zone.name}  # type: ignore[union-attr]
         if ev.kind == "fence_breach":
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
-            zone = self._nearest_zone(vc)
-            if zone is None:
-                return {"ignored": "no zone"}
-            return await self._replan(ev, zone, force=[vc.sysid])
+            try:
+                zone = self._nearest_zone(vc)
+                if zone is None:
+                    return {"ignored": "no zone"}
+                if vc.track.custom_mode != MODE_AUTO:
+                    vc.held = True  # the fence stopped it: resume once the new mission is on board
+                return await self._replan(ev, zone, force=[vc.sysid])
+            finally:
+                vc.breach_pending = False
         if ev.kind == "replan":
             zones = [z for z, _ in self.zones]
             if not zones:
@@ -611,7 +706,22 @@ class Orchestrator:
 
         return min((z for z, _ in self.zones), key=dist)
 
-    def vehicle_states(self, lead_s: float) -> list[Any]:
+    def plan_view(self) -> Plan:
+        """The plan as the vehicles fly it: each vehicle's waypoints are those of the mission on
+        board (what ``next_waypoint_index`` in its state counts in)."""
+        assert self.plan is not None
+        p = self.plan
+        for vc in self.vehicles.values():
+            fm = vc.mission or vc.wanted
+            if fm is not None:
+                p = p.replace_vehicle(dc_replace(p.vehicle(vc.sysid), waypoints_m=fm.waypoints_m))
+        return p
+
+    def vehicle_states(
+        self, lead_s: float, braking: set[int] | frozenset[int] = frozenset()
+    ) -> list[Any]:
+        """Planner states: vehicles in ``braking`` where they will come to rest (straight ahead,
+        at ``brake_decel_mps2``), the others walked ``lead_s`` (wall) ahead along their paths."""
         from gcs_planner.planning.emergency import VehicleState
 
         assert self.plan is not None
@@ -620,108 +730,180 @@ class Orchestrator:
             fm, t = vc.mission or vc.wanted, vc.track
             vp = self.plan.vehicle(s)
             if fm is None or t.position_m is None:
-                out.append(
-                    VehicleState(
-                        s, np.asarray(vp.waypoints_m[0], float), np.zeros(3), 1, arrived=vc.arrived
-                    )
-                )
+                wp0 = np.asarray(vp.waypoints_m[0], float)
+                out.append(VehicleState(s, wp0, np.zeros(3), 1, arrived=vc.arrived))
                 continue
             k = fm.next_waypoint_index(t.current_seq)
+            if s in braking:
+                v = np.asarray(t.velocity_mps, dtype=float)
+                stop = t.position_m + v * np.linalg.norm(v) / (2.0 * self.cfg.brake_decel_mps2)
+                out.append(VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived))
+                continue
+            speed = fm.speed_mps or vp.cruise_speed_mps
+            lead = lead_s * self.cfg.time_scale
             pos, vel, idx = predict_state(
-                t.position_m,
-                t.velocity_mps,
-                fm.waypoints_m,
-                k,
-                lead_s * self.cfg.time_scale,
-                vp.cruise_speed_mps,
+                t.position_m, t.velocity_mps, fm.waypoints_m, k, lead, speed
             )
             out.append(VehicleState(s, pos, vel, idx, arrived=vc.arrived))
         return out
 
+    def _remaining_length_m(self, vc: VehicleControl) -> float:
+        fm, t = vc.mission, vc.track
+        if fm is None or t.position_m is None:
+            return 0.0
+        k = fm.next_waypoint_index(t.current_seq)
+        w = np.vstack([t.position_m[None, :], fm.waypoints_m[k:]])
+        return float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
+
+    async def _wait_stopped(self, sysids: list[int], timeout_s: float) -> None:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if all(np.linalg.norm(self.vehicles[s].track.velocity_mps[:2]) < 0.5 for s in sysids):
+                return
+            await asyncio.sleep(0.02)
+
     async def _replan(
         self, ev: DaemonEvent, zone: NoFlyZone, force: list[int] | None = None
     ) -> dict[str, Any]:
+        """Replan around ``zone`` (already in self.zones). See the module docstring."""
+        from gcs_planner.planning import emergency
+
         assert self.plan is not None
         t_event = ev.raised_wall_s
-        at_s = self.mission_time_s()
-        states = self.vehicle_states(self.lead_s)
-        t0 = time.monotonic()
-        seed = self.mission.planner.seed * 1000 + self.plan_rev
-        try:
-            affected, result = await self.pool.replan(
-                self.mission_now(), self.plan, states, zone, seed
+        at_s = ev.at_s if ev.at_s is not None else self.mission_time_s()
+        view = self.plan_view()
+        now_states = self.vehicle_states(0.0)
+        affected = set(emergency.affected_vehicles(view, now_states, zone, self.mission.planner))
+        affected |= set(force or ())
+        affected = {s for s in affected if not self.vehicles[s].arrived}
+        if not affected:
+            await self._upload_fences()
+            log.info("zone %s crosses no remaining path; fence updated", zone.name)
+            self.save()
+            return self._event_record(
+                ev.kind, at_s, zone=zone.name, source=ev.source, affected=[], replan_latency_s=None
             )
-            if force and result is None:
-                affected = sorted(force)
-                from gcs_planner.planning import emergency
-
-                result = await asyncio.to_thread(
-                    emergency.replan,
-                    self.mission_now(),
-                    self.plan,
-                    states,
-                    zone,
-                    np.random.default_rng(seed),
-                )
+        held: set[int] = set()
+        if self.cfg.replan_hold and self.clock.launched:
+            # Stop the affected vehicles where they are, rather than let them fly on towards
+            # the zone for however long planning takes; the new path starts where they stopped.
+            targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
+            res = await asyncio.gather(
+                *(vc.hold(self.cfg.hold_mode, confirm=False) for vc in targets),
+                return_exceptions=True,
+            )
+            held = {
+                vc.sysid for vc, r in zip(targets, res, strict=True) if not isinstance(r, Exception)
+            }
+        t_snapshot_s = self.mission_time_s()
+        states = self.vehicle_states(self.lead_s, frozenset(held))
+        seed = self.mission.planner.seed * 1000 + self.plan_rev
+        t0 = time.monotonic()
+        try:
+            _, result = await self.pool.replan(
+                self.mission_now(), view, states, zone, seed, force=True
+            )
         except GcsPlannerError as exc:
             log.error("replanning around %s failed: %s; holding the team", zone.name, exc)
             await self.hold()
-            rec = self._event_record(
-                ev.kind, zone=zone.name, source=ev.source, affected=[], error=str(exc)
-            )
-            return rec
-        planning_s = time.monotonic() - t0
-        if result is None:
-            await self._upload_fences()
-            rec = self._event_record(
+            return self._event_record(
                 ev.kind,
+                at_s,
                 zone=zone.name,
                 source=ev.source,
-                affected=[],
-                replan_latency_s=None,
-                planning_s=round(planning_s, 3),
+                affected=sorted(affected),
+                error=str(exc),
             )
-            log.info("zone %s crosses no remaining path; fence updated", zone.name)
-            self.save()
-            return rec
+        planning_s = time.monotonic() - t0
         new_plan: Plan = result.plan
+        replanned = set(result.affected) | (affected & set(force or ()))
         self.plan_rev += 1
         rev = self.plan_rev
-        self.plan, self.plan_t0_s = new_plan, at_s
         applies = []
         for vc in self.vehicles.values():
-            if vc.arrived:
+            if vc.arrived or vc.sysid not in replanned:
                 continue
+            vc.replans += 1
             vp = new_plan.vehicle(vc.sysid)
-            if vc.sysid in affected:
-                vc.replans += 1
             fm = self._flown(vc, np.asarray(vp.waypoints_m, dtype=float), vp.cruise_speed_mps, rev)
-            applies.append((vc.sysid, self._apply(vc, fm)))
+            applies.append((vc.sysid, self._timed_apply(vc, fm)))
         results = await asyncio.gather(*(a for _, a in applies))
-        ok = dict(zip([s for s, _ in applies], results, strict=True))
-        latency_s = time.monotonic() - t_event
-        self.lead_s = max(0.5 * self.lead_s + 0.5 * latency_s, 0.2)  # next prediction's lead
+        ok = {s: r[0] for (s, _), r in zip(applies, results, strict=True)}
+        done_at = {s: r[1] for (s, _), r in zip(applies, results, strict=True)}
+        latency_s = max(done_at.values(), default=time.monotonic()) - t_event
+        # Held vehicles start their new paths now, not at the snapshot: the team's arrival moves
+        # with them, and the others' speeds are set for it from where they really are.
+        t_start_s = self.mission_time_s() if held else t_snapshot_s
+        arrival_s = t_start_s + new_plan.arrival_time_s
+        for s in held - replanned:
+            await self.vehicles[s].set_mode(MODE_AUTO, confirm=False)
+            self.vehicles[s].held = False
+        speeds = await self._recoordinate(replanned, arrival_s, new_plan)
+        self.plan, self.plan_t0_s = new_plan, arrival_s - new_plan.arrival_time_s
+        self.lead_s = max(0.5 * self.lead_s + 0.5 * (time.monotonic() - t_event), 0.2)
         await self._upload_fences()
         rec = self._event_record(
             ev.kind,
+            at_s,
             zone=zone.name,
             source=ev.source,
-            affected=sorted(affected),
+            affected=sorted(replanned),
+            held=sorted(held),
             replan_latency_s=round(latency_s, 3),
             planning_s=round(planning_s, 3),
-            uploads_ok={str(s): v for s, v in ok.items()},
+            uploads_ok={str(k): v for k, v in ok.items()},
+            speeds_mps={str(k): round(v, 2) for k, v in speeds.items()},
             plan_revision=rev,
-            arrival_time_s=round(at_s + new_plan.arrival_time_s, 2),
+            arrival_time_s=round(arrival_s, 2),
+            notes=list(result.notes),
         )
         log.info(
             "replanned around %s: affected %s, latency %.2f s (planning %.2f s)",
             zone.name,
-            sorted(affected),
+            sorted(replanned),
             latency_s,
             planning_s,
         )
         self.save()
         return rec
+
+    async def _recoordinate(
+        self, replanned: set[int], arrival_s: float, new_plan: Plan
+    ) -> dict[int, float]:
+        """Vehicles whose path did not change keep their mission and get a new speed so that they
+        arrive at ``arrival_s`` from where they are now (re-uploaded only if the planner changed
+        their path, e.g. added a loiter)."""
+        out: dict[int, float] = {}
+        now = self.mission_time_s()
+        for vc in self.vehicles.values():
+            if vc.arrived or vc.sysid in replanned or vc.mission is None:
+                continue
+            vp = new_plan.vehicle(vc.sysid)
+            fm = vc.mission
+            k = fm.next_waypoint_index(vc.track.current_seq)
+            same = len(vp.waypoints_m) - 1 == len(fm.waypoints_m) - k and np.allclose(
+                vp.waypoints_m[1:], fm.waypoints_m[k:], atol=0.5
+            )
+            if not same:
+                vc.replans += 1
+                new_fm = self._flown(
+                    vc, np.asarray(vp.waypoints_m, dtype=float), vp.cruise_speed_mps, self.plan_rev
+                )
+                await self._apply(vc, new_fm, save=False)
+                out[vc.sysid] = vp.cruise_speed_mps
+                continue
+            v = vc.vehicle
+            speed = float(
+                np.clip(
+                    self._remaining_length_m(vc) / max(arrival_s - now, 1e-3),
+                    v.speed_min_mps,
+                    v.speed_max_mps,
+                )
+            )
+            if abs(speed - fm.speed_mps) > 0.05 and await vc.set_speed(speed):
+                fm.speed_mps = speed
+            out[vc.sysid] = fm.speed_mps
+        return out
 
     # -- the controller the API calls ---------------------------------------------------------
     def status(self) -> dict[str, Any]:
@@ -754,7 +936,7 @@ class Orchestrator:
 
     async def _submit(self, ev: DaemonEvent, wait_s: float) -> dict[str, Any]:
         ev.done = asyncio.get_running_loop().create_future()
-        self._events.put_nowait(ev)
+        self._queue(ev)
         try:
             return await asyncio.wait_for(asyncio.shield(ev.done), wait_s)
         except asyncio.TimeoutError:

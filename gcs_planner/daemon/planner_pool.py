@@ -12,6 +12,7 @@ import asyncio
 import concurrent.futures
 import logging
 import multiprocessing
+import pickle
 from typing import Any
 
 import numpy as np
@@ -37,13 +38,15 @@ def plan_job(mission: Mission, seed: int) -> Plan:
 
 
 def replan_job(
-    mission: Mission, plan: Plan, states: list[Any], zone: NoFlyZone, seed: int
+    mission: Mission, plan: Plan, states: list[Any], zone: NoFlyZone, seed: int, force: bool = False
 ) -> tuple[list[int], Any]:
     """(affected sysids, ReplanResult or None when no remaining path meets the zone)."""
     from gcs_planner.planning import emergency
 
+    # replan() adds the zone to the world itself; the daemon's mission may already hold it
+    mission = mission.with_world(mission.world.without_no_fly_zone(zone.name))
     affected = list(emergency.affected_vehicles(plan, states, zone, mission.planner))
-    if not affected:
+    if not affected and not force:
         return [], None
     return affected, emergency.replan(mission, plan, states, zone, np.random.default_rng(seed))
 
@@ -70,8 +73,8 @@ class PlannerPool:
             return await loop.run_in_executor(self._pool, fn, *args)
         except concurrent.futures.process.BrokenProcessPool:
             log.warning("planner worker died; planning in a thread from now on")
-        except (TypeError, AttributeError) as exc:
-            if "pickle" not in str(exc):
+        except (TypeError, AttributeError, pickle.PicklingError) as exc:
+            if "pickl" not in str(exc).lower():
                 raise
             log.warning("planner job cannot go to a process (%s); using a thread", exc)
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -86,10 +89,16 @@ class PlannerPool:
         return result
 
     async def replan(
-        self, mission: Mission, plan: Plan, states: list[Any], zone: NoFlyZone, seed: int
+        self,
+        mission: Mission,
+        plan: Plan,
+        states: list[Any],
+        zone: NoFlyZone,
+        seed: int,
+        force: bool = False,
     ) -> tuple[list[int], Any]:
         result: tuple[list[int], Any] = await self._call(
-            replan_job, mission, plan, states, zone, seed
+            replan_job, mission, plan, states, zone, seed, force
         )
         return result
 

@@ -21,6 +21,7 @@ import numpy as np
 
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.machines import run_machine
+from gcs_planner.daemon.params import ParamSet
 from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferError
 from gcs_planner.mavlink import command as cmd
@@ -32,6 +33,7 @@ from gcs_planner.mission.model import Vehicle
 log = logging.getLogger(__name__)
 
 MODE_AUTO, MODE_GUIDED, MODE_LOITER, MODE_BRAKE = 3, 4, 5, 17
+MAV_CMD_DO_CHANGE_SPEED = 178
 
 
 @dataclass
@@ -43,6 +45,7 @@ class FlownMission:
     waypoints_m: np.ndarray  # (K, 3) the plan's waypoints these items were built from
     wp_offset: int  # NAV_WAYPOINT k flies to waypoints_m[k + wp_offset]
     in_flight: bool = False  # uploaded while flying: make the first waypoint current after upload
+    speed_mps: float = 0.0  # the cruise speed its DO_CHANGE_SPEED carries
 
     def next_waypoint_index(self, current_seq: int) -> int:
         seqs = waypoint_seqs(self.items)
@@ -85,6 +88,8 @@ class VehicleControl:
     entered_no_fly_zone: bool = False
     zones_entered: set[str] = field(default_factory=set)
     upload_times_s: list[float] = field(default_factory=list)
+    fence_enabled: bool = False
+    breach_pending: bool = False
     verified_by_id: int = 0
     verified_by_download: int = 0
     next_wp: int | None = None  # plan waypoint index it was last flying to (and of which revision)
@@ -202,11 +207,13 @@ class VehicleControl:
     async def command(self, machine: cmd.CommandLong) -> None:
         await self.run(machine)
 
-    async def set_mode(self, mode: int) -> None:
+    async def set_mode(self, mode: int, confirm: bool = True) -> None:
         self.commanded_mode = mode
         await self.command(
             cmd.set_mode_copter(mode, target_system=self.sysid, target_component=self.track.compid)
         )
+        if not confirm:
+            return
         # the heartbeat is the confirmation; fence logic must not mistake our own change for a breach
         end = time.monotonic() + 3.0
         while self.track.custom_mode != mode and time.monotonic() < end:
@@ -237,8 +244,33 @@ class VehicleControl:
             )
             self.state = "flying"
 
-    async def hold(self, mode: int = MODE_BRAKE) -> None:
-        await self.set_mode(mode)
+    async def set_speed(self, speed_mps: float) -> bool:
+        """DO_CHANGE_SPEED as a command: a current item set past the mission's DO_CHANGE_SPEED
+        item (or a mode change back to AUTO) would otherwise leave the vehicle at another speed."""
+        try:
+            await self.command(
+                cmd.CommandLong(
+                    MAV_CMD_DO_CHANGE_SPEED,
+                    [1, float(speed_mps), -1, 0],
+                    target_system=self.sysid,
+                    target_component=self.track.compid,
+                )
+            )
+            return True
+        except CommandError as exc:
+            log.warning("vehicle %s: speed command refused (%s)", self.vehicle.name, exc)
+            return False
+
+    async def enable_fence(self, alt_max_m: float) -> None:
+        """FENCE_ALT_MAX above the mission's ceiling, then FENCE_ENABLE=1 (ArduPilot semantics)."""
+        for name, value in (("FENCE_ALT_MAX", alt_max_m), ("FENCE_ENABLE", 1.0)):
+            await self.run(
+                ParamSet(name, value, target_system=self.sysid, target_component=self.track.compid)
+            )
+        self.fence_enabled = True
+
+    async def hold(self, mode: int = MODE_BRAKE, confirm: bool = True) -> None:
+        await self.set_mode(mode, confirm=confirm)
         self.held = True
 
     def describe(self) -> dict[str, Any]:
