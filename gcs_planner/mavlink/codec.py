@@ -3,11 +3,14 @@
 pymavlink is used as the codec only: no connection objects, no sockets. A ``Codec`` keeps the parser
 state of one byte stream, so the edge keeps one Codec per peer address (partial frames from two
 vehicles must never be spliced together). Decoding never raises: garbage and CRC failures are
-counted in ``bad_packets`` and skipped.
+counted in ``bad_packets`` and skipped. Decoded MISSION_ACK / MISSION_COUNT carry ``opaque_id`` and
+MISSION_CURRENT ``mission_id`` / ``fence_id`` / ``rally_points_id``: MAVLink 2 extensions this
+pymavlink does not know, read from the frame (0 when the sender has none).
 """
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -18,6 +21,30 @@ GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 _MARKER_V1 = 0xFE
 _MARKER_V2 = 0xFD
 _MAX_BUFFER = 1 << 16
+
+# MAVLink 2 extension fields pymavlink 2.4.x does not know: (name, payload offset, struct format).
+# Extensions leave CRC_EXTRA unchanged, so they ride at the end of a valid frame; MAVLink 2
+# truncates trailing zero bytes, hence the zero padding before reading.
+_EXTENSIONS: dict[str, tuple[tuple[str, int, str], ...]] = {
+    "MISSION_ACK": (("opaque_id", 4, "<I"),),
+    "MISSION_COUNT": (("opaque_id", 5, "<I"),),
+    "MISSION_CURRENT": (
+        ("mission_id", 6, "<I"),
+        ("fence_id", 10, "<I"),
+        ("rally_points_id", 14, "<I"),
+    ),
+}
+
+
+def read_extensions(msg: Any) -> None:
+    """Set the extension fields above as attributes of a decoded message (0 when absent)."""
+    fields = _EXTENSIONS.get(msg.get_type())
+    if fields is None or hasattr(msg, fields[0][0]):
+        return
+    buf = bytes(msg.get_msgbuf() or b"")
+    payload = (buf[10 : 10 + buf[1]] if len(buf) > 10 and buf[0] == _MARKER_V2 else b"") + bytes(24)
+    for name, offset, fmt in fields:
+        setattr(msg, name, struct.unpack_from(fmt, payload, offset)[0])
 
 
 def _next_marker(buf: bytearray, start: int) -> int:
@@ -123,6 +150,7 @@ class Codec:
             # an unknown id cannot be CRC-checked: treat as noise so it cannot swallow frames
             self.unknown_packets += 1
             return None
+        read_extensions(msg)
         return msg
 
     def _later_valid_frame(self, buf: bytearray, start: int) -> int | None:

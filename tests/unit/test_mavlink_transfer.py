@@ -264,7 +264,7 @@ class Link:
         self.dup = dup
         self.latency_s = latency_s
         self.gcs_codec = Codec()  # 255/190
-        self.veh_codec = Codec(VEHICLE, 1)
+        self.veh_codec: Any = Codec(VEHICLE, 1)
         self.queue: list[tuple[float, int, str, bytes]] = []
         self.order = 0
         self.sent_by_gcs: list[Any] = []
@@ -299,7 +299,9 @@ class Link:
             if self.queue:
                 times.append(self.queue[0][0])
             assert times, "deadlock: nothing scheduled"
-            now = max(now, min(times))
+            # a peer whose deadline stays put after on_timer (float rounding of t + dt - t)
+            # must not freeze virtual time
+            now = max(now + 1e-6, min(times))
             assert now < limit_s, "machine never finished"
             while self.queue and self.queue[0][0] <= now:
                 _, _, dest, data = heapq.heappop(self.queue)
