@@ -1,0 +1,399 @@
+"""The daemon end to end over real UDP on loopback, with ``vehicles-sim`` as its own process.
+
+Planner settings are tiny and the simulation fast, so each test takes seconds. Covered: the full
+mission with a pop-up zone (replan, re-upload, arrival together, nobody in the zone); 20 % loss
+both ways (every upload verified); garbage bytes and unknown system ids on the GCS port; a
+simulator that stops answering mid-upload and comes back; a daemon killed mid-flight and
+restarted from its journal; the API refusing requests without the token.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import os
+import re
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.error
+import urllib.request
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.daemon.link import mavlink2
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.daemon.progress import walk_along
+from gcs_planner.mission import load
+from gcs_planner.mission.model import ScheduledEvent
+from gcs_planner.world.model import NoFlyZone
+
+pytestmark = pytest.mark.integration
+SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SPEEDUP = 15.0
+
+
+def tiny_mission_file(tmp_path: Path) -> Path:
+    """small.yaml with a tiny planner budget and no scheduled events (tests add their own)."""
+    txt = SMALL.read_text()
+    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
+    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
+    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
+    txt = txt[: txt.index("events:")] if "events:" in txt else txt
+    path = tmp_path / "tiny.yaml"
+    path.write_text(txt)
+    return path
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@contextlib.contextmanager
+def sim_process(
+    mission: Path,
+    gcs_port: int,
+    tmp_path: Path,
+    *,
+    speedup: float = SPEEDUP,
+    loss: float = 0.0,
+    name: str = "sim",
+):
+    ports = tmp_path / f"{name}-ports.json"
+    log = open(tmp_path / f"{name}.log", "w")  # noqa: SIM115
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "vehicles_sim.cli",
+            str(mission),
+            "--gcs",
+            f"127.0.0.1:{gcs_port}",
+            "--base-port",
+            "0",
+            "--speedup",
+            str(speedup),
+            "--loss",
+            str(loss),
+            "--seed",
+            "3",
+            "--fence-action",
+            "brake",
+            "--ports-file",
+            str(ports),
+        ],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        end = time.monotonic() + 20
+        while not ports.exists():
+            assert proc.poll() is None, (tmp_path / f"{name}.log").read_text()
+            assert time.monotonic() < end, "simulator did not start"
+            time.sleep(0.05)
+        yield proc
+    finally:
+        if proc.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(proc.pid, signal.SIGCONT)
+            proc.terminate()
+            try:
+                proc.wait(10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait(5)
+        log.close()
+
+
+def zone_on_path(
+    plan, sysid: int, fraction: float, radius_m: float, name: str = "popup"
+) -> NoFlyZone:
+    vp = plan.vehicle(sysid)
+    w = np.asarray(vp.waypoints_m, dtype=float)
+    centre = walk_along(w, fraction * vp.length_m)[0]
+    return NoFlyZone(name, center_m=centre[:2], radius_m=radius_m, floor_m=0.0, ceiling_m=400.0)
+
+
+def daemon_config(tmp_path: Path, **kw) -> DaemonConfig:
+    base = dict(
+        links=["udpin:127.0.0.1:0"],
+        api_port=0,
+        state_dir=tmp_path / "state",
+        time_scale=SPEEDUP,
+        planner="thread",
+        fresh=True,
+        wait_vehicles_s=20.0,
+        lost_after_s=2.0,
+    )
+    base.update(kw)
+    return DaemonConfig(**base)
+
+
+def check_all_verified(orch: Orchestrator) -> None:
+    for vc in orch.vehicles.values():
+        checks = vc.verified_by_id + vc.verified_by_download
+        assert checks == vc.uploads + vc.fence_uploads, (vc.vehicle.name, checks, vc.uploads)
+
+
+@pytest.mark.timeout(150)
+def test_full_mission_popup_zone_replan_and_arrival_together(tmp_path: Path) -> None:
+    path = tiny_mission_file(tmp_path)
+    mission = load(str(path))
+
+    async def main() -> dict:
+        from gcs_planner.daemon.planner_pool import plan_job
+
+        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
+        zone = zone_on_path(plan, 1, 0.55, 35.0)
+        m = replace(mission, events=(ScheduledEvent(35.0, "add_no_fly_zone", zone),))
+        orch = Orchestrator(m, daemon_config(tmp_path, launch=True, exit_when_done=True, plan=plan))
+        await orch.start()
+        with sim_process(path, orch.gcs_port, tmp_path):
+            report = await asyncio.wait_for(orch.serve(), 120)
+        check_all_verified(orch)
+        return report
+
+    report = asyncio.run(main())
+    vehicles = {v["sysid"]: v for v in report["vehicles"]}
+    assert all(v["arrived"] for v in vehicles.values()), report
+    assert not any(v["entered_no_fly_zone"] for v in vehicles.values()), report
+    replans = [e for e in report["events"] if e["kind"] == "add_no_fly_zone"]
+    assert len(replans) == 1 and 1 in replans[0]["affected"], replans
+    assert replans[0]["uploads_ok"]["1"] is True
+    assert vehicles[1]["replans"] == 1 and vehicles[1]["uploads"] == 2
+    arrivals = [v["arrival_time_s"] for v in vehicles.values()]
+    assert max(arrivals) - min(arrivals) < 20.0, arrivals  # one common arrival time (sim s)
+    planned = replans[0]["arrival_time_s"]
+    assert all(abs(a - planned) < 25.0 for a in arrivals), (arrivals, planned)
+
+
+@pytest.mark.timeout(90)
+def test_lossy_link_garbage_and_unknown_systems_still_upload_verified(tmp_path: Path) -> None:
+    path = tiny_mission_file(tmp_path)
+    mission = load(str(path))
+
+    async def main() -> None:
+        from gcs_planner.daemon.planner_pool import plan_job
+
+        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
+        zone = NoFlyZone(
+            "z",
+            polygon_m=np.array([[1050.0, 50], [1090, 50], [1090, 90], [1050, 90]]),
+            floor_m=0,
+            ceiling_m=200,
+        )
+        m = mission.with_world(mission.world.with_no_fly_zone(zone))
+        orch = Orchestrator(m, daemon_config(tmp_path, plan=plan, lost_after_s=5.0))
+        await orch.start()
+        rogue = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        rogue_mav = mavlink2.MAVLink(None, srcSystem=77, srcComponent=1)
+        stop = asyncio.Event()
+
+        async def pester() -> None:  # garbage and a vehicle nobody asked for, all the while
+            rng = np.random.default_rng(5)
+            while not stop.is_set():
+                rogue.sendto(
+                    bytes(rng.integers(0, 256, 300, dtype=np.uint8)), ("127.0.0.1", orch.gcs_port)
+                )
+                rogue.sendto(
+                    b"\xfd\x09\x00\x00\x00\x01\x01\x00\x00\x00" + b"\xff" * 7,
+                    ("127.0.0.1", orch.gcs_port),
+                )
+                rogue.sendto(
+                    mavlink2.MAVLink_heartbeat_message(2, 3, 0, 0, 3, 3).pack(rogue_mav),
+                    ("127.0.0.1", orch.gcs_port),
+                )
+                await asyncio.sleep(0.05)
+
+        task = asyncio.create_task(pester())
+        try:
+            with sim_process(path, orch.gcs_port, tmp_path, loss=0.2):
+                serving = asyncio.create_task(orch.serve())
+                end = time.monotonic() + 60
+                while orch.phase != "ready" and time.monotonic() < end and not serving.done():
+                    await asyncio.sleep(0.1)
+                assert orch.phase == "ready", orch.status()
+                for vc in orch.vehicles.values():
+                    assert vc.mission is not None and vc.uploads == 1
+                    assert vc.fence_uploads == 1 and vc.fence_items and len(vc.fence_items) == 4
+                    # what the vehicle holds, downloaded again through the lossy link, is ours
+                    got = await vc.download()
+                    assert len(got) == len(vc.mission.items)
+                check_all_verified(orch)
+                assert 77 not in orch.registry.tracks and orch.registry.unknown_messages > 0
+                assert sum(s["rx_bad"] for s in orch.hub.stats().values()) > 0
+                orch.stop()
+                await asyncio.wait_for(serving, 20)
+        finally:
+            stop.set()
+            await task
+            rogue.close()
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(90)
+def test_vehicles_that_stop_answering_mid_upload_are_uploaded_when_back(tmp_path: Path) -> None:
+    path = tiny_mission_file(tmp_path)
+    mission = load(str(path))
+
+    async def main() -> None:
+        from gcs_planner.daemon.planner_pool import plan_job
+
+        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
+        orch = Orchestrator(mission, daemon_config(tmp_path, plan=plan, upload_attempts=4))
+        await orch.start()
+        with sim_process(path, orch.gcs_port, tmp_path) as proc:
+            frozen: list[float] = []
+
+            def on_msg(msg) -> None:  # freeze the simulator once vehicle 2 asks for item 2
+                if (
+                    not frozen
+                    and msg.get_type() in ("MISSION_REQUEST_INT", "MISSION_REQUEST")
+                    and msg.seq >= 2
+                    and getattr(msg, "mission_type", 0) == 0
+                ):
+                    os.kill(proc.pid, signal.SIGSTOP)
+                    frozen.append(time.monotonic())
+                    asyncio.get_running_loop().call_later(8.0, os.kill, proc.pid, signal.SIGCONT)
+
+            orch.registry.subscribe(2, on_msg)
+            serving = asyncio.create_task(orch.serve())
+            end = time.monotonic() + 60
+            while orch.phase != "ready" and time.monotonic() < end and not serving.done():
+                await asyncio.sleep(0.1)
+            assert frozen, "the upload was never interrupted"
+            assert orch.phase == "ready", orch.status()
+            vc = orch.vehicles[2]
+            assert vc.upload_failures >= 1 and vc.uploads == 1 and vc.mission is not None
+            assert vc.track.losses >= 1  # it was lost (no heartbeat) and came back
+            check_all_verified(orch)
+            orch.stop()
+            await asyncio.wait_for(serving, 20)
+
+    asyncio.run(main())
+
+
+def _api(url: str, token: str | None, path: str, method: str = "GET", body=None):
+    req = urllib.request.Request(
+        url + path, method=method, data=None if body is None else json.dumps(body).encode()
+    )
+    if token:
+        req.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, None
+
+
+def _daemon(path: Path, port: int, state: Path, log: Path) -> subprocess.Popen:
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "gcs_planner.cli",
+            "-v",
+            "run",
+            str(path),
+            "--link",
+            f"udpin:127.0.0.1:{port}",
+            "--launch",
+            "--state-dir",
+            str(state),
+            "--api-port",
+            "0",
+            "--time-scale",
+            str(SPEEDUP),
+            "--exit-when-done",
+            "--planner-thread",
+            "--report",
+            str(state.parent / "report.json"),
+        ],
+        stdout=open(log, "a"),
+        stderr=subprocess.STDOUT,
+    )  # noqa: SIM115
+
+
+def _wait_api(
+    state: Path, proc: subprocess.Popen, log: Path, timeout_s: float = 40
+) -> tuple[str, str]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        assert proc.poll() is None, log.read_text()[-3000:]
+        try:
+            url = json.loads((state / "api.json").read_text())["url"]
+            token = (state / "api-token").read_text().strip()
+            if _api(url, token, "/status")[0] == 200:
+                return url, token
+        except (OSError, ValueError, KeyError):
+            pass
+        time.sleep(0.2)
+    raise AssertionError("daemon API never came up:\n" + log.read_text()[-3000:])
+
+
+@pytest.mark.timeout(150)
+def test_daemon_killed_mid_flight_resumes_from_its_journal(tmp_path: Path) -> None:
+    path = tiny_mission_file(tmp_path)
+    state, log = tmp_path / "state", tmp_path / "daemon.log"
+    port = free_udp_port()
+    with sim_process(path, port, tmp_path):
+        first = _daemon(path, port, state, log)
+        try:
+            url, token = _wait_api(state, first, log)
+            assert (
+                _api(url, None, "/status")[0] == 401 and _api(url, "x" + token, "/status")[0] == 401
+            )
+            end = time.monotonic() + 60
+            st = {}
+            while time.monotonic() < end:
+                st = _api(url, token, "/status")[1]
+                if st["launched"] and st["mission_time_s"] > 60:
+                    break
+                time.sleep(0.2)
+            assert st.get("launched"), st
+            code, _ = _api(
+                url,
+                token,
+                "/nofly",
+                "POST",
+                {
+                    "name": "keep",
+                    "circle_enu_m": {"center_m": [1080, 40], "radius_m": 10},
+                    "ceiling_m": 100,
+                },
+            )
+            assert code == 201
+            seq_before = {
+                v["sysid"]: v["current_seq"] for v in _api(url, token, "/status")[1]["vehicles"]
+            }
+        finally:
+            first.kill()  # no clean shutdown: the journal must already hold everything
+            first.wait(10)
+        assert (state / "state.json").exists()
+        second = _daemon(path, port, state, log)
+        try:
+            url, token = _wait_api(state, second, log)
+            second.wait(120)
+        finally:
+            if second.poll() is None:
+                second.kill()
+                second.wait(10)
+    assert second.returncode == 0, log.read_text()[-3000:]
+    report = json.loads((tmp_path / "report.json").read_text())
+    text = log.read_text()
+    assert "resumed from" in text
+    for v in report["vehicles"]:
+        assert v["arrived"], report
+        assert v["uploads"] == 1, v  # the restarted daemon found its mission on board: no re-upload
+    journal = json.loads((state / "state.json").read_text())
+    assert [z["name"] for z in journal["zones"]] == ["keep"]
+    assert all(s >= 1 for s in seq_before.values())
