@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
+from scipy.spatial import cKDTree
 
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.planning.config import PlannerConfig
@@ -103,6 +104,16 @@ class PathCost:
         self.tube_a = np.concatenate([a for a, _ in segs]) if segs else np.zeros((0, 3))
         self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))
         self.tube_radius_m = float(tube_radius_m)
+        self.tube_step = max(min(2.0, self.tube_radius_m / 4.0), 0.5)
+        if self.tube_a.size:
+            seg = np.linalg.norm(self.tube_b - self.tube_a, axis=1)
+            k = np.maximum(np.ceil(seg / self.tube_step).astype(int), 1)
+            j = np.arange(int(k.sum())) - np.repeat(np.cumsum(k) - k, k)
+            i = np.repeat(np.arange(len(k)), k)
+            t = (j / k[i])[:, None]
+            pts = np.concatenate([self.tube_a[i] + t * (self.tube_b - self.tube_a)[i], self.tube_b])
+            self.tube_tree = cKDTree(pts)
+            self.tube_lo, self.tube_hi = pts.min(axis=0), pts.max(axis=0)
         eps = config.epsilon_m
         self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
         self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
@@ -221,20 +232,20 @@ class PathCost:
     def _tube_violation(
         self, flat: FloatArray, owner: NDArray[np.int64], n_p: int, gap: FloatArray
     ) -> FloatArray:
-        """Deficit of distance to the other vehicles' paths (prioritised planning), per pigeon."""
+        """Deficit of distance to the other vehicles' paths (prioritised planning), per pigeon.
+
+        The tubes are sampled every ``tube_step`` metres into a KD-tree; the distance to the
+        nearest sample minus half the step is a lower bound of the distance to the polyline."""
         r = self.tube_radius_m
-        lo = np.minimum(self.tube_a, self.tube_b) - r - gap.max()
-        hi = np.maximum(self.tube_a, self.tube_b) + r + gap.max()
-        near = np.all((flat[:, None] >= lo[None]) & (flat[:, None] <= hi[None]), axis=-1)
-        ip, it = np.nonzero(near)
-        if not ip.size:
+        need = r + np.minimum(sampling_margin(r, gap), float(sampling_margin(r, self.gap_cap)))
+        reach = float(need.max()) + self.tube_step
+        near = np.flatnonzero(
+            np.all((flat >= self.tube_lo - reach) & (flat <= self.tube_hi + reach), axis=1)
+        )
+        if not near.size:
             return np.zeros(n_p)
-        a, b = self.tube_a[it], self.tube_b[it]
-        ab = b - a
-        l2 = np.einsum("tk,tk->t", ab, ab)
-        ap = flat[ip] - a
-        t = np.clip(np.einsum("tk,tk->t", ap, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
-        d = np.linalg.norm(ap - t[:, None] * ab, axis=-1)
-        path = owner[ip]
-        need = r + sampling_margin(r, gap)[path]
-        return np.bincount(path, weights=np.maximum(need - d, 0.0), minlength=n_p).astype(float)
+        d, _ = self.tube_tree.query(flat[near], k=1, distance_upper_bound=reach)
+        d = d - self.tube_step / 2.0
+        path = owner[near]
+        deficit = np.where(np.isfinite(d), np.maximum(need[path] - d, 0.0), 0.0)
+        return np.bincount(path, weights=deficit, minlength=n_p).astype(float)

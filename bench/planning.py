@@ -1,0 +1,266 @@
+"""Benchmark: ECM-PIO vs classic PIO on the same cost, the same seeds and the same evaluation budget.
+
+For each scenario (paper.yaml, small.yaml and seeded procedural cities) and each seed, every
+vehicle's path is planned alone (``planner.plan_vehicle``: corridor search, frame choice, optimiser,
+polish, flown legs) by each algorithm; classic PIO gets enough map-and-compass iterations to spend
+the same number of cost evaluations as ECM-PIO. Prints Markdown tables: best / mean / std / worst
+cost, feasibility rate, flown length, evaluations and wall time per plan, plus a Wilcoxon
+signed-rank test of the paired costs. ``--full-plan`` also times the whole cooperative plan().
+
+    python bench/planning.py                 # 20 seeds, all scenarios
+    python bench/planning.py --quick         # 5 seeds, small scenarios only
+    python bench/planning.py --seeds 30 --scenarios paper
+    python bench/planning.py --ablation      # adds ECM-PIO with the paper's uniform init, line frame
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from dataclasses import dataclass, replace
+
+import numpy as np
+from scipy.stats import wilcoxon
+
+from gcs_planner.mission.loader import load_mission
+from gcs_planner.mission.model import Mission, Vehicle
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.planner import geometry_for, is_acceptable, plan, plan_vehicle
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.model import World
+
+
+def city_mission(seed: int, size_m: float = 2000.0) -> Mission:
+    """A seeded dense city with towers above the ceiling and three corner-to-corner vehicles."""
+    base = load_mission("small")
+    keep = (
+        (0, 0, 45),
+        (0, 300, 45),
+        (300, 0, 45),
+        (size_m, size_m, 45),
+        (size_m - 300, size_m, 45),
+        (size_m, size_m - 300, 45),
+    )
+    spec = CitySpec(
+        size_m=(size_m, size_m),
+        block_m=80,
+        street_m=25,
+        height_min_m=20,
+        height_max_m=160,
+        density=0.7,
+        keep_clear_m=keep,
+        seed=seed,
+    )
+    b = generate_city(spec, np.random.default_rng(seed))
+    world = World(b, np.array([-100.0, -100, 0]), np.array([size_m + 100, size_m + 100, 150]))
+    v0 = base.vehicles[0]
+    vs = tuple(
+        replace(
+            v0,
+            name=f"uav{i + 1}",
+            sysid=i + 1,
+            start_m=np.array(s, float),
+            goal_m=np.array(g, float),
+            range_m=4 * size_m,
+            speed_min_mps=8,
+            speed_max_mps=16,
+        )
+        for i, (s, g) in enumerate(
+            [
+                ((0, 0, 0), (size_m, size_m, 50)),
+                ((0, 300, 0), (size_m - 300, size_m, 50)),
+                ((300, 0, 0), (size_m, size_m - 300, 50)),
+            ]
+        )
+    )
+    s = replace(
+        base.planner,
+        pigeons=50,
+        iterations_geomagnetic=100,
+        iterations_landmark=50,
+        waypoints=10,
+        building_safety_m=10,
+        separation_m=30,
+        altitude_max_m=120,
+    )
+    return replace(base, name=f"city-{seed}", world=world, vehicles=vs, planner=s)
+
+
+@dataclass
+class Run:
+    cost: float
+    feasible: bool
+    length_m: float
+    evaluations: int
+    wall_s: float
+
+
+def ecm_budget(cfg: PlannerConfig) -> int:
+    s = cfg.settings
+    return s.pigeons * (1 + 2 * s.iterations_geomagnetic + s.iterations_landmark)
+
+
+def config_for(mission: Mission, algorithm: str, variant: str) -> PlannerConfig:
+    cfg = PlannerConfig(settings=replace(mission.planner, algorithm=algorithm))
+    if variant == "paper-literal":
+        cfg = replace(cfg, init="random", frame="line")
+    if algorithm == "pio":
+        # equal budget: ECM-PIO spends 2 M per geomagnetic iteration, PIO M; its landmark stage
+        # halves the swarm, so it gets the difference as extra map-and-compass iterations
+        s = cfg.settings
+        budget = ecm_budget(cfg)
+        land = sum(
+            max(s.pigeons // 2**k, cfg.pio_min_pigeons) for k in range(1, s.iterations_landmark + 1)
+        )
+        nc1 = max((budget - s.pigeons - land) // s.pigeons, 1)
+        cfg = cfg.with_settings(iterations_geomagnetic=int(nc1))
+    return cfg
+
+
+def run_one(mission: Mission, vehicle: Vehicle, cfg: PlannerConfig, seed: int, geo) -> Run:  # type: ignore[no-untyped-def]
+    t = time.perf_counter()
+    res = plan_vehicle(vehicle, vehicle.start_m, geo, cfg, np.random.default_rng(seed))
+    wall = time.perf_counter() - t
+    ok = bool(res.feasible and is_acceptable(res, cfg))
+    return Run(res.cost, ok, res.length_m, res.evaluations, wall)
+
+
+def table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    out += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--quick", action="store_true", help="5 seeds, small scenarios only")
+    ap.add_argument(
+        "--scenarios",
+        default="paper,small,city-11,city-12",
+        help="comma-separated: paper, small, downtown, city-N (seeded 2 km city)",
+    )
+    ap.add_argument("--ablation", action="store_true")
+    ap.add_argument("--full-plan", action="store_true", help="also time the whole plan() once")
+    args = ap.parse_args()
+    seeds = 5 if args.quick else args.seeds
+    names = ["small", "city-11"] if args.quick else args.scenarios.split(",")
+    variants = [("ecm-pio", "default"), ("pio", "default")]
+    if args.ablation:
+        variants.append(("ecm-pio", "paper-literal"))
+    rows = []
+    tests = []
+    for name in names:
+        mission = (
+            city_mission(int(name.split("-")[1]))
+            if name.startswith("city-")
+            else load_mission(name)
+        )
+        results: dict[tuple[str, str], list[list[Run]]] = {}
+        for algo, variant in variants:
+            cfg = config_for(mission, algo, variant)
+            geo = geometry_for(mission, cfg)
+            per_vehicle = []
+            for v in mission.vehicles:
+                per_vehicle.append([run_one(mission, v, cfg, 1000 + k, geo) for k in range(seeds)])
+            results[(algo, variant)] = per_vehicle
+            runs = [r for pv in per_vehicle for r in pv]
+            c = np.array([r.cost for r in runs])
+            lengths = np.array([r.length_m for r in runs if r.feasible])
+            rows.append(
+                (
+                    name,
+                    algo + ("" if variant == "default" else f" ({variant})"),
+                    f"{100 * np.mean([r.feasible for r in runs]):.0f} %",
+                    f"{c.min():.4f}",
+                    f"{c.mean():.4f}",
+                    f"{c.std():.4f}",
+                    f"{c.max():.4f}",
+                    f"{lengths.mean() / 1000:.3f}" if lengths.size else "-",
+                    f"{np.mean([r.evaluations for r in runs]):.0f}",
+                    f"{np.mean([r.wall_s for r in runs]):.2f}",
+                )
+            )
+        a = np.array([r.cost for pv in results[("ecm-pio", "default")] for r in pv])
+        b = np.array([r.cost for pv in results[("pio", "default")] for r in pv])
+        diff = a - b
+        if np.any(diff != 0):
+            stat = wilcoxon(a, b)
+            tests.append(
+                (
+                    name,
+                    f"{np.mean(diff < 0) * 100:.0f} %",
+                    f"{np.median(diff):.4g}",
+                    f"{stat.pvalue:.3g}",
+                )
+            )
+        else:
+            tests.append((name, "-", "0", "-"))
+        print(f"done {name}", flush=True)
+    print()
+    print(
+        f"Per-vehicle path planning, {seeds} seeds per vehicle, equal evaluation budgets "
+        f"(cost = eq. 12 + penalties; lengths of feasible flown paths):\n"
+    )
+    print(
+        table(
+            rows,
+            (
+                "scenario",
+                "algorithm",
+                "feasible",
+                "best",
+                "mean",
+                "std",
+                "worst",
+                "length km",
+                "evaluations",
+                "wall s / path",
+            ),
+        )
+    )
+    print()
+    print(table(tests, ("scenario", "ECM-PIO better", "median cost diff", "Wilcoxon p")))
+    if args.full_plan:
+        print()
+        frows = []
+        for name in names:
+            mission = (
+                city_mission(int(name.split("-")[1]))
+                if name.startswith("city-")
+                else load_mission(name)
+            )
+            t = time.perf_counter()
+            c0 = time.process_time()
+            p = plan(mission, np.random.default_rng(mission.planner.seed))
+            frows.append(
+                (
+                    name,
+                    f"{time.perf_counter() - t:.2f}",
+                    f"{time.process_time() - c0:.2f}",
+                    str(p.evaluations),
+                    " / ".join(f"{v.length_m / 1000:.2f}" for v in p.vehicles),
+                    f"{p.min_separation_m:.1f}",
+                    f"{p.arrival_time_s:.0f}",
+                )
+            )
+        print(
+            table(
+                frows,
+                (
+                    "scenario",
+                    "plan() wall s",
+                    "cpu s",
+                    "evaluations",
+                    "lengths km",
+                    "min sep m",
+                    "arrival s",
+                ),
+            )
+        )
+
+
+if __name__ == "__main__":
+    main()
