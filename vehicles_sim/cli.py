@@ -76,7 +76,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--wind", help="steady wind E,N in m/s")
     p.add_argument("--gusts", type=float, default=0.0, help="gust standard deviation, m/s")
     p.add_argument("--ports-file", help="write {sysid: port} JSON here once bound")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0, help="also log every command")
     return p
 
 
@@ -208,7 +208,7 @@ async def run(cfg: SimConfig, ports_file: str | None) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    level = logging.DEBUG if args.verbose > 1 else logging.INFO
+    level = logging.DEBUG if args.verbose else logging.INFO
     logging.basicConfig(
         level=level, format="%(asctime)s %(levelname).1s %(message)s", stream=sys.stderr
     )

@@ -132,6 +132,10 @@ class SimVehicle:
     def send(self, msg: mav.MAVLink_message) -> None:
         self.endpoint.send(msg)
 
+    def _log(self, level: int, fmt: str, *args: object) -> None:
+        if log.isEnabledFor(level):
+            log.log(level, "t=%7.1fs %s: " + fmt, self.sim_time(), self.name, *args)
+
     # ================================================================ inbound
     def handle(self, msg: mav.MAVLink_message, addr: Addr) -> None:
         target = getattr(msg, "target_system", None)
@@ -155,13 +159,13 @@ class SimVehicle:
             if mtype == it.MISSION:
                 self.ap.set_mission(self.store.items(it.MISSION), now)
                 self.params.set("MIS_TOTAL", self.ap.n_commands)
-                log.info("%s: mission stored, %d items", self.name, len(self.store.items()))
+                self._log(logging.INFO, "mission stored, %d items", len(self.store.items()))
                 self.send_mission_current(force=True)
             elif mtype == it.FENCE:
                 self.ap.set_fence(self.store.items(it.FENCE))
-                log.info("%s: fence stored, %d items", self.name, len(self.store.items(it.FENCE)))
+                self._log(logging.INFO, "fence stored, %d items", len(self.store.items(it.FENCE)))
             else:
-                log.info("%s: rally stored, %d items", self.name, len(self.store.items(it.RALLY)))
+                self._log(logging.INFO, "rally stored, %d items", len(self.store.items(it.RALLY)))
         self.flush_events()
 
     def _ack(self, msg: mav.MAVLink_message, command: int, result: int) -> None:
@@ -235,6 +239,14 @@ class SimVehicle:
             result = self._reposition(p[4], p[5], p[6], frame)
         else:
             result = it.RESULT_UNSUPPORTED
+        self._log(
+            logging.DEBUG,
+            "command %d %s -> result %d %s",
+            cmd,
+            [round(x, 3) for x in p],
+            result,
+            reason,
+        )
         if reason and result != it.RESULT_ACCEPTED:
             self.send(mav.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, reason[:50].encode()))
         self._ack(msg, cmd, result)
@@ -298,7 +310,7 @@ class SimVehicle:
     def _on_param_set(self, msg: mav.MAVLink_message) -> None:
         name = _param_name(msg.param_id)
         if self.params.set(name, float(msg.param_value)):
-            log.info("%s: param %s = %g", self.name, name, self.params[name])
+            self._log(logging.INFO, "param %s = %g", name, self.params[name])
             self.send(self.param_value(name))
 
     def _on_timesync(self, msg: mav.MAVLink_message) -> None:
@@ -319,19 +331,19 @@ class SimVehicle:
     def flush_events(self) -> None:
         for ev in self.ap.drain_events():
             if isinstance(ev, ItemReached):
-                log.info("%s: reached item %d", self.name, ev.seq)
+                self._log(logging.INFO, "reached item %d", ev.seq)
                 self.send(mav.MAVLink_mission_item_reached_message(ev.seq))
             elif isinstance(ev, ModeChanged):
-                log.info("%s: mode %s (%s)", self.name, ev.mode.name, ev.reason)
+                self._log(logging.INFO, "mode %s (%s)", ev.mode.name, ev.reason)
                 self.send(self.heartbeat())
             elif isinstance(ev, ArmedChanged):
-                log.info("%s: %s (%s)", self.name, "ARMED" if ev.armed else "DISARMED", ev.reason)
+                self._log(logging.INFO, "%s (%s)", "ARMED" if ev.armed else "DISARMED", ev.reason)
                 self.send(self.heartbeat())
             elif isinstance(ev, Text):
-                log.info("%s: %s", self.name, ev.text)
+                self._log(logging.INFO, "%s", ev.text)
                 self.send(mav.MAVLink_statustext_message(ev.severity, ev.text[:50].encode()))
             elif isinstance(ev, FenceBreached):
-                log.warning("%s: FENCE BREACH type %d", self.name, ev.breach_type)
+                self._log(logging.WARNING, "FENCE BREACH type %d", ev.breach_type)
                 self.send(self.build(M.MAVLINK_MSG_ID_FENCE_STATUS))
         self.send_mission_current()
         self.store.mission_busy = self.ap.running

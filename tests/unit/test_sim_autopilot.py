@@ -216,3 +216,19 @@ def test_guided_takeoff_then_rtl_lands_and_disarms() -> None:
     rig.ap.set_mode(Mode.RTL, rig.t)
     rig.run(60, until=lambda r: not r.ap.armed)
     assert rig.ap.landed and not rig.ap.armed
+
+
+def test_do_jump_repeats_then_continues() -> None:
+    mission = [
+        it.MissionItem(0, 0, it.NAV_WAYPOINT),
+        item(1, it.NAV_TAKEOFF, u=10),
+        item(2, it.NAV_WAYPOINT, 30, 0, 10),
+        item(3, it.NAV_WAYPOINT, 0, 0, 10, param2=3.0),
+        it.MissionItem(4, 2, it.DO_JUMP, param1=2, param2=2),
+        item(5, it.NAV_LAND, 1, 1, 0),
+    ]
+    rig = Rig()
+    start(rig, mission)
+    rig.run(300, until=lambda r: not r.ap.armed)
+    # The jump itself is "reached" only when it falls through (its repeats are spent).
+    assert rig.reached() == [1, 2, 3, 2, 3, 2, 3, 4, 5]
