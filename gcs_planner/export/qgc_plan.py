@@ -91,11 +91,13 @@ def qgc_plan(
     home_lla: Sequence[float] | None = None,
     firmware: str = "ardupilot",
     vehicle_type: str = "multirotor",
+    circles_as_polygons: bool = False,
 ) -> dict[str, Any]:
     """The .plan document (a JSON-ready dict) for ``items`` and exclusion zones ``fence_zones``.
 
     ``home_lla`` (lat deg, lon deg, alt m AMSL) defaults to the home placeholder when there is one.
-    Zone polygons are validated as for a fence upload (FenceError on a bad one).
+    Zone polygons are validated as for a fence upload (FenceError on a bad one). Circular zones are
+    geoFence circles, or outscribed 48-gons with ``circles_as_polygons`` (for tools without circles).
     """
     if firmware not in FIRMWARE_TYPES:
         raise ValueError(f"firmware must be one of {sorted(FIRMWARE_TYPES)}")
@@ -111,8 +113,8 @@ def qgc_plan(
     polygons = []
     circles = []
     for zone in fence_zones:
-        if zone.polygon_m is not None:
-            ll = en_to_lonlat(validate_polygon(zone.polygon_m, zone.name), origin)
+        if zone.polygon_m is not None or circles_as_polygons:
+            ll = en_to_lonlat(validate_polygon(zone.outline_m(), zone.name), origin)
             pts = [[float(lat), float(lon)] for lon, lat in ll]
             polygons.append({"inclusion": False, "polygon": pts, "version": 1})
         else:

@@ -226,3 +226,12 @@ def test_wpl_interop_with_pymavlink_mavwp(tmp_path: Path) -> None:
         assert abs(a.x - b.x) <= 5 and abs(a.y - b.y) <= 5
     coarse = [replace(b, x=a.x, y=a.y) for a, b in zip(its, back, strict=True)]
     assert items_match(its, coarse, autopilot="px4", skip_home=False) == []
+
+
+def test_plan_circles_as_polygons() -> None:
+    doc = qgc_plan(items(), ZONES, ORIGIN, cruise_speed_mps=5.0, circles_as_polygons=True)
+    fence = doc["geoFence"]
+    assert fence["circles"] == [] and [len(p["polygon"]) for p in fence["polygons"]] == [4, 48]
+    ring = np.array([[lat, lon, ORIGIN.alt_m] for lat, lon in fence["polygons"][1]["polygon"]])
+    r = np.linalg.norm(lla_to_enu(ring, ORIGIN)[:, :2] - [620.0, 640.0], axis=1)
+    assert np.all(r >= 60.0 - 0.05)  # outscribed: the polygon contains the circle
