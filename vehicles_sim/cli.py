@@ -73,6 +73,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-home-placeholder", action="store_true", help="PX4-style: seq 0 is a real item"
     )
+    p.add_argument(
+        "--ardupilot-frames",
+        action="store_true",
+        help="downloads return non-INT frames (ArduCopter 4.7)",
+    )
     p.add_argument("--wind", help="steady wind E,N in m/s")
     p.add_argument("--gusts", type=float, default=0.0, help="gust standard deviation, m/s")
     p.add_argument("--ports-file", help="write {sysid: port} JSON here once bound")
@@ -170,7 +175,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         telemetry_hz=args.telemetry_hz, loss=args.loss, latency_s=args.latency_ms / 1000.0,
         duplicate=args.duplicate, reorder=args.reorder, seed=args.seed,
         fence_action=args.fence_action, home_placeholder=not args.no_home_placeholder,
-        legacy_requests=args.legacy_requests, wind_mps=wind, gust_sigma_mps=args.gusts,  # type: ignore[arg-type]
+        legacy_requests=args.legacy_requests, ardupilot_frames=args.ardupilot_frames, wind_mps=wind, gust_sigma_mps=args.gusts,  # type: ignore[arg-type]
     )  # fmt: skip
 
 

@@ -12,7 +12,8 @@ answered with MISSION_REQUEST_INT (legacy MISSION_REQUEST like ArduCopter 4.7 wh
 re-requested every ``rerequest_s`` and the upload cancelled after ``stall_s`` of silence; one
 uploader at a time (others, and downloads of that type, get DENIED); uploads are
 double-buffered (PX4-like: a failed or partial upload leaves the previous items intact); a
-repeated last item is answered with the ACK again; ``opaque_id`` (a CRC32 of the items,
+repeated last item is answered with the ACK again; with ``ardupilot_frames`` a download maps
+the _INT frames to their float twins and frame 2 to frame 0 at zero, as ArduCopter 4.7 does; ``opaque_id`` (a CRC32 of the items,
 PX4-like, never 0) rides on ACK and COUNT as the ``_opaque_id`` attribute of the outgoing
 message, which the endpoint encodes as the MAVLink 2 extension field.
 """
@@ -22,7 +23,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
@@ -118,6 +119,20 @@ def item_message(item: MissionItem, ts: int, tc: int, legacy: bool = False) -> o
     )  # fmt: skip
 
 
+_ARDUPILOT_FRAME_MAP = {
+    it.FRAME_GLOBAL_INT: it.FRAME_GLOBAL,
+    it.FRAME_GLOBAL_RELATIVE_ALT_INT: it.FRAME_GLOBAL_RELATIVE_ALT,
+    it.FRAME_GLOBAL_TERRAIN_ALT_INT: it.FRAME_GLOBAL_TERRAIN_ALT,
+}
+
+
+def ardupilot_download_view(item: MissionItem) -> MissionItem:
+    """How ArduCopter 4.7 returns a stored item: no _INT frames; frame 2 as frame 0 at zero."""
+    if item.frame == it.FRAME_MISSION:
+        return replace(item, frame=it.FRAME_GLOBAL, x=0, y=0, z=0.0)
+    return replace(item, frame=_ARDUPILOT_FRAME_MAP.get(item.frame, item.frame))
+
+
 def _ack(ts: int, tc: int, result: int, mission_type: int, opaque: int = 0) -> object:
     msg = mav.MAVLink_mission_ack_message(ts, tc, result, mission_type)
     msg._opaque_id = opaque
@@ -137,6 +152,7 @@ class MissionStore:
         limits: dict[int, int] | None = None,
         rerequest_s: float = 0.5,
         stall_s: float = 8.0,
+        ardupilot_frames: bool = False,
     ) -> None:
         self.sysid = sysid
         self.compid = compid
@@ -146,6 +162,7 @@ class MissionStore:
         self.limits = dict(DEFAULT_LIMITS if limits is None else limits)
         self.rerequest_s = rerequest_s
         self.stall_s = stall_s
+        self.ardupilot_frames = ardupilot_frames
         self._items: dict[int, list[MissionItem]] = {it.MISSION: [], it.FENCE: [], it.RALLY: []}
         self._opaque: dict[int, int] = {t: opaque_id([]) for t in self._items}
         self._upload: _Upload | None = None
@@ -334,7 +351,10 @@ class MissionStore:
         if not 0 <= seq < len(stored):
             return [_ack(sysid, compid, it.MISSION_INVALID_SEQUENCE, mtype)]
         legacy = msg.get_type() == "MISSION_REQUEST"  # type: ignore[attr-defined]
-        return [item_message(stored[seq].with_seq(seq), sysid, compid, legacy=legacy)]
+        item = stored[seq].with_seq(seq)
+        if self.ardupilot_frames and mtype == it.MISSION:
+            item = ardupilot_download_view(item)
+        return [item_message(item, sysid, compid, legacy=legacy)]
 
     def _on_clear_all(self, msg: object, now: float) -> list[object]:
         sysid, compid = self._src(msg)

@@ -77,6 +77,7 @@ class SimConfig:
     rerequest_s: float = 0.5
     stall_timeout_s: float = 8.0
     accel_mps2: float = 2.5
+    ardupilot_frames: bool = False  # downloads map 5->0, 6->3, 11->10, frame 2 -> 0 (ArduCopter)
     extra: dict[str, object] = field(default_factory=dict)
 
 
@@ -139,6 +140,7 @@ class Simulation:
             legacy_requests=cfg.legacy_requests,
             rerequest_s=cfg.rerequest_s,
             stall_s=cfg.stall_timeout_s,
+            ardupilot_frames=cfg.ardupilot_frames,
         )
         old = self.vehicles.get(spec.sysid)
         if old is not None:

@@ -329,3 +329,21 @@ def test_legacy_requests_legacy_items_clear_all_and_other_targets() -> None:
     store.mission_busy = False
     assert send(mav.MAVLink_mission_clear_all_message(SYSID, 1, 255))[0].type == it.MISSION_ACCEPTED
     assert store.items(0) == []
+
+
+def test_ardupilot_frames_option_maps_downloads() -> None:
+    store = new_store(ardupilot_frames=True)
+    codec = Codec(SYSID)
+    gcs = GcsStub()
+    rows = mission(3) + [it.MissionItem(3, 2, it.DO_CHANGE_SPEED, param2=7.0, x=5, y=6, z=1.0)]
+    gcs.start_upload(rows)
+    run(store, gcs, Link(np.random.default_rng(0)), 5.0, stop=lambda: bool(gcs.acks))
+    assert store.items(0)[1].frame == 6  # stored as sent
+
+    def fetch(seq: int) -> object:
+        msg = mav.MAVLink_mission_request_int_message(SYSID, 1, seq, 0)
+        return store.receive(codec.decode(gcs.codec.encode(msg))[0], 9.0)[0]
+
+    assert fetch(1).frame == 3 and fetch(1).x == rows[1].x
+    do = fetch(3)
+    assert (do.frame, do.x, do.y, do.z, do.param2) == (0, 0, 0, 0.0, 7.0)
