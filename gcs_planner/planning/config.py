@@ -22,6 +22,8 @@ class PlannerConfig:
     # (the frame switch below may replace "line" by "route" per vehicle)
     frame: str = "auto"  # "auto": line frame unless only a corridor route is clear; "line"; "route"
     route_lateral_m: float = 30.0  # route frame: lateral offsets within +- this
+    slack_field: bool = True  # route frame: tabulate the hard constraints once (field.py)
+    field_step_m: float = 2.0  # lateral and vertical node spacing of that table
     corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
     corridor_altitude: str = "top"  # corridor searched at the top of the altitude band
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance

@@ -29,6 +29,7 @@ from scipy.spatial import cKDTree
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.encoding import Encoding
+from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.smoothing import Smoother
 from gcs_planner.world import sdf
@@ -77,6 +78,7 @@ class PathCost:
         *,
         tubes: Sequence[FloatArray] = (),
         tube_radius_m: float = 0.0,
+        field: SlackField | None = None,
     ) -> None:
         s = config.settings
         self.vehicle = vehicle
@@ -84,6 +86,7 @@ class PathCost:
         self.encoding = encoding
         self.smoother = smoother
         self.geometry = geometry
+        self.field = field
         self.buildings = geometry.buildings
         self.no_fly = geometry.no_fly
         buildings = geometry.buildings
@@ -100,6 +103,10 @@ class PathCost:
         )
         self.tubes = tuple(np.asarray(t, dtype=float) for t in tubes)
         self.seed_routes: tuple[FloatArray, ...] = ()  # extra seeds (see single.seeds)
+        top = float(geometry.world.bounds_max_m[2])
+        self.wind_full_height = bool(
+            np.all(self.wind_f <= 0.0) and np.all(self.wind_h >= max(top, s.altitude_max_m))
+        )
         segs = [(t[:-1], t[1:]) for t in tubes if len(t) >= 2]
         self.tube_a = np.concatenate([a for a, _ in segs]) if segs else np.zeros((0, 3))
         self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))
@@ -141,10 +148,26 @@ class PathCost:
         length = seg.sum(axis=1)
         gap = seg.max(axis=1)
         h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
-        flat = pts.reshape(-1, 3)
-        owner = np.repeat(np.arange(n_p), n_s)
         parts: dict[str, FloatArray] = {}
         eps = self.config.epsilon_m
+        sm = self.smoother
+        if self.field is not None:
+            # route frame: the spline samples read the precomputed slack field; only the vertical
+            # columns are queried exactly below
+            off = np.matmul(sm.b0, ctrl)
+            lb = self.field.lower_bound(off[..., 0], off[..., 2])
+            need = np.minimum(
+                sampling_margin(max(self.solid_required, 1.0), gap),
+                float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
+            )
+            parts["field"] = np.maximum(need[:, None] - lb, 0.0).sum(axis=1) * h
+            a, b = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
+            exact = np.concatenate([pts[:, :a], pts[:, b:]], axis=1)
+        else:
+            exact = pts
+        n_e = exact.shape[1]
+        flat = exact.reshape(-1, 3)
+        owner = np.repeat(np.arange(n_p), n_e)
 
         # buildings: one near_pairs pass gives both the paper's l_i and the per-sample deficits
         # one fixed query radius per problem (the index caches a grid per radius); paths whose
@@ -158,7 +181,7 @@ class PathCost:
         radius = max(self.l_solid_safe, cap_req)
         f_solid = np.zeros(n_p)
         v_solid = np.zeros(n_p)
-        if self.buildings.n:
+        if self.buildings.n and n_e:
             ip, ib, d = self.geometry.near_buildings(flat, radius)
             path = owner[ip]
             deficit = np.maximum(req[path] - d, 0.0)
@@ -175,7 +198,7 @@ class PathCost:
         parts["buildings"] = v_solid
 
         v_nofly = np.zeros(n_p)
-        if self.no_fly is not None and self.no_fly.n:
+        if self.no_fly is not None and self.no_fly.n and n_e:
             m_cap = float(sampling_margin(max(s.no_fly_margin_m, 1.0), self.gap_cap))
             m = np.minimum(sampling_margin(max(s.no_fly_margin_m, 1.0), gap), m_cap)
             ip, _, d = self.no_fly.near_pairs(flat, m_cap)
@@ -189,8 +212,11 @@ class PathCost:
             dh = np.hypot(
                 pts[..., None, 0] - self.wind_c[:, 0], pts[..., None, 1] - self.wind_c[:, 1]
             )
-            dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
-            dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
+            if self.wind_full_height:  # cylinders from the ground to above the band: 2D suffices
+                dw = dh - self.wind_r
+            else:
+                dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
+                dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
             lw = dw.min(axis=1)
             f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
             if self.config.wind_inside_infeasible:
@@ -214,7 +240,7 @@ class PathCost:
             parts["curvature"] = (over * np.linalg.norm(dsp, axis=-1)[:, 1:]).sum(axis=1)
         else:
             parts["curvature"] = np.zeros(n_p)
-        if self.tube_a.size:
+        if self.tube_a.size and n_e:
             parts["separation"] = self._tube_violation(flat, owner, n_p, gap) * h
         violation = np.sum(list(parts.values()), axis=0)
         f_length = length / self.vehicle.range_m

@@ -22,6 +22,7 @@ from gcs_planner.planning import optimisers
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.cost import Evaluation, PathCost
 from gcs_planner.planning.encoding import Encoding
+from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.flown import flown_waypoints, polyline_length, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.optimisers.base import IterationInfo
@@ -122,7 +123,22 @@ def build_cost(
         sm = RouteSmoother.along(route_m, s.waypoints + 2, n_spline, nvs, nvg)
     else:
         sm = Smoother.build(s.waypoints + 2, n_spline, nvs, nvg)
-    cost = PathCost(vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m)
+    field = None
+    if isinstance(sm, RouteSmoother) and config.slack_field and config.solid_clearance_hard:
+        field = SlackField.build(
+            geometry,
+            sm.route_xy,
+            sm.normal_xy,
+            lateral + config.field_step_m,
+            lo,
+            hi,
+            step_m=config.field_step_m,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+    cost = PathCost(
+        vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m, field=field
+    )
     cost.seed_routes = tuple(np.asarray(r, dtype=float) for r in seed_routes)
     return cost
 

@@ -1,0 +1,113 @@
+"""PURE precomputed slack field of the route frame: the hard constraints as one lookup table.
+
+In the route frame every spline sample i lies on the plane across the reference route at route
+sample i, at a lateral offset and an altitude the pigeon chooses. So the hard constraints can be
+tabulated once per problem on a (sample, lateral, altitude) grid: the *slack*, i.e. the smallest
+of (distance to buildings - required clearance), distance to the grown no-fly zones, distance to
+the wind cylinders (when entering them is infeasible) and distance to other vehicles' paths - the
+tube radius. An evaluation then reads four grid nodes per sample instead of querying thousands
+of prisms. The slack is 1-Lipschitz, so ``max over the 4 nodes of (slack(node) - |x - node|)`` is
+a lower bound of the slack at x: the lookup never calls a violating sample clear.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from gcs_planner.planning.geometry import WorldGeometry
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class SlackField:
+    slack: NDArray[np.float32]  # (S, NL, NZ)
+    lateral0_m: float
+    altitude0_m: float
+    step_lateral_m: float
+    step_altitude_m: float
+
+    @classmethod
+    def build(
+        cls,
+        geometry: WorldGeometry,
+        route_xy: FloatArray,
+        normal_xy: FloatArray,
+        lateral_m: float,
+        altitude_lo_m: float,
+        altitude_hi_m: float,
+        *,
+        step_m: float = 2.0,
+        cap_m: float = 8.0,
+        tubes: Sequence[FloatArray] = (),
+        tube_radius_m: float = 0.0,
+    ) -> SlackField:
+        nl = int(np.ceil(2 * lateral_m / step_m)) + 1
+        lat = -lateral_m + step_m * np.arange(nl)
+        nz = int(np.ceil((altitude_hi_m - altitude_lo_m) / step_m)) + 1
+        z = np.minimum(altitude_lo_m + step_m * np.arange(nz), altitude_hi_m)
+        s = len(route_xy)
+        xy = route_xy[:, None, :] + normal_xy[:, None, :] * lat[None, :, None]  # (S, NL, 2)
+        pts = np.empty((s, nl, nz, 3))
+        pts[..., :2] = xy[:, :, None, :]
+        pts[..., 2] = z[None, None, :]
+        flat = pts.reshape(-1, 3)
+        req = geometry.building_required_m
+        slack = np.full(len(flat), cap_m)
+        if geometry.buildings.n:
+            idx = np.arange(len(flat))
+            if geometry.cap is not None:
+                idx = np.flatnonzero(
+                    geometry.cap.may_be_near(flat, min(req + cap_m, geometry.cap.radius_m))
+                )
+            d = geometry.buildings.signed_distance(flat[idx], req + cap_m) - req
+            slack[idx] = np.minimum(slack[idx], d)
+        if geometry.no_fly is not None:
+            slack = np.minimum(slack, geometry.no_fly.signed_distance(flat, cap_m))
+        if geometry.wind is not None and geometry.wind_hard:
+            slack = np.minimum(slack, geometry.wind.signed_distance(flat, cap_m))
+        segs = [np.asarray(t, dtype=float) for t in tubes if len(t) >= 2]
+        if segs:
+            step = 1.0
+            pieces = []
+            for t in segs:
+                for a, b in zip(t[:-1], t[1:], strict=True):
+                    k = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
+                    pieces.append(a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a))
+            tree = cKDTree(np.concatenate(pieces))
+            d, _ = tree.query(flat, k=1, distance_upper_bound=tube_radius_m + cap_m + step)
+            d = np.where(np.isfinite(d), d - step / 2.0 - tube_radius_m, cap_m)
+            slack = np.minimum(slack, d)
+        return cls(
+            slack.reshape(s, nl, nz).astype(np.float32),
+            float(-lateral_m),
+            float(altitude_lo_m),
+            float(step_m),
+            float(step_m),
+        )
+
+    def lower_bound(self, lateral_m: FloatArray, altitude_m: FloatArray) -> FloatArray:
+        """Slack lower bound (P, S) at offsets (P, S): best of the 4 surrounding nodes."""
+        s, nl, nz = self.slack.shape
+        u = (lateral_m - self.lateral0_m) / self.step_lateral_m
+        v = (altitude_m - self.altitude0_m) / self.step_altitude_m
+        i0 = np.clip(np.floor(u).astype(np.intp), 0, nl - 2)
+        k0 = np.clip(np.floor(v).astype(np.intp), 0, nz - 2)
+        fu = (u - i0) * self.step_lateral_m
+        fv = (v - k0) * self.step_altitude_m
+        flat = self.slack.reshape(-1)
+        base_idx = (np.arange(s) * (nl * nz))[None, :] + i0 * nz + k0
+        best = np.full(lateral_m.shape, -np.inf)
+        for di in (0, 1):
+            du = fu - di * self.step_lateral_m
+            du2 = du * du
+            for dk in (0, 1):
+                dv = fv - dk * self.step_altitude_m
+                val = flat[base_idx + (di * nz + dk)] - np.sqrt(du2 + dv * dv)
+                np.maximum(best, val, out=best)
+        return best
