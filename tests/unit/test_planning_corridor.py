@@ -1,0 +1,123 @@
+"""Corridor routes, the route frame and its slack field, on a wall of towers with one gap."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.mission.model import PlannerSettings, Vehicle
+from gcs_planner.planning import corridor
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.encoding import Encoding
+from gcs_planner.planning.field import SlackField
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.planner import plan_vehicle
+from gcs_planner.planning.smoothing import RouteSmoother
+from gcs_planner.world.model import Building, World
+
+S = PlannerSettings(
+    pigeons=14,
+    iterations_geomagnetic=15,
+    iterations_landmark=8,
+    waypoints=5,
+    building_safety_m=8.0,
+    altitude_min_m=10.0,
+    altitude_max_m=100.0,
+    seed=2,
+)
+
+
+def box(x0, y0, x1, y1, h) -> Building:
+    return Building(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float), h)
+
+
+@pytest.fixture(scope="module")
+def wall() -> WorldGeometry:
+    # towers above the ceiling from y = -300 to 400 at x in [180, 220], except a gap y in [100, 140]
+    b = [box(180, y, 220, y + 40, 200.0) for y in range(-300, 100, 40)]
+    b += [box(180, y, 220, y + 40, 200.0) for y in range(140, 400, 40)]
+    world = World(tuple(b), np.array([-50.0, -300, 0]), np.array([450.0, 400, 120]))
+    return WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
+
+
+def vehicle() -> Vehicle:
+    return Vehicle(
+        "v", 1, np.array([0.0, 0.0, 0.0]), np.array([400.0, 0.0, 40.0]), 4.0, 12.0, 3000.0, 10.0
+    )
+
+
+def test_corridor_route_goes_through_the_gap_with_clear_legs(wall) -> None:
+    v = vehicle()
+    r = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, spacing_m=8.0)
+    assert r is not None
+    assert np.allclose(r[0, :2], v.start_m[:2]) and np.allclose(r[-1, :2], v.goal_m[:2])
+    assert (wall.leg_margins(r[:-1], r[1:]) >= 0.0).all()
+    crossing = r[np.argmin(np.abs(r[:, 0] - 200.0))]
+    assert 100.0 < crossing[1] < 140.0 or any(100 < p[1] < 140 for p in r[1:-1])
+    assert len(r) < 10
+
+
+def test_route_smoother_with_zero_offsets_is_the_route(wall) -> None:
+    route = np.array([[0.0, 0, 90], [200.0, 120, 90], [400.0, 0, 90]])
+    sm = RouteSmoother.along(route, 7, 101)
+    ctrl = np.zeros((1, 7, 3))
+    ctrl[..., 2] = 90.0
+    pts = sm.spline(ctrl)[0]
+    seg = np.linalg.norm(np.diff(route, axis=0), axis=1).sum()
+    assert np.linalg.norm(np.diff(pts, axis=0), axis=1).sum() == pytest.approx(seg, rel=1e-3)
+    np.testing.assert_allclose(pts[0], route[0]) and np.testing.assert_allclose(pts[-1], route[-1])
+
+
+def test_slack_field_is_a_lower_bound_and_exact_at_nodes(wall) -> None:
+    route = np.array([[0.0, 120, 90], [400.0, 120, 90]])
+    sm = RouteSmoother.along(route, 7, 81)
+    f = SlackField.build(wall, sm.route_xy, sm.normal_xy, 30.0, 10.0, 100.0, step_m=2.0, cap_m=8.0)
+    rng = np.random.default_rng(0)
+    lat = rng.uniform(-30, 30, (3, 81))
+    z = rng.uniform(10, 100, (3, 81))
+    lb = f.lower_bound(lat, z)
+    pts = np.concatenate(
+        [sm.route_xy[None] + sm.normal_xy[None] * lat[..., None], z[..., None]], -1
+    )
+    true = np.minimum(wall.buildings.signed_distance(pts, 16.0) - 8.0, 8.0)
+    assert (lb <= true + 1e-4).all()
+    assert (true - lb).max() < 3.0  # the bound is tight to within about a cell diagonal
+    node = f.lower_bound(np.full((1, 81), -30.0 + 2.0 * 7), np.full((1, 81), 10.0 + 2.0 * 20))
+    ptn = np.concatenate([sm.route_xy + sm.normal_xy * (-16.0), np.full((81, 1), 50.0)], -1)
+    exact = np.minimum(wall.buildings.signed_distance(ptn, 16.0) - 8.0, 8.0)
+    np.testing.assert_allclose(node[0], exact, atol=1e-4)
+
+
+def test_auto_frame_plans_through_the_gap(wall) -> None:
+    v = vehicle()
+    cfg = PlannerConfig(settings=S)
+    res = plan_vehicle(v, v.start_m, wall, cfg, np.random.default_rng(1))
+    assert res.feasible and res.leg_margin_m >= -cfg.flown_tolerance_m
+    assert res.stats.get("frame_route") == 1.0
+    w = res.waypoints_m
+    assert (wall.buildings.segment_clearance(w[:-1], w[1:], 50.0) >= 8.0 - 0.3).all()
+    # the gap detour is short: well under the 1.3 x straight line it would take to go around
+    assert res.length_m < 1.3 * (400.0 + 100.0 + 60.0)
+
+
+def test_line_encoding_round_trip() -> None:
+    enc = Encoding(
+        np.array([0.0, 0, 0]),
+        np.array([300.0, 400, 50]),
+        4,
+        "line",
+        200.0,
+        10.0,
+        120.0,
+        30.0,
+        np.array([-500.0, -500, 0]),
+        np.array([800.0, 900, 150]),
+        True,
+        True,
+        50.0,
+    )
+    x = np.random.default_rng(0).random((6, enc.dim))
+    ctrl, clips = enc.decode(x)
+    assert clips == 0 and ctrl.shape == (6, 6, 3)
+    again = np.array([enc.encode(c[1:-1], takeoff_m=c[0, 2], approach_m=c[-1, 2]) for c in ctrl])
+    np.testing.assert_allclose(again, x, atol=1e-9)
