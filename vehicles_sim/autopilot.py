@@ -17,6 +17,7 @@ preceding nav command starts (same effect for DO_CHANGE_SPEED placed before its 
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from enum import IntEnum
@@ -229,7 +230,7 @@ class Autopilot:
         if not self.landed:
             return it.RESULT_FAILED, "Takeoff: already flying"
         assert self.home_m is not None
-        alt = max(1.0, float(alt_rel_m))
+        alt = max(1.0, float(alt_rel_m)) if math.isfinite(alt_rel_m) else 1.0
         self.guided_target_m = np.array([self.pos_m[0], self.pos_m[1], self.home_m[2] + alt])
         return it.RESULT_ACCEPTED, f"Takeoff to {alt:.1f} m"
 
@@ -326,7 +327,7 @@ class Autopilot:
 
     def _run_do(self, item: it.MissionItem, now: float) -> int:
         """Execute a DO item; returns the next seq."""
-        if item.command == it.DO_CHANGE_SPEED and item.param2 > 0.0:
+        if item.command == it.DO_CHANGE_SPEED and 0.0 < item.param2 < 1e4:
             self.speed_mps = float(item.param2)
         elif item.command == it.DO_JUMP:
             target, repeat = int(item.param1), int(item.param2)
@@ -344,7 +345,7 @@ class Autopilot:
         if item.x != 0 or item.y != 0:
             en = lla_to_enu([item.lat_deg, item.lon_deg, self.origin.alt_m], self.origin)
             target[0], target[1] = en[0], en[1]
-        if item.z != 0.0 and item.frame != it.FRAME_MISSION:
+        if item.z != 0.0 and math.isfinite(item.z) and item.frame != it.FRAME_MISSION:
             if item.frame in it.ABSOLUTE_FRAMES:
                 target[2] = float(item.z) - self.origin.alt_m
             else:
@@ -365,8 +366,9 @@ class Autopilot:
         radius = radius or self.params.get("WPNAV_RADIUS", 200.0) / 100.0
         if item.command == it.NAV_TAKEOFF:
             target = self.pos_m.copy()
-            target[2] = self.home_m[2] + max(1.0, float(item.z))
-            if item.frame in it.ABSOLUTE_FRAMES and item.z != 0.0:
+            alt = float(item.z) if math.isfinite(item.z) else 0.0
+            target[2] = self.home_m[2] + max(1.0, alt)
+            if item.frame in it.ABSOLUTE_FRAMES and alt != 0.0:
                 target[2] = float(item.z) - self.origin.alt_m
             self.nav = _Nav(item.seq, item.command, target, TAKEOFF_TOLERANCE_M, 0.0, True)
         elif item.command == it.NAV_WAYPOINT:
@@ -375,6 +377,7 @@ class Autopilot:
             self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, stop)
         elif item.command in (it.NAV_LOITER_TIME, it.NAV_LOITER_UNLIM):
             hold = float(item.param1) if item.command == it.NAV_LOITER_TIME else float("inf")
+            hold = hold if hold == float("inf") or math.isfinite(hold) else 0.0
             self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, True)
         elif item.command == it.NAV_LAND:
             target = self._item_target(item)

@@ -9,6 +9,7 @@ uploaded fence before it is accepted (polygons need >= 3 vertices and no self-in
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -37,18 +38,20 @@ def polygon_runs(items: Sequence[MissionItem]) -> list[list[MissionItem]] | str:
     while i < len(items):
         it = items[i]
         if it.command in (FENCE_POLYGON_INCLUSION, FENCE_POLYGON_EXCLUSION):
+            if not math.isfinite(it.param1):
+                return f"polygon at seq {it.seq} has vertex count {it.param1}"
             count = int(round(it.param1))
             if count < 3:
                 return f"polygon at seq {it.seq} has {count} vertices (needs >= 3)"
             run = list(items[i : i + count])
             if len(run) < count or any(
-                v.command != it.command or int(round(v.param1)) != count for v in run
+                v.command != it.command or not abs(v.param1 - it.param1) < 0.5 for v in run
             ):
                 return f"polygon at seq {it.seq} is not {count} consecutive vertices"
             runs.append(run)
             i += count
         elif it.command in (FENCE_CIRCLE_INCLUSION, FENCE_CIRCLE_EXCLUSION):
-            if not it.param1 > 0.0:
+            if not (it.param1 > 0.0 and math.isfinite(it.param1)):
                 return f"circle at seq {it.seq} has radius {it.param1}"
             runs.append([it])
             i += 1

@@ -213,7 +213,11 @@ class MissionStore:
         if target not in (self.sysid, 0):
             self.counters["ignored"] += 1
             return []
-        return handler(self, msg, now)
+        try:
+            return handler(self, msg, now)
+        except (ValueError, OverflowError):  # NaN or absurd numbers in a field: drop the message
+            self.counters["ignored"] += 1
+            return []
 
     def on_timer(self, now: float) -> list[object]:
         up = self._upload

@@ -197,14 +197,15 @@ class SimVehicle:
             result, reason = self.ap.takeoff(p[6], now)
         elif cmd == it.DO_SET_MODE:
             # MAVSDK sends p1 = 129 (custom-mode flag plus armed): test the flag, not equality.
-            ok = int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
-                int(p[1]), now
+            ok = _int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
+                _int(p[1]), now
             )
             result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
         elif cmd == it.MISSION_START:
-            result, reason = self.ap.mission_start(now, int(p[0]))
+            result, reason = self.ap.mission_start(now, max(0, _int(p[0])))
         elif cmd == it.DO_SET_MISSION_CURRENT:
-            seq = int(p[0])
+            # p1 = -1 means "no change" (only p2, reset jump counters, would apply).
+            seq = _int(p[0])
             ok = seq < 0 or self.ap.set_current(seq, now)
             result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
             self._ack(msg, cmd, result)
@@ -216,12 +217,12 @@ class SimVehicle:
         elif cmd == it.NAV_LAND:
             result = it.RESULT_ACCEPTED if self.ap.set_mode(Mode.LAND, now) else it.RESULT_FAILED
         elif cmd == it.DO_CHANGE_SPEED:
-            if p[1] > 0:
+            if 0 < p[1] < 1e4:
                 self.ap.speed_mps = float(p[1])
         elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
-            result = self._set_interval(int(p[0]), p[1])
+            result = self._set_interval(_int(p[0]), p[1])
         elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
-            out = self.build(int(p[0]))
+            out = self.build(_int(p[0]))
             result = it.RESULT_ACCEPTED if out is not None else it.RESULT_UNSUPPORTED
             self._ack(msg, cmd, result)
             if out is not None:
@@ -253,6 +254,8 @@ class SimVehicle:
         self.flush_events()
 
     def _reposition(self, lat: float, lon: float, alt: float, frame: int | None) -> int:
+        if not all(math.isfinite(float(v)) for v in (lat, lon, alt)):
+            return it.RESULT_DENIED
         scale = 1e-7 if frame is not None else 1.0
         target = self._global_to_enu(lat * scale, lon * scale, alt, frame)
         return it.RESULT_ACCEPTED if self.ap.goto(target) else it.RESULT_FAILED
@@ -264,7 +267,7 @@ class SimVehicle:
         return np.array([enu[0], enu[1], up])
 
     def _on_set_position_target_global_int(self, msg: mav.MAVLink_message) -> None:
-        if msg.type_mask & 0b111 == 0b111:
+        if msg.type_mask & 0b111 == 0b111 or not math.isfinite(msg.alt):
             return  # position ignored: velocity targets are not simulated
         target = self._global_to_enu(
             msg.lat_int * 1e-7, msg.lon_int * 1e-7, msg.alt, msg.coordinate_frame
@@ -309,7 +312,7 @@ class SimVehicle:
 
     def _on_param_set(self, msg: mav.MAVLink_message) -> None:
         name = _param_name(msg.param_id)
-        if self.params.set(name, float(msg.param_value)):
+        if math.isfinite(msg.param_value) and self.params.set(name, float(msg.param_value)):
             self._log(logging.INFO, "param %s = %g", name, self.params[name])
             self.send(self.param_value(name))
 
@@ -487,6 +490,11 @@ class SimVehicle:
         if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
             return self.heartbeat()
         return None
+
+
+def _int(x: float) -> int:
+    """A command parameter as an integer; NaN, infinities and absurd values become -1."""
+    return int(x) if math.isfinite(x) and abs(x) < 2**31 else -1
 
 
 def _param_name(raw: object) -> str:
