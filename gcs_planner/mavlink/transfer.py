@@ -112,7 +112,9 @@ class MissionUpload(_Transfer):
     """GCS -> vehicle: MISSION_COUNT, answer each MISSION_REQUEST(_INT), finish on MISSION_ACK.
 
     Done(value=opaque_id or 0). Failed on an error ACK (INVALID_SEQUENCE is ignored: ArduPilot sends
-    it for a duplicate item and then re-requests), on DENIED (result 14) and when retries are spent.
+    it for a duplicate item and then re-requests), on DENIED (result 14), when ``max_retries``
+    consecutive timeouts pass without a word from the vehicle, and when it asks for no new item
+    for ``stall_timeout_s`` (ArduPilot cancels after 8 s, PX4 after 5 s: normally they say so first).
     ``all_items_sent`` tells the caller whether the vehicle may hold the whole mission despite a
     failure (e.g. the final ACK was lost): download and compare before uploading again.
     """
@@ -127,6 +129,7 @@ class MissionUpload(_Transfer):
         handshake_timeout_s: float = 1.5,
         item_timeout_s: float = 1.0,
         max_retries: int = 5,
+        stall_timeout_s: float = 10.0,
         gcs_system: int | None = GCS_SYSTEM_ID,
     ) -> None:
         super().__init__(
@@ -139,6 +142,8 @@ class MissionUpload(_Transfer):
         self.items = [replace(it, seq=i, mission_type=mission_type) for i, it in enumerate(items)]
         self.handshake_timeout_s = handshake_timeout_s
         self.item_timeout_s = item_timeout_s
+        self.stall_timeout_s = stall_timeout_s
+        self._progress_at: float | None = None  # when the vehicle last asked for a new seq
         self._sent: set[int] = set()
         self._last_sent: int | None = None
         self.requests_answered = 0
@@ -157,7 +162,15 @@ class MissionUpload(_Transfer):
 
     def start(self, now: float) -> list[Event]:
         self._deadline = now + self.handshake_timeout_s
+        self._progress_at = now
         return [Send(self._count())]
+
+    def deadline(self) -> float | None:
+        if self.finished or self._deadline is None:
+            return None
+        if self._progress_at is None:
+            return self._deadline
+        return min(self._deadline, self._progress_at + self.stall_timeout_s)
 
     def receive(self, msg: Any, now: float) -> list[Event]:
         if self.finished or not self._from_target(msg) or not self._type_matches(msg):
@@ -168,6 +181,8 @@ class MissionUpload(_Transfer):
             if not 0 <= seq < len(self.items):
                 return []  # not ours (a stale request from an older, longer transfer)
             self.retries = 0
+            if seq not in self._sent:
+                self._progress_at = now
             self._sent.add(seq)
             # resend target on timeout: the vehicle asks in order, so the highest seq asked for is
             # where it stands (a late duplicate request must not pull us back)
@@ -183,6 +198,9 @@ class MissionUpload(_Transfer):
                     return []
                 return self._finish(Done(int(getattr(msg, "opaque_id", 0) or 0)))
             if result == MAV_MISSION_INVALID_SEQUENCE:
+                # the vehicle is alive and waiting for another seq (ArduPilot's answer to a
+                # repeated item): not a retry spent; the stall watchdog bounds this
+                self.retries = 0
                 return []
             if result == MAV_MISSION_DENIED:
                 return self._finish(
@@ -194,6 +212,13 @@ class MissionUpload(_Transfer):
         return []
 
     def on_timer(self, now: float) -> list[Event]:
+        if self.finished:
+            return []
+        if self._progress_at is not None and now >= self._progress_at + self.stall_timeout_s:
+            stage = "MISSION_COUNT" if self._last_sent is None else f"item {self._last_sent}"
+            return self._finish(
+                Failed(f"upload stalled at {stage}: no new request for {self.stall_timeout_s:g} s")
+            )
         if not self._timed_out(now):
             return []
         if self.retries > self.max_retries:
@@ -213,6 +238,9 @@ class MissionDownload(_Transfer):
 
     Done(value=DownloadResult(items, opaque_id)). Items are requested one at a time in order;
     duplicates and out-of-order answers are ignored. Legacy MISSION_ITEM answers are accepted.
+    The GCS drives a download and every request is idempotent, so resends are quick (the
+    specification's 0.25 s per item) and many (20: give up after ~5 s of silence, PX4's abort time);
+    at 30 % loss each way an item is then lost with probability 0.51**21 < 1e-6.
     """
 
     def __init__(
@@ -221,9 +249,9 @@ class MissionDownload(_Transfer):
         target_system: int,
         target_component: int = 1,
         mission_type: int = 0,
-        handshake_timeout_s: float = 1.5,
-        item_timeout_s: float = 1.0,
-        max_retries: int = 5,
+        handshake_timeout_s: float = 0.5,
+        item_timeout_s: float = 0.25,
+        max_retries: int = 20,
         gcs_system: int | None = GCS_SYSTEM_ID,
     ) -> None:
         super().__init__(

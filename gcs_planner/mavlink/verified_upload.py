@@ -52,6 +52,8 @@ class VerifiedUpload:
         handshake_timeout_s: float = 1.5,
         item_timeout_s: float = 1.0,
         max_retries: int = 5,
+        download_item_timeout_s: float = 0.25,
+        download_max_retries: int = 20,
         gcs_system: int | None = GCS_SYSTEM_ID,
     ) -> None:
         self.items = list(items)
@@ -60,14 +62,20 @@ class VerifiedUpload:
         self.mission_type = mission_type
         self.autopilot = autopilot
         self.attempts = attempts
-        self._kw: dict[str, Any] = dict(
+        common: dict[str, Any] = dict(
             target_system=target_system,
             target_component=target_component,
             mission_type=mission_type,
+            gcs_system=gcs_system,
+        )
+        self._kw: dict[str, Any] = dict(
+            common,
             handshake_timeout_s=handshake_timeout_s,
             item_timeout_s=item_timeout_s,
             max_retries=max_retries,
-            gcs_system=gcs_system,
+        )
+        self._download_kw: dict[str, Any] = dict(
+            common, item_timeout_s=download_item_timeout_s, max_retries=download_max_retries
         )
         self.finished = False
         self.result: Done | Failed | None = None
@@ -101,7 +109,7 @@ class VerifiedUpload:
 
     def _start_download(self, now: float) -> list[Event]:
         self.stage = "download"
-        self._sub = MissionDownload(**self._kw)
+        self._sub = MissionDownload(**self._download_kw)
         return self._handle(self._sub.start(now), now)
 
     def _finish(self, event: Done | Failed) -> list[Event]:

@@ -484,18 +484,22 @@ def test_upload_empty_mission_clears() -> None:
     assert res == Done(0) and veh.stores[0] == []
 
 
-@pytest.mark.parametrize("max_retries", [5, 12])
-def test_download_round_trip_under_loss(max_retries: int) -> None:
+@pytest.mark.parametrize(
+    "kw,min_done",
+    [(dict(handshake_timeout_s=1.5, item_timeout_s=1.0, max_retries=5), 45), ({}, 50)],
+    ids=["spec-5-retries", "defaults"],
+)
+def test_download_round_trip_under_loss(kw: dict, min_done: int) -> None:
     """20 % loss each way: a request/answer round trip fails 36 % of the time, so with the
     specification's 5 retries an item is given up with probability 0.36**6 = 0.2 %. A failure must
-    then be a genuine retry exhaustion; with 12 retries every run must succeed."""
+    then be a genuine retry exhaustion; with the defaults (20 quick retries) every run succeeds."""
     items = make_items(30)
     done = 0
     for seed in range(50):
         veh = FakeVehicle()
         veh.stores[0] = list(items)
         link = Link(random.Random(100 + seed), loss=0.2, dup=0.1, latency_s=(0.001, 0.3))
-        dl = MissionDownload(target_system=VEHICLE, max_retries=max_retries)
+        dl = MissionDownload(target_system=VEHICLE, **kw)
         res, _ = link.run(dl, veh)
         if isinstance(res, Done):
             done += 1
@@ -503,8 +507,8 @@ def test_download_round_trip_under_loss(max_retries: int) -> None:
             assert same_items(res.value.items, items)
         else:
             assert isinstance(res, Failed) and "retries" in res.reason
-            assert dl.retries == max_retries + 1
-    assert done >= (45 if max_retries == 5 else 50)
+            assert dl.retries == dl.max_retries + 1
+    assert done >= min_done
 
 
 def test_download_empty_and_denied() -> None:
@@ -684,3 +688,32 @@ def test_verified_upload_refusal_is_final() -> None:
     vu = VerifiedUpload(make_items(3), target_system=VEHICLE, autopilot="px4")
     res, _ = Link(random.Random(0)).run(vu, FakeVehicle(deny=True))
     assert isinstance(res, Failed) and res.result == 14 and vu.uploads_started == 1
+
+
+def test_upload_invalid_sequence_is_liveness_but_stall_watchdog_ends_it() -> None:
+    """A vehicle that only ever complains INVALID_SEQUENCE keeps the retries fresh, but never
+    asking for a new item ends the upload after stall_timeout_s."""
+    up = MissionUpload(
+        make_items(3),
+        target_system=VEHICLE,
+        item_timeout_s=1.0,
+        max_retries=2,
+        stall_timeout_s=10.0,
+    )
+    veh, gcs = Codec(VEHICLE, 1), Codec()
+
+    def rx(msg: Any, now: float) -> list[Any]:
+        return up.receive(gcs.decode(veh.encode(msg))[0], now)
+
+    up.start(0.0)
+    rx(mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 0), 0.1)
+    now, result = 0.1, None
+    while not up.finished:
+        now = up.deadline() or now
+        for ev in up.on_timer(now):
+            if isinstance(ev, Send):
+                rx(mavlink2.MAVLink_mission_ack_message(255, 190, 13, 0), now + 0.01)
+            else:
+                result = ev
+    assert isinstance(result, Failed) and "stalled" in result.reason
+    assert now == pytest.approx(10.1)  # not after 3 timeouts: INVALID_SEQUENCE reset the count

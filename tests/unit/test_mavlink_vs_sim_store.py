@@ -71,9 +71,7 @@ def test_upload_download_against_sim_store(legacy: bool) -> None:
             assert res.result is None
         else:
             assert isinstance(res, Done) and res.value == store.opaque_id(0) != 0  # PX4-like CRC
-        dl, _ = sim_link(1000 + seed, loss=0.2).run(
-            MissionDownload(target_system=VEHICLE, max_retries=12), store
-        )
+        dl, _ = sim_link(1000 + seed, loss=0.2).run(MissionDownload(target_system=VEHICLE), store)
         assert isinstance(dl, Done), (seed, dl)
         assert dl.value.opaque_id == store.opaque_id(0)
         assert items_match(items, dl.value.items, autopilot="ardupilot") == []
