@@ -7,7 +7,7 @@ protocol; turns autopilot events into MISSION_ITEM_REACHED, MISSION_CURRENT, STA
 FENCE_STATUS and an immediate HEARTBEAT on mode or arming changes. Messages addressed to another
 system id are ignored and counted (``counters["other_target"]``).
 
-Telemetry intervals are in wall-clock seconds: a 20x simulation streams as often as a 1x one
+Message builders live in ``telemetry.py``. Telemetry intervals are in wall-clock seconds: a 20x simulation streams as often as a 1x one
 (each message just shows more flight), so ground stations see their usual rates.
 """
 
@@ -16,72 +16,20 @@ from __future__ import annotations
 import logging
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from . import items as it
+from . import telemetry
 from .autopilot import ArmedChanged, Autopilot, FenceBreached, ItemReached, Mode, ModeChanged, Text
 from .endpoint import Addr, VehicleEndpoint
-from .geo import GeoOrigin, enu_to_lla, lla_to_enu
+from .geo import GeoOrigin, lla_to_enu
 from .mission_store import MissionStore
 from .params import Params
+from .telemetry import FAST_STREAMS, SLOW_STREAMS, Kinematics
 
 log = logging.getLogger("vehicles_sim")
-
-M = mav
-SENSORS = (
-    M.MAV_SYS_STATUS_SENSOR_3D_GYRO
-    | M.MAV_SYS_STATUS_SENSOR_3D_ACCEL
-    | M.MAV_SYS_STATUS_SENSOR_3D_MAG
-    | M.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
-    | M.MAV_SYS_STATUS_SENSOR_GPS
-    | M.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
-    | M.MAV_SYS_STATUS_SENSOR_YAW_POSITION
-    | M.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
-    | M.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
-    | M.MAV_SYS_STATUS_AHRS
-    | M.MAV_SYS_STATUS_SENSOR_BATTERY
-    | M.MAV_SYS_STATUS_PREARM_CHECK
-)
-CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
-    | M.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
-)
-FAST_STREAMS = (
-    M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT,
-    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    M.MAVLINK_MSG_ID_ATTITUDE,
-    M.MAVLINK_MSG_ID_VFR_HUD,
-)
-SLOW_STREAMS = (
-    M.MAVLINK_MSG_ID_SYS_STATUS,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT,
-    M.MAVLINK_MSG_ID_MISSION_CURRENT,
-    M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE,
-    M.MAVLINK_MSG_ID_FENCE_STATUS,
-    M.MAVLINK_MSG_ID_HOME_POSITION,
-)
-GUIDED_LIKE = (Mode.AUTO, Mode.GUIDED, Mode.RTL, Mode.LAND, Mode.LOITER, Mode.BRAKE)
-
-
-@dataclass
-class Kinematics:
-    """The vehicle's row of the fleet state, plus its geodetic position, for telemetry."""
-
-    pos_m: np.ndarray
-    vel_mps: np.ndarray
-    yaw_rad: float
-    lla: np.ndarray
 
 
 class SimVehicle:
@@ -197,7 +145,7 @@ class SimVehicle:
             result, reason = self.ap.takeoff(p[6], now)
         elif cmd == it.DO_SET_MODE:
             # MAVSDK sends p1 = 129 (custom-mode flag plus armed): test the flag, not equality.
-            ok = _int(p[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
+            ok = _int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
                 _int(p[1]), now
             )
             result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
@@ -219,24 +167,24 @@ class SimVehicle:
         elif cmd == it.DO_CHANGE_SPEED:
             if 0 < p[1] < 1e4:
                 self.ap.speed_mps = float(p[1])
-        elif cmd == M.MAV_CMD_SET_MESSAGE_INTERVAL:
+        elif cmd == mav.MAV_CMD_SET_MESSAGE_INTERVAL:
             result = self._set_interval(_int(p[0]), p[1])
-        elif cmd == M.MAV_CMD_REQUEST_MESSAGE:
+        elif cmd == mav.MAV_CMD_REQUEST_MESSAGE:
             out = self.build(_int(p[0]))
             result = it.RESULT_ACCEPTED if out is not None else it.RESULT_UNSUPPORTED
             self._ack(msg, cmd, result)
             if out is not None:
                 self.send(out)
             return
-        elif cmd == M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
+        elif cmd == mav.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             self._ack(msg, cmd, result)
             self.send(self.autopilot_version())
             return
-        elif cmd == M.MAV_CMD_GET_HOME_POSITION:
+        elif cmd == mav.MAV_CMD_GET_HOME_POSITION:
             self._ack(msg, cmd, result)
-            self.send(self.build(M.MAVLINK_MSG_ID_HOME_POSITION))
+            self.send(self.build(mav.MAVLINK_MSG_ID_HOME_POSITION))
             return
-        elif cmd == M.MAV_CMD_DO_REPOSITION:
+        elif cmd == mav.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p[4], p[5], p[6], frame)
         else:
             result = it.RESULT_UNSUPPORTED
@@ -249,7 +197,9 @@ class SimVehicle:
             reason,
         )
         if reason and result != it.RESULT_ACCEPTED:
-            self.send(mav.MAVLink_statustext_message(M.MAV_SEVERITY_WARNING, reason[:50].encode()))
+            self.send(
+                mav.MAVLink_statustext_message(mav.MAV_SEVERITY_WARNING, reason[:50].encode())
+            )
         self._ack(msg, cmd, result)
         self.flush_events()
 
@@ -275,7 +225,7 @@ class SimVehicle:
         self.ap.goto(target)
 
     def _set_interval(self, msg_id: int, interval_us: float) -> int:
-        if self.build(msg_id) is None and msg_id != M.MAVLINK_MSG_ID_HEARTBEAT:
+        if self.build(msg_id) is None and msg_id != mav.MAVLINK_MSG_ID_HEARTBEAT:
             return it.RESULT_UNSUPPORTED
         if interval_us < 0:
             self.intervals[msg_id] = 0.0
@@ -287,10 +237,10 @@ class SimVehicle:
         return it.RESULT_ACCEPTED
 
     def _on_set_mode(self, msg: mav.MAVLink_message) -> None:
-        ok = msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
+        ok = msg.base_mode & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
             int(msg.custom_mode), self.sim_time()
         )
-        self._ack(msg, M.MAVLINK_MSG_ID_SET_MODE, it.RESULT_ACCEPTED if ok else it.RESULT_DENIED)
+        self._ack(msg, mav.MAVLINK_MSG_ID_SET_MODE, it.RESULT_ACCEPTED if ok else it.RESULT_DENIED)
         self.flush_events()
 
     def _on_mission_set_current(self, msg: mav.MAVLink_message) -> None:
@@ -347,7 +297,7 @@ class SimVehicle:
                 self.send(mav.MAVLink_statustext_message(ev.severity, ev.text[:50].encode()))
             elif isinstance(ev, FenceBreached):
                 self._log(logging.WARNING, "FENCE BREACH type %d", ev.breach_type)
-                self.send(self.build(M.MAVLINK_MSG_ID_FENCE_STATUS))
+                self.send(self.build(mav.MAVLINK_MSG_ID_FENCE_STATUS))
         self.send_mission_current()
         self.store.mission_busy = self.ap.running
 
@@ -355,7 +305,7 @@ class SimVehicle:
         key = (self.ap.current_seq, self.ap.mission_total(), self.ap.mission_state)
         if force or key != self._last_current:
             self._last_current = key
-            self.send(self.build(M.MAVLINK_MSG_ID_MISSION_CURRENT))
+            self.send(self.build(mav.MAVLINK_MSG_ID_MISSION_CURRENT))
 
     def tick_telemetry(self, now_wall: float) -> None:
         """Send whatever stream is due (called by the runner every few wall milliseconds)."""
@@ -375,121 +325,17 @@ class SimVehicle:
                 self.send(out)
 
     def heartbeat(self) -> mav.MAVLink_message:
-        base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-        if self.ap.mode in GUIDED_LIKE:
-            base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
-        if self.ap.armed:
-            base |= M.MAV_MODE_FLAG_SAFETY_ARMED
-        status = M.MAV_STATE_ACTIVE if self.ap.armed else M.MAV_STATE_STANDBY
-        return mav.MAVLink_heartbeat_message(
-            M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(self.ap.mode), status, 3
-        )
+        return telemetry.heartbeat(self)
 
     def autopilot_version(self) -> mav.MAVLink_message:
-        return mav.MAVLink_autopilot_version_message(
-            CAPABILITIES, (4 << 24) | (6 << 16) | (0 << 8) | 255, 0, 0, 0,
-            b"\0" * 8, b"\0" * 8, b"\0" * 8, 0x1209, 0x5741, 0x5349_4D00 + self.sysid,
-        )  # fmt: skip
-
-    def home_lla(self) -> np.ndarray:
-        home = self.ap.home_m if self.ap.home_m is not None else np.zeros(3)
-        return enu_to_lla(home, self.origin)
+        return telemetry.autopilot_version(self)
 
     def home_item(self) -> it.MissionItem:
         """What a download returns at seq 0: the real home, absolute altitude (ArduPilot)."""
-        if self.ap.home_m is None:
-            return it.MissionItem(0, it.FRAME_GLOBAL, it.NAV_WAYPOINT)
-        lat, lon, alt = self.home_lla()
-        return it.MissionItem(
-            0,
-            it.FRAME_GLOBAL,
-            it.NAV_WAYPOINT,
-            x=int(round(lat * 1e7)),
-            y=int(round(lon * 1e7)),
-            z=float(alt),
-        )
+        return telemetry.home_item(self)
 
-    def build(self, msg_id: int) -> mav.MAVLink_message | None:  # noqa: C901 - a flat table
-        ap, k = self.ap, self.kin
-        if k is None:
-            return None
-        t_ms = self.boot_ms
-        pos, vel = k.pos_m, k.vel_mps
-        home = ap.home_m if ap.home_m is not None else pos
-        lat7, lon7 = int(round(k.lla[0] * 1e7)), int(round(k.lla[1] * 1e7))
-        alt_mm = int(round(k.lla[2] * 1000.0))
-        rel_mm = int(round((pos[2] - home[2]) * 1000.0))
-        speed = float(math.hypot(vel[0], vel[1]))
-        yaw = k.yaw_rad
-        hdg_cdeg = int(round(math.degrees(yaw) * 100.0)) % 36000
-        if msg_id == M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT:
-            return mav.MAVLink_global_position_int_message(
-                t_ms, lat7, lon7, alt_mm, rel_mm,
-                int(vel[1] * 100), int(vel[0] * 100), int(-vel[2] * 100), hdg_cdeg,
-            )  # fmt: skip
-        if msg_id == M.MAVLINK_MSG_ID_LOCAL_POSITION_NED:
-            # Local origin: where the vehicle booted (its EKF origin), as on ArduPilot.
-            d = pos - self.ekf_origin_m
-            return mav.MAVLink_local_position_ned_message(
-                t_ms, d[1], d[0], -d[2], vel[1], vel[0], -vel[2]
-            )
-        if msg_id == M.MAVLINK_MSG_ID_ATTITUDE:
-            yaw_ned = (yaw + math.pi) % (2 * math.pi) - math.pi
-            return mav.MAVLink_attitude_message(t_ms, 0.0, 0.0, yaw_ned, 0.0, 0.0, 0.0)
-        if msg_id == M.MAVLINK_MSG_ID_VFR_HUD:
-            throttle = 0 if ap.landed else 50
-            return mav.MAVLink_vfr_hud_message(
-                speed, speed, hdg_cdeg // 100, throttle, k.lla[2], vel[2]
-            )
-        if msg_id == M.MAVLINK_MSG_ID_SYS_STATUS:
-            return mav.MAVLink_sys_status_message(
-                SENSORS, SENSORS, SENSORS, 100, 12600, 1000 if ap.armed else 0, 100,
-                0, 0, 0, 0, 0, 0,
-            )  # fmt: skip
-        if msg_id == M.MAVLINK_MSG_ID_GPS_RAW_INT:
-            cog = int(round(math.degrees(math.atan2(vel[0], vel[1])) * 100)) % 36000
-            return mav.MAVLink_gps_raw_int_message(
-                int(self.sim_time() * 1e6),
-                3,
-                lat7,
-                lon7,
-                alt_mm,
-                80,
-                120,
-                int(speed * 100),
-                cog,
-                14,
-            )
-        if msg_id == M.MAVLINK_MSG_ID_MISSION_CURRENT:
-            out = mav.MAVLink_mission_current_message(
-                ap.current_seq,
-                ap.mission_total(),
-                ap.mission_state,
-                1 if ap.mode == Mode.AUTO else 2,
-            )
-            out._mission_id = self.store.opaque_id(it.MISSION)
-            out._fence_id = self.store.opaque_id(it.FENCE)
-            out._rally_id = self.store.opaque_id(it.RALLY)
-            return out
-        if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
-            return mav.MAVLink_extended_sys_state_message(0, ap.landed_state())
-        if msg_id == M.MAVLINK_MSG_ID_FENCE_STATUS:
-            mitigation = 1 if int(self.params.get("FENCE_ACTION")) == 0 else 2
-            return mav.MAVLink_fence_status_message(
-                int(ap.breached), ap.breach_count, ap.breach_type, ap.breach_time_ms, mitigation
-            )
-        if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
-            lat, lon, alt = self.home_lla()
-            d = home - self.ekf_origin_m
-            return mav.MAVLink_home_position_message(
-                int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-                d[1], d[0], -d[2], [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(self.sim_time() * 1e6),
-            )  # fmt: skip
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return self.autopilot_version()
-        if msg_id == M.MAVLINK_MSG_ID_HEARTBEAT:
-            return self.heartbeat()
-        return None
+    def build(self, msg_id: int) -> mav.MAVLink_message | None:
+        return telemetry.build(self, msg_id)
 
 
 def _int(x: float) -> int:
