@@ -299,6 +299,17 @@ class Simulation:
         self.vehicles[sysid].endpoint.down = bool(down)
         log.info("%s: link %s", self.vehicles[sysid].name, "DOWN" if down else "up")
 
+    def set_impairment(
+        self,
+        sysid: int,
+        loss: float = 0.0,
+        latency_s: float = 0.0,
+        duplicate: float = 0.0,
+        reorder: float = 0.0,
+    ) -> None:
+        """Change one vehicle's link impairment while running (both directions)."""
+        self.vehicles[sysid].endpoint.impairment = Impairment(loss, latency_s, duplicate, reorder)
+
     def reboot(self, sysid: int) -> None:
         """Reset one vehicle as a reboot would: on the ground, disarmed, no mission; params kept."""
         old = self.vehicles[sysid]

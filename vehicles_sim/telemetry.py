@@ -179,9 +179,11 @@ def build(v: SimVehicle, msg_id: int) -> mav.MAVLink_message | None:  # noqa: C9
     if msg_id == M.MAVLINK_MSG_ID_EXTENDED_SYS_STATE:
         return mav.MAVLink_extended_sys_state_message(0, ap.landed_state())
     if msg_id == M.MAVLINK_MSG_ID_FENCE_STATUS:
+        # breach_time is in the vehicle's boot time, like time_boot_ms.
+        breach_ms = max(0, ap.breach_time_ms - int(v.boot_sim_s * 1000.0)) if ap.breach_count else 0
         mitigation = 1 if int(v.params.get("FENCE_ACTION")) == 0 else 2
         return mav.MAVLink_fence_status_message(
-            int(ap.breached), ap.breach_count, ap.breach_type, ap.breach_time_ms, mitigation
+            int(ap.breached), ap.breach_count, ap.breach_type, breach_ms, mitigation
         )
     if msg_id == M.MAVLINK_MSG_ID_HOME_POSITION:
         lat, lon, alt = home_lla(v)

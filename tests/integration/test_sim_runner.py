@@ -232,6 +232,14 @@ async def _test_commands_params_targets_link_down_and_reboot() -> None:
         assert sim.snapshot()[1]["fence_count"] == 4
         assert await gcs.upload(rows()) == 0
 
+        sim.set_impairment(1, loss=1.0)  # a per-vehicle impairment: everything lost
+        await asyncio.sleep(0.2)
+        gcs.drain()
+        await asyncio.sleep(1.2)
+        assert gcs.queue.empty()
+        sim.set_impairment(1)
+        await gcs.expect("HEARTBEAT", 3.0)
+
         sim.set_link_down(1, True)
         await asyncio.sleep(0.2)
         gcs.drain()

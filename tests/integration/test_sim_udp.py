@@ -239,3 +239,16 @@ def test_bad_arguments_exit_2(tmp_path: Path) -> None:
         [sys.executable, "-m", "vehicles_sim.cli", str(bad)], capture_output=True, timeout=30
     )
     assert r.returncode == 2 and b"origin" in r.stderr and b"Traceback" not in r.stderr
+
+
+def test_sigint_exits_cleanly(tmp_path: Path) -> None:
+    proc, ports = start_sim(tmp_path, "--vehicles", "2", "--origin", "47.39,8.54", "--gcs", "none")
+    try:
+        assert sorted(ports) == [1, 2] and ports[1] != ports[2]
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=10)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 0 and b"Traceback" not in err
