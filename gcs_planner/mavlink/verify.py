@@ -3,8 +3,11 @@
 Autopilots do not echo items byte for byte. Every autopilot may answer a MISSION_ITEM_INT frame
 with its float twin (6 -> 3, 5 -> 0, 11 -> 10: the same meaning); ArduPilot also returns a
 frame-2 (MISSION) command as frame 0 with zero coordinates, stores seq 0 as the real home (skipped
-here for missions; fences have no home), packs NAV_WAYPOINT hold/acceptance/pass radii as integers,
-and keeps no value for a NaN ("unchanged") parameter. Floats cross the wire as float32.
+here for missions; fences have no home), keeps altitudes in centimetres, returns a Copter
+NAV_WAYPOINT without its acceptance and pass radii (param2/3 = 0; Plane packs them in whole metres),
+returns 0 (or +-1) for a NaN ("unchanged") parameter, and fence items with autocontinue 0.
+Floats cross the wire as float32. The readings follow ArduPilot's
+``AP_Mission::mission_cmd_to_mavlink_int`` and ``MissionItemProtocol_Fence``.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from gcs_planner.mavlink.items import (
 _FLOAT_TWIN = {6: 3, 5: 0, 11: 10}
 REL_TOL = 1e-5
 ABS_TOL = 1e-4
-ALT_TOL_M = 0.01
+ALT_TOL_M = 0.02  # ArduPilot stores centimetres; float32 on the wire
+_CIRCLES = frozenset({5003, 5004})  # fence circles: radius in param1
 LATLON_TOL_E7 = 1
 
 
@@ -82,7 +86,11 @@ def _item_problems(a: MissionItem, b: MissionItem, ardupilot: bool) -> list[str]
     for i, (pa, pb) in enumerate(zip(a.params, b.params, strict=True), start=1):
         if math.isnan(pa) and (ardupilot or math.isnan(pb)):
             continue  # "unchanged": ArduPilot keeps no value for it
-        tol = 0.5 if ardupilot and a.command == CMD_NAV_WAYPOINT and i <= 3 else ABS_TOL
+        tol = ABS_TOL
+        if ardupilot and a.command == CMD_NAV_WAYPOINT and i in (2, 3) and pb == 0.0:
+            continue  # Copter does not store acceptance / pass radius (Plane packs them in bytes)
+        if ardupilot and (a.command == CMD_NAV_WAYPOINT and i <= 3 or a.command in _CIRCLES):
+            tol = 1.0  # whole seconds / metres in ArduPilot's storage
         if not _close(pa, pb, tol):
             out.append(f"{where}: param{i} {pa:g} sent, {pb:g} stored")
     if not no_position:

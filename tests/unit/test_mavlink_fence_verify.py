@@ -94,25 +94,27 @@ def _mission() -> list[MissionItem]:
 
 
 def ardupilot_download(items: list[MissionItem]) -> list[MissionItem]:
-    """What ArduCopter SITL returns: real home at 0, float frames, frame 2 as 0, NaN as 0."""
+    """What ArduCopter returns (AP_Mission::mission_cmd_to_mavlink_int): the real home at 0,
+    float frames, frame 2 as 0 with no position, altitudes in whole centimetres, only the params
+    Copter stores (NAV_WAYPOINT: delay; TAKEOFF: pitch; LAND: abort alt and +-1 in param4)."""
     out = [replace(items[0], x=473977000, y=85455000, z=488.3, frame=0)]
     for it in items[1:]:
         frame = {6: 3, 5: 0, 11: 10}.get(it.frame, it.frame)
-        x, y, z = it.x, it.y, it.z
+        x, y, z = it.x, it.y, float(np.float32(int(it.z * 100) / 100.0))
         if it.frame == 2:
             frame, x, y, z = 0, 0, 0, 0.0
-        params = [0.0 if np.isnan(p) else float(np.float32(p)) for p in it.params]
+        p = [0.0, 0.0, 0.0, 0.0]
+        if it.command == 16:
+            p[0] = it.param1
+        elif it.command == 22:
+            p[0] = it.param1
+        elif it.command == 21:
+            p[0], p[3] = it.param1, 1.0
+        else:
+            p = [0.0 if np.isnan(v) else float(np.float32(v)) for v in it.params]
         out.append(
             replace(
-                it,
-                frame=frame,
-                x=x,
-                y=y,
-                z=float(np.float32(z)),
-                param1=params[0],
-                param2=params[1],
-                param3=params[2],
-                param4=params[3],
+                it, frame=frame, x=x, y=y, z=z, param1=p[0], param2=p[1], param3=p[2], param4=p[3]
             )
         )
     return out
@@ -136,6 +138,9 @@ def test_mismatches_are_reported() -> None:
     one_off = list(got)
     one_off[3] = replace(one_off[3], x=one_off[3].x + 1)  # within 1 degE7: rounding
     assert items_match(sent, one_off, autopilot="ardupilot") == []
+    # PX4 keeps the acceptance radius: there a dropped one is a mismatch
+    no_radius = [replace(it, param2=0.0) if it.command == 16 else it for it in sent]
+    assert any("param2" in p for p in items_match(sent, no_radius, autopilot="px4"))
     speed = list(got)
     speed[2] = replace(speed[2], param2=9.0)
     assert any("seq 2: param2" in p for p in items_match(sent, speed, autopilot="ardupilot"))
