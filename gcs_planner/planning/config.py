@@ -47,6 +47,7 @@ class PlannerConfig:
     polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
     # flown legs / cooperation
     flown_tolerance_m: float = 0.25  # leg clearance may undercut the safety distance by this
+    tauten: bool = True  # pull the flown waypoints taut (flown.tauten), never lengthens
     separation_rounds: int = 6  # prioritised replans of conflicting pairs
     separation_rule: str = "3d"  # "3d": paths apart by separation_m; "4d": closest approach only
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min

@@ -125,3 +125,94 @@ def flown_waypoints(
 def polyline_length(waypoints_m: FloatArray) -> float:
     w = np.asarray(waypoints_m, dtype=float)
     return float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()) if len(w) > 1 else 0.0
+
+
+def tauten(
+    waypoints_m: FloatArray,
+    geometry: WorldGeometry,
+    *,
+    fixed: NDArray[np.bool_],
+    max_climb_tan: float,
+    altitude_lo_m: float,
+    altitude_hi_m: float,
+    tolerance_m: float = 0.25,
+    rounds: int = 6,
+    extra: Margins | None = None,
+    start_column_lo_m: float | None = None,
+    goal_column_lo_m: float | None = None,
+) -> FloatArray:
+    """Shorten the flown legs locally (a documented post-process, ``PlannerConfig.tauten``).
+
+    Each free waypoint is pulled towards the straight line through its neighbours (the full way,
+    half, a quarter or an eighth, the first that keeps both adjacent legs clear and within the climb
+    limit and the altitude band), and dropped when its neighbours see each other. Moves only
+    shorten the path (the triangle inequality), so the result is never longer than the input.
+    With ``start_column_lo_m`` / ``goal_column_lo_m`` the top of the takeoff column (waypoint 1)
+    and the approach point (waypoint -2) may slide down to that altitude when the leg beyond them
+    stays clear and within the climb limit: a shorter column plus a climbing leg."""
+    w = np.asarray(waypoints_m, dtype=float).copy()
+    fx = np.asarray(fixed, dtype=bool).copy()
+    alphas = np.array([1.0, 0.5, 0.25, 0.125])
+
+    def climb_ok(a: FloatArray, b: FloatArray) -> NDArray[np.bool_]:
+        d = b - a
+        return np.abs(d[:, 2]) <= max_climb_tan * np.hypot(d[:, 0], d[:, 1]) + 1e-6
+
+    def slide(k: int, nxt: int, lo: float) -> None:
+        z = float(w[k, 2])
+        if len(w) < 3 or lo >= z - 0.5:
+            return
+        cand = np.repeat(w[k][None], 8, axis=0)
+        cand[:, 2] = np.linspace(lo, z, 9)[:-1]  # lowest first
+        other = np.repeat(w[nxt][None], 8, axis=0)
+        m = geometry.leg_margins(cand, other)
+        col = np.repeat(w[k - 1 if k > 0 else 0][None], 8, axis=0) if k == 1 else other
+        if extra is not None:
+            m = np.minimum(m, extra(cand, other))
+        ok = (m >= -tolerance_m) & climb_ok(cand, other)
+        if k == 1:
+            ok &= geometry.leg_margins(col, cand) >= -tolerance_m
+        if ok.any():
+            w[k] = cand[int(np.flatnonzero(ok)[0])]
+
+    if start_column_lo_m is not None:
+        slide(1, 2, start_column_lo_m)
+
+    for _ in range(rounds):
+        moved = False
+        i = 1
+        while i < len(w) - 1:
+            if fx[i]:
+                i += 1
+                continue
+            a, p, b = w[i - 1], w[i], w[i + 1]
+            ab = b - a
+            t = float(np.clip(np.dot(p - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+            target = a + t * ab
+            if np.linalg.norm(target - p) < 0.05:
+                i += 1
+                continue
+            cand = p[None] + alphas[:, None] * (target - p)[None]
+            cand[:, 2] = np.clip(cand[:, 2], altitude_lo_m, altitude_hi_m)
+            # drop the waypoint outright if its neighbours see each other
+            legs_a = np.concatenate([a[None], np.repeat(a[None], 4, 0), cand])
+            legs_b = np.concatenate([b[None], cand, np.repeat(b[None], 4, 0)])
+            m = geometry.leg_margins(legs_a, legs_b)
+            if extra is not None:
+                m = np.minimum(m, extra(legs_a, legs_b))
+            ok = (m >= -tolerance_m) & climb_ok(legs_a, legs_b)
+            if ok[0]:
+                w = np.delete(w, i, axis=0)
+                fx = np.delete(fx, i)
+                moved = True
+                continue
+            good = ok[1:5] & ok[5:9]
+            if good.any():
+                w[i] = cand[int(np.flatnonzero(good)[0])]
+                moved = True
+            i += 1
+        if not moved:
+            break
+    if goal_column_lo_m is not None and len(w) >= 3:
+        slide(len(w) - 2, len(w) - 3, goal_column_lo_m)
+    return w

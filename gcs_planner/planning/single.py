@@ -23,7 +23,7 @@ from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.cost import Evaluation, PathCost
 from gcs_planner.planning.encoding import Encoding
 from gcs_planner.planning.field import SlackField
-from gcs_planner.planning.flown import flown_waypoints, polyline_length, tube_margins
+from gcs_planner.planning.flown import flown_waypoints, polyline_length, tauten, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.optimisers.base import IterationInfo
 from gcs_planner.planning.problem import Problem
@@ -290,6 +290,29 @@ def finish(
         tolerance_m=config.flown_tolerance_m,
         extra=tube_margins(cost.tubes, cost.tube_radius_m),
     )
+    if config.tauten and len(wps) > 2:
+        fixed = np.zeros(len(wps), dtype=bool)
+        fixed[[0, -1]] = True
+        if enc.ground_start:
+            fixed[1] = True  # the takeoff column's top
+        if enc.ground_goal:
+            fixed[-2] = True  # the approach point above the goal
+        wps = tauten(
+            wps,
+            geo,
+            fixed=fixed,
+            max_climb_tan=cost.tan_climb,
+            altitude_lo_m=enc.altitude_lo_m,
+            altitude_hi_m=enc.altitude_hi_m,
+            tolerance_m=config.flown_tolerance_m,
+            extra=tube_margins(cost.tubes, cost.tube_radius_m),
+            start_column_lo_m=min(enc.takeoff_lo_m, enc.altitude_hi_m)
+            if enc.ground_start
+            else None,
+            goal_column_lo_m=min(enc.approach_lo_m, enc.altitude_hi_m) if enc.ground_goal else None,
+        )
+        keep = np.r_[True, np.linalg.norm(np.diff(wps, axis=0), axis=1) > 1e-6]
+        wps = wps[keep]
     margin = float(geo.leg_margins(wps[:-1], wps[1:]).min()) if len(wps) > 1 else 0.0
     return SingleResult(
         cost.vehicle,
