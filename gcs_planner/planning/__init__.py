@@ -1,1 +1,16 @@
-"""PURE planning: encoding, smoothing, cost, optimisers, cooperation, emergency replanning."""
+"""PURE planning: encoding, smoothing, cost, optimisers, cooperation, emergency replanning.
+
+Entry points (no I/O, no clocks, randomness only through the Generator passed in):
+
+- ``planner.plan(mission, rng, *, progress=None, config=None) -> Plan``
+- ``emergency.affected_vehicles(plan, states, zone, settings) -> list[int]``
+- ``emergency.replan(mission, plan, states, zone, rng, *, progress=None, config=None)
+  -> ReplanResult(plan, affected, new_start_m, notes)`` with ``emergency.VehicleState``
+- ``config.PlannerConfig(settings=PlannerSettings, ...)``: every reading of the paper's gaps
+- ``optimisers.EcmPio / ClassicPio(...).minimize(problem, rng, *, max_evaluations, callback)``
+- ``progress.ProgressEvent``: what ``progress`` callbacks receive
+
+Pipeline per vehicle (``planner.plan_vehicle``): corridor search (``corridor``), frame choice,
+cost (``cost`` over ``smoothing`` of ``encoding``), optimiser, polish, flown legs (``flown``);
+then time coordination (``cooperation``) and separation (``separation``) for the team.
+"""

@@ -416,6 +416,20 @@ def plan(
     return assemble(team, co, geo, cfg, min3, min4)
 
 
+def _vehicle_stats(team: Team) -> dict[str, dict[str, object]]:
+    """Per vehicle: the frame the optimiser used and its counters (clips, Cauchy clips)."""
+    out: dict[str, dict[str, object]] = {}
+    for v, r in zip(team.vehicles, team.results, strict=True):
+        if r is None:
+            out[v.name] = {"replanned": False}
+            continue
+        st = dict(r.stats)
+        frame = "route" if st.pop("frame_route", 0.0) else "line"
+        st.pop("frame_line", None)
+        out[v.name] = {"frame": frame, "evaluations": r.evaluations, **st}
+    return out
+
+
 def assemble(
     team: Team,
     co: cooperation.Coordination,
@@ -471,6 +485,6 @@ def assemble(
         algorithm=cfg.settings.algorithm,
         seed=cfg.settings.seed,
         evaluations=int(team.evaluations),
-        settings=cfg.as_dict(),
+        settings={**cfg.as_dict(), "vehicles": _vehicle_stats(team)},
         notes=tuple(team.notes),
     )
