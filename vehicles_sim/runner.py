@@ -155,6 +155,7 @@ class Simulation:
             lambda: self._sim_t, self._wall, cfg.telemetry_hz,
         )  # fmt: skip
         holder.append(v)
+        v.on_reboot = lambda: self.reboot(spec.sysid)
         return v
 
     def _dispatch(self, sysid: int):  # noqa: ANN202

@@ -60,6 +60,7 @@ class SimVehicle:
         self.boot_sim_s = sim_time()
         self.kin: Kinematics | None = None
         self.counters = {"other_target": 0, "commands": 0}
+        self.on_reboot: Callable[[], None] | None = None  # set by the runner
         self.intervals: dict[int, float] = {}
         self.next_due: dict[int, float] = {}
         self.default_intervals(telemetry_hz)
@@ -184,6 +185,19 @@ class SimVehicle:
             self._ack(msg, cmd, result)
             self.send(self.build(mav.MAVLINK_MSG_ID_HOME_POSITION))
             return
+        elif cmd == mav.MAV_CMD_DO_FENCE_ENABLE:
+            self.params.set("FENCE_ENABLE", 1.0 if _int(p[0]) == 1 else 0.0)
+        elif cmd == mav.MAV_CMD_DO_SET_HOME:
+            result = self._set_home(p, frame)
+        elif cmd == mav.MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN:
+            if _int(p[0]) != 1 or self.on_reboot is None:
+                result = it.RESULT_UNSUPPORTED
+            elif self.ap.armed:
+                result, reason = it.RESULT_DENIED, "Reboot: disarm first"
+            else:
+                self._ack(msg, cmd, it.RESULT_ACCEPTED)
+                self.on_reboot()  # replaces this vehicle object in the simulation
+                return
         elif cmd == mav.MAV_CMD_DO_REPOSITION:
             result = self._reposition(p[4], p[5], p[6], frame)
         else:
@@ -209,6 +223,19 @@ class SimVehicle:
         scale = 1e-7 if frame is not None else 1.0
         target = self._global_to_enu(lat * scale, lon * scale, alt, frame)
         return it.RESULT_ACCEPTED if self.ap.goto(target) else it.RESULT_FAILED
+
+    def _set_home(self, p: list[float], frame: int | None) -> int:
+        """DO_SET_HOME: p1 = 1 here, else p5-p7 (absolute altitude, as ArduPilot reads it)."""
+        if _int(p[0]) == 1:
+            self.ap.home_m = self.ap.pos_m.copy()
+        else:
+            scale = 1e-7 if frame is not None else 1.0
+            lat, lon, alt = p[4] * scale, p[5] * scale, p[6]
+            if not all(math.isfinite(float(x)) for x in (lat, lon, alt)):
+                return it.RESULT_DENIED
+            self.ap.home_m = self._global_to_enu(lat, lon, alt, it.FRAME_GLOBAL)
+        self.send(self.build(mav.MAVLINK_MSG_ID_HOME_POSITION))
+        return it.RESULT_ACCEPTED
 
     def _global_to_enu(self, lat: float, lon: float, alt: float, frame: int | None) -> np.ndarray:
         enu = lla_to_enu([lat, lon, self.origin.alt_m], self.origin)

@@ -186,6 +186,14 @@ async def _test_commands_params_targets_link_down_and_reboot() -> None:
     gcs = await open_gcs(sim)
     try:
         assert await gcs.command(31999) == 3  # unknown -> UNSUPPORTED
+        assert await gcs.command(179, 0, 0, 0, 0, LAT + 0.001, LON, ALT + 5) == 0  # DO_SET_HOME
+        home, _ = await gcs.expect(
+            "HOME_POSITION",
+            pred=lambda m: abs(m.latitude - (LAT + 0.001) * 1e7) < 60,  # float32 params
+        )
+        assert home.altitude == pytest.approx((ALT + 5) * 1000, abs=20)
+        assert sim.vehicles[1].ap.home_m[1] == pytest.approx(111.2, abs=0.5)
+        assert await gcs.command(179, 1) == 0  # home = here again
         assert await gcs.command(300) == 2  # MISSION_START with no mission -> DENIED
         assert await gcs.command(400, 1, target=0) == 0  # broadcast target is ours too
         assert await gcs.command(400, 0) == 0
@@ -248,7 +256,7 @@ async def _test_commands_params_targets_link_down_and_reboot() -> None:
         sim.set_link_down(1, False)
         await gcs.expect("HEARTBEAT", 3.0)
 
-        sim.reboot(1)
+        assert await gcs.command(246, 1) == 0  # PREFLIGHT_REBOOT_SHUTDOWN: reboot
         snap = sim.snapshot()[1]
         assert snap["mission_count"] == 0 and snap["mode"] == "STABILIZE" and not snap["armed"]
         assert sim.vehicles[1].params["FENCE_ENABLE"] == 1.0  # params survive a reboot
