@@ -128,7 +128,7 @@ class Autopilot:
         self.breach_count = 0
         self.breach_time_ms = 0
         self.events: list[object] = []
-        self.pos_m = np.zeros(3) if home_m is None else self.home_m.copy()
+        self.pos_m = np.zeros(3) if home_m is None else np.asarray(home_m, dtype=float).copy()
         self.vel_mps = np.zeros(3)
 
     # ------------------------------------------------------------------ queries
