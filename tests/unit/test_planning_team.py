@@ -237,3 +237,25 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
         np.testing.assert_allclose(
             v.waypoints_m[1:], p.vehicle(v.sysid).waypoints_m[st.next_waypoint_index :]
         )
+
+
+def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:
+    m, p = city_plan
+    states = [state_at(v, 12.0) for v in p.vehicles]
+    st = states[0]
+    u = st.velocity_mps[:2] / np.linalg.norm(st.velocity_mps[:2])
+    r = m.vehicle(1).turn_radius_m
+    zone = NoFlyZone(
+        "flare",
+        center_m=st.position_m[:2] + 1.6 * r * u,
+        radius_m=0.5 * r,
+        floor_m=0.0,
+        ceiling_m=500.0,
+    )
+    res = replan(m, p, states, zone, np.random.default_rng(0))
+    assert 1 in res.affected
+    expect = st.position_m.copy()
+    expect[:2] += 0.5 * r * u
+    np.testing.assert_allclose(res.new_start_m[1], expect, atol=1e-6)
+    assert any("not clear" in n for n in res.notes)
+    assert res.plan.vehicle(1).min_no_fly_clearance_m >= -0.3
