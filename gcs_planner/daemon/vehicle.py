@@ -34,6 +34,11 @@ log = logging.getLogger(__name__)
 
 MODE_AUTO, MODE_GUIDED, MODE_LOITER, MODE_BRAKE = 3, 4, 5, 17
 MAV_CMD_DO_CHANGE_SPEED = 178
+# We drive downloads, so a short per-item timeout (the specification's 250 ms) with many retries
+# (give up after ~5 s without progress, like PX4) keeps a lossy link moving. Uploads are driven
+# by the vehicle's re-requests; our timer only resends the last item (a lost final ACK).
+DOWNLOAD_ITEM_TIMEOUT_S, DOWNLOAD_RETRIES = 0.25, 20
+UPLOAD_ITEM_TIMEOUT_S, UPLOAD_RETRIES = 0.5, 10
 
 
 @dataclass
@@ -106,6 +111,8 @@ class VehicleControl:
     async def download(self, mission_type: int = 0) -> list[MissionItem]:
         res = await self.run(
             MissionDownload(
+                item_timeout_s=DOWNLOAD_ITEM_TIMEOUT_S,
+                max_retries=DOWNLOAD_RETRIES,
                 target_system=self.sysid,
                 target_component=self.track.compid,
                 mission_type=mission_type,
@@ -142,6 +149,8 @@ class VehicleControl:
         t0 = time.monotonic()
         up = MissionUpload(
             items,
+            item_timeout_s=UPLOAD_ITEM_TIMEOUT_S,
+            max_retries=UPLOAD_RETRIES,
             target_system=self.sysid,
             target_component=self.track.compid,
             mission_type=mission_type,

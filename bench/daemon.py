@@ -1,0 +1,204 @@
+"""Daemon benchmarks (run by hand): prints Markdown tables.
+
+1. Upload time of a 100-item mission to one simulated vehicle at 0 %, 10 % and 30 % packet loss
+   (each direction), verified (opaque id or download and compare) every time.
+2. Replan latency: a no-fly zone raised mid-flight across the paths, from the event to every
+   affected vehicle confirmed (MISSION_CURRENT) on its new first waypoint, for 3 and 20 vehicles.
+
+    python bench/daemon.py [--repeats N] [--sizes 3,20] [--skip-upload] [--skip-replan]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import statistics
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+
+from gcs_planner.daemon.link import LinkHub
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.daemon.registry import Registry
+from gcs_planner.daemon.vehicle import VehicleControl
+from gcs_planner.mavlink.items import mission_items_from_waypoints
+from gcs_planner.mission import load
+from gcs_planner.mission.model import Vehicle
+from gcs_planner.world.model import NoFlyZone
+from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+SMALL = Path(__file__).resolve().parents[1] / "gcs_planner" / "missions" / "small.yaml"
+
+
+async def upload_once(loss: float, seed: int) -> tuple[float, int, bool]:
+    mission = load(str(SMALL))
+    o = mission.origin
+    hub = LinkHub()
+    link = await hub.add("udpin:127.0.0.1:0")
+    reg = Registry(hub, {1: "bench"}, o)
+    hub.start()
+    reg.start()
+    sim = Simulation(
+        SimConfig(
+            o.lat_deg,
+            o.lon_deg,
+            o.alt_m,
+            [SimVehicleSpec(1, (0.0, 0.0, 0.0))],
+            gcs_port=link.local_port or 0,
+            loss=loss,
+            seed=seed,
+        )
+    )
+    await sim.start()
+    try:
+        assert await reg.wait_connected({1}, 20.0) == {1}
+        v = Vehicle("bench", 1, np.zeros(3), np.array([900.0, 900, 40]), 4, 12, 10000, 15)
+        t = np.linspace(0.0, 1.0, 96)[:, None]
+        wps = np.vstack([[0.0, 0, 0], np.hstack([900 * t, 900 * t**2, 30 + 10 * t])])
+        items = mission_items_from_waypoints(wps, 8.0, v, o, takeoff=True)
+        assert len(items) == 100, len(items)
+        vc = VehicleControl(v, reg.tracks[1], hub, reg)
+        t0 = time.monotonic()
+        await vc.upload_with_retries(items, attempts=5)
+        dt = time.monotonic() - t0
+        stored = sim.vehicles[1].store.items(0)
+        ok = len(stored) == 100 and all(
+            (a.command, a.x, a.y) == (b.command, b.x, b.y)
+            for a, b in zip(items[1:], stored[1:], strict=True)
+        )
+        return dt, vc.upload_failures, ok
+    finally:
+        await sim.stop()
+        await reg.close()
+        await hub.close()
+
+
+def team_mission(n: int):
+    """small.yaml's city with ``n`` vehicles from the south edge to the north edge."""
+    m = load(str(SMALL))
+    if n <= len(m.vehicles):
+        return m
+    base = m.vehicles[0]
+    xs = np.linspace(-60.0, 1060.0, n)
+    vehicles = tuple(
+        replace(
+            base,
+            name=f"uav{i + 1}",
+            sysid=i + 1,
+            start_m=np.array([x, -70.0, 0.0]),
+            goal_m=np.array([x, 1070.0, 40.0 + 20.0 * (i % 3)]),
+        )
+        for i, x in enumerate(xs)
+    )
+    planner = replace(
+        m.planner,
+        pigeons=12,
+        iterations_geomagnetic=20,
+        iterations_landmark=10,
+        waypoints=5,
+        separation_m=6.0,
+    )
+    return replace(m, vehicles=vehicles, planner=planner, events=())
+
+
+async def replan_once(n: int, speedup: float) -> dict[str, float]:
+    mission = team_mission(n)
+    if n <= 3:
+        mission = replace(mission, events=())
+    o = mission.origin
+    with tempfile.TemporaryDirectory() as state:
+        cfg = DaemonConfig(
+            links=["udpin:127.0.0.1:0"],
+            launch=True,
+            api_port=None,
+            state_dir=Path(state),
+            time_scale=speedup,
+            fresh=True,
+            wait_vehicles_s=30.0,
+            exit_when_done=False,
+        )
+        orch = Orchestrator(mission, cfg)
+        await orch.start()
+        sim = Simulation(
+            SimConfig(
+                o.lat_deg,
+                o.lon_deg,
+                o.alt_m,
+                [
+                    SimVehicleSpec(
+                        v.sysid, tuple(float(x) for x in v.start_m), speed_max_mps=v.speed_max_mps
+                    )
+                    for v in mission.vehicles
+                ],
+                gcs_port=orch.gcs_port or 0,
+                speedup=speedup,
+            )
+        )
+        await sim.start()
+        serving = asyncio.create_task(orch.serve())
+        t_plan = time.monotonic()
+        try:
+            while orch.phase != "flying" or orch.mission_time_s() < 30.0:
+                if serving.done():
+                    serving.result()
+                await asyncio.sleep(0.1)
+            plan_s = time.monotonic() - t_plan
+            zone = NoFlyZone(
+                "bench", center_m=np.array([520.0, 560.0]), radius_m=70.0, floor_m=0, ceiling_m=400
+            )
+            rec = (await orch.add_zone(zone))["result"]
+        finally:
+            orch.stop()
+            await serving
+            await sim.stop()
+    return {
+        "affected": len(rec.get("affected", [])),
+        "planning_s": rec.get("planning_s") or 0.0,
+        "latency_s": rec.get("replan_latency_s") or float("nan"),
+        "initial_s": plan_s,
+        "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
+    }
+
+
+async def main(args: argparse.Namespace) -> None:
+    if not args.skip_upload:
+        print("\n### Upload of a 100-item mission (verified), one simulated vehicle\n")
+        print("| loss each way | median s | min s | max s | failed attempts | stored == sent |")
+        print("|---:|---:|---:|---:|---:|:---:|")
+        for loss in (0.0, 0.1, 0.3):
+            runs = [await upload_once(loss, seed) for seed in range(args.repeats)]
+            times = [r[0] for r in runs]
+            print(
+                f"| {loss:.0%} | {statistics.median(times):.2f} | {min(times):.2f} | {max(times):.2f} "
+                f"| {sum(r[1] for r in runs)} | {'yes' if all(r[2] for r in runs) else 'NO'} |"
+            )
+    if not args.skip_replan:
+        print(
+            "\n### Replan latency: event -> every affected vehicle confirmed on its new first waypoint\n"
+        )
+        print(
+            "| vehicles | affected | planning s | latency s | all uploads ok | initial plan + upload + launch s |"
+        )
+        print("|---:|---:|---:|---:|:---:|---:|")
+        for n in args.sizes:
+            for _ in range(args.repeats if n <= 3 else 1):
+                r = await replan_once(n, args.speedup)
+                print(
+                    f"| {n} | {r['affected']} | {r['planning_s']:.2f} | {r['latency_s']:.2f} | "
+                    f"{'yes' if r['ok'] else 'NO'} | {r['initial_s']:.1f} |"
+                )
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--sizes", type=lambda s: [int(x) for x in s.split(",")], default=[3, 20])
+    p.add_argument("--speedup", type=float, default=4.0)
+    p.add_argument("--skip-upload", action="store_true")
+    p.add_argument("--skip-replan", action="store_true")
+    logging.basicConfig(level=logging.ERROR)
+    asyncio.run(main(p.parse_args()))
