@@ -131,9 +131,10 @@ class WorldGeometry:
         return float(self.buildings.segment_clearance(w[:-1], w[1:], cap_m).min())
 
     def no_fly_clearance(self, waypoints_m: FloatArray, cap_m: float = 1000.0) -> float:
-        """Smallest distance from the legs to the grown no-fly zones (capped; negative = inside)."""
+        """Smallest distance from the legs to the grown no-fly zones (capped; negative = inside;
+        infinite when the world has no zones)."""
         if self.no_fly is None:
-            return cap_m
+            return float("inf")  # no zones at all
         w = np.asarray(waypoints_m, dtype=float)
         if len(w) < 2:
             return float(self.no_fly.signed_distance(w, cap_m).min(initial=cap_m))
