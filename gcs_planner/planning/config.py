@@ -25,7 +25,6 @@ class PlannerConfig:
     slack_field: bool = True  # route frame: tabulate the hard constraints once (field.py)
     field_step_m: float = 2.0  # lateral and vertical node spacing of that table
     corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
-    corridor_altitude: str = "top"  # corridor searched at the top of the altitude band
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     air_columns: bool = True  # starts/goals in the air may climb/descend vertically (multicopter)
