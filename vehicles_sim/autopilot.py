@@ -34,6 +34,10 @@ TAKEOFF_TOLERANCE_M = 0.5
 HOLD_CAPTURE_MPS = 0.5
 
 
+def _dist_h(a: np.ndarray, b: np.ndarray) -> float:
+    return math.hypot(float(a[0] - b[0]), float(a[1] - b[1]))
+
+
 class Mode(IntEnum):
     STABILIZE = 0
     AUTO = 3
@@ -434,7 +438,7 @@ class Autopilot:
 
     def _hold_point(self) -> np.ndarray | None:
         """Brake to a stop, then hold where the vehicle came to rest."""
-        if self.hold_m is None and float(np.hypot(*self.vel_mps[:2])) < HOLD_CAPTURE_MPS:
+        if self.hold_m is None and math.hypot(self.vel_mps[0], self.vel_mps[1]) < HOLD_CAPTURE_MPS:
             self.hold_m = self.pos_m.copy()
         return self.hold_m
 
@@ -478,7 +482,7 @@ class Autopilot:
             return self._fly(target, 0.0, True)
         if self.rtl_phase == "return":
             target = np.array([self.home_m[0], self.home_m[1], self._rtl_up])
-            if float(np.hypot(*(self.pos_m[:2] - self.home_m[:2]))) < 2.0:
+            if _dist_h(self.pos_m, self.home_m) < 2.0:
                 self.rtl_phase = "land"
             return self._fly(target, self.cruise_default(), True)
         return self._update_land(now, on_ground, self.home_m)
@@ -494,7 +498,7 @@ class Autopilot:
             return self._fly(nav.target_m, self.speed_mps, True)
         if nav.command == it.NAV_LAND:
             if nav.phase == "go":
-                if float(np.hypot(*(self.pos_m[:2] - nav.target_m[:2]))) <= nav.radius_m:
+                if _dist_h(self.pos_m, nav.target_m) <= nav.radius_m:
                     nav.phase = "descend"
                 else:
                     return self._fly(nav.target_m, self.speed_mps, True)
@@ -510,7 +514,8 @@ class Autopilot:
                 return self._idle()
             return self._update_rtl(now, on_ground)
         # WAYPOINT, LOITER_TIME, LOITER_UNLIM
-        dist = float(np.linalg.norm(self.pos_m - nav.target_m))
+        p, q = self.pos_m, nav.target_m
+        dist = math.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
         if nav.t_arrived is None and dist <= nav.radius_m:
             nav.t_arrived = now
         if nav.t_arrived is not None and now - nav.t_arrived >= nav.hold_s:
