@@ -20,7 +20,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -29,7 +29,7 @@ from .autopilot import Autopilot
 from .endpoint import Impairment, VehicleEndpoint
 from .geo import GeoOrigin, enu_to_lla
 from .mission_store import MissionStore
-from .params import Params, default_specs
+from .params import FENCE_ACTIONS, Params, default_specs
 from .vehicle import Kinematics, SimVehicle
 
 log = logging.getLogger("vehicles_sim")
@@ -78,7 +78,6 @@ class SimConfig:
     stall_timeout_s: float = 8.0
     accel_mps2: float = 2.5
     ardupilot_frames: bool = False  # downloads map 5->0, 6->3, 11->10, frame 2 -> 0 (ArduCopter)
-    extra: dict[str, object] = field(default_factory=dict)
 
 
 class Simulation:
@@ -93,6 +92,10 @@ class Simulation:
             )
         if cfg.speedup <= 0 or cfg.physics_dt_s <= 0:
             raise ValueError("speedup and physics_dt_s must be positive")
+        if cfg.fence_action not in FENCE_ACTIONS:
+            raise ValueError(
+                f"fence_action must be one of {sorted(FENCE_ACTIONS)}, not {cfg.fence_action!r}"
+            )
         self.cfg = cfg
         self.origin = GeoOrigin(cfg.origin_lat_deg, cfg.origin_lon_deg, cfg.origin_alt_m)
         specs = cfg.vehicles
