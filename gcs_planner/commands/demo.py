@@ -119,10 +119,11 @@ async def run_demo(
         raise InfeasibleMissionError(
             bad[0].infeasible_reason or "no feasible path", vehicle=bad[0].name
         )
+    plan_wall_s = time.monotonic() - t0
     mission = _zones_across_paths(mission, plan, say)
     speedup = speedup or _auto_speedup(plan.arrival_time_s)
     say(
-        f"planned in {time.monotonic() - t0:.1f} s: common arrival {plan.arrival_time_s:.1f} s, "
+        f"planned in {plan_wall_s:.1f} s: common arrival {plan.arrival_time_s:.1f} s, "
         f"min separation {plan.min_separation_m:.1f} m; flying at {speedup:g}x"
     )
 
@@ -181,22 +182,23 @@ async def run_demo(
             watcher.cancel()
             snapshot = sim.snapshot()
             await sim.stop()
-    report = _full_report(orch, report, snapshot, speedup, out)
+    flight = report
+    report = _full_report(orch, flight, snapshot, speedup, out, plan_wall_s)
     say("")
-    say(_table(report))
-    for ev in report["events"]:
+    say(_table(flight))
+    for ev in flight["events"]:
         if ev.get("replan_latency_s") is not None:
             say(
                 f"\nreplan '{ev['zone']}' at {ev['at_s']:.1f} s: affected {ev['affected']}, "
                 f"latency {ev['replan_latency_s']:.2f} s wall (planning {ev['planning_s']:.2f} s)"
             )
-    arrivals = [v["arrival_time_s"] for v in report["vehicles"] if v["arrival_time_s"] is not None]
+    arrivals = [v["arrival_time_s"] for v in flight["vehicles"] if v["arrival_time_s"] is not None]
     if arrivals:
         say(
             f"arrivals within {max(arrivals) - min(arrivals):.1f} s of each other; "
             f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}"
         )
-    say(f"wrote {out / 'report.json'} and {out / 'replan.png'}")
+    say(f"wrote {out / 'report.json'}, {out / 'replan.png'} and {out / 'flight.png'}")
     return report
 
 
@@ -227,7 +229,7 @@ def _zones_across_paths(mission: Any, plan: Any, say: Any) -> Any:
             k = int(np.searchsorted(np.cumsum(seg), flown)) + 1
             pos = _along(w, flown)
             states.append(VehicleState(vp.sysid, pos, np.zeros(3), min(k, len(w) - 1)))
-            rest[vp.sysid] = (np.vstack([pos[None], w[min(k, len(w) - 1):]]), vp.length_m - flown)
+            rest[vp.sysid] = (np.vstack([pos[None], w[min(k, len(w) - 1) :]]), vp.length_m - flown)
         if affected_vehicles(plan, states, z, mission.planner):
             events.append(ev)
             continue
@@ -236,8 +238,10 @@ def _zones_across_paths(mission: Any, plan: Any, say: Any) -> Any:
         clear = z.radius_m + mission.planner.no_fly_margin_m + 60.0
         center = _along(path, min(max(0.45 * left, clear), left - clear))[:2]
         zone = replace(z, center_m=center)
-        say(f"the scheduled zone '{z.name}' misses every planned path; moved onto "
-            f"{plan.vehicle(sysid).name}'s path at ({center[0]:.0f}, {center[1]:.0f}) m")
+        say(
+            f"the scheduled zone '{z.name}' misses every planned path; moved onto "
+            f"{plan.vehicle(sysid).name}'s path at ({center[0]:.0f}, {center[1]:.0f}) m"
+        )
         events.append(replace(ev, zone=zone))
     return replace(mission, events=tuple(events))
 
@@ -257,41 +261,72 @@ async def _narrate(orch: Any, say: Any) -> None:
 
 
 def _full_report(
-    orch: Any, report: dict[str, Any], snapshot: Any, speedup: float, out: Path
+    orch: Any, report: dict[str, Any], snapshot: Any, speedup: float, out: Path, plan_wall_s: float
 ) -> dict[str, Any]:
+    """The planner's report.json of the launched plan, plus what happened in flight."""
     from gcs_planner.daemon.figures import replan_figure
-    from gcs_planner.daemon.journal import plan_to_json
+    from gcs_planner.export.plots import write_replan_png
+    from gcs_planner.export.report import report as plan_report
 
-    report = dict(report)
-    report["speedup"] = speedup
-    try:
-        from gcs_planner.export.report import plan_report  # the planner's fields, when available
-
-        report["plan"] = plan_report(orch.initial_plan, orch.mission)
-    except (ImportError, TypeError, AttributeError):
-        report["plan"] = plan_to_json(orch.initial_plan)
-    report["final_plan"] = plan_to_json(orch.plan)
-    report["simulator"] = {
-        str(k): {
-            kk: (np.asarray(vv).tolist() if isinstance(vv, np.ndarray | tuple) else vv)
-            for kk, vv in v.items()
-        }
+    doc = plan_report(orch.mission, orch.initial_plan, wall_time_s=plan_wall_s)
+    flight = {v["sysid"]: v for v in report["vehicles"]}
+    for v in doc["vehicles"]:
+        f = flight[v["sysid"]]
+        v.update(
+            {
+                k: f[k]
+                for k in (
+                    "arrived",
+                    "arrival_time_s",
+                    "entered_no_fly_zone",
+                    "replans",
+                    "uploads",
+                    "flown_length_m",
+                    "fence_uploads",
+                    "upload_failures",
+                )
+            }
+        )
+        v["final_cruise_speed_mps"] = f["cruise_speed_mps"]
+    doc["events"] = [
+        {**e, "replan_latency_s": e.get("replan_latency_s")}
+        for e in report["events"]
+        if e["kind"] not in ("arrival",)
+    ]
+    doc["arrivals_s"] = {str(k): f["arrival_time_s"] for k, f in flight.items()}
+    doc["final_plan"] = plan_report(orch.mission, orch.plan)
+    doc["speedup"] = speedup
+    doc["links"] = report["links"]
+    doc["simulator"] = {
+        str(k): {kk: (list(vv) if isinstance(vv, tuple) else vv) for kk, vv in v.items()}
         for k, v in (snapshot or {}).items()
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "report.json").write_text(json.dumps(report, indent=1, default=str))
+    (out / "report.json").write_text(json.dumps(doc, indent=1, default=str))
+    if orch.replans:
+        r = orch.replans[0]
+        write_replan_png(
+            out / "replan.png",
+            orch.mission,
+            r["before"],
+            r["after"],
+            r["zone"],
+            positions_m=r["positions_m"],
+            new_starts_m=r["new_starts_m"],
+            title=f"{orch.mission.name}: pop-up zone '{r['zone'].name}' at "
+            f"{r['at_s']:.0f} s, dashed before, solid after",
+        )
     tracks = {s: np.asarray([p[1:] for p in tr]) for s, tr in orch.trajectories.items() if tr}
-    zones = [z for z, _ in orch.zones]
     replan_figure(
-        out / "replan.png",
+        out / "flight.png",
         orch.mission.world,
         orch.initial_plan,
         orch.plan,
-        zones,
+        [z for z, _ in orch.zones],
         tracks,
-        title=f"{orch.mission.name}: pop-up no-fly zone and replanning",
+        title=f"{orch.mission.name}: planned at launch / flown",
     )
-    return report
+    return doc
 
 
 def run(args: argparse.Namespace) -> int:

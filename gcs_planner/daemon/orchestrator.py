@@ -121,6 +121,7 @@ class Orchestrator:
         self.clock = MissionClock(cfg.time_scale)
         self.phase = "starting"
         self.history: list[dict[str, Any]] = []
+        self.replans: list[dict[str, Any]] = []  # before/after plans of each replan (figures)
         self.fired: set[int] = set()
         self.trajectories: dict[int, list[tuple[float, float, float, float]]] = {
             v.sysid: [] for v in mission.vehicles
@@ -816,6 +817,16 @@ class Orchestrator:
             )
         planning_s = time.monotonic() - t0
         new_plan: Plan = result.plan
+        self.replans.append(
+            {
+                "at_s": at_s,
+                "zone": zone,
+                "before": view,
+                "after": new_plan,
+                "positions_m": {st.sysid: np.asarray(st.position_m) for st in states},
+                "new_starts_m": dict(result.new_start_m),
+            }
+        )
         replanned = set(result.affected) | (affected & set(force or ()))
         self.plan_rev += 1
         rev = self.plan_rev
