@@ -223,11 +223,13 @@ class MissionStore:
         up = self._upload
         if up is None:
             return []
-        if now - up.last_rx_s >= self.stall_s:
+        # compare against the same sums deadline() returns, so a timer fired exactly at the
+        # deadline always acts (now - last >= d can be false by float rounding when now == last + d)
+        if now >= up.last_rx_s + self.stall_s:
             self._upload = None
             self.counters["cancelled"] += 1
             return [_ack(up.sysid, up.compid, it.MISSION_OPERATION_CANCELLED, up.mission_type)]
-        if now - up.last_request_s >= self.rerequest_s:
+        if now >= up.last_request_s + self.rerequest_s:
             return [self._request(up, now)]
         return []
 

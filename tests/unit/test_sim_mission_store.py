@@ -347,3 +347,23 @@ def test_ardupilot_frames_option_maps_downloads() -> None:
     assert fetch(1).frame == 3 and fetch(1).x == rows[1].x
     do = fetch(3)
     assert (do.frame, do.x, do.y, do.z, do.param2) == (0, 0, 0, 0.0, 7.0)
+
+
+@pytest.mark.parametrize("t0", [0.1, 0.7, 1e5 + 0.3, 123456.789])
+def test_timer_fired_at_its_own_deadline_always_acts(t0: float) -> None:
+    # An event loop sleeps until deadline() and calls on_timer(deadline()); if that call did
+    # nothing (float rounding in now - last >= d), the loop would spin on the same deadline.
+    store = new_store(rerequest_s=0.1, stall_s=0.3)
+    gcs = GcsStub()
+    codec = Codec(SYSID)
+    count = mav.MAVLink_mission_count_message(SYSID, 1, 3, 0)
+    store.receive(codec.decode(gcs.codec.encode(count))[0], t0)
+    kinds = []
+    for _ in range(10):
+        d = store.deadline()
+        if d is None:
+            break
+        out = store.on_timer(d)
+        assert out, f"nothing happened at deadline {d!r}"
+        kinds.extend(m.get_type() for m in out)
+    assert kinds[-1] == "MISSION_ACK" and "MISSION_REQUEST_INT" in kinds
