@@ -396,7 +396,7 @@ class Orchestrator:
                         "vehicle %s already holds mission revision %d", vc.vehicle.name, fm.rev
                     )
                     return True
-            if self.clock.launched and not vc.arrived and vc.track.armed:
+            if self.clock.launched and not vc.arrived:
                 fm = self._remaining_mission(vc, fm)  # never re-fly a finished leg
         return await self._apply(vc, fm)
 
@@ -477,10 +477,11 @@ class Orchestrator:
                 await self._apply(vc, fm)
                 return
 
-    async def _upload_fences(self) -> None:
+    async def _upload_fences(self, new_revision: bool = True) -> None:
         zones = [z for z, _ in self.zones]
         items = fence_items(zones, self.mission.origin)
-        self.fence_rev += 1
+        if new_revision:
+            self.fence_rev += 1
         rev = self.fence_rev
 
         async def one(vc: VehicleControl) -> None:
@@ -552,6 +553,7 @@ class Orchestrator:
         elif kind == "rebooted":
             self.clock.rebase(t.sysid, t.time_boot_ms / 1000.0, self.mission_time_s())
             vc.mission = None  # whatever it holds now, it is not what we verified
+            vc.fence_rev = -1
             if self.phase in ("flying", "ready"):
                 self._queue(DaemonEvent("resync", sysid=t.sysid, source="reboot"))
         elif kind == "fence_breach" or (
@@ -575,6 +577,7 @@ class Orchestrator:
     def _event_record(self, kind: str, at_s: float | None = None, **fields: Any) -> dict[str, Any]:
         at = self.mission_time_s() if at_s is None else at_s
         rec = {"at_s": round(at, 2), "kind": kind, **fields}
+        log.info("event %s at %.1f s", kind, at, extra={"fields": {"event": rec}})
         self.history.append(rec)
         with contextlib.suppress(OSError):
             self.journal.append_event(rec)
@@ -656,16 +659,23 @@ class Orchestrator:
     async def _handle(self, ev: DaemonEvent) -> dict[str, Any]:
         if ev.kind == "resync":
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
-            if ev.source == "reboot" and self.clock.launched and not vc.arrived and vc.wanted:
-                fm = self._remaining_mission(vc, vc.wanted)
-                ok = await self._apply(vc, fm)
-                if ok and not vc.track.armed:
-                    await vc.launch()
-            else:
-                ok = await self._sync(vc)
+            ok = await self._sync(vc)
+            if (
+                ok
+                and self.clock.launched
+                and not vc.arrived
+                and vc.mission is not None
+                and not vc.track.armed
+                and not self._team_held
+            ):
+                # it rebooted (on the ground, disarmed): take off again and fly what is left
+                log.warning("vehicle %s: relaunching after a reboot", vc.vehicle.name)
+                await vc.launch()
+                if vc.mission.speed_mps:
+                    await vc.set_speed(vc.mission.speed_mps)
+                self._event_record("relaunch", affected=[vc.sysid])
             if vc.fence_rev != self.fence_rev:
-                self.fence_rev -= 1  # re-send the same fence revision to whoever lacks it
-                await self._upload_fences()
+                await self._upload_fences(new_revision=False)  # only to whoever lacks it
             return {"resynced": ev.sysid, "ok": ok}
         if ev.kind == "add_no_fly_zone":
             assert ev.zone is not None

@@ -1,0 +1,113 @@
+"""A vehicle reboots mid-flight (in-process simulator, real UDP on loopback): the daemon sees the
+boot clock go back and the mission gone, uploads what is left of its path, relaunches it, and it
+finishes without re-flying its finished legs. Also: `gcs-planner demo`'s own entry point."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import re
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.mission import load
+from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+pytestmark = pytest.mark.integration
+SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+
+
+def _tiny(tmp_path: Path, keep_events: bool = False) -> Path:
+    txt = SMALL.read_text()
+    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
+    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
+    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
+    if not keep_events:
+        txt = txt[: txt.index("events:")]
+    path = tmp_path / "tiny.yaml"
+    path.write_text(txt)
+    return path
+
+
+@pytest.mark.timeout(120)
+def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: Path) -> None:
+    mission = load(str(_tiny(tmp_path)))
+    speedup = 15.0
+
+    async def main() -> tuple[dict, dict]:
+        cfg = DaemonConfig(
+            links=["udpin:127.0.0.1:0"],
+            launch=True,
+            api_port=None,
+            state_dir=tmp_path / "state",
+            time_scale=speedup,
+            planner="thread",
+            fresh=True,
+            exit_when_done=True,
+            lost_after_s=2.0,
+        )
+        orch = Orchestrator(mission, cfg)
+        await orch.start()
+        o = mission.origin
+        sim = Simulation(
+            SimConfig(
+                o.lat_deg,
+                o.lon_deg,
+                o.alt_m,
+                [
+                    SimVehicleSpec(
+                        v.sysid, tuple(float(x) for x in v.start_m), v.name, v.speed_max_mps
+                    )
+                    for v in mission.vehicles
+                ],
+                gcs_port=orch.gcs_port or 0,
+                speedup=speedup,
+            )
+        )
+        await sim.start()
+        serving = asyncio.create_task(orch.serve())
+        try:
+            while orch.mission_time_s() < 70.0:
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
+            before = sim.snapshot()[2]
+            assert before["armed"] and before["current_seq"] >= 4, before
+            sim.reboot(2)
+            report = await asyncio.wait_for(serving, 90)
+            return report, before
+        finally:
+            if not serving.done():
+                orch.stop()
+                await serving
+            await sim.stop()
+
+    report, before = asyncio.run(main())
+    v = {x["sysid"]: x for x in report["vehicles"]}
+    assert all(x["arrived"] for x in v.values()), report
+    assert v[2]["uploads"] >= 2 and v[1]["uploads"] == 1
+    assert any(e["kind"] == "relaunch" and e["affected"] == [2] for e in report["events"])
+    # it flew on from where it came down: about its planned length plus one climb, not twice its legs
+    assert v[2]["flown_length_m"] < v[2]["path_length_m"] + 150.0, v[2]
+
+
+@pytest.mark.timeout(150)
+def test_demo_entry_point_flies_replans_and_writes_its_report(tmp_path: Path) -> None:
+    from gcs_planner.commands.demo import run_demo
+
+    mission = load(str(_tiny(tmp_path, keep_events=True)))
+    mission = replace(mission, planner=replace(mission.planner, seed=2))
+    out = tmp_path / "out"
+    report = asyncio.run(run_demo(mission, out=out, speedup=15.0, quiet=True, timeout_s=140))
+    assert (out / "replan.png").stat().st_size > 10_000 and (out / "flight.png").exists()
+    doc = json.loads((out / "report.json").read_text())
+    assert doc == json.loads(json.dumps(report, default=str))
+    for v in doc["vehicles"]:
+        assert v["arrived"] and not v["entered_no_fly_zone"] and v["uploads"] >= 1
+        assert {"length_m", "cruise_speed_mps", "arrival_time_s", "replans"} <= set(v)
+    popups = [e for e in doc["events"] if e["kind"] == "add_no_fly_zone"]
+    assert len(popups) == 1 and popups[0]["affected"], popups
+    assert popups[0]["replan_latency_s"] > 0 and np.isfinite(popups[0]["planning_s"])
