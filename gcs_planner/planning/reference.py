@@ -6,7 +6,8 @@ distance from every building prism, stays out of every no-fly zone (grown by its
 inside the altitude band and inside the world's horizontal bounds. A ground start (below the band)
 is a vertical takeoff to ``max(altitude_min, takeoff_altitude)``; a goal below the band is a vertical
 descent from ``altitude_min``. Both vertical segments count in both bounds. Wind zones are soft
-(a cost term, eq. 9), curvature and climb-angle limits are dynamic: neither enters the bracket, so
+(a cost term, eq. 9) unless ``wind_zones_hard`` (the planner's default makes entering a wind
+zone's own cylinder infeasible: then they are keep-out cylinders with no margin); curvature and climb-angle limits are dynamic: neither enters the bracket, so
 the lower bound is also a lower bound of the planner's more constrained problem, while the upper
 bound is a geometric path the planner may be unable to match exactly (it has turn limits).
 
@@ -154,7 +155,7 @@ class _LazyGraph:
         self.pj = np.zeros(0, np.int64)
         self.pw = np.zeros(0)
         self.status = np.zeros(0, np.int8)
-        self.inc_tree = shapely.STRtree([])
+        self.inc_union = shapely.Polygon()
         self._pairs(np.arange(2))
 
     def widen(self, work_m: float) -> None:
@@ -205,11 +206,12 @@ class _LazyGraph:
         self.nxt = np.concatenate([self.nxt, n[keep]])
         self.owner = np.concatenate([self.owner, own[keep]])
         self.alive = np.concatenate([self.alive, np.ones(int(keep.sum()), dtype=bool)])
-        free = np.flatnonzero(self.status == self.FREE)
-        if free.size:  # edges free of the old obstacles may cross the new ones
-            li, _ = sub.query(self._lines(free), predicate="intersects")
-            self.status[free[li]] = self.BLOCKED
-        self.inc_tree = shapely.STRtree(self.obs.eroded[np.flatnonzero(self.included)])
+        # edges free of the old obstacles may cross the new ones: test them again when needed
+        self.status[self.status == self.FREE] = self.UNKNOWN
+        # one prepared union answers "does this long edge cross anything" without the envelope
+        # fan-out an STRtree query of a kilometre-long line suffers
+        self.inc_union = shapely.union_all(self.obs.eroded[np.flatnonzero(self.included)])
+        shapely.prepare(self.inc_union)
         self._pairs(np.arange(first, len(self.pts)))
 
     def _lines(self, e: NDArray[np.int64]) -> NDArray[np.object_]:
@@ -222,21 +224,25 @@ class _LazyGraph:
         pts = self.pts
         ds = np.linalg.norm(pts - self.s, axis=1)
         dg = np.linalg.norm(pts - self.g, axis=1)
-        others = np.flatnonzero(self.alive)
         tol = 1e-7 * max(self.work if math.isfinite(self.work) else ds.max() + dg.max(), 1.0)
-        block = max(1, 4_000_000 // max(len(others), 1))
-        lo_new = -1 if all_new else int(new.min())
-        out_i, out_j, out_w = [], [], []
+        inside = ds + dg <= self.work + tol  # a vertex outside the ellipse is on no short path
+        others = np.flatnonzero(self.alive & inside)
+        new = new[inside[new]]
+        ox, oy, ods, odg = pts[others, 0], pts[others, 1], ds[others], dg[others]
+        block = max(1, 2_000_000 // max(len(others), 1))
+        lo_new = -1 if all_new or not new.size else int(new.min())
+        out_i, out_j, out_w = [np.zeros(0, np.int64)], [np.zeros(0, np.int64)], [np.zeros(0)]
         for b0 in range(0, len(new), block):
-            i = new[b0 : b0 + block][:, None]
-            j = others[None, :]
-            d = pts[j] - pts[i]
-            lij = np.hypot(d[..., 0], d[..., 1])
-            ok = ((j < lo_new) | (j > i)) & (lij > 1e-9)
-            ok &= np.minimum(ds[i] + dg[j], ds[j] + dg[i]) + lij <= self.work + tol
+            i = new[b0 : b0 + block]
+            # columns: every old vertex, and the new ones after this block's first (each pair once)
+            c = np.flatnonzero((others < lo_new) | (others > i[0]))
+            lij = np.hypot(ox[None, c] - pts[i, 0:1], oy[None, c] - pts[i, 1:2])
+            via = np.minimum(ds[i, None] + odg[None, c], ods[None, c] + dg[i, None])
+            ok = (via + lij <= self.work + tol) & (lij > 1e-9)
+            ok &= (others[None, c] < lo_new) | (others[None, c] > i[:, None])
             bi, bj = np.nonzero(ok)
-            out_i.append(i[bi, 0])
-            out_j.append(others[bj])
+            out_i.append(i[bi])
+            out_j.append(others[c[bj]])
             out_w.append(lij[bi, bj])
         ci, cj, cw = np.concatenate(out_i), np.concatenate(out_j), np.concatenate(out_w)
         dd = pts[cj] - pts[ci]
@@ -273,9 +279,8 @@ class _LazyGraph:
         test = np.flatnonzero(live & (self.status == self.UNKNOWN) & (via <= length + slack_m))
         if not test.size:
             return length, path, True
-        li, _ = self.inc_tree.query(self._lines(test), predicate="intersects")
-        self.status[test] = self.FREE
-        self.status[test[li]] = self.BLOCKED
+        blocked = shapely.intersects(self.inc_union, self._lines(test))
+        self.status[test] = np.where(blocked, self.BLOCKED, self.FREE)
         return length, path, False
 
 
@@ -288,8 +293,10 @@ def _shortest_2d(
     max_vertices: int,
     max_iterations: int,
     stop_above_m: float = math.inf,
+    prior_m: float = 0.0,
 ) -> _Solve2D:
-    """Exact 2D shortest path among ``obs`` (see the module docstring).
+    """Exact 2D shortest path among ``obs`` (see the module docstring). ``prior_m``: a length
+    already known to be a lower bound (from a subset of these obstacles).
 
     Lazy visibility graph: vertices of the obstacles found in the way so far, edges optimistic
     until tested, so every round's length is a valid lower bound; a path whose edges all test free
@@ -299,8 +306,9 @@ def _shortest_2d(
     if obs.contains(s) or obs.contains(g):
         return _Solve2D(math.inf, None, 0, False)
     straight = float(np.linalg.norm(g - s))
-    floor = straight  # proven lower bound on the shortest length
-    work = min(bound_m, straight * 1.01 + 10.0)
+    floor = max(straight, prior_m)  # proven lower bound on the shortest length
+    # a known bound is usually tight (it comes from a flyable path): start there, never widen
+    work = bound_m if math.isfinite(bound_m) else straight * 1.01 + 10.0
     lazy = _LazyGraph(s, g, obs, work)
     for it in range(1, max_iterations + 1):
         length, path, verified = lazy.solve(slack_m=max(1.0, 0.005 * floor))
@@ -332,7 +340,13 @@ class _Scene:
     """Buildings and zones as 2D footprints with heights, indexed; builds per-level obstacle sets."""
 
     def __init__(
-        self, world: World, safety_m: float, margin_m: float, quad_segs: int, z_floor_m: float
+        self,
+        world: World,
+        safety_m: float,
+        margin_m: float,
+        quad_segs: int,
+        z_floor_m: float,
+        wind_hard: bool = False,
     ) -> None:
         self.s = float(safety_m)
         self.q = int(quad_segs)
@@ -342,20 +356,35 @@ class _Scene:
         self.tree = shapely.STRtree(self.foot) if self.foot else None
         self.zone_in: list[shapely.Geometry] = []
         self.zone_out: list[shapely.Geometry] = []
-        for z in world.no_fly_zones:
-            if z.is_circle:
-                assert z.center_m is not None and z.radius_m is not None
-                c = Point(float(z.center_m[0]), float(z.center_m[1]))
-                r = float(z.radius_m) + margin_m
+        floors, ceils, tops = [], [], []
+        # (center, radius, polygon, floor, ceiling, margin): no-fly zones, and wind zones' own
+        # cylinders when entering them is infeasible (the planner's default)
+        shapes = [
+            (z.center_m, z.radius_m, z.polygon_m, z.floor_m, z.ceiling_m, margin_m)
+            for z in world.no_fly_zones
+        ]
+        if wind_hard:
+            shapes += [
+                (z.center_m, z.radius_m, None, z.floor_m, z.ceiling_m, 0.0)
+                for z in world.wind_zones
+            ]
+        for center, radius, polygon, floor, ceiling, m in shapes:
+            if polygon is None:
+                assert center is not None and radius is not None
+                c = Point(float(center[0]), float(center[1]))
+                r = float(radius) + m
                 self.zone_in.append(c.buffer(r, quad_segs=self.q))
                 self.zone_out.append(c.buffer(r * self.k_out + _CLEAR_M, quad_segs=self.q))
             else:
-                p = shapely.make_valid(Polygon(np.asarray(z.polygon_m, dtype=float)))
-                self.zone_in.append(p.buffer(margin_m, quad_segs=self.q) if margin_m > 0 else p)
-                self.zone_out.append(p.buffer(margin_m * self.k_out + _CLEAR_M, quad_segs=self.q))
-        self.zone_floor_raw = np.array([float(z.floor_m) for z in world.no_fly_zones])
-        self.zone_ceil_raw = np.array([float(z.ceiling_m) for z in world.no_fly_zones])
-        self.zone_top = self.zone_ceil_raw + margin_m  # a path over a zone clears ceiling + margin
+                p = shapely.make_valid(Polygon(np.asarray(polygon, dtype=float)))
+                self.zone_in.append(p.buffer(m, quad_segs=self.q) if m > 0 else p)
+                self.zone_out.append(p.buffer(m * self.k_out + _CLEAR_M, quad_segs=self.q))
+            floors.append(float(floor))
+            ceils.append(float(ceiling))
+            tops.append(float(ceiling) + m)  # a path over a zone clears ceiling + margin
+        self.zone_floor_raw = np.array(floors)
+        self.zone_ceil_raw = np.array(ceils)
+        self.zone_top = np.array(tops)
         self.z_floor = float(z_floor_m)
         lo, hi = world.bounds_min_m, world.bounds_max_m
         self.bounds = (float(lo[0]), float(lo[1]), float(hi[0]), float(hi[1]))
@@ -478,17 +507,21 @@ def reference_bounds(
     altitude_max_m: float,
     no_fly_margin_m: float = 0.0,
     takeoff_altitude_m: float | None = None,
+    wind_zones_hard: bool = False,
     levels: int = 12,
     quad_segs: int = 2,
     max_vertices: int = 6000,
     max_iterations: int = 200,
+    effort: int = 30,
 ) -> ReferenceBounds:
     """Bracket the shortest flyable start -> goal length (see the module docstring).
 
     ``levels`` altitude levels split the band above the endpoints; ``quad_segs`` is the polygon
     resolution of the round safety buffers (segments per quarter circle); the caps bound the work
-    of each 2D problem (a capped lower bound is still valid, ``lower_exact`` turns False).
-    Raises InfeasibleMissionError when no flyable path exists at any level."""
+    of each 2D problem (a capped lower bound is still valid, ``lower_exact`` turns False): the top
+    level gets ``max_iterations`` rounds, the others ``effort`` rounds. The top interval's 2D length
+    is a floor for every lower interval (more obstacles), so the bound is never weaker than the
+    classic ``sqrt(L2D(ceiling)^2 + dz^2)`` plus the vertical segments. Raises InfeasibleMissionError when no flyable path exists at any level."""
     s3 = np.asarray(start_m, dtype=float)
     g3 = np.asarray(goal_m, dtype=float)
     zt = max(float(s3[2]), altitude_min_m, takeoff_altitude_m or -math.inf)
@@ -499,7 +532,7 @@ def reference_bounds(
         )
     vertical = (zt - float(s3[2])) + (zg - float(g3[2]))
     s, g = s3[:2].copy(), g3[:2].copy()
-    scene = _Scene(world, safety_m, no_fly_margin_m, quad_segs, altitude_min_m)
+    scene = _Scene(world, safety_m, no_fly_margin_m, quad_segs, altitude_min_m, wind_zones_hard)
     z0 = max(zt, zg)
     # Levels: a uniform grid plus the tops (roof + s) of the buildings on the straight line, so an
     # interval boundary sits where those buildings stop being obstacles.
@@ -522,11 +555,10 @@ def reference_bounds(
         budget = best_u - vertical
         region = _ellipse(s, g, budget, quad_segs) if math.isfinite(budget) else None
         obs, terrain = scene.outer(float(z), region)
-        sol = _shortest_2d(
-            s, g, obs, budget, max_vertices=max_vertices, max_iterations=max_iterations
-        )
+        rounds = max_iterations if best_path is None else effort
+        sol = _shortest_2d(s, g, obs, budget, max_vertices=max_vertices, max_iterations=rounds)
         iters += sol.iterations
-        if sol.capped:
+        if sol.capped and best_path is None:
             notes.append(f"upper level {z:.0f} m capped")
         if sol.path_xy is None:
             continue
@@ -546,7 +578,8 @@ def reference_bounds(
     # Lower bound: interval [Z_k, Z_k+1] uses the obstacles at Z_k+1 and the climb V(Z_k).
     best_l, exact, binding = math.inf, True, (float(zs[-1]), float(zs[-1]))
     intervals = [(zs[k], zs[k + 1]) for k in range(len(zs) - 1)] or [(zs[0], zs[0])]
-    for za, zb in intervals[::-1]:
+    floor2d = 0.0  # the top interval's 2D length bounds every lower interval's
+    for k, (za, zb) in enumerate(intervals[::-1]):
         v = vert(float(za))
         room = best_u - vertical
         if room <= v:
@@ -560,9 +593,12 @@ def reference_bounds(
                 scene.inner(float(zb), region),
                 bound2d,
                 max_vertices=max_vertices,
-                max_iterations=max_iterations,
+                max_iterations=max_iterations if k == 0 else effort,
                 stop_above_m=bound2d,
+                prior_m=floor2d,
             )
+            if k == 0:
+                floor2d = sol.length_m
             iters += sol.iterations
             if sol.capped:
                 exact = False

@@ -11,7 +11,7 @@ from shapely.geometry import Point, Polygon
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.planning.reference import reference_bounds
 from gcs_planner.world.city import CitySpec, generate_city
-from gcs_planner.world.model import Building, NoFlyZone, World
+from gcs_planner.world.model import Building, NoFlyZone, WindZone, World
 
 BOUNDS = (np.array([-100.0, -100.0, 0.0]), np.array([300.0, 300.0, 150.0]))
 
@@ -164,3 +164,14 @@ def test_goal_inside_a_tall_building_is_infeasible():
     w = _world([_box(90, -10, 110, 10, 300)])
     with pytest.raises(InfeasibleMissionError):
         _bounds(w, [0, 0, 50], [100, 0, 50])
+
+
+def test_hard_wind_zone_is_a_keep_out_cylinder():
+    wz = WindZone(np.array([100.0, 0.0]), radius_m=30.0, safety_m=20.0)
+    w = World((), BOUNDS[0], BOUNDS[1], wind_zones=(wz,))
+    soft = _bounds(w, [0, 0, 50], [200, 0, 50])
+    hard = _bounds(w, [0, 0, 50], [200, 0, 50], wind_zones_hard=True, quad_segs=8)
+    exact = 2 * math.sqrt(100**2 - 30**2) + 30 * (math.pi - 2 * math.acos(0.3))
+    assert soft.upper_m == pytest.approx(200.0)
+    assert hard.lower_m <= exact <= hard.upper_m
+    assert hard.gap < 2e-3
