@@ -164,10 +164,15 @@ def buildings_from_geojson(
     return tuple(out)
 
 
+def _cross2(u: FloatArray, v: FloatArray) -> FloatArray:
+    """z of the cross product of 2-D vectors (np.cross on 2-D input is deprecated in NumPy 2)."""
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
 def _outline_parts(vertices_xy: FloatArray, faces: NDArray[np.int64]) -> list[FloatArray]:
     """Outer rings of the union of a body's projected triangles (walls project to nothing)."""
     tri = vertices_xy[faces]
-    area2 = np.abs(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
+    area2 = np.abs(_cross2(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]))
     tri = tri[area2 > 1e-9]
     if len(tri) == 0:
         return []
@@ -207,14 +212,14 @@ def _extrude(fp: FloatArray, height_m: float) -> tuple[FloatArray, NDArray[np.in
     sides = np.concatenate([np.c_[i, j, j + n], np.c_[i, j + n, i + n]])
     tris = shapely.constrained_delaunay_triangles(Polygon(fp))
     lookup = {(float(x), float(y)): idx for idx, (x, y) in enumerate(fp)}
-    caps = []
-    for t in tris.geoms:
-        ids = [lookup[(float(x), float(y))] for x, y in np.asarray(t.exterior.coords)[:3]]
-        a, b, c = fp[ids]
-        if np.cross(b - a, c - a) < 0:
-            ids = [ids[0], ids[2], ids[1]]
-        caps.append(ids)
+    caps = [
+        [lookup[(float(x), float(y))] for x, y in np.asarray(t.exterior.coords)[:3]]
+        for t in tris.geoms
+    ]
     cap = np.asarray(caps, dtype=np.int64).reshape(-1, 3)
+    a, b, c = fp[cap[:, 0]], fp[cap[:, 1]], fp[cap[:, 2]]
+    cw = _cross2(b - a, c - a) < 0
+    cap[cw] = cap[cw][:, [0, 2, 1]]  # every cap triangle counter-clockwise seen from above
     faces = np.concatenate([sides, cap + n, cap[:, ::-1]])
     return verts, faces
 
