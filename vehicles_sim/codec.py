@@ -29,7 +29,9 @@ class Codec:
         self.bad_frames = 0
 
     def encode(self, msg: mav.MAVLink_message) -> bytes:
+        """Frame ``msg`` with the next sequence number (pack() alone never advances it)."""
         frame = bytes(msg.pack(self.mav))
+        self.mav.seq = (self.mav.seq + 1) % 256
         names = _EXTENSIONS.get(msg.id)
         if names is None:
             return frame
