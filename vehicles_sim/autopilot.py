@@ -144,8 +144,9 @@ class Autopilot:
         return max(0, len(self.items) - self.first_seq)
 
     def mission_total(self) -> int:
-        """MISSION_CURRENT.total: item count, home excluded when it is stored at seq 0."""
-        return self.n_commands
+        """MISSION_CURRENT.total: item count, home excluded when it is stored at seq 0;
+        UINT16_MAX with no mission (0 would mean "not supported")."""
+        return self.n_commands if self.n_commands else 0xFFFF
 
     def landed_state(self) -> int:
         """MAV_LANDED_STATE: 1 on ground, 2 in air, 3 taking off, 4 landing."""

@@ -232,3 +232,10 @@ def test_do_jump_repeats_then_continues() -> None:
     rig.run(300, until=lambda r: not r.ap.armed)
     # The jump itself is "reached" only when it falls through (its repeats are spent).
     assert rig.reached() == [1, 2, 3, 2, 3, 2, 3, 4, 5]
+
+
+def test_mission_current_total_excludes_home_and_is_uint16_max_without_mission() -> None:
+    rig = Rig()
+    assert rig.ap.mission_total() == 0xFFFF  # "no mission", not 0 ("not supported")
+    rig.ap.set_mission([item(0, it.NAV_WAYPOINT), item(1, it.NAV_TAKEOFF, u=10.0)], 0.0)
+    assert rig.ap.mission_total() == 1
