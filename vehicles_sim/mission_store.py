@@ -14,7 +14,7 @@ uploader at a time (others, and downloads of that type, get DENIED); uploads are
 double-buffered (PX4-like: a failed or partial upload leaves the previous items intact); a
 repeated last item is answered with the ACK again; with ``ardupilot_frames`` a download maps
 the _INT frames to their float twins and frame 2 to frame 0 at zero, as ArduCopter 4.7 does; ``opaque_id`` (a CRC32 of the items,
-PX4-like, never 0) rides on ACK and COUNT as the ``_opaque_id`` attribute of the outgoing
+PX4-like; 0 when empty) rides on ACK and COUNT as the ``_opaque_id`` attribute of the outgoing
 message, which the endpoint encodes as the MAVLink 2 extension field.
 """
 
@@ -57,7 +57,10 @@ class _Completed:
 
 
 def opaque_id(items: list[MissionItem]) -> int:
-    """CRC32 over the packed items (PX4 style), never 0 (0 means "unsupported")."""
+    """CRC32 over the packed items (PX4 style); 0 for no items, as MISSION_CURRENT's
+    mission_id/fence_id/rally_points_id say "none loaded", else never 0 (0 means unsupported)."""
+    if not items:
+        return 0
     crc = 0
     for item in items:
         crc = zlib.crc32(

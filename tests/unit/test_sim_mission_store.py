@@ -367,3 +367,11 @@ def test_timer_fired_at_its_own_deadline_always_acts(t0: float) -> None:
         assert out, f"nothing happened at deadline {d!r}"
         kinds.extend(m.get_type() for m in out)
     assert kinds[-1] == "MISSION_ACK" and "MISSION_REQUEST_INT" in kinds
+
+
+def test_opaque_id_is_zero_only_when_nothing_is_loaded() -> None:
+    from vehicles_sim.mission_store import opaque_id
+
+    assert opaque_id([]) == 0  # MISSION_CURRENT: 0 = no mission loaded
+    assert opaque_id(mission(1)) != 0
+    assert new_store().opaque_id(it.FENCE) == 0
