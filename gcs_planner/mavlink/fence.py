@@ -70,48 +70,35 @@ def validate_polygon(polygon_m: ArrayLike, name: str = "") -> NDArray[np.float64
     return p
 
 
-def _vertex_items(
-    polygon_m: NDArray[np.float64], origin: Origin, command: int
-) -> list[MissionItem]:
-    lonlat = en_to_lonlat(polygon_m, origin)
-    n = len(polygon_m)
-    return [
-        MissionItem(
-            seq=0,
-            frame=FRAME_GLOBAL,
-            command=command,
-            current=0,
-            autocontinue=1,
-            param1=float(n),
-            param2=0.0,
-            param3=0.0,
-            param4=0.0,
-            x=deg_e7(lat),
-            y=deg_e7(lon),
-            z=0.0,
-            mission_type=MISSION_TYPE_FENCE,
-        )
-        for lon, lat in lonlat
-    ]
-
-
-def _circle_item(center_m: ArrayLike, radius_m: float, origin: Origin, command: int) -> MissionItem:
-    lon, lat = en_to_lonlat(np.asarray(center_m, dtype=float).reshape(1, 2), origin)[0]
+def _fence_item(command: int, param1: float, lon_deg: float, lat_deg: float) -> MissionItem:
     return MissionItem(
         seq=0,
         frame=FRAME_GLOBAL,
         command=command,
         current=0,
         autocontinue=1,
-        param1=float(radius_m),
+        param1=float(param1),
         param2=0.0,
         param3=0.0,
         param4=0.0,
-        x=deg_e7(lat),
-        y=deg_e7(lon),
+        x=deg_e7(lat_deg),
+        y=deg_e7(lon_deg),
         z=0.0,
         mission_type=MISSION_TYPE_FENCE,
     )
+
+
+def _vertex_items(
+    polygon_m: NDArray[np.float64], origin: Origin, command: int
+) -> list[MissionItem]:
+    # p1 = vertex count, repeated on every vertex (ArduPilot groups consecutive vertices by it)
+    n = len(polygon_m)
+    return [_fence_item(command, n, lon, lat) for lon, lat in en_to_lonlat(polygon_m, origin)]
+
+
+def _circle_item(center_m: ArrayLike, radius_m: float, origin: Origin, command: int) -> MissionItem:
+    lon, lat = en_to_lonlat(np.asarray(center_m, dtype=float).reshape(1, 2), origin)[0]
+    return _fence_item(command, radius_m, lon, lat)
 
 
 def bounds_polygon_m(bounds_min_m: ArrayLike, bounds_max_m: ArrayLike) -> NDArray[np.float64]:
