@@ -1,4 +1,6 @@
-"""PURE sans-IO mission-protocol transfers (ground-station side): upload, download, clear, set current.
+"""PURE sans-IO mission-protocol transfers (ground-station side): upload, download, clear.
+
+``SetCurrent`` (set_current.py) and the shared plumbing (transfer_base.py) are re-exported here.
 
 Each class follows ``protocol.Machine``: ``start(now)``, ``receive(msg, now)``, ``on_timer(now)`` return
 ``Send`` / ``Done`` / ``Failed`` events; ``deadline()`` says when ``on_timer`` is due. Only messages from
@@ -23,29 +25,45 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
 from gcs_planner.mavlink.items import MissionItem
 from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
+from gcs_planner.mavlink.set_current import SetCurrent
+from gcs_planner.mavlink.transfer_base import (
+    MAV_CMD_DO_SET_MISSION_CURRENT,
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_DENIED,
+    MAV_MISSION_ERROR,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MAV_RESULT_ACCEPTED,
+    MAV_RESULT_IN_PROGRESS,
+    MAV_RESULT_TEMPORARILY_REJECTED,
+    MAV_RESULT_UNSUPPORTED,
+    MISSION_TYPE_ALL,
+    TransferBase,
+    mav_result_name,
+    mission_result_name,
+)
 
-MAV_MISSION_ACCEPTED = 0
-MAV_MISSION_ERROR = 1
-MAV_MISSION_INVALID_SEQUENCE = 13
-MAV_MISSION_DENIED = 14
-MAV_MISSION_OPERATION_CANCELLED = 15
-MISSION_TYPE_ALL = 255
-
-MAV_CMD_DO_SET_MISSION_CURRENT = 224
-MAV_RESULT_ACCEPTED = 0
-MAV_RESULT_TEMPORARILY_REJECTED = 1
-MAV_RESULT_UNSUPPORTED = 3
-MAV_RESULT_IN_PROGRESS = 5
-
-
-def mission_result_name(result: int) -> str:
-    entry = mavlink2.enums["MAV_MISSION_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_MISSION_RESULT {result}"
-
-
-def mav_result_name(result: int) -> str:
-    entry = mavlink2.enums["MAV_RESULT"].get(result)
-    return entry.name if entry is not None else f"MAV_RESULT {result}"
+# re-exported: callers import the whole ground-station side of the protocol from here
+__all__ = [
+    "MAV_CMD_DO_SET_MISSION_CURRENT",
+    "MAV_MISSION_ACCEPTED",
+    "MAV_MISSION_DENIED",
+    "MAV_MISSION_ERROR",
+    "MAV_MISSION_INVALID_SEQUENCE",
+    "MAV_MISSION_OPERATION_CANCELLED",
+    "MAV_RESULT_ACCEPTED",
+    "MAV_RESULT_IN_PROGRESS",
+    "MAV_RESULT_TEMPORARILY_REJECTED",
+    "MAV_RESULT_UNSUPPORTED",
+    "MISSION_TYPE_ALL",
+    "DownloadResult",
+    "MissionClear",
+    "MissionDownload",
+    "MissionUpload",
+    "SetCurrent",
+    "mav_result_name",
+    "mission_result_name",
+]
 
 
 @dataclass(frozen=True)
@@ -54,61 +72,7 @@ class DownloadResult:
     opaque_id: int = 0  # 0: the vehicle gives none (ArduPilot); compare items instead
 
 
-class _Transfer:
-    """Shared plumbing: target filtering, deadline, retry counting, finishing."""
-
-    def __init__(
-        self,
-        *,
-        target_system: int,
-        target_component: int,
-        mission_type: int,
-        max_retries: int,
-        gcs_system: int | None,
-    ) -> None:
-        self.target_system = target_system
-        self.target_component = target_component
-        self.mission_type = mission_type
-        self.max_retries = max_retries
-        self.gcs_system = gcs_system
-        self.finished = False
-        self.retries = 0  # consecutive timeouts without progress
-        self.timeouts = 0  # total, for reports
-        self.result: Done | Failed | None = None
-        self._deadline: float | None = None
-
-    def deadline(self) -> float | None:
-        return None if self.finished else self._deadline
-
-    def _from_target(self, msg: Any) -> bool:
-        if msg.get_srcSystem() != self.target_system:
-            return False
-        ts = getattr(msg, "target_system", None)
-        if self.gcs_system is not None and ts not in (None, 0, self.gcs_system):
-            return False  # addressed to another ground station
-        return True
-
-    def _type_matches(self, msg: Any) -> bool:
-        if self.mission_type == MISSION_TYPE_ALL:
-            return True
-        return int(getattr(msg, "mission_type", 0) or 0) == self.mission_type
-
-    def _finish(self, event: Done | Failed) -> list[Event]:
-        self.finished = True
-        self.result = event
-        self._deadline = None
-        return [event]
-
-    def _timed_out(self, now: float) -> bool:
-        """True (and counts a retry) when the deadline has passed."""
-        if self.finished or self._deadline is None or now < self._deadline:
-            return False
-        self.retries += 1
-        self.timeouts += 1
-        return True
-
-
-class MissionUpload(_Transfer):
+class MissionUpload(TransferBase):
     """GCS -> vehicle: MISSION_COUNT, answer each MISSION_REQUEST(_INT), finish on MISSION_ACK.
 
     Done(value=opaque_id or 0). Failed on an error ACK (INVALID_SEQUENCE is ignored: ArduPilot sends
@@ -233,7 +197,7 @@ class MissionUpload(_Transfer):
         return [Send(self._item(self._last_sent))]
 
 
-class MissionDownload(_Transfer):
+class MissionDownload(TransferBase):
     """Vehicle -> GCS: MISSION_REQUEST_LIST, MISSION_COUNT, MISSION_REQUEST_INT per seq, MISSION_ACK.
 
     Done(value=DownloadResult(items, opaque_id)). Items are requested one at a time in order;
@@ -342,7 +306,7 @@ class MissionDownload(_Transfer):
         return [Send(self._request(len(self.items)))]
 
 
-class MissionClear(_Transfer):
+class MissionClear(TransferBase):
     """MISSION_CLEAR_ALL -> MISSION_ACK. Done(None) on ACCEPTED, Failed on an error ACK or silence.
 
     mission_type 255 (ALL) accepts the ACK of any type. ArduPilot refuses a clear while the mission
@@ -400,118 +364,3 @@ class MissionClear(_Transfer):
             )
         self._deadline = now + self.timeout_s
         return [Send(self._clear())]
-
-
-class SetCurrent(_Transfer):
-    """Make ``seq`` the current mission item; Done(seq) only once MISSION_CURRENT reports it.
-
-    Sends COMMAND_LONG DO_SET_MISSION_CURRENT (224) with ``confirmation`` counting resends; an
-    UNSUPPORTED ack switches to the legacy MISSION_SET_CURRENT message, and while no COMMAND_ACK
-    has come at all, each resend carries the legacy message too. An ACCEPTED ack alone does
-    not finish: the vehicle's MISSION_CURRENT is the confirmation (it may stream at only 1 Hz, so
-    after an ACCEPTED we wait ``confirm_timeout_s`` before resending).
-    """
-
-    def __init__(
-        self,
-        seq: int,
-        *,
-        target_system: int,
-        target_component: int = 1,
-        timeout_s: float = 1.0,
-        confirm_timeout_s: float = 2.5,
-        max_retries: int = 5,
-        reset_jumps: bool = False,
-        gcs_system: int | None = GCS_SYSTEM_ID,
-    ) -> None:
-        super().__init__(
-            target_system=target_system,
-            target_component=target_component,
-            mission_type=0,
-            max_retries=max_retries,
-            gcs_system=gcs_system,
-        )
-        self.seq = int(seq)
-        self.timeout_s = timeout_s
-        self.confirm_timeout_s = confirm_timeout_s
-        self.reset_jumps = reset_jumps
-        self.legacy = False  # MISSION_SET_CURRENT instead of the command
-        self.confirmation = 0
-        self.acked = False
-        self.last_result: int | None = None
-
-    def _request(self) -> Any:
-        if self.legacy:
-            return mavlink2.MAVLink_mission_set_current_message(
-                self.target_system, self.target_component, self.seq
-            )
-        return mavlink2.MAVLink_command_long_message(
-            self.target_system,
-            self.target_component,
-            MAV_CMD_DO_SET_MISSION_CURRENT,
-            min(self.confirmation, 255),
-            float(self.seq),
-            1.0 if self.reset_jumps else 0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-            0.0,
-        )
-
-    def start(self, now: float) -> list[Event]:
-        self._deadline = now + self.timeout_s
-        return [Send(self._request())]
-
-    def receive(self, msg: Any, now: float) -> list[Event]:
-        if self.finished or not self._from_target(msg):
-            return []
-        kind = msg.get_type()
-        if kind == "MISSION_CURRENT":
-            if int(msg.seq) == self.seq:
-                return self._finish(Done(self.seq))
-            return []
-        if kind != "COMMAND_ACK" or int(msg.command) != MAV_CMD_DO_SET_MISSION_CURRENT:
-            return []
-        result = int(msg.result)
-        self.last_result = result
-        if result == MAV_RESULT_ACCEPTED:
-            self.acked = True
-            self._deadline = now + self.confirm_timeout_s
-            return []
-        if result == MAV_RESULT_IN_PROGRESS:
-            self._deadline = now + self.confirm_timeout_s
-            return []
-        if result == MAV_RESULT_TEMPORARILY_REJECTED:
-            return []  # resent at the deadline
-        if result == MAV_RESULT_UNSUPPORTED and not self.legacy:
-            self.legacy = True
-            self._deadline = now + self.timeout_s
-            return [Send(self._request())]
-        return self._finish(
-            Failed(
-                f"vehicle refused to set current item {self.seq}: {mav_result_name(result)}", result
-            )
-        )
-
-    def on_timer(self, now: float) -> list[Event]:
-        if not self._timed_out(now):
-            return []
-        if self.retries > self.max_retries:
-            return self._finish(
-                Failed(
-                    f"vehicle never confirmed current item {self.seq} in MISSION_CURRENT "
-                    f"({self.max_retries} retries)",
-                    self.last_result,
-                )
-            )
-        self.confirmation += 1
-        self._deadline = now + self.timeout_s
-        if self.last_result is None and not self.legacy:
-            # No COMMAND_ACK at all (e.g. MAVSDK's mission server ignores the command): send the
-            # legacy message alongside; both are idempotent and MISSION_CURRENT decides.
-            legacy = mavlink2.MAVLink_mission_set_current_message(
-                self.target_system, self.target_component, self.seq
-            )
-            return [Send(self._request()), Send(legacy)]
-        return [Send(self._request())]

@@ -1,0 +1,92 @@
+"""PURE plumbing shared by the ground-station mission-protocol machines.
+
+MAV_MISSION_RESULT / MAV_RESULT codes the machines act on, their names for messages a user can
+read, and ``TransferBase``: target filtering (only the target system, addressed to us or to
+everyone, of this mission type), the deadline, retry counting and finishing. The machines
+themselves live in ``transfer.py`` (upload, download, clear) and ``set_current.py``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from gcs_planner.mavlink.protocol import Done, Event, Failed
+
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_DENIED = 14
+MAV_MISSION_OPERATION_CANCELLED = 15
+MISSION_TYPE_ALL = 255
+
+MAV_CMD_DO_SET_MISSION_CURRENT = 224
+MAV_RESULT_ACCEPTED = 0
+MAV_RESULT_TEMPORARILY_REJECTED = 1
+MAV_RESULT_UNSUPPORTED = 3
+MAV_RESULT_IN_PROGRESS = 5
+
+
+def mission_result_name(result: int) -> str:
+    entry = mavlink2.enums["MAV_MISSION_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_MISSION_RESULT {result}"
+
+
+def mav_result_name(result: int) -> str:
+    entry = mavlink2.enums["MAV_RESULT"].get(result)
+    return entry.name if entry is not None else f"MAV_RESULT {result}"
+
+
+class TransferBase:
+    """Shared plumbing: target filtering, deadline, retry counting, finishing."""
+
+    def __init__(
+        self,
+        *,
+        target_system: int,
+        target_component: int,
+        mission_type: int,
+        max_retries: int,
+        gcs_system: int | None,
+    ) -> None:
+        self.target_system = target_system
+        self.target_component = target_component
+        self.mission_type = mission_type
+        self.max_retries = max_retries
+        self.gcs_system = gcs_system
+        self.finished = False
+        self.retries = 0  # consecutive timeouts without progress
+        self.timeouts = 0  # total, for reports
+        self.result: Done | Failed | None = None
+        self._deadline: float | None = None
+
+    def deadline(self) -> float | None:
+        return None if self.finished else self._deadline
+
+    def _from_target(self, msg: Any) -> bool:
+        if msg.get_srcSystem() != self.target_system:
+            return False
+        ts = getattr(msg, "target_system", None)
+        if self.gcs_system is not None and ts not in (None, 0, self.gcs_system):
+            return False  # addressed to another ground station
+        return True
+
+    def _type_matches(self, msg: Any) -> bool:
+        if self.mission_type == MISSION_TYPE_ALL:
+            return True
+        return int(getattr(msg, "mission_type", 0) or 0) == self.mission_type
+
+    def _finish(self, event: Done | Failed) -> list[Event]:
+        self.finished = True
+        self.result = event
+        self._deadline = None
+        return [event]
+
+    def _timed_out(self, now: float) -> bool:
+        """True (and counts a retry) when the deadline has passed."""
+        if self.finished or self._deadline is None or now < self._deadline:
+            return False
+        self.retries += 1
+        self.timeouts += 1
+        return True
