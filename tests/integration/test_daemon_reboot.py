@@ -90,8 +90,10 @@ def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: 
     assert all(x["arrived"] for x in v.values()), report
     assert v[2]["uploads"] >= 2 and v[1]["uploads"] == 1
     assert any(e["kind"] == "relaunch" and e["affected"] == [2] for e in report["events"])
-    # it flew on from where it came down: about its planned length plus one climb, not twice its legs
-    assert v[2]["flown_length_m"] < v[2]["path_length_m"] + 150.0, v[2]
+    # It flew on from where it came down: its planned length plus the drop to the ground (the
+    # simulated reboot puts it there at once) and the climb back (~70 m each), not the ~400 m of
+    # legs it had flown before the reboot a second time.
+    assert v[2]["flown_length_m"] < v[2]["path_length_m"] + 250.0, v[2]
 
 
 @pytest.mark.timeout(150)
