@@ -19,15 +19,35 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
-from enum import IntEnum
 
 import numpy as np
 
 from . import items as it
+from .autopilot_types import (
+    ArmedChanged,
+    FenceBreached,
+    Guidance,
+    ItemReached,
+    Mode,
+    ModeChanged,
+    NavLeg,
+    Text,
+)
 from .fence import BREACH_NONE, Fence
 from .geo import GeoOrigin, lla_to_enu
 from .params import Params
+
+# re-exported: the vehicle glue and tests take the autopilot's vocabulary from here
+__all__ = [
+    "ArmedChanged",
+    "Autopilot",
+    "FenceBreached",
+    "Guidance",
+    "ItemReached",
+    "Mode",
+    "ModeChanged",
+    "Text",
+]
 
 ON_GROUND_M = 0.05
 TAKEOFF_TOLERANCE_M = 0.5
@@ -36,64 +56,6 @@ HOLD_CAPTURE_MPS = 0.5
 
 def _dist_h(a: np.ndarray, b: np.ndarray) -> float:
     return math.hypot(float(a[0] - b[0]), float(a[1] - b[1]))
-
-
-class Mode(IntEnum):
-    STABILIZE = 0
-    AUTO = 3
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-    BRAKE = 17
-
-
-@dataclass(frozen=True)
-class Guidance:
-    target_m: np.ndarray
-    speed_mps: float
-    stop: bool
-    active: bool
-
-
-@dataclass(frozen=True)
-class ItemReached:
-    seq: int
-
-
-@dataclass(frozen=True)
-class ModeChanged:
-    mode: Mode
-    reason: str
-
-
-@dataclass(frozen=True)
-class ArmedChanged:
-    armed: bool
-    reason: str
-
-
-@dataclass(frozen=True)
-class Text:
-    severity: int  # MAV_SEVERITY: 2 critical, 4 warning, 6 info
-    text: str
-
-
-@dataclass(frozen=True)
-class FenceBreached:
-    breach_type: int
-
-
-@dataclass
-class _Nav:
-    seq: int
-    command: int
-    target_m: np.ndarray
-    radius_m: float
-    hold_s: float
-    stop: bool
-    phase: str = "go"
-    t_arrived: float | None = None
 
 
 class Autopilot:
@@ -120,7 +82,7 @@ class Autopilot:
         self.current_seq = 0
         self.mission_state = it.STATE_NO_MISSION
         self.running = False
-        self.nav: _Nav | None = None
+        self.nav: NavLeg | None = None
         self.speed_mps = self.cruise_default()
         self.hold_m: np.ndarray | None = None
         self.guided_target_m: np.ndarray | None = None
@@ -375,22 +337,22 @@ class Autopilot:
             target[2] = self.home_m[2] + max(1.0, alt)
             if item.frame in it.ABSOLUTE_FRAMES and alt != 0.0:
                 target[2] = float(item.z) - self.origin.alt_m
-            self.nav = _Nav(item.seq, item.command, target, TAKEOFF_TOLERANCE_M, 0.0, True)
+            self.nav = NavLeg(item.seq, item.command, target, TAKEOFF_TOLERANCE_M, 0.0, True)
         elif item.command == it.NAV_WAYPOINT:
             hold = max(0.0, float(item.param1))
             stop = hold > 0.0 or not self._next_nav_is_waypoint(item.seq)
-            self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, stop)
+            self.nav = NavLeg(item.seq, item.command, self._item_target(item), radius, hold, stop)
         elif item.command in (it.NAV_LOITER_TIME, it.NAV_LOITER_UNLIM):
             hold = float(item.param1) if item.command == it.NAV_LOITER_TIME else float("inf")
             hold = hold if hold == float("inf") or math.isfinite(hold) else 0.0
-            self.nav = _Nav(item.seq, item.command, self._item_target(item), radius, hold, True)
+            self.nav = NavLeg(item.seq, item.command, self._item_target(item), radius, hold, True)
         elif item.command == it.NAV_LAND:
             target = self._item_target(item)
             target[2] = self.pos_m[2]
-            self.nav = _Nav(item.seq, item.command, target, radius, 0.0, True)
+            self.nav = NavLeg(item.seq, item.command, target, radius, 0.0, True)
         else:  # NAV_RETURN_TO_LAUNCH
             self.rtl_phase = "climb"
-            self.nav = _Nav(item.seq, item.command, self.home_m.copy(), radius, 0.0, True)
+            self.nav = NavLeg(item.seq, item.command, self.home_m.copy(), radius, 0.0, True)
 
     def _complete(self, now: float) -> None:
         self.nav = None

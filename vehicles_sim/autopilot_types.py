@@ -1,0 +1,72 @@
+"""What the autopilot hands out (pure data): flight modes, guidance for the model, and events.
+
+Guidance goes to the vectorised kinematic model every tick; events (items reached, mode and
+arming changes, text, fence breaches) queue up for the vehicle's MAVLink side to encode.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+import numpy as np
+
+
+class Mode(IntEnum):
+    STABILIZE = 0
+    AUTO = 3
+    GUIDED = 4
+    LOITER = 5
+    RTL = 6
+    LAND = 9
+    BRAKE = 17
+
+
+@dataclass(frozen=True)
+class Guidance:
+    target_m: np.ndarray
+    speed_mps: float
+    stop: bool
+    active: bool
+
+
+@dataclass(frozen=True)
+class ItemReached:
+    seq: int
+
+
+@dataclass(frozen=True)
+class ModeChanged:
+    mode: Mode
+    reason: str
+
+
+@dataclass(frozen=True)
+class ArmedChanged:
+    armed: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class Text:
+    severity: int  # MAV_SEVERITY: 2 critical, 4 warning, 6 info
+    text: str
+
+
+@dataclass(frozen=True)
+class FenceBreached:
+    breach_type: int
+
+
+@dataclass
+class NavLeg:
+    """The nav command being flown: where to, how close counts, how long to hold."""
+
+    seq: int
+    command: int
+    target_m: np.ndarray
+    radius_m: float
+    hold_s: float
+    stop: bool
+    phase: str = "go"
+    t_arrived: float | None = None
