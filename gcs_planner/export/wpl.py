@@ -10,8 +10,9 @@ one inserted from ``home_lla``. Latitude and longitude are degrees with 8 decima
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TypeVar
 
 from gcs_planner.errors import MissionFileError
 from gcs_planner.mavlink.items import (
@@ -23,6 +24,8 @@ from gcs_planner.mavlink.items import (
     deg_e7,
     has_home_placeholder,
 )
+
+T = TypeVar("T")
 
 HEADER = "QGC WPL 110"
 FIELDS = (
@@ -99,6 +102,18 @@ def write_wpl(
     return text
 
 
+def _column(
+    cols: list[str], name: str, conv: Callable[[str], T], what: str, file: str | None, line: int
+) -> T:
+    text = cols[FIELDS.index(name)]
+    try:
+        return conv(text)
+    except ValueError:
+        raise MissionFileError(
+            f"{text!r} is not {what}", file=file, line=line, field=name
+        ) from None
+
+
 def parse_wpl(text: str, *, file: str | None = None) -> list[MissionItem]:
     """Items of a WPL 110 text, home line included as seq 0. MissionFileError says where it is wrong."""
     lines = text.splitlines()
@@ -117,22 +132,14 @@ def parse_wpl(text: str, *, file: str | None = None) -> list[MissionItem]:
             raise MissionFileError(
                 f"expected {len(FIELDS)} tab-separated fields, got {len(cols)}", file=file, line=n
             )
-        ints: dict[str, int] = {}
-        for name in ("seq", "current", "frame", "command", "autocontinue"):
-            try:
-                ints[name] = int(cols[FIELDS.index(name)])
-            except ValueError:
-                raise MissionFileError(
-                    f"{cols[FIELDS.index(name)]!r} is not an integer", file=file, line=n, field=name
-                ) from None
-        floats: dict[str, float] = {}
-        for name in ("param1", "param2", "param3", "param4", "lat", "lon", "alt"):
-            try:
-                floats[name] = float(cols[FIELDS.index(name)])
-            except ValueError:
-                raise MissionFileError(
-                    f"{cols[FIELDS.index(name)]!r} is not a number", file=file, line=n, field=name
-                ) from None
+        ints = {
+            name: _column(cols, name, int, "an integer", file, n)
+            for name in ("seq", "current", "frame", "command", "autocontinue")
+        }
+        floats = {
+            name: _column(cols, name, float, "a number", file, n)
+            for name in ("param1", "param2", "param3", "param4", "lat", "lon", "alt")
+        }
         if ints["seq"] != len(items):
             raise MissionFileError(
                 f"seq {ints['seq']} out of order (expected {len(items)})",
