@@ -1,0 +1,51 @@
+"""The daemon's configuration and the events its orchestrator handles one at a time."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.daemon import journal as jn
+from gcs_planner.daemon.api import DEFAULT_API_PORT
+from gcs_planner.daemon.link import DEFAULT_UDP_LISTEN
+from gcs_planner.daemon.vehicle import MODE_BRAKE
+from gcs_planner.planning.result import Plan
+from gcs_planner.world.model import NoFlyZone
+
+
+@dataclass
+class DaemonConfig:
+    links: list[str] = field(default_factory=lambda: [DEFAULT_UDP_LISTEN])
+    launch: bool = False
+    api_port: int | None = DEFAULT_API_PORT  # None: no control API
+    state_dir: Path = field(default_factory=jn.default_state_dir)
+    token: str | None = None
+    token_file: Path | None = None
+    wait_vehicles_s: float = 60.0
+    time_scale: float = 1.0  # mission seconds per wall second when no vehicle clock is heard
+    planner: str = "process"  # or "thread"
+    exit_when_done: bool = False
+    upload_attempts: int = 3
+    streams_hz: dict[int, float] | None = None
+    fresh: bool = False  # ignore the journal
+    hold_mode: int = MODE_BRAKE
+    lost_after_s: float = 5.0
+    replan_lead_s: float = 1.0  # wall seconds a replan is expected to take (grows with experience)
+    replan_hold: bool = True  # affected vehicles hold (BRAKE) while their new paths are planned
+    brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
+    arrival_control_s: float | None = 2.0  # wall period of the arrival-time speed trim (None: off)
+    plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
+
+
+@dataclass
+class DaemonEvent:
+    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | resync
+    zone: NoFlyZone | None = None
+    sysid: int | None = None
+    source: str = "api"
+    raised_wall_s: float = field(default_factory=time.monotonic)
+    at_s: float | None = None  # mission time it was raised
+    done: asyncio.Future[dict[str, Any]] | None = None

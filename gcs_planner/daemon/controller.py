@@ -1,0 +1,152 @@
+"""The orchestrator's face to the control API (status, plan, zones, replan, hold, resume) and
+its final report."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from gcs_planner.daemon import journal as jn
+from gcs_planner.daemon.config import DaemonEvent
+from gcs_planner.daemon.vehicle import MODE_AUTO
+from gcs_planner.world.model import NoFlyZone
+
+if TYPE_CHECKING:
+    pass
+
+log = logging.getLogger("gcs_planner.daemon.orchestrator")
+
+
+class ControllerMixin:
+    def status(self) -> dict[str, Any]:
+        return {
+            "mission": self.mission.name,
+            "phase": self.phase,
+            "plan_revision": self.plan_rev,
+            "mission_time_s": round(self.mission_time_s(), 2),
+            "launched": self.clock.launched,
+            "planned_arrival_s": None
+            if self.plan is None
+            else round(self.plan_t0_s + self.plan.arrival_time_s, 2),
+            "zones": [z.name for z, _ in self.zones],
+            "vehicles": [vc.describe() for vc in self.vehicles.values()],
+            "events": self.history[-20:],
+            "links": self.hub.stats(),
+        }
+
+    def plan_json(self) -> dict[str, Any]:
+        if self.plan is None:
+            return {"revision": 0, "plan": None}
+        return {
+            "revision": self.plan_rev,
+            "t0_s": self.plan_t0_s,
+            "plan": jn.plan_to_json(self.plan),
+        }
+
+    def zones_json(self) -> list[dict[str, Any]]:
+        return [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones]
+
+    async def _submit(self, ev: DaemonEvent, wait_s: float) -> dict[str, Any]:
+        ev.done = asyncio.get_running_loop().create_future()
+        self._queue(ev)
+        try:
+            return await asyncio.wait_for(asyncio.shield(ev.done), wait_s)
+        except asyncio.TimeoutError:
+            return {"queued": True}
+
+    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]:
+        out = await self._submit(DaemonEvent("add_no_fly_zone", zone=zone, source=source), 20.0)
+        return {"zone": jn.zone_to_json(zone), "result": out}
+
+    async def remove_zone(self, name: str) -> bool:
+        zone = next((z for z, _ in self.zones if z.name == name), None)
+        if zone is None:
+            return False
+        await self._submit(DaemonEvent("remove_no_fly_zone", zone=zone), 20.0)
+        return True
+
+    async def replan_now(self) -> dict[str, Any]:
+        return await self._submit(DaemonEvent("replan"), 20.0)
+
+    async def hold(self) -> dict[str, Any]:
+        self._team_held = True
+        targets = [vc for vc in self.vehicles.values() if vc.track.connected and not vc.arrived]
+        res = await asyncio.gather(
+            *(vc.hold(self.cfg.hold_mode) for vc in targets), return_exceptions=True
+        )
+        failed = [vc.sysid for vc, r in zip(targets, res, strict=True) if isinstance(r, Exception)]
+        self._event_record("hold", affected=[vc.sysid for vc in targets], failed=failed)
+        return {"held": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
+
+    async def resume(self) -> dict[str, Any]:
+        self._team_held = False
+        targets = [vc for vc in self.vehicles.values() if vc.held and vc.mission is not None]
+        res = await asyncio.gather(
+            *(vc.set_mode(MODE_AUTO) for vc in targets), return_exceptions=True
+        )
+        failed = []
+        for vc, r in zip(targets, res, strict=True):
+            if isinstance(r, Exception):
+                failed.append(vc.sysid)
+            else:
+                vc.held = False
+        self._event_record("resume", affected=[vc.sysid for vc in targets], failed=failed)
+        return {"resumed": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
+
+    # -- results ------------------------------------------------------------------------------
+    def report(self) -> dict[str, Any]:
+        vehicles = []
+        for s, vc in self.vehicles.items():
+            vp0 = self.initial_plan.vehicle(s) if self.initial_plan else None
+            vp = self.plan.vehicle(s) if self.plan else None
+            traj = (
+                np.asarray([p[1:] for p in self.trajectories[s]])
+                if self.trajectories[s]
+                else np.zeros((0, 3))
+            )
+            flown = (
+                float(np.sum(np.linalg.norm(np.diff(traj, axis=0), axis=1)))
+                if len(traj) > 1
+                else 0.0
+            )
+            vehicles.append(
+                {
+                    "name": vc.vehicle.name,
+                    "sysid": s,
+                    "path_length_m": None if vp0 is None else round(vp0.length_m, 1),
+                    "flown_length_m": round(flown, 1),
+                    "cruise_speed_mps": None if vp is None else round(vp.cruise_speed_mps, 2),
+                    "initial_cruise_speed_mps": None
+                    if vp0 is None
+                    else round(vp0.cruise_speed_mps, 2),
+                    "planned_arrival_time_s": None
+                    if self.plan is None
+                    else round(self.plan_t0_s + self.plan.arrival_time_s, 2),
+                    "initial_planned_arrival_time_s": None
+                    if self.initial_plan is None
+                    else round(self.initial_plan.arrival_time_s, 2),
+                    "min_clearance_m": None
+                    if vp0 is None
+                    else round(min(vp0.min_clearance_m, vp.min_clearance_m if vp else 1e9), 2),
+                    "arrived": vc.arrived,
+                    "arrival_time_s": vc.arrival_time_s,
+                    "entered_no_fly_zone": vc.entered_no_fly_zone,
+                    "zones_entered": sorted(vc.zones_entered),
+                    "replans": vc.replans,
+                    "uploads": vc.uploads,
+                    "fence_uploads": vc.fence_uploads,
+                    "upload_failures": vc.upload_failures,
+                    "upload_times_s": [round(x, 3) for x in vc.upload_times_s],
+                }
+            )
+        return {
+            "mission": self.mission.name,
+            "phase": self.phase,
+            "plan_revision": self.plan_rev,
+            "vehicles": vehicles,
+            "events": self.history,
+            "links": self.hub.stats(),
+        }

@@ -1,0 +1,154 @@
+"""Getting each vehicle to hold the mission the plan wants it to fly, verified.
+
+``_sync`` first downloads and compares when the vehicle may already hold it (a resumed daemon, a
+vehicle back from a link loss), and never re-flies a finished leg: a vehicle that is flying (or
+rebooted mid-mission) gets only what is left of its path from where it is. ``_apply`` uploads with
+retries, makes the first new waypoint current in flight (confirmed through MISSION_CURRENT) and
+repeats the speed as a command; when it keeps failing the vehicle is told to hold and the upload
+is retried in the background. Fences go to every vehicle after the missions.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+
+import numpy as np
+
+from gcs_planner.daemon.vehicle import MODE_AUTO, FlownMission, VehicleControl
+from gcs_planner.errors import GcsPlannerError
+from gcs_planner.mavlink.fence import fence_items
+from gcs_planner.mavlink.items import (
+    ON_GROUND_BELOW_M,
+    first_waypoint_seq,
+    mission_items_from_waypoints,
+)
+from gcs_planner.mavlink.verify import items_match
+
+log = logging.getLogger("gcs_planner.daemon.orchestrator")
+
+
+class SyncMixin:
+    async def _sync(self, vc: VehicleControl) -> bool:
+        """Make sure the vehicle holds ``vc.wanted`` (download and compare first if it may)."""
+        fm = vc.wanted
+        if fm is None or vc.mission is fm:
+            return True
+        if self.resumed or vc.uploads:
+            with contextlib.suppress(GcsPlannerError):
+                async with vc.lock:
+                    got = await vc.download()
+                if not items_match(fm.items, got, autopilot=vc.vehicle.autopilot):
+                    vc.mission = fm
+                    vc.state = "flying" if self.clock.launched and not vc.arrived else "ready"
+                    log.info(
+                        "vehicle %s already holds mission revision %d", vc.vehicle.name, fm.rev
+                    )
+                    return True
+            if self.clock.launched and not vc.arrived:
+                fm = self._remaining_mission(vc, fm)  # never re-fly a finished leg
+        return await self._apply(vc, fm)
+
+    def _remaining_mission(self, vc: VehicleControl, fm: FlownMission) -> FlownMission:
+        t = vc.track
+        if vc.next_wp is not None and vc.next_wp_rev == fm.rev:
+            k = vc.next_wp
+        else:
+            k = fm.next_waypoint_index(t.current_seq) if t.current_seq >= 0 else fm.wp_offset
+        pos = t.position_m if t.position_m is not None else fm.waypoints_m[0]
+        wps = np.vstack([pos[None, :], fm.waypoints_m[k:]])
+        return self._flown(
+            vc, wps, fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps, fm.rev
+        )  # type: ignore[union-attr]
+
+    def _flown(self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int) -> FlownMission:
+        airborne = vc.track.position_m is not None and vc.track.position_m[2] >= ON_GROUND_BELOW_M
+        in_flight = self.clock.launched and vc.track.armed and airborne
+        items = mission_items_from_waypoints(
+            wps, speed, vc.vehicle, self.mission.origin, takeoff=not airborne
+        )
+        return FlownMission(rev, items, wps, 1, in_flight=in_flight, speed_mps=speed)
+
+    async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool:
+        vc.wanted = fm
+        async with vc.lock:
+            if vc.wanted is not fm:
+                return False  # superseded while waiting for the lock
+            vc.state = "uploading"
+            vc.mission = None
+            try:
+                await vc.upload_with_retries(fm.items, attempts=self.cfg.upload_attempts)
+                if fm.in_flight:
+                    await vc.set_current(first_waypoint_seq(fm.items))
+                    if vc.held and not self._team_held:
+                        await vc.set_mode(MODE_AUTO, confirm=False)
+                        vc.held = False
+                    # the current item is past the DO_CHANGE_SPEED item, and entering AUTO may
+                    # reset the speed: say it as a command
+                    await vc.set_speed(fm.speed_mps)
+                vc.track.reached.clear()
+                vc.track.last_reached = -1
+                vc.mission = fm
+                vc.uploads += 1
+                vc.state = "flying" if self.clock.launched else "ready"
+                log.info(
+                    "vehicle %s: mission revision %d verified (%d items)",
+                    vc.vehicle.name,
+                    fm.rev,
+                    len(fm.items),
+                )
+                ok = True
+            except GcsPlannerError as exc:
+                vc.state = "upload failed"
+                log.error(
+                    "vehicle %s: mission revision %d failed: %s", vc.vehicle.name, fm.rev, exc
+                )
+                self._event_record("upload_failed", affected=[vc.sysid], error=str(exc))
+                if self.clock.launched and vc.track.armed and not vc.held:
+                    with contextlib.suppress(GcsPlannerError):
+                        await vc.hold(self.cfg.hold_mode)
+                        log.warning("vehicle %s told to hold", vc.vehicle.name)
+                ok = False
+        if save:
+            self.save()
+        if not ok:
+            self._tasks.append(asyncio.create_task(self._retry_later(vc, fm)))
+        return ok
+
+    async def _timed_apply(self, vc: VehicleControl, fm: FlownMission) -> tuple[bool, float]:
+        ok = await self._apply(vc, fm, save=False)
+        return ok, time.monotonic()
+
+    async def _retry_later(self, vc: VehicleControl, fm: FlownMission) -> None:
+        while vc.wanted is fm and vc.mission is not fm and not self._stop.is_set():
+            await asyncio.sleep(3.0)
+            if vc.wanted is fm and vc.track.connected:
+                await self._apply(vc, fm)
+                return
+
+    async def _upload_fences(self, new_revision: bool = True) -> None:
+        zones = [z for z, _ in self.zones]
+        items = fence_items(zones, self.mission.origin)
+        if new_revision:
+            self.fence_rev += 1
+        rev = self.fence_rev
+
+        async def one(vc: VehicleControl) -> None:
+            if vc.fence_rev == rev or not vc.track.connected:
+                return
+            async with vc.lock:
+                try:
+                    await vc.upload_with_retries(
+                        items, mission_type=1, attempts=self.cfg.upload_attempts
+                    )
+                    vc.fence_items, vc.fence_rev = items, rev
+                    vc.fence_uploads += 1
+                    if items and not vc.fence_enabled:
+                        await vc.enable_fence(self.mission.planner.altitude_max_m + 20.0)
+                except GcsPlannerError as exc:
+                    log.error("vehicle %s: fence upload failed: %s", vc.vehicle.name, exc)
+                    self._event_record("fence_upload_failed", affected=[vc.sysid], error=str(exc))
+
+        await asyncio.gather(*(one(vc) for vc in self.vehicles.values()))
