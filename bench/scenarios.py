@@ -1,0 +1,147 @@
+"""Benchmark scenarios: the paper's scene, seeded cities, the GeoJSON world, pop-up zones.
+
+A scenario is a ``Mission`` plus which of its vehicles the per-vehicle optimiser benchmark plans
+(all of them for the small worlds, the first for the large ones, to keep a 20-seed run short).
+Seeded cities vary one ``CitySpec`` knob at a time around a 2 km base (density 0.7, heights
+20-160 m with spread 1, 25 m streets): ``dense``/``sparse`` (lot density), ``towers``
+(heavy-tailed heights), ``narrow``/``wide`` (street canyon width). Every city has towers above the
+120 m ceiling, so paths must thread between them as well as climb over the rest.
+
+``popup_states`` flies a plan for ``t_s`` seconds at its cruise speeds (straight legs, the
+takeoff included) and returns the ``VehicleState`` list ``emergency.replan`` takes.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from gcs_planner.mission.loader import load_mission
+from gcs_planner.mission.model import Mission
+from gcs_planner.planning.emergency import VehicleState
+from gcs_planner.planning.result import Plan
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.model import NoFlyZone, World
+
+CITY_VARIANTS: dict[str, dict[str, float]] = {
+    "base": {},
+    "dense": {"density": 0.9},
+    "sparse": {"density": 0.45},
+    "towers": {"height_spread": 3.0, "height_max_m": 220.0},
+    "narrow": {"street_m": 22.0},
+    "wide": {"street_m": 40.0},
+}
+
+
+@dataclass(frozen=True, eq=False)
+class Scenario:
+    name: str
+    mission: Mission
+    vehicles: tuple[int, ...]  # indices into mission.vehicles used by the per-vehicle benchmark
+    description: str
+
+
+def city_mission(variant: str = "base", *, size_m: float = 2000.0, city_seed: int = 11) -> Mission:
+    """A seeded 2 km city (see module docstring) with three corner-to-corner vehicles."""
+    base = load_mission("small")
+    keep = (
+        (0, 0, 45),
+        (0, 300, 45),
+        (300, 0, 45),
+        (size_m, size_m, 45),
+        (size_m - 300, size_m, 45),
+        (size_m, size_m - 300, 45),
+    )
+    spec = CitySpec(
+        size_m=(size_m, size_m),
+        block_m=80,
+        street_m=25,
+        height_min_m=20,
+        height_max_m=160,
+        density=0.7,
+        keep_clear_m=keep,
+        seed=city_seed,
+    )
+    spec = replace(spec, **CITY_VARIANTS[variant])  # type: ignore[arg-type]
+    b = generate_city(spec, np.random.default_rng(city_seed))
+    world = World(b, np.array([-100.0, -100, 0]), np.array([size_m + 100, size_m + 100, 150]))
+    v0 = base.vehicles[0]
+    legs = [
+        ((0, 0, 0), (size_m, size_m, 50)),
+        ((0, 300, 0), (size_m - 300, size_m, 50)),
+        ((300, 0, 0), (size_m, size_m - 300, 50)),
+    ]
+    vs = tuple(
+        replace(
+            v0,
+            name=f"uav{i + 1}",
+            sysid=i + 1,
+            start_m=np.array(a, float),
+            goal_m=np.array(g, float),
+            range_m=4 * size_m,
+            speed_min_mps=8,
+            speed_max_mps=16,
+        )
+        for i, (a, g) in enumerate(legs)
+    )
+    s = replace(
+        base.planner,
+        pigeons=50,
+        iterations_geomagnetic=100,
+        iterations_landmark=50,
+        waypoints=10,
+        building_safety_m=10,
+        separation_m=30,
+        altitude_max_m=120,
+    )
+    return replace(base, name=f"city-{variant}", world=world, vehicles=vs, planner=s)
+
+
+def scenario(name: str) -> Scenario:
+    """``paper``, ``small``, ``downtown`` or ``city-VARIANT`` (see CITY_VARIANTS)."""
+    if name == "paper":
+        m = load_mission("paper")
+        return Scenario(
+            name, m, (0, 1, 2), "paper.yaml: 5 km x 5 km, 6690 buildings 20-180 m, Table 1/2"
+        )
+    if name == "paper-uav1":
+        m = load_mission("paper")
+        return Scenario(name, m, (0,), "paper.yaml, UAV1 only: (0,0,0) -> (4900,5000,50)")
+    if name in ("small", "downtown"):
+        m = load_mission(name)
+        return Scenario(name, m, tuple(range(len(m.vehicles))), f"{name}.yaml ({m.name})")
+    if name.startswith("city-"):
+        variant = name.split("-", 1)[1]
+        if variant not in CITY_VARIANTS:
+            raise ValueError(f"unknown city variant {variant!r}: {', '.join(CITY_VARIANTS)}")
+        m = city_mission(variant)
+        knobs = ", ".join(f"{k}={v:g}" for k, v in CITY_VARIANTS[variant].items()) or "base"
+        return Scenario(name, m, (0,), f"seeded 2 km city ({knobs}), UAV1 corner to corner")
+    raise ValueError(f"unknown scenario {name!r}")
+
+
+def popup_zone(mission: Mission) -> tuple[NoFlyZone, float]:
+    """The mission's first scheduled pop-up zone and its time (the paper's Fig. 4 event)."""
+    for ev in mission.events:
+        if ev.kind == "add_no_fly_zone":
+            return ev.zone, float(ev.at_s)
+    raise ValueError(f"mission {mission.name} schedules no pop-up zone")
+
+
+def popup_states(plan: Plan, t_s: float) -> list[VehicleState]:
+    """Where each vehicle is after ``t_s`` seconds of flying its legs at its cruise speed."""
+    out = []
+    for vp in plan.vehicles:
+        w = vp.waypoints_m
+        seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        d = min(vp.cruise_speed_mps * t_s, float(cum[-1]))
+        k = int(np.searchsorted(cum, d, side="right"))
+        if k >= len(w):
+            out.append(VehicleState(vp.sysid, w[-1].copy(), np.zeros(3), len(w) - 1, arrived=True))
+            continue
+        u = (w[k] - w[k - 1]) / max(seg[k - 1], 1e-9)
+        pos = w[k - 1] + u * (d - cum[k - 1])
+        out.append(VehicleState(vp.sysid, pos, u * vp.cruise_speed_mps, k))
+    return out
