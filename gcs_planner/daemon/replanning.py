@@ -11,12 +11,14 @@ speed towards that common arrival time (turns and acceleration make vehicles lat
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
 import time
 from dataclasses import replace as dc_replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from shapely.geometry import Point, Polygon
 
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.progress import predict_state
@@ -30,6 +32,22 @@ if TYPE_CHECKING:
     pass
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
+
+
+def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | None:
+    """The nearest point ``margin_m`` outside the zone's footprint, when ``p`` is closer than
+    that to it within its height band; None when ``p`` is clear."""
+    if not (zone.floor_m - margin_m <= p[2] <= zone.ceiling_m + margin_m):
+        return None
+    shape = Polygon(zone.outline_m(96)).buffer(margin_m)
+    here = Point(float(p[0]), float(p[1]))
+    if not shape.contains(here):
+        return None
+    edge = shape.exterior.interpolate(shape.exterior.project(here))
+    d = np.array([edge.x - p[0], edge.y - p[1]])
+    n = float(np.linalg.norm(d))
+    step = d / n if n > 1e-6 else np.array([1.0, 0.0])
+    return np.array([edge.x + 2.0 * step[0], edge.y + 2.0 * step[1], p[2]])
 
 
 class ReplanMixin:
@@ -182,6 +200,22 @@ class ReplanMixin:
             }
         t_snapshot_s = self.mission_time_s()
         states = self.vehicle_states(self.lead_s, frozenset(held))
+        # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
+        # planned from there: plan it from the nearest point outside, and fly it out first.
+        exits: dict[int, np.ndarray] = {}
+        margin_m = self.mission.planner.no_fly_margin_m + 3.0
+        for i, st in enumerate(states):
+            out = exit_point(zone, np.asarray(st.position_m, dtype=float), margin_m)
+            if out is not None and st.sysid in affected:
+                exits[st.sysid] = np.asarray(st.position_m, dtype=float)
+                states[i] = dc_replace(st, position_m=out, velocity_mps=np.zeros(3))
+                log.warning(
+                    "vehicle %s is inside %s: leaving it by (%.0f, %.0f) first",
+                    self.vehicles[st.sysid].vehicle.name,
+                    zone.name,
+                    out[0],
+                    out[1],
+                )
         seed = self.mission.planner.seed * 1000 + self.plan_rev
         t0 = time.monotonic()
         try:
@@ -189,8 +223,15 @@ class ReplanMixin:
                 self.mission_now(), view, states, zone, seed, force=True
             )
         except GcsPlannerError as exc:
-            log.error("replanning around %s failed: %s; holding the team", zone.name, exc)
-            await self.hold()
+            # the others fly on with paths that are clear of the zone; these wait for an operator
+            log.error(
+                "replanning around %s failed: %s; holding %s", zone.name, exc, sorted(affected)
+            )
+            for s in sorted(affected):
+                vc = self.vehicles[s]
+                if vc.track.armed and not vc.held:
+                    with contextlib.suppress(GcsPlannerError):
+                        await vc.hold(self.cfg.hold_mode, confirm=False)
             return self._event_record(
                 ev.kind,
                 at_s,
@@ -211,7 +252,7 @@ class ReplanMixin:
                 "new_starts_m": dict(result.new_start_m),
             }
         )
-        replanned = set(result.affected) | (affected & set(force or ()))
+        replanned = set(result.affected) | (affected & set(force or ())) | set(exits)
         self.plan_rev += 1
         rev = self.plan_rev
         applies = []
@@ -220,7 +261,10 @@ class ReplanMixin:
                 continue
             vc.replans += 1
             vp = new_plan.vehicle(vc.sysid)
-            fm = self._flown(vc, np.asarray(vp.waypoints_m, dtype=float), vp.cruise_speed_mps, rev)
+            wps = np.asarray(vp.waypoints_m, dtype=float)
+            if vc.sysid in exits:  # from where it is, out of the zone, then the planned path
+                wps = np.vstack([exits[vc.sysid][None, :], wps])
+            fm = self._flown(vc, wps, vp.cruise_speed_mps, rev)
             applies.append((vc.sysid, self._timed_apply(vc, fm)))
         results = await asyncio.gather(*(a for _, a in applies))
         ok = {s: r[0] for (s, _), r in zip(applies, results, strict=True)}
