@@ -113,6 +113,7 @@ def run(args: argparse.Namespace) -> int:
         planner="thread" if args.planner_thread else "process",
         exit_when_done=args.exit_when_done,
         fresh=args.fresh,
+        replan_hold=not args.replan_fly_on,
     )
     report = asyncio.run(serve(Orchestrator(mission, cfg)))
     if args.report:

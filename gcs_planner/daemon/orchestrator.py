@@ -137,6 +137,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             self._tasks.append(asyncio.create_task(self._arrival_control(), name="arrival"))
 
     def stop(self) -> None:
+        if not self._stop.is_set():
+            log.info("stopping")
         self._stop.set()
 
     async def close(self) -> None:
@@ -150,6 +152,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         await self.registry.close()
         await self.hub.close()
         self.pool.close()
+        log.info("stopped; state in %s", self.journal.dir)
 
     async def run(self) -> dict[str, Any]:
         """Run until stopped (or, with ``exit_when_done``, until every vehicle arrived)."""
