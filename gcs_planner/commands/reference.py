@@ -70,8 +70,9 @@ def run(args: argparse.Namespace) -> int:
                 v.start_m,
                 v.goal_m,
                 safety_m=s.building_safety_m,
-                altitude_min_m=s.altitude_min_m,
-                altitude_max_m=s.altitude_max_m,
+                # the planner's band: the mission's, clipped to the world's vertical bounds
+                altitude_min_m=max(s.altitude_min_m, float(mission.world.bounds_min_m[2])),
+                altitude_max_m=min(s.altitude_max_m, float(mission.world.bounds_max_m[2])),
                 no_fly_margin_m=s.no_fly_margin_m,
                 takeoff_altitude_m=v.takeoff_altitude_m,
                 wind_zones_hard=not args.soft_wind and PlannerConfig().wind_inside_infeasible,
