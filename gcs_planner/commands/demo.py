@@ -49,6 +49,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--loss", type=float, default=0.0, metavar="P", help="simulated packet loss, 0..1"
     )
+    p.add_argument(
+        "--replan-fly-on",
+        action="store_true",
+        help="affected vehicles keep flying while replanned (paper style) instead of holding",
+    )
     p.add_argument("--seed", type=int, default=None, help="planner seed (default: the mission's)")
     p.add_argument(
         "--timeout", type=float, default=300.0, metavar="S", help="give up after S wall seconds"
@@ -91,6 +96,7 @@ async def run_demo(
     loss: float = 0.0,
     timeout_s: float = 300.0,
     quiet: bool = False,
+    replan_hold: bool = True,
 ) -> dict[str, Any]:
     """Plan, simulate, fly, replan; returns the report (also written to ``out``)."""
     from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
@@ -138,7 +144,10 @@ async def run_demo(
             exit_when_done=True,
             plan=plan,
             fresh=True,
-            replan_lead_s=0.5,
+            # flying on while replanning: expect a replan to take about one vehicle's share of
+            # the initial planning time (only affected vehicles are replanned)
+            replan_lead_s=max(0.5, plan_wall_s / len(mission.vehicles)),
+            replan_hold=replan_hold,
         )
         orch = Orchestrator(mission, cfg)
         await orch.start()
@@ -339,7 +348,12 @@ def run(args: argparse.Namespace) -> int:
         mission = replace(mission, planner=replace(mission.planner, seed=args.seed))
     report = asyncio.run(
         run_demo(
-            mission, out=args.out, speedup=args.speedup, loss=args.loss, timeout_s=args.timeout
+            mission,
+            out=args.out,
+            speedup=args.speedup,
+            loss=args.loss,
+            timeout_s=args.timeout,
+            replan_hold=not args.replan_fly_on,
         )
     )
     ok = all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"])
