@@ -165,7 +165,11 @@ def test_mavproxy_routes_upload_download_and_commands(tmp_path: Path) -> None:
                 proxy.kill()
                 proxy.communicate()
         sim.terminate()
-        _, err = sim.communicate(timeout=10)
+        try:
+            _, err = sim.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            sim.kill()  # never leak the simulator; the returncode check below then fails
+            _, err = sim.communicate()
     assert sim.returncode == 0, err.decode()[-2000:]
     assert b"mission stored, 5 items" in err
     assert json.loads(ports_file.read_text())

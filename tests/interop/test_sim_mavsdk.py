@@ -160,7 +160,11 @@ def test_mavsdk_uploads_flies_and_downloads(tmp_path: Path) -> None:
         out = asyncio.run(fly_with_mavsdk(gcs_port))
     finally:
         proc.terminate()
-        _, err = proc.communicate(timeout=10)
+        try:
+            _, err = proc.communicate(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()  # never leak the simulator; the returncode check below then fails
+            _, err = proc.communicate()
     assert proc.returncode == 0, err.decode()[-2000:]
 
     # Seq 0 comes back as the real home (ArduPilot convention); everything else as uploaded.
