@@ -75,6 +75,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--report", type=Path, default=None, metavar="F", help="write the final report (JSON)"
     )
+    p.add_argument(
+        "--replan-fly-on",
+        action="store_true",
+        help="affected vehicles keep flying while they are replanned (the planner is given where "
+        "they will be), instead of holding (BRAKE) until their new paths are on board",
+    )
 
 
 def links_for(mission, given: list[str] | None) -> list[str]:  # noqa: ANN001
