@@ -87,6 +87,10 @@ class JournalMixin:
             or st["mission"].get("sysids") != sorted(self.vehicles)
         ):
             return False
+        if st.get("vehicles") and all(d.get("arrived") for d in st["vehicles"].values()):
+            log.info("the journalled mission in %s was finished: planning anew", self.journal.dir)
+            self.journal.clear()
+            return False
         self.plan = jn.plan_from_json(st["plan"])
         self.initial_plan = jn.plan_from_json(st.get("initial_plan") or st["plan"])
         self.plan_rev, self.plan_t0_s = int(st["plan_rev"]), float(st["plan_t0_s"])
