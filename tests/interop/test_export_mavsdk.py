@@ -92,7 +92,8 @@ def ours(item: Any) -> MissionItem:
     )
 
 
-def test_plan_imports_and_matches(tmp_path: Path, autopilot: str) -> None:
+def planned_items(autopilot: str = "ardupilot") -> list[MissionItem]:
+    """The mission items of one planned path along WPS."""
     v = Vehicle(
         name="uav1",
         sysid=1,
@@ -116,7 +117,11 @@ def test_plan_imports_and_matches(tmp_path: Path, autopilot: str) -> None:
         smoothed_m=WPS,
         control_points_m=WPS,
     )
-    items = mission_items(vp, v, ORIGIN)
+    return mission_items(vp, v, ORIGIN)
+
+
+def test_plan_imports_and_matches(tmp_path: Path, autopilot: str) -> None:
+    items = planned_items(autopilot)
     path = tmp_path / "uav1.plan"
     home = tuple(enu_to_lla(WPS[0], ORIGIN))
     write_qgc_plan(
@@ -140,30 +145,8 @@ def test_plan_imports_and_matches(tmp_path: Path, autopilot: str) -> None:
 
 def test_mavsdk_really_validates(tmp_path: Path) -> None:
     """The import is a real check: a plan without its geoFence section is refused."""
-    v = Vehicle(
-        name="uav1",
-        sysid=1,
-        start_m=WPS[0],
-        goal_m=WPS[-1],
-        speed_min_mps=4,
-        speed_max_mps=12,
-        range_m=4000,
-        turn_radius_m=15,
-    )
-    vp = VehiclePlan(
-        name="uav1",
-        sysid=1,
-        waypoints_m=WPS,
-        length_m=700.0,
-        cruise_speed_mps=7.5,
-        feasible=True,
-        cost=1.0,
-        min_clearance_m=12.0,
-        smoothed_m=WPS,
-        control_points_m=WPS,
-    )
     path = tmp_path / "broken.plan"
-    doc = write_qgc_plan(path, mission_items(vp, v, ORIGIN), [], ORIGIN, cruise_speed_mps=7.5)
+    doc = write_qgc_plan(path, planned_items(), [], ORIGIN, cruise_speed_mps=7.5)
     del doc["geoFence"]
     path.write_text(json.dumps(doc))
     for plugin in mission_raw("px4"):
