@@ -71,7 +71,8 @@ def _auto_speedup(arrival_s: float) -> float:
 def _table(report: dict[str, Any]) -> str:
     head = (
         f"{'vehicle':8} {'path m':>7} {'flown m':>8} {'cruise m/s':>10} {'plan arr s':>10} "
-        f"{'actual s':>9} {'clear m':>8} {'replans':>7} {'uploads':>7} {'in zone':>7}"
+        f"{'actual s':>9} {'clear m':>8} {'flown clr':>9} {'replans':>7} {'uploads':>7} "
+        f"{'in zone':>7}"
     )
     rows = [head, "-" * len(head)]
 
@@ -82,7 +83,8 @@ def _table(report: dict[str, Any]) -> str:
         rows.append(
             f"{v['name']:8} {f(v['path_length_m']):>7} {f(v['flown_length_m']):>8} "
             f"{f(v['cruise_speed_mps'], 2):>10} {f(v['planned_arrival_time_s']):>10} "
-            f"{f(v['arrival_time_s']):>9} {f(v['min_clearance_m']):>8} {v['replans']:>7} "
+            f"{f(v['arrival_time_s']):>9} {f(v['min_clearance_m']):>8} "
+            f"{f(v.get('flown_min_clearance_m')):>9} {v['replans']:>7} "
             f"{v['uploads']:>7} {'YES' if v['entered_no_fly_zone'] else 'no':>7}"
         )
     return "\n".join(rows)
@@ -205,7 +207,8 @@ async def run_demo(
     if arrivals:
         say(
             f"arrivals within {max(arrivals) - min(arrivals):.1f} s of each other; "
-            f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}"
+            f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}; "
+            f"closest two vehicles came (telemetry): {report.get('flown_min_separation_m')} m"
         )
     say(f"wrote {out / 'report.json'}, {out / 'replan.png'} and {out / 'flight.png'}")
     return report
@@ -293,6 +296,7 @@ def _full_report(
                     "flown_length_m",
                     "fence_uploads",
                     "upload_failures",
+                    "flown_min_clearance_m",
                 )
             }
         )
@@ -305,6 +309,7 @@ def _full_report(
     doc["arrivals_s"] = {str(k): f["arrival_time_s"] for k, f in flight.items()}
     doc["final_plan"] = plan_report(orch.mission, orch.plan)
     doc["speedup"] = speedup
+    doc["flown_min_separation_m"] = report.get("flown_min_separation_m")
     doc["links"] = report["links"]
     doc["simulator"] = {
         str(k): {kk: (list(vv) if isinstance(vv, tuple) else vv) for kk, vv in v.items()}

@@ -13,6 +13,7 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.vehicle import MODE_AUTO
 from gcs_planner.world.model import NoFlyZone
+from gcs_planner.world.query import PrismSet
 
 if TYPE_CHECKING:
     pass
@@ -97,6 +98,36 @@ class ControllerMixin:
         return {"resumed": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
 
     # -- results ------------------------------------------------------------------------------
+    def _flown_clearance_m(self, traj: np.ndarray) -> float | None:
+        """Smallest distance of the flown track (above 2 m) to any building, from telemetry."""
+        air = traj[traj[:, 2] > 2.0] if len(traj) else traj
+        if not len(air) or not self.mission.world.buildings:
+            return None
+        prisms = PrismSet.from_buildings(self.mission.world.buildings)
+        return round(float(prisms.signed_distance(air, 100.0).min()), 2)
+
+    def _flown_separation_m(self) -> float | None:
+        """Closest two airborne vehicles came, from telemetry resampled at 0.5 s of mission time."""
+        tracks = [np.asarray(t) for t in self.trajectories.values() if len(t) > 1]
+        if len(tracks) < 2:
+            return None
+        t0 = max(t[0, 0] for t in tracks)
+        t1 = min(t[-1, 0] for t in tracks)
+        if t1 <= t0:
+            return None
+        grid = np.arange(t0, t1, 0.5)
+        pos = np.stack(
+            [
+                np.column_stack([np.interp(grid, t[:, 0], t[:, k]) for k in (1, 2, 3)])
+                for t in tracks
+            ]
+        )  # (V, T, 3)
+        d = np.linalg.norm(pos[:, None] - pos[None, :], axis=-1)  # (V, V, T)
+        air = (pos[:, None, :, 2] > 2.0) & (pos[None, :, :, 2] > 2.0)
+        d = np.where(air & ~np.eye(len(tracks), dtype=bool)[:, :, None], d, np.inf)
+        best = float(d.min())
+        return None if not np.isfinite(best) else round(best, 2)
+
     def report(self) -> dict[str, Any]:
         vehicles = []
         for s, vc in self.vehicles.items():
@@ -140,6 +171,7 @@ class ControllerMixin:
                     "fence_uploads": vc.fence_uploads,
                     "upload_failures": vc.upload_failures,
                     "upload_times_s": [round(x, 3) for x in vc.upload_times_s],
+                    "flown_min_clearance_m": self._flown_clearance_m(traj),
                 }
             )
         return {
@@ -147,6 +179,7 @@ class ControllerMixin:
             "phase": self.phase,
             "plan_revision": self.plan_rev,
             "vehicles": vehicles,
+            "flown_min_separation_m": self._flown_separation_m(),
             "events": self.history,
             "links": self.hub.stats(),
         }

@@ -34,11 +34,10 @@ from gcs_planner.daemon.progress import MissionClock, ZoneCheck
 from gcs_planner.daemon.registry import FENCE_MODES, Registry, VehicleTrack
 from gcs_planner.daemon.replanning import ReplanMixin
 from gcs_planner.daemon.sync import SyncMixin
-from gcs_planner.daemon.vehicle import MODE_AUTO, FlownMission, VehicleControl
+from gcs_planner.daemon.vehicle import MODE_AUTO, VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError, LinkError
 from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
-    mission_items_from_waypoints,
 )
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
@@ -196,19 +195,13 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             )
             for vc in self.vehicles.values():
                 vp = self.plan.vehicle(vc.sysid)
-                items = mission_items_from_waypoints(
-                    vp.waypoints_m,
-                    vp.cruise_speed_mps,
-                    vc.vehicle,
-                    self.mission.origin,
-                    takeoff=bool(vp.waypoints_m[0, 2] < ON_GROUND_BELOW_M),
-                )
-                vc.wanted = FlownMission(
-                    1,
-                    items,
+                vc.wanted = self._build(
+                    vc,
                     np.asarray(vp.waypoints_m, dtype=float),
+                    vp.cruise_speed_mps,
                     1,
-                    speed_mps=vp.cruise_speed_mps,
+                    takeoff=bool(vp.waypoints_m[0, 2] < ON_GROUND_BELOW_M),
+                    in_flight=False,
                 )
             self.save()
         self.phase = "connecting"

@@ -30,6 +30,27 @@ from gcs_planner.mavlink.verify import items_match
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 
+def densify_slopes(wps: np.ndarray, max_dz_m: float | None, takeoff: bool) -> np.ndarray:
+    """Split legs that climb or descend more than ``max_dz_m`` into equal pieces.
+
+    The planner's clearances hold along straight 3D legs; an autopilot (or the simulator) that
+    reaches the next waypoint's altitude early instead of along the leg can cut a roof. Pieces
+    keep the altitude profile within ``max_dz_m`` of the leg. Vertical legs and the first leg of
+    a mission that takes off (NAV_TAKEOFF climbs there) are left alone."""
+    if not max_dz_m or len(wps) < 2:
+        return wps
+    out = [wps[0]]
+    for i in range(1, len(wps)):
+        a, b = wps[i - 1], wps[i]
+        dz = abs(float(b[2] - a[2]))
+        flat = float(np.hypot(b[0] - a[0], b[1] - a[1]))
+        if dz > max_dz_m and flat > 1.0 and not (takeoff and i == 1):
+            n = int(np.ceil(dz / max_dz_m))
+            out += [a + (b - a) * (j / n) for j in range(1, n)]
+        out.append(b)
+    return np.asarray(out)
+
+
 class SyncMixin:
     async def _sync(self, vc: VehicleControl) -> bool:
         """Make sure the vehicle holds ``vc.wanted`` (download and compare first if it may)."""
@@ -66,10 +87,23 @@ class SyncMixin:
     def _flown(self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int) -> FlownMission:
         airborne = vc.track.position_m is not None and vc.track.position_m[2] >= ON_GROUND_BELOW_M
         in_flight = self.clock.launched and vc.track.armed and airborne
+        return self._build(vc, wps, speed, rev, takeoff=not airborne, in_flight=in_flight)
+
+    def _build(
+        self,
+        vc: VehicleControl,
+        wps: np.ndarray,
+        speed: float,
+        rev: int,
+        *,
+        takeoff: bool,
+        in_flight: bool,
+    ) -> FlownMission:
+        dense = densify_slopes(np.asarray(wps, dtype=float), self.cfg.max_leg_climb_m, takeoff)
         items = mission_items_from_waypoints(
-            wps, speed, vc.vehicle, self.mission.origin, takeoff=not airborne
+            dense, speed, vc.vehicle, self.mission.origin, takeoff=takeoff
         )
-        return FlownMission(rev, items, wps, 1, in_flight=in_flight, speed_mps=speed)
+        return FlownMission(rev, items, dense, 1, in_flight=in_flight, speed_mps=speed)
 
     async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool:
         vc.wanted = fm

@@ -43,3 +43,15 @@ def test_prediction_walks_along_the_remaining_waypoints() -> None:
     assert pos == pytest.approx([90.0, 0, 30]) and idx == 1  # hovering stays put
     end, i, _ = walk_along(wps, 1e6)
     assert end == pytest.approx(wps[-1]) and i == 3
+
+
+def test_steep_legs_are_split_but_takeoff_and_vertical_legs_are_not() -> None:
+    from gcs_planner.daemon.sync import densify_slopes
+
+    w = np.array([[0.0, 0, 0], [50, 0, 30], [150, 0, 20], [150, 0, 5], [250, 0, 6]])
+    d = densify_slopes(w, 3.0, takeoff=True)
+    assert d[1].tolist() == [50.0, 0, 30]  # the take-off leg is NAV_TAKEOFF's business
+    assert len(d) == len(w) + 3  # 10 m of descent over 100 m: four pieces of 2.5 m
+    assert np.all(np.abs(np.diff(d[1:5, 2])) <= 3.0 + 1e-9)
+    assert [p.tolist() for p in d[-3:]] == [[150.0, 0, 20], [150.0, 0, 5], [250.0, 0, 6]]
+    assert densify_slopes(w, None, takeoff=True) is w
