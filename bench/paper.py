@@ -32,8 +32,8 @@ import os
 import platform
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
-from dataclasses import asdict, dataclass
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from dataclasses import asdict, dataclass, is_dataclass
 from pathlib import Path
 
 import numpy as np
@@ -589,6 +589,7 @@ def _popup_task(name: str, method: str, seed: int) -> dict[str, object]:
         if len(vp.waypoints_m) > 1
     )
     return {
+        "scenario": name,
         "method": method,
         "seed": seed,
         "ok": all(vp.feasible for vp in rr.plan.vehicles)
@@ -639,6 +640,30 @@ def popup_md(rows_by: dict[str, list[dict]]) -> str:
 # ---- driver ------------------------------------------------------------------------------------
 
 
+def _run_cached(pool, fn, tasks, path: Path, report_only: bool) -> list:  # type: ignore[no-untyped-def]
+    """Results of ``fn(*task)`` for each task, in task order; finished ones are appended to the
+    JSON-lines file ``path`` as they complete and reused on the next run (resume)."""
+    done: dict[str, object] = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                rec = json.loads(line)
+                done[rec["task"]] = rec["result"]
+    todo = [t for t in tasks if json.dumps(t) not in done]
+    if todo and not report_only:
+        futs = {pool.submit(fn, *t): json.dumps(t) for t in todo}
+        with path.open("a") as fh:
+            for i, f in enumerate(as_completed(futs), 1):
+                res = f.result()
+                rec = asdict(res) if is_dataclass(res) else res
+                done[futs[f]] = rec
+                fh.write(json.dumps({"task": futs[f], "result": rec}) + "\n")
+                fh.flush()
+                if i % 10 == 0 or i == len(todo):
+                    print(f"  {path.stem}: {i}/{len(todo)} done", file=sys.stderr, flush=True)
+    return [done[json.dumps(t)] for t in tasks if json.dumps(t) in done]
+
+
 def machine() -> str:
     cpu = "?"
     try:
@@ -673,6 +698,9 @@ def main() -> None:
     ap.add_argument("--ompl-scenarios", default="paper-uav1,city-base,small")
     ap.add_argument("--levels", type=int, default=4, help="reference altitude levels")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument(
+        "--report-only", action="store_true", help="tables from the cached results, run nothing"
+    )
     ap.add_argument("--out", default=str(Path(__file__).resolve().parent / "out"))
     args = ap.parse_args()
     if args.quick:
@@ -708,59 +736,57 @@ def main() -> None:
             print(sections[-1][1] + "\n", flush=True)
         runs: list[Run] = []
         if "optimisers" in only or "ompl" in only:
-            futs = (
-                [
-                    pool.submit(_opt_task, n, meth, vi, 1000 + k)
-                    for n in names
-                    for meth in methods
-                    for vi in _scn(n).vehicles
-                    for k in range(args.seeds)
-                ]
-                if "optimisers" in only
-                else []
-            )
-            runs = [f.result() for f in futs]
-            (out / "runs.json").write_text(json.dumps([asdict(r) for r in runs]))
+            # seeds outermost: a partial run still has every method on the same seeds
+            tasks = [
+                (n, meth, vi, 1000 + k)
+                for n in names
+                for k in range(args.seeds)
+                for meth in methods
+                for vi in _scn(n).vehicles
+            ]
+            todo = tasks if "optimisers" in only else []
+            got = _run_cached(pool, _opt_task, todo, out / "runs.jsonl", args.report_only)
+            runs = [Run(**d) for d in got]
         if "optimisers" in only:
             sections.append(("optimisers", optimisers_md(names, methods, runs, refs, out)))
             print(sections[-1][1] + "\n", flush=True)
         if "team" in only:
             team_name = "small" if args.quick else "paper"
-            futs2 = [
-                pool.submit(_team_task, team_name, meth, 1 + k)
-                for meth in ("ecm-pio", "pio")
+            tasks = [
+                (team_name, meth, 1 + k)
                 for k in range(args.team_seeds)
+                for meth in ("ecm-pio", "pio")
             ]
-            team_rows = [f.result() for f in futs2]
-            (out / "team.json").write_text(json.dumps(team_rows))
-            sections.append(("team", team_md(team_name, team_rows, refs)))
-            print(sections[-1][1] + "\n", flush=True)
+            team_rows = _run_cached(pool, _team_task, tasks, out / "team.jsonl", args.report_only)
+            if team_rows:
+                sections.append(("team", team_md(team_name, team_rows, refs)))
+                print(sections[-1][1] + "\n", flush=True)
         if "ompl" in only:
             onames = [s for s in args.ompl_scenarios.split(",") if s]
-            futs3 = [
-                pool.submit(_ompl_task, n, p, _scn(n).vehicles[0], 1 + k, args.ompl_time)
+            tasks = [
+                (n, p, _scn(n).vehicles[0], 1 + k, args.ompl_time)
                 for n in onames
-                for p in bl.OMPL_PLANNERS
                 for k in range(args.ompl_seeds)
+                for p in bl.OMPL_PLANNERS
             ]
-            orows = [f.result() for f in futs3]
-            (out / "ompl.json").write_text(json.dumps(orows))
-            sections.append(("ompl", ompl_md(onames, orows, refs, runs)))
-            print(sections[-1][1] + "\n", flush=True)
+            orows = _run_cached(pool, _ompl_task, tasks, out / "ompl.jsonl", args.report_only)
+            if orows:
+                sections.append(("ompl", ompl_md(onames, orows, refs, runs)))
+                print(sections[-1][1] + "\n", flush=True)
         if "popup" in only:
             pnames = ["small"] if args.quick else ["small", "paper"]
-            futs4 = {
-                n: [
-                    pool.submit(_popup_task, n, meth, 1 + k)
-                    for meth in ("ecm-pio", "pio")
-                    for k in range(args.popup_seeds)
-                ]
+            tasks = [
+                (n, meth, 1 + k)
                 for n in pnames
-            }
-            prow = {n: [f.result() for f in fs] for n, fs in futs4.items()}
-            (out / "popup.json").write_text(json.dumps(prow))
-            sections.append(("popup", popup_md(prow)))
-            print(sections[-1][1] + "\n", flush=True)
+                for k in range(args.popup_seeds)
+                for meth in ("ecm-pio", "pio")
+            ]
+            got = _run_cached(pool, _popup_task, tasks, out / "popup.jsonl", args.report_only)
+            prow = {n: [r for r in got if r.get("scenario") == n] for n in pnames}
+            prow = {n: rs for n, rs in prow.items() if rs}
+            if prow:
+                sections.append(("popup", popup_md(prow)))
+                print(sections[-1][1] + "\n", flush=True)
     for name, md in sections:
         (out / f"{name}.md").write_text(md + "\n")
     print(f"total wall time {time.perf_counter() - t0:.0f} s", flush=True)
