@@ -65,17 +65,17 @@ def opaque_id(items: list[MissionItem]) -> int:
     for item in items:
         crc = zlib.crc32(
             struct.pack(
-                "<HHBBffffiif",
-                item.seq,
-                item.command,
-                item.frame,
-                item.autocontinue,
+                "<HHBBffffIIf",
+                item.seq & 0xFFFF,
+                item.command & 0xFFFF,
+                item.frame & 0xFF,
+                item.autocontinue & 0xFF,
                 item.param1,
                 item.param2,
                 item.param3,
                 item.param4,
-                item.x,
-                item.y,
+                item.x & 0xFFFFFFFF,
+                item.y & 0xFFFFFFFF,
                 item.z,
             ),
             crc,
@@ -134,6 +134,21 @@ def ardupilot_download_view(item: MissionItem) -> MissionItem:
     if item.frame == it.FRAME_MISSION:
         return replace(item, frame=it.FRAME_GLOBAL, x=0, y=0, z=0.0)
     return replace(item, frame=_ARDUPILOT_FRAME_MAP.get(item.frame, item.frame))
+
+
+_GLOBAL_FRAMES = it.ACCEPTED_FRAMES - {it.FRAME_MISSION}
+
+
+def _coordinate_error(item: MissionItem) -> int | None:
+    """INVALID_PARAM5_X / 6_Y for a latitude / longitude off the globe in a global frame (a
+    legacy float MISSION_ITEM can carry any number there), else None."""
+    if item.frame not in _GLOBAL_FRAMES:
+        return None
+    if not -900_000_000 <= item.x <= 900_000_000:
+        return it.MISSION_INVALID_PARAM5_X
+    if not -1_800_000_000 <= item.y <= 1_800_000_000:
+        return it.MISSION_INVALID_PARAM6_Y
+    return None
 
 
 def _ack(ts: int, tc: int, result: int, mission_type: int, opaque: int = 0) -> object:
@@ -301,10 +316,16 @@ class MissionStore:
             # A duplicate or a reordered item: ignore it; the timer asks again for what we want.
             self.counters["ignored"] += 1
             return []
+        placeholder = up.mission_type == it.MISSION and self.home_placeholder and item.seq == 0
         if up.mission_type == it.MISSION and item.frame not in it.ACCEPTED_FRAMES:
-            if not (self.home_placeholder and item.seq == 0):
+            if not placeholder:
                 self._upload = None
                 return [_ack(sysid, compid, it.MISSION_UNSUPPORTED_FRAME, up.mission_type)]
+        bad = None if placeholder else _coordinate_error(item)
+        if bad is not None:
+            # ArduPilot's check_lat/check_lng: the upload ends with INVALID_PARAM5_X / 6_Y
+            self._upload = None
+            return [_ack(sysid, compid, bad, up.mission_type)]
         up.received.append(item)
         up.last_rx_s = now
         if len(up.received) < up.count:

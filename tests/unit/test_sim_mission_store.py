@@ -375,3 +375,34 @@ def test_opaque_id_is_zero_only_when_nothing_is_loaded() -> None:
     assert opaque_id([]) == 0  # MISSION_CURRENT: 0 = no mission loaded
     assert opaque_id(mission(1)) != 0
     assert new_store().opaque_id(it.FENCE) == 0
+
+
+@pytest.mark.parametrize(
+    ("mission_type", "lat", "lon", "result"),
+    [
+        (it.MISSION, 1e30, 8.5, it.MISSION_INVALID_PARAM5_X),  # off the globe, beyond int32 degE7
+        (it.MISSION, 91.0, 8.5, it.MISSION_INVALID_PARAM5_X),
+        (it.RALLY, 47.4, -1e30, it.MISSION_INVALID_PARAM6_Y),
+    ],
+)
+def test_legacy_item_off_the_globe_ends_the_upload_with_invalid_param(
+    mission_type: int, lat: float, lon: float, result: int
+) -> None:
+    store = new_store()
+    gcs, codec = Codec(255, 190), Codec(SYSID)
+
+    def send(msg: object, t: float) -> list[object]:
+        return store.receive(codec.decode(gcs.encode(msg))[0], t)
+
+    seq = 1 if mission_type == it.MISSION else 0  # seq 0 of a mission is the home placeholder
+    send(mav.MAVLink_mission_count_message(SYSID, 1, seq + 1, mission_type), 0.0)
+    if seq:
+        send(
+            mav.MAVLink_mission_item_message(SYSID, 1, 0, 0, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0, 0), 0.1
+        )
+    bad = mav.MAVLink_mission_item_message(
+        SYSID, 1, seq, 3, 16, 0, 1, 0, 0, 0, 0, lat, lon, 20.0, mission_type
+    )
+    out = send(bad, 0.2)
+    assert [(m.get_type(), m.type) for m in out] == [("MISSION_ACK", result)]
+    assert not store.uploading and store.items(mission_type) == []
