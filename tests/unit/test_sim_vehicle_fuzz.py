@@ -110,9 +110,12 @@ def test_hostile_messages_do_not_crash_or_poison_the_state(data: st.DataObject) 
     sim._refresh_kinematics()
     gcs = Codec(255, 190)
     vehicle_codec = Codec(1)
-    for msg in data.draw(st.composite(make_messages)()):
+    msgs = data.draw(st.composite(make_messages)())
+    handled = 0
+    for msg in msgs:
         for decoded in vehicle_codec.decode(gcs.encode(msg)):
             v.handle(decoded, ("127.0.0.1", 1))
+            handled += 1
         sim.step(3)
         sim._refresh_kinematics()
         for msg_id in (33, 1, 42, 162, 242, 245, 74, 30):
@@ -120,4 +123,5 @@ def test_hostile_messages_do_not_crash_or_poison_the_state(data: st.DataObject) 
     assert np.all(np.isfinite(sim.fleet.pos_m)) and np.all(np.isfinite(sim.fleet.vel_mps))
     snap = sim.snapshot()[1]
     assert math.isfinite(snap["speed_setpoint_mps"])
-    assert v.counters["commands"] + v.store.counters["ignored"] + v.endpoint.bad_frames >= 0
+    # hostile values, but well-formed frames: every one decodes and reaches the handlers
+    assert handled == len(msgs) and vehicle_codec.bad_frames == 0
