@@ -10,7 +10,8 @@ signed-rank test of the paired costs. ``--full-plan`` also times the whole coope
     python bench/planning.py                 # 20 seeds, all scenarios
     python bench/planning.py --quick         # 5 seeds, small scenarios only
     python bench/planning.py --seeds 30 --scenarios paper
-    python bench/planning.py --ablation      # adds ECM-PIO with the paper's uniform init, line frame
+    python bench/planning.py --ablation      # adds both optimisers with the paper's uniform
+                                             # initialisation in the straight-line frame
 """
 
 from __future__ import annotations
@@ -149,7 +150,7 @@ def main() -> None:
     names = ["small", "city-11"] if args.quick else args.scenarios.split(",")
     variants = [("ecm-pio", "default"), ("pio", "default")]
     if args.ablation:
-        variants.append(("ecm-pio", "paper-literal"))
+        variants += [("ecm-pio", "paper-literal"), ("pio", "paper-literal")]
     rows = []
     tests = []
     for name in names:
