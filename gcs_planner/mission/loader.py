@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import difflib
 import json
+from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -54,7 +55,7 @@ def resolve_mission_path(name_or_path: str) -> Path:
     )
 
 
-def _message(err: dict[str, Any]) -> str:
+def _message(err: Any) -> str:
     kind, ctx = err["type"], err.get("ctx", {})
     if kind == "extra_forbidden":
         key = str(err["loc"][-1])
@@ -145,6 +146,18 @@ def _zone(origin: Origin, z: S.ZoneModel) -> NoFlyZone:
     return NoFlyZone(z.name, polygon_m=_ccw(poly), floor_m=z.floor_m, ceiling_m=z.ceiling_m)
 
 
+@dataclass(frozen=True)
+class _Where:
+    """Where a referenced file is named in the mission file, for errors about that file."""
+
+    file: str
+    line: int | None
+    field: str
+
+    def error(self, message: str) -> MissionFileError:
+        return MissionFileError(message, file=self.file, line=self.line, field=self.field)
+
+
 def _buildings(
     m: S.MissionModel, origin: Origin, base: Path, file: str, lines: dict[tuple[Any, ...], int]
 ) -> list[Building]:
@@ -165,7 +178,7 @@ def _buildings(
             density=c.density,
             lots_per_block=c.lots_per_block,
             jitter=c.jitter,
-            keep_clear_m=tuple(tuple(k) for k in c.keep_clear_m),
+            keep_clear_m=tuple((float(e), float(n), float(r)) for e, n, r in c.keep_clear_m),
             seed=c.seed,
         )
         out.extend(generate_city(spec, np.random.default_rng(c.seed)))
@@ -173,19 +186,13 @@ def _buildings(
         from gcs_planner.world.importers import buildings_from_geojson
 
         path = base / w.geojson
-        where = {
-            "file": file,
-            "line": line_of(lines, ("world", "geojson")),
-            "field": "world.geojson",
-        }
+        where = _Where(file, line_of(lines, ("world", "geojson")), "world.geojson")
         try:
             data = json.loads(path.read_text())
         except OSError as exc:
-            raise MissionFileError(f"cannot read {path}: {exc.strerror}", **where) from None
+            raise where.error(f"cannot read {path}: {exc.strerror}") from None
         except json.JSONDecodeError as exc:
-            raise MissionFileError(
-                f"{path}:{exc.lineno}: not valid JSON: {exc.msg}", **where
-            ) from None
+            raise where.error(f"{path}:{exc.lineno}: not valid JSON: {exc.msg}") from None
         try:
             out.extend(
                 buildings_from_geojson(
@@ -196,8 +203,8 @@ def _buildings(
                 )
             )
         except MissionFileError as exc:
-            raise MissionFileError(
-                f"{path}: {exc.field + ': ' if exc.field else ''}{exc.message}", **where
+            raise where.error(
+                f"{path}: {exc.field + ': ' if exc.field else ''}{exc.message}"
             ) from None
     if w.mesh is not None:
         import trimesh
@@ -205,11 +212,13 @@ def _buildings(
         from gcs_planner.world.importers import buildings_from_mesh
 
         path = base / w.mesh
-        where = {"file": file, "line": line_of(lines, ("world", "mesh")), "field": "world.mesh"}
+        where = _Where(file, line_of(lines, ("world", "mesh")), "world.mesh")
         try:
             mesh = trimesh.load(str(path), force="mesh")
         except Exception as exc:  # trimesh raises many types for unreadable files
-            raise MissionFileError(f"cannot load mesh {path}: {exc}", **where) from None
+            raise where.error(f"cannot load mesh {path}: {exc}") from None
+        if not isinstance(mesh, trimesh.Trimesh):
+            raise where.error(f"{path} holds no triangle mesh")
         out.extend(buildings_from_mesh(mesh))
     for b in w.buildings:
         out.append(Building(_ccw(np.asarray(b.footprint_m, float)), b.height_m, b.name))
