@@ -184,21 +184,23 @@ def main() -> None:
                     f"{np.mean([r.wall_s for r in runs]):.2f}",
                 )
             )
-        a = np.array([r.cost for pv in results[("ecm-pio", "default")] for r in pv])
-        b = np.array([r.cost for pv in results[("pio", "default")] for r in pv])
-        diff = a - b
-        if np.any(diff != 0):
-            stat = wilcoxon(a, b)
-            tests.append(
-                (
-                    name,
-                    f"{np.mean(diff < 0) * 100:.0f} %",
-                    f"{np.median(diff):.4g}",
-                    f"{stat.pvalue:.3g}",
+        for variant in sorted({vv for _, vv in variants}):
+            a = np.array([r.cost for pv in results[("ecm-pio", variant)] for r in pv])
+            b = np.array([r.cost for pv in results[("pio", variant)] for r in pv])
+            diff = a - b
+            label = name if variant == "default" else f"{name} ({variant})"
+            if np.any(diff != 0):
+                stat = wilcoxon(a, b)
+                tests.append(
+                    (
+                        label,
+                        f"{np.mean(diff < 0) * 100:.0f} %",
+                        f"{np.median(diff):.4g}",
+                        f"{stat.pvalue:.3g}",
+                    )
                 )
-            )
-        else:
-            tests.append((name, "-", "0", "-"))
+            else:
+                tests.append((label, "-", "0", "-"))
         print(f"done {name}", flush=True)
     print()
     print(
