@@ -559,7 +559,9 @@ def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[Run])
 # ---- pop-up replanning -------------------------------------------------------------------------
 
 
-def _popup_task(name: str, method: str, seed: int) -> dict[str, object]:
+def _popup_task(name: str, method: str, seed: int, where: str = "event") -> dict[str, object]:
+    """``where = "event"``: the mission's scheduled zone; ``"on-path"``: a zone of the same
+    radius dropped on UAV1's remaining path, 30 % of the way from where it is at that time."""
     from gcs_planner.errors import InfeasibleMissionError
     from gcs_planner.planning.emergency import replan
     from gcs_planner.planning.planner import plan
@@ -570,6 +572,8 @@ def _popup_task(name: str, method: str, seed: int) -> dict[str, object]:
     rng = np.random.default_rng(seed)
     p0 = plan(m, rng, config=cfg)
     states = sc.popup_states(p0, at_s)
+    if where == "on-path":
+        zone = sc.zone_on_path(p0, states, 0, 0.3, zone)
     t = time.perf_counter()
     try:
         rr = replan(m, p0, states, zone, rng, config=cfg)
@@ -590,6 +594,7 @@ def _popup_task(name: str, method: str, seed: int) -> dict[str, object]:
     )
     return {
         "scenario": name,
+        "where": where,
         "method": method,
         "seed": seed,
         "ok": all(vp.feasible for vp in rr.plan.vehicles)
@@ -605,24 +610,31 @@ def _popup_task(name: str, method: str, seed: int) -> dict[str, object]:
 
 def popup_md(rows_by: dict[str, list[dict]]) -> str:
     rows = []
-    for n, rs_all in rows_by.items():
+    for n, rs_n in rows_by.items():
         zone, at = sc.popup_zone(_scn(n).mission)
-        for meth in sorted({r["method"] for r in rs_all}, key=lambda x: x != "ecm-pio"):
-            rs = [r for r in rs_all if r["method"] == meth]
-            ok = [r for r in rs if r["ok"]]
-            rows.append(
-                (
-                    n,
-                    f"{zone.name} at {at:g} s",
-                    meth,
-                    len(rs),
-                    f"{100 * len(ok) / len(rs):.0f} %",
-                    f"{np.mean([r['affected'] for r in ok]):.1f}" if ok else "-",
-                    f"{min(r['zone_clear_m'] for r in ok):.1f}" if ok else "-",
-                    f"{min(r['min_sep_m'] for r in ok):.1f}" if ok else "-",
-                    f"{np.mean([r['wall_s'] for r in rs]):.1f}",
-                )
+        for where in ("event", "on-path"):
+            rs_all = [r for r in rs_n if r.get("where", "event") == where]
+            label = (
+                f"{zone.name} (r {zone.radius_m:g} m) at {at:g} s"
+                if where == "event"
+                else f"r {zone.radius_m:g} m on UAV1's path at {at:g} s"
             )
+            for meth in sorted({r["method"] for r in rs_all}, key=lambda x: x != "ecm-pio"):
+                rs = [r for r in rs_all if r["method"] == meth]
+                ok = [r for r in rs if r["ok"]]
+                rows.append(
+                    (
+                        n,
+                        label,
+                        meth,
+                        len(rs),
+                        f"{100 * len(ok) / len(rs):.0f} %",
+                        f"{np.mean([r['affected'] for r in ok]):.1f}" if ok else "-",
+                        f"{min(r['zone_clear_m'] for r in ok):.1f}" if ok else "-",
+                        f"{min(r['min_sep_m'] for r in ok):.1f}" if ok else "-",
+                        f"{np.mean([r['wall_s'] for r in rs]):.1f}",
+                    )
+                )
     head = (
         "scenario",
         "event",
@@ -776,7 +788,8 @@ def main() -> None:
         if "popup" in only:
             pnames = ["small"] if args.quick else ["small", "paper"]
             tasks = [
-                (n, meth, 1 + k)
+                (n, meth, 1 + k) if where == "event" else (n, meth, 1 + k, where)
+                for where in ("event", "on-path")
                 for n in pnames
                 for k in range(args.popup_seeds)
                 for meth in ("ecm-pio", "pio")

@@ -145,3 +145,25 @@ def popup_states(plan: Plan, t_s: float) -> list[VehicleState]:
         pos = w[k - 1] + u * (d - cum[k - 1])
         out.append(VehicleState(vp.sysid, pos, u * vp.cruise_speed_mps, k))
     return out
+
+
+def zone_on_path(
+    plan: Plan, states: list[VehicleState], index: int, fraction: float, like: NoFlyZone
+) -> NoFlyZone:
+    """A circular zone like ``like`` centred ``fraction`` of the way along vehicle ``index``'s
+    remaining path (from its current position): a pop-up that certainly affects it."""
+    vp, st = plan.vehicles[index], states[index]
+    w = np.concatenate([st.position_m[None], vp.waypoints_m[st.next_waypoint_index :]])
+    seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    d = fraction * float(cum[-1])
+    k = min(int(np.searchsorted(cum, d, side="right")), len(w) - 1)
+    u = (w[k] - w[k - 1]) / max(seg[k - 1], 1e-9)
+    c = w[k - 1] + u * (d - cum[k - 1])
+    return NoFlyZone(
+        name="on-path",
+        center_m=c[:2].copy(),
+        radius_m=like.radius_m,
+        floor_m=0.0,
+        ceiling_m=max(like.ceiling_m, 500.0),
+    )
