@@ -20,16 +20,16 @@ import asyncio
 import contextlib
 import logging
 import os
-import struct
 from collections import OrderedDict
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
 
 from gcs_planner.errors import LinkError  # noqa: E402
+from gcs_planner.mavlink.codec import Codec  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -40,35 +40,10 @@ _MAX_PEERS = 256  # parsers kept per listening socket; bounds memory under a gar
 
 MessageHandler = Callable[[Any, "Link"], None]
 
-# MAVLink 2 extension fields pymavlink 2.4.x does not know: (name, payload offset, struct format).
-# The payload is zero-padded first (MAVLink 2 truncates trailing zeros).
-_EXTENSIONS: dict[str, tuple[tuple[str, int, str], ...]] = {
-    "MISSION_ACK": (("opaque_id", 4, "<I"),),
-    "MISSION_COUNT": (("opaque_id", 5, "<I"),),
-    "MISSION_CURRENT": (
-        ("mission_id", 6, "<I"),
-        ("fence_id", 10, "<I"),
-        ("rally_points_id", 14, "<I"),
-    ),
-}
 
-
-def add_extensions(msg: Any) -> None:
-    """Read the extension fields above from the raw frame into attributes (0 when absent)."""
-    fields = _EXTENSIONS.get(msg.get_type())
-    if fields is None or hasattr(msg, fields[0][0]):
-        return
-    buf = bytes(msg.get_msgbuf() or b"")
-    payload = buf[10 : 10 + buf[1]] + bytes(24) if len(buf) > 10 and buf[0] == 0xFD else bytes(24)
-    for name, offset, fmt in fields:
-        setattr(msg, name, struct.unpack_from(fmt, payload, offset)[0])
-
-
-def new_parser() -> Any:
-    """A pymavlink MAVLink object used only to parse (robust: bad bytes become bad_data)."""
-    mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
-    mav.robust_parsing = True
-    return mav
+def new_codec() -> Codec:
+    """One peer's byte stream: our ids for encoding, a resynchronising decoder (mavlink.codec)."""
+    return Codec(GCS_SYSID, GCS_COMPID)
 
 
 @dataclass
@@ -83,16 +58,6 @@ class LinkStats:
         return dict(self.__dict__)
 
 
-@dataclass
-class _Encoder:
-    mav: Any = field(default_factory=lambda: mavlink2.MAVLink(None, GCS_SYSID, GCS_COMPID))
-
-    def pack(self, msg: Any) -> bytes:
-        data: bytes = msg.pack(self.mav)
-        self.mav.seq = (self.mav.seq + 1) % 256
-        return data
-
-
 class Link:
     """Base of every link: parse incoming bytes per peer, deliver messages, encode outgoing ones."""
 
@@ -104,33 +69,27 @@ class Link:
         self.port = port
         self.stats = LinkStats()
         self.on_message: MessageHandler | None = None
-        self._encoder = _Encoder()
-        self._parsers: OrderedDict[Any, Any] = OrderedDict()
+        self._encoder = new_codec()  # one sequence counter per link
+        self._codecs: OrderedDict[Any, Codec] = OrderedDict()
 
     # -- receiving ----------------------------------------------------------------------------
     def _feed(self, data: bytes, addr: Any) -> list[Any]:
-        parser = self._parsers.get(addr)
-        if parser is None:
-            parser = self._parsers[addr] = new_parser()
-            while len(self._parsers) > _MAX_PEERS:
-                self._parsers.popitem(last=False)
-        try:
-            msgs = parser.parse_buffer(data) or []
-        except Exception as exc:  # pymavlink raises on some malformed frames even when robust
-            self.stats.rx_bad += 1
-            log.debug("%s: unparseable bytes from %s: %s", self.url, addr, exc)
-            self._parsers[addr] = new_parser()
-            return []
-        good = []
-        for msg in msgs:
-            if msg.get_type() == "BAD_DATA":
-                self.stats.rx_bad += 1
-                log.debug("%s: bad data from %s: %s", self.url, addr, getattr(msg, "reason", ""))
-                continue
-            self.stats.rx_packets += 1
-            add_extensions(msg)
-            good.append(msg)
-        return good
+        # mavlink.codec.Codec, not pymavlink's parse_buffer: after garbage, parse_buffer skips a
+        # claimed frame length and loses good frames; Codec resynchronises on the next marker and
+        # also reads the opaque-id extensions this pymavlink does not know.
+        codec = self._codecs.get(addr)
+        if codec is None:
+            codec = self._codecs[addr] = new_codec()
+            while len(self._codecs) > _MAX_PEERS:
+                self._codecs.popitem(last=False)
+        bad_before = codec.bad_packets + codec.unknown_packets
+        msgs = codec.decode(data)
+        bad = codec.bad_packets + codec.unknown_packets - bad_before
+        if bad:
+            self.stats.rx_bad += bad
+            log.debug("%s: %d bad frame(s) or garbage run(s) from %s", self.url, bad, addr)
+        self.stats.rx_packets += len(msgs)
+        return msgs
 
     def _deliver(self, msgs: list[Any]) -> None:
         if self.on_message is None:
@@ -227,7 +186,7 @@ class UdpLink(Link):
         if self._transport is None or self._transport.is_closing():
             self.stats.tx_dropped += 1
             return
-        data = self._encoder.pack(msg)
+        data = self._encoder.encode(msg)
         if not self.listen:
             self._transport.sendto(data)
             self.stats.tx_packets += 1
@@ -271,7 +230,7 @@ class TcpLink(Link):
                 await asyncio.sleep(self.retry_s)
                 continue
             self._writer = writer
-            self._parsers.clear()  # a new stream: no half frame from the old one
+            self._codecs.clear()  # a new stream: no half frame from the old one
             self.stats.connects += 1
             log.info("link %s connected", self.url)
             try:
@@ -300,7 +259,7 @@ class TcpLink(Link):
         if self._writer is None or self._writer.is_closing():
             self.stats.tx_dropped += 1
             return
-        self._writer.write(self._encoder.pack(msg))
+        self._writer.write(self._encoder.encode(msg))
         self.stats.tx_packets += 1
 
     async def close(self) -> None:

@@ -11,7 +11,7 @@ import asyncio
 import numpy as np
 import pytest
 
-from gcs_planner.daemon.link import Link, add_extensions, mavlink2, new_parser
+from gcs_planner.daemon.link import Link, mavlink2, new_codec
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import MissionTransferError
@@ -36,7 +36,7 @@ class MemoryHub:
         self.enc = mavlink2.MAVLink(None, 255, 190)
         self.store_parser = mavlink2.MAVLink(None)
         self.sim = SimCodec(1)
-        self.back = new_parser()
+        self.back = new_codec()
         self.sent: list[str] = []
         self.drop_acks = 0
 
@@ -62,8 +62,7 @@ class MemoryHub:
                 asyncio.get_running_loop().call_later(0.001, self._answer, data)
 
     def _answer(self, data: bytes) -> None:
-        for m in self.back.parse_buffer(data) or []:
-            add_extensions(m)
+        for m in self.back.decode(data):
             self.box[0]._on_message(m)
 
 
