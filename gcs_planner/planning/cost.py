@@ -31,7 +31,7 @@ from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.encoding import Encoding
 from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry
-from gcs_planner.planning.smoothing import Smoother
+from gcs_planner.planning.smoothing import RouteSmoother, Smoother
 from gcs_planner.world import sdf
 
 FloatArray = NDArray[np.float64]
@@ -140,27 +140,34 @@ class PathCost:
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n_p = x.shape[0]
         self.evaluations += n_p
-        ctrl, pts, clips = self.paths(x)
+        ctrl, clips = self.encoding.decode(x)
+        sm = self.smoother
+        off = None
+        if isinstance(sm, RouteSmoother):
+            off = np.matmul(sm.b0, ctrl)  # offsets, read by the slack field below
+            sp_all = sm.world_from_offsets(off)
+        else:
+            sp_all = sm.spline(ctrl)
+        pts = sm.with_columns(sp_all, self.encoding.start_m, self.encoding.goal_m)
         self.clip_count += clips
         s = self.config.settings
         n_s = pts.shape[1]
-        seg = np.linalg.norm(np.diff(pts, axis=1), axis=-1)  # (P, N-1)
+        dpts = np.diff(pts, axis=1)
+        seg = np.sqrt(np.einsum("psk,psk->ps", dpts, dpts))  # (P, N-1)
         length = seg.sum(axis=1)
         gap = seg.max(axis=1)
         h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
         parts: dict[str, FloatArray] = {}
         eps = self.config.epsilon_m
-        sm = self.smoother
         if self.field is not None:
             # route frame: the spline samples read the precomputed slack field; only the vertical
             # columns are queried exactly below
-            off = np.matmul(sm.b0, ctrl)
-            lb = self.field.lower_bound(off[..., 0], off[..., 2])
+            assert off is not None
             need = np.minimum(
                 sampling_margin(max(self.solid_required, 1.0), gap),
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
-            parts["field"] = np.maximum(need[:, None] - lb, 0.0).sum(axis=1) * h
+            parts["field"] = self.field.deficit(off[..., 0], off[..., 2], need).sum(axis=1) * h
             a, b = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
             exact = np.concatenate([pts[:, :a], pts[:, b:]], axis=1)
         else:
@@ -208,15 +215,31 @@ class PathCost:
 
         f_wind = np.zeros(n_p)
         v_wind = np.zeros(n_p)
-        if self.wind:
+        if self.wind and self.wind_full_height:
+            # cylinders from the ground to above the band: 2D suffices; squared distances keep
+            # the square roots to the per-zone minimum and the few samples near a zone
+            px, py = pts[..., 0], pts[..., 1]
+            d2 = np.empty(pts.shape[:2] + (len(self.wind),))
+            for w in range(len(self.wind)):  # a handful of zones; vectorised over samples
+                dx = px - self.wind_c[w, 0]
+                dy = py - self.wind_c[w, 1]
+                np.add(dx * dx, dy * dy, out=d2[..., w])
+            lw = np.sqrt(d2.min(axis=1)) - self.wind_r  # (P, W)
+            f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
+            if self.config.wind_inside_infeasible:
+                mw = sampling_margin(1.0, gap)  # (P,)
+                reach = self.wind_r[None, :] + mw[:, None]  # (P, W)
+                hit = d2 < (reach * reach)[:, None, :]
+                if hit.any():
+                    ip, _, iw = np.nonzero(hit)
+                    dw = np.sqrt(d2[hit]) - self.wind_r[iw]
+                    v_wind = np.bincount(ip, weights=mw[ip] - dw, minlength=n_p) * h
+        elif self.wind:
             dh = np.hypot(
                 pts[..., None, 0] - self.wind_c[:, 0], pts[..., None, 1] - self.wind_c[:, 1]
             )
-            if self.wind_full_height:  # cylinders from the ground to above the band: 2D suffices
-                dw = dh - self.wind_r
-            else:
-                dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
-                dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
+            dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
+            dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
             lw = dw.min(axis=1)
             f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
             if self.config.wind_inside_infeasible:
@@ -224,17 +247,20 @@ class PathCost:
                 v_wind = np.maximum(mw - dw, 0.0).sum(axis=(1, 2)) * h
         parts["wind"] = v_wind
 
-        sm = self.smoother
-        sp = pts[:, sm.n_vertical_start : sm.n_vertical_start + sm.n_spline]
+        sp = sp_all
         z = sp[..., 2]
         lo, hi = s.altitude_min_m, s.altitude_max_m
         parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
         parts["range"] = np.maximum(length - self.vehicle.range_m, 0.0)
-        dsp = np.diff(sp, axis=1)
+        dsp = dpts[:, sm.n_vertical_start : sm.n_vertical_start + sm.n_spline - 1]
         parts["climb"] = np.maximum(
             np.abs(dsp[..., 2]) - self.tan_climb * np.hypot(dsp[..., 0], dsp[..., 1]) - 1e-6, 0.0
         ).sum(axis=1)
-        if self.config.check_curvature and self.vehicle.turn_radius_m > 0:
+        if (
+            self.config.check_curvature
+            and self.vehicle.turn_radius_m > 0
+            and not isinstance(sm, RouteSmoother)  # its curvature is zero (route corners)
+        ):
             kappa = sm.curvature(ctrl)[:, 1:-1]  # the end points join the vertical columns
             over = np.maximum(kappa * self.vehicle.turn_radius_m - 1.0 - 1e-6, 0.0)
             parts["curvature"] = (over * np.linalg.norm(dsp, axis=-1)[:, 1:]).sum(axis=1)

@@ -13,7 +13,7 @@ a lower bound of the slack at x: the lookup never calls a violating sample clear
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -31,6 +31,7 @@ class SlackField:
     altitude0_m: float
     step_lateral_m: float
     step_altitude_m: float
+    _floor: NDArray[np.float32] | None = field(default=None, init=False, repr=False)
 
     @classmethod
     def build(
@@ -91,8 +92,55 @@ class SlackField:
             float(step_m),
         )
 
-    def lower_bound(self, lateral_m: FloatArray, altitude_m: FloatArray) -> FloatArray:
-        """Slack lower bound (P, S) at offsets (P, S): best of the 4 surrounding nodes."""
+    def cell_floor(self) -> NDArray[np.float32]:
+        """Per grid cell (S, NL-1, NZ-1): the smallest slack of its 4 nodes minus the farthest
+        a point of the cell (or clamped onto it) can be from a node... as a flat table. A point
+        whose cell floor already reaches a threshold needs no exact 4-node bound."""
+        if self._floor is None:
+            sl = self.slack
+            m = np.minimum(
+                np.minimum(sl[:, :-1, :-1], sl[:, 1:, :-1]),
+                np.minimum(sl[:, :-1, 1:], sl[:, 1:, 1:]),
+            )
+            object.__setattr__(self, "_floor", np.ascontiguousarray(m).reshape(-1))
+        assert self._floor is not None
+        return self._floor
+
+    def deficit(
+        self, lateral_m: FloatArray, altitude_m: FloatArray, need_m: FloatArray
+    ) -> FloatArray:
+        """``max(need - lower_bound, 0)`` (P, S) for needs (P,), computing the exact 4-node bound
+        only where the cell floor does not already clear the need (the same values, cheaper).
+
+        Outside the grid a point is clamped onto its edge cell, exactly as ``lower_bound``."""
+        s, nl, nz = self.slack.shape
+        u = (lateral_m - self.lateral0_m) * (1.0 / self.step_lateral_m)
+        v = (altitude_m - self.altitude0_m) * (1.0 / self.step_altitude_m)
+        i0 = np.clip(np.floor(u).astype(np.intp), 0, nl - 2)
+        k0 = np.clip(np.floor(v).astype(np.intp), 0, nz - 2)
+        cell = (np.arange(s) * ((nl - 1) * (nz - 1)))[None, :] + i0 * (nz - 1) + k0
+        floor = self.cell_floor()[cell]
+        # any node of the cell is within the cell diagonal of a point inside it; a clamped
+        # point outside is farther: add its distance beyond the cell
+        ou = np.maximum(np.maximum(-u + i0, u - i0 - 1.0), 0.0) * self.step_lateral_m
+        ov = np.maximum(np.maximum(-v + k0, v - k0 - 1.0), 0.0) * self.step_altitude_m
+        diag = float(np.hypot(self.step_lateral_m, self.step_altitude_m))
+        out = np.zeros(lateral_m.shape)
+        doubt = floor - diag - ou - ov < need_m[:, None]
+        if doubt.any():
+            p_idx, s_idx = np.nonzero(doubt)
+            lb = self.lower_bound(lateral_m[doubt], altitude_m[doubt], s_idx)
+            out[doubt] = np.maximum(need_m[p_idx] - lb, 0.0)
+        return out
+
+    def lower_bound(
+        self,
+        lateral_m: FloatArray,
+        altitude_m: FloatArray,
+        sample: NDArray[np.intp] | None = None,
+    ) -> FloatArray:
+        """Slack lower bound (P, S) at offsets (P, S): best of the 4 surrounding nodes. With
+        ``sample`` the offsets are flat (K,) and ``sample`` gives each one's route sample."""
         s, nl, nz = self.slack.shape
         u = (lateral_m - self.lateral0_m) / self.step_lateral_m
         v = (altitude_m - self.altitude0_m) / self.step_altitude_m
@@ -101,7 +149,8 @@ class SlackField:
         fu = (u - i0) * self.step_lateral_m
         fv = (v - k0) * self.step_altitude_m
         flat = self.slack.reshape(-1)
-        base_idx = (np.arange(s) * (nl * nz))[None, :] + i0 * nz + k0
+        rows = np.arange(s)[None, :] if sample is None else sample
+        base_idx = rows * (nl * nz) + i0 * nz + k0
         best = np.full(lateral_m.shape, -np.inf)
         for di in (0, 1):
             du = fu - di * self.step_lateral_m

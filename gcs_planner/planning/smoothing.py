@@ -63,18 +63,25 @@ class Smoother:
 
     def full_path(self, ctrl: FloatArray, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
         """(P, Kv + S + Kg, 3): vertical takeoff from ``start_m``, the spline, vertical descent."""
-        sp = self.spline(ctrl)
-        parts = []
-        if self.n_vertical_start:
-            f = np.arange(self.n_vertical_start) / self.n_vertical_start
-            a = np.broadcast_to(start_m, sp[:, :1].shape)
-            parts.append(a + f[None, :, None] * (sp[:, :1] - a))
-        parts.append(sp)
+        return self.with_columns(self.spline(ctrl), start_m, goal_m)
+
+    def with_columns(self, sp: FloatArray, start_m: FloatArray, goal_m: FloatArray) -> FloatArray:
+        """The spline samples (P, S, 3) with the vertical columns added (see ``full_path``)."""
+        if not (self.n_vertical_start or self.n_vertical_goal):
+            return sp
+        n_p = sp.shape[0]
+        out = np.empty((n_p, self.n_vertical_start + sp.shape[1] + self.n_vertical_goal, 3))
+        a = self.n_vertical_start
+        out[:, a : a + sp.shape[1]] = sp
+        if a:
+            f = np.arange(a) / a
+            s0 = np.asarray(start_m, dtype=float)
+            out[:, :a] = s0 + f[None, :, None] * (sp[:, :1] - s0)
         if self.n_vertical_goal:
             f = np.arange(1, self.n_vertical_goal + 1) / self.n_vertical_goal
-            b = np.broadcast_to(goal_m, sp[:, -1:].shape)
-            parts.append(sp[:, -1:] + f[None, :, None] * (b - sp[:, -1:]))
-        return np.concatenate(parts, axis=1) if len(parts) > 1 else sp
+            g = np.asarray(goal_m, dtype=float)
+            out[:, a + sp.shape[1] :] = sp[:, -1:] + f[None, :, None] * (g - sp[:, -1:])
+        return out
 
     def curvature(self, ctrl: FloatArray) -> FloatArray:
         """Curvature 1/m (P, S) of the spline: |r' x r''| / |r'|^3 (0 where r' vanishes)."""
@@ -142,9 +149,15 @@ class RouteSmoother(Smoother):
         return cls(b0, b1, b2, n_vertical_start, n_vertical_goal, xy, nrm)
 
     def spline(self, ctrl: FloatArray) -> FloatArray:
-        off = np.matmul(self.b0, ctrl)  # (P, S, 3): lateral, -, altitude
-        xy = self.route_xy[None] + self.normal_xy[None] * off[..., 0:1]
-        return np.concatenate([xy, off[..., 2:3]], axis=-1)
+        return self.world_from_offsets(np.matmul(self.b0, ctrl))
+
+    def world_from_offsets(self, off: FloatArray) -> FloatArray:
+        """World samples (P, S, 3) of smoothed offsets (P, S, 3): lateral, -, altitude."""
+        out = np.empty_like(off)
+        np.multiply(self.normal_xy[None], off[..., 0:1], out=out[..., :2])
+        out[..., :2] += self.route_xy[None]
+        out[..., 2] = off[..., 2]
+        return out
 
     def curvature(self, ctrl: FloatArray) -> FloatArray:
         return np.zeros((ctrl.shape[0], self.n_spline))
