@@ -20,6 +20,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.world import sdf
 
 FloatArray = NDArray[np.float64]
 
@@ -63,15 +64,28 @@ class SlackField:
         if geometry.buildings.n:
             idx = np.arange(len(flat))
             if geometry.cap is not None:
-                idx = np.flatnonzero(
-                    geometry.cap.may_be_near(flat, min(req + cap_m, geometry.cap.radius_m))
-                )
+                # the height cap depends on x, y only: read it once per column of the grid
+                col = np.zeros((s * nl, 3))
+                col[:, :2] = xy.reshape(-1, 2)
+                col[:, 2] = -np.inf
+                radius = min(req + cap_m, geometry.cap.radius_m)
+                ok_col = geometry.cap.may_be_near(col, radius)
+                ccap = geometry.cap.column_top(col) + radius  # (S * NL,)
+                near = ok_col[:, None] & (z[None, :] < ccap[:, None])
+                idx = np.flatnonzero(near.reshape(-1))
             d = geometry.buildings.signed_distance(flat[idx], req + cap_m) - req
             slack[idx] = np.minimum(slack[idx], d)
         if geometry.no_fly is not None:
             slack = np.minimum(slack, geometry.no_fly.signed_distance(flat, cap_m))
         if geometry.wind is not None and geometry.wind_hard:
-            slack = np.minimum(slack, geometry.wind.signed_distance(flat, cap_m))
+            # circle prisms, exactly as PrismSet.from_wind_zones, but horizontally per column
+            w3 = slack.reshape(s, nl, nz)
+            for zone in geometry.world.wind_zones:
+                dh = np.hypot(xy[..., 0] - zone.center_m[0], xy[..., 1] - zone.center_m[1])
+                dh = dh - zone.radius_m
+                dv = sdf.vertical_sd(z, zone.floor_m, zone.ceiling_m)
+                d3 = sdf.combine_3d(dh[:, :, None], dv[None, None, :])
+                np.minimum(w3, np.minimum(d3, cap_m), out=w3)
         segs = [np.asarray(t, dtype=float) for t in tubes if len(t) >= 2]
         if segs:
             step = 1.0

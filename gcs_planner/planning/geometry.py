@@ -50,6 +50,16 @@ class HeightCap:
         top = maximum_filter(top, size=2 * k + 1, mode="constant", cval=0.0)
         return cls(float(lo[0]), float(lo[1]), cell, top, float(radius_m))
 
+    def column_top(self, points_m: FloatArray) -> FloatArray:
+        """The capped roof height at the points' x, y (0 outside the raster)."""
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        ix = np.floor((p[:, 0] - self.x0) / self.cell_m).astype(np.intp)
+        iy = np.floor((p[:, 1] - self.y0) / self.cell_m).astype(np.intp)
+        nx, ny = self.top_m.shape
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        top = self.top_m[np.clip(ix, 0, nx - 1), np.clip(iy, 0, ny - 1)]
+        return np.where(inside, top, 0.0).astype(float)
+
     def may_be_near(self, points_m: FloatArray, radius_m: float) -> NDArray[np.bool_]:
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         ix = np.floor((p[:, 0] - self.x0) / self.cell_m).astype(np.intp)
