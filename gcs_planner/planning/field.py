@@ -83,7 +83,9 @@ class SlackField:
             for zone in geometry.world.wind_zones:
                 dh = np.hypot(xy[..., 0] - zone.center_m[0], xy[..., 1] - zone.center_m[1])
                 dh = dh - zone.radius_m
-                dv = sdf.vertical_sd(z, zone.floor_m, zone.ceiling_m)
+                dv = sdf.vertical_sd(
+                    z, np.full_like(z, zone.floor_m), np.full_like(z, zone.ceiling_m)
+                )
                 d3 = sdf.combine_3d(dh[:, :, None], dv[None, None, :])
                 np.minimum(w3, np.minimum(d3, cap_m), out=w3)
         segs = [np.asarray(t, dtype=float) for t in tubes if len(t) >= 2]
