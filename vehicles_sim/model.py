@@ -209,6 +209,11 @@ def pursuit_velocity(
     speed = np.minimum(speed, np.where(t_z > 1e-6, dist_h / np.maximum(t_z, 1e-6), np.inf))
     unit = delta[:, :2] / np.maximum(dist_h, 1e-9)[:, None]
     v_h = unit * speed[:, None]
-    vz = np.clip(1.0 * dz, -state.descent_rate_mps, state.climb_rate_mps)
+    # ... and the vertical part follows the horizontal progress (ArduCopter's WPNav tracks the
+    # 3-D leg): a shallow long leg climbs along it, not at full rate at its start, which would
+    # leave the straight leg the planner checked for clearance. Close in, close the error.
+    vz_line = dz * speed / np.maximum(dist_h, 1e-9)
+    vz = np.where(dist_h > 1.0, vz_line, 1.0 * dz)
+    vz = np.clip(vz, -state.descent_rate_mps, state.climb_rate_mps)
     out = np.concatenate([v_h, vz[:, None]], axis=1)
     return np.where(np.asarray(active, dtype=bool)[:, None], out, 0.0)

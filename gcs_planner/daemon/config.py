@@ -35,7 +35,9 @@ class DaemonConfig:
     lost_after_s: float = 5.0
     replan_lead_s: float = 1.0  # wall seconds a replan is expected to take (grows with experience)
     replan_hold: bool = True  # affected vehicles hold (BRAKE) while their new paths are planned
-    max_leg_climb_m: float | None = 3.0  # split steeper legs (see sync.densify_slopes)
+    # split legs steeper than this (sync.densify_slopes) for autopilots that climb to the next
+    # altitude first instead of along the leg; ArduCopter and vehicles_sim track the 3-D leg
+    max_leg_climb_m: float | None = None
     brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
     arrival_control_s: float | None = 2.0  # wall period of the arrival-time speed trim (None: off)
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)

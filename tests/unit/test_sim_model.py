@@ -99,3 +99,25 @@ def test_pursuit_reaches_target_and_stops() -> None:
         s = model.step(s, model.Commands(cmd), DT)
     assert np.linalg.norm(s.pos_m[0] - target[0]) < 0.5
     assert np.linalg.norm(s.vel_mps[0]) < 0.5
+
+
+def test_shallow_and_steep_legs_are_flown_along_the_straight_3d_line() -> None:
+    # Two vehicles at speed on the leg's direction: a long shallow climb (horizontal speed is the
+    # bottleneck) and a steep one (climb rate is). Both must stay on the straight leg, as
+    # ArduCopter's WPNav does; climbing at full rate first would leave it.
+    start = np.array([[0.0, 0.0, 30.0], [0.0, 100.0, 30.0]])
+    s = model.make_fleet(start, 10.0, 15.0, 5.0, 3.0)
+    s = model.FleetState(**{**s.__dict__, "vel_mps": np.array([[8.0, 0.0, 0.0], [3.0, 0.0, 0.0]])})
+    target = np.array([[400.0, 0.0, 45.0], [40.0, 100.0, 70.0]])
+    worst = np.zeros(2)
+    for _ in range(1500):
+        cmd = model.pursuit_velocity(
+            s, target, np.array([8.0, 8.0]), np.array([True, True]), np.array([True, True])
+        )
+        s = model.step(s, model.Commands(cmd), DT)
+        d = target - start
+        frac = np.clip(((s.pos_m - start)[:, :2] * d[:, :2]).sum(1) / (d[:, :2] ** 2).sum(1), 0, 1)
+        line_z = start[:, 2] + frac * d[:, 2]
+        worst = np.maximum(worst, np.abs(s.pos_m[:, 2] - line_z))
+    assert np.all(np.linalg.norm(s.pos_m - target, axis=1) < 0.5)
+    assert worst[0] < 2.0 and worst[1] < 4.0, worst
