@@ -332,23 +332,28 @@ def _plot_convergence(names: list[str], methods: list[str], runs: list[Run], out
 
     for n in names:
         fig, ax = plt.subplots(figsize=(7, 4.5))
+        finals = []
         for meth in methods:
             rs = [r for r in runs if r.scenario == n and r.method == meth and r.hist]
             if not rs:
                 continue
             top = max(r.hist_e[-1] for r in rs)
-            grid = np.linspace(0, top, 200)
+            grid = np.linspace(0, top, 300)
             curves = []
             for r in rs:
                 e, h = np.array(r.hist_e), np.array(r.hist)
                 idx = np.clip(np.searchsorted(e, grid, side="right") - 1, 0, len(h) - 1)
                 curves.append(h[idx])
             med = np.median(np.array(curves), axis=0)
+            finals.append(float(med[-1]))
             ax.plot(grid, med, label=meth)
-        ax.set_yscale("log")
+        if finals:
+            # infeasible starts (penalty costs) go off the top: the feasible end is what differs
+            span = max(finals) - min(finals)
+            ax.set_ylim(min(finals) - 0.5 * span - 1e-3, max(finals) + 3 * span + 1e-3)
         ax.set_xlabel("cost evaluations")
-        ax.set_ylabel("best cost (median over runs)")
-        ax.set_title(f"{n}: best cost against evaluations")
+        ax.set_ylabel("best cost so far (median over runs)")
+        ax.set_title(f"{n}: best cost against evaluations (same budget)")
         ax.legend()
         fig.tight_layout()
         fig.savefig(out / f"convergence_{n}.png", dpi=110)
