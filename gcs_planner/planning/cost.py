@@ -121,6 +121,17 @@ class PathCost:
             pts = np.concatenate([self.tube_a[i] + t * (self.tube_b - self.tube_a)[i], self.tube_b])
             self.tube_tree = cKDTree(pts)
             self.tube_lo, self.tube_hi = pts.min(axis=0), pts.max(axis=0)
+        # route frame: distance of each route sample to each wind zone's edge (wind prefilter)
+        self._route_wind_m: FloatArray | None = None
+        if isinstance(smoother, RouteSmoother) and self.wind:
+            rxy = smoother.route_xy
+            self._route_wind_m = (
+                np.hypot(
+                    rxy[:, None, 0] - self.wind_c[None, :, 0],
+                    rxy[:, None, 1] - self.wind_c[None, :, 1],
+                )
+                - self.wind_r[None, :]
+            )
         eps = config.epsilon_m
         self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
         self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
@@ -218,16 +229,27 @@ class PathCost:
         if self.wind and self.wind_full_height:
             # cylinders from the ground to above the band: 2D suffices; squared distances keep
             # the square roots to the per-zone minimum and the few samples near a zone
-            px, py = pts[..., 0], pts[..., 1]
-            d2 = np.empty(pts.shape[:2] + (len(self.wind),))
+            mw = sampling_margin(1.0, gap)  # (P,)
+            wp = pts
+            if off is not None and self._route_wind_m is not None:
+                # route frame: a spline sample is within |lateral| of its route sample, so only
+                # route samples that close to a zone's reach can matter (the same values)
+                assert isinstance(sm, RouteSmoother)
+                lat = float(np.abs(off[..., 0]).max())
+                reach_m = np.maximum(self.wind_safe, float(mw.max()))
+                rel = np.flatnonzero((self._route_wind_m - lat < reach_m).any(axis=1))
+                a0, n_sp = sm.n_vertical_start, sm.n_spline
+                keep = np.concatenate([np.arange(a0), a0 + rel, np.arange(a0 + n_sp, pts.shape[1])])
+                wp = pts[:, keep]
+            px, py = wp[..., 0], wp[..., 1]
+            d2 = np.empty(wp.shape[:2] + (len(self.wind),))
             for w in range(len(self.wind)):  # a handful of zones; vectorised over samples
                 dx = px - self.wind_c[w, 0]
                 dy = py - self.wind_c[w, 1]
                 np.add(dx * dx, dy * dy, out=d2[..., w])
-            lw = np.sqrt(d2.min(axis=1)) - self.wind_r  # (P, W)
+            lw = np.sqrt(d2.min(axis=1, initial=np.inf)) - self.wind_r  # (P, W)
             f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
             if self.config.wind_inside_infeasible:
-                mw = sampling_margin(1.0, gap)  # (P,)
                 reach = self.wind_r[None, :] + mw[:, None]  # (P, W)
                 hit = d2 < (reach * reach)[:, None, :]
                 if hit.any():

@@ -137,12 +137,14 @@ class SlackField:
         cell = (np.arange(s) * ((nl - 1) * (nz - 1)))[None, :] + i0 * (nz - 1) + k0
         floor = self.cell_floor()[cell]
         # any node of the cell is within the cell diagonal of a point inside it; a clamped
-        # point outside is farther: add its distance beyond the cell
-        ou = np.maximum(np.maximum(-u + i0, u - i0 - 1.0), 0.0) * self.step_lateral_m
-        ov = np.maximum(np.maximum(-v + k0, v - k0 - 1.0), 0.0) * self.step_altitude_m
+        # point outside is farther: add its distance beyond the cell (rare: skipped if none)
         diag = float(np.hypot(self.step_lateral_m, self.step_altitude_m))
+        if u.min() < 0.0 or u.max() > nl - 1:
+            floor = floor - np.maximum(np.maximum(i0 - u, u - i0 - 1.0), 0.0) * self.step_lateral_m
+        if v.min() < 0.0 or v.max() > nz - 1:
+            floor = floor - np.maximum(np.maximum(k0 - v, v - k0 - 1.0), 0.0) * self.step_altitude_m
         out = np.zeros(lateral_m.shape)
-        doubt = floor - diag - ou - ov < need_m[:, None]
+        doubt = floor < (need_m + diag)[:, None]
         if doubt.any():
             p_idx, s_idx = np.nonzero(doubt)
             lb = self.lower_bound(lateral_m[doubt], altitude_m[doubt], s_idx)

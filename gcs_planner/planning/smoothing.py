@@ -153,9 +153,11 @@ class RouteSmoother(Smoother):
 
     def world_from_offsets(self, off: FloatArray) -> FloatArray:
         """World samples (P, S, 3) of smoothed offsets (P, S, 3): lateral, -, altitude."""
+        lat = off[..., 0]
         out = np.empty_like(off)
-        np.multiply(self.normal_xy[None], off[..., 0:1], out=out[..., :2])
-        out[..., :2] += self.route_xy[None]
+        # component by component: broadcasting into strided (..., :2) views is several times slower
+        out[..., 0] = self.route_xy[:, 0] + self.normal_xy[:, 0] * lat
+        out[..., 1] = self.route_xy[:, 1] + self.normal_xy[:, 1] * lat
         out[..., 2] = off[..., 2]
         return out
 
