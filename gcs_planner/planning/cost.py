@@ -138,9 +138,33 @@ class PathCost:
         self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
         self.clip_count = 0
+        self.memo_calls = 3  # how many previous calls ``__call__`` remembers
+        self._memo: list[dict[bytes, float]] = []
 
     def __call__(self, x: FloatArray) -> FloatArray:
-        return self.evaluate(x).cost
+        """Costs (P,); pigeons identical to one of the last few calls' are not re-evaluated.
+
+        The cost is a pure function of the pigeon, so this changes no value; a converging swarm
+        repeats about two thirds of its pigeons exactly (``evaluations`` counts only the new)."""
+        x = np.atleast_2d(np.asarray(x, dtype=float))
+        keys = [row.tobytes() for row in x]
+        out = np.empty(len(x))
+        todo: list[int] = []
+        for k, key in enumerate(keys):
+            for memo in self._memo:
+                got = memo.get(key)
+                if got is not None:
+                    out[k] = got
+                    break
+            else:
+                todo.append(k)
+        fresh: dict[bytes, float] = {}
+        if todo:
+            costs = self.evaluate(x[todo]).cost
+            out[todo] = costs
+            fresh = {keys[k]: float(c) for k, c in zip(todo, costs, strict=True)}
+        self._memo = [fresh, *self._memo[: self.memo_calls - 1]]
+        return out
 
     def paths(self, x: FloatArray) -> tuple[FloatArray, FloatArray, int]:
         ctrl, clips = self.encoding.decode(x)
