@@ -10,8 +10,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -370,22 +371,53 @@ def resolve_separation(
     return co, min3, min4
 
 
+MapFn = Callable[[Callable[[Any], Any], Iterable[Any]], Iterable[Any]]
+
+
+@dataclass(frozen=True)
+class _InitialTask:
+    vehicle: Vehicle
+    geometry: WorldGeometry
+    config: PlannerConfig
+    rng: np.random.Generator
+    progress: Progress | None
+
+
+def _initial_plan(task: _InitialTask) -> SingleResult:
+    """One vehicle's initial plan (module level so a process pool can pickle it)."""
+    v = task.vehicle
+    return plan_vehicle(v, v.start_m, task.geometry, task.config, task.rng, progress=task.progress)
+
+
 def plan(
     mission: Mission,
     rng: np.random.Generator,
     *,
     progress: Progress | None = None,
     config: PlannerConfig | None = None,
+    map_fn: MapFn | None = None,
 ) -> Plan:
-    """Plan the whole team (see module docstring). Deterministic for a given ``rng`` state."""
+    """Plan the whole team (see module docstring). Deterministic for a given ``rng`` state.
+
+    ``map_fn`` (default: the builtin ``map``) runs the independent initial per-vehicle plans;
+    the edge may pass e.g. ``ProcessPoolExecutor.map`` (tasks and results pickle). With a
+    ``map_fn`` the initial plans report no optimiser progress (a callback need not pickle);
+    the plan is the same either way."""
     cfg = config or PlannerConfig(settings=mission.planner)
     geo = geometry_for(mission, cfg)
     vehicles = list(mission.vehicles)
     for v in vehicles:
         check_endpoints(v, v.start_m, geo)
+    # one child stream per vehicle: the initial plans are independent of each other and of
+    # the order ``map_fn`` runs them in (a process pool gives the same plan as ``map``)
+    streams = rng.spawn(len(vehicles))
+    serial = map_fn is None
+    tasks = [
+        _InitialTask(v, geo, cfg, r, progress if serial else None)
+        for v, r in zip(vehicles, streams, strict=True)
+    ]
     results = []
-    for v in vehicles:
-        res = plan_vehicle(v, v.start_m, geo, cfg, rng, progress=progress)
+    for v, res in zip(vehicles, (map_fn or map)(_initial_plan, tasks), strict=True):
         if not is_acceptable(res, cfg):
             raise InfeasibleMissionError(
                 describe_failure(res, cfg.flown_tolerance_m), vehicle=v.name
