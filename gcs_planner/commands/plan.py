@@ -28,6 +28,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="optimiser (default: the mission's)",
     )
     p.add_argument("--no-plot", action="store_true", help="skip plan.png")
+    p.add_argument(
+        "--workers",
+        type=int,
+        default=1,
+        help="processes for the independent initial per-vehicle plans (default 1: in this "
+        "process; the plan is the same either way; with more, their progress bars are not shown)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -96,8 +103,15 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bars = _Bars(s.iterations_geomagnetic + s.iterations_landmark + 1, not args.quiet)
     t0 = time.perf_counter()
+    workers = min(max(int(args.workers), 1), len(mission.vehicles))
     try:
-        p = plan(mission, np.random.default_rng(s.seed), progress=bars)
+        if workers > 1:
+            from concurrent.futures import ProcessPoolExecutor
+
+            with ProcessPoolExecutor(max_workers=workers) as pool:
+                p = plan(mission, np.random.default_rng(s.seed), progress=bars, map_fn=pool.map)
+        else:
+            p = plan(mission, np.random.default_rng(s.seed), progress=bars)
     finally:
         bars.close()
     wall = time.perf_counter() - t0
