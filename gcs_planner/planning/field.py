@@ -55,28 +55,54 @@ class SlackField:
         z = np.minimum(altitude_lo_m + step_m * np.arange(nz), altitude_hi_m)
         s = len(route_xy)
         xy = route_xy[:, None, :] + normal_xy[:, None, :] * lat[None, :, None]  # (S, NL, 2)
-        pts = np.empty((s, nl, nz, 3))
-        pts[..., :2] = xy[:, :, None, :]
-        pts[..., 2] = z[None, None, :]
-        flat = pts.reshape(-1, 3)
+        cxy = xy.reshape(-1, 2)  # one row per column of the grid
+
+        def nodes(cols: NDArray[np.intp], keep: NDArray[np.bool_] | None = None) -> FloatArray:
+            """3D nodes of the given columns (all altitudes, or where ``keep`` (C, NZ))."""
+            p = np.empty((len(cols), nz, 3))
+            p[..., :2] = cxy[cols][:, None, :]
+            p[..., 2] = z[None, :]
+            return p.reshape(-1, 3) if keep is None else p[keep]
+
+        def node_index(cols: NDArray[np.intp]) -> NDArray[np.intp]:
+            return (cols[:, None] * nz + np.arange(nz)[None, :]).reshape(-1)
+
         req = geometry.building_required_m
-        slack = np.full(len(flat), cap_m)
+        slack = np.full(s * nl * nz, cap_m)
         if geometry.buildings.n:
-            idx = np.arange(len(flat))
             if geometry.cap is not None:
                 # the height cap depends on x, y only: read it once per column of the grid
                 col = np.zeros((s * nl, 3))
-                col[:, :2] = xy.reshape(-1, 2)
+                col[:, :2] = cxy
                 col[:, 2] = -np.inf
                 radius = min(req + cap_m, geometry.cap.radius_m)
                 ok_col = geometry.cap.may_be_near(col, radius)
                 ccap = geometry.cap.column_top(col) + radius  # (S * NL,)
-                near = ok_col[:, None] & (z[None, :] < ccap[:, None])
-                idx = np.flatnonzero(near.reshape(-1))
-            d = geometry.buildings.signed_distance(flat[idx], req + cap_m) - req
+                cols = np.flatnonzero(ok_col)
+                keep = z[None, :] < ccap[cols, None]
+                idx = node_index(cols)[keep.reshape(-1)]
+                pts = nodes(cols, keep)
+            else:
+                idx = np.arange(s * nl * nz)
+                pts = nodes(np.arange(s * nl))
+            d = geometry.buildings.signed_distance(pts, req + cap_m) - req
             slack[idx] = np.minimum(slack[idx], d)
         if geometry.no_fly is not None:
-            slack = np.minimum(slack, geometry.no_fly.signed_distance(flat, cap_m))
+            # only columns within the cap of a zone's (grown) bounding box can read below it
+            lo, hi = _zone_boxes(geometry)
+            near_c = np.flatnonzero(
+                (
+                    (cxy[:, None, 0] > lo[None, :, 0] - cap_m)
+                    & (cxy[:, None, 0] < hi[None, :, 0] + cap_m)
+                    & (cxy[:, None, 1] > lo[None, :, 1] - cap_m)
+                    & (cxy[:, None, 1] < hi[None, :, 1] + cap_m)
+                ).any(axis=1)
+            )
+            if near_c.size:
+                ni = node_index(near_c)
+                slack[ni] = np.minimum(
+                    slack[ni], geometry.no_fly.signed_distance(nodes(near_c), cap_m)
+                )
         if geometry.wind is not None and geometry.wind_hard:
             # circle prisms, exactly as PrismSet.from_wind_zones, but horizontally per column
             w3 = slack.reshape(s, nl, nz)
@@ -96,10 +122,16 @@ class SlackField:
                 for a, b in zip(t[:-1], t[1:], strict=True):
                     k = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
                     pieces.append(a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a))
-            tree = cKDTree(np.concatenate(pieces))
-            d, _ = tree.query(flat, k=1, distance_upper_bound=tube_radius_m + cap_m + step)
-            d = np.where(np.isfinite(d), d - step / 2.0 - tube_radius_m, cap_m)
-            slack = np.minimum(slack, d)
+            tp = np.concatenate(pieces)
+            reach = tube_radius_m + cap_m + step
+            # the horizontal distance bounds the 3D one: far columns read the cap at every z
+            d2, _ = cKDTree(tp[:, :2]).query(cxy, k=1, distance_upper_bound=reach)
+            near_c = np.flatnonzero(np.isfinite(d2))
+            if near_c.size:
+                ni = node_index(near_c)
+                d, _ = cKDTree(tp).query(nodes(near_c), k=1, distance_upper_bound=reach)
+                d = np.where(np.isfinite(d), d - step / 2.0 - tube_radius_m, cap_m)
+                slack[ni] = np.minimum(slack[ni], d)
         return cls(
             slack.reshape(s, nl, nz).astype(np.float32),
             float(-lateral_m),
@@ -178,3 +210,15 @@ class SlackField:
                 val = flat[base_idx + (di * nz + dk)] - np.sqrt(du2 + dv * dv)
                 np.maximum(best, val, out=best)
         return best
+
+
+def _zone_boxes(geometry: WorldGeometry) -> tuple[FloatArray, FloatArray]:
+    """Horizontal bounding boxes (Z, 2) lo / hi of the no-fly zones grown by the margin."""
+    lo, hi = [], []
+    assert geometry.no_fly is not None
+    m = float(geometry.no_fly.inflate_m)
+    for zone in geometry.world.no_fly_zones:
+        o = np.asarray(zone.outline_m(), dtype=float)[:, :2]
+        lo.append(o.min(axis=0) - m - 1.0)
+        hi.append(o.max(axis=0) + m + 1.0)
+    return np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
