@@ -226,8 +226,8 @@ def optimisers_md(
         + bl.with_budget_note(PlannerConfig(settings=_scn(names[0]).mission.planner))
         + ". Costs: eq. 12 plus penalties (lower is better); lengths: flown legs of feasible "
         "plans; length / bound: mean over feasible runs of the flown length over the vehicle's "
-        "reference bound; clearance: smallest 3D distance of the flown legs to a building over all "
-        "runs (the planner lets legs undercut the safety distance by flown_tolerance_m = 0.25 m); "
+        "reference bound; clearance: smallest 3D distance of the flown legs to a building over the "
+        "feasible runs (the planner lets legs undercut the safety distance by flown_tolerance_m = 0.25 m); "
         "curvature: largest horizontal curvature of the smoothed path times R_min over all runs "
         "(> 1 means tighter than the turn radius: in the route frame the planner does not check "
         "the spline's curvature, the autopilot turns at the route's corner waypoints)."
@@ -256,7 +256,7 @@ def optimisers_md(
                     f"{up.mean():.4f}" if ok else "-",
                     f"{lo.mean():.4f}" if ok else "-",
                     f"{lo.min():.4f}" if ok else "-",
-                    f"{min(r.clearance_m for r in rs):.2f}",
+                    f"{min(r.clearance_m for r in ok):.2f}" if ok else "-",
                     f"{max(r.curvature for r in rs):.2f}",
                     f"{np.mean([r.evaluations for r in rs]):.0f}",
                     f"{np.mean([r.wall_s for r in rs]):.2f}",
@@ -524,7 +524,12 @@ def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[Run])
                     f"{np.mean([r['wall_s'] for r in rs]):.1f}",
                 )
             )
-        eco = [r for r in opt_runs if r.scenario == n and r.method == "ecm-pio" and r.feasible]
+        veh = {r["vehicle"] for r in runs if r["scenario"] == n}
+        eco = [
+            r
+            for r in opt_runs
+            if r.scenario == n and r.method == "ecm-pio" and r.feasible and r.vehicle in veh
+        ]
         if eco:
             ratio = [r.length_m / refs[f"{n}/{r.vehicle}"]["upper_m"] for r in eco]
             rows.append(
