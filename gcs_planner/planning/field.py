@@ -69,7 +69,12 @@ class SlackField:
 
         req = geometry.building_required_m
         slack = np.full(s * nl * nz, cap_m)
-        if geometry.buildings.n:
+        by_column = (
+            _box_building_slack(geometry, cxy, z, req, cap_m) if geometry.buildings.n else None
+        )
+        if by_column is not None:
+            slack = np.minimum(slack, by_column.reshape(-1))
+        elif geometry.buildings.n:
             if geometry.cap is not None:
                 # the height cap depends on x, y only: read it once per column of the grid
                 col = np.zeros((s * nl, 3))
@@ -222,3 +227,43 @@ def _zone_boxes(geometry: WorldGeometry) -> tuple[FloatArray, FloatArray]:
         lo.append(o.min(axis=0) - m - 1.0)
         hi.append(o.max(axis=0) + m + 1.0)
     return np.array(lo).reshape(-1, 2), np.array(hi).reshape(-1, 2)
+
+
+def _box_building_slack(
+    geometry: WorldGeometry, cxy: FloatArray, z: FloatArray, req: float, cap_m: float
+) -> FloatArray | None:
+    """Building slack (C, NZ) of whole grid columns when every building is an upright box
+    (the generated cities): the candidate boxes and their horizontal distance are found once
+    per column, then combined with every altitude; the same arithmetic as
+    ``PrismSet.signed_distance`` (``sdf.box_sd``, ``vertical_sd``, ``combine_3d``), capped the
+    same way. None when some footprint needs the exact polygon test."""
+    b = geometry.buildings
+    if getattr(b, "_needs_refine", True) or getattr(b, "inflate_m", 1.0) != 0.0:
+        return None
+    box = b._box  # (n + 1, 6): cx, cy, hx, hy, floor, ceiling
+    out = np.full((len(cxy), len(z)), cap_m)
+    reach = req + cap_m
+    # candidates: boxes within ``reach`` horizontally (a point at the ground sees exactly those)
+    ground = np.zeros((len(cxy), 3))
+    ground[:, :2] = cxy
+    ip, ib, _ = b.near_pairs(ground, reach)
+    if not ip.size:
+        return out
+    chunk = max(1, 2_000_000 // max(len(z), 1))
+    for k0 in range(0, ip.size, chunk):
+        pi, bi = ip[k0 : k0 + chunk], ib[k0 : k0 + chunk]
+        bx = box[bi]
+        dh = sdf.box_sd(cxy[pi, 0], cxy[pi, 1], bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3])
+        dv = sdf.vertical_sd(z[None, :], bx[:, 4:5], bx[:, 5:6])
+        d = sdf.combine_3d(np.broadcast_to(dh[:, None], dv.shape), dv)
+        d = np.minimum(d, reach) - req
+        _min_rows(out, pi, d)
+    return out
+
+
+def _min_rows(out: FloatArray, rows: NDArray[np.int64], values: FloatArray) -> None:
+    """``out[rows[k]] = min(out[rows[k]], values[k])`` for rows sorted ascending."""
+    start = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
+    red = np.minimum.reduceat(values, start, axis=0)
+    r = rows[start]
+    out[r] = np.minimum(out[r], red)
