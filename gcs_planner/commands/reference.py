@@ -25,7 +25,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("mission", help="mission YAML file, or an embedded mission name (small, paper)")
     p.add_argument("--vehicle", action="append", help="only this vehicle (name; repeatable)")
     p.add_argument(
-        "--levels", type=int, default=12, help="altitude levels splitting the band (default 12)"
+        "--levels",
+        type=int,
+        default=6,
+        help="altitude levels splitting the band (default 6; more: a tighter lower bound when "
+        "paths climb over roofs, slower; paper.yaml takes about 2 min per vehicle at 4)",
     )
     p.add_argument(
         "--quad-segs",
