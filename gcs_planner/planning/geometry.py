@@ -130,7 +130,38 @@ class WorldGeometry:
         if self.no_fly is not None:
             out = np.minimum(out, self.no_fly.segment_clearance(a, b, 1.0))
         if self.wind is not None and self.wind_hard:
-            out = np.minimum(out, self.wind.segment_clearance(a, b, 1.0))
+            out = np.minimum(out, self.wind_leg_clearance(a, b, 1.0))
+        return out
+
+    def wind_leg_clearance(self, a: FloatArray, b: FloatArray, cap_m: float) -> FloatArray:
+        """``wind.segment_clearance(a, b, cap_m)`` of the legs (M,), in closed form where it
+        is exact: the horizontal signed distance to a circle is smallest at the leg's point
+        closest to the centre, and a leg outside a cylinder whose end points lie within the
+        zone's floor and ceiling is that far from it. Other legs (entering a zone, or passing
+        above or below one) take the sampled query."""
+        assert self.wind is not None
+        zones = self.world.wind_zones
+        c = np.array([z.center_m for z in zones], dtype=float).reshape(-1, 2)
+        r = np.array([z.radius_m for z in zones], dtype=float)
+        lo = np.array([z.floor_m for z in zones], dtype=float)
+        hi = np.array([z.ceiling_m for z in zones], dtype=float)
+        ab = (b - a)[:, None, :2]
+        ac = c[None] - a[:, None, :2]  # (M, W, 2)
+        l2 = np.einsum("mwk,mwk->mw", np.broadcast_to(ab, ac.shape), np.broadcast_to(ab, ac.shape))
+        t = np.clip(
+            np.einsum("mwk,mwk->mw", ac, np.broadcast_to(ab, ac.shape)) / np.maximum(l2, 1e-12),
+            0.0,
+            1.0,
+        )
+        d = ac - t[..., None] * ab
+        sd = np.sqrt(np.einsum("mwk,mwk->mw", d, d)) - r[None]
+        zmin = np.minimum(a[:, 2], b[:, 2])[:, None]
+        zmax = np.maximum(a[:, 2], b[:, 2])[:, None]
+        exact = ((sd >= 0.0) & (zmin >= lo[None]) & (zmax <= hi[None])) | (sd >= cap_m)
+        out = np.minimum(sd.min(axis=1), cap_m)
+        redo = np.flatnonzero(~exact.all(axis=1))
+        if redo.size:
+            out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m)
         return out
 
     def building_clearance(self, waypoints_m: FloatArray, cap_m: float = 1000.0) -> float:
