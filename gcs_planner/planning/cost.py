@@ -202,7 +202,7 @@ class PathCost:
                 sampling_margin(max(self.solid_required, 1.0), gap),
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
-            parts["field"] = self.field.deficit(off[..., 0], off[..., 2], need).sum(axis=1) * h
+            parts["field"] = self.field.deficit_sum(off[..., 0], off[..., 2], need) * h
             a, b = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
             exact = np.concatenate([pts[:, :a], pts[:, b:]], axis=1)
         else:

@@ -33,6 +33,7 @@ class SlackField:
     step_lateral_m: float
     step_altitude_m: float
     _floor: NDArray[np.float32] | None = field(default=None, init=False, repr=False)
+    _rows: NDArray[np.intp] | None = field(default=None, init=False, repr=False)
 
     @classmethod
     def build(
@@ -187,6 +188,39 @@ class SlackField:
             lb = self.lower_bound(lateral_m[doubt], altitude_m[doubt], s_idx)
             out[doubt] = np.maximum(need_m[p_idx] - lb, 0.0)
         return out
+
+    def deficit_sum(
+        self, lateral_m: FloatArray, altitude_m: FloatArray, need_m: FloatArray
+    ) -> FloatArray:
+        """``deficit(...).sum(axis=1)`` (P,) without the (P, S) array (the cost's only use)."""
+        s, nl, nz = self.slack.shape
+        u = (lateral_m - self.lateral0_m) * (1.0 / self.step_lateral_m)
+        v = (altitude_m - self.altitude0_m) * (1.0 / self.step_altitude_m)
+        i0 = np.clip(np.floor(u).astype(np.intp), 0, nl - 2)
+        k0 = np.clip(np.floor(v).astype(np.intp), 0, nz - 2)
+        cell = i0 * (nz - 1)
+        cell += k0
+        cell += self._row_offsets()
+        floor = self.cell_floor()[cell]
+        diag = float(np.hypot(self.step_lateral_m, self.step_altitude_m))
+        if u.min() < 0.0 or u.max() > nl - 1:
+            floor = floor - np.maximum(np.maximum(i0 - u, u - i0 - 1.0), 0.0) * self.step_lateral_m
+        if v.min() < 0.0 or v.max() > nz - 1:
+            floor = floor - np.maximum(np.maximum(k0 - v, v - k0 - 1.0), 0.0) * self.step_altitude_m
+        doubt = floor < (need_m + diag)[:, None]
+        p_idx, s_idx = np.nonzero(doubt)
+        if not p_idx.size:
+            return np.zeros(lateral_m.shape[0])
+        lb = self.lower_bound(lateral_m[p_idx, s_idx], altitude_m[p_idx, s_idx], s_idx)
+        w = np.maximum(need_m[p_idx] - lb, 0.0)
+        return np.bincount(p_idx, weights=w, minlength=lateral_m.shape[0]).astype(float)
+
+    def _row_offsets(self) -> NDArray[np.intp]:
+        s, nl, nz = self.slack.shape
+        if self._rows is None:
+            object.__setattr__(self, "_rows", np.arange(s, dtype=np.intp) * ((nl - 1) * (nz - 1)))
+        assert self._rows is not None
+        return self._rows
 
     def lower_bound(
         self,
