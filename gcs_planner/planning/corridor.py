@@ -138,6 +138,22 @@ def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) ->
     return FreeGrid(grid.x0, grid.y0, grid.cell_m, grid.altitude_m, free)
 
 
+def cached_grid(
+    geometry: WorldGeometry,
+    altitude_m: float,
+    cell_m: float,
+    cache: dict[tuple[float, float], FreeGrid] | None,
+) -> FreeGrid:
+    """``free_grid``, remembered in ``cache`` (it depends on the world only)."""
+    key = (round(altitude_m, 3), round(cell_m, 3))
+    grid = cache.get(key) if cache is not None else None
+    if grid is None:
+        grid = free_grid(geometry, altitude_m, cell_m)
+        if cache is not None:
+            cache[key] = grid
+    return grid
+
+
 def route(
     geometry: WorldGeometry,
     start_m: FloatArray,
@@ -153,12 +169,7 @@ def route(
 ) -> FloatArray | None:
     """A string-pulled clear route (K, 3) at ``altitude_m`` from above the start to above the
     goal, or None when the grid has none. With ``tubes``, also clear of those paths."""
-    key = (round(altitude_m, 3), round(cell_m, 3))
-    grid = cache.get(key) if cache is not None else None
-    if grid is None:
-        grid = free_grid(geometry, altitude_m, cell_m)
-        if cache is not None:
-            cache[key] = grid
+    grid = cached_grid(geometry, altitude_m, cell_m, cache)
     if tubes:
         grid = block_tubes(grid, tubes, tube_radius_m)
     xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float))

@@ -148,6 +148,14 @@ def plan_vehicle(
     )
 
 
+def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float]:
+    """The altitude and cell size of the corridor search's free grid."""
+    s = config.settings
+    hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
+    span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
+    return hi, config.corridor_cell(span)
+
+
 def corridor_route(
     vehicle: Vehicle,
     start_m: FloatArray,
@@ -156,15 +164,13 @@ def corridor_route(
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
 ) -> FloatArray | None:
-    s = config.settings
-    hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
-    span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
+    hi, cell = corridor_grid_key(geometry, config)
     return corridor.route(
         geometry,
         np.asarray(start_m, float),
         vehicle.goal_m,
         hi,
-        config.corridor_cell(span),
+        cell,
         tolerance_m=config.flown_tolerance_m,
         cache=geometry.route_cache,
         spacing_m=config.spacing_m(),
@@ -412,6 +418,10 @@ def plan(
     # the order ``map_fn`` runs them in (a process pool gives the same plan as ``map``)
     streams = rng.spawn(len(vehicles))
     serial = map_fn is None
+    if not serial and cfg.frame in ("auto", "route"):
+        # the corridor grid depends on the world only: build it once here, so every worker
+        # receives it with the geometry instead of building its own
+        corridor.cached_grid(geo, *corridor_grid_key(geo, cfg), geo.route_cache)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)
