@@ -60,11 +60,11 @@ def select_legs(
     i = 0
     while i < n - 1:
         cand = _candidates(i, n, candidates)
-        m = _margins(geometry, extra, s[i], s[cand])
-        ok = m >= -tolerance_m
+        ok = _clear(geometry, extra, s[i], s[cand], tolerance_m)
         if not ok.any():
             # the curve itself is too close here: take the longest chord that is no worse than
             # the next sample step (instead of crawling sample by sample)
+            m = _margins(geometry, extra, s[i], s[cand])
             ok = m >= min(float(m[0]), -tolerance_m) - 0.01
         if not ok.any():
             i += 1
@@ -78,12 +78,24 @@ def select_legs(
                 fine = np.unique(
                     np.linspace(j + 1, int(cand[k + 1]) - 1, candidates).astype(np.int64)
                 )
-            okf = _margins(geometry, extra, s[i], s[fine]) >= -tolerance_m
+            okf = _clear(geometry, extra, s[i], s[fine], tolerance_m)
             if okf.any():
                 j = int(fine[np.flatnonzero(okf)[-1]])
         chosen.append(j)
         i = j
     return np.array(chosen, dtype=np.int64)
+
+
+def _clear(
+    geometry: WorldGeometry, extra: Margins | None, a: FloatArray, b: FloatArray, tol: float
+) -> NDArray[np.bool_]:
+    """``_margins(...) >= -tol`` without the exact margins of legs that clearly fail."""
+    aa = np.repeat(a[None], len(b), axis=0)
+    ok = geometry.legs_clear(aa, b, tol)
+    if extra is not None and ok.any():
+        idx = np.flatnonzero(ok)
+        ok[idx] = extra(aa[idx], b[idx]) >= -tol
+    return ok
 
 
 def _margins(
@@ -197,10 +209,12 @@ def tauten(
             # drop the waypoint outright if its neighbours see each other
             legs_a = np.concatenate([a[None], np.repeat(a[None], 4, 0), cand])
             legs_b = np.concatenate([b[None], cand, np.repeat(b[None], 4, 0)])
-            m = geometry.leg_margins(legs_a, legs_b)
-            if extra is not None:
-                m = np.minimum(m, extra(legs_a, legs_b))
-            ok = (m >= -tolerance_m) & climb_ok(legs_a, legs_b)
+            ok = climb_ok(legs_a, legs_b)
+            clear = geometry.legs_clear(legs_a[ok], legs_b[ok], tolerance_m)
+            if extra is not None and clear.any():
+                sel = np.flatnonzero(clear)
+                clear[sel] = extra(legs_a[ok][sel], legs_b[ok][sel]) >= -tolerance_m
+            ok[ok] = clear
             if ok[0]:
                 w = np.delete(w, i, axis=0)
                 fx = np.delete(fx, i)

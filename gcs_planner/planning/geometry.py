@@ -133,6 +133,37 @@ class WorldGeometry:
             out = np.minimum(out, self.wind_leg_clearance(a, b, 1.0))
         return out
 
+    def legs_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:
+        """``leg_margins(a, b) >= -tolerance_m`` (M,), the same booleans, cheaper for legs that
+        fail: every 4th point of ``segment_clearance``'s first building pass is read first,
+        and a leg with one of them closer than the threshold fails (that query's result is the
+        minimum over points including these). Only the other legs get the full margins."""
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(a), dtype=bool)
+        if not len(a):
+            return out
+        req = self.building_required_m
+        cap = max(req, 1.0) + 1.0
+        threshold = req - tolerance_m
+        if self.buildings.n and threshold > cap:
+            return out  # the building clearance is capped at ``cap``: no leg can pass
+        todo = np.arange(len(a))
+        if self.buildings.n and threshold < cap:
+            step = min(max(cap, 2.0), 50.0)
+            seg_len = np.linalg.norm(b - a, axis=1)
+            n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
+            m = n_int // 4 + 1  # points j = 0, 4, 8, ... of each leg's n_int + 1
+            seg = np.repeat(np.arange(len(a)), m)
+            j = 4 * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
+            t = j / n_int[seg]
+            d = self.buildings.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap + step)
+            bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
+            todo = np.flatnonzero(~bad)
+        if todo.size:
+            out[todo] = self.leg_margins(a[todo], b[todo]) >= -tolerance_m
+        return out
+
     def wind_leg_clearance(self, a: FloatArray, b: FloatArray, cap_m: float) -> FloatArray:
         """``wind.segment_clearance(a, b, cap_m)`` of the legs (M,), in closed form where it
         is exact: the horizontal signed distance to a circle is smallest at the leg's point
