@@ -122,3 +122,15 @@ def test_plan_with_an_injected_map_is_the_serial_plan() -> None:
     assert calls == [2]
     for a, b in zip(p.vehicles, q.vehicles, strict=True):
         np.testing.assert_array_equal(a.waypoints_m, b.waypoints_m)
+
+
+@pytest.mark.parametrize("tol", [0.25, -0.5, -3.0, 1.0])
+def test_legs_clear_are_the_margin_booleans(tol: float) -> None:
+    geo = geometry(city_world(WIND))
+    rng = np.random.default_rng(4)
+    a = rng.uniform([-50, -50, 5], [450, 450, 100], (300, 3))
+    b = a + rng.normal(0.0, 80.0, (300, 3)) * [1, 1, 0.1]
+    want = geo.leg_margins(a, b) >= -tol
+    if tol == 0.25:
+        assert want.any() and not want.all()
+    np.testing.assert_array_equal(geo.legs_clear(a, b, tol), want)
