@@ -31,8 +31,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--workers",
         type=int,
-        default=1,
-        help="processes for the independent initial per-vehicle plans (default 1: in this "
+        default=2,
+        help="processes for the independent initial per-vehicle plans (default 2; 1: in this "
         "process; the plan is the same either way; with more, their progress bars are not shown)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
