@@ -2,7 +2,10 @@
 
 Entry points (no I/O, no clocks, randomness only through the Generator passed in):
 
-- ``planner.plan(mission, rng, *, progress=None, config=None) -> Plan``
+- ``planner.plan(mission, rng, *, progress=None, config=None, map_fn=None) -> Plan``;
+  ``map_fn`` (default builtin ``map``) runs the independent initial per-vehicle plans, e.g. an
+  edge's ``ProcessPoolExecutor.map``; each vehicle draws from its own ``rng.spawn`` child, so
+  the plan does not depend on it
 - ``emergency.affected_vehicles(plan, states, zone, settings) -> list[int]``
 - ``emergency.replan(mission, plan, states, zone, rng, *, progress=None, config=None)
   -> ReplanResult(plan, affected, new_start_m, notes)`` with ``emergency.VehicleState``
