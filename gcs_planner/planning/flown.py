@@ -64,8 +64,10 @@ def select_legs(
         if not ok.any():
             # the curve itself is too close here: take the longest chord that is no worse than
             # the next sample step (instead of crawling sample by sample)
-            m = _margins(geometry, extra, s[i], s[cand])
-            ok = m >= min(float(m[0]), -tolerance_m) - 0.01
+            # (as booleans too: ``margin >= threshold`` is a clearance test at that tolerance)
+            m0 = float(_margins(geometry, extra, s[i], s[cand[:1]])[0])
+            threshold = min(m0, -tolerance_m) - 0.01
+            ok = _clear(geometry, extra, s[i], s[cand], -threshold)
         if not ok.any():
             i += 1
             chosen.append(i)
