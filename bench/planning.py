@@ -17,8 +17,10 @@ signed-rank test of the paired costs. ``--full-plan`` also times the whole coope
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from dataclasses import dataclass, replace
+from pathlib import Path
 
 import numpy as np
 from scipy.stats import wilcoxon
@@ -27,64 +29,16 @@ from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.planner import geometry_for, is_acceptable, plan, plan_vehicle
-from gcs_planner.world.city import CitySpec, generate_city
-from gcs_planner.world.model import World
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import scenarios  # noqa: E402  (bench/ is not a package)
 
 
 def city_mission(seed: int, size_m: float = 2000.0) -> Mission:
-    """A seeded dense city with towers above the ceiling and three corner-to-corner vehicles."""
-    base = load_mission("small")
-    keep = (
-        (0, 0, 45),
-        (0, 300, 45),
-        (300, 0, 45),
-        (size_m, size_m, 45),
-        (size_m - 300, size_m, 45),
-        (size_m, size_m - 300, 45),
-    )
-    spec = CitySpec(
-        size_m=(size_m, size_m),
-        block_m=80,
-        street_m=25,
-        height_min_m=20,
-        height_max_m=160,
-        density=0.7,
-        keep_clear_m=keep,
-        seed=seed,
-    )
-    b = generate_city(spec, np.random.default_rng(seed))
-    world = World(b, np.array([-100.0, -100, 0]), np.array([size_m + 100, size_m + 100, 150]))
-    v0 = base.vehicles[0]
-    vs = tuple(
-        replace(
-            v0,
-            name=f"uav{i + 1}",
-            sysid=i + 1,
-            start_m=np.array(s, float),
-            goal_m=np.array(g, float),
-            range_m=4 * size_m,
-            speed_min_mps=8,
-            speed_max_mps=16,
-        )
-        for i, (s, g) in enumerate(
-            [
-                ((0, 0, 0), (size_m, size_m, 50)),
-                ((0, 300, 0), (size_m - 300, size_m, 50)),
-                ((300, 0, 0), (size_m, size_m - 300, 50)),
-            ]
-        )
-    )
-    s = replace(
-        base.planner,
-        pigeons=50,
-        iterations_geomagnetic=100,
-        iterations_landmark=50,
-        waypoints=10,
-        building_safety_m=10,
-        separation_m=30,
-        altitude_max_m=120,
-    )
-    return replace(base, name=f"city-{seed}", world=world, vehicles=vs, planner=s)
+    """A seeded 2 km city with towers above the ceiling and three corner-to-corner vehicles
+    (the base city of bench/scenarios.py, with this city seed)."""
+    m = scenarios.city_mission("base", size_m=size_m, city_seed=seed)
+    return replace(m, name=f"city-{seed}")
 
 
 @dataclass
