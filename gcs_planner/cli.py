@@ -74,7 +74,9 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     from gcs_planner.logs import setup_logging
 
-    setup_logging(verbosity=args.verbose, json_lines=args.log_json)
+    # a long-running daemon shows what it does by default; one-shot commands stay quiet
+    verbosity = max(args.verbose, 1) if args.command == "run" else args.verbose
+    setup_logging(verbosity=verbosity, json_lines=args.log_json)
     if getattr(args, "_missing", None):
         print(
             f"gcs-planner: command '{args.command}' is not available in this build", file=sys.stderr
