@@ -135,7 +135,15 @@ async def fly_with_mavsdk(gcs_port: int) -> dict[str, object]:
             await asyncio.wait_for(watch_progress(), 60)
         finally:
             pos_task.cancel()
-        out["finished"] = await mission_raw.is_mission_finished()
+        # MAVSDK updates its "finished" state from MISSION_ITEM_REACHED / MISSION_CURRENT on its
+        # own thread; the progress stream can report (n, n) a moment before it: wait for it.
+        finished = False
+        for _ in range(50):
+            finished = await mission_raw.is_mission_finished()
+            if finished:
+                break
+            await asyncio.sleep(0.1)
+        out["finished"] = finished
         out["progress"] = progress
         out["positions"] = positions
         out["start"] = (start_pos.latitude_deg, start_pos.longitude_deg)
