@@ -17,10 +17,11 @@ import numpy as np  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
+from gcs_planner.export.plots import COLOURS  # noqa: E402
 from gcs_planner.planning.result import Plan  # noqa: E402
 from gcs_planner.world.model import NoFlyZone, World  # noqa: E402
 
-_COLOURS = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+_COLOURS = COLOURS  # one colour per vehicle across every figure the project writes
 
 
 def _world(ax: plt.Axes, world: World) -> None:
