@@ -71,7 +71,8 @@ def polygon_sd(
     dist = np.sqrt(np.min(dx * dx + dy * dy, axis=1))
     # edge (a, a+e) crosses the horizontal ray to +x from the point
     straddle = (py < 0.0) != (py - ey < 0.0)
-    with np.errstate(divide="ignore", invalid="ignore"):
+    # a huge ratio (subnormal ey) only arises where the edge does not straddle: masked below
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         x_cross = ex * (py / np.where(ey == 0.0, 1.0, ey))
     crossings = np.count_nonzero(straddle & (px < x_cross), axis=1)
     inside = (crossings & 1).astype(bool)
