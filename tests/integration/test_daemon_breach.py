@@ -5,17 +5,15 @@ reports (FENCE_STATUS, BRAKE) is handled as an event too; everyone arrives."""
 from __future__ import annotations
 
 import asyncio
-import re
 from pathlib import Path
 
 import numpy as np
 import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
 
-from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.replanning import exit_point
 from gcs_planner.mission import load
 from gcs_planner.world.model import NoFlyZone
-from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 pytestmark = pytest.mark.integration
 SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
@@ -31,48 +29,13 @@ def test_exit_point_is_just_outside_the_grown_zone() -> None:
 
 @pytest.mark.timeout(120)
 def test_zone_popping_up_on_a_vehicle_flies_it_out_and_on(tmp_path: Path) -> None:
-    txt = SMALL.read_text()
-    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
-    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
-    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
-    path = tmp_path / "tiny.yaml"
-    path.write_text(txt[: txt.index("events:")])
-    mission = load(str(path))
+    mission = load(str(tiny_mission_file(tmp_path)))
     speedup = 15.0
 
     async def main() -> dict:
-        cfg = DaemonConfig(
-            links=["udpin:127.0.0.1:0"],
-            launch=True,
-            api_port=None,
-            state_dir=tmp_path / "state",
-            time_scale=speedup,
-            planner="thread",
-            fresh=True,
-            exit_when_done=True,
-        )
-        orch = Orchestrator(mission, cfg)
-        await orch.start()
-        o = mission.origin
-        sim = Simulation(
-            SimConfig(
-                o.lat_deg,
-                o.lon_deg,
-                o.alt_m,
-                [
-                    SimVehicleSpec(
-                        v.sysid, tuple(float(x) for x in v.start_m), v.name, v.speed_max_mps
-                    )
-                    for v in mission.vehicles
-                ],
-                gcs_port=orch.gcs_port or 0,
-                speedup=speedup,
-                fence_action="brake",
-            )
-        )
-        await sim.start()
-        serving = asyncio.create_task(orch.serve())
-        try:
+        async with daemon_with_sim(
+            mission, tmp_path, speedup=speedup, sim={"fence_action": "brake"}
+        ) as (orch, sim, serving):
             while orch.phase != "flying" or orch.mission_time_s() < 40.0:
                 assert not serving.done(), serving.result()
                 await asyncio.sleep(0.05)
@@ -82,11 +45,6 @@ def test_zone_popping_up_on_a_vehicle_flies_it_out_and_on(tmp_path: Path) -> Non
             )
             await orch.add_zone(zone)
             return await asyncio.wait_for(serving, 90)
-        finally:
-            if not serving.done():
-                orch.stop()
-                await serving
-            await sim.stop()
 
     report = asyncio.run(main())
     v = {x["sysid"]: x for x in report["vehicles"]}

@@ -13,7 +13,6 @@ import asyncio
 import contextlib
 import json
 import os
-import re
 import signal
 import socket
 import subprocess
@@ -26,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from daemon_rig import tiny_mission_file
 
 from gcs_planner.daemon.link import mavlink2
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
@@ -35,20 +35,7 @@ from gcs_planner.mission.model import ScheduledEvent
 from gcs_planner.world.model import NoFlyZone
 
 pytestmark = pytest.mark.integration
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
 SPEEDUP = 15.0
-
-
-def tiny_mission_file(tmp_path: Path) -> Path:
-    """small.yaml with a tiny planner budget and no scheduled events (tests add their own)."""
-    txt = SMALL.read_text()
-    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
-    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
-    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
-    txt = txt[: txt.index("events:")] if "events:" in txt else txt
-    path = tmp_path / "tiny.yaml"
-    path.write_text(txt)
-    return path
 
 
 def free_udp_port() -> int:

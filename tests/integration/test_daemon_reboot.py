@@ -6,71 +6,28 @@ from __future__ import annotations
 
 import asyncio
 import json
-import re
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
 
-from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.mission import load
-from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 pytestmark = pytest.mark.integration
 SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
 
 
-def _tiny(tmp_path: Path, keep_events: bool = False) -> Path:
-    txt = SMALL.read_text()
-    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
-    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
-    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
-    if not keep_events:
-        txt = txt[: txt.index("events:")]
-    path = tmp_path / "tiny.yaml"
-    path.write_text(txt)
-    return path
-
-
 @pytest.mark.timeout(120)
 def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: Path) -> None:
-    mission = load(str(_tiny(tmp_path)))
+    mission = load(str(tiny_mission_file(tmp_path)))
     speedup = 15.0
 
     async def main() -> tuple[dict, dict]:
-        cfg = DaemonConfig(
-            links=["udpin:127.0.0.1:0"],
-            launch=True,
-            api_port=None,
-            state_dir=tmp_path / "state",
-            time_scale=speedup,
-            planner="thread",
-            fresh=True,
-            exit_when_done=True,
-            lost_after_s=2.0,
-        )
-        orch = Orchestrator(mission, cfg)
-        await orch.start()
-        o = mission.origin
-        sim = Simulation(
-            SimConfig(
-                o.lat_deg,
-                o.lon_deg,
-                o.alt_m,
-                [
-                    SimVehicleSpec(
-                        v.sysid, tuple(float(x) for x in v.start_m), v.name, v.speed_max_mps
-                    )
-                    for v in mission.vehicles
-                ],
-                gcs_port=orch.gcs_port or 0,
-                speedup=speedup,
-            )
-        )
-        await sim.start()
-        serving = asyncio.create_task(orch.serve())
-        try:
+        async with daemon_with_sim(
+            mission, tmp_path, speedup=speedup, daemon={"lost_after_s": 2.0}
+        ) as (orch, sim, serving):
             while orch.mission_time_s() < 70.0:
                 assert not serving.done(), serving.result()
                 await asyncio.sleep(0.05)
@@ -79,11 +36,6 @@ def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: 
             sim.reboot(2)
             report = await asyncio.wait_for(serving, 90)
             return report, before
-        finally:
-            if not serving.done():
-                orch.stop()
-                await serving
-            await sim.stop()
 
     report, before = asyncio.run(main())
     v = {x["sysid"]: x for x in report["vehicles"]}
@@ -100,7 +52,7 @@ def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: 
 def test_demo_entry_point_flies_replans_and_writes_its_report(tmp_path: Path) -> None:
     from gcs_planner.commands.demo import run_demo
 
-    mission = load(str(_tiny(tmp_path, keep_events=True)))
+    mission = load(str(tiny_mission_file(tmp_path, keep_events=True)))
     mission = replace(mission, planner=replace(mission.planner, seed=2))
     out = tmp_path / "out"
     report = asyncio.run(run_demo(mission, out=out, speedup=15.0, quiet=True, timeout_s=140))

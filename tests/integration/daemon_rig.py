@@ -1,0 +1,83 @@
+"""Shared rig of the daemon integration tests (imported by them; not a test module).
+
+``tiny_mission_file`` writes small.yaml with a tiny planner budget; ``daemon_with_sim`` runs the
+daemon on an ephemeral loopback port with the mission's vehicles simulated in-process, and always
+stops both, whatever the test does.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import re
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+from pathlib import Path
+from typing import Any
+
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.mission.model import Mission
+from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+
+
+def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:
+    """small.yaml with a tiny planner budget; without its scheduled events unless asked."""
+    txt = SMALL.read_text()
+    txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
+    txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
+    txt = re.sub(r"waypoints: \d+", "waypoints: 5", txt)
+    if not keep_events and "events:" in txt:
+        txt = txt[: txt.index("events:")]
+    path = tmp_path / "tiny.yaml"
+    path.write_text(txt)
+    return path
+
+
+@asynccontextmanager
+async def daemon_with_sim(
+    mission: Mission,
+    tmp_path: Path,
+    *,
+    speedup: float,
+    daemon: dict[str, Any] | None = None,
+    sim: dict[str, Any] | None = None,
+) -> AsyncIterator[tuple[Orchestrator, Simulation, asyncio.Task[Any]]]:
+    """Yield (orchestrator, simulation, the task serving the daemon) with everything running."""
+    cfg = DaemonConfig(
+        links=["udpin:127.0.0.1:0"],
+        launch=True,
+        api_port=None,
+        state_dir=tmp_path / "state",
+        time_scale=speedup,
+        planner="thread",
+        fresh=True,
+        exit_when_done=True,
+        **(daemon or {}),
+    )
+    orch = Orchestrator(mission, cfg)
+    await orch.start()
+    o = mission.origin
+    simulation = Simulation(
+        SimConfig(
+            o.lat_deg,
+            o.lon_deg,
+            o.alt_m,
+            [
+                SimVehicleSpec(v.sysid, tuple(float(x) for x in v.start_m), v.name, v.speed_max_mps)
+                for v in mission.vehicles
+            ],
+            gcs_port=orch.gcs_port or 0,
+            speedup=speedup,
+            **(sim or {}),
+        )
+    )
+    await simulation.start()
+    serving = asyncio.create_task(orch.serve())
+    try:
+        yield orch, simulation, serving
+    finally:
+        if not serving.done():
+            orch.stop()
+            await serving
+        await simulation.stop()
