@@ -1,0 +1,230 @@
+"""PURE team coordination and separation (paper section 3.2): arrival times, then no conflicts.
+
+``coordinate_team`` applies eqs. 13-14 to the team's flown lengths (loitering the short paths when
+the window is empty). ``resolve_separation`` enforces the separation rule: while two paths come
+closer than ``separation_m`` (in 3D; with ``separation_rule = "4d"`` only the vehicles at their
+assigned speeds must), the worse-fitness path of the closest pair is replanned (prioritised
+planning) and the team re-coordinated. Each replan first follows the paper: the path's corridor
+search keeps to the space between the other paths in plan view (no crossing); when that space
+does not join its start to its goal, or no clear path is found in it, the path is replanned with
+the other paths as 3D tubes only, so it may pass above or below them (``separation_corridor``).
+If separation cannot be restored, planning fails with the pair and their distance.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.mission.model import Vehicle
+from gcs_planner.planning import cooperation, separation
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.progress import Progress, ProgressEvent
+from gcs_planner.planning.result import VehiclePlan
+from gcs_planner.planning.single import SingleResult
+from gcs_planner.planning.vehicle_path import is_acceptable, plan_vehicle
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class Team:
+    """Mutable working state of a team while it is coordinated (internal to planning)."""
+
+    vehicles: list[Vehicle]
+    results: list[SingleResult | None]  # None: the vehicle keeps ``base[i]``'s remaining path
+    waypoints: list[FloatArray]
+    loiter: list[float]
+    notes: list[str]
+    evaluations: int = 0
+    base: list[VehiclePlan | None] | None = None  # plans kept from before (emergency replanning)
+    prefix: list[FloatArray | None] | None = None  # waypoints flown before a replanned path
+
+    def cost(self, i: int) -> float:
+        r = self.results[i]
+        if r is not None:
+            return r.cost
+        b = self.base[i] if self.base else None
+        return b.cost if b is not None else 0.0
+
+
+def coordinate_team(
+    team: Team,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    active: Sequence[bool] | None = None,
+) -> cooperation.Coordination:
+    """Speeds and the arrival time for the active vehicles; loiters the short paths if needed."""
+    act = list(active) if active is not None else [True] * len(team.vehicles)
+    idx = [i for i, a in enumerate(act) if a]
+    vmin = [team.vehicles[i].speed_min_mps for i in idx]
+    vmax = [team.vehicles[i].speed_max_mps for i in idx]
+
+    def lengths() -> list[float]:
+        return [
+            float(np.linalg.norm(np.diff(team.waypoints[i], axis=0), axis=1).sum()) for i in idx
+        ]
+
+    co = cooperation.coordinate(lengths(), vmin, vmax)
+    if co is None:
+        L = lengths()
+        extra = cooperation.required_extra_m(L, vmin, vmax, config.loiter_slack)
+
+        def clear(a: FloatArray, b: FloatArray) -> bool:
+            return bool((geometry.leg_margins(a, b) >= -config.flown_tolerance_m).all())
+
+        for k, i in enumerate(idx):
+            if extra[k] <= 0:
+                continue
+            v = team.vehicles[i]
+            got = cooperation.lengthen(
+                team.waypoints[i],
+                float(extra[k]),
+                v.turn_radius_m,
+                clear,
+                config.settings.altitude_min_m,
+            )
+            if got is None:
+                raise InfeasibleMissionError(
+                    f"cannot arrive together: path lengths {min(L):.0f}-{max(L):.0f} m (ratio "
+                    f"{max(L) / min(L):.2f}) exceed the speed ratio allowed by the speed ranges, "
+                    f"and no clear loiter of {extra[k]:.0f} m fits along the path",
+                    vehicle=v.name,
+                )
+            team.waypoints[i] = got[0]
+            team.loiter[i] += float(extra[k])
+            team.notes.append(
+                f"{v.name}: loiter of {extra[k]:.0f} m added at waypoint {got[1]} to arrive together"
+            )
+        co = cooperation.coordinate(lengths(), vmin, vmax)
+        if co is None:  # pragma: no cover - lengthening is exact up to rounding
+            raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
+    return co
+
+
+def pick_replanned(team: Team, cands: list[int], i: int, j: int, sep: float) -> int:
+    """The vehicle of a conflicting pair to replan: not one whose own start or goal lies within
+    the separation of the other's path (moving it cannot help), else the worse fitness."""
+    if len(cands) == 1:
+        return cands[0]
+
+    def pinned(k: int, other: int) -> bool:
+        w = team.waypoints[k]
+        ends = np.array([w[0], w[-1]])
+        o = team.waypoints[other]
+        d = separation.segment_distances(ends[:, None], ends[:, None], o[None, :-1], o[None, 1:])
+        return bool(d.min() < sep)
+
+    pi, pj = pinned(i, j), pinned(j, i)
+    if pi != pj:
+        return j if pi else i
+    return max(cands, key=team.cost)
+
+
+def resolve_separation(
+    team: Team,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    progress: Progress | None,
+    co: cooperation.Coordination,
+    active: Sequence[bool] | None = None,
+    replannable: Sequence[bool] | None = None,
+    starts: Sequence[FloatArray] | None = None,
+) -> tuple[cooperation.Coordination, float, float]:
+    sep = config.settings.separation_m
+    n = len(team.vehicles)
+    act = list(active) if active is not None else [True] * n
+    can = list(replannable) if replannable is not None else [True] * n
+    idx = [i for i in range(n) if act[i]]
+    tried: set[tuple[int, int, int]] = set()
+    for rnd in range(config.separation_rounds):
+        speeds = dict(zip(idx, co.speeds_mps, strict=True))
+        d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
+        metric = d3 if config.separation_rule == "3d" else d4
+        if len(idx) < 2 or metric.min() >= sep:
+            break
+        a, b = np.unravel_index(int(np.argmin(metric)), metric.shape)
+        i, j = sorted((idx[int(a)], idx[int(b)]))
+        cands = [k for k in (i, j) if can[k]]
+        if cands:
+            first = pick_replanned(team, cands, i, j, sep)
+            cands = [first] + [k for k in cands if k != first]
+        cands = [k for k in cands if (i, j, k) not in tried]
+        if not cands:
+            team.notes.append(
+                f"{team.vehicles[i].name}/{team.vehicles[j].name}: {float(metric.min()):.1f} m "
+                f"apart; no replan separates them"
+            )
+            break
+        accepted = False
+        for worse in cands:
+            tried.add((i, j, worse))
+            v = team.vehicles[worse]
+            if progress:
+                progress(
+                    ProgressEvent(
+                        "separation",
+                        v.name,
+                        rnd + 1,
+                        config.separation_rounds,
+                        float(metric.min()),
+                        0,
+                        f"{team.vehicles[i].name}/{team.vehicles[j].name} "
+                        f"{float(metric.min()):.1f} m < {sep} m: replanning {v.name}",
+                    )
+                )
+            tubes = [team.waypoints[k] for k in idx if k != worse]
+            start = starts[worse] if starts is not None else v.start_m
+            res = plan_vehicle(
+                v,
+                start,
+                geometry,
+                config,
+                rng,
+                progress=progress,
+                tubes=tubes,
+                tube_radius_m=sep + 1.0,
+                stage_label=v.name,
+            )
+            team.evaluations += res.evaluations
+            if not is_acceptable(res, config) or not res.feasible:
+                team.notes.append(f"{v.name}: no path clear of the other paths found")
+                continue
+            team.results[worse] = res
+            pre = team.prefix[worse] if team.prefix else None
+            team.waypoints[worse] = (
+                res.waypoints_m if pre is None else np.concatenate([pre, res.waypoints_m])
+            )
+            team.loiter[worse] = 0.0
+            team.notes.append(
+                f"{v.name}: replanned around the other paths (separation round {rnd + 1})"
+            )
+            co = coordinate_team(team, geometry, config, act)
+            accepted = True
+            break
+        if not accepted:
+            break
+    speeds = dict(zip(idx, co.speeds_mps, strict=True))
+    d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
+    min3, min4 = (
+        float(d3.min()) if len(idx) > 1 else float("inf"),
+        float(d4.min()) if len(idx) > 1 else float("inf"),
+    )
+    if min3 < sep:
+        if min4 >= sep:
+            team.notes.append(
+                f"paths come within {min3:.1f} m in space but the vehicles never "
+                f"closer than {min4:.1f} m in time (accepted by the 4D rule)"
+            )
+        else:
+            raise InfeasibleMissionError(
+                f"separation: vehicles come within {min4:.1f} m (< {sep} m) at the assigned speeds "
+                f"and replanning could not separate their paths"
+            )
+    return co, min3, min4

@@ -1,0 +1,177 @@
+"""PURE one vehicle's path through the pipeline: corridor search, frame choice, optimisation.
+
+``plan_vehicle`` is what the team planner (``planner``), the separation replans (``deconflict``)
+and emergency replanning (``emergency``) call for one vehicle: a corridor route is searched first
+(``corridor``), then the line or the route frame is optimised (``single``) and the best pigeon is
+turned into flown straight legs. ``tubes`` are other vehicles' paths the new one keeps away from
+(3D); with ``plan_view_tubes`` the corridor search also keeps away from them in plan view (the
+paper's "between its neighbours": no crossing, not even above or below).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.mission.model import Mission, Vehicle
+from gcs_planner.planning import corridor
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.progress import Progress
+from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
+
+FloatArray = NDArray[np.float64]
+
+
+def geometry_for(mission: Mission, config: PlannerConfig) -> WorldGeometry:
+    s = config.settings
+    return WorldGeometry.build(
+        mission.world,
+        building_required_m=s.building_safety_m if config.solid_clearance_hard else 0.0,
+        no_fly_margin_m=s.no_fly_margin_m,
+        wind_hard=config.wind_inside_infeasible,
+    )
+
+
+def check_endpoints(vehicle: Vehicle, start_m: FloatArray, geometry: WorldGeometry) -> None:
+    """Fail early, with a reason a user can act on, when no path can exist."""
+    for label, p in (("start", start_m), ("goal", vehicle.goal_m)):
+        pt = np.asarray(p, dtype=float)[None]
+        m = float(geometry.leg_margins(pt, pt)[0])
+        if m < -0.5:
+            d = geometry.building_clearance(pt, 1000.0)
+            raise InfeasibleMissionError(
+                f"{label} {np.round(p, 1).tolist()} is inside a keep-out volume or closer than the "
+                f"required clearance (building distance {d:.1f} m, required "
+                f"{geometry.building_required_m:.1f} m)",
+                vehicle=vehicle.name,
+            )
+    direct = float(np.linalg.norm(vehicle.goal_m - start_m))
+    if direct > vehicle.range_m:
+        raise InfeasibleMissionError(
+            f"the straight distance {direct:.0f} m exceeds the range {vehicle.range_m:.0f} m",
+            vehicle=vehicle.name,
+        )
+
+
+def describe_failure(res: SingleResult, tolerance_m: float) -> str:
+    parts = {k: float(v[0]) for k, v in res.evaluation.parts.items() if float(v[0]) > 0}
+    what = ", ".join(f"{k} {v:.1f}" for k, v in sorted(parts.items(), key=lambda kv: -kv[1]))
+    return (
+        f"no feasible path found after {res.evaluations} evaluations; best path violates "
+        f"{what or 'nothing on the spline'}; smallest flown-leg slack {res.leg_margin_m:.2f} m "
+        f"(tolerance {tolerance_m} m); try more pigeons/iterations or waypoints, a higher "
+        f"altitude band or smaller safety distances"
+    )
+
+
+def is_acceptable(res: SingleResult, config: PlannerConfig) -> bool:
+    return res.leg_margin_m >= -config.flown_tolerance_m and res.length_m <= res.vehicle.range_m
+
+
+def plan_vehicle(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    *,
+    progress: Progress | None = None,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    stage_label: str | None = None,
+) -> SingleResult:
+    """One vehicle's path. ``frame = "auto"``: a corridor route is searched first; if a
+    deterministic line-frame seed (straight line at some altitude, or the route's line-frame
+    image) already passes every hard constraint the line frame is optimised, else the route
+    frame (offsets from the corridor route). The probe's evaluations are counted."""
+    label = stage_label or vehicle.name
+    route_m = None
+    if config.frame in ("auto", "route"):
+        route_m = corridor_route(vehicle, start_m, geometry, config, tubes, tube_radius_m)
+    if config.frame == "line" or (config.frame == "auto" and route_m is None):
+        cost = build_cost(
+            vehicle,
+            start_m,
+            vehicle.goal_m,
+            geometry,
+            config,
+            frame=None,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+        return optimise(cost, config, rng, progress=progress, label=label)
+    assert route_m is not None
+    if config.frame == "auto":
+        line = build_cost(
+            vehicle,
+            start_m,
+            vehicle.goal_m,
+            geometry,
+            config,
+            frame="line",
+            seed_routes=[route_m],
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+        probe = line.evaluate(deterministic_seeds(line, config))
+        if probe.feasible.any():
+            res = optimise(line, config, rng, progress=progress, label=label)
+            return replace(
+                res,
+                evaluations=res.evaluations + len(probe.cost),
+                stats={**res.stats, "frame_line": 1.0},
+            )
+        spent = len(probe.cost)
+    else:
+        spent = 0
+    cost = build_cost(
+        vehicle,
+        start_m,
+        vehicle.goal_m,
+        geometry,
+        config,
+        frame="route",
+        route_m=route_m,
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+    )
+    res = optimise(cost, config, rng, progress=progress, label=label)
+    return replace(
+        res, evaluations=res.evaluations + spent, stats={**res.stats, "frame_route": 1.0}
+    )
+
+
+def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float]:
+    """The altitude and cell size of the corridor search's free grid."""
+    s = config.settings
+    hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
+    span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
+    return hi, config.corridor_cell(span)
+
+
+def corridor_route(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+) -> FloatArray | None:
+    hi, cell = corridor_grid_key(geometry, config)
+    return corridor.route(
+        geometry,
+        np.asarray(start_m, float),
+        vehicle.goal_m,
+        hi,
+        cell,
+        tolerance_m=config.flown_tolerance_m,
+        cache=geometry.route_cache,
+        spacing_m=config.spacing_m(),
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+    )
