@@ -252,7 +252,8 @@ class ReplanMixin:
                 "new_starts_m": dict(result.new_start_m),
             }
         )
-        replanned = set(result.affected) | (affected & set(force or ())) | set(exits)
+        # the affected, and any other vehicle separation had to move
+        replanned = set(result.replanned) | (affected & set(force or ())) | set(exits)
         self.plan_rev += 1
         rev = self.plan_rev
         applies = []

@@ -48,7 +48,9 @@ class PlannerConfig:
     flown_tolerance_m: float = 0.25  # leg clearance may undercut the safety distance by this
     tauten: bool = True  # pull the flown waypoints taut (flown.tauten), never lengthens
     separation_rounds: int = 6  # prioritised replans of conflicting pairs
-    separation_rule: str = "3d"  # "3d": paths apart by separation_m; "4d": closest approach only
+    separation_rule: str = "3d"  # "3d": paths (hence vehicles) apart; "4d": the vehicles only
+    separation_corridor: str = "between"  # "between": a replan first keeps to the space between
+    # the other paths in plan view (the paper), then 3D tubes; "3d": 3D tubes only
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
 
     @property

@@ -138,6 +138,14 @@ def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) ->
     return FreeGrid(grid.x0, grid.y0, grid.cell_m, grid.altitude_m, free)
 
 
+def flatten(path_m: FloatArray, altitude_m: float) -> FloatArray:
+    """The path (K, 3) moved to one altitude: its 3D distance to points at that altitude is the
+    plan-view distance."""
+    p = np.array(path_m, dtype=float)
+    p[:, 2] = altitude_m
+    return p
+
+
 def cached_grid(
     geometry: WorldGeometry,
     altitude_m: float,
@@ -166,10 +174,15 @@ def route(
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
     spacing_m: float = 10.0,
+    plan_view: bool = False,
 ) -> FloatArray | None:
     """A string-pulled clear route (K, 3) at ``altitude_m`` from above the start to above the
-    goal, or None when the grid has none. With ``tubes``, also clear of those paths."""
+    goal, or None when the grid has none. With ``tubes``, also clear of those paths: in 3D, or
+    with ``plan_view`` in plan view (the tubes are walls at every altitude, so the route keeps
+    to the space between them and crosses none; None when that space does not join the ends)."""
     grid = cached_grid(geometry, altitude_m, cell_m, cache)
+    if plan_view:
+        tubes = [flatten(t, altitude_m) for t in tubes]
     if tubes:
         grid = block_tubes(grid, tubes, tube_radius_m)
     xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float))

@@ -14,7 +14,7 @@ If separation cannot be restored, planning fails with the pair and their distanc
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -27,7 +27,7 @@ from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import VehiclePlan
 from gcs_planner.planning.single import SingleResult
-from gcs_planner.planning.vehicle_path import is_acceptable, plan_vehicle
+from gcs_planner.planning.vehicle_path import corridor_route, is_acceptable, plan_vehicle
 
 FloatArray = NDArray[np.float64]
 
@@ -44,6 +44,7 @@ class Team:
     evaluations: int = 0
     base: list[VehiclePlan | None] | None = None  # plans kept from before (emergency replanning)
     prefix: list[FloatArray | None] | None = None  # waypoints flown before a replanned path
+    replanned: set[int] = field(default_factory=set)  # indices given a new path for separation
 
     def cost(self, i: int) -> float:
         r = self.results[i]
@@ -126,6 +127,53 @@ def pick_replanned(team: Team, cands: list[int], i: int, j: int, sep: float) -> 
     return max(cands, key=team.cost)
 
 
+def replan_apart(
+    team: Team,
+    worse: int,
+    others: Sequence[int],
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    progress: Progress | None,
+    start_m: FloatArray,
+) -> tuple[SingleResult, str] | None:
+    """A new path for ``worse`` kept ``separation_m`` (+1 m) from the ``others``' paths, and how:
+    ``"between"`` (the paper's rule: its corridor lies between the other paths in plan view) or
+    ``"3d"`` (it may pass above or below them). None when neither gives a clear path."""
+    v = team.vehicles[worse]
+    tubes = [team.waypoints[k] for k in others]
+    radius_m = config.settings.separation_m + 1.0
+    ways = ("between", "3d") if config.separation_corridor == "between" else ("3d",)
+    for how in ways:
+        route_m = None
+        if how == "between":
+            route_m = corridor_route(v, start_m, geometry, config, tubes, radius_m, plan_view=True)
+            if route_m is None:
+                continue  # the others' paths cut its start off from its goal: it must cross one
+        res = plan_vehicle(
+            v,
+            start_m,
+            geometry,
+            config,
+            rng,
+            progress=progress,
+            tubes=tubes,
+            tube_radius_m=radius_m,
+            stage_label=v.name,
+            route_m=route_m,
+        )
+        team.evaluations += res.evaluations
+        if is_acceptable(res, config) and res.feasible:
+            return res, how
+    return None
+
+
+def _closest_pair(team: Team, idx: Sequence[int], metric: FloatArray) -> tuple[int, int]:
+    a, b = np.unravel_index(int(np.argmin(metric)), metric.shape)
+    i, j = sorted((idx[int(a)], idx[int(b)]))
+    return i, j
+
+
 def resolve_separation(
     team: Team,
     geometry: WorldGeometry,
@@ -136,11 +184,19 @@ def resolve_separation(
     active: Sequence[bool] | None = None,
     replannable: Sequence[bool] | None = None,
     starts: Sequence[FloatArray] | None = None,
+    preferred: Sequence[bool] | None = None,
 ) -> tuple[cooperation.Coordination, float, float]:
+    """Replan until no pair conflicts (see module docstring); the final 3D and 4D minima.
+
+    ``replannable``: who may get a new path (default all); ``preferred``: who is tried first
+    of a conflicting pair (emergency replanning: the vehicles the zone affects); ``starts``:
+    where a replanned path begins (default the vehicle's start). Raises
+    InfeasibleMissionError when the separation rule cannot be met."""
     sep = config.settings.separation_m
     n = len(team.vehicles)
     act = list(active) if active is not None else [True] * n
     can = list(replannable) if replannable is not None else [True] * n
+    pref = list(preferred) if preferred is not None else [True] * n
     idx = [i for i in range(n) if act[i]]
     tried: set[tuple[int, int, int]] = set()
     for rnd in range(config.separation_rounds):
@@ -149,12 +205,12 @@ def resolve_separation(
         metric = d3 if config.separation_rule == "3d" else d4
         if len(idx) < 2 or metric.min() >= sep:
             break
-        a, b = np.unravel_index(int(np.argmin(metric)), metric.shape)
-        i, j = sorted((idx[int(a)], idx[int(b)]))
+        i, j = _closest_pair(team, idx, metric)
         cands = [k for k in (i, j) if can[k]]
         if cands:
             first = pick_replanned(team, cands, i, j, sep)
             cands = [first] + [k for k in cands if k != first]
+            cands.sort(key=lambda k: not pref[k])  # stable: the pick's order within each group
         cands = [k for k in cands if (i, j, k) not in tried]
         if not cands:
             team.notes.append(
@@ -179,32 +235,26 @@ def resolve_separation(
                         f"{float(metric.min()):.1f} m < {sep} m: replanning {v.name}",
                     )
                 )
-            tubes = [team.waypoints[k] for k in idx if k != worse]
             start = starts[worse] if starts is not None else v.start_m
-            res = plan_vehicle(
-                v,
-                start,
-                geometry,
-                config,
-                rng,
-                progress=progress,
-                tubes=tubes,
-                tube_radius_m=sep + 1.0,
-                stage_label=v.name,
-            )
-            team.evaluations += res.evaluations
-            if not is_acceptable(res, config) or not res.feasible:
+            others = [k for k in idx if k != worse]
+            got = replan_apart(team, worse, others, geometry, config, rng, progress, start)
+            if got is None:
                 team.notes.append(f"{v.name}: no path clear of the other paths found")
                 continue
+            res, how = got
             team.results[worse] = res
             pre = team.prefix[worse] if team.prefix else None
             team.waypoints[worse] = (
                 res.waypoints_m if pre is None else np.concatenate([pre, res.waypoints_m])
             )
             team.loiter[worse] = 0.0
-            team.notes.append(
-                f"{v.name}: replanned around the other paths (separation round {rnd + 1})"
+            team.replanned.add(worse)
+            where = (
+                "between the other paths (in plan view)"
+                if how == "between"
+                else "around the other paths (in 3D: above or below them where it crosses)"
             )
+            team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1}")
             co = coordinate_team(team, geometry, config, act)
             accepted = True
             break
@@ -212,19 +262,26 @@ def resolve_separation(
             break
     speeds = dict(zip(idx, co.speeds_mps, strict=True))
     d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
-    min3, min4 = (
-        float(d3.min()) if len(idx) > 1 else float("inf"),
-        float(d4.min()) if len(idx) > 1 else float("inf"),
-    )
+    if len(idx) < 2:
+        return co, float("inf"), float("inf")
+    min3, min4 = float(d3.min()), float(d4.min())
+    if min4 < sep or (min3 < sep and config.separation_rule == "3d"):
+        i, j = _closest_pair(team, idx, d3 if min3 < sep else d4)
+        names = f"{team.vehicles[i].name} and {team.vehicles[j].name}"
+        raise InfeasibleMissionError(
+            f"separation: the paths of {names} come within {min3:.1f} m of each other and the "
+            f"vehicles within {min4:.1f} m at the assigned speeds ({sep} m required); replanning "
+            f"could not separate them"
+            + (
+                " (separation_rule '4d' would accept paths that only the vehicles' timing keeps "
+                "apart)"
+                if min4 >= sep
+                else ""
+            )
+        )
     if min3 < sep:
-        if min4 >= sep:
-            team.notes.append(
-                f"paths come within {min3:.1f} m in space but the vehicles never "
-                f"closer than {min4:.1f} m in time (accepted by the 4D rule)"
-            )
-        else:
-            raise InfeasibleMissionError(
-                f"separation: vehicles come within {min4:.1f} m (< {sep} m) at the assigned speeds "
-                f"and replanning could not separate their paths"
-            )
+        team.notes.append(
+            f"paths come within {min3:.1f} m in space but the vehicles never "
+            f"closer than {min4:.1f} m in time (accepted by the 4D rule)"
+        )
     return co, min3, min4

@@ -10,8 +10,10 @@
    brakes and turns on the spot, which a multicopter can do); this is recorded in ``notes``.
    Affected vehicles are planned from there to their goals; the others keep their remaining
    waypoints. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
-   counted from now, eqs. 13-14, loiters if needed) and separation is enforced by replanning only
-   affected vehicles (prioritised planning against the kept paths).
+   counted from now, eqs. 13-14, loiters if needed) and separation is enforced as in planning
+   (``deconflict``): the affected vehicles are replanned first; when that cannot separate a pair,
+   the paper's "restart the collaborative planning" applies and the other vehicle of the pair
+   is replanned too, from one turning radius ahead of where it is (``ReplanResult.replanned``).
 
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.
 """
@@ -60,8 +62,10 @@ class VehicleState:
 class ReplanResult:
     plan: Plan
     affected: list[int]
-    new_start_m: dict[int, FloatArray]
+    new_start_m: dict[int, FloatArray]  # of every replanned vehicle
     notes: tuple[str, ...] = field(default_factory=tuple)
+    replanned: list[int] = field(default_factory=list)  # sysids with a new path to upload:
+    # the affected ones, and any other that separation had to move
 
 
 def remaining_path(vp: VehiclePlan, state: VehicleState) -> FloatArray:
@@ -178,10 +182,14 @@ def replan(
         active.append(not st.arrived)
         pos = np.asarray(st.position_m, dtype=float)
         starts.append(pos)
-        if v.sysid not in affected:
-            waypoints.append(remaining_path(vp, st))
-            continue
         p0, note = start_ahead(st, vp, v, geo, cfg.flown_tolerance_m)
+        if v.sysid not in affected:
+            # kept; should separation need to move it, it starts ahead like the affected ones
+            waypoints.append(remaining_path(vp, st))
+            if not st.arrived:
+                starts[i] = p0
+                prefix[i] = pos[None] if np.linalg.norm(p0 - pos) > 1e-6 else None
+            continue
         if note:
             notes.append(note)
         if geo.leg_margins(p0[None], p0[None])[0] < -cfg.flown_tolerance_m:
@@ -205,7 +213,13 @@ def replan(
         notes.append(f"{v.name}: replanned around {zone.name!r} from {np.round(p0, 1).tolist()}")
     team = Team(vehicles, results, waypoints, [0.0] * n, notes, evaluations, base, prefix)
     co = coordinate_team(team, geo, cfg, active)
-    can = [v.sysid in affected for v in vehicles]
-    co, min3, min4 = resolve_separation(team, geo, cfg, rng, progress, co, active, can, starts)
+    hit = [v.sysid in affected for v in vehicles]
+    co, min3, min4 = resolve_separation(
+        team, geo, cfg, rng, progress, co, active, active, starts, preferred=hit
+    )
+    for i in sorted(team.replanned):
+        if not hit[i]:
+            new_start[vehicles[i].sysid] = starts[i]
+    replanned = sorted(set(affected) | {vehicles[i].sysid for i in team.replanned})
     new_plan = assemble(team, co, geo, cfg, min3, min4, active)
-    return ReplanResult(new_plan, affected, new_start, tuple(team.notes))
+    return ReplanResult(new_plan, affected, new_start, tuple(team.notes), replanned)

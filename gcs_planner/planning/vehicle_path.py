@@ -84,14 +84,16 @@ def plan_vehicle(
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
     stage_label: str | None = None,
+    route_m: FloatArray | None = None,
 ) -> SingleResult:
     """One vehicle's path. ``frame = "auto"``: a corridor route is searched first; if a
     deterministic line-frame seed (straight line at some altitude, or the route's line-frame
     image) already passes every hard constraint the line frame is optimised, else the route
-    frame (offsets from the corridor route). The probe's evaluations are counted."""
+    frame (offsets from the corridor route). The probe's evaluations are counted.
+    ``route_m``: a corridor route the caller searched (e.g. in plan view, ``corridor_route(...,
+    plan_view=True)``) instead of the default search."""
     label = stage_label or vehicle.name
-    route_m = None
-    if config.frame in ("auto", "route"):
+    if route_m is None and config.frame in ("auto", "route"):
         route_m = corridor_route(vehicle, start_m, geometry, config, tubes, tube_radius_m)
     if config.frame == "line" or (config.frame == "auto" and route_m is None):
         cost = build_cost(
@@ -161,6 +163,8 @@ def corridor_route(
     config: PlannerConfig,
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
+    *,
+    plan_view: bool = False,
 ) -> FloatArray | None:
     hi, cell = corridor_grid_key(geometry, config)
     return corridor.route(
@@ -174,4 +178,5 @@ def corridor_route(
         spacing_m=config.spacing_m(),
         tubes=tubes,
         tube_radius_m=tube_radius_m,
+        plan_view=plan_view,
     )

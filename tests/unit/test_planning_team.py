@@ -145,10 +145,9 @@ def test_plan_is_feasible_with_clearance_on_the_flown_legs(city_plan) -> None:
         v = m.vehicle(vp.sysid)
         assert v.speed_min_mps - 1e-9 <= vp.cruise_speed_mps <= v.speed_max_mps + 1e-9
         assert vp.length_m / vp.cruise_speed_mps == pytest.approx(p.arrival_time_s, rel=1e-6)
-    assert (
-        p.min_separation_m >= m.planner.separation_m
-        or p.min_approach_4d_m >= m.planner.separation_m
-    )
+    # the issue's rule: paths apart in 3D and the vehicles apart in 4D
+    assert p.min_separation_m >= m.planner.separation_m
+    assert p.min_approach_4d_m >= m.planner.separation_m
     assert p.evaluations > 0 and "landmark_halving" in p.settings
 
 
@@ -177,7 +176,9 @@ def test_crossing_paths_are_separated() -> None:
     m = Mission("x", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
     p = plan(m, np.random.default_rng(1))
     assert p.min_separation_m >= 20.0
-    assert any("replanned around the other paths" in n for n in p.notes)
+    # here the replanned one can go around the other's end instead of crossing (the paper's
+    # "between the other paths"); tests/unit/test_planning_deconflict.py has the other cases
+    assert any("replanned between the other paths" in n for n in p.notes)
 
 
 def test_start_inside_a_building_is_reported() -> None:
@@ -231,12 +232,39 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
     for vpn, st in zip(r.plan.vehicles, states, strict=True):
         np.testing.assert_allclose(vpn.waypoints_m[0], st.position_m)
         assert vpn.length_m / vpn.cruise_speed_mps == pytest.approx(r.plan.arrival_time_s, rel=1e-6)
-    unaffected = [v for v in r.plan.vehicles if v.sysid not in r.affected]
+    assert set(r.affected) <= set(r.replanned)
+    unaffected = [v for v in r.plan.vehicles if v.sysid not in r.replanned]
     for v in unaffected:
         st = states[v.sysid - 1]
         np.testing.assert_allclose(
             v.waypoints_m[1:], p.vehicle(v.sysid).waypoints_m[st.next_waypoint_index :]
         )
+
+
+def test_emergency_restores_3d_separation_by_moving_an_unaffected_vehicle() -> None:
+    """small.yaml's own pop-up zone: uav1's only way round it crosses uav2's remaining path, so
+    (the paper: restart the cooperative planning) uav2 is replanned too, from one turning radius
+    ahead of where it is, and the team keeps the separation in 3D and 4D."""
+    from gcs_planner.mission.loader import load_mission, resolve_mission_path
+
+    m = load_mission(resolve_mission_path("small"))
+    p = plan(m, np.random.default_rng(1))
+    ev = m.events[0]
+    states = [state_at(v, ev.at_s) for v in p.vehicles]
+    r = replan(m, p, states, ev.zone, np.random.default_rng(1))
+    assert r.affected == [1]
+    assert 2 in r.replanned
+    sep = m.planner.separation_m
+    assert r.plan.min_separation_m >= sep and r.plan.min_approach_4d_m >= sep
+    st = states[1]
+    course = st.velocity_mps[:2] / np.linalg.norm(st.velocity_mps[:2])
+    expect = st.position_m.copy()
+    expect[:2] += m.vehicle(2).turn_radius_m * course
+    np.testing.assert_allclose(r.new_start_m[2], expect, atol=1e-6)
+    w2 = r.plan.vehicle(2).waypoints_m
+    np.testing.assert_allclose(w2[0], st.position_m)
+    np.testing.assert_allclose(w2[1], expect, atol=1e-6)
+    assert all(vp.feasible for vp in r.plan.vehicles)
 
 
 def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:

@@ -1,0 +1,96 @@
+"""Separation (deconflict): the paper's corridor between the other paths, the 3D fallback, and a
+pair that cannot be separated in 3D (failure, or acceptance by the 4D rule when asked for)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
+from gcs_planner.planning import separation
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.planner import plan
+from gcs_planner.world.geodesy import Origin
+from gcs_planner.world.model import Building, World
+
+SETTINGS = PlannerSettings(
+    pigeons=14,
+    iterations_geomagnetic=20,
+    iterations_landmark=10,
+    waypoints=5,
+    building_safety_m=5.0,
+    separation_m=20.0,
+    altitude_min_m=40.0,
+    altitude_max_m=90.0,
+    seed=1,
+)
+
+
+def vehicle(i: int, start, goal) -> Vehicle:
+    return Vehicle(
+        f"uav{i}", i, np.array(start, float), np.array(goal, float), 4.0, 12.0, 3000.0, 10.0
+    )
+
+
+def box(x0: float, y0: float, x1: float, y1: float, h: float) -> Building:
+    return Building(np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1]], float), h)
+
+
+def test_pair_on_one_side_of_a_tower_is_replanned_between_the_paths() -> None:
+    """Both vehicles' own best way passes south of a tower too tall to overfly, so their paths
+    meet there; the paper's rule replans one so that it keeps to its side of the other."""
+    tower = box(120.0, -10.0, 180.0, 150.0, 200.0)
+    world = World((tower,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
+    vs = [vehicle(1, [0, -30, 45], [300, -30, 45]), vehicle(2, [0, 30, 45], [300, 30, 45])]
+    m = Mission("between", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
+    p = plan(m, np.random.default_rng(1))
+    assert any("replanned between the other paths" in n for n in p.notes), p.notes
+    assert p.min_separation_m >= 20.0 and p.min_approach_4d_m >= 20.0
+    # no crossing in plan view: the legs keep 20 m apart even with the altitudes ignored
+    a, b = (np.array(vp.waypoints_m, float) for vp in p.vehicles)
+    a[:, 2] = b[:, 2] = 0.0
+    assert separation.path_distance(a, b) >= 20.0 - 1e-6
+
+
+def swap_mission(altitude_max_m: float = 50.0) -> Mission:
+    """Paths that must cross in plan view (the box is too tight to go around either end); in the
+    default altitude band, thinner than the separation, 3D separation is impossible."""
+    s = PlannerSettings(
+        pigeons=10,
+        iterations_geomagnetic=10,
+        iterations_landmark=5,
+        waypoints=4,
+        separation_m=20.0,
+        altitude_min_m=40.0,
+        altitude_max_m=altitude_max_m,
+        seed=1,
+    )
+    world = World((), np.array([-5.0, -5, 0]), np.array([305.0, 305, 100]))
+    vs = [vehicle(1, [0, 0, 45], [300, 300, 45]), vehicle(2, [300, 100, 45], [100, 300, 45])]
+    return Mission("swap", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
+
+
+def test_paths_that_must_cross_pass_above_or_below() -> None:
+    m = swap_mission(altitude_max_m=90.0)
+    p = plan(m, np.random.default_rng(1))
+    assert any("replanned around the other paths (in 3D" in n for n in p.notes), p.notes
+    assert p.min_separation_m >= 20.0 and p.min_approach_4d_m >= 20.0
+    a, b = (np.array(vp.waypoints_m, float) for vp in p.vehicles)
+    a[:, 2] = b[:, 2] = 0.0
+    assert separation.path_distance(a, b) < 20.0  # they do cross in plan view
+
+
+def test_paths_that_cannot_be_separated_in_3d_fail_with_the_pair_named() -> None:
+    m = swap_mission()
+    with pytest.raises(InfeasibleMissionError, match="uav1 and uav2") as e:
+        plan(m, np.random.default_rng(1))
+    assert "separation_rule '4d'" in str(e.value)
+
+
+def test_the_4d_rule_accepts_paths_that_timing_keeps_apart() -> None:
+    m = swap_mission()
+    cfg = PlannerConfig(settings=m.planner, separation_rule="4d")
+    p = plan(m, np.random.default_rng(1), config=cfg)
+    assert p.min_separation_m < 20.0 <= p.min_approach_4d_m
+    assert any("accepted by the 4D rule" in n for n in p.notes)
