@@ -8,12 +8,13 @@ Entry points (no I/O, no clocks, randomness only through the Generator passed in
   the plan does not depend on it
 - ``emergency.affected_vehicles(plan, states, zone, settings) -> list[int]``
 - ``emergency.replan(mission, plan, states, zone, rng, *, progress=None, config=None)
-  -> ReplanResult(plan, affected, new_start_m, notes)`` with ``emergency.VehicleState``
+  -> ReplanResult(plan, affected, new_start_m, notes, replanned)`` with ``emergency.VehicleState``
 - ``config.PlannerConfig(settings=PlannerSettings, ...)``: every reading of the paper's gaps
 - ``optimisers.EcmPio / ClassicPio(...).minimize(problem, rng, *, max_evaluations, callback)``
 - ``progress.ProgressEvent``: what ``progress`` callbacks receive
 
-Pipeline per vehicle (``planner.plan_vehicle``): corridor search (``corridor``), frame choice,
-cost (``cost`` over ``smoothing`` of ``encoding``), optimiser, polish, flown legs (``flown``);
-then time coordination (``cooperation``) and separation (``separation``) for the team.
+Pipeline per vehicle (``vehicle_path.plan_vehicle``): corridor search (``corridor``), frame
+choice, cost (``cost`` over ``smoothing`` of ``encoding``), optimiser, polish, flown legs
+(``flown``); then, for the team (``deconflict``), time coordination (``cooperation``) and
+separation (``separation``: 3D path distance and 4D closest approach).
 """
