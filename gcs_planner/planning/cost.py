@@ -33,6 +33,7 @@ from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.smoothing import RouteSmoother, Smoother
 from gcs_planner.world import sdf
+from gcs_planner.world.query import PrismSet
 
 FloatArray = NDArray[np.float64]
 
@@ -139,6 +140,13 @@ class PathCost:
         self.evaluations = 0
         self.clip_count = 0
         self.memo_calls = 3  # how many previous calls ``__call__`` remembers
+        a0, g0 = smoother.n_vertical_start, smoother.n_vertical_goal
+        self._f_start = np.arange(a0) / a0 if a0 else np.zeros(0)
+        self._f_goal = np.arange(1, g0 + 1) / g0 if g0 else np.zeros(0)
+        b0 = a0 + smoother.n_spline
+        self._column_index = np.r_[np.arange(a0), b0 + np.arange(g0)].astype(np.intp)
+        self._hclear_start_m = _horizontal_clearance(buildings, encoding.start_m)
+        self._hclear_goal_m = _horizontal_clearance(buildings, encoding.goal_m)
         self._memo: list[dict[bytes, float]] = []
 
     def __call__(self, x: FloatArray) -> FloatArray:
@@ -177,23 +185,25 @@ class PathCost:
         self.evaluations += n_p
         ctrl, clips = self.encoding.decode(x)
         sm = self.smoother
+        a0, n_sp = sm.n_vertical_start, sm.n_spline
+        b0 = a0 + n_sp
         off = None
         if isinstance(sm, RouteSmoother):
             off = np.matmul(sm.b0, ctrl)  # offsets, read by the slack field below
-            sp_all = sm.world_from_offsets(off)
-        else:
-            sp_all = sm.spline(ctrl)
-        pts = sm.with_columns(sp_all, self.encoding.start_m, self.encoding.goal_m)
+        px, py, pz = self._samples(off if off is not None else sm.spline(ctrl))
         self.clip_count += clips
         s = self.config.settings
-        n_s = pts.shape[1]
-        dpts = np.diff(pts, axis=1)
-        seg = np.sqrt(np.einsum("psk,psk->ps", dpts, dpts))  # (P, N-1)
+        n_s = px.shape[1]
+        dx, dy, dz = np.diff(px, axis=1), np.diff(py, axis=1), np.diff(pz, axis=1)
+        # einsum("psk,psk->ps") of the (P, N-1, 3) steps adds x^2 + z^2 first, then y^2: the
+        # same order here gives the same bits (test_speed_cost)
+        seg = np.sqrt((dx * dx + dz * dz) + dy * dy)  # (P, N-1)
         length = seg.sum(axis=1)
         gap = seg.max(axis=1)
         h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
         parts: dict[str, FloatArray] = {}
         eps = self.config.epsilon_m
+        cols: NDArray[np.intp] | slice = slice(None)
         if self.field is not None:
             # route frame: the spline samples read the precomputed slack field; only the vertical
             # columns are queried exactly below
@@ -203,12 +213,15 @@ class PathCost:
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
             parts["field"] = self.field.deficit_sum(off[..., 0], off[..., 2], need) * h
-            a, b = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
-            exact = np.concatenate([pts[:, :a], pts[:, b:]], axis=1)
-        else:
-            exact = pts
-        n_e = exact.shape[1]
-        flat = exact.reshape(-1, 3)
+            cols = self._column_index
+        n_e = n_s if isinstance(cols, slice) else cols.size
+        flat_cache: list[FloatArray] = []
+
+        def flat_points() -> FloatArray:  # (P * n_e, 3) pigeon by pigeon, as (P, n_e, 3)
+            if not flat_cache:
+                flat_cache.append(np.stack([px[:, cols], py[:, cols], pz[:, cols]], -1))
+            return flat_cache[0].reshape(-1, 3)
+
         owner = np.repeat(np.arange(n_p), n_e)
 
         # buildings: one near_pairs pass gives both the paper's l_i and the per-sample deficits
@@ -223,9 +236,17 @@ class PathCost:
         radius = max(self.l_solid_safe, cap_req)
         f_solid = np.zeros(n_p)
         v_solid = np.zeros(n_p)
-        if self.buildings.n and n_e:
-            ip, ib, d = self.geometry.near_buildings(flat, radius)
-            path = owner[ip]
+        q_cols = self._building_columns(px, py, radius) if self.field is not None else None
+        if self.buildings.n and n_e and (q_cols is None or q_cols.size):
+            if q_cols is None or q_cols.size == n_e:
+                q_flat, q_owner = flat_points(), owner
+            else:
+                # a column the horizontal bound proves far from every building has no pairs:
+                # the others' pairs (and their order within each pigeon) are unchanged
+                q_flat = flat_points().reshape(n_p, n_e, 3)[:, q_cols].reshape(-1, 3)
+                q_owner = np.repeat(np.arange(n_p), q_cols.size)
+            ip, ib, d = self.geometry.near_buildings(q_flat, radius)
+            path = q_owner[ip]
             deficit = np.maximum(req[path] - d, 0.0)
             v_solid = np.bincount(path, weights=deficit, minlength=n_p) * h
             close = d < self.l_solid_safe
@@ -243,7 +264,7 @@ class PathCost:
         if self.no_fly is not None and self.no_fly.n and n_e:
             m_cap = float(sampling_margin(max(s.no_fly_margin_m, 1.0), self.gap_cap))
             m = np.minimum(sampling_margin(max(s.no_fly_margin_m, 1.0), gap), m_cap)
-            ip, _, d = self.no_fly.near_pairs(flat, m_cap)
+            ip, _, d = self.no_fly.near_pairs(flat_points(), m_cap)
             path = owner[ip]
             v_nofly = np.bincount(path, weights=np.maximum(m[path] - d, 0.0), minlength=n_p) * h
         parts["no_fly"] = v_nofly
@@ -254,23 +275,20 @@ class PathCost:
             # cylinders from the ground to above the band: 2D suffices; squared distances keep
             # the square roots to the per-zone minimum and the few samples near a zone
             mw = sampling_margin(1.0, gap)  # (P,)
-            wp = pts
+            wx, wy = px, py
             if off is not None and self._route_wind_m is not None:
                 # route frame: a spline sample is within |lateral| of its route sample, so only
                 # route samples that close to a zone's reach can matter (the same values)
-                assert isinstance(sm, RouteSmoother)
                 lat = float(np.abs(off[..., 0]).max())
                 reach_m = np.maximum(self.wind_safe, float(mw.max()))
                 rel = np.flatnonzero((self._route_wind_m - lat < reach_m).any(axis=1))
-                a0, n_sp = sm.n_vertical_start, sm.n_spline
-                keep = np.concatenate([np.arange(a0), a0 + rel, np.arange(a0 + n_sp, pts.shape[1])])
-                wp = pts[:, keep]
-            px, py = wp[..., 0], wp[..., 1]
-            d2 = np.empty(wp.shape[:2] + (len(self.wind),))
+                keep = np.concatenate([np.arange(a0), a0 + rel, np.arange(b0, n_s)])
+                wx, wy = px[:, keep], py[:, keep]
+            d2 = np.empty(wx.shape + (len(self.wind),))
             for w in range(len(self.wind)):  # a handful of zones; vectorised over samples
-                dx = px - self.wind_c[w, 0]
-                dy = py - self.wind_c[w, 1]
-                np.add(dx * dx, dy * dy, out=d2[..., w])
+                ddx = wx - self.wind_c[w, 0]
+                ddy = wy - self.wind_c[w, 1]
+                np.add(ddx * ddx, ddy * ddy, out=d2[..., w])
             lw = np.sqrt(d2.min(axis=1, initial=np.inf)) - self.wind_r  # (P, W)
             f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
             if self.config.wind_inside_infeasible:
@@ -281,10 +299,8 @@ class PathCost:
                     dw = np.sqrt(d2[hit]) - self.wind_r[iw]
                     v_wind = np.bincount(ip, weights=mw[ip] - dw, minlength=n_p) * h
         elif self.wind:
-            dh = np.hypot(
-                pts[..., None, 0] - self.wind_c[:, 0], pts[..., None, 1] - self.wind_c[:, 1]
-            )
-            dv = sdf.vertical_sd(pts[..., None, 2], self.wind_f, self.wind_h)
+            dh = np.hypot(px[..., None] - self.wind_c[:, 0], py[..., None] - self.wind_c[:, 1])
+            dv = sdf.vertical_sd(pz[..., None], self.wind_f, self.wind_h)
             dw = sdf.combine_3d(dh - self.wind_r, dv)  # (P, N, W)
             lw = dw.min(axis=1)
             f_wind = np.where(lw < self.wind_safe, 1.0 / np.maximum(lw, eps), 0.0).sum(axis=1)
@@ -293,27 +309,28 @@ class PathCost:
                 v_wind = np.maximum(mw - dw, 0.0).sum(axis=(1, 2)) * h
         parts["wind"] = v_wind
 
-        sp = sp_all
-        z = sp[..., 2]
+        z = pz[:, a0:b0]
         lo, hi = s.altitude_min_m, s.altitude_max_m
-        parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
+        if z.size and z.min() >= lo and z.max() <= hi:
+            parts["altitude"] = np.zeros(n_p)  # a sum of zeros: the same value, no pass
+        else:
+            parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
         parts["range"] = np.maximum(length - self.vehicle.range_m, 0.0)
-        dsp = dpts[:, sm.n_vertical_start : sm.n_vertical_start + sm.n_spline - 1]
-        parts["climb"] = np.maximum(
-            np.abs(dsp[..., 2]) - self.tan_climb * np.hypot(dsp[..., 0], dsp[..., 1]) - 1e-6, 0.0
-        ).sum(axis=1)
+        sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
+        parts["climb"] = self._climb(sx, sy, sz)
         if (
             self.config.check_curvature
             and self.vehicle.turn_radius_m > 0
             and not isinstance(sm, RouteSmoother)  # its curvature is zero (route corners)
         ):
+            dsp = np.stack([sx, sy, sz], axis=-1)
             kappa = sm.curvature(ctrl)[:, 1:-1]  # the end points join the vertical columns
             over = np.maximum(kappa * self.vehicle.turn_radius_m - 1.0 - 1e-6, 0.0)
             parts["curvature"] = (over * np.linalg.norm(dsp, axis=-1)[:, 1:]).sum(axis=1)
         else:
             parts["curvature"] = np.zeros(n_p)
         if self.tube_a.size and n_e:
-            parts["separation"] = self._tube_violation(flat, owner, n_p, gap) * h
+            parts["separation"] = self._tube_violation(flat_points(), owner, n_p, gap) * h
         violation = np.sum(list(parts.values()), axis=0)
         f_length = length / self.vehicle.range_m
         base = s.k1 * f_solid + s.k2 * f_wind + s.k3 * np.minimum(f_length, 1.0)
@@ -326,6 +343,81 @@ class PathCost:
         return Evaluation(
             cost, feasible, violation, length, f_solid, f_wind, f_length, parts, clips
         )
+
+    def _samples(self, sp: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """The full paths (vertical columns and spline) as three contiguous (P, N) arrays x, y,
+        z, element by element the same arithmetic as ``Smoother.full_path`` (from the spline's
+        samples (P, S, 3), or in the route frame from its offsets), several times cheaper to
+        work on than strided (P, N, 3) views."""
+        sm = self.smoother
+        a0, n_sp = sm.n_vertical_start, sm.n_spline
+        b0 = a0 + n_sp
+        n_p = sp.shape[0]
+        n_s = b0 + sm.n_vertical_goal
+        out = [np.empty((n_p, n_s)) for _ in range(3)]
+        if isinstance(sm, RouteSmoother):  # ``world_from_offsets``: route + normal * lateral
+            lat = sp[..., 0]
+            for k in (0, 1):
+                part = out[k][:, a0:b0]
+                np.multiply(sm.normal_xy[:, k], lat, out=part)
+                np.add(sm.route_xy[:, k], part, out=part)
+            out[2][:, a0:b0] = sp[..., 2]
+        else:
+            for k in range(3):
+                out[k][:, a0:b0] = sp[..., k]
+        s0, g0 = self.encoding.start_m, self.encoding.goal_m
+        for k in range(3):  # ``with_columns``
+            o = out[k]
+            if a0:
+                o[:, :a0] = s0[k] + self._f_start[None, :] * (o[:, a0 : a0 + 1] - s0[k])
+            if sm.n_vertical_goal:
+                top = o[:, b0 - 1 : b0]
+                o[:, b0:] = top + self._f_goal[None, :] * (g0[k] - top)
+        return out[0], out[1], out[2]
+
+    def _building_columns(
+        self, px: FloatArray, py: FloatArray, radius_m: float
+    ) -> NDArray[np.intp] | None:
+        """Route frame: the positions (into ``_column_index``) of the vertical columns' samples
+        that may lie within ``radius_m`` of a building, or None for all. A column is skipped
+        when the horizontal distance from its start (goal) point to every building's bounding
+        box, less how far its samples stray horizontally from that point, exceeds the radius
+        by a metre: the 3D signed distance is at least the horizontal one, so ``near_pairs``
+        would return no pair for it."""
+        sm = self.smoother
+        a0, b0 = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
+        keep = []
+        reach = radius_m + self.buildings.inflate_m + 1.0
+        for sel, (cx, cy), clear_m in (
+            (slice(0, a0), self.encoding.start_m[:2], self._hclear_start_m),
+            (slice(b0, None), self.encoding.goal_m[:2], self._hclear_goal_m),
+        ):
+            bx, by = px[:, sel], py[:, sel]
+            if not bx.size:
+                continue
+            stray = float(np.hypot(np.abs(bx - cx).max(), np.abs(by - cy).max()))
+            keep.append(clear_m - stray <= reach)
+        if all(keep):
+            return None
+        n_start = a0
+        n_goal = sm.n_vertical_goal
+        parts = []
+        if a0 and keep[0]:
+            parts.append(np.arange(n_start))
+        if n_goal and keep[-1]:
+            parts.append(n_start + np.arange(n_goal))
+        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+
+    def _climb(self, sx: FloatArray, sy: FloatArray, sz: FloatArray) -> FloatArray:
+        """Climb-limit excess per pigeon, ``max(|dz| - tan * hypot(dx, dy) - 1e-6, 0)`` summed.
+        ``hypot >= max(|dx|, |dy|)`` (also rounded), so steps failing the cheap test with that
+        maximum add exactly zero; the exact terms only when some step passes it."""
+        t = self.tan_climb
+        adz = np.abs(sz)
+        rough = adz - t * np.maximum(np.abs(sx), np.abs(sy)) - 1e-6
+        if not (rough > 0.0).any():
+            return np.zeros(sx.shape[0])
+        return np.maximum(adz - t * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
 
     def _tube_violation(
         self, flat: FloatArray, owner: NDArray[np.int64], n_p: int, gap: FloatArray
@@ -347,3 +439,14 @@ class PathCost:
         path = owner[near]
         deficit = np.where(np.isfinite(d), np.maximum(need[path] - d, 0.0), 0.0)
         return np.bincount(path, weights=deficit, minlength=n_p).astype(float)
+
+
+def _horizontal_clearance(buildings: PrismSet, point_m: FloatArray) -> float:
+    """Smallest signed 2D distance from a point's x, y to the buildings' bounding boxes (the
+    index's boxes, a lower bound of every footprint's distance); inf without buildings."""
+    if not buildings.n:
+        return float("inf")
+    b = buildings._box[: buildings.n]
+    px, py = np.full(1, float(point_m[0])), np.full(1, float(point_m[1]))
+    d = sdf.box_sd(px, py, b[:, 0], b[:, 1], b[:, 2], b[:, 3])
+    return float(d.min())

@@ -12,8 +12,10 @@ a lower bound of the slack at x: the lookup never calls a violating sample clear
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -192,28 +194,75 @@ class SlackField:
     def deficit_sum(
         self, lateral_m: FloatArray, altitude_m: FloatArray, need_m: FloatArray
     ) -> FloatArray:
-        """``deficit(...).sum(axis=1)`` (P,) without the (P, S) array (the cost's only use)."""
+        """``deficit(...).sum(axis=1)`` (P,) without the (P, S) array (the cost's only use).
+
+        The cells are indexed in floating point (small integers, exact) and cast once; the
+        exact bound of the doubtful samples reuses their cell and fractional offsets when the
+        steps are powers of two (then ``x * (1 / step) == x / step``, as ``lower_bound``)."""
         s, nl, nz = self.slack.shape
-        u = (lateral_m - self.lateral0_m) * (1.0 / self.step_lateral_m)
-        v = (altitude_m - self.altitude0_m) * (1.0 / self.step_altitude_m)
-        i0 = np.clip(np.floor(u).astype(np.intp), 0, nl - 2)
-        k0 = np.clip(np.floor(v).astype(np.intp), 0, nz - 2)
-        cell = i0 * (nz - 1)
-        cell += k0
-        cell += self._row_offsets()
-        floor = self.cell_floor()[cell]
+        u = lateral_m - self.lateral0_m
+        u *= 1.0 / self.step_lateral_m
+        v = altitude_m - self.altitude0_m
+        v *= 1.0 / self.step_altitude_m
+        fi = np.floor(u)
+        np.clip(fi, 0, nl - 2, out=fi)
+        fk = np.floor(v)
+        np.clip(fk, 0, nz - 2, out=fk)
+        cell = fi * float(nz - 1)
+        cell += fk
+        cell += self._row_offsets_f()
+        floor: NDArray[np.floating[Any]] = self.cell_floor()[cell.astype(np.intp)]
         diag = float(np.hypot(self.step_lateral_m, self.step_altitude_m))
         if u.min() < 0.0 or u.max() > nl - 1:
-            floor = floor - np.maximum(np.maximum(i0 - u, u - i0 - 1.0), 0.0) * self.step_lateral_m
+            floor = floor - np.maximum(np.maximum(fi - u, u - fi - 1.0), 0.0) * self.step_lateral_m
         if v.min() < 0.0 or v.max() > nz - 1:
-            floor = floor - np.maximum(np.maximum(k0 - v, v - k0 - 1.0), 0.0) * self.step_altitude_m
-        doubt = floor < (need_m + diag)[:, None]
-        p_idx, s_idx = np.nonzero(doubt)
-        if not p_idx.size:
+            floor = floor - np.maximum(np.maximum(fk - v, v - fk - 1.0), 0.0) * self.step_altitude_m
+        doubt = np.flatnonzero(floor < (need_m + diag)[:, None])
+        if not doubt.size:
             return np.zeros(lateral_m.shape[0])
-        lb = self.lower_bound(lateral_m[p_idx, s_idx], altitude_m[p_idx, s_idx], s_idx)
+        p_idx = doubt // s
+        s_idx = doubt - p_idx * s
+        if _pow2(self.step_lateral_m) and _pow2(self.step_altitude_m):
+            lb = self._bound_at(
+                u.reshape(-1)[doubt],
+                v.reshape(-1)[doubt],
+                fi.reshape(-1)[doubt].astype(np.intp),
+                fk.reshape(-1)[doubt].astype(np.intp),
+                s_idx,
+            )
+        else:
+            lb = self.lower_bound(lateral_m[p_idx, s_idx], altitude_m[p_idx, s_idx], s_idx)
         w = np.maximum(need_m[p_idx] - lb, 0.0)
         return np.bincount(p_idx, weights=w, minlength=lateral_m.shape[0]).astype(float)
+
+    def _row_offsets_f(self) -> FloatArray:
+        """Per route sample, the first cell of its row in ``cell_floor`` (as floats, exact)."""
+        return self._row_offsets().astype(float)
+
+    def _bound_at(
+        self,
+        u: FloatArray,
+        v: FloatArray,
+        i0: NDArray[np.intp],
+        k0: NDArray[np.intp],
+        sample: NDArray[np.intp],
+    ) -> FloatArray:
+        """``lower_bound`` of flat points given in grid units ``u, v`` with their clamped cell
+        ``i0, k0`` (the same arithmetic from there on)."""
+        s, nl, nz = self.slack.shape
+        fu = (u - i0) * self.step_lateral_m
+        fv = (v - k0) * self.step_altitude_m
+        flat = self.slack.reshape(-1)
+        base_idx = sample * (nl * nz) + i0 * nz + k0
+        best = np.full(u.shape, -np.inf)
+        for di in (0, 1):
+            du = fu - di * self.step_lateral_m
+            du2 = du * du
+            for dk in (0, 1):
+                dv = fv - dk * self.step_altitude_m
+                val = flat[base_idx + (di * nz + dk)] - np.sqrt(du2 + dv * dv)
+                np.maximum(best, val, out=best)
+        return best
 
     def _row_offsets(self) -> NDArray[np.intp]:
         s, nl, nz = self.slack.shape
@@ -249,6 +298,11 @@ class SlackField:
                 val = flat[base_idx + (di * nz + dk)] - np.sqrt(du2 + dv * dv)
                 np.maximum(best, val, out=best)
         return best
+
+
+def _pow2(x: float) -> bool:
+    """Whether ``x`` is a power of two (its reciprocal is exact)."""
+    return x > 0.0 and math.frexp(x)[0] == 0.5
 
 
 def _zone_boxes(geometry: WorldGeometry) -> tuple[FloatArray, FloatArray]:

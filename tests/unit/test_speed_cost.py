@@ -1,0 +1,122 @@
+"""The cost's fast paths give bit-identical values to the computations they replace."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.mission.model import PlannerSettings, Vehicle
+from gcs_planner.planning import cost as cost_mod
+from gcs_planner.planning import field as field_mod
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.cost import PathCost
+from gcs_planner.planning.field import SlackField
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.single import build_cost
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.model import World
+
+
+def city_geometry() -> WorldGeometry:
+    spec = CitySpec(
+        size_m=(400.0, 400.0),
+        block_m=70.0,
+        street_m=30.0,
+        height_min_m=15.0,
+        height_max_m=60.0,
+        density=0.6,
+        keep_clear_m=((0, 0, 30), (400, 400, 30), (0, 400, 30), (400, 0, 30)),
+    )
+    b = generate_city(spec, np.random.default_rng(5))
+    world = World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), (), ())
+    return WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
+
+
+def vehicle(start: tuple[float, float], goal: tuple[float, float]) -> Vehicle:
+    s, g = np.array([*start, 0.0]), np.array([*goal, 40.0])
+    return Vehicle("v", 1, s, g, 4.0, 12.0, 3000.0, 10.0)
+
+
+def route_cost(geo: WorldGeometry, v: Vehicle) -> PathCost:
+    cfg = PlannerConfig(settings=PlannerSettings(waypoints=5, building_safety_m=8.0))
+    route = np.array([[*v.start_m[:2], 90.0], [*v.goal_m[:2], 90.0]])
+    return build_cost(v, v.start_m, v.goal_m, geo, cfg, frame="route", route_m=route)
+
+
+def test_step_lengths_add_in_the_order_of_einsum() -> None:
+    d = np.random.default_rng(0).normal(0.0, 7.0, (30, 200, 3))
+    want = np.einsum("psk,psk->ps", d, d)
+    dx, dy, dz = d[..., 0], d[..., 1], d[..., 2]
+    np.testing.assert_array_equal((dx * dx + dz * dz) + dy * dy, want)
+
+
+@pytest.mark.parametrize("frame", ["route", "line"])
+def test_samples_are_the_smoothers_full_path(frame: str) -> None:
+    geo = city_geometry()
+    v = vehicle((0.0, 0.0), (400.0, 400.0))
+    c = route_cost(geo, v)
+    if frame == "line":
+        cfg = PlannerConfig(settings=PlannerSettings(waypoints=5, building_safety_m=8.0))
+        c = build_cost(v, v.start_m, v.goal_m, geo, cfg, frame="line")
+    x = np.random.default_rng(1).random((9, c.encoding.dim))
+    ctrl, _ = c.encoding.decode(x)
+    want = c.smoother.full_path(ctrl, c.encoding.start_m, c.encoding.goal_m)
+    sp = np.matmul(c.smoother.b0, ctrl)
+    got = np.stack(c._samples(sp), axis=-1)
+    np.testing.assert_array_equal(got, want)
+
+
+def test_climb_shortcut_equals_the_full_sum() -> None:
+    geo = city_geometry()
+    c = route_cost(geo, vehicle((0.0, 0.0), (400.0, 400.0)))
+    rng = np.random.default_rng(2)
+    sx, sy = rng.normal(0.0, 5.0, (2, 8, 300))
+    for sz in (rng.normal(0.0, 0.5, (8, 300)), rng.normal(0.0, 6.0, (8, 300))):
+        want = np.maximum(np.abs(sz) - c.tan_climb * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
+        np.testing.assert_array_equal(c._climb(sx, sy, sz), want)
+    assert want.min() > 0.0  # the steep case took the full branch with nonzero terms
+
+
+def test_skipped_columns_keep_the_building_terms(monkeypatch: pytest.MonkeyPatch) -> None:
+    geo = city_geometry()
+    box = geo.buildings._box[0]  # start 4 m beside the first building, goal in a clear corner
+    start = (float(box[0] + box[2] + 4.0), float(box[1]))
+    c = route_cost(geo, vehicle(start, (400.0, 400.0)))
+    x = np.random.default_rng(3).random((12, c.encoding.dim))
+    px, py, _ = c._samples(np.matmul(c.smoother.b0, c.encoding.decode(x)[0]))
+    kept = c._building_columns(px, py, 13.0)
+    assert kept is not None and kept.size == c.smoother.n_vertical_start  # goal column skipped
+    fast = c.evaluate(x)
+    monkeypatch.setattr(PathCost, "_building_columns", lambda self, *a: None)
+    slow = c.evaluate(x)
+    assert fast.parts["buildings"].max() > 0.0  # the start column is too close
+    np.testing.assert_array_equal(fast.parts["buildings"], slow.parts["buildings"])
+    np.testing.assert_array_equal(fast.f_solid, slow.f_solid)
+    np.testing.assert_array_equal(fast.cost, slow.cost)
+
+
+def test_horizontal_clearance_bounds_the_building_distance() -> None:
+    geo = city_geometry()
+    rng = np.random.default_rng(4)
+    for p in rng.uniform([-50, -50, 0], [450, 450, 80], (40, 3)):
+        d = float(geo.buildings.signed_distance(p[None], 1000.0)[0])
+        assert cost_mod._horizontal_clearance(geo.buildings, p) <= d + 1e-9
+
+
+def test_deficit_sum_reusing_the_cells_is_the_lower_bound_path(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    geo = city_geometry()
+    s = 150
+    t = np.linspace(0.0, 1.0, s)
+    route = np.stack([400 * t, 400 * t], -1)
+    normal = np.tile(np.array([[-1.0, 1.0]]) / np.sqrt(2.0), (s, 1))
+    f = SlackField.build(geo, route, normal, 30.0, 10.0, 90.0, step_m=2.0)
+    rng = np.random.default_rng(5)
+    off = rng.uniform([-40.0, 0.0, 0.0], [40.0, 0.0, 100.0], (9, s, 3))  # some off the grid
+    need = rng.uniform(0.5, 3.0, 9)
+    fast = f.deficit_sum(off[..., 0], off[..., 2], need)
+    monkeypatch.setattr(field_mod, "_pow2", lambda step: False)
+    slow = f.deficit_sum(off[..., 0], off[..., 2], need)
+    assert fast.max() > 0.0
+    np.testing.assert_array_equal(fast, slow)
