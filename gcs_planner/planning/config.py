@@ -51,6 +51,8 @@ class PlannerConfig:
     separation_rule: str = "3d"  # "3d": paths (hence vehicles) apart; "4d": the vehicles only
     separation_corridor: str = "between"  # "between": a replan first keeps to the space between
     # the other paths in plan view (the paper), then 3D tubes; "3d": 3D tubes only
+    separation_pick: str = "fitness"  # which of a conflicting pair is replanned: "fitness" the
+    # worse one (the paper); "shortest": both are, the shorter team is kept (twice the replans)
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
 
     @property

@@ -4,11 +4,14 @@
 the window is empty). ``resolve_separation`` enforces the separation rule: while two paths come
 closer than ``separation_m`` (in 3D; with ``separation_rule = "4d"`` only the vehicles at their
 assigned speeds must), the worse-fitness path of the closest pair is replanned (prioritised
-planning) and the team re-coordinated. Each replan first follows the paper: the path's corridor
-search keeps to the space between the other paths in plan view (no crossing); when that space
-does not join its start to its goal, or no clear path is found in it, the path is replanned with
-the other paths as 3D tubes only, so it may pass above or below them (``separation_corridor``).
-If separation cannot be restored, planning fails with the pair and their distance.
+planning) and the team re-coordinated. With ``separation_pick = "shortest"`` (not in the paper)
+both of the pair are replanned and the shorter team is kept.
+
+Each replan first follows the paper: the path's corridor search keeps to the space between the
+other paths in plan view (no crossing); when that space does not join its start to its goal, or
+no clear path is found in it, the path is replanned with the other paths as 3D tubes only, so it
+may pass above or below them (``separation_corridor``). If separation cannot be restored,
+planning fails naming the pair and their distance.
 """
 
 from __future__ import annotations
@@ -168,6 +171,17 @@ def replan_apart(
     return None
 
 
+def _with_prefix(team: Team, k: int, res: SingleResult) -> FloatArray:
+    pre = team.prefix[k] if team.prefix else None
+    return res.waypoints_m if pre is None else np.concatenate([pre, res.waypoints_m])
+
+
+def _team_length_m(team: Team, idx: Sequence[int], k: int, res: SingleResult) -> float:
+    """The active vehicles' total flown length with ``k`` on its new path."""
+    paths = [_with_prefix(team, k, res) if i == k else team.waypoints[i] for i in idx]
+    return float(sum(np.linalg.norm(np.diff(w, axis=0), axis=1).sum() for w in paths))
+
+
 def _closest_pair(team: Team, idx: Sequence[int], metric: FloatArray) -> tuple[int, int]:
     a, b = np.unravel_index(int(np.argmin(metric)), metric.shape)
     i, j = sorted((idx[int(a)], idx[int(b)]))
@@ -218,7 +232,7 @@ def resolve_separation(
                 f"apart; no replan separates them"
             )
             break
-        accepted = False
+        trials: list[tuple[int, SingleResult, str]] = []
         for worse in cands:
             tried.add((i, j, worse))
             v = team.vehicles[worse]
@@ -241,25 +255,25 @@ def resolve_separation(
             if got is None:
                 team.notes.append(f"{v.name}: no path clear of the other paths found")
                 continue
-            res, how = got
-            team.results[worse] = res
-            pre = team.prefix[worse] if team.prefix else None
-            team.waypoints[worse] = (
-                res.waypoints_m if pre is None else np.concatenate([pre, res.waypoints_m])
-            )
-            team.loiter[worse] = 0.0
-            team.replanned.add(worse)
-            where = (
-                "between the other paths (in plan view)"
-                if how == "between"
-                else "around the other paths (in 3D: above or below them where it crosses)"
-            )
-            team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1}")
-            co = coordinate_team(team, geometry, config, act)
-            accepted = True
+            trials.append((worse, *got))
+            if config.separation_pick == "fitness":
+                break  # the paper: the worse-fitness path is replanned, the other only if it fails
+        if not trials:
             break
-        if not accepted:
-            break
+        # "shortest": both of the pair were replanned; keep the shorter team
+        worse, res, how = min(trials, key=lambda t: _team_length_m(team, idx, t[0], t[1]))
+        v = team.vehicles[worse]
+        team.results[worse] = res
+        team.waypoints[worse] = _with_prefix(team, worse, res)
+        team.loiter[worse] = 0.0
+        team.replanned.add(worse)
+        where = (
+            "between the other paths (in plan view)"
+            if how == "between"
+            else "around the other paths (in 3D: above or below them where it crosses)"
+        )
+        team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1}")
+        co = coordinate_team(team, geometry, config, act)
     speeds = dict(zip(idx, co.speeds_mps, strict=True))
     d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
     if len(idx) < 2:

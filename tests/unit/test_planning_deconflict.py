@@ -94,3 +94,23 @@ def test_the_4d_rule_accepts_paths_that_timing_keeps_apart() -> None:
     p = plan(m, np.random.default_rng(1), config=cfg)
     assert p.min_separation_m < 20.0 <= p.min_approach_4d_m
     assert any("accepted by the 4D rule" in n for n in p.notes)
+
+
+def test_shortest_pick_replans_both_and_keeps_the_shorter_team() -> None:
+    tower = box(120.0, -10.0, 180.0, 150.0, 200.0)
+    world = World((tower,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
+    vs = [vehicle(1, [0, -30, 45], [300, -30, 45]), vehicle(2, [0, 30, 45], [300, 30, 45])]
+    m = Mission("between", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
+
+    def total(p) -> float:
+        return sum(vp.length_m for vp in p.vehicles)
+
+    paper = plan(m, np.random.default_rng(1))
+    both = plan(
+        m, np.random.default_rng(1), config=PlannerConfig(m.planner, separation_pick="shortest")
+    )
+    # the paper's pick is one of the two tried (same random stream up to it), so never shorter
+    assert total(both) <= total(paper) + 1e-6
+    assert total(both) < total(paper) - 50.0  # here: uav1 steps aside (619 m vs 711 m in all)
+    assert both.evaluations > paper.evaluations
+    assert both.min_separation_m >= 20.0
