@@ -34,6 +34,7 @@ import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, is_dataclass
+from dataclasses import replace as dc_replace
 from pathlib import Path
 
 import numpy as np
@@ -395,7 +396,10 @@ def _team_task(name: str, method: str, seed: int) -> dict[str, object]:
     from gcs_planner.planning.planner import plan
 
     m = _scn(name).mission
-    cfg = bl.config_for(method, PlannerConfig(settings=m.planner))
+    base, _, pick = method.partition("+")  # "ecm-pio+shortest": separation_pick = "shortest"
+    cfg = bl.config_for(base, PlannerConfig(settings=m.planner))
+    if pick:
+        cfg = dc_replace(cfg, separation_pick=pick)
     t = time.perf_counter()
     p = plan(m, np.random.default_rng(seed), config=cfg)
     wall = time.perf_counter() - t
@@ -777,7 +781,7 @@ def main() -> None:
             tasks = [
                 (team_name, meth, 1 + k)
                 for k in range(args.team_seeds)
-                for meth in ("ecm-pio", "pio")
+                for meth in ("ecm-pio", "pio", "ecm-pio+shortest")
             ]
             team_rows = _run_cached(pool, _team_task, tasks, out / "team.jsonl", args.report_only)
             if team_rows:
