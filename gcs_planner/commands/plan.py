@@ -8,9 +8,13 @@ progress bar per vehicle on stderr shows the stage, iteration and best cost.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import sys
 import time
+from collections.abc import Callable, Iterable
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -36,6 +40,37 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "process; the plan is the same either way; with more, their progress bars are not shown)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+_SHARED: list[Any] = []  # the running fork map's tasks, inherited by its forked workers
+
+
+def _run_shared(fn: Callable[[Any], Any], i: int) -> Any:
+    return fn(_SHARED[i])
+
+
+class ForkMap:
+    """A ``map_fn`` for ``planner.plan``: a pool of ``workers`` processes forked once the tasks
+    exist, so each worker inherits them (the world geometry with its caches, megabytes) from
+    the parent's memory instead of unpickling a copy; only the results travel back pickled.
+    Where ``fork`` is not available, an ordinary process pool (tasks pickled)."""
+
+    def __init__(self, workers: int) -> None:
+        self.workers = max(int(workers), 1)
+
+    def __call__(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
+        items = list(tasks)
+        n = min(self.workers, max(len(items), 1))
+        if "fork" not in multiprocessing.get_all_start_methods():
+            with ProcessPoolExecutor(max_workers=n) as pool:
+                return list(pool.map(fn, items))
+        _SHARED[:] = items
+        try:
+            ctx = multiprocessing.get_context("fork")
+            with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
+                return list(pool.map(_run_shared, [fn] * len(items), range(len(items))))
+        finally:
+            _SHARED.clear()
 
 
 class _Bars:
@@ -106,10 +141,7 @@ def run(args: argparse.Namespace) -> int:
     workers = min(max(int(args.workers), 1), len(mission.vehicles))
     try:
         if workers > 1:
-            from concurrent.futures import ProcessPoolExecutor
-
-            with ProcessPoolExecutor(max_workers=workers) as pool:
-                p = plan(mission, np.random.default_rng(s.seed), progress=bars, map_fn=pool.map)
+            p = plan(mission, np.random.default_rng(s.seed), progress=bars, map_fn=ForkMap(workers))
         else:
             p = plan(mission, np.random.default_rng(s.seed), progress=bars)
     finally:
