@@ -112,16 +112,21 @@ class SlackField:
                     slack[ni], geometry.no_fly.signed_distance(nodes(near_c), cap_m)
                 )
         if geometry.wind is not None and geometry.wind_hard:
-            # circle prisms, exactly as PrismSet.from_wind_zones, but horizontally per column
-            w3 = slack.reshape(s, nl, nz)
+            # circle prisms, exactly as PrismSet.from_wind_zones, but horizontally per column;
+            # a column farther than the cap (horizontally, a bound of the 3D distance) reads the
+            # cap at every altitude, which the table never exceeds: only the others are combined
+            w2 = slack.reshape(s * nl, nz)
             for zone in geometry.world.wind_zones:
                 dh = np.hypot(xy[..., 0] - zone.center_m[0], xy[..., 1] - zone.center_m[1])
-                dh = dh - zone.radius_m
+                dh = (dh - zone.radius_m).reshape(-1)
+                near_w = np.flatnonzero(dh < cap_m + 1e-6)
+                if not near_w.size:
+                    continue
                 dv = sdf.vertical_sd(
                     z, np.full_like(z, zone.floor_m), np.full_like(z, zone.ceiling_m)
                 )
-                d3 = sdf.combine_3d(dh[:, :, None], dv[None, None, :])
-                np.minimum(w3, np.minimum(d3, cap_m), out=w3)
+                d3 = sdf.combine_3d(dh[near_w, None], dv[None, :])
+                w2[near_w] = np.minimum(w2[near_w], np.minimum(d3, cap_m))
         segs = [np.asarray(t, dtype=float) for t in tubes if len(t) >= 2]
         if segs:
             step = 1.0
@@ -337,21 +342,47 @@ def _box_building_slack(
     ip, ib, _ = b.near_pairs(ground, reach)
     if not ip.size:
         return out
+    bx = box[ib]
+    dh = sdf.box_sd(cxy[ip, 0], cxy[ip, 1], bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3])
+    # a column outside a box whose slab spans every altitude of the grid is at the same
+    # distance at all of them: combine_3d(dh > 0, dv <= 0) = sqrt(dh * dh) + 0 (one value)
+    flat_pair = (dh > 0.0) & (bx[:, 4] <= z.min()) & (bx[:, 5] >= z.max())
+    if flat_pair.any():
+        sel = np.flatnonzero(flat_pair)
+        val = np.minimum(np.sqrt(dh[sel] * dh[sel]), reach) - req
+        _min_rows(out, ip[sel], val[:, None])
+    rest = np.flatnonzero(~flat_pair)
     chunk = max(1, 2_000_000 // max(len(z), 1))
-    for k0 in range(0, ip.size, chunk):
-        pi, bi = ip[k0 : k0 + chunk], ib[k0 : k0 + chunk]
-        bx = box[bi]
-        dh = sdf.box_sd(cxy[pi, 0], cxy[pi, 1], bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3])
-        dv = sdf.vertical_sd(z[None, :], bx[:, 4:5], bx[:, 5:6])
-        d = sdf.combine_3d(np.broadcast_to(dh[:, None], dv.shape), dv)
-        d = np.minimum(d, reach) - req
+    for k0 in range(0, rest.size, chunk):
+        sel = rest[k0 : k0 + chunk]
+        pi, dhc, bc = ip[sel], dh[sel], bx[sel]
+        # contiguous (K, 1) slabs: broadcasting strided columns of ``bc`` is several times slower
+        lo_k, hi_k = (np.ascontiguousarray(bc[:, c])[:, None] for c in (4, 5))
+        dv = sdf.vertical_sd(z[None, :], lo_k, hi_k)
+        # combine_3d(dh, dv) with the per-pair parts once per pair, then the cap; in place
+        oh = np.maximum(dhc, 0.0)
+        d = np.maximum(dv, 0.0)
+        d *= d
+        d += (oh * oh)[:, None]
+        np.sqrt(d, out=d)
+        m = np.maximum(dhc[:, None], dv)
+        np.minimum(m, 0.0, out=m)
+        d += m
+        np.minimum(d, reach, out=d)
+        d -= req
         _min_rows(out, pi, d)
     return out
 
 
 def _min_rows(out: FloatArray, rows: NDArray[np.int64], values: FloatArray) -> None:
-    """``out[rows[k]] = min(out[rows[k]], values[k])`` for rows sorted ascending."""
+    """``out[rows[k]] = min(out[rows[k]], values[k])`` for rows sorted ascending: by rank within
+    the row (the rank-r entries of all rows at once, distinct rows), cheaper than a reduceat
+    over (K, NZ) rows when rows hold few entries each; min is exact, so in any order."""
+    if not rows.size:
+        return
     start = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
-    red = np.minimum.reduceat(values, start, axis=0)
-    r = rows[start]
-    out[r] = np.minimum(out[r], red)
+    counts = np.diff(np.r_[start, rows.size])
+    for r in range(int(counts.max())):
+        live = start[counts > r] + r
+        rr = rows[live]
+        out[rr] = np.minimum(out[rr], values[live])
