@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,7 +54,9 @@ class FreeGrid:
         return ix, iy
 
 
-def free_grid(geometry: WorldGeometry, altitude_m: float, cell_m: float) -> FreeGrid:
+def free_grid(
+    geometry: WorldGeometry, altitude_m: float, cell_m: float, pad_m: float | None = None
+) -> FreeGrid:
     """The free cells at one altitude over the world's bounds (see module docstring)."""
     w = geometry.world
     lo = np.asarray(w.bounds_min_m[:2], dtype=float)
@@ -62,7 +65,7 @@ def free_grid(geometry: WorldGeometry, altitude_m: float, cell_m: float) -> Free
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     xy = np.stack([lo[0] + (ix.ravel() + 0.5) * cell_m, lo[1] + (iy.ravel() + 0.5) * cell_m], -1)
     pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)
-    pad = cell_m * math.sqrt(2.0) / 2.0
+    pad = cell_m * math.sqrt(2.0) / 2.0 if pad_m is None else float(pad_m)
     need = geometry.building_required_m + pad
     ok = np.ones(len(pts), dtype=bool)
     if geometry.cap is not None:
@@ -80,7 +83,34 @@ def free_grid(geometry: WorldGeometry, altitude_m: float, cell_m: float) -> Free
     )
 
 
-def grid_route(grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray) -> FloatArray | None:
+# 16-connected moves (half of them: the graph is undirected) with the cells each one crosses; the
+# knight's moves bring the grid metric within 2.7 % of the Euclidean one (8-connected: 8.2 %), so
+# the search picks the way round the towers that is really the shortest
+_MOVES: tuple[tuple[tuple[int, int], tuple[tuple[int, int], ...]], ...] = (
+    ((1, 0), ()),
+    ((0, 1), ()),
+    ((1, 1), ()),
+    ((1, -1), ()),
+    ((2, 1), ((1, 0), (1, 1))),
+    ((1, 2), ((0, 1), (1, 1))),
+    ((2, -1), ((1, 0), (1, -1))),
+    ((1, -2), ((0, -1), (1, -1))),
+)
+
+
+def _shifted(a: NDArray[np.int64], di: int, dj: int) -> NDArray[np.int64]:
+    """``out[i, j] = a[i + di, j + dj]``, -1 outside the array."""
+    out = np.full(a.shape, -1, dtype=a.dtype)
+    nx, ny = a.shape
+    out[max(0, -di) : nx - max(0, di), max(0, -dj) : ny - max(0, dj)] = a[
+        max(0, di) : nx - max(0, -di), max(0, dj) : ny - max(0, -dj)
+    ]
+    return out
+
+
+def grid_route(
+    grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray, moves: int = 16
+) -> FloatArray | None:
     """Cell-centre polyline (K, 2) from start to goal through free cells, or None."""
     nx, ny = grid.free.shape
     free = grid.free.copy()
@@ -90,14 +120,14 @@ def grid_route(grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray) -> Flo
     fi, fj = np.nonzero(free)
     ids[fi, fj] = np.arange(len(fi))
     rows, cols, wts = [], [], []
-    for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
-        a = ids[0 : nx - di, max(0, -dj) : ny - max(0, dj)]
-        b = ids[di:nx, max(0, dj) : ny - max(0, -dj)]
-        m = (a >= 0) & (b >= 0)
-        w = grid.cell_m * math.hypot(di, dj)
-        rows.append(a[m])
+    for (di, dj), via in _MOVES[: moves // 2]:
+        b = _shifted(ids, di, dj)
+        m = (ids >= 0) & (b >= 0)
+        for vi, vj in via:  # the cells a long move passes through must be free as well
+            m &= _shifted(ids, vi, vj) >= 0
+        rows.append(ids[m])
         cols.append(b[m])
-        wts.append(np.full(int(m.sum()), w))
+        wts.append(np.full(int(m.sum()), grid.cell_m * math.hypot(di, dj)))
     r = np.concatenate(rows)
     c = np.concatenate(cols)
     n = len(fi)
@@ -150,13 +180,14 @@ def cached_grid(
     geometry: WorldGeometry,
     altitude_m: float,
     cell_m: float,
-    cache: dict[tuple[float, float], FreeGrid] | None,
+    cache: dict[Any, Any] | None,
+    pad_m: float | None = None,
 ) -> FreeGrid:
     """``free_grid``, remembered in ``cache`` (it depends on the world only)."""
-    key = (round(altitude_m, 3), round(cell_m, 3))
+    key = (round(altitude_m, 3), round(cell_m, 3), -1.0 if pad_m is None else round(pad_m, 3))
     grid = cache.get(key) if cache is not None else None
     if grid is None:
-        grid = free_grid(geometry, altitude_m, cell_m)
+        grid = free_grid(geometry, altitude_m, cell_m, pad_m)
         if cache is not None:
             cache[key] = grid
     return grid
@@ -170,22 +201,24 @@ def route(
     cell_m: float,
     *,
     tolerance_m: float = 0.25,
-    cache: dict[tuple[float, float], FreeGrid] | None = None,
+    cache: dict[Any, Any] | None = None,
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
     spacing_m: float = 10.0,
     plan_view: bool = False,
+    pad_m: float | None = None,
+    moves: int = 16,
 ) -> FloatArray | None:
     """A string-pulled clear route (K, 3) at ``altitude_m`` from above the start to above the
     goal, or None when the grid has none. With ``tubes``, also clear of those paths: in 3D, or
     with ``plan_view`` in plan view (the tubes are walls at every altitude, so the route keeps
     to the space between them and crosses none; None when that space does not join the ends)."""
-    grid = cached_grid(geometry, altitude_m, cell_m, cache)
+    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
     if plan_view:
         tubes = [flatten(t, altitude_m) for t in tubes]
     if tubes:
         grid = block_tubes(grid, tubes, tube_radius_m)
-    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float))
+    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
     if xy is None:
         return None
     # densify to half a cell so the string pulling can choose good corners

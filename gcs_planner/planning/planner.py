@@ -101,7 +101,8 @@ def plan(
     if not serial and cfg.frame in ("auto", "route"):
         # the corridor grid depends on the world only: build it once here, so every worker
         # receives it with the geometry instead of building its own
-        corridor.cached_grid(geo, *corridor_grid_key(geo, cfg), geo.route_cache)
+        hi, cell, pad = corridor_grid_key(geo, cfg)
+        corridor.cached_grid(geo, hi, cell, geo.route_cache, pad)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

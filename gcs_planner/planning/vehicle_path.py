@@ -148,12 +148,13 @@ def plan_vehicle(
     )
 
 
-def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float]:
-    """The altitude and cell size of the corridor search's free grid."""
+def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float, float]:
+    """The altitude, cell size and clearance pad of the corridor search's free grid."""
     s = config.settings
     hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
     span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
-    return hi, config.corridor_cell(span)
+    cell = config.corridor_cell(span)
+    return hi, cell, config.corridor_pad * cell
 
 
 def corridor_route(
@@ -166,13 +167,15 @@ def corridor_route(
     *,
     plan_view: bool = False,
 ) -> FloatArray | None:
-    hi, cell = corridor_grid_key(geometry, config)
+    hi, cell, pad = corridor_grid_key(geometry, config)
     return corridor.route(
         geometry,
         np.asarray(start_m, float),
         vehicle.goal_m,
         hi,
         cell,
+        pad_m=pad,
+        moves=config.corridor_moves,
         tolerance_m=config.flown_tolerance_m,
         cache=geometry.route_cache,
         spacing_m=config.spacing_m(),
