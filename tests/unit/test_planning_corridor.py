@@ -121,3 +121,32 @@ def test_line_encoding_round_trip() -> None:
     assert clips == 0 and ctrl.shape == (6, 6, 3)
     again = np.array([enc.encode(c[1:-1], takeoff_m=c[0, 2], approach_m=c[-1, 2]) for c in ctrl])
     np.testing.assert_allclose(again, x, atol=1e-9)
+
+
+@pytest.mark.parametrize(("moves", "worst"), [(8, 0.083), (16, 0.028)])
+def test_grid_metric_error_of_8_and_16_connected_search(moves: int, worst: float) -> None:
+    """On an empty grid the cell path's length over the straight distance is at most
+    1/cos(22.5 deg) with 8 moves and about 1/cos(13.3 deg) with the knight's moves too."""
+    grid = corridor.FreeGrid(0.0, 0.0, 1.0, 50.0, np.ones((60, 60), dtype=bool))
+    ratios = []
+    for gx, gy in [(50.5, 20.5), (40.5, 15.5), (55.5, 30.5), (45.5, 45.5), (50.5, 5.5)]:
+        xy = corridor.grid_route(grid, np.array([0.5, 0.5]), np.array([gx, gy]), moves)
+        assert xy is not None
+        length = np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()
+        ratios.append(length / np.hypot(gx - 0.5, gy - 0.5))
+    assert max(ratios) <= 1.0 + worst
+    if moves == 8:
+        assert max(ratios) > 1.028  # the 8-connected metric does reach beyond the 16's bound
+
+
+def test_knight_moves_do_not_jump_over_a_blocked_cell() -> None:
+    free = np.ones((5, 3), dtype=bool)
+    free[1, :] = free[3, :] = False  # walls with one door each, at (1, 1) and (3, 1)
+    free[1, 1] = free[3, 1] = True
+    grid = corridor.FreeGrid(0.0, 0.0, 1.0, 50.0, free)
+    xy = corridor.grid_route(grid, np.array([0.5, 0.5]), np.array([4.5, 2.5]), 16)
+    assert xy is not None
+    cells = np.floor(xy[1:-1]).astype(int)
+    assert all(free[i, j] for i, j in cells)
+    # every step passes only free cells: through the two doors
+    assert [1, 1] in cells.tolist() and [3, 1] in cells.tolist()
