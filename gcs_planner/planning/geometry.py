@@ -161,8 +161,29 @@ class WorldGeometry:
             bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
             todo = np.flatnonzero(~bad)
         if todo.size:
-            out[todo] = self.leg_margins(a[todo], b[todo]) >= -tolerance_m
+            out[todo] = self._margins_clear(a[todo], b[todo], tolerance_m)
         return out
+
+    def _margins_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:
+        """``leg_margins(a, b) >= -tolerance_m``: the minimum of the parts clears the threshold
+        iff each part does, so a leg whose building part fails skips the other queries, and its
+        building refinement stops once its best sample already fails (the minimum can only be
+        lower: the same boolean)."""
+        req = self.building_required_m
+        tol = float(tolerance_m)
+
+        def failed(best: FloatArray) -> NDArray[np.bool_]:
+            return np.asarray(best - req < -tol)
+
+        cap = max(req, 1.0) + 1.0
+        ok = self.buildings.segment_clearance(a, b, cap, stop=failed) - req >= -tol
+        if self.no_fly is not None and ok.any():
+            i = np.flatnonzero(ok)
+            ok[i] = self.no_fly.segment_clearance(a[i], b[i], 1.0) >= -tol
+        if self.wind is not None and self.wind_hard and ok.any():
+            i = np.flatnonzero(ok)
+            ok[i] = self.wind_leg_clearance(a[i], b[i], 1.0) >= -tol
+        return ok
 
     def wind_leg_clearance(self, a: FloatArray, b: FloatArray, cap_m: float) -> FloatArray:
         """``wind.segment_clearance(a, b, cap_m)`` of the legs (M,), in closed form where it

@@ -18,7 +18,7 @@ polygon or circle distance. The cost per point depends on the local density, not
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -334,7 +334,12 @@ class PrismSet:
         return uk // self.n, uk % self.n, np.minimum.reduceat(d, start)
 
     def segment_clearance(
-        self, a_m: ArrayLike, b_m: ArrayLike, max_distance_m: float
+        self,
+        a_m: ArrayLike,
+        b_m: ArrayLike,
+        max_distance_m: float,
+        *,
+        stop: Callable[[FloatArray], NDArray[np.bool_]] | None = None,
     ) -> FloatArray:
         """Minimum signed distance along each straight segment ``a -> b`` ((M, 3) each), capped at
         ``max_distance_m``. Never above the true minimum by more than 0.05 m.
@@ -342,6 +347,11 @@ class PrismSet:
         Branch and bound on the 1-Lipschitz signed distance: an interval of length ``h`` whose end
         values are ``d0, d1`` cannot dip below ``(d0 + d1 - h) / 2``; intervals that could still
         beat the best sample by more than the tolerance are halved until none remain.
+
+        ``stop`` (for boolean tests): a predicate on the segments' current best values, true
+        for those that need no refinement any more; it must stay true as a value decreases
+        (e.g. ``best - req < -tol``). Those segments then return an upper bound of their minimum
+        for which the predicate holds, so the test reads the same as on the full minimum.
         """
         a = np.asarray(a_m, dtype=float).reshape(-1, 3)
         b = np.asarray(b_m, dtype=float).reshape(-1, 3)
@@ -352,17 +362,25 @@ class PrismSet:
         step = min(max(cap, 2.0), 50.0)
         inner = cap + step
         n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
-        seg = np.repeat(np.arange(len(a)), n_int)
-        j = np.arange(seg.size) - np.repeat(np.cumsum(n_int) - n_int, n_int)
-        t0 = j / n_int[seg]
-        t1 = (j + 1) / n_int[seg]
-        d0 = self.signed_distance(a[seg] + t0[:, None] * (b - a)[seg], inner)
-        d1 = self.signed_distance(a[seg] + t1[:, None] * (b - a)[seg], inner)
+        # the n + 1 sample points of each segment once: interval j's right end (j + 1) / n is
+        # interval j + 1's left end, the same point (bit for bit) and so the same distance
+        n_pt = n_int + 1
+        pseg = np.repeat(np.arange(len(a)), n_pt)
+        first = np.cumsum(n_pt) - n_pt
+        k = np.arange(pseg.size) - np.repeat(first, n_pt)
+        tk = k / n_int[pseg]
+        dk = self.signed_distance(a[pseg] + tk[:, None] * (b - a)[pseg], inner)
+        left = np.flatnonzero(k < n_int[pseg])  # every point but each segment's last
+        seg = pseg[left]
+        t0, t1 = tk[left], tk[left + 1]
+        d0, d1 = dk[left], dk[left + 1]
         best = np.full(len(a), cap)
         np.minimum.at(best, seg, np.minimum(d0, d1))
         while seg.size:
             h = (t1 - t0) * seg_len[seg]
             keep = (d0 + d1 - h) / 2.0 < best[seg] - _SEGMENT_TOL_M
+            if stop is not None:
+                keep &= ~stop(best)[seg]
             seg, t0, t1, d0, d1 = seg[keep], t0[keep], t1[keep], d0[keep], d1[keep]
             if not seg.size:
                 break

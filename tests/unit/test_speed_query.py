@@ -1,0 +1,88 @@
+"""The leg-clearance fast paths give the same values / booleans as the plain algorithm."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.model import WindZone, World
+from gcs_planner.world.query import _SEGMENT_TOL_M, PrismSet
+
+
+def city() -> World:
+    spec = CitySpec(
+        size_m=(400.0, 400.0),
+        block_m=70.0,
+        street_m=30.0,
+        height_min_m=15.0,
+        height_max_m=60.0,
+        density=0.6,
+        keep_clear_m=((0, 0, 30), (400, 400, 30)),
+    )
+    b = generate_city(spec, np.random.default_rng(5))
+    wind = (WindZone(np.array([200.0, 200.0]), 40.0, 20.0, 0.0, 1000.0),)
+    return World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), wind, ())
+
+
+def plain_segment_clearance(ps: PrismSet, a: np.ndarray, b: np.ndarray, cap: float) -> np.ndarray:
+    """The branch and bound with separate left and right end queries (the previous code)."""
+    seg_len = np.linalg.norm(b - a, axis=1)
+    step = min(max(cap, 2.0), 50.0)
+    inner = cap + step
+    n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
+    seg = np.repeat(np.arange(len(a)), n_int)
+    j = np.arange(seg.size) - np.repeat(np.cumsum(n_int) - n_int, n_int)
+    t0, t1 = j / n_int[seg], (j + 1) / n_int[seg]
+    d0 = ps.signed_distance(a[seg] + t0[:, None] * (b - a)[seg], inner)
+    d1 = ps.signed_distance(a[seg] + t1[:, None] * (b - a)[seg], inner)
+    best = np.full(len(a), cap)
+    np.minimum.at(best, seg, np.minimum(d0, d1))
+    while seg.size:
+        keep = (d0 + d1 - (t1 - t0) * seg_len[seg]) / 2.0 < best[seg] - _SEGMENT_TOL_M
+        seg, t0, t1, d0, d1 = seg[keep], t0[keep], t1[keep], d0[keep], d1[keep]
+        if not seg.size:
+            break
+        tm = (t0 + t1) / 2.0
+        dm = ps.signed_distance(a[seg] + tm[:, None] * (b - a)[seg], inner)
+        np.minimum.at(best, seg, dm)
+        seg = np.concatenate([seg, seg])
+        t0, t1 = np.concatenate([t0, tm]), np.concatenate([tm, t1])
+        d0, d1 = np.concatenate([d0, dm]), np.concatenate([dm, d1])
+    return best
+
+
+def legs(n: int = 600) -> tuple[np.ndarray, np.ndarray]:
+    rng = np.random.default_rng(0)
+    a = rng.uniform([-50, -50, 0], [450, 450, 100], (n, 3))
+    return a, a + rng.normal(0.0, 80.0, (n, 3)) * [1, 1, 0.2]
+
+
+def test_shared_end_points_give_the_plain_segment_clearance() -> None:
+    ps = PrismSet.from_buildings(city().buildings)
+    a, b = legs()
+    for cap in (1.0, 11.0, 60.0):
+        want = plain_segment_clearance(ps, a, b, cap)
+        assert (want < cap).any()
+        np.testing.assert_array_equal(ps.segment_clearance(a, b, cap), want)
+
+
+def test_stopped_segments_keep_the_boolean_and_the_others_their_value() -> None:
+    ps = PrismSet.from_buildings(city().buildings)
+    a, b = legs()
+    full = ps.segment_clearance(a, b, 11.0)
+    got = ps.segment_clearance(a, b, 11.0, stop=lambda best: best < 8.0)
+    assert ((full < 8.0) & (got != full)).any()  # some failing legs stopped early
+    np.testing.assert_array_equal(got < 8.0, full < 8.0)
+    np.testing.assert_array_equal(got[full >= 8.0], full[full >= 8.0])
+    assert (got >= full).all()
+
+
+def test_legs_clear_are_the_margin_booleans_with_wind() -> None:
+    geo = WorldGeometry.build(city(), building_required_m=8.0, no_fly_margin_m=5.0)
+    a, b = legs()
+    m = geo.leg_margins(a, b)
+    for tol in (-0.5, 0.0, 0.25, 1.5):
+        got = geo.legs_clear(a, b, tol)
+        assert got.any() and (~got).any()
+        np.testing.assert_array_equal(got, m >= -tol)
