@@ -36,6 +36,7 @@ from gcs_planner.world import sdf
 from gcs_planner.world.query import PrismSet
 
 FloatArray = NDArray[np.float64]
+Stray = tuple[int, NDArray[np.intp], float]  # column (0 start, 1 goal), positions, stray (m)
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,6 +114,8 @@ class PathCost:
         self.tube_b = np.concatenate([b for _, b in segs]) if segs else np.zeros((0, 3))
         self.tube_radius_m = float(tube_radius_m)
         self.tube_step = max(min(2.0, self.tube_radius_m / 4.0), 0.5)
+        self._tube_hclear_m = (-np.inf, -np.inf)  # horizontal distance start / goal -> tubes
+        ends = (encoding.start_m, encoding.goal_m)
         if self.tube_a.size:
             seg = np.linalg.norm(self.tube_b - self.tube_a, axis=1)
             k = np.maximum(np.ceil(seg / self.tube_step).astype(int), 1)
@@ -122,6 +125,8 @@ class PathCost:
             pts = np.concatenate([self.tube_a[i] + t * (self.tube_b - self.tube_a)[i], self.tube_b])
             self.tube_tree = cKDTree(pts)
             self.tube_lo, self.tube_hi = pts.min(axis=0), pts.max(axis=0)
+            hc = [float(np.hypot(pts[:, 0] - e[0], pts[:, 1] - e[1]).min()) for e in ends]
+            self._tube_hclear_m = (hc[0], hc[1])
         # route frame: distance of each route sample to each wind zone's edge (wind prefilter)
         self._route_wind_m: FloatArray | None = None
         if isinstance(smoother, RouteSmoother) and self.wind:
@@ -136,6 +141,7 @@ class PathCost:
         eps = config.epsilon_m
         self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
         self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
+        self._sin_climb = self.tan_climb / float(np.hypot(1.0, self.tan_climb)) * (1.0 - 1e-9)
         self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
         self.clip_count = 0
@@ -236,7 +242,16 @@ class PathCost:
         radius = max(self.l_solid_safe, cap_req)
         f_solid = np.zeros(n_p)
         v_solid = np.zeros(n_p)
-        q_cols = self._building_columns(px, py, radius) if self.field is not None else None
+        strays = self._column_strays(px, py) if self.field is not None else None
+        q_cols = (
+            self._near_columns(
+                strays,
+                (self._hclear_start_m, self._hclear_goal_m),
+                radius + self.buildings.inflate_m,
+            )
+            if strays is not None
+            else None
+        )
         if self.buildings.n and n_e and (q_cols is None or q_cols.size):
             if q_cols is None or q_cols.size == n_e:
                 q_flat, q_owner = flat_points(), owner
@@ -317,7 +332,7 @@ class PathCost:
             parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
         parts["range"] = np.maximum(length - self.vehicle.range_m, 0.0)
         sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
-        parts["climb"] = self._climb(sx, sy, sz)
+        parts["climb"] = self._climb(sx, sy, sz, seg[:, a0 : a0 + n_sp - 1])
         if (
             self.config.check_curvature
             and self.vehicle.turn_radius_m > 0
@@ -330,7 +345,7 @@ class PathCost:
         else:
             parts["curvature"] = np.zeros(n_p)
         if self.tube_a.size and n_e:
-            parts["separation"] = self._tube_violation(flat_points(), owner, n_p, gap) * h
+            parts["separation"] = self._tube_violation(flat_points(), owner, n_p, gap, strays) * h
         violation = np.sum(list(parts.values()), axis=0)
         f_length = length / self.vehicle.range_m
         base = s.k1 * f_solid + s.k2 * f_wind + s.k3 * np.minimum(f_length, 1.0)
@@ -375,63 +390,72 @@ class PathCost:
                 o[:, b0:] = top + self._f_goal[None, :] * (g0[k] - top)
         return out[0], out[1], out[2]
 
-    def _building_columns(
-        self, px: FloatArray, py: FloatArray, radius_m: float
-    ) -> NDArray[np.intp] | None:
-        """Route frame: the positions (into ``_column_index``) of the vertical columns' samples
-        that may lie within ``radius_m`` of a building, or None for all. A column is skipped
-        when the horizontal distance from its start (goal) point to every building's bounding
-        box, less how far its samples stray horizontally from that point, exceeds the radius
-        by a metre: the 3D signed distance is at least the horizontal one, so ``near_pairs``
-        would return no pair for it."""
+    def _column_strays(self, px: FloatArray, py: FloatArray) -> list[Stray]:
+        """Route frame: per vertical column (0 start, 1 goal), its sample positions in
+        ``_column_index`` and how far its samples stray horizontally from the column's end
+        point (a bound used to skip exact queries of columns far from everything)."""
         sm = self.smoother
         a0, b0 = sm.n_vertical_start, sm.n_vertical_start + sm.n_spline
-        keep = []
-        reach = radius_m + self.buildings.inflate_m + 1.0
-        for sel, (cx, cy), clear_m in (
-            (slice(0, a0), self.encoding.start_m[:2], self._hclear_start_m),
-            (slice(b0, None), self.encoding.goal_m[:2], self._hclear_goal_m),
+        out = []
+        for end, sel, pos, (cx, cy) in (
+            (0, slice(0, a0), np.arange(a0), self.encoding.start_m[:2]),
+            (1, slice(b0, None), a0 + np.arange(sm.n_vertical_goal), self.encoding.goal_m[:2]),
         ):
             bx, by = px[:, sel], py[:, sel]
-            if not bx.size:
-                continue
-            stray = float(np.hypot(np.abs(bx - cx).max(), np.abs(by - cy).max()))
-            keep.append(clear_m - stray <= reach)
-        if all(keep):
-            return None
-        n_start = a0
-        n_goal = sm.n_vertical_goal
-        parts = []
-        if a0 and keep[0]:
-            parts.append(np.arange(n_start))
-        if n_goal and keep[-1]:
-            parts.append(n_start + np.arange(n_goal))
-        return np.concatenate(parts) if parts else np.zeros(0, dtype=np.intp)
+            if bx.size:
+                stray = float(np.hypot(np.abs(bx - cx).max(), np.abs(by - cy).max()))
+                out.append((end, pos, stray))
+        return out
 
-    def _climb(self, sx: FloatArray, sy: FloatArray, sz: FloatArray) -> FloatArray:
+    @staticmethod
+    def _near_columns(
+        strays: list[Stray], clear_m: tuple[float, float], reach_m: float
+    ) -> NDArray[np.intp] | None:
+        """The positions of the columns' samples that may lie within ``reach_m`` of an obstacle
+        whose horizontal distance from the start (goal) point is ``clear_m``, or None for all.
+        A column is skipped when that distance less its stray exceeds the reach by a metre: the
+        3D distance is at least the horizontal one, so no query would find it that close."""
+        keep = [pos for end, pos, stray in strays if clear_m[end] - stray <= reach_m + 1.0]
+        if len(keep) == len(strays):
+            return None
+        return np.concatenate(keep) if keep else np.zeros(0, dtype=np.intp)
+
+    def _climb(self, sx: FloatArray, sy: FloatArray, sz: FloatArray, seg: FloatArray) -> FloatArray:
         """Climb-limit excess per pigeon, ``max(|dz| - tan * hypot(dx, dy) - 1e-6, 0)`` summed.
-        ``hypot >= max(|dx|, |dy|)`` (also rounded), so steps failing the cheap test with that
-        maximum add exactly zero; the exact terms only when some step passes it."""
-        t = self.tan_climb
-        adz = np.abs(sz)
-        rough = adz - t * np.maximum(np.abs(sx), np.abs(sy)) - 1e-6
-        if not (rough > 0.0).any():
+        A step with a positive term climbs steeper than the limit, so ``|dz| > sin * seg`` (its
+        length ``seg``; the factor 1 - 1e-9 covers the roundings, ~1e-15): when no step passes
+        that cheap test every term is exactly zero; else the exact terms."""
+        if not (np.abs(sz) > self._sin_climb * seg).any():
             return np.zeros(sx.shape[0])
-        return np.maximum(adz - t * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
+        t = self.tan_climb
+        return np.maximum(np.abs(sz) - t * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
 
     def _tube_violation(
-        self, flat: FloatArray, owner: NDArray[np.int64], n_p: int, gap: FloatArray
+        self,
+        flat: FloatArray,
+        owner: NDArray[np.int64],
+        n_p: int,
+        gap: FloatArray,
+        strays: list[Stray] | None = None,
     ) -> FloatArray:
         """Deficit of distance to the other vehicles' paths (prioritised planning), per pigeon.
 
         The tubes are sampled every ``tube_step`` metres into a KD-tree; the distance to the
-        nearest sample minus half the step is a lower bound of the distance to the polyline."""
+        nearest sample minus half the step is a lower bound of the distance to the polyline.
+        Samples farther than the query's reach read no neighbour and add zero, so columns
+        (``strays``, route frame) horizontally beyond it are not queried: the same sums."""
         r = self.tube_radius_m
         need = r + np.minimum(sampling_margin(r, gap), float(sampling_margin(r, self.gap_cap)))
         reach = float(need.max()) + self.tube_step
-        near = np.flatnonzero(
-            np.all((flat >= self.tube_lo - reach) & (flat <= self.tube_hi + reach), axis=1)
-        )
+        inside = np.all((flat >= self.tube_lo - reach) & (flat <= self.tube_hi + reach), axis=1)
+        if strays is not None:
+            cols = self._near_columns(strays, self._tube_hclear_m, reach)
+            if cols is not None:
+                n_e = self._column_index.size
+                mask = np.zeros(n_e, dtype=bool)
+                mask[cols] = True
+                inside &= np.tile(mask, n_p)
+        near = np.flatnonzero(inside)
         if not near.size:
             return np.zeros(n_p)
         d, _ = self.tube_tree.query(flat[near], k=1, distance_upper_bound=reach)

@@ -71,10 +71,21 @@ def test_climb_shortcut_equals_the_full_sum() -> None:
     c = route_cost(geo, vehicle((0.0, 0.0), (400.0, 400.0)))
     rng = np.random.default_rng(2)
     sx, sy = rng.normal(0.0, 5.0, (2, 8, 300))
-    for sz in (rng.normal(0.0, 0.5, (8, 300)), rng.normal(0.0, 6.0, (8, 300))):
+    for scale in (0.5, 6.0, 1e-3):
+        sz = rng.normal(0.0, scale, (8, 300))
+        seg = np.sqrt((sx * sx + sz * sz) + sy * sy)
         want = np.maximum(np.abs(sz) - c.tan_climb * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
-        np.testing.assert_array_equal(c._climb(sx, sy, sz), want)
-    assert want.min() > 0.0  # the steep case took the full branch with nonzero terms
+        np.testing.assert_array_equal(c._climb(sx, sy, sz, seg), want)
+        if scale == 6.0:
+            assert want.min() > 0.0  # the steep case took the full branch with nonzero terms
+    # steps right at the limit (within roundings): the cheap test must not drop them
+    h = rng.uniform(1.0, 10.0, (4, 500))
+    sx, sy = h * 0.6, h * 0.8
+    sz = c.tan_climb * np.hypot(sx, sy) + rng.uniform(-1e-6, 3e-6, h.shape)
+    seg = np.sqrt((sx * sx + sz * sz) + sy * sy)
+    want = np.maximum(np.abs(sz) - c.tan_climb * np.hypot(sx, sy) - 1e-6, 0.0).sum(axis=1)
+    assert want.max() > 0.0
+    np.testing.assert_array_equal(c._climb(sx, sy, sz, seg), want)
 
 
 def test_skipped_columns_keep_the_building_terms(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -84,10 +95,11 @@ def test_skipped_columns_keep_the_building_terms(monkeypatch: pytest.MonkeyPatch
     c = route_cost(geo, vehicle(start, (400.0, 400.0)))
     x = np.random.default_rng(3).random((12, c.encoding.dim))
     px, py, _ = c._samples(np.matmul(c.smoother.b0, c.encoding.decode(x)[0]))
-    kept = c._building_columns(px, py, 13.0)
+    clear = (c._hclear_start_m, c._hclear_goal_m)
+    kept = c._near_columns(c._column_strays(px, py), clear, 13.0)
     assert kept is not None and kept.size == c.smoother.n_vertical_start  # goal column skipped
     fast = c.evaluate(x)
-    monkeypatch.setattr(PathCost, "_building_columns", lambda self, *a: None)
+    monkeypatch.setattr(PathCost, "_near_columns", staticmethod(lambda *a: None))
     slow = c.evaluate(x)
     assert fast.parts["buildings"].max() > 0.0  # the start column is too close
     np.testing.assert_array_equal(fast.parts["buildings"], slow.parts["buildings"])
@@ -120,3 +132,32 @@ def test_deficit_sum_reusing_the_cells_is_the_lower_bound_path(
     slow = f.deficit_sum(off[..., 0], off[..., 2], need)
     assert fast.max() > 0.0
     np.testing.assert_array_equal(fast, slow)
+
+
+def test_skipped_columns_keep_the_tube_terms(monkeypatch: pytest.MonkeyPatch) -> None:
+    geo = city_geometry()
+    v = vehicle((0.0, 0.0), (400.0, 400.0))
+    tube = np.array([[-20.0, 30.0, 0.0], [30.0, -20.0, 60.0], [200.0, 10.0, 60.0]])  # at the start
+    cfg = PlannerConfig(settings=PlannerSettings(waypoints=5, building_safety_m=8.0))
+    route = np.array([[0.0, 0.0, 90.0], [400.0, 400.0, 90.0]])
+    c = build_cost(
+        v,
+        v.start_m,
+        v.goal_m,
+        geo,
+        cfg,
+        frame="route",
+        route_m=route,
+        tubes=[tube],
+        tube_radius_m=21.0,
+    )
+    x = np.random.default_rng(6).random((12, c.encoding.dim))
+    px, py, _ = c._samples(np.matmul(c.smoother.b0, c.encoding.decode(x)[0]))
+    kept = c._near_columns(c._column_strays(px, py), c._tube_hclear_m, 25.0)
+    assert kept is not None and kept.size == c.smoother.n_vertical_start  # goal column skipped
+    fast = c.evaluate(x)
+    monkeypatch.setattr(PathCost, "_near_columns", staticmethod(lambda *a: None))
+    slow = c.evaluate(x)
+    assert fast.parts["separation"].max() > 0.0
+    np.testing.assert_array_equal(fast.parts["separation"], slow.parts["separation"])
+    np.testing.assert_array_equal(fast.cost, slow.cost)
