@@ -19,6 +19,21 @@ from gcs_planner.world.query import PrismSet
 FloatArray = NDArray[np.float64]
 
 
+def _footprint_boxes(world: World) -> tuple[FloatArray, FloatArray]:
+    """Per building, the lower and upper corners (n, 2) of its footprint's bounding box
+    (vectorised per vertex count: cities have few distinct ones)."""
+    fps = [np.asarray(b.footprint_m, dtype=float) for b in world.buildings]
+    lo = np.empty((len(fps), 2))
+    hi = np.empty((len(fps), 2))
+    by_size: dict[int, list[int]] = {}
+    for i, p in enumerate(fps):
+        by_size.setdefault(len(p), []).append(i)
+    for idx in by_size.values():
+        v = np.stack([fps[i] for i in idx])
+        lo[idx], hi[idx] = v.min(axis=1), v.max(axis=1)
+    return lo, hi
+
+
 @dataclass(frozen=True, eq=False)
 class HeightCap:
     """A raster of the tallest roof within ``radius_m`` (plus a cell) of each cell: a point at
@@ -35,17 +50,24 @@ class HeightCap:
         if not world.buildings:
             return None
         pad = radius_m + 2 * cell_m  # the raster must cover every footprint grown by the radius
-        lo = np.min([b.footprint_m.min(axis=0) for b in world.buildings], axis=0) - pad
-        hi = np.max([b.footprint_m.max(axis=0) for b in world.buildings], axis=0) + pad
+        fp_lo, fp_hi = _footprint_boxes(world)
+        lo = fp_lo.min(axis=0) - pad
+        hi = fp_hi.max(axis=0) + pad
         span = hi - lo
         cell = max(cell_m, float(np.sqrt(span[0] * span[1] / 4e6)))
         nx, ny = (int(v) for v in np.ceil(span / cell) + 1)
         top = np.zeros((nx, ny), dtype=np.float32)
-        for b in world.buildings:  # build time only: one slice per building
-            i0, j0 = np.floor((b.footprint_m.min(axis=0) - lo) / cell).astype(int)
-            i1, j1 = np.floor((b.footprint_m.max(axis=0) - lo) / cell).astype(int)
-            sl = top[i0 : i1 + 1, j0 : j1 + 1]
-            np.maximum(sl, b.height_m, out=sl)
+        # every raster cell each footprint's bounding box touches, the tallest roof kept
+        i0, j0 = np.floor((fp_lo - lo) / cell).astype(int).T
+        i1, j1 = np.floor((fp_hi - lo) / cell).astype(int).T
+        w = j1 - j0 + 1
+        count = (i1 - i0 + 1) * w
+        owner = np.repeat(np.arange(len(count)), count)
+        local = np.arange(owner.size) - np.repeat(np.cumsum(count) - count, count)
+        heights = np.array([b.height_m for b in world.buildings], dtype=np.float32)
+        np.maximum.at(
+            top, (i0[owner] + local // w[owner], j0[owner] + local % w[owner]), heights[owner]
+        )
         k = int(np.ceil(radius_m / cell)) + 1
         top = maximum_filter(top, size=2 * k + 1, mode="constant", cval=0.0)
         return cls(float(lo[0]), float(lo[1]), cell, top, float(radius_m))

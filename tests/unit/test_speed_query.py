@@ -86,3 +86,24 @@ def test_legs_clear_are_the_margin_booleans_with_wind() -> None:
         got = geo.legs_clear(a, b, tol)
         assert got.any() and (~got).any()
         np.testing.assert_array_equal(got, m >= -tol)
+
+
+def test_height_cap_raster_equals_the_per_building_loop() -> None:
+    from scipy.ndimage import maximum_filter
+
+    from gcs_planner.planning.geometry import HeightCap
+
+    world = city()
+    cap = HeightCap.build(world, radius_m=25.0)
+    assert cap is not None
+    lo = np.array([cap.x0, cap.y0])
+    top = np.zeros(cap.top_m.shape, dtype=np.float32)
+    for b in world.buildings:
+        i0, j0 = np.floor((b.footprint_m.min(axis=0) - lo) / cap.cell_m).astype(int)
+        i1, j1 = np.floor((b.footprint_m.max(axis=0) - lo) / cap.cell_m).astype(int)
+        sl = top[i0 : i1 + 1, j0 : j1 + 1]
+        np.maximum(sl, b.height_m, out=sl)
+    k = int(np.ceil(25.0 / cap.cell_m)) + 1
+    want = maximum_filter(top, size=2 * k + 1, mode="constant", cval=0.0)
+    assert want.max() > 0.0
+    np.testing.assert_array_equal(cap.top_m, want)
