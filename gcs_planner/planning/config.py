@@ -26,11 +26,10 @@ class PlannerConfig:
     slack_field: bool = True  # route frame: tabulate the hard constraints once (field.py)
     field_step_m: float = 2.0  # lateral and vertical node spacing of that table
     corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
-    corridor_pad: float = math.sqrt(
-        0.5
-    )  # a free cell's centre keeps required + this x cell from buildings
-    # (sqrt(2)/2: every point of the cell would; the string-pulled legs are checked exactly anyway)
-    corridor_moves: int = 8  # 8- or 16-connected grid search (16: within 2.7 % of Euclidean)
+    # corridor searches, each (moves, pad): an 8- or 16-connected grid search (16: within 2.7 %
+    # of the Euclidean metric) whose free cells' centres keep required + pad x cell from the
+    # buildings (sqrt(1/2): every point of the cell would; the route's legs are checked exactly)
+    corridor_variants: tuple[tuple[int, float], ...] = ((8, math.sqrt(0.5)),)
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     air_columns: bool = True  # starts/goals in the air may climb/descend vertically (multicopter)

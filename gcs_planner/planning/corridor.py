@@ -108,14 +108,18 @@ def _shifted(a: NDArray[np.int64], di: int, dj: int) -> NDArray[np.int64]:
     return out
 
 
-def grid_route(
-    grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray, moves: int = 16
-) -> FloatArray | None:
-    """Cell-centre polyline (K, 2) from start to goal through free cells, or None."""
-    nx, ny = grid.free.shape
-    free = grid.free.copy()
-    s, g = grid.index(start_xy), grid.index(goal_xy)
-    free[s] = free[g] = True  # the ends are checked exactly by the caller's leg test
+@dataclass(frozen=True, eq=False)
+class RouteGraph:
+    """The free cells of a grid as an undirected weighted graph (node k = cell (fi[k], fj[k]))."""
+
+    csr: Any  # scipy.sparse.csr_matrix (n, n)
+    ids: NDArray[np.int64]  # (nx, ny): node of each cell, -1 where occupied
+    fi: NDArray[np.int64]
+    fj: NDArray[np.int64]
+
+
+def route_graph(free: NDArray[np.bool_], cell_m: float, moves: int = 16) -> RouteGraph:
+    """The graph of ``moves``-connected free cells (8 or 16)."""
     ids = np.full(free.shape, -1, dtype=np.int64)
     fi, fj = np.nonzero(free)
     ids[fi, fj] = np.arange(len(fi))
@@ -127,13 +131,31 @@ def grid_route(
             m &= _shifted(ids, vi, vj) >= 0
         rows.append(ids[m])
         cols.append(b[m])
-        wts.append(np.full(int(m.sum()), grid.cell_m * math.hypot(di, dj)))
-    r = np.concatenate(rows)
-    c = np.concatenate(cols)
+        wts.append(np.full(int(m.sum()), cell_m * math.hypot(di, dj)))
     n = len(fi)
-    graph = coo_matrix((np.concatenate(wts), (r, c)), shape=(n, n)).tocsr()
-    src, dst = int(ids[s]), int(ids[g])
-    dist, pred = dijkstra(graph, directed=False, indices=src, return_predecessors=True)
+    csr = coo_matrix(
+        (np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
+    ).tocsr()
+    return RouteGraph(csr, ids, fi, fj)
+
+
+def grid_route(
+    grid: FreeGrid,
+    start_xy: FloatArray,
+    goal_xy: FloatArray,
+    moves: int = 16,
+    graph: RouteGraph | None = None,
+) -> FloatArray | None:
+    """Cell-centre polyline (K, 2) from start to goal through free cells, or None. ``graph``:
+    ``route_graph`` of this grid, built once for many searches (used when both end cells are
+    free in it; the ends are always searchable, their legs are checked exactly by the caller)."""
+    s, g = grid.index(start_xy), grid.index(goal_xy)
+    if graph is None or graph.ids[s] < 0 or graph.ids[g] < 0:
+        free = grid.free.copy()
+        free[s] = free[g] = True
+        graph = route_graph(free, grid.cell_m, moves)
+    src, dst = int(graph.ids[s]), int(graph.ids[g])
+    dist, pred = dijkstra(graph.csr, directed=False, indices=src, return_predecessors=True)
     if not np.isfinite(dist[dst]):
         return None
     chain = [dst]
@@ -141,7 +163,7 @@ def grid_route(
         chain.append(int(pred[chain[-1]]))
     chain.reverse()
     cells = np.array(chain)
-    xy = grid.centre(fi[cells], fj[cells])
+    xy = grid.centre(graph.fi[cells], graph.fj[cells])
     xy[0], xy[-1] = start_xy, goal_xy
     return xy
 
@@ -176,6 +198,10 @@ def flatten(path_m: FloatArray, altitude_m: float) -> FloatArray:
     return p
 
 
+def _grid_key(altitude_m: float, cell_m: float, pad_m: float | None) -> tuple[float, ...]:
+    return (round(altitude_m, 3), round(cell_m, 3), -1.0 if pad_m is None else round(pad_m, 3))
+
+
 def cached_grid(
     geometry: WorldGeometry,
     altitude_m: float,
@@ -184,13 +210,31 @@ def cached_grid(
     pad_m: float | None = None,
 ) -> FreeGrid:
     """``free_grid``, remembered in ``cache`` (it depends on the world only)."""
-    key = (round(altitude_m, 3), round(cell_m, 3), -1.0 if pad_m is None else round(pad_m, 3))
+    key = _grid_key(altitude_m, cell_m, pad_m)
     grid = cache.get(key) if cache is not None else None
     if grid is None:
         grid = free_grid(geometry, altitude_m, cell_m, pad_m)
         if cache is not None:
             cache[key] = grid
     return grid
+
+
+def cached_graph(
+    geometry: WorldGeometry,
+    altitude_m: float,
+    cell_m: float,
+    cache: dict[Any, Any],
+    pad_m: float | None = None,
+    moves: int = 16,
+) -> RouteGraph:
+    """``route_graph`` of the cached grid, remembered in ``cache`` too (the graph of the grid
+    without tubes depends on the world only, and is searched for every vehicle)."""
+    key = ("graph", *_grid_key(altitude_m, cell_m, pad_m), moves)
+    graph = cache.get(key)
+    if graph is None:
+        grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
+        graph = cache[key] = route_graph(grid.free, grid.cell_m, moves)
+    return graph
 
 
 def route(
@@ -216,9 +260,14 @@ def route(
     grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
     if plan_view:
         tubes = [flatten(t, altitude_m) for t in tubes]
+    graph = None
     if tubes:
         grid = block_tubes(grid, tubes, tube_radius_m)
-    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
+    elif cache is not None:
+        graph = cached_graph(geometry, altitude_m, cell_m, cache, pad_m, moves)
+    xy = grid_route(
+        grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves, graph
+    )
     if xy is None:
         return None
     # densify to half a cell so the string pulling can choose good corners

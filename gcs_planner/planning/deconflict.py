@@ -30,7 +30,7 @@ from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import VehiclePlan
 from gcs_planner.planning.single import SingleResult
-from gcs_planner.planning.vehicle_path import corridor_route, is_acceptable, plan_vehicle
+from gcs_planner.planning.vehicle_path import corridor_routes, is_acceptable, plan_vehicle
 
 FloatArray = NDArray[np.float64]
 
@@ -148,10 +148,10 @@ def replan_apart(
     radius_m = config.settings.separation_m + 1.0
     ways = ("between", "3d") if config.separation_corridor == "between" else ("3d",)
     for how in ways:
-        route_m = None
+        routes = None
         if how == "between":
-            route_m = corridor_route(v, start_m, geometry, config, tubes, radius_m, plan_view=True)
-            if route_m is None:
+            routes = corridor_routes(v, start_m, geometry, config, tubes, radius_m, plan_view=True)
+            if not routes:
                 continue  # the others' paths cut its start off from its goal: it must cross one
         res = plan_vehicle(
             v,
@@ -163,7 +163,7 @@ def replan_apart(
             tubes=tubes,
             tube_radius_m=radius_m,
             stage_label=v.name,
-            route_m=route_m,
+            routes=routes,
         )
         team.evaluations += res.evaluations
         if is_acceptable(res, config) and res.feasible:

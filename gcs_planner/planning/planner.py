@@ -99,10 +99,11 @@ def plan(
     streams = rng.spawn(len(vehicles))
     serial = map_fn is None
     if not serial and cfg.frame in ("auto", "route"):
-        # the corridor grid depends on the world only: build it once here, so every worker
-        # receives it with the geometry instead of building its own
-        hi, cell, pad = corridor_grid_key(geo, cfg)
-        corridor.cached_grid(geo, hi, cell, geo.route_cache, pad)
+        # the corridor grids and their graphs depend on the world only: build them once here,
+        # so every worker receives them with the geometry instead of building its own
+        hi, cell = corridor_grid_key(geo, cfg)
+        for moves, pad in cfg.corridor_variants:
+            corridor.cached_graph(geo, hi, cell, geo.route_cache, pad * cell, moves)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

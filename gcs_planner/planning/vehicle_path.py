@@ -84,18 +84,27 @@ def plan_vehicle(
     tubes: Sequence[FloatArray] = (),
     tube_radius_m: float = 0.0,
     stage_label: str | None = None,
-    route_m: FloatArray | None = None,
+    routes: Sequence[FloatArray] | None = None,
 ) -> SingleResult:
     """One vehicle's path. ``frame = "auto"``: a corridor route is searched first; if a
     deterministic line-frame seed (straight line at some altitude, or the route's line-frame
     image) already passes every hard constraint the line frame is optimised, else the route
     frame (offsets from the corridor route). The probe's evaluations are counted.
-    ``route_m``: a corridor route the caller searched (e.g. in plan view, ``corridor_route(...,
+
+    The corridor search gives a route per ``config.corridor_variants``; the route frame is
+    optimised on the one whose own seeds (the route at the top of the band and a little lower)
+    cost least, and on the next only if that one's flown path is not acceptable (every
+    evaluation counted).
+    ``routes``: candidate routes the caller searched (e.g. in plan view, ``corridor_routes(...,
     plan_view=True)``) instead of the default search."""
     label = stage_label or vehicle.name
-    if route_m is None and config.frame in ("auto", "route"):
-        route_m = corridor_route(vehicle, start_m, geometry, config, tubes, tube_radius_m)
-    if config.frame == "line" or (config.frame == "auto" and route_m is None):
+    if routes is None:
+        routes = (
+            corridor_routes(vehicle, start_m, geometry, config, tubes, tube_radius_m)
+            if config.frame in ("auto", "route")
+            else []
+        )
+    if config.frame == "line" or (config.frame == "auto" and not routes):
         cost = build_cost(
             vehicle,
             start_m,
@@ -107,7 +116,7 @@ def plan_vehicle(
             tube_radius_m=tube_radius_m,
         )
         return optimise(cost, config, rng, progress=progress, label=label)
-    assert route_m is not None
+    spent = 0
     if config.frame == "auto":
         line = build_cost(
             vehicle,
@@ -116,7 +125,7 @@ def plan_vehicle(
             geometry,
             config,
             frame="line",
-            seed_routes=[route_m],
+            seed_routes=list(routes),
             tubes=tubes,
             tube_radius_m=tube_radius_m,
         )
@@ -129,32 +138,84 @@ def plan_vehicle(
                 stats={**res.stats, "frame_line": 1.0},
             )
         spent = len(probe.cost)
-    else:
-        spent = 0
-    cost = build_cost(
-        vehicle,
-        start_m,
-        vehicle.goal_m,
-        geometry,
-        config,
-        frame="route",
-        route_m=route_m,
-        tubes=tubes,
-        tube_radius_m=tube_radius_m,
-    )
-    res = optimise(cost, config, rng, progress=progress, label=label)
+    # the route frame: the route whose own seeds score best first (the probe's evaluations are
+    # counted); the next only if the first's flown path is not acceptable
+    costs = [
+        build_cost(
+            vehicle,
+            start_m,
+            vehicle.goal_m,
+            geometry,
+            config,
+            frame="route",
+            route_m=r,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+        )
+        for r in routes
+    ]
+    if len(costs) > 1:
+        scores = []
+        for c in costs:
+            enc = c.encoding
+            top, lo = enc.altitude_hi_m, enc.altitude_lo_m
+            xs = np.array([enc.route_seed(a) for a in top - (top - lo) * np.array([0, 0.15, 0.3])])
+            scores.append(float(c.evaluate(xs).cost.min()))
+            spent += len(xs)
+        costs = [costs[k] for k in sorted(range(len(costs)), key=lambda k: scores[k])]
+    for k, cost in enumerate(costs):
+        res = optimise(cost, config, rng, progress=progress, label=label)
+        spent += res.evaluations
+        if (is_acceptable(res, config) and res.feasible) or k == len(costs) - 1:
+            break
     return replace(
-        res, evaluations=res.evaluations + spent, stats={**res.stats, "frame_route": 1.0}
+        res,
+        evaluations=spent,
+        stats={**res.stats, "frame_route": 1.0, "route_rank": float(k)},
     )
 
 
-def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float, float]:
-    """The altitude, cell size and clearance pad of the corridor search's free grid."""
+def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[float, float]:
+    """The altitude and cell size of the corridor search's free grids."""
     s = config.settings
     hi = float(min(s.altitude_max_m, geometry.world.bounds_max_m[2]))
     span = float(np.max(geometry.world.bounds_max_m[:2] - geometry.world.bounds_min_m[:2]))
-    cell = config.corridor_cell(span)
-    return hi, cell, config.corridor_pad * cell
+    return hi, config.corridor_cell(span)
+
+
+def corridor_routes(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    *,
+    plan_view: bool = False,
+) -> list[FloatArray]:
+    """The distinct corridor routes of ``config.corridor_variants``, in their order; empty
+    when the grids have none."""
+    hi, cell = corridor_grid_key(geometry, config)
+    found: list[FloatArray] = []
+    for moves, pad in config.corridor_variants:
+        r = corridor.route(
+            geometry,
+            np.asarray(start_m, float),
+            vehicle.goal_m,
+            hi,
+            cell,
+            pad_m=pad * cell,
+            moves=moves,
+            tolerance_m=config.flown_tolerance_m,
+            cache=geometry.route_cache,
+            spacing_m=config.spacing_m(),
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+            plan_view=plan_view,
+        )
+        if r is not None and not any(f.shape == r.shape and np.allclose(f, r) for f in found):
+            found.append(r)
+    return found
 
 
 def corridor_route(
@@ -167,19 +228,8 @@ def corridor_route(
     *,
     plan_view: bool = False,
 ) -> FloatArray | None:
-    hi, cell, pad = corridor_grid_key(geometry, config)
-    return corridor.route(
-        geometry,
-        np.asarray(start_m, float),
-        vehicle.goal_m,
-        hi,
-        cell,
-        pad_m=pad,
-        moves=config.corridor_moves,
-        tolerance_m=config.flown_tolerance_m,
-        cache=geometry.route_cache,
-        spacing_m=config.spacing_m(),
-        tubes=tubes,
-        tube_radius_m=tube_radius_m,
-        plan_view=plan_view,
+    """The first of ``corridor_routes``, or None."""
+    got = corridor_routes(
+        vehicle, start_m, geometry, config, tubes, tube_radius_m, plan_view=plan_view
     )
+    return got[0] if got else None
