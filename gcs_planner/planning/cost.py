@@ -141,6 +141,9 @@ class PathCost:
         eps = config.epsilon_m
         self.bound = s.k1 * max(buildings.n, 1) / eps + s.k2 * max(len(self.wind), 1) / eps + s.k3
         self.tan_climb = float(np.tan(np.radians(vehicle.max_climb_angle_deg)))
+        # |spline value| <= max |control value| * max_s sum_j |B_sj|, the product's roundings
+        # (~12 ulp) well inside the 1e-9 margin
+        self._basis_bound = float(np.abs(smoother.b0).sum(axis=1).max()) * (1.0 + 1e-9)
         self._sin_climb = self.tan_climb / float(np.hypot(1.0, self.tan_climb)) * (1.0 - 1e-9)
         self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
@@ -193,17 +196,23 @@ class PathCost:
         sm = self.smoother
         a0, n_sp = sm.n_vertical_start, sm.n_spline
         b0 = a0 + n_sp
-        off = None
+        off = lat_off = None
         if isinstance(sm, RouteSmoother):
             off = np.matmul(sm.b0, ctrl)  # offsets, read by the slack field below
-        px, py, pz = self._samples(off if off is not None else sm.spline(ctrl))
+            lat_off = np.ascontiguousarray(off[..., 0])  # read four times: one strided copy
+        px, py, pz = self._samples(off if off is not None else sm.spline(ctrl), lat_off)
         self.clip_count += clips
         s = self.config.settings
         n_s = px.shape[1]
         dx, dy, dz = np.diff(px, axis=1), np.diff(py, axis=1), np.diff(pz, axis=1)
         # einsum("psk,psk->ps") of the (P, N-1, 3) steps adds x^2 + z^2 first, then y^2: the
-        # same order here gives the same bits (test_speed_cost)
-        seg = np.sqrt((dx * dx + dz * dz) + dy * dy)  # (P, N-1)
+        # same order here gives the same bits (test_speed_cost); in place
+        seg = dx * dx
+        tmp = dz * dz
+        seg += tmp
+        np.multiply(dy, dy, out=tmp)
+        seg += tmp
+        np.sqrt(seg, out=seg)  # (P, N-1)
         length = seg.sum(axis=1)
         gap = seg.max(axis=1)
         h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
@@ -213,12 +222,13 @@ class PathCost:
         if self.field is not None:
             # route frame: the spline samples read the precomputed slack field; only the vertical
             # columns are queried exactly below
-            assert off is not None
+            assert lat_off is not None
             need = np.minimum(
                 sampling_margin(max(self.solid_required, 1.0), gap),
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
-            parts["field"] = self.field.deficit_sum(off[..., 0], off[..., 2], need) * h
+            # the altitude offsets are the spline samples' z (copied into ``pz``)
+            parts["field"] = self.field.deficit_sum(lat_off, pz[:, a0:b0], need) * h
             cols = self._column_index
         n_e = n_s if isinstance(cols, slice) else cols.size
         flat_cache: list[FloatArray] = []
@@ -294,7 +304,9 @@ class PathCost:
             if off is not None and self._route_wind_m is not None:
                 # route frame: a spline sample is within |lateral| of its route sample, so only
                 # route samples that close to a zone's reach can matter (the same values)
-                lat = float(np.abs(off[..., 0]).max())
+                # (any bound >= the largest |lateral| keeps a superset: the same values; the
+                # control points' bound holds as every basis row sums to ~1, see __init__)
+                lat = float(np.abs(ctrl[..., 0]).max()) * self._basis_bound
                 reach_m = np.maximum(self.wind_safe, float(mw.max()))
                 rel = np.flatnonzero((self._route_wind_m - lat < reach_m).any(axis=1))
                 keep = np.concatenate([np.arange(a0), a0 + rel, np.arange(b0, n_s)])
@@ -359,11 +371,13 @@ class PathCost:
             cost, feasible, violation, length, f_solid, f_wind, f_length, parts, clips
         )
 
-    def _samples(self, sp: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    def _samples(
+        self, sp: FloatArray, lateral: FloatArray | None = None
+    ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The full paths (vertical columns and spline) as three contiguous (P, N) arrays x, y,
         z, element by element the same arithmetic as ``Smoother.full_path`` (from the spline's
         samples (P, S, 3), or in the route frame from its offsets), several times cheaper to
-        work on than strided (P, N, 3) views."""
+        work on than strided (P, N, 3) views. ``lateral``: ``sp[..., 0]`` already contiguous."""
         sm = self.smoother
         a0, n_sp = sm.n_vertical_start, sm.n_spline
         b0 = a0 + n_sp
@@ -371,7 +385,7 @@ class PathCost:
         n_s = b0 + sm.n_vertical_goal
         out = [np.empty((n_p, n_s)) for _ in range(3)]
         if isinstance(sm, RouteSmoother):  # ``world_from_offsets``: route + normal * lateral
-            lat = sp[..., 0]
+            lat = sp[..., 0] if lateral is None else lateral
             for k in (0, 1):
                 part = out[k][:, a0:b0]
                 np.multiply(sm.normal_xy[:, k], lat, out=part)

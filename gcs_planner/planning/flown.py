@@ -60,19 +60,18 @@ def select_legs(
     i = 0
     while i < n - 1:
         cand = _candidates(i, n, candidates)
-        ok = _clear(geometry, extra, s[i], s[cand], tolerance_m)
-        if not ok.any():
+        k = _last_clear(geometry, extra, s[i], s[cand], tolerance_m)
+        if k < 0:
             # the curve itself is too close here: take the longest chord that is no worse than
             # the next sample step (instead of crawling sample by sample)
             # (as booleans too: ``margin >= threshold`` is a clearance test at that tolerance)
             m0 = float(_margins(geometry, extra, s[i], s[cand[:1]])[0])
             threshold = min(m0, -tolerance_m) - 0.01
-            ok = _clear(geometry, extra, s[i], s[cand], -threshold)
-        if not ok.any():
+            k = _last_clear(geometry, extra, s[i], s[cand], -threshold)
+        if k < 0:
             i += 1
             chosen.append(i)
             continue
-        k = int(np.flatnonzero(ok)[-1])
         j = int(cand[k])
         if k + 1 < len(cand) and cand[k + 1] > j + 1:  # refine between the last good and next bad
             fine = np.arange(j + 1, int(cand[k + 1]))
@@ -80,24 +79,20 @@ def select_legs(
                 fine = np.unique(
                     np.linspace(j + 1, int(cand[k + 1]) - 1, candidates).astype(np.int64)
                 )
-            okf = _clear(geometry, extra, s[i], s[fine], tolerance_m)
-            if okf.any():
-                j = int(fine[np.flatnonzero(okf)[-1]])
+            kf = _last_clear(geometry, extra, s[i], s[fine], tolerance_m)
+            if kf >= 0:
+                j = int(fine[kf])
         chosen.append(j)
         i = j
     return np.array(chosen, dtype=np.int64)
 
 
-def _clear(
+def _last_clear(
     geometry: WorldGeometry, extra: Margins | None, a: FloatArray, b: FloatArray, tol: float
-) -> NDArray[np.bool_]:
-    """``_margins(...) >= -tol`` without the exact margins of legs that clearly fail."""
-    aa = np.repeat(a[None], len(b), axis=0)
-    ok = geometry.legs_clear(aa, b, tol)
-    if extra is not None and ok.any():
-        idx = np.flatnonzero(ok)
-        ok[idx] = extra(aa[idx], b[idx]) >= -tol
-    return ok
+) -> int:
+    """The last chord ``a -> b[k]`` with ``_margins(...) >= -tol``, or -1 (only the chords
+    that decide it get their exact margins: ``WorldGeometry.last_clear``)."""
+    return geometry.last_clear(np.repeat(a[None], len(b), axis=0), b, tol, extra)
 
 
 def _margins(

@@ -6,6 +6,7 @@ Buildings (raw footprints), no-fly zones grown by the no-fly margin, wind zones 
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -163,28 +164,58 @@ class WorldGeometry:
         a = np.asarray(a, dtype=float).reshape(-1, 3)
         b = np.asarray(b, dtype=float).reshape(-1, 3)
         out = np.zeros(len(a), dtype=bool)
+        todo = self._not_failed(a, b, tolerance_m)
+        if todo.size:
+            out[todo] = self._margins_clear(a[todo], b[todo], tolerance_m)
+        return out
+
+    def last_clear(
+        self,
+        a: FloatArray,
+        b: FloatArray,
+        tolerance_m: float,
+        extra: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
+        chunk: int = 4,
+    ) -> int:
+        """The largest k with ``legs_clear(a, b)[k]`` (and ``extra(a, b)[k] >= -tolerance_m``),
+        or -1: what string pulling asks of a batch of chords. The legs the cheap test does not
+        reject get their full margins from the last one back, ``chunk`` at a time, until one
+        passes (each leg's test is independent of the others: the same answer)."""
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
+        todo = self._not_failed(a, b, tolerance_m)
+        for end in range(todo.size, 0, -chunk):
+            idx = todo[max(end - chunk, 0) : end]
+            ok = self._margins_clear(a[idx], b[idx], tolerance_m)
+            if extra is not None and ok.any():
+                sel = np.flatnonzero(ok)
+                ok[sel] = extra(a[idx[sel]], b[idx[sel]]) >= -tolerance_m
+            if ok.any():
+                return int(idx[np.flatnonzero(ok)[-1]])
+        return -1
+
+    def _not_failed(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.intp]:
+        """The legs (indices, ascending) that the cheap every-4th-point test (see
+        ``legs_clear``) does not already reject."""
         if not len(a):
-            return out
+            return np.zeros(0, dtype=np.intp)
         req = self.building_required_m
         cap = max(req, 1.0) + 1.0
         threshold = req - tolerance_m
         if self.buildings.n and threshold > cap:
-            return out  # the building clearance is capped at ``cap``: no leg can pass
-        todo = np.arange(len(a))
-        if self.buildings.n and threshold < cap:
-            step = min(max(cap, 2.0), 50.0)
-            seg_len = np.linalg.norm(b - a, axis=1)
-            n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
-            m = n_int // 4 + 1  # points j = 0, 4, 8, ... of each leg's n_int + 1
-            seg = np.repeat(np.arange(len(a)), m)
-            j = 4 * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
-            t = j / n_int[seg]
-            d = self.buildings.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap + step)
-            bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
-            todo = np.flatnonzero(~bad)
-        if todo.size:
-            out[todo] = self._margins_clear(a[todo], b[todo], tolerance_m)
-        return out
+            return np.zeros(0, dtype=np.intp)  # the clearance is capped at ``cap``: none passes
+        if not (self.buildings.n and threshold < cap):
+            return np.arange(len(a))
+        step = min(max(cap, 2.0), 50.0)
+        seg_len = np.linalg.norm(b - a, axis=1)
+        n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
+        m = n_int // 4 + 1  # points j = 0, 4, 8, ... of each leg's n_int + 1
+        seg = np.repeat(np.arange(len(a)), m)
+        j = 4 * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
+        t = j / n_int[seg]
+        d = self.buildings.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap + step)
+        bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
+        return np.flatnonzero(~bad)
 
     def _margins_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:
         """``leg_margins(a, b) >= -tolerance_m``: the minimum of the parts clears the threshold

@@ -107,3 +107,26 @@ def test_height_cap_raster_equals_the_per_building_loop() -> None:
     want = maximum_filter(top, size=2 * k + 1, mode="constant", cval=0.0)
     assert want.max() > 0.0
     np.testing.assert_array_equal(cap.top_m, want)
+
+
+def test_last_clear_is_the_last_clear_leg_with_and_without_extra() -> None:
+    geo = WorldGeometry.build(city(), building_required_m=8.0, no_fly_margin_m=5.0)
+    a, b = legs(300)
+    rng = np.random.default_rng(9)
+
+    def extra(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+        return np.where(q[:, 0] > 200.0, -1.0, 1.0)  # a keep-out by the end point's x
+
+    found = 0
+    for start in range(0, 300, 20):
+        aa = np.repeat(a[start][None], 40, axis=0)
+        bb = b[rng.integers(0, 300, 40)]
+        for tol in (0.0, 0.25, 1.5):
+            ok = geo.legs_clear(aa, bb, tol)
+            want = int(np.flatnonzero(ok)[-1]) if ok.any() else -1
+            assert geo.last_clear(aa, bb, tol) == want
+            ok &= extra(aa, bb) >= -tol
+            want = int(np.flatnonzero(ok)[-1]) if ok.any() else -1
+            assert geo.last_clear(aa, bb, tol, extra) == want
+            found += want >= 0
+    assert found > 5
