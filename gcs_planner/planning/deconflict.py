@@ -26,6 +26,7 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.planning import cooperation, separation
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.flown import polyline_length
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import VehiclePlan
@@ -70,9 +71,7 @@ def coordinate_team(
     vmax = [team.vehicles[i].speed_max_mps for i in idx]
 
     def lengths() -> list[float]:
-        return [
-            float(np.linalg.norm(np.diff(team.waypoints[i], axis=0), axis=1).sum()) for i in idx
-        ]
+        return [polyline_length(team.waypoints[i]) for i in idx]
 
     co = cooperation.coordinate(lengths(), vmin, vmax)
     if co is None:
@@ -179,7 +178,7 @@ def _with_prefix(team: Team, k: int, res: SingleResult) -> FloatArray:
 def _team_length_m(team: Team, idx: Sequence[int], k: int, res: SingleResult) -> float:
     """The active vehicles' total flown length with ``k`` on its new path."""
     paths = [_with_prefix(team, k, res) if i == k else team.waypoints[i] for i in idx]
-    return float(sum(np.linalg.norm(np.diff(w, axis=0), axis=1).sum() for w in paths))
+    return float(sum(polyline_length(w) for w in paths))
 
 
 def _closest_pair(team: Team, idx: Sequence[int], metric: FloatArray) -> tuple[int, int]:
