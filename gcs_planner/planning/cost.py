@@ -196,11 +196,10 @@ class PathCost:
         sm = self.smoother
         a0, n_sp = sm.n_vertical_start, sm.n_spline
         b0 = a0 + n_sp
-        off = lat_off = None
-        if isinstance(sm, RouteSmoother):
-            off = np.matmul(sm.b0, ctrl)  # offsets, read by the slack field below
-            lat_off = np.ascontiguousarray(off[..., 0])  # read four times: one strided copy
-        px, py, pz = self._samples(off if off is not None else sm.spline(ctrl), lat_off)
+        route = isinstance(sm, RouteSmoother)
+        comp = spline_components(sm.b0, ctrl)  # route frame: offsets (lateral, -, altitude)
+        lat_off = np.ascontiguousarray(comp[0]) if route else None  # read four times
+        px, py, pz = self._samples(comp, lat_off)
         self.clip_count += clips
         s = self.config.settings
         n_s = px.shape[1]
@@ -301,7 +300,7 @@ class PathCost:
             # the square roots to the per-zone minimum and the few samples near a zone
             mw = sampling_margin(1.0, gap)  # (P,)
             wx, wy = px, py
-            if off is not None and self._route_wind_m is not None:
+            if route and self._route_wind_m is not None:
                 # route frame: a spline sample is within |lateral| of its route sample, so only
                 # route samples that close to a zone's reach can matter (the same values)
                 # (any bound >= the largest |lateral| keeps a superset: the same values; the
@@ -372,28 +371,28 @@ class PathCost:
         )
 
     def _samples(
-        self, sp: FloatArray, lateral: FloatArray | None = None
+        self, comp: tuple[FloatArray, FloatArray, FloatArray], lateral: FloatArray | None = None
     ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """The full paths (vertical columns and spline) as three contiguous (P, N) arrays x, y,
-        z, element by element the same arithmetic as ``Smoother.full_path`` (from the spline's
-        samples (P, S, 3), or in the route frame from its offsets), several times cheaper to
-        work on than strided (P, N, 3) views. ``lateral``: ``sp[..., 0]`` already contiguous."""
+        z, element by element the same arithmetic as ``Smoother.full_path``, from the spline's
+        components (``spline_components``; in the route frame its offsets), several times
+        cheaper to work on than strided (P, N, 3) views. ``lateral``: ``comp[0]`` contiguous."""
         sm = self.smoother
         a0, n_sp = sm.n_vertical_start, sm.n_spline
         b0 = a0 + n_sp
-        n_p = sp.shape[0]
+        n_p = comp[0].shape[0]
         n_s = b0 + sm.n_vertical_goal
         out = [np.empty((n_p, n_s)) for _ in range(3)]
         if isinstance(sm, RouteSmoother):  # ``world_from_offsets``: route + normal * lateral
-            lat = sp[..., 0] if lateral is None else lateral
+            lat = comp[0] if lateral is None else lateral
             for k in (0, 1):
                 part = out[k][:, a0:b0]
                 np.multiply(sm.normal_xy[:, k], lat, out=part)
                 np.add(sm.route_xy[:, k], part, out=part)
-            out[2][:, a0:b0] = sp[..., 2]
+            out[2][:, a0:b0] = comp[2]
         else:
             for k in range(3):
-                out[k][:, a0:b0] = sp[..., k]
+                out[k][:, a0:b0] = comp[k]
         s0, g0 = self.encoding.start_m, self.encoding.goal_m
         for k in range(3):  # ``with_columns``
             o = out[k]
@@ -477,6 +476,18 @@ class PathCost:
         path = owner[near]
         deficit = np.where(np.isfinite(d), np.maximum(need[path] - d, 0.0), 0.0)
         return np.bincount(path, weights=deficit, minlength=n_p).astype(float)
+
+
+def spline_components(
+    basis: FloatArray, ctrl: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """``np.matmul(basis, ctrl)[..., k]`` (P, S) for k = 0, 1, 2 (views), as one BLAS product
+    (S, n) @ (n, 3P) instead of P stacked (S, n) @ (n, 3) ones: about twice as fast, and the
+    same dot products in the same kernel order, so the same bits (checked in
+    test_speed_cost against ``np.matmul``)."""
+    n_p, n, _ = ctrl.shape
+    r = basis @ ctrl.transpose(2, 0, 1).reshape(3 * n_p, n).T  # (S, 3P), columns (k, p)
+    return r[:, :n_p].T, r[:, n_p : 2 * n_p].T, r[:, 2 * n_p :].T
 
 
 def _horizontal_clearance(buildings: PrismSet, point_m: FloatArray) -> float:

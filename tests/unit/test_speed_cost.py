@@ -9,7 +9,7 @@ from gcs_planner.mission.model import PlannerSettings, Vehicle
 from gcs_planner.planning import cost as cost_mod
 from gcs_planner.planning import field as field_mod
 from gcs_planner.planning.config import PlannerConfig
-from gcs_planner.planning.cost import PathCost
+from gcs_planner.planning.cost import PathCost, spline_components
 from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.single import build_cost
@@ -61,8 +61,7 @@ def test_samples_are_the_smoothers_full_path(frame: str) -> None:
     x = np.random.default_rng(1).random((9, c.encoding.dim))
     ctrl, _ = c.encoding.decode(x)
     want = c.smoother.full_path(ctrl, c.encoding.start_m, c.encoding.goal_m)
-    sp = np.matmul(c.smoother.b0, ctrl)
-    got = np.stack(c._samples(sp), axis=-1)
+    got = np.stack(c._samples(spline_components(c.smoother.b0, ctrl)), axis=-1)
     np.testing.assert_array_equal(got, want)
 
 
@@ -94,7 +93,7 @@ def test_skipped_columns_keep_the_building_terms(monkeypatch: pytest.MonkeyPatch
     start = (float(box[0] + box[2] + 4.0), float(box[1]))
     c = route_cost(geo, vehicle(start, (400.0, 400.0)))
     x = np.random.default_rng(3).random((12, c.encoding.dim))
-    px, py, _ = c._samples(np.matmul(c.smoother.b0, c.encoding.decode(x)[0]))
+    px, py, _ = c._samples(spline_components(c.smoother.b0, c.encoding.decode(x)[0]))
     clear = (c._hclear_start_m, c._hclear_goal_m)
     kept = c._near_columns(c._column_strays(px, py), clear, 13.0)
     assert kept is not None and kept.size == c.smoother.n_vertical_start  # goal column skipped
@@ -152,7 +151,7 @@ def test_skipped_columns_keep_the_tube_terms(monkeypatch: pytest.MonkeyPatch) ->
         tube_radius_m=21.0,
     )
     x = np.random.default_rng(6).random((12, c.encoding.dim))
-    px, py, _ = c._samples(np.matmul(c.smoother.b0, c.encoding.decode(x)[0]))
+    px, py, _ = c._samples(spline_components(c.smoother.b0, c.encoding.decode(x)[0]))
     kept = c._near_columns(c._column_strays(px, py), c._tube_hclear_m, 25.0)
     assert kept is not None and kept.size == c.smoother.n_vertical_start  # goal column skipped
     fast = c.evaluate(x)
@@ -161,3 +160,15 @@ def test_skipped_columns_keep_the_tube_terms(monkeypatch: pytest.MonkeyPatch) ->
     assert fast.parts["separation"].max() > 0.0
     np.testing.assert_array_equal(fast.parts["separation"], slow.parts["separation"])
     np.testing.assert_array_equal(fast.cost, slow.cost)
+
+
+def test_spline_components_are_the_stacked_matmul() -> None:
+    from gcs_planner.planning.smoothing import basis_matrices
+
+    rng = np.random.default_rng(8)
+    for n_ctrl, n_s, n_p in ((12, 803, 45), (7, 191, 30), (12, 50, 1)):
+        b0 = basis_matrices(n_ctrl, n_s)[0]
+        ctrl = rng.uniform(-40.0, 120.0, (n_p, n_ctrl, 3))
+        want = np.matmul(b0, ctrl)
+        for k, got in enumerate(spline_components(b0, ctrl)):
+            np.testing.assert_array_equal(got, want[..., k])
