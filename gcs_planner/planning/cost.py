@@ -227,7 +227,8 @@ class PathCost:
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
             # the altitude offsets are the spline samples' z (copied into ``pz``)
-            parts["field"] = self.field.deficit_sum(lat_off, pz[:, a0:b0], need) * h
+            lat_bound = float(np.abs(ctrl[..., 0]).max()) * self._basis_bound
+            parts["field"] = self.field.deficit_sum(lat_off, pz[:, a0:b0], need, lat_bound) * h
             cols = self._column_index
         n_e = n_s if isinstance(cols, slice) else cols.size
         flat_cache: list[FloatArray] = []
@@ -382,7 +383,7 @@ class PathCost:
         b0 = a0 + n_sp
         n_p = comp[0].shape[0]
         n_s = b0 + sm.n_vertical_goal
-        out = [np.empty((n_p, n_s)) for _ in range(3)]
+        out = np.empty((3, n_p, n_s))
         if isinstance(sm, RouteSmoother):  # ``world_from_offsets``: route + normal * lateral
             lat = comp[0] if lateral is None else lateral
             for k in (0, 1):
@@ -393,14 +394,14 @@ class PathCost:
         else:
             for k in range(3):
                 out[k][:, a0:b0] = comp[k]
-        s0, g0 = self.encoding.start_m, self.encoding.goal_m
-        for k in range(3):  # ``with_columns``
-            o = out[k]
-            if a0:
-                o[:, :a0] = s0[k] + self._f_start[None, :] * (o[:, a0 : a0 + 1] - s0[k])
-            if sm.n_vertical_goal:
-                top = o[:, b0 - 1 : b0]
-                o[:, b0:] = top + self._f_goal[None, :] * (g0[k] - top)
+        # ``with_columns``, the three components at once (the same elementwise arithmetic)
+        if a0:
+            s0 = self.encoding.start_m[:, None, None]
+            out[:, :, :a0] = s0 + self._f_start[None, None, :] * (out[:, :, a0 : a0 + 1] - s0)
+        if sm.n_vertical_goal:
+            g0 = self.encoding.goal_m[:, None, None]
+            top = out[:, :, b0 - 1 : b0]
+            out[:, :, b0:] = top + self._f_goal[None, None, :] * (g0 - top)
         return out[0], out[1], out[2]
 
     def _column_strays(self, px: FloatArray, py: FloatArray) -> list[Stray]:

@@ -197,20 +197,31 @@ class SlackField:
         return out
 
     def deficit_sum(
-        self, lateral_m: FloatArray, altitude_m: FloatArray, need_m: FloatArray
+        self,
+        lateral_m: FloatArray,
+        altitude_m: FloatArray,
+        need_m: FloatArray,
+        lateral_bound_m: float | None = None,
     ) -> FloatArray:
         """``deficit(...).sum(axis=1)`` (P,) without the (P, S) array (the cost's only use).
 
         The cells are indexed in floating point (small integers, exact) and cast once; the
         exact bound of the doubtful samples reuses their cell and fractional offsets when the
-        steps are powers of two (then ``x * (1 / step) == x / step``, as ``lower_bound``)."""
+        steps are powers of two (then ``x * (1 / step) == x / step``, as ``lower_bound``).
+        ``lateral_bound_m``: a bound of ``|lateral_m|``; when it keeps every point strictly
+        inside the grid's lateral span, the lateral clamp and edge test are skipped (no-ops)."""
         s, nl, nz = self.slack.shape
         u = lateral_m - self.lateral0_m
         u *= 1.0 / self.step_lateral_m
         v = altitude_m - self.altitude0_m
         v *= 1.0 / self.step_altitude_m
         fi = np.floor(u)
-        np.clip(fi, 0, nl - 2, out=fi)
+        inside = lateral_bound_m is not None and (
+            -lateral_bound_m > self.lateral0_m + 1e-6
+            and lateral_bound_m < self.lateral0_m + (nl - 1) * self.step_lateral_m - 1e-6
+        )
+        if not inside:  # (else 0 < u < nl - 1: the clamp changes nothing)
+            np.clip(fi, 0, nl - 2, out=fi)
         fk = np.floor(v)
         np.clip(fk, 0, nz - 2, out=fk)
         cell = fi * float(nz - 1)
@@ -218,7 +229,7 @@ class SlackField:
         cell += self._row_offsets_f()
         floor: NDArray[np.floating[Any]] = self.cell_floor()[cell.astype(np.intp)]
         diag = float(np.hypot(self.step_lateral_m, self.step_altitude_m))
-        if u.min() < 0.0 or u.max() > nl - 1:
+        if not inside and (u.min() < 0.0 or u.max() > nl - 1):
             floor = floor - np.maximum(np.maximum(fi - u, u - fi - 1.0), 0.0) * self.step_lateral_m
         if v.min() < 0.0 or v.max() > nz - 1:
             floor = floor - np.maximum(np.maximum(fk - v, v - fk - 1.0), 0.0) * self.step_altitude_m

@@ -84,3 +84,21 @@ def test_wind_columns_beyond_the_cap_are_skipped_without_changing_the_table() ->
         want = np.minimum(want, np.minimum(sdf.combine_3d(dh[:, :, None], dv[None, None]), 8.0))
     assert (want < bare.slack).any()  # the zones matter somewhere
     np.testing.assert_array_equal(f.slack, want.astype(np.float32))
+
+
+def test_deficit_sum_with_a_lateral_bound_skips_only_no_ops() -> None:
+    geo = city_geometry()
+    s = 150
+    t = np.linspace(0.0, 1.0, s)
+    route = np.stack([400 * t, 400 * t], -1)
+    normal = np.tile(np.array([[-1.0, 1.0]]) / np.sqrt(2.0), (s, 1))
+    f = SlackField.build(geo, route, normal, 32.0, 10.0, 100.0, step_m=2.0)
+    rng = np.random.default_rng(3)
+    lat = rng.uniform(-30.0, 30.0, (9, s))
+    alt = rng.uniform(0.0, 110.0, (9, s))  # some altitudes off the grid
+    need = rng.uniform(0.5, 3.0, 9)
+    want = f.deficit_sum(lat, alt, need)
+    assert want.max() > 0.0
+    np.testing.assert_array_equal(f.deficit_sum(lat, alt, need, 30.0), want)
+    # a bound reaching the grid's edge keeps the full path
+    np.testing.assert_array_equal(f.deficit_sum(lat, alt, need, 32.0), want)
