@@ -482,13 +482,12 @@ class PathCost:
 def spline_components(
     basis: FloatArray, ctrl: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``np.matmul(basis, ctrl)[..., k]`` (P, S) for k = 0, 1, 2 (views), as one BLAS product
-    (S, n) @ (n, 3P) instead of P stacked (S, n) @ (n, 3) ones: about twice as fast, and the
-    same dot products in the same kernel order, so the same bits (checked in
-    test_speed_cost against ``np.matmul``)."""
-    n_p, n, _ = ctrl.shape
-    r = basis @ ctrl.transpose(2, 0, 1).reshape(3 * n_p, n).T  # (S, 3P), columns (k, p)
-    return r[:, :n_p].T, r[:, n_p : 2 * n_p].T, r[:, 2 * n_p :].T
+    """``np.matmul(basis, ctrl)[..., k]`` (P, S) for k = 0, 1, 2 (views). Stacked (S, n) @ (n, 3)
+    products on purpose: one (S, n) @ (n, 3P) product gives the same bits about twice as fast,
+    but is large enough for OpenBLAS to start its threads, whose spinning doubled the CPU time
+    of a plan (and competes with the other pool workers)."""
+    out = np.matmul(basis, ctrl)
+    return out[..., 0], out[..., 1], out[..., 2]
 
 
 def _horizontal_clearance(buildings: PrismSet, point_m: FloatArray) -> float:
