@@ -60,6 +60,22 @@ class PlannerConfig:
     # worse one (the paper); "shortest": both are, the shorter team is kept (twice the replans)
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
 
+    def __post_init__(self) -> None:
+        choices = {
+            "encoding": ("line", "box", "route"),
+            "frame": ("auto", "line", "route"),
+            "init": ("random", "mixed"),
+            "separation_rule": ("3d", "4d"),
+            "separation_corridor": ("between", "3d"),
+            "separation_pick": ("fitness", "shortest"),
+        }
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, not {getattr(self, name)!r}")
+        for moves, pad in self.corridor_variants:
+            if moves not in (8, 16) or pad < 0:
+                raise ValueError(f"corridor_variants: ({moves}, {pad}): moves 8 or 16, pad >= 0")
+
     @property
     def landmark_halving(self) -> bool:
         h = self.settings.landmark_halving

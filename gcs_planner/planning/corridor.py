@@ -118,7 +118,7 @@ class RouteGraph:
     fj: NDArray[np.int64]
 
 
-def route_graph(free: NDArray[np.bool_], cell_m: float, moves: int = 16) -> RouteGraph:
+def route_graph(free: NDArray[np.bool_], cell_m: float, moves: int = 8) -> RouteGraph:
     """The graph of ``moves``-connected free cells (8 or 16)."""
     ids = np.full(free.shape, -1, dtype=np.int64)
     fi, fj = np.nonzero(free)
@@ -143,7 +143,7 @@ def grid_route(
     grid: FreeGrid,
     start_xy: FloatArray,
     goal_xy: FloatArray,
-    moves: int = 16,
+    moves: int = 8,
     graph: RouteGraph | None = None,
 ) -> FloatArray | None:
     """Cell-centre polyline (K, 2) from start to goal through free cells, or None. ``graph``:
@@ -225,7 +225,7 @@ def cached_graph(
     cell_m: float,
     cache: dict[Any, Any],
     pad_m: float | None = None,
-    moves: int = 16,
+    moves: int = 8,
 ) -> RouteGraph:
     """``route_graph`` of the cached grid, remembered in ``cache`` too (the graph of the grid
     without tubes depends on the world only, and is searched for every vehicle)."""
@@ -251,7 +251,7 @@ def route(
     spacing_m: float = 10.0,
     plan_view: bool = False,
     pad_m: float | None = None,
-    moves: int = 16,
+    moves: int = 8,
 ) -> FloatArray | None:
     """A string-pulled clear route (K, 3) at ``altitude_m`` from above the start to above the
     goal, or None when the grid has none. With ``tubes``, also clear of those paths: in 3D, or

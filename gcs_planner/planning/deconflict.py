@@ -17,7 +17,7 @@ planning fails naming the pair and their distance.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -148,15 +148,17 @@ def replan_apart(
     ways = ("between", "3d") if config.separation_corridor == "between" else ("3d",)
     for how in ways:
         routes = None
+        cfg = config
         if how == "between":
             routes = corridor_routes(v, start_m, geometry, config, tubes, radius_m, plan_view=True)
             if not routes:
                 continue  # the others' paths cut its start off from its goal: it must cross one
+            cfg = replace(config, frame="route")  # offsets from the walled route, not a line
         res = plan_vehicle(
             v,
             start_m,
             geometry,
-            config,
+            cfg,
             rng,
             progress=progress,
             tubes=tubes,
@@ -165,9 +167,20 @@ def replan_apart(
             routes=routes,
         )
         team.evaluations += res.evaluations
-        if is_acceptable(res, config) and res.feasible:
-            return res, how
+        if not (is_acceptable(res, config) and res.feasible):
+            continue
+        if how == "between" and any(plan_view_distance_m(res.waypoints_m, t) < 1.0 for t in tubes):
+            continue  # the optimiser's offsets took it across one after all
+        return res, how
     return None
+
+
+def plan_view_distance_m(wa: FloatArray, wb: FloatArray) -> float:
+    """Smallest distance between two paths' legs with the altitudes ignored (0: they cross)."""
+    a = np.array(wa, dtype=float)
+    b = np.array(wb, dtype=float)
+    a[:, 2] = b[:, 2] = 0.0
+    return separation.path_distance(a, b)
 
 
 def _with_prefix(team: Team, k: int, res: SingleResult) -> FloatArray:
@@ -260,7 +273,8 @@ def resolve_separation(
         if not trials:
             break
         # "shortest": both of the pair were replanned; keep the shorter team
-        worse, res, how = min(trials, key=lambda t: _team_length_m(team, idx, t[0], t[1]))
+        keep = [t for t in trials if pref[t[0]]] or trials  # a preferred one that works first
+        worse, res, how = min(keep, key=lambda t: _team_length_m(team, idx, t[0], t[1]))
         v = team.vehicles[worse]
         team.results[worse] = res
         team.waypoints[worse] = _with_prefix(team, worse, res)
@@ -279,16 +293,19 @@ def resolve_separation(
         return co, float("inf"), float("inf")
     min3, min4 = float(d3.min()), float(d4.min())
     if min4 < sep or (min3 < sep and config.separation_rule == "3d"):
-        i, j = _closest_pair(team, idx, d3 if min3 < sep else d4)
+        a, b = np.unravel_index(int(np.argmin(d4 if min4 < sep else d3)), d3.shape)
+        i, j = sorted((idx[int(a)], idx[int(b)]))
+        p3, p4 = float(d3[a, b]), float(d4[a, b])
         names = f"{team.vehicles[i].name} and {team.vehicles[j].name}"
         raise InfeasibleMissionError(
-            f"separation: the paths of {names} come within {min3:.1f} m of each other and the "
-            f"vehicles within {min4:.1f} m at the assigned speeds ({sep} m required); replanning "
-            f"could not separate them"
+            f"separation: the paths of {names} come within {p3:.1f} m of each other and the "
+            f"vehicles within {p4:.1f} m at the assigned speeds ({sep} m required); replanning "
+            f"could not separate them; a wider altitude band, more separation_rounds or other "
+            f"start/goal pairs may"
             + (
-                " (separation_rule '4d' would accept paths that only the vehicles' timing keeps "
-                "apart)"
-                if min4 >= sep
+                "; separation_rule '4d' would accept paths that only the vehicles' timing keeps "
+                "apart"
+                if p4 >= sep
                 else ""
             )
         )

@@ -104,7 +104,7 @@ def plan_vehicle(
             if config.frame in ("auto", "route")
             else []
         )
-    if config.frame == "line" or (config.frame == "auto" and not routes):
+    if config.frame == "line" or not routes:  # no corridor route: the line frame it is
         cost = build_cost(
             vehicle,
             start_m,

@@ -176,9 +176,9 @@ def test_crossing_paths_are_separated() -> None:
     m = Mission("x", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
     p = plan(m, np.random.default_rng(1))
     assert p.min_separation_m >= 20.0
-    # here the replanned one can go around the other's end instead of crossing (the paper's
-    # "between the other paths"); tests/unit/test_planning_deconflict.py has the other cases
-    assert any("replanned between the other paths" in n for n in p.notes)
+    # in the empty world a climb over the other path beats going round its end: the 3D pass
+    # (tests/unit/test_planning_deconflict.py has the "between" and the impossible cases)
+    assert any("replanned around the other paths (in 3D" in n for n in p.notes), p.notes
 
 
 def test_start_inside_a_building_is_reported() -> None:

@@ -1,6 +1,5 @@
-"""Review of the separation change (issue 3): regressions for the defects found, marked xfail
-(strict) until fixed, so each one turns the suite red once its fix lands without removing the mark.
-"""
+"""Review of the separation change (issue 3): regressions for the defects the review found (each
+failed before its fix)."""
 
 from __future__ import annotations
 
@@ -46,13 +45,6 @@ def plan_view_distance(a: np.ndarray, b: np.ndarray) -> float:
     return separation.path_distance(a, b)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="replan_apart's 'between' pass hands the plan-view routes to plan_vehicle, whose "
-    "frame='auto' probe picks the line frame (3D tubes only) when a straight line above the "
-    "other path is feasible: the path crosses in plan view but is reported as 'between'",
-)
 def test_a_path_reported_between_the_others_does_not_cross_them_in_plan_view() -> None:
     """test_planning_team.test_crossing_paths_are_separated's mission: uav1 flies straight over
     uav2's path (plan-view distance 0) and the note says 'between the other paths (in plan
@@ -71,13 +63,6 @@ def test_a_path_reported_between_the_others_does_not_cross_them_in_plan_view() -
         assert plan_view_distance(a, b) > 1.0, between  # a crossing is ~0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="resolve_separation's final check names the closest pair in 3D (d3) whenever "
-    "min3 < separation, even under separation_rule '4d' where the violating pair is the one "
-    "closest in 4D, and quotes the global 3D and 4D minima of possibly different pairs",
-)
 def test_a_4d_failure_names_the_pair_that_is_too_close_in_time() -> None:
     """a crosses b's and c's paths long after/before them (0 m in 3D, ~100 m in 4D: fine under
     the 4D rule); b and c fly side by side 15 m apart (the real 4D conflict)."""
@@ -100,13 +85,6 @@ def test_a_4d_failure_names_the_pair_that_is_too_close_in_time() -> None:
     assert "b and c" in str(e.value), str(e.value)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=AssertionError,
-    reason="with separation_pick 'shortest', 'preferred' (emergency: the affected vehicles) only "
-    "orders the trials; min() over both trials can keep the non-preferred one although the "
-    "preferred vehicle's replan separated the pair, so an unaffected vehicle gets a new mission",
-)
 def test_shortest_pick_keeps_a_preferred_replan_that_separates_the_pair() -> None:
     tower = box(120.0, -10.0, 180.0, 150.0, 200.0)
     world = World((tower,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
@@ -127,12 +105,6 @@ def test_shortest_pick_keeps_a_preferred_replan_that_separates_the_pair() -> Non
     assert team.replanned == {1}, team.notes
 
 
-@pytest.mark.xfail(
-    strict=True,
-    raises=UnboundLocalError,
-    reason="plan_vehicle with frame='route' and no corridor route: the route loop never runs "
-    "and replace(res, ...) reads an unbound res (before the change: a bare AssertionError)",
-)
 def test_route_frame_without_a_corridor_route_is_an_infeasible_mission() -> None:
     wall = box(140.0, -130.0, 160.0, 270.0, 200.0)  # across the world, above the band
     world = World((wall,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
