@@ -2,9 +2,13 @@
 
 Affected vehicles (whose remaining path meets the zone) hold (BRAKE) while the planner's emergency
 function plans them from where they stop (by default; ``replan_hold=False`` lets them fly on and
-predicts where they will be); each gets its new path uploaded, made current, and is resumed. The
-others keep their missions and only get a new speed for the team's new arrival time, from where
-they really are once the new paths are on board. While flying, a slow loop trims every vehicle's
+predicts where they will be); each gets its new path uploaded, made current, and is resumed. A
+vehicle the planner had to move as well to keep the paths apart (``ReplanResult.replanned``)
+flies on while it is planned, from where it is predicted to be, and gets its new path the same
+way; should the upload take longer than it needs to reach the new start (one turning radius
+ahead), it turns back to it along its own track. The others keep their missions and only get a
+new speed for the team's new arrival time, from where they really are once the new paths are on
+board. While flying, a slow loop trims every vehicle's
 speed towards that common arrival time (turns and acceleration make vehicles late).
 """
 

@@ -11,9 +11,10 @@
    Affected vehicles are planned from there to their goals; the others keep their remaining
    waypoints. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
    counted from now, eqs. 13-14, loiters if needed) and separation is enforced as in planning
-   (``deconflict``): the affected vehicles are replanned first; when that cannot separate a pair,
-   the paper's "restart the collaborative planning" applies and the other vehicle of the pair
-   is replanned too, from one turning radius ahead of where it is (``ReplanResult.replanned``).
+   (``deconflict``): of a conflicting pair an affected vehicle is replanned first; when that
+   cannot separate the pair (or neither is affected), the paper's "restart the collaborative
+   planning" applies and any airborne vehicle of the pair may get a new path, from one turning
+   radius ahead of where it is (``ReplanResult.replanned`` lists every new path).
 
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.
 """
