@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing
+import os
 import sys
 import time
 from collections.abc import Callable, Iterable
@@ -35,9 +36,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--workers",
         type=int,
-        default=2,
-        help="processes for the independent initial per-vehicle plans (default 2; 1: in this "
-        "process; the plan is the same either way; with more, their progress bars are not shown)",
+        default=0,
+        help="processes for the independent initial per-vehicle plans (default 0: one per "
+        "vehicle, at most twice the CPU count; 1: in this process, with per-vehicle progress "
+        "bars; the plan is the same either way)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
@@ -71,6 +73,14 @@ class ForkMap:
                 return list(pool.map(_run_shared, [fn] * len(items), range(len(items))))
         finally:
             _SHARED.clear()
+
+
+def default_workers(n_plans: int) -> int:
+    """One process per initial plan, at most twice the CPU count: with 3 plans on 2 cores, three
+    time-shared processes finish together after ~1.5 plan-times, two after 2 (one of them runs
+    two plans while the other core idles); paper.yaml on a quiet 2-core machine: 1.68 vs 1.83 s
+    median planning wall (on a machine already loaded by other jobs: about even)."""
+    return max(1, min(n_plans, 2 * (os.cpu_count() or 1)))
 
 
 class _Bars:
@@ -138,7 +148,8 @@ def run(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     bars = _Bars(s.iterations_geomagnetic + s.iterations_landmark + 1, not args.quiet)
     t0 = time.perf_counter()
-    workers = min(max(int(args.workers), 1), len(mission.vehicles))
+    workers = default_workers(len(mission.vehicles)) if args.workers <= 0 else int(args.workers)
+    workers = min(workers, len(mission.vehicles))
     try:
         if workers > 1:
             p = plan(mission, np.random.default_rng(s.seed), progress=bars, map_fn=ForkMap(workers))
