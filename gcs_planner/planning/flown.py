@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.geometry import WorldGeometry, slack_cap
 from gcs_planner.planning.separation import segment_distances
 
 FloatArray = NDArray[np.float64]
@@ -65,7 +65,7 @@ def select_legs(
             # the curve itself is too close here: take the longest chord that is no worse than
             # the next sample step (instead of crawling sample by sample)
             # (as booleans too: ``margin >= threshold`` is a clearance test at that tolerance)
-            m0 = float(_margins(geometry, extra, s[i], s[cand[:1]])[0])
+            m0 = float(_margins(geometry, extra, s[i], s[cand[:1]], slack_cap(tolerance_m))[0])
             threshold = min(m0, -tolerance_m) - 0.01
             k = _last_clear(geometry, extra, s[i], s[cand], -threshold)
         if k < 0:
@@ -96,10 +96,14 @@ def _last_clear(
 
 
 def _margins(
-    geometry: WorldGeometry, extra: Margins | None, a: FloatArray, b: FloatArray
+    geometry: WorldGeometry,
+    extra: Margins | None,
+    a: FloatArray,
+    b: FloatArray,
+    slack_cap_m: float = 1.0,
 ) -> FloatArray:
     aa = np.repeat(a[None], len(b), axis=0)
-    m = geometry.leg_margins(aa, b)
+    m = geometry.leg_margins(aa, b, slack_cap_m)
     return m if extra is None else np.minimum(m, extra(aa, b))
 
 

@@ -20,6 +20,13 @@ from gcs_planner.world.query import PrismSet
 FloatArray = NDArray[np.float64]
 
 
+def slack_cap(tolerance_m: float) -> float:
+    """How much slack (m) the leg tests report for a tolerance: 1 m as always, or half a metre
+    more than a negative tolerance asks for (string pulling that must keep ``s`` metres beyond
+    the safety distance calls with ``-s``; capped at 1 m, every such leg failed)."""
+    return max(1.0, 0.5 - float(tolerance_m))
+
+
 def _footprint_boxes(world: World) -> tuple[FloatArray, FloatArray]:
     """Per building, the lower and upper corners (n, 2) of its footprint's bounding box
     (vectorised per vertex count: cities have few distinct ones)."""
@@ -142,23 +149,27 @@ class WorldGeometry:
             cap,
         )
 
-    def leg_margins(self, a: FloatArray, b: FloatArray) -> FloatArray:
+    def leg_margins(self, a: FloatArray, b: FloatArray, slack_cap_m: float = 1.0) -> FloatArray:
         """Per leg (M,), the smallest slack over all hard constraints, metres: building clearance
         minus the required clearance, clearance to the grown no-fly zones, and (when hard) to the
-        inside of wind zones. Non-negative = the leg is clear."""
+        inside of wind zones. Non-negative = the leg is clear. Slack is reported up to about
+        ``slack_cap_m`` (larger slack reads as that much): enough to tell a leg that must keep
+        ``s`` metres more than the safety distance needs ``slack_cap(-s)``."""
         a = np.asarray(a, dtype=float).reshape(-1, 3)
         b = np.asarray(b, dtype=float).reshape(-1, 3)
         req = self.building_required_m
-        out = self.buildings.segment_clearance(a, b, max(req, 1.0) + 1.0) - req
+        cap = float(slack_cap_m)
+        out = self.buildings.segment_clearance(a, b, max(req, 1.0) + cap) - req
         if self.no_fly is not None:
-            out = np.minimum(out, self.no_fly.segment_clearance(a, b, 1.0))
+            out = np.minimum(out, self.no_fly.segment_clearance(a, b, cap))
         if self.wind is not None and self.wind_hard:
-            out = np.minimum(out, self.wind_leg_clearance(a, b, 1.0))
+            out = np.minimum(out, self.wind_leg_clearance(a, b, cap))
         return out
 
     def legs_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:
-        """``leg_margins(a, b) >= -tolerance_m`` (M,), the same booleans, cheaper for legs that
-        fail: every 4th point of ``segment_clearance``'s first building pass is read first,
+        """``leg_margins(a, b, slack_cap(tolerance_m)) >= -tolerance_m`` (M,), the same booleans
+        (a negative tolerance asks for that much slack beyond the safety distance: the margins
+        are then reported far enough), cheaper for legs that fail: every 4th point of ``segment_clearance``'s first building pass is read first,
         and a leg with one of them closer than the threshold fails (that query's result is the
         minimum over points including these). Only the other legs get the full margins."""
         a = np.asarray(a, dtype=float).reshape(-1, 3)
@@ -200,9 +211,9 @@ class WorldGeometry:
         if not len(a):
             return np.zeros(0, dtype=np.intp)
         req = self.building_required_m
-        cap = max(req, 1.0) + 1.0
+        cap = max(req, 1.0) + slack_cap(tolerance_m)
         threshold = req - tolerance_m
-        if self.buildings.n and threshold > cap:
+        if self.buildings.n and threshold > cap:  # pragma: no cover - slack_cap keeps it below
             return np.zeros(0, dtype=np.intp)  # the clearance is capped at ``cap``: none passes
         if not (self.buildings.n and threshold < cap):
             return np.arange(len(a))
@@ -228,14 +239,14 @@ class WorldGeometry:
         def failed(best: FloatArray) -> NDArray[np.bool_]:
             return np.asarray(best - req < -tol)
 
-        cap = max(req, 1.0) + 1.0
-        ok = self.buildings.segment_clearance(a, b, cap, stop=failed) - req >= -tol
+        sc = slack_cap(tol)
+        ok = self.buildings.segment_clearance(a, b, max(req, 1.0) + sc, stop=failed) - req >= -tol
         if self.no_fly is not None and ok.any():
             i = np.flatnonzero(ok)
-            ok[i] = self.no_fly.segment_clearance(a[i], b[i], 1.0) >= -tol
+            ok[i] = self.no_fly.segment_clearance(a[i], b[i], sc) >= -tol
         if self.wind is not None and self.wind_hard and ok.any():
             i = np.flatnonzero(ok)
-            ok[i] = self.wind_leg_clearance(a[i], b[i], 1.0) >= -tol
+            ok[i] = self.wind_leg_clearance(a[i], b[i], sc) >= -tol
         return ok
 
     def wind_leg_clearance(self, a: FloatArray, b: FloatArray, cap_m: float) -> FloatArray:

@@ -8,7 +8,7 @@ import pytest
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.field import SlackField
-from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.geometry import WorldGeometry, slack_cap
 from gcs_planner.planning.planner import plan
 from gcs_planner.world.city import CitySpec, generate_city
 from gcs_planner.world.geodesy import Origin
@@ -130,7 +130,9 @@ def test_legs_clear_are_the_margin_booleans(tol: float) -> None:
     rng = np.random.default_rng(4)
     a = rng.uniform([-50, -50, 5], [450, 450, 100], (300, 3))
     b = a + rng.normal(0.0, 80.0, (300, 3)) * [1, 1, 0.1]
-    want = geo.leg_margins(a, b) >= -tol
-    if tol == 0.25:
+    # a negative tolerance asks for slack beyond the safety distance: the margins are read far
+    # enough to see it (geometry.slack_cap), so some legs pass even at -3 m
+    want = geo.leg_margins(a, b, slack_cap(tol)) >= -tol
+    if tol in (0.25, -3.0):
         assert want.any() and not want.all()
     np.testing.assert_array_equal(geo.legs_clear(a, b, tol), want)
