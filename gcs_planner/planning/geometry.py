@@ -20,6 +20,9 @@ from gcs_planner.world.query import PrismSet
 FloatArray = NDArray[np.float64]
 
 
+_SETTLE_M = 1e-6  # above a test's threshold: intervals that far need no refinement
+
+
 def slack_cap(tolerance_m: float) -> float:
     """How much slack (m) the leg tests report for a tolerance: 1 m as always, or half a metre
     more than a negative tolerance asks for (string pulling that must keep ``s`` metres beyond
@@ -240,16 +243,27 @@ class WorldGeometry:
             return np.asarray(best - req < -tol)
 
         sc = slack_cap(tol)
-        ok = self.buildings.segment_clearance(a, b, max(req, 1.0) + sc, stop=failed) - req >= -tol
+        # intervals already proven farther than the threshold (by a micrometre: the distances'
+        # roundings are ~1e-12 m) need no refinement for the boolean
+        settle = _SETTLE_M - tol
+        ok = (
+            self.buildings.segment_clearance(
+                a, b, max(req, 1.0) + sc, stop=failed, settle_m=req + settle
+            )
+            - req
+            >= -tol
+        )
         if self.no_fly is not None and ok.any():
             i = np.flatnonzero(ok)
-            ok[i] = self.no_fly.segment_clearance(a[i], b[i], sc) >= -tol
+            ok[i] = self.no_fly.segment_clearance(a[i], b[i], sc, settle_m=settle) >= -tol
         if self.wind is not None and self.wind_hard and ok.any():
             i = np.flatnonzero(ok)
-            ok[i] = self.wind_leg_clearance(a[i], b[i], sc) >= -tol
+            ok[i] = self.wind_leg_clearance(a[i], b[i], sc, settle) >= -tol
         return ok
 
-    def wind_leg_clearance(self, a: FloatArray, b: FloatArray, cap_m: float) -> FloatArray:
+    def wind_leg_clearance(
+        self, a: FloatArray, b: FloatArray, cap_m: float, settle_m: float | None = None
+    ) -> FloatArray:
         """``wind.segment_clearance(a, b, cap_m)`` of the legs (M,), in closed form where it
         is exact: the horizontal signed distance to a circle is smallest at the leg's point
         closest to the centre, and a leg outside a cylinder whose end points lie within the
@@ -277,7 +291,7 @@ class WorldGeometry:
         out = np.minimum(sd.min(axis=1), cap_m)
         redo = np.flatnonzero(~exact.all(axis=1))
         if redo.size:
-            out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m)
+            out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m, settle_m=settle_m)
         return out
 
     def building_clearance(self, waypoints_m: FloatArray, cap_m: float = 1000.0) -> float:

@@ -340,6 +340,7 @@ class PrismSet:
         max_distance_m: float,
         *,
         stop: Callable[[FloatArray], NDArray[np.bool_]] | None = None,
+        settle_m: float | None = None,
     ) -> FloatArray:
         """Minimum signed distance along each straight segment ``a -> b`` ((M, 3) each), capped at
         ``max_distance_m``. Never above the true minimum by more than 0.05 m.
@@ -352,6 +353,9 @@ class PrismSet:
         for those that need no refinement any more; it must stay true as a value decreases
         (e.g. ``best - req < -tol``). Those segments then return an upper bound of their minimum
         for which the predicate holds, so the test reads the same as on the full minimum.
+        ``settle_m`` (for tests ``minimum >= t``, with ``settle_m`` a micrometre or so above t):
+        intervals whose bound is already at least ``settle_m`` are not refined; the value
+        returned may then exceed the minimum, but only where both are at least t.
         """
         a = np.asarray(a_m, dtype=float).reshape(-1, 3)
         b = np.asarray(b_m, dtype=float).reshape(-1, 3)
@@ -381,6 +385,8 @@ class PrismSet:
             keep = (d0 + d1 - h) / 2.0 < best[seg] - _SEGMENT_TOL_M
             if stop is not None:
                 keep &= ~stop(best)[seg]
+            if settle_m is not None:
+                keep &= (d0 + d1 - h) / 2.0 < settle_m
             seg, t0, t1, d0, d1 = seg[keep], t0[keep], t1[keep], d0[keep], d1[keep]
             if not seg.size:
                 break

@@ -130,3 +130,16 @@ def test_last_clear_is_the_last_clear_leg_with_and_without_extra() -> None:
             assert geo.last_clear(aa, bb, tol, extra) == want
             found += want >= 0
     assert found > 5
+
+
+def test_settled_intervals_keep_the_boolean() -> None:
+    ps = PrismSet.from_buildings(city().buildings)
+    a, b = legs()
+    full = ps.segment_clearance(a, b, 11.0)
+    settled = 0
+    for t in (8.0, 9.5, 10.9):
+        got = ps.segment_clearance(a, b, 11.0, settle_m=t + 1e-6)
+        assert (got >= full).all()
+        settled += int(((got > full) & (full >= t)).sum())
+        np.testing.assert_array_equal(got >= t, full >= t)
+    assert settled > 0
