@@ -19,6 +19,7 @@ Samples are discrete: between two samples ``h`` apart, the distance to a convex 
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -148,7 +149,10 @@ class PathCost:
         self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
         self.clip_count = 0
-        self.memo_calls = 3  # how many previous calls ``__call__`` remembers
+        # how many previous calls ``__call__`` remembers: in the route frame 12 (a sixth fewer
+        # evaluations than 3 on paper.yaml); elsewhere 3, as the line frame's clip counter
+        # (``clip_count``, a reported statistic) counts the pigeons actually decoded
+        self.memo_calls = 12 if encoding.frame == "route" else 3
         a0, g0 = smoother.n_vertical_start, smoother.n_vertical_goal
         self._f_start = np.arange(a0) / a0 if a0 else np.zeros(0)
         self._f_goal = np.arange(1, g0 + 1) / g0 if g0 else np.zeros(0)
@@ -156,31 +160,47 @@ class PathCost:
         self._column_index = np.r_[np.arange(a0), b0 + np.arange(g0)].astype(np.intp)
         self._hclear_start_m = _horizontal_clearance(buildings, encoding.start_m)
         self._hclear_goal_m = _horizontal_clearance(buildings, encoding.goal_m)
-        self._memo: list[dict[bytes, float]] = []
+        self._memo: dict[bytes, tuple[float, int]] = {}  # pigeon -> (cost, call number)
+        self._memo_log: deque[tuple[int, list[bytes]]] = deque()  # keys each call added
+        self._calls = 0
 
     def __call__(self, x: FloatArray) -> FloatArray:
-        """Costs (P,); pigeons identical to one of the last few calls' are not re-evaluated.
+        """Costs (P,); pigeons identical to one of the last ``memo_calls`` calls' fresh ones are
+        not re-evaluated.
 
         The cost is a pure function of the pigeon, so this changes no value; a converging swarm
-        repeats about two thirds of its pigeons exactly (``evaluations`` counts only the new)."""
+        repeats about two thirds of its pigeons exactly (``evaluations`` counts only the new).
+        One dictionary with each entry's call number (and the keys each call added, to expire
+        them): a lookup costs the same however many calls are remembered."""
         x = np.atleast_2d(np.asarray(x, dtype=float))
         keys = [row.tobytes() for row in x]
         out = np.empty(len(x))
+        self._calls += 1
+        call = self._calls
+        oldest = call - self.memo_calls - 1  # the previous memo_calls calls are remembered
+        memo = self._memo
         todo: list[int] = []
         for k, key in enumerate(keys):
-            for memo in self._memo:
-                got = memo.get(key)
-                if got is not None:
-                    out[k] = got
-                    break
+            got = memo.get(key)
+            if got is not None and got[1] > oldest:
+                out[k] = got[0]
             else:
                 todo.append(k)
-        fresh: dict[bytes, float] = {}
+        added: list[bytes] = []
         if todo:
             costs = self.evaluate(x[todo]).cost
             out[todo] = costs
-            fresh = {keys[k]: float(c) for k, c in zip(todo, costs, strict=True)}
-        self._memo = [fresh, *self._memo[: self.memo_calls - 1]]
+            for k, c in zip(todo, costs, strict=True):
+                memo[keys[k]] = (float(c), call)
+                added.append(keys[k])
+        log = self._memo_log
+        log.append((call, added))
+        while log and log[0][0] <= call - self.memo_calls:
+            old_call, old_keys = log.popleft()
+            for key in old_keys:
+                entry = memo.get(key)
+                if entry is not None and entry[1] == old_call:
+                    del memo[key]
         return out
 
     def paths(self, x: FloatArray) -> tuple[FloatArray, FloatArray, int]:

@@ -172,3 +172,25 @@ def test_spline_components_are_the_stacked_matmul() -> None:
         want = np.matmul(b0, ctrl)
         for k, got in enumerate(spline_components(b0, ctrl)):
             np.testing.assert_array_equal(got, want[..., k])
+
+
+def test_memo_remembers_exactly_the_last_calls() -> None:
+    geo = city_geometry()
+    cfg = PlannerConfig(settings=PlannerSettings(waypoints=5, building_safety_m=8.0))
+    v = vehicle((0.0, 0.0), (400.0, 400.0))
+    for c in (route_cost(geo, v), build_cost(v, v.start_m, v.goal_m, geo, cfg, frame="line")):
+        rng = np.random.default_rng(7)
+        first = rng.random((4, c.encoding.dim))
+        want = c.evaluate(first).cost
+        got = c(first)
+        np.testing.assert_array_equal(got, want)
+        for _ in range(c.memo_calls):  # calls of fresh pigeons only
+            before = c.evaluations
+            again = c(np.concatenate([first[:1], rng.random((2, c.encoding.dim))]))
+            assert again[0] == want[0]
+            # the first pigeon is remembered from the first call for memo_calls calls
+            assert c.evaluations - before == 2
+        before = c.evaluations
+        c(first[1:2])  # evaluated memo_calls + 1 calls ago: expired
+        assert c.evaluations - before == 1
+    assert route_cost(geo, v).memo_calls == 12
