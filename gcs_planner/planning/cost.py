@@ -149,10 +149,11 @@ class PathCost:
         self.gap_cap = 2.0 * config.spacing_m()
         self.evaluations = 0
         self.clip_count = 0
-        # how many previous calls ``__call__`` remembers: in the route frame 12 (a sixth fewer
-        # evaluations than 3 on paper.yaml); elsewhere 3, as the line frame's clip counter
+        # how many previous calls ``__call__`` remembers: in the route frame all of them (one
+        # problem evaluates ~13,000 pigeons, a few MB of keys; paper.yaml: 21 % fewer computed
+        # than remembering 3 calls); elsewhere 3, as the line frame's clip counter
         # (``clip_count``, a reported statistic) counts the pigeons actually decoded
-        self.memo_calls = 12 if encoding.frame == "route" else 3
+        self.memo_calls = 1 << 30 if encoding.frame == "route" else 3
         a0, g0 = smoother.n_vertical_start, smoother.n_vertical_goal
         self._f_start = np.arange(a0) / a0 if a0 else np.zeros(0)
         self._f_goal = np.arange(1, g0 + 1) / g0 if g0 else np.zeros(0)

@@ -178,7 +178,9 @@ def test_memo_remembers_exactly_the_last_calls() -> None:
     geo = city_geometry()
     cfg = PlannerConfig(settings=PlannerSettings(waypoints=5, building_safety_m=8.0))
     v = vehicle((0.0, 0.0), (400.0, 400.0))
-    for c in (route_cost(geo, v), build_cost(v, v.start_m, v.goal_m, geo, cfg, frame="line")):
+    short = route_cost(geo, v)
+    short.memo_calls = 12
+    for c in (short, build_cost(v, v.start_m, v.goal_m, geo, cfg, frame="line")):
         rng = np.random.default_rng(7)
         first = rng.random((4, c.encoding.dim))
         want = c.evaluate(first).cost
@@ -193,4 +195,4 @@ def test_memo_remembers_exactly_the_last_calls() -> None:
         before = c.evaluations
         c(first[1:2])  # evaluated memo_calls + 1 calls ago: expired
         assert c.evaluations - before == 1
-    assert route_cost(geo, v).memo_calls == 12
+    assert route_cost(geo, v).memo_calls >= 1 << 30  # the route frame remembers every call
