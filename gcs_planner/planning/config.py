@@ -50,7 +50,7 @@ class PlannerConfig:
     init_corridor_fraction: float = 0.2
     polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
     # flown legs / cooperation
-    flown_tolerance_m: float = 0.25  # leg clearance may undercut the safety distance by this
+    flown_tolerance_m: float = 0.0  # flown legs may undercut the safety distance by this (m)
     tauten: bool = True  # pull the flown waypoints taut (flown.tauten), never lengthens
     separation_rounds: int = 6  # prioritised replans of conflicting pairs
     separation_rule: str = "3d"  # "3d": paths (hence vehicles) apart; "4d": the vehicles only

@@ -10,9 +10,10 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning import separation
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.emergency import VehicleState, replan
 from gcs_planner.planning.planner import plan
 from gcs_planner.world.geodesy import Origin
-from gcs_planner.world.model import Building, World
+from gcs_planner.world.model import Building, NoFlyZone, World
 
 SETTINGS = PlannerSettings(
     pigeons=14,
@@ -114,3 +115,44 @@ def test_shortest_pick_replans_both_and_keeps_the_shorter_team() -> None:
     assert total(both) < total(paper) - 50.0  # here: uav1 steps aside (619 m vs 711 m in all)
     assert both.evaluations > paper.evaluations
     assert both.min_separation_m >= 20.0
+
+
+def test_emergency_moves_an_unaffected_vehicle_when_the_affected_one_cannot_pass() -> None:
+    """Two vehicles fly north 40 m apart in a box too tight to pass behind or beyond them, in a
+    band thinner than the separation. A zone pops up against uav1's west side: its only way
+    round passes within 20 m of uav2's path, so (the paper: restart the cooperative planning)
+    uav2 is replanned as well, from one turning radius ahead, and both keep 20 m in 3D."""
+    s = PlannerSettings(
+        pigeons=14,
+        iterations_geomagnetic=20,
+        iterations_landmark=10,
+        waypoints=5,
+        building_safety_m=5.0,
+        separation_m=20.0,
+        no_fly_margin_m=5.0,
+        altitude_min_m=40.0,
+        altitude_max_m=50.0,
+        seed=1,
+    )
+    vs = [vehicle(1, [0, 0, 45], [0, 900, 45]), vehicle(2, [40, 0, 45], [40, 900, 45])]
+    world = World((), np.array([-50.0, -15, 0]), np.array([300.0, 915, 60]))
+    m = Mission("squeeze", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
+    p = plan(m, np.random.default_rng(1))
+    states = []
+    for vp in p.vehicles:  # 1 s after launch, on the straight first leg
+        w = vp.waypoints_m
+        u = (w[1] - w[0]) / np.linalg.norm(w[1] - w[0])
+        pos = w[0] + vp.cruise_speed_mps * 1.0 * u
+        states.append(VehicleState(vp.sysid, pos, vp.cruise_speed_mps * u, 1))
+    zone = NoFlyZone("wall", center_m=np.array([-30.0, 450.0]), radius_m=50.0, ceiling_m=500.0)
+    r = replan(m, p, states, zone, np.random.default_rng(1))
+    assert r.affected == [1]
+    assert r.replanned == [1, 2]
+    assert r.plan.min_separation_m >= 20.0 and r.plan.min_approach_4d_m >= 20.0
+    for st, vp in zip(states, r.plan.vehicles, strict=True):
+        ahead = st.position_m + vehicle(1, [0, 0, 0], [0, 0, 0]).turn_radius_m * np.array(
+            [0.0, 1.0, 0.0]
+        )
+        np.testing.assert_allclose(r.new_start_m[st.sysid], ahead, atol=1e-6)
+        np.testing.assert_allclose(vp.waypoints_m[:2], [st.position_m, ahead], atol=1e-6)
+        assert vp.feasible and vp.min_no_fly_clearance_m >= 0.0

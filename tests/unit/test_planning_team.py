@@ -241,32 +241,6 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
         )
 
 
-def test_emergency_restores_3d_separation_by_moving_an_unaffected_vehicle() -> None:
-    """small.yaml's own pop-up zone: uav1's only way round it crosses uav2's remaining path, so
-    (the paper: restart the cooperative planning) uav2 is replanned too, from one turning radius
-    ahead of where it is, and the team keeps the separation in 3D and 4D."""
-    from gcs_planner.mission.loader import load_mission, resolve_mission_path
-
-    m = load_mission(resolve_mission_path("small"))
-    p = plan(m, np.random.default_rng(1))
-    ev = m.events[0]
-    states = [state_at(v, ev.at_s) for v in p.vehicles]
-    r = replan(m, p, states, ev.zone, np.random.default_rng(1))
-    assert r.affected == [1]
-    assert 2 in r.replanned
-    sep = m.planner.separation_m
-    assert r.plan.min_separation_m >= sep and r.plan.min_approach_4d_m >= sep
-    st = states[1]
-    course = st.velocity_mps[:2] / np.linalg.norm(st.velocity_mps[:2])
-    expect = st.position_m.copy()
-    expect[:2] += m.vehicle(2).turn_radius_m * course
-    np.testing.assert_allclose(r.new_start_m[2], expect, atol=1e-6)
-    w2 = r.plan.vehicle(2).waypoints_m
-    np.testing.assert_allclose(w2[0], st.position_m)
-    np.testing.assert_allclose(w2[1], expect, atol=1e-6)
-    assert all(vp.feasible for vp in r.plan.vehicles)
-
-
 def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:
     m, p = city_plan
     states = [state_at(v, 12.0) for v in p.vehicles]
