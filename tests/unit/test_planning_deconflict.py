@@ -1,17 +1,26 @@
-"""Separation (deconflict): the paper's corridor between the other paths, the 3D fallback, and a
-pair that cannot be separated in 3D (failure, or acceptance by the 4D rule when asked for)."""
+"""Separation (deconflict): the paper's corridor between the other paths, the 3D fallback, a pair
+that cannot be separated in 3D (failure, or acceptance by the 4D rule when asked for), emergency
+replanning that moves an unaffected vehicle, and the regressions of the review of that change."""
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
-from gcs_planner.planning import separation
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.deconflict import (
+    Team,
+    coordinate_team,
+    plan_view_distance_m,
+    resolve_separation,
+)
 from gcs_planner.planning.emergency import VehicleState, replan
 from gcs_planner.planning.planner import plan
+from gcs_planner.planning.vehicle_path import geometry_for, plan_vehicle
 from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import Building, NoFlyZone, World
 
@@ -28,9 +37,9 @@ SETTINGS = PlannerSettings(
 )
 
 
-def vehicle(i: int, start, goal) -> Vehicle:
+def vehicle(i: int, start, goal, name: str | None = None) -> Vehicle:
     return Vehicle(
-        f"uav{i}", i, np.array(start, float), np.array(goal, float), 4.0, 12.0, 3000.0, 10.0
+        name or f"uav{i}", i, np.array(start, float), np.array(goal, float), 4.0, 12.0, 3000.0, 10.0
     )
 
 
@@ -49,23 +58,20 @@ def test_pair_on_one_side_of_a_tower_is_replanned_between_the_paths() -> None:
     assert any("replanned between the other paths" in n for n in p.notes), p.notes
     assert p.min_separation_m >= 20.0 and p.min_approach_4d_m >= 20.0
     # no crossing in plan view: the legs keep 20 m apart even with the altitudes ignored
-    a, b = (np.array(vp.waypoints_m, float) for vp in p.vehicles)
-    a[:, 2] = b[:, 2] = 0.0
-    assert separation.path_distance(a, b) >= 20.0 - 1e-6
+    assert plan_view_distance_m(*(vp.waypoints_m for vp in p.vehicles)) >= 20.0 - 1e-6
 
 
 def swap_mission(altitude_max_m: float = 50.0) -> Mission:
     """Paths that must cross in plan view (the box is too tight to go around either end); in the
     default altitude band, thinner than the separation, 3D separation is impossible."""
-    s = PlannerSettings(
+    s = replace(
+        SETTINGS,
         pigeons=10,
         iterations_geomagnetic=10,
         iterations_landmark=5,
         waypoints=4,
-        separation_m=20.0,
-        altitude_min_m=40.0,
+        building_safety_m=10.0,
         altitude_max_m=altitude_max_m,
-        seed=1,
     )
     world = World((), np.array([-5.0, -5, 0]), np.array([305.0, 305, 100]))
     vs = [vehicle(1, [0, 0, 45], [300, 300, 45]), vehicle(2, [300, 100, 45], [100, 300, 45])]
@@ -77,9 +83,7 @@ def test_paths_that_must_cross_pass_above_or_below() -> None:
     p = plan(m, np.random.default_rng(1))
     assert any("replanned around the other paths (in 3D" in n for n in p.notes), p.notes
     assert p.min_separation_m >= 20.0 and p.min_approach_4d_m >= 20.0
-    a, b = (np.array(vp.waypoints_m, float) for vp in p.vehicles)
-    a[:, 2] = b[:, 2] = 0.0
-    assert separation.path_distance(a, b) < 20.0  # they do cross in plan view
+    assert plan_view_distance_m(*(vp.waypoints_m for vp in p.vehicles)) < 20.0  # they cross
 
 
 def test_paths_that_cannot_be_separated_in_3d_fail_with_the_pair_named() -> None:
@@ -122,18 +126,7 @@ def test_emergency_moves_an_unaffected_vehicle_when_the_affected_one_cannot_pass
     band thinner than the separation. A zone pops up against uav1's west side: its only way
     round passes within 20 m of uav2's path, so (the paper: restart the cooperative planning)
     uav2 is replanned as well, from one turning radius ahead, and both keep 20 m in 3D."""
-    s = PlannerSettings(
-        pigeons=14,
-        iterations_geomagnetic=20,
-        iterations_landmark=10,
-        waypoints=5,
-        building_safety_m=5.0,
-        separation_m=20.0,
-        no_fly_margin_m=5.0,
-        altitude_min_m=40.0,
-        altitude_max_m=50.0,
-        seed=1,
-    )
+    s = replace(SETTINGS, no_fly_margin_m=5.0, altitude_max_m=50.0)
     vs = [vehicle(1, [0, 0, 45], [0, 900, 45]), vehicle(2, [40, 0, 45], [40, 900, 45])]
     world = World((), np.array([-50.0, -15, 0]), np.array([300.0, 915, 60]))
     m = Mission("squeeze", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
@@ -156,3 +149,78 @@ def test_emergency_moves_an_unaffected_vehicle_when_the_affected_one_cannot_pass
         np.testing.assert_allclose(r.new_start_m[st.sysid], ahead, atol=1e-6)
         np.testing.assert_allclose(vp.waypoints_m[:2], [st.position_m, ahead], atol=1e-6)
         assert vp.feasible and vp.min_no_fly_clearance_m >= 0.0
+
+
+# ---- regressions found in review (each failed before its fix) ---------------------------------
+
+
+def test_a_path_reported_between_the_others_does_not_cross_them_in_plan_view() -> None:
+    """test_planning_team.test_crossing_paths_are_separated's mission: uav1 flies straight over
+    uav2's path (plan-view distance 0) and the note says 'between the other paths (in plan
+    view)'."""
+    vs = [
+        vehicle(1, [0, 0, 45], [300, 300, 45]),
+        vehicle(2, [300, 0, 45], [0, 300, 45]),
+    ]
+    world = World((), np.array([-100.0, -100, 0]), np.array([400.0, 400, 100]))
+    m = Mission("x", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
+    p = plan(m, np.random.default_rng(1))
+    assert p.min_separation_m >= 20.0
+    between = [n for n in p.notes if "replanned between the other paths" in n]
+    if between:
+        a, b = (vp.waypoints_m for vp in p.vehicles)
+        assert plan_view_distance_m(a, b) > 1.0, between  # a crossing is ~0
+
+
+def test_a_4d_failure_names_the_pair_that_is_too_close_in_time() -> None:
+    """a crosses b's and c's paths long after/before them (0 m in 3D, ~100 m in 4D: fine under
+    the 4D rule); b and c fly side by side 15 m apart (the real 4D conflict)."""
+    paths = [
+        np.array([[250, -100, 45], [250, 200, 45]], float),
+        np.array([[0, 0, 45], [300, 0, 45]], float),
+        np.array([[0, 15, 45], [300, 15, 45]], float),
+    ]
+    vs = [
+        vehicle(k + 1, p[0], p[-1], name=n)
+        for k, (n, p) in enumerate(zip("abc", paths, strict=True))
+    ]
+    world = World((), np.array([-100.0, -200, 0]), np.array([400.0, 300, 100]))
+    m = Mission("4d", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
+    cfg = PlannerConfig(settings=SETTINGS, separation_rule="4d")
+    geo = geometry_for(m, cfg)
+    team = Team(list(vs), [None] * 3, [p.copy() for p in paths], [0.0] * 3, [])
+    co = coordinate_team(team, geo, cfg)
+    with pytest.raises(InfeasibleMissionError) as e:
+        resolve_separation(
+            team, geo, cfg, np.random.default_rng(0), None, co, replannable=[False] * 3
+        )
+    assert "b and c" in str(e.value), str(e.value)
+
+
+def test_shortest_pick_keeps_a_preferred_replan_that_separates_the_pair() -> None:
+    tower = box(120.0, -10.0, 180.0, 150.0, 200.0)
+    world = World((tower,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
+    vs = [
+        vehicle(1, [0, -30, 45], [300, -30, 45]),
+        vehicle(2, [0, 30, 45], [300, 30, 45]),
+    ]
+    m = Mission("between", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
+    cfg = PlannerConfig(settings=SETTINGS, separation_pick="shortest")
+    geo = geometry_for(m, cfg)
+    rng = np.random.default_rng(1)
+    res = [plan_vehicle(v, v.start_m, geo, cfg, r) for v, r in zip(vs, rng.spawn(2), strict=True)]
+    team = Team(list(vs), list(res), [r.waypoints_m for r in res], [0.0, 0.0], [])
+    co = coordinate_team(team, geo, cfg)
+    # uav2 is the vehicle the zone affects; uav1 is not
+    resolve_separation(team, geo, cfg, rng, None, co, preferred=[False, True])
+    assert any(n.startswith("uav2: replanned") for n in team.notes)  # uav2's own replan worked
+    assert team.replanned == {1}, team.notes
+
+
+def test_route_frame_without_a_corridor_route_is_an_infeasible_mission() -> None:
+    wall = box(140.0, -130.0, 160.0, 270.0, 200.0)  # across the world, above the band
+    world = World((wall,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
+    v = vehicle(1, [0, 0, 45], [300, 0, 45])
+    m = Mission("wall", Origin(47.0, 8.0, 400.0), world, (v,), SETTINGS)
+    with pytest.raises(InfeasibleMissionError, match="uav1"):
+        plan(m, np.random.default_rng(1), config=PlannerConfig(settings=SETTINGS, frame="route"))
