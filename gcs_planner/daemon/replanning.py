@@ -29,6 +29,7 @@ from gcs_planner.daemon.progress import predict_state
 from gcs_planner.daemon.vehicle import MODE_AUTO, VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.items import waypoint_seqs
+from gcs_planner.planning import cooperation
 from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
 
@@ -89,15 +90,8 @@ class ReplanMixin:
                 seqs = waypoint_seqs(fm.items)
                 if not seqs or vc.track.current_seq < seqs[0]:
                     continue  # still taking off: the mission's own speed item comes first
-                v = vc.vehicle
-                speed = float(
-                    np.clip(
-                        self._remaining_length_m(vc) / (arrival_s - now),
-                        v.speed_min_mps,
-                        v.speed_max_mps,
-                    )
-                )
-                if abs(speed - fm.speed_mps) > 0.15:
+                speed = self._speed_for_arrival_mps(vc, arrival_s - now)
+                if abs(speed - fm.speed_mps) > 0.05:  # 0.15 m/s let a vehicle end 4-5 s late
                     async with vc.lock:
                         if await vc.set_speed(speed):
                             fm.speed_mps = speed
@@ -154,13 +148,23 @@ class ReplanMixin:
             out.append(VehicleState(s, pos, vel, idx, arrived=vc.arrived))
         return out
 
-    def _remaining_length_m(self, vc: VehicleControl) -> float:
+    def _remaining_path_m(self, vc: VehicleControl) -> np.ndarray:
         fm, t = vc.mission, vc.track
         if fm is None or t.position_m is None:
-            return 0.0
+            return np.zeros((0, 3))
         k = fm.next_waypoint_index(t.current_seq)
-        w = np.vstack([t.position_m[None, :], fm.waypoints_m[k:]])
-        return float(np.sum(np.linalg.norm(np.diff(w, axis=0), axis=1)))
+        return np.vstack([t.position_m[None, :], fm.waypoints_m[k:]])
+
+    def _speed_for_arrival_mps(self, vc: VehicleControl, time_left_s: float) -> float:
+        v = vc.vehicle
+        return cooperation.speed_for_time_mps(
+            self._remaining_path_m(vc),
+            time_left_s,
+            v.speed_min_mps,
+            v.speed_max_mps,
+            v.climb_rate_mps,
+            v.descent_rate_mps,
+        )
 
     async def _wait_stopped(self, sysids: list[int], timeout_s: float) -> None:
         end = time.monotonic() + timeout_s
@@ -336,14 +340,7 @@ class ReplanMixin:
                 await self._apply(vc, new_fm, save=False)
                 out[vc.sysid] = vp.cruise_speed_mps
                 continue
-            v = vc.vehicle
-            speed = float(
-                np.clip(
-                    self._remaining_length_m(vc) / max(arrival_s - now, 1e-3),
-                    v.speed_min_mps,
-                    v.speed_max_mps,
-                )
-            )
+            speed = self._speed_for_arrival_mps(vc, max(arrival_s - now, 1e-3))
             if abs(speed - fm.speed_mps) > 0.05 and await vc.set_speed(speed):
                 fm.speed_mps = speed
             out[vc.sysid] = fm.speed_mps

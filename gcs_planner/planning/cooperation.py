@@ -125,3 +125,44 @@ def lengthen(
                 if legs_clear(legs[:-1], legs[1:]):
                     return np.concatenate([w[: i + 1], ring, w[i + 1 :]]), i
     return None
+
+
+def flight_time_s(
+    path_m: FloatArray, speed_mps: float, climb_rate_mps: float, descent_rate_mps: float
+) -> float:
+    """Time to fly a polyline (K, 3) at ``speed_mps``: each leg takes its length over the speed,
+    or its height change over the climb or descent rate where that is longer (a steep leg is
+    flown at the vertical rate whatever the speed)."""
+    seg = np.diff(np.asarray(path_m, dtype=float).reshape(-1, 3), axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    dz = seg[:, 2]
+    vertical_s = np.where(dz > 0, dz / climb_rate_mps, -dz / descent_rate_mps)
+    return float(np.maximum(length / max(speed_mps, 1e-9), vertical_s).sum())
+
+
+def speed_for_time_mps(
+    path_m: FloatArray,
+    time_s: float,
+    speed_min_mps: float,
+    speed_max_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+) -> float:
+    """The cruise speed within [min, max] whose ``flight_time_s`` over the path is ``time_s``
+    (the limit that comes closest when none is): what keeps a flying team arriving together."""
+    w = np.asarray(path_m, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return float(speed_min_mps)
+
+    def duration_s(speed: float) -> float:
+        return flight_time_s(w, speed, climb_rate_mps, descent_rate_mps)
+
+    lo, hi = float(speed_min_mps), float(speed_max_mps)
+    if duration_s(hi) >= time_s:
+        return hi
+    if duration_s(lo) <= time_s:
+        return lo
+    for _ in range(40):  # the duration falls as the speed rises
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if duration_s(mid) > time_s else (lo, mid)
+    return 0.5 * (lo + hi)

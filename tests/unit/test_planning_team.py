@@ -60,6 +60,22 @@ def test_empty_window_and_the_loiter_that_fixes_it() -> None:
     assert cooperation.lengthen(w, 50.0, 10.0, lambda a, b: False, 10.0) is None
 
 
+def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
+    # 100 m level, then a 30 m descent over 10 m: at 5 m/s the descent takes 30 / 3 = 10 s, not
+    # its length over the speed (6.3 s)
+    w = np.array([[0.0, 0, 70], [100.0, 0, 70], [110.0, 0, 40]])
+    assert cooperation.flight_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0)
+    # the speed that makes it 40 s: the level leg gets the 30 s the descent leaves
+    v = cooperation.speed_for_time_mps(w, 40.0, 1.0, 12.0, 5.0, 3.0)
+    assert v == pytest.approx(100.0 / 30.0, rel=1e-6)
+    assert cooperation.flight_time_s(w, v, 5.0, 3.0) == pytest.approx(40.0, rel=1e-6)
+    # a plain length / time would have asked for 131.6 / 40 = 3.29 m/s and been late
+    assert v > np.linalg.norm(np.diff(w, axis=0), axis=1).sum() / 40.0
+    # out of reach: the limits
+    assert cooperation.speed_for_time_mps(w, 12.0, 1.0, 12.0, 5.0, 3.0) == 12.0
+    assert cooperation.speed_for_time_mps(w, 1e4, 1.0, 12.0, 5.0, 3.0) == 1.0
+
+
 def test_loiter_polygon_is_closed_with_exact_length_and_min_radius() -> None:
     at = np.array([10.0, 20.0, 40.0])
     ring = cooperation.loiter_polygon(at, np.array([1.0, 0.0, 0.0]), 500.0, 30.0)
