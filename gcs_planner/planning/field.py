@@ -300,20 +300,8 @@ class SlackField:
         v = (altitude_m - self.altitude0_m) / self.step_altitude_m
         i0 = np.clip(np.floor(u).astype(np.intp), 0, nl - 2)
         k0 = np.clip(np.floor(v).astype(np.intp), 0, nz - 2)
-        fu = (u - i0) * self.step_lateral_m
-        fv = (v - k0) * self.step_altitude_m
-        flat = self.slack.reshape(-1)
-        rows = np.arange(s)[None, :] if sample is None else sample
-        base_idx = rows * (nl * nz) + i0 * nz + k0
-        best = np.full(lateral_m.shape, -np.inf)
-        for di in (0, 1):
-            du = fu - di * self.step_lateral_m
-            du2 = du * du
-            for dk in (0, 1):
-                dv = fv - dk * self.step_altitude_m
-                val = flat[base_idx + (di * nz + dk)] - np.sqrt(du2 + dv * dv)
-                np.maximum(best, val, out=best)
-        return best
+        rows = np.broadcast_to(np.arange(s)[None, :], u.shape) if sample is None else sample
+        return self._bound_at(u, v, i0, k0, rows)
 
 
 def _pow2(x: float) -> bool:
