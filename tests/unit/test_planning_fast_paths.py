@@ -4,30 +4,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from city_worlds import small_city_world
 
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry, slack_cap
 from gcs_planner.planning.planner import plan
-from gcs_planner.world.city import CitySpec, generate_city
 from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import WindZone, World
 from gcs_planner.world.query import PrismSet
 
 
 def city_world(wind=()) -> World:
-    spec = CitySpec(
-        size_m=(400.0, 400.0),
-        block_m=70.0,
-        street_m=30.0,
-        height_min_m=15.0,
-        height_max_m=60.0,
-        density=0.6,
-        keep_clear_m=((0, 0, 30), (400, 400, 30), (0, 400, 30), (400, 0, 30)),
-    )
-    b = generate_city(spec, np.random.default_rng(5))
-    return World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), tuple(wind), ())
+    return small_city_world(wind)
 
 
 WIND = (

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from city_worlds import small_city_world
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
@@ -11,7 +12,6 @@ from gcs_planner.planning import cooperation, separation
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.emergency import VehicleState, affected_vehicles, replan
 from gcs_planner.planning.planner import geometry_for, plan
-from gcs_planner.world.city import CitySpec, generate_city
 from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import NoFlyZone, World
 
@@ -121,17 +121,7 @@ def vehicle(i: int, start, goal) -> Vehicle:
 
 
 def small_city_mission(vehicles, settings=FAST, zones=()) -> Mission:
-    spec = CitySpec(
-        size_m=(400.0, 400.0),
-        block_m=70.0,
-        street_m=30.0,
-        height_min_m=15.0,
-        height_max_m=60.0,
-        density=0.6,
-        keep_clear_m=((0, 0, 30), (400, 400, 30), (0, 400, 30), (400, 0, 30)),
-    )
-    b = generate_city(spec, np.random.default_rng(5))
-    world = World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), (), tuple(zones))
+    world = small_city_world(zones=zones)
     return Mission("t", Origin(47.0, 8.0, 400.0), world, tuple(vehicles), settings)
 
 

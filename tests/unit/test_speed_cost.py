@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from city_worlds import small_city_world
 
 from gcs_planner.mission.model import PlannerSettings, Vehicle
 from gcs_planner.planning import cost as cost_mod
@@ -13,23 +14,10 @@ from gcs_planner.planning.cost import PathCost, spline_components
 from gcs_planner.planning.field import SlackField
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.single import build_cost
-from gcs_planner.world.city import CitySpec, generate_city
-from gcs_planner.world.model import World
 
 
 def city_geometry() -> WorldGeometry:
-    spec = CitySpec(
-        size_m=(400.0, 400.0),
-        block_m=70.0,
-        street_m=30.0,
-        height_min_m=15.0,
-        height_max_m=60.0,
-        density=0.6,
-        keep_clear_m=((0, 0, 30), (400, 400, 30), (0, 400, 30), (400, 0, 30)),
-    )
-    b = generate_city(spec, np.random.default_rng(5))
-    world = World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), (), ())
-    return WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
+    return WorldGeometry.build(small_city_world(), building_required_m=8.0, no_fly_margin_m=5.0)
 
 
 def vehicle(start: tuple[float, float], goal: tuple[float, float]) -> Vehicle:

@@ -3,26 +3,16 @@
 from __future__ import annotations
 
 import numpy as np
+from city_worlds import CORNERS, small_city_world
 
 from gcs_planner.planning.geometry import WorldGeometry
-from gcs_planner.world.city import CitySpec, generate_city
 from gcs_planner.world.model import WindZone, World
 from gcs_planner.world.query import _SEGMENT_TOL_M, PrismSet
 
 
 def city() -> World:
-    spec = CitySpec(
-        size_m=(400.0, 400.0),
-        block_m=70.0,
-        street_m=30.0,
-        height_min_m=15.0,
-        height_max_m=60.0,
-        density=0.6,
-        keep_clear_m=((0, 0, 30), (400, 400, 30)),
-    )
-    b = generate_city(spec, np.random.default_rng(5))
     wind = (WindZone(np.array([200.0, 200.0]), 40.0, 20.0, 0.0, 1000.0),)
-    return World(b, np.array([-50.0, -50, 0]), np.array([450.0, 450, 100]), wind, ())
+    return small_city_world(wind, keep_clear_m=CORNERS[:2])
 
 
 def plain_segment_clearance(ps: PrismSet, a: np.ndarray, b: np.ndarray, cap: float) -> np.ndarray:
