@@ -32,6 +32,20 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         help="optimiser (default: the mission's)",
     )
+    p.add_argument(
+        "--separation-rule",
+        choices=["3d", "4d"],
+        default="3d",
+        help="3d (default): the paths keep separation_m apart, so the vehicles do; 4d: only the "
+        "vehicles at their assigned speeds must (paths may cross if their timing differs)",
+    )
+    p.add_argument(
+        "--separation-pick",
+        choices=["fitness", "shortest"],
+        default="fitness",
+        help="which vehicle of a conflicting pair is replanned: fitness (default, the paper): the "
+        "worse one; shortest: both are, the shorter team is kept (slower to plan)",
+    )
     p.add_argument("--no-plot", action="store_true", help="skip plan.png")
     p.add_argument(
         "--workers",
@@ -134,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     from gcs_planner.export.wpl import write_wpl
     from gcs_planner.mavlink.items import mission_items
     from gcs_planner.mission.loader import load_mission
+    from gcs_planner.planning.config import PlannerConfig
     from gcs_planner.planning.planner import plan
     from gcs_planner.world.geodesy import enu_to_lla
 
@@ -150,11 +165,15 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     workers = default_workers(len(mission.vehicles)) if args.workers <= 0 else int(args.workers)
     workers = min(workers, len(mission.vehicles))
+    config = PlannerConfig(
+        settings=s, separation_rule=args.separation_rule, separation_pick=args.separation_pick
+    )
+    rng = np.random.default_rng(s.seed)
     try:
         if workers > 1:
-            p = plan(mission, np.random.default_rng(s.seed), progress=bars, map_fn=ForkMap(workers))
+            p = plan(mission, rng, progress=bars, config=config, map_fn=ForkMap(workers))
         else:
-            p = plan(mission, np.random.default_rng(s.seed), progress=bars)
+            p = plan(mission, rng, progress=bars, config=config)
     finally:
         bars.close()
     wall = time.perf_counter() - t0

@@ -104,3 +104,12 @@ def test_infeasible_mission_is_one_line_exit_2(tmp_path, capsys) -> None:
     assert rc == 2
     err = capsys.readouterr().err
     assert "infeasible" in err and "range" in err and err.count("\n") == 1
+
+
+def test_separation_switches_reach_the_planner(tmp_path) -> None:
+    (tmp_path / "m.yaml").write_text(MISSION)
+    args = ["plan", str(tmp_path / "m.yaml"), "--out", str(tmp_path / "o"), "--quiet", "--no-plot"]
+    rc = main([*args, "--seed", "5", "--separation-rule", "4d", "--separation-pick", "shortest"])
+    assert rc == 0
+    st = json.loads((tmp_path / "o" / "report.json").read_text())["planner"]["settings"]
+    assert st["separation_rule"] == "4d" and st["separation_pick"] == "shortest"
