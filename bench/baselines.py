@@ -43,6 +43,19 @@ from gcs_planner.world.query import PrismSet
 
 METHODS = ("ecm-pio", "pio", "pso", "de", "cma-es", "random")
 OMPL_PLANNERS = ("RRTstar", "InformedRRTstar", "BITstar")
+# methods that need a package of the `baselines` extra (pip install -e '.[baselines]')
+_METHOD_PACKAGE = {"pso": "pyswarms", "cma-es": "cma"}
+
+
+def unavailable_methods(methods: list[str]) -> dict[str, str]:
+    """The methods among ``methods`` whose optional package is not installed, with that package."""
+    import importlib.util
+
+    return {
+        m: pkg
+        for m in methods
+        if (pkg := _METHOD_PACKAGE.get(m)) is not None and importlib.util.find_spec(pkg) is None
+    }
 
 
 def budget_of(config: PlannerConfig) -> int:
@@ -443,6 +456,7 @@ def with_budget_note(config: PlannerConfig) -> str:
 
 __all__ = [
     "METHODS",
+    "unavailable_methods",
     "OMPL_PLANNERS",
     "Cmaes",
     "De",

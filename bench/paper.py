@@ -738,6 +738,9 @@ def main() -> None:
     only = [s for s in args.only.split(",") if s]
     names = [s for s in args.scenarios.split(",") if s]
     methods = [m for m in args.methods.split(",") if m]
+    for meth, pkg in bl.unavailable_methods(methods).items():
+        print(f"{meth} skipped: package {pkg!r} is not installed (pip install -e '.[baselines]')")
+        methods.remove(meth)
     if bl.ompl_available() is not None and "ompl" in only:
         print(f"OMPL unavailable: {bl.ompl_available()}", flush=True)
         only.remove("ompl")
