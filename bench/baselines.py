@@ -24,10 +24,8 @@ the length of what it returns, takeoff and landing columns included, checked lik
 
 from __future__ import annotations
 
-import contextlib
 import math
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -41,21 +39,24 @@ from gcs_planner.planning.problem import Problem
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.world.query import PrismSet
 
-METHODS = ("ecm-pio", "pio", "pso", "de", "cma-es", "random")
+METHODS = ("ecm-pio", "pio", "pso", "de", "ga", "cma-es", "random")
 OMPL_PLANNERS = ("RRTstar", "InformedRRTstar", "BITstar")
 # methods that need a package of the `baselines` extra (pip install -e '.[baselines]')
-_METHOD_PACKAGE = {"pso": "pyswarms", "cma-es": "cma"}
+_METHOD_PACKAGES = {m: ("pymoo",) for m in ("pso", "de", "ga", "random")} | {
+    "cma-es": ("pymoo", "cma")
+}
 
 
 def unavailable_methods(methods: list[str]) -> dict[str, str]:
     """The methods among ``methods`` whose optional package is not installed, with that package."""
     import importlib.util
 
-    return {
-        m: pkg
-        for m in methods
-        if (pkg := _METHOD_PACKAGE.get(m)) is not None and importlib.util.find_spec(pkg) is None
-    }
+    out = {}
+    for m in methods:
+        missing = [p for p in _METHOD_PACKAGES.get(m, ()) if importlib.util.find_spec(p) is None]
+        if missing:
+            out[m] = ", ".join(missing)
+    return out
 
 
 def budget_of(config: PlannerConfig) -> int:
@@ -86,152 +87,44 @@ def _report(tr: Tracker, cb: Callback | None, stage: str, k: int, n: int) -> Non
 
 
 @dataclass
-class Pso:
+class PymooOptimiser:
+    """A pymoo single-objective algorithm driven through its ask/tell interface on the planner's
+    ``Problem``: every batch it asks for is evaluated by the planner's cost (through ``Tracker``,
+    which keeps the best point and the budget), and the run stops before a batch would exceed the
+    budget. The planner's seeded initial swarm is the first population (or, for CMA-ES and random
+    search, evaluated first, CMA-ES starting at its best point)."""
+
+    method: str
     pigeons: int = 50
-    name: str = "pso"
+    budget: int | None = None
 
-    def minimize(
-        self,
-        problem: Problem,
-        rng: np.random.Generator,
-        *,
-        max_evaluations: int | None = None,
-        callback: Callback | None = None,
-    ) -> OptimResult:
-        import pyswarms as ps  # optional extra
+    @property
+    def name(self) -> str:
+        return self.method
 
-        budget = int(max_evaluations or 100 * self.pigeons)
-        tr = Tracker(problem, budget)
-        iters = max(budget // self.pigeons, 1)
-        x0 = problem.initial(rng, self.pigeons, problem.dim)
-        dim = problem.dim
-        # pyswarms draws from numpy's global generator (also when it builds the swarm): seed it
-        # from ours for the whole run and restore it afterwards (bench edge only)
-        state = np.random.get_state()
-        np.random.seed(int(rng.integers(2**31 - 1)))
-        opt = ps.single.GlobalBestPSO(
-            n_particles=self.pigeons,
-            dimensions=dim,
-            options={"c1": 1.49618, "c2": 1.49618, "w": 0.7298},
-            bounds=(np.zeros(dim), np.ones(dim)),
-            init_pos=x0,
-            bh_strategy="nearest",
-            velocity_clamp=(-0.5, 0.5),
-        )
-        k = [0]
+    def _algorithm(self, x0: np.ndarray, x_best: np.ndarray) -> object:
+        from pymoo.algorithms.soo.nonconvex.cmaes import CMAES
+        from pymoo.algorithms.soo.nonconvex.de import DE
+        from pymoo.algorithms.soo.nonconvex.ga import GA
+        from pymoo.algorithms.soo.nonconvex.pso import PSO
+        from pymoo.algorithms.soo.nonconvex.random_search import RandomSearch as PmRandom
 
-        def f(x: np.ndarray) -> np.ndarray:
-            out = tr.evaluate(np.clip(x, 0.0, 1.0))
-            k[0] += 1
-            _report(tr, callback, "pso", k[0], iters)
-            return out
-
-        try:
-            opt.optimize(f, iters=iters, verbose=False)
-        finally:
-            np.random.set_state(state)
-        return tr.result()
-
-
-@dataclass
-class De:
-    pigeons: int = 50
-    mutation: tuple[float, float] = (0.5, 1.0)
-    recombination: float = 0.7
-    name: str = "de"
-
-    def minimize(
-        self,
-        problem: Problem,
-        rng: np.random.Generator,
-        *,
-        max_evaluations: int | None = None,
-        callback: Callback | None = None,
-    ) -> OptimResult:
-        from scipy.optimize import differential_evolution
-
-        budget = int(max_evaluations or 100 * self.pigeons)
-        tr = Tracker(problem, budget)
-        x0 = problem.initial(rng, self.pigeons, problem.dim)
-        gens = max(budget // self.pigeons - 1, 1)
-        k = [0]
-
-        def f(x: np.ndarray) -> np.ndarray:  # vectorised: x is (dim, S)
-            out = tr.evaluate(np.clip(np.atleast_2d(x.T), 0.0, 1.0))
-            k[0] += 1
-            _report(tr, callback, "de", k[0], gens + 1)
-            return out
-
-        differential_evolution(
-            f,
-            [(0.0, 1.0)] * problem.dim,
-            init=x0,
-            maxiter=gens,
-            tol=0.0,
-            atol=0.0,
-            mutation=self.mutation,
-            recombination=self.recombination,
-            polish=False,
-            vectorized=True,
-            updating="deferred",
-            rng=rng,
-        )
-        return tr.result()
-
-
-@dataclass
-class Cmaes:
-    pigeons: int = 50
-    sigma0: float = 0.2
-    name: str = "cma-es"
-
-    def minimize(
-        self,
-        problem: Problem,
-        rng: np.random.Generator,
-        *,
-        max_evaluations: int | None = None,
-        callback: Callback | None = None,
-    ) -> OptimResult:
-        import cma  # optional extra
-
-        budget = int(max_evaluations or 100 * self.pigeons)
-        tr = Tracker(problem, budget)
-        tr.evaluate(problem.initial(rng, self.pigeons, problem.dim))
-        _report(tr, callback, "cma-es", 0, 0)
-        k = 0
-        while tr.x_best is not None and tr.can_spend(8):
-            es = cma.CMAEvolutionStrategy(
-                np.clip(tr.x_best, 0.02, 0.98),
-                self.sigma0,
-                {
-                    "bounds": [0.0, 1.0],
-                    "seed": int(rng.integers(1, 2**31 - 1)),
-                    "verbose": -9,
-                    "maxfevals": budget - tr.used,
-                    "tolfun": 1e-12,
-                    "tolx": 1e-9,
-                },
+        n = self.pigeons
+        if self.method == "pso":
+            return PSO(pop_size=n, sampling=x0, adaptive=True)
+        if self.method == "de":
+            return DE(
+                pop_size=n, sampling=x0, variant="DE/best/1/bin", CR=0.7, F=0.8, dither="vector"
             )
-            while not es.stop():
-                lam = es.popsize
-                if not tr.can_spend(lam):
-                    break
-                x = np.array(es.ask())
-                fx = tr.evaluate(np.clip(x, 0.0, 1.0))
-                es.tell(list(x), fx.tolist())
-                k += 1
-                _report(tr, callback, "cma-es", k, 0)
-            else:
-                continue  # converged: restart from the best with the budget left
-            break
-        return tr.result()
-
-
-@dataclass
-class RandomSearch:
-    pigeons: int = 50
-    name: str = "random"
+        if self.method == "ga":
+            return GA(pop_size=n, sampling=x0, eliminate_duplicates=False)
+        if self.method == "cma-es":
+            return CMAES(
+                x0=np.clip(x_best, 0.02, 0.98), sigma=0.2, restarts=20, tolfun=1e-12, tolx=1e-9
+            )
+        if self.method == "random":
+            return PmRandom(n_points_per_iteration=n)
+        raise ValueError(f"unknown method {self.method!r}; one of {', '.join(PYMOO_METHODS)}")
 
     def minimize(
         self,
@@ -241,48 +134,43 @@ class RandomSearch:
         max_evaluations: int | None = None,
         callback: Callback | None = None,
     ) -> OptimResult:
-        budget = int(max_evaluations or 100 * self.pigeons)
+        from pymoo.core.problem import Problem as PmProblem
+        from pymoo.core.termination import NoTermination
+
+        budget = int(max_evaluations or self.budget or 100 * self.pigeons)
         tr = Tracker(problem, budget)
-        tr.evaluate(problem.initial(rng, self.pigeons, problem.dim))
-        _report(tr, callback, "random", 0, 0)
+        x0 = problem.initial(rng, self.pigeons, problem.dim)
+        if self.method in ("cma-es", "random"):
+            tr.evaluate(x0)
+            _report(tr, callback, self.method, 0, 0)
+        assert tr.x_best is not None or self.method not in ("cma-es", "random")
+        algo = self._algorithm(x0, tr.x_best if tr.x_best is not None else x0[0])
+        space = PmProblem(n_var=problem.dim, n_obj=1, xl=0.0, xu=1.0)
+        algo.setup(space, termination=NoTermination(), seed=int(rng.integers(2**31 - 1)))  # type: ignore[attr-defined]
         k = 0
-        while tr.can_spend(self.pigeons):
-            tr.evaluate(rng.random((self.pigeons, problem.dim)))
+        while True:
+            pop = algo.ask()  # type: ignore[attr-defined]
+            x = np.clip(np.atleast_2d(pop.get("X")), 0.0, 1.0)
+            if not tr.can_spend(len(x)):
+                break
+            pop.set("F", tr.evaluate(x)[:, None])
+            algo.tell(infills=pop)  # type: ignore[attr-defined]
             k += 1
-            _report(tr, callback, "random", k, 0)
+            _report(tr, callback, self.method, k, 0)
         return tr.result()
 
 
-_EXTRA = {"pso": Pso, "de": De, "cma-es": Cmaes, "random": RandomSearch}
+PYMOO_METHODS = ("pso", "de", "ga", "cma-es", "random")
 
 
-class _Budgeted:
-    """An optimiser forced to stop at ``budget`` evaluations (the planner passes none)."""
-
-    def __init__(self, inner: object, budget: int) -> None:
-        self.inner, self.budget = inner, budget
-        self.name = getattr(inner, "name", "?")
-
-    def minimize(self, problem, rng, *, max_evaluations=None, callback=None):  # type: ignore[no-untyped-def]
-        return self.inner.minimize(  # type: ignore[attr-defined]
-            problem, rng, max_evaluations=self.budget, callback=callback
+def register_baselines(budget: int) -> None:
+    """Make the pymoo baselines buildable by name by the planner (``optimisers.make``), each at
+    ``budget`` evaluations."""
+    for method in PYMOO_METHODS:
+        optimisers.register(
+            method,
+            lambda method=method, **kw: PymooOptimiser(method, int(kw["pigeons"]), budget),  # type: ignore[misc]
         )
-
-
-@contextlib.contextmanager
-def _swap_optimiser(method: str, pigeons: int, budget: int) -> Iterator[list[int]]:
-    original = optimisers.make
-    used = [0]
-
-    def make(name: str, **kwargs: object):  # type: ignore[no-untyped-def]
-        used[0] += 1
-        return _Budgeted(_EXTRA[method](pigeons=pigeons), budget)
-
-    optimisers.make = make  # type: ignore[assignment]
-    try:
-        yield used
-    finally:
-        optimisers.make = original  # type: ignore[assignment]
 
 
 def config_for(method: str, config: PlannerConfig) -> PlannerConfig:
@@ -299,16 +187,11 @@ def plan_with(
     rng: np.random.Generator,
 ) -> SingleResult:
     """``planner.plan_vehicle`` with ``method`` as the optimiser, at ECM-PIO's budget."""
-    if method in ("ecm-pio", "pio"):
-        return plan_vehicle(vehicle, vehicle.start_m, geometry, config_for(method, config), rng)  # type: ignore[arg-type]
-    if method not in _EXTRA:
+    if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; one of {', '.join(METHODS)}")
-    cfg = config_for(method, config)
-    with _swap_optimiser(method, cfg.settings.pigeons, budget_of(config)) as used:
-        res = plan_vehicle(vehicle, vehicle.start_m, geometry, cfg, rng)  # type: ignore[arg-type]
-    if not used[0]:
-        raise RuntimeError("the planner no longer builds its optimiser via optimisers.make")
-    return res
+    if method in PYMOO_METHODS:
+        register_baselines(budget_of(config))
+    return plan_vehicle(vehicle, vehicle.start_m, geometry, config_for(method, config), rng)  # type: ignore[arg-type]
 
 
 # ---- OMPL ----------------------------------------------------------------------------------------
@@ -458,11 +341,10 @@ __all__ = [
     "METHODS",
     "unavailable_methods",
     "OMPL_PLANNERS",
-    "Cmaes",
-    "De",
     "OmplRun",
-    "Pso",
-    "RandomSearch",
+    "PYMOO_METHODS",
+    "PymooOptimiser",
+    "register_baselines",
     "budget_of",
     "config_for",
     "ompl_available",

@@ -1,4 +1,4 @@
-"""Smoke tests of the benchmark's baselines: budgets, determinism, the optimiser swap, scenarios."""
+"""Smoke tests of the benchmark's baselines: budgets, determinism, the planner building them, scenarios."""
 
 from __future__ import annotations
 
@@ -22,24 +22,31 @@ def _sphere(dim: int = 6) -> Problem:
     return Problem(dim, lambda x: np.sum((x - target) ** 2, axis=1))
 
 
-@pytest.mark.parametrize("cls", [bl.Pso, bl.De, bl.Cmaes, bl.RandomSearch])
-def test_baseline_respects_budget_and_improves(cls):
+@pytest.mark.parametrize("method", bl.PYMOO_METHODS)
+def test_baseline_respects_budget_and_improves(method):
     p = _sphere()
-    budget = 400 if cls is bl.Cmaes else 1000
-    res = cls(pigeons=20).minimize(p, np.random.default_rng(0), max_evaluations=budget)
+    budget = 1000
+    res = bl.PymooOptimiser(method, pigeons=20).minimize(
+        p, np.random.default_rng(0), max_evaluations=budget
+    )
     assert res.evaluations <= budget
+    assert res.evaluations > budget - 20  # stops only when the next batch would not fit
     assert p.evaluations == res.evaluations
     first = float(p.cost(p.initial(np.random.default_rng(0), 20, p.dim)).min())
     assert res.f_best <= first
     assert np.all(np.diff(res.history) <= 1e-15)  # best-so-far never worsens
-    if cls is not bl.RandomSearch:
+    if method != "random":
         assert res.f_best < 1e-2
 
 
-@pytest.mark.parametrize("cls", [bl.Pso, bl.De, bl.Cmaes])
-def test_baseline_is_deterministic_per_seed(cls):
-    a = cls(pigeons=10).minimize(_sphere(), np.random.default_rng(7), max_evaluations=300)
-    b = cls(pigeons=10).minimize(_sphere(), np.random.default_rng(7), max_evaluations=300)
+@pytest.mark.parametrize("method", bl.PYMOO_METHODS)
+def test_baseline_is_deterministic_per_seed(method):
+    a = bl.PymooOptimiser(method, pigeons=10).minimize(
+        _sphere(), np.random.default_rng(7), max_evaluations=300
+    )
+    b = bl.PymooOptimiser(method, pigeons=10).minimize(
+        _sphere(), np.random.default_rng(7), max_evaluations=300
+    )
     assert a.f_best == b.f_best
     np.testing.assert_array_equal(a.x_best, b.x_best)
 
@@ -56,7 +63,7 @@ def test_pio_gets_ecm_pio_budget():
     assert 0 <= bl.budget_of(cfg) - spent < s.pigeons
 
 
-def test_swap_uses_the_baseline_and_restores_the_factory(monkeypatch):
+def test_plan_with_builds_the_baseline_inside_the_planner():
     from gcs_planner.mission.loader import load_mission
     from gcs_planner.planning.config import PlannerConfig
     from gcs_planner.planning.planner import geometry_for
@@ -72,12 +79,13 @@ def test_swap_uses_the_baseline_and_restores_the_factory(monkeypatch):
     )
     cfg = PlannerConfig(settings=settings, polish_evaluations=0)
     geo = geometry_for(m, cfg)
-    original = optimisers.make
     res = bl.plan_with("random", m.vehicles[0], geo, cfg, np.random.default_rng(1))
-    assert optimisers.make is original
-    # the random search spent exactly ECM-PIO's budget (plus the frame probe, if any)
-    assert bl.budget_of(cfg) <= res.evaluations <= bl.budget_of(cfg) + 20
+    assert isinstance(optimisers.make("random", pigeons=8), bl.PymooOptimiser)
+    # the random search spent ECM-PIO's budget, to within one batch (plus the frame probe, if any)
+    assert bl.budget_of(cfg) - 8 <= res.evaluations <= bl.budget_of(cfg) + 20
     assert res.length_m > 0
+    with pytest.raises(ValueError, match="unknown algorithm 'nope'"):
+        optimisers.make("nope")
 
 
 def test_popup_states_walk_the_legs():
