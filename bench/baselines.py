@@ -8,6 +8,7 @@ the optimiser differs: ``plan_with(method, ...)`` swaps it in for one call by wr
 evaluation budget ECM-PIO spends, ``M (1 + 2 Nc1 + Nc2)``:
 
 - ``ecm-pio``: the planner's ECM-PIO, unchanged.
+- ``ecm-pio-adaptive``: ECM-PIO with ``ecm_pio_mutation="adaptive"`` (optimisers/ecm_pio.py).
 - ``pio``: classic PIO (population halving in the landmark stage) with extra map-and-compass
   iterations so that it spends the same budget.
 - ``pso``: pyswarms ``GlobalBestPSO`` (Clerc's constriction coefficients, clipping at the box).
@@ -39,7 +40,7 @@ from gcs_planner.planning.problem import Problem
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.world.query import PrismSet
 
-METHODS = ("ecm-pio", "pio", "pso", "de", "ga", "cma-es", "random")
+METHODS = ("ecm-pio", "ecm-pio-adaptive", "pio", "pso", "de", "ga", "cma-es", "random")
 OMPL_PLANNERS = ("RRTstar", "InformedRRTstar", "BITstar")
 # methods that need a package of the `baselines` extra (pip install -e '.[baselines]')
 _METHOD_PACKAGES = {m: ("pymoo",) for m in ("pso", "de", "ga", "random")} | {
@@ -176,6 +177,8 @@ def register_baselines(budget: int) -> None:
 def config_for(method: str, config: PlannerConfig) -> PlannerConfig:
     if method == "pio":
         return pio_config(config)
+    if method == "ecm-pio-adaptive":  # ECM-PIO with its adaptive mutation around the best
+        return replace(config, ecm_pio_mutation="adaptive").with_settings(algorithm="ecm-pio")
     return config.with_settings(algorithm=method)
 
 

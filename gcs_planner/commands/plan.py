@@ -46,6 +46,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="which vehicle of a conflicting pair is replanned: fitness (default, the paper): the "
         "worse one; shortest: both are, the shorter team is kept (slower to plan)",
     )
+    p.add_argument(
+        "--mutation",
+        choices=["paper", "adaptive"],
+        default="paper",
+        help="ECM-PIO's mutation: paper (default): eq. 5 alone; adaptive: pigeons that have "
+        "gathered on the best are mutated around it at an adaptive scale (lower costs at the same "
+        "evaluations; bench/RESULTS.md)",
+    )
     p.add_argument("--no-plot", action="store_true", help="skip plan.png")
     p.add_argument(
         "--workers",
@@ -166,7 +174,10 @@ def run(args: argparse.Namespace) -> int:
     workers = default_workers(len(mission.vehicles)) if args.workers <= 0 else int(args.workers)
     workers = min(workers, len(mission.vehicles))
     config = PlannerConfig(
-        settings=s, separation_rule=args.separation_rule, separation_pick=args.separation_pick
+        settings=s,
+        separation_rule=args.separation_rule,
+        separation_pick=args.separation_pick,
+        ecm_pio_mutation=args.mutation,
     )
     rng = np.random.default_rng(s.seed)
     try:

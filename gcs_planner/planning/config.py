@@ -43,6 +43,10 @@ class PlannerConfig:
     check_curvature: bool = True
     # optimiser
     cauchy_clip: float = 10.0  # |c1|, c2 clipped to this (heavy tails otherwise leave the box)
+    # ECM-PIO's mutation: "adaptive" (pigeons collapsed onto the best are mutated around it with
+    # an adaptive Cauchy scale, optimisers/ecm_pio.py) or "paper" (eq. 5 alone, which stalls once
+    # the swarm has collapsed)
+    ecm_pio_mutation: str = "paper"
     rand_per_dimension: bool = False  # map-and-compass rand: one scalar per pigeon (Duan 2014)
     pio_min_pigeons: int = 4  # floor of the classic landmark operator's halving
     init: str = "mixed"  # "random" | "mixed" (straight line, high band, corridor seeds + random)
@@ -65,6 +69,7 @@ class PlannerConfig:
             "encoding": ("line", "box", "route"),
             "frame": ("auto", "line", "route"),
             "init": ("random", "mixed"),
+            "ecm_pio_mutation": ("paper", "adaptive"),
             "separation_rule": ("3d", "4d"),
             "separation_corridor": ("between", "3d"),
             "separation_pick": ("fitness", "shortest"),

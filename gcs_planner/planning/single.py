@@ -228,7 +228,11 @@ def optimise(
     halving = config.landmark_halving if s.landmark_halving is not None else (name == "pio")
     if name == "ecm-pio":
         opt = optimisers.make(
-            name, landmark_halving=halving, cauchy_clip=config.cauchy_clip, **common
+            name,
+            landmark_halving=halving,
+            cauchy_clip=config.cauchy_clip,
+            mutation=config.ecm_pio_mutation,
+            **common,
         )
     else:
         opt = optimisers.make(name, landmark_halving=halving, **common)

@@ -72,11 +72,31 @@ def test_optimisers_deterministic_and_converge(opt) -> None:
     assert a.evaluations == a.history_evaluations[-1]
 
 
-def test_ecm_pio_counts_the_mutation_evaluations() -> None:
-    opt = EcmPio(pigeons=10, iterations_geomagnetic=5, iterations_landmark=3)
+@pytest.mark.parametrize("mutation", ["paper", "adaptive"])
+def test_ecm_pio_counts_the_mutation_evaluations(mutation: str) -> None:
+    opt = EcmPio(pigeons=10, iterations_geomagnetic=5, iterations_landmark=3, mutation=mutation)
     r = opt.minimize(Problem(3, sphere), np.random.default_rng(0))
-    assert r.evaluations == 10 + 5 * 20 + 3 * 10
-    assert r.stats["cauchy_draws"] == 5 * 10 + 3 * 10
+    assert r.evaluations == 10 + 5 * 20 + 3 * 10  # the adaptive mutation costs nothing extra
+    around = r.stats.get("mutations_around_best", 0.0)
+    # one c1 per pigeon and generation, one c2 per pigeon and landmark iteration, and one draw per
+    # dimension for each pigeon mutated around the best
+    assert r.stats["cauchy_draws"] == 5 * 10 + 3 * 10 + 3 * around
+    assert (around > 0) == (mutation == "adaptive")
+
+
+def test_adaptive_mutation_keeps_improving_after_the_swarm_collapses() -> None:
+    """Eq. 5 moves a pigeon along X - Xg, which vanishes once the map-and-compass pull has
+    gathered the swarm on Xg; the adaptive mutation searches around Xg instead. On a 12-D
+    Rastrigin the paper's operator stalls far above the adaptive one."""
+    paper, adaptive = [], []
+    for seed in range(5):
+        for mutation, out in (("paper", paper), ("adaptive", adaptive)):
+            opt = EcmPio(
+                pigeons=20, iterations_geomagnetic=100, iterations_landmark=20, mutation=mutation
+            )
+            out.append(opt.minimize(Problem(12, rastrigin), np.random.default_rng(seed)).f_best)
+    assert all(a < p for a, p in zip(adaptive, paper, strict=True))
+    assert sum(adaptive) < 0.6 * sum(paper)  # measured: 179 against 388
 
 
 def test_budget_is_respected() -> None:

@@ -7,6 +7,14 @@ Landmark stage (Nc2 iterations): ``X = X + c2 (Xg - X)`` with ``c2 = tan(pi/2 ra
 (eqs. 7-8). Xg is the best pigeon ever seen (elitist). Extreme Cauchy draws are clipped to
 ``cauchy_clip`` and counted; positions are clipped to [0, 1] and counted. The classic population
 halving of the landmark stage is a switch (off by default, ALGORITHM.md).
+
+``mutation="adaptive"`` (``"paper"``, the default, is eq. 5 alone) goes past the paper where eq. 5
+stops working: the map-and-compass pull collapses the swarm onto Xg within a few tens of
+iterations, after which ``X - Xg`` is ~0 and eq. 5 no longer moves anyone, so the search stalls
+on the seeded route. A pigeon that has come within ``sigma sqrt(D)`` of Xg is instead mutated
+around Xg itself, ``X' = Xg + sigma c`` with a standard Cauchy draw per dimension, and sigma adapts
+to success (x1.5 after an iteration that improved Xg, x0.8 otherwise, within [1e-4, 0.1]). Pigeons
+still far from Xg keep eq. 5. The greedy selection and the evaluation count are unchanged.
 """
 
 from __future__ import annotations
@@ -47,7 +55,34 @@ class EcmPio:
     cauchy_clip: float = 10.0
     rand_per_dimension: bool = False
     initial_velocity: float = 0.05  # |V0| as a fraction of the velocity limit
+    mutation: str = "paper"  # "paper": eq. 5 only; "adaptive": see the module docstring
+    sigma0: float = 0.02  # initial scale of the adaptive mutation around Xg (normalised units)
     name: str = "ecm-pio"
+
+    def __post_init__(self) -> None:
+        if self.mutation not in ("paper", "adaptive"):
+            raise ValueError(f"mutation must be 'paper' or 'adaptive', not {self.mutation!r}")
+
+    def _mutate(
+        self,
+        tr: Tracker,
+        x: np.ndarray,
+        x_g: np.ndarray,
+        sigma: float,
+        rng: np.random.Generator,
+    ) -> np.ndarray:
+        """Eq. 5 for every pigeon ("paper"), or around Xg for those already near it ("adaptive")."""
+        c1 = tr.cauchy(cauchy_c1(rng, len(x)), self.cauchy_clip)
+        xm = x + c1[:, None] * (x - x_g)
+        if self.mutation == "adaptive":
+            near = np.linalg.norm(x - x_g, axis=1) < sigma * np.sqrt(x.shape[1])
+            if near.any():
+                c = tr.cauchy(cauchy_c1(rng, int(near.sum()) * x.shape[1]), self.cauchy_clip)
+                xm[near] = x_g + sigma * c.reshape(-1, x.shape[1])
+                tr.stats["mutations_around_best"] = tr.stats.get(
+                    "mutations_around_best", 0.0
+                ) + float(near.sum())
+        return tr.clip(xm)
 
     def minimize(
         self,
@@ -63,6 +98,7 @@ class EcmPio:
         v = rng.uniform(-1.0, 1.0, (m, dim)) * self.velocity_limit * self.initial_velocity
         f = tr.evaluate(x)
         tr.record()
+        sigma = self.sigma0
         for t in range(1, self.iterations_geomagnetic + 1):
             if not tr.can_spend(2 * len(x)):
                 break
@@ -79,9 +115,10 @@ class EcmPio:
             )
             x = tr.clip(x)
             f = tr.evaluate(x)
-            c1 = tr.cauchy(cauchy_c1(rng, len(x)), self.cauchy_clip)
-            xm = tr.clip(x + c1[:, None] * (x - tr.x_best))
+            f_before = tr.f_best
+            xm = self._mutate(tr, x, tr.x_best, sigma, rng)
             fm = tr.evaluate(xm)
+            sigma = min(sigma * 1.5, 0.1) if tr.f_best < f_before else max(sigma * 0.8, 1e-4)
             better = fm < f
             x = np.where(better[:, None], xm, x)
             f = np.where(better, fm, f)
