@@ -209,16 +209,19 @@ def _buildings(
     if w.mesh is not None:
         import trimesh
 
-        from gcs_planner.world.importers import buildings_from_mesh
+        from gcs_planner.world.importers import buildings_from_mesh, mesh_to_enu, mesh_up_axis
 
         path = base / w.mesh
         where = _Where(file, line_of(lines, ("world", "mesh")), "world.mesh")
         try:
-            mesh = trimesh.load(str(path), force="mesh")
+            loaded = trimesh.load(str(path))
         except Exception as exc:  # trimesh raises many types for unreadable files
             raise where.error(f"cannot load mesh {path}: {exc}") from None
-        if not isinstance(mesh, trimesh.Trimesh):
-            raise where.error(f"{path} holds no triangle mesh")
+        up = mesh_up_axis(str(path)) if w.mesh_up_axis == "auto" else w.mesh_up_axis
+        try:
+            mesh = mesh_to_enu(loaded, up_axis=up, unit_m=w.mesh_unit_m)
+        except ValueError as exc:
+            raise where.error(f"{path} {exc}") from None
         out.extend(buildings_from_mesh(mesh))
     for b in w.buildings:
         out.append(Building(_ccw(np.asarray(b.footprint_m, float)), b.height_m, b.name))

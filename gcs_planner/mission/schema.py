@@ -122,7 +122,9 @@ class WorldModel(Strict):
     geojson: str | None = None  # path relative to the mission file
     geojson_default_height_m: Pos = 10.0
     geojson_level_height_m: Pos = 3.0
-    mesh: str | None = None  # STL / OBJ / GLB, ENU metres, z up
+    mesh: str | None = None  # OBJ / STL / PLY / GLB / glTF, relative to the mission file
+    mesh_up_axis: Literal["auto", "y", "z"] = "auto"  # auto: y for glTF / GLB, else z
+    mesh_unit_m: Pos = 1.0  # metres per mesh file unit
     buildings: list[BuildingModel] = []
     wind_zones: list[WindZoneModel] = []
     no_fly_zones: list[ZoneModel] = []

@@ -14,6 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import maximum_filter
 
+from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import World
 from gcs_planner.world.query import PrismSet
 
@@ -107,7 +108,7 @@ class HeightCap:
 @dataclass(frozen=True, eq=False)
 class WorldGeometry:
     world: World
-    buildings: PrismSet
+    buildings: PrismSet  # a world.mesh.MeshWorld (exact triangles) when buildings have solids
     no_fly: PrismSet | None  # inflated by the no-fly margin
     wind: PrismSet | None  # the raw cylinders
     building_required_m: float  # hard clearance to buildings
@@ -144,7 +145,7 @@ class WorldGeometry:
         cap = HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0)
         return cls(
             world,
-            PrismSet.from_buildings(world.buildings),
+            building_obstacles(world.buildings),  # a mesh world's buildings as triangles
             nf,
             wz,
             float(building_required_m),

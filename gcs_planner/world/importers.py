@@ -9,8 +9,13 @@ the level height, else the default. Outer rings only (courtyards are filled: a d
 them anyway). Features of other geometry types, and features whose ``kind`` property says they are
 not a building (zones in our own export), are skipped.
 
-Meshes: ENU metres, z up; each connected body becomes one building with the outline of its
-projection (union of projected triangles) and its highest vertex as the roof.
+Meshes: ``mesh_to_enu`` bakes a loaded file's scene graph (node transforms) into one mesh and
+turns it into ENU metres, z up: glTF / GLB are Y-up by specification (+Y up, +Z toward the
+viewer), so file (x, y, z) becomes (east, north, up) = (x, -z, y); OBJ / STL / PLY carry no
+convention and are read as z up unless told otherwise. Each connected body then becomes one
+building that keeps its triangles (``Building.solid``, flown as a mesh by ``world.mesh``) and is
+described, for the prism-only parts, by the enclosing prism: the outline of its projection
+(union of projected triangles) and its highest vertex as the roof.
 """
 
 from __future__ import annotations
@@ -18,7 +23,7 @@ from __future__ import annotations
 import math
 import re
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import shapely
@@ -28,7 +33,7 @@ from shapely.geometry import MultiPolygon, Polygon
 
 from gcs_planner.errors import MissionFileError
 from gcs_planner.world.geodesy import Origin, lonlat_to_en
-from gcs_planner.world.model import Building
+from gcs_planner.world.model import Building, Solid
 
 FloatArray = NDArray[np.float64]
 
@@ -186,11 +191,48 @@ def _outline_parts(vertices_xy: FloatArray, faces: NDArray[np.int64]) -> list[Fl
     return out
 
 
+UpAxis = Literal["y", "z"]
+
+# glTF (x, y, z) -> ENU (x, -z, y): a rotation of +90 degrees about x (determinant +1)
+_Y_UP_TO_ENU = np.array([[1.0, 0, 0, 0], [0, 0, -1, 0], [0, 1, 0, 0], [0, 0, 0, 1]])
+
+
+def mesh_up_axis(file_name: str) -> UpAxis:
+    """The up axis a mesh file's format implies: y for glTF / GLB, z for the others."""
+    return "y" if file_name.lower().endswith((".glb", ".gltf")) else "z"
+
+
+def mesh_to_enu(
+    loaded: trimesh.Trimesh | trimesh.Scene, *, up_axis: UpAxis = "z", unit_m: float = 1.0
+) -> trimesh.Trimesh:
+    """One mesh in ENU metres, z up, from what ``trimesh.load`` returned: a scene's node
+    transforms applied (every instance baked in), Y-up rotated to z up, scaled by ``unit_m``
+    metres per file unit. Raises ``ValueError`` when it holds no triangles."""
+    if isinstance(loaded, trimesh.Scene):
+        mesh = loaded.to_mesh()
+    elif isinstance(loaded, trimesh.Trimesh):
+        mesh = loaded.copy()
+    else:
+        raise ValueError(f"holds no triangle mesh (a {type(loaded).__name__})")
+    if not len(mesh.faces):
+        raise ValueError("holds no triangles")
+    if not (math.isfinite(unit_m) and unit_m > 0):
+        raise ValueError(f"unit must be a positive number of metres, got {unit_m!r}")
+    if up_axis == "y":
+        mesh.apply_transform(_Y_UP_TO_ENU)
+    elif up_axis != "z":
+        raise ValueError(f"up axis must be 'y' or 'z', got {up_axis!r}")
+    if unit_m != 1.0:
+        mesh.apply_scale(unit_m)
+    return mesh
+
+
 def buildings_from_mesh(
     mesh: trimesh.Trimesh, *, min_height_m: float = 1.0
 ) -> tuple[Building, ...]:
     """One building per connected body of ``mesh`` (ENU metres, z up) whose top is at least
-    ``min_height_m`` (so a ground plane is dropped); footprint = outline of the projection."""
+    ``min_height_m`` (so a ground plane is dropped): its triangles as the ``solid``, the outline
+    of its projection as the footprint and its highest vertex as the height."""
     out: list[Building] = []
     bodies = mesh.split(only_watertight=False) if len(mesh.faces) else []
     for k, body in enumerate(bodies):
@@ -198,8 +240,9 @@ def buildings_from_mesh(
         top = float(v[:, 2].max())
         if top < min_height_m:
             continue
+        solid = Solid(v, np.asarray(body.faces, dtype=np.int64))
         for j, fp in enumerate(_outline_parts(v[:, :2], np.asarray(body.faces))):
-            out.append(Building(fp, top, f"mesh{k}" + (f"#{j}" if j else "")))
+            out.append(Building(fp, top, f"mesh{k}" + (f"#{j}" if j else ""), solid))
     return tuple(out)
 
 
@@ -222,6 +265,12 @@ def _extrude(fp: FloatArray, height_m: float) -> tuple[FloatArray, NDArray[np.in
     cap[cw] = cap[cw][:, [0, 2, 1]]  # every cap triangle counter-clockwise seen from above
     faces = np.concatenate([sides, cap + n, cap[:, ::-1]])
     return verts, faces
+
+
+def prism_solid(building: Building) -> Solid:
+    """A prism building's extrusion as a closed triangle body."""
+    v, f = _extrude(_ccw(np.asarray(building.footprint_m, dtype=float)), float(building.height_m))
+    return Solid(v, f)
 
 
 def world_to_mesh(buildings: Iterable[Building]) -> trimesh.Trimesh:

@@ -15,12 +15,27 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True, eq=False)
+class Solid:
+    """A building's true shape: triangles ``faces`` (F, 3) over ``vertices_m`` (V, 3), ENU metres,
+    z up (closed bodies have an inside; open ones are surfaces)."""
+
+    vertices_m: FloatArray
+    faces: NDArray[np.int64]
+
+
+@dataclass(frozen=True, eq=False)
 class Building:
-    """An extruded footprint: a simple polygon (V, 2) in ENU metres, counter-clockwise, not closed."""
+    """An extruded footprint: a simple polygon (V, 2) in ENU metres, counter-clockwise, not closed.
+
+    ``solid``, when given (buildings from a mesh), is the true shape: overhangs, bridges, sloped
+    walls. The footprint and height then describe the prism that encloses it (outline of its
+    projection, highest vertex), which the prism-only parts of the planner use; the leg checks
+    and the cost measure the solid (``world.mesh``)."""
 
     footprint_m: FloatArray
     height_m: float
     name: str = ""
+    solid: Solid | None = None
 
 
 @dataclass(frozen=True, eq=False)
