@@ -13,7 +13,14 @@ import numpy as np
 import pytest
 import shapely
 import trimesh
-from mesh_city import GROUND_FOOTPRINT, cantilever, city_glb, city_mesh
+from mesh_city import (
+    GROUND_FOOTPRINT,
+    brute_point,
+    brute_segment,
+    cantilever,
+    city_glb,
+    city_mesh,
+)
 
 from gcs_planner.errors import MissionFileError
 from gcs_planner.mission.loader import load_mission_text
@@ -23,79 +30,6 @@ from gcs_planner.world.importers import buildings_from_mesh, mesh_to_enu, mesh_u
 from gcs_planner.world.mesh import MeshWorld, building_obstacles
 from gcs_planner.world.model import Building, World
 from gcs_planner.world.query import PrismSet
-
-# ---- an independent brute force: closed-form distances over every triangle ---------------------
-
-
-def _dot(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-    return np.einsum("...k,...k", u, v)
-
-
-def _point_segment(p, a, b):
-    ab = b - a
-    t = np.clip(_dot(p - a, ab) / np.maximum(_dot(ab, ab), 1e-300), 0.0, 1.0)
-    return np.linalg.norm(p - (a + t[..., None] * ab), axis=-1)
-
-
-def _segment_segment(p1, q1, p2, q2):
-    """Distance between segments: the clamped closest pair of the two lines, and (for parallel
-    and clamped cases) the four end point to segment distances."""
-    d1, d2, r = q1 - p1, q2 - p2, p1 - p2
-    a, e, b = _dot(d1, d1), _dot(d2, d2), _dot(d1, d2)
-    c, f = _dot(d1, r), _dot(d2, r)
-    den = a * e - b * b
-    s = np.where(den > 1e-12 * a * e, np.clip((b * f - c * e) / np.where(den > 0, den, 1), 0, 1), 0)
-    t = (b * s + f) / np.maximum(e, 1e-300)
-    aa = np.where(a > 0, a, 1.0)  # a zero-length first segment: s = 0 (its ends cover it)
-    s = np.where(t < 0, np.clip(-c / aa, 0, 1), np.where(t > 1, np.clip((b - c) / aa, 0, 1), s))
-    t = np.clip(t, 0.0, 1.0)
-    d = np.linalg.norm(p1 + s[..., None] * d1 - (p2 + t[..., None] * d2), axis=-1)
-    ends = [_point_segment(p1, p2, q2), _point_segment(q1, p2, q2)]
-    ends += [_point_segment(p2, p1, q1), _point_segment(q2, p1, q1)]
-    return np.minimum.reduce([d, *ends])
-
-
-def _in_triangle(x, t0, t1, t2, n):
-    c0 = _dot(np.cross(t1 - x, t2 - x), n)
-    c1 = _dot(np.cross(t2 - x, t0 - x), n)
-    c2 = _dot(np.cross(t0 - x, t1 - x), n)
-    return (c0 >= 0) & (c1 >= 0) & (c2 >= 0)
-
-
-def _point_triangle(p, t0, t1, t2):
-    n = np.cross(t1 - t0, t2 - t0)
-    n = n / np.linalg.norm(n, axis=-1)[..., None]
-    h = _dot(p - t0, n)
-    foot = p - h[..., None] * n
-    edges = [_point_segment(p, t0, t1), _point_segment(p, t1, t2), _point_segment(p, t2, t0)]
-    return np.where(_in_triangle(foot, t0, t1, t2, n), np.abs(h), np.minimum.reduce(edges))
-
-
-def brute_point(mesh: trimesh.Trimesh, p: np.ndarray) -> np.ndarray:
-    """Unsigned distance of points (N, 3) to the nearest triangle."""
-    t = mesh.triangles
-    return _point_triangle(p[:, None], t[None, :, 0], t[None, :, 1], t[None, :, 2]).min(axis=1)
-
-
-def brute_segment(mesh: trimesh.Trimesh, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Distance of segments (M, 3) -> (M, 3) to the nearest triangle (0 when one crosses)."""
-    t = mesh.triangles[None]
-    t0, t1, t2 = t[:, :, 0], t[:, :, 1], t[:, :, 2]
-    a, b = a[:, None], b[:, None]
-    n = np.cross(t1 - t0, t2 - t0)
-    da, db = _dot(a - t0, n), _dot(b - t0, n)
-    x = a + (da / np.where(da != db, da - db, 1.0))[..., None] * (b - a)
-    hit = (da * db <= 0) & (da != db) & _in_triangle(x, t0, t1, t2, n)
-    d = np.minimum.reduce(
-        [
-            _point_triangle(a, t0, t1, t2),
-            _point_triangle(b, t0, t1, t2),
-            _segment_segment(a, b, t0, t1),
-            _segment_segment(a, b, t1, t2),
-            _segment_segment(a, b, t2, t0),
-        ]
-    )
-    return np.where(hit, 0.0, d).min(axis=1)
 
 
 def test_brute_force_agrees_with_dense_sampling():
