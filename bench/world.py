@@ -1,9 +1,13 @@
-"""Distance-query throughput of world.query.PrismSet vs brute force, for growing cities.
+"""Distance-query throughput of world.query.PrismSet vs brute force, for growing cities, and of
+world.mesh.MeshWorld (buildings as triangles, python-fcl) on the same queries.
 
 Cities of about 100, 1,000 and 10,000 buildings at constant density (the area grows), swarms of
 random paths through them (50 paths x 400 samples per call, like one cost evaluation of a pigeon
 swarm), queries at the building safety radius (10 m). Brute force scores every sample against every
-building with the same vectorised kernels (numpy broadcasting, chunked). One core, by hand:
+building with the same vectorised kernels (numpy broadcasting, chunked). The mesh rows ask the
+100- and 1,000-building cities meshed as their extrusions (12 triangles a box; the answers are
+checked against the prisms'), and the same cities with every building a 320-triangle
+icosphere-shaped tower (a detailed mesh). One core, by hand:
 
     python bench/world.py [--quick]
 
@@ -19,9 +23,11 @@ import time
 from collections.abc import Callable
 
 import numpy as np
+import trimesh
 
 from gcs_planner.world import sdf
 from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.mesh import MeshWorld
 from gcs_planner.world.model import Building
 from gcs_planner.world.query import PrismSet
 
@@ -127,6 +133,68 @@ def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list,
     return rows, build_s
 
 
+def _towers(bs: list) -> MeshWorld:
+    """Each building as a 320-triangle ellipsoid tower filling its footprint's box."""
+    unit = trimesh.creation.icosphere(subdivisions=2)
+    bodies = []
+    for b in bs:
+        lo, hi = b.footprint_m.min(axis=0), b.footprint_m.max(axis=0)
+        half = np.r_[(hi - lo) / 2, b.height_m / 2]
+        bodies.append((unit.vertices * half + np.r_[(lo + hi) / 2, b.height_m / 2], unit.faces))
+    return MeshWorld(bodies)
+
+
+def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[list, float]:
+    """Rows (buildings, method, per second) of MeshWorld on one city, and its build time."""
+    bs, side = city(target)
+    nb = len(bs)
+    t0 = time.perf_counter()
+    mw = MeshWorld.from_buildings(bs)
+    build_s = time.perf_counter() - t0
+    towers = _towers(bs)
+    paths = swarm(side, rng)
+    flat = paths.reshape(-1, 3)
+    n = len(flat)
+    a = flat[::20]
+    heading = rng.uniform(0, 2 * np.pi, len(a))
+    b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
+    ps = PrismSet.from_buildings(bs)
+    # the extruded prisms are the prisms: the exact answers must be the prism set's
+    np.testing.assert_allclose(
+        mw.signed_distance(flat[:4000], RADIUS_M),
+        ps.signed_distance(flat[:4000], RADIUS_M),
+        atol=1e-9,
+    )
+    rows = [
+        (
+            nb,
+            "mesh near_pairs (prisms as 12 triangles)",
+            rate(lambda: mw.near_pairs(flat, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            "mesh signed_distance (prisms as 12 triangles)",
+            rate(lambda: mw.signed_distance(flat, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            f"mesh segment_clearance ({LEG_M:.0f} m legs/s, prisms as 12 triangles)",
+            rate(lambda: mw.segment_clearance(a, b, RADIUS_M), len(a), budget),
+        ),
+        (
+            nb,
+            "mesh signed_distance (towers of 320 triangles)",
+            rate(lambda: towers.signed_distance(flat, RADIUS_M), n, budget),
+        ),
+        (
+            nb,
+            f"mesh segment_clearance ({LEG_M:.0f} m legs/s, towers of 320 triangles)",
+            rate(lambda: towers.segment_clearance(a, b, RADIUS_M), len(a), budget),
+        ),
+    ]
+    return rows, build_s
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="shorter timing budget")
@@ -140,6 +208,11 @@ def main() -> None:
         r, t = measure(target, budget, rng)
         rows += r
         build_s[r[0][0]] = t
+    mesh_build_s: dict[int, float] = {}
+    for target in (100, 1_000):
+        r, t = measure_mesh(target, budget, rng)
+        rows += r
+        mesh_build_s[r[0][0]] = t
     mid = sorted(build_s, key=lambda nb: abs(nb - 1000))[0]
     base = {m: r for nb, m, r in rows if nb == mid}
     print(
@@ -151,10 +224,11 @@ def main() -> None:
     print("|---:|---|---:|---:|")
     for nb, m, r in rows:
         print(f"| {nb:,} | {m} | {r:,.0f} | {base[m] / r:.2f}x |")
-    print("\n| buildings | index build (s) |")
-    print("|---:|---:|")
+    print("\n| buildings | index build (s) | MeshWorld build (s) |")
+    print("|---:|---:|---:|")
     for nb, s in build_s.items():
-        print(f"| {nb:,} | {s:.3f} |")
+        mesh_s = f"{mesh_build_s[nb]:.3f}" if nb in mesh_build_s else "-"
+        print(f"| {nb:,} | {s:.3f} | {mesh_s} |")
 
 
 if __name__ == "__main__":

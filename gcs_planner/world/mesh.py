@@ -12,8 +12,10 @@ same meaning, so it can stand wherever a ``PrismSet`` of buildings does:
   of a vehicle of that radius. Not fcl's ``Capsule``: its GJK distance to a mesh came out up to
   1.9 m too large when a leg's midpoint lay over a triangle edge (a leg across a roof diagonal),
   and ``continuousCollide`` of a moving sphere against a BVH crashes python-fcl 0.7.
-- ``signed_distance`` / ``near_pairs`` (points, per body): fcl's sphere-BVH distance (radius 0),
-  negative inside a closed body.
+- ``signed_distance`` / ``near_pairs`` (points, per body; the planner's sampled cost, slack
+  field and corridor grid): exact point-triangle distances, in numpy closed form over every
+  triangle of bodies of up to 256 triangles (vectorised, padded per size like the prism set's
+  polygons), fcl's sphere-BVH distance (radius 0) for larger bodies; negative inside.
 
 "Inside" is decided by a vertical ray: a point is inside a watertight body when the up- and
 down-facing triangles above it do not cancel (half-open edge rules, so a ray through a shared edge
@@ -22,9 +24,9 @@ distance is never negative. A leg that touches a surface has clearance <= 0, its
 from samples; a leg wholly inside a body reads minus its distance to the surface.
 
 Every body's axis-aligned bounding box is a ``PrismSet`` box (the index), and the box's signed
-distance is a lower bound of the body's: the grid finds the candidate bodies and only those the
-bound cannot rule out are asked of fcl (one call per (point, body) pair; a point query without
-per-body answers asks the merged BVH of all bodies once).
+distance is a lower bound of the body's: the prism set's grid and ring search find the candidate
+bodies, and only the pairs the bound cannot rule out get the exact distance. Legs ask the merged
+BVH of all bodies, once per leg the boxes do not put beyond the cap.
 
 ``building_obstacles`` picks the fast path: a ``PrismSet`` when every building is a prism, a
 ``MeshWorld`` as soon as one has a true shape (``Building.solid``); prism buildings in such a
@@ -49,6 +51,8 @@ FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]
 
 _RAY_PAIRS = 1 << 21  # most (point, triangle) pairs per vectorised inside test
+_VECTOR_TRIS = 256  # bodies of at most this many triangles get numpy point distances, not fcl
+_TRI_PAIRS = 1 << 17  # most (point, triangle) pairs per vectorised distance pass
 _SAMPLE_M = 0.5  # spacing of the samples that estimate the depth of a leg through a body
 _CONTACT_M = 1e-6  # a leg touching a surface reads at most minus this
 
@@ -125,6 +129,37 @@ class _VerticalRays:
         return out
 
 
+class _Triangles:
+    """Bodies of few triangles, padded to one width, for vectorised exact point distances."""
+
+    def __init__(self, tris: Sequence[FloatArray], width: int) -> None:
+        t = np.empty((len(tris), width, 3, 3))
+        for row, tri in enumerate(tris):
+            t[row] = tri[0]  # padding: copies of the first triangle change no minimum
+            t[row, : len(tri)] = tri
+        self.t = t  # (B, W, 3 vertices, 3)
+        self.e = np.roll(t, -1, axis=2) - t  # edge i from vertex i to i + 1
+        len2 = np.einsum("bwik,bwik->bwi", self.e, self.e)
+        self.einv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
+        n = np.cross(self.e[:, :, 0], self.e[:, :, 1])
+        nn = np.linalg.norm(n, axis=-1)
+        self.flat = nn > 1e-12 * np.maximum(len2.max(axis=-1), 1e-300)  # has an area
+        self.n = n / np.where(self.flat, nn, 1.0)[..., None]
+        self.m = np.cross(self.n[:, :, None, :], self.e)  # in-plane edge normals, pointing in
+
+    def distance(self, p: FloatArray, row: NDArray[np.intp]) -> FloatArray:
+        """Unsigned distance from points (K, 3) to the triangles of their bodies ``row`` (K,):
+        the plane distance where the foot falls inside a triangle, else the nearest edge."""
+        d = p[:, None, None, :] - self.t[row]  # (K, W, 3, 3): from each vertex
+        h = np.einsum("kwj,kwj->kw", d[:, :, 0], self.n[row])
+        inside = self.flat[row] & np.all(np.einsum("kwij,kwij->kwi", d, self.m[row]) >= 0, -1)
+        e = self.e[row]
+        t = np.clip(np.einsum("kwij,kwij->kwi", d, e) * self.einv[row], 0.0, 1.0)
+        r = d - t[..., None] * e
+        edge = np.sqrt(np.einsum("kwij,kwij->kwi", r, r).min(axis=-1))
+        return np.where(inside, np.abs(h), edge).min(axis=1)
+
+
 class MeshWorld(PrismSet):
     """Buildings as triangle bodies with exact fcl distance queries (see module docstring)."""
 
@@ -167,6 +202,16 @@ class MeshWorld(PrismSet):
             closed = len(f) >= 4 and trimesh.Trimesh(v, f, process=True).is_watertight
             self._rays.append(_VerticalRays(v, f) if closed else None)
         self._probe = fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform())
+        # small bodies (a prism is 4 V - 4 triangles) by padded width: 16, 32, ... triangles
+        self._tri_bucket = np.full(n, -1, dtype=np.intp)
+        self._tri_row = np.zeros(n, dtype=np.intp)
+        widths = {i: max(16, 1 << (len(f) - 1).bit_length()) for i, f in enumerate(faces)}
+        self._tables: list[_Triangles] = []
+        for w in sorted({w for w in widths.values() if w <= _VECTOR_TRIS}):
+            members = [i for i in range(n) if widths[i] == w and len(faces[i])]
+            self._tables.append(_Triangles([verts[i][faces[i]] for i in members], w))
+            self._tri_bucket[members] = len(self._tables) - 1
+            self._tri_row[members] = np.arange(len(members))
 
     # ---- constructors -------------------------------------------------------------------------
 
@@ -181,10 +226,13 @@ class MeshWorld(PrismSet):
         bodies: list[tuple[FloatArray, NDArray[np.int64]]] = []
         seen: set[int] = set()
         for b in buildings:
-            s = b.solid if b.solid is not None else prism_solid(b)
-            if id(s) in seen:
+            if b.solid is None:
+                s = prism_solid(b)
+            elif id(b.solid) in seen:  # (the building holds it: its id is not reused)
                 continue
-            seen.add(id(s))
+            else:
+                s = b.solid
+                seen.add(id(s))
             bodies.append((s.vertices_m, s.faces))
         return cls(bodies, inflate_m=inflate_m, cell_m=cell_m)
 
@@ -206,10 +254,18 @@ class MeshWorld(PrismSet):
         return out
 
     def _point_body_sd(self, points: FloatArray, body: NDArray[np.int64]) -> FloatArray:
-        """Exact signed distance from each point (K, 3) to its body (K,)."""
+        """Exact signed distance from each point (K, 3) to its body (K,): numpy closed forms
+        for bodies of few triangles, fcl's sphere-BVH distance for the others."""
         u = np.empty(len(points))
+        bucket = self._tri_bucket[body]
+        for k, table in enumerate(self._tables):
+            sel = np.flatnonzero(bucket == k)
+            step = max(1, _TRI_PAIRS // table.t.shape[1])
+            for s in range(0, sel.size, step):
+                part = sel[s : s + step]
+                u[part] = table.distance(points[part], self._tri_row[body[part]])
         probe = self._probe
-        for j in range(len(points)):
+        for j in np.flatnonzero(bucket < 0):
             probe.setTranslation(points[j])
             u[j] = max(_fcl_distance(probe, self._objects[int(body[j])]), 0.0)
         b = self._box[body]
@@ -263,10 +319,16 @@ class MeshWorld(PrismSet):
             ip, ib, _ = self._aabbs.near_pairs(a[inbox], 0.0)
             hit = self._inside(a[inbox][ip], ib)
             d[inbox[np.unique(ip[hit])]] *= -1.0
-        for i in contact:
-            k = max(int(np.ceil(np.linalg.norm(b[i] - a[i]) / _SAMPLE_M)), 1)
-            pts = a[i] + np.linspace(0.0, 1.0, k + 1)[:, None] * (b[i] - a[i])
-            d[i] = min(float(self.signed_distance(pts, 0.0).min()) + self.inflate_m, -_CONTACT_M)
+        if contact.size:  # depth from samples of every touching leg, in one query
+            seg_len = np.linalg.norm(b[contact] - a[contact], axis=1)
+            k = np.maximum(np.ceil(seg_len / _SAMPLE_M).astype(np.int64), 1) + 1
+            leg = np.repeat(np.arange(contact.size), k)
+            t = (np.arange(leg.size) - np.repeat(np.cumsum(k) - k, k)) / (k[leg] - 1)
+            ia = contact[leg]
+            pts = a[ia] + t[:, None] * (b[ia] - a[ia])
+            sd = self.signed_distance(pts, 0.0) + self.inflate_m
+            depth = np.minimum.reduceat(sd, np.cumsum(k) - k)
+            d[contact] = np.minimum(depth, -_CONTACT_M)
         return d
 
     # ---- the PrismSet queries -----------------------------------------------------------------
@@ -283,32 +345,6 @@ class MeshWorld(PrismSet):
         if ri.size:
             d[ri, rk] = self._point_body_sd(p[ri], ids[ri, rk].astype(np.int64))
         return d
-
-    def signed_distance(self, points_m: ArrayLike, max_distance_m: float) -> FloatArray:
-        """Exact signed distance ``(...)`` from points ``(..., 3)`` to the nearest body, capped
-        at ``max_distance_m``: one fcl query of the merged BVH per point the bounding boxes do
-        not already put beyond the cap."""
-        shape = np.shape(points_m)[:-1]
-        cap = float(max_distance_m) + self.inflate_m
-        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        out = self._aabbs.signed_distance(p, cap) if self.n else np.full(len(p), cap)
-        todo = np.flatnonzero(out < cap)
-        if todo.size and self._merged is not None:
-            probe, merged = self._probe, self._merged
-            u = np.empty(todo.size)
-            for j, i in enumerate(todo):
-                probe.setTranslation(p[i])
-                u[j] = max(_fcl_distance(probe, merged), 0.0)
-            inbox = out[todo] < 0.0  # inside some bounding box: perhaps inside that body
-            if inbox.any():
-                cand = todo[inbox]
-                ip, ib, _ = self._aabbs.near_pairs(p[cand], 0.0)
-                hit = self._inside(p[cand][ip], ib)
-                inside = np.zeros(cand.size, dtype=bool)
-                inside[ip[hit]] = True
-                u[np.flatnonzero(inbox)[inside]] *= -1.0
-            out[todo] = np.minimum(u, cap)
-        return (out - self.inflate_m).reshape(shape)
 
     def segment_clearance(
         self,

@@ -306,3 +306,39 @@ def test_inflated_bodies_read_that_much_closer():
     assert grown.point_distance_m([0, 50, 20]) == pytest.approx(3.0)
     _, _, d = grown.near_pairs(p, 4.0)
     np.testing.assert_allclose(d, [3.0, 2.0])
+
+
+def test_one_body_per_building_and_one_per_shared_solid():
+    bs = generate_city(CitySpec(size_m=(300, 300)), np.random.default_rng(6))
+    assert MeshWorld.from_buildings(bs).n == len(bs)  # prisms: one extrusion each
+    (bld,) = buildings_from_mesh(cantilever())
+    parts = [bld, replace(bld, name="second outline of the same body")]
+    assert MeshWorld.from_buildings(parts).n == 1
+
+
+def test_large_and_small_bodies_take_their_paths_and_both_are_exact():
+    """Bodies of more than 256 triangles are measured by fcl, smaller ones in numpy: a detailed
+    dome (1,280 triangles) and a 12-triangle box side by side, against the brute force."""
+    dome = trimesh.creation.icosphere(subdivisions=3, radius=15.0)
+    dome.apply_translation((0, 0, 10))
+    box = trimesh.creation.box(
+        (10.0, 10, 20), trimesh.transformations.translation_matrix((30, 0, 10))
+    )
+    world = MeshWorld([(dome.vertices, dome.faces), (box.vertices, box.faces)])
+    assert world._tri_bucket.tolist()[0] == -1 and world._tri_bucket.tolist()[1] >= 0  # noqa: SLF001
+    rng = np.random.default_rng(7)
+    p = rng.uniform([-25, -25, -5], [45, 25, 35], (600, 3))
+    d = world.signed_distance(p, 1e3)
+    both = trimesh.util.concatenate([dome, box])
+    np.testing.assert_allclose(np.abs(d), brute_point(both, p), atol=1e-9)
+    inside = (np.linalg.norm(p - (0, 0, 10), axis=1) < 14.5) | np.all(
+        (p > (25, -5, 0)) & (p < (35, 5, 20)), axis=1
+    )
+    outside = (np.linalg.norm(p - (0, 0, 10), axis=1) > 15.0) & ~np.all(
+        (p >= (25, -5, 0)) & (p <= (35, 5, 20)), axis=1
+    )
+    assert np.all(d[inside] < 0) and np.all(d[outside] > 0)
+    ip, ib, e = world.near_pairs(p, 5.0)
+    for body, mesh in ((0, dome), (1, box)):
+        sel = ib == body
+        np.testing.assert_allclose(np.abs(e[sel]), brute_point(mesh, p[ip[sel]]), atol=1e-9)
