@@ -12,8 +12,8 @@ import numpy as np
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.vehicle import MODE_AUTO
+from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
-from gcs_planner.world.query import PrismSet
 
 if TYPE_CHECKING:
     pass
@@ -103,8 +103,8 @@ class ControllerMixin:
         air = traj[traj[:, 2] > 2.0] if len(traj) else traj
         if not len(air) or not self.mission.world.buildings:
             return None
-        prisms = PrismSet.from_buildings(self.mission.world.buildings)
-        return round(float(prisms.signed_distance(air, 100.0).min()), 2)
+        solids = building_obstacles(self.mission.world.buildings)  # triangles in a mesh world
+        return round(float(solids.signed_distance(air, 100.0).min()), 2)
 
     def _flown_separation_m(self) -> float | None:
         """Closest two airborne vehicles came, from telemetry resampled at 0.5 s of mission time."""
