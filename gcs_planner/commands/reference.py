@@ -13,7 +13,7 @@ import json
 import time
 from pathlib import Path
 
-from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.errors import InfeasibleMissionError, MissionFileError
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.reference import reference_bounds
@@ -54,6 +54,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     mission = load_mission(args.mission)
+    if any(b.solid is not None for b in mission.world.buildings):
+        # the bounds are computed on prisms; a mesh's enclosing prisms would give a valid upper
+        # bound but no valid lower bound (the true shapes leave room the prisms fill)
+        raise MissionFileError(
+            "the reference bounds are computed on prism buildings, not on a mesh's true shapes",
+            file=str(args.mission),
+            field="world.mesh",
+        )
     s = mission.planner
     vehicles = [v for v in mission.vehicles if not args.vehicle or v.name in args.vehicle]
     if not vehicles:

@@ -48,7 +48,6 @@ from gcs_planner.world.model import Building, Solid
 from gcs_planner.world.query import KIND_BOX, PrismSet
 
 FloatArray = NDArray[np.float64]
-IntArray = NDArray[np.int64]
 
 _RAY_PAIRS = 1 << 21  # most (point, triangle) pairs per vectorised inside test
 _VECTOR_TRIS = 256  # bodies of at most this many triangles get numpy point distances, not fcl

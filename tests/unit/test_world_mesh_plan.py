@@ -63,3 +63,10 @@ def test_the_same_buildings_as_prisms_leave_no_way_north(mission_file):
     )
     with pytest.raises(InfeasibleMissionError, match="violates buildings"):
         plan(prisms, np.random.default_rng(5))
+
+
+def test_reference_bounds_refuse_a_mesh_world(mission_file, capsys):
+    """Its lower bound would be computed on the enclosing prisms, which fill the gate."""
+    assert main(["reference", str(mission_file)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "world.mesh" in err and "prism" in err and "\n" not in err
