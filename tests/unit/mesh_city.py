@@ -62,12 +62,18 @@ def city_glb() -> bytes:
     its own node whose translation (in glTF axes) places it, so loading must apply the scene
     graph as well as turn the axes."""
     scene = trimesh.Scene()
+    # odd parts are also turned in their node (30 degrees about the file's up axis, +Y), their
+    # vertices stored turned back: only a loader that applies node rotations gets the city
+    turn = trimesh.transformations.rotation_matrix(np.pi / 6, [0, 1, 0])
     for k, body in enumerate(city_mesh().split(only_watertight=False)):
         centre = body.bounds.mean(axis=0)
         local = body.copy()
         local.apply_translation(-centre)
         local.apply_transform(Y_UP)
         place = trimesh.transformations.translation_matrix(Y_UP[:3, :3] @ centre)
+        if k % 2:
+            local.apply_transform(np.linalg.inv(turn))
+            place = place @ turn
         scene.add_geometry(local, node_name=f"part{k}", transform=place)
     return bytes(scene.export(file_type="glb"))
 

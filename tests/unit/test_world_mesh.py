@@ -247,12 +247,13 @@ def test_glb_is_y_up_and_imports_to_the_same_city():
         np.array(n["matrix"]).reshape(4, 4).T[:3, 3] if "matrix" in n else n["translation"]
         for n in nodes
     ]
+    assert sum("matrix" in n and abs(n["matrix"][0] - 1) > 0.1 for n in nodes) == 2  # turned
     bridge = [t for t in tx if abs(t[0]) < 1e-9 and abs(t[1] - 57.5) < 1e-9]
     assert len(bridge) == 1 and bridge[0][2] == pytest.approx(-100.0)
     loaded = trimesh.load(io.BytesIO(blob), file_type="glb")
     assert isinstance(loaded, trimesh.Scene)
     enu = mesh_to_enu(loaded, up_axis=mesh_up_axis("city.glb"))
-    key = lambda b: tuple(np.round(b.footprint_m.min(axis=0), 6))  # noqa: E731
+    key = lambda b: tuple(np.round(b.footprint_m.min(axis=0), 1))  # noqa: E731
     got = sorted(buildings_from_mesh(enu), key=key)
     want = sorted(buildings_from_mesh(city_mesh()), key=key)
     assert len(got) == len(want) == 4
@@ -260,15 +261,15 @@ def test_glb_is_y_up_and_imports_to_the_same_city():
         assert g.height_m == pytest.approx(w.height_m)
         assert (
             shapely.Polygon(g.footprint_m).symmetric_difference(shapely.Polygon(w.footprint_m)).area
-            < 1e-6
+            < 1e-3  # glTF stores float32: micrometres at 100 m
         )
         assert g.solid is not None and w.solid is not None
         np.testing.assert_allclose(
-            np.sort(g.solid.vertices_m, axis=0), np.sort(w.solid.vertices_m, axis=0), atol=1e-6
+            np.sort(g.solid.vertices_m, axis=0), np.sort(w.solid.vertices_m, axis=0), atol=1e-4
         )
     # read as z up, the same file would stand the city on its side (heights along y)
     side = mesh_to_enu(loaded, up_axis="z")
-    np.testing.assert_allclose(side.bounds[:, 1:], [[0, -105], [80, -30]], atol=1e-6)
+    np.testing.assert_allclose(side.bounds[:, 1:], [[0, -105], [80, -30]], atol=1e-4)
 
 
 def test_mesh_unit_and_up_axis_in_the_mission_file(tmp_path):
@@ -306,6 +307,28 @@ def test_inflated_bodies_read_that_much_closer():
     assert grown.point_distance_m([0, 50, 20]) == pytest.approx(3.0)
     _, _, d = grown.near_pairs(p, 4.0)
     np.testing.assert_allclose(d, [3.0, 2.0])
+
+
+def test_sloped_walls_are_where_the_triangles_are():
+    """A pyramid (base 40 m x 40 m, apex 40 m up). Legs are measured to its sloped faces
+    (exactly, by the brute force); a level leg 15 m north of the axis at 30 m is 8.9 m from the
+    north face and clears the 8 m safety distance, where the prism of its base outline and top
+    height has it inside."""
+    base = [[-20.0, -20, 0], [20, -20, 0], [20, 20, 0], [-20, 20, 0]]
+    pyramid = trimesh.convex.convex_hull(np.array([*base, [0.0, 0, 40]]))
+    (bld,) = buildings_from_mesh(pyramid)
+    a, b = np.array([[-50.0, 5, 40]]), np.array([[50.0, 5, 40]])
+    assert _geometry([bld]).buildings.segment_clearance(a, b, 100.0)[0] == pytest.approx(
+        brute_segment(pyramid, a, b)[0], abs=1e-9
+    )
+    side = (
+        np.array([[-50.0, 15, 30]]),
+        np.array([[50.0, 15, 30]]),
+    )  # 15 m north, 10 m below the apex
+    d = float(brute_segment(pyramid, *side)[0])
+    assert d > 8.0  # the slope falls away from the leg
+    assert _geometry([bld]).legs_clear(*side, 0.0)[0]
+    assert not _geometry([replace(bld, solid=None)]).legs_clear(*side, 0.0)[0]
 
 
 def test_one_body_per_building_and_one_per_shared_solid():
