@@ -75,6 +75,19 @@ def _fcl_distance(query: fcl.CollisionObject, target: fcl.CollisionObject) -> fl
     return float(fcl.distance(query, target, fcl.DistanceRequest(), fcl.DistanceResult()))
 
 
+def _closed(n_vertices: int, faces: NDArray[np.int64]) -> bool:
+    """Whether triangles over shared vertex indices close a consistently oriented surface: each
+    directed edge occurs once and its reverse once (so every edge joins exactly two faces)."""
+    if len(faces) < 4:
+        return False
+    a = faces.reshape(-1)
+    b = np.roll(faces, -1, axis=1).reshape(-1)
+    fwd = a.astype(np.int64) * n_vertices + b
+    if np.unique(fwd).size != fwd.size:
+        return False
+    return bool(np.isin(b.astype(np.int64) * n_vertices + a, fwd).all())
+
+
 class _VerticalRays:
     """The non-vertical triangles of one closed body, arranged for the vertical-ray inside test."""
 
@@ -198,7 +211,10 @@ class MeshWorld(PrismSet):
         )
         self._rays: list[_VerticalRays | None] = []
         for v, f in zip(verts, faces, strict=True):
-            closed = len(f) >= 4 and trimesh.Trimesh(v, f, process=True).is_watertight
+            closed = _closed(len(v), f)
+            if not closed and len(f) >= 4:  # perhaps only its duplicated vertices hide it
+                t = trimesh.Trimesh(v, f, process=True)
+                closed = t.is_watertight and t.is_winding_consistent
             self._rays.append(_VerticalRays(v, f) if closed else None)
         self._probe = fcl.CollisionObject(fcl.Sphere(0.0), fcl.Transform())
         # small bodies (a prism is 4 V - 4 triangles) by padded width: 16, 32, ... triangles

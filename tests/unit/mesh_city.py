@@ -36,21 +36,31 @@ def _box(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> trim
 
 def cantilever() -> trimesh.Trimesh:
     """The overhanging building as one closed body: its x-z profile extruded along y 30..70."""
-    profile = np.array([[25.0, 0], [45, 0], [45, 40], [5, 40], [5, 12], [25, 12]])
-    solid = prism_solid(Building(profile, 40.0))  # (x, z) profile, extruded along w 0..40
+    solid = prism_solid(Building(np.array(PROFILE), 40.0))  # (x, z) profile, extruded along w 0..40
     u, v, w = solid.vertices_m.T
     # (u, v, w) -> (u, 70 - w, v): a rotation about x (keeps the faces outward) and a shift
     return trimesh.Trimesh(np.c_[u, 70.0 - w, v], solid.faces, process=True)
 
 
+PROFILE = [(25.0, 0.0), (45, 0), (45, 40), (5, 40), (5, 12), (25, 12)]  # cantilever, x-z
+BOXES = [((-100, 95, 0), (-20, 105, 80)), ((20, 95, 0), (100, 105, 80))]
+BOXES.append(((-20, 95, 35), (20, 105, 80)))  # the bridge
+
+
+def inside_city(p: np.ndarray) -> np.ndarray:
+    """Whether points (N, 3) are strictly inside a building, from the shapes' definitions."""
+    import shapely
+
+    inside = np.zeros(len(p), dtype=bool)
+    for lo, hi in BOXES:
+        inside |= np.all((p > lo) & (p < hi), axis=1)
+    in_profile = shapely.contains_xy(shapely.Polygon(PROFILE), p[:, 0], p[:, 2])
+    return inside | (in_profile & (p[:, 1] > 30) & (p[:, 1] < 70))
+
+
 def city_mesh() -> trimesh.Trimesh:
     """Wall with the skybridge gate, and the cantilever (ENU metres, z up)."""
-    parts = [
-        _box((-100, 95, 0), (-20, 105, 80)),  # west pier
-        _box((20, 95, 0), (100, 105, 80)),  # east pier
-        _box((-20, 95, 35), (20, 105, 80)),  # the bridge over the gate
-        cantilever(),
-    ]
+    parts = [*(_box(lo, hi) for lo, hi in BOXES), cantilever()]  # piers, bridge, cantilever
     return trimesh.util.concatenate(parts)
 
 

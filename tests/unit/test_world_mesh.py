@@ -20,6 +20,7 @@ from mesh_city import (
     cantilever,
     city_glb,
     city_mesh,
+    inside_city,
 )
 
 from gcs_planner.errors import MissionFileError
@@ -84,7 +85,10 @@ def test_segment_distance_is_exact():
     got = np.array([world.segment_distance_m(p, q) for p, q in zip(a, b, strict=True)])
     clear = ref > 1e-9
     assert clear.sum() > 600 and (~clear).sum() > 50  # both kinds are exercised
-    np.testing.assert_allclose(got[clear], ref[clear], rtol=0, atol=1e-9)
+    np.testing.assert_allclose(np.abs(got[clear]), ref[clear], rtol=0, atol=1e-9)
+    # off every surface, a leg is inside a body (negative) exactly when its first end is
+    np.testing.assert_array_equal(got[clear] < 0, inside_city(a[clear]))
+    assert inside_city(a[clear]).sum() >= 5  # legs wholly inside a body occur
     assert np.all(got[~clear] < 0)  # touching or crossing: a collision, never clear
 
 
@@ -112,14 +116,7 @@ def test_point_distance_is_exact_and_signed():
     )
     d = world.signed_distance(p, 1e6)
     np.testing.assert_allclose(np.abs(d), brute_point(mesh, p), rtol=0, atol=1e-9)
-    boxes = [((-100, 95, 0), (-20, 105, 80)), ((20, 95, 0), (100, 105, 80))]
-    boxes.append(((-20, 95, 35), (20, 105, 80)))
-    inside = np.zeros(len(p), dtype=bool)
-    for lo, hi in boxes:
-        inside |= np.all((p > lo) & (p < hi), axis=1)
-    profile = shapely.Polygon([(25, 0), (45, 0), (45, 40), (5, 40), (5, 12), (25, 12)])
-    in_profile = shapely.contains_xy(profile, p[:, 0], p[:, 2])
-    inside |= in_profile & (p[:, 1] > 30) & (p[:, 1] < 70)
+    inside = inside_city(p)
     on_surface = np.abs(d) < 1e-9
     assert inside.sum() > 500
     np.testing.assert_array_equal(d[~on_surface] < 0, inside[~on_surface])
@@ -174,6 +171,13 @@ def test_legs_inside_and_open_bodies():
     assert world.segment_distance_m([55, -5, 10], [55, 5, 10]) < 0
     assert world.segment_distance_m([40, 0, 10], [45, 0, 10]) == pytest.approx(5.0)
     assert MeshWorld([]).segment_distance_m([0, 0, 0], [1, 1, 1]) == np.inf
+    # a closed box with one triangle turned inside out has no trustworthy inside either, and
+    # a box whose corners are repeated per face (unshared indices) is still found closed
+    flipped = box.faces.copy()
+    flipped[0] = flipped[0][::-1]
+    assert MeshWorld([(box.vertices, flipped)]).watertight == (False,)
+    soup = box.vertices[box.faces].reshape(-1, 3)
+    assert MeshWorld([(soup, np.arange(len(soup)).reshape(-1, 3))]).watertight == (True,)
 
 
 # ---- the city: what prisms forbid and what they wrongly allow -------------------------------
@@ -341,8 +345,8 @@ def test_one_body_per_building_and_one_per_shared_solid():
 
 def test_large_and_small_bodies_take_their_paths_and_both_are_exact():
     """Bodies of more than 256 triangles are measured by fcl, smaller ones in numpy: a detailed
-    dome (1,280 triangles) and a 12-triangle box side by side, against the brute force."""
-    dome = trimesh.creation.icosphere(subdivisions=3, radius=15.0)
+    dome (320 triangles) and a 12-triangle box side by side, against the brute force."""
+    dome = trimesh.creation.icosphere(subdivisions=2, radius=15.0)
     dome.apply_translation((0, 0, 10))
     box = trimesh.creation.box(
         (10.0, 10, 20), trimesh.transformations.translation_matrix((30, 0, 10))
