@@ -6,7 +6,8 @@ random paths through them (50 paths x 400 samples per call, like one cost evalua
 swarm), queries at the building safety radius (10 m). Brute force scores every sample against every
 building with the same vectorised kernels (numpy broadcasting, chunked). The mesh rows ask the
 100- and 1,000-building cities meshed as their extrusions (12 triangles a box; the answers are
-checked against the prisms'), and the same cities with every building a 320-triangle
+checked against the prisms'), the same buildings as prisms inside a MeshWorld (what a mixed
+world does with its prism buildings), and the cities with every building a 320-triangle
 icosphere-shaped tower (a detailed mesh). One core, by hand:
 
     python bench/world.py [--quick]
@@ -27,6 +28,7 @@ import trimesh
 
 from gcs_planner.world import sdf
 from gcs_planner.world.city import CitySpec, generate_city
+from gcs_planner.world.importers import prism_solid
 from gcs_planner.world.mesh import MeshWorld
 from gcs_planner.world.model import Building
 from gcs_planner.world.query import PrismSet
@@ -149,8 +151,9 @@ def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[
     bs, side = city(target)
     nb = len(bs)
     t0 = time.perf_counter()
-    mw = MeshWorld.from_buildings(bs)
+    mw = MeshWorld([(s.vertices_m, s.faces) for s in map(prism_solid, bs)])  # all triangles
     build_s = time.perf_counter() - t0
+    kernels = MeshWorld.from_buildings(bs)  # prism buildings in a mesh world: prism kernels
     towers = _towers(bs)
     paths = swarm(side, rng)
     flat = paths.reshape(-1, 3)
@@ -180,6 +183,11 @@ def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[
             nb,
             f"mesh segment_clearance ({LEG_M:.0f} m legs/s, prisms as 12 triangles)",
             rate(lambda: mw.segment_clearance(a, b, RADIUS_M), len(a), budget),
+        ),
+        (
+            nb,
+            "mesh near_pairs (prism buildings, prism kernels)",
+            rate(lambda: kernels.near_pairs(flat, RADIUS_M), n, budget),
         ),
         (
             nb,

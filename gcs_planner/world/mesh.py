@@ -29,8 +29,9 @@ bodies, and only the pairs the bound cannot rule out get the exact distance. Leg
 BVH of all bodies, once per leg the boxes do not put beyond the cap.
 
 ``building_obstacles`` picks the fast path: a ``PrismSet`` when every building is a prism, a
-``MeshWorld`` as soon as one has a true shape (``Building.solid``); prism buildings in such a
-world are meshed as their extrusion (exact, just slower).
+``MeshWorld`` as soon as one has a true shape (``Building.solid``). Prism buildings in such a
+world keep the prism kernels for points (the same values, at the prism set's cost per pair); for
+legs they are their extrusion's triangles in the merged BVH.
 """
 
 from __future__ import annotations
@@ -43,7 +44,6 @@ import numpy as np
 import trimesh
 from numpy.typing import ArrayLike, NDArray
 
-from gcs_planner.world import sdf
 from gcs_planner.world.model import Building, Solid
 from gcs_planner.world.query import KIND_BOX, PrismSet
 
@@ -179,10 +179,13 @@ class MeshWorld(PrismSet):
         self,
         bodies: Sequence[tuple[ArrayLike, ArrayLike]],
         *,
+        prisms: Sequence[Building | None] | None = None,
         inflate_m: float = 0.0,
         cell_m: float | None = None,
     ) -> None:
         """``bodies``: per building, vertices (V, 3) in ENU metres and triangles (F, 3);
+        ``prisms[i]``, when given, says body i is exactly that building's extruded footprint:
+        its point distances then take the prism kernels (same values, the prism set's speed).
         ``inflate_m`` grows every body by a ball of that radius (distances read that much less)."""
         verts = [np.asarray(v, dtype=float).reshape(-1, 3) for v, _ in bodies]
         faces = [np.asarray(f, dtype=np.int64).reshape(-1, 3) for _, f in bodies]
@@ -191,11 +194,25 @@ class MeshWorld(PrismSet):
         for i, v in enumerate(verts):
             lo, hi = v.min(axis=0), v.max(axis=0)
             boxes[i] = [*(lo[:2] + hi[:2]) / 2, *(hi[:2] - lo[:2]) / 2, lo[2], hi[2]]
+        kinds = np.full(n, KIND_BOX, dtype=np.int8)
+        polygons: list[FloatArray | None] = [None] * n
+        exact = np.zeros(n + 1, dtype=bool)  # body i measured by the prism kernels
+        given = [(i, b) for i, b in enumerate(prisms or ()) if b is not None]
+        if given:
+            idx = [i for i, _ in given]
+            fp = [np.asarray(b.footprint_m, dtype=float) for _, b in given]
+            ps = PrismSet.from_polygons(fp, 0.0, [b.height_m for _, b in given])
+            kinds[idx] = ps._kind[:-1]
+            boxes[idx] = ps._box[:-1]
+            for i, f in zip(idx, fp, strict=True):
+                polygons[i] = f
+            exact[idx] = True
         super().__init__(
-            [KIND_BOX] * n, boxes, [None] * n, np.zeros((n, 3)), inflate_m=inflate_m, cell_m=cell_m
+            kinds.tolist(), boxes, polygons, np.zeros((n, 3)), inflate_m=inflate_m, cell_m=cell_m
         )
-        # not boxes: the prism-only fast paths (planning.field) must not read the index as them
+        # not all boxes: the prism-only fast paths (planning.field) must not read the index so
         self._needs_refine = True
+        self._prism_body = exact
         self._aabbs = PrismSet([KIND_BOX] * n, boxes, [None] * n, np.zeros((n, 3)), cell_m=cell_m)
         self.vertices_m = tuple(verts)
         self.faces = tuple(faces)
@@ -239,6 +256,7 @@ class MeshWorld(PrismSet):
         from gcs_planner.world.importers import prism_solid
 
         bodies: list[tuple[FloatArray, NDArray[np.int64]]] = []
+        prisms: list[Building | None] = []
         seen: set[int] = set()
         for b in buildings:
             if b.solid is None:
@@ -249,7 +267,8 @@ class MeshWorld(PrismSet):
                 s = b.solid
                 seen.add(id(s))
             bodies.append((s.vertices_m, s.faces))
-        return cls(bodies, inflate_m=inflate_m, cell_m=cell_m)
+            prisms.append(b if b.solid is None else None)
+        return cls(bodies, prisms=prisms, inflate_m=inflate_m, cell_m=cell_m)
 
     @property
     def watertight(self) -> tuple[bool, ...]:
@@ -349,14 +368,11 @@ class MeshWorld(PrismSet):
     # ---- the PrismSet queries -----------------------------------------------------------------
 
     def _pair_sd(self, p: FloatArray, ids: NDArray[np.int32], threshold: float) -> FloatArray:
-        """Signed distances between points (N, 3) and candidate bodies (N, K): exact where the
-        bounding box cannot prove them at least ``threshold``, that lower bound elsewhere."""
-        b = self._box[ids]
-        dv = sdf.vertical_sd(p[:, 2:3], b[..., 4], b[..., 5])
-        d = sdf.combine_3d(
-            sdf.box_sd(p[:, 0:1], p[:, 1:2], b[..., 0], b[..., 1], b[..., 2], b[..., 3]), dv
-        )
-        ri, rk = np.nonzero(d < threshold)
+        """Signed distances between points (N, 3) and candidate bodies (N, K): exact where below
+        ``threshold``, a lower bound (>= threshold) elsewhere. Prism bodies get the prism set's
+        kernels; the others their bounding box, then triangles where the box is closer."""
+        d = PrismSet._pair_sd(self, p, ids, threshold)
+        ri, rk = np.nonzero((d < threshold) & ~self._prism_body[ids])
         if ri.size:
             d[ri, rk] = self._point_body_sd(p[ri], ids[ri, rk].astype(np.int64))
         return d

@@ -27,7 +27,12 @@ from gcs_planner.errors import MissionFileError
 from gcs_planner.mission.loader import load_mission_text
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.world.city import CitySpec, generate_city
-from gcs_planner.world.importers import buildings_from_mesh, mesh_to_enu, mesh_up_axis
+from gcs_planner.world.importers import (
+    buildings_from_mesh,
+    mesh_to_enu,
+    mesh_up_axis,
+    prism_solid,
+)
 from gcs_planner.world.mesh import MeshWorld, building_obstacles
 from gcs_planner.world.model import Building, World
 from gcs_planner.world.query import PrismSet
@@ -123,28 +128,33 @@ def test_point_distance_is_exact_and_signed():
 
 
 def test_prism_buildings_as_meshes_answer_as_the_prism_set():
-    """The same interface, the same meaning: a prism city meshed by its extrusion gives the
-    prism set's signed distances and near pairs, and its exact leg clearances are never above
-    the prism set's branch and bound, by at most its 0.05 m tolerance below."""
+    """The same interface, the same meaning: a prism city as the triangles of its extrusions,
+    and as a mesh world of prism buildings (which keeps the prism kernels for points), gives the
+    prism set's signed distances and near pairs; its exact leg clearances are never above the
+    prism set's branch and bound, by at most its 0.05 m tolerance below."""
     bs = generate_city(
         CitySpec(size_m=(200, 200), keep_clear_m=((0, 0, 20),)), np.random.default_rng(3)
     )
     bs = (*bs, Building(np.array([[250.0, 0], [290, 0], [270, 30]]), 22.0, "triangle"))
-    prisms, meshes = PrismSet.from_buildings(bs), MeshWorld.from_buildings(bs)
+    prisms = PrismSet.from_buildings(bs)
+    solids = [prism_solid(b) for b in bs]
+    triangles = MeshWorld([(x.vertices_m, x.faces) for x in solids])  # every body as triangles
+    kernels = MeshWorld.from_buildings(bs)  # prism buildings keep the prism kernels
+    assert kernels._prism_body[:-1].all() and not triangles._prism_body.any()  # noqa: SLF001
     rng = np.random.default_rng(4)
     p = rng.uniform([-20, -20, 0], [300, 220, 60], (4000, 3))
-    np.testing.assert_allclose(
-        meshes.signed_distance(p, 30.0), prisms.signed_distance(p, 30.0), atol=1e-9
-    )
+    want = prisms.signed_distance(p, 30.0)
     ip, ib, d = prisms.near_pairs(p, 8.0)
-    jp, jb, e = meshes.near_pairs(p, 8.0)
-    assert {(int(i), int(k)) for i, k in zip(ip, ib, strict=True)} == {
-        (int(i), int(k)) for i, k in zip(jp, jb, strict=True)
-    }
-    np.testing.assert_allclose(np.sort(d), np.sort(e), atol=1e-9)
+    pairs = {(int(i), int(k)) for i, k in zip(ip, ib, strict=True)}
+    for meshes in (triangles, kernels):
+        np.testing.assert_allclose(meshes.signed_distance(p, 30.0), want, atol=1e-9)
+        jp, jb, e = meshes.near_pairs(p, 8.0)
+        assert {(int(i), int(k)) for i, k in zip(jp, jb, strict=True)} == pairs
+        np.testing.assert_allclose(np.sort(d), np.sort(e), atol=1e-9)
     a = rng.uniform([-20, -20, 5], [300, 220, 60], (300, 3))
     b = a + rng.normal(0, 30, (300, 3))
-    exact = meshes.segment_clearance(a, b, 15.0)
+    exact = kernels.segment_clearance(a, b, 15.0)
+    np.testing.assert_allclose(triangles.segment_clearance(a, b, 15.0), exact, atol=1e-9)
     approx = prisms.segment_clearance(a, b, 15.0)
     clear = exact > 0
     assert clear.sum() > 100
