@@ -216,7 +216,13 @@ class MeshWorld(PrismSet):
         self._aabbs = PrismSet([KIND_BOX] * n, boxes, [None] * n, np.zeros((n, 3)), cell_m=cell_m)
         self.vertices_m = tuple(verts)
         self.faces = tuple(faces)
-        self._objects = [_bvh(v, f) for v, f in zip(verts, faces, strict=True)]
+        # per-body BVHs for the point distances of large mesh bodies (prisms and small bodies
+        # are measured in numpy; legs ask the merged BVH)
+        self._objects = {
+            i: _bvh(verts[i], faces[i])
+            for i in range(n)
+            if not exact[i] and len(faces[i]) > _VECTOR_TRIS
+        }
         offsets = np.cumsum([0] + [len(v) for v in verts])[:-1]
         self._merged = (
             _bvh(
@@ -240,7 +246,9 @@ class MeshWorld(PrismSet):
         widths = {i: max(16, 1 << (len(f) - 1).bit_length()) for i, f in enumerate(faces)}
         self._tables: list[_Triangles] = []
         for w in sorted({w for w in widths.values() if w <= _VECTOR_TRIS}):
-            members = [i for i in range(n) if widths[i] == w and len(faces[i])]
+            members = [i for i in range(n) if widths[i] == w and len(faces[i]) and not exact[i]]
+            if not members:
+                continue
             self._tables.append(_Triangles([verts[i][faces[i]] for i in members], w))
             self._tri_bucket[members] = len(self._tables) - 1
             self._tri_row[members] = np.arange(len(members))
