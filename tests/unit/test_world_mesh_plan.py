@@ -15,7 +15,8 @@ from mesh_city import brute_segment, city_glb, city_mesh, mission_yaml
 from gcs_planner.cli import main
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.loader import load_mission
-from gcs_planner.planning.planner import plan
+from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.planner import check_endpoints, geometry_for, plan
 from gcs_planner.world.mesh import MeshWorld
 
 SAFETY_M = 8.0  # planner.safety_m.building of mission_yaml
@@ -61,8 +62,12 @@ def test_the_same_buildings_as_prisms_leave_no_way_north(mission_file):
             mission.world, buildings=tuple(replace(b, solid=None) for b in mission.world.buildings)
         ),
     )
-    with pytest.raises(InfeasibleMissionError, match="violates buildings"):
+    (v,) = prisms.vehicles
+    geo = geometry_for(prisms, PlannerConfig(settings=prisms.planner))
+    check_endpoints(v, v.start_m, geo)  # both ends are clear of the prisms: the path is not
+    with pytest.raises(InfeasibleMissionError) as err:
         plan(prisms, np.random.default_rng(5))
+    assert err.value.vehicle == "a"
 
 
 def test_reference_bounds_refuse_a_mesh_world(mission_file, capsys):
