@@ -217,6 +217,8 @@ def _buildings(
             loaded = trimesh.load(str(path))
         except Exception as exc:  # trimesh raises many types for unreadable files
             raise where.error(f"cannot load mesh {path}: {exc}") from None
+        if not isinstance(loaded, trimesh.Trimesh | trimesh.Scene):
+            raise where.error(f"{path} holds no triangles (a {type(loaded).__name__})")
         up = mesh_up_axis(str(path)) if w.mesh_up_axis == "auto" else w.mesh_up_axis
         try:
             mesh = mesh_to_enu(loaded, up_axis=up, unit_m=w.mesh_unit_m)
