@@ -31,7 +31,7 @@ from gcs_planner.mission.model import Vehicle
 from gcs_planner.world.model import NoFlyZone
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
-SMALL = Path(__file__).resolve().parents[1] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[1] / "missions" / "small.yaml"
 
 
 async def upload_once(loss: float, seed: int) -> tuple[float, int, bool]:

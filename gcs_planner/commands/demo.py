@@ -15,13 +15,13 @@ import json
 import logging
 import tempfile
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from gcs_planner.errors import GcsPlannerError
+from gcs_planner.mission.loader import missions_dir
 
 HELP = "simulated team in-process: plan, fly, pop-up no-fly zone, replan"
 log = logging.getLogger(__name__)
@@ -61,7 +61,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _embedded_mission() -> Path:
-    return Path(str(resources.files("gcs_planner") / "missions" / "small.yaml"))
+    return Path(str(missions_dir() / "small.yaml"))
 
 
 def _auto_speedup(arrival_s: float) -> float:

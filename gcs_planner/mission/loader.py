@@ -12,7 +12,7 @@ import json
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import BaseModel, ValidationError
@@ -25,6 +25,9 @@ from gcs_planner.mission.yaml_lines import format_path, line_of, parse_yaml
 from gcs_planner.world.geodesy import Origin, lla_to_enu
 from gcs_planner.world.model import Building, NoFlyZone, WindZone, World
 
+if TYPE_CHECKING:
+    from importlib.resources.abc import Traversable
+
 _ALL_FIELDS = sorted(
     {
         name
@@ -35,9 +38,20 @@ _ALL_FIELDS = sorted(
 )
 
 
+def missions_dir() -> Traversable:
+    """The folder of example missions: ``gcs_planner/missions`` in an installed package (the wheel
+    maps the repository's top-level ``missions/`` there), else ``missions/`` of the source checkout."""
+    packaged = resources.files("gcs_planner") / "missions"
+    if packaged.is_dir():
+        return packaged
+    return Path(__file__).resolve().parents[2] / "missions"
+
+
 def embedded_missions() -> list[str]:
     """Names of the missions shipped with the package."""
-    root = resources.files("gcs_planner") / "missions"
+    root = missions_dir()
+    if not root.is_dir():
+        return []
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".yaml"))
 
 
@@ -48,7 +62,7 @@ def resolve_mission_path(name_or_path: str) -> Path:
         return p
     stem = p.name[:-5] if p.name.endswith(".yaml") else p.name
     if p.parent == Path(".") and stem in embedded_missions():
-        return Path(str(resources.files("gcs_planner") / "missions" / f"{stem}.yaml"))
+        return Path(str(missions_dir() / f"{stem}.yaml"))
     raise MissionFileError(
         f"no such file (embedded missions: {', '.join(embedded_missions())})",
         file=str(name_or_path),
@@ -188,9 +202,7 @@ def _buildings(
         path = base / w.geojson
         where = _Where(file, line_of(lines, ("world", "geojson")), "world.geojson")
         try:
-            data = json.loads(path.read_text())
-        except OSError as exc:
-            raise where.error(f"cannot read {path}: {exc.strerror}") from None
+            data = json.loads(read_utf8(path, file=str(path)))
         except json.JSONDecodeError as exc:
             raise where.error(f"{path}:{exc.lineno}: not valid JSON: {exc.msg}") from None
         try:
@@ -323,6 +335,23 @@ def build_mission(
     )
 
 
+def read_utf8(path: Path, *, file: str) -> str:
+    """The text of a file that must be UTF-8; unreadable or other bytes are a MissionFileError."""
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise MissionFileError(f"cannot read: {exc.strerror}", file=file) from None
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[: exc.start].count(b"\n") + 1
+        raise MissionFileError(
+            f"not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})",
+            file=file,
+            line=line,
+        ) from None
+
+
 def load_mission_text(text: str, *, file: str = "<mission>", base: Path | None = None) -> Mission:
     data, lines = parse_yaml(text, file)
     model = _validate(data, lines, file)
@@ -334,11 +363,14 @@ def load_mission_text(text: str, *, file: str = "<mission>", base: Path | None =
 def load_mission(path: str | Path) -> Mission:
     """Load and fully check a mission file (or an embedded mission by bare name)."""
     p = resolve_mission_path(str(path))
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise MissionFileError(f"cannot read: {exc.strerror}", file=str(path)) from None
+    text = read_utf8(p, file=str(path))
     return load_mission_text(text, file=str(path), base=p.parent)
 
 
-__all__ = ["embedded_missions", "load_mission", "load_mission_text", "resolve_mission_path"]
+__all__ = [
+    "embedded_missions",
+    "missions_dir",
+    "load_mission",
+    "load_mission_text",
+    "resolve_mission_path",
+]

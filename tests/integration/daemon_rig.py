@@ -18,7 +18,7 @@ from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.mission.model import Mission
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:

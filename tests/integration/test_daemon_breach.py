@@ -16,7 +16,7 @@ from gcs_planner.mission import load
 from gcs_planner.world.model import NoFlyZone
 
 pytestmark = pytest.mark.integration
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 def test_exit_point_is_just_outside_the_grown_zone() -> None:

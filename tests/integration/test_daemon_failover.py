@@ -21,7 +21,7 @@ from gcs_planner.mission import load
 from gcs_planner.world.model import NoFlyZone
 
 pytestmark = pytest.mark.integration
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 @pytest.mark.timeout(120)

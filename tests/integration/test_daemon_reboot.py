@@ -16,7 +16,7 @@ from daemon_rig import daemon_with_sim, tiny_mission_file
 from gcs_planner.mission import load
 
 pytestmark = pytest.mark.integration
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 @pytest.mark.timeout(120)

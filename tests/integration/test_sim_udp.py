@@ -18,7 +18,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
-MISSION_YAML = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+MISSION_YAML = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 ORIGIN = (47.397742, 8.545594, 488.0)
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]

@@ -176,3 +176,28 @@ def test_cli_check_reports_error_without_traceback(
     err = capsys.readouterr().err
     assert "bad.yaml:22: vehicles[1].sysid: duplicate system id 1" in err
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize("command", ["check", "plan"])
+def test_non_utf8_file_is_one_line_naming_the_file(
+    command: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from gcs_planner.cli import main
+
+    bad = tmp_path / "latin1.yaml"
+    bad.write_bytes(BASE.replace("name: unit", "name: unit  # caf\xe9").encode("latin-1"))
+    args = [command, str(bad)] + (
+        ["--out", str(tmp_path / "out"), "--quiet"] if command == "plan" else []
+    )
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"gcs-planner: {bad}:1: not UTF-8 text (byte 0xe9 at offset 17)"
+    assert not (tmp_path / "out").exists()
+
+
+def test_non_utf8_geojson_names_the_geojson(tmp_path: Path) -> None:
+    (tmp_path / "city.geojson").write_bytes(b'{"type": "FeatureCollection", "features": []}\n\xff')
+    text = BASE.replace("  buildings:\n", "  geojson: city.geojson\n  buildings:\n")
+    (tmp_path / "m.yaml").write_text(text, encoding="utf-8")
+    with pytest.raises(MissionFileError, match=r"city\.geojson:2: not UTF-8 text \(byte 0xff"):
+        load_mission(tmp_path / "m.yaml")

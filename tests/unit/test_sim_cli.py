@@ -8,7 +8,7 @@ import pytest
 
 from vehicles_sim.cli import UsageError, build_parser, config_from_args, vehicles_from_file
 
-SMALL = Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml"
+SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 def test_small_mission_file() -> None:

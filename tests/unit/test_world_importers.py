@@ -195,9 +195,9 @@ def test_empty_mesh_and_world():
 
 
 def test_shipped_downtown_extract_imports():
-    from importlib.resources import files
+    from gcs_planner.mission.loader import missions_dir
 
-    data = json.loads(files("gcs_planner.missions").joinpath("downtown.geojson").read_text())
+    data = json.loads((missions_dir() / "downtown.geojson").read_text(encoding="utf-8"))
     bs = buildings_from_geojson(data, ORIGIN)
     assert 30 <= len(bs) <= 80
     heights = {b.height_m for b in bs}
