@@ -15,7 +15,6 @@ from gcs_planner.daemon.replanning import exit_point
 from gcs_planner.mission import load
 from gcs_planner.world.model import NoFlyZone
 
-pytestmark = pytest.mark.integration
 SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 

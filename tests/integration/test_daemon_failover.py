@@ -20,7 +20,6 @@ from gcs_planner.daemon.progress import walk_along
 from gcs_planner.mission import load
 from gcs_planner.world.model import NoFlyZone
 
-pytestmark = pytest.mark.integration
 SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 

@@ -20,6 +20,7 @@ import sys
 import time
 import urllib.error
 import urllib.request
+from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -34,14 +35,7 @@ from gcs_planner.mission import load
 from gcs_planner.mission.model import ScheduledEvent
 from gcs_planner.world.model import NoFlyZone
 
-pytestmark = pytest.mark.integration
 SPEEDUP = 15.0
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @contextlib.contextmanager
@@ -328,7 +322,9 @@ def _wait_api(
 
 
 @pytest.mark.timeout(150)
-def test_daemon_killed_mid_flight_resumes_from_its_journal(tmp_path: Path) -> None:
+def test_daemon_killed_mid_flight_resumes_from_its_journal(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
     path = tiny_mission_file(tmp_path)
     state, log = tmp_path / "state", tmp_path / "daemon.log"
     port = free_udp_port()

@@ -15,7 +15,6 @@ from daemon_rig import daemon_with_sim, tiny_mission_file
 
 from gcs_planner.mission import load
 
-pytestmark = pytest.mark.integration
 SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 

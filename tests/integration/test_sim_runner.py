@@ -14,7 +14,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mav
 
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
+pytestmark = pytest.mark.timeout(60)
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
 
 

@@ -9,7 +9,7 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
@@ -21,13 +21,7 @@ mavutil.set_dialect("ardupilotmega")
 MISSION_YAML = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 ORIGIN = (47.397742, 8.545594, 488.0)
 
-pytestmark = [pytest.mark.integration, pytest.mark.timeout(90)]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+pytestmark = pytest.mark.timeout(90)
 
 
 def start_sim(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[bytes], dict[int, int]]:
@@ -55,7 +49,9 @@ def start_sim(tmp_path: Path, *extra: str) -> tuple[subprocess.Popen[bytes], dic
 
 
 @pytest.fixture
-def sim(tmp_path: Path) -> Iterator[tuple[subprocess.Popen[bytes], dict[int, int], int]]:
+def sim(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> Iterator[tuple[subprocess.Popen[bytes], dict[int, int], int]]:
     gcs_port = free_udp_port()
     proc, ports = start_sim(
         tmp_path, str(MISSION_YAML), "--speedup", "25", "--gcs", f"127.0.0.1:{gcs_port}"

@@ -29,7 +29,7 @@ mavsdk = pytest.importorskip("mavsdk.mavsdk")
 from mavsdk.component_type import ComponentType  # noqa: E402
 from mavsdk.plugins.mission_raw.mission_raw import MissionRaw, MissionRawError  # noqa: E402
 
-pytestmark = [pytest.mark.interop, pytest.mark.timeout(60)]
+pytestmark = pytest.mark.timeout(60)
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 WPS = np.array([[0.0, 0.0, 0.0], [100.0, 50.0, 40.0], [300.0, 250.0, 55.0], [500.0, 480.0, 50.0]])

@@ -30,7 +30,7 @@ mavsdk = pytest.importorskip("mavsdk.mavsdk")
 from mavsdk.component_type import ComponentType  # noqa: E402
 from mavsdk.plugins.mission_raw_server.mission_raw_server import MissionRawServer  # noqa: E402
 
-pytestmark = [pytest.mark.interop, pytest.mark.timeout(120)]
+pytestmark = pytest.mark.timeout(120)
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 

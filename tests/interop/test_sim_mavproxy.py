@@ -8,10 +8,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -20,7 +20,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
-pytestmark = [pytest.mark.interop, pytest.mark.timeout(90)]
+pytestmark = pytest.mark.timeout(90)
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
 
 
@@ -33,12 +33,6 @@ def mavproxy_command() -> list[str]:
     except Exception as exc:
         pytest.skip(f"MAVProxy is not installed or cannot be imported: {exc}")
     return [sys.executable, "-m", "MAVProxy.mavproxy"]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def items() -> list[tuple[int, int, int, int, float, float]]:
@@ -85,7 +79,9 @@ def download(conn: mavutil.mavfile) -> list[object]:
     return [got[s] for s in sorted(got)]
 
 
-def test_mavproxy_routes_upload_download_and_commands(tmp_path: Path) -> None:
+def test_mavproxy_routes_upload_download_and_commands(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
     master_port, out_port = free_udp_port(), free_udp_port()
     ports_file = tmp_path / "ports.json"
     sim = subprocess.Popen(

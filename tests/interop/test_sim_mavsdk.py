@@ -9,10 +9,10 @@ from __future__ import annotations
 import asyncio
 import json
 import math
-import socket
 import subprocess
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -27,14 +27,8 @@ try:
 except Exception as exc:  # pragma: no cover - only when the binding cannot load here
     pytest.skip(f"mavsdk 4.x native binding cannot be imported: {exc}", allow_module_level=True)
 
-pytestmark = [pytest.mark.interop, pytest.mark.timeout(120)]
+pytestmark = pytest.mark.timeout(120)
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def raw(
@@ -150,7 +144,9 @@ async def fly_with_mavsdk(gcs_port: int) -> dict[str, object]:
     return out
 
 
-def test_mavsdk_uploads_flies_and_downloads(tmp_path: Path) -> None:
+def test_mavsdk_uploads_flies_and_downloads(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
     gcs_port = free_udp_port()
     ports_file = tmp_path / "ports.json"
     cmd = [

@@ -11,10 +11,7 @@ import random
 
 import numpy as np
 import pytest
-from test_mavlink_transfer import (  # sibling test module (pytest puts its dir on sys.path)
-    VEHICLE,
-    Link,
-)
+from virtual_link import VEHICLE, Link
 
 from gcs_planner.mavlink.fence import fence_items
 from gcs_planner.mavlink.items import mission_items_from_waypoints

@@ -1,0 +1,40 @@
+"""Fixtures every test directory shares, and the markers each directory implies.
+
+Tests under ``tests/integration`` are marked ``integration`` (real UDP on loopback, real processes)
+and tests under ``tests/interop`` are marked ``interop`` (third-party MAVLink peers), so
+``pytest -m "not integration and not interop"`` runs the pure unit tests alone.
+"""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+
+TESTS = Path(__file__).resolve().parent
+MARKER_BY_DIRECTORY = {"integration": pytest.mark.integration, "interop": pytest.mark.interop}
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    for item in items:
+        try:
+            top = item.path.resolve().relative_to(TESTS).parts[0]
+        except ValueError:  # a test outside tests/ (given on the command line)
+            continue
+        marker = MARKER_BY_DIRECTORY.get(top)
+        if marker is not None:
+            item.add_marker(marker)
+
+
+def _free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@pytest.fixture
+def free_udp_port() -> Callable[[], int]:
+    """A function returning a UDP port on 127.0.0.1 that was free a moment ago (the OS picked it)."""
+    return _free_udp_port
