@@ -44,6 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baselines as bl  # noqa: E402
 import scenarios as sc  # noqa: E402
 
+from gcs_planner.console import TaskProgress  # noqa: E402
 from gcs_planner.planning.config import PlannerConfig  # noqa: E402
 from gcs_planner.planning.planner import geometry_for, is_acceptable  # noqa: E402
 from gcs_planner.planning.reference import reference_bounds  # noqa: E402
@@ -125,10 +126,13 @@ def references(names: list[str], out: Path, pool: ProcessPoolExecutor, levels: i
             if f"{n}/{m.vehicles[vi].name}" not in cache:
                 todo.append((n, vi))
     futs = [pool.submit(_reference_task, n, vi, levels) for n, vi in todo]
-    for f in futs:
+    bar = TaskProgress("reference bounds", len(futs), unit="vehicle", interval_s=30.0)
+    for f in as_completed(futs):
         r = f.result()
         cache[str(r["key"])] = r
         path.write_text(json.dumps(cache, indent=1))
+        bar.advance(1, str(r["key"]))
+    bar.close()
     return cache
 
 
@@ -679,15 +683,16 @@ def _run_cached(pool, fn, tasks, path: Path, report_only: bool) -> list:  # type
     todo = [t for t in tasks if json.dumps(t) not in done]
     if todo and not report_only:
         futs = {pool.submit(fn, *t): json.dumps(t) for t in todo}
+        bar = TaskProgress(path.stem, len(todo), unit="run", interval_s=30.0)
         with path.open("a") as fh:
-            for i, f in enumerate(as_completed(futs), 1):
+            for f in as_completed(futs):
                 res = f.result()
                 rec = asdict(res) if is_dataclass(res) else res
                 done[futs[f]] = rec
                 fh.write(json.dumps({"task": futs[f], "result": rec}) + "\n")
                 fh.flush()
-                if i % 10 == 0 or i == len(todo):
-                    print(f"  {path.stem}: {i}/{len(todo)} done", file=sys.stderr, flush=True)
+                bar.advance(1)
+        bar.close()
     return [done[json.dumps(t)] for t in tasks if json.dumps(t) in done]
 
 

@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import wilcoxon
 
+from gcs_planner.console import TaskProgress
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning.config import PlannerConfig
@@ -114,12 +115,16 @@ def main() -> None:
             else load_mission(name)
         )
         results: dict[tuple[str, str], list[list[Run]]] = {}
+        bar = TaskProgress(name, len(variants) * len(mission.vehicles) * seeds, unit="run")
         for algo, variant in variants:
             cfg = config_for(mission, algo, variant)
             geo = geometry_for(mission, cfg)
             per_vehicle = []
             for v in mission.vehicles:
-                per_vehicle.append([run_one(mission, v, cfg, 1000 + k, geo) for k in range(seeds)])
+                per_vehicle.append([])
+                for k in range(seeds):
+                    per_vehicle[-1].append(run_one(mission, v, cfg, 1000 + k, geo))
+                    bar.advance(1, f"{algo} {variant} {v.name} seed {1000 + k}")
             results[(algo, variant)] = per_vehicle
             runs = [r for pv in per_vehicle for r in pv]
             c = np.array([r.cost for r in runs])
@@ -138,6 +143,7 @@ def main() -> None:
                     f"{np.mean([r.wall_s for r in runs]):.2f}",
                 )
             )
+        bar.close()
         for variant in sorted({vv for _, vv in variants}):
             a = np.array([r.cost for pv in results[("ecm-pio", variant)] for r in pv])
             b = np.array([r.cost for pv in results[("pio", variant)] for r in pv])

@@ -1,8 +1,8 @@
 """``gcs-planner plan MISSION --out DIR``: plan offline and write what a ground station loads.
 
 Writes, per vehicle, a QGroundControl ``NAME.plan`` (mission + the no-fly zones as geoFence
-exclusions) and a ``NAME.waypoints`` (QGC WPL 110), plus ``report.json`` and ``plan.png``. A tqdm
-progress bar per vehicle on stderr shows the stage, iteration and best cost.
+exclusions) and a ``NAME.waypoints`` (QGC WPL 110), plus ``report.json`` and ``plan.png``. Progress per
+vehicle on stderr (a bar on a terminal, plain lines in a log) shows the stage, iteration and best cost.
 """
 
 from __future__ import annotations
@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import multiprocessing
 import os
-import sys
 import time
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor
@@ -18,6 +17,9 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from gcs_planner.console import TaskProgress
+from gcs_planner.planning.progress import ProgressEvent
 
 HELP = "plan a mission offline and write .plan, .waypoints, report.json and plan.png"
 
@@ -106,46 +108,31 @@ def default_workers(n_plans: int) -> int:
 
 
 class _Bars:
-    """One tqdm bar per vehicle, fed by the planner's ProgressEvents."""
+    """One progress display per vehicle (a tqdm bar on a terminal, plain lines otherwise), fed by
+    the planner's ProgressEvents."""
 
     def __init__(self, iterations: int, enabled: bool) -> None:
         self.iterations = iterations
         self.enabled = enabled
-        self.bars: dict[str, object] = {}
+        self.bars: dict[str, TaskProgress] = {}
 
-    def __call__(self, ev: object) -> None:
+    def __call__(self, ev: ProgressEvent) -> None:
         if not self.enabled:
             return
-        from tqdm import tqdm
-
-        name = getattr(ev, "vehicle", None) or "team"
+        name = ev.vehicle or "team"
         bar = self.bars.get(name)
-        stage = getattr(ev, "stage", "")
-        if bar is None or (
-            stage == "geomagnetic" and getattr(ev, "iteration", 0) == 1 and getattr(bar, "n", 0) > 0
-        ):
-            if bar is not None:
-                bar.close()  # type: ignore[attr-defined]
-            bar = tqdm(
-                total=self.iterations,
-                desc=f"{name:>8}",
-                file=sys.stderr,
-                leave=True,
-                dynamic_ncols=True,
-                bar_format="{desc} {bar} {n_fmt}/{total_fmt} [{elapsed}] {postfix}",
-            )
-            self.bars[name] = bar
-        if stage in ("geomagnetic", "landmark", "polish"):
-            bar.update(1)  # type: ignore[attr-defined]
-            bar.set_postfix_str(  # type: ignore[attr-defined]
-                f"{stage} {ev.iteration}/{ev.iterations} best {ev.best_cost:.4g}", refresh=False
-            )  # type: ignore[attr-defined]
-        elif stage in ("separation", "flown"):
-            bar.set_postfix_str(getattr(ev, "message", stage))  # type: ignore[attr-defined]
+        if bar is None:
+            bar = self.bars[name] = TaskProgress(name, self.iterations, unit="it")
+        elif ev.stage == "geomagnetic" and ev.iteration == 1 and bar.n > 0:
+            bar.restart()  # this vehicle is planned again (a separation round)
+        if ev.stage in ("geomagnetic", "landmark", "polish"):
+            bar.advance(1, f"{ev.stage} {ev.iteration}/{ev.iterations} best {ev.best_cost:.4g}")
+        elif ev.stage in ("separation", "flown"):
+            bar.note(ev.message or ev.stage)
 
     def close(self) -> None:
         for bar in self.bars.values():
-            bar.close()  # type: ignore[attr-defined]
+            bar.close()
 
 
 def run(args: argparse.Namespace) -> int:

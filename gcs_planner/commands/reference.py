@@ -13,6 +13,7 @@ import json
 import time
 from pathlib import Path
 
+from gcs_planner.console import TaskProgress
 from gcs_planner.errors import InfeasibleMissionError, MissionFileError
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.planning.config import PlannerConfig
@@ -50,6 +51,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "the planner",
     )
     p.add_argument("--json", metavar="FILE", help="also write the bounds and upper paths as JSON")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -76,6 +78,12 @@ def run(args: argparse.Namespace) -> int:
     out = []
     for v in vehicles:
         t0 = time.perf_counter()
+        bar = TaskProgress(v.name, None, enabled=not args.quiet, unit="level")
+
+        def levels_done(done: int, total: int, bound: str, bar: TaskProgress = bar) -> None:
+            bar.total = total
+            bar.advance(done - bar.n, f"{bound} bound")
+
         try:
             r = reference_bounds(
                 mission.world,
@@ -91,9 +99,12 @@ def run(args: argparse.Namespace) -> int:
                 levels=args.levels,
                 quad_segs=args.quad_segs,
                 effort=args.effort,
+                progress=levels_done,
             )
         except InfeasibleMissionError as exc:
             raise InfeasibleMissionError(exc.reason, vehicle=v.name) from exc
+        finally:
+            bar.close()
         dt = time.perf_counter() - t0
         print(
             f"| {v.name} | {r.straight_m:.1f} | {r.lower_m:.1f} | {r.upper_m:.1f} | "

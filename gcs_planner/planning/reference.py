@@ -34,6 +34,7 @@ The resulting 3D polyline clears every building by at least ``s`` by constructio
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -513,15 +514,18 @@ def reference_bounds(
     max_vertices: int = 6000,
     max_iterations: int = 200,
     effort: int = 30,
+    progress: Callable[[int, int, str], None] | None = None,
 ) -> ReferenceBounds:
     """Bracket the shortest flyable start -> goal length (see the module docstring).
 
-    ``levels`` altitude levels split the band above the endpoints; ``quad_segs`` is the polygon
-    resolution of the round safety buffers (segments per quarter circle); the caps bound the work
-    of each 2D problem (a capped lower bound is still valid, ``lower_exact`` turns False): the top
-    level gets ``max_iterations`` rounds, the others ``effort`` rounds. The top interval's 2D length
-    is a floor for every lower interval (more obstacles), so the bound is never weaker than the
-    classic ``sqrt(L2D(ceiling)^2 + dz^2)`` plus the vertical segments. Raises InfeasibleMissionError when no flyable path exists at any level."""
+        ``levels`` altitude levels split the band above the endpoints; ``quad_segs`` is the polygon
+        resolution of the round safety buffers (segments per quarter circle); the caps bound the work
+        of each 2D problem (a capped lower bound is still valid, ``lower_exact`` turns False): the top
+        level gets ``max_iterations`` rounds, the others ``effort`` rounds. The top interval's 2D length
+        is a floor for every lower interval (more obstacles), so the bound is never weaker than the
+        classic ``sqrt(L2D(ceiling)^2 + dz^2)`` plus the vertical segments. ``progress(done, total)`` (if
+    given) is called after each altitude level of either bound. Raises InfeasibleMissionError when no
+    flyable path exists at any level."""
     s3 = np.asarray(start_m, dtype=float)
     g3 = np.asarray(goal_m, dtype=float)
     zt = max(float(s3[2]), altitude_min_m, takeoff_altitude_m or -math.inf)
@@ -547,6 +551,16 @@ def reference_bounds(
     def vert(z: float) -> float:
         return (z - zt) + (z - zg)
 
+    intervals = [(zs[k], zs[k + 1]) for k in range(len(zs) - 1)] or [(zs[0], zs[0])]
+    steps = len(zs) + len(intervals)
+    done = 0
+
+    def step(bound: str) -> None:
+        nonlocal done
+        done += 1
+        if progress is not None:
+            progress(done, steps, bound)
+
     # Upper bound: levels from the top down (fewest obstacles first, so the ellipse tightens).
     best_u, best_path, best_level = math.inf, None, float(zs[-1])
     iters = 0
@@ -558,6 +572,7 @@ def reference_bounds(
         rounds = max_iterations if best_path is None else effort
         sol = _shortest_2d(s, g, obs, budget, max_vertices=max_vertices, max_iterations=rounds)
         iters += sol.iterations
+        step("upper")
         if sol.capped and best_path is None:
             notes.append(f"upper level {z:.0f} m capped")
         if sol.path_xy is None:
@@ -577,7 +592,6 @@ def reference_bounds(
 
     # Lower bound: interval [Z_k, Z_k+1] uses the obstacles at Z_k+1 and the climb V(Z_k).
     best_l, exact, binding = math.inf, True, (float(zs[-1]), float(zs[-1]))
-    intervals = [(zs[k], zs[k + 1]) for k in range(len(zs) - 1)] or [(zs[0], zs[0])]
     floor2d = 0.0  # the top interval's 2D length bounds every lower interval's
     for k, (za, zb) in enumerate(intervals[::-1]):
         v = vert(float(za))
@@ -606,6 +620,7 @@ def reference_bounds(
             value = (
                 vertical + math.hypot(sol.length_m, v) if math.isfinite(sol.length_m) else math.inf
             )
+        step("lower")
         value = min(value, best_u)  # LB <= optimum <= UB, so capping keeps it valid
         if value < best_l:
             best_l, binding = value, (float(za), float(zb))
