@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Collection, Sequence
 from typing import Any, TextIO
 
 
@@ -118,16 +118,17 @@ class TaskProgress:
             self._line(f"done{count} in {took:.1f} s{tail}")
 
 
-def table(header: Sequence[str], rows: Sequence[Sequence[object]], *, right: str = "") -> str:
-    """An aligned text table: ``header`` then ``rows``, two spaces between columns; the columns
-    whose header is in ``right`` (a space-separated list) are right-aligned (numbers)."""
-    right_cols = set(right.split())
+def table(
+    header: Sequence[str], rows: Sequence[Sequence[object]], *, right: Collection[str] = ()
+) -> str:
+    """An aligned text table: ``header`` then ``rows``, two spaces between columns, ``None`` shown
+    as ``-``; the columns named in ``right`` are right-aligned (numbers)."""
     cells = [[str(h) for h in header]] + [["-" if c is None else str(c) for c in r] for r in rows]
     widths = [max(len(row[i]) for row in cells) for i in range(len(header))]
     lines = []
     for row in cells:
         parts = [
-            c.rjust(w) if header[i] in right_cols else c.ljust(w)
+            c.rjust(w) if header[i] in right else c.ljust(w)
             for i, (c, w) in enumerate(zip(row, widths, strict=True))
         ]
         lines.append("  ".join(parts).rstrip())

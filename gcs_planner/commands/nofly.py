@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
+from gcs_planner.console import table
 from gcs_planner.daemon.client import ApiClient, add_client_arguments
 from gcs_planner.errors import ApiError
 
@@ -59,12 +61,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument(
         "--enu", action="store_true", help="coordinates are east,north metres about the origin"
     )
-    add_client_arguments(a)
     ls = sub.add_parser("list", help="list the zones")
-    add_client_arguments(ls)
     rm = sub.add_parser("remove", help="remove a zone by name")
     rm.add_argument("name")
-    add_client_arguments(rm)
+    for sp in (a, ls, rm):
+        add_client_arguments(sp)
+        sp.add_argument(
+            "--json", action="store_true", help="print the daemon's JSON answer instead"
+        )
 
 
 def zone_body(args: argparse.Namespace) -> dict[str, object]:
@@ -85,23 +89,69 @@ def zone_body(args: argparse.Namespace) -> dict[str, object]:
     return body
 
 
+def _shape(z: dict[str, Any]) -> str:
+    if z.get("center_m") is not None:
+        e, n = z["center_m"]
+        return f"circle r {z['radius_m']:g} m at E {e:.0f} N {n:.0f}"
+    return f"polygon of {len(z['polygon_m'])} vertices"
+
+
+def _height(x: object, none: str) -> str:
+    return none if x is None else f"{x:g}"
+
+
+def zones_table(zones: list[dict[str, Any]]) -> str:
+    """The zones as a table (ENU metres about the mission origin); no ceiling reads ``unlimited``."""
+    if not zones:
+        return "no zones"
+    since = any(z.get("since_s") is not None for z in zones)
+    rows = [
+        [
+            z["name"],
+            _shape(z),
+            _height(z.get("floor_m"), "0"),
+            _height(z.get("ceiling_m"), "unlimited"),
+        ]
+        + ([_height(z.get("since_s"), "-")] if since else [])
+        for z in zones
+    ]
+    header = ["zone", "shape (m about the origin)", "floor m", "ceiling m"]
+    header += ["since s"] if since else []
+    return table(header, rows, right={"floor m", "ceiling m", "since s"})
+
+
+def added_text(out: dict[str, Any]) -> tuple[str, bool]:
+    """What ``nofly add`` tells a person, and whether the daemon reported a failure."""
+    lines = [zones_table([out["zone"]])] if "zone" in out else []
+    result = out.get("result", out)
+    if result.get("queued"):
+        lines.append("the daemon is still replanning; see gcs-planner status")
+    elif result.get("error"):
+        lines.append(f"replanning FAILED: {result['error']} (the affected vehicles hold)")
+    elif result.get("affected"):
+        took = result.get("replan_latency_s")
+        lines.append(
+            f"replanned sysid {', '.join(str(s) for s in result['affected'])}"
+            + (f" in {took:.2f} s" if isinstance(took, (int, float)) else "")
+        )
+    elif "affected" in result:
+        lines.append("the zone crosses no remaining path: fences updated, nothing replanned")
+    elif result.get("ignored"):
+        lines.append(f"ignored: {result['ignored']}")
+    return "\n".join(lines), bool(result.get("error"))
+
+
 def run(args: argparse.Namespace) -> int:
     client = ApiClient.from_args(args)
     if args.action == "add":
         out = client.request("POST", "/nofly", zone_body(args))
-        print(json.dumps(out, indent=2))
-    elif args.action == "remove":
+        text, failed = added_text(out)
+        print(json.dumps(out, indent=2) if args.json else text)
+        return 1 if failed else 0
+    if args.action == "remove":
         out = client.request("DELETE", f"/nofly/{args.name}")
-        print(f"removed {out['removed']}")
-    else:
-        zones = client.request("GET", "/nofly")["zones"]
-        if not zones:
-            print("no zones")
-        for z in zones:
-            shape = (
-                f"circle r={z['radius_m']} m at {z['center_m']}"
-                if z.get("center_m") is not None
-                else f"polygon of {len(z['polygon_m'])} vertices"
-            )
-            print(f"{z['name']:12} {shape}  floor {z['floor_m']} m  ceiling {z.get('ceiling_m')} m")
+        print(json.dumps(out, indent=2) if args.json else f"removed zone {out['removed']}")
+        return 0
+    zones = client.request("GET", "/nofly")["zones"]
+    print(json.dumps({"zones": zones}, indent=2) if args.json else zones_table(zones))
     return 0

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import argparse
 import json
+from typing import Any
 
+from gcs_planner.console import table
 from gcs_planner.daemon.client import ApiClient, add_client_arguments
 
 HELP = "status of a running daemon (control API)"
@@ -12,29 +14,52 @@ HELP = "status of a running daemon (control API)"
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_client_arguments(p)
-    p.add_argument("--json", action="store_true", help="print the raw JSON")
+    p.add_argument("--json", action="store_true", help="print the daemon's JSON answer instead")
 
 
 def _fmt(x: object, nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
 
 
-def run(args: argparse.Namespace) -> int:
-    st = ApiClient.from_args(args).request("GET", "/status")
-    if args.json:
-        print(json.dumps(st, indent=2))
-        return 0
-    print(
-        f"mission {st.get('mission')}  phase {st.get('phase')}  plan revision {st.get('plan_revision')}  "
-        f"mission time {_fmt(st.get('mission_time_s'))} s  zones {len(st.get('zones', []))}"
+def render(st: dict[str, Any]) -> str:
+    """The status answer as a person reads it: one summary line, then a table of vehicles."""
+    zones = st.get("zones", [])
+    head = (
+        f"mission {st.get('mission')}  phase {st.get('phase', '-')}  "
+        f"plan revision {st.get('plan_revision', '-')}  "
+        f"mission time {_fmt(st.get('mission_time_s'))} s  "
+        f"zones {', '.join(zones) if zones else 'none'}"
     )
-    head = f"{'vehicle':8} {'sysid':>5} {'link':5} {'mode':9} {'armed':5} {'seq':>4} {'east':>7} {'north':>7} {'up':>6} {'uploads':>7} {'replans':>7}  state"
-    print(head)
+    rows = []
     for v in st.get("vehicles", []):
         pos = v.get("position_enu_m") or [None, None, None]
-        print(
-            f"{v['name']:8} {v['sysid']:>5} {'up' if v.get('connected') else 'LOST':5} {v.get('mode', '-'):9} "
-            f"{'yes' if v.get('armed') else 'no':5} {v.get('current_seq', -1):>4} {_fmt(pos[0]):>7} {_fmt(pos[1]):>7} "
-            f"{_fmt(pos[2]):>6} {v.get('uploads', 0):>7} {v.get('replans', 0):>7}  {v.get('state', '')}"
+        rows.append(
+            [
+                v["name"],
+                v["sysid"],
+                "up" if v.get("connected") else "LOST",
+                v.get("mode") or "-",
+                "yes" if v.get("armed") else "no",
+                v.get("current_seq", "-"),
+                _fmt(pos[0]),
+                _fmt(pos[1]),
+                _fmt(pos[2]),
+                v.get("uploads", 0),
+                v.get("replans", 0),
+                v.get("state", ""),
+            ]
         )
+    if not rows:
+        return head + "\nno vehicles"
+    header = [
+        "vehicle", "sysid", "link", "mode", "armed", "seq",
+        "east m", "north m", "up m", "uploads", "replans", "state",
+    ]  # fmt: skip
+    right = {"sysid", "seq", "east m", "north m", "up m", "uploads", "replans"}
+    return head + "\n" + table(header, rows, right=right)
+
+
+def run(args: argparse.Namespace) -> int:
+    st = ApiClient.from_args(args).request("GET", "/status")
+    print(json.dumps(st, indent=2) if args.json else render(st))
     return 0

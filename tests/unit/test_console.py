@@ -68,7 +68,7 @@ def test_on_a_terminal_it_is_a_tqdm_bar() -> None:
 
 
 def test_table_aligns_and_right_aligns_numbers() -> None:
-    text = table(["name", "km", "note"], [["a", 1.5, None], ["bravo", 12.25, "x"]], right="km")
+    text = table(["name", "km", "note"], [["a", 1.5, None], ["bravo", 12.25, "x"]], right={"km"})
     assert text.splitlines() == [
         "name      km  note",
         "a        1.5  -",

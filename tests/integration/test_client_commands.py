@@ -1,0 +1,171 @@
+"""The client commands (status, nofly add/list/remove, hold) against a real control API on loopback:
+a person gets aligned tables, ``--json`` gets the daemon's answer verbatim.
+
+The controller behind the API answers with the shapes the daemon's Controller returns (zones through
+the journal's zone_to_json, replan records with affected sysids and latency)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from gcs_planner.cli import main
+from gcs_planner.daemon.api import ApiServer
+from gcs_planner.daemon.journal import zone_to_json
+from gcs_planner.world.geodesy import Origin
+from gcs_planner.world.model import NoFlyZone
+
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+pytestmark = pytest.mark.timeout(60)
+
+
+class ScriptedController:
+    """Answers like the daemon's Controller; ``replan`` is the record the next add_zone returns."""
+
+    def __init__(self) -> None:
+        self.zones: list[tuple[NoFlyZone, float]] = [
+            (NoFlyZone(center_m=np.array([120.0, -40.0]), radius_m=80.0, name="fire"), 12.5)
+        ]
+        self.replan: dict[str, Any] = {"affected": [2, 1], "replan_latency_s": 0.8123}
+
+    def status(self) -> dict[str, Any]:
+        vehicle = {
+            "name": "uav1",
+            "sysid": 1,
+            "connected": True,
+            "mode": "AUTO",
+            "armed": True,
+            "current_seq": 4,
+            "position_enu_m": [10.04, -3.5, 30.0],
+            "uploads": 1,
+            "replans": 0,
+            "state": "flying",
+        }
+        lost = {"name": "uav2", "sysid": 2, "connected": False, "position_enu_m": None}
+        return {
+            "mission": "small-city",
+            "phase": "flying",
+            "plan_revision": 2,
+            "mission_time_s": 41.234,
+            "zones": [z.name for z, _ in self.zones],
+            "vehicles": [vehicle, lost],
+        }
+
+    def plan_json(self) -> dict[str, Any]:
+        return {"revision": 0, "plan": None}
+
+    def zones_json(self) -> list[dict[str, Any]]:
+        return [{**zone_to_json(z), "since_s": t} for z, t in self.zones]
+
+    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]:
+        self.zones.append((zone, 50.0))
+        result = {"at_s": 50.0, "kind": "add_no_fly_zone", "zone": zone.name, **self.replan}
+        return {"zone": zone_to_json(zone), "result": result}
+
+    async def remove_zone(self, name: str) -> bool:
+        n = len(self.zones)
+        self.zones = [(z, t) for z, t in self.zones if z.name != name]
+        return len(self.zones) < n
+
+    async def replan_now(self) -> dict[str, Any]:
+        return {"queued": True}
+
+    async def hold(self) -> dict[str, Any]:
+        return {"held": [1], "failed": [2]}
+
+    async def resume(self) -> dict[str, Any]:
+        return {"resumed": [1, 2], "failed": []}
+
+
+@pytest.fixture
+def cli(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> Callable[..., tuple[int, str]]:
+    """``cli(*args)`` runs ``gcs-planner ARGS --api URL --token-file F`` against the API; returns
+    (exit code, stdout)."""
+    ctl = ScriptedController()
+    token = tmp_path / "token"
+    token.write_text("s3cret\n", encoding="utf-8")
+    loop = asyncio.new_event_loop()
+    server = ApiServer(ctl, "s3cret", ORIGIN, port=0)  # type: ignore[arg-type]
+    loop.run_until_complete(server.start())
+
+    def run(*args: str, replan: dict[str, Any] | None = None) -> tuple[int, str]:
+        if replan is not None:
+            ctl.replan = replan
+        argv = [*args, "--api", server.url, "--token-file", str(token)]
+        capsys.readouterr()
+        rc = loop.run_until_complete(loop.run_in_executor(None, main, argv))
+        return rc, capsys.readouterr().out
+
+    try:
+        yield run  # type: ignore[misc]
+    finally:
+        loop.run_until_complete(server.stop())
+        loop.close()
+
+
+def test_status_is_a_table(cli: Callable[..., tuple[int, str]]) -> None:
+    rc, out = cli("status")
+    lines = out.splitlines()
+    assert rc == 0
+    assert lines[0] == (
+        "mission small-city  phase flying  plan revision 2  mission time 41.2 s  zones fire"
+    )
+    assert lines[1].split() == [
+        "vehicle", "sysid", "link", "mode", "armed", "seq",
+        "east", "m", "north", "m", "up", "m", "uploads", "replans", "state",
+    ]  # fmt: skip
+    assert lines[2].split() == ["uav1", "1", "up", "AUTO", "yes", "4"] + [
+        "10.0", "-3.5", "30.0", "1", "0", "flying",
+    ]  # fmt: skip
+    assert lines[3].split()[:4] == ["uav2", "2", "LOST", "-"] and "None" not in out
+    for col in ("sysid", "north m", "replans"):  # numbers right-aligned under their header
+        end = lines[1].index(col) + len(col)
+        assert all(line[end - 1].isdigit() or line[end - 1] == "-" for line in lines[2:]), col
+
+
+def test_nofly_list_says_unlimited_not_none(cli: Callable[..., tuple[int, str]]) -> None:
+    rc, out = cli("nofly", "list")
+    assert rc == 0 and "None" not in out
+    head, row = out.splitlines()
+    assert head.split()[:2] == ["zone", "shape"]
+    assert row.split() == [
+        "fire", "circle", "r", "80", "m", "at", "E", "120", "N", "-40", "0", "unlimited", "12.5",
+    ]  # fmt: skip
+    rc, raw = cli("nofly", "list", "--json")
+    assert json.loads(raw)["zones"][0]["ceiling_m"] is None
+
+
+def test_nofly_add_says_what_the_daemon_did(cli: Callable[..., tuple[int, str]]) -> None:
+    add = ("nofly", "add", "--circle", "47.3985,8.5460,50", "--ceiling", "120", "--name", "smoke")
+    rc, out = cli(*add)
+    assert rc == 0 and "{" not in out
+    table_head, row, said = out.splitlines()
+    assert row.split()[0] == "smoke" and row.split()[-2:] == ["0", "120"]
+    assert said == "replanned sysid 2, 1 in 0.81 s"
+    rc, out = cli(*add[:-1], "calm", replan={"affected": [], "replan_latency_s": None})
+    assert out.splitlines()[-1].startswith("the zone crosses no remaining path")
+    rc, out = cli(*add[:-1], "bad", replan={"affected": [1], "error": "no path"})
+    assert rc == 1 and "replanning FAILED: no path" in out
+    rc, raw = cli(*add[:-1], "raw", "--json", replan={"affected": [3], "replan_latency_s": 1})
+    assert json.loads(raw)["result"]["affected"] == [3]
+
+
+def test_nofly_remove_and_hold(cli: Callable[..., tuple[int, str]]) -> None:
+    assert cli("nofly", "remove", "fire") == (0, "removed zone fire\n")
+    rc, out = cli("hold")
+    assert rc == 1  # a vehicle did not confirm: an error, not a silent 0
+    assert [line.split() for line in out.splitlines()] == [
+        ["sysid", "result"],
+        ["1", "holding"],
+        ["2", "FAILED", "(no", "confirmation)"],
+    ]
+    rc, out = cli("hold", "--resume")
+    assert rc == 0 and [line.split()[-1] for line in out.splitlines()[1:]] == ["resuming"] * 2
+    rc, raw = cli("hold", "--json")
+    assert json.loads(raw) == {"held": [1], "failed": [2]}
