@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs_planner.console import HelpFormatter
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.registry import Registry
@@ -194,7 +195,7 @@ async def main(args: argparse.Namespace) -> None:
 
 
 if __name__ == "__main__":
-    p = argparse.ArgumentParser(description=__doc__)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sizes", type=lambda s: [int(x) for x in s.split(",")], default=[3, 20])
     p.add_argument("--speedup", type=float, default=4.0)

@@ -44,7 +44,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import baselines as bl  # noqa: E402
 import scenarios as sc  # noqa: E402
 
-from gcs_planner.console import TaskProgress  # noqa: E402
+from gcs_planner.console import HelpFormatter, TaskProgress  # noqa: E402
 from gcs_planner.planning.config import PlannerConfig  # noqa: E402
 from gcs_planner.planning.planner import geometry_for, is_acceptable  # noqa: E402
 from gcs_planner.planning.reference import reference_bounds  # noqa: E402
@@ -712,9 +712,7 @@ def machine() -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     ap.add_argument("--quick", action="store_true", help="smoke run, under two minutes")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--only", default=",".join(SUITES), help=f"comma-separated of {SUITES}")

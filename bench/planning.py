@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 from scipy.stats import wilcoxon
 
-from gcs_planner.console import TaskProgress
+from gcs_planner.console import HelpFormatter, TaskProgress
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning.config import PlannerConfig
@@ -88,9 +88,7 @@ def table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--quick", action="store_true", help="5 seeds, small scenarios only")
     ap.add_argument(

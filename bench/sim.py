@@ -19,6 +19,7 @@ import time
 
 import numpy as np
 
+from gcs_planner.console import HelpFormatter
 from vehicles_sim import items as it
 from vehicles_sim.autopilot import Mode
 from vehicles_sim.geo import enu_to_lla
@@ -69,7 +70,7 @@ async def measure(
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     ap.add_argument("--vehicles", default="10,25,50,100")
     ap.add_argument("--speedups", default="1,10,20,50")
     ap.add_argument("--seconds", type=float, default=4.0)

@@ -26,6 +26,7 @@ from collections.abc import Callable
 import numpy as np
 import trimesh
 
+from gcs_planner.console import HelpFormatter
 from gcs_planner.world import sdf
 from gcs_planner.world.city import CitySpec, generate_city
 from gcs_planner.world.importers import prism_solid
@@ -204,7 +205,7 @@ def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0], formatter_class=HelpFormatter)
     ap.add_argument("--quick", action="store_true", help="shorter timing budget")
     args = ap.parse_args()
     budget = 0.3 if args.quick else 1.5

@@ -13,6 +13,7 @@ import logging
 import sys
 
 from gcs_planner import __version__
+from gcs_planner.console import HelpFormatter
 from gcs_planner.errors import GcsPlannerError
 
 # name -> (module, one-line help)
@@ -45,6 +46,7 @@ def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="gcs-planner",
         description="Cooperative ECM-PIO path planning and MAVLink ground control for UAV teams.",
+        formatter_class=HelpFormatter,
     )
     p.add_argument("--version", action="version", version=f"gcs-planner {__version__}")
     p.add_argument(
@@ -53,7 +55,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--log-json", action="store_true", help="structured JSON log lines on stderr")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     for name, (module, help_text) in COMMANDS.items():
-        sp = sub.add_parser(name, help=help_text, description=help_text)
+        sp = sub.add_parser(
+            name, help=help_text, description=help_text, formatter_class=HelpFormatter
+        )
         try:
             mod = importlib.import_module(module)
         except ModuleNotFoundError as exc:

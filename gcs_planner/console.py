@@ -1,4 +1,5 @@
-"""What the commands show a person: progress on stderr and aligned text tables on stdout.
+"""What the commands show a person: progress on stderr, aligned text tables on stdout, and ``--help``
+texts that show every default.
 
 Progress is a tqdm bar when stderr is a terminal. Anywhere else (a pipe, ``| tee``, a log file, CI)
 it is a plain line now and then (at most one per ``interval_s`` per task, plus notable messages and a
@@ -7,6 +8,8 @@ final line), so a redirected log holds readable text and no escape codes.
 
 from __future__ import annotations
 
+import argparse
+import copy
 import sys
 import time
 from collections.abc import Collection, Sequence
@@ -118,6 +121,36 @@ class TaskProgress:
             self._line(f"done{count} in {took:.1f} s{tail}")
 
 
+class HelpFormatter(argparse.RawDescriptionHelpFormatter):
+    """``--help`` that shows every option's default: appended as ``(default: X)`` unless the help
+    already says it; options without a value to show (None, False, counters at 0) are left alone.
+    Descriptions keep their line breaks."""
+
+    @staticmethod
+    def _shows_default(action: argparse.Action) -> bool:
+        d = action.default
+        return (
+            bool(action.option_strings)
+            and d is not None
+            and d is not False
+            and d != argparse.SUPPRESS
+            and not (isinstance(action, argparse._CountAction) and d == 0)
+            and "default" not in (action.help or "")
+        )
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        if self._shows_default(action):
+            text += (" " if text else "") + "(default: %(default)s)"
+        return text
+
+    def _format_action(self, action: argparse.Action) -> str:
+        if not action.help and self._shows_default(action):
+            action = copy.copy(action)
+            action.help = "(default: %(default)s)"
+        return super()._format_action(action)
+
+
 def table(
     header: Sequence[str], rows: Sequence[Sequence[object]], *, right: Collection[str] = ()
 ) -> str:
@@ -135,4 +168,4 @@ def table(
     return "\n".join(lines)
 
 
-__all__ = ["TaskProgress", "is_terminal", "table"]
+__all__ = ["HelpFormatter", "TaskProgress", "is_terminal", "table"]

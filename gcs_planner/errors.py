@@ -14,7 +14,9 @@ class GcsPlannerError(Exception):
 class MissionFileError(GcsPlannerError):
     """A mission (or world) file is malformed or inconsistent.
 
-    str() reads ``file:line: field: message`` (line and field omitted when unknown).
+    str() reads ``file:line: field: message`` (line and field omitted when unknown). When a file
+    has several errors, str() names the first and ends ``(and N more)``; ``each`` holds every one of
+    them as its own error (``check -v`` prints them all).
     """
 
     def __init__(
@@ -24,12 +26,18 @@ class MissionFileError(GcsPlannerError):
         file: str | None = None,
         line: int | None = None,
         field: str | None = None,
+        each: tuple[MissionFileError, ...] = (),
     ) -> None:
         self.message = message
         self.file = file
         self.line = line
         self.field = field
+        self.each = each
         super().__init__(str(self))
+
+    def all_errors(self) -> list[MissionFileError]:
+        """Every error found in the file, one line each, the one ``str()`` names first."""
+        return list(self.each) or [self]
 
     def __str__(self) -> str:
         where = self.file or "<mission>"

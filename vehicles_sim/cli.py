@@ -34,9 +34,28 @@ class UsageError(Exception):
     """A problem the user can fix (bad file, bad flag): one line, exit status 2."""
 
 
+class _HelpFormatter(argparse.HelpFormatter):
+    """``--help`` with each option's default (unless its help says it, or it has none to show)."""
+
+    def _get_help_string(self, action: argparse.Action) -> str:
+        text = action.help or ""
+        d = action.default
+        if (
+            action.option_strings
+            and d is not None
+            and d is not False
+            and d != argparse.SUPPRESS
+            and not (isinstance(action, argparse._CountAction) and d == 0)
+            and "default" not in text
+        ):
+            text += " (default: %(default)s)"
+        return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="vehicles-sim",
+        formatter_class=_HelpFormatter,
         description="SITL-style kinematic copters, each a MAVLink 2 endpoint on UDP (ArduCopter semantics).",
     )
     p.add_argument(
@@ -66,7 +85,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--reorder", type=float, default=0.0, help="probability of an extra random delay"
     )
     p.add_argument("--seed", type=int, default=0, help="seed of impairment and gusts")
-    p.add_argument("--fence-action", choices=sorted(FENCE_ACTIONS), default="report")
+    p.add_argument(
+        "--fence-action",
+        choices=sorted(FENCE_ACTIONS),
+        default="report",
+        help="what a vehicle does on a fence breach",
+    )
     p.add_argument(
         "--legacy-requests", action="store_true", help="ask with MISSION_REQUEST (ArduCopter 4.7)"
     )

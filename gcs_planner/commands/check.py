@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 import numpy as np
 
+from gcs_planner.errors import MissionFileError
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission
 
@@ -15,6 +17,12 @@ HELP = "validate a mission file and summarise it"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "mission", help="mission YAML file, or the name of an embedded mission (small, paper, ...)"
+    )
+    p.add_argument(
+        "-v",
+        "--all-errors",
+        action="store_true",
+        help="print every error found, one per line, not only the first (as does gcs-planner -v)",
     )
 
 
@@ -90,7 +98,15 @@ def summary(m: Mission) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    m = load_mission(args.mission)
+    try:
+        m = load_mission(args.mission)
+    except MissionFileError as exc:
+        if not (args.all_errors or getattr(args, "verbose", 0)) or len(exc.all_errors()) < 2:
+            raise
+        for e in exc.all_errors():
+            print(f"gcs-planner: {e}", file=sys.stderr)
+        print(f"gcs-planner: {len(exc.all_errors())} errors", file=sys.stderr)
+        return 2
     print(summary(m))
     print("\nok")
     return 0

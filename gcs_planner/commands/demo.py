@@ -210,7 +210,10 @@ async def run_demo(
             f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}; "
             f"closest two vehicles came (telemetry): {report.get('flown_min_separation_m')} m"
         )
-    say(f"wrote {out / 'report.json'}, {out / 'replan.png'} and {out / 'flight.png'}")
+    written = ["report.json", *(["replan.png"] if orch.replans else []), "flight.png"]
+    say(f"wrote {', '.join(str(out / n) for n in written)}")
+    if not orch.replans:
+        say("no replan happened in flight, so there is no replan.png")
     return report
 
 
@@ -317,7 +320,9 @@ def _full_report(
     }
     out.mkdir(parents=True, exist_ok=True)
     (out / "report.json").write_text(json.dumps(doc, indent=1, default=str))
-    if orch.replans:
+    if not orch.replans:
+        (out / "replan.png").unlink(missing_ok=True)  # a previous run's figure would mislead
+    else:
         r = orch.replans[0]
         write_replan_png(
             out / "replan.png",

@@ -39,7 +39,11 @@ def _triple(text: str) -> list[float]:
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     sub = p.add_subparsers(dest="action", metavar="ACTION", required=True)
-    a = sub.add_parser("add", help="add a zone (the daemon replans the vehicles it affects)")
+    a = sub.add_parser(
+        "add",
+        help="add a zone (the daemon replans the vehicles it affects)",
+        formatter_class=p.formatter_class,
+    )
     shape = a.add_mutually_exclusive_group(required=True)
     shape.add_argument(
         "--polygon", nargs="+", type=_pair, metavar="LAT,LON", help="three or more vertices"
@@ -61,8 +65,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument(
         "--enu", action="store_true", help="coordinates are east,north metres about the origin"
     )
-    ls = sub.add_parser("list", help="list the zones")
-    rm = sub.add_parser("remove", help="remove a zone by name")
+    ls = sub.add_parser("list", help="list the zones", formatter_class=p.formatter_class)
+    rm = sub.add_parser("remove", help="remove a zone by name", formatter_class=p.formatter_class)
     rm.add_argument("name")
     for sp in (a, ls, rm):
         add_client_arguments(sp)

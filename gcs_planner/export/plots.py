@@ -18,9 +18,12 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.artist import Artist  # noqa: E402
 from matplotlib.collections import PolyCollection  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.patches import Circle, Polygon  # noqa: E402
+from matplotlib.legend import Legend  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Circle, Patch, Polygon  # noqa: E402
 from numpy.typing import NDArray  # noqa: E402
 
 from gcs_planner.mission.model import Mission  # noqa: E402
@@ -29,12 +32,29 @@ from gcs_planner.world.model import NoFlyZone, World  # noqa: E402
 from gcs_planner.world.query import PrismSet  # noqa: E402
 
 FloatArray = NDArray[np.float64]
-COLOURS = ["#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#17becf", "#e377c2", "#8c564b"]
+# One colour per vehicle, 20 before any repeats: the first eight are matplotlib's tab10 hues, the
+# rest were picked greedily to keep every pair at least 27 CIE76 Delta-E apart (no greys, no colour
+# so light it vanishes on white); tests/unit/test_plots.py checks both.
+COLOURS = [
+    "#d62728", "#1f77b4", "#2ca02c", "#ff7f0e", "#9467bd", "#17becf", "#e377c2", "#8c564b",
+    "#2929cc", "#ccb829", "#006640", "#000d66", "#cc29cc", "#660040", "#666600", "#f0027f",
+    "#ff9896", "#f2aa61", "#29cca3", "#660000",
+]  # fmt: skip
+NO_FLY_STYLE = dict(facecolor="#e8b0b0", edgecolor="#a02020", hatch="///", alpha=0.8, lw=1.2)
+WIND_COLOUR = "#4c72b0"
+
+
+def vehicle_colour(k: int) -> str:
+    """The colour of the k-th vehicle (0-based); distinct for the first 20."""
+    return COLOURS[k % len(COLOURS)]
 
 
 def _draw_world(
     ax: plt.Axes, world: World, fig: Figure, extra_zones: Sequence[NoFlyZone] = ()
-) -> None:
+) -> list[Artist]:
+    """Buildings (with a horizontal height colour bar under the map), wind zones, no-fly zones;
+    returns legend handles for the kinds of thing drawn."""
+    handles: list[Artist] = []
     if world.buildings:
         h = np.array([b.height_m for b in world.buildings])
         pc = PolyCollection(
@@ -47,36 +67,66 @@ def _draw_world(
         )
         pc.set_clim(0, max(float(h.max()), 1.0) * 1.15)
         ax.add_collection(pc)
-        cb = fig.colorbar(pc, ax=ax, fraction=0.035, pad=0.01)
-        cb.set_label("building height (m)")
+        # under the map, not beside it: beside, its label reads as the next panel's y-label
+        cb = fig.colorbar(pc, ax=ax, orientation="horizontal", fraction=0.035, pad=0.07)
+        cb.set_label("building height (m), shade of each footprint")
+        handles.append(Patch(facecolor="#8c8c8c", label="building (shade: height)"))
     for z in world.wind_zones:
         c = np.asarray(z.center_m, dtype=float)
-        ax.add_patch(Circle(c, z.radius_m, color="#4c72b0", alpha=0.35, zorder=2, lw=0))
+        ax.add_patch(Circle(c, z.radius_m, color=WIND_COLOUR, alpha=0.35, zorder=2, lw=0))
         ax.add_patch(
             Circle(
-                c, z.radius_m + z.safety_m, fill=False, ls=":", color="#4c72b0", lw=1.0, zorder=2
+                c, z.radius_m + z.safety_m, fill=False, ls=":", color=WIND_COLOUR, lw=1.0, zorder=2
             )
         )
         ax.annotate(
             z.name or "wind", c, color="#274a7a", fontsize=7, ha="center", va="center", zorder=6
         )
-    for z in (*world.no_fly_zones, *extra_zones):
-        ax.add_patch(
-            Polygon(
-                z.outline_m(),
-                closed=True,
-                facecolor="#e8b0b0",
-                edgecolor="#a02020",
-                hatch="///",
-                alpha=0.8,
-                lw=1.2,
-                zorder=3,
-            )
+    if world.wind_zones:
+        handles.append(Patch(color=WIND_COLOUR, alpha=0.35, lw=0, label="wind zone"))
+        handles.append(
+            Line2D([], [], color=WIND_COLOUR, ls=":", lw=1.0, label="wind zone safety ring")
         )
+    zones = (*world.no_fly_zones, *extra_zones)
+    for z in zones:
+        ax.add_patch(Polygon(z.outline_m(), closed=True, zorder=3, **NO_FLY_STYLE))
         cx, cy = np.asarray(z.outline_m()).mean(axis=0)
         ax.annotate(
             z.name, (cx, cy), color="#7a1010", fontsize=8, ha="center", weight="bold", zorder=6
         )
+    if zones:
+        handles.append(Patch(label="no-fly zone", **NO_FLY_STYLE))
+    return handles
+
+
+def _marker(marker: str, label: str, ms: float, **kw: object) -> Line2D:
+    """A legend entry for a marker drawn in each vehicle's colour (shown in grey)."""
+    style: dict[str, object] = dict(color="#777777", mec="black", mew=0.8, ls="none")
+    style.update(kw)
+    return Line2D([], [], marker=marker, ms=ms, label=label, **style)  # type: ignore[arg-type]
+
+
+def _two_legends(ax: plt.Axes, vehicles: list[Artist], symbols: list[Artist]) -> None:
+    """Left of the map, outside it (so nothing drawn is covered, whatever the team size): the
+    vehicles at the top (columns of ten), what the symbols mean at the bottom."""
+    first = ax.legend(
+        handles=vehicles,
+        loc="upper right",
+        bbox_to_anchor=(-0.1, 1.0),
+        fontsize=7 if len(vehicles) > 8 else 8,
+        ncol=max(1, -(-len(vehicles) // 10)),
+        title="vehicles",
+        title_fontsize=8,
+    )
+    ax.add_artist(first)
+    ax.legend(
+        handles=symbols,
+        loc="lower right",
+        bbox_to_anchor=(-0.1, 0.0),
+        fontsize=7,
+        title="symbols",
+        title_fontsize=8,
+    )
 
 
 def _frame(ax: plt.Axes, world: World) -> None:
@@ -116,14 +166,15 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
         2, 2, width_ratios=[1.35, 1.0], height_ratios=[1, 1], wspace=0.16, hspace=0.28
     )
     ax = fig.add_subplot(gs[:, 0])
-    _draw_world(ax, world, fig)
+    world_handles = _draw_world(ax, world, fig)
     prisms = PrismSet.from_buildings(world.buildings) if world.buildings else None
     axp = fig.add_subplot(gs[0, 1])
     axc = fig.add_subplot(gs[1, 1])
     s = mission.planner
     span = float(np.max(np.asarray(world.bounds_max_m[:2]) - world.bounds_min_m[:2]))
+    vehicle_lines: list[Artist] = []
     for k, vp in enumerate(plan.vehicles):
-        col = COLOURS[k % len(COLOURS)]
+        col = vehicle_colour(k)
         w = np.asarray(vp.waypoints_m)
         if len(vp.smoothed_m):
             ax.plot(
@@ -135,7 +186,7 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
                 ls="--",
                 zorder=4,
             )
-        ax.plot(
+        (line,) = ax.plot(
             w[:, 0],
             w[:, 1],
             color=col,
@@ -143,6 +194,7 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
             zorder=5,
             label=f"{vp.name}: {vp.length_m / 1000:.2f} km @ {vp.cruise_speed_mps:.1f} m/s",
         )
+        vehicle_lines.append(line)
         ax.plot(w[1:-1, 0], w[1:-1, 1], "o", color=col, ms=3.0, mec="white", mew=0.5, zorder=6)
         ax.plot(*w[0, :2], "^", color=col, ms=11, mec="black", mew=0.8, zorder=7)
         ax.plot(*w[-1, :2], "*", color=col, ms=16, mec="black", mew=0.8, zorder=7)
@@ -171,15 +223,44 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
     axp.set_xlabel("distance along the flown path (km)")
     axp.set_ylabel("altitude (m)")
     axp.set_title("altitude profile over the roofs beneath each path (shaded)", fontsize=10)
-    axp.legend(fontsize=8, loc="lower center", ncol=len(plan.vehicles))
+    profile_extra = [
+        Patch(color="#777777", alpha=0.3, lw=0, label="roofs beneath (path colour)"),
+        Line2D(
+            [],
+            [],
+            color="#2ca02c",
+            ls=":",
+            lw=1,
+            label=f"altitude band {s.altitude_min_m:g}-{s.altitude_max_m:g} m",
+        ),
+    ]
+    n = len(plan.vehicles)
+    # up to 8 vehicles each gets an entry here too; more are told apart by the map's legend
+    per_vehicle = axp.get_legend_handles_labels()[0] if n <= 8 else []
+    axp.legend(
+        handles=[*per_vehicle, *profile_extra],
+        title=None if per_vehicle else "path colours as in the map",
+        title_fontsize=7,
+        fontsize=7,
+        loc="lower center",
+        ncol=min(len(per_vehicle) + 2, 4),
+    )
     axp.set_ylim(0, max(s.altitude_max_m * 1.1, 10))
     axc.set_xlabel("cost evaluations")
     axc.set_ylabel("best cost (log)")
     axc.set_title("convergence (feasible costs are below the penalty plateau)", fontsize=10)
     axc.grid(True, which="both", alpha=0.25)
-    axc.legend(fontsize=8)
+    axc.legend(fontsize=7 if n > 8 else 8, ncol=max(1, -(-n // 10)))
     _frame(ax, world)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    symbols = [
+        _marker("^", "start", 9),
+        _marker("*", "goal", 12),
+        _marker("o", "waypoint", 4, mec="white", mew=0.5),
+        Line2D([], [], color="#777777", lw=2.0, label="flown path (waypoint legs)"),
+        Line2D([], [], color="#777777", lw=0.8, alpha=0.6, ls="--", label="smoothed B-spline"),
+        *world_handles,
+    ]
+    _two_legends(ax, vehicle_lines, symbols)
     head = title or (
         f"{mission.name}: {plan.algorithm}, seed {plan.seed}, {plan.evaluations} evaluations - "
         f"arrival {plan.arrival_time_s:.0f} s, min separation {plan.min_separation_m:.0f} m"
@@ -188,10 +269,15 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
     return fig
 
 
-def write_plan_png(path: str | Path, mission: Mission, plan: Plan, **kw: object) -> None:
-    fig = plan_figure(mission, plan, **kw)  # type: ignore[arg-type]
-    fig.savefig(path, bbox_inches="tight")
+def _save(fig: Figure, path: str | Path) -> None:
+    """Save with a tight box that includes every legend (those outside the axes too)."""
+    legends = [a for ax in fig.axes for a in ax.get_children() if isinstance(a, Legend)]
+    fig.savefig(path, bbox_inches="tight", bbox_extra_artists=legends)
     plt.close(fig)
+
+
+def write_plan_png(path: str | Path, mission: Mission, plan: Plan, **kw: object) -> None:
+    _save(plan_figure(mission, plan, **kw), path)  # type: ignore[arg-type]
 
 
 def replan_figure(
@@ -207,10 +293,12 @@ def replan_figure(
     """Before (dashed) and after (solid) a pop-up no-fly zone; triangles: where the vehicles
     were, stars: the new starts one turning radius ahead (paper Figs. 4-5)."""
     world = mission.world
-    fig, ax = plt.subplots(figsize=(11, 9.5), dpi=110)
-    _draw_world(ax, world, fig, extra_zones=[zone] if zone not in world.no_fly_zones else [])
+    fig, ax = plt.subplots(figsize=(11, 10.5), dpi=110)
+    extra = [zone] if zone not in world.no_fly_zones else []
+    world_handles = _draw_world(ax, world, fig, extra_zones=extra)
+    vehicle_lines: list[Artist] = []
     for k, vp in enumerate(before.vehicles):
-        col = COLOURS[k % len(COLOURS)]
+        col = vehicle_colour(k)
         w = np.asarray(vp.waypoints_m)
         ax.plot(w[:, 0], w[:, 1], color=col, lw=1.4, ls="--", alpha=0.8, zorder=4)
         try:
@@ -218,7 +306,7 @@ def replan_figure(
         except KeyError:
             continue
         wn = np.asarray(new.waypoints_m)
-        ax.plot(
+        (line,) = ax.plot(
             wn[:, 0],
             wn[:, 1],
             color=col,
@@ -226,13 +314,25 @@ def replan_figure(
             zorder=5,
             label=f"{vp.name}: {new.length_m / 1000:.2f} km to go @ {new.cruise_speed_mps:.1f} m/s",
         )
+        vehicle_lines.append(line)
         ax.plot(*wn[-1, :2], "*", color=col, ms=15, mec="black", mew=0.8, zorder=7)
         if positions_m and vp.sysid in positions_m:
             ax.plot(*positions_m[vp.sysid][:2], "^", color="#ff66cc", ms=12, mec="black", zorder=8)
         if new_starts_m and vp.sysid in new_starts_m:
             ax.plot(*new_starts_m[vp.sysid][:2], "P", color="#1f3fff", ms=12, mec="white", zorder=8)
     _frame(ax, world)
-    ax.legend(loc="upper left", fontsize=8, framealpha=0.9)
+    symbols = [
+        Line2D([], [], color="#777777", lw=1.4, ls="--", label="path before the zone"),
+        Line2D([], [], color="#777777", lw=2.2, label="path after (replanned)"),
+        _marker("*", "goal", 12),
+    ]
+    if positions_m:
+        symbols.append(_marker("^", "where the vehicle was", 9, color="#ff66cc"))
+    if new_starts_m:
+        symbols.append(
+            _marker("P", "new start (a turn radius ahead)", 9, color="#1f3fff", mec="white")
+        )
+    _two_legends(ax, vehicle_lines, [*symbols, *world_handles])
     ax.set_title(
         title or f"replanning around {zone.name!r}: dashed before, solid after", fontsize=11
     )
@@ -242,6 +342,4 @@ def replan_figure(
 def write_replan_png(
     path: str | Path, mission: Mission, before: Plan, after: Plan, zone: NoFlyZone, **kw: object
 ) -> None:
-    fig = replan_figure(mission, before, after, zone, **kw)  # type: ignore[arg-type]
-    fig.savefig(path, bbox_inches="tight")
-    plt.close(fig)
+    _save(replan_figure(mission, before, after, zone, **kw), path)  # type: ignore[arg-type]

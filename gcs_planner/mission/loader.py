@@ -115,14 +115,23 @@ def _validate(data: Any, lines: dict[tuple[Any, ...], int], file: str) -> S.Miss
         errors.sort(
             key=lambda e: (e["type"] != "extra_forbidden", line_of(lines, tuple(e["loc"])) or 0)
         )
-        err = errors[0]
-        loc = tuple(err["loc"])
+        each = [
+            MissionFileError(
+                _message(e),
+                file=file,
+                line=line_of(lines, tuple(e["loc"])),
+                field=format_path(tuple(e["loc"])) or None,
+            )
+            for e in errors
+        ]
+        first = each[0]
         more = f" (and {len(errors) - 1} more)" if len(errors) > 1 else ""
         raise MissionFileError(
-            _message(err) + more,
+            first.message + more,
             file=file,
-            line=line_of(lines, loc),
-            field=format_path(loc) or None,
+            line=first.line,
+            field=first.field,
+            each=tuple(each),
         ) from None
 
 

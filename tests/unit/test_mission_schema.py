@@ -201,3 +201,24 @@ def test_non_utf8_geojson_names_the_geojson(tmp_path: Path) -> None:
     (tmp_path / "m.yaml").write_text(text, encoding="utf-8")
     with pytest.raises(MissionFileError, match=r"city\.geojson:2: not UTF-8 text \(byte 0xff"):
         load_mission(tmp_path / "m.yaml")
+
+
+def test_check_v_prints_every_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    from gcs_planner.cli import main
+
+    bad = tmp_path / "m.yaml"
+    text = _replace("  buildings:", "  bildings:").replace("sysid: 2", "sysid: zero")
+    bad.write_text(text.replace("radius_m: 20", "radius_m: -3"), encoding="utf-8")
+    assert main(["check", str(bad)]) == 2
+    (one,) = capsys.readouterr().err.splitlines()
+    assert one.endswith("unknown key (did you mean 'buildings'?) (and 2 more)"), one
+    for argv in (["check", "-v", str(bad)], ["-v", "check", str(bad)]):
+        assert main(argv) == 2
+        lines = capsys.readouterr().err.splitlines()
+        assert [line.rsplit(": ", 1)[-1] for line in lines] == [
+            "unknown key (did you mean 'buildings'?)",
+            "must be > 0",
+            "must be a whole number",
+            "3 errors",
+        ], lines
+        assert lines[1].startswith(f"gcs-planner: {bad}:") and "wind_zones[0].radius_m" in lines[1]
