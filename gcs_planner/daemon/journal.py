@@ -219,7 +219,3 @@ def ensure_token(path: Path, token: str | None = None) -> str:
     token = token or secrets.token_urlsafe(32)
     write_atomic(path, token + "\n", mode=0o600)
     return token
-
-
-def read_token(path: Path) -> str:
-    return path.read_text(encoding="utf-8").strip()

@@ -26,10 +26,11 @@ from dataclasses import dataclass
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402
+# the daemon's modules take the dialect from here, imported once MAVLINK20 is set
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402, F401
 
 from gcs_planner.errors import LinkError  # noqa: E402
-from gcs_planner.mavlink.codec import Codec  # noqa: E402
+from gcs_planner.mavlink.codec import Codec, heartbeat  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -337,14 +338,7 @@ class LinkHub:
         self._hb_task = asyncio.create_task(self._heartbeat(), name="gcs heartbeat")
 
     def heartbeat_message(self) -> Any:
-        return mavlink2.MAVLink_heartbeat_message(
-            mavlink2.MAV_TYPE_GCS,
-            mavlink2.MAV_AUTOPILOT_INVALID,
-            0,
-            0,
-            mavlink2.MAV_STATE_ACTIVE,
-            3,
-        )
+        return heartbeat()
 
     async def _heartbeat(self) -> None:
         while True:

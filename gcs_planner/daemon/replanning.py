@@ -166,13 +166,6 @@ class ReplanMixin:
             v.descent_rate_mps,
         )
 
-    async def _wait_stopped(self, sysids: list[int], timeout_s: float) -> None:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if all(np.linalg.norm(self.vehicles[s].track.velocity_mps[:2]) < 0.5 for s in sysids):
-                return
-            await asyncio.sleep(0.02)
-
     async def _replan(
         self, ev: DaemonEvent, zone: NoFlyZone, force: list[int] | None = None
     ) -> dict[str, Any]:

@@ -167,9 +167,6 @@ class Codec:
             k = _next_marker(buf, k + 1)
         return None
 
-    def heartbeat(self) -> Any:
-        return heartbeat()
-
 
 def heartbeat(system_status: int = mavlink2.MAV_STATE_ACTIVE) -> Any:
     """The 1 Hz GCS heartbeat: MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID, no modes."""

@@ -58,16 +58,6 @@ def sampling_margin(required_m: FloatArray | float, gap_m: FloatArray | float) -
     return np.sqrt(r * r + (np.asarray(gap_m) / 2.0) ** 2) - r
 
 
-def point_segment_distance(p: FloatArray, a: FloatArray, b: FloatArray) -> FloatArray:
-    """Distances (N, T) from points (N, 3) to segments a -> b (T, 3)."""
-    ab = b - a
-    l2 = np.einsum("tk,tk->t", ab, ab)
-    ap = p[:, None, :] - a[None]
-    t = np.clip(np.einsum("ntk,tk->nt", ap, ab) / np.where(l2 > 0, l2, 1.0), 0.0, 1.0)
-    d = ap - t[..., None] * ab[None]
-    return np.sqrt(np.einsum("ntk,ntk->nt", d, d))
-
-
 class PathCost:
     """Evaluates pigeons (P, n) of one vehicle; ``__call__`` returns the costs (P,)."""
 

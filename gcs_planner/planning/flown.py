@@ -136,6 +136,8 @@ def flown_waypoints(
 
 
 def polyline_length(waypoints_m: FloatArray) -> float:
+    """Total length (m) of a polyline (N, 2 or 3); 0 for fewer than two points. The one length
+    helper of the planner."""
     w = np.asarray(waypoints_m, dtype=float)
     return float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()) if len(w) > 1 else 0.0
 

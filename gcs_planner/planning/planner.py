@@ -26,6 +26,7 @@ from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning import cooperation, corridor
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.deconflict import Team, coordinate_team, resolve_separation
+from gcs_planner.planning.flown import polyline_length
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
@@ -172,7 +173,7 @@ def assemble(
         w = team.waypoints[i]
         base = team.base[i] if team.base else None
         speed = float(next(speeds)) if act[i] else (base.cruise_speed_mps if base else 0.0)
-        length = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()) if len(w) > 1 else 0.0
+        length = polyline_length(w)
         margin = float(geo.leg_margins(w[:-1], w[1:]).min()) if len(w) > 1 else 0.0
         common = dict(
             waypoints_m=w,

@@ -46,6 +46,7 @@ from shapely.geometry import LineString, Point, Polygon
 from shapely.geometry.polygon import orient
 
 from gcs_planner.errors import InfeasibleMissionError
+from gcs_planner.planning.flown import polyline_length
 from gcs_planner.world.model import World
 
 FloatArray = NDArray[np.float64]
@@ -494,10 +495,6 @@ def _taut_profile(
     return np.c_[xy, z]
 
 
-def _polyline_length(p: FloatArray) -> float:
-    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
-
-
 def reference_bounds(
     world: World,
     start_m: FloatArray,
@@ -578,7 +575,7 @@ def reference_bounds(
         if sol.path_xy is None:
             continue
         p3 = _taut_profile(sol.path_xy, zt, zg, terrain)
-        length = _polyline_length(p3) + vertical
+        length = polyline_length(p3) + vertical
         if length < best_u:
             best_u, best_path, best_level = length, p3, float(z)
     if best_path is None:

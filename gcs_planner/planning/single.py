@@ -117,7 +117,7 @@ def build_cost(
     sm: Smoother
     if fr == "route":
         assert route_m is not None
-        rl = float(np.linalg.norm(np.diff(route_m[:, :2], axis=0), axis=1).sum())
+        rl = polyline_length(route_m[:, :2])
         est = 1.05 * rl + (hi - lo)
         n_spline = int(np.clip(math.ceil(est / h) + 1, 16, 6000))
         sm = RouteSmoother.along(route_m, s.waypoints + 2, n_spline, nvs, nvg)

@@ -95,11 +95,6 @@ class Smoother:
         return np.where(sp > 1e-9, cr / np.maximum(sp, 1e-9) ** 3, 0.0)
 
 
-def polyline_lengths(points: FloatArray) -> FloatArray:
-    """Lengths (...) of polylines (..., S, 3)."""
-    return np.linalg.norm(np.diff(points, axis=-2), axis=-1).sum(axis=-1)
-
-
 def climb_angles_rad(points: FloatArray) -> FloatArray:
     """Signed climb angle (..., S - 1) of each polyline segment (positive up)."""
     d = np.diff(points, axis=-2)
