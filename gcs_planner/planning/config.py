@@ -7,7 +7,6 @@ and ``Plan.settings`` records all of them.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
@@ -19,35 +18,24 @@ from gcs_planner.mission.model import PlannerSettings
 class PlannerConfig:
     settings: PlannerSettings = field(default_factory=PlannerSettings)
     # encoding
-    encoding: str = "line"  # "line": offsets on planes across the start->goal line; "box"
-    # (the frame switch below may replace "line" by "route" per vehicle)
     frame: str = "auto"  # "auto": line frame unless only a corridor route is clear; "line"; "route"
     route_lateral_m: float = 30.0  # route frame: lateral offsets within +- this
-    slack_field: bool = True  # route frame: tabulate the hard constraints once (field.py)
     field_step_m: float = 2.0  # lateral and vertical node spacing of that table
     corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
-    # corridor searches, each (moves, pad): an 8- or 16-connected grid search (16: within 2.7 %
-    # of the Euclidean metric) whose free cells' centres keep required + pad x cell from the
-    # buildings (sqrt(1/2): every point of the cell would; the route's legs are checked exactly)
-    corridor_variants: tuple[tuple[int, float], ...] = ((8, math.sqrt(0.5)),)
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
-    air_columns: bool = True  # starts/goals in the air may climb/descend vertically (multicopter)
     # smoothing / sampling
     sample_spacing_m: float | None = None  # None: the building safety distance (clamped to 2-20 m)
     # cost
     solid_clearance_hard: bool = True  # True: closer than building_safety_m is infeasible
     wind_inside_infeasible: bool = True  # True: entering a wind zone's cylinder is infeasible
     epsilon_m: float = 0.5  # clamp of l in 1/l (eqs. 9-10)
-    penalty_scale: float = 1.0  # infeasible cost = C + penalty_scale * violation
-    check_curvature: bool = True
     # optimiser
     cauchy_clip: float = 10.0  # |c1|, c2 clipped to this (heavy tails otherwise leave the box)
     # ECM-PIO's mutation: "adaptive" (pigeons collapsed onto the best are mutated around it with
     # an adaptive Cauchy scale, optimisers/ecm_pio.py) or "paper" (eq. 5 alone, which stalls once
     # the swarm has collapsed)
     ecm_pio_mutation: str = "paper"
-    rand_per_dimension: bool = False  # map-and-compass rand: one scalar per pigeon (Duan 2014)
     pio_min_pigeons: int = 4  # floor of the classic landmark operator's halving
     init: str = "mixed"  # "random" | "mixed" (straight line, high band, corridor seeds + random)
     init_line_fraction: float = 0.2
@@ -55,31 +43,23 @@ class PlannerConfig:
     polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
     # flown legs / cooperation
     flown_tolerance_m: float = 0.0  # flown legs may undercut the safety distance by this (m)
-    tauten: bool = True  # pull the flown waypoints taut (flown.tauten), never lengthens
     separation_rounds: int = 6  # prioritised replans of conflicting pairs
     separation_rule: str = "3d"  # "3d": paths (hence vehicles) apart; "4d": the vehicles only
-    separation_corridor: str = "between"  # "between": a replan first keeps to the space between
-    # the other paths in plan view (the paper), then 3D tubes; "3d": 3D tubes only
     separation_pick: str = "fitness"  # which of a conflicting pair is replanned: "fitness" the
     # worse one (the paper); "shortest": both are, the shorter team is kept (twice the replans)
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
 
     def __post_init__(self) -> None:
         choices = {
-            "encoding": ("line", "box", "route"),
             "frame": ("auto", "line", "route"),
             "init": ("random", "mixed"),
             "ecm_pio_mutation": ("paper", "adaptive"),
             "separation_rule": ("3d", "4d"),
-            "separation_corridor": ("between", "3d"),
             "separation_pick": ("fitness", "shortest"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, not {getattr(self, name)!r}")
-        for moves, pad in self.corridor_variants:
-            if moves not in (8, 16) or pad < 0:
-                raise ValueError(f"corridor_variants: ({moves}, {pad}): moves 8 or 16, pad >= 0")
 
     @property
     def landmark_halving(self) -> bool:

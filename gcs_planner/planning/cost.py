@@ -10,7 +10,7 @@ Hard constraints (the paper's singular 1/l and "deny the path"): clearance to bu
 distance when ``solid_clearance_hard``, else 0), no-fly zones grown by ``no_fly_margin_m``, inside of
 wind zones (switch), the altitude band, range, climb angle and curvature (1 / turn radius). Their
 violations are summed in metre-like units (depth x length, excess climb, excess length) and an
-infeasible path costs ``C + 1 + penalty_scale * violation + k3 f_length`` where ``C`` bounds every
+infeasible path costs ``C + 1 + violation + k3 f_length`` where ``C`` bounds every
 feasible cost, so infeasible paths rank below all feasible ones and still among themselves.
 
 Samples are discrete: between two samples ``h`` apart, the distance to a convex obstacle can dip to
@@ -357,8 +357,7 @@ class PathCost:
         sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
         parts["climb"] = self._climb(sx, sy, sz, seg[:, a0 : a0 + n_sp - 1])
         if (
-            self.config.check_curvature
-            and self.vehicle.turn_radius_m > 0
+            self.vehicle.turn_radius_m > 0
             and not isinstance(sm, RouteSmoother)  # its curvature is zero (route corners)
         ):
             dsp = np.stack([sx, sy, sz], axis=-1)
@@ -376,7 +375,7 @@ class PathCost:
         cost = np.where(
             feasible,
             base,
-            self.bound + 1.0 + self.config.penalty_scale * violation + s.k3 * f_length,
+            self.bound + 1.0 + violation + s.k3 * f_length,
         )
         return Evaluation(
             cost, feasible, violation, length, f_solid, f_wind, f_length, parts, clips

@@ -10,7 +10,7 @@ both of the pair are replanned and the shorter team is kept.
 Each replan first follows the paper: the path's corridor search keeps to the space between the
 other paths in plan view (no crossing); when that space does not join its start to its goal, or
 no clear path is found in it, the path is replanned with the other paths as 3D tubes only, so it
-may pass above or below them (``separation_corridor``). If separation cannot be restored,
+may pass above or below them. If separation cannot be restored,
 planning fails naming the pair and their distance.
 """
 
@@ -145,8 +145,7 @@ def replan_apart(
     v = team.vehicles[worse]
     tubes = [team.waypoints[k] for k in others]
     radius_m = config.settings.separation_m + 1.0
-    ways = ("between", "3d") if config.separation_corridor == "between" else ("3d",)
-    for how in ways:
+    for how in ("between", "3d"):
         routes = None
         cfg = config
         if how == "between":

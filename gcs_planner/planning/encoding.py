@@ -7,8 +7,8 @@ of the straight line, and the smoother adds them to the route (see ``smoothing.R
 
 ``line`` (default): waypoint k sits on the vertical plane perpendicular to the horizontal
 start -> goal line at fraction k / (D + 1); its decision variables are the lateral offset (within
-+-``lateral_m``) and the altitude (within the altitude band). ``box``: each waypoint is free in the
-mission's bounding box (3 variables). In both, a start below the top of the band gets one extra
++-``lateral_m``) and the altitude (within the altitude band). In both frames a start below the top
+of the band gets one extra
 variable, the altitude of a vertical climb column above it (from the ground: the takeoff that
 NAV_TAKEOFF flies, at least the takeoff altitude; in the air: a climb of zero or more metres), and a
 goal below the top one extra variable, the altitude of the approach point above it from which the
@@ -35,7 +35,7 @@ class Encoding:
     start_m: FloatArray  # (3,) where the vehicle is (ground or air)
     goal_m: FloatArray  # (3,)
     waypoints: int  # D
-    frame: str  # "line" | "box"
+    frame: str  # "line" | "route"
     lateral_m: float  # half width of the line frame's corridor
     altitude_lo_m: float
     altitude_hi_m: float
@@ -50,8 +50,7 @@ class Encoding:
 
     @property
     def dim(self) -> int:
-        per = 3 if self.frame == "box" else 2
-        return per * self.waypoints + int(self.ground_start) + int(self.ground_goal)
+        return 2 * self.waypoints + int(self.ground_start) + int(self.ground_goal)
 
     # ---- frame -----------------------------------------------------------------------------
 
@@ -114,12 +113,7 @@ class Encoding:
             xy = base[None] + lat[..., None] * v
             mid = np.concatenate([xy, alt[..., None]], axis=-1)
         else:
-            mid = self.bounds_min_m + w.reshape(p, self.waypoints, 3) * (
-                self.bounds_max_m - self.bounds_min_m
-            )
-            mid[..., 2] = self.altitude_lo_m + w.reshape(p, self.waypoints, 3)[..., 2] * (
-                self.altitude_hi_m - self.altitude_lo_m
-            )
+            raise ValueError(f"unknown frame {self.frame!r}")
         lo3 = np.array([*self.bounds_min_m[:2], self.altitude_lo_m])
         hi3 = np.array([*self.bounds_max_m[:2], self.altitude_hi_m])
         clipped = np.clip(mid, lo3, hi3)
@@ -130,8 +124,10 @@ class Encoding:
     def encode(
         self, mid_m: FloatArray, takeoff_m: float | None = None, approach_m: float | None = None
     ) -> FloatArray:
-        """Normalised vector for D intermediate waypoints (D, 3) (the inverse of ``decode`` for
-        points inside the ranges; used to seed the swarm). Out-of-range values are clipped."""
+        """Line frame: the normalised vector for D intermediate waypoints (D, 3) (the inverse of
+        ``decode`` for points inside the ranges; used to seed the swarm). Out-of-range values are
+        clipped."""
+        assert self.frame == "line", "encode is the line frame's; the route frame has route_seed"
         parts: list[FloatArray] = []
         top = self.altitude_hi_m
         if self.ground_start:
@@ -143,19 +139,13 @@ class Encoding:
             t = approach_m if approach_m is not None else lo
             parts.append(np.array([(t - lo) / max(top - lo, 1e-9)]))
         span_z = max(self.altitude_hi_m - self.altitude_lo_m, 1e-9)
-        if self.frame == "line":
-            u, v, n = self._axes
-            lo, hi = self._lateral_range()
-            lat = (mid_m[:, :2] - self.start_m[:2]) @ v
-            w = np.stack(
-                [(lat - lo) / max(hi - lo, 1e-9), (mid_m[:, 2] - self.altitude_lo_m) / span_z],
-                axis=-1,
-            )
-        else:
-            w = (mid_m - self.bounds_min_m) / np.maximum(
-                self.bounds_max_m - self.bounds_min_m, 1e-9
-            )
-            w[:, 2] = (mid_m[:, 2] - self.altitude_lo_m) / span_z
+        _, v, _ = self._axes
+        lo, hi = self._lateral_range()
+        lat = (mid_m[:, :2] - self.start_m[:2]) @ v
+        w = np.stack(
+            [(lat - lo) / max(hi - lo, 1e-9), (mid_m[:, 2] - self.altitude_lo_m) / span_z],
+            axis=-1,
+        )
         parts.append(w.ravel())
         return np.clip(np.concatenate(parts), 0.0, 1.0)
 
@@ -190,18 +180,13 @@ class Encoding:
         return np.concatenate([xy, np.full((self.waypoints, 1), altitude_m)], axis=1)
 
     def along_polyline(self, poly_m: FloatArray) -> FloatArray:
-        """The D waypoints (D, 3) where a polyline (K, 3) crosses each waypoint's plane (line frame)
-        or at even arclength fractions (box frame); seeds the swarm from corridor paths."""
+        """Line frame: the D waypoints (D, 3) where a polyline (K, 3) crosses each waypoint's
+        plane; seeds the swarm from corridor paths."""
         u, _, n = self._axes
-        if self.frame == "line":
-            s = (poly_m[:, :2] - self.start_m[:2]) @ u
-            target = self.fractions() * n
-            s_mono = np.maximum.accumulate(s)
-            idx = np.clip(np.searchsorted(s_mono, target), 1, len(poly_m) - 1)
-            s0, s1 = s_mono[idx - 1], s_mono[idx]
-            t = np.clip((target - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)[:, None]
-            return poly_m[idx - 1] + t * (poly_m[idx] - poly_m[idx - 1])
-        seg = np.linalg.norm(np.diff(poly_m, axis=0), axis=1)
-        cum = np.concatenate([[0.0], np.cumsum(seg)])
-        target = self.fractions() * cum[-1]
-        return np.stack([np.interp(target, cum, poly_m[:, k]) for k in range(3)], axis=-1)
+        s = (poly_m[:, :2] - self.start_m[:2]) @ u
+        target = self.fractions() * n
+        s_mono = np.maximum.accumulate(s)
+        idx = np.clip(np.searchsorted(s_mono, target), 1, len(poly_m) - 1)
+        s0, s1 = s_mono[idx - 1], s_mono[idx]
+        t = np.clip((target - s0) / np.where(s1 > s0, s1 - s0, 1.0), 0.0, 1.0)[:, None]
+        return poly_m[idx - 1] + t * (poly_m[idx] - poly_m[idx - 1])

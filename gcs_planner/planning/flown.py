@@ -156,7 +156,7 @@ def tauten(
     start_column_lo_m: float | None = None,
     goal_column_lo_m: float | None = None,
 ) -> FloatArray:
-    """Shorten the flown legs locally (a documented post-process, ``PlannerConfig.tauten``).
+    """Shorten the flown legs locally (a documented post-process of every flown path).
 
     Each free waypoint is pulled towards the straight line through its neighbours (the full way,
     half, a quarter or an eighth, the first that keeps both adjacent legs clear and within the climb

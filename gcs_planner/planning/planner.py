@@ -32,6 +32,8 @@ from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.planning.vehicle_path import (
+    CORRIDOR_MOVES,
+    CORRIDOR_PAD_CELLS,
     check_endpoints,
     corridor_grid_key,
     corridor_route,
@@ -103,8 +105,9 @@ def plan(
         # the corridor grids and their graphs depend on the world only: build them once here,
         # so every worker receives them with the geometry instead of building its own
         hi, cell = corridor_grid_key(geo, cfg)
-        for moves, pad in cfg.corridor_variants:
-            corridor.cached_graph(geo, hi, cell, geo.route_cache, pad * cell, moves)
+        corridor.cached_graph(
+            geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell, CORRIDOR_MOVES
+        )
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

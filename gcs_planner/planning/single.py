@@ -71,11 +71,11 @@ def build_cost(
     route_m: FloatArray | None = None,
     seed_routes: Sequence[FloatArray] = (),
 ) -> PathCost:
-    """The cost of one vehicle's problem. ``frame`` overrides ``config.encoding``; the route
+    """The cost of one vehicle's problem. ``frame`` is "line" (default) or "route"; the route
     frame needs ``route_m`` (a clear reference route from ``corridor.route``); ``seed_routes``
     are turned into extra line-frame seeds."""
     s = config.settings
-    fr = frame or config.encoding
+    fr = frame or "line"
     if fr == "route" and route_m is None:
         raise ValueError("the route frame needs a reference route")
     world = geometry.world
@@ -83,9 +83,10 @@ def build_cost(
     goal = np.asarray(goal_m, dtype=float)
     hi = float(min(s.altitude_max_m, world.bounds_max_m[2]))
     lo = float(max(s.altitude_min_m, world.bounds_min_m[2]))
-    # vertical columns (see encoding): always from the ground, in the air when switched on
-    ground_start = bool(start[2] < lo - 1e-6 or (config.air_columns and start[2] < hi - 1.0))
-    ground_goal = bool(goal[2] < lo - 1e-6 or (config.air_columns and goal[2] < hi - 1.0))
+    # vertical columns (see encoding): from the ground, and in the air below the top of the band
+    # (a multicopter may climb or descend vertically)
+    ground_start = bool(start[2] < lo - 1e-6 or start[2] < hi - 1.0)
+    ground_goal = bool(goal[2] < lo - 1e-6 or goal[2] < hi - 1.0)
     takeoff_lo = max(vehicle.takeoff_altitude_m, lo) if start[2] < lo - 1e-6 else float(start[2])
     approach_lo = lo if goal[2] < lo - 1e-6 else float(goal[2])
     dist = float(np.hypot(*(goal[:2] - start[:2])))
@@ -124,7 +125,7 @@ def build_cost(
     else:
         sm = Smoother.build(s.waypoints + 2, n_spline, nvs, nvg)
     field = None
-    if isinstance(sm, RouteSmoother) and config.slack_field and config.solid_clearance_hard:
+    if isinstance(sm, RouteSmoother) and config.solid_clearance_hard:
         field = SlackField.build(
             geometry,
             sm.route_xy,
@@ -223,7 +224,6 @@ def optimise(
         velocity_limit=s.velocity_limit,
         map_compass_factor=s.map_compass_factor,
         min_pigeons=config.pio_min_pigeons,
-        rand_per_dimension=config.rand_per_dimension,
     )
     halving = config.landmark_halving if s.landmark_halving is not None else (name == "pio")
     if name == "ecm-pio":
@@ -294,7 +294,7 @@ def finish(
         tolerance_m=config.flown_tolerance_m,
         extra=tube_margins(cost.tubes, cost.tube_radius_m),
     )
-    if config.tauten and len(wps) > 2:
+    if len(wps) > 2:
         fixed = np.zeros(len(wps), dtype=bool)
         fixed[[0, -1]] = True
         if enc.ground_start:

@@ -10,6 +10,7 @@ paper's "between its neighbours": no crossing, not even above or below).
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import replace
 
@@ -25,6 +26,13 @@ from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
 
 FloatArray = NDArray[np.float64]
+
+# The corridor search: an 8-connected grid whose free cells' centres keep the required clearance
+# plus sqrt(1/2) cell from the buildings (then every point of the cell would; the route's legs are
+# checked exactly afterwards). A 16-connected grid is within 2.7 % of the Euclidean metric instead
+# of 8.2 %, but the route only seeds the optimiser, so the cheaper grid serves.
+CORRIDOR_MOVES = 8
+CORRIDOR_PAD_CELLS = math.sqrt(0.5)
 
 
 def geometry_for(mission: Mission, config: PlannerConfig) -> WorldGeometry:
@@ -91,9 +99,8 @@ def plan_vehicle(
     image) already passes every hard constraint the line frame is optimised, else the route
     frame (offsets from the corridor route). The probe's evaluations are counted.
 
-    The corridor search gives a route per ``config.corridor_variants``; the route frame is
-    optimised on the one whose own seeds (the route at the top of the band and a little lower)
-    cost least, and on the next only if that one's flown path is not acceptable (every
+    The corridor search gives the route (``corridor_routes``); the route frame is optimised on
+    it, and on the next given route only if that one's flown path is not acceptable (every
     evaluation counted).
     ``routes``: candidate routes the caller searched (e.g. in plan view, ``corridor_routes(...,
     plan_view=True)``) instead of the default search."""
@@ -138,8 +145,8 @@ def plan_vehicle(
                 stats={**res.stats, "frame_line": 1.0},
             )
         spent = len(probe.cost)
-    # the route frame: the route whose own seeds score best first (the probe's evaluations are
-    # counted); the next only if the first's flown path is not acceptable
+    # the route frame, in the routes' order (the probe's evaluations are counted); the next only
+    # if the first's flown path is not acceptable
     costs = [
         build_cost(
             vehicle,
@@ -154,15 +161,6 @@ def plan_vehicle(
         )
         for r in routes
     ]
-    if len(costs) > 1:
-        scores = []
-        for c in costs:
-            enc = c.encoding
-            top, lo = enc.altitude_hi_m, enc.altitude_lo_m
-            xs = np.array([enc.route_seed(a) for a in top - (top - lo) * np.array([0, 0.15, 0.3])])
-            scores.append(float(c.evaluate(xs).cost.min()))
-            spent += len(xs)
-        costs = [costs[k] for k in sorted(range(len(costs)), key=lambda k: scores[k])]
     for k, cost in enumerate(costs):
         res = optimise(cost, config, rng, progress=progress, label=label)
         spent += res.evaluations
@@ -193,29 +191,24 @@ def corridor_routes(
     *,
     plan_view: bool = False,
 ) -> list[FloatArray]:
-    """The distinct corridor routes of ``config.corridor_variants``, in their order; empty
-    when the grids have none."""
+    """The corridor route (a list of one), or an empty list when the grid has none."""
     hi, cell = corridor_grid_key(geometry, config)
-    found: list[FloatArray] = []
-    for moves, pad in config.corridor_variants:
-        r = corridor.route(
-            geometry,
-            np.asarray(start_m, float),
-            vehicle.goal_m,
-            hi,
-            cell,
-            pad_m=pad * cell,
-            moves=moves,
-            tolerance_m=config.flown_tolerance_m,
-            cache=geometry.route_cache,
-            spacing_m=config.spacing_m(),
-            tubes=tubes,
-            tube_radius_m=tube_radius_m,
-            plan_view=plan_view,
-        )
-        if r is not None and not any(f.shape == r.shape and np.allclose(f, r) for f in found):
-            found.append(r)
-    return found
+    r = corridor.route(
+        geometry,
+        np.asarray(start_m, float),
+        vehicle.goal_m,
+        hi,
+        cell,
+        pad_m=CORRIDOR_PAD_CELLS * cell,
+        moves=CORRIDOR_MOVES,
+        tolerance_m=config.flown_tolerance_m,
+        cache=geometry.route_cache,
+        spacing_m=config.spacing_m(),
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+        plan_view=plan_view,
+    )
+    return [] if r is None else [r]
 
 
 def corridor_route(
