@@ -6,7 +6,7 @@
 2. otherwise download and compare with ``items_match`` (ArduPilot leaves opaque ids at 0);
 3. an upload that timed out after every item went out (the final ACK lost: MAVSDK's server, for
    one, does not answer a repeated last item) is also checked by download before anything is
-   re-sent, as MAVLINK.md advises;
+   re-sent (docs/mavlink.md);
 4. a timeout, OPERATION_CANCELLED or a mismatch retries the whole upload up to ``attempts``
    times; an explicit refusal (DENIED, NO_SPACE, UNSUPPORTED_FRAME, ...) fails at once.
 

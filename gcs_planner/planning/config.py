@@ -1,7 +1,7 @@
 """PURE planner configuration: the mission's PlannerSettings plus every reading of the paper's gaps.
 
 ``PlannerSettings`` (mission file) carries the paper's parameters; ``PlannerConfig`` adds each
-ambiguous choice of ALGORITHM.md as a named switch with its default, so an ablation can flip it
+ambiguous choice of docs/algorithm.md as a named switch with its default, so an ablation can flip it
 and ``Plan.settings`` records all of them.
 """
 

@@ -11,7 +11,7 @@ route, which is string-pulled to straight legs that pass the exact leg test.
 Those routes are used in two ways (``PlannerConfig.frame``, ``init``): as seeds of the line-frame
 swarm, and as the reference line of the ``route`` frame, in which the pigeons' D waypoints are
 lateral and vertical offsets from the route instead of from the straight start -> goal line.
-This is not in the paper; it is our answer to its "dense obstacles, narrow space" (ALGORITHM.md).
+This is not in the paper; it is our answer to its "dense obstacles, narrow space" (docs/algorithm.md).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """PURE separation between flown paths: 3D segment distances and the 4D closest point of approach.
 
-The paper's "no crossing" rule has measure zero in 3D (ALGORITHM.md), so two paths conflict when
+The paper's "no crossing" rule has measure zero in 3D (docs/algorithm.md), so two paths conflict when
 their straight legs come closer than ``separation_m`` (3D), and, at the assigned cruise speeds,
 when the vehicles themselves do (4D closest approach; a vehicle that has arrived holds its goal).
 """

@@ -31,3 +31,19 @@ def test_markers_follow_the_directory() -> None:
     assert all(f.startswith("tests/interop/") for f in interop), interop
     on_disk = {str(p.relative_to(ROOT)) for p in (ROOT / "tests" / "integration").glob("test_*.py")}
     assert integration == on_disk
+
+
+def test_every_design_note_the_code_cites_is_in_the_repository() -> None:
+    import re
+
+    cited: set[str] = set()
+    for top in ("gcs_planner", "vehicles_sim", "bench"):
+        for f in (ROOT / top).rglob("*.py"):
+            cited |= set(re.findall(r"docs/[\w-]+\.md", f.read_text(encoding="utf-8")))
+        for name in ("ALGORITHM.md", "MAVLINK.md", "DESIGN.md"):  # notes that lived outside
+            assert not any(
+                name in f.read_text(encoding="utf-8") for f in (ROOT / top).rglob("*.py")
+            ), name
+    assert {"docs/algorithm.md", "docs/mavlink.md"} <= cited
+    missing = [c for c in sorted(cited) if not (ROOT / c).is_file()]
+    assert not missing, missing

@@ -6,7 +6,7 @@ and greedy selection of the better of X and X' (eq. 6; a second evaluation per p
 Landmark stage (Nc2 iterations): ``X = X + c2 (Xg - X)`` with ``c2 = tan(pi/2 rand)`` per pigeon
 (eqs. 7-8). Xg is the best pigeon ever seen (elitist). Extreme Cauchy draws are clipped to
 ``cauchy_clip`` and counted; positions are clipped to [0, 1] and counted. The classic population
-halving of the landmark stage is a switch (off by default, ALGORITHM.md).
+halving of the landmark stage is a switch (off by default, docs/algorithm.md).
 
 ``mutation="adaptive"`` (``"paper"``, the default, is eq. 5 alone) goes past the paper where eq. 5
 stops working: the map-and-compass pull collapses the swarm onto Xg within a few tens of
