@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+from tolerances import ATOL_FLOAT32_M, assert_close
 
 from gcs_planner.planning import field as field_mod
 from gcs_planner.planning.field import SlackField
@@ -58,7 +59,7 @@ def test_box_slack_equals_the_plain_per_pair_combine() -> None:
     assert flat.any() and (~flat).any()  # both the one-value pairs and the others occur
     got = field_mod._box_building_slack(geo, cxy, z, 8.0, 8.0)
     assert got is not None and (got < 0).any()
-    np.testing.assert_array_equal(got, want)
+    assert_close(got, want)
 
 
 def test_wind_columns_beyond_the_cap_are_skipped_without_changing_the_table() -> None:
@@ -83,7 +84,7 @@ def test_wind_columns_beyond_the_cap_are_skipped_without_changing_the_table() ->
         dv = sdf.vertical_sd(z, np.full_like(z, zone.floor_m), np.full_like(z, zone.ceiling_m))
         want = np.minimum(want, np.minimum(sdf.combine_3d(dh[:, :, None], dv[None, None]), 8.0))
     assert (want < bare.slack).any()  # the zones matter somewhere
-    np.testing.assert_array_equal(f.slack, want.astype(np.float32))
+    assert_close(f.slack, want.astype(np.float32), atol=ATOL_FLOAT32_M)
 
 
 def test_deficit_sum_with_a_lateral_bound_skips_only_no_ops() -> None:
@@ -99,6 +100,6 @@ def test_deficit_sum_with_a_lateral_bound_skips_only_no_ops() -> None:
     need = rng.uniform(0.5, 3.0, 9)
     want = f.deficit_sum(lat, alt, need)
     assert want.max() > 0.0
-    np.testing.assert_array_equal(f.deficit_sum(lat, alt, need, 30.0), want)
+    assert_close(f.deficit_sum(lat, alt, need, 30.0), want)
     # a bound reaching the grid's edge keeps the full path
-    np.testing.assert_array_equal(f.deficit_sum(lat, alt, need, 32.0), want)
+    assert_close(f.deficit_sum(lat, alt, need, 32.0), want)

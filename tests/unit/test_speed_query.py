@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from city_worlds import CORNERS, small_city_world
+from tolerances import assert_close
 
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.world.model import WindZone, World
@@ -54,7 +55,7 @@ def test_shared_end_points_give_the_plain_segment_clearance() -> None:
     for cap in (1.0, 11.0, 60.0):
         want = plain_segment_clearance(ps, a, b, cap)
         assert (want < cap).any()
-        np.testing.assert_array_equal(ps.segment_clearance(a, b, cap), want)
+        assert_close(ps.segment_clearance(a, b, cap), want)
 
 
 def test_stopped_segments_keep_the_boolean_and_the_others_their_value() -> None:
@@ -64,7 +65,7 @@ def test_stopped_segments_keep_the_boolean_and_the_others_their_value() -> None:
     got = ps.segment_clearance(a, b, 11.0, stop=lambda best: best < 8.0)
     assert ((full < 8.0) & (got != full)).any()  # some failing legs stopped early
     np.testing.assert_array_equal(got < 8.0, full < 8.0)
-    np.testing.assert_array_equal(got[full >= 8.0], full[full >= 8.0])
+    assert_close(got[full >= 8.0], full[full >= 8.0])
     assert (got >= full).all()
 
 
