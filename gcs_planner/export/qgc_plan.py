@@ -18,10 +18,17 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.errors import MissionFileError
 from gcs_planner.mavlink.fence import validate_polygon
 from gcs_planner.mavlink.items import (
+    FRAME_GLOBAL,
+    FRAME_GLOBAL_INT,
+    FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_GLOBAL_RELATIVE_ALT_INT,
+    FRAME_GLOBAL_TERRAIN_ALT,
+    FRAME_GLOBAL_TERRAIN_ALT_INT,
     GLOBAL_FRAMES,
     MISSION_TYPE_MISSION,
     MissionItem,
@@ -31,12 +38,30 @@ from gcs_planner.mavlink.items import (
 from gcs_planner.world.geodesy import Origin, en_to_lonlat
 from gcs_planner.world.model import NoFlyZone
 
-FIRMWARE_TYPES = {"ardupilot": 3, "px4": 12, "generic": 0}  # MAV_AUTOPILOT
-VEHICLE_TYPES = {"multirotor": 2, "fixedwing": 1, "vtol": 20, "rover": 10}  # MAV_TYPE
-_FLOAT_TWIN = {6: 3, 5: 0, 11: 10}
-# QGroundControlQmlGlobal::AltMode
+FIRMWARE_TYPES = {
+    "ardupilot": mavlink2.MAV_AUTOPILOT_ARDUPILOTMEGA,
+    "px4": mavlink2.MAV_AUTOPILOT_PX4,
+    "generic": mavlink2.MAV_AUTOPILOT_GENERIC,
+}
+VEHICLE_TYPES = {
+    "multirotor": mavlink2.MAV_TYPE_QUADROTOR,
+    "fixedwing": mavlink2.MAV_TYPE_FIXED_WING,
+    "vtol": mavlink2.MAV_TYPE_VTOL_QUADROTOR,
+    "rover": mavlink2.MAV_TYPE_GROUND_ROVER,
+}
+# the *_INT frame -> its float twin (how QGC writes a frame)
+_FLOAT_TWIN = {
+    FRAME_GLOBAL_RELATIVE_ALT_INT: FRAME_GLOBAL_RELATIVE_ALT,
+    FRAME_GLOBAL_INT: FRAME_GLOBAL,
+    FRAME_GLOBAL_TERRAIN_ALT_INT: FRAME_GLOBAL_TERRAIN_ALT,
+}
+# QGroundControlQmlGlobal::AltMode (QGC's own numbers, not MAVLink's)
 ALT_MODE_RELATIVE, ALT_MODE_ABSOLUTE, ALT_MODE_TERRAIN_FRAME = 1, 2, 4
-_ALT_MODE = {3: ALT_MODE_RELATIVE, 0: ALT_MODE_ABSOLUTE, 10: ALT_MODE_TERRAIN_FRAME}
+_ALT_MODE = {
+    FRAME_GLOBAL_RELATIVE_ALT: ALT_MODE_RELATIVE,
+    FRAME_GLOBAL: ALT_MODE_ABSOLUTE,
+    FRAME_GLOBAL_TERRAIN_ALT: ALT_MODE_TERRAIN_FRAME,
+}
 
 
 @dataclass(frozen=True)
