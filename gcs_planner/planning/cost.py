@@ -215,8 +215,7 @@ class PathCost:
         s = self.config.settings
         n_s = px.shape[1]
         dx, dy, dz = np.diff(px, axis=1), np.diff(py, axis=1), np.diff(pz, axis=1)
-        # einsum("psk,psk->ps") of the (P, N-1, 3) steps adds x^2 + z^2 first, then y^2: the
-        # same order here gives the same bits (test_speed_cost); in place
+        # step lengths (P, N-1), computed in place to spare (P, N-1, 3) temporaries
         seg = dx * dx
         tmp = dz * dz
         seg += tmp
@@ -445,10 +444,11 @@ class PathCost:
         return np.concatenate(keep) if keep else np.zeros(0, dtype=np.intp)
 
     def _climb(self, sx: FloatArray, sy: FloatArray, sz: FloatArray, seg: FloatArray) -> FloatArray:
-        """Climb-limit excess per pigeon, ``max(|dz| - tan * hypot(dx, dy) - 1e-6, 0)`` summed.
-        A step with a positive term climbs steeper than the limit, so ``|dz| > sin * seg`` (its
-        length ``seg``; the factor 1 - 1e-9 covers the roundings, ~1e-15): when no step passes
-        that cheap test every term is exactly zero; else the exact terms."""
+        """How far each pigeon's path climbs or descends beyond the climb-angle limit: the sum
+        over its steps of ``max(|dz| - tan * hypot(dx, dy) - 1e-6, 0)`` (P,).
+
+        Most swarms have no steep step at all, and a steep step has ``|dz| > sin * seg``; so when
+        no step passes that cheap test the answer is zero without the hypot."""
         if not (np.abs(sz) > self._sin_climb * seg).any():
             return np.zeros(sx.shape[0])
         t = self.tan_climb
@@ -492,10 +492,11 @@ class PathCost:
 def spline_components(
     basis: FloatArray, ctrl: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """``np.matmul(basis, ctrl)[..., k]`` (P, S) for k = 0, 1, 2 (views). Stacked (S, n) @ (n, 3)
-    products on purpose: one (S, n) @ (n, 3P) product gives the same bits about twice as fast,
-    but is large enough for OpenBLAS to start its threads, whose spinning doubled the CPU time
-    of a plan (and competes with the other pool workers)."""
+    """The sampled spline's x, y and z (each (P, S), views) for control points (P, n, 3).
+
+    One stacked (S, n) @ (n, 3) product per pigeon rather than a single large product: the large
+    one is faster alone but big enough for OpenBLAS to start its threads, whose spinning doubled
+    a plan's CPU time and competes with the other pool workers."""
     out = np.matmul(basis, ctrl)
     return out[..., 0], out[..., 1], out[..., 2]
 
