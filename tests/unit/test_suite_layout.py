@@ -1,36 +1,40 @@
-"""tests/conftest.py marks tests by directory: ``-m integration`` selects exactly tests/integration,
-``-m interop`` exactly tests/interop."""
+"""The test suite's own layout: tests/conftest.py marks tests by directory (``-m integration``
+selects tests/integration, ``-m interop`` tests/interop), and every design note the code cites is
+in the repository."""
 
 from __future__ import annotations
 
-import os
-import subprocess
-import sys
 from pathlib import Path
+
+import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 
 
-def _collected(marker: str) -> set[str]:
-    out = subprocess.run(
-        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider"]
-        + ["-m", marker, "tests/integration", "tests/interop", "tests/unit/test_packaging.py"],
-        capture_output=True,
-        text=True,
-        cwd=ROOT,
-        env={**os.environ, "PYTHONPATH": str(ROOT)},
-        timeout=120,
-    ).stdout
-    return {line.split("::")[0] for line in out.splitlines() if "::" in line}
+class _Item:
+    """Just what the conftest hook reads and writes of a pytest item."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self.markers: list[str] = []
+
+    def add_marker(self, marker: pytest.MarkDecorator) -> None:
+        self.markers.append(marker.name)
 
 
 def test_markers_follow_the_directory() -> None:
-    integration, interop = _collected("integration"), _collected("interop")
-    assert integration and interop
-    assert all(f.startswith("tests/integration/") for f in integration), integration
-    assert all(f.startswith("tests/interop/") for f in interop), interop
-    on_disk = {str(p.relative_to(ROOT)) for p in (ROOT / "tests" / "integration").glob("test_*.py")}
-    assert integration == on_disk
+    import conftest
+
+    tests = ROOT / "tests"
+    files = sorted(tests.glob("*/test_*.py"))
+    items = [_Item(f) for f in files] + [_Item(Path("/elsewhere/test_x.py"))]
+    conftest.pytest_collection_modifyitems(items)  # type: ignore[arg-type]
+    for item in items:
+        top = item.path.parent.name if item.path.is_relative_to(tests) else None
+        want = [top] if top in ("integration", "interop") else []
+        assert item.markers == want, (item.path, item.markers)
+    assert {"integration", "interop"} <= {m for item in items for m in item.markers}
+    assert sorted(conftest.MARKER_BY_DIRECTORY) == ["integration", "interop"]
 
 
 def test_every_design_note_the_code_cites_is_in_the_repository() -> None:
