@@ -14,7 +14,8 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
-from matplotlib.patches import Circle  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+from matplotlib.patches import Circle, Patch  # noqa: E402
 from matplotlib.patches import Polygon as MplPolygon  # noqa: E402
 
 from gcs_planner.export.plots import COLOURS  # noqa: E402
@@ -68,34 +69,63 @@ def replan_figure(
         ax.set_ylim(lo[1], hi[1])
         ax.set_xlabel("east (m)")
     axes[0].set_ylabel("north (m)")
+    vehicle_lines = []
     for i, vp in enumerate(initial.vehicles):
         c = _COLOURS[i % len(_COLOURS)]
         w = np.asarray(vp.waypoints_m)
-        axes[0].plot(w[:, 0], w[:, 1], "-", color=c, lw=1.8, label=vp.name)
+        (line,) = axes[0].plot(w[:, 0], w[:, 1], "-", color=c, lw=1.8, label=vp.name)
+        vehicle_lines.append(line)
         axes[0].plot(w[0, 0], w[0, 1], "o", color=c)
         axes[0].plot(w[-1, 0], w[-1, 1], "*", color=c, ms=12)
         axes[1].plot(w[:, 0], w[:, 1], ":", color=c, lw=1.0, alpha=0.8)
     for i, vp in enumerate(final.vehicles):
         c = _COLOURS[i % len(_COLOURS)]
         w = np.asarray(vp.waypoints_m)
-        axes[1].plot(w[:, 0], w[:, 1], "--", color=c, lw=1.6, label=f"{vp.name} replanned")
+        axes[1].plot(w[:, 0], w[:, 1], "--", color=c, lw=1.6)
         tr = tracks.get(vp.sysid)
         if tr is not None and len(tr):
-            axes[1].plot(
-                tr[:, 0], tr[:, 1], "-", color=c, lw=2.2, alpha=0.9, label=f"{vp.name} flown"
-            )
+            axes[1].plot(tr[:, 0], tr[:, 1], "-", color=c, lw=2.2, alpha=0.9)
         if replan_points and vp.sysid in replan_points:
             p = replan_points[vp.sysid]
             axes[1].plot(p[0], p[1], "x", color="k", ms=9, mew=2)
-    for k, z in enumerate(zones):
-        _zone(axes[0], z, label=k == 0)
+    for z in zones:
+        _zone(axes[0], z, label=False)
         _zone(axes[1], z, label=False)
-    axes[0].legend(loc="upper left", fontsize=8)
-    axes[1].legend(loc="upper left", fontsize=7, ncol=1)
+    grey = "#777777"
+    common = [
+        Patch(fc="0.75", ec="0.55", lw=0.4, label="building"),
+        *(
+            [Patch(fc="#9ecae1", ec="#3182bd", alpha=0.5, label="wind zone")]
+            if world.wind_zones
+            else []
+        ),
+        *([Patch(fc="#fb6a4a", ec="#a50f15", alpha=0.45, label="no-fly zone")] if zones else []),
+    ]
+    left = [
+        Line2D([], [], color=grey, marker="o", ls="none", label="start"),
+        Line2D([], [], color=grey, marker="*", ms=12, ls="none", label="goal"),
+        Line2D([], [], color=grey, lw=1.8, label="planned path"),
+        *common,
+    ]
+    right = [
+        Line2D([], [], color=grey, lw=1.0, ls=":", label="planned at launch"),
+        Line2D([], [], color=grey, lw=1.6, ls="--", label="final plan (after any replan)"),
+        Line2D([], [], color=grey, lw=2.2, label="flown (telemetry)"),
+        *(
+            [Line2D([], [], color="k", marker="x", mew=2, ls="none", label="replanned from here")]
+            if replan_points
+            else []
+        ),
+        *common,
+    ]
+    first = axes[0].legend(handles=vehicle_lines, loc="upper left", fontsize=8, title="vehicles")
+    axes[0].add_artist(first)
+    axes[0].legend(handles=left, loc="lower right", fontsize=7)
+    axes[1].legend(handles=right, loc="lower right", fontsize=7)
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")
     plt.close(fig)
     return path

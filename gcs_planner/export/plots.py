@@ -323,7 +323,7 @@ def replan_figure(
     _frame(ax, world)
     symbols = [
         Line2D([], [], color="#777777", lw=1.4, ls="--", label="path before the zone"),
-        Line2D([], [], color="#777777", lw=2.2, label="path after (replanned)"),
+        Line2D([], [], color="#777777", lw=2.2, label="path after the zone"),
         _marker("*", "goal", 12),
     ]
     if positions_m:

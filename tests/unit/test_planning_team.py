@@ -31,9 +31,11 @@ def test_coordination_is_the_window_midpoint_of_eq_13() -> None:
     L, vmin, vmax = [100.0, 150.0, 120.0], [5.0] * 3, [10.0] * 3
     co = cooperation.coordinate(L, vmin, vmax)
     assert co is not None
-    assert co.arrival_time_s == pytest.approx(0.5 * (max(L) / 10.0 + min(L) / 5.0))
+    # by hand: the window is [150 / 10, 100 / 5] = [15, 20] s, its midpoint 17.5 s, and the
+    # speeds 100 / 17.5, 150 / 17.5, 120 / 17.5 m/s
     assert co.window_s == pytest.approx((15.0, 20.0))
-    np.testing.assert_allclose(co.speeds_mps, np.array(L) / co.arrival_time_s)
+    assert co.arrival_time_s == pytest.approx(17.5)
+    np.testing.assert_allclose(co.speeds_mps, [40 / 7, 60 / 7, 48 / 7], rtol=1e-12)
 
 
 def test_coordination_uses_each_vehicles_own_limits() -> None:

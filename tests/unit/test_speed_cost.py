@@ -76,6 +76,21 @@ def test_climb_shortcut_matches_the_full_sum() -> None:
     assert_close(c._climb(sx, sy, sz, seg), want)
 
 
+def test_climb_excess_is_what_the_steps_climb_beyond_the_limit() -> None:
+    """Independent of the formula: steps built with a known height beyond the climb limit."""
+    c = route_cost(city_geometry(), vehicle((0.0, 0.0), (400.0, 400.0)))
+    h = np.array([[10.0, 20.0, 5.0, 8.0], [3.0, 3.0, 3.0, 3.0]])  # horizontal step lengths, m
+    beyond = np.array([[0.0, 2.0, 0.5, 0.0], [0.0, 0.0, 0.0, 0.0]])  # m above the limit
+    sz = c.tan_climb * h + beyond
+    sz[0, 2] *= -1.0  # a descent counts like a climb
+    sz[1] *= 0.5  # the second path stays well inside the limit
+    sx, sy = 0.6 * h, 0.8 * h
+    seg = np.sqrt(sx * sx + sy * sy + sz * sz)
+    got = c._climb(sx, sy, sz, seg)
+    assert got[0] == pytest.approx((2.0 - 1e-6) + (0.5 - 1e-6), abs=1e-9)  # 1e-6: its tolerance
+    assert got[1] == 0.0
+
+
 def test_skipped_columns_keep_the_building_terms(monkeypatch: pytest.MonkeyPatch) -> None:
     geo = city_geometry()
     box = geo.buildings._box[0]  # start 4 m beside the first building, goal in a clear corner
