@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import socket
+from collections.abc import Callable
 
 import pytest
 
@@ -63,6 +64,25 @@ class FakeVehicle:
         self.sock.close()
 
 
+async def until(
+    condition: Callable[[], bool],
+    timeout_s: float = 5.0,
+    every: Callable[[], None] | None = None,
+    period_s: float = 0.05,
+) -> None:
+    """Wait for ``condition`` (checked every ``period_s``, calling ``every`` first if given);
+    fail after ``timeout_s``. Waiting for the event, not for a guessed time."""
+    loop = asyncio.get_running_loop()
+    end = loop.time() + timeout_s
+    while True:
+        if every is not None:
+            every()
+        if condition():
+            return
+        assert loop.time() < end, "condition not met in time"
+        await asyncio.sleep(period_s)
+
+
 def test_bad_urls_are_refused() -> None:
     for url in ("serial:/dev/ttyS0", "udpin:14550", "tcp:host:port"):
         with pytest.raises(LinkError):
@@ -88,7 +108,19 @@ def test_many_vehicles_on_one_socket_routed_by_sysid() -> None:
             v1.sock.sendto(b"\xfd\x30garbage that is not mavlink" * 3, v1.gcs)
             v1.position(ORIGIN.lat_deg + 0.001, ORIGIN.lon_deg, 30.0)
             assert await reg.wait_connected({1, 2}, 3.0) == {1, 2}
-            await asyncio.sleep(0.3)
+            inbox: dict[int, list] = {1: [], 2: []}
+
+            def got(v: FakeVehicle, kind: str) -> bool:
+                inbox[v.sysid] += v.received()
+                return any(m.get_type() == kind for m in inbox[v.sysid])
+
+            await until(
+                lambda: (
+                    reg.tracks[1].position_m is not None
+                    and got(v1, "COMMAND_LONG")
+                    and got(v2, "COMMAND_LONG")
+                )
+            )
             t1 = reg.tracks[1]
             assert t1.position_m is not None
             assert abs(t1.position_m[1] - 111.2) < 1.0 and abs(t1.position_m[2] - 30.0) < 1e-6
@@ -98,30 +130,24 @@ def test_many_vehicles_on_one_socket_routed_by_sysid() -> None:
             assert 9 not in reg.tracks and reg.unknown_messages >= 1
             assert link.stats.rx_bad >= 1
             # each vehicle got its stream requests and heartbeats at its own address, not the other's
-            got1 = [m for m in v1.received() if m.get_type() == "COMMAND_LONG"]
-            got2 = [m for m in v2.received() if m.get_type() == "COMMAND_LONG"]
+            got1 = [m for m in inbox[1] if m.get_type() == "COMMAND_LONG"]
+            got2 = [m for m in inbox[2] if m.get_type() == "COMMAND_LONG"]
             assert got1 and all(m.target_system == 1 for m in got1)
             assert got2 and all(m.target_system == 2 for m in got2)
             hub.send(mavlink2.MAVLink_mission_request_list_message(2, 1, 0), 2)
-            await asyncio.sleep(0.1)
-            assert any(m.get_type() == "MISSION_REQUEST_LIST" for m in v2.received())
-            assert not any(m.get_type() == "MISSION_REQUEST_LIST" for m in v1.received())
-            v1.received()
-            # v2 stops: lost; comes back after a reboot (boot clock far back)
-            for _ in range(10):
-                v1.heartbeat()
-                await asyncio.sleep(0.1)
-            assert ("lost", 2) in events and reg.tracks[1].connected
+            await until(lambda: got(v2, "MISSION_REQUEST_LIST"))
+            assert not got(v1, "MISSION_REQUEST_LIST")
+            # v2 stops: lost (v1 keeps beating and stays); comes back after a reboot
+            await until(lambda: ("lost", 2) in events, every=v1.heartbeat)
+            assert reg.tracks[1].connected
             v2.boot_ms = 100000
             v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
             v2.heartbeat()
-            await asyncio.sleep(0.1)
-            assert ("back", 2) in events
-            v2.boot_ms = 0
+            await until(lambda: ("back", 2) in events)
+            v2.boot_ms = 0  # boot clock far back
             v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
-            await asyncio.sleep(0.1)
-            assert ("rebooted", 2) in events
-            assert hub.heartbeats_sent >= 5
+            await until(lambda: ("rebooted", 2) in events)
+            await until(lambda: hub.heartbeats_sent >= 5)
         finally:
             for v in (v1, v2, v9):
                 v.close()
@@ -172,17 +198,10 @@ def test_tcp_link_reconnects() -> None:
         link = await hub.add(f"tcp:127.0.0.1:{port}")
         link.retry_s = 0.1
         try:
-            for _ in range(50):
-                if got:
-                    break
-                await asyncio.sleep(0.05)
+            await until(lambda: bool(got), timeout_s=2.5)
             assert got == [1]
             conns[0].close()
-            for _ in range(60):
-                if link.stats.connects >= 2 and len(got) >= 2:
-                    break
-                await asyncio.sleep(0.05)
-            assert link.stats.connects >= 2 and len(got) >= 2
+            await until(lambda: link.stats.connects >= 2 and len(got) >= 2, timeout_s=3.0)
         finally:
             await hub.close()
             server.close()
