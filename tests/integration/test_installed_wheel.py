@@ -5,6 +5,7 @@ that is not the checkout and without the checkout on the path."""
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 import venv
@@ -21,10 +22,17 @@ pytestmark = pytest.mark.timeout(180)
 @pytest.fixture(scope="module")
 def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("wheel")
+    # a copy of what the build reads, so the build's own files never land in the checkout
+    src = tmp_path_factory.mktemp("src")
+    for name in ("pyproject.toml", "setup.py", "README.md"):
+        shutil.copy2(ROOT / name, src / name)
+    skip = shutil.ignore_patterns("__pycache__", "*.egg-info")
+    for name in ("gcs_planner", "vehicles_sim", "missions"):
+        shutil.copytree(ROOT / name, src / name, ignore=skip)
     # no build isolation: the `test` extra declares setuptools and wheel, so no index is needed
     subprocess.run(
         [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q"]
-        + ["--disable-pip-version-check", "-w", str(out), str(ROOT)],
+        + ["--disable-pip-version-check", "-w", str(out), str(src)],
         check=True,
         timeout=150,
         cwd=out,
@@ -33,11 +41,16 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return whl
 
 
-def test_wheel_contains_the_example_missions(wheel: Path) -> None:
+def test_wheel_contains_the_example_missions_and_every_package(wheel: Path) -> None:
     names = set(zipfile.ZipFile(wheel).namelist())
-    for f in ("small.yaml", "paper.yaml", "downtown.yaml", "downtown.geojson"):
+    shipped = {p.name for p in (ROOT / "missions").iterdir() if p.is_file()}
+    assert {"small.yaml", "paper.yaml", "downtown.yaml", "downtown.geojson"} <= shipped
+    for f in shipped:
         assert f"gcs_planner/missions/{f}" in names
     assert not any(n.startswith("missions/") for n in names)  # no top-level "missions" package
+    for top in ("gcs_planner", "vehicles_sim"):
+        for init in (ROOT / top).rglob("__init__.py"):
+            assert init.relative_to(ROOT).as_posix() in names, init
 
 
 def test_check_small_runs_from_the_installed_wheel(wheel: Path, tmp_path: Path) -> None:
