@@ -95,12 +95,6 @@ class Smoother:
         return np.where(sp > 1e-9, cr / np.maximum(sp, 1e-9) ** 3, 0.0)
 
 
-def climb_angles_rad(points: FloatArray) -> FloatArray:
-    """Signed climb angle (..., S - 1) of each polyline segment (positive up)."""
-    d = np.diff(points, axis=-2)
-    return np.arctan2(d[..., 2], np.hypot(d[..., 0], d[..., 1]))
-
-
 def control_points_world(smoother: Smoother, ctrl: FloatArray) -> FloatArray:
     """World positions (P, n, 3) of the control points (identity except in the route frame)."""
     if isinstance(smoother, RouteSmoother):

@@ -12,7 +12,7 @@ from gcs_planner.planning.optimisers import ClassicPio, EcmPio
 from gcs_planner.planning.optimisers.ecm_pio import cauchy_c1, cauchy_c2
 from gcs_planner.planning.problem import Problem
 from gcs_planner.planning.single import build_cost
-from gcs_planner.planning.smoothing import Smoother, basis_matrices, climb_angles_rad
+from gcs_planner.planning.smoothing import Smoother, basis_matrices
 from gcs_planner.world.model import Building, NoFlyZone, WindZone, World
 
 
@@ -124,8 +124,8 @@ def test_bspline_of_collinear_points_is_straight_with_zero_curvature() -> None:
     ctrl = np.linspace([0, 0, 10], [100, 50, 30], 7)[None]
     sm = Smoother.build(7, 50)
     assert np.abs(sm.curvature(ctrl)).max() < 1e-9
-    ang = climb_angles_rad(sm.spline(ctrl))
-    np.testing.assert_allclose(ang, np.arctan2(20, np.hypot(100, 50)), atol=1e-9)
+    d = np.diff(sm.spline(ctrl), axis=-2)  # every step climbs at the line's own angle
+    np.testing.assert_allclose(d[..., 2] / np.hypot(d[..., 0], d[..., 1]), 20 / np.hypot(100, 50))
 
 
 # ---- cost --------------------------------------------------------------------------------------
