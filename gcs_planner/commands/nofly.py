@@ -1,13 +1,16 @@
 """``gcs-planner nofly add|list|remove``: manage the no-fly zones of a running daemon.
 
 ``nofly add --polygon LAT,LON LAT,LON LAT,LON ... | --circle LAT,LON,R [--floor M] [--ceiling M]
-[--name N] [--enu]`` (with ``--enu`` the coordinates are east,north metres about the mission origin).
+[--name N] [--enu] [--no-wait]`` (with ``--enu`` the coordinates are east,north metres about the
+mission origin). The body is the mission file's zone vocabulary. ``add`` follows the daemon's replan
+(``GET /events/ID``) and exits 1 when it failed; with ``--no-wait`` it returns once accepted.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 from typing import Any
 
 from gcs_planner.console import table
@@ -65,6 +68,16 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     a.add_argument(
         "--enu", action="store_true", help="coordinates are east,north metres about the origin"
     )
+    a.add_argument(
+        "--no-wait", action="store_true", help="return once accepted; do not follow the replan"
+    )
+    a.add_argument(
+        "--wait",
+        type=float,
+        default=120.0,
+        metavar="S",
+        help="follow the replan this long at most",
+    )
     ls = sub.add_parser("list", help="list the zones", formatter_class=p.formatter_class)
     rm = sub.add_parser("remove", help="remove a zone by name", formatter_class=p.formatter_class)
     rm.add_argument("name")
@@ -76,27 +89,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def zone_body(args: argparse.Namespace) -> dict[str, object]:
-    body: dict[str, object] = {"floor_m": args.floor, "ceiling_m": args.ceiling}
+    """The request body: a zone in the mission file's vocabulary (the daemon validates it)."""
+    body: dict[str, object] = {"floor_m": args.floor}
+    if args.ceiling is not None:
+        body["ceiling_m"] = args.ceiling
     if args.name:
         body["name"] = args.name
     if args.polygon is not None:
         if len(args.polygon) < 3:
             raise ApiError("a polygon needs at least 3 vertices")
-        body["polygon_enu_m" if args.enu else "polygon"] = args.polygon
+        body["polygon_m" if args.enu else "polygon_lla"] = args.polygon
     else:
         a, b, r = args.circle
-        body["circle_enu_m" if args.enu else "circle"] = (
-            {"center_m": [a, b], "radius_m": r}
-            if args.enu
-            else {"lat_deg": a, "lon_deg": b, "radius_m": r}
-        )
+        body["circle"] = {"center_m" if args.enu else "center_lla": [a, b], "radius_m": r}
     return body
 
 
 def _shape(z: dict[str, Any]) -> str:
-    if z.get("center_m") is not None:
-        e, n = z["center_m"]
-        return f"circle r {z['radius_m']:g} m at E {e:.0f} N {n:.0f}"
+    c = z.get("circle")
+    if c is not None:
+        e, n = c["center_m"]
+        return f"circle r {c['radius_m']:g} m at E {e:.0f} N {n:.0f}"
     return f"polygon of {len(z['polygon_m'])} vertices"
 
 
@@ -145,11 +158,31 @@ def added_text(out: dict[str, Any]) -> tuple[str, bool]:
     return "\n".join(lines), bool(result.get("error"))
 
 
+def follow(client: ApiClient, accepted: dict[str, object], wait_s: float) -> dict[str, object]:
+    """Poll the accepted operation's event until it is done or failed (ApiError on timeout)."""
+    url = str(accepted["status_url"])
+    end = time.monotonic() + wait_s
+    delay_s = 0.1
+    while True:
+        ev = client.request("GET", url)
+        if ev["state"] in ("done", "failed"):
+            return dict(ev)
+        if time.monotonic() >= end:
+            raise ApiError(f"event {accepted['event']} still {ev['state']} after {wait_s:.0f} s")
+        time.sleep(delay_s)  # polling a remote daemon: nothing local to await
+        delay_s = min(delay_s * 1.5, 1.0)
+
+
 def run(args: argparse.Namespace) -> int:
     client = ApiClient.from_args(args)
     if args.action == "add":
         out = client.request("POST", "/nofly", zone_body(args))
+        if not args.no_wait:  # follow the replan; a failed one is exit 1
+            ev = follow(client, out, args.wait)
+            out = {**out, "state": ev["state"], "result": ev.get("result") or {}}
         text, failed = added_text(out)
+        if args.no_wait and not args.json:
+            text += f"\naccepted as event {out['event']} ({out['status_url']})"
         print(json.dumps(out, indent=2) if args.json else text)
         return 1 if failed else 0
     if args.action == "remove":

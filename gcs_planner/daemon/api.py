@@ -1,212 +1,349 @@
-"""The control API: HTTP + JSON on 127.0.0.1 with a bearer token, described by OpenAPI 3.
+"""The control API: HTTP + JSON on 127.0.0.1 with a bearer token, described by OpenAPI 3.1.
 
-Endpoints (all but ``/openapi.json`` need ``Authorization: Bearer TOKEN``):
-GET /status, GET /plan, GET /nofly, POST /nofly, DELETE /nofly/{name}, POST /replan, POST /hold,
-POST /resume. The default port is 14580 (next to the MAVLink GCS port 14550, outside the SITL
-ranges); the token is generated into ``STATE_DIR/api-token`` (mode 0600) unless given.
+Endpoints (all but ``/openapi.json`` need ``Authorization: Bearer TOKEN``, scheme in any case):
+GET /status, GET /plan, GET /nofly, POST /nofly, DELETE /nofly/{name}, POST /replan,
+GET /events/{id}, POST /hold, POST /resume. The default port is 14580 (next to the MAVLink GCS port
+14550, outside the SITL ranges); the token is generated into ``STATE_DIR/api-token`` (mode 0600)
+unless given.
 
-The API only parses and validates; the :class:`Controller` (the orchestrator) does the work.
+Every input is validated here, at the edge, before the daemon sees it: the body is at most
+``MAX_BODY_BYTES`` and ``MAX_JSON_DEPTH`` deep, parsed strictly (no numbers as strings, no booleans
+as numbers, no NaN) by the mission schema's own zone model (one vocabulary for YAML and JSON), and
+a zone must lie within ``MAX_ZONE_OUTSIDE_BOUNDS_M`` of the mission's bounds. Anything else is a 4xx
+with a one-line ``{"error": ...}``. Calls that make the daemon work (a zone, its removal, a replan)
+answer at once with 202 and an event id to follow at ``GET /events/{id}``. The OpenAPI description
+is generated from the same models and lists every status code a handler can return.
 """
 
 from __future__ import annotations
 
 import hmac
 import logging
-import math
 from typing import Any, Protocol
 
 import numpy as np
 from aiohttp import web
-from shapely.geometry import Polygon
+from pydantic import BaseModel, ConfigDict, ValidationError
 
+from gcs_planner.daemon.journal import zone_to_json
 from gcs_planner.errors import ApiError
-from gcs_planner.world.geodesy import Origin, lla_to_enu
+from gcs_planner.mission.loader import zone_from_model
+from gcs_planner.mission.schema import ApiZoneModel
+from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import NoFlyZone
 
 log = logging.getLogger(__name__)
 
 DEFAULT_API_PORT = 14580
 API_HOST = "127.0.0.1"
+MAX_BODY_BYTES = 64 * 1024
+MAX_JSON_DEPTH = 8
+MAX_ZONE_OUTSIDE_BOUNDS_M = 2000.0  # how far past the mission's bounds a zone may reach
+MAX_ZONES = 200
+
+
+class HttpError(ApiError):
+    """An API error with its HTTP status (4xx: the request; 503: the daemon cannot take it now)."""
+
+    def __init__(self, status: int, message: str) -> None:
+        self.status = status
+        super().__init__(message)
 
 
 class Controller(Protocol):
+    """What the API asks of the daemon. The ``submit_*`` calls only record and queue the work
+    (raising :class:`HttpError` when it cannot be taken) and return the event id."""
+
     def status(self) -> dict[str, Any]: ...
 
     def plan_json(self) -> dict[str, Any]: ...
 
     def zones_json(self) -> list[dict[str, Any]]: ...
 
-    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]: ...
+    def next_zone_name(self) -> str: ...
 
-    async def remove_zone(self, name: str) -> bool: ...
+    def submit_zone(self, zone: NoFlyZone) -> str: ...
 
-    async def replan_now(self) -> dict[str, Any]: ...
+    def submit_remove_zone(self, name: str) -> str | None: ...
+
+    def submit_replan(self) -> str: ...
+
+    def event_json(self, event_id: str) -> dict[str, Any] | None: ...
 
     async def hold(self) -> dict[str, Any]: ...
 
     async def resume(self) -> dict[str, Any]: ...
 
 
-def _latlon_to_en(points: list[list[float]], origin: Origin) -> np.ndarray:
-    pts = np.asarray(points, dtype=float)
-    if pts.ndim != 2 or pts.shape[1] != 2:
-        raise ApiError("coordinates must be [lat, lon] pairs")
-    lla = np.column_stack([pts, np.full(len(pts), origin.alt_m)])
-    return lla_to_enu(lla, origin)[:, :2]
+# -- response models (for the OpenAPI description) --------------------------------------------
+class _Out(BaseModel):
+    model_config = ConfigDict(extra="allow")
 
 
-def zone_from_request(body: dict[str, Any], origin: Origin, default_name: str) -> NoFlyZone:
-    """Validate a zone description (see the OpenAPI schema) -> an ENU NoFlyZone."""
-    if not isinstance(body, dict):
-        raise ApiError("the body must be a JSON object")
-    name = str(body.get("name") or default_name)
+class ErrorOut(BaseModel):
+    error: str
+
+
+class AcceptedOut(_Out):
+    event: str
+    status_url: str
+
+
+class EventOut(_Out):
+    id: str
+    kind: str
+    state: str  # queued | running | done | failed
+    result: dict[str, Any] | None = None
+
+
+class ZonesOut(_Out):
+    zones: list[dict[str, Any]]
+
+
+class TeamOut(_Out):
+    failed: list[int]
+
+
+# -- parsing -------------------------------------------------------------------------------------
+def json_depth_ok(data: bytes, limit: int = MAX_JSON_DEPTH) -> bool:
+    """Whether no array/object in the JSON text ``data`` nests deeper than ``limit`` (strings are
+    skipped, so brackets inside them do not count). Checked before any parser recurses."""
+    depth, in_str, escaped = 0, False, False
+    for b in data:
+        if in_str:
+            if escaped:
+                escaped = False
+            elif b == 0x5C:  # backslash
+                escaped = True
+            elif b == 0x22:
+                in_str = False
+        elif b == 0x22:
+            in_str = True
+        elif b in (0x5B, 0x7B):
+            depth += 1
+            if depth > limit:
+                return False
+        elif b in (0x5D, 0x7D):
+            depth -= 1
+    return True
+
+
+def one_line(exc: ValidationError) -> str:
+    """pydantic's errors as one line: the first one's location and message (+ how many more)."""
+    errs = exc.errors(include_url=False)
+    first = errs[0]
+    loc = ".".join(str(x) for x in first["loc"]) or "body"
+    msg = str(first["msg"]).replace("Value error, ", "")
+    more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
+    return f"{loc}: {msg}{more}"
+
+
+def parse_zone(data: bytes, origin: Origin, default_name: str) -> NoFlyZone:
+    """A request body -> an ENU zone, or :class:`HttpError` 400 saying why not."""
+    if not data.strip():
+        raise HttpError(400, "the body must be a JSON object describing a zone")
+    if not json_depth_ok(data):
+        raise HttpError(400, f"the body nests deeper than {MAX_JSON_DEPTH} levels")
     try:
-        floor = float(body.get("floor_m", 0.0))
-        ceiling = math.inf if body.get("ceiling_m") is None else float(body["ceiling_m"])
-    except (TypeError, ValueError) as exc:
-        raise ApiError("floor_m and ceiling_m must be numbers") from exc
-    if not floor < ceiling:
-        raise ApiError(f"floor_m ({floor}) must be below ceiling_m ({ceiling})")
-    kinds = [k for k in ("polygon", "polygon_enu_m", "circle", "circle_enu_m") if k in body]
-    if len(kinds) != 1:
-        raise ApiError("give exactly one of polygon, polygon_enu_m, circle, circle_enu_m")
-    kind = kinds[0]
-    try:
-        if kind.startswith("polygon"):
-            pts = body[kind]
-            poly = _latlon_to_en(pts, origin) if kind == "polygon" else np.asarray(pts, dtype=float)
-            if poly.ndim != 2 or poly.shape[1] != 2 or len(poly) < 3:
-                raise ApiError("a polygon needs at least 3 vertices")
-            shape = Polygon(poly)
-            if not shape.is_valid or shape.area <= 0:
-                raise ApiError("the polygon is self-intersecting or degenerate")
-            if not shape.exterior.is_ccw:
-                poly = poly[::-1].copy()
-            return NoFlyZone(name=name, polygon_m=poly, floor_m=floor, ceiling_m=ceiling)
-        c = body[kind]
-        radius = float(c["radius_m"])
-        if not radius > 0:
-            raise ApiError("radius_m must be positive")
-        if kind == "circle":
-            center = _latlon_to_en([[float(c["lat_deg"]), float(c["lon_deg"])]], origin)[0]
-        else:
-            center = np.asarray(c["center_m"], dtype=float).reshape(2)
-        return NoFlyZone(
-            name=name, center_m=center, radius_m=radius, floor_m=floor, ceiling_m=ceiling
+        model = ApiZoneModel.model_validate_json(data, strict=True)
+    except ValidationError as exc:
+        raise HttpError(400, one_line(exc)) from exc
+    return zone_from_model(origin, model, model.name or default_name)
+
+
+def check_zone_reach(
+    zone: NoFlyZone, lo_m: np.ndarray, hi_m: np.ndarray, reach_m: float = MAX_ZONE_OUTSIDE_BOUNDS_M
+) -> None:
+    """Refuse (400) a zone whose footprint reaches more than ``reach_m`` past the bounds."""
+    o = zone.outline_m()
+    zlo, zhi = o.min(axis=0), o.max(axis=0)
+    if np.any(zlo < lo_m[:2] - reach_m) or np.any(zhi > hi_m[:2] + reach_m):
+        raise HttpError(
+            400,
+            f"zone '{zone.name}' reaches beyond {reach_m:.0f} m of the mission's bounds "
+            f"(east {lo_m[0]:.0f}..{hi_m[0]:.0f} m, north {lo_m[1]:.0f}..{hi_m[1]:.0f} m "
+            "about the origin)",
         )
-    except ApiError:
-        raise
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ApiError(f"bad {kind}: {exc}") from exc
 
 
-_ZONE_SCHEMA = {
-    "type": "object",
-    "properties": {
-        "name": {"type": "string"},
-        "polygon": {
-            "type": "array",
-            "items": {"type": "array", "items": {"type": "number"}, "minItems": 2, "maxItems": 2},
-            "description": "[lat_deg, lon_deg] vertices",
-        },
-        "polygon_enu_m": {
-            "type": "array",
-            "items": {"type": "array", "items": {"type": "number"}},
-            "description": "[east_m, north_m] vertices about the mission origin",
-        },
-        "circle": {
-            "type": "object",
-            "properties": {
-                "lat_deg": {"type": "number"},
-                "lon_deg": {"type": "number"},
-                "radius_m": {"type": "number"},
-            },
-        },
-        "circle_enu_m": {
-            "type": "object",
-            "properties": {
-                "center_m": {"type": "array", "items": {"type": "number"}},
-                "radius_m": {"type": "number"},
-            },
-        },
-        "floor_m": {"type": "number", "default": 0},
-        "ceiling_m": {"type": "number", "nullable": True, "description": "null: unlimited"},
-    },
+# -- OpenAPI ---------------------------------------------------------------------------------
+def _schema_of(model: type[BaseModel], components: dict[str, Any]) -> dict[str, Any]:
+    s = model.model_json_schema(ref_template="#/components/schemas/{model}")
+    components.update(s.pop("$defs", {}))
+    components[model.__name__] = s
+    return {"$ref": f"#/components/schemas/{model.__name__}"}
+
+
+_REASONS = {
+    200: "OK",
+    201: "created",
+    202: "accepted: the work is queued; follow it at status_url",
+    400: "invalid request (one-line reason in error)",
+    401: "missing or wrong bearer token",
+    404: "no such resource",
+    405: "method not allowed",
+    409: "conflicts with the daemon's state (e.g. a zone of that name exists)",
+    413: f"body larger than {MAX_BODY_BYTES} bytes",
+    503: "the daemon cannot take the operation now (no plan yet, or its journal cannot be "
+    "written); retry later",
 }
 
 
-def _op(summary: str, body: dict[str, Any] | None = None) -> dict[str, Any]:
-    op: dict[str, Any] = {
-        "summary": summary,
-        "security": [{"bearer": []}],
-        "responses": {
-            "200": {"description": "OK", "content": {"application/json": {}}},
-            "401": {"description": "missing or wrong token"},
+def build_openapi() -> dict[str, Any]:
+    comps: dict[str, Any] = {}
+    err = _schema_of(ErrorOut, comps)
+    zone = _schema_of(ApiZoneModel, comps)
+    out = {
+        name: _schema_of(m, comps)
+        for name, m in (
+            ("accepted", AcceptedOut),
+            ("event", EventOut),
+            ("zones", ZonesOut),
+            ("team", TeamOut),
+        )
+    }
+    free = {"type": "object"}
+
+    def op(
+        summary: str,
+        ok: int,
+        ok_schema: dict[str, Any],
+        errors: tuple[int, ...] = (),
+        body: dict[str, Any] | None = None,
+        params: list[dict[str, Any]] | None = None,
+    ) -> dict[str, Any]:
+        codes = sorted({401, 405, *errors} | ({400, 413} if body is not None else set()))
+        responses: dict[str, Any] = {
+            str(ok): {
+                "description": _REASONS[ok],
+                "content": {"application/json": {"schema": ok_schema}},
+            }
+        }
+        for c in codes:
+            responses[str(c)] = {
+                "description": _REASONS[c],
+                "content": {"application/json": {"schema": err}},
+            }
+        o: dict[str, Any] = {
+            "summary": summary,
+            "security": [{"bearer": []}],
+            "responses": responses,
+        }
+        if body is not None:
+            o["requestBody"] = {"required": True, "content": {"application/json": {"schema": body}}}
+        if params:
+            o["parameters"] = params
+        return o
+
+    def path_param(name: str) -> list[dict[str, Any]]:
+        return [{"name": name, "in": "path", "required": True, "schema": {"type": "string"}}]
+
+    return {
+        "openapi": "3.1.0",
+        "info": {"title": "gcs-planner control API", "version": "2"},
+        "components": {
+            "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer"}},
+            "schemas": comps,
+        },
+        "paths": {
+            "/status": {
+                "get": op("every vehicle (link, mode, position, progress) and the plan", 200, free)
+            },
+            "/plan": {
+                "get": op("the current plan: paths (ENU m), speeds, arrival time", 200, free)
+            },
+            "/nofly": {
+                "get": op("list the no-fly zones", 200, out["zones"]),
+                "post": op(
+                    "add a no-fly zone (the mission file's zone vocabulary); the daemon replans "
+                    "the vehicles whose remaining path it crosses",
+                    202,
+                    out["accepted"],
+                    (409, 503),
+                    body=zone,
+                ),
+            },
+            "/nofly/{name}": {
+                "delete": op(
+                    "remove a no-fly zone (the fence is re-uploaded)",
+                    202,
+                    out["accepted"],
+                    (404, 503),
+                    params=path_param("name"),
+                )
+            },
+            "/replan": {
+                "post": op(
+                    "replan every vehicle's remaining path now", 202, out["accepted"], (503,)
+                )
+            },
+            "/events/{id}": {
+                "get": op(
+                    "the state and result of an accepted operation",
+                    200,
+                    out["event"],
+                    (404,),
+                    params=path_param("id"),
+                )
+            },
+            "/hold": {"post": op("every vehicle holds position (BRAKE)", 200, out["team"])},
+            "/resume": {
+                "post": op("every held vehicle resumes its mission (AUTO)", 200, out["team"])
+            },
         },
     }
-    if body is not None:
-        op["requestBody"] = {"required": True, "content": {"application/json": {"schema": body}}}
-        op["responses"]["400"] = {"description": "invalid request"}
-    return op
 
 
-OPENAPI: dict[str, Any] = {
-    "openapi": "3.0.3",
-    "info": {"title": "gcs-planner control API", "version": "1"},
-    "components": {
-        "securitySchemes": {"bearer": {"type": "http", "scheme": "bearer"}},
-        "schemas": {"NoFlyZone": _ZONE_SCHEMA},
-    },
-    "paths": {
-        "/status": {
-            "get": _op("every vehicle (link, mode, position, mission progress) and the plan")
-        },
-        "/plan": {"get": _op("the current plan: paths (ENU m), cruise speeds, arrival time")},
-        "/nofly": {
-            "get": _op("list the no-fly zones"),
-            "post": _op(
-                "add a no-fly zone; replans the vehicles whose remaining path it crosses",
-                {"$ref": "#/components/schemas/NoFlyZone"},
-            ),
-        },
-        "/nofly/{name}": {
-            "delete": {
-                **_op("remove a no-fly zone (the fence is re-uploaded)"),
-                "parameters": [
-                    {"name": "name", "in": "path", "required": True, "schema": {"type": "string"}}
-                ],
-            }
-        },
-        "/replan": {"post": _op("replan every vehicle's remaining path now")},
-        "/hold": {"post": _op("every vehicle holds position (BRAKE)")},
-        "/resume": {"post": _op("every held vehicle resumes its mission (AUTO)")},
-    },
-}
+OPENAPI = build_openapi()
 
 
-def make_app(controller: Controller, token: str, origin: Origin) -> web.Application:
-    expected = f"Bearer {token}".encode()
+def _token_ok(header: str, token: bytes) -> bool:
+    scheme, _, cred = header.strip().partition(" ")
+    return scheme.lower() == "bearer" and hmac.compare_digest(cred.strip().encode(), token)
+
+
+def _error(status: int, message: str, **headers: str) -> web.Response:
+    return web.json_response({"error": message}, status=status, headers=headers or None)
+
+
+def make_app(
+    controller: Controller,
+    token: str,
+    origin: Origin,
+    bounds_m: tuple[np.ndarray, np.ndarray] | None = None,
+) -> web.Application:
+    """The aiohttp app. ``bounds_m`` (lo, hi ENU metres): zones must lie near them (see module)."""
+    secret = token.encode()
 
     @web.middleware
-    async def auth(request: web.Request, handler: Any) -> web.StreamResponse:
-        if request.path != "/openapi.json":
-            got = request.headers.get("Authorization", "").encode()
-            if not hmac.compare_digest(got, expected):
-                return web.json_response(
-                    {"error": "missing or wrong bearer token"},
-                    status=401,
-                    headers={"WWW-Authenticate": "Bearer"},
-                )
+    async def edge(request: web.Request, handler: Any) -> web.StreamResponse:
+        if request.path != "/openapi.json" and not _token_ok(
+            request.headers.get("Authorization", ""), secret
+        ):
+            return _error(401, "missing or wrong bearer token", **{"WWW-Authenticate": "Bearer"})
         try:
             return await handler(request)
+        except HttpError as exc:
+            return _error(exc.status, str(exc))
         except ApiError as exc:
-            return web.json_response({"error": str(exc)}, status=400)
+            return _error(400, str(exc))
+        except web.HTTPRequestEntityTooLarge:
+            return _error(413, f"the body is larger than {MAX_BODY_BYTES} bytes")
+        except web.HTTPMethodNotAllowed as exc:
+            return _error(
+                405,
+                f"{request.method} is not allowed here",
+                Allow=",".join(sorted(exc.allowed_methods)),
+            )
+        except web.HTTPNotFound:
+            return _error(404, f"no such resource: {request.path}")
+        except web.HTTPException as exc:
+            return _error(exc.status, exc.reason)
 
-    async def body_of(request: web.Request) -> Any:
-        try:
-            return await request.json()
-        except ValueError as exc:
-            raise ApiError("the body is not valid JSON") from exc
+    async def body_of(request: web.Request) -> bytes:
+        if request.content_length is not None and request.content_length > MAX_BODY_BYTES:
+            raise HttpError(413, f"the body is larger than {MAX_BODY_BYTES} bytes")
+        return await request.read()
 
     async def openapi(_: web.Request) -> web.Response:
         return web.json_response(OPENAPI)
@@ -220,24 +357,35 @@ def make_app(controller: Controller, token: str, origin: Origin) -> web.Applicat
     async def list_zones(_: web.Request) -> web.Response:
         return web.json_response({"zones": controller.zones_json()})
 
+    def accepted(event_id: str, **extra: Any) -> web.Response:
+        return web.json_response(
+            {"event": event_id, "status_url": f"/events/{event_id}", **extra}, status=202
+        )
+
     async def add_zone(request: web.Request) -> web.Response:
-        body = await body_of(request)
-        n = len(controller.zones_json()) + 1
-        zone = zone_from_request(body, origin, default_name=f"zone-{n}")
-        if any(z["name"] == zone.name for z in controller.zones_json()):
-            raise ApiError(
-                f"a zone named '{zone.name}' exists; remove it first or pick another name"
-            )
-        return web.json_response(await controller.add_zone(zone, source="api"), status=201)
+        zone = parse_zone(await body_of(request), origin, controller.next_zone_name())
+        if bounds_m is not None:
+            check_zone_reach(zone, np.asarray(bounds_m[0]), np.asarray(bounds_m[1]))
+        if len(controller.zones_json()) >= MAX_ZONES:
+            raise HttpError(409, f"the daemon already has {MAX_ZONES} zones; remove some first")
+        event_id = controller.submit_zone(zone)
+        return accepted(event_id, zone=zone_to_json(zone))
 
     async def remove_zone(request: web.Request) -> web.Response:
         name = request.match_info["name"]
-        if not await controller.remove_zone(name):
-            return web.json_response({"error": f"no zone named '{name}'"}, status=404)
-        return web.json_response({"removed": name})
+        event_id = controller.submit_remove_zone(name)
+        if event_id is None:
+            raise HttpError(404, f"no zone named '{name}'")
+        return accepted(event_id, removed=name)
 
     async def replan(_: web.Request) -> web.Response:
-        return web.json_response(await controller.replan_now())
+        return accepted(controller.submit_replan())
+
+    async def event(request: web.Request) -> web.Response:
+        ev = controller.event_json(request.match_info["id"])
+        if ev is None:
+            raise HttpError(404, f"no event {request.match_info['id']!r}")
+        return web.json_response(ev)
 
     async def hold(_: web.Request) -> web.Response:
         return web.json_response(await controller.hold())
@@ -245,7 +393,7 @@ def make_app(controller: Controller, token: str, origin: Origin) -> web.Applicat
     async def resume(_: web.Request) -> web.Response:
         return web.json_response(await controller.resume())
 
-    app = web.Application(middlewares=[auth])
+    app = web.Application(middlewares=[edge], client_max_size=MAX_BODY_BYTES)
     app.router.add_get("/openapi.json", openapi)
     app.router.add_get("/status", status)
     app.router.add_get("/plan", plan)
@@ -253,6 +401,7 @@ def make_app(controller: Controller, token: str, origin: Origin) -> web.Applicat
     app.router.add_post("/nofly", add_zone)
     app.router.add_delete("/nofly/{name}", remove_zone)
     app.router.add_post("/replan", replan)
+    app.router.add_get("/events/{id}", event)
     app.router.add_post("/hold", hold)
     app.router.add_post("/resume", resume)
     return app
@@ -268,13 +417,15 @@ class ApiServer:
         origin: Origin,
         port: int = DEFAULT_API_PORT,
         host: str = API_HOST,
+        bounds_m: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> None:
-        self.app = make_app(controller, token, origin)
+        self.app = make_app(controller, token, origin, bounds_m)
         self.host, self.port = host, port
         self._runner: web.AppRunner | None = None
 
     async def start(self) -> None:
-        self._runner = web.AppRunner(self.app, access_log=None)
+        # a short shutdown: a stop must not wait for idle keep-alive connections
+        self._runner = web.AppRunner(self.app, access_log=None, shutdown_timeout=0.25)
         await self._runner.setup()
         site = web.TCPSite(self._runner, self.host, self.port)
         try:

@@ -41,6 +41,8 @@ class DaemonConfig:
     brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
     arrival_control_s: float | None = 2.0  # wall period of the arrival-time speed trim (None: off)
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
+    planner_memory_limit_bytes: int | None = 4 << 30  # RLIMIT_AS of a planner worker process
+    planner_time_limit_s: float = 300.0  # a plan or replan taking longer is a failure
 
 
 @dataclass
@@ -52,3 +54,4 @@ class DaemonEvent:
     raised_wall_s: float = field(default_factory=time.monotonic)
     at_s: float | None = None  # mission time it was raised
     done: asyncio.Future[dict[str, Any]] | None = None
+    id: str | None = None  # accepted through the API (GET /events/{id}); journalled while pending

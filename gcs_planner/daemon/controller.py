@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcs_planner.daemon import journal as jn
+from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.vehicle import MODE_AUTO
 from gcs_planner.world.mesh import building_obstacles
@@ -36,6 +37,8 @@ class ControllerMixin:
             "vehicles": [vc.describe() for vc in self.vehicles.values()],
             "events": self.history[-20:],
             "links": self.hub.stats(),
+            "journal": {"ok": self.journal_error is None, "error": self.journal_error},
+            "pending": [p["id"] for p in self.pending],
         }
 
     def plan_json(self) -> dict[str, Any]:
@@ -50,27 +53,68 @@ class ControllerMixin:
     def zones_json(self) -> list[dict[str, Any]]:
         return [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones]
 
-    async def _submit(self, ev: DaemonEvent, wait_s: float) -> dict[str, Any]:
-        ev.done = asyncio.get_running_loop().create_future()
+    # -- operations the API submits: recorded (journal) before they are queued ------------------
+    def next_zone_name(self) -> str:
+        taken = {z.name for z, _ in self.zones} | {p["zone"]["name"] for p in self.pending}
+        n = len(taken) + 1
+        while f"zone-{n}" in taken:
+            n += 1
+        return f"zone-{n}"
+
+    def _accept(self, ev: DaemonEvent, intent: dict[str, Any] | None) -> str:
+        """Journal ``intent`` (with the event's id) and queue ``ev``; HttpError 503 when the
+        daemon has no plan yet or cannot journal the operation (it is then not taken)."""
+        if self.plan is None:
+            raise HttpError(503, f"the daemon has no plan yet (phase {self.phase}); retry later")
+        self._next_event += 1
+        ev.id = f"{self._next_event}"
+        if intent is not None:
+            self.pending.append({"id": ev.id, **intent})
+            if not self.save():
+                self.pending.pop()
+                raise HttpError(
+                    503,
+                    f"refused: the journal cannot be written ({self.journal_error}); the "
+                    "operation could not survive a restart",
+                )
+        self.tickets[ev.id] = {"id": ev.id, "kind": ev.kind, "state": "queued", "result": None}
+        while len(self.tickets) > 1000:
+            self.tickets.pop(next(iter(self.tickets)))
         self._queue(ev)
-        try:
-            return await asyncio.wait_for(asyncio.shield(ev.done), wait_s)
-        except asyncio.TimeoutError:
-            return {"queued": True}
+        return ev.id
 
-    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]:
-        out = await self._submit(DaemonEvent("add_no_fly_zone", zone=zone, source=source), 20.0)
-        return {"zone": jn.zone_to_json(zone), "result": out}
+    def submit_zone(self, zone: NoFlyZone) -> str:
+        taken = {z.name for z, _ in self.zones} | {p["zone"]["name"] for p in self.pending}
+        if zone.name in taken:
+            raise HttpError(
+                409, f"a zone named '{zone.name}' exists; remove it first or pick another name"
+            )
+        ev = DaemonEvent("add_no_fly_zone", zone=zone, source="api")
+        return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
 
-    async def remove_zone(self, name: str) -> bool:
+    def submit_remove_zone(self, name: str) -> str | None:
         zone = next((z for z, _ in self.zones if z.name == name), None)
         if zone is None:
-            return False
-        await self._submit(DaemonEvent("remove_no_fly_zone", zone=zone), 20.0)
-        return True
+            return None
+        ev = DaemonEvent("remove_no_fly_zone", zone=zone)
+        return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
 
-    async def replan_now(self) -> dict[str, Any]:
-        return await self._submit(DaemonEvent("replan"), 20.0)
+    def submit_replan(self) -> str:
+        return self._accept(DaemonEvent("replan"), None)
+
+    def event_json(self, event_id: str) -> dict[str, Any] | None:
+        return self.tickets.get(event_id)
+
+    async def add_zone(self, zone: NoFlyZone) -> dict[str, Any]:
+        """Submit a zone and wait for its replan (tests, benchmarks; the API does not wait)."""
+        event_id = self.submit_zone(zone)
+        return {"zone": jn.zone_to_json(zone), "result": await self.wait_event(event_id)}
+
+    async def wait_event(self, event_id: str) -> dict[str, Any]:
+        while self.tickets[event_id]["state"] in ("queued", "running"):
+            self._ticket_changed.clear()
+            await self._ticket_changed.wait()
+        return dict(self.tickets[event_id]["result"] or {})
 
     async def hold(self) -> dict[str, Any]:
         self._team_held = True

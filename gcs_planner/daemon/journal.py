@@ -1,24 +1,31 @@
 """The daemon's state directory: what must survive a restart.
 
 ``state.json`` is a snapshot (mission identity, current plan, no-fly zones, per-vehicle upload
-state, launch clock) rewritten atomically (write a temporary file, fsync, rename), so a crash leaves
-either the old or the new snapshot, never half of one. ``events.jsonl`` is the append-only history
+state, launch clock, the operations accepted but not finished) rewritten atomically (write a
+temporary file, fsync it, rename it over the old one, fsync the directory), so a crash leaves either
+the old or the new snapshot, never half of one. ``lock`` is held (``flock``, exclusive) by the one
+daemon using the directory; a second one gets a clean error. ``events.jsonl`` is the append-only history
 (one JSON object a line, fsynced). ``api-token`` holds the control API's bearer token (mode 0600),
 ``api.json`` where the API listens. Plans and zones are (de)serialised here as plain JSON.
 """
 
 from __future__ import annotations
 
+import errno
+import fcntl
 import json
 import math
 import os
 import secrets
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
+from pydantic import ValidationError
 
+from gcs_planner.errors import GcsPlannerError
+from gcs_planner.mission.schema import ZoneModel
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.world.model import NoFlyZone
 
@@ -26,6 +33,11 @@ STATE_FILE = "state.json"
 EVENTS_FILE = "events.jsonl"
 TOKEN_FILE = "api-token"
 API_FILE = "api.json"
+LOCK_FILE = "lock"
+
+
+class StateDirError(GcsPlannerError):
+    """The state directory cannot be used (unwritable, or held by another daemon)."""
 
 
 def default_state_dir() -> Path:
@@ -44,28 +56,41 @@ def _arr(a: np.ndarray | None) -> list[Any] | None:
 
 
 def zone_to_json(z: NoFlyZone) -> dict[str, Any]:
+    """A zone in the mission schema's vocabulary (``ZoneModel``, ENU metres)."""
     out: dict[str, Any] = {"name": z.name, "floor_m": z.floor_m, "ceiling_m": _num(z.ceiling_m)}
     if z.polygon_m is not None:
-        out["polygon_m"] = _arr(z.polygon_m)
+        out["polygon_m"] = np.asarray(z.polygon_m, dtype=float).tolist()
     else:
-        out["center_m"] = _arr(z.center_m)
-        out["radius_m"] = z.radius_m
+        assert z.center_m is not None
+        out["circle"] = {
+            "center_m": np.asarray(z.center_m, dtype=float).tolist(),
+            "radius_m": z.radius_m,
+        }
     return out
 
 
 def zone_from_json(d: dict[str, Any]) -> NoFlyZone:
-    ceiling = d.get("ceiling_m")
-    common = dict(
-        name=str(d["name"]),
-        floor_m=float(d.get("floor_m", 0.0)),
-        ceiling_m=math.inf if ceiling is None else float(ceiling),
-    )
-    if d.get("polygon_m") is not None:
-        return NoFlyZone(polygon_m=np.asarray(d["polygon_m"], dtype=float), **common)  # type: ignore[arg-type]
+    """The inverse of :func:`zone_to_json`, validated by the same model as a mission file's zones
+    (so a journal cannot bring back a zone the API would refuse). Raises ValueError."""
+    d = {k: v for k, v in d.items() if k != "since_s"}
+    if "center_m" in d:  # journals written before zones used the mission vocabulary
+        d["circle"] = {"center_m": d.pop("center_m"), "radius_m": d.pop("radius_m")}
+    try:
+        z = ZoneModel.model_validate(d)
+    except ValidationError as exc:
+        raise ValueError(f"zone {d.get('name')!r}: {exc.errors()[0]['msg']}") from exc
+    ceiling = z.ceiling_or_inf_m
+    if z.circle is not None:
+        assert z.circle.center_m is not None
+        return NoFlyZone(
+            z.name,
+            center_m=np.asarray(z.circle.center_m, dtype=float),
+            radius_m=z.circle.radius_m,
+            floor_m=z.floor_m,
+            ceiling_m=ceiling,
+        )
     return NoFlyZone(
-        center_m=np.asarray(d["center_m"], dtype=float),
-        radius_m=float(d["radius_m"]),
-        **common,  # type: ignore[arg-type]
+        z.name, polygon_m=np.asarray(z.polygon_m, dtype=float), floor_m=z.floor_m, ceiling_m=ceiling
     )
 
 
@@ -152,6 +177,16 @@ def write_atomic(path: Path, text: str, mode: int = 0o644) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    _fsync_dir(path.parent)
+
+
+def _fsync_dir(d: Path) -> None:
+    """Make a rename in ``d`` durable (the directory entry, not only the file's bytes)."""
+    fd = os.open(d, os.O_RDONLY)
+    try:
+        os.fsync(fd)
+    finally:
+        os.close(fd)
 
 
 class Journal:
@@ -159,10 +194,58 @@ class Journal:
 
     def __init__(self, state_dir: Path | str) -> None:
         self.dir = Path(state_dir)
-        self.dir.mkdir(parents=True, exist_ok=True)
-        with_dir_mode = self.dir.stat().st_mode & 0o777
-        if with_dir_mode & 0o077:
-            os.chmod(self.dir, 0o700)  # the token lives here
+        self._lock: IO[str] | None = None
+        self.writes = 0  # snapshots and events written (fault injection counts these)
+        self.fail_at: set[int] = set()  # tests: the writes (by count) that fail as a full disk
+        try:
+            self.dir.mkdir(parents=True, exist_ok=True)
+            if self.dir.stat().st_mode & 0o077:
+                os.chmod(self.dir, 0o700)  # the token lives here
+        except OSError as exc:
+            raise StateDirError(
+                f"cannot use the state directory {self.dir}: {exc.strerror or exc}"
+            ) from exc
+
+    def lock(self) -> None:
+        """Hold the directory for this process (until :meth:`unlock` or exit); a clean error if
+        another daemon holds it or the directory is not writable."""
+        path = self.dir / LOCK_FILE
+        try:
+            fh = open(path, "a+", encoding="utf-8")  # noqa: SIM115 (held for the daemon's life)
+        except OSError as exc:
+            raise StateDirError(
+                f"cannot write the state directory {self.dir}: {exc.strerror or exc}"
+            ) from exc
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as exc:
+            fh.seek(0)
+            holder = fh.read().strip() or "?"
+            fh.close()
+            if exc.errno in (errno.EAGAIN, errno.EACCES):
+                raise StateDirError(
+                    f"the state directory {self.dir} is in use by another daemon (pid {holder}); "
+                    "stop it or give another --state-dir"
+                ) from exc
+            raise StateDirError(f"cannot lock {path}: {exc.strerror or exc}") from exc
+        try:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(f"{os.getpid()}\n")
+            fh.flush()
+        except OSError:
+            pass  # the lock is what matters; the pid is for the error message of a second daemon
+        self._lock = fh
+
+    def unlock(self) -> None:
+        if self._lock is not None:
+            self._lock.close()  # closing releases the flock
+            self._lock = None
+
+    def _count_write(self) -> None:
+        self.writes += 1
+        if self.writes in self.fail_at:
+            raise OSError(errno.ENOSPC, "No space left on device (injected)")
 
     @property
     def state_path(self) -> Path:
@@ -180,9 +263,11 @@ class Journal:
             return None
 
     def save(self, state: dict[str, Any]) -> None:
+        self._count_write()
         write_atomic(self.state_path, json.dumps(state, indent=1, default=str))
 
     def append_event(self, event: dict[str, Any]) -> None:
+        self._count_write()
         with open(self.dir / EVENTS_FILE, "a", encoding="utf-8") as fh:
             fh.write(json.dumps(event, default=str) + "\n")
             fh.flush()

@@ -61,7 +61,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             streams_hz=cfg.streams_hz,
         )
         self.journal = jn.Journal(cfg.state_dir)
-        self.pool = PlannerPool(cfg.planner)
+        self.pool = PlannerPool(
+            cfg.planner,
+            memory_limit_bytes=cfg.planner_memory_limit_bytes,
+            time_limit_s=cfg.planner_time_limit_s,
+        )
         self.api: ApiServer | None = None
         self.zones: list[tuple[NoFlyZone, float]] = [(z, -1.0) for z in mission.world.no_fly_zones]
         self.zone_check = ZoneCheck()
@@ -88,6 +92,14 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self._tasks: list[asyncio.Task[Any]] = []
         self.resumed = False
         self.started_wall_s = time.monotonic()
+        # operations accepted (journalled) but not finished: [{"id", "kind", "zone"}]; a restart
+        # queues them again, so a zone the API accepted is never lost
+        self.pending: list[dict[str, Any]] = []
+        self.tickets: dict[str, dict[str, Any]] = {}  # event id -> state for GET /events/{id}
+        self._ticket_changed = asyncio.Event()
+        self._next_event = 0
+        self.journal_error: str | None = None  # why the journal cannot be written now
+        self.launch_sent = False  # journalled before the launch commands go out
 
     # -- clock and state ----------------------------------------------------------------------
     def boot_s(self) -> dict[int, float]:
@@ -111,6 +123,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
 
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
+        self.journal.lock()  # before anything else: one daemon per state directory
         self.pool.start()
         # the emergency module is used in the loop's process too (affected vehicles); import it
         # now rather than when the first zone pops up
@@ -125,7 +138,14 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         if self.cfg.api_port is not None:
             token_path = self.cfg.token_file or (self.journal.dir / jn.TOKEN_FILE)
             token = jn.ensure_token(Path(token_path), self.cfg.token)
-            self.api = ApiServer(self, token, self.mission.origin, port=self.cfg.api_port)
+            w = self.mission.world
+            self.api = ApiServer(
+                self,
+                token,
+                self.mission.origin,
+                port=self.cfg.api_port,
+                bounds_m=(np.asarray(w.bounds_min_m), np.asarray(w.bounds_max_m)),
+            )
             await self.api.start()
             jn.write_atomic(self.journal.dir / jn.API_FILE, f'{{"url": "{self.api.url}"}}\n')
         self._tasks += [
@@ -151,6 +171,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         await self.registry.close()
         await self.hub.close()
         self.pool.close()
+        self.journal.unlock()
         log.info("stopped; state in %s", self.journal.dir)
 
     async def run(self) -> dict[str, Any]:
@@ -160,12 +181,20 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
 
     async def serve(self) -> dict[str, Any]:
         """The part of ``run`` after ``start`` (so a caller can start peers on our ports first)."""
+        main = asyncio.create_task(self._main(), name="main")
+        stop = asyncio.create_task(self._stop.wait(), name="stop")
         try:
-            await self._main()
+            # a stop ends whatever phase the daemon is in (planning, waiting for vehicles,
+            # uploading) at once; the vehicles keep what is on board (see README, "Stopping")
+            await asyncio.wait({main, stop}, return_when=asyncio.FIRST_COMPLETED)
+            if not main.done():
+                main.cancel()
+            with contextlib.suppress(asyncio.CancelledError):
+                await main
         finally:
-            with contextlib.suppress(Exception):
-                if self.plan is not None:
-                    self.save()
+            for t in (main, stop):
+                t.cancel()
+            self.save()
             await self.close()
         return self.report()
 
@@ -215,18 +244,24 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             *(self._sync(vc) for vc in self.vehicles.values() if vc.track.connected)
         )
         await self._upload_fences()
-        if self.cfg.launch and not self.clock.launched:
+        if self.cfg.launch and not self.clock.launched and not self._launch_would_repeat():
             not_ready = [vc.vehicle.name for vc in self.vehicles.values() if vc.mission is None]
             if not_ready:
                 raise GcsPlannerError(
                     f"not launching: no verified mission on {', '.join(not_ready)}"
                 )
             self.phase = "launching"
+            self.launch_sent = True
+            if not self.save():
+                raise GcsPlannerError(
+                    f"not launching: the journal cannot record the launch ({self.journal_error})"
+                )
             await asyncio.gather(*(vc.launch() for vc in self.vehicles.values()))
             self.clock.launch(self.boot_s())
             self._event_record("launch", affected=sorted(self.vehicles))
             self.save()
         self.phase = "flying" if self.clock.launched else "ready"
+        self.requeue_pending()
         while not self._stop.is_set():
             if self.cfg.exit_when_done and self.clock.launched and self._all_done():
                 self.phase = "done"
@@ -234,6 +269,32 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 break
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 0.2)
+
+    def _launch_would_repeat(self) -> bool:
+        """True (and the team adopted or left alone, loudly) when launching now could launch a
+        team again: the journal says a launch was sent, or a vehicle is already armed or in the
+        air although the journal has no launch (a journal gap). Never launch twice."""
+        armed = [
+            vc for vc in self.vehicles.values() if vc.track.armed or vc.track.landed_state >= 2
+        ]
+        if not self.launch_sent and not armed:
+            return False
+        if armed:
+            log.error(
+                "not launching: %s already armed or airborne (a launch the journal missed); "
+                "following the team as launched now",
+                ", ".join(vc.vehicle.name for vc in armed),
+            )
+            self.clock.launch(self.boot_s())
+            self._event_record("launch_adopted", affected=[vc.sysid for vc in armed])
+        else:
+            log.error(
+                "not launching: a launch was sent before the restart and the team is on the "
+                "ground (landed, or the launch failed); check the vehicles, then run with --fresh"
+            )
+            self._event_record("launch_refused", affected=sorted(self.vehicles))
+        self.save()
+        return True
 
     def _all_done(self) -> bool:
         return all(vc.arrived for vc in self.vehicles.values()) and self._events.empty()
@@ -335,6 +396,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         while True:
             ev = await self._events.get()
             self._busy = True
+            ticket = self.tickets.get(ev.id or "")
+            if ticket is not None:
+                ticket["state"] = "running"
             try:
                 result = await self._handle(ev)
             except Exception as exc:  # one bad event must not stop the daemon
@@ -342,6 +406,16 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 result = {"error": str(exc)}
             finally:
                 self._busy = False
+            if ev.id is not None:
+                # done (or failed and reported, the vehicles held): no longer an open intent
+                before = len(self.pending)
+                self.pending = [p for p in self.pending if p["id"] != ev.id]
+                if len(self.pending) != before:
+                    self.save()
+            if ticket is not None:
+                ticket["state"] = "failed" if result.get("error") else "done"
+                ticket["result"] = result
+                self._ticket_changed.set()
             if ev.done is not None and not ev.done.done():
                 ev.done.set_result(result)
 
@@ -368,8 +442,10 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             return {"resynced": ev.sysid, "ok": ok}
         if ev.kind == "add_no_fly_zone":
             assert ev.zone is not None
-            self.zones.append((ev.zone, self.mission_time_s()))
+            if all(z.name != ev.zone.name for z, _ in self.zones):  # not when completing one
+                self.zones.append((ev.zone, self.mission_time_s()))
             self._zones_changed()
+            self.save()  # the zone is in force (fence, checks) before the replan starts
             return await self._replan(ev, ev.zone)
         if ev.kind == "remove_no_fly_zone":
             self.zones = [(z, t) for z, t in self.zones if z.name != ev.zone.name]  # type: ignore[union-attr]

@@ -1,5 +1,13 @@
 """What the orchestrator writes to (and resumes from) its journal: plan, zones, per-vehicle
-missions and counters, the mission clock, the event history."""
+missions and counters, the mission clock, the event history, and its intents.
+
+Intents are written before acting: an accepted zone (or removal) stays in ``pending`` until its
+replan is finished or has failed and been reported; ``launch_sent`` is written before the first
+launch command. A restart queues the pending operations again and never launches a team whose
+launch was sent. When the journal cannot be written (disk full, directory gone) the daemon keeps
+supervising from memory, logs the failure loudly (and when it recovers), shows it in ``/status``,
+and the API refuses new operations it could not journal.
+"""
 
 from __future__ import annotations
 
@@ -34,28 +42,53 @@ def _items_from_json(rows: list[dict[str, Any]]) -> list[MissionItem]:
 
 
 class JournalMixin:
-    def save(self: Orchestrator) -> None:
+    def save(self: Orchestrator) -> bool:
+        """Write the snapshot; False (and the error logged, and kept in ``journal_error``) when
+        it cannot be written. Never raises for the disk: supervising the flight comes first."""
+        if self.plan is None:
+            return False
+        try:
+            self.journal.save(self._snapshot())
+        except (OSError, ValueError, TypeError) as exc:
+            why = f"{type(exc).__name__}: {exc}"
+            if self.journal_error is None:
+                log.error(
+                    "JOURNAL WRITE FAILED in %s (%s): supervising from memory; new operations "
+                    "are refused until it can be written again",
+                    self.journal.dir,
+                    why,
+                )
+            self.journal_error = why
+            return False
+        if self.journal_error is not None:
+            log.warning("the journal in %s can be written again", self.journal.dir)
+            self.journal_error = None
+        return True
+
+    def _snapshot(self: Orchestrator) -> dict[str, Any]:
         assert self.plan is not None
-        self.journal.save(
-            {
-                "version": 1,
-                "mission": {
-                    "name": self.mission.name,
-                    "source": self.mission.source,
-                    "sysids": sorted(self.vehicles),
-                },
-                "plan": jn.plan_to_json(self.plan),
-                "initial_plan": jn.plan_to_json(self.initial_plan or self.plan),
-                "plan_rev": self.plan_rev,
-                "plan_t0_s": self.plan_t0_s,
-                "fence_rev": self.fence_rev,
-                "zones": [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones],
-                "fired": sorted(self.fired),
-                "clock": self.clock.to_json(),
-                "history": self.history,
-                "vehicles": {str(s): self._vehicle_json(vc) for s, vc in self.vehicles.items()},
-            }
-        )
+        return {
+            "version": 1,
+            "mission": {
+                "name": self.mission.name,
+                "source": self.mission.source,
+                "sysids": sorted(self.vehicles),
+            },
+            "plan": jn.plan_to_json(self.plan),
+            "initial_plan": jn.plan_to_json(self.initial_plan or self.plan),
+            "plan_rev": self.plan_rev,
+            "plan_t0_s": self.plan_t0_s,
+            "fence_rev": self.fence_rev,
+            "zones": [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones],
+            "fired": sorted(self.fired),
+            "clock": self.clock.to_json(),
+            "history": self.history,
+            "vehicles": {str(s): self._vehicle_json(vc) for s, vc in self.vehicles.items()},
+            "pending": self.pending,
+            "launch_sent": self.launch_sent or self.clock.launched,
+            "team_held": self._team_held,
+            "next_event": self._next_event,
+        }
 
     def _vehicle_json(self, vc: VehicleControl) -> dict[str, Any]:
         fm = vc.mission or vc.wanted
@@ -77,6 +110,7 @@ class JournalMixin:
             "arrival_time_s": vc.arrival_time_s,
             "entered_no_fly_zone": vc.entered_no_fly_zone,
             "zones_entered": sorted(vc.zones_entered),
+            "held": vc.held,
         }
 
     def restore(self: Orchestrator) -> bool:
@@ -95,7 +129,22 @@ class JournalMixin:
         self.initial_plan = jn.plan_from_json(st.get("initial_plan") or st["plan"])
         self.plan_rev, self.plan_t0_s = int(st["plan_rev"]), float(st["plan_t0_s"])
         self.fence_rev = int(st.get("fence_rev", 0))
-        self.zones = [(jn.zone_from_json(z), float(z.get("since_s", -1.0))) for z in st["zones"]]
+        self.zones = []
+        for z in st["zones"]:
+            try:
+                self.zones.append((jn.zone_from_json(z), float(z.get("since_s", -1.0))))
+            except ValueError as exc:
+                log.error("journal: dropping an invalid zone: %s", exc)
+        self.pending = []
+        for p in st.get("pending", []):
+            try:
+                jn.zone_from_json(p["zone"])
+                self.pending.append({"id": str(p["id"]), "kind": str(p["kind"]), "zone": p["zone"]})
+            except (KeyError, TypeError, ValueError) as exc:
+                log.error("journal: dropping an invalid pending operation: %s", exc)
+        self.launch_sent = bool(st.get("launch_sent"))
+        self._team_held = bool(st.get("team_held"))
+        self._next_event = int(st.get("next_event", 0))
         self.fired = set(st.get("fired", []))
         self.clock = MissionClock.from_json(st.get("clock") or {}, self.cfg.time_scale)
         self.history = list(st.get("history", []))
@@ -115,13 +164,32 @@ class JournalMixin:
             vc.arrived, vc.arrival_time_s = bool(d.get("arrived")), d.get("arrival_time_s")
             vc.entered_no_fly_zone = bool(d.get("entered_no_fly_zone"))
             vc.zones_entered = set(d.get("zones_entered", []))
+            vc.held = bool(d.get("held"))
         self.resumed = True
         self._zones_changed()
         log.info(
-            "resumed from %s: plan revision %d, %d zones, launched=%s",
+            "resumed from %s: plan revision %d, %d zones, launched=%s, %d pending operation(s)",
             self.journal.dir,
             self.plan_rev,
             len(self.zones),
             self.clock.launched,
+            len(self.pending),
         )
         return True
+
+    def requeue_pending(self: Orchestrator) -> None:
+        """Queue the operations a previous run accepted but did not finish (after a restart)."""
+        from gcs_planner.daemon.config import DaemonEvent
+
+        for p in self.pending:
+            zone = jn.zone_from_json(p["zone"])
+            log.warning(
+                "completing %s of zone %s accepted before the restart", p["kind"], zone.name
+            )
+            self.tickets[p["id"]] = {
+                "id": p["id"],
+                "kind": p["kind"],
+                "state": "queued",
+                "result": None,
+            }
+            self._queue(DaemonEvent(p["kind"], zone=zone, source="journal", id=p["id"]))

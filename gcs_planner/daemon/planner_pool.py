@@ -1,27 +1,72 @@
-"""Planning off the event loop: a warm worker process (or a thread) running the planner.
+"""Planning off the event loop: a warm, bounded worker process (or a thread) running the planner.
 
 The ECM-PIO loops hold the GIL long enough to starve heartbeats and telemetry if run in the loop's
 process, so by default planning runs in one spawned worker process that imports the planner when
 the daemon starts (the first replan then pays no import cost). ``kind="thread"`` is the fallback
 (used automatically if a job cannot be pickled).
+
+The worker is bounded and tied to the daemon: its address space is limited (``RLIMIT_AS``, so a
+runaway allocation is a MemoryError in the worker, not the kernel's OOM killer choosing among the
+host's processes), a job taking longer than the time limit is killed, and the worker dies with the
+daemon (``PR_SET_PDEATHSIG`` on Linux, plus a parent-pid watchdog thread elsewhere or if the
+signal is missed), so a SIGKILLed daemon leaves no orphan planner. A job that fails any of these
+ways raises :class:`PlannerFailedError`; a fresh worker serves the next job.
 """
 
 from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import contextlib
+import ctypes
 import logging
 import multiprocessing
+import os
 import pickle
+import signal
+import sys
+import threading
+import time
 from typing import Any
 
 import numpy as np
 
+from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
 
 log = logging.getLogger(__name__)
+
+_PR_SET_PDEATHSIG = 1
+
+
+class PlannerFailedError(GcsPlannerError):
+    """The planner worker ran out of memory or time, or died: the job has no result."""
+
+
+def _watch_parent(parent_pid: int) -> None:
+    while True:
+        if os.getppid() != parent_pid:
+            os._exit(1)
+        time.sleep(0.5)
+
+
+def _worker_init(parent_pid: int, memory_limit_bytes: int | None) -> None:
+    """Runs first in each worker process: die with the daemon, and cap the address space."""
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, signal.SIGKILL, 0, 0, 0)
+    if os.getppid() != parent_pid:  # the daemon died before the signal was armed
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent_pid,), daemon=True).start()
+    if memory_limit_bytes is not None:
+        import resource
+
+        _, hard = resource.getrlimit(resource.RLIMIT_AS)
+        soft = memory_limit_bytes if hard < 0 else min(memory_limit_bytes, hard)
+        resource.setrlimit(resource.RLIMIT_AS, (soft, hard))
 
 
 def _warm() -> bool:
@@ -29,6 +74,10 @@ def _warm() -> bool:
     import gcs_planner.planning.planner  # noqa: F401
 
     return True
+
+
+def worker_pid() -> int:
+    return os.getpid()
 
 
 def plan_job(mission: Mission, seed: int) -> Plan:
@@ -52,29 +101,84 @@ def replan_job(
 
 
 class PlannerPool:
-    def __init__(self, kind: str = "process") -> None:
+    def __init__(
+        self,
+        kind: str = "process",
+        *,
+        memory_limit_bytes: int | None = 4 << 30,
+        time_limit_s: float = 300.0,
+    ) -> None:
         self.kind = kind
+        self.memory_limit_bytes = memory_limit_bytes
+        self.time_limit_s = time_limit_s
+        self.failures = 0
         self._pool: concurrent.futures.Executor | None = None
+
+    def _new_process_pool(self) -> concurrent.futures.ProcessPoolExecutor:
+        ctx = multiprocessing.get_context("spawn")  # fork next to a running loop is unsafe
+        pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=1,
+            mp_context=ctx,
+            initializer=_worker_init,
+            initargs=(os.getpid(), self.memory_limit_bytes),
+        )
+        pool.submit(_warm)
+        return pool
 
     def start(self) -> None:
         if self.kind == "process":
-            ctx = multiprocessing.get_context("spawn")  # fork next to a running loop is unsafe
-            self._pool = concurrent.futures.ProcessPoolExecutor(max_workers=1, mp_context=ctx)
-            self._warm = self._pool.submit(_warm)
+            self._pool = self._new_process_pool()
         else:
             self._pool = concurrent.futures.ThreadPoolExecutor(
                 max_workers=1, thread_name_prefix="planner"
             )
 
+    def worker_pids(self) -> list[int]:
+        procs = getattr(self._pool, "_processes", None) or {}
+        return [p.pid for p in procs.values() if p.pid is not None]
+
+    def _kill_workers(self) -> None:
+        procs = getattr(self._pool, "_processes", None) or {}
+        for p in list(procs.values()):
+            with contextlib.suppress(Exception):
+                p.kill()
+        for p in list(procs.values()):
+            with contextlib.suppress(Exception):
+                p.join(1.0)
+
+    def _restart(self) -> None:
+        self._kill_workers()
+        if self._pool is not None:
+            self._pool.shutdown(wait=False, cancel_futures=True)
+        self._pool = self._new_process_pool()
+
     async def _call(self, fn: Any, *args: Any) -> Any:
         assert self._pool is not None, "start() first"
         loop = asyncio.get_running_loop()
+        fut = loop.run_in_executor(self._pool, fn, *args)
         try:
-            return await loop.run_in_executor(self._pool, fn, *args)
-        except concurrent.futures.process.BrokenProcessPool:
-            log.warning("planner worker died; planning in a thread from now on")
+            return await asyncio.wait_for(fut, self.time_limit_s)
+        except asyncio.TimeoutError as exc:
+            self.failures += 1
+            if self.kind == "process":
+                self._restart()
+            raise PlannerFailedError(
+                f"the planner took longer than {self.time_limit_s:.0f} s and was stopped"
+            ) from exc
+        except MemoryError as exc:
+            self.failures += 1
+            limit = (self.memory_limit_bytes or 0) / (1 << 30)
+            raise PlannerFailedError(
+                f"the planner ran out of memory (worker limit {limit:.1f} GiB): the job is too "
+                "large for this input"
+            ) from exc
+        except concurrent.futures.process.BrokenProcessPool as exc:
+            self.failures += 1
+            log.error("the planner worker died; starting a new one")
+            self._restart()
+            raise PlannerFailedError("the planner worker died (killed, or out of memory)") from exc
         except (TypeError, AttributeError, pickle.PicklingError) as exc:
-            if "pickl" not in str(exc).lower():
+            if "pickl" not in str(exc).lower() or self.kind != "process":
                 raise
             log.warning("planner job cannot go to a process (%s); using a thread", exc)
         self._pool.shutdown(wait=False, cancel_futures=True)
@@ -102,7 +206,14 @@ class PlannerPool:
         )
         return result
 
+    async def call(self, fn: Any, *args: Any) -> Any:
+        """Run a picklable module-level ``fn`` in the worker, under the same limits (tests)."""
+        return await self._call(fn, *args)
+
     def close(self) -> None:
+        """End the workers now (a stop must not wait for a plan in progress)."""
         if self._pool is not None:
+            if self.kind == "process":
+                self._kill_workers()
             self._pool.shutdown(wait=False, cancel_futures=True)
             self._pool = None

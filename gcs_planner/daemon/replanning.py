@@ -223,7 +223,7 @@ class ReplanMixin:
             _, result = await self.pool.replan(
                 self.mission_now(), view, states, zone, seed, force=True
             )
-        except GcsPlannerError as exc:
+        except Exception as exc:  # a failed, killed or timed-out planner is a reported failure
             # the others fly on with paths that are clear of the zone; these wait for an operator
             log.error(
                 "replanning around %s failed: %s; holding %s", zone.name, exc, sorted(affected)

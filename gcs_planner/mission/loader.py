@@ -154,7 +154,10 @@ def _point(origin: Origin, enu: Any, lla: Any) -> np.ndarray:
     return lla_to_enu(np.array([lat, lon, origin.alt_m + alt_rel]), origin)
 
 
-def _zone(origin: Origin, z: S.ZoneModel) -> NoFlyZone:
+def zone_from_model(origin: Origin, z: S.ZoneModel, name: str | None = None) -> NoFlyZone:
+    """A validated zone (mission file or control API) -> the ENU domain zone, counter-clockwise."""
+    name = name or z.name
+    assert name
     if z.circle is not None:
         c = z.circle
         center = (
@@ -163,10 +166,14 @@ def _zone(origin: Origin, z: S.ZoneModel) -> NoFlyZone:
             else _en(origin, c.center_lla)[0]
         )
         return NoFlyZone(
-            z.name, center_m=center, radius_m=c.radius_m, floor_m=z.floor_m, ceiling_m=z.ceiling_m
+            name,
+            center_m=center,
+            radius_m=c.radius_m,
+            floor_m=z.floor_m,
+            ceiling_m=z.ceiling_or_inf_m,
         )
     poly = np.asarray(z.polygon_m, float) if z.polygon_m is not None else _en(origin, z.polygon_lla)
-    return NoFlyZone(z.name, polygon_m=_ccw(poly), floor_m=z.floor_m, ceiling_m=z.ceiling_m)
+    return NoFlyZone(name, polygon_m=_ccw(poly), floor_m=z.floor_m, ceiling_m=z.ceiling_or_inf_m)
 
 
 @dataclass(frozen=True)
@@ -327,10 +334,10 @@ def build_mission(
         bounds_min_m=lo,
         bounds_max_m=hi,
         wind_zones=tuple(_wind(origin, w, settings.wind_safety_m) for w in m.world.wind_zones),
-        no_fly_zones=tuple(_zone(origin, z) for z in m.world.no_fly_zones),
+        no_fly_zones=tuple(zone_from_model(origin, z) for z in m.world.no_fly_zones),
     )
     events = tuple(
-        ScheduledEvent(e.at_s, "add_no_fly_zone", _zone(origin, e.add_no_fly_zone))
+        ScheduledEvent(e.at_s, "add_no_fly_zone", zone_from_model(origin, e.add_no_fly_zone))
         for e in m.events
     )
     return Mission(

@@ -11,6 +11,7 @@ import math
 from typing import Annotated, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
+from shapely.geometry import Polygon
 
 Pos = Annotated[float, Field(gt=0)]
 NonNeg = Annotated[float, Field(ge=0)]
@@ -70,10 +71,40 @@ class BuildingModel(Strict):
     height_m: Pos
 
 
-class CircleModel(Strict):
+# No-fly zones: one vocabulary for mission files (YAML) and the control API (JSON). Every number is
+# finite (NaN / infinity are refused: no ceiling is ``null`` or absent) and bounded, so a zone can
+# neither poison the planner's arithmetic nor size its work; the API also checks the zone lies near
+# the mission (``daemon.api.MAX_ZONE_OUTSIDE_BOUNDS_M``).
+MAX_ZONE_VERTICES = 1000
+MAX_ZONE_RADIUS_M = 100_000.0
+ZONE_ALTITUDE_RANGE_M = (-1000.0, 20_000.0)
+ZONE_NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9 _.:+-]*$"
+Altitude = Annotated[float, Field(ge=ZONE_ALTITUDE_RANGE_M[0], le=ZONE_ALTITUDE_RANGE_M[1])]
+
+
+class ZoneStrict(Strict):
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
+
+
+def _polygon_problem(points: list[tuple[float, float]], what: str) -> str | None:
+    """Why ``points`` is not a usable polygon (None: it is): >= 3 distinct vertices, a valid
+    (simple) shapely polygon of nonzero area."""
+    if len(set(points)) < 3:
+        return f"{what} needs at least 3 distinct vertices"
+    if len(set(points)) != len(points):
+        return f"{what} repeats a vertex (list each vertex once; do not close the ring)"
+    shape = Polygon(points)
+    if not shape.is_valid:
+        return f"{what} is not a simple polygon (it crosses itself or repeats a vertex)"
+    if not shape.area > 0:
+        return f"{what} has no area"
+    return None
+
+
+class CircleModel(ZoneStrict):
     center_m: Vec2 | None = None
     center_lla: LatLon | None = None
-    radius_m: Pos
+    radius_m: Annotated[float, Field(gt=0, le=MAX_ZONE_RADIUS_M)]
 
     @model_validator(mode="after")
     def _one_center(self) -> CircleModel:
@@ -82,22 +113,53 @@ class CircleModel(Strict):
         return self
 
 
-class ZoneModel(Strict):
-    name: Annotated[str, Field(min_length=1)]
-    polygon_m: Annotated[list[Vec2], Field(min_length=3)] | None = None
-    polygon_lla: Annotated[list[LatLon], Field(min_length=3)] | None = None
+class ZoneModel(ZoneStrict):
+    """A no-fly zone: a polygon (ENU metres or [lat, lon] degrees) or a circle, between floor_m
+    and ceiling_m (metres above home; no ceiling: unlimited)."""
+
+    name: Annotated[str, Field(min_length=1, max_length=64, pattern=ZONE_NAME_PATTERN)]
+    polygon_m: Annotated[list[Vec2], Field(min_length=3, max_length=MAX_ZONE_VERTICES)] | None = (
+        None
+    )
+    polygon_lla: (
+        Annotated[list[LatLon], Field(min_length=3, max_length=MAX_ZONE_VERTICES)] | None
+    ) = None
     circle: CircleModel | None = None
-    floor_m: float = 0.0
-    ceiling_m: float = math.inf
+    floor_m: Altitude = 0.0
+    ceiling_m: Altitude | None = None
 
     @model_validator(mode="after")
     def _one_shape(self) -> ZoneModel:
         given = [k for k in ("polygon_m", "polygon_lla", "circle") if getattr(self, k) is not None]
         if len(given) != 1:
             raise ValueError("give exactly one of polygon_m, polygon_lla or circle")
-        if not self.ceiling_m > self.floor_m:
+        if self.ceiling_m is not None and not self.ceiling_m > self.floor_m:
             raise ValueError("ceiling_m must be above floor_m")
+        if self.polygon_m is not None:
+            problem = _polygon_problem(list(self.polygon_m), "polygon_m")
+        elif self.polygon_lla is not None:
+            problem = _polygon_problem([(lon, lat) for lat, lon in self.polygon_lla], "polygon_lla")
+        else:
+            problem = None
+        if problem:
+            raise ValueError(problem)
         return self
+
+    @property
+    def ceiling_or_inf_m(self) -> float:
+        return math.inf if self.ceiling_m is None else self.ceiling_m
+
+
+class ApiZoneModel(ZoneModel):
+    """A no-fly zone as the control API takes it: a mission file's zone whose name may be left
+    out (the daemon then names it ``zone-N``)."""
+
+    name: (
+        Annotated[  # type: ignore[assignment]
+            str, Field(min_length=1, max_length=64, pattern=ZONE_NAME_PATTERN)
+        ]
+        | None
+    ) = None
 
 
 class WindZoneModel(Strict):

@@ -350,11 +350,11 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
                 "POST",
                 {
                     "name": "keep",
-                    "circle_enu_m": {"center_m": [1080, 40], "radius_m": 10},
+                    "circle": {"center_m": [1080, 40], "radius_m": 10},
                     "ceiling_m": 100,
                 },
             )
-            assert code == 201
+            assert code == 202  # accepted and journalled: killed now, the restart completes it
             seq_before = {
                 v["sysid"]: v["current_seq"] for v in _api(url, token, "/status")[1]["vehicles"]
             }

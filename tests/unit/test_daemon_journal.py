@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import stat
@@ -9,16 +10,16 @@ import stat
 import numpy as np
 import pytest
 
-from gcs_planner.daemon.api import zone_from_request
+from gcs_planner.daemon.api import HttpError, check_zone_reach, json_depth_ok, parse_zone
 from gcs_planner.daemon.journal import (
     Journal,
+    StateDirError,
     ensure_token,
     plan_from_json,
     plan_to_json,
     zone_from_json,
     zone_to_json,
 )
-from gcs_planner.errors import ApiError
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import NoFlyZone
@@ -71,40 +72,95 @@ def test_token_file_is_private_and_stable(tmp_path) -> None:
     assert ensure_token(path, "given") == "given"
 
 
+def _parse(body: object, name: str = "z"):
+    return parse_zone(json.dumps(body).encode(), ORIGIN, name)
+
+
 def test_zone_requests_are_validated() -> None:
-    z = zone_from_request(
+    z = _parse(
         {
             "name": "f",
-            "circle": {
-                "lat_deg": ORIGIN.lat_deg + 0.001,
-                "lon_deg": ORIGIN.lon_deg,
-                "radius_m": 50,
-            },
+            "circle": {"center_lla": [ORIGIN.lat_deg + 0.001, ORIGIN.lon_deg], "radius_m": 50},
             "floor_m": 0,
             "ceiling_m": 100,
         },
-        ORIGIN,
         "zone-1",
     )
     assert z.is_circle and z.center_m[1] == pytest.approx(111.2, abs=0.5)
-    cw = zone_from_request(
-        {"polygon_enu_m": [[0, 0], [0, 10], [10, 10], [10, 0]]}, ORIGIN, "zone-2"
-    )
+    cw = _parse({"polygon_m": [[0, 0], [0, 10], [10, 10], [10, 0]]}, "zone-2")
     assert cw.name == "zone-2" and cw.ceiling_m == math.inf
     # stored counter-clockwise whatever the input order
     x, y = cw.polygon_m[:, 0], cw.polygon_m[:, 1]
     assert 0.5 * np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y) > 0
-    bad = [
-        {"polygon_enu_m": [[0, 0], [1, 1]]},
-        {"polygon_enu_m": [[0, 0], [10, 10], [10, 0], [0, 10]]},  # bow tie
-        {"circle_enu_m": {"center_m": [0, 0], "radius_m": -1}},
-        {"circle_enu_m": {"center_m": [0, 0], "radius_m": 5}, "floor_m": 50, "ceiling_m": 10},
-        {
-            "circle_enu_m": {"center_m": [0, 0], "radius_m": 5},
-            "polygon_enu_m": [[0, 0], [1, 0], [0, 1]],
-        },
-        {"circle": {"lat_deg": 1.0}},
-    ]
-    for body in bad:
-        with pytest.raises(ApiError):
-            zone_from_request(body, ORIGIN, "z")
+    circle = {"center_m": [0, 0], "radius_m": 5}
+    bad = {
+        "two vertices": {"polygon_m": [[0, 0], [1, 1]]},
+        "bow tie": {"polygon_m": [[0, 0], [10, 10], [10, 0], [0, 10]]},
+        "repeated vertex": {"polygon_m": [[0, 0], [10, 0], [10, 0], [0, 10]]},
+        "negative radius": {"circle": {"center_m": [0, 0], "radius_m": -1}},
+        "huge radius": {"circle": {"center_m": [0, 0], "radius_m": 1.1e78}},
+        "floor above ceiling": {"circle": circle, "floor_m": 50, "ceiling_m": 10},
+        "deep floor": {"circle": circle, "floor_m": -1e9},
+        "two shapes": {"circle": circle, "polygon_m": [[0, 0], [1, 0], [0, 1]]},
+        "no centre": {"circle": {"radius_m": 1.0}},
+        "latitude 91": {"circle": {"center_lla": [91, 8], "radius_m": 5}},
+        "longitude 200": {"polygon_lla": [[47, 200], [47.1, 8], [47, 8.1]]},
+        "number as string": {"circle": {"center_m": ["1", 2], "radius_m": 5}},
+        "bool as radius": {"circle": {"center_m": [1, 2], "radius_m": True}},
+        "unknown key": {"circle": circle, "colour": "red"},
+        "slash in name": {"circle": circle, "name": "a/b"},
+        "not an object": [1, 2, 3],
+    }
+    for why, body in bad.items():
+        with pytest.raises(HttpError) as err:
+            _parse(body)
+        assert err.value.status == 400 and "\n" not in str(err.value), why
+    for text in (b"{NaN}", b'{"circle": {"center_m": [NaN, 0], "radius_m": 5}}', b"", b"[" * 5000):
+        with pytest.raises(HttpError):
+            parse_zone(text, ORIGIN, "z")
+
+
+def test_json_depth_counts_brackets_outside_strings() -> None:
+    assert json_depth_ok(b'{"a": "[[[[[[[[[[[[[[[[[[[["}', limit=2)
+    assert not json_depth_ok(b'{"a": [[[1]]]}', limit=3)
+    assert json_depth_ok(b'{"a": [[1]], "b": [[2]]}', limit=3)
+
+
+def test_zone_reach_is_bounded_by_the_mission_bounds() -> None:
+    lo, hi = np.array([0.0, 0.0, 0.0]), np.array([1000.0, 1000.0, 200.0])
+    check_zone_reach(_parse({"circle": {"center_m": [500, 500], "radius_m": 400}}), lo, hi)
+    for c, r in (([500, 500], 5000.0), ([1e6, 0], 10.0), ([-2500, 500], 100.0)):
+        with pytest.raises(HttpError, match="beyond"):
+            check_zone_reach(_parse({"circle": {"center_m": c, "radius_m": r}}), lo, hi)
+
+
+def test_a_journal_cannot_bring_back_an_invalid_zone() -> None:
+    good = zone_to_json(_parse({"polygon_m": [[0, 0], [10, 0], [0, 10]]}))
+    assert zone_from_json(good).polygon_m.shape == (3, 2)
+    for bad in (
+        {**good, "polygon_m": [[0, 0], [10, 0], [10, 0], [0, 10]]},
+        {"name": "c", "center_m": [float("nan"), 0], "radius_m": 5},  # the old vocabulary
+        {"name": "c", "circle": {"center_m": [0, 0], "radius_m": float("inf")}},
+    ):
+        with pytest.raises(ValueError):
+            zone_from_json(bad)
+
+
+def test_second_lock_on_a_state_dir_is_a_clean_error(tmp_path) -> None:
+    a, b = Journal(tmp_path), Journal(tmp_path)
+    a.lock()
+    try:
+        with pytest.raises(
+            StateDirError, match=f"in use by another daemon \\(pid {os.getpid()}\\)"
+        ):
+            b.lock()
+    finally:
+        a.unlock()
+    b.lock()
+    b.unlock()
+
+
+def test_unwritable_state_dir_is_a_clean_error(tmp_path) -> None:
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(StateDirError, match="cannot use the state directory"):
+        Journal(tmp_path / "file" / "state")
