@@ -20,6 +20,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import time
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -29,6 +30,7 @@ os.environ.setdefault("MAVLINK20", "1")
 # the daemon's modules take the dialect from here, imported once MAVLINK20 is set
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402, F401
 
+from gcs_planner.daemon.trust import AddressPins  # noqa: E402
 from gcs_planner.errors import LinkError  # noqa: E402
 from gcs_planner.mavlink.codec import Codec, heartbeat  # noqa: E402
 
@@ -54,6 +56,7 @@ class LinkStats:
     tx_packets: int = 0
     tx_dropped: int = 0
     connects: int = 0
+    rx_foreign: int = 0  # frames of a known system id from an address it is not pinned to
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -142,7 +145,9 @@ class UdpLink(Link):
         self.listen = listen
         self.kind = "udpin" if listen else "udpout"
         self._transport: asyncio.DatagramTransport | None = None
-        self._addr_of: dict[int, Any] = {}  # sysid -> source address it was last heard from
+        # sysid -> the source address it is pinned to (daemon.trust: one frame cannot move it)
+        self.pins = AddressPins()
+        self._addr_of: dict[int, Any] = self.pins.pinned
 
     async def open(self) -> None:
         loop = asyncio.get_running_loop()
@@ -169,16 +174,18 @@ class UdpLink(Link):
         return int(sock[1]) if sock else None
 
     def _datagram(self, data: bytes, addr: Any) -> None:
-        msgs = self._feed(data, addr)
+        msgs, now_s, kept = self._feed(data, addr), time.monotonic(), []
         for msg in msgs:
             sysid = msg.get_srcSystem()
-            if sysid != GCS_SYSID and self._addr_of.get(sysid) != addr:
-                if sysid in self._addr_of:
-                    log.info(
-                        "%s: system %d moved %s -> %s", self.url, sysid, self._addr_of[sysid], addr
-                    )
-                self._addr_of[sysid] = addr
-        self._deliver(msgs)
+            if sysid != GCS_SYSID:
+                was = self._addr_of.get(sysid)
+                if not self.pins.accept(sysid, addr, msg.get_type() == "HEARTBEAT", now_s):
+                    self.stats.rx_foreign += 1
+                    continue
+                if was is not None and was != addr:
+                    log.warning("%s: system %d moved %s -> %s", self.url, sysid, was, addr)
+            kept.append(msg)
+        self._deliver(kept)
 
     def sysids(self) -> set[int]:
         return set(self._addr_of)

@@ -113,6 +113,7 @@ class PlannerPool:
         self.time_limit_s = time_limit_s
         self.failures = 0
         self._pool: concurrent.futures.Executor | None = None
+        self._warm: concurrent.futures.Future[bool] | None = None
 
     def _new_process_pool(self) -> concurrent.futures.ProcessPoolExecutor:
         ctx = multiprocessing.get_context("spawn")  # fork next to a running loop is unsafe
@@ -122,7 +123,7 @@ class PlannerPool:
             initializer=_worker_init,
             initargs=(os.getpid(), self.memory_limit_bytes),
         )
-        pool.submit(_warm)
+        self._warm = pool.submit(_warm)
         return pool
 
     def start(self) -> None:
@@ -132,6 +133,11 @@ class PlannerPool:
             self._pool = concurrent.futures.ThreadPoolExecutor(
                 max_workers=1, thread_name_prefix="planner"
             )
+
+    async def ready(self) -> None:
+        """Wait until the worker has imported the planner (the time limit counts from submit)."""
+        if self._warm is not None:
+            await asyncio.wrap_future(self._warm)
 
     def worker_pids(self) -> list[int]:
         procs = getattr(self._pool, "_processes", None) or {}

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from gcs_planner.daemon.link import GCS_COMPID, GCS_SYSID, LinkHub, mavlink2
+from gcs_planner.daemon.trust import BootClock, ClockVerdict
 from gcs_planner.world.geodesy import Origin, lla_to_enu
 
 log = logging.getLogger(__name__)
@@ -88,6 +89,8 @@ class VehicleTrack:
     reboots: int = 0
     losses: int = 0
     streams_requested_s: float = -math.inf
+    boot_clock: BootClock = field(default_factory=BootClock)
+    no_mission_reports: int = 0  # consecutive MISSION_CURRENT saying it holds no mission
 
     @property
     def mode_name(self) -> str:
@@ -222,18 +225,17 @@ class Registry:
             self._emit("armed", t, armed=armed)
 
     def _boot_clock(self, t: VehicleTrack, time_boot_ms: int) -> None:
-        # A big jump back of the boot clock is a reboot; small ones are reordered packets.
-        if t.time_boot_ms - time_boot_ms > 5000:
+        # daemon.trust.BootClock: small steps forward are taken, small ones back are reordered
+        # packets; a jump either way (a reboot, a clock far ahead) only once frames confirm it
+        old = t.boot_clock.ms
+        verdict = t.boot_clock.update(int(time_boot_ms))
+        t.time_boot_ms = t.boot_clock.ms
+        if verdict == ClockVerdict.REBOOT:
             t.reboots += 1
-            log.warning(
-                "vehicle %s rebooted (boot clock %d -> %d ms)", t.name, t.time_boot_ms, time_boot_ms
-            )
-            t.time_boot_ms = time_boot_ms
+            log.warning("vehicle %s rebooted (boot clock %d -> %d ms)", t.name, old, t.time_boot_ms)
             t.reached.clear()
             t.last_reached = -1
             self._emit("rebooted", t, reason="boot clock went backwards")
-        elif time_boot_ms > t.time_boot_ms:
-            t.time_boot_ms = time_boot_ms
 
     def _global_position(self, t: VehicleTrack, msg: Any, now: float) -> None:
         self._boot_clock(t, msg.time_boot_ms)
@@ -260,8 +262,15 @@ class Registry:
         t.streams_opaque_ids = t.streams_opaque_ids or bool(t.mission_id or t.fence_id)
         # 0 means "unsupported" in the spec, but a vehicle that reported a count before and now
         # says 0 (the simulator, some firmwares) or UINT16_MAX has lost its mission
-        if old_total not in (0, _NO_MISSION) and msg.total in (0, _NO_MISSION):
-            self._emit("rebooted", t, reason="vehicle reports no mission")
+        # (twice in a row: one forged or corrupted frame must not fake a reboot)
+        if msg.total in (0, _NO_MISSION):
+            t.no_mission_reports += 1
+            if t.no_mission_reports < 2:
+                t.mission_total = old_total
+            elif t.no_mission_reports == 2 and old_total not in (0, _NO_MISSION):
+                self._emit("rebooted", t, reason="vehicle reports no mission")
+        else:
+            t.no_mission_reports = 0
         if old_seq != msg.seq:
             self._emit("current", t, seq=msg.seq)
 

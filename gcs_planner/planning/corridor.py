@@ -26,6 +26,7 @@ from numpy.typing import NDArray
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import dijkstra
 
+from gcs_planner.planning import limits
 from gcs_planner.planning.cost import sampling_margin
 from gcs_planner.planning.flown import select_legs, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
@@ -61,7 +62,9 @@ def free_grid(
     w = geometry.world
     lo = np.asarray(w.bounds_min_m[:2], dtype=float)
     hi = np.asarray(w.bounds_max_m[:2], dtype=float)
-    nx, ny = (int(v) for v in np.maximum(np.ceil((hi - lo) / cell_m), 1))
+    cells = np.maximum(np.ceil((hi - lo) / cell_m), 1)
+    limits.check_grid(float(cells[0]), float(cells[1]), "the corridor grid")
+    nx, ny = (int(v) for v in cells)
     ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
     xy = np.stack([lo[0] + (ix.ravel() + 0.5) * cell_m, lo[1] + (iy.ravel() + 0.5) * cell_m], -1)
     pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)

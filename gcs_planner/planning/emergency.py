@@ -29,6 +29,7 @@ from numpy.typing import NDArray
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
+from gcs_planner.planning import limits
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.planner import (
@@ -44,7 +45,7 @@ from gcs_planner.planning.planner import (
 from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
-from gcs_planner.world.model import NoFlyZone
+from gcs_planner.world.model import NoFlyZone, World
 from gcs_planner.world.query import PrismSet
 
 FloatArray = NDArray[np.float64]
@@ -82,6 +83,13 @@ def _zone_set(zone: NoFlyZone, margin_m: float) -> PrismSet:
     return PrismSet.from_no_fly_zones([zone], inflate_m=margin_m)
 
 
+def check_work(world: World, states: Sequence[VehicleState], zone: NoFlyZone) -> None:
+    """Refuse (WorkTooLargeError) a zone or a state so far out that sampling would not fit."""
+    limits.check_zones(world, [zone])
+    for st in states:
+        limits.check_points(world, np.asarray(st.position_m), f"the state of system {st.sysid}")
+
+
 def affected_vehicles(
     plan: Plan, states: Sequence[VehicleState], zone: NoFlyZone, settings: PlannerSettings
 ) -> list[int]:
@@ -92,6 +100,7 @@ def affected_vehicles(
         if st.arrived:
             continue
         w = remaining_path(plan.vehicle(st.sysid), st)
+        limits.check_path(w, f"the remaining path of system {st.sysid}")
         if len(w) < 2:
             d = float(zs.signed_distance(w, 1.0).min())
         else:
@@ -157,6 +166,7 @@ def replan(
     config: PlannerConfig | None = None,
 ) -> ReplanResult:
     """Replan the team around a new no-fly zone (see module docstring)."""
+    check_work(mission.world, states, zone)
     cfg = config or PlannerConfig(settings=mission.planner)
     s = cfg.settings
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))

@@ -10,6 +10,7 @@ import pytest
 
 from gcs_planner.daemon.link import LinkHub, mavlink2, parse_link_url
 from gcs_planner.daemon.registry import Registry
+from gcs_planner.daemon.trust import CONFIRM_FRAMES
 from gcs_planner.errors import LinkError
 from gcs_planner.world.geodesy import Origin
 
@@ -144,8 +145,12 @@ def test_many_vehicles_on_one_socket_routed_by_sysid() -> None:
             v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
             v2.heartbeat()
             await until(lambda: ("back", 2) in events)
-            v2.boot_ms = 0  # boot clock far back
+            v2.boot_ms = 0  # one frame on a reset clock is not believed (it could be forged) ...
             v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
+            await until(lambda: reg.tracks[2].boot_clock.doubted >= 1)
+            assert ("rebooted", 2) not in events and reg.tracks[2].time_boot_ms == 100200
+            for _ in range(1, CONFIRM_FRAMES):  # ... a consistent stream on the new clock is
+                v2.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 0.0)
             await until(lambda: ("rebooted", 2) in events)
             await until(lambda: hub.heartbeats_sent >= 5)
         finally:
@@ -206,5 +211,54 @@ def test_tcp_link_reconnects() -> None:
             await hub.close()
             server.close()
             await server.wait_closed()
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_forged_frames_from_another_address_change_nothing() -> None:
+    """A stranger sending CRC-valid frames with a mission vehicle's system id (heartbeats, a far
+    position, a reset boot clock, an empty mission) moves neither its route, its clock nor its
+    address; the vehicle's own stream goes on being heard."""
+
+    async def main() -> None:
+        hub = LinkHub(heartbeat_hz=10)
+        link = await hub.add("udpin:127.0.0.1:0")
+        reg = Registry(hub, {1: "a"}, ORIGIN, lost_after_s=5.0)
+        events: list[str] = []
+        reg.listen(lambda kind, t, info: events.append(kind))
+        hub.start()
+        reg.start()
+        real, forger = FakeVehicle(1, link.local_port), FakeVehicle(1, link.local_port)
+        try:
+            real.heartbeat()
+            real.position(ORIGIN.lat_deg + 0.001, ORIGIN.lon_deg, 30.0)
+            assert await reg.wait_connected({1}, 3.0) == {1}
+            await asyncio.sleep(0.1)
+            pinned = dict(link.pins.pinned)
+            t = reg.tracks[1]
+            boot0, pos0 = t.time_boot_ms, t.position_m.copy()
+            forger.boot_ms = 0
+            for i in range(200):
+                if i % 10 == 0:
+                    await asyncio.sleep(0.01)  # let the loop drain the socket: none lost
+                forger.heartbeat(mode=17)
+                forger.position(ORIGIN.lat_deg - 0.01, ORIGIN.lon_deg + 0.01, 99.0)
+                forger.send(mavlink2.MAVLink_mission_current_message(0, 0))
+            forger.boot_ms = 10**9
+            forger.position(ORIGIN.lat_deg - 0.01, ORIGIN.lon_deg + 0.01, 99.0)
+            real.heartbeat()
+            real.position(ORIGIN.lat_deg + 0.001, ORIGIN.lon_deg, 31.0)
+            await asyncio.sleep(0.3)
+            assert link.pins.pinned == pinned and link.stats.rx_foreign == 601
+            assert link.stats.rx_packets == 605
+            assert t.time_boot_ms == boot0 + 200 and t.custom_mode == 4
+            assert abs(t.position_m[1] - pos0[1]) < 1e-6 and t.position_m[2] == pytest.approx(31.0)
+            assert "rebooted" not in events and "mode" not in events
+        finally:
+            for v in (real, forger):
+                v.close()
+            await reg.close()
+            await hub.close()
 
     asyncio.run(main())
