@@ -270,6 +270,13 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 0.2)
 
+    def _begin_zone(self, zone: NoFlyZone) -> None:
+        """The zone is in force (fence, checks, journal) before its replan starts."""
+        if all(z.name != zone.name for z, _ in self.zones):  # not again when completing one
+            self.zones.append((zone, self.mission_time_s()))
+        self._zones_changed()
+        self.save()
+
     def _launch_would_repeat(self) -> bool:
         """True (and the team adopted or left alone, loudly) when launching now could launch a
         team again: the journal says a launch was sent, or a vehicle is already armed or in the
@@ -406,18 +413,22 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 result = {"error": str(exc)}
             finally:
                 self._busy = False
-            if ev.id is not None:
-                # done (or failed and reported, the vehicles held): no longer an open intent
-                before = len(self.pending)
-                self.pending = [p for p in self.pending if p["id"] != ev.id]
-                if len(self.pending) != before:
-                    self.save()
-            if ticket is not None:
-                ticket["state"] = "failed" if result.get("error") else "done"
-                ticket["result"] = result
-                self._ticket_changed.set()
-            if ev.done is not None and not ev.done.done():
-                ev.done.set_result(result)
+            self._finish_event(ev, result)
+
+    def _finish_event(self, ev: DaemonEvent, result: dict[str, Any]) -> None:
+        """An event is done (or failed and reported, its vehicles held): no longer an intent."""
+        if ev.id is not None:
+            before = len(self.pending)
+            self.pending = [p for p in self.pending if p["id"] != ev.id]
+            if len(self.pending) != before:
+                self.save()
+        ticket = self.tickets.get(ev.id or "")
+        if ticket is not None:
+            ticket["state"] = "failed" if result.get("error") else "done"
+            ticket["result"] = result
+            self._ticket_changed.set()
+        if ev.done is not None and not ev.done.done():
+            ev.done.set_result(result)
 
     async def _handle(self, ev: DaemonEvent) -> dict[str, Any]:
         if ev.kind == "resync":
@@ -442,10 +453,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             return {"resynced": ev.sysid, "ok": ok}
         if ev.kind == "add_no_fly_zone":
             assert ev.zone is not None
-            if all(z.name != ev.zone.name for z, _ in self.zones):  # not when completing one
-                self.zones.append((ev.zone, self.mission_time_s()))
-            self._zones_changed()
-            self.save()  # the zone is in force (fence, checks) before the replan starts
+            self._begin_zone(ev.zone)
             return await self._replan(ev, ev.zone)
         if ev.kind == "remove_no_fly_zone":
             self.zones = [(z, t) for z, t in self.zones if z.name != ev.zone.name]  # type: ignore[union-attr]

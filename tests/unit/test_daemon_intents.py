@@ -1,0 +1,160 @@
+"""The journal cannot lie (virtual time, no vehicles): the orchestrator's own intent bookkeeping
+(zone accepted, replan started, finished; launch sent) with the disk failing from any write on and
+the daemon killed after any step. After the restart, every zone the API accepted (202) is in force
+or pending (completed on restart), no invalid state comes back, and a sent launch is never sent
+again; a failed write never raises into the daemon, it refuses the operation (503) instead."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from gcs_planner.daemon.api import HttpError
+from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
+from gcs_planner.daemon.orchestrator import Orchestrator
+from gcs_planner.mission import load
+from gcs_planner.planning.result import Plan, VehiclePlan
+from gcs_planner.world.model import NoFlyZone
+
+MISSION = load(Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml")
+
+
+def _straight_plan() -> Plan:
+    """Start -> goal for every vehicle: the bookkeeping under test never looks at the paths."""
+    vps = []
+    for v in MISSION.vehicles:
+        wp = np.array([v.start_m, v.goal_m], dtype=float)
+        n = float(np.linalg.norm(wp[1] - wp[0]))
+        vps.append(VehiclePlan(v.name, v.sysid, wp, n, 8.0, True, 1.0, 20.0, wp, wp))
+    return Plan(tuple(vps), 100.0, 50.0, 50.0, "ecm-pio", 1, 1, {})
+
+
+PLAN = _straight_plan()
+
+
+def _orch(state: Path) -> Orchestrator:
+    cfg = DaemonConfig(links=[], api_port=None, state_dir=state, plan=PLAN, planner="thread")
+    return Orchestrator(MISSION, cfg)
+
+
+def _fresh(state: Path) -> Orchestrator:
+    o = _orch(state)
+    o.plan = o.initial_plan = PLAN
+    o.plan_rev = 1
+    assert o.save()
+    return o
+
+
+def _zone(i: int) -> NoFlyZone:
+    return NoFlyZone(f"z{i}", center_m=np.array([300.0 + 50 * i, 300.0]), radius_m=20.0)
+
+
+# an operation script: accept zone i, start its replan, finish it; launch
+Step = tuple[str, int]
+
+
+def _script(n_zones: int, launch_at: int) -> list[Step]:
+    out: list[Step] = []
+    for i in range(n_zones):
+        out += [("accept", i), ("begin", i), ("finish", i)]
+    out.insert(min(launch_at, len(out)), ("launch", 0))
+    return out
+
+
+def _play(
+    state: Path, steps: list[Step], failing: set[int], kill_after: int
+) -> tuple[set[str], bool]:
+    """Run ``steps`` until ``kill_after`` with the journal writes numbered in ``failing`` failing
+    (a full disk, a vanished directory; it may recover); return (names of zones answered 202,
+    whether the launch was sent)."""
+    o = _fresh(state)
+    o.journal.fail_at = failing
+    accepted: dict[int, DaemonEvent] = {}
+    launched = False
+
+    async def run() -> None:
+        nonlocal launched
+        for k, (op, i) in enumerate(steps):
+            if k >= kill_after:
+                return  # kill -9: nothing after this point happens
+            if op == "accept":
+                try:
+                    o.submit_zone(_zone(i))
+                except HttpError as exc:
+                    assert exc.status == 503 and "journal" in str(exc)
+                    continue
+                accepted[i] = o._events.get_nowait()
+            elif op == "begin" and i in accepted:
+                o._begin_zone(_zone(i))
+            elif op == "finish" and i in accepted:
+                o._finish_event(accepted[i], {"affected": []})
+            elif op == "launch":
+                # what _main does: the intent first, and no launch if it cannot be recorded
+                o.launch_sent = True
+                if o.save():
+                    launched = True
+
+    asyncio.run(run())
+    return {f"z{i}" for i in accepted}, launched
+
+
+@settings(
+    max_examples=60,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    database=None,
+)
+@given(
+    n_zones=st.integers(1, 3),
+    launch_at=st.integers(0, 9),
+    failing=st.one_of(
+        st.integers(2, 14).map(lambda k: set(range(k, 100))),  # full from write k on
+        st.sets(st.integers(2, 20)),  # failing now and then
+    ),
+    kill_after=st.integers(0, 12),
+)
+def test_a_restart_after_any_failure_and_any_kill_loses_nothing_and_repeats_no_launch(
+    tmp_path_factory: pytest.TempPathFactory,
+    n_zones: int,
+    launch_at: int,
+    failing: set[int],
+    kill_after: int,
+) -> None:
+    state = tmp_path_factory.mktemp("state")
+    steps = _script(n_zones, launch_at)
+    accepted, launched = _play(state, steps, failing, kill_after)
+    again = _orch(state)
+    assert again.restore()  # the snapshot written at start survives any later failure
+    in_force = {z.name for z, _ in again.zones}
+    pending = {p["zone"]["name"] for p in again.pending}
+    assert accepted <= in_force | pending, (accepted, in_force, pending)
+    assert not (in_force | pending) - accepted - {z.name for z in MISSION.world.no_fly_zones}
+    if launched:
+        assert again.launch_sent  # so _launch_would_repeat() holds the team back
+    # and what it brings back is what the API would accept
+    again.requeue_pending()
+    assert {ev.zone.name for ev in _drain(again)} == pending
+
+
+def _drain(o: Orchestrator) -> list[DaemonEvent]:
+    out = []
+    while not o._events.empty():
+        out.append(o._events.get_nowait())
+    return out
+
+
+def test_every_write_failing_is_refused_not_raised(tmp_path: Path) -> None:
+    o = _fresh(tmp_path)
+    o.journal.fail_at = set(range(0, 10_000))
+    with pytest.raises(HttpError, match="journal cannot be written"):
+        o.submit_zone(_zone(1))
+    assert not o.pending and o.journal_error and "No space left" in o.journal_error
+    assert o.status()["journal"]["ok"] is False
+    o.journal.fail_at = set()
+    o.submit_zone(_zone(1))  # recovered: taken again
+    assert o.journal_error is None and [p["zone"]["name"] for p in o.pending] == ["z1"]
