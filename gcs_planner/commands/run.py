@@ -1,8 +1,9 @@
 """``gcs-planner run MISSION.yaml``: the daemon against real links (autopilots, SITL, simulators).
 
 Links come from ``--link`` (repeatable) or the mission's vehicles' ``link`` fields, else the ground
-station default ``udpin:0.0.0.0:14550``. SIGINT/SIGTERM stop it cleanly (the journal is saved; a
-restart with the same ``--state-dir`` resumes the flight).
+station default ``udpin:127.0.0.1:14550`` (loopback; ``--link udpin:0.0.0.0:14550`` opens it).
+SIGINT/SIGTERM stop it within a moment in any phase (the journal is saved, the planner worker
+ended; a restart with the same ``--state-dir`` resumes the flight).
 """
 
 from __future__ import annotations

@@ -4,8 +4,8 @@ pymavlink is used as the codec only: one parser per peer address (so interleaved
 several vehicles never corrupt each other's frames) and one encoder per link (its own sequence
 numbers). Bytes that do not parse are counted and logged at debug level, never raised.
 
-URLs: ``udpin:HOST:PORT`` listens (the ground-station convention, default 0.0.0.0:14550; many
-vehicles on one socket, each answered at the source address its packets come from),
+URLs: ``udpin:HOST:PORT`` listens (the ground-station convention, default 127.0.0.1:14550; many
+vehicles on one socket, each answered at the source address it is pinned to, see daemon.trust),
 ``udpout:HOST:PORT`` sends to one peer, ``tcp:HOST:PORT`` connects to a TCP server such as
 ArduPilot SITL (5760 + 10 N) and reconnects when the connection drops.
 
@@ -38,7 +38,7 @@ log = logging.getLogger(__name__)
 
 GCS_SYSID = 255
 GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
-DEFAULT_UDP_LISTEN = "udpin:0.0.0.0:14550"
+DEFAULT_UDP_LISTEN = "udpin:127.0.0.1:14550"  # loopback: see README, "Opening the link"
 _MAX_PEERS = 256  # parsers kept per listening socket; bounds memory under a garbage flood
 
 MessageHandler = Callable[[Any, "Link"], None]

@@ -29,7 +29,7 @@ class Vehicle:
     max_climb_angle_deg: float = 30.0
     takeoff_altitude_m: float = 30.0
     link: str | None = (
-        None  # e.g. "udpin:0.0.0.0:14550", "udpout:127.0.0.1:14551", "tcp:127.0.0.1:5760"
+        None  # e.g. "udpin:127.0.0.1:14550", "udpout:127.0.0.1:14551", "tcp:127.0.0.1:5760"
     )
     autopilot: str = "ardupilot"  # "ardupilot" (home placeholder at seq 0) or "px4"
     final_action: str = "land"  # "land", "loiter", "rtl", "none"
