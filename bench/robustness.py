@@ -253,9 +253,10 @@ def run_api(n_requests: int, d: Path) -> dict[str, Any]:
                             return
                         sent[0] += 1
                         codes[resp.status_code] += 1
-                        if resp.status_code not in codes_of[(path, method)]:
-                            undocumented[f"{method.upper()} {path} {resp.status_code}"] += 1
-                        if path == "/nofly" and method == "post" and resp.status_code == 202:
+                        where = (case.operation.path, case.method.lower())
+                        if resp.status_code not in codes_of[where]:
+                            undocumented[f"{where} {resp.status_code}"] += 1
+                        if where == ("/nofly", "post") and resp.status_code == 202:
                             validate_accepted(resp.json()["zone"])
                         if sent[0] % 50 == 0:
                             peak[0] = max(peak[0], rss_mb(proc.pid))
