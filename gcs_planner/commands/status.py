@@ -30,6 +30,11 @@ def render(st: dict[str, Any]) -> str:
         f"mission time {_fmt(st.get('mission_time_s'))} s  "
         f"zones {', '.join(zones) if zones else 'none'}"
     )
+    journal = st.get("journal") or {}
+    if journal.get("ok") is False:
+        head += f"\nJOURNAL CANNOT BE WRITTEN ({journal.get('error')}): new operations are refused"
+    if st.get("pending"):
+        head += f"\npending operations: {', '.join(st['pending'])}"
     rows = []
     for v in st.get("vehicles", []):
         pos = v.get("position_enu_m") or [None, None, None]

@@ -45,15 +45,17 @@ async def daemon_with_sim(
 ) -> AsyncIterator[tuple[Orchestrator, Simulation, asyncio.Task[Any]]]:
     """Yield (orchestrator, simulation, the task serving the daemon) with everything running."""
     cfg = DaemonConfig(
-        links=["udpin:127.0.0.1:0"],
-        launch=True,
-        api_port=None,
-        state_dir=tmp_path / "state",
-        time_scale=speedup,
-        planner="thread",
-        fresh=True,
-        exit_when_done=True,
-        **(daemon or {}),
+        **{
+            "links": ["udpin:127.0.0.1:0"],
+            "launch": True,
+            "api_port": None,
+            "state_dir": tmp_path / "state",
+            "time_scale": speedup,
+            "planner": "thread",
+            "fresh": True,
+            "exit_when_done": True,
+            **(daemon or {}),  # a test's settings win
+        }
     )
     orch = Orchestrator(mission, cfg)
     await orch.start()

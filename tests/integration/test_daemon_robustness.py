@@ -159,3 +159,52 @@ def test_unusable_state_dir_is_one_line(tmp_path: Path) -> None:
     assert out.returncode == 2 and "Traceback" not in out.stderr
     assert "cannot use the state directory" in out.stderr
     assert len(out.stderr.strip().splitlines()) == 1, out.stderr
+
+
+@pytest.mark.timeout(150)
+def test_a_planner_worker_that_cannot_plan_is_a_reported_failure_with_the_vehicles_held(
+    tmp_path: Path,
+) -> None:
+    """The worker's address space is capped far below what planning needs, so every replan in
+    it fails (out of memory, or the worker dies importing numpy): the zone is still in force,
+    the replan is reported failed, the affected vehicle holds, and the daemon goes on."""
+    import asyncio
+
+    import numpy as np
+    from daemon_rig import daemon_with_sim
+
+    from gcs_planner.mission import load
+    from gcs_planner.planning.planner import plan as plan_team
+    from gcs_planner.world.model import NoFlyZone
+
+    mission = load(str(tiny_mission_file(tmp_path)))
+    precomputed = plan_team(mission, np.random.default_rng(mission.planner.seed))
+
+    async def main() -> tuple[dict, dict, bool]:
+        async with daemon_with_sim(
+            mission,
+            tmp_path,
+            speedup=15.0,
+            daemon={
+                "plan": precomputed,
+                "planner": "process",
+                "planner_memory_limit_bytes": 64 << 20,
+            },
+        ) as (orch, sim, serving):
+            while orch.phase != "flying" or orch.mission_time_s() < 20.0:
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
+            vp = orch.plan.vehicle(1)
+            k = len(vp.waypoints_m) // 2
+            c = np.asarray(vp.waypoints_m[k], dtype=float)
+            zone = NoFlyZone("blocked", center_m=c[:2], radius_m=30.0, floor_m=0, ceiling_m=400)
+            out = await orch.add_zone(zone)
+            await asyncio.sleep(0.5)
+            vehicle = orch.vehicles[1].describe()
+            alive = not serving.done()
+            return out, vehicle, alive and "blocked" in [z.name for z, _ in orch.zones]
+
+    out, vehicle, alive = asyncio.run(main())
+    assert "error" in out["result"] and "planner" in out["result"]["error"], out
+    assert alive
+    assert vehicle["held"] and vehicle["mode"] == "BRAKE", vehicle
