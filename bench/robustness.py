@@ -333,17 +333,21 @@ def run_kills(k_points: int, d: Path, seed: int = 1) -> dict[str, Any]:
                 row["exit"] = None
             finally:
                 _end(second)
-        try:
+        report: dict[str, Any] = {"vehicles": []}
+        journal: dict[str, Any] = {"zones": []}
+        with contextlib.suppress(OSError, ValueError):
             report = json.loads((state / "report.json").read_text())
+        with contextlib.suppress(OSError, ValueError):
             journal = json.loads((state / "state.json").read_text())
-        except (OSError, ValueError):
-            report, journal = {"vehicles": []}, {"zones": []}
         ev = _events(state)
         row["zone_lost"] = bool(row["accepted"]) and f"k{k}" not in {
             z["name"] for z in journal.get("zones", [])
         }
-        row["stuck"] = sum(not x["arrived"] for x in report["vehicles"]) or (
-            0 if report["vehicles"] else 99
+        # without a report (the restarted daemon never finished) count the journal's vehicles
+        row["stuck"] = (
+            sum(not x["arrived"] for x in report["vehicles"])
+            if report["vehicles"]
+            else sum(not v.get("arrived") for v in journal.get("vehicles", {}).values())
         )
         row["launches"] = sum(e["kind"] == "launch" for e in ev)
         row["relaunches"] = sum(e["kind"] == "relaunch" for e in ev)

@@ -96,6 +96,25 @@ class ReplanMixin:
                         if await vc.set_speed(speed):
                             fm.speed_mps = speed
 
+    async def _resume_after_restart(self) -> list[int]:
+        """Completing a replan a killed daemon had started: the vehicles it held whose new
+        mission is on board (verified) resume it; the others stay held for an operator."""
+        out: list[int] = []
+        if self._team_held or not self.clock.launched:
+            return out
+        for vc in self.vehicles.values():
+            fm, want = vc.mission, vc.wanted
+            if not vc.held or vc.arrived or fm is None or want is None or fm.rev != want.rev:
+                continue
+            try:
+                await vc.set_mode(MODE_AUTO, confirm=False)
+            except GcsPlannerError:
+                continue
+            vc.held = False
+            out.append(vc.sysid)
+            log.warning("vehicle %s resumes the mission its replan uploaded", vc.vehicle.name)
+        return out
+
     def _nearest_zone(self, vc: VehicleControl) -> NoFlyZone | None:
         p = vc.track.position_m
         if p is None or not self.zones:
@@ -183,9 +202,16 @@ class ReplanMixin:
         if not affected:
             await self._upload_fences()
             log.info("zone %s crosses no remaining path; fence updated", zone.name)
+            resumed = await self._resume_after_restart() if ev.source == "journal" else []
             self.save()
             return self._event_record(
-                ev.kind, at_s, zone=zone.name, source=ev.source, affected=[], replan_latency_s=None
+                ev.kind,
+                at_s,
+                zone=zone.name,
+                source=ev.source,
+                affected=[],
+                replan_latency_s=None,
+                **({"resumed": resumed} if resumed else {}),
             )
         held: set[int] = set()
         if self.cfg.replan_hold and self.clock.launched:
@@ -267,7 +293,11 @@ class ReplanMixin:
             if vc.sysid in exits:  # from where it is, out of the zone, then the planned path
                 wps = np.vstack([exits[vc.sysid][None, :], wps])
             fm = self._flown(vc, wps, vp.cruise_speed_mps, rev)
+            vc.wanted = fm
             applies.append((vc.sysid, self._timed_apply(vc, fm)))
+        # intent before acting: a daemon killed during the uploads restarts wanting the new
+        # missions (it completes them), never the old ones that cross the zone
+        self.save()
         results = await asyncio.gather(*(a for _, a in applies))
         ok = {s: r[0] for (s, _), r in zip(applies, results, strict=True)}
         done_at = {s: r[1] for (s, _), r in zip(applies, results, strict=True)}
