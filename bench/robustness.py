@@ -42,7 +42,7 @@ import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ROOT / "gcs_planner" / "missions" / "small.yaml"
+SMALL = ROOT / "missions" / "small.yaml"
 SPEEDUP = 10.0
 
 

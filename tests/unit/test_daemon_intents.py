@@ -21,7 +21,7 @@ from gcs_planner.mission import load
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.world.model import NoFlyZone
 
-MISSION = load(Path(__file__).resolve().parents[2] / "gcs_planner" / "missions" / "small.yaml")
+MISSION = load(Path(__file__).resolve().parents[2] / "missions" / "small.yaml")
 
 
 def _straight_plan() -> Plan:
