@@ -2,7 +2,8 @@
 a person gets aligned tables, ``--json`` gets the daemon's answer verbatim.
 
 The controller behind the API answers with the shapes the daemon's Controller returns (zones through
-the journal's zone_to_json, replan records with affected sysids and latency)."""
+the journal's zone_to_json, accepted operations as events whose results are replan records with
+affected sysids and latency)."""
 
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ class ScriptedController:
             (NoFlyZone(center_m=np.array([120.0, -40.0]), radius_m=80.0, name="fire"), 12.5)
         ]
         self.replan: dict[str, Any] = {"affected": [2, 1], "replan_latency_s": 0.8123}
+        self.events: dict[str, dict[str, Any]] = {}  # what GET /events/{id} answers
 
     def status(self) -> dict[str, Any]:
         vehicle = {
@@ -63,18 +65,30 @@ class ScriptedController:
     def zones_json(self) -> list[dict[str, Any]]:
         return [{**zone_to_json(z), "since_s": t} for z, t in self.zones]
 
-    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]:
+    def next_zone_name(self) -> str:
+        return f"zone-{len(self.zones) + 1}"
+
+    def _event(self, kind: str, result: dict[str, Any]) -> str:
+        i = str(len(self.events) + 1)
+        state = "failed" if result.get("error") else "done"
+        self.events[i] = {"id": i, "kind": kind, "state": state, "result": result}
+        return i
+
+    def submit_zone(self, zone: NoFlyZone) -> str:
         self.zones.append((zone, 50.0))
         result = {"at_s": 50.0, "kind": "add_no_fly_zone", "zone": zone.name, **self.replan}
-        return {"zone": zone_to_json(zone), "result": result}
+        return self._event("add_no_fly_zone", result)
 
-    async def remove_zone(self, name: str) -> bool:
+    def submit_remove_zone(self, name: str) -> str | None:
         n = len(self.zones)
         self.zones = [(z, t) for z, t in self.zones if z.name != name]
-        return len(self.zones) < n
+        return self._event("remove_no_fly_zone", {}) if len(self.zones) < n else None
 
-    async def replan_now(self) -> dict[str, Any]:
-        return {"queued": True}
+    def submit_replan(self) -> str:
+        return self._event("replan", {"ignored": "no zones to replan around"})
+
+    def event_json(self, event_id: str) -> dict[str, Any] | None:
+        return self.events.get(event_id)
 
     async def hold(self) -> dict[str, Any]:
         return {"held": [1], "failed": [2]}
