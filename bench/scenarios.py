@@ -2,10 +2,9 @@
 
 A scenario is a ``Mission`` plus which of its vehicles the per-vehicle optimiser benchmark plans
 (all of them for the small worlds, the first for the large ones, to keep a 20-seed run short).
-Seeded cities vary one ``CitySpec`` knob at a time around a 2 km base (density 0.7, heights
-20-160 m with spread 1, 25 m streets): ``dense``/``sparse`` (lot density), ``towers``
-(heavy-tailed heights), ``narrow``/``wide`` (street canyon width). Every city has towers above the
-120 m ceiling, so paths must thread between them as well as climb over the rest.
+Seeded cities (``gcs_planner.sweep.families.city_mission``, also what ``gcs-planner sweep``
+generates) vary one ``CitySpec`` knob at a time around a 2 km base: ``dense``/``sparse`` (lot
+density), ``towers`` (heavy-tailed heights), ``narrow``/``wide`` (street canyon width).
 
 ``popup_states`` flies a plan for ``t_s`` seconds at its cruise speeds (straight legs, the
 takeoff included) and returns the ``VehicleState`` list ``emergency.replan`` takes.
@@ -13,7 +12,7 @@ takeoff included) and returns the ``VehicleState`` list ``emergency.replan`` tak
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -21,17 +20,18 @@ from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.emergency import VehicleState
 from gcs_planner.planning.result import Plan
-from gcs_planner.world.city import CitySpec, generate_city
-from gcs_planner.world.model import NoFlyZone, World
+from gcs_planner.sweep.families import CITY_VARIANTS, city_mission
+from gcs_planner.world.model import NoFlyZone
 
-CITY_VARIANTS: dict[str, dict[str, float]] = {
-    "base": {},
-    "dense": {"density": 0.9},
-    "sparse": {"density": 0.45},
-    "towers": {"height_spread": 3.0, "height_max_m": 220.0},
-    "narrow": {"street_m": 22.0},
-    "wide": {"street_m": 40.0},
-}
+__all__ = [
+    "CITY_VARIANTS",
+    "Scenario",
+    "city_mission",
+    "popup_states",
+    "popup_zone",
+    "scenario",
+    "zone_on_path",
+]
 
 
 @dataclass(frozen=True, eq=False)
@@ -40,62 +40,6 @@ class Scenario:
     mission: Mission
     vehicles: tuple[int, ...]  # indices into mission.vehicles used by the per-vehicle benchmark
     description: str
-
-
-def city_mission(variant: str = "base", *, size_m: float = 2000.0, city_seed: int = 11) -> Mission:
-    """A seeded 2 km city (see module docstring) with three corner-to-corner vehicles."""
-    base = load_mission("small")
-    keep = (
-        (0, 0, 45),
-        (0, 300, 45),
-        (300, 0, 45),
-        (size_m, size_m, 45),
-        (size_m - 300, size_m, 45),
-        (size_m, size_m - 300, 45),
-    )
-    spec = CitySpec(
-        size_m=(size_m, size_m),
-        block_m=80,
-        street_m=25,
-        height_min_m=20,
-        height_max_m=160,
-        density=0.7,
-        keep_clear_m=keep,
-        seed=city_seed,
-    )
-    spec = replace(spec, **CITY_VARIANTS[variant])  # type: ignore[arg-type]
-    b = generate_city(spec, np.random.default_rng(city_seed))
-    world = World(b, np.array([-100.0, -100, 0]), np.array([size_m + 100, size_m + 100, 150]))
-    v0 = base.vehicles[0]
-    legs = [
-        ((0, 0, 0), (size_m, size_m, 50)),
-        ((0, 300, 0), (size_m - 300, size_m, 50)),
-        ((300, 0, 0), (size_m, size_m - 300, 50)),
-    ]
-    vs = tuple(
-        replace(
-            v0,
-            name=f"uav{i + 1}",
-            sysid=i + 1,
-            start_m=np.array(a, float),
-            goal_m=np.array(g, float),
-            range_m=4 * size_m,
-            speed_min_mps=8,
-            speed_max_mps=16,
-        )
-        for i, (a, g) in enumerate(legs)
-    )
-    s = replace(
-        base.planner,
-        pigeons=50,
-        iterations_geomagnetic=100,
-        iterations_landmark=50,
-        waypoints=10,
-        building_safety_m=10,
-        separation_m=30,
-        altitude_max_m=120,
-    )
-    return replace(base, name=f"city-{variant}", world=world, vehicles=vs, planner=s)
 
 
 def scenario(name: str) -> Scenario:

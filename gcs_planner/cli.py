@@ -25,6 +25,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
         "gcs_planner.commands.plan",
         "plan a mission offline and write .plan, .waypoints, report, plot",
     ),
+    "sweep": (
+        "gcs_planner.commands.sweep",
+        "run a sweep of planning experiments (Ray or local), resumable, with a summary",
+    ),
     "run": (
         "gcs_planner.commands.run",
         "the daemon: plan, upload, watch, replan on geofence events",

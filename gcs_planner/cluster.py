@@ -1,0 +1,115 @@
+"""Ray, the optional distributed engine (``pip install -e '.[scale]'``): connecting, fleet planning.
+
+``connect("local")`` starts a Ray instance on this machine (``num_cpus`` of it), ``connect(ADDRESS)``
+joins a running cluster (``ray start --head`` prints the address; the nodes need gcs-planner
+installed, the same version). ``RayMap`` is a ``map_fn`` for ``planner.plan``: each vehicle's
+initial plan runs as a Ray task, and the world geometry the tasks share goes into the object store
+once (``ray.put``) instead of being pickled into every task; each worker process deserialises it
+once and keeps it for the next tasks of the same plan. The per-vehicle random streams are spawned
+by the planner before the tasks exist, so the plan is the same as in one process.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Iterable
+from typing import Any
+
+from gcs_planner.errors import GcsPlannerError
+
+INSTALL_HINT = "Ray is not installed: pip install -e '.[scale]' (or pip install ray)"
+
+
+class ClusterError(GcsPlannerError):
+    """Ray is missing or the cluster cannot be reached."""
+
+
+def ray_available() -> bool:
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def connect(address: str = "local", *, num_cpus: int | None = None) -> Any:
+    """The ``ray`` module, initialised: a local instance for ``"local"``, else the cluster at
+    ``address`` (``"auto"``: the one this machine belongs to). Idempotent."""
+    try:
+        import ray
+    except ImportError:
+        raise ClusterError(INSTALL_HINT) from None
+    if ray.is_initialized():
+        return ray
+    try:
+        if address == "local":
+            ray.init(
+                num_cpus=num_cpus,
+                include_dashboard=False,
+                log_to_driver=False,
+                configure_logging=False,
+            )
+        else:
+            ray.init(address=address, log_to_driver=False, configure_logging=False)
+    except (ConnectionError, RuntimeError, ValueError) as exc:
+        raise ClusterError(f"cannot reach the Ray cluster at {address}: {exc}") from None
+    return ray
+
+
+def cluster_cpus(ray: Any) -> int:
+    return max(int(ray.cluster_resources().get("CPU", 1)), 1)
+
+
+_SHARED: dict[str, Any] = {}  # per worker process: object-store hex id -> the deserialised value
+
+
+def _shared_value(ray: Any, ref: Any) -> Any:
+    key = ref.hex()
+    if key not in _SHARED:
+        while len(_SHARED) >= 2:  # one plan at a time, maybe the next one arriving
+            del _SHARED[next(iter(_SHARED))]
+        _SHARED[key] = ray.get(ref)
+    return _SHARED[key]
+
+
+def _call(fn: Callable[[Any], Any], task: Any, shared: dict[str, list[Any]]) -> Any:
+    """Run ``fn(task)`` in a worker with the shared fields put back (refs are nested in lists,
+    so Ray hands them over unresolved and the worker resolves each once)."""
+    import ray
+
+    if shared:
+        task = dataclasses.replace(task, **{k: _shared_value(ray, v[0]) for k, v in shared.items()})
+    return fn(task)
+
+
+class RayMap:
+    """``map_fn`` running each task as a Ray task (see the module docstring). Fields of the
+    (dataclass) tasks named in ``shared`` hold the same object in every task: it is put into the
+    object store once per call."""
+
+    def __init__(self, address: str = "local", *, shared: tuple[str, ...] = ("geometry",)) -> None:
+        self.ray = connect(address)
+        self.shared = shared
+        self._remote = self.ray.remote(num_cpus=1)(_call)
+        self.puts = 0  # objects put into the store (one per distinct shared value per call)
+
+    def __call__(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
+        items = list(tasks)
+        refs: dict[int, Any] = {}
+        futures = []
+        for t in items:
+            shared: dict[str, list[Any]] = {}
+            if dataclasses.is_dataclass(t):
+                names = {f.name for f in dataclasses.fields(t)}
+                for name in self.shared:
+                    if name not in names:
+                        continue
+                    value = getattr(t, name)
+                    if id(value) not in refs:
+                        refs[id(value)] = self.ray.put(value)
+                        self.puts += 1
+                    shared[name] = [refs[id(value)]]
+                if shared:
+                    t = dataclasses.replace(t, **dict.fromkeys(shared))
+            futures.append(self._remote.remote(fn, t, shared))
+        return list(self.ray.get(futures))

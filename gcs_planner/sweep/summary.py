@@ -1,0 +1,305 @@
+"""The sweep's Markdown summary: the benchmarks' statistics over the result rows.
+
+Per scenario, settings variant and method: feasibility, best / mean / std / worst cost, flown
+length and (with ``reference:``) its mean ratio to the vehicle's certified upper and lower bounds;
+for a team sweep the team's total length, arrival time and separations. Then the Wilcoxon
+signed-rank test of the baseline method against every other method on the paired runs (same
+scenario, variant, vehicle and seed): the cost for a vehicle sweep, the total flown length of the
+feasible pairs for a team sweep. The last section, timing, is the only part that depends on where
+and when the cells ran.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+
+from gcs_planner.sweep.spec import REFERENCE_SETTINGS, Scalar, Sweep
+
+Row = dict[str, Scalar]
+
+
+def table(rows: Sequence[Sequence[object]], head: Sequence[str]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def _f(x: float, fmt: str = ".4f") -> str:
+    return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
+
+
+def wilcoxon_row(a: np.ndarray, b: np.ndarray) -> tuple[int, str, str, str, str]:
+    """(pairs, share where a < b, median of a - b, p, verdict) of a two-sided signed-rank test."""
+    from scipy.stats import wilcoxon
+
+    d = a - b
+    p = float(wilcoxon(a, b).pvalue) if np.any(d != 0) else 1.0
+    verdict = "baseline lower" if np.median(d) < 0 else "baseline higher"
+    if p >= 0.05 or np.median(d) == 0:
+        verdict = "no significant difference"
+    return len(d), f"{100 * np.mean(d < 0):.0f} %", f"{np.median(d):+.4g}", f"{p:.3g}", verdict
+
+
+def _reference_variant(sweep: Sweep) -> dict[str, str]:
+    out = {}
+    for label, settings in sweep.variants:
+        rel = [
+            (k, v) for k, v in settings if k in REFERENCE_SETTINGS or k == "wind_inside_infeasible"
+        ]
+        out[label] = ",".join(f"{k}={v}" for k, v in rel) or "default"
+    return out
+
+
+def _groups(sweep: Sweep) -> list[tuple[str, str]]:
+    return [(sc.name, label) for sc in sweep.scenarios for label, _ in sweep.variants]
+
+
+def vehicle_md(sweep: Sweep, rows: list[Row], refs: list[Row]) -> str:
+    ref = {(r["scenario"], r["variant"], r["vehicle"]): r for r in refs}
+    rv = _reference_variant(sweep)
+    out, tests = [], []
+    for scn, var in _groups(sweep):
+        for meth in sweep.methods:
+            rs = [
+                r
+                for r in rows
+                if r["scenario"] == scn and r["variant"] == var and r["method"] == meth
+            ]
+            if not rs:
+                continue
+            c = np.array([float(r["cost"]) for r in rs])  # type: ignore[arg-type]
+            ok = [r for r in rs if r["feasible"]]
+            ratios_u, ratios_l = [], []
+            for r in ok:
+                b = ref.get((scn, rv[var], r["vehicle"]))
+                if b is not None:
+                    ratios_u.append(float(r["length_m"]) / float(b["upper_m"]))  # type: ignore[arg-type]
+                    ratios_l.append(float(r["length_m"]) / float(b["lower_m"]))  # type: ignore[arg-type]
+            out.append(
+                (
+                    scn,
+                    var,
+                    meth,
+                    len(rs),
+                    f"{100 * len(ok) / len(rs):.0f} %",
+                    _f(c.min()),
+                    _f(c.mean()),
+                    _f(c.std()),
+                    _f(c.max()),
+                    _f(float(np.mean([r["length_m"] for r in ok])), ".0f") if ok else "-",
+                    _f(float(np.mean(ratios_u))) if ratios_u else "-",
+                    _f(float(np.mean(ratios_l))) if ratios_l else "-",
+                    _f(min(float(r["min_clearance_m"]) for r in ok), ".2f") if ok else "-",  # type: ignore[arg-type]
+                    f"{np.mean([r['evaluations'] for r in rs]):.0f}",
+                )
+            )
+        base = {
+            (r["vehicle"], r["seed"]): float(r["cost"])  # type: ignore[arg-type]
+            for r in rows
+            if r["scenario"] == scn and r["variant"] == var and r["method"] == sweep.baseline
+        }
+        for meth in sweep.methods:
+            if meth == sweep.baseline:
+                continue
+            pairs = [
+                (base[(r["vehicle"], r["seed"])], float(r["cost"]))  # type: ignore[arg-type]
+                for r in rows
+                if r["scenario"] == scn
+                and r["variant"] == var
+                and r["method"] == meth
+                and (r["vehicle"], r["seed"]) in base
+            ]
+            if len(pairs) >= 2:
+                a, b = np.array(pairs).T
+                tests.append((scn, var, meth, *wilcoxon_row(a, b)))
+    head = (
+        "scenario",
+        "variant",
+        "method",
+        "runs",
+        "feasible",
+        "best",
+        "mean",
+        "std",
+        "worst",
+        "length m",
+        "len/upper",
+        "len/lower",
+        "min clear m",
+        "evals",
+    )
+    parts = [
+        "### Per scenario, variant and method\n\nCosts: eq. 12 plus penalties (lower is better); "
+        "length: flown legs of the feasible runs; len/upper, len/lower: mean over the feasible runs "
+        "of the flown length over the vehicle's certified reference bounds (`reference:`).\n\n"
+        + table(out, head)
+    ]
+    if tests:
+        parts.append(
+            f"### Wilcoxon signed-rank test, {sweep.baseline} against each method\n\n"
+            f"Paired runs (same vehicle, same seed); d = cost({sweep.baseline}) - cost(method).\n\n"
+            + table(
+                tests,
+                (
+                    "scenario",
+                    "variant",
+                    "method",
+                    "pairs",
+                    "baseline lower",
+                    "median d",
+                    "p",
+                    "verdict",
+                ),
+            )
+        )
+    return "\n\n".join(parts)
+
+
+def team_md(sweep: Sweep, rows: list[Row]) -> str:
+    out, tests = [], []
+    for scn, var in _groups(sweep):
+        for meth in sweep.methods:
+            rs = [
+                r
+                for r in rows
+                if r["scenario"] == scn and r["variant"] == var and r["method"] == meth
+            ]
+            if not rs:
+                continue
+            ok = [r for r in rs if r["feasible"]]
+            out.append(
+                (
+                    scn,
+                    var,
+                    meth,
+                    len(rs),
+                    f"{100 * len(ok) / len(rs):.0f} %",
+                    _f(float(np.mean([r["total_length_m"] for r in ok])) / 1000, ".3f")
+                    if ok
+                    else "-",
+                    _f(float(np.mean([r["arrival_s"] for r in ok])), ".1f") if ok else "-",
+                    _f(max(float(r["arrival_spread_s"]) for r in ok), ".2g") if ok else "-",  # type: ignore[arg-type]
+                    "yes" if ok and all(r["speeds_ok"] for r in ok) else "NO",
+                    _f(min(float(r["min_separation_m"]) for r in ok), ".1f") if ok else "-",  # type: ignore[arg-type]
+                    _f(min(float(r["min_approach_4d_m"]) for r in ok), ".1f") if ok else "-",  # type: ignore[arg-type]
+                    f"{np.mean([r['evaluations'] for r in rs]):.0f}",
+                )
+            )
+        base = {
+            r["seed"]: float(r["total_length_m"])  # type: ignore[arg-type]
+            for r in rows
+            if r["scenario"] == scn
+            and r["variant"] == var
+            and r["method"] == sweep.baseline
+            and r["feasible"]
+        }
+        for meth in sweep.methods:
+            if meth == sweep.baseline:
+                continue
+            pairs = [
+                (base[r["seed"]], float(r["total_length_m"]))  # type: ignore[arg-type]
+                for r in rows
+                if r["scenario"] == scn
+                and r["variant"] == var
+                and r["method"] == meth
+                and r["feasible"]
+                and r["seed"] in base
+            ]
+            if len(pairs) >= 2:
+                a, b = np.array(pairs).T
+                tests.append((scn, var, meth, *wilcoxon_row(a, b)))
+    head = (
+        "scenario",
+        "variant",
+        "method",
+        "runs",
+        "feasible",
+        "total length km",
+        "arrival s",
+        "max arrival spread s",
+        "speeds in limits",
+        "min sep m",
+        "min 4D m",
+        "evals",
+    )
+    parts = ["### Per scenario, variant and method (whole team)\n\n" + table(out, head)]
+    if tests:
+        parts.append(
+            f"### Wilcoxon signed-rank test, {sweep.baseline} against each method\n\n"
+            f"Paired feasible runs (same seed); d = total length({sweep.baseline}) - total length(method), m.\n\n"
+            + table(
+                tests,
+                (
+                    "scenario",
+                    "variant",
+                    "method",
+                    "pairs",
+                    "baseline lower",
+                    "median d",
+                    "p",
+                    "verdict",
+                ),
+            )
+        )
+    return "\n\n".join(parts)
+
+
+def reference_md(refs: list[Row]) -> str:
+    rows = [
+        (
+            r["scenario"],
+            r["variant"],
+            r["vehicle"],
+            _f(float(r["straight_m"]), ".0f"),  # type: ignore[arg-type]
+            _f(float(r["lower_m"]), ".1f"),  # type: ignore[arg-type]
+            _f(float(r["upper_m"]), ".1f"),  # type: ignore[arg-type]
+            _f(100 * float(r["gap"]), ".2f"),  # type: ignore[arg-type]
+            "yes" if r["lower_exact"] else "no",
+        )
+        for r in refs
+    ]
+    head = (
+        "scenario",
+        "variant",
+        "vehicle",
+        "straight m",
+        "lower m",
+        "upper m",
+        "gap %",
+        "lower exact",
+    )
+    return "### Reference optimum (certified bracket on the shortest flyable path)\n\n" + table(
+        rows, head
+    )
+
+
+def summary_md(
+    sweep: Sweep,
+    rows: list[Row],
+    refs: list[Row],
+    *,
+    timing: str,
+    missing: int,
+    failed: int,
+) -> str:
+    head = f"## Sweep {sweep.name}\n\n"
+    if sweep.description:
+        head += sweep.description.strip() + "\n\n"
+    head += (
+        f"{len(sweep.cells)} cells ({sweep.kind}): {len(sweep.scenarios)} scenarios x "
+        f"{len(sweep.variants)} variants x {len(sweep.seeds)} seeds x {len(sweep.methods)} methods"
+        + (" x their vehicles" if sweep.kind == "vehicle" else "")
+        + f"; {len(rows)} in the table"
+        + (f", {missing} still to run" if missing else "")
+        + (f", {failed} failed (errors.csv)" if failed else "")
+        + "."
+    )
+    parts = [head]
+    if refs:
+        parts.append(reference_md(refs))
+    parts.append(vehicle_md(sweep, rows, refs) if sweep.kind == "vehicle" else team_md(sweep, rows))
+    parts.append("### Timing\n\n" + timing)
+    return "\n\n".join(parts) + "\n"
