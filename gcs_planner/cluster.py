@@ -12,6 +12,7 @@ by the planner before the tasks exist, so the plan is the same as in one process
 from __future__ import annotations
 
 import dataclasses
+import time
 from collections.abc import Callable, Iterable
 from typing import Any
 
@@ -72,14 +73,20 @@ def _shared_value(ray: Any, ref: Any) -> Any:
     return _SHARED[key]
 
 
-def _call(fn: Callable[[Any], Any], task: Any, shared: dict[str, list[Any]]) -> Any:
+def _call(
+    fn: Callable[[Any], Any], task: Any, shared: dict[str, list[Any]]
+) -> tuple[Any, float, float]:
     """Run ``fn(task)`` in a worker with the shared fields put back (refs are nested in lists,
-    so Ray hands them over unresolved and the worker resolves each once)."""
+    so Ray hands them over unresolved and the worker resolves each once); with the seconds the
+    shared values took to arrive and the seconds ``fn`` took."""
     import ray
 
+    t0 = time.perf_counter()
     if shared:
         task = dataclasses.replace(task, **{k: _shared_value(ray, v[0]) for k, v in shared.items()})
-    return fn(task)
+    t1 = time.perf_counter()
+    out = fn(task)
+    return out, t1 - t0, time.perf_counter() - t1
 
 
 class RayMap:
@@ -92,8 +99,12 @@ class RayMap:
         self.shared = shared
         self._remote = self.ray.remote(num_cpus=1)(_call)
         self.puts = 0  # objects put into the store (one per distinct shared value per call)
+        self.task_s: list[float] = []  # the last call's seconds inside fn, per task
+        self.fetch_s: list[float] = []  # ... and to get the shared values (0 once cached)
+        self.call_s = 0.0  # the last call's wall seconds, puts included
 
     def __call__(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
+        t0 = time.perf_counter()
         items = list(tasks)
         refs: dict[int, Any] = {}
         futures = []
@@ -112,4 +123,8 @@ class RayMap:
                 if shared:
                     t = dataclasses.replace(t, **dict.fromkeys(shared))
             futures.append(self._remote.remote(fn, t, shared))
-        return list(self.ray.get(futures))
+        got = self.ray.get(futures)
+        self.task_s = [g[2] for g in got]
+        self.fetch_s = [g[1] for g in got]
+        self.call_s = time.perf_counter() - t0
+        return [g[0] for g in got]

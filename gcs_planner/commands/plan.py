@@ -63,6 +63,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "vehicle, at most twice the CPU count; 1: in this process, with per-vehicle progress "
         "bars; the plan is the same either way)",
     )
+    p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="plan the vehicles' initial paths as Ray tasks: 'local' (a Ray instance here) or a "
+        "cluster's ADDRESS; the world geometry is shared through the object store (needs the "
+        "'scale' extra; the plan is the same)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -181,7 +189,11 @@ def run(args: argparse.Namespace) -> int:
     )
     rng = np.random.default_rng(s.seed)
     try:
-        if workers > 1:
+        if args.ray:
+            from gcs_planner.cluster import RayMap
+
+            p = plan(mission, rng, progress=bars, config=config, map_fn=RayMap(args.ray))
+        elif workers > 1:
             p = plan(mission, rng, progress=bars, config=config, map_fn=ForkMap(workers))
         else:
             p = plan(mission, rng, progress=bars, config=config)

@@ -1,0 +1,167 @@
+"""Scaling benchmarks: a 200-cell sweep on Ray local vs one process, and a 50-vehicle fleet plan.
+
+    python bench/sweep.py                 # both parts
+    python bench/sweep.py --part sweep    # 200 cells: throughput, overhead per cell, identity
+    python bench/sweep.py --part fleet    # 50 vehicles, 5 km city: one process vs Ray local
+
+``sweep``: the sweep below (small.yaml, two vehicles, 50 seeds, ECM-PIO and PIO at a short budget)
+through ``gcs-planner sweep`` twice, ``--workers 1`` and ``--ray local``, into fresh directories;
+reports wall time, throughput, the mean cell time inside the worker, the overhead per cell
+(wall x slots / cells - mean cell time) and whether the two ``results.csv`` are byte-identical.
+
+``fleet``: ``city_mission("base", size_m=5000, vehicles=50)`` (50 parallel lanes across a 5 km
+city, 6233 buildings) planned by ``planner.plan`` in this process and with ``cluster.RayMap``
+(initial plans as Ray tasks, geometry ``ray.put`` once); checks the plans are identical and
+projects the time on N nodes of c cores from the measured per-task times (model printed).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+SWEEP_YAML = """\
+name: bench-200
+description: 200 cells for the scaling benchmark (bench/sweep.py)
+scenarios:
+  - {mission: small, vehicles: [0, 1]}
+seeds: {first: 1, count: 50}
+methods: [ecm-pio, pio]
+settings:
+  pigeons: [20]
+  iterations_geomagnetic: [30]
+  iterations_landmark: [15]
+"""
+
+
+def _load() -> str:
+    a, b, c = os.getloadavg()
+    return f"load average {a:.2f} / {b:.2f} / {c:.2f} (1/5/15 min) on {os.cpu_count()} cores"
+
+
+def _commit() -> str:
+    try:
+        return subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"],
+            capture_output=True,
+            text=True,
+            cwd=Path(__file__).parent,
+            check=True,
+        ).stdout.strip()
+    except (OSError, subprocess.CalledProcessError):
+        return "?"
+
+
+def _sweep_run(sweep: Path, out: Path, extra: list[str]) -> tuple[float, list[float]]:
+    t = time.perf_counter()
+    subprocess.run(
+        [sys.executable, "-m", "gcs_planner.cli", "sweep", str(sweep), "--out", str(out), "--quiet"]
+        + extra,
+        check=True,
+    )
+    wall = time.perf_counter() - t
+    with (out / "timings.csv").open() as fh:
+        cells = [float(r["wall_s"]) for r in csv.DictReader(fh)]
+    return wall, cells
+
+
+def part_sweep() -> None:
+    with tempfile.TemporaryDirectory(prefix="bench-sweep-") as d:
+        root = Path(d)
+        sweep = root / "bench-200.yaml"
+        sweep.write_text(SWEEP_YAML)
+        print(f"before: {_load()}", flush=True)
+        rows = []
+        for label, extra, slots in (
+            ("--workers 1", ["--workers", "1"], 1),
+            ("--ray local", ["--ray", "local"], os.cpu_count() or 1),
+        ):
+            wall, cells = _sweep_run(sweep, root / label.strip("-").replace(" ", "-"), extra)
+            summary = (root / label.strip("-").replace(" ", "-") / "summary.md").read_text()
+            inner = summary.split("### Timing\n\n", 1)[1].strip()
+            mean = float(np.mean(cells))
+            rows.append((label, wall, len(cells), mean, slots, inner))
+            print(f"{label}: {inner}\n  (command wall incl. start-up {wall:.1f} s)", flush=True)
+        a = (root / "workers-1" / "results.csv").read_bytes()
+        b = (root / "ray-local" / "results.csv").read_bytes()
+        same = "byte-identical" if a == b else "DIFFERENT"
+        print(f"results.csv: {same} ({len(a)} bytes); after: {_load()}")
+        ratio = rows[0][1] / rows[1][1]
+        print(f"command wall time ratio workers-1 / ray-local: {ratio:.2f}x")
+
+
+def part_fleet() -> None:
+    from gcs_planner.cluster import RayMap, cluster_cpus, connect
+    from gcs_planner.planning.planner import plan
+    from gcs_planner.sweep.families import city_mission
+
+    m = city_mission("base", size_m=5000, vehicles=50)
+    print(f"fleet: {len(m.vehicles)} vehicles, {len(m.world.buildings)} buildings; {_load()}")
+    t = time.perf_counter()
+    p1 = plan(m, np.random.default_rng(1))
+    serial_s = time.perf_counter() - t
+    print(f"one process: {serial_s:.1f} s; {_load()}", flush=True)
+    t = time.perf_counter()
+    ray = connect("local")
+    start_s = time.perf_counter() - t
+    rm = RayMap("local")
+    t = time.perf_counter()
+    p2 = plan(m, np.random.default_rng(1), map_fn=rm)
+    ray_s = time.perf_counter() - t
+    same = all(
+        np.array_equal(a.waypoints_m, b.waypoints_m) and a.cruise_speed_mps == b.cruise_speed_mps
+        for a, b in zip(p1.vehicles, p2.vehicles, strict=True)
+    ) and (p1.arrival_time_s == p2.arrival_time_s)
+    tasks = sorted(rm.task_s, reverse=True)
+    other = ray_s - rm.call_s
+    cpus = cluster_cpus(ray)
+    print(
+        f"Ray local ({cpus} CPUs): {ray_s:.1f} s (start-up {start_s:.1f} s before it); initial "
+        f"plans phase {rm.call_s:.1f} s for {len(tasks)} tasks of {np.mean(tasks):.2f} s mean "
+        f"(max {tasks[0]:.2f} s, sum {sum(tasks):.1f} s), geometry fetch per worker "
+        f"{max(rm.fetch_s):.2f} s max, {rm.puts} object put; the rest (geometry build, "
+        f"coordination, separation rounds, on the driver) {other:.1f} s; plans identical: "
+        f"{same}; {_load()}",
+        flush=True,
+    )
+    print(
+        "projection, N nodes x c cores: T = rest + fetch + LPT makespan of the measured task "
+        "times over N*c slots (tasks measured on this loaded machine; rest stays serial)"
+    )
+    fetch = max(rm.fetch_s)
+    for c in (2, 16):
+        cells = []
+        for n in (1, 2, 4, 8, 16):
+            slots = [0.0] * (n * c)
+            for d in tasks:  # longest processing time first onto the least loaded slot
+                i = int(np.argmin(slots))
+                slots[i] += d
+            cells.append(f"N={n}: {other + fetch + max(slots):.1f} s")
+        print(f"  c={c}: " + ", ".join(cells))
+    print(f"commit {_commit()}")
+    ray.shutdown()
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--part", choices=["sweep", "fleet", "all"], default="all")
+    args = ap.parse_args()
+    print(f"commit {_commit()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
+    if args.part in ("sweep", "all"):
+        part_sweep()
+    if args.part in ("fleet", "all"):
+        part_fleet()
+
+
+if __name__ == "__main__":
+    main()
