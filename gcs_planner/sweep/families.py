@@ -6,7 +6,8 @@
 must thread between them as well as climb over the rest. With ``vehicles=3`` (the default) the
 team is three corner-to-corner UAVs; with any other count N the team flies N parallel lanes across
 the city from its west edge to its east edge (starts and goals in the open margin outside the
-blocks), which is how a large fleet is benchmarked.
+blocks), one east-west street each: the blocks are then sized so that the city has N streets
+(5 km, 50 vehicles: 75 m blocks, 25 m streets). That is how a large fleet is benchmarked.
 """
 
 from __future__ import annotations
@@ -39,10 +40,20 @@ def _legs(size_m: float, vehicles: int) -> list[tuple[tuple[float, ...], tuple[f
             ((0, 300, 0), (size_m - 300, size_m, 50)),
             ((300, 0, 0), (size_m, size_m - 300, 50)),
         ]
-    lane_m = size_m / vehicles
-    ys = [lane_m * (k + 0.5) for k in range(vehicles)]
+    pitch = size_m / vehicles  # one street per vehicle (see _fleet_block_m); street k at k x pitch
+    ys = [pitch * k for k in range(vehicles)]
     edge = MARGIN_M / 2
     return [((-edge, y, 0), (size_m + edge, y, 50)) for y in ys]
+
+
+def _fleet_block_m(size_m: float, vehicles: int, street_m: float) -> float:
+    block = size_m / vehicles - street_m
+    if block < 10.0:
+        raise ValueError(
+            f"{vehicles} vehicles need {vehicles} streets: a {size_m:g} m city has room for "
+            f"{int(size_m // (street_m + 10))} (make it larger)"
+        )
+    return block
 
 
 def city_mission(
@@ -69,7 +80,9 @@ def city_mission(
     )
     spec = CitySpec(
         size_m=(size_m, size_m),
-        block_m=80,
+        block_m=80
+        if vehicles == 3
+        else _fleet_block_m(size_m, vehicles, CITY_VARIANTS[variant].get("street_m", 25.0)),
         street_m=25,
         height_min_m=20,
         height_max_m=160,

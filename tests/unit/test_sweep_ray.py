@@ -1,0 +1,77 @@
+"""Ray: a sweep's cells and a team's initial plans as Ray tasks give what one process gives.
+
+One local Ray instance (2 CPUs, no dashboard) for the module; skipped where Ray is not installed
+(the optional ``scale`` extra; CI installs it).
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+from collections.abc import Iterator
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip(
+    "ray", reason="Ray is the optional 'scale' extra: pip install -e '.[scale]'"
+)
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+from sweep_files import MISSION, TEAM_SWEEP, VEHICLE_SWEEP, write  # noqa: E402
+
+from gcs_planner.cli import main  # noqa: E402
+from gcs_planner.cluster import RayMap  # noqa: E402
+from gcs_planner.mission.loader import load_mission_text  # noqa: E402
+from gcs_planner.planning.planner import plan  # noqa: E402
+
+
+@pytest.fixture(scope="module", autouse=True)
+def local_ray() -> Iterator[None]:
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield
+    ray.shutdown()
+
+
+ONE_VARIANT = VEHICLE_SWEEP.replace("waypoints: [4, 5]", "waypoints: [5]")
+
+
+@pytest.mark.parametrize("sweep_text", [ONE_VARIANT, TEAM_SWEEP], ids=["vehicle", "team"])
+def test_sweep_on_ray_is_byte_identical_to_one_process(tmp_path: Path, sweep_text: str) -> None:
+    sweep = write(tmp_path, sweep_text)
+    a, b = tmp_path / "in-process", tmp_path / "ray"
+    assert main(["sweep", str(sweep), "--out", str(a), "--workers", "1", "--quiet"]) == 0
+    assert main(["sweep", str(sweep), "--out", str(b), "--ray", "local", "--quiet"]) == 0
+    assert (a / "results.csv").read_bytes() == (b / "results.csv").read_bytes()
+    # the cells really ran in Ray's worker processes, not in this one
+    workers = {line.split(",")[-1] for line in (b / "timings.csv").read_text().splitlines()[1:]}
+    assert workers and all(not w.endswith(f":{os.getpid()}") for w in workers)
+    assert "Ray local (2 CPUs)" in (b / "summary.md").read_text()
+
+
+def test_team_initial_plans_on_ray_share_the_geometry_and_match(tmp_path: Path) -> None:
+    m = load_mission_text(MISSION, file="tiny.yaml")
+    m = replace(m, planner=replace(m.planner, seed=4))
+    one = plan(m, np.random.default_rng(4))
+    rm = RayMap("local")
+    dist = plan(m, np.random.default_rng(4), map_fn=rm)
+    assert rm.puts == 1 and len(rm.task_s) == len(m.vehicles)  # geometry put once, not per task
+    for a, b in zip(one.vehicles, dist.vehicles, strict=True):
+        assert np.array_equal(a.waypoints_m, b.waypoints_m)
+        assert a.cost == b.cost and a.cruise_speed_mps == b.cruise_speed_mps
+    assert one.arrival_time_s == dist.arrival_time_s
+    assert one.min_separation_m == dist.min_separation_m
+
+
+def test_plan_command_on_ray_writes_the_same_missions(tmp_path: Path) -> None:
+    (tmp_path / "tiny.yaml").write_text(MISSION)
+    outs = {}
+    for label, extra in (("one", ["--workers", "1"]), ("ray", ["--ray", "local"])):
+        out = tmp_path / label
+        args = ["plan", str(tmp_path / "tiny.yaml"), "--out", str(out), "--no-plot", "--quiet"]
+        assert main(args + extra) == 0
+        outs[label] = {p.name: p.read_bytes() for p in sorted(out.glob("*.waypoints"))}
+    assert outs["one"] and outs["one"] == outs["ray"]
