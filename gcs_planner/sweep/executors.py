@@ -10,10 +10,16 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Protocol
 
 from gcs_planner.sweep.cells import CellResult, execute
 from gcs_planner.sweep.spec import Cell
+
+
+def _lost(key: str, exc: BaseException) -> CellResult:
+    """A cell whose worker died: an error row (the next run retries it)."""
+    return CellResult(key, None, 0.0, "?", f"worker lost: {type(exc).__name__}: {exc}")
 
 
 class Executor(Protocol):
@@ -46,19 +52,28 @@ class ProcessPool:
     def run(self, cells: Sequence[Cell]) -> Iterator[CellResult]:
         self._pool = ProcessPoolExecutor(max_workers=self.workers)
         todo = iter(cells)
-        running: set[Future[CellResult]] = set()
+        running: dict[Future[CellResult], str] = {}
         window = 4 * self.workers
         while True:
             while len(running) < window:
                 c = next(todo, None)
                 if c is None:
                     break
-                running.add(self._pool.submit(execute, c))
+                try:
+                    running[self._pool.submit(execute, c)] = c.key
+                except BrokenProcessPool:  # a worker died: the cells in flight are lost, go on
+                    self._pool.shutdown(wait=False)
+                    self._pool = ProcessPoolExecutor(max_workers=self.workers)
+                    running[self._pool.submit(execute, c)] = c.key
             if not running:
                 return
-            done, running = wait(running, return_when=FIRST_COMPLETED)
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
             for f in done:
-                yield f.result()
+                key = running.pop(f)
+                try:
+                    yield f.result()
+                except Exception as exc:  # the worker process died (a crash, the OOM killer)
+                    yield _lost(key, exc)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -82,17 +97,24 @@ class RayCells:
     def run(self, cells: Sequence[Cell]) -> Iterator[CellResult]:
         todo = iter(cells)
         window = 4 * self.cpus
+        keys: dict[Any, str] = {}
         while True:
             while len(self._running) < window:
                 c = next(todo, None)
                 if c is None:
                     break
-                self._running.append(self._remote.remote(c))
+                ref = self._remote.remote(c)
+                keys[ref] = c.key
+                self._running.append(ref)
             if not self._running:
                 return
             done, self._running = self.ray.wait(self._running, num_returns=1)
             for ref in done:
-                yield self.ray.get(ref)
+                key = keys.pop(ref)
+                try:
+                    yield self.ray.get(ref)
+                except Exception as exc:  # the worker or its node died after Ray's retries
+                    yield _lost(key, exc)
 
     def close(self) -> None:
         for ref in self._running:  # an interrupted sweep: its queued cells are not wanted

@@ -189,3 +189,27 @@ def test_paper_sweep_cell_is_bench_paper_run() -> None:
         want.feasible,
         want.evaluations,
     )
+
+
+CRASHING_METHODS = BROKEN_METHODS.replace(
+    'raise RuntimeError("this method always fails")', "import os\n\n        os._exit(3)"
+)
+
+
+def test_a_dying_worker_process_loses_its_cells_not_the_sweep(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    (tmp_path / "methods.py").write_text(CRASHING_METHODS)
+    text = VEHICLE_SWEEP.replace(
+        "methods: [ecm-pio, pio]", "methods: [ecm-pio, boom]\nmethods_from: methods.py"
+    ).replace("reference: {levels: 1}\n", "")
+    sweep = write(tmp_path, text.replace("waypoints: [4, 5]", "waypoints: [5]"))
+    out = tmp_path / "out"
+    args = ["sweep", str(sweep), "--out", str(out), "--ray", "off", "--workers", "2", "--quiet"]
+    assert main(args) == 1
+    assert "worker lost" in capsys.readouterr().err
+    rows = _rows(out / "results.csv")
+    assert {r["method"] for r in rows} <= {"ecm-pio"}  # cells in flight beside a crash are lost
+    lost = _rows(out / "errors.csv")
+    assert {r["method"] for r in lost} >= {"boom"}
+    assert len(rows) + len({r["cell"] for r in lost}) == 12
