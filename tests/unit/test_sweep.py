@@ -213,3 +213,18 @@ def test_a_dying_worker_process_loses_its_cells_not_the_sweep(
     lost = _rows(out / "errors.csv")
     assert {r["method"] for r in lost} >= {"boom"}
     assert len(rows) + len({r["cell"] for r in lost}) == 12
+
+
+def test_parquet_table_holds_the_csv_rows(tmp_path: Path) -> None:
+    pq = pytest.importorskip(
+        "pyarrow.parquet", reason="Parquet output needs pyarrow ('scale' extra)"
+    )
+    sweep = write(tmp_path, TEAM_SWEEP.replace("[1, 2, 3]", "[1]"))
+    out = tmp_path / "out"
+    args = ["sweep", str(sweep), "--out", str(out), "--workers", "1", "--format", "parquet"]
+    assert main([*args, "--quiet"]) == 0
+    t = pq.read_table(out / "results.parquet").to_pylist()
+    rows = _rows(out / "results.csv")
+    assert [r["cell"] for r in t] == [r["cell"] for r in rows]
+    assert [r["total_length_m"] for r in t] == [float(r["total_length_m"]) for r in rows]
+    assert all(isinstance(r["feasible"], bool) for r in t)
