@@ -89,7 +89,11 @@ class _Progress:
             return
         now = time.monotonic()
         every = max(self.total // 20, 1)
-        if self.n == self.total or self.n % every == 0 or now - self.last > 30:
+        if (
+            self.n == self.total
+            or (self.n % every == 0 and now - self.last >= 2)
+            or now - self.last > 30
+        ):
             self.last = now
             rate = self.n / max(now - self.t0, 1e-9)
             eta = (self.total - self.n) / rate if rate > 0 else float("nan")
