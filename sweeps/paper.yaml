@@ -1,8 +1,9 @@
-# bench/paper.py's "reference" and "optimisers" suites as a sweep (20 seeds x 9 scenarios x 6
-# methods over 12 benchmarked vehicles: 1440 cells + 12 reference bounds): the same cells (scenario, method, vehicle, seed
-# 1000 + k), the same optimisers at ECM-PIO's evaluation budget (bench/baselines.py), so the same
-# costs and lengths per cell as bench/paper.py's runs.jsonl. pso needs pyswarms and cma-es needs
-# cma (pip install -e '.[baselines]'); without them those cells fail and are listed in errors.csv.
+# bench/paper.py's "reference" and "optimisers" suites as a sweep (20 seeds x 9 scenarios x 7
+# methods over 12 benchmarked vehicles: 1680 cells + 12 reference bounds): the same cells
+# (scenario, method, vehicle, seed 1000 + k), the same optimisers at ECM-PIO's evaluation budget
+# (bench/baselines.py), so the same costs and lengths per cell as bench/paper.py's runs.jsonl.
+# The baselines need pymoo and cma (pip install -e '.[baselines]'); without them those cells fail
+# and are listed in errors.csv.
 #
 #   gcs-planner sweep sweeps/paper.yaml --out bench/out/sweep-paper            # Ray local
 #   gcs-planner sweep sweeps/paper.yaml --out bench/out/sweep-paper --ray HOST:6379
@@ -22,7 +23,7 @@ scenarios:
   - {name: city-narrow, city: {variant: narrow}, vehicles: first}
   - {name: city-wide, city: {variant: wide}, vehicles: first}
 seeds: {first: 1000, count: 20}
-methods: [ecm-pio, pio, pso, de, cma-es, random]
+methods: [ecm-pio, pio, pso, de, ga, cma-es, random]
 methods_from: ../bench/baselines.py
 reference: {levels: 4}
 baseline: ecm-pio
