@@ -5,7 +5,8 @@
     python bench/sweep.py --part fleet    # 50 vehicles, 5 km city: one process vs Ray local
 
 ``sweep``: the sweep below (small.yaml, two vehicles, 50 seeds, ECM-PIO and PIO at a short budget)
-through ``gcs-planner sweep`` twice, ``--workers 1`` and ``--ray local``, into fresh directories;
+through ``gcs-planner sweep`` three times, ``--workers 1``, ``--ray local`` and a plain process pool
+(``--ray off --workers NCPU``, to tell Ray's overhead from the machine's), into fresh directories;
 reports wall time, throughput, the mean cell time inside the worker, the overhead per cell
 (wall x slots / cells - mean cell time) and whether the two ``results.csv`` are byte-identical.
 
@@ -73,6 +74,10 @@ def _sweep_run(sweep: Path, out: Path, extra: list[str]) -> tuple[float, list[fl
     return wall, cells
 
 
+def _dir(label: str) -> str:
+    return label.replace("--", "").replace(" ", "-")
+
+
 def part_sweep() -> None:
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as d:
         root = Path(d)
@@ -80,22 +85,24 @@ def part_sweep() -> None:
         sweep.write_text(SWEEP_YAML)
         print(f"before: {_load()}", flush=True)
         rows = []
+        cpus = os.cpu_count() or 1
         for label, extra, slots in (
             ("--workers 1", ["--workers", "1"], 1),
-            ("--ray local", ["--ray", "local"], os.cpu_count() or 1),
+            ("--ray local", ["--ray", "local"], cpus),
+            (f"--ray off --workers {cpus}", ["--ray", "off", "--workers", str(cpus)], cpus),
         ):
-            wall, cells = _sweep_run(sweep, root / label.strip("-").replace(" ", "-"), extra)
-            summary = (root / label.strip("-").replace(" ", "-") / "summary.md").read_text()
+            wall, cells = _sweep_run(sweep, root / _dir(label), extra)
+            summary = (root / _dir(label) / "summary.md").read_text()
             inner = summary.split("### Timing\n\n", 1)[1].strip()
             mean = float(np.mean(cells))
             rows.append((label, wall, len(cells), mean, slots, inner))
             print(f"{label}: {inner}\n  (command wall incl. start-up {wall:.1f} s)", flush=True)
-        a = (root / "workers-1" / "results.csv").read_bytes()
-        b = (root / "ray-local" / "results.csv").read_bytes()
-        same = "byte-identical" if a == b else "DIFFERENT"
-        print(f"results.csv: {same} ({len(a)} bytes); after: {_load()}")
-        ratio = rows[0][1] / rows[1][1]
-        print(f"command wall time ratio workers-1 / ray-local: {ratio:.2f}x")
+        tables = [(root / _dir(r[0]) / "results.csv").read_bytes() for r in rows]
+        a = tables[0]
+        same = "byte-identical" if all(t == a for t in tables) else "DIFFERENT"
+        print(f"results.csv of the {len(rows)} runs: {same} ({len(a)} bytes); after: {_load()}")
+        for r in rows[1:]:
+            print(f"command wall time ratio {rows[0][0]} / {r[0]}: {rows[0][1] / r[1]:.2f}x")
 
 
 def part_fleet() -> None:

@@ -1,6 +1,7 @@
 """Ray, the optional distributed engine (``pip install -e '.[scale]'``): connecting, fleet planning.
 
-``connect("local")`` starts a Ray instance on this machine (``num_cpus`` of it), ``connect(ADDRESS)``
+``connect("local")`` starts a Ray instance on this machine (``num_cpus`` of it; its workers at
+this process's priority, not Ray's default nice 15), ``connect(ADDRESS)``
 joins a running cluster (``ray start --head`` prints the address; the nodes need gcs-planner
 installed, the same version). ``RayMap`` is a ``map_fn`` for ``planner.plan``: each vehicle's
 initial plan runs as a Ray task, and the world geometry the tasks share goes into the object store
@@ -12,6 +13,7 @@ by the planner before the tasks exist, so the plan is the same as in one process
 from __future__ import annotations
 
 import dataclasses
+import os
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -49,6 +51,9 @@ def connect(address: str = "local", *, num_cpus: int | None = None) -> Any:
                 include_dashboard=False,
                 log_to_driver=False,
                 configure_logging=False,
+                # Ray starts its workers at nice 15: on a machine shared with other jobs they then
+                # get a fraction of the CPU the same cells get in this process. Same priority.
+                _system_config={"worker_niceness": os.nice(0)},
             )
         else:
             ray.init(address=address, log_to_driver=False, configure_logging=False)
