@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import socket
 import time
 from collections.abc import Callable, Iterable
 from typing import Any
@@ -33,6 +34,22 @@ def ray_available() -> bool:
     except ImportError:
         return False
     return True
+
+
+def _probe(address: str, timeout_s: float = 3.0) -> None:
+    """Fail fast on a ``host:port`` nobody listens on (Ray itself retries for minutes)."""
+    if address == "auto" or "://" in address:
+        return
+    host, sep, port = address.rpartition(":")
+    if not sep or not port.isdigit():
+        raise ClusterError(f"--ray {address}: give 'local', 'auto', ray://HOST:PORT or HOST:PORT")
+    try:
+        socket.create_connection((host or "127.0.0.1", int(port)), timeout=timeout_s).close()
+    except OSError as exc:
+        raise ClusterError(
+            f"cannot reach the Ray cluster at {address}: {exc.strerror or exc} "
+            "(is `ray start --head` running there?)"
+        ) from None
 
 
 def connect(address: str = "local", *, num_cpus: int | None = None) -> Any:
@@ -56,6 +73,7 @@ def connect(address: str = "local", *, num_cpus: int | None = None) -> Any:
                 _system_config={"worker_niceness": os.nice(0)},
             )
         else:
+            _probe(address)
             ray.init(address=address, log_to_driver=False, configure_logging=False)
     except (ConnectionError, RuntimeError, ValueError) as exc:
         raise ClusterError(f"cannot reach the Ray cluster at {address}: {exc}") from None

@@ -228,3 +228,22 @@ def test_parquet_table_holds_the_csv_rows(tmp_path: Path) -> None:
     assert [r["cell"] for r in t] == [r["cell"] for r in rows]
     assert [r["total_length_m"] for r in t] == [float(r["total_length_m"]) for r in rows]
     assert all(isinstance(r["feasible"], bool) for r in t)
+
+
+def test_an_unreachable_cluster_is_one_line_not_a_hang(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    pytest.importorskip("ray", reason="the address is checked on the way to Ray ('scale' extra)")
+    import socket
+
+    with socket.socket() as s:  # a port nobody listens on once closed
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    sweep = write(tmp_path, TEAM_SWEEP)
+    args = ["sweep", str(sweep), "--out", str(tmp_path / "o"), "--ray", f"127.0.0.1:{port}"]
+    assert main(args) == 2
+    err = capsys.readouterr().err
+    assert f"cannot reach the Ray cluster at 127.0.0.1:{port}" in err
+    assert not (tmp_path / "o" / "results.csv").exists() or not _rows(
+        tmp_path / "o" / "results.csv"
+    )
