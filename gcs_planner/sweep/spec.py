@@ -27,7 +27,7 @@ import difflib
 import hashlib
 import itertools
 import json
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
@@ -263,8 +263,6 @@ def apply_settings(
     """``config`` with a variant's settings (PlannerSettings or PlannerConfig names) applied."""
     s_changes = {k: v for k, v in settings if k in SETTING_NAMES}
     c_changes = {k: v for k, v in settings if k not in SETTING_NAMES}
-    from dataclasses import replace
-
     cfg = config.with_settings(**s_changes) if s_changes else config
     return replace(cfg, **c_changes) if c_changes else cfg  # type: ignore[arg-type]
 
@@ -440,8 +438,6 @@ def load_sweep_text(text: str, *, file: str = "<sweep>", base: Path | None = Non
         reference_levels=model.reference.levels if model.reference else None,
         baseline=model.baseline or model.methods[0],
     )
-    from dataclasses import replace
-
     return replace(sweep, cells=expand(sweep), references=reference_cells(sweep))
 
 
