@@ -9,7 +9,9 @@ A sweep crosses scenarios (mission files or generated city families) x planner-s
       - {mission: small}                                  # vehicles: all (default), first, [0, 2]
       - {name: city-base, city: {variant: base}, vehicles: first}
     seeds: {first: 1000, count: 20}                      # or a list: [1, 2, 3]
-    methods: [ecm-pio, pio]       # team kind: also ecm-pio+shortest (separation_pick)
+    methods: [ecm-pio, pio]       # the mission's settings with that algorithm (pio then spends
+                                  # fewer evaluations; bench/baselines.py gives it ECM-PIO's budget);
+                                  # team kind: also ecm-pio+shortest (separation_pick)
     methods_from: ../bench/baselines.py   # optional: config_for / plan_with for more methods
     settings: {pigeons: [30, 50]} # PlannerSettings or PlannerConfig names -> values (a grid)
     reference: {levels: 4}        # certified bounds per vehicle: length / bound ratios
