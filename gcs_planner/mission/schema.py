@@ -150,16 +150,14 @@ class ZoneModel(ZoneStrict):
         return math.inf if self.ceiling_m is None else self.ceiling_m
 
 
+_ZoneName = Annotated[str, Field(min_length=1, max_length=64, pattern=ZONE_NAME_PATTERN)]
+
+
 class ApiZoneModel(ZoneModel):
     """A no-fly zone as the control API takes it: a mission file's zone whose name may be left
     out (the daemon then names it ``zone-N``)."""
 
-    name: (
-        Annotated[  # type: ignore[assignment]
-            str, Field(min_length=1, max_length=64, pattern=ZONE_NAME_PATTERN)
-        ]
-        | None
-    ) = None
+    name: _ZoneName | None = None  # type: ignore[assignment]
 
 
 class WindZoneModel(Strict):
