@@ -97,6 +97,17 @@ def summary(m: Mission) -> str:
     return "\n".join(lines)
 
 
+def feasibility(m: Mission) -> None:
+    """The planner's own up-front tests (``planning.vehicle_path.check_endpoints``): what
+    ``plan`` would reject before optimising is rejected here, with the same message."""
+    from gcs_planner.planning.config import PlannerConfig
+    from gcs_planner.planning.vehicle_path import check_endpoints, geometry_for
+
+    geo = geometry_for(m, PlannerConfig(settings=m.planner))
+    for v in m.vehicles:
+        check_endpoints(v, v.start_m, geo)
+
+
 def run(args: argparse.Namespace) -> int:
     try:
         m = load_mission(args.mission)
@@ -107,6 +118,7 @@ def run(args: argparse.Namespace) -> int:
             print(f"gcs-planner: {e}", file=sys.stderr)
         print(f"gcs-planner: {len(exc.all_errors())} errors", file=sys.stderr)
         return 2
+    feasibility(m)
     print(summary(m))
     print("\nok")
     return 0

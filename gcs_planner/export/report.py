@@ -56,7 +56,11 @@ def report(mission: Mission, plan: Plan, *, wall_time_s: float | None = None) ->
                 "loiter_m": vp.loiter_m,
                 "evaluations": vp.evaluations,
                 "waypoints_enu_m": np.round(w, 3),
-                "waypoints_lla": [[round(a, 8), round(b, 8), round(c, 3)] for a, b, c in lla],
+                # altitudes AMSL on the mission's datum (ground = origin altitude), as uploaded
+                "waypoints_lla": [
+                    [round(a, 8), round(b, 8), round(mission.origin.alt_m + z, 3)]
+                    for (a, b, _), z in zip(lla, w[:, 2], strict=True)
+                ],
             }
         )
     doc = {

@@ -3,7 +3,10 @@
 ``MissionItem`` is the field set of MISSION_ITEM_INT as an immutable value (NaN-aware equality, so
 a NaN yaw compares equal to itself). ``mission_items`` turns a planned path into the item list a
 vehicle flies: [ArduPilot home placeholder], takeoff from a ground start, DO_CHANGE_SPEED at the
-planned cruise speed, one NAV_WAYPOINT per planned waypoint after the start, then the final action.
+planned cruise speed, one NAV_WAYPOINT per planned waypoint after the start, then the final action
+(a planned final landing column is the NAV_LAND). A waypoint the vehicle must stop on
+(``planning.flight.holds``: a corner too sharp to round within the corner budget, a column's end)
+carries a hold time in param1, which makes ArduCopter stop there instead of rounding it.
 """
 
 from __future__ import annotations
@@ -18,6 +21,7 @@ from numpy.typing import ArrayLike
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.mission.model import Vehicle
+from gcs_planner.planning import flight
 from gcs_planner.planning.result import VehiclePlan
 from gcs_planner.world.geodesy import Origin, enu_to_lla
 
@@ -236,11 +240,16 @@ def mission_items_from_waypoints(
             (0, 0, 0, 0),
             deg_e7(lla[0, 0]),
             deg_e7(lla[0, 1]),
-            round(float(lla[0, 2]), 3),
+            # home is on the ground: the mission's datum plus the start's height above it (the
+            # ENU up of the tangent plane drifts from the ground with the Earth's curvature)
+            round(float(origin.alt_m) + (float(wps[0, 2]) if takeoff else 0.0), 3),
         )
     if takeoff:
         first_alt = float(wps[1, 2]) if wps.shape[0] > 1 else float(wps[0, 2])
-        alt = max(float(vehicle.takeoff_altitude_m), first_alt)
+        column = wps.shape[0] > 1 and math.hypot(*(wps[1, :2] - wps[0, :2])) < flight.VERTICAL_H_M
+        # a planned takeoff column ends exactly where the plan says; otherwise climb at least
+        # to the vehicle's takeoff altitude
+        alt = first_alt if column else max(float(vehicle.takeoff_altitude_m), first_alt)
         add(
             CMD_NAV_TAKEOFF,
             FRAME_GLOBAL_RELATIVE_ALT_INT,
@@ -251,11 +260,15 @@ def mission_items_from_waypoints(
         )
     add(CMD_DO_CHANGE_SPEED, FRAME_MISSION, (1, float(cruise_speed_mps), -1, 0))
     first = 0 if include_start else 1
-    for k in range(first, wps.shape[0]):
+    # a final landing column is the NAV_LAND itself (it descends vertically from the goal)
+    land_column = vehicle.final_action == "land" and flight.landing_column(wps)
+    last = wps.shape[0] - 1 if land_column else wps.shape[0]
+    hold = flight.holds(wps, float(vehicle.speed_max_mps))
+    for k in range(first, last):
         add(
             CMD_NAV_WAYPOINT,
             FRAME_GLOBAL_RELATIVE_ALT_INT,
-            (0, float(vehicle.acceptance_radius_m), 0, nan),
+            (flight.STOP_HOLD_S if hold[k] else 0, float(vehicle.acceptance_radius_m), 0, nan),
             deg_e7(lla[k, 0]),
             deg_e7(lla[k, 1]),
             float(wps[k, 2]),

@@ -102,6 +102,13 @@ def check_mission(
                 ("vehicles", i, "range_m"),
                 f"{v.range_m:.0f} m is shorter than the straight-line distance {straight:.0f} m from start to goal",
             )
+        if v.final_action == "rtl":
+            fail(
+                ("vehicles", i, "final_action"),
+                "final_action 'rtl' is not supported: the return home would be flown at the "
+                "autopilot's RTL altitude along a line the planner never checked; use 'land' "
+                "(at the goal) or 'loiter'",
+            )
         if v.takeoff_altitude_m > band[1]:
             fail(
                 ("vehicles", i, "takeoff_altitude_m"),

@@ -20,6 +20,8 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.planning import flight
+
 FloatArray = NDArray[np.float64]
 
 
@@ -72,14 +74,18 @@ def loiter_polygon(
 ) -> FloatArray:
     """Waypoints (n * vertices, 3) of n laps around a regular polygon that starts and ends at
     ``at_m`` (excluded at the start, included at each lap's end), tangent to ``heading``, with a
-    total length of exactly ``extra_m``."""
+    total length of ``extra_m`` (more when one lap at the turn radius is longer)."""
     k = vertices
     per_radius = 2 * k * math.sin(math.pi / k)  # perimeter / radius
     laps = max(1, math.ceil(extra_m / (per_radius * max_radius_m)))
     r = extra_m / (laps * per_radius)
-    while r < min_radius_m and laps > 1:
+    # the legs' distance from the centre (the inscribed radius) is what must not be tighter
+    # than the turn radius; a loiter shorter than one such lap is lengthened to one
+    r_min = min_radius_m / math.cos(math.pi / k)
+    while r < r_min and laps > 1:
         laps -= 1
         r = extra_m / (laps * per_radius)
+    r = max(r, r_min)
     h = np.asarray(heading[:2], dtype=float)
     n = float(np.hypot(*h))
     u = h / n if n > 1e-9 else np.array([1.0, 0.0])
@@ -128,16 +134,24 @@ def lengthen(
 
 
 def flight_time_s(
-    path_m: FloatArray, speed_mps: float, climb_rate_mps: float, descent_rate_mps: float
+    path_m: FloatArray,
+    speed_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    *,
+    stop_speed_mps: float | None = None,
+    from_rest: bool = True,
 ) -> float:
-    """Time to fly a polyline (K, 3) at ``speed_mps``: each leg takes its length over the speed,
-    or its height change over the climb or descent rate where that is longer (a steep leg is
-    flown at the vertical rate whatever the speed)."""
-    seg = np.diff(np.asarray(path_m, dtype=float).reshape(-1, 3), axis=0)
-    length = np.linalg.norm(seg, axis=1)
-    dz = seg[:, 2]
-    vertical_s = np.where(dz > 0, dz / climb_rate_mps, -dz / descent_rate_mps)
-    return float(np.maximum(length / max(speed_mps, 1e-9), vertical_s).sum())
+    """Time to arrival over a polyline (K, 3) at ``speed_mps``: the one flight-time model
+    (``planning.flight``: stops, acceleration, steep legs at the climb or descent rate)."""
+    return flight.arrival_time_s(
+        path_m,
+        speed_mps,
+        climb_rate_mps,
+        descent_rate_mps,
+        stop_speed_mps=stop_speed_mps,
+        from_rest=from_rest,
+    )
 
 
 def speed_for_time_mps(
@@ -147,22 +161,46 @@ def speed_for_time_mps(
     speed_max_mps: float,
     climb_rate_mps: float,
     descent_rate_mps: float,
+    *,
+    from_rest: bool = True,
 ) -> float:
     """The cruise speed within [min, max] whose ``flight_time_s`` over the path is ``time_s``
     (the limit that comes closest when none is): what keeps a flying team arriving together."""
-    w = np.asarray(path_m, dtype=float).reshape(-1, 3)
-    if len(w) < 2:
-        return float(speed_min_mps)
+    return flight.speed_for_time_mps(
+        path_m,
+        time_s,
+        speed_min_mps,
+        speed_max_mps,
+        climb_rate_mps,
+        descent_rate_mps,
+        from_rest=from_rest,
+    )
 
-    def duration_s(speed: float) -> float:
-        return flight_time_s(w, speed, climb_rate_mps, descent_rate_mps)
 
-    lo, hi = float(speed_min_mps), float(speed_max_mps)
-    if duration_s(hi) >= time_s:
-        return hi
-    if duration_s(lo) <= time_s:
-        return lo
-    for _ in range(40):  # the duration falls as the speed rises
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if duration_s(mid) > time_s else (lo, mid)
-    return 0.5 * (lo + hi)
+def coordinate_paths(
+    paths_m: Sequence[FloatArray],
+    vmin_mps: Sequence[float],
+    vmax_mps: Sequence[float],
+    climb_mps: Sequence[float],
+    descent_mps: Sequence[float],
+) -> Coordination | None:
+    """Eqs. 13-14 on the flight-time model instead of length over speed: the window is
+    ``[max_i T_i(Vmax_i), min_i T_i(Vmin_i)]``, its midpoint the arrival time, and each speed
+    the one whose model time is that arrival (None when the window is empty)."""
+    t_fast = [
+        flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
+        for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    t_slow = [
+        flight.arrival_time_s(w, a, c, d, stop_speed_mps=b)
+        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    lo, hi = max(t_fast), min(t_slow)
+    if lo > hi + 1e-6:
+        return None
+    t_r = 0.5 * (lo + hi)
+    speeds = tuple(
+        flight.speed_for_time_mps(w, t_r, a, b, c, d)
+        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
+    )
+    return Coordination(t_r, speeds, (lo, hi))

@@ -24,7 +24,7 @@ from numpy.typing import NDArray
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Vehicle
-from gcs_planner.planning import cooperation, separation
+from gcs_planner.planning import cooperation, flight, separation
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.flown import polyline_length
 from gcs_planner.planning.geometry import WorldGeometry
@@ -49,6 +49,7 @@ class Team:
     base: list[VehiclePlan | None] | None = None  # plans kept from before (emergency replanning)
     prefix: list[FloatArray | None] | None = None  # waypoints flown before a replanned path
     replanned: set[int] = field(default_factory=set)  # indices given a new path for separation
+    unloitered: dict[int, FloatArray] = field(default_factory=dict)  # paths before their loiter
 
     def cost(self, i: int) -> float:
         r = self.results[i]
@@ -64,50 +65,85 @@ def coordinate_team(
     config: PlannerConfig,
     active: Sequence[bool] | None = None,
 ) -> cooperation.Coordination:
-    """Speeds and the arrival time for the active vehicles; loiters the short paths if needed."""
+    """Speeds and the arrival time for the active vehicles (the flight-time model of
+    ``planning.flight``); loiters the short paths if needed. A vehicle loitered before gets its
+    path without that loiter back first, so loiters never stack."""
     act = list(active) if active is not None else [True] * len(team.vehicles)
     idx = [i for i, a in enumerate(act) if a]
-    vmin = [team.vehicles[i].speed_min_mps for i in idx]
-    vmax = [team.vehicles[i].speed_max_mps for i in idx]
+    vs = [team.vehicles[i] for i in idx]
+    vmin = [v.speed_min_mps for v in vs]
+    vmax = [v.speed_max_mps for v in vs]
+    climb = [v.climb_rate_mps for v in vs]
+    descent = [v.descent_rate_mps for v in vs]
+    for i in idx:
+        if i in team.unloitered:
+            team.waypoints[i] = team.unloitered.pop(i)
+            team.loiter[i] = 0.0
 
-    def lengths() -> list[float]:
-        return [polyline_length(team.waypoints[i]) for i in idx]
+    def coordinate() -> cooperation.Coordination | None:
+        return cooperation.coordinate_paths(
+            [team.waypoints[i] for i in idx], vmin, vmax, climb, descent
+        )
 
-    co = cooperation.coordinate(lengths(), vmin, vmax)
-    if co is None:
-        L = lengths()
-        extra = cooperation.required_extra_m(L, vmin, vmax, config.loiter_slack)
+    co = coordinate()
+    if co is not None:
+        return co
 
-        def clear(a: FloatArray, b: FloatArray) -> bool:
-            return bool((geometry.leg_margins(a, b) >= -config.flown_tolerance_m).all())
+    def clear(a: FloatArray, b: FloatArray) -> bool:
+        return bool((geometry.leg_margins(a, b) >= -config.flown_tolerance_m).all())
 
+    base = {i: team.waypoints[i] for i in idx}
+    lengths = [polyline_length(base[i]) for i in idx]
+    for attempt in range(4):
+        t_fast = max(
+            flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
+            for i, b, c, d in zip(idx, vmax, climb, descent, strict=True)
+        )
+        goal_s = t_fast * (1.0 + config.loiter_slack * (1 + attempt))
         for k, i in enumerate(idx):
-            if extra[k] <= 0:
+            v = vs[k]
+            t_slow = flight.arrival_time_s(
+                base[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
+            )
+            extra = (goal_s - t_slow) * vmin[k]
+            team.waypoints[i] = base[i]
+            team.unloitered.pop(i, None)
+            team.loiter[i] = 0.0
+            if extra <= 0:
                 continue
-            v = team.vehicles[i]
             got = cooperation.lengthen(
-                team.waypoints[i],
-                float(extra[k]),
-                v.turn_radius_m,
-                clear,
-                config.settings.altitude_min_m,
+                base[i], float(extra), v.turn_radius_m, clear, config.settings.altitude_min_m
             )
             if got is None:
                 raise InfeasibleMissionError(
-                    f"cannot arrive together: path lengths {min(L):.0f}-{max(L):.0f} m (ratio "
-                    f"{max(L) / min(L):.2f}) exceed the speed ratio allowed by the speed ranges, "
-                    f"and no clear loiter of {extra[k]:.0f} m fits along the path",
+                    f"cannot arrive together: path lengths {min(lengths):.0f}-{max(lengths):.0f} m "
+                    f"(ratio {max(lengths) / min(lengths):.2f}) exceed the speed ratio allowed by "
+                    f"the speed ranges, and no clear loiter of {extra:.0f} m fits along the path",
                     vehicle=v.name,
                 )
             team.waypoints[i] = got[0]
-            team.loiter[i] += float(extra[k])
+            team.unloitered[i] = base[i]
+            team.loiter[i] = polyline_length(got[0]) - polyline_length(base[i])
             team.notes.append(
-                f"{v.name}: loiter of {extra[k]:.0f} m added at waypoint {got[1]} to arrive together"
+                f"{v.name}: loiter of {team.loiter[i]:.0f} m added at waypoint {got[1]} to arrive "
+                "together"
             )
-        co = cooperation.coordinate(lengths(), vmin, vmax)
-        if co is None:  # pragma: no cover - lengthening is exact up to rounding
-            raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
-    return co
+        co = coordinate()
+        if co is not None:
+            return co
+    raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
+
+
+def _rates(team: Team, idx: Sequence[int]) -> list[tuple[float, float, float]]:
+    """(climb, descent, max speed) per active vehicle: what the 4D timeline is flown with."""
+    return [
+        (
+            team.vehicles[i].climb_rate_mps,
+            team.vehicles[i].descent_rate_mps,
+            team.vehicles[i].speed_max_mps,
+        )
+        for i in idx
+    ]
 
 
 def pick_replanned(team: Team, cands: list[int], i: int, j: int, sep: float) -> int:
@@ -118,7 +154,7 @@ def pick_replanned(team: Team, cands: list[int], i: int, j: int, sep: float) -> 
 
     def pinned(k: int, other: int) -> bool:
         w = team.waypoints[k]
-        ends = np.array([w[0], w[-1]])
+        ends = np.array([w[0], w[flight.arrival_index(w)], w[-1]])
         o = team.waypoints[other]
         d = separation.segment_distances(ends[:, None], ends[:, None], o[None, :-1], o[None, 1:])
         return bool(d.min() < sep)
@@ -226,7 +262,9 @@ def resolve_separation(
     tried: set[tuple[int, int, int]] = set()
     for rnd in range(config.separation_rounds):
         speeds = dict(zip(idx, co.speeds_mps, strict=True))
-        d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
+        d3, d4 = separation.pairwise(
+            [team.waypoints[i] for i in idx], [speeds[i] for i in idx], _rates(team, idx)
+        )
         metric = d3 if config.separation_rule == "3d" else d4
         if len(idx) < 2 or metric.min() >= sep:
             break
@@ -278,6 +316,7 @@ def resolve_separation(
         team.results[worse] = res
         team.waypoints[worse] = _with_prefix(team, worse, res)
         team.loiter[worse] = 0.0
+        team.unloitered.pop(worse, None)
         team.replanned.add(worse)
         where = (
             "between the other paths (in plan view)"
@@ -287,7 +326,9 @@ def resolve_separation(
         team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1}")
         co = coordinate_team(team, geometry, config, act)
     speeds = dict(zip(idx, co.speeds_mps, strict=True))
-    d3, d4 = separation.pairwise([team.waypoints[i] for i in idx], [speeds[i] for i in idx])
+    d3, d4 = separation.pairwise(
+        [team.waypoints[i] for i in idx], [speeds[i] for i in idx], _rates(team, idx)
+    )
     if len(idx) < 2:
         return co, float("inf"), float("inf")
     min3, min4 = float(d3.min()), float(d4.min())

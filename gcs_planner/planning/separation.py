@@ -10,6 +10,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.planning import flight
+
 FloatArray = NDArray[np.float64]
 
 
@@ -53,9 +55,18 @@ def path_distance(wa: FloatArray, wb: FloatArray) -> float:
     return float(d.min())
 
 
-def timeline(waypoints_m: FloatArray, speed_mps: float, t0_s: float = 0.0) -> FloatArray:
-    """Times (K,) at which a vehicle flying the legs at ``speed_mps`` reaches each waypoint."""
+Rates = tuple[float, float, float]  # climb, descent, max speed (decides the stops)
+
+
+def timeline(
+    waypoints_m: FloatArray, speed_mps: float, t0_s: float = 0.0, rates: Rates | None = None
+) -> FloatArray:
+    """Times (K,) at which a vehicle flying the legs at ``speed_mps`` reaches each waypoint:
+    the flight-time model (``planning.flight``) with ``rates``, else constant speed."""
     w = np.asarray(waypoints_m, dtype=float)
+    if rates is not None:
+        climb, descent, vmax = rates
+        return t0_s + flight.waypoint_times_s(w, speed_mps, climb, descent, stop_speed_mps=vmax)
     seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
     return t0_s + np.concatenate([[0.0], np.cumsum(seg)]) / max(speed_mps, 1e-9)
 
@@ -65,7 +76,12 @@ def _position(w: FloatArray, times: FloatArray, t: FloatArray) -> FloatArray:
 
 
 def closest_approach(
-    wa: FloatArray, va_mps: float, wb: FloatArray, vb_mps: float
+    wa: FloatArray,
+    va_mps: float,
+    wb: FloatArray,
+    vb_mps: float,
+    rates_a: Rates | None = None,
+    rates_b: Rates | None = None,
 ) -> tuple[float, float]:
     """(distance, time) of the 4D closest point of approach of two vehicles starting together.
 
@@ -73,7 +89,7 @@ def closest_approach(
     position is linear there and its minimum has a closed form."""
     a = np.asarray(wa, dtype=float)
     b = np.asarray(wb, dtype=float)
-    ta, tb = timeline(a, va_mps), timeline(b, vb_mps)
+    ta, tb = timeline(a, va_mps, rates=rates_a), timeline(b, vb_mps, rates=rates_b)
     ts = np.unique(np.concatenate([ta, tb]))
     pa, pb = _position(a, ta, ts), _position(b, tb, ts)
     r0 = (pa - pb)[:-1]
@@ -89,8 +105,11 @@ def closest_approach(
     return float(dist[i]), float(ts[i] + u[i] * (ts[i + 1] - ts[i]))
 
 
-def pairwise(paths: list[FloatArray], speeds_mps: list[float]) -> tuple[FloatArray, FloatArray]:
-    """Matrices (n, n) of 3D path distances and 4D closest approaches (inf on the diagonal)."""
+def pairwise(
+    paths: list[FloatArray], speeds_mps: list[float], rates: list[Rates] | None = None
+) -> tuple[FloatArray, FloatArray]:
+    """Matrices (n, n) of 3D path distances and 4D closest approaches (inf on the diagonal);
+    with ``rates`` the 4D timelines follow the flight-time model."""
     n = len(paths)
     d3 = np.full((n, n), np.inf)
     d4 = np.full((n, n), np.inf)
@@ -98,6 +117,11 @@ def pairwise(paths: list[FloatArray], speeds_mps: list[float]) -> tuple[FloatArr
         for j in range(i + 1, n):
             d3[i, j] = d3[j, i] = path_distance(paths[i], paths[j])
             d4[i, j] = d4[j, i] = closest_approach(
-                paths[i], speeds_mps[i], paths[j], speeds_mps[j]
+                paths[i],
+                speeds_mps[i],
+                paths[j],
+                speeds_mps[j],
+                rates[i] if rates else None,
+                rates[j] if rates else None,
             )[0]
     return d3, d4

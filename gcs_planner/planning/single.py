@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs_planner.mission.model import Vehicle
-from gcs_planner.planning import optimisers
+from gcs_planner.planning import flight, optimisers
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.cost import Evaluation, PathCost
 from gcs_planner.planning.encoding import Encoding
@@ -317,6 +317,8 @@ def finish(
         )
         keep = np.r_[True, np.linalg.norm(np.diff(wps, axis=0), axis=1) > 1e-6]
         wps = wps[keep]
+    wps = drop_close_waypoints(wps)
+    wps = with_landing_column(wps, cost.vehicle)
     margin = float(geo.leg_margins(wps[:-1], wps[1:]).min()) if len(wps) > 1 else 0.0
     return SingleResult(
         cost.vehicle,
@@ -332,3 +334,33 @@ def finish(
         evaluations,
         stats,
     )
+
+
+MIN_WAYPOINT_SPACING_M = 0.5  # closer waypoints are one (an upload of 0.06 m legs helps no one)
+
+
+def drop_close_waypoints(waypoints_m: FloatArray) -> FloatArray:
+    """The path without interior waypoints closer than ``MIN_WAYPOINT_SPACING_M`` to the one
+    kept before them (the last waypoint is the goal and always kept: the one before it goes)."""
+    w = np.asarray(waypoints_m, dtype=float)
+    if len(w) < 3:
+        return w
+    keep = [0]
+    for i in range(1, len(w) - 1):
+        if np.linalg.norm(w[i] - w[keep[-1]]) >= MIN_WAYPOINT_SPACING_M:
+            keep.append(i)
+    if len(keep) > 1 and np.linalg.norm(w[-1] - w[keep[-1]]) < MIN_WAYPOINT_SPACING_M:
+        keep.pop()
+    keep.append(len(w) - 1)
+    return w[keep]
+
+
+def with_landing_column(waypoints_m: FloatArray, vehicle: Vehicle) -> FloatArray:
+    """``final_action: land`` descends vertically from the goal to the ground: that column is a
+    leg of the flight like any other (checked, counted in separation, reported)."""
+    w = np.asarray(waypoints_m, dtype=float)
+    if vehicle.final_action != "land" or w[-1, 2] < flight.ON_GROUND_M:
+        return w
+    foot = w[-1].copy()
+    foot[2] = 0.0
+    return np.concatenate([w, foot[None]])

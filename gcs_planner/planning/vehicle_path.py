@@ -19,13 +19,14 @@ from numpy.typing import NDArray
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, Vehicle
-from gcs_planner.planning import corridor
+from gcs_planner.planning import corridor, flight
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
 
 FloatArray = NDArray[np.float64]
+ENDPOINT_TOLERANCE_M = 1e-6  # a start or goal inside the safety distance cannot be reached
 
 # The corridor search: an 8-connected grid whose free cells' centres keep the required clearance
 # plus sqrt(1/2) cell from the buildings (then every point of the cell would; the route's legs are
@@ -46,16 +47,32 @@ def geometry_for(mission: Mission, config: PlannerConfig) -> WorldGeometry:
 
 
 def check_endpoints(vehicle: Vehicle, start_m: FloatArray, geometry: WorldGeometry) -> None:
-    """Fail early, with a reason a user can act on, when no path can exist."""
+    """Fail early, with a reason a user can act on, when no path can exist: a start or goal
+    closer than the safety distance to a building (or in a zone), a landing column that is, a
+    straight distance beyond the range. ``gcs-planner check`` runs the same tests."""
     for label, p in (("start", start_m), ("goal", vehicle.goal_m)):
         pt = np.asarray(p, dtype=float)[None]
         m = float(geometry.leg_margins(pt, pt)[0])
-        if m < -0.5:
+        if m < -ENDPOINT_TOLERANCE_M:
             d = geometry.building_clearance(pt, 1000.0)
             raise InfeasibleMissionError(
                 f"{label} {np.round(p, 1).tolist()} is inside a keep-out volume or closer than the "
                 f"required clearance (building distance {d:.1f} m, required "
                 f"{geometry.building_required_m:.1f} m)",
+                vehicle=vehicle.name,
+            )
+    goal = np.asarray(vehicle.goal_m, dtype=float)
+    if vehicle.final_action == "land" and goal[2] >= flight.ON_GROUND_M:
+        foot = goal.copy()
+        foot[2] = 0.0
+        m = float(geometry.leg_margins(goal[None], foot[None])[0])
+        if m < -ENDPOINT_TOLERANCE_M:
+            d = geometry.building_clearance(np.stack([goal, foot]), 1000.0)
+            raise InfeasibleMissionError(
+                f"the landing column below the goal {np.round(goal, 1).tolist()} (final_action "
+                f"land descends vertically to the ground) enters a keep-out volume or comes "
+                f"closer than the required clearance (building distance {d:.1f} m, required "
+                f"{geometry.building_required_m:.1f} m); move the goal or use final_action loiter",
                 vehicle=vehicle.name,
             )
     direct = float(np.linalg.norm(vehicle.goal_m - start_m))

@@ -10,7 +10,13 @@ import pytest
 from gcs_planner.cli import main
 from gcs_planner.export.qgc_plan import read_qgc_plan
 from gcs_planner.export.wpl import parse_wpl
-from gcs_planner.mavlink.items import CMD_DO_CHANGE_SPEED, CMD_NAV_TAKEOFF, CMD_NAV_WAYPOINT
+from gcs_planner.mavlink.items import (
+    CMD_DO_CHANGE_SPEED,
+    CMD_NAV_LAND,
+    CMD_NAV_TAKEOFF,
+    CMD_NAV_WAYPOINT,
+)
+from gcs_planner.planning import flight
 
 MISSION = """
 name: cli-test
@@ -71,7 +77,9 @@ def test_report_has_the_documented_keys(out) -> None:
         assert len(v["waypoints_lla"]) == len(w)
         lat, lon, _ = v["waypoints_lla"][0]
         assert abs(lat - 47.397742) < 0.01 and abs(lon - 8.545594) < 0.01
-        assert v["length_m"] / v["cruise_speed_mps"] == pytest.approx(r["arrival_time_s"], rel=1e-3)
+        # the one flight-time model (climb 5, descent 3 m/s; stops decided at the 12 m/s top)
+        t = flight.arrival_time_s(w, v["cruise_speed_mps"], 5.0, 3.0, stop_speed_mps=12.0)
+        assert t == pytest.approx(r["arrival_time_s"], abs=0.01)
 
 
 def test_qgc_plan_and_wpl_parse_back(out) -> None:
@@ -83,7 +91,10 @@ def test_qgc_plan_and_wpl_parse_back(out) -> None:
         speed = next(it for it in items if it.command == CMD_DO_CHANGE_SPEED)
         assert speed.param2 == pytest.approx(v["cruise_speed_mps"], rel=1e-6)
         wps = [it for it in items if it.command == CMD_NAV_WAYPOINT]
-        assert len(wps) == len(v["waypoints_lla"]) - 1  # every waypoint after the start
+        # every waypoint after the start up to the goal; the landing column is the NAV_LAND
+        assert len(wps) == flight.arrival_index(np.array(v["waypoints_enu_m"]))
+        land = next(it for it in items if it.command == CMD_NAV_LAND)
+        assert land.lat_deg == pytest.approx(v["waypoints_lla"][-1][0], abs=1e-6)
         assert wps[-1].lat_deg == pytest.approx(v["waypoints_lla"][-1][0], abs=1e-6)
         assert len(circles) == 1 and not polygons
         text = (out / f"{v['name']}.waypoints").read_text()

@@ -8,7 +8,7 @@ from city_worlds import small_city_world
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
-from gcs_planner.planning import cooperation, separation
+from gcs_planner.planning import cooperation, flight, separation
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.emergency import VehicleState, affected_vehicles, replan
 from gcs_planner.planning.planner import geometry_for, plan
@@ -64,18 +64,40 @@ def test_empty_window_and_the_loiter_that_fixes_it() -> None:
 
 def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
     # 100 m level, then a 30 m descent over 10 m: at 5 m/s the descent takes 30 / 3 = 10 s, not
-    # its length over the speed (6.3 s)
+    # its length over the speed (6.3 s); the 72 deg corner is a stop (1 s hold), and each of the
+    # two stretches between stops pays v / a = 2 s to accelerate and brake
     w = np.array([[0.0, 0, 70], [100.0, 0, 70], [110.0, 0, 40]])
-    assert cooperation.flight_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0)
-    # the speed that makes it 40 s: the level leg gets the 30 s the descent leaves
-    v = cooperation.speed_for_time_mps(w, 40.0, 1.0, 12.0, 5.0, 3.0)
-    assert v == pytest.approx(100.0 / 30.0, rel=1e-6)
-    assert cooperation.flight_time_s(w, v, 5.0, 3.0) == pytest.approx(40.0, rel=1e-6)
-    # a plain length / time would have asked for 131.6 / 40 = 3.29 m/s and been late
-    assert v > np.linalg.norm(np.diff(w, axis=0), axis=1).sum() / 40.0
+    assert flight.stops(w, 5.0).tolist() == [True, True, True]
+    assert cooperation.flight_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0 + 4.0 + 1.0)
+    v = cooperation.speed_for_time_mps(w, 45.0, 1.0, 12.0, 5.0, 3.0)
+    assert cooperation.flight_time_s(w, v, 5.0, 3.0, stop_speed_mps=12.0) == pytest.approx(
+        45.0, rel=1e-6
+    )
+    # a plain length / time would have asked for 131.6 / 45 = 2.9 m/s and been late
+    assert v > np.linalg.norm(np.diff(w, axis=0), axis=1).sum() / 45.0
     # out of reach: the limits
     assert cooperation.speed_for_time_mps(w, 12.0, 1.0, 12.0, 5.0, 3.0) == 12.0
     assert cooperation.speed_for_time_mps(w, 1e4, 1.0, 12.0, 5.0, 3.0) == 1.0
+
+
+def test_shallow_corners_are_passed_sharp_ones_stopped_on() -> None:
+    # 5 deg at 12 m/s: arc radius 57.6 m cuts 0.05 m; 30 deg cuts 2 m > the 0.5 m budget
+    w = np.array([[0.0, 0, 50], [200.0, 0, 50], [400.0, 17.5, 50], [500.0, 75.2, 50]])
+    th = np.degrees(flight.turn_angles_rad(w))
+    assert th[1] == pytest.approx(5.0, abs=0.1) and th[2] == pytest.approx(25.0, abs=0.5)
+    assert flight.stops(w, 12.0).tolist() == [True, False, True, True]
+    assert flight.holds(w, 12.0).tolist() == [False, False, True, False]
+    # the time is one stretch to the stop, one after it, plus the hold
+    t = flight.waypoint_times_s(w, 10.0, 5.0, 3.0)
+    leg = np.linalg.norm(np.diff(w, axis=0), axis=1)
+    assert t[-1] == pytest.approx(leg.sum() / 10.0 + 2 * 10.0 / 2.5 + 1.0)
+
+
+def test_landing_column_is_flown_after_arrival() -> None:
+    w = np.array([[0.0, 0, 0], [0.0, 0, 30], [300.0, 0, 30], [300.0, 0, 0]])
+    assert flight.landing_column(w) and flight.arrival_index(w) == 2
+    # takeoff: 30 m at 5 m/s with 2.5 m/s/s (2 s of acceleration loss), then 300 m at 10 m/s
+    assert flight.arrival_time_s(w, 10.0, 5.0, 3.0) == pytest.approx(6.0 + 2.0 + 30.0 + 4.0)
 
 
 def test_loiter_polygon_is_closed_with_exact_length_and_min_radius() -> None:
@@ -146,13 +168,20 @@ def test_plan_is_feasible_with_clearance_on_the_flown_legs(city_plan) -> None:
         clear = geo.buildings.segment_clearance(w[:-1], w[1:], 50.0)
         assert clear.min() >= m.planner.building_safety_m - 0.3
         np.testing.assert_allclose(w[0], m.vehicle(vp.sysid).start_m)
-        np.testing.assert_allclose(w[-1], m.vehicle(vp.sysid).goal_m)
+        np.testing.assert_allclose(w[flight.arrival_index(w)], m.vehicle(vp.sysid).goal_m)
         assert vp.length_m == pytest.approx(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
     # one arrival time, speeds within limits
     for vp in p.vehicles:
         v = m.vehicle(vp.sysid)
         assert v.speed_min_mps - 1e-9 <= vp.cruise_speed_mps <= v.speed_max_mps + 1e-9
-        assert vp.length_m / vp.cruise_speed_mps == pytest.approx(p.arrival_time_s, rel=1e-6)
+        t = flight.arrival_time_s(
+            vp.waypoints_m,
+            vp.cruise_speed_mps,
+            v.climb_rate_mps,
+            v.descent_rate_mps,
+            stop_speed_mps=v.speed_max_mps,
+        )
+        assert t == pytest.approx(p.arrival_time_s, abs=0.01)
     # the rule: paths apart in 3D and the vehicles apart in 4D
     assert p.min_separation_m >= m.planner.separation_m
     assert p.min_approach_4d_m >= m.planner.separation_m
@@ -235,11 +264,21 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
     np.testing.assert_allclose(r.new_start_m[1], expect, atol=1e-6)
     np.testing.assert_allclose(new.waypoints_m[1], expect, atol=1e-6)
     assert new.min_no_fly_clearance_m >= -0.3 and new.feasible
-    np.testing.assert_allclose(new.waypoints_m[-1], m.vehicle(1).goal_m)
+    np.testing.assert_allclose(
+        new.waypoints_m[flight.arrival_index(new.waypoints_m)], m.vehicle(1).goal_m
+    )
     # every vehicle: remaining path from where it is, all arriving together
     for vpn, st in zip(r.plan.vehicles, states, strict=True):
         np.testing.assert_allclose(vpn.waypoints_m[0], st.position_m)
-        assert vpn.length_m / vpn.cruise_speed_mps == pytest.approx(r.plan.arrival_time_s, rel=1e-6)
+        v = m.vehicle(vpn.sysid)
+        t = flight.arrival_time_s(
+            vpn.waypoints_m,
+            vpn.cruise_speed_mps,
+            v.climb_rate_mps,
+            v.descent_rate_mps,
+            stop_speed_mps=v.speed_max_mps,
+        )
+        assert t == pytest.approx(r.plan.arrival_time_s, abs=0.01)
     assert set(r.affected) <= set(r.replanned)
     unaffected = [v for v in r.plan.vehicles if v.sysid not in r.replanned]
     for v in unaffected:

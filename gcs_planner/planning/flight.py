@@ -1,0 +1,261 @@
+"""PURE the one model of how a planned path is flown: where the vehicle stops, how long it takes.
+
+Everything that times or checks a flight uses this module: team coordination (one arrival time,
+a cruise speed each), the 4D separation timeline, the MAVLink item builder (which waypoints hold)
+and the daemon's in-flight arrival trim.
+
+Corners. ArduCopter rounds a pass-through waypoint (S-curves, WPNAV_ACCEL) instead of flying the
+polyline. A corner of 3D turn angle ``theta`` flown at ``v`` on an arc whose lateral
+acceleration stays within ``a`` has radius ``r = v^2 / a`` and leaves the polyline by at most
+``r (1 / cos(theta / 2) - 1)`` (the arc's midpoint to the vertex). A corner is passed through
+only when that cut, at the vehicle's *maximum* speed, is at most ``CORNER_CUT_BUDGET_M`` and the
+arc's tangent length ``r tan(theta / 2)`` fits in half of each adjacent leg; every other corner,
+and both ends of every vertical column, is a *stop*: the item gets a hold time (param1 =
+``STOP_HOLD_S``), which makes ArduCopter (and vehicles_sim) decelerate to rest on the waypoint, so
+the flown geometry is the checked polyline there. Flown clearance is then the planned clearance
+minus at most the corner budget and the tracking error: ``TRACKING_TOLERANCE_M`` in all.
+
+Time. Between two stops the vehicle accelerates from rest at ``ACCEL_MPS2``, cruises and
+brakes to rest again (a trapezoid profile: ``l / v + v / a``, or ``2 sqrt(l / a)`` when the
+stretch is too short to reach ``v``); each leg takes at least its height change over the climb
+or descent rate (a steep leg is flown at the vertical rate whatever the cruise speed); vertical
+columns are flown at the climb / descent rate with ``VERT_ACCEL_MPS2``; a stop corner adds its
+hold. The time is non-increasing in the cruise speed, so a speed for a given time is found by
+bisection. Arrival is at the last airborne waypoint: a final landing column (a vertical leg
+down to the ground) is flown after arrival.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+BoolArray = NDArray[np.bool_]
+
+ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL default, 250 cm/s/s
+VERT_ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL_Z default, 250 cm/s/s
+CORNER_CUT_BUDGET_M = 0.5  # a pass-through corner may leave the polyline by at most this
+TRACKING_TOLERANCE_M = 1.0  # flown clearance may undercut the planned safety by at most this
+STOP_HOLD_S = 1.0  # hold at a stop corner (ArduCopter stores whole seconds)
+VERTICAL_H_M = 0.5  # a leg with less horizontal extent than this is a vertical column
+ON_GROUND_M = 1.0  # below this a point is on the ground
+
+
+def _legs(w: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    seg = np.diff(w, axis=0)
+    return seg, np.linalg.norm(seg, axis=1), np.hypot(seg[:, 0], seg[:, 1])
+
+
+def turn_angles_rad(waypoints_m: FloatArray) -> FloatArray:
+    """The 3D turn angle at each waypoint (K,); 0 at both ends and beside zero-length legs."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    out = np.zeros(len(w))
+    if len(w) < 3:
+        return out
+    seg, length, _ = _legs(w)
+    u = seg / np.maximum(length, 1e-12)[:, None]
+    cos = np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0)
+    ok = (length[:-1] > 1e-9) & (length[1:] > 1e-9)
+    out[1:-1] = np.where(ok, np.arccos(cos), 0.0)
+    return out
+
+
+def corner_cut_m(
+    turn_rad: FloatArray, speed_mps: float, accel_mps2: float = ACCEL_MPS2
+) -> FloatArray:
+    """How far an arc at ``speed_mps`` within ``accel_mps2`` of lateral acceleration leaves the
+    corner's polyline (bound: arc midpoint to vertex); infinite for a reversal."""
+    th = np.asarray(turn_rad, dtype=float)
+    r = speed_mps**2 / accel_mps2
+    half = np.minimum(th / 2.0, math.pi / 2 - 1e-9)
+    return np.where(th >= math.pi - 1e-6, np.inf, r * (1.0 / np.cos(half) - 1.0))
+
+
+def corner_tangent_m(
+    turn_rad: FloatArray, speed_mps: float, accel_mps2: float = ACCEL_MPS2
+) -> FloatArray:
+    """Where that arc starts before (and ends after) the vertex, along each leg."""
+    th = np.asarray(turn_rad, dtype=float)
+    r = speed_mps**2 / accel_mps2
+    return r * np.tan(np.minimum(th / 2.0, math.pi / 2 - 1e-9))
+
+
+def landing_column(waypoints_m: FloatArray) -> bool:
+    """True when the path ends with a vertical leg down to the ground (flown after arrival)."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return False
+    d = w[-1] - w[-2]
+    return bool(
+        w[-1, 2] < ON_GROUND_M and d[2] < -ON_GROUND_M and math.hypot(d[0], d[1]) < VERTICAL_H_M
+    )
+
+
+def arrival_index(waypoints_m: FloatArray) -> int:
+    """Index of the waypoint whose reaching is arrival (the top of a final landing column)."""
+    n = len(np.asarray(waypoints_m).reshape(-1, 3))
+    return n - 2 if landing_column(waypoints_m) else n - 1
+
+
+def stops(
+    waypoints_m: FloatArray, speed_max_mps: float, accel_mps2: float = ACCEL_MPS2
+) -> BoolArray:
+    """Which waypoints (K,) the vehicle comes to rest on (see the module docstring)."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    k = len(w)
+    out = np.ones(k, dtype=bool)
+    if k < 3:
+        return out
+    _, length, horiz = _legs(w)
+    vertical = horiz < VERTICAL_H_M
+    th = turn_angles_rad(w)
+    cut = corner_cut_m(th, speed_max_mps, accel_mps2)
+    tan = corner_tangent_m(th, speed_max_mps, accel_mps2)
+    inner = np.arange(1, k - 1)
+    fits = tan[inner] <= 0.5 * np.minimum(length[inner - 1], length[inner])
+    passing = (cut[inner] <= CORNER_CUT_BUDGET_M) & fits
+    passing &= ~vertical[inner - 1] & ~vertical[inner]
+    out[inner] = ~passing
+    return out
+
+
+def holds(
+    waypoints_m: FloatArray, speed_max_mps: float, accel_mps2: float = ACCEL_MPS2
+) -> BoolArray:
+    """Which waypoints (K,) get a hold item (``STOP_HOLD_S``) to make the vehicle stop there:
+    the stop corners before arrival, but not the takeoff column's top (NAV_TAKEOFF ends at rest)
+    nor the ends of the path (the mission starts and ends at rest anyway)."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    out = stops(w, speed_max_mps, accel_mps2).copy()
+    out[0] = False
+    out[arrival_index(w) :] = False
+    if len(w) > 1 and math.hypot(*(w[1, :2] - w[0, :2])) < VERTICAL_H_M and w[0, 2] < ON_GROUND_M:
+        out[1] = False
+    return out
+
+
+def _stretch_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
+    """Rest-to-rest time over ``length_m`` at most ``speed_mps`` (trapezoid or triangle)."""
+    if length_m <= 0.0:
+        return 0.0
+    v, a = max(speed_mps, 1e-9), accel_mps2
+    if length_m >= v * v / a:
+        return length_m / v + v / a
+    return 2.0 * math.sqrt(length_m / a)
+
+
+def waypoint_times_s(
+    waypoints_m: FloatArray,
+    speed_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    *,
+    stop_speed_mps: float | None = None,
+    from_rest: bool = True,
+    accel_mps2: float = ACCEL_MPS2,
+) -> FloatArray:
+    """Times (K,) at which the vehicle reaches each waypoint, from 0 at the first.
+
+    ``stop_speed_mps`` decides the stop corners (default ``speed_mps``; the planner passes the
+    vehicle's maximum so the stops do not change with the assigned speed); ``from_rest=False``
+    for a vehicle already cruising at the first point (the daemon's remaining path)."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    k = len(w)
+    if k < 2:
+        return np.zeros(k)
+    seg, length, horiz = _legs(w)
+    dz = seg[:, 2]
+    vertical = horiz < VERTICAL_H_M
+    rate = np.where(dz > 0, climb_rate_mps, descent_rate_mps)
+    vert_s = np.abs(dz) / np.maximum(rate, 1e-9)
+    v = max(float(speed_mps), 1e-9)
+    leg_s = np.where(vertical, vert_s, np.maximum(length / v, vert_s))
+    sv = float(stop_speed_mps if stop_speed_mps is not None else speed_mps)
+    st = stops(w, sv, accel_mps2)
+    hold = holds(w, sv, accel_mps2)
+    # the acceleration loss of each stretch between stops, split over its first and last legs
+    extra = np.zeros(k - 1)
+    bounds = np.flatnonzero(st)
+    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+        legs = np.arange(a, b)
+        if vertical[legs].all():
+            r = float(rate[legs[0]])
+            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2) - float(
+                vert_s[legs].sum()
+            )
+        else:
+            lsum = float(length[legs].sum())
+            loss = _stretch_s(lsum, v, accel_mps2) - lsum / v
+            if a == 0 and not from_rest:
+                loss *= 0.5  # already cruising: only the braking at the stretch's end
+        loss = max(loss, 0.0)
+        extra[legs[0]] += 0.5 * loss
+        extra[legs[-1]] += 0.5 * loss
+        if hold[a]:
+            extra[legs[0]] += STOP_HOLD_S
+    return np.concatenate([[0.0], np.cumsum(leg_s + extra)])
+
+
+def arrival_time_s(
+    waypoints_m: FloatArray,
+    speed_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    *,
+    stop_speed_mps: float | None = None,
+    from_rest: bool = True,
+) -> float:
+    """Time from the first waypoint to arrival (``arrival_index``) under this model."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return 0.0
+    t = waypoint_times_s(
+        w,
+        speed_mps,
+        climb_rate_mps,
+        descent_rate_mps,
+        stop_speed_mps=stop_speed_mps,
+        from_rest=from_rest,
+    )
+    return float(t[arrival_index(w)])
+
+
+def speed_for_time_mps(
+    waypoints_m: FloatArray,
+    time_s: float,
+    speed_min_mps: float,
+    speed_max_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    *,
+    from_rest: bool = True,
+) -> float:
+    """The cruise speed in [min, max] whose ``arrival_time_s`` is ``time_s`` (the nearer limit
+    when none is); stops are decided at ``speed_max_mps``. Where several speeds give the time
+    (a path of short stretches stops gaining from speed) the lowest is returned."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    if len(w) < 2:
+        return float(speed_min_mps)
+
+    def duration_s(speed: float) -> float:
+        return arrival_time_s(
+            w,
+            speed,
+            climb_rate_mps,
+            descent_rate_mps,
+            stop_speed_mps=speed_max_mps,
+            from_rest=from_rest,
+        )
+
+    lo, hi = float(speed_min_mps), float(speed_max_mps)
+    if duration_s(hi) >= time_s:
+        return hi
+    if duration_s(lo) <= time_s:
+        return lo
+    for _ in range(50):  # the duration does not rise with the speed
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if duration_s(mid) > time_s else (lo, mid)
+    return 0.5 * (lo + hi)
