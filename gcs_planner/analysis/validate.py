@@ -1,0 +1,374 @@
+"""Independent validation of what a vehicle is told to fly: the exported MAVLink items.
+
+``flight_from_items`` reads the items a vehicle would store (the uploaded list, a QGC ``.plan``
+or a ``.waypoints`` file read back) into the whole flight: home on the ground, the takeoff
+column, every NAV_WAYPOINT (with its hold), the NAV_LAND column down to the ground or the final
+loiter, and the DO_CHANGE_SPEED cruise speed. ``validate`` then checks the team's flights with the
+exact tests of ``analysis.exact`` (no sampling, none of the planner's geometry code):
+
+- clearance to every building >= the building safety distance, zones (no-fly grown by their
+  margin, wind cylinders) not entered;
+- every pair of flights >= ``separation_m`` apart in 3D, and at the assigned speeds in time;
+- speeds within the vehicle's range; every leg within the climb angle (vertical legs only as the
+  first or last legs or at the goal), the ceiling kept;
+- pass-through corners: the corner cut at the vehicle's top speed within the corner budget;
+- timing: the arrival times (the documented flight-time model, re-derived here from the items)
+  of all vehicles within ``arrival_spread_s``.
+
+Positions come from degE7 latitude/longitude, so ``quantum_m`` (1 cm) of slack is allowed on
+every distance.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs_planner.analysis import exact
+from gcs_planner.mavlink.items import (
+    CMD_DO_CHANGE_SPEED,
+    CMD_NAV_LAND,
+    CMD_NAV_LOITER_UNLIM,
+    CMD_NAV_RETURN_TO_LAUNCH,
+    CMD_NAV_TAKEOFF,
+    CMD_NAV_WAYPOINT,
+    MissionItem,
+    has_home_placeholder,
+)
+from gcs_planner.mission.model import Mission, Vehicle
+from gcs_planner.world.geodesy import Origin, lla_to_enu
+
+FloatArray = NDArray[np.float64]
+
+# the documented flight model's constants (README "Flown as planned"), restated on purpose
+ACCEL_MPS2 = 2.5
+VERT_ACCEL_MPS2 = 2.5
+CORNER_BUDGET_M = 0.5
+
+
+@dataclass(frozen=True)
+class Flight:
+    """One vehicle's whole flight as its items say it."""
+
+    sysid: int
+    points_m: FloatArray  # (K, 3) ENU, home first
+    hold_s: FloatArray  # (K,) hold at each point
+    stop: NDArray[np.bool_]  # (K,) the vehicle is at rest there
+    speed_mps: float
+    arrival: int  # index of the arrival point
+    vertical: NDArray[np.bool_]  # (K - 1,) legs flown vertically
+
+
+@dataclass
+class Validation:
+    violations: list[str] = field(default_factory=list)
+    min_clearance_m: float = math.inf
+    min_zone_clearance_m: float = math.inf
+    min_separation_m: float = math.inf
+    min_approach_4d_m: float = math.inf
+    arrival_s: dict[int, float] = field(default_factory=dict)
+    length_m: dict[int, float] = field(default_factory=dict)
+
+    @property
+    def ok(self) -> bool:
+        return not self.violations
+
+
+def _en(item: MissionItem, origin: Origin) -> FloatArray:
+    return np.asarray(lla_to_enu([item.lat_deg, item.lon_deg, origin.alt_m], origin), float)[:2]
+
+
+def flight_from_items(items: Sequence[MissionItem], origin: Origin, vehicle: Vehicle) -> Flight:
+    """The whole flight the items command (see module docstring). Raises ValueError for item
+    lists this validator does not understand (an RTL, a mission without waypoints)."""
+    its = list(items)
+    if has_home_placeholder(its):
+        home_item, its = its[0], its[1:]
+        home = np.append(_en(home_item, origin), home_item.z - origin.alt_m)
+    else:
+        home = np.asarray(vehicle.start_m, dtype=float).copy()
+    pts = [home]
+    holds = [0.0]
+    stops = [True]
+    vertical: list[bool] = []
+    speed = math.nan
+    arrival = -1
+    for it in its:
+        if it.command == CMD_DO_CHANGE_SPEED:
+            speed = float(it.param2)
+        elif it.command == CMD_NAV_TAKEOFF:
+            top = pts[-1].copy()
+            top[2] = home[2] + float(it.z)
+            pts.append(top)
+            holds.append(0.0)
+            stops.append(True)
+            vertical.append(True)
+        elif it.command == CMD_NAV_WAYPOINT:
+            p = np.append(_en(it, origin), home[2] + float(it.z))
+            pts.append(p)
+            holds.append(float(it.param1))
+            stops.append(float(it.param1) > 0)
+            vertical.append(math.hypot(*(p[:2] - pts[-2][:2])) < 0.5)
+        elif it.command == CMD_NAV_LAND:
+            top = np.append(_en(it, origin), pts[-1][2])
+            if math.hypot(*(top[:2] - pts[-1][:2])) > 0.5:
+                pts.append(top)  # flown to at the current height first
+                holds.append(0.0)
+                stops.append(True)
+                vertical.append(False)
+            stops[-1] = True
+            arrival = len(pts) - 1
+            foot = pts[-1].copy()
+            foot[2] = home[2]
+            pts.append(foot)
+            holds.append(0.0)
+            stops.append(True)
+            vertical.append(True)
+        elif it.command == CMD_NAV_LOITER_UNLIM:
+            p = np.append(_en(it, origin), home[2] + float(it.z))
+            if np.linalg.norm(p - pts[-1]) > 0.5:
+                pts.append(p)
+                holds.append(0.0)
+                stops.append(True)
+                vertical.append(False)
+            stops[-1] = True
+        elif it.command == CMD_NAV_RETURN_TO_LAUNCH:
+            raise ValueError("an RTL return is not a planned path: not validated")
+    if len(pts) < 2:
+        raise ValueError("the items command no flight")
+    stops[-1] = True
+    if arrival < 0:
+        arrival = len(pts) - 1
+    # a point repeated (a NAV_WAYPOINT at the takeoff's top) is one point, at rest if either is
+    keep = [0]
+    for k in range(1, len(pts)):
+        if np.linalg.norm(pts[k] - pts[keep[-1]]) < 0.05:
+            stops[keep[-1]] = stops[keep[-1]] or stops[k]
+            holds[keep[-1]] = max(holds[keep[-1]], holds[k])
+            if arrival == k:
+                arrival = len(keep) - 1
+            continue
+        if arrival == k:
+            arrival = len(keep)
+        keep.append(k)
+    arrival = min(arrival, len(keep) - 1)
+    pts = [pts[k] for k in keep]
+    holds = [holds[k] for k in keep]
+    stops = [stops[k] for k in keep]
+    vertical = [math.hypot(*(b[:2] - a[:2])) < 0.5 for a, b in zip(pts[:-1], pts[1:], strict=True)]
+    return Flight(
+        vehicle.sysid,
+        np.array(pts),
+        np.array(holds),
+        np.array(stops),
+        speed,
+        arrival,
+        np.array(vertical, dtype=bool),
+    )
+
+
+def _stretch_s(length_m: float, v: float, a: float) -> float:
+    if length_m <= 0:
+        return 0.0
+    if length_m >= v * v / a:
+        return length_m / v + v / a
+    return 2.0 * math.sqrt(length_m / a)
+
+
+def times_s(f: Flight, vehicle: Vehicle) -> FloatArray:
+    """When each point is reached: the documented model, from the items' stops and holds."""
+    w = f.points_m
+    seg = np.diff(w, axis=0)
+    length = np.linalg.norm(seg, axis=1)
+    dz = seg[:, 2]
+    rate = np.where(dz > 0, vehicle.climb_rate_mps, vehicle.descent_rate_mps)
+    vert_s = np.abs(dz) / rate
+    v = f.speed_mps
+    t = [0.0]
+    stop_idx = np.flatnonzero(f.stop)
+    leg_t = np.where(f.vertical, vert_s, np.maximum(length / v, vert_s))
+    extra = np.zeros(len(seg))
+    for a, b in zip(stop_idx[:-1], stop_idx[1:], strict=True):
+        legs = np.arange(a, b)
+        if f.vertical[legs].all():
+            r = float(rate[legs[0]])
+            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2) - float(
+                vert_s[legs].sum()
+            )
+        else:
+            total = float(length[legs].sum())
+            loss = _stretch_s(total, v, ACCEL_MPS2) - total / v
+        extra[legs[0]] += 0.5 * max(loss, 0.0) + f.hold_s[a]
+        extra[legs[-1]] += 0.5 * max(loss, 0.0)
+    for k in range(len(seg)):
+        t.append(t[-1] + float(leg_t[k] + extra[k]))
+    return np.array(t)
+
+
+def _prism_clearance(
+    w: FloatArray, footprint: FloatArray, z0: float, z1: float, reach: float
+) -> float:
+    lo, hi = footprint.min(axis=0), footprint.max(axis=0)
+    best = math.inf
+    for a, b in zip(w[:-1], w[1:], strict=True):
+        # a box lower bound first: the exact test only where it can matter
+        sl, sh = np.minimum(a, b), np.maximum(a, b)
+        gap = np.maximum(0.0, np.maximum(np.r_[lo, z0] - sh, sl - np.r_[hi, z1]))
+        if float(np.linalg.norm(gap)) > reach:
+            continue
+        best = min(best, exact.segment_prism_m(a, b, footprint, z0, z1))
+    return best
+
+
+def _approach_4d(wa: FloatArray, ta: FloatArray, wb: FloatArray, tb: FloatArray) -> float:
+    """Closest approach of two piecewise-linear motions (each holds its last point after)."""
+    ts = np.unique(np.concatenate([ta, tb]))
+
+    def pos(w: FloatArray, t: FloatArray, at: FloatArray) -> FloatArray:
+        return np.stack([np.interp(at, t, w[:, k]) for k in range(3)], axis=-1)
+
+    r = pos(wa, ta, ts) - pos(wb, tb, ts)
+    best = float(np.linalg.norm(r, axis=1).min())
+    dr = np.diff(r, axis=0)
+    r0 = r[:-1]
+    dd = np.sum(dr * dr, axis=1)
+    u = np.where(dd > 0, np.clip(-np.sum(r0 * dr, axis=1) / np.where(dd > 0, dd, 1), 0, 1), 0)
+    if len(u):
+        best = min(best, float(np.linalg.norm(r0 + u[:, None] * dr, axis=1).min()))
+    return best
+
+
+def validate(
+    mission: Mission,
+    items: Mapping[int, Sequence[MissionItem]],
+    *,
+    quantum_m: float = 0.01,
+    arrival_spread_s: float = 1.0,
+    planned_arrival_s: float | None = None,
+) -> Validation:
+    """Check every vehicle's items (by sysid) against the mission (see module docstring)."""
+    out = Validation()
+    s = mission.planner
+    world = mission.world
+    flights: dict[int, Flight] = {}
+    for v in mission.vehicles:
+        try:
+            flights[v.sysid] = flight_from_items(items[v.sysid], mission.origin, v)
+        except ValueError as exc:
+            out.violations.append(f"{v.name}: {exc}")
+    tan = {v.sysid: math.tan(math.radians(v.max_climb_angle_deg)) for v in mission.vehicles}
+    timeline: dict[int, FloatArray] = {}
+    for v in mission.vehicles:
+        f = flights.get(v.sysid)
+        if f is None:
+            continue
+        w = f.points_m
+        out.length_m[v.sysid] = float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+        if not v.speed_min_mps - 1e-6 <= f.speed_mps <= v.speed_max_mps + 1e-6:
+            out.violations.append(
+                f"{v.name}: cruise speed {f.speed_mps:.2f} m/s outside "
+                f"[{v.speed_min_mps}, {v.speed_max_mps}]"
+            )
+        for k, (a, b) in enumerate(zip(w[:-1], w[1:], strict=True)):
+            h = math.hypot(*(b[:2] - a[:2]))
+            if f.vertical[k]:
+                if 0 < k < len(w) - 2 and not (k == f.arrival - 1 or k == 1):
+                    out.violations.append(f"{v.name}: vertical leg {k} in mid-flight")
+                continue
+            if abs(b[2] - a[2]) > tan[v.sysid] * h + 0.05:
+                out.violations.append(
+                    f"{v.name}: leg {k} climbs {math.degrees(math.atan2(abs(b[2] - a[2]), h)):.1f}"
+                    f" deg > {v.max_climb_angle_deg} deg"
+                )
+        if float(w[:, 2].max()) > s.altitude_max_m + quantum_m:
+            out.violations.append(
+                f"{v.name}: {w[:, 2].max():.1f} m above the {s.altitude_max_m} m ceiling"
+            )
+        # pass-through corners: the arc at the top speed within the budget
+        r = v.speed_max_mps**2 / ACCEL_MPS2
+        for k in range(1, len(w) - 1):
+            if f.stop[k]:
+                continue
+            d1, d2 = w[k] - w[k - 1], w[k + 1] - w[k]
+            c = float(np.dot(d1, d2) / max(np.linalg.norm(d1) * np.linalg.norm(d2), 1e-12))
+            th = math.acos(max(-1.0, min(1.0, c)))
+            cut = r * (1 / math.cos(min(th / 2, 1.5)) - 1)
+            tangent = r * math.tan(min(th / 2, 1.5))
+            fits = tangent <= 0.5 * min(np.linalg.norm(d1), np.linalg.norm(d2)) + quantum_m
+            if cut > CORNER_BUDGET_M + quantum_m or not fits:
+                out.violations.append(
+                    f"{v.name}: corner {k} ({math.degrees(th):.1f} deg) passed at "
+                    f"{v.speed_max_mps} m/s cuts {cut:.2f} m (budget {CORNER_BUDGET_M} m)"
+                )
+        # clearance (buildings) and zones, exact
+        reach = s.building_safety_m + 1.0
+        for bld in world.buildings:
+            fp = np.asarray(bld.footprint_m, dtype=float)
+            c = _prism_clearance(w, fp, 0.0, float(bld.height_m), reach)
+            out.min_clearance_m = min(out.min_clearance_m, c)
+            if c < s.building_safety_m - quantum_m:
+                out.violations.append(
+                    f"{v.name}: {c:.2f} m from building {bld.name or '?'} "
+                    f"({s.building_safety_m} m required)"
+                )
+        for z in world.no_fly_zones:
+            if z.is_circle:
+                assert z.center_m is not None and z.radius_m is not None
+                c = min(
+                    exact.segment_cylinder_m(a, b, z.center_m, z.radius_m, z.floor_m, z.ceiling_m)
+                    for a, b in zip(w[:-1], w[1:], strict=True)
+                )
+            else:
+                c = _prism_clearance(
+                    w, z.outline_m(), z.floor_m, z.ceiling_m, s.no_fly_margin_m + 1.0
+                )
+            out.min_zone_clearance_m = min(out.min_zone_clearance_m, c)
+            if c < s.no_fly_margin_m - quantum_m:
+                out.violations.append(
+                    f"{v.name}: {c:.2f} m from no-fly zone {z.name} ({s.no_fly_margin_m} m kept)"
+                )
+        for wz in world.wind_zones:
+            c = min(
+                exact.segment_cylinder_m(a, b, wz.center_m, wz.radius_m, wz.floor_m, wz.ceiling_m)
+                for a, b in zip(w[:-1], w[1:], strict=True)
+            )
+            if c < -quantum_m:
+                out.violations.append(f"{v.name}: enters wind zone {wz.name or '?'}")
+        timeline[v.sysid] = times_s(f, v)
+        out.arrival_s[v.sysid] = float(timeline[v.sysid][f.arrival])
+    # separation, 3D and in time
+    ids = sorted(flights)
+    names = {v.sysid: v.name for v in mission.vehicles}
+    for i, a in enumerate(ids):
+        for b in ids[i + 1 :]:
+            wa, wb = flights[a].points_m, flights[b].points_m
+            d = exact.segment_segment_m(
+                wa[:-1, None], wa[1:, None], wb[None, :-1], wb[None, 1:]
+            ).min()
+            out.min_separation_m = min(out.min_separation_m, float(d))
+            if d < s.separation_m - quantum_m:
+                out.violations.append(
+                    f"{names[a]}/{names[b]}: flights {d:.2f} m apart ({s.separation_m} m required)"
+                )
+            d4 = _approach_4d(wa, timeline[a], wb, timeline[b])
+            out.min_approach_4d_m = min(out.min_approach_4d_m, d4)
+            if d4 < s.separation_m - quantum_m:
+                out.violations.append(
+                    f"{names[a]}/{names[b]}: vehicles {d4:.2f} m apart in time "
+                    f"({s.separation_m} m required)"
+                )
+    if len(out.arrival_s) > 1:
+        spread = max(out.arrival_s.values()) - min(out.arrival_s.values())
+        if spread > arrival_spread_s:
+            out.violations.append(f"arrivals spread {spread:.2f} s (> {arrival_spread_s} s)")
+    if planned_arrival_s is not None:
+        for sid, t in out.arrival_s.items():
+            if abs(t - planned_arrival_s) > arrival_spread_s:
+                out.violations.append(
+                    f"{names[sid]}: arrives at {t:.1f} s, the plan says {planned_arrival_s:.1f} s"
+                )
+    return out
