@@ -210,6 +210,14 @@ async def run_demo(
             f"entered a no-fly zone: {sum(v['entered_no_fly_zone'] for v in report['vehicles'])}; "
             f"closest two vehicles came (telemetry): {report.get('flown_min_separation_m')} m"
         )
+    fs = report["flown_safety"]
+    if fs["ok"]:
+        say(
+            f"flown safety ok: every track kept the safety distances within the "
+            f"{fs['tracking_tolerance_m']} m tracking tolerance"
+        )
+    else:
+        say("UNSAFE FLIGHT: " + "; ".join(fs["violations"]))
     written = ["report.json", *(["replan.png"] if orch.replans else []), "flight.png"]
     say(f"wrote {', '.join(str(out / n) for n in written)}")
     if not orch.replans:
@@ -279,12 +287,17 @@ def _full_report(
     orch: Any, report: dict[str, Any], snapshot: Any, speedup: float, out: Path, plan_wall_s: float
 ) -> dict[str, Any]:
     """The planner's report.json of the launched plan, plus what happened in flight."""
+    from gcs_planner.analysis.flown import flown_safety
     from gcs_planner.daemon.figures import replan_figure
     from gcs_planner.export.plots import write_replan_png
     from gcs_planner.export.report import report as plan_report
 
     doc = plan_report(orch.mission, orch.initial_plan, wall_time_s=plan_wall_s)
     flight = {v["sysid"]: v for v in report["vehicles"]}
+    safety = flown_safety(orch.mission, orch.trajectories)
+    for msg in safety.violations:
+        log.error("unsafe flight: %s", msg)
+    doc["flown_safety"] = safety.as_dict()
     for v in doc["vehicles"]:
         f = flight[v["sysid"]]
         v.update(
@@ -304,6 +317,10 @@ def _full_report(
             }
         )
         v["final_cruise_speed_mps"] = f["cruise_speed_mps"]
+        sid = v["sysid"]
+        v["flown_min_clearance_exact_m"] = doc["flown_safety"]["min_clearance_m"].get(str(sid))
+        v["flown_min_separation_m"] = doc["flown_safety"]["min_separation_m"].get(str(sid))
+        v["flown_safe"] = not any(x.startswith(f"{v['name']} ") for x in safety.violations)
     doc["events"] = [
         {**e, "replan_latency_s": e.get("replan_latency_s")}
         for e in report["events"]
@@ -367,4 +384,5 @@ def run(args: argparse.Namespace) -> int:
         )
     )
     ok = all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"])
-    return 0 if ok else 1
+    # an unsafe flight is an error, never a silent exit 0
+    return 0 if ok and report["flown_safety"]["ok"] else 1

@@ -1,0 +1,47 @@
+"""Flown safety from telemetry tracks: exact closest approaches, and what counts as unsafe."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from gcs_planner.analysis.flown import flown_safety
+from gcs_planner.mission import load
+
+
+def _track(points, t0=0.0, dt=1.0):
+    return [(t0 + k * dt, *p) for k, p in enumerate(points)]
+
+
+def test_a_track_through_a_building_and_a_near_miss_are_violations() -> None:
+    m = load("small")
+    b = m.world.buildings[0]
+    fp = np.asarray(b.footprint_m, float)
+    lo, hi = fp.min(axis=0), fp.max(axis=0)
+    y = 0.5 * (lo[1] + hi[1])
+    low = 0.5 * b.height_m
+    # straight through the building at half its height
+    xs = np.linspace(lo[0] - 40, hi[0] + 40, 60)
+    through = _track([(x, y, low) for x in xs])
+    fs = flown_safety(replace(m, vehicles=m.vehicles[:1]), {1: through})
+    assert not fs.ok and fs.clearance_m[1] < 0
+    # 7.5 m beside it (8 m safety, 1 m tolerance): fine; 6.5 m: unsafe
+    for gap, ok in ((7.5, True), (6.5, False)):
+        beside = _track([(x, hi[1] + gap, low) for x in xs])
+        fs = flown_safety(replace(m, vehicles=m.vehicles[:1]), {1: beside})
+        assert fs.clearance_m[1] == pytest.approx(gap, abs=1e-6)
+        assert fs.ok is ok
+
+
+def test_separation_is_in_time_not_only_in_space() -> None:
+    m = load("small")
+    m = replace(m, world=replace(m.world, buildings=()))
+    a = _track([(0, 0, 50), (100, 0, 50)], dt=10)
+    b = _track([(50, -50, 50), (50, 50, 50)], dt=10)  # both at (50, 0) at t = 5 s
+    fs = flown_safety(m, {1: a, 2: b})
+    assert fs.separation_m[1] == pytest.approx(0.0, abs=1e-9) and not fs.ok
+    late = _track([(50, -50, 50), (50, 50, 50)], t0=100, dt=10)
+    fs = flown_safety(m, {1: a + [(200.0, 100, 0, 50)], 2: [(0.0, 50, -50, 50)] + late})
+    assert fs.separation_m[1] > 40 and fs.ok
