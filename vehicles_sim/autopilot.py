@@ -52,6 +52,8 @@ __all__ = [
 ON_GROUND_M = 0.05
 TAKEOFF_TOLERANCE_M = 0.5
 HOLD_CAPTURE_MPS = 0.5
+BLEND_MAX_TURN_RAD = math.radians(60.0)  # corners blended into the next leg up to this turn
+STOP_TURN_RAD = math.radians(120.0)  # ... and braked to rest from this turn on
 
 
 def _dist_h(a: np.ndarray, b: np.ndarray) -> float:
@@ -327,10 +329,20 @@ class Autopilot:
                 return nxt.command == it.NAV_WAYPOINT
         return False
 
+    def _next_waypoint_target(self, seq: int) -> np.ndarray | None:
+        for nxt in self.items[seq + 1 :]:
+            if nxt.command in it.NAV_COMMANDS:
+                return self._item_target(nxt) if nxt.command == it.NAV_WAYPOINT else None
+        return None
+
     def _start_nav(self, item: it.MissionItem, now: float) -> None:
         assert self.home_m is not None
-        radius = item.param2 if item.command == it.NAV_WAYPOINT and item.param2 > 0.0 else 0.0
-        radius = radius or self.params.get("WPNAV_RADIUS", 200.0) / 100.0
+        # ArduCopter ignores the item's acceptance radius (stored as 0): WPNAV_RADIUS applies
+        radius = self.params.get("WPNAV_RADIUS", 200.0) / 100.0
+        # the leg starts at the previous waypoint when sequencing, where the vehicle is otherwise
+        # (a restart of the same item after a mission change, a jump, the first item)
+        sequencing = self.nav is not None and self.nav.seq < item.seq
+        prev = self.nav.target_m.copy() if sequencing and self.nav else self.pos_m.copy()
         if item.command == it.NAV_TAKEOFF:
             target = self.pos_m.copy()
             alt = float(item.z) if math.isfinite(item.z) else 0.0
@@ -341,7 +353,19 @@ class Autopilot:
         elif item.command == it.NAV_WAYPOINT:
             hold = max(0.0, float(item.param1))
             stop = hold > 0.0 or not self._next_nav_is_waypoint(item.seq)
-            self.nav = NavLeg(item.seq, item.command, self._item_target(item), radius, hold, stop)
+            target = self._item_target(item)
+            self.nav = NavLeg(item.seq, item.command, target, radius, hold, stop, origin_m=prev)
+            nxt = None if stop else self._next_waypoint_target(item.seq)
+            if nxt is not None:  # a pass-through corner: the turn's arc starts before it
+                a, b = target - prev, nxt - target
+                na, nb = float(np.linalg.norm(a)), float(np.linalg.norm(b))
+                if na > 1e-6 and nb > 1e-6:
+                    th = math.acos(max(-1.0, min(1.0, float(np.dot(a, b)) / (na * nb))))
+                    if th <= BLEND_MAX_TURN_RAD:
+                        self.nav.turn_k = math.tan(th / 2.0)
+                        self.nav.blend_max_m = 0.5 * min(na, nb)
+                    elif th >= STOP_TURN_RAD:  # nearly a reversal: the corner speed is ~0
+                        self.nav.stop = True
         elif item.command in (it.NAV_LOITER_TIME, it.NAV_LOITER_UNLIM):
             hold = float(item.param1) if item.command == it.NAV_LOITER_TIME else float("inf")
             hold = hold if hold == float("inf") or math.isfinite(hold) else 0.0
@@ -479,12 +503,30 @@ class Autopilot:
         # WAYPOINT, LOITER_TIME, LOITER_UNLIM
         p, q = self.pos_m, nav.target_m
         dist = math.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
-        if nav.t_arrived is None and dist <= nav.radius_m:
+        reach = nav.radius_m
+        if not nav.stop and nav.turn_k > 0.0:
+            # ArduCopter's S-curve blends into the next leg where an arc within WPNAV_ACCEL of
+            # lateral acceleration at the current speed would start: r tan(turn / 2), r = v^2 / a
+            v_h = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
+            accel = self.params.get("WPNAV_ACCEL", 250.0) / 100.0
+            arc = min(v_h * v_h / max(accel, 0.1) * nav.turn_k, nav.blend_max_m)
+            reach = max(reach, arc)
+        # a hold counts from when the vehicle is at rest on the waypoint (the S-curve ends
+        # there), not from when it comes within the radius still braking
+        v_now = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
+        settled = nav.hold_s <= 0.0 or v_now < HOLD_CAPTURE_MPS
+        if nav.t_arrived is None and dist <= reach and settled:
             nav.t_arrived = now
         if nav.t_arrived is not None and now - nav.t_arrived >= nav.hold_s:
             self._finish_nav(now)
             return self._update_auto_next(now, on_ground)
-        return self._fly(nav.target_m, self.speed_mps, nav.stop or nav.t_arrived is not None)
+        return Guidance(
+            np.asarray(nav.target_m, dtype=float),
+            float(self.speed_mps),
+            nav.stop or nav.t_arrived is not None,
+            True,
+            nav.origin_m if nav.command == it.NAV_WAYPOINT else None,
+        )
 
     def _update_auto_next(self, now: float, on_ground: bool) -> Guidance:
         if self.running and self.nav is not None:

@@ -28,6 +28,7 @@ class Guidance:
     speed_mps: float
     stop: bool
     active: bool
+    origin_m: np.ndarray | None = None  # start of the leg to track (None: fly at the target)
 
 
 @dataclass(frozen=True)
@@ -70,3 +71,6 @@ class NavLeg:
     stop: bool
     phase: str = "go"
     t_arrived: float | None = None
+    origin_m: np.ndarray | None = None  # where the leg starts (the previous waypoint)
+    turn_k: float = 0.0  # tan(turn / 2) at the next waypoint: the arc starts v^2 / a * this early
+    blend_max_m: float = 0.0  # ... but no earlier than half of either leg

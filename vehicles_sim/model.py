@@ -182,26 +182,58 @@ def step(
     return replace(state, pos_m=pos, vel_mps=vel, yaw_rad=yaw % (2.0 * np.pi), gust_mps=gust)
 
 
+CARROT_S = 1.0  # how far ahead on the leg a tracking vehicle aims, in seconds of flight
+CARROT_MIN_M = 3.0
+
+
+def _carrot(
+    pos_m: FloatArray, origin_m: FloatArray, target_m: FloatArray, speed_mps: FloatArray
+) -> FloatArray:
+    """Aim points (n, 3): the projection on origin -> target, advanced along it, capped at the
+    target; rows without an origin (NaN) or with a degenerate leg aim at the target."""
+    leg = target_m - origin_m
+    length = np.linalg.norm(leg, axis=1)
+    ok = np.isfinite(origin_m).all(axis=1) & (length > 1e-6)
+    safe = np.where(ok, length, 1.0)
+    u = leg / safe[:, None]
+    along = np.einsum("ij,ij->i", np.nan_to_num(pos_m - origin_m), np.nan_to_num(u))
+    ahead = np.maximum(CARROT_MIN_M, CARROT_S * np.asarray(speed_mps, dtype=float))
+    s = np.clip(along + ahead, 0.0, safe)
+    aim = np.nan_to_num(origin_m) + s[:, None] * np.nan_to_num(u)
+    return np.where(ok[:, None], aim, target_m)
+
+
 def pursuit_velocity(
     state: FleetState,
     target_m: FloatArray,
     speed_mps: FloatArray,
     stop_at_target: NDArray[np.bool_],
     active: NDArray[np.bool_],
+    origin_m: FloatArray | None = None,
 ) -> FloatArray:
     """Velocity commands that fly each vehicle straight at its target point (vectorised).
 
     Horizontal speed is ``speed_mps``, reduced near targets where the vehicle must stop so it
     arrives at rest (sqrt(2 a d)); the vertical rate closes the height error proportionally.
     Inactive vehicles (disarmed, landed) get zero.
+    With ``origin_m`` (leg starts, NaN rows for none) a vehicle tracks the straight leg from its
+    origin to its target, as ArduCopter's WPNav does, instead of flying at the target from
+    wherever it is: it aims at a carrot ``CARROT_S`` seconds ahead of its projection on the leg
+    (never past the target), so a cross-track error (a push, a turn) is flown back onto the leg.
     """
-    delta = np.asarray(target_m, dtype=float) - state.pos_m
+    target = np.asarray(target_m, dtype=float)
+    aim = target
+    if origin_m is not None:
+        aim = _carrot(state.pos_m, np.asarray(origin_m, dtype=float), target, speed_mps)
+    to_target = target - state.pos_m
+    delta = aim - state.pos_m
     dist_h = np.hypot(delta[:, 0], delta[:, 1])
+    dist_target_h = np.hypot(to_target[:, 0], to_target[:, 1])
     dz = delta[:, 2]
     speed = np.minimum(np.asarray(speed_mps, dtype=float), state.speed_max_mps)
     stop = np.asarray(stop_at_target, dtype=bool)
-    brake = np.sqrt(2.0 * state.accel_mps2 * 0.8 * dist_h)
-    speed = np.where(stop, np.minimum(speed, np.minimum(brake, dist_h / 0.5)), speed)
+    brake = np.sqrt(2.0 * state.accel_mps2 * 0.8 * dist_target_h)
+    speed = np.where(stop, np.minimum(speed, np.minimum(brake, dist_target_h / 0.5)), speed)
     # Fly a straight 3-D line: the horizontal part waits for the vertical part when the height
     # to gain or lose is large, so a vehicle does not arrive above or below its target and orbit.
     rate_z = np.where(dz >= 0.0, state.climb_rate_mps, state.descent_rate_mps)

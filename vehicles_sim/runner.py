@@ -228,7 +228,10 @@ class Simulation:
         speeds = np.array([g.speed_mps for g in guidance])
         stops = np.array([g.stop for g in guidance], dtype=bool)
         active = np.array([g.active for g in guidance], dtype=bool)
-        cmd = model.pursuit_velocity(fleet, targets, speeds, stops, active)
+        origins = np.array(
+            [g.origin_m if g.origin_m is not None else np.full(3, np.nan) for g in guidance]
+        ).reshape(-1, 3)
+        cmd = model.pursuit_velocity(fleet, targets, speeds, stops, active, origins)
         self.fleet = model.step(
             fleet, model.Commands(cmd), self.cfg.physics_dt_s, self.wind, self.rng
         )

@@ -9,8 +9,8 @@ exact tests of ``analysis.exact`` (no sampling, none of the planner's geometry c
 - clearance to every building >= the building safety distance, zones (no-fly grown by their
   margin, wind cylinders) not entered;
 - every pair of flights >= ``separation_m`` apart in 3D, and at the assigned speeds in time;
-- speeds within the vehicle's range; every leg within the climb angle (vertical legs only as the
-  first or last legs or at the goal), the ceiling kept;
+- speeds within the vehicle's range; every leg within the climb angle (a vertical leg only
+  between two stops), the ceiling kept;
 - pass-through corners: the corner cut at the vehicle's top speed within the corner budget;
 - timing: the arrival times (the documented flight-time model, re-derived here from the items)
   of all vehicles within ``arrival_spread_s``.
@@ -276,8 +276,8 @@ def validate(
         for k, (a, b) in enumerate(zip(w[:-1], w[1:], strict=True)):
             h = math.hypot(*(b[:2] - a[:2]))
             if f.vertical[k]:
-                if 0 < k < len(w) - 2 and not (k == f.arrival - 1 or k == 1):
-                    out.violations.append(f"{v.name}: vertical leg {k} in mid-flight")
+                if not (f.stop[k] and f.stop[k + 1]):  # a column's ends must not be rounded
+                    out.violations.append(f"{v.name}: vertical leg {k} entered or left in motion")
                 continue
             if abs(b[2] - a[2]) > tan[v.sysid] * h + 0.05:
                 out.violations.append(

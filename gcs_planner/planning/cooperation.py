@@ -107,6 +107,7 @@ def lengthen(
     min_radius_m: float,
     legs_clear: Callable[[FloatArray, FloatArray], bool],
     altitude_min_m: float,
+    vertices: int = 12,
 ) -> tuple[FloatArray, int] | None:
     """Insert a clear loiter of ``extra_m`` into a flown path (K, 3); returns (new waypoints,
     index of the waypoint the loiter starts at) or None. Tried at each airborne waypoint, the
@@ -124,6 +125,7 @@ def lengthen(
                     heading,
                     extra_m,
                     min_radius_m,
+                    vertices=vertices,
                     side=side,
                     max_radius_m=max(max_r, min_radius_m),
                 )

@@ -111,8 +111,10 @@ def coordinate_team(
             team.loiter[i] = 0.0
             if extra <= 0:
                 continue
+            # corners passed through at the top speed: the loiter adds length, not stops
+            k_vert, r_min = flight.loiter_shape(v.speed_max_mps, v.turn_radius_m)
             got = cooperation.lengthen(
-                base[i], float(extra), v.turn_radius_m, clear, config.settings.altitude_min_m
+                base[i], float(extra), r_min, clear, config.settings.altitude_min_m, k_vert
             )
             if got is None:
                 raise InfeasibleMissionError(

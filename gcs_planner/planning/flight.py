@@ -122,6 +122,16 @@ def stops(
     return out
 
 
+def loiter_shape(speed_max_mps: float, turn_radius_m: float) -> tuple[int, float]:
+    """(vertices, inscribed radius) of a loiter polygon whose corners are all passed through at
+    the top speed (each within the corner budget, each arc fitting its sides) and no tighter
+    than the turn radius."""
+    r = speed_max_mps**2 / ACCEL_MPS2
+    half = math.acos(1.0 / (1.0 + CORNER_CUT_BUDGET_M / r))
+    k = max(12, math.ceil(math.pi / (0.95 * half)))
+    return k, max(turn_radius_m, 1.02 * r)
+
+
 def holds(
     waypoints_m: FloatArray, speed_max_mps: float, accel_mps2: float = ACCEL_MPS2
 ) -> BoolArray:
