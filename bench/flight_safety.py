@@ -65,7 +65,9 @@ def offline(missions: int, seeds: int, vehicles: int | None, first: int) -> None
                 continue
             t_plan.append(time.perf_counter() - t0)
             planned += 1
-            items = {vp.sysid: mission_items(vp, m.vehicle(vp.sysid), m.origin) for vp in p.vehicles}
+            items = {
+                vp.sysid: mission_items(vp, m.vehicle(vp.sysid), m.origin) for vp in p.vehicles
+            }
             r = validate(m, items, planned_arrival_s=p.arrival_time_s)
             violations += len(r.violations)
             arr = list(r.arrival_s.values())
@@ -100,7 +102,9 @@ def flown(losses: list[float], runs: int, speedup: float) -> None:
             m = load("small")
             with tempfile.TemporaryDirectory() as out:
                 rep = asyncio.run(
-                    run_demo(m, out=Path(out), speedup=speedup, loss=loss, quiet=True, timeout_s=400)
+                    run_demo(
+                        m, out=Path(out), speedup=speedup, loss=loss, quiet=True, timeout_s=400
+                    )
                 )
             fs = rep["flown_safety"]
             arr = [v["arrival_time_s"] for v in rep["vehicles"] if v["arrival_time_s"] is not None]
@@ -149,7 +153,9 @@ def ratio(missions: int, first: int) -> None:
             )
             out.append(length / ref.upper_m)
             print(f"{m.name} {v.name}: {length:.0f} m / {ref.upper_m:.0f} m = {out[-1]:.3f}")
-    print(f"length / reference upper bound: median {statistics.median(out):.3f}, max {max(out):.3f}")
+    print(
+        f"length / reference upper bound: median {statistics.median(out):.3f}, max {max(out):.3f}"
+    )
 
 
 def main() -> None:

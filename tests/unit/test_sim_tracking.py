@@ -43,8 +43,12 @@ def _fly(points, hold_at=(), speed=12.0, wind=None, seconds=400.0, kick_m=None):
         g = ap.update(t, state.pos_m[0], state.vel_mps[0])
         origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
         cmd = model.pursuit_velocity(
-            state, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
-            np.array([g.active]), origin,
+            state,
+            g.target_m[None],
+            np.array([g.speed_mps]),
+            np.array([g.stop]),
+            np.array([g.active]),
+            origin,
         )
         state = model.step(state, model.Commands(cmd), DT, wind, np.random.default_rng(0))
         if kick_m is not None and state.pos_m[0, 1] > 50.0:  # a push sideways, once
@@ -52,7 +56,9 @@ def _fly(points, hold_at=(), speed=12.0, wind=None, seconds=400.0, kick_m=None):
             pos[0, :2] += kick_m
             state = replace(state, pos_m=pos)
             kick_m = None
-        done = any(isinstance(e, ItemReached) and e.seq == len(items) - 1 for e in ap.drain_events())
+        done = any(
+            isinstance(e, ItemReached) and e.seq == len(items) - 1 for e in ap.drain_events()
+        )
         track.append(state.pos_m[0].copy())
         t += DT
     return np.array(track)
