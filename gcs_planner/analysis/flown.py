@@ -143,14 +143,14 @@ def flown_safety(
     ids = sorted(arr)
     for sid in ids:
         out.separation_m[sid] = math.inf
-    for i, a in enumerate(ids):
-        for b in ids[i + 1 :]:
-            d = _pair_m(arr[a], arr[b])
-            out.separation_m[a] = min(out.separation_m[a], d)
-            out.separation_m[b] = min(out.separation_m[b], d)
+    for i, ia in enumerate(ids):
+        for ib in ids[i + 1 :]:
+            d = _pair_m(arr[ia], arr[ib])
+            out.separation_m[ia] = min(out.separation_m[ia], d)
+            out.separation_m[ib] = min(out.separation_m[ib], d)
             if d < s.separation_m - tolerance_m:
                 out.violations.append(
-                    f"{names.get(a, a)} and {names.get(b, b)} flew {d:.2f} m apart "
+                    f"{names.get(ia, str(ia))} and {names.get(ib, str(ib))} flew {d:.2f} m apart "
                     f"({s.separation_m} m separation)"
                 )
     return out
