@@ -191,7 +191,9 @@ def run(args: argparse.Namespace) -> int:
     for vp in p.vehicles:
         v = mission.vehicle(vp.sysid)
         items = mission_items(vp, v, mission.origin)
-        home = enu_to_lla(np.asarray(vp.waypoints_m[0], dtype=float), mission.origin)
+        start = np.asarray(vp.waypoints_m[0], dtype=float)
+        home = enu_to_lla(np.array([start[0], start[1], 0.0]), mission.origin)
+        home[2] = mission.origin.alt_m + start[2]  # the datum, not the curved tangent plane's up
         write_qgc_plan(
             out / f"{vp.name}.plan",
             items,

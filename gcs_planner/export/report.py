@@ -42,7 +42,9 @@ def report(mission: Mission, plan: Plan, *, wall_time_s: float | None = None) ->
     vehicles = []
     for vp in plan.vehicles:
         w = np.asarray(vp.waypoints_m, dtype=float)
-        lla = enu_to_lla(w, mission.origin)
+        ground = w.copy()
+        ground[:, 2] = 0.0  # as uploaded: the ground point's lat/lon, the height above the datum
+        lla = enu_to_lla(ground, mission.origin)
         vehicles.append(
             {
                 "name": vp.name,

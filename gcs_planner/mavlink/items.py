@@ -220,7 +220,12 @@ def mission_items_from_waypoints(
         raise ValueError(f"unknown final_action {vehicle.final_action!r}; one of {FINAL_ACTIONS}")
     if home_placeholder is None:
         home_placeholder = vehicle.autopilot == "ardupilot"
-    lla = _lla(wps, origin)
+    # latitude / longitude of each waypoint's ground point: heights are above the mission datum,
+    # so a vertical column in the plan stays vertical (the ENU up of the tangent plane leans away
+    # from the local vertical by ~2 cm per 100 m of height per km from the origin)
+    ground = wps.copy()
+    ground[:, 2] = 0.0
+    lla = _lla(ground, origin)
     nan = float("nan")
     out: list[dict[str, Any]] = []
 

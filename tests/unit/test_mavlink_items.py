@@ -73,7 +73,9 @@ def test_ardupilot_mission_layout() -> None:
 
 def test_waypoints_match_geodesy() -> None:
     items = mission_items(plan(), vehicle(acceptance_radius_m=3.5), ORIGIN)
-    lla = enu_to_lla(WPS, ORIGIN)
+    ground = WPS.copy()
+    ground[:, 2] = 0.0  # lat/lon of the ground point: the height is above the datum
+    lla = enu_to_lla(ground, ORIGIN)
     wps = [it for it in items if it.command == 16 and it.frame == 6]
     assert len(wps) == 3
     for it, ref, enu in zip(wps, lla[1:], WPS[1:], strict=True):
@@ -85,9 +87,7 @@ def test_waypoints_match_geodesy() -> None:
     # and the other way: degE7 back to ENU lands within a couple of centimetres
     from gcs_planner.world.geodesy import lla_to_enu
 
-    back = lla_to_enu(
-        np.array([[it.x / 1e7, it.y / 1e7, ORIGIN.alt_m + it.z] for it in wps]), ORIGIN
-    )
+    back = lla_to_enu(np.array([[it.x / 1e7, it.y / 1e7, ORIGIN.alt_m] for it in wps]), ORIGIN)
     assert np.allclose(back[:, :2], WPS[1:, :2], atol=0.02)
 
 
