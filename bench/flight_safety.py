@@ -121,15 +121,14 @@ def flown(losses: list[float], runs: int, speedup: float) -> None:
 
 def ratio(missions: int, first: int) -> None:
     """Planned length to the goal (the landing column excluded: the reference has none) over the
-    reference's upper bound, per vehicle of ``small``, ``paper`` and ``missions`` family members."""
+    reference's upper bound, per vehicle of ``small`` and ``missions`` family members (``paper``'s
+    5 km reference bounds take longer than this benchmark should)."""
     from gcs_planner.mission import load
     from gcs_planner.planning.planner import plan
     from gcs_planner.planning.reference import reference_bounds
 
     generated_mission = _family()
-    ms = [load("small"), load("paper")] + [
-        generated_mission(k, 3) for k in range(first, first + missions)
-    ]
+    ms = [load("small")] + [generated_mission(k, 3) for k in range(first, first + missions)]
     out = []
     for m in ms:
         p = plan(m, np.random.default_rng(m.planner.seed))

@@ -85,6 +85,7 @@ class Autopilot:
         self.mission_state = it.STATE_NO_MISSION
         self.running = False
         self.nav: NavLeg | None = None
+        self._leg_from: np.ndarray | None = None  # set while sequencing from a completed item
         self.speed_mps = self.cruise_default()
         self.hold_m: np.ndarray | None = None
         self.guided_target_m: np.ndarray | None = None
@@ -339,10 +340,10 @@ class Autopilot:
         assert self.home_m is not None
         # ArduCopter ignores the item's acceptance radius (stored as 0): WPNAV_RADIUS applies
         radius = self.params.get("WPNAV_RADIUS", 200.0) / 100.0
-        # the leg starts at the previous waypoint when sequencing, where the vehicle is otherwise
-        # (a restart of the same item after a mission change, a jump, the first item)
-        sequencing = self.nav is not None and self.nav.seq < item.seq
-        prev = self.nav.target_m.copy() if sequencing and self.nav else self.pos_m.copy()
+        # the leg starts at the waypoint just completed when the mission sequences on, and where
+        # the vehicle is otherwise (a new or changed mission, MISSION_SET_CURRENT, the first item)
+        prev = self._leg_from if self._leg_from is not None else self.pos_m.copy()
+        self._leg_from = None
         if item.command == it.NAV_TAKEOFF:
             target = self.pos_m.copy()
             alt = float(item.z) if math.isfinite(item.z) else 0.0
@@ -390,7 +391,9 @@ class Autopilot:
         assert self.nav is not None
         seq = self.nav.seq
         self.events.append(ItemReached(seq))
+        self._leg_from = self.nav.target_m.copy()
         self._start_at(seq + 1, now)
+        self._leg_from = None
 
     # ------------------------------------------------------------------ per tick
     def update(self, now: float, pos_m: np.ndarray, vel_mps: np.ndarray) -> Guidance:

@@ -12,6 +12,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import logging
 import signal
 from pathlib import Path
 
@@ -122,7 +123,18 @@ def run(args: argparse.Namespace) -> int:
         fresh=args.fresh,
         replan_hold=not args.replan_fly_on,
     )
-    report = asyncio.run(serve(Orchestrator(mission, cfg)))
+    orch = Orchestrator(mission, cfg)
+    report = asyncio.run(serve(orch))
+    safe = True
+    if args.exit_when_done:
+        # flown safety from telemetry (analysis.flown): an unsafe flight is an error, never exit 0
+        from gcs_planner.analysis.flown import flown_safety
+
+        fs = flown_safety(orch.mission, orch.trajectories)
+        report["flown_safety"] = fs.as_dict()
+        for msg in fs.violations:
+            logging.getLogger(__name__).error("unsafe flight: %s", msg)
+        safe = fs.ok
     if args.report:
         args.report.write_text(json.dumps(report, indent=1, default=str))
-    return 0
+    return 0 if safe else 1

@@ -104,3 +104,23 @@ def test_takeoff_column_is_vertical(speed: float) -> None:
     track = _fly([(0.0, 0.0, 30.0), (200.0, 0.0, 30.0)], speed=speed)
     col = track[track[:, 2] < 29.0]
     assert np.abs(col[:, :2]).max() < 0.3
+
+
+def test_a_mission_changed_in_flight_is_tracked_from_where_the_vehicle_is() -> None:
+    params = Params(default_specs(1, 12.0, "report"))
+    ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
+    first = [it.MissionItem(0, 0, it.NAV_WAYPOINT), _item(1, it.NAV_TAKEOFF, u=30.0)]
+    first += [_item(2, it.NAV_WAYPOINT, 0.0, 300.0, 30.0), _item(3, it.NAV_WAYPOINT, 0, 600, 30)]
+    ap.set_mission(first, 0.0)
+    ap.set_mode(Mode.GUIDED, 0.0)
+    ap.arm(0.0)
+    ap.set_mode(Mode.AUTO, 0.0)
+    ap.update(0.0, np.array([0.0, 0.0, 30.0]), np.zeros(3))  # the takeoff completes
+    here = np.array([5.0, 120.0, 30.0])
+    ap.update(1.0, here, np.array([0.0, 10.0, 0.0]))
+    new = first[:2] + [_item(2, it.NAV_WAYPOINT, 200.0, 300.0, 30.0), first[3]]
+    ap.set_mission(new, 1.0)
+    ap.set_current(3, 1.0)  # a later item than the one being flown: still not "sequencing"
+    g = ap.update(1.1, here, np.array([0.0, 10.0, 0.0]))
+    assert g.origin_m is not None
+    np.testing.assert_allclose(g.origin_m, here)
