@@ -154,3 +154,24 @@ def test_generated_missions_plan_and_validate(seed, n) -> None:
     items = {vp.sysid: mission_items(vp, m.vehicle(vp.sysid), m.origin) for vp in p.vehicles}
     r = validate(m, items, planned_arrival_s=p.arrival_time_s)
     assert r.ok, r.violations
+
+
+def test_exported_plan_and_waypoints_files_validate(tmp_path) -> None:  # noqa: ANN001
+    """What an operator loads into QGroundControl / Mission Planner is what was checked."""
+    import json
+
+    from gcs_planner.cli import main
+    from gcs_planner.export.qgc_plan import read_qgc_plan
+    from gcs_planner.export.wpl import parse_wpl
+
+    assert main(["plan", "small", "--out", str(tmp_path), "--quiet", "--no-plot"]) == 0
+    m = load("small")
+    doc = json.loads((tmp_path / "report.json").read_text())
+    names = {v.name: v.sysid for v in m.vehicles}
+    from_plan = {names[n]: read_qgc_plan(tmp_path / f"{n}.plan")[0] for n in names}
+    from_wpl = {names[n]: parse_wpl((tmp_path / f"{n}.waypoints").read_text()) for n in names}
+    for items in (from_plan, from_wpl):
+        r = validate(m, items, planned_arrival_s=doc["arrival_time_s"])
+        assert r.ok, r.violations
+        for v in doc["vehicles"]:
+            assert r.length_m[v["sysid"]] == pytest.approx(v["length_m"], abs=0.1)
