@@ -8,7 +8,7 @@ about (items reached, mode changes, text) queue up as events for the endpoint to
 
 Semantics follow ArduCopter where it matters to a ground station: seq 0 is home when the store
 uses the home placeholder; arming is refused without home and in AUTO (unless AUTO_OPTIONS bit
-0); entering AUTO while armed starts or resumes the mission; a mission changed in flight
+0); entering AUTO while armed starts or resumes the mission (a repeated AUTO while in AUTO is ignored, as by ArduCopter); a mission changed in flight
 restarts the current nav command; MISSION_ITEM_REACHED is sent for every completed item (DO
 items included, the last one too); a finished mission holds position in AUTO; LAND and RTL end
 landed and disarmed. Difference: DO items run when the sequence reaches them, not when the
@@ -174,6 +174,10 @@ class Autopilot:
         if new == Mode.RTL and self.home_m is None:
             return False
         old = self.mode
+        if new == old:
+            # ArduCopter's set_mode returns at once when already in the mode: a ground station
+            # repeating "AUTO" after a lost ACK must not restart a finished mission
+            return True
         if old == Mode.AUTO and new != Mode.AUTO and self.running:
             self.running = False
             self.mission_state = it.STATE_PAUSED

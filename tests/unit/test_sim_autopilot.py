@@ -239,3 +239,24 @@ def test_mission_current_total_excludes_home_and_is_uint16_max_without_mission()
     assert rig.ap.mission_total() == 0xFFFF  # "no mission", not 0 ("not supported")
     rig.ap.set_mission([item(0, it.NAV_WAYPOINT), item(1, it.NAV_TAKEOFF, u=10.0)], 0.0)
     assert rig.ap.mission_total() == 1
+
+
+def test_repeated_auto_does_not_refly_a_finished_mission() -> None:
+    """A ground station resending "set mode AUTO" after a lost ACK (MAVSDK does at 30 % loss)
+    must not restart a mission that ended hovering in AUTO: ArduCopter ignores a set to the
+    mode it is already in."""
+    rig = Rig()
+    mission = [
+        it.MissionItem(0, 0, it.NAV_WAYPOINT),
+        item(1, it.NAV_TAKEOFF, u=10),
+        item(2, it.NAV_WAYPOINT, 40, 0, 10),
+    ]
+    start(rig, mission)
+    rig.run(60.0, until=lambda r: r.ap.mission_state == it.STATE_COMPLETE)
+    assert rig.ap.mission_state == it.STATE_COMPLETE and rig.ap.mode == Mode.AUTO
+    reached = rig.reached()
+    assert rig.ap.set_mode(Mode.AUTO, rig.t)  # accepted, and nothing else happens
+    rig.run(10.0)
+    assert rig.ap.mission_state == it.STATE_COMPLETE
+    assert rig.reached() == reached
+    assert float(np.hypot(rig.pos[0] - 40.0, rig.pos[1])) < 3.0  # still at the last waypoint
