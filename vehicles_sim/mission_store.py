@@ -9,7 +9,8 @@ Behaviour (ArduPilot unless noted): seq 0 of a mission is home when ``home_place
 GCS sends there is accepted and discarded, a download returns the real home); uploads are
 answered with MISSION_REQUEST_INT (legacy MISSION_REQUEST like ArduCopter 4.7 when
 ``legacy_requests``); MISSION_ITEM_INT and legacy MISSION_ITEM are accepted; an item is
-re-requested every ``rerequest_s`` and the upload cancelled after ``stall_s`` of silence; one
+re-requested every ``rerequest_s`` (and at once when the GCS resends an item already held, as
+PX4 does, with ``rerequest_on_duplicate``) and the upload cancelled after ``stall_s`` of silence; one
 uploader at a time (others, and downloads of that type, get DENIED); uploads are
 double-buffered (PX4-like: a failed or partial upload leaves the previous items intact); a
 repeated last item is answered with the ACK again; with ``ardupilot_frames`` a download maps
@@ -33,6 +34,7 @@ from .items import MissionItem
 
 DEFAULT_LIMITS = {it.MISSION: 650, it.FENCE: 70, it.RALLY: 46}
 LAST_ACK_MEMORY_S = 10.0
+DUPLICATE_REREQUEST_GAP_S = 0.02
 
 
 @dataclass
@@ -171,8 +173,10 @@ class MissionStore:
         rerequest_s: float = 0.5,
         stall_s: float = 8.0,
         ardupilot_frames: bool = False,
+        rerequest_on_duplicate: bool = True,
     ) -> None:
         self.sysid = sysid
+        self.rerequest_on_duplicate = rerequest_on_duplicate
         self.compid = compid
         self.home_item = home_item
         self.home_placeholder = home_placeholder
@@ -313,8 +317,17 @@ class MissionStore:
             self.counters["ignored"] += 1
             return []
         if item.mission_type != up.mission_type or item.seq != len(up.received):
-            # A duplicate or a reordered item: ignore it; the timer asks again for what we want.
+            # A duplicate or a reordered item: the GCS resent one we hold because our request
+            # for the next was lost. Ask again for what we want now (PX4's "request next item
+            # again"), unless a request went out a moment ago (its answer is on the way: asking
+            # once more per duplicate would double the traffic on every round).
             self.counters["ignored"] += 1
+            if (
+                self.rerequest_on_duplicate
+                and item.mission_type == up.mission_type
+                and now - up.last_request_s >= DUPLICATE_REREQUEST_GAP_S
+            ):
+                return [self._request(up, now)]
             return []
         placeholder = up.mission_type == it.MISSION and self.home_placeholder and item.seq == 0
         if up.mission_type == it.MISSION and item.frame not in it.ACCEPTED_FRAMES:

@@ -78,6 +78,7 @@ class SimConfig:
     stall_timeout_s: float = 8.0
     accel_mps2: float = 2.5
     ardupilot_frames: bool = False  # downloads map 5->0, 6->3, 11->10, frame 2 -> 0 (ArduCopter)
+    rerequest_on_duplicate: bool = True  # a resent item we hold: ask for the next again (PX4)
 
 
 class Simulation:
@@ -144,6 +145,7 @@ class Simulation:
             rerequest_s=cfg.rerequest_s,
             stall_s=cfg.stall_timeout_s,
             ardupilot_frames=cfg.ardupilot_frames,
+            rerequest_on_duplicate=cfg.rerequest_on_duplicate,
         )
         old = self.vehicles.get(spec.sysid)
         if old is not None:

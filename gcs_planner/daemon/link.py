@@ -33,6 +33,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2  # noqa: E402, F401
 from gcs_planner.daemon.trust import AddressPins  # noqa: E402
 from gcs_planner.errors import LinkError  # noqa: E402
 from gcs_planner.mavlink.codec import Codec, heartbeat  # noqa: E402
+from gcs_planner.mavlink.link_quality import LinkQuality  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -296,16 +297,63 @@ def parse_link_url(url: str) -> Link:
     return TcpLink(url, host, port)
 
 
-class LinkHub:
-    """Every open link; routes by system id, sends the GCS heartbeat, fans messages out."""
+PING_EXPIRY_S = 3.0  # a TIMESYNC ping unanswered this long counts as lost
 
-    def __init__(self, heartbeat_hz: float = 1.0) -> None:
+
+class LinkHub:
+    """Every open link; routes by system id, sends the GCS heartbeat, fans messages out.
+
+    It also keeps each vehicle's :class:`LinkQuality`: the vehicle's packet sequence numbers give
+    the loss on the way down; a TIMESYNC ping with every heartbeat (autopilots echo ``ts1``) gives
+    the round trip and, with the loss down, the loss on the way up. The transfer machines take
+    their retry timers from ``quality(sysid).rtt`` and feed it their own exchanges.
+    """
+
+    def __init__(self, heartbeat_hz: float = 1.0, *, ping: bool = True) -> None:
         self.links: list[Link] = []
         self.heartbeat_period_s = 1.0 / heartbeat_hz
+        self.ping = ping
         self._route: dict[int, Link] = {}
         self._subscribers: list[Callable[[Any], None]] = []
         self._hb_task: asyncio.Task[None] | None = None
         self.heartbeats_sent = 0
+        self._quality: dict[int, LinkQuality] = {}
+        self._pings: dict[int, tuple[float, set[int]]] = {}  # ts1 -> (sent at, sysids to answer)
+
+    def quality(self, sysid: int) -> LinkQuality:
+        """The link-quality estimate of ``sysid`` (created empty before it is heard)."""
+        q = self._quality.get(sysid)
+        if q is None:
+            q = self._quality[sysid] = LinkQuality()
+        return q
+
+    def link_quality(self, sysid: int) -> dict[str, Any]:
+        """Round trip and loss of ``sysid`` for ``status`` and the report."""
+        return self.quality(sysid).as_dict()
+
+    def _timesync(self, msg: Any, sysid: int) -> None:
+        if int(msg.tc1) == 0:
+            return  # the vehicle's own ping, not an answer to ours
+        sent = self._pings.get(int(msg.ts1))
+        if sent is None or sysid not in sent[1]:
+            return  # a duplicate answer, or one to another ground station
+        sent[1].discard(sysid)
+        self.quality(sysid).ping_result(True, time.monotonic() - sent[0])
+
+    def _send_ping(self) -> None:
+        now = time.monotonic()
+        for ts1, (at, waiting) in list(self._pings.items()):
+            if now - at > PING_EXPIRY_S:
+                for sysid in waiting:
+                    self.quality(sysid).ping_result(False)
+                del self._pings[ts1]
+        if not self._route:
+            return
+        ts1 = time.monotonic_ns()
+        self._pings[ts1] = (now, set(self._route))
+        for sysid in self._route:
+            self.quality(sysid).ping_sent()
+        self.send_all(mavlink2.MAVLink_timesync_message(0, ts1))
 
     async def add(self, link: Link | str) -> Link:
         if isinstance(link, str):
@@ -323,6 +371,9 @@ class LinkHub:
         sysid = msg.get_srcSystem()
         if sysid != GCS_SYSID:
             self._route[sysid] = link
+            self.quality(sysid).observe(msg)
+            if msg.get_msgId() == mavlink2.MAVLINK_MSG_ID_TIMESYNC:
+                self._timesync(msg, sysid)
         for fn in list(self._subscribers):
             try:
                 fn(msg)
@@ -351,6 +402,8 @@ class LinkHub:
         while True:
             self.send_all(self.heartbeat_message())
             self.heartbeats_sent += 1
+            if self.ping:
+                self._send_ping()
             await asyncio.sleep(self.heartbeat_period_s)
 
     def stats(self) -> dict[str, dict[str, int]]:

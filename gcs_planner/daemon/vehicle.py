@@ -21,11 +21,11 @@ import numpy as np
 
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.machines import run_machine
-from gcs_planner.daemon.params import ParamSet
 from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferError
 from gcs_planner.mavlink import command as cmd
 from gcs_planner.mavlink.items import MissionItem, waypoint_seqs
+from gcs_planner.mavlink.param import ParamSet
 from gcs_planner.mavlink.transfer import MissionDownload, MissionUpload, SetCurrent
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission.model import Vehicle
@@ -34,9 +34,10 @@ log = logging.getLogger(__name__)
 
 MODE_AUTO, MODE_GUIDED, MODE_LOITER, MODE_BRAKE = 3, 4, 5, 17
 MAV_CMD_DO_CHANGE_SPEED = 178
-# We drive downloads, so a short per-item timeout (the specification's 250 ms) with many retries
-# (give up after ~5 s without progress, like PX4) keeps a lossy link moving. Uploads are driven
-# by the vehicle's re-requests; our timer only resends the last item (a lost final ACK).
+# Every machine runs on the link's retransmission timeout (``hub.quality(sysid).rtt``, fed by the
+# machines' own exchanges and the hub's pings): a lost item, request or answer costs about one
+# round trip, not the vehicle's 0.25-1 s re-request. Quick retries backing off to 1 s: an upload
+# gives up after ~5 s without a word from the vehicle (PX4's abort time), a download after ~15 s.
 DOWNLOAD_ITEM_TIMEOUT_S, DOWNLOAD_RETRIES = 0.25, 20
 UPLOAD_ITEM_TIMEOUT_S, UPLOAD_RETRIES = 0.5, 10
 
@@ -105,6 +106,8 @@ class VehicleControl:
         return self.vehicle.sysid
 
     async def run(self, machine: Any) -> Any:
+        if getattr(machine, "rtt", False) is None:  # a machine that can time itself by the link
+            machine.rtt = self.hub.quality(self.sysid).rtt
         return await run_machine(machine, self.hub, self.registry, self.sysid)
 
     # -- transfers ----------------------------------------------------------------------------
@@ -298,5 +301,6 @@ class VehicleControl:
             entered_no_fly_zone=self.entered_no_fly_zone,
             mission_rev=None if self.mission is None else self.mission.rev,
             mission_items=None if self.mission is None else len(self.mission.items),
+            link=self.hub.link_quality(self.sysid),
         )
         return d

@@ -5,6 +5,7 @@ incremented (so the vehicle can tell a resend from a new command), finishes Done
 ACCEPTED, treats IN_PROGRESS as "keep waiting, do not resend" (with a longer deadline that each
 further IN_PROGRESS extends), retries TEMPORARILY_REJECTED, and fails on DENIED, UNSUPPORTED, FAILED
 and the other final results. Only a COMMAND_ACK from the target system for this command counts.
+With an ``RttEstimator`` the resend timeout is the link's retransmission timeout.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
+from gcs_planner.mavlink.link_quality import RttEstimator
 from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
 from gcs_planner.mavlink.transfer import mav_result_name
 
@@ -65,6 +67,7 @@ class CommandLong:
         max_retries: int = 5,
         in_progress_timeout_s: float = 10.0,
         gcs_system: int | None = GCS_SYSTEM_ID,
+        rtt: RttEstimator | None = None,
     ) -> None:
         p = [float(v) for v in params]
         if len(p) > 7:
@@ -77,6 +80,7 @@ class CommandLong:
         self.max_retries = max_retries
         self.in_progress_timeout_s = in_progress_timeout_s
         self.gcs_system = gcs_system
+        self.rtt = rtt  # timeouts from the link's round trip; answers to a single send sample it
         self.finished = False
         self.confirmation = 0  # of the last COMMAND_LONG sent
         self.retries = 0
@@ -85,6 +89,7 @@ class CommandLong:
         self.last_result: int | None = None
         self.result: Done | Failed | None = None
         self._deadline: float | None = None
+        self._sent_at = 0.0
 
     @property
     def name(self) -> str:
@@ -108,8 +113,12 @@ class CommandLong:
         self._deadline = None
         return [event]
 
+    def _timeout(self) -> float:
+        return self.timeout_s if self.rtt is None else self.rtt.rto_s(self.retries)
+
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self.timeout_s
+        self._sent_at = now
+        self._deadline = now + self._timeout()
         return [Send(self.message())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -121,6 +130,8 @@ class CommandLong:
         if self.gcs_system is not None and ts not in (0, self.gcs_system):
             return []  # the answer to another ground station's command
         result = int(msg.result)
+        if self.rtt is not None and self.confirmation == 0 and self.last_result is None:
+            self.rtt.sample(now - self._sent_at)
         self.last_result = result
         if result == MAV_RESULT_ACCEPTED:
             return self._finish(Done(result))
@@ -156,7 +167,7 @@ class CommandLong:
                 Failed(f"{self.name}: {what} after {self.max_retries} retries", self.last_result)
             )
         self.confirmation += 1
-        self._deadline = now + self.timeout_s
+        self._deadline = now + self._timeout()
         return [Send(self.message())]
 
 

@@ -11,6 +11,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
+from gcs_planner.mavlink.link_quality import RttEstimator
 from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
 from gcs_planner.mavlink.transfer_base import (
     MAV_CMD_DO_SET_MISSION_CURRENT,
@@ -44,6 +45,7 @@ class SetCurrent(TransferBase):
         max_retries: int = 5,
         reset_jumps: bool = False,
         gcs_system: int | None = GCS_SYSTEM_ID,
+        rtt: RttEstimator | None = None,
     ) -> None:
         super().__init__(
             target_system=target_system,
@@ -60,6 +62,13 @@ class SetCurrent(TransferBase):
         self.confirmation = 0
         self.acked = False
         self.last_result: int | None = None
+        self.rtt = rtt
+        self._sent_at = 0.0
+
+    def _timeout(self) -> float:
+        # a confirmed command waits for MISSION_CURRENT; with an estimator the resend comes after
+        # the link's retransmission timeout (the vehicle answers set-current at once)
+        return self.timeout_s if self.rtt is None else self.rtt.rto_s(self.retries)
 
     def _request(self) -> Any:
         if self.legacy:
@@ -81,7 +90,8 @@ class SetCurrent(TransferBase):
         )
 
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self.timeout_s
+        self._sent_at = now
+        self._deadline = now + self._timeout()
         return [Send(self._request())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -95,6 +105,8 @@ class SetCurrent(TransferBase):
         if kind != "COMMAND_ACK" or int(msg.command) != MAV_CMD_DO_SET_MISSION_CURRENT:
             return []
         result = int(msg.result)
+        if self.rtt is not None and self.confirmation == 0 and self.last_result is None:
+            self.rtt.sample(now - self._sent_at)
         self.last_result = result
         if result == MAV_RESULT_ACCEPTED:
             self.acked = True
@@ -107,7 +119,7 @@ class SetCurrent(TransferBase):
             return []  # resent at the deadline
         if result == MAV_RESULT_UNSUPPORTED and not self.legacy:
             self.legacy = True
-            self._deadline = now + self.timeout_s
+            self._deadline = now + self._timeout()
             return [Send(self._request())]
         return self._finish(
             Failed(
@@ -127,7 +139,7 @@ class SetCurrent(TransferBase):
                 )
             )
         self.confirmation += 1
-        self._deadline = now + self.timeout_s
+        self._deadline = now + self._timeout()
         if self.last_result is None and not self.legacy:
             # No COMMAND_ACK at all (e.g. MAVSDK's mission server ignores the command): send the
             # legacy message alongside; both are idempotent and MISSION_CURRENT decides.

@@ -16,6 +16,7 @@ from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import MissionTransferError
 from gcs_planner.mavlink.items import MissionItem, mission_items_from_waypoints, waypoint_seqs
+from gcs_planner.mavlink.link_quality import LinkQuality
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.world.geodesy import Origin
 from vehicles_sim import items as vit
@@ -39,9 +40,16 @@ class MemoryHub:
         self.back = new_codec()
         self.sent: list[str] = []
         self.drop_acks = 0
+        self.link = LinkQuality()
 
     def subscribe(self, fn):
         return lambda: None
+
+    def quality(self, sysid: int) -> LinkQuality:
+        return self.link
+
+    def link_quality(self, sysid: int) -> dict:
+        return self.link.as_dict()
 
     def send(self, msg, sysid: int) -> bool:
         self.sent.append(msg.get_type())

@@ -75,7 +75,8 @@ class FakeVehicle:
     """The vehicle side of the mission protocol, ArduPilot-like by default.
 
     Upload: requests items in order (legacy MISSION_REQUEST when ``legacy``), re-requests every
-    ``rerequest_s``, cancels after ``cancel_s``, answers an out-of-order item with INVALID_SEQUENCE,
+    ``rerequest_s``, cancels after ``cancel_s``, answers an out-of-order item with INVALID_SEQUENCE
+    (``on_duplicate``: or with its request again, or not at all),
     answers a repeated last item after completion with the ACK again.
     """
 
@@ -97,8 +98,10 @@ class FakeVehicle:
         mangle_z_m: float = 0.0,
         stream_current: bool = True,
         frame_map: bool = False,
+        on_duplicate: str = "nack",
     ) -> None:
         self.sysid = sysid
+        self.on_duplicate = on_duplicate  # nack (ArduPilot), request (PX4 1.x), ignore (PX4 1.14)
         self.legacy = legacy
         self.rerequest_s = rerequest_s
         self.cancel_s = cancel_s
@@ -187,6 +190,10 @@ class FakeVehicle:
                     return [self._ack(0, mtype)]  # our ACK was lost: say it again
                 return []
             if msg.seq != self.rx["expect"]:
+                if self.on_duplicate == "request":
+                    return [self._request(self.rx["expect"], mtype)]
+                if self.on_duplicate == "ignore":
+                    return []
                 return [self._ack(13, mtype)]
             if self.reject_seq is not None and msg.seq == self.reject_seq:
                 self.rx = None
