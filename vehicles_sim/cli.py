@@ -23,6 +23,7 @@ from pathlib import Path
 
 import yaml
 
+from .codec import signing_key
 from .geo import GeoOrigin, lla_to_enu
 from .params import FENCE_ACTIONS
 from .runner import SimConfig, Simulation, SimVehicleSpec
@@ -104,6 +105,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--wind", help="steady wind E,N in m/s")
     p.add_argument("--gusts", type=float, default=0.0, help="gust standard deviation, m/s")
+    p.add_argument(
+        "--signing-key",
+        metavar="KEY",
+        help="MAVLink 2 signing: 64 hex digits or a passphrase (its SHA-256), or @FILE holding "
+        "either; every frame is signed, unsigned/badly signed/replayed frames are dropped",
+    )
+    p.add_argument(
+        "--signing-allow-unsigned",
+        action="store_true",
+        help="with --signing-key, still accept unsigned frames (counted)",
+    )
     p.add_argument("--ports-file", help="write {sysid: port} JSON here once bound")
     p.add_argument("-v", "--verbose", action="count", default=0, help="also log every command")
     return p
@@ -193,6 +205,20 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
     wind = tuple(_floats(args.wind, 2, 2, "--wind")) if args.wind else (0.0, 0.0)
     if args.speedup <= 0:
         raise UsageError("--speedup must be positive")
+    key = None
+    if args.signing_key:
+        text = args.signing_key
+        if text.startswith("@"):
+            try:
+                text = Path(text[1:]).read_text()
+            except OSError as exc:
+                raise UsageError(
+                    f"--signing-key: cannot read {text[1:]} ({exc.strerror})"
+                ) from None
+        try:
+            key = signing_key(text)
+        except ValueError as exc:
+            raise UsageError(f"--signing-key: {exc}") from None
     return SimConfig(
         origin.lat_deg, origin.lon_deg, origin.alt_m, specs,
         gcs_host=gcs_host, gcs_port=gcs_port, base_port=args.base_port, speedup=args.speedup,
@@ -200,6 +226,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         duplicate=args.duplicate, reorder=args.reorder, seed=args.seed,
         fence_action=args.fence_action, home_placeholder=not args.no_home_placeholder,
         legacy_requests=args.legacy_requests, ardupilot_frames=args.ardupilot_frames, wind_mps=wind, gust_sigma_mps=args.gusts,  # type: ignore[arg-type]
+        signing_key=key, signing_require=not args.signing_allow_unsigned,
     )  # fmt: skip
 
 

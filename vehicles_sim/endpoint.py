@@ -7,19 +7,25 @@ owner. Impairment for tests, applied independently in both directions with a see
 Generator: loss, fixed latency, duplication and reordering (an extra random delay). A link
 can be taken down (nothing sent, everything received dropped) to simulate a lost vehicle.
 Malformed datagrams are counted by the codec, never raised.
+
+With a signing key every frame sent is signed and unsigned, badly signed or replayed frames
+are dropped (codec.py, counted). SETUP_SIGNING addressed to this vehicle, arriving through that
+check (over a trusted unsigned link when none is set yet), installs a new key (all zeros: signing
+off), as an autopilot does when a ground station provisions it.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mav
 
-from .codec import Codec
+from .codec import Codec, SimSigning, signing_timestamp
 
 log = logging.getLogger("vehicles_sim.endpoint")
 PEER_EXPIRY_S = 30.0
@@ -48,9 +54,11 @@ class VehicleEndpoint(asyncio.DatagramProtocol):
         on_message: Callable[[mav.MAVLink_message, Addr], None],
         impairment: Impairment,
         rng: np.random.Generator,
+        signing: SimSigning | None = None,
     ) -> None:
         self.sysid = sysid
-        self.codec = Codec(sysid, 1)
+        self.signing = signing
+        self.codec = Codec(sysid, 1, signing)
         self.gcs_addr = gcs_addr
         self.on_message = on_message
         self.impairment = impairment
@@ -77,7 +85,19 @@ class VehicleEndpoint(asyncio.DatagramProtocol):
             self.transport = None
 
     def reset_codec(self) -> None:
-        self.codec = Codec(self.sysid, 1)
+        self.codec = Codec(self.sysid, 1, self.signing)
+
+    def _setup_signing(self, msg: mav.MAVLink_message) -> None:
+        key = bytes(msg.secret_key)
+        if not any(key):
+            self.signing = None
+            log.info("sysid %d: signing turned off by SETUP_SIGNING", self.sysid)
+        else:
+            require = True if self.signing is None else self.signing.require
+            self.signing = SimSigning(key, require=require)
+            self.signing._last_out = int(msg.initial_timestamp)
+            log.info("sysid %d: signing key provisioned by SETUP_SIGNING", self.sysid)
+        self.codec.signing = self.signing
 
     @property
     def bad_frames(self) -> int:
@@ -100,6 +120,8 @@ class VehicleEndpoint(asyncio.DatagramProtocol):
     def _deliver(self, data: bytes, addr: Addr) -> None:
         if self.down:
             return
+        if self.codec.signing is not None:
+            self.codec.now_ts = signing_timestamp(time.time())
         msgs = self.codec.decode(data)
         now = self._loop.time() if self._loop is not None else 0.0
         for msg in msgs:
@@ -107,6 +129,9 @@ class VehicleEndpoint(asyncio.DatagramProtocol):
                 continue  # our own echo (a peer looping traffic back)
             self.peers[addr] = now
             self.counters["rx"] += 1
+            if msg.get_type() == "SETUP_SIGNING" and msg.target_system in (0, self.sysid):
+                self._setup_signing(msg)
+                continue
             try:
                 self.on_message(msg, addr)
             except Exception:  # a bad message must never take the vehicle down
@@ -139,6 +164,8 @@ class VehicleEndpoint(asyncio.DatagramProtocol):
     def send(self, msg: mav.MAVLink_message) -> None:
         if self.down or self.transport is None:
             return
+        if self.codec.signing is not None:
+            self.codec.now_ts = signing_timestamp(time.time())
         data = self.codec.encode(msg)
         for addr in self.destinations():
             if self.impairment.none:

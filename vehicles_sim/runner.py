@@ -26,6 +26,7 @@ import numpy as np
 
 from . import model
 from .autopilot import Autopilot
+from .codec import SimSigning
 from .endpoint import Impairment, VehicleEndpoint
 from .geo import GeoOrigin, enu_to_lla
 from .mission_store import MissionStore
@@ -79,6 +80,8 @@ class SimConfig:
     accel_mps2: float = 2.5
     ardupilot_frames: bool = False  # downloads map 5->0, 6->3, 11->10, frame 2 -> 0 (ArduCopter)
     rerequest_on_duplicate: bool = True  # a resent item we hold: ask for the next again (PX4)
+    signing_key: bytes | None = None  # MAVLink 2 signing: sign all, drop unsigned (see codec.py)
+    signing_require: bool = True  # False: accept unsigned frames too (counted)
 
 
 class Simulation:
@@ -154,7 +157,14 @@ class Simulation:
             gcs = (cfg.gcs_host, cfg.gcs_port) if cfg.gcs_port else None
             imp = Impairment(cfg.loss, cfg.latency_s, cfg.duplicate, cfg.reorder)
             rng = np.random.default_rng([cfg.seed, spec.sysid])
-            endpoint = VehicleEndpoint(spec.sysid, gcs, self._dispatch(spec.sysid), imp, rng)
+            signing = (
+                None
+                if cfg.signing_key is None
+                else SimSigning(cfg.signing_key, require=cfg.signing_require)
+            )
+            endpoint = VehicleEndpoint(
+                spec.sysid, gcs, self._dispatch(spec.sysid), imp, rng, signing
+            )
         v = SimVehicle(
             i, spec.sysid, spec.name, self.origin, params, ap, store, endpoint,
             lambda: self._sim_t, self._wall, cfg.telemetry_hz,

@@ -78,6 +78,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--report", type=Path, default=None, metavar="F", help="write the final report (JSON)"
     )
     p.add_argument(
+        "--signing-key-file",
+        type=Path,
+        default=None,
+        metavar="F",
+        help="MAVLink 2 signing key (64 hex digits or a passphrase): sign everything sent, drop "
+        "unsigned, badly signed and replayed frames",
+    )
+    p.add_argument(
+        "--signing-allow-unsigned",
+        action="store_true",
+        help="with --signing-key-file, still accept unsigned frames (counted in the link stats)",
+    )
+    p.add_argument(
         "--replan-fly-on",
         action="store_true",
         help="affected vehicles keep flying while they are replanned (the planner is given where "
@@ -106,9 +119,11 @@ async def serve(orch: Orchestrator) -> dict:
 
 
 def run(args: argparse.Namespace) -> int:
+    from gcs_planner.mavlink.signing import load_key_file
     from gcs_planner.mission import load
 
     mission = load(args.mission)
+    key = None if args.signing_key_file is None else load_key_file(args.signing_key_file)
     cfg = DaemonConfig(
         links=links_for(mission, args.link),
         launch=args.launch,
@@ -122,6 +137,8 @@ def run(args: argparse.Namespace) -> int:
         exit_when_done=args.exit_when_done,
         fresh=args.fresh,
         replan_hold=not args.replan_fly_on,
+        signing_key=key,
+        signing_require=not args.signing_allow_unsigned,
     )
     orch = Orchestrator(mission, cfg)
     report = asyncio.run(serve(orch))

@@ -43,6 +43,9 @@ class DaemonConfig:
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
     planner_memory_limit_bytes: int | None = 4 << 30  # RLIMIT_AS of a planner worker process
     planner_time_limit_s: float = 300.0  # a plan or replan taking longer is a failure
+    # MAVLink 2 signing (mavlink/signing.py): the team's 32-byte key, never logged or shown
+    signing_key: bytes | None = field(default=None, repr=False)
+    signing_require: bool = True  # drop unsigned frames (False: accept and count them)
 
 
 @dataclass

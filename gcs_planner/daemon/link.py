@@ -34,6 +34,7 @@ from gcs_planner.daemon.trust import AddressPins  # noqa: E402
 from gcs_planner.errors import LinkError  # noqa: E402
 from gcs_planner.mavlink.codec import Codec, heartbeat  # noqa: E402
 from gcs_planner.mavlink.link_quality import LinkQuality  # noqa: E402
+from gcs_planner.mavlink.signing import Signing, timestamp_from_unix  # noqa: E402
 
 log = logging.getLogger(__name__)
 
@@ -45,9 +46,14 @@ _MAX_PEERS = 256  # parsers kept per listening socket; bounds memory under a gar
 MessageHandler = Callable[[Any, "Link"], None]
 
 
-def new_codec() -> Codec:
+def new_codec(signing: Signing | None = None) -> Codec:
     """One peer's byte stream: our ids for encoding, a resynchronising decoder (mavlink.codec)."""
-    return Codec(GCS_SYSID, GCS_COMPID)
+    return Codec(GCS_SYSID, GCS_COMPID, signing)
+
+
+def signing_now() -> int:
+    """The signing timestamp of this moment (the only clock signing reads, here at the edge)."""
+    return timestamp_from_unix(time.time())
 
 
 @dataclass
@@ -58,6 +64,7 @@ class LinkStats:
     tx_dropped: int = 0
     connects: int = 0
     rx_foreign: int = 0  # frames of a known system id from an address it is not pinned to
+    rx_rejected_signature: int = 0  # unsigned, badly signed or replayed frames dropped
 
     def as_dict(self) -> dict[str, int]:
         return dict(self.__dict__)
@@ -74,8 +81,20 @@ class Link:
         self.port = port
         self.stats = LinkStats()
         self.on_message: MessageHandler | None = None
+        self.signing: Signing | None = None
         self._encoder = new_codec()  # one sequence counter per link
         self._codecs: OrderedDict[Any, Codec] = OrderedDict()
+
+    def set_signing(self, signing: Signing | None) -> None:
+        """Sign everything this link sends and check what it receives (shared by all peers)."""
+        self.signing = signing
+        self._encoder.signing = signing
+        self._codecs.clear()
+
+    def _encode(self, msg: Any) -> bytes:
+        if self.signing is not None:
+            self._encoder.now_ts = signing_now()
+        return self._encoder.encode(msg)
 
     # -- receiving ----------------------------------------------------------------------------
     def _feed(self, data: bytes, addr: Any) -> list[Any]:
@@ -84,11 +103,15 @@ class Link:
         # also reads the opaque-id extensions this pymavlink does not know.
         codec = self._codecs.get(addr)
         if codec is None:
-            codec = self._codecs[addr] = new_codec()
+            codec = self._codecs[addr] = new_codec(self.signing)
             while len(self._codecs) > _MAX_PEERS:
                 self._codecs.popitem(last=False)
         bad_before = codec.bad_packets + codec.unknown_packets
+        rejected_before = codec.rejected_signature
+        if self.signing is not None:
+            codec.now_ts = signing_now()
         msgs = codec.decode(data)
+        self.stats.rx_rejected_signature += codec.rejected_signature - rejected_before
         bad = codec.bad_packets + codec.unknown_packets - bad_before
         if bad:
             self.stats.rx_bad += bad
@@ -195,7 +218,7 @@ class UdpLink(Link):
         if self._transport is None or self._transport.is_closing():
             self.stats.tx_dropped += 1
             return
-        data = self._encoder.encode(msg)
+        data = self._encode(msg)
         if not self.listen:
             self._transport.sendto(data)
             self.stats.tx_packets += 1
@@ -268,7 +291,7 @@ class TcpLink(Link):
         if self._writer is None or self._writer.is_closing():
             self.stats.tx_dropped += 1
             return
-        self._writer.write(self._encoder.encode(msg))
+        self._writer.write(self._encode(msg))
         self.stats.tx_packets += 1
 
     async def close(self) -> None:
@@ -309,8 +332,17 @@ class LinkHub:
     their retry timers from ``quality(sysid).rtt`` and feed it their own exchanges.
     """
 
-    def __init__(self, heartbeat_hz: float = 1.0, *, ping: bool = True) -> None:
+    def __init__(
+        self,
+        heartbeat_hz: float = 1.0,
+        *,
+        ping: bool = True,
+        signing_key: bytes | None = None,
+        signing_require: bool = True,
+    ) -> None:
         self.links: list[Link] = []
+        self._signing_key = signing_key  # never logged
+        self.signing_require = signing_require
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.ping = ping
         self._route: dict[int, Link] = {}
@@ -359,6 +391,11 @@ class LinkHub:
         if isinstance(link, str):
             link = parse_link_url(link)
         link.on_message = self._on_message
+        if self._signing_key is not None:
+            # one signing state per link: its own link id, stream timestamps and counters
+            link.set_signing(
+                Signing(self._signing_key, link_id=len(self.links), require=self.signing_require)
+            )
         await link.open()
         self.links.append(link)
         return link
@@ -406,8 +443,14 @@ class LinkHub:
                 self._send_ping()
             await asyncio.sleep(self.heartbeat_period_s)
 
-    def stats(self) -> dict[str, dict[str, int]]:
-        return {link.url: link.stats.as_dict() for link in self.links}
+    def stats(self) -> dict[str, dict[str, Any]]:
+        out: dict[str, dict[str, Any]] = {}
+        for link in self.links:
+            d: dict[str, Any] = link.stats.as_dict()
+            if link.signing is not None:
+                d["signing"] = link.signing.counters.as_dict()
+            out[link.url] = d
+        return out
 
     async def close(self) -> None:
         if self._hb_task is not None:

@@ -3,7 +3,10 @@
 pymavlink is used as the codec only: no connection objects, no sockets. A ``Codec`` keeps the parser
 state of one byte stream, so the edge keeps one Codec per peer address (partial frames from two
 vehicles must never be spliced together). Decoding never raises: garbage and CRC failures are
-counted in ``bad_packets`` and skipped. Decoded MISSION_ACK / MISSION_COUNT carry ``opaque_id`` and
+counted in ``bad_packets`` and skipped. With a ``Signing`` (signing.py, usually shared by every
+codec of one link so a replay from another address is caught too) every outgoing frame is signed
+and every incoming one checked after its CRC: a rejected frame is skipped whole and counted in
+``rejected_signature``. Decoded MISSION_ACK / MISSION_COUNT carry ``opaque_id`` and
 MISSION_CURRENT ``mission_id`` / ``fence_id`` / ``rally_points_id``: MAVLink 2 extensions this
 pymavlink does not know, read from the frame (0 when the sender has none).
 """
@@ -15,12 +18,15 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs_planner.mavlink.signing import Signing
+
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
 
 _MARKER_V1 = 0xFE
 _MARKER_V2 = 0xFD
 _MAX_BUFFER = 1 << 16
+_REJECTED = object()  # _try_decode: a good frame the signing check refused
 
 # MAVLink 2 extension fields pymavlink 2.4.x does not know: (name, payload offset, struct format).
 # Extensions leave CRC_EXTRA unchanged, so they ride at the end of a valid frame; MAVLink 2
@@ -72,10 +78,16 @@ class Codec:
     """Encoder (our ids, our sequence counter) and robust decoder for one peer's byte stream."""
 
     def __init__(
-        self, src_system: int = GCS_SYSTEM_ID, src_component: int = GCS_COMPONENT_ID
+        self,
+        src_system: int = GCS_SYSTEM_ID,
+        src_component: int = GCS_COMPONENT_ID,
+        signing: Signing | None = None,
     ) -> None:
         self.mav = mavlink2.MAVLink(None, srcSystem=src_system, srcComponent=src_component)
         self.mav.robust_parsing = True  # bad bytes become MAVLink_bad_data instead of exceptions
+        self.signing = signing
+        self.rejected_signature = 0  # well-formed frames the signing check refused
+        self.now_ts = 0  # signing timestamp of "now" (10 us units since 2015), set by the caller
         self.bad_packets = 0  # garbage, CRC errors, undecodable frames
         self.unknown_packets = 0  # valid framing but a message id this dialect does not know
         self.packets_decoded = 0
@@ -93,6 +105,8 @@ class Codec:
         """Frame ``msg`` as MAVLink 2 with our system/component ids and the next sequence number."""
         data = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
+        if self.signing is not None:
+            data = self.signing.sign(data, self.now_ts)
         return data
 
     def decode(self, data: bytes) -> list[Any]:
@@ -127,6 +141,10 @@ class Codec:
                 i = k
                 continue
             msg = self._try_decode(buf, i, size)
+            if msg is _REJECTED:
+                self.rejected_signature += 1
+                i += size  # a whole, well-formed frame: skip it, do not resynchronise inside it
+                continue
             if msg is None:
                 self.bad_packets += 1
                 i += 1  # resynchronise on the next marker
@@ -150,6 +168,10 @@ class Codec:
             # an unknown id cannot be CRC-checked: treat as noise so it cannot swallow frames
             self.unknown_packets += 1
             return None
+        if self.signing is not None:
+            verdict = self.signing.check(bytes(buf[i : i + size]), self.now_ts)
+            if not self.signing.accepts(verdict):
+                return _REJECTED
         read_extensions(msg)
         return msg
 

@@ -64,3 +64,21 @@ def test_count_mode_and_errors(tmp_path: Path) -> None:
     bad.write_text("origin: {lat_deg: 1, lon_deg: 2}\nvehicles: [{sysid: 1}]\n")
     with pytest.raises(UsageError, match="start_m"):
         vehicles_from_file(str(bad))
+
+
+def test_signing_key_flag_takes_hex_passphrase_or_file(tmp_path) -> None:  # noqa: ANN001
+    import hashlib
+
+    from vehicles_sim.cli import build_parser, config_from_args
+
+    key = hashlib.sha256(b"team secret").digest()
+    base = ["--vehicles", "1", "--origin", "47.39,8.54"]
+    for value in (key.hex(), "team secret"):
+        cfg = config_from_args(build_parser().parse_args([*base, "--signing-key", value]))
+        assert cfg.signing_key == key and cfg.signing_require
+    f = tmp_path / "key"
+    f.write_text("team secret\n")
+    args = build_parser().parse_args([*base, "--signing-key", f"@{f}", "--signing-allow-unsigned"])
+    cfg = config_from_args(args)
+    assert cfg.signing_key == key and not cfg.signing_require
+    assert config_from_args(build_parser().parse_args(base)).signing_key is None
