@@ -78,6 +78,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--report", type=Path, default=None, metavar="F", help="write the final report (JSON)"
     )
     p.add_argument(
+        "--forward",
+        action="append",
+        default=[],
+        metavar="udpout:HOST:PORT",
+        help="also send every vehicle frame to this watcher (QGC, MAVProxy); what it sends back "
+        "is refused and counted (read-only, see daemon/forward.py); repeatable",
+    )
+    p.add_argument(
         "--signing-key-file",
         type=Path,
         default=None,
@@ -139,6 +147,7 @@ def run(args: argparse.Namespace) -> int:
         replan_hold=not args.replan_fly_on,
         signing_key=key,
         signing_require=not args.signing_allow_unsigned,
+        forward=list(args.forward),
     )
     orch = Orchestrator(mission, cfg)
     report = asyncio.run(serve(orch))

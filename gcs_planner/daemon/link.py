@@ -350,6 +350,7 @@ class LinkHub:
         self._hb_task: asyncio.Task[None] | None = None
         self.heartbeats_sent = 0
         self._quality: dict[int, LinkQuality] = {}
+        self.forwarders: list[Any] = []  # forward.Forwarder: watchers fed every vehicle frame
         self._pings: dict[int, tuple[float, set[int]]] = {}  # ts1 -> (sent at, sysids to answer)
 
     def quality(self, sysid: int) -> LinkQuality:
@@ -399,6 +400,11 @@ class LinkHub:
         await link.open()
         self.links.append(link)
         return link
+
+    def add_forwarder(self, forwarder: Any) -> None:
+        """Feed ``forwarder.on_message`` every message; its counters join ``stats()``."""
+        self.forwarders.append(forwarder)
+        self.subscribe(forwarder.on_message)
 
     def subscribe(self, fn: Callable[[Any], None]) -> Callable[[], None]:
         self._subscribers.append(fn)
@@ -450,6 +456,9 @@ class LinkHub:
             if link.signing is not None:
                 d["signing"] = link.signing.counters.as_dict()
             out[link.url] = d
+        for f in self.forwarders:
+            for w in f.stats():
+                out[f"forward {w['url']}"] = w
         return out
 
     async def close(self) -> None:
@@ -459,3 +468,5 @@ class LinkHub:
                 await self._hb_task
         for link in self.links:
             await link.close()
+        for f in self.forwarders:
+            f.close()

@@ -27,6 +27,7 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
 from gcs_planner.daemon.controller import ControllerMixin
+from gcs_planner.daemon.forward import Forwarder
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.persistence import JournalMixin
 from gcs_planner.daemon.planner_pool import PlannerPool
@@ -130,6 +131,10 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         await asyncio.to_thread(importlib.import_module, "gcs_planner.planning.emergency")
         for url in self.cfg.links:
             await self.hub.add(url)
+        if self.cfg.forward:
+            forwarder = Forwarder(self.cfg.forward)
+            await forwarder.open()
+            self.hub.add_forwarder(forwarder)
         self.hub.start()
         self.registry.start()
         self.registry.listen(self._on_vehicle_event)
