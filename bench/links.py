@@ -1,0 +1,205 @@
+"""Link benchmarks of issue 14, run by hand; each prints a Markdown table.
+
+``load``: many vehicles on one socket under load (item 5).
+
+N scripted vehicles (default 50), each its own UDP socket, send HEARTBEAT at 1 Hz and
+GLOBAL_POSITION_INT + ATTITUDE at ``--hz`` to one daemon port (``udpin``), with ``--loss`` of their
+datagrams dropped, plus a flood of garbage datagrams and frames from foreign system ids. The
+daemon side is the real LinkHub + Registry (with its pings and stream requests). Measured: every
+vehicle connected at the end and never lost, loop responsiveness (the delay of a callback
+scheduled every 10 ms: what an API request waits before it runs), CPU seconds of this process
+per wall second (load generator included: it is the upper bound for the daemon's share).
+
+    python bench/links.py load [--vehicles 50] [--hz 10] [--loss 0.3] [--seconds 20]
+
+``replan``: replan latency under loss (item 2): the daemon flying mission ``small`` (3 vehicles)
+against ``vehicles_sim`` with ``--loss`` in each direction; a no-fly zone raised at mission time
+30 s across the paths; latency from the event to every affected vehicle confirmed (MISSION_CURRENT)
+on its new first waypoint, as ``bench/daemon.py`` measures it at 0 %; plus each vehicle's link
+estimate (round trip, loss down/up) from the daemon's status at that moment.
+
+    python bench/links.py replan [--losses 0,0.2,0.3] [--repeats 3] [--speedup 4]
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import logging
+import os
+import random
+import socket
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+from daemon import team_mission  # bench/daemon.py: small.yaml with n vehicles
+
+from gcs_planner.daemon.link import LinkHub, mavlink2
+from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.daemon.registry import Registry
+from gcs_planner.world.geodesy import Origin
+from gcs_planner.world.model import NoFlyZone
+from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+ORIGIN = Origin(47.397742, 8.545594, 488.0)
+
+
+async def load(args: argparse.Namespace) -> None:
+    rng = random.Random(1)
+    hub = LinkHub()
+    link = await hub.add("udpin:127.0.0.1:0")
+    reg = Registry(hub, {i + 1: f"v{i + 1}" for i in range(args.vehicles)}, ORIGIN)
+    hub.start()
+    reg.start()
+    port = link.local_port or 0
+    socks, mavs = [], []
+    for i in range(args.vehicles):
+        s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        s.bind(("127.0.0.1", 0))
+        s.setblocking(False)
+        socks.append(s)
+        mavs.append(mavlink2.MAVLink(None, srcSystem=i + 1, srcComponent=1))
+    foreign = mavlink2.MAVLink(None, srcSystem=200, srcComponent=1)
+    lags: list[float] = []
+    stop = asyncio.Event()
+
+    async def probe() -> None:
+        while not stop.is_set():
+            t = time.perf_counter()
+            await asyncio.sleep(0.01)
+            lags.append(time.perf_counter() - t - 0.01)
+
+    def send(i: int, msg) -> None:  # noqa: ANN001
+        data = msg.pack(mavs[i])
+        mavs[i].seq = (mavs[i].seq + 1) % 256
+        if rng.random() >= args.loss:
+            socks[i].sendto(data, ("127.0.0.1", port))
+
+    async def vehicles() -> None:
+        t0 = time.monotonic()
+        k = 0
+        while not stop.is_set():
+            boot = int((time.monotonic() - t0) * 1000) + 1000
+            for i in range(args.vehicles):
+                if k % int(args.hz) == 0:
+                    send(i, mavlink2.MAVLink_heartbeat_message(2, 3, 129, 3, 4, 3))
+                send(i, mavlink2.MAVLink_global_position_int_message(
+                    boot, 473977420 + i * 100, 85455940, 500000, 30000, 100, 0, 0, 9000))  # fmt: skip
+                send(i, mavlink2.MAVLink_attitude_message(boot, 0, 0, 0, 0, 0, 0))
+                # garbage and a foreign system id on the same port
+                socks[i].sendto(os.urandom(rng.randint(5, 120)), ("127.0.0.1", port))
+                f = mavlink2.MAVLink_heartbeat_message(2, 3, 0, 0, 4, 3).pack(foreign)
+                socks[i].sendto(f, ("127.0.0.1", port))
+            k += 1
+            await asyncio.sleep(1.0 / args.hz)
+
+    c0, w0 = time.process_time(), time.monotonic()
+    tasks = [asyncio.create_task(probe()), asyncio.create_task(vehicles())]
+    await asyncio.sleep(args.seconds)
+    stop.set()
+    await asyncio.gather(*tasks)
+    cpu = (time.process_time() - c0) / (time.monotonic() - w0)
+    connected = sum(t.connected for t in reg.tracks.values())
+    losses = sum(t.losses for t in reg.tracks.values())
+    st = hub.stats()[link.url]
+    lag_ms = sorted(x * 1000 for x in lags)
+    p99 = lag_ms[int(0.99 * (len(lag_ms) - 1))]
+    print("| vehicles | Hz | loss | connected at end | lost events | rx frames | bad frames "
+          "| loop lag median / p99 / max ms | CPU s per s (incl. load generator) |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---|---:|")
+    print(
+        f"| {args.vehicles} | {args.hz:g} | {args.loss:.0%} | {connected}/{args.vehicles} | {losses} "
+        f"| {st['rx_packets']} | {st['rx_bad']} | {statistics.median(lag_ms):.1f} / {p99:.1f} / "
+        f"{lag_ms[-1]:.1f} | {cpu:.2f} |"
+    )
+    for s in socks:
+        s.close()
+    await reg.close()
+    await hub.close()
+
+
+async def replan_once(loss: float, seed: int, speedup: float) -> dict:
+    mission = team_mission(3)
+    o = mission.origin
+    with tempfile.TemporaryDirectory() as state:
+        cfg = DaemonConfig(
+            links=["udpin:127.0.0.1:0"],
+            launch=True,
+            api_port=None,
+            state_dir=Path(state),
+            time_scale=speedup,
+            fresh=True,
+            wait_vehicles_s=30.0,
+        )
+        orch = Orchestrator(mission, cfg)
+        await orch.start()
+        specs = [
+            SimVehicleSpec(
+                v.sysid, tuple(float(x) for x in v.start_m), speed_max_mps=v.speed_max_mps
+            )
+            for v in mission.vehicles
+        ]
+        sim = Simulation(
+            SimConfig(
+                o.lat_deg, o.lon_deg, o.alt_m, specs, gcs_port=orch.gcs_port or 0,
+                speedup=speedup, loss=loss, seed=seed,
+            )
+        )  # fmt: skip
+        await sim.start()
+        serving = asyncio.create_task(orch.serve())
+        try:
+            while orch.phase != "flying" or orch.mission_time_s() < 30.0:
+                if serving.done():
+                    serving.result()
+                await asyncio.sleep(0.1)
+            zone = NoFlyZone(
+                "bench", center_m=np.array([520.0, 560.0]), radius_m=70.0, floor_m=0, ceiling_m=400
+            )
+            rec = (await orch.add_zone(zone))["result"]
+            links = [vc.describe()["link"] for vc in orch.vehicles.values()]
+        finally:
+            orch.stop()
+            await serving
+            await sim.stop()
+    return {
+        "affected": len(rec.get("affected", [])),
+        "latency_s": rec.get("replan_latency_s") or float("nan"),
+        "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
+        "links": links,
+    }
+
+
+async def replan(args: argparse.Namespace) -> None:
+    print("| loss each way | run | affected | latency s | all uploads ok | link estimates "
+          "(rtt ms, loss down, loss up) |")  # fmt: skip
+    print("|---:|---:|---:|---:|:---:|---|")
+    for loss in args.losses:
+        for seed in range(args.repeats):
+            r = await replan_once(loss, seed, args.speedup)
+            est = "; ".join(f"{q['rtt_ms']}, {q['loss_down']}, {q['loss_up']}" for q in r["links"])
+            print(
+                f"| {loss:.0%} | {seed} | {r['affected']} | {r['latency_s']:.2f} | "
+                f"{'yes' if r['ok'] else 'NO'} | {est} |"
+            )
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__)
+    sub = p.add_subparsers(dest="what", required=True)
+    a = sub.add_parser("load")
+    a.add_argument("--vehicles", type=int, default=50)
+    a.add_argument("--hz", type=float, default=10.0)
+    a.add_argument("--loss", type=float, default=0.3)
+    a.add_argument("--seconds", type=float, default=20.0)
+    b = sub.add_parser("replan")
+    b.add_argument(
+        "--losses", type=lambda s: [float(x) for x in s.split(",")], default=[0, 0.2, 0.3]
+    )
+    b.add_argument("--repeats", type=int, default=3)
+    b.add_argument("--speedup", type=float, default=4.0)
+    args = p.parse_args()
+    logging.basicConfig(level=logging.ERROR)
+    asyncio.run(load(args) if args.what == "load" else replan(args))
