@@ -167,22 +167,24 @@ async def replan_once(loss: float, seed: int, speedup: float) -> dict:
     return {
         "affected": len(rec.get("affected", [])),
         "latency_s": rec.get("replan_latency_s") or float("nan"),
+        "planning_s": rec.get("planning_s") or 0.0,
         "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
         "links": links,
     }
 
 
 async def replan(args: argparse.Namespace) -> None:
-    print("| loss each way | run | affected | latency s | all uploads ok | link estimates "
-          "(rtt ms, loss down, loss up) |")  # fmt: skip
-    print("|---:|---:|---:|---:|:---:|---|")
+    print("| loss each way | run | affected | latency s | planning s | latency - planning s "
+          "| all uploads ok | link estimates (rtt ms, loss down, loss up) |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|:---:|---|")
     for loss in args.losses:
         for seed in range(args.repeats):
             r = await replan_once(loss, seed, args.speedup)
             est = "; ".join(f"{q['rtt_ms']}, {q['loss_down']}, {q['loss_up']}" for q in r["links"])
             print(
-                f"| {loss:.0%} | {seed} | {r['affected']} | {r['latency_s']:.2f} | "
-                f"{'yes' if r['ok'] else 'NO'} | {est} |"
+                f"| {loss:.0%} | {seed} | {r['affected']} | {r['latency_s']:.2f} "
+                f"| {r['planning_s']:.2f} | {r['latency_s'] - r['planning_s']:.2f} "
+                f"| {'yes' if r['ok'] else 'NO'} | {est} |"
             )
 
 

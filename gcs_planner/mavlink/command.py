@@ -16,7 +16,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
-from gcs_planner.mavlink.link_quality import RttEstimator
+from gcs_planner.mavlink.link_quality import RttEstimator, retries_spent
 from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
 from gcs_planner.mavlink.transfer import mav_result_name
 
@@ -90,6 +90,7 @@ class CommandLong:
         self.result: Done | Failed | None = None
         self._deadline: float | None = None
         self._sent_at = 0.0
+        self._quiet_since = 0.0
 
     @property
     def name(self) -> str:
@@ -156,8 +157,10 @@ class CommandLong:
                     MAV_RESULT_IN_PROGRESS,
                 )
             )
+        if self.retries == 0:
+            self._quiet_since = now
         self.retries += 1
-        if self.retries > self.max_retries:
+        if retries_spent(self.retries, self.max_retries, self.rtt, self._quiet_since, now):
             what = (
                 "still temporarily rejected"
                 if self.last_result == MAV_RESULT_TEMPORARILY_REJECTED

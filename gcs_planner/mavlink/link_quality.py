@@ -6,7 +6,7 @@ sent once and the next request, a COMMAND_LONG and its COMMAND_ACK, PARAM_SET an
 a TIMESYNC ping and its echo). Only exchanges sent exactly once are sampled (Karn): an answer to a
 resend cannot say which copy it answers. ``rto_s(retry)`` is the timeout of the retry-th
 consecutive resend: the base for the first two (random loss is not congestion), then doubling up
-to ``max_rto_s``.
+to ``max_rto_s``; a machine gives up after ``max_retries`` and at least ``give_up_s`` of silence.
 
 ``SeqLoss`` counts the vehicle's own MAVLink sequence numbers (one counter per system/component):
 a gap is a lost packet on the way down, a repeated number a duplicate, a step back a late packet.
@@ -30,6 +30,9 @@ class RttEstimator:
     initial_rto_s: float = 0.25  # before any sample: the specification's per-item timeout
     min_rto_s: float = 0.04
     max_rto_s: float = 1.0
+    # machines timed by this estimator give up only after this long without an answer, however
+    # many (quick) retries that took: 5 s is PX4's transfer abort time
+    give_up_s: float = 5.0
     srtt_s: float | None = None
     rttvar_s: float = 0.0
     samples: int = 0
@@ -58,6 +61,15 @@ class RttEstimator:
         if self.srtt_s is None:
             return 0.005
         return min(self.min_rto_s, max(0.005, 0.5 * self.srtt_s))
+
+
+def retries_spent(
+    retries: int, max_retries: int, rtt: RttEstimator | None, quiet_since: float | None, now: float
+) -> bool:
+    """``max_retries`` consecutive timeouts, and with an estimator ``give_up_s`` of silence."""
+    if retries <= max_retries:
+        return False
+    return rtt is None or quiet_since is None or now - quiet_since >= rtt.give_up_s
 
 
 @dataclass

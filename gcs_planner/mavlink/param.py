@@ -16,7 +16,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs_planner.mavlink.link_quality import RttEstimator
+from gcs_planner.mavlink.link_quality import RttEstimator, retries_spent
 from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
 
 MAV_PARAM_TYPE_REAL32 = mavlink2.MAV_PARAM_TYPE_REAL32
@@ -55,6 +55,7 @@ class ParamSet:
         self.result: Done | Failed | None = None
         self._deadline: float | None = None
         self._sent_at = 0.0
+        self._quiet_since = 0.0
 
     def _set(self) -> Any:
         return mavlink2.MAVLink_param_set_message(
@@ -108,8 +109,10 @@ class ParamSet:
     def on_timer(self, now: float) -> list[Event]:
         if self.finished or self._deadline is None or now < self._deadline:
             return []
+        if self.retries == 0:
+            self._quiet_since = now
         self.retries += 1
-        if self.retries > self.max_retries:
+        if retries_spent(self.retries, self.max_retries, self.rtt, self._quiet_since, now):
             held = f"; it reports {self.other_values[-1]:g}" if self.other_values else ""
             return self._finish(
                 Failed(

@@ -130,7 +130,7 @@ class SetCurrent(TransferBase):
     def on_timer(self, now: float) -> list[Event]:
         if not self._timed_out(now):
             return []
-        if self.retries > self.max_retries:
+        if self._spent(now):
             return self._finish(
                 Failed(
                     f"vehicle never confirmed current item {self.seq} in MISSION_CURRENT "

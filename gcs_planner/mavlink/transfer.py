@@ -238,7 +238,7 @@ class MissionUpload(TransferBase):
             )
         if not self._timed_out(now):
             return []
-        if self.retries > self.max_retries:
+        if self._spent(now):
             stage = "MISSION_COUNT" if self._last_sent is None else f"item {self._last_sent}"
             return self._finish(
                 Failed(f"no answer from the vehicle after {stage} ({self.max_retries} retries)")
@@ -403,7 +403,7 @@ class MissionDownload(TransferBase):
     def on_timer(self, now: float) -> list[Event]:
         if not self._timed_out(now):
             return []
-        if self.retries > self.max_retries:
+        if self._spent(now):
             stage = "MISSION_REQUEST_LIST" if self.count is None else f"item {len(self.items)}"
             return self._finish(
                 Failed(f"no answer from the vehicle to {stage} ({self.max_retries} retries)")
@@ -467,7 +467,7 @@ class MissionClear(TransferBase):
     def on_timer(self, now: float) -> list[Event]:
         if not self._timed_out(now):
             return []
-        if self.retries > self.max_retries:
+        if self._spent(now):
             return self._finish(
                 Failed(f"no MISSION_ACK to MISSION_CLEAR_ALL ({self.max_retries} retries)")
             )

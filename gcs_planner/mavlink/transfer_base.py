@@ -12,6 +12,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs_planner.mavlink.link_quality import retries_spent
 from gcs_planner.mavlink.protocol import Done, Event, Failed
 
 MAV_MISSION_ACCEPTED = 0
@@ -60,6 +61,7 @@ class TransferBase:
         self.timeouts = 0  # total, for reports
         self.result: Done | Failed | None = None
         self._deadline: float | None = None
+        self._quiet_since: float | None = None  # first timeout of the current silence
 
     def deadline(self) -> float | None:
         return None if self.finished else self._deadline
@@ -87,6 +89,13 @@ class TransferBase:
         """True (and counts a retry) when the deadline has passed."""
         if self.finished or self._deadline is None or now < self._deadline:
             return False
+        if self.retries == 0:
+            self._quiet_since = now
         self.retries += 1
         self.timeouts += 1
         return True
+
+    def _spent(self, now: float) -> bool:
+        """Retries used up (and, timed by an RTT estimator, long enough without an answer)."""
+        rtt = getattr(self, "rtt", None)
+        return retries_spent(self.retries, self.max_retries, rtt, self._quiet_since, now)

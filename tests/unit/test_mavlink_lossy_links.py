@@ -145,11 +145,24 @@ def test_param_set_lost_echo_is_retried_not_failed() -> None:
 
 def test_param_set_refused_value_fails_saying_what_the_vehicle_holds() -> None:
     veh = ParamVehicle(clamp=0.0)
-    res, _ = Link(random.Random(0)).run(
-        ParamSet("FENCE_ENABLE", 1.0, target_system=VEHICLE, rtt=RttEstimator(), max_retries=4),
-        veh,
+    rtt = RttEstimator()
+    res, t = Link(random.Random(0)).run(
+        ParamSet("FENCE_ENABLE", 1.0, target_system=VEHICLE, rtt=rtt, max_retries=4), veh
     )
-    assert isinstance(res, Failed) and "reports 0" in res.reason and veh.sets == 5
+    assert isinstance(res, Failed) and "reports 0" in res.reason
+    assert veh.sets > 5 and t >= rtt.give_up_s  # quick retries, but never less than 5 s of it
+
+
+def test_rtt_timed_command_gives_up_only_after_the_silence_budget() -> None:
+    """Quick retries must not shorten the time a vehicle has to answer: 5 retries of 40 ms would
+    give up after 0.6 s, a 1.8 % chance per command at 30 % loss each way."""
+    rtt = RttEstimator()
+    rtt.sample(0.001)
+    silent = FakeVehicle(silent=True, stream_current=False)
+    res, t = Link(random.Random(0)).run(
+        CommandLong(176, [1, 3], target_system=VEHICLE, rtt=rtt), silent
+    )
+    assert isinstance(res, Failed) and rtt.give_up_s <= t < rtt.give_up_s + 1.5
 
 
 class AckVehicle:
