@@ -99,6 +99,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="with --signing-key-file, still accept unsigned frames (counted in the link stats)",
     )
     p.add_argument(
+        "--signing-provision",
+        action="store_true",
+        help="with --signing-key-file, send the key (SETUP_SIGNING) to vehicles heard unsigned on "
+        "tcp: links (a wire to SITL or a companion; never over a radio, the key goes in clear)",
+    )
+    p.add_argument(
         "--replan-fly-on",
         action="store_true",
         help="affected vehicles keep flying while they are replanned (the planner is given where "
@@ -147,6 +153,7 @@ def run(args: argparse.Namespace) -> int:
         replan_hold=not args.replan_fly_on,
         signing_key=key,
         signing_require=not args.signing_allow_unsigned,
+        signing_provision=args.signing_provision,
         forward=list(args.forward),
     )
     orch = Orchestrator(mission, cfg)

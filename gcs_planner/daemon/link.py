@@ -238,9 +238,16 @@ class UdpLink(Link):
 
 
 class TcpLink(Link):
-    """TCP client with reconnect (ArduPilot SITL serves MAVLink on TCP 5760 + 10 N)."""
+    """TCP client with reconnect (ArduPilot SITL serves MAVLink on TCP 5760 + 10 N).
+
+    With ``provision_signing`` (a wire to SITL or a companion computer, never a radio: the key
+    travels in the clear) a vehicle heard sending unsigned frames is sent SETUP_SIGNING with our
+    key, at most once a second, so it signs from then on.
+    """
 
     kind = "tcp"
+    provision_signing = False
+    PROVISION_EVERY_S = 1.0
 
     def __init__(self, url: str, host: str, port: int, *, retry_s: float = 1.0) -> None:
         super().__init__(url, host, port)
@@ -249,6 +256,7 @@ class TcpLink(Link):
         self._task: asyncio.Task[None] | None = None
         self._seen: set[int] = set()
         self._closing = False
+        self._provisioned: dict[int, float] = {}
 
     async def open(self) -> None:
         self._task = asyncio.create_task(self._run(), name=f"tcp {self.url}")
@@ -273,6 +281,8 @@ class TcpLink(Link):
                     msgs = self._feed(data, "tcp")
                     self._seen.update(m.get_srcSystem() for m in msgs)
                     self._deliver(msgs)
+                    if self.provision_signing:
+                        self._provision()
             except (OSError, asyncio.IncompleteReadError) as exc:
                 log.info("%s: connection lost: %s", self.url, exc)
             finally:
@@ -283,6 +293,25 @@ class TcpLink(Link):
             if not self._closing:
                 log.info("link %s disconnected; reconnecting", self.url)
                 await asyncio.sleep(self.retry_s)
+
+    def _provision(self) -> None:
+        codec = self._codecs.get("tcp")
+        if codec is None or not codec.unsigned_from or self.signing is None:
+            return
+        now = time.monotonic()
+        for sysid in sorted(codec.unsigned_from):
+            if now - self._provisioned.get(sysid, -1e9) < self.PROVISION_EVERY_S:
+                continue
+            self._provisioned[sysid] = now
+            log.info(
+                "%s: provisioning system %d with our signing key (SETUP_SIGNING)", self.url, sysid
+            )
+            self.send(
+                mavlink2.MAVLink_setup_signing_message(
+                    sysid, 0, list(self.signing.key), signing_now()
+                )
+            )
+        codec.unsigned_from.clear()
 
     def sysids(self) -> set[int]:
         return set(self._seen)
@@ -339,10 +368,12 @@ class LinkHub:
         ping: bool = True,
         signing_key: bytes | None = None,
         signing_require: bool = True,
+        signing_provision: bool = False,
     ) -> None:
         self.links: list[Link] = []
         self._signing_key = signing_key  # never logged
         self.signing_require = signing_require
+        self.signing_provision = signing_provision  # SETUP_SIGNING over TCP links (wires) only
         self.heartbeat_period_s = 1.0 / heartbeat_hz
         self.ping = ping
         self._route: dict[int, Link] = {}
@@ -397,6 +428,8 @@ class LinkHub:
             link.set_signing(
                 Signing(self._signing_key, link_id=len(self.links), require=self.signing_require)
             )
+            if isinstance(link, TcpLink):
+                link.provision_signing = self.signing_provision
         await link.open()
         self.links.append(link)
         return link

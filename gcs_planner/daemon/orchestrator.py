@@ -53,7 +53,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
     def __init__(self, mission: Mission, cfg: DaemonConfig) -> None:
         self.mission = mission
         self.cfg = cfg
-        self.hub = LinkHub(signing_key=cfg.signing_key, signing_require=cfg.signing_require)
+        self.hub = LinkHub(
+            signing_key=cfg.signing_key,
+            signing_require=cfg.signing_require,
+            signing_provision=cfg.signing_provision,
+        )
         self.registry = Registry(
             self.hub,
             {v.sysid: v.name for v in mission.vehicles},

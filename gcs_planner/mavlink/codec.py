@@ -18,7 +18,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from gcs_planner.mavlink.signing import Signing
+from gcs_planner.mavlink.signing import Signing, Verdict
 
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER
@@ -87,6 +87,7 @@ class Codec:
         self.mav.robust_parsing = True  # bad bytes become MAVLink_bad_data instead of exceptions
         self.signing = signing
         self.rejected_signature = 0  # well-formed frames the signing check refused
+        self.unsigned_from: set[int] = set()  # system ids whose unsigned frames were refused
         self.now_ts = 0  # signing timestamp of "now" (10 us units since 2015), set by the caller
         self.bad_packets = 0  # garbage, CRC errors, undecodable frames
         self.unknown_packets = 0  # valid framing but a message id this dialect does not know
@@ -171,6 +172,8 @@ class Codec:
         if self.signing is not None:
             verdict = self.signing.check(bytes(buf[i : i + size]), self.now_ts)
             if not self.signing.accepts(verdict):
+                if verdict is Verdict.UNSIGNED:
+                    self.unsigned_from.add(msg.get_srcSystem())
                 return _REJECTED
         read_extensions(msg)
         return msg

@@ -31,7 +31,6 @@ from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import MissionTransferError
 from gcs_planner.mavlink.items import mission_items_from_waypoints
 from gcs_planner.mavlink.param import ParamSet
-from gcs_planner.mavlink.signing import timestamp_from_unix
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.world.geodesy import Origin
 
@@ -91,8 +90,10 @@ def sitl(tmp_path: Path) -> Iterator[int]:
             proc.wait(5)
 
 
-async def _connect(port: int, key: bytes | None, seconds: float) -> tuple[LinkHub, Registry, bool]:
-    hub = LinkHub(signing_key=key)
+async def _connect(
+    port: int, key: bytes | None, seconds: float, provision: bool = False
+) -> tuple[LinkHub, Registry, bool]:
+    hub = LinkHub(signing_key=key, signing_provision=provision)
     await hub.add(f"tcp:127.0.0.1:{port}")
     reg = Registry(hub, {1: "copter"}, ORIGIN)
     hub.start()
@@ -128,14 +129,12 @@ def test_rtt_timed_upload_and_signing_against_arducopter(sitl: int) -> None:
                     await asyncio.sleep(1.0)
             assert vc.verified_by_download == 1
             assert hub.quality(1).rtt.samples > 50  # the estimator learnt from the transfer
-            # 2. provision the key (SETUP_SIGNING, unsigned: the vehicle has none yet)
-            ts = timestamp_from_unix(time.time())
-            hub.send(mavlink2.MAVLink_setup_signing_message(1, 1, list(KEY), ts), 1)
-            await asyncio.sleep(1.0)
         finally:
             await _close(hub, reg)
-        # 3. with the key: ArduCopter's frames pass our check, our signed PARAM_SET is obeyed
-        hub, reg, ok = await _connect(sitl, KEY, 20.0)
+        # 2. a hub with the key provisions it (SETUP_SIGNING on the TCP wire: the vehicle is heard
+        # unsigned), then ArduCopter's signed frames pass our check and our signed PARAM_SET is
+        # obeyed
+        hub, reg, ok = await _connect(sitl, KEY, 20.0, provision=True)
         try:
             assert ok, "no signed heartbeat from ArduCopter after SETUP_SIGNING"
             counters = hub.links[0].signing.counters  # type: ignore[union-attr]
@@ -149,7 +148,7 @@ def test_rtt_timed_upload_and_signing_against_arducopter(sitl: int) -> None:
             assert await vc.run(ParamSet("FENCE_ALT_MAX", 95.0, target_system=1)) == 95.0
         finally:
             await _close(hub, reg)
-        # 4. a hub without the key: it still parses ArduCopter's (signed) heartbeats, but on
+        # 3. a hub without the key: it still parses ArduCopter's (signed) heartbeats, but on
         # serial1 ArduCopter now refuses our unsigned request
         hub = LinkHub()
         await hub.add(f"tcp:127.0.0.1:{sitl}")
