@@ -17,12 +17,14 @@ up: P(ping answered) = (1 - up)(1 - down). Nothing here reads a clock or a socke
 from __future__ import annotations
 
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
 _ALPHA = 0.125  # srtt gain
 _BETA = 0.25  # rttvar gain
 _LOSS_GAIN = 0.02  # EWMA gain of the loss estimates (~50 packets of memory)
+PING_WINDOW = 100  # pings (one a second) behind the loss-up estimate
 
 
 @dataclass
@@ -119,7 +121,7 @@ class LinkQuality:
     down: dict[int, SeqLoss] = field(default_factory=dict)  # per source component
     pings_sent: int = 0
     pings_answered: int = 0
-    ping_ewma: float | None = None  # recent round-trip delivery ratio of pings
+    recent_pings: deque[bool] = field(default_factory=lambda: deque(maxlen=PING_WINDOW))
 
     def observe(self, msg: Any) -> None:
         """Every message received from the vehicle (its sequence number)."""
@@ -138,10 +140,14 @@ class LinkQuality:
             self.pings_answered += 1
             if rtt_s is not None:
                 self.rtt.sample(rtt_s)
-        x = 1.0 if answered else 0.0
-        self.ping_ewma = (
-            x if self.ping_ewma is None else self.ping_ewma + 0.1 * (x - self.ping_ewma)
-        )
+        self.recent_pings.append(answered)
+
+    @property
+    def ping_delivery(self) -> float | None:
+        """Fraction of the last ``PING_WINDOW`` pings answered (round-trip delivery)."""
+        if not self.recent_pings:
+            return None
+        return sum(self.recent_pings) / len(self.recent_pings)
 
     @property
     def loss_down(self) -> float | None:
@@ -152,10 +158,10 @@ class LinkQuality:
 
     @property
     def loss_up(self) -> float | None:
-        down = self.loss_down
-        if self.ping_ewma is None or down is None or down >= 1.0:
+        down, delivered = self.loss_down, self.ping_delivery
+        if delivered is None or down is None or down >= 1.0:
             return None
-        return min(1.0, max(0.0, 1.0 - self.ping_ewma / (1.0 - down)))
+        return min(1.0, max(0.0, 1.0 - delivered / (1.0 - down)))
 
     def as_dict(self) -> dict[str, Any]:
         def r(x: float | None, n: int = 3) -> float | None:
