@@ -90,7 +90,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         type=Path,
         default=None,
         metavar="F",
-        help="MAVLink 2 signing key (64 hex digits or a passphrase): sign everything sent, drop "
+        help="MAVLink 2 signing key of the team (64 hex digits or a passphrase; default: the "
+        "mission's signing_key_file; vehicles may have their own): sign everything sent, drop "
         "unsigned, badly signed and replayed frames",
     )
     p.add_argument(
@@ -137,7 +138,11 @@ def run(args: argparse.Namespace) -> int:
     from gcs_planner.mission import load
 
     mission = load(args.mission)
-    key = None if args.signing_key_file is None else load_key_file(args.signing_key_file)
+    team_file = args.signing_key_file or mission.signing_key_file
+    key = None if team_file is None else load_key_file(team_file)
+    vehicle_keys = {
+        v.sysid: load_key_file(v.signing_key_file) for v in mission.vehicles if v.signing_key_file
+    }
     cfg = DaemonConfig(
         links=links_for(mission, args.link),
         launch=args.launch,
@@ -152,6 +157,7 @@ def run(args: argparse.Namespace) -> int:
         fresh=args.fresh,
         replan_hold=not args.replan_fly_on,
         signing_key=key,
+        signing_keys=vehicle_keys,
         signing_require=not args.signing_allow_unsigned,
         signing_provision=args.signing_provision,
         forward=list(args.forward),

@@ -45,6 +45,7 @@ class DaemonConfig:
     planner_time_limit_s: float = 300.0  # a plan or replan taking longer is a failure
     # MAVLink 2 signing (mavlink/signing.py): the team's 32-byte key, never logged or shown
     signing_key: bytes | None = field(default=None, repr=False)
+    signing_keys: dict[int, bytes] = field(default_factory=dict, repr=False)  # per sysid
     signing_require: bool = True  # drop unsigned frames (False: accept and count them)
     signing_provision: bool = False  # send SETUP_SIGNING to unsigned vehicles on TCP links
     forward: list[str] = field(default_factory=list)  # udpout:HOST:PORT watchers (forward.py)

@@ -91,10 +91,10 @@ class Link:
         self._encoder.signing = signing
         self._codecs.clear()
 
-    def _encode(self, msg: Any) -> bytes:
+    def _encode(self, msg: Any, sysid: int | None = None) -> bytes:
         if self.signing is not None:
             self._encoder.now_ts = signing_now()
-        return self._encoder.encode(msg)
+        return self._encoder.encode(msg, sysid)
 
     # -- receiving ----------------------------------------------------------------------------
     def _feed(self, data: bytes, addr: Any) -> list[Any]:
@@ -218,18 +218,32 @@ class UdpLink(Link):
         if self._transport is None or self._transport.is_closing():
             self.stats.tx_dropped += 1
             return
-        data = self._encode(msg)
         if not self.listen:
-            self._transport.sendto(data)
+            self._transport.sendto(self._encode(msg, sysid))
             self.stats.tx_packets += 1
             return
-        addrs = set(self._addr_of.values()) if sysid is None else {self._addr_of.get(sysid)}
-        addrs.discard(None)
-        if not addrs:
+        if sysid is not None:
+            targets = {self._addr_of.get(sysid): sysid}
+        else:
+            targets = {addr: s for s, addr in self._addr_of.items()}
+        targets.pop(None, None)
+        if not targets:
             self.stats.tx_dropped += 1
-        for addr in addrs:
-            self._transport.sendto(data, addr)
-            self.stats.tx_packets += 1
+            return
+        if self.signing is None or not self.signing.per_vehicle:
+            data = self._encode(msg, sysid)
+            for addr in targets:
+                self._transport.sendto(data, addr)
+                self.stats.tx_packets += 1
+            return
+        by_key: dict[bytes | None, list[Any]] = {}  # one frame per key, each vehicle its own
+        for addr, s in targets.items():
+            by_key.setdefault(self.signing.key_for(s), []).append((addr, s))
+        for pairs in by_key.values():
+            data = self._encode(msg, pairs[0][1])
+            for addr, _ in pairs:
+                self._transport.sendto(data, addr)
+                self.stats.tx_packets += 1
 
     async def close(self) -> None:
         if self._transport is not None:
@@ -302,14 +316,15 @@ class TcpLink(Link):
         for sysid in sorted(codec.unsigned_from):
             if now - self._provisioned.get(sysid, -1e9) < self.PROVISION_EVERY_S:
                 continue
+            key = self.signing.key_for(sysid)
+            if key is None:
+                continue
             self._provisioned[sysid] = now
             log.info(
-                "%s: provisioning system %d with our signing key (SETUP_SIGNING)", self.url, sysid
+                "%s: provisioning system %d with its signing key (SETUP_SIGNING)", self.url, sysid
             )
             self.send(
-                mavlink2.MAVLink_setup_signing_message(
-                    sysid, 0, list(self.signing.key), signing_now()
-                )
+                mavlink2.MAVLink_setup_signing_message(sysid, 0, list(key), signing_now()), sysid
             )
         codec.unsigned_from.clear()
 
@@ -320,7 +335,9 @@ class TcpLink(Link):
         if self._writer is None or self._writer.is_closing():
             self.stats.tx_dropped += 1
             return
-        self._writer.write(self._encode(msg))
+        if sysid is None and len(self._seen) == 1:
+            sysid = next(iter(self._seen))  # one vehicle per TCP link: sign with its key
+        self._writer.write(self._encode(msg, sysid))
         self.stats.tx_packets += 1
 
     async def close(self) -> None:
@@ -369,9 +386,11 @@ class LinkHub:
         signing_key: bytes | None = None,
         signing_require: bool = True,
         signing_provision: bool = False,
+        signing_keys: dict[int, bytes] | None = None,
     ) -> None:
         self.links: list[Link] = []
         self._signing_key = signing_key  # never logged
+        self._signing_keys = dict(signing_keys or {})  # per vehicle system id, never logged
         self.signing_require = signing_require
         self.signing_provision = signing_provision  # SETUP_SIGNING over TCP links (wires) only
         self.heartbeat_period_s = 1.0 / heartbeat_hz
@@ -423,10 +442,15 @@ class LinkHub:
         if isinstance(link, str):
             link = parse_link_url(link)
         link.on_message = self._on_message
-        if self._signing_key is not None:
+        if self._signing_key is not None or self._signing_keys:
             # one signing state per link: its own link id, stream timestamps and counters
             link.set_signing(
-                Signing(self._signing_key, link_id=len(self.links), require=self.signing_require)
+                Signing(
+                    self._signing_key,
+                    link_id=len(self.links),
+                    require=self.signing_require,
+                    keys=dict(self._signing_keys),
+                )
             )
             if isinstance(link, TcpLink):
                 link.provision_signing = self.signing_provision

@@ -55,6 +55,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.cfg = cfg
         self.hub = LinkHub(
             signing_key=cfg.signing_key,
+            signing_keys=cfg.signing_keys,
             signing_require=cfg.signing_require,
             signing_provision=cfg.signing_provision,
         )

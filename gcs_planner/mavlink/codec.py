@@ -102,12 +102,13 @@ class Codec:
     def src_component(self) -> int:
         return int(self.mav.srcComponent)
 
-    def encode(self, msg: Any) -> bytes:
-        """Frame ``msg`` as MAVLink 2 with our system/component ids and the next sequence number."""
+    def encode(self, msg: Any, dest_sysid: int | None = None) -> bytes:
+        """Frame ``msg`` as MAVLink 2 with our system/component ids and the next sequence number
+        (signed with the key of ``dest_sysid`` when signing)."""
         data = bytes(msg.pack(self.mav))
         self.mav.seq = (self.mav.seq + 1) % 256
         if self.signing is not None:
-            data = self.signing.sign(data, self.now_ts)
+            data = self.signing.sign(data, self.now_ts, dest_sysid)
         return data
 
     def decode(self, data: bytes) -> list[Any]:

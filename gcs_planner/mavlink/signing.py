@@ -12,7 +12,8 @@ signature. The hash is checked first: a forged frame must never move a stream's 
 would lock the real sender out). With ``require`` unsigned frames are dropped as well; every drop
 is counted by kind.
 
-Keys: 32 bytes. ``key_from_text`` takes 64 hex digits as the key itself, anything else as a
+Keys: 32 bytes, the team's and/or one per vehicle system id (a vehicle's own key signs what is sent
+to it and checks what it sends). ``key_from_text`` takes 64 hex digits as the key itself, anything else as a
 passphrase whose SHA-256 is the key (what MAVProxy's ``signing setup`` does). A key never appears
 in a repr, a log line or a report. Nothing here reads a clock: callers pass timestamps
 (``timestamp_from_unix``).
@@ -127,24 +128,46 @@ class SigningCounters:
 class Signing:
     """One link's signing: the key, our outgoing timestamps, the receive check and its counts."""
 
-    key: bytes
+    key: bytes | None  # the team's key (None: only the per-vehicle keys)
     link_id: int = 0
     require: bool = True  # drop unsigned frames (else accept and count them)
+    keys: dict[int, bytes] = field(default_factory=dict)  # per vehicle system id
     counters: SigningCounters = field(default_factory=SigningCounters)
     _last_out: int = 0
     _streams: dict[tuple[int, int, int], int] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if len(self.key) != 32:
+        every = ([] if self.key is None else [self.key]) + list(self.keys.values())
+        if not every:
+            raise SigningError("signing needs a key (the team's or a vehicle's)")
+        if any(len(k) != 32 for k in every):
             raise SigningError("a MAVLink signing key is 32 bytes")
 
     def __repr__(self) -> str:
-        return f"Signing(link_id={self.link_id}, require={self.require}, key=<hidden>)"
+        return (
+            f"Signing(link_id={self.link_id}, require={self.require}, key=<hidden>, "
+            f"vehicle keys={sorted(self.keys)})"
+        )
 
-    def sign(self, frame: bytes, now_ts: int) -> bytes:
-        """Sign an outgoing frame; timestamps strictly increase even within one 10 us tick."""
+    @property
+    def per_vehicle(self) -> bool:
+        return bool(self.keys)
+
+    def key_for(self, sysid: int | None) -> bytes | None:
+        """The key of a vehicle (its own, else the team's)."""
+        if sysid is not None and sysid in self.keys:
+            return self.keys[sysid]
+        return self.key
+
+    def sign(self, frame: bytes, now_ts: int, sysid: int | None = None) -> bytes:
+        """Sign an outgoing frame for ``sysid``; timestamps strictly increase even within one
+        10 us tick. Without a key for ``sysid`` the frame goes unsigned (counted nowhere: the
+        vehicle decides)."""
+        key = self.key_for(sysid)
+        if key is None:
+            return frame
         self._last_out = max(self._last_out + 1, now_ts)
-        return sign_frame(frame, self.key, self.link_id, self._last_out)
+        return sign_frame(frame, key, self.link_id, self._last_out)
 
     def check(self, frame: bytes, now_ts: int) -> Verdict:
         """Verdict on one complete incoming frame (counted); streams advance only on OK."""
@@ -156,7 +179,8 @@ class Signing:
                 self.counters.unsigned_accepted += 1
             return Verdict.UNSIGNED
         link_id, ts, sysid, compid = parts
-        if not hmac.compare_digest(_signature(self.key, frame[:-6]), frame[-6:]):
+        key = self.key_for(sysid)
+        if key is None or not hmac.compare_digest(_signature(key, frame[:-6]), frame[-6:]):
             self.counters.bad_signature += 1
             return Verdict.BAD_SIGNATURE
         stream = (link_id, sysid, compid)

@@ -322,6 +322,9 @@ def build_mission(
                 max_climb_angle_deg=v.max_climb_angle_deg,
                 takeoff_altitude_m=v.takeoff_altitude_m,
                 link=v.link,
+                signing_key_file=None
+                if v.signing_key_file is None
+                else str(base / v.signing_key_file),
                 autopilot=v.autopilot,
                 final_action=v.final_action,
                 acceptance_radius_m=v.acceptance_radius_m,
@@ -348,6 +351,7 @@ def build_mission(
         planner=settings,
         events=events,
         source=file,
+        signing_key_file=None if m.signing_key_file is None else str(base / m.signing_key_file),
     )
 
 

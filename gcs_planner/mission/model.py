@@ -31,6 +31,7 @@ class Vehicle:
     link: str | None = (
         None  # e.g. "udpin:127.0.0.1:14550", "udpout:127.0.0.1:14551", "tcp:127.0.0.1:5760"
     )
+    signing_key_file: str | None = None  # its own MAVLink 2 signing key (the file, never the key)
     autopilot: str = "ardupilot"  # "ardupilot" (home placeholder at seq 0) or "px4"
     final_action: str = "land"  # "land", "loiter", "rtl", "none"
     acceptance_radius_m: float = 2.0
@@ -74,6 +75,7 @@ class Mission:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     events: tuple[ScheduledEvent, ...] = ()
     source: str | None = None  # the file it came from
+    signing_key_file: str | None = None  # the team's MAVLink 2 signing key file
 
     def vehicle(self, sysid: int) -> Vehicle:
         for v in self.vehicles:

@@ -216,6 +216,7 @@ class VehicleModel(Strict):
     max_climb_angle_deg: Annotated[float, Field(gt=0, le=90)] = 30.0
     takeoff_altitude_m: Pos = 30.0
     link: str | None = None
+    signing_key_file: str | None = None  # this vehicle's MAVLink 2 key (path from the mission)
     autopilot: Literal["ardupilot", "px4"] = "ardupilot"
     final_action: Literal["land", "loiter", "rtl", "none"] = "land"
     acceptance_radius_m: Pos = 2.0
@@ -285,3 +286,4 @@ class MissionModel(Strict):
     vehicles: Annotated[list[VehicleModel], Field(min_length=1)]
     planner: PlannerModel = PlannerModel()
     events: list[EventModel] = []
+    signing_key_file: str | None = None  # the team's MAVLink 2 key (path from the mission)

@@ -239,3 +239,46 @@ def test_simulator_against_pymavlink_signing_and_setup_signing() -> None:
             await sim.stop()
 
     asyncio.run(main())
+
+
+def test_per_vehicle_keys_on_one_socket() -> None:
+    """Two vehicles, each with its own key, on one daemon port: both discovered, each answers our
+    pings (the broadcast is signed once per key), and a vehicle using another's key is refused."""
+    key2 = hashlib.sha256(b"uav2").digest()
+
+    async def main(keys_of_sims: dict[int, bytes]) -> tuple[set[int], dict[int, int]]:
+        hub = LinkHub(signing_keys={1: KEY, 2: key2})
+        link = await hub.add("udpin:127.0.0.1:0")
+        reg = Registry(hub, {1: "a", 2: "b"}, ORIGIN)
+        hub.start()
+        reg.start()
+        sims = [
+            Simulation(
+                SimConfig(
+                    ORIGIN.lat_deg,
+                    ORIGIN.lon_deg,
+                    ORIGIN.alt_m,
+                    [SimVehicleSpec(s, (10.0 * s, 0.0, 0.0))],
+                    gcs_port=link.local_port or 0,
+                    signing_key=k,
+                )
+            )
+            for s, k in keys_of_sims.items()
+        ]
+        for sim in sims:
+            await sim.start()
+        try:
+            found = await reg.wait_connected({1, 2}, 3.0)
+            if found == {1, 2}:
+                await asyncio.sleep(2.2)  # two pings
+            return found, {s: hub.quality(s).pings_answered for s in (1, 2)}
+        finally:
+            for sim in sims:
+                await sim.stop()
+            await reg.close()
+            await hub.close()
+
+    found, answered = asyncio.run(main({1: KEY, 2: key2}))
+    assert found == {1, 2} and answered[1] >= 1 and answered[2] >= 1
+    found, _ = asyncio.run(main({1: KEY, 2: KEY}))
+    assert found == {1}

@@ -63,3 +63,19 @@ def test_check_command_prints_summary(capsys: pytest.CaptureFixture[str]) -> Non
     assert main(["check", "small"]) == 0
     out = capsys.readouterr().out
     assert "uav1" in out and "buildings 149" in out and out.strip().endswith("ok")
+
+
+def test_signing_key_files_are_named_relative_to_the_mission(tmp_path) -> None:  # noqa: ANN001
+    import re
+
+    from gcs_planner.mission import load
+    from gcs_planner.mission.loader import resolve_mission_path
+
+    text = resolve_mission_path("small").read_text()
+    text = re.sub(r"(?m)^vehicles:", "signing_key_file: keys/team.key\nvehicles:", text, count=1)
+    text = text.replace("sysid: 1,", "sysid: 1, signing_key_file: keys/uav1.key,", 1)
+    (tmp_path / "m.yaml").write_text(text)
+    m = load(str(tmp_path / "m.yaml"))
+    assert m.signing_key_file == str(tmp_path / "keys" / "team.key")
+    keyed = {v.sysid: v.signing_key_file for v in m.vehicles}
+    assert keyed[1] == str(tmp_path / "keys" / "uav1.key") and keyed[2] is None
