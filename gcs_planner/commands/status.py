@@ -21,6 +21,15 @@ def _fmt(x: object, nd: int = 1) -> str:
     return "-" if x is None else f"{x:.{nd}f}" if isinstance(x, float) else str(x)
 
 
+def _loss(lq: dict[str, Any]) -> str:
+    """Estimated loss on the way down and up, in percent ('-' until measured)."""
+
+    def pct(x: float | None) -> str:
+        return "-" if x is None else f"{100 * x:.0f}%"
+
+    return f"{pct(lq.get('loss_down'))}/{pct(lq.get('loss_up'))}"
+
+
 def render(st: dict[str, Any]) -> str:
     """The status answer as a person reads it: one summary line, then a table of vehicles."""
     zones = st.get("zones", [])
@@ -38,6 +47,7 @@ def render(st: dict[str, Any]) -> str:
     rows = []
     for v in st.get("vehicles", []):
         pos = v.get("position_enu_m") or [None, None, None]
+        lq = v.get("link") or {}  # the daemon's link-quality estimate of this vehicle
         rows.append(
             [
                 v["name"],
@@ -51,6 +61,8 @@ def render(st: dict[str, Any]) -> str:
                 _fmt(pos[2]),
                 v.get("uploads", 0),
                 v.get("replans", 0),
+                _fmt(lq.get("rtt_ms")),
+                _loss(lq),
                 v.get("state", ""),
             ]
         )
@@ -58,9 +70,9 @@ def render(st: dict[str, Any]) -> str:
         return head + "\nno vehicles"
     header = [
         "vehicle", "sysid", "link", "mode", "armed", "seq",
-        "east m", "north m", "up m", "uploads", "replans", "state",
+        "east m", "north m", "up m", "uploads", "replans", "rtt ms", "loss dn/up", "state",
     ]  # fmt: skip
-    right = {"sysid", "seq", "east m", "north m", "up m", "uploads", "replans"}
+    right = {"sysid", "seq", "east m", "north m", "up m", "uploads", "replans", "rtt ms"}
     return head + "\n" + table(header, rows, right=right)
 
 
