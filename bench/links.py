@@ -7,8 +7,9 @@ GLOBAL_POSITION_INT + ATTITUDE at ``--hz`` to one daemon port (``udpin``), with 
 datagrams dropped, plus a flood of garbage datagrams and frames from foreign system ids. The
 daemon side is the real LinkHub + Registry (with its pings and stream requests). Measured: every
 vehicle connected at the end and never lost, loop responsiveness (the delay of a callback
-scheduled every 10 ms: what an API request waits before it runs), CPU seconds of this process
-per wall second (load generator included: it is the upper bound for the daemon's share).
+scheduled every 10 ms), the control API's answer time (a client thread polling GET /status, the
+daemon's status of all 50 vehicles with their link estimates, every 0.25 s), CPU seconds of this
+process per wall second (load generator included: it is the upper bound for the daemon's share).
 
     python bench/links.py load [--vehicles 50] [--hz 10] [--loss 0.3] [--seconds 20]
 
@@ -19,12 +20,20 @@ on its new first waypoint, as ``bench/daemon.py`` measures it at 0 %; plus each 
 estimate (round trip, loss down/up) from the daemon's status at that moment.
 
     python bench/links.py replan [--losses 0,0.2,0.3] [--repeats 3] [--speedup 4]
+
+``upload``: the 100-item verified upload of ``bench/daemon.py`` with any impairment (latency,
+duplication, reordering) and a vehicle that re-requests when a held item is resent (PX4 1.x,
+``vehicles_sim``'s default) or ignores it (PX4 1.14).
+
+    python bench/links.py upload [--loss 0.3] [--latency-ms 20] [--duplicate 0.1] [--reorder 0.1]
+        [--vehicle-ignores-duplicates] [--repeats 5]
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
+import json
 import logging
 import os
 import random
@@ -32,11 +41,13 @@ import socket
 import statistics
 import tempfile
 import time
+import urllib.request
 from pathlib import Path
 
 import numpy as np
 from daemon import team_mission  # bench/daemon.py: small.yaml with n vehicles
 
+from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.link import LinkHub, mavlink2
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.registry import Registry
@@ -47,6 +58,33 @@ from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 
 
+class StatusOnly:
+    """The control API's controller for this benchmark: ``status`` as the daemon builds it (every
+    vehicle's track and link estimate, the link counters); nothing else is asked for."""
+
+    def __init__(self, hub: LinkHub, reg: Registry) -> None:
+        self.hub, self.reg = hub, reg
+
+    def status(self) -> dict:
+        vehicles = []
+        for t in self.reg.tracks.values():
+            d = t.as_dict()
+            d["link"] = self.hub.link_quality(t.sysid)
+            vehicles.append(d)
+        return {"vehicles": vehicles, "links": self.hub.stats()}
+
+    def __getattr__(self, name: str):  # noqa: ANN204
+        raise NotImplementedError(name)
+
+
+def _get_status(url: str, token: str) -> float:
+    t = time.perf_counter()
+    req = urllib.request.Request(url + "/status", headers={"Authorization": f"Bearer {token}"})
+    with urllib.request.urlopen(req, timeout=5) as r:
+        json.loads(r.read())
+    return time.perf_counter() - t
+
+
 async def load(args: argparse.Namespace) -> None:
     rng = random.Random(1)
     hub = LinkHub()
@@ -54,6 +92,9 @@ async def load(args: argparse.Namespace) -> None:
     reg = Registry(hub, {i + 1: f"v{i + 1}" for i in range(args.vehicles)}, ORIGIN)
     hub.start()
     reg.start()
+    api = ApiServer(StatusOnly(hub, reg), "bench-token", ORIGIN, port=0)  # type: ignore[arg-type]
+    await api.start()
+    api_times: list[float] = []
     port = link.local_port or 0
     socks, mavs = [], []
     for i in range(args.vehicles):
@@ -96,8 +137,17 @@ async def load(args: argparse.Namespace) -> None:
             k += 1
             await asyncio.sleep(1.0 / args.hz)
 
+    async def client() -> None:  # a user polling the API from another thread
+        while not stop.is_set():
+            api_times.append(await asyncio.to_thread(_get_status, api.url, "bench-token"))
+            await asyncio.sleep(0.25)
+
     c0, w0 = time.process_time(), time.monotonic()
-    tasks = [asyncio.create_task(probe()), asyncio.create_task(vehicles())]
+    tasks = [
+        asyncio.create_task(probe()),
+        asyncio.create_task(vehicles()),
+        asyncio.create_task(client()),
+    ]
     await asyncio.sleep(args.seconds)
     stop.set()
     await asyncio.gather(*tasks)
@@ -107,18 +157,85 @@ async def load(args: argparse.Namespace) -> None:
     st = hub.stats()[link.url]
     lag_ms = sorted(x * 1000 for x in lags)
     p99 = lag_ms[int(0.99 * (len(lag_ms) - 1))]
+    api_ms = sorted(x * 1000 for x in api_times)
     print("| vehicles | Hz | loss | connected at end | lost events | rx frames | bad frames "
-          "| loop lag median / p99 / max ms | CPU s per s (incl. load generator) |")  # fmt: skip
-    print("|---:|---:|---:|---:|---:|---:|---:|---|---:|")
+          "| loop lag median / p99 / max ms | GET /status median / max ms (n) "
+          "| CPU s per s (incl. load generator) |")  # fmt: skip
+    print("|---:|---:|---:|---:|---:|---:|---:|---|---|---:|")
     print(
         f"| {args.vehicles} | {args.hz:g} | {args.loss:.0%} | {connected}/{args.vehicles} | {losses} "
         f"| {st['rx_packets']} | {st['rx_bad']} | {statistics.median(lag_ms):.1f} / {p99:.1f} / "
-        f"{lag_ms[-1]:.1f} | {cpu:.2f} |"
+        f"{lag_ms[-1]:.1f} | {statistics.median(api_ms):.1f} / {api_ms[-1]:.1f} ({len(api_ms)}) "
+        f"| {cpu:.2f} |"
     )
+    await api.stop()
     for s in socks:
         s.close()
     await reg.close()
     await hub.close()
+
+
+async def upload_once(seed: int, vehicle_ignores_duplicates: bool, **impairment: float) -> tuple:
+    """bench/daemon.py's 100-item verified upload, with any simulator impairment."""
+    from gcs_planner.daemon.vehicle import VehicleControl
+    from gcs_planner.mavlink.items import mission_items_from_waypoints
+    from gcs_planner.mission.model import Vehicle
+
+    o = ORIGIN
+    hub = LinkHub()
+    link = await hub.add("udpin:127.0.0.1:0")
+    reg = Registry(hub, {1: "bench"}, o)
+    hub.start()
+    reg.start()
+    sim = Simulation(
+        SimConfig(
+            o.lat_deg, o.lon_deg, o.alt_m, [SimVehicleSpec(1, (0.0, 0.0, 0.0))],
+            gcs_port=link.local_port or 0, seed=seed,
+            rerequest_on_duplicate=not vehicle_ignores_duplicates, **impairment,  # type: ignore[arg-type]
+        )
+    )  # fmt: skip
+    await sim.start()
+    try:
+        assert await reg.wait_connected({1}, 20.0) == {1}
+        v = Vehicle("bench", 1, np.zeros(3), np.array([900.0, 900, 40]), 4, 12, 10000, 15)
+        t = np.linspace(0.0, 1.0, 96)[:, None]
+        wps = np.vstack([[0.0, 0, 0], np.hstack([900 * t, 900 * t**2, 30 + 10 * t])])
+        items = mission_items_from_waypoints(wps, 8.0, v, o, takeoff=True)
+        vc = VehicleControl(v, reg.tracks[1], hub, reg)
+        t0 = time.monotonic()
+        await vc.upload_with_retries(items, attempts=5)
+        dt = time.monotonic() - t0
+        stored = sim.vehicles[1].store.items(0)
+        ok = len(stored) == len(items) and all(
+            (a.command, a.x, a.y) == (b.command, b.x, b.y)
+            for a, b in zip(items[1:], stored[1:], strict=True)
+        )
+        return dt, vc.upload_failures, ok, hub.link_quality(1)["rtt_ms"]
+    finally:
+        await sim.stop()
+        await reg.close()
+        await hub.close()
+
+
+async def upload(args: argparse.Namespace) -> None:
+    imp = dict(
+        loss=args.loss, latency_s=args.latency_ms / 1000.0, duplicate=args.duplicate,
+        reorder=args.reorder,
+    )  # fmt: skip
+    runs = [
+        await upload_once(s, args.vehicle_ignores_duplicates, **imp) for s in range(args.repeats)
+    ]
+    times = [r[0] for r in runs]
+    print("| loss | one-way latency ms | duplicate | reorder | vehicle on a resent item "
+          "| median s | min s | max s | failed attempts | stored == sent | measured rtt ms |")  # fmt: skip
+    print("|---:|---:|---:|---:|---|---:|---:|---:|---:|:---:|---:|")
+    print(
+        f"| {args.loss:.0%} | {args.latency_ms:g} | {args.duplicate:.0%} | {args.reorder:.0%} | "
+        f"{'ignores it' if args.vehicle_ignores_duplicates else 're-requests'} | "
+        f"{statistics.median(times):.2f} | {min(times):.2f} | {max(times):.2f} | "
+        f"{sum(r[1] for r in runs)} | {'yes' if all(r[2] for r in runs) else 'NO'} | "
+        f"{statistics.median(r[3] for r in runs):.1f} |"
+    )
 
 
 async def replan_once(loss: float, seed: int, speedup: float) -> dict:
@@ -202,6 +319,14 @@ if __name__ == "__main__":
     )
     b.add_argument("--repeats", type=int, default=3)
     b.add_argument("--speedup", type=float, default=4.0)
+    c = sub.add_parser("upload")
+    c.add_argument("--loss", type=float, default=0.3)
+    c.add_argument("--latency-ms", type=float, default=0.0)
+    c.add_argument("--duplicate", type=float, default=0.0)
+    c.add_argument("--reorder", type=float, default=0.0)
+    c.add_argument("--vehicle-ignores-duplicates", action="store_true")
+    c.add_argument("--repeats", type=int, default=5)
     args = p.parse_args()
     logging.basicConfig(level=logging.ERROR)
-    asyncio.run(load(args) if args.what == "load" else replan(args))
+    run = {"load": load, "replan": replan, "upload": upload}[args.what]
+    asyncio.run(run(args))

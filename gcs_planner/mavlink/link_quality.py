@@ -5,8 +5,8 @@
 sent once and the next request, a COMMAND_LONG and its COMMAND_ACK, PARAM_SET and its PARAM_VALUE,
 a TIMESYNC ping and its echo). Only exchanges sent exactly once are sampled (Karn): an answer to a
 resend cannot say which copy it answers. ``rto_s(retry)`` is the timeout of the retry-th
-consecutive resend: the base for the first two (random loss is not congestion), then doubling up
-to ``max_rto_s``; a machine gives up after ``max_retries`` and at least ``give_up_s`` of silence.
+consecutive resend: the base for the first ``QUICK_RETRIES`` (random loss is not congestion), then doubling
+up to ``max_rto_s``; a machine gives up after ``max_retries`` and at least ``give_up_s`` of silence.
 
 ``SeqLoss`` counts the vehicle's own MAVLink sequence numbers (one counter per system/component):
 a gap is a lost packet on the way down, a repeated number a duplicate, a step back a late packet.
@@ -25,12 +25,13 @@ _ALPHA = 0.125  # srtt gain
 _BETA = 0.25  # rttvar gain
 _LOSS_GAIN = 0.02  # EWMA gain of the loss estimates (~50 packets of memory)
 PING_WINDOW = 100  # pings (one a second) behind the loss-up estimate
+QUICK_RETRIES = 4  # resends at the base timeout before backing off (0.51**4 = 7 % at 30 % loss)
 
 
 @dataclass
 class RttEstimator:
     initial_rto_s: float = 0.25  # before any sample: the specification's per-item timeout
-    min_rto_s: float = 0.04
+    min_rto_s: float = 0.025
     max_rto_s: float = 1.0
     # machines timed by this estimator give up only after this long without an answer, however
     # many (quick) retries that took: 5 s is PX4's transfer abort time
@@ -55,7 +56,7 @@ class RttEstimator:
             base = self.initial_rto_s
         else:
             base = min(self.max_rto_s, max(self.min_rto_s, self.srtt_s + 4.0 * self.rttvar_s))
-        return min(self.max_rto_s, base * 2.0 ** max(0, retry - 2))
+        return min(self.max_rto_s, base * 2.0 ** max(0, retry - QUICK_RETRIES))
 
     def duplicate_window_s(self) -> float:
         """A request for an item sent less than this ago crossed our answer on the way: answering

@@ -198,8 +198,8 @@ def test_rtt_estimator_timeouts() -> None:
     for _ in range(20):
         r.sample(0.1)
     assert r.srtt_s == pytest.approx(0.1, rel=1e-6) and r.rto_s() == pytest.approx(0.1, abs=0.01)
-    assert r.rto_s(1) == r.rto_s(2) == r.rto_s()  # random loss is not congestion
-    assert r.rto_s(3) == pytest.approx(2 * r.rto_s()) and r.rto_s(20) == 1.0
+    assert r.rto_s(1) == r.rto_s(4) == r.rto_s()  # random loss is not congestion
+    assert r.rto_s(5) == pytest.approx(2 * r.rto_s()) and r.rto_s(20) == 1.0
     r.sample(float("nan"))
     r.sample(-1.0)
     assert r.samples == 20
