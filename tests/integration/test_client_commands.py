@@ -132,10 +132,11 @@ def test_status_is_a_table(cli: Callable[..., tuple[int, str]]) -> None:
     )
     assert lines[1].split() == [
         "vehicle", "sysid", "link", "mode", "armed", "seq",
-        "east", "m", "north", "m", "up", "m", "uploads", "replans", "state",
+        "east", "m", "north", "m", "up", "m", "uploads", "replans", "rtt", "ms", "loss", "dn/up",
+        "state",
     ]  # fmt: skip
     assert lines[2].split() == ["uav1", "1", "up", "AUTO", "yes", "4"] + [
-        "10.0", "-3.5", "30.0", "1", "0", "flying",
+        "10.0", "-3.5", "30.0", "1", "0", "-", "-/-", "flying",
     ]  # fmt: skip
     assert lines[3].split()[:4] == ["uav2", "2", "LOST", "-"] and "None" not in out
     for col in ("sysid", "north m", "replans"):  # numbers right-aligned under their header
