@@ -10,11 +10,13 @@ from __future__ import annotations
 
 import asyncio
 import hashlib
+import json
 import socket
 import time
 
 import numpy as np
 import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from gcs_planner.daemon.link import LinkHub
@@ -22,6 +24,7 @@ from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.mavlink.items import mission_items_from_waypoints
 from gcs_planner.mavlink.signing import key_from_text, sign_frame, timestamp_from_unix
+from gcs_planner.mission import load
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.world.geodesy import Origin
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
@@ -282,3 +285,38 @@ def test_per_vehicle_keys_on_one_socket() -> None:
     assert found == {1, 2} and answered[1] >= 1 and answered[2] >= 1
     found, _ = asyncio.run(main({1: KEY, 2: KEY}))
     assert found == {1}
+
+
+def test_signed_daemon_uploads_a_signed_team_and_never_writes_the_key(tmp_path) -> None:  # noqa: ANN001
+    """The whole daemon with a key against vehicles_sim with it: every vehicle gets its mission,
+    verified, over signed frames only (nothing unsigned either way), and the key appears in no
+    file of the state directory and not in the report."""
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> dict:
+        async with daemon_with_sim(
+            mission,
+            tmp_path,
+            speedup=4.0,
+            daemon={"signing_key": KEY, "launch": False, "exit_when_done": False},
+            sim={"signing_key": KEY},
+        ) as (orch, sim, serving):
+            end = time.monotonic() + 60
+            while orch.phase != "ready" and time.monotonic() < end and not serving.done():
+                await asyncio.sleep(0.1)
+            assert orch.phase == "ready", orch.phase
+            assert all(vc.mission is not None for vc in orch.vehicles.values())
+            for v in sim.vehicles.values():
+                c = v.endpoint.codec.signing.counters  # type: ignore[union-attr]
+                assert c["signed_ok"] > 10 and c["unsigned"] == 0 and c["bad_signature"] == 0
+            return orch.report()
+
+    report = asyncio.run(main())
+    link = next(iter(report["links"].values()))
+    assert link["signing"]["signed_ok"] > 50 and link["rx_rejected_signature"] == 0
+    text = json.dumps(report, default=str)
+    assert KEY.hex() not in text
+    for f in (tmp_path / "state").rglob("*"):
+        if f.is_file():
+            data = f.read_bytes()
+            assert KEY not in data and KEY.hex().encode() not in data, f
