@@ -61,7 +61,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--token", default=None, help="use this API token (written to the token file)")
     p.add_argument("--fresh", action="store_true", help="ignore the journal: plan and upload anew")
     p.add_argument(
-        "--wait", type=float, default=60.0, metavar="S", help="wait this long for the vehicles"
+        "--wait",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="wait this long for every vehicle's heartbeat (an error naming the missing ones "
+        "after it, with or without --launch) and, with --launch, for each to be ready to arm",
     )
     p.add_argument(
         "--time-scale",
@@ -104,6 +109,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="with --signing-key-file, send the key (SETUP_SIGNING) to vehicles heard unsigned on "
         "tcp: links (a wire to SITL or a companion; never over a radio, the key goes in clear)",
+    )
+    p.add_argument(
+        "--hold-mode",
+        default=None,
+        metavar="MODE",
+        help="the mode vehicles hold in (default: the autopilot's own, BRAKE on ArduCopter, "
+        "LOITER on PX4)",
     )
     p.add_argument(
         "--replan-fly-on",
@@ -161,6 +173,7 @@ def run(args: argparse.Namespace) -> int:
         signing_require=not args.signing_allow_unsigned,
         signing_provision=args.signing_provision,
         forward=list(args.forward),
+        hold_mode=args.hold_mode,
     )
     orch = Orchestrator(mission, cfg)
     report = asyncio.run(serve(orch))

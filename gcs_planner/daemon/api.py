@@ -74,6 +74,8 @@ class Controller(Protocol):
 
     async def resume(self) -> dict[str, Any]: ...
 
+    def submit_relaunch(self, sysid: int) -> str: ...
+
 
 # -- response models (for the OpenAPI description) --------------------------------------------
 class _Out(BaseModel):
@@ -290,6 +292,16 @@ def build_openapi() -> dict[str, Any]:
             "/resume": {
                 "post": op("every held vehicle resumes its mission (AUTO)", 200, out["team"])
             },
+            "/vehicles/{sysid}/relaunch": {
+                "post": op(
+                    "confirm the relaunch of a vehicle that came down away from its goal (it "
+                    "flies what is left of its path); refused for any other vehicle",
+                    202,
+                    out["accepted"],
+                    (404, 409, 503),
+                    params=path_param("sysid"),
+                )
+            },
         },
     }
 
@@ -393,6 +405,12 @@ def make_app(
     async def resume(_: web.Request) -> web.Response:
         return web.json_response(await controller.resume())
 
+    async def relaunch(request: web.Request) -> web.Response:
+        raw = request.match_info["sysid"]
+        if not raw.isdigit():
+            raise HttpError(400, f"system id must be a number, not {raw!r}")
+        return accepted(controller.submit_relaunch(int(raw)))
+
     app = web.Application(middlewares=[edge], client_max_size=MAX_BODY_BYTES)
     app.router.add_get("/openapi.json", openapi)
     app.router.add_get("/status", status)
@@ -404,6 +422,7 @@ def make_app(
     app.router.add_get("/events/{id}", event)
     app.router.add_post("/hold", hold)
     app.router.add_post("/resume", resume)
+    app.router.add_post("/vehicles/{sysid}/relaunch", relaunch)
     return app
 
 

@@ -11,7 +11,6 @@ from typing import Any
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import DEFAULT_API_PORT
 from gcs_planner.daemon.link import DEFAULT_UDP_LISTEN
-from gcs_planner.daemon.vehicle import MODE_BRAKE
 from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
 
@@ -31,7 +30,7 @@ class DaemonConfig:
     upload_attempts: int = 3
     streams_hz: dict[int, float] | None = None
     fresh: bool = False  # ignore the journal
-    hold_mode: int = MODE_BRAKE
+    hold_mode: str | None = None  # a mode name (e.g. "LOITER"); None: the autopilot's hold
     lost_after_s: float = 5.0
     replan_lead_s: float = 1.0  # wall seconds a replan is expected to take (grows with experience)
     replan_hold: bool = True  # affected vehicles hold (BRAKE) while their new paths are planned
@@ -49,11 +48,12 @@ class DaemonConfig:
     signing_require: bool = True  # drop unsigned frames (False: accept and count them)
     signing_provision: bool = False  # send SETUP_SIGNING to unsigned vehicles on TCP links
     forward: list[str] = field(default_factory=list)  # udpout:HOST:PORT watchers (forward.py)
+    landed_near_goal_m: float = 15.0  # disarmed on the ground this close to its goal: arrived
 
 
 @dataclass
 class DaemonEvent:
-    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | resync
+    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | resync | relaunch
     zone: NoFlyZone | None = None
     sysid: int | None = None
     source: str = "api"

@@ -9,10 +9,10 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent
-from gcs_planner.daemon.vehicle import MODE_AUTO
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -116,12 +116,32 @@ class ControllerMixin:
             await self._ticket_changed.wait()
         return dict(self.tickets[event_id]["result"] or {})
 
+    def submit_relaunch(self, sysid: int) -> str:
+        """The operator's go-ahead to launch again a vehicle that came down away from its goal
+        (after a reboot, a failsafe landing): its remaining path is uploaded and it is launched.
+        Refused (409) for any vehicle that is not on the ground waiting for exactly this."""
+        vc = self.vehicles.get(sysid)
+        if vc is None:
+            raise HttpError(404, f"no vehicle with system id {sysid}")
+        if not vc.lifecycle.confirm():
+            raise HttpError(
+                409, f"vehicle {vc.vehicle.name} is {vc.lifecycle.phase.value}: not relaunched"
+            )
+        self._event_record("relaunch_confirmed", affected=[sysid])
+        return self._accept(DaemonEvent("relaunch", sysid=sysid, source="api"), None)
+
+    async def confirm_relaunch(self, sysid: int) -> dict[str, Any]:
+        """``submit_relaunch`` and wait for it (tests); {"error": ...} when refused."""
+        try:
+            event_id = self.submit_relaunch(sysid)
+        except HttpError as exc:
+            return {"error": str(exc)}
+        return await self.wait_event(event_id)
+
     async def hold(self) -> dict[str, Any]:
         self._team_held = True
         targets = [vc for vc in self.vehicles.values() if vc.track.connected and not vc.arrived]
-        res = await asyncio.gather(
-            *(vc.hold(self.cfg.hold_mode) for vc in targets), return_exceptions=True
-        )
+        res = await asyncio.gather(*(vc.hold() for vc in targets), return_exceptions=True)
         failed = [vc.sysid for vc, r in zip(targets, res, strict=True) if isinstance(r, Exception)]
         self._event_record("hold", affected=[vc.sysid for vc in targets], failed=failed)
         return {"held": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
@@ -130,7 +150,7 @@ class ControllerMixin:
         self._team_held = False
         targets = [vc for vc in self.vehicles.values() if vc.held and vc.mission is not None]
         res = await asyncio.gather(
-            *(vc.set_mode(MODE_AUTO) for vc in targets), return_exceptions=True
+            *(vc.set_mode(FlightRole.MISSION) for vc in targets), return_exceptions=True
         )
         failed = []
         for vc, r in zip(targets, res, strict=True):

@@ -9,6 +9,12 @@ against every remaining path, replan with the planner's emergency function from 
 will be when the new mission lands, re-upload while flying, make the first new waypoint current and
 confirm it through MISSION_CURRENT, then upload the new fence. A vehicle whose re-upload keeps
 failing is told to hold rather than fly on into the zone.
+
+Before ``launch`` every vehicle must be ready to arm (SYS_STATUS pre-arm bit, EKF, home) within
+``--wait``; the autopilots' STATUSTEXT reasons are logged meanwhile and arming is retried with
+backoff. Only breaches of the daemon's own zones are replanned around (``supervisor.breach``); a
+reboot is told from a link loss by the boot clock; a vehicle that came down away from its goal is
+never launched again without an operator's confirmation (``POST /vehicles/{sysid}/relaunch``).
 """
 
 from __future__ import annotations
@@ -32,16 +38,18 @@ from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.persistence import JournalMixin
 from gcs_planner.daemon.planner_pool import PlannerPool
 from gcs_planner.daemon.progress import MissionClock, ZoneCheck
-from gcs_planner.daemon.registry import FENCE_MODES, Registry, VehicleTrack
+from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.daemon.replanning import ReplanMixin
 from gcs_planner.daemon.sync import SyncMixin
-from gcs_planner.daemon.vehicle import MODE_AUTO, VehicleControl
+from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError, LinkError
 from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
 )
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
+from gcs_planner.supervisor import breach
+from gcs_planner.supervisor.lifecycle import LaunchRefused, Observation, Phase
 from gcs_planner.world.model import NoFlyZone
 
 log = logging.getLogger(__name__)
@@ -65,6 +73,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             mission.origin,
             lost_after_s=cfg.lost_after_s,
             streams_hz=cfg.streams_hz,
+            autopilots={v.sysid: v.autopilot_override for v in mission.vehicles},
         )
         self.journal = jn.Journal(cfg.state_dir)
         self.pool = PlannerPool(
@@ -89,9 +98,16 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             v.sysid: [] for v in mission.vehicles
         }
         self.vehicles = {
-            v.sysid: VehicleControl(v, self.registry.tracks[v.sysid], self.hub, self.registry)
+            v.sysid: VehicleControl(
+                v,
+                self.registry.tracks[v.sysid],
+                self.hub,
+                self.registry,
+                hold_mode_name=cfg.hold_mode,
+            )
             for v in mission.vehicles
         }
+        self.foreign_breaches = 0  # breaches of fences that are not our zones (reported only)
         self.lead_s = cfg.replan_lead_s
         self._events: asyncio.Queue[DaemonEvent] = asyncio.Queue()
         self._stop = asyncio.Event()
@@ -217,7 +233,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         return None
 
     async def _main(self) -> None:
-        if not self.restore():
+        restored = self.restore()
+        if restored and self.clock.launched:
+            for vc in self.vehicles.values():
+                vc.lifecycle.resumed_in_flight()  # its first telemetry says landed or flying
+        if not restored:
             self.phase = "planning"
             t0 = time.monotonic()
             self.plan = self.cfg.plan or await self.pool.plan(
@@ -232,6 +252,17 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             log.info(
                 "planned in %.1f s: arrival %.1f s", time.monotonic() - t0, self.plan.arrival_time_s
             )
+            self.save()
+        self.phase = "connecting"
+        want = set(self.vehicles)
+        deadline_s = time.monotonic() + self.cfg.wait_vehicles_s
+        found = await self.registry.wait_connected(want, self.cfg.wait_vehicles_s)
+        if found != want and not self.clock.launched:
+            missing = ", ".join(self.vehicles[s].vehicle.name for s in sorted(want - found))
+            raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:.0f} s")
+        if not restored:
+            # built once the vehicles are heard: the autopilot decides the home placeholder
+            assert self.plan is not None
             for vc in self.vehicles.values():
                 vp = self.plan.vehicle(vc.sysid)
                 vc.wanted = self._build(
@@ -242,13 +273,6 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     takeoff=bool(vp.waypoints_m[0, 2] < ON_GROUND_BELOW_M),
                     in_flight=False,
                 )
-            self.save()
-        self.phase = "connecting"
-        want = set(self.vehicles)
-        found = await self.registry.wait_connected(want, self.cfg.wait_vehicles_s)
-        if found != want and (self.cfg.launch and not self.clock.launched):
-            missing = ", ".join(self.vehicles[s].vehicle.name for s in sorted(want - found))
-            raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:.0f} s")
         self.phase = "uploading"
         await asyncio.gather(
             *(self._sync(vc) for vc in self.vehicles.values() if vc.track.connected)
@@ -260,13 +284,27 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 raise GcsPlannerError(
                     f"not launching: no verified mission on {', '.join(not_ready)}"
                 )
+            self.phase = "waiting for readiness"
+            await self._wait_ready(deadline_s)
             self.phase = "launching"
             self.launch_sent = True
             if not self.save():
                 raise GcsPlannerError(
                     f"not launching: the journal cannot record the launch ({self.journal_error})"
                 )
-            await asyncio.gather(*(vc.launch() for vc in self.vehicles.values()))
+            res = await asyncio.gather(
+                *(vc.launch(deadline_s) for vc in self.vehicles.values()), return_exceptions=True
+            )
+            failed = [(vc, r) for vc, r in zip(self.vehicles.values(), res, strict=True) if r]
+            if failed:
+                # never leave a partial team flying without saying so: the launched ones hold
+                for vc in self.vehicles.values():
+                    if vc.track.armed:
+                        with contextlib.suppress(GcsPlannerError):
+                            await vc.hold()
+                raise GcsPlannerError(
+                    "launch failed: " + "; ".join(f"{vc.vehicle.name}: {r}" for vc, r in failed)
+                )
             self.clock.launch(self.boot_s())
             self._event_record("launch", affected=sorted(self.vehicles))
             self.save()
@@ -313,6 +351,32 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.save()
         return True
 
+    async def _wait_ready(self, deadline_s: float) -> None:
+        """Until every vehicle is ready to arm (or ``deadline_s``), saying what each waits for."""
+        said: dict[int, str] = {}
+        while True:
+            waiting = {
+                vc.sysid: vc.track.readiness.reasons()
+                for vc in self.vehicles.values()
+                if not vc.track.readiness.ready()
+            }
+            if not waiting:
+                log.info("every vehicle is ready to arm")
+                return
+            for s, reasons in waiting.items():
+                text = ", ".join(reasons)
+                if said.get(s) != text:
+                    said[s] = text
+                    log.info("vehicle %s not ready to arm: %s", self.vehicles[s].vehicle.name, text)
+            if time.monotonic() >= deadline_s:
+                # arming itself is the final judge: try anyway, its refusals are reported
+                log.warning(
+                    "vehicles %s still not ready after --wait; trying to arm regardless",
+                    sorted(waiting),
+                )
+                return
+            await asyncio.sleep(0.2)
+
     def _all_done(self) -> bool:
         return all(vc.arrived for vc in self.vehicles.values()) and self._events.empty()
 
@@ -337,29 +401,64 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self._check_arrival(vc)
 
     def _check_arrival(self, vc: VehicleControl) -> None:
-        fm = vc.mission
-        if vc.arrived or fm is None or vc.lock.locked() or not self.clock.launched:
+        if vc.arrived or not self.clock.launched or vc.track.position_m is None:
             return
+        fm = vc.mission
         t = vc.track
-        if t.current_seq >= 0:
-            vc.next_wp = fm.next_waypoint_index(t.current_seq)  # survives a reboot of the vehicle
-            vc.next_wp_rev = fm.rev
-        goal = fm.goal_seq
-        if goal in t.reached or t.current_seq > goal:
-            vc.arrived = True
+        reached = False
+        if fm is not None and not vc.lock.locked():
+            if t.current_seq >= 0:
+                vc.next_wp = fm.next_waypoint_index(t.current_seq)  # survives a reboot
+                vc.next_wp_rev = fm.rev
+            goal = fm.goal_seq
+            reached = goal in t.reached or t.current_seq > goal
+        p, g = t.position_m, vc.vehicle.goal_m
+        on_ground = t.landed_state == 1 if t.landed_state else float(p[2]) < ON_GROUND_BELOW_M
+        before = vc.lifecycle.phase
+        after = vc.lifecycle.observe(
+            Observation(
+                armed=t.armed,
+                on_ground=on_ground,
+                near_goal=float(np.hypot(p[0] - g[0], p[1] - g[1])) < self.cfg.landed_near_goal_m,
+                reached_goal=reached,
+            )
+        )
+        if after is before:
+            return
+        if after is Phase.ARRIVED:
             vc.arrival_time_s = round(self.mission_time_s(), 2)
             vc.state = "arrived"
             log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
-            self._event_record("arrival", affected=[vc.sysid])
+            self._event_record("arrival", affected=[vc.sysid], landed=not t.armed)
             self.save()
+        elif after is Phase.LANDED_AWAY:
+            self._landed_away(vc)
+
+    def _landed_away(self, vc: VehicleControl) -> None:
+        vc.state = "on the ground: needs confirmation"
+        log.error(
+            "vehicle %s is on the ground away from its goal; it is not launched again until an "
+            "operator confirms (POST /vehicles/%d/relaunch)",
+            vc.vehicle.name,
+            vc.sysid,
+        )
+        self._event_record("needs_confirmation", affected=[vc.sysid])
 
     _team_held = False
     _busy = False  # an event is being handled
 
     def _on_vehicle_event(self, kind: str, t: VehicleTrack, info: dict[str, Any]) -> None:
         vc = self.vehicles[t.sysid]
-        if kind in ("current", "reached"):
+        if kind == "text":
+            level = logging.WARNING if info["severity"] <= 4 else logging.INFO
+            log.log(level, "vehicle %s says: %s", vc.vehicle.name, info["text"])
+            return
+        if kind in ("current", "reached", "armed"):
             self._check_arrival(vc)
+        if kind == "mission_lost":
+            vc.mission = None
+            if self.phase in ("flying", "ready"):
+                self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
         elif kind == "back" and self.phase not in ("starting", "planning", "connecting"):
             self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
         elif kind == "discovered" and self.phase in ("flying", "ready"):
@@ -368,20 +467,57 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             self.clock.rebase(t.sysid, t.time_boot_ms / 1000.0, self.mission_time_s())
             vc.mission = None  # whatever it holds now, it is not what we verified
             vc.fence_rev = -1
+            vc.fence_enabled = False
+            p = t.position_m
+            before = vc.lifecycle.phase
+            vc.lifecycle.rebooted(on_ground=not t.armed or p is None or p[2] < ON_GROUND_BELOW_M)
+            self._event_record("reboot", affected=[t.sysid])
+            if vc.lifecycle.phase is Phase.LANDED_AWAY and before is not Phase.LANDED_AWAY:
+                self._landed_away(vc)
             if self.phase in ("flying", "ready"):
                 self._queue(DaemonEvent("resync", sysid=t.sysid, source="reboot"))
-        elif kind == "fence_breach" or (
-            kind == "mode" and info["new"] in FENCE_MODES and info["new"] != vc.commanded_mode
+        elif kind == "fence_breach":
+            self._on_breach(vc, int(info.get("breach_type", 0)))
+        elif (
+            kind == "mode"
+            and info["new"] in vc.autopilot.autonomous_stop_modes()
+            and info["new"] != vc.commanded_mode
+            and self.clock.launched
+            and not vc.arrived
         ):
-            if (
-                self.clock.launched
-                and not vc.arrived
-                and self.phase == "flying"
-                and not vc.breach_pending
-            ):
-                log.warning("vehicle %s: fence breach (%s)", vc.vehicle.name, kind)
-                vc.breach_pending = True  # one replan per breach, however many ways it is reported
-                self._queue(DaemonEvent("fence_breach", sysid=t.sysid, source="vehicle"))
+            # the autopilot changed mode by itself (failsafe, fence, pilot): say so; only a
+            # FENCE_STATUS breach of our own zone is replanned around
+            log.warning(
+                "vehicle %s switched to %s by itself",
+                vc.vehicle.name,
+                t.personality.mode_name(info["new"]),
+            )
+            self._event_record("mode_taken", affected=[t.sysid], mode=t.mode_name, text=t.last_text)
+
+    def _on_breach(self, vc: VehicleControl, breach_type: int) -> None:
+        t = vc.track
+        if not self.clock.launched or vc.arrived or self.phase != "flying":
+            return
+        recent = t.last_text if self.registry.clock() - t.last_text_s < 3.0 else None
+        dist = None if t.position_m is None else self.zone_check.distance_m(t.position_m)
+        near = self.mission.planner.no_fly_margin_m + 15.0
+        kind = breach.classify(breach_type, recent, dist, near)
+        if kind is not breach.BreachKind.OWN_ZONE:
+            self.foreign_breaches += 1
+            log.error(
+                "vehicle %s breached a fence that is not one of our zones (%s; %s): not replanning",
+                vc.vehicle.name,
+                kind.value,
+                recent or f"breach_type {breach_type}",
+            )
+            self._event_record(
+                "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
+            )
+            return
+        if not vc.breach_pending:
+            log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
+            vc.breach_pending = True  # one replan per breach, however many ways it is reported
+            self._queue(DaemonEvent("fence_breach", sysid=t.sysid, source="vehicle"))
 
     def _queue(self, ev: DaemonEvent) -> None:
         if ev.at_s is None:
@@ -443,24 +579,32 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
     async def _handle(self, ev: DaemonEvent) -> dict[str, Any]:
         if ev.kind == "resync":
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
-            ok = await self._sync(vc)
-            if (
-                ok
-                and self.clock.launched
-                and not vc.arrived
-                and vc.mission is not None
-                and not vc.track.armed
-                and not self._team_held
-            ):
-                # it rebooted (on the ground, disarmed): take off again and fly what is left
-                log.warning("vehicle %s: relaunching after a reboot", vc.vehicle.name)
-                await vc.launch()
-                if vc.mission.speed_mps:
-                    await vc.set_speed(vc.mission.speed_mps)
-                self._event_record("relaunch", affected=[vc.sysid])
+            if vc.arrived:
+                return {"resynced": ev.sysid, "ok": True, "arrived": True}
+            ok = await self._sync(vc)  # never launches: see "relaunch"
             if vc.fence_rev != self.fence_rev:
                 await self._upload_fences(new_revision=False)  # only to whoever lacks it
             return {"resynced": ev.sysid, "ok": ok}
+        if ev.kind == "relaunch":
+            vc = self.vehicles[ev.sysid]  # type: ignore[index]
+            if vc.lifecycle.phase is not Phase.CONFIRMED:
+                return {"error": f"vehicle {vc.vehicle.name} is {vc.lifecycle.phase.value}"}
+            if vc.wanted is None:
+                return {"error": "no mission for it"}
+            # what is left of its path, from where it stands (never the start: it flew that)
+            ok = await self._apply(vc, self._remaining_mission(vc, vc.wanted))
+            if vc.fence_rev != self.fence_rev:
+                await self._upload_fences(new_revision=False)
+            if not ok or vc.mission is None:
+                return {"error": "its remaining mission could not be uploaded"}
+            try:
+                await vc.launch(time.monotonic() + self.cfg.wait_vehicles_s)
+            except (GcsPlannerError, LaunchRefused) as exc:
+                return {"error": str(exc)}
+            if vc.mission.speed_mps:
+                await vc.set_speed(vc.mission.speed_mps)
+            self._event_record("relaunch", affected=[vc.sysid])
+            return {"relaunched": vc.sysid}
         if ev.kind == "add_no_fly_zone":
             assert ev.zone is not None
             self._begin_zone(ev.zone)
@@ -477,7 +621,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 zone = self._nearest_zone(vc)
                 if zone is None:
                     return {"ignored": "no zone"}
-                if vc.track.custom_mode != MODE_AUTO:
+                if not vc.flying_mission:
                     vc.held = True  # the fence stopped it: resume once the new mission is on board
                 return await self._replan(ev, zone, force=[vc.sysid])
             finally:

@@ -80,6 +80,13 @@ class ZoneCheck:
             for z, t in zones
         ]
 
+    def distance_m(self, p: np.ndarray) -> float | None:
+        """Plan-view distance from ``p`` to the nearest active zone's footprint (0 inside)."""
+        if not self._zones:
+            return None
+        here = Point(float(p[0]), float(p[1]))
+        return min(float(shape.context.distance(here)) for _, shape, _ in self._zones)
+
     def inside(self, p: np.ndarray, t_s: float) -> list[str]:
         out = []
         for z, shape, since in self._zones:

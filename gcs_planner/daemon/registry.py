@@ -3,9 +3,11 @@
 Vehicles are discovered by their autopilot heartbeat and matched to the mission's vehicles by system
 id (an unknown system id is ignored and logged once). Each :class:`VehicleTrack` keeps the latest
 telemetry in mission terms (ENU metres about the mission origin, z above home), the mission
-progress, fence status and flight mode. A vehicle is *lost* after ``lost_after_s`` without a
-heartbeat; when it comes back the registry says whether it rebooted (its boot clock went backwards,
-or it reports no mission any more) so the orchestrator can re-synchronise it.
+progress, fence status and flight mode. A vehicle is *lost* after a timeout scaled to its
+link's heartbeat gaps (``supervisor.liveness.LinkMonitor``, at least ``lost_after_s``); a reboot is
+told only from its boot clock (``BootClock``: SYSTEM_TIME and the position messages), never from a
+silence. Readiness to arm (SYS_STATUS, EKF_STATUS_REPORT, HOME_POSITION) and the autopilot's
+STATUSTEXT are kept per vehicle; mode names come from its autopilot personality.
 
 ArduPilot streams nothing until asked, so on discovery (and whenever position stops arriving) the
 registry requests the streams it needs with SET_MESSAGE_INTERVAL.
@@ -24,8 +26,12 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.autopilots import Autopilot, autopilot_for
 from gcs_planner.daemon.link import GCS_COMPID, GCS_SYSID, LinkHub, mavlink2
 from gcs_planner.daemon.trust import BootClock, ClockVerdict
+from gcs_planner.supervisor.liveness import BootClock as UptimeCheck
+from gcs_planner.supervisor.liveness import LinkMonitor
+from gcs_planner.supervisor.readiness import Readiness
 from gcs_planner.world.geodesy import Origin, lla_to_enu
 
 log = logging.getLogger(__name__)
@@ -37,20 +43,12 @@ DEFAULT_STREAMS_HZ: dict[int, float] = {
     42: 2.0,  # MISSION_CURRENT
     162: 1.0,  # FENCE_STATUS
     1: 1.0,  # SYS_STATUS
+    2: 1.0,  # SYSTEM_TIME (the boot clock that tells a reboot)
+    193: 1.0,  # EKF_STATUS_REPORT (readiness; ArduPilot only)
     245: 1.0,  # EXTENDED_SYS_STATE
     242: 0.2,  # HOME_POSITION
 }
 _NO_MISSION = 65535  # MISSION_CURRENT.total when the vehicle holds no mission
-COPTER_MODES = {
-    0: "STABILIZE",
-    3: "AUTO",
-    4: "GUIDED",
-    5: "LOITER",
-    6: "RTL",
-    9: "LAND",
-    17: "BRAKE",
-}
-FENCE_MODES = {6, 9, 17}  # RTL, LAND, BRAKE: what a fence breach switches ArduCopter to
 
 
 @dataclass
@@ -91,10 +89,21 @@ class VehicleTrack:
     streams_requested_s: float = -math.inf
     boot_clock: BootClock = field(default_factory=BootClock)
     no_mission_reports: int = 0  # consecutive MISSION_CURRENT saying it holds no mission
+    autopilot_override: str | None = None  # the mission's ``autopilot:``
+    link: LinkMonitor = field(default_factory=LinkMonitor)
+    boot: UptimeCheck = field(default_factory=UptimeCheck)
+    readiness: Readiness = field(default_factory=Readiness)
+    last_text: str | None = None
+    last_text_s: float = -math.inf
+    breach_type: int = 0
+
+    @property
+    def personality(self) -> Autopilot:
+        return autopilot_for(self.autopilot if self.ever_seen else None, self.autopilot_override)
 
     @property
     def mode_name(self) -> str:
-        return COPTER_MODES.get(self.custom_mode, str(self.custom_mode))
+        return self.personality.mode_name(self.custom_mode)
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -116,11 +125,16 @@ class VehicleTrack:
             "fence_breach_count": self.fence_breach_count,
             "reboots": self.reboots,
             "losses": self.losses,
+            "autopilot": self.personality.name,
+            "lost_after_s": round(self.link.timeout_s(), 2),
+            "ready_to_arm": self.readiness.ready(),
+            "not_ready": self.readiness.reasons(),
+            "last_text": self.last_text,
         }
 
 
-# listener(kind, track, info): kinds discovered, lost, back, rebooted, mode, armed, fence_breach,
-# reached, current
+# listener(kind, track, info): kinds discovered, lost, back, rebooted, mission_lost, mode, armed,
+# fence_breach, reached, current, text
 Listener = Callable[[str, VehicleTrack, dict[str, Any]], None]
 
 
@@ -134,13 +148,22 @@ class Registry:
         lost_after_s: float = 5.0,
         streams_hz: dict[int, float] | None = None,
         clock: Callable[[], float] = time.monotonic,
+        autopilots: dict[int, str | None] | None = None,
     ) -> None:
         self.hub = hub
         self.origin = origin
         self.lost_after_s = lost_after_s
         self.streams_hz = dict(DEFAULT_STREAMS_HZ if streams_hz is None else streams_hz)
         self.clock = clock
-        self.tracks = {sysid: VehicleTrack(sysid, name) for sysid, name in vehicles.items()}
+        self.tracks = {
+            sysid: VehicleTrack(
+                sysid,
+                name,
+                autopilot_override=(autopilots or {}).get(sysid),
+                link=LinkMonitor(base_s=lost_after_s),
+            )
+            for sysid, name in vehicles.items()
+        }
         self._listeners: list[Listener] = []
         self._raw: dict[int, list[Callable[[Any], None]]] = {}
         self._unknown_logged: set[int] = set()
@@ -204,7 +227,7 @@ class Registry:
             return
         t.last_heartbeat_s = now
         first = not t.ever_seen
-        back = t.ever_seen and not t.connected
+        back = t.link.heartbeat(now) and t.ever_seen
         t.ever_seen = t.connected = True
         t.compid = msg.get_srcComponent()
         t.autopilot, t.vehicle_type, t.system_status = msg.autopilot, msg.type, msg.system_status
@@ -226,16 +249,43 @@ class Registry:
 
     def _boot_clock(self, t: VehicleTrack, time_boot_ms: int) -> None:
         # daemon.trust.BootClock: small steps forward are taken, small ones back are reordered
-        # packets; a jump either way (a reboot, a clock far ahead) only once frames confirm it
+        # packets; a jump either way (a reboot, a clock far ahead) only once frames confirm it.
+        # On the clock it accepts, supervisor.liveness.BootClock adds continuity: after a
+        # silence, an uptime shorter than the silence is a reboot too. A silence alone never is.
         old = t.boot_clock.ms
         verdict = t.boot_clock.update(int(time_boot_ms))
         t.time_boot_ms = t.boot_clock.ms
-        if verdict == ClockVerdict.REBOOT:
+        booted_meanwhile = t.boot.observe(t.time_boot_ms, self.clock())
+        if verdict == ClockVerdict.REBOOT or booted_meanwhile:
             t.reboots += 1
             log.warning("vehicle %s rebooted (boot clock %d -> %d ms)", t.name, old, t.time_boot_ms)
             t.reached.clear()
             t.last_reached = -1
-            self._emit("rebooted", t, reason="boot clock went backwards")
+            self._emit("rebooted", t, reason="boot clock went back")
+
+    def _system_time(self, t: VehicleTrack, msg: Any, now: float) -> None:
+        self._boot_clock(t, msg.time_boot_ms)
+
+    def _sys_status(self, t: VehicleTrack, msg: Any, now: float) -> None:
+        t.readiness.sys_status(
+            msg.onboard_control_sensors_present,
+            msg.onboard_control_sensors_enabled,
+            msg.onboard_control_sensors_health,
+        )
+
+    def _ekf_status(self, t: VehicleTrack, msg: Any, now: float) -> None:
+        t.readiness.ekf(msg.flags)
+
+    def _home(self, t: VehicleTrack, msg: Any, now: float) -> None:
+        if msg.latitude or msg.longitude:
+            t.readiness.home()
+
+    def _statustext(self, t: VehicleTrack, msg: Any, now: float) -> None:
+        text = msg.text.decode(errors="replace") if isinstance(msg.text, bytes) else str(msg.text)
+        text = text.rstrip("\x00")
+        t.last_text, t.last_text_s = text, now
+        notable = t.readiness.text(now, int(msg.severity), text)
+        self._emit("text", t, text=text, severity=int(msg.severity), notable=notable)
 
     def _global_position(self, t: VehicleTrack, msg: Any, now: float) -> None:
         self._boot_clock(t, msg.time_boot_ms)
@@ -262,13 +312,14 @@ class Registry:
         t.streams_opaque_ids = t.streams_opaque_ids or bool(t.mission_id or t.fence_id)
         # 0 means "unsupported" in the spec, but a vehicle that reported a count before and now
         # says 0 (the simulator, some firmwares) or UINT16_MAX has lost its mission
-        # (twice in a row: one forged or corrupted frame must not fake a reboot)
+        # (twice in a row: one forged or corrupted frame must not fake it). Not a reboot by
+        # itself (the boot clock says that): its mission is gone and it is re-synchronised.
         if msg.total in (0, _NO_MISSION):
             t.no_mission_reports += 1
             if t.no_mission_reports < 2:
                 t.mission_total = old_total
             elif t.no_mission_reports == 2 and old_total not in (0, _NO_MISSION):
-                self._emit("rebooted", t, reason="vehicle reports no mission")
+                self._emit("mission_lost", t)
         else:
             t.no_mission_reports = 0
         if old_seq != msg.seq:
@@ -283,6 +334,7 @@ class Registry:
     def _fence_status(self, t: VehicleTrack, msg: Any, now: float) -> None:
         old = t.fence_breach
         t.fence_breach, t.fence_breach_count = msg.breach_status, msg.breach_count
+        t.breach_type = msg.breach_type
         if msg.breach_status and not old:
             self._emit("fence_breach", t, breach_type=msg.breach_type, count=msg.breach_count)
 
@@ -321,7 +373,7 @@ class Registry:
 
     def check(self, now: float) -> None:
         for t in self.tracks.values():
-            if t.connected and now - t.last_heartbeat_s > self.lost_after_s:
+            if t.link.check(now):
                 t.connected = False
                 t.losses += 1
                 log.warning(
@@ -364,6 +416,11 @@ _HANDLERS: dict[str, Callable[[Registry, VehicleTrack, Any, float], None]] = {
     "FENCE_STATUS": Registry._fence_status,
     "EXTENDED_SYS_STATE": Registry._extended_state,
     "ATTITUDE": Registry._attitude,
+    "SYSTEM_TIME": Registry._system_time,
+    "SYS_STATUS": Registry._sys_status,
+    "EKF_STATUS_REPORT": Registry._ekf_status,
+    "HOME_POSITION": Registry._home,
+    "STATUSTEXT": Registry._statustext,
 }
 
-__all__ = ["Registry", "VehicleTrack", "COPTER_MODES", "FENCE_MODES", "GCS_COMPID"]
+__all__ = ["Registry", "VehicleTrack", "GCS_COMPID"]

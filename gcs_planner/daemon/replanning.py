@@ -24,9 +24,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from shapely.geometry import Point, Polygon
 
+from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.progress import predict_state
-from gcs_planner.daemon.vehicle import MODE_AUTO, VehicleControl
+from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.items import waypoint_seqs
 from gcs_planner.planning import cooperation
@@ -83,7 +84,7 @@ class ReplanMixin:
                     or vc.arrived
                     or vc.held
                     or vc.lock.locked()
-                    or vc.track.custom_mode != MODE_AUTO
+                    or not vc.flying_mission
                     or not fm.waypoints_m.size
                 ):
                     continue
@@ -107,7 +108,7 @@ class ReplanMixin:
             if not vc.held or vc.arrived or fm is None or want is None or fm.rev != want.rev:
                 continue
             try:
-                await vc.set_mode(MODE_AUTO, confirm=False)
+                await vc.set_mode(FlightRole.MISSION, confirm=False)
             except GcsPlannerError:
                 continue
             vc.held = False
@@ -219,7 +220,7 @@ class ReplanMixin:
             # the zone for however long planning takes; the new path starts where they stopped.
             targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
             res = await asyncio.gather(
-                *(vc.hold(self.cfg.hold_mode, confirm=False) for vc in targets),
+                *(vc.hold(confirm=False) for vc in targets),
                 return_exceptions=True,
             )
             held = {
@@ -237,8 +238,9 @@ class ReplanMixin:
                 exits[st.sysid] = np.asarray(st.position_m, dtype=float)
                 states[i] = dc_replace(st, position_m=out, velocity_mps=np.zeros(3))
                 log.warning(
-                    "vehicle %s is inside %s: leaving it by (%.0f, %.0f) first",
+                    "vehicle %s is within %.0f m of %s: leaving it by (%.0f, %.0f) first",
                     self.vehicles[st.sysid].vehicle.name,
+                    margin_m,
                     zone.name,
                     out[0],
                     out[1],
@@ -258,7 +260,7 @@ class ReplanMixin:
                 vc = self.vehicles[s]
                 if vc.track.armed and not vc.held:
                     with contextlib.suppress(GcsPlannerError):
-                        await vc.hold(self.cfg.hold_mode, confirm=False)
+                        await vc.hold(confirm=False)
             return self._event_record(
                 ev.kind,
                 at_s,
@@ -307,7 +309,7 @@ class ReplanMixin:
         t_start_s = self.mission_time_s() if held else t_snapshot_s
         arrival_s = t_start_s + new_plan.arrival_time_s
         for s in held - replanned:
-            await self.vehicles[s].set_mode(MODE_AUTO, confirm=False)
+            await self.vehicles[s].set_mode(FlightRole.MISSION, confirm=False)
             self.vehicles[s].held = False
         speeds = await self._recoordinate(replanned, arrival_s, new_plan)
         self.plan, self.plan_t0_s = new_plan, arrival_s - new_plan.arrival_time_s

@@ -17,7 +17,8 @@ import time
 
 import numpy as np
 
-from gcs_planner.daemon.vehicle import MODE_AUTO, FlownMission, VehicleControl
+from gcs_planner.autopilots import FlightRole
+from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.fence import fence_items
 from gcs_planner.mavlink.items import (
@@ -61,7 +62,7 @@ class SyncMixin:
             with contextlib.suppress(GcsPlannerError):
                 async with vc.lock:
                     got = await vc.download()
-                if not items_match(fm.items, got, autopilot=vc.vehicle.autopilot):
+                if not items_match(fm.items, got, autopilot=vc.autopilot.name):
                     vc.mission = fm
                     vc.state = "flying" if self.clock.launched and not vc.arrived else "ready"
                     log.info(
@@ -101,7 +102,12 @@ class SyncMixin:
     ) -> FlownMission:
         dense = densify_slopes(np.asarray(wps, dtype=float), self.cfg.max_leg_climb_m, takeoff)
         items = mission_items_from_waypoints(
-            dense, speed, vc.vehicle, self.mission.origin, takeoff=takeoff
+            dense,
+            speed,
+            vc.vehicle,
+            self.mission.origin,
+            takeoff=takeoff,
+            home_placeholder=vc.autopilot.home_placeholder,
         )
         return FlownMission(rev, items, dense, 1, in_flight=in_flight, speed_mps=speed)
 
@@ -117,7 +123,7 @@ class SyncMixin:
                 if fm.in_flight:
                     await vc.set_current(first_waypoint_seq(fm.items))
                     if vc.held and not self._team_held:
-                        await vc.set_mode(MODE_AUTO, confirm=False)
+                        await vc.set_mode(FlightRole.MISSION, confirm=False)
                         vc.held = False
                     # the current item is past the DO_CHANGE_SPEED item, and entering AUTO may
                     # reset the speed: say it as a command
@@ -142,7 +148,7 @@ class SyncMixin:
                 self._event_record("upload_failed", affected=[vc.sysid], error=str(exc))
                 if self.clock.launched and vc.track.armed and not vc.held:
                     with contextlib.suppress(GcsPlannerError):
-                        await vc.hold(self.cfg.hold_mode)
+                        await vc.hold()
                         log.warning("vehicle %s told to hold", vc.vehicle.name)
                 ok = False
         if save:
@@ -180,7 +186,7 @@ class SyncMixin:
                     vc.fence_items, vc.fence_rev = items, rev
                     vc.fence_uploads += 1
                     if items and not vc.fence_enabled:
-                        await vc.enable_fence(self.mission.planner.altitude_max_m + 20.0)
+                        await vc.enable_fence()
                 except GcsPlannerError as exc:
                     log.error("vehicle %s: fence upload failed: %s", vc.vehicle.name, exc)
                     self._event_record("fence_upload_failed", affected=[vc.sysid], error=str(exc))

@@ -7,6 +7,12 @@ and keeps the bookkeeping the report needs (uploads, failures, what the vehicle 
 Every upload is verified: by the vehicle's opaque mission id where it streams one (PX4), otherwise
 by downloading the mission back and comparing it with a tolerance (ArduPilot). A transfer that
 failed after every item went out (a lost final ACK) is also checked by download before retrying.
+
+What differs between firmwares (mode numbers, the launch sequence, the hold mode, fence
+parameters, the home placeholder) comes from the vehicle's autopilot personality
+(``gcs_planner.autopilots``); whether it may be launched at all from its lifecycle
+(``supervisor.lifecycle``): a vehicle that came down away from its goal is launched again only
+after an operator confirmed it, and one that arrived never.
 """
 
 from __future__ import annotations
@@ -19,8 +25,10 @@ from typing import Any
 
 import numpy as np
 
-from gcs_planner.daemon.link import LinkHub
+from gcs_planner.autopilots import Autopilot, FlightRole, LaunchStep, ModeRequest
+from gcs_planner.daemon.link import LinkHub, mavlink2
 from gcs_planner.daemon.machines import run_machine
+from gcs_planner.daemon.params import ParamRead
 from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferError
 from gcs_planner.mavlink import command as cmd
@@ -29,11 +37,11 @@ from gcs_planner.mavlink.param import ParamSet
 from gcs_planner.mavlink.transfer import MissionDownload, MissionUpload, SetCurrent
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission.model import Vehicle
+from gcs_planner.supervisor.lifecycle import Lifecycle, Phase
 
 log = logging.getLogger(__name__)
 
-MODE_AUTO, MODE_GUIDED, MODE_LOITER, MODE_BRAKE = 3, 4, 5, 17
-MAV_CMD_DO_CHANGE_SPEED = 178
+ARM_BACKOFF_S = (1.0, 2.0, 3.0, 5.0)  # between refused arming attempts, then 5 s each
 # Every machine runs on the link's retransmission timeout (``hub.quality(sysid).rtt``, fed by the
 # machines' own exchanges and the hub's pings): a lost item, request or answer costs about one
 # round trip, not the vehicle's 0.25-1 s re-request. Quick retries backing off to 1 s: an upload
@@ -89,8 +97,10 @@ class VehicleControl:
     commanded_mode: int | None = None
     held: bool = False
     state: str = "waiting"
-    arrived: bool = False
+    lifecycle: Lifecycle = field(default_factory=Lifecycle)
+    hold_mode_name: str | None = None  # None: the autopilot's own hold mode
     arrival_time_s: float | None = None
+    arm_attempts: int = 0
     entered_no_fly_zone: bool = False
     zones_entered: set[str] = field(default_factory=set)
     upload_times_s: list[float] = field(default_factory=list)
@@ -104,6 +114,24 @@ class VehicleControl:
     @property
     def sysid(self) -> int:
         return self.vehicle.sysid
+
+    @property
+    def autopilot(self) -> Autopilot:
+        return self.track.personality
+
+    @property
+    def arrived(self) -> bool:
+        return self.lifecycle.arrived
+
+    @arrived.setter
+    def arrived(self, value: bool) -> None:
+        if value:
+            self.lifecycle.phase = Phase.ARRIVED
+
+    @property
+    def flying_mission(self) -> bool:
+        """Its heartbeat shows the autopilot's mission mode."""
+        return self.autopilot.is_role(self.track.custom_mode, FlightRole.MISSION)
 
     async def run(self, machine: Any) -> Any:
         if getattr(machine, "rtt", False) is None:  # a machine that can time itself by the link
@@ -140,7 +168,7 @@ class VehicleControl:
                 opaque_id,
             )
         got = await self.download(mission_type)
-        problems = items_match(items, got, autopilot=self.vehicle.autopilot)
+        problems = items_match(items, got, autopilot=self.autopilot.name)
         if problems:
             raise MissionTransferError(
                 f"verification failed: {'; '.join(problems[:3])}", sysid=self.sysid
@@ -219,42 +247,90 @@ class VehicleControl:
     async def command(self, machine: cmd.CommandLong) -> None:
         await self.run(machine)
 
-    async def set_mode(self, mode: int, confirm: bool = True) -> None:
-        self.commanded_mode = mode
+    def mode_for(self, role: FlightRole) -> ModeRequest:
+        if role is FlightRole.HOLD and self.hold_mode_name:
+            return self.autopilot.mode(self.hold_mode_name)
+        return self.autopilot.role_mode(role)
+
+    async def set_mode(self, role: FlightRole, confirm: bool = True) -> None:
+        req = self.mode_for(role)
+        self.commanded_mode = req.custom_mode
+        p1, p2, p3 = req.params
         await self.command(
-            cmd.set_mode_copter(mode, target_system=self.sysid, target_component=self.track.compid)
+            cmd.CommandLong(
+                cmd.MAV_CMD_DO_SET_MODE,
+                [p1, p2, p3],
+                target_system=self.sysid,
+                target_component=self.track.compid,
+            )
         )
         if not confirm:
             return
         # the heartbeat is the confirmation; fence logic must not mistake our own change for a breach
         end = time.monotonic() + 3.0
-        while self.track.custom_mode != mode and time.monotonic() < end:
+        while self.track.custom_mode != req.custom_mode and time.monotonic() < end:
             await asyncio.sleep(0.05)
 
-    async def arm(self, attempts: int = 5) -> None:
-        for attempt in range(attempts):
+    async def arm(self, deadline_s: float) -> None:
+        """Arm, retrying refusals with backoff until ``deadline_s`` (monotonic); each refusal is
+        logged with the autopilot's own STATUSTEXT reasons; the last refusal is raised."""
+        n = 0
+        while True:
+            t0 = time.monotonic()
+            self.arm_attempts += 1
             try:
                 await self.command(
                     cmd.arm(target_system=self.sysid, target_component=self.track.compid)
                 )
                 return
             except CommandError as exc:
-                if attempt == attempts - 1:
-                    raise
-                log.info("vehicle %s: arming refused (%s); retrying", self.vehicle.name, exc)
-                await asyncio.sleep(1.0)
+                await asyncio.sleep(0.2)  # the reasons follow the refusal
+                why = (
+                    "; ".join(dict.fromkeys(self.track.readiness.last_refusals(t0))) or "no reason"
+                )
+                wait_s = ARM_BACKOFF_S[min(n, len(ARM_BACKOFF_S) - 1)]
+                n += 1
+                if time.monotonic() + wait_s > deadline_s:
+                    raise CommandError(
+                        f"vehicle {self.vehicle.name}: arming refused {n} times ({exc}); "
+                        f"the autopilot says: {why}"
+                    ) from exc
+                log.warning(
+                    "vehicle %s: arming refused (%s): %s; retrying in %.0f s",
+                    self.vehicle.name,
+                    exc,
+                    why,
+                    wait_s,
+                )
+                await asyncio.sleep(wait_s)
 
-    async def launch(self) -> None:
-        """ArduCopter's order: GUIDED, arm, AUTO, MISSION_START (arming in AUTO is refused)."""
-        async with self.lock:
-            self.state = "launching"
-            await self.set_mode(MODE_GUIDED)
-            await self.arm()
-            await self.set_mode(MODE_AUTO)
-            await self.command(
-                cmd.mission_start(target_system=self.sysid, target_component=self.track.compid)
-            )
-            self.state = "flying"
+    async def launch(self, deadline_s: float) -> None:
+        """The autopilot's launch sequence (ArduCopter: GUIDED, arm, AUTO, MISSION_START; PX4:
+        LOITER, arm, MISSION). Refused (LaunchRefused) unless the lifecycle allows it."""
+        confirmed = self.lifecycle.phase is Phase.CONFIRMED
+        self.lifecycle.launching()
+        try:
+            async with self.lock:
+                self.state = "launching"
+                for step in self.autopilot.launch_steps:
+                    if step is LaunchStep.MODE_ARM:
+                        await self.set_mode(FlightRole.ARM)
+                    elif step is LaunchStep.ARM:
+                        await self.arm(deadline_s)
+                    elif step is LaunchStep.MODE_MISSION:
+                        await self.set_mode(FlightRole.MISSION)
+                    elif step is LaunchStep.MISSION_START:
+                        await self.command(
+                            cmd.mission_start(
+                                target_system=self.sysid, target_component=self.track.compid
+                            )
+                        )
+                self.lifecycle.ever_armed_in_launch = True
+                self.state = "flying"
+        except BaseException:
+            self.lifecycle.launch_failed(confirmed)
+            self.state = "launch failed"
+            raise
 
     async def set_speed(self, speed_mps: float) -> bool:
         """DO_CHANGE_SPEED as a command: a current item set past the mission's DO_CHANGE_SPEED
@@ -262,7 +338,7 @@ class VehicleControl:
         try:
             await self.command(
                 cmd.CommandLong(
-                    MAV_CMD_DO_CHANGE_SPEED,
+                    mavlink2.MAV_CMD_DO_CHANGE_SPEED,
                     [1, float(speed_mps), -1, 0],
                     target_system=self.sysid,
                     target_component=self.track.compid,
@@ -273,22 +349,42 @@ class VehicleControl:
             log.warning("vehicle %s: speed command refused (%s)", self.vehicle.name, exc)
             return False
 
-    async def enable_fence(self, alt_max_m: float) -> None:
-        """FENCE_ALT_MAX above the mission's ceiling, then FENCE_ENABLE=1 (ArduPilot semantics)."""
-        for name, value in (("FENCE_ALT_MAX", alt_max_m), ("FENCE_ENABLE", 1.0)):
+    async def enable_fence(self, alt_max_m: float | None = None) -> None:
+        """The autopilot's fence parameters (ArduPilot: FENCE_TYPE polygons and circles only, so
+        no home circle, then FENCE_ENABLE=1), each confirmed by its echo and then read back."""
+        wanted = self.autopilot.fence_params(altitude_max_m=alt_max_m)
+        for p in wanted:
             await self.run(
-                ParamSet(name, value, target_system=self.sysid, target_component=self.track.compid)
+                ParamSet(
+                    p.name, p.value, target_system=self.sysid, target_component=self.track.compid
+                )
             )
+        for p in wanted:
+            got = await self.run(
+                ParamRead(p.name, target_system=self.sysid, target_component=self.track.compid)
+            )
+            if abs(float(got) - p.value) > 1e-3:
+                raise MissionTransferError(
+                    f"{p.name} reads back {got:g}, not {p.value:g}", sysid=self.sysid
+                )
+        log.info(
+            "vehicle %s: fence enabled (%s)",
+            self.vehicle.name,
+            ", ".join(f"{p.name}={p.value:g}" for p in wanted),
+        )
         self.fence_enabled = True
 
-    async def hold(self, mode: int = MODE_BRAKE, confirm: bool = True) -> None:
-        await self.set_mode(mode, confirm=confirm)
+    async def hold(self, confirm: bool = True) -> None:
+        await self.set_mode(FlightRole.HOLD, confirm=confirm)
         self.held = True
 
     def describe(self) -> dict[str, Any]:
         d = self.track.as_dict()
         d.update(
             state=self.state,
+            lifecycle=self.lifecycle.phase.value,
+            needs_confirmation=self.lifecycle.needs_confirmation,
+            arm_attempts=self.arm_attempts,
             uploads=self.uploads,
             fence_uploads=self.fence_uploads,
             upload_failures=self.upload_failures,

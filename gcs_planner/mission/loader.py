@@ -325,7 +325,8 @@ def build_mission(
                 signing_key_file=None
                 if v.signing_key_file is None
                 else str(base / v.signing_key_file),
-                autopilot=v.autopilot,
+                autopilot=v.autopilot or "ardupilot",
+                autopilot_override=v.autopilot,
                 final_action=v.final_action,
                 acceptance_radius_m=v.acceptance_radius_m,
             )

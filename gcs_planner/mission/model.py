@@ -33,6 +33,8 @@ class Vehicle:
     )
     signing_key_file: str | None = None  # its own MAVLink 2 signing key (the file, never the key)
     autopilot: str = "ardupilot"  # "ardupilot" (home placeholder at seq 0) or "px4"
+    # what the mission file says (None: the daemon goes by the vehicle's HEARTBEAT.autopilot)
+    autopilot_override: str | None = None
     final_action: str = "land"  # "land", "loiter", "rtl", "none"
     acceptance_radius_m: float = 2.0
 

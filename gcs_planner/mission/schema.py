@@ -217,7 +217,7 @@ class VehicleModel(Strict):
     takeoff_altitude_m: Pos = 30.0
     link: str | None = None
     signing_key_file: str | None = None  # this vehicle's MAVLink 2 key (path from the mission)
-    autopilot: Literal["ardupilot", "px4"] = "ardupilot"
+    autopilot: Literal["ardupilot", "px4"] | None = None  # None: as the vehicle's HEARTBEAT says
     final_action: Literal["land", "loiter", "rtl", "none"] = "land"
     acceptance_radius_m: Pos = 2.0
 

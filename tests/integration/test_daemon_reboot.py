@@ -1,6 +1,7 @@
 """A vehicle reboots mid-flight (in-process simulator, real UDP on loopback): the daemon sees the
-boot clock go back and the mission gone, uploads what is left of its path, relaunches it, and it
-finishes without re-flying its finished legs. Also: `gcs-planner demo`'s own entry point."""
+boot clock go back and the mission gone, uploads what is left of its path, and leaves it on the
+ground until an operator confirms the relaunch through the API; then it finishes without
+re-flying its finished legs. Also: `gcs-planner demo`'s own entry point."""
 
 from __future__ import annotations
 
@@ -19,7 +20,9 @@ SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 
 @pytest.mark.timeout(120)
-def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: Path) -> None:
+def test_rebooted_vehicle_is_resynchronised_and_relaunched_only_when_confirmed(
+    tmp_path: Path,
+) -> None:
     mission = load(str(tiny_mission_file(tmp_path)))
     speedup = 15.0
 
@@ -33,6 +36,17 @@ def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: 
             before = sim.snapshot()[2]
             assert before["armed"] and before["current_seq"] >= 4, before
             sim.reboot(2)
+            vc = orch.vehicles[2]
+            while not (vc.lifecycle.needs_confirmation and vc.mission is not None):
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
+            # its remaining path is on board, yet nothing arms it without the operator
+            refused = await orch.confirm_relaunch(1)
+            assert "error" in refused, refused  # uav1 is flying: nothing to confirm
+            await asyncio.sleep(1.0)
+            assert not sim.snapshot()[2]["armed"]
+            out = await orch.confirm_relaunch(2)
+            assert out.get("relaunched") == 2, out
             report = await asyncio.wait_for(serving, 90)
             return report, before
 
@@ -40,7 +54,9 @@ def test_vehicle_rebooted_mid_flight_is_resynchronised_and_relaunched(tmp_path: 
     v = {x["sysid"]: x for x in report["vehicles"]}
     assert all(x["arrived"] for x in v.values()), report
     assert v[2]["uploads"] >= 2 and v[1]["uploads"] == 1
-    assert any(e["kind"] == "relaunch" and e["affected"] == [2] for e in report["events"])
+    kinds = [(e["kind"], e.get("affected")) for e in report["events"]]
+    assert ("needs_confirmation", [2]) in kinds and ("relaunch", [2]) in kinds, kinds
+    assert kinds.index(("relaunch_confirmed", [2])) < kinds.index(("relaunch", [2]))
     # It flew on from where it came down: its planned length plus the drop to the ground (the
     # simulated reboot puts it there at once) and the climb back (~70 m each), not the ~400 m of
     # legs it had flown before the reboot a second time.

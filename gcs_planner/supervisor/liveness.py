@@ -1,0 +1,88 @@
+"""Link liveness and reboot detection for one vehicle (pure, virtual time).
+
+:class:`LinkMonitor` declares a vehicle lost after a timeout scaled to the heartbeat gaps seen
+on its link (a lossy radio drops a few heartbeats in a row now and then; that is not a loss), at
+least ``base_s``. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
+clock (``time_boot_ms`` of SYSTEM_TIME and the position messages): after a link loss it has run
+on; after a reboot it went back, or advanced far less than the wall time since (at the rate it
+was seen to run, so a SITL speed-up is no reboot). A silence alone is never a reboot.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+
+@dataclass
+class LinkMonitor:
+    base_s: float = 5.0  # never declare a loss sooner than this
+    gap_factor: float = 4.0  # ... nor sooner than this many typical (95th percentile) gaps
+    cap_s: float = 30.0  # ... nor later than this
+    window: int = 60  # heartbeat gaps remembered
+    last_heartbeat_s: float = -math.inf
+    connected: bool = False
+    gaps_s: deque[float] = field(default_factory=lambda: deque(maxlen=60))
+
+    def heartbeat(self, now_s: float) -> bool:
+        """A heartbeat at ``now_s``; True when the vehicle was lost (or never seen) before."""
+        if math.isfinite(self.last_heartbeat_s) and self.connected:
+            self.gaps_s.append(max(0.0, now_s - self.last_heartbeat_s))
+        back = not self.connected
+        self.last_heartbeat_s = now_s
+        self.connected = True
+        return back
+
+    def typical_gap_s(self) -> float:
+        if not self.gaps_s:
+            return 0.0  # nothing seen yet: the base timeout alone
+        g = sorted(self.gaps_s)
+        return g[min(len(g) - 1, int(0.95 * len(g)))]
+
+    def timeout_s(self) -> float:
+        return min(self.cap_s, max(self.base_s, self.gap_factor * self.typical_gap_s()))
+
+    def check(self, now_s: float) -> bool:
+        """True exactly once when the vehicle becomes lost at ``now_s``."""
+        if self.connected and now_s - self.last_heartbeat_s > self.timeout_s():
+            self.connected = False
+            return True
+        return False
+
+
+@dataclass
+class BootClock:
+    """The vehicle's boot clock against our wall clock."""
+
+    slack_ms: float = 3000.0  # reordered packets and jitter
+    boot_ms: int | None = None
+    at_s: float = 0.0  # wall time of ``boot_ms``
+    rate: float | None = None  # boot ms per wall ms, as observed (a SITL speed-up shows here)
+    _first: tuple[int, float] | None = None
+
+    def observe(self, boot_ms: int, now_s: float) -> bool:
+        """A time_boot_ms heard at ``now_s``; True when it shows a reboot."""
+        if self.boot_ms is None:
+            self.boot_ms, self.at_s, self._first = boot_ms, now_s, (boot_ms, now_s)
+            return False
+        elapsed_ms = (now_s - self.at_s) * 1000.0
+        if boot_ms < self.boot_ms - self.slack_ms:
+            self._reset(boot_ms, now_s)
+            return True
+        if self.rate is not None and elapsed_ms > 2.0 * self.slack_ms:
+            # after a silence: it must have run on at (at least half) its usual rate
+            expected_ms = self.boot_ms + 0.5 * self.rate * elapsed_ms
+            if boot_ms < expected_ms - self.slack_ms and boot_ms < self.boot_ms + self.slack_ms:
+                self._reset(boot_ms, now_s)
+                return True
+        if boot_ms > self.boot_ms:
+            self.boot_ms, self.at_s = boot_ms, now_s
+            assert self._first is not None
+            b0, t0 = self._first
+            if now_s - t0 > 2.0:
+                self.rate = (boot_ms - b0) / ((now_s - t0) * 1000.0)
+        return False
+
+    def _reset(self, boot_ms: int, now_s: float) -> None:
+        self.boot_ms, self.at_s, self._first, self.rate = boot_ms, now_s, (boot_ms, now_s), None
