@@ -121,10 +121,19 @@ class JournalMixin:
             or st["mission"].get("sysids") != sorted(self.vehicles)
         ):
             return False
-        if st.get("vehicles") and all(d.get("arrived") for d in st["vehicles"].values()):
-            log.info("the journalled mission in %s was finished: planning anew", self.journal.dir)
+        finished = bool(st.get("vehicles")) and all(
+            d.get("arrived") for d in st["vehicles"].values()
+        )
+        if finished and not st.get("clock", {}).get("launched"):
             self.journal.clear()
             return False
+        if finished:
+            # the vehicles are sitting at their goals: never plan anew and launch them again
+            # from a journal; flying the mission again is an explicit --fresh
+            log.warning(
+                "the journalled mission in %s was flown to the end; use --fresh to fly it again",
+                self.journal.dir,
+            )
         self.plan = jn.plan_from_json(st["plan"])
         self.initial_plan = jn.plan_from_json(st.get("initial_plan") or st["plan"])
         self.plan_rev, self.plan_t0_s = int(st["plan_rev"]), float(st["plan_t0_s"])

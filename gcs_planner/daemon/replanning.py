@@ -83,6 +83,7 @@ class ReplanMixin:
                     fm is None
                     or vc.arrived
                     or vc.held
+                    or not vc.track.connected
                     or vc.lock.locked()
                     or not vc.flying_mission
                     or not fm.waypoints_m.size
