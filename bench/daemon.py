@@ -5,7 +5,12 @@
 2. Replan latency: a no-fly zone raised mid-flight across the paths, from the event to every
    affected vehicle confirmed (MISSION_CURRENT) on its new first waypoint, for 3 and 20 vehicles.
 
+3. ``--sitl``: the small mission with its scheduled pop-up zone flown by 3 real ArduCopter SITL
+   copters (speed-up 5, ``tests/integration/sitl_rig.py``): spurious breaches, re-arms (from
+   each copter's second port), replan latency, arrival spread, landed at the goal.
+
     python bench/daemon.py [--repeats N] [--sizes 3,20] [--skip-upload] [--skip-replan]
+    python bench/daemon.py --sitl [--repeats N]
 """
 
 from __future__ import annotations
@@ -165,7 +170,78 @@ async def replan_once(n: int, speedup: float) -> dict[str, float]:
     }
 
 
+async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "integration"))
+    from sitl_rig import SitlFleet, Watcher, find_sitl
+
+    binary, why = find_sitl()
+    if binary is None:
+        raise SystemExit(why)
+    mission = load(str(SMALL))
+    fleet = SitlFleet(binary, mission, speedup=speedup)
+    fleet.start()
+    watcher = Watcher(fleet)
+    watcher.start()
+    try:
+        with tempfile.TemporaryDirectory() as state:
+            cfg = DaemonConfig(
+                links=[f"tcp:127.0.0.1:{si.port}" for _, si in sorted(fleet.instances.items())],
+                launch=True,
+                api_port=None,
+                state_dir=Path(state),
+                time_scale=speedup,
+                fresh=True,
+                wait_vehicles_s=90.0,
+                exit_when_done=True,
+            )
+            report = await asyncio.wait_for(Orchestrator(mission, cfg).run(), 400)
+        end = time.monotonic() + 120
+        while any(t.armed for t in watcher.tracks.values()) and time.monotonic() < end:
+            await asyncio.sleep(0.2)  # let them land and disarm
+    finally:
+        watcher.close()
+        fleet.close()
+    events = report["events"]
+    popups = [e for e in events if e["kind"] == "add_no_fly_zone"]
+    arrivals = [v["arrival_time_s"] for v in report["vehicles"]]
+    landed = all(
+        t.positions_m
+        and float(np.hypot(*(t.positions_m[-1][:2] - v.goal_m[:2]))) < 5.0
+        and t.positions_m[-1][2] < 1.0
+        for v in mission.vehicles
+        for t in [watcher.tracks[v.sysid]]
+    )
+    return {
+        "breaches": sum(e["kind"] in ("fence_breach", "foreign_fence_breach") for e in events),
+        "rearms": sum(max(0, t.armings - 1) for t in watcher.tracks.values()),
+        "latency_s": popups[0].get("replan_latency_s") or float("nan") if popups else float("nan"),
+        "affected": len(popups[0].get("affected", [])) if popups else 0,
+        "spread_s": max(arrivals) - min(arrivals) if all(a is not None for a in arrivals) else -1,
+        "zones": sum(bool(v["entered_no_fly_zone"]) for v in report["vehicles"]),
+        "landed": landed,
+        "arrival_s": max(a or 0 for a in arrivals),
+    }
+
+
 async def main(args: argparse.Namespace) -> None:
+    if args.sitl:
+        print("\n### 3 ArduCopter SITL copters (speed-up 5), small mission with its pop-up zone\n")
+        print(
+            "| run | spurious breaches | re-arms | affected | replan latency s | arrival spread s "
+            "| arrival s | entered zones | landed at goals |"
+        )
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+        for i in range(args.repeats):
+            r = await sitl_once(5.0)
+            print(
+                f"| {i + 1} | {r['breaches']} | {r['rearms']} | {r['affected']} | "
+                f"{r['latency_s']:.2f} | {r['spread_s']:.2f} | {r['arrival_s']:.1f} | {r['zones']} | "
+                f"{'yes' if r['landed'] else 'NO'} |",
+                flush=True,
+            )
+        return
     if not args.skip_upload:
         print("\n### Upload of a 100-item mission (verified), one simulated vehicle\n")
         print("| loss each way | median s | min s | max s | failed attempts | stored == sent |")
@@ -201,5 +277,6 @@ if __name__ == "__main__":
     p.add_argument("--speedup", type=float, default=4.0)
     p.add_argument("--skip-upload", action="store_true")
     p.add_argument("--skip-replan", action="store_true")
+    p.add_argument("--sitl", action="store_true", help="3 ArduCopter SITL copters instead")
     logging.basicConfig(level=logging.ERROR)
     asyncio.run(main(p.parse_args()))

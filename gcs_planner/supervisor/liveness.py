@@ -71,9 +71,12 @@ class BootClock:
             self._reset(boot_ms, now_s)
             return True
         if self.rate is not None and elapsed_ms > 2.0 * self.slack_ms:
-            # after a silence: it must have run on at (at least half) its usual rate
+            # after a silence: a clock that ran on (at half its usual rate or more) is no reboot;
+            # nor is one that stood still (a stalled simulator) with more uptime than the
+            # silence lasted: only an uptime shorter than the silence means it booted meanwhile
             expected_ms = self.boot_ms + 0.5 * self.rate * elapsed_ms
-            if boot_ms < expected_ms - self.slack_ms and boot_ms < self.boot_ms + self.slack_ms:
+            booted_meanwhile = boot_ms + self.slack_ms < self.rate * elapsed_ms
+            if boot_ms < expected_ms - self.slack_ms and booted_meanwhile:
                 self._reset(boot_ms, now_s)
                 return True
         if boot_ms > self.boot_ms:
