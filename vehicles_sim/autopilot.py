@@ -407,7 +407,8 @@ class Autopilot:
         on_ground = self.pos_m[2] <= self.ground_m + ON_GROUND_M
         if self.landed and not on_ground and self.pos_m[2] > self.ground_m + 0.5:
             self.landed = False
-        if self.armed and bool(self.params.get("FENCE_ENABLE")):
+        # ArduPilot enforces fences with FENCE_ENABLE, PX4 with a nonzero GF_ACTION
+        if self.armed and bool(self.params.get("FENCE_ENABLE") or self.params.get("GF_ACTION")):
             self._check_fence(now)
         if not self.armed:
             if not on_ground:  # a disarmed copter in the air falls (at the descent limit)

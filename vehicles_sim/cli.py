@@ -99,6 +99,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--no-home-placeholder", action="store_true", help="PX4-style: seq 0 is a real item"
     )
     p.add_argument(
+        "--autopilot",
+        choices=("ardupilot", "px4"),
+        default="ardupilot",
+        help="what the vehicles say they are: HEARTBEAT.autopilot and custom-mode numbers "
+        "(px4 also means no home placeholder)",
+    )
+    p.add_argument(
         "--ardupilot-frames",
         action="store_true",
         help="downloads return non-INT frames (ArduCopter 4.7)",
@@ -225,6 +232,7 @@ def config_from_args(args: argparse.Namespace) -> SimConfig:
         telemetry_hz=args.telemetry_hz, loss=args.loss, latency_s=args.latency_ms / 1000.0,
         duplicate=args.duplicate, reorder=args.reorder, seed=args.seed,
         fence_action=args.fence_action, home_placeholder=not args.no_home_placeholder,
+        autopilot=args.autopilot,
         legacy_requests=args.legacy_requests, ardupilot_frames=args.ardupilot_frames, wind_mps=wind, gust_sigma_mps=args.gusts,  # type: ignore[arg-type]
         signing_key=key, signing_require=not args.signing_allow_unsigned,
     )  # fmt: skip

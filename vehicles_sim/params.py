@@ -50,6 +50,7 @@ def default_specs(sysid: int, speed_max_mps: float, fence_action: str) -> list[P
         ParamSpec("AUTO_OPTIONS", 0.0, PARAM_INT32),
         ParamSpec("DISARM_DELAY", 10.0, PARAM_INT8),
         ParamSpec("MIS_TOTAL", 0.0, PARAM_INT32),
+        ParamSpec("GF_ACTION", 0.0, PARAM_INT32),  # PX4's fence switch (a PX4 personality)
     ]
 
 

@@ -31,6 +31,7 @@ from .endpoint import Impairment, VehicleEndpoint
 from .geo import GeoOrigin, enu_to_lla
 from .mission_store import MissionStore
 from .params import FENCE_ACTIONS, Params, default_specs
+from .personality import PERSONALITIES
 from .vehicle import Kinematics, SimVehicle
 
 log = logging.getLogger("vehicles_sim")
@@ -67,8 +68,9 @@ class SimConfig:
     reorder: float = 0.0
     seed: int = 0
     fence_action: str = "report"
-    home_placeholder: bool = True
+    home_placeholder: bool = True  # (a PX4 personality never has one)
     legacy_requests: bool = False
+    autopilot: str = "ardupilot"  # or "px4": what the vehicles say they are (personality.py)
     # Additions beyond the first published API (all optional).
     lockstep: bool = False
     physics_dt_s: float = 0.1
@@ -136,14 +138,14 @@ class Simulation:
         cfg = self.cfg
         params = params or Params(default_specs(spec.sysid, spec.speed_max_mps, cfg.fence_action))
         pos = self.fleet.pos_m[i].copy()
-        ap = Autopilot(
-            self.origin, params, float(self.fleet.ground_m[i]), pos, cfg.home_placeholder
-        )
+        personality = PERSONALITIES[cfg.autopilot]
+        home_placeholder = cfg.home_placeholder and personality.home_placeholder
+        ap = Autopilot(self.origin, params, float(self.fleet.ground_m[i]), pos, home_placeholder)
         holder: list[SimVehicle] = []
         store = MissionStore(
             spec.sysid,
             home_item=lambda: holder[0].home_item(),
-            home_placeholder=cfg.home_placeholder,
+            home_placeholder=home_placeholder,
             legacy_requests=cfg.legacy_requests,
             rerequest_s=cfg.rerequest_s,
             stall_s=cfg.stall_timeout_s,
@@ -167,7 +169,7 @@ class Simulation:
             )
         v = SimVehicle(
             i, spec.sysid, spec.name, self.origin, params, ap, store, endpoint,
-            lambda: self._sim_t, self._wall, cfg.telemetry_hz,
+            lambda: self._sim_t, self._wall, cfg.telemetry_hz, personality,
         )  # fmt: skip
         holder.append(v)
         v.on_reboot = lambda: self.reboot(spec.sysid)

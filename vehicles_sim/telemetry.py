@@ -83,7 +83,12 @@ def heartbeat(v: SimVehicle) -> mav.MAVLink_message:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
     status = M.MAV_STATE_ACTIVE if v.ap.armed else M.MAV_STATE_STANDBY
     return mav.MAVLink_heartbeat_message(
-        M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(v.ap.mode), status, 3
+        M.MAV_TYPE_QUADROTOR,
+        v.personality.mav_autopilot,
+        base,
+        v.personality.custom_mode(v.ap.mode),
+        status,
+        3,
     )
 
 

@@ -27,6 +27,7 @@ from .endpoint import Addr, VehicleEndpoint
 from .geo import GeoOrigin, lla_to_enu
 from .mission_store import MissionStore
 from .params import Params
+from .personality import ARDUPILOT, Personality
 from .telemetry import FAST_STREAMS, SLOW_STREAMS, Kinematics
 
 log = logging.getLogger("vehicles_sim")
@@ -48,8 +49,10 @@ class SimVehicle:
         sim_time: Callable[[], float],
         wall_time: Callable[[], float],
         telemetry_hz: float,
+        personality: Personality = ARDUPILOT,
     ) -> None:
         self.index, self.sysid, self.name = index, sysid, name or f"vehicle{sysid}"
+        self.personality = personality
         self.origin = origin
         self.params = params
         self.ap = autopilot
@@ -145,10 +148,9 @@ class SimVehicle:
         elif cmd == it.NAV_TAKEOFF:
             result, reason = self.ap.takeoff(p[6], now)
         elif cmd == it.DO_SET_MODE:
-            # MAVSDK sends p1 = 129 (custom-mode flag plus armed): test the flag, not equality.
-            ok = _int(p[0]) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and self.ap.set_mode(
-                _int(p[1]), now
-            )
+            # MAVSDK sends p1 = 129 (custom-mode flag plus armed): the personality tests the flag
+            wanted = self.personality.requested_mode(p[0], p[1], p[2])
+            ok = wanted is not None and self.ap.set_mode(wanted, now)
             result = it.RESULT_ACCEPTED if ok else it.RESULT_DENIED
         elif cmd == it.MISSION_START:
             result, reason = self.ap.mission_start(now, max(0, _int(p[0])))

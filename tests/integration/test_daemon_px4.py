@@ -1,0 +1,57 @@
+"""The PX4 path end to end: simulated vehicles with the PX4 personality (HEARTBEAT.autopilot PX4,
+PX4 custom modes, no home placeholder) flown by a daemon that was told nothing about them: it
+picks the PX4 personality from the heartbeat, uploads without a home item (verified by the opaque
+mission id), launches with PX4 modes (LOITER, arm, MISSION), holds in AUTO.LOITER for the pop-up
+replan and resumes in AUTO.MISSION; everyone arrives."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+
+import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
+from pymavlink import mavutil
+
+from gcs_planner.mavlink.items import CMD_NAV_TAKEOFF
+from gcs_planner.mission import load
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.mark.timeout(120)
+def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) -> None:
+    mission = load(str(tiny_mission_file(tmp_path, keep_events=True)))
+    assert all(v.autopilot_override is None for v in mission.vehicles)
+    modes_seen: dict[int, set[str]] = {1: set(), 2: set(), 3: set()}
+
+    async def main() -> tuple[dict, dict]:
+        async with daemon_with_sim(mission, tmp_path, speedup=15.0, sim={"autopilot": "px4"}) as (
+            orch,
+            sim,
+            serving,
+        ):
+
+            def seen(msg) -> None:  # noqa: ANN001
+                if msg.get_type() == "HEARTBEAT" and msg.get_srcSystem() in modes_seen:
+                    modes_seen[msg.get_srcSystem()].add(
+                        mavutil.interpret_px4_mode(msg.base_mode, msg.custom_mode)
+                    )
+
+            orch.hub.subscribe(seen)
+            report = await asyncio.wait_for(serving, 100)
+            return report, {s: vc for s, vc in orch.vehicles.items()}
+
+    report, vcs = asyncio.run(main())
+    assert all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"]), report
+    popup = next(e for e in report["events"] if e["kind"] == "add_no_fly_zone")
+    assert popup["affected"] and all(popup["uploads_ok"].values()), popup
+    for s, vc in vcs.items():
+        assert vc.autopilot.name == "px4"
+        assert vc.mission is not None and vc.mission.items[0].command != 16  # no home item
+        assert vc.verified_by_id >= 1
+        assert {"LOITER", "MISSION"} <= modes_seen[s], modes_seen[s]
+        if s not in popup["affected"]:  # still the first mission: it begins with its takeoff
+            assert vc.mission.items[0].command == CMD_NAV_TAKEOFF
+        else:
+            assert vc.replans >= 1 and vc.uploads >= 2
