@@ -295,6 +295,8 @@ class ReplanMixin:
             wps = np.asarray(vp.waypoints_m, dtype=float)
             if vc.sysid in exits:  # from where it is, out of the zone, then the planned path
                 wps = np.vstack([exits[vc.sysid][None, :], wps])
+            else:  # it moved while this was planned: from where it is now, never behind it
+                wps = self._from_here(vc, wps)
             fm = self._flown(vc, wps, vp.cruise_speed_mps, rev)
             vc.wanted = fm
             applies.append((vc.sysid, self._timed_apply(vc, fm)))
@@ -360,9 +362,8 @@ class ReplanMixin:
             )
             if not same:
                 vc.replans += 1
-                new_fm = self._flown(
-                    vc, np.asarray(vp.waypoints_m, dtype=float), vp.cruise_speed_mps, self.plan_rev
-                )
+                wps = self._from_here(vc, np.asarray(vp.waypoints_m, dtype=float))
+                new_fm = self._flown(vc, wps, vp.cruise_speed_mps, self.plan_rev)
                 await self._apply(vc, new_fm, save=False)
                 out[vc.sysid] = vp.cruise_speed_mps
                 continue

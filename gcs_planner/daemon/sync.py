@@ -27,6 +27,7 @@ from gcs_planner.mavlink.items import (
     mission_items_from_waypoints,
 )
 from gcs_planner.mavlink.verify import items_match
+from gcs_planner.supervisor.rejoin import rejoin
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
@@ -81,9 +82,55 @@ class SyncMixin:
             k = fm.next_waypoint_index(t.current_seq) if t.current_seq >= 0 else fm.wp_offset
         pos = t.position_m if t.position_m is not None else fm.waypoints_m[0]
         wps = np.vstack([pos[None, :], fm.waypoints_m[k:]])
+        if len(wps) > 1 and t.position_m is not None and not self.leg_clear(wps[0], wps[1]):
+            log.error(
+                "vehicle %s: the leg from where it is to its next waypoint is not clear",
+                vc.vehicle.name,
+            )
+            self._event_record("unclear_rejoin_leg", affected=[vc.sysid])
         return self._flown(
             vc, wps, fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps, fm.rev
         )  # type: ignore[union-attr]
+
+    def _geometry(self):  # noqa: ANN202 - planning.geometry.WorldGeometry, imported lazily
+        """The world's hard constraints as the planner checks them (cached per zone set)."""
+        from gcs_planner.planning.geometry import WorldGeometry
+
+        key = tuple(sorted(z.name for z, _ in self.zones))
+        cached = getattr(self, "_geometry_cache", None)
+        if cached is None or cached[0] != key:
+            s = self.mission.planner
+            geom = WorldGeometry.build(
+                self.world(),
+                building_required_m=s.building_safety_m,
+                no_fly_margin_m=s.no_fly_margin_m,
+            )
+            cached = self._geometry_cache = (key, geom)
+        return cached[1]
+
+    def leg_clear(self, a: np.ndarray, b: np.ndarray) -> bool:
+        """A connecting leg the planner did not plan: clear of buildings and zones?"""
+        ok = self._geometry().legs_clear(
+            np.asarray(a, float)[None], np.asarray(b, float)[None], 0.5
+        )
+        return bool(ok[0])
+
+    def _from_here(self, vc: VehicleControl, wps: np.ndarray) -> np.ndarray:
+        """``wps`` (a plan path for a flying vehicle) from where the vehicle is now: never a
+        start behind it. Falls back to the plan's own start (checked by the planner) when the
+        leg from here to the rest of the path is not clear."""
+        p = vc.track.position_m
+        if p is None or len(wps) < 2 or not vc.track.armed or p[2] < ON_GROUND_BELOW_M:
+            return wps
+        out, _ = rejoin(wps, p)
+        if not self.leg_clear(out[0], out[1]):
+            log.warning(
+                "vehicle %s: the leg from where it is to its new path is not clear; it flies to "
+                "the planned start",
+                vc.vehicle.name,
+            )
+            return wps
+        return out
 
     def _flown(self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int) -> FlownMission:
         airborne = vc.track.position_m is not None and vc.track.position_m[2] >= ON_GROUND_BELOW_M

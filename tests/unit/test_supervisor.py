@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -158,3 +159,22 @@ def test_autopilots_take_their_modes_from_pymavlink() -> None:
     names = [p.name for p in ARDUPILOT.fence_params(altitude_max_m=90.0)]
     assert names.index("FENCE_TYPE") < names.index("FENCE_ENABLE")
     assert not PX4_AUTOPILOT.home_placeholder and ARDUPILOT.home_placeholder
+
+
+def test_rejoin_never_starts_behind_the_vehicle() -> None:
+    from gcs_planner.supervisor.rejoin import rejoin
+
+    path = np.array([[0.0, 0, 30], [100, 0, 30], [100, 100, 30], [200, 100, 30]])
+    # the plan assumed it at (0, 0); it is already 150 m along, on the second leg
+    out, first = rejoin(path, np.array([101.0, 50.0, 30.0]))
+    assert first == 2 and np.allclose(out[1], path[2]) and len(out) == 3
+    # exactly on a vertex: the next one
+    out, first = rejoin(path, np.array([100.0, 0.0, 30.0]))
+    assert first == 2
+    # at the start: the whole path
+    out, first = rejoin(path, np.array([0.0, 0.0, 30.0]))
+    assert first == 1 and len(out) == 4
+    # a path doubling back on itself: a tie goes to the earlier leg (no planned part skipped)
+    loop = np.array([[0.0, 0, 30], [100, 0, 30], [100, 0.5, 30], [0, 0.5, 30]])
+    out, first = rejoin(loop, np.array([50.0, 0.25, 30.0]))
+    assert first == 1
