@@ -10,16 +10,21 @@ from dataclasses import dataclass
 from enum import IntEnum
 
 import numpy as np
+from pymavlink import mavutil
+
+_ACM = {name: number for number, name in mavutil.mode_mapping_acm.items()}
 
 
 class Mode(IntEnum):
-    STABILIZE = 0
-    AUTO = 3
-    GUIDED = 4
-    LOITER = 5
-    RTL = 6
-    LAND = 9
-    BRAKE = 17
+    """The flight modes simulated, numbered as ArduCopter numbers them (pymavlink's map)."""
+
+    STABILIZE = _ACM["STABILIZE"]
+    AUTO = _ACM["AUTO"]
+    GUIDED = _ACM["GUIDED"]
+    LOITER = _ACM["LOITER"]
+    RTL = _ACM["RTL"]
+    LAND = _ACM["LAND"]
+    BRAKE = _ACM["BRAKE"]
 
 
 @dataclass(frozen=True)

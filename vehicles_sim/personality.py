@@ -8,6 +8,7 @@ ground station sees of it: HEARTBEAT.autopilot and the custom-mode numbering (Ar
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 from pymavlink import mavutil
@@ -54,10 +55,14 @@ class Personality:
         return int(mode)
 
     def requested_mode(self, p1: float, p2: float, p3: float) -> Mode | None:
-        """The flight mode a DO_SET_MODE asks for (None: not one we fly)."""
+        """The flight mode a DO_SET_MODE asks for (None: not one we fly, or garbage)."""
+        if not all(math.isfinite(x) and 0 <= x < 2**31 for x in (p1, p2, p3)):
+            return None
         if not int(p1) & mav.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
             return None
         if self.name == "px4":
+            if p2 > 255 or p3 > 255:
+                return None
             name = mavutil.interpret_px4_mode(0, _px4_custom(int(p2), int(p3)))
             return _PX4_MODE.get(name)
         try:

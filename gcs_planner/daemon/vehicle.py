@@ -255,14 +255,8 @@ class VehicleControl:
     async def set_mode(self, role: FlightRole, confirm: bool = True) -> None:
         req = self.mode_for(role)
         self.commanded_mode = req.custom_mode
-        p1, p2, p3 = req.params
         await self.command(
-            cmd.CommandLong(
-                cmd.MAV_CMD_DO_SET_MODE,
-                [p1, p2, p3],
-                target_system=self.sysid,
-                target_component=self.track.compid,
-            )
+            cmd.set_mode(req.params, target_system=self.sysid, target_component=self.track.compid)
         )
         if not confirm:
             return

@@ -34,18 +34,7 @@ MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MAV_CMD_REQUEST_MESSAGE = 512
-MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 ARM_FORCE_MAGIC = 21196.0
-
-COPTER_MODES = {
-    "STABILIZE": 0,
-    "AUTO": 3,
-    "GUIDED": 4,
-    "LOITER": 5,
-    "RTL": 6,
-    "LAND": 9,
-    "BRAKE": 17,
-}
 
 
 def command_name(command: int) -> str:
@@ -192,15 +181,10 @@ def disarm(*, target_system: int, force: bool = False, **kw: Any) -> CommandLong
     )
 
 
-def set_mode_copter(custom_mode: int | str, *, target_system: int, **kw: Any) -> CommandLong:
-    """DO_SET_MODE with the custom-mode flag and an ArduCopter mode number (or name, e.g. "GUIDED")."""
-    mode = COPTER_MODES[custom_mode.upper()] if isinstance(custom_mode, str) else int(custom_mode)
-    return CommandLong(
-        MAV_CMD_DO_SET_MODE,
-        [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, mode],
-        target_system=target_system,
-        **kw,
-    )
+def set_mode(params: Sequence[float], *, target_system: int, **kw: Any) -> CommandLong:
+    """DO_SET_MODE with (base mode flags, custom mode, sub mode) as an autopilot personality
+    encodes them (``gcs_planner.autopilots``: ArduCopter numbers, PX4 main/sub modes)."""
+    return CommandLong(MAV_CMD_DO_SET_MODE, list(params), target_system=target_system, **kw)
 
 
 def mission_start(*, target_system: int, first: int = 0, last: int = 0, **kw: Any) -> CommandLong:

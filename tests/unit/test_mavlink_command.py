@@ -8,6 +8,7 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from gcs_planner.autopilots import ARDUPILOT, PX4_AUTOPILOT
 from gcs_planner.mavlink import command as cmd
 from gcs_planner.mavlink.codec import Codec
 from gcs_planner.mavlink.protocol import Done, Failed, Send
@@ -82,7 +83,7 @@ def test_in_progress_that_never_finishes_fails() -> None:
 
 
 def test_temporarily_rejected_is_retried() -> None:
-    c = cmd.set_mode_copter("GUIDED", target_system=1)
+    c = cmd.set_mode(ARDUPILOT.mode("GUIDED").params, target_system=1)
     m = sent(c.start(0.0))[0]
     assert m.command == 176 and m.param1 == 1 and m.param2 == 4
     assert c.receive(ack(176, 1), 0.1) == []
@@ -116,7 +117,9 @@ def test_builders() -> None:
     m = cmd.set_message_interval(33, 200_000, target_system=3).message()
     assert (m.target_system, m.command, m.param1, m.param2) == (3, 511, 33, 200_000)
     assert cmd.arm(target_system=1, force=True).message().param2 == 21196
-    assert cmd.set_mode_copter(17, target_system=1).message().param2 == 17
+    assert cmd.set_mode(ARDUPILOT.mode("BRAKE").params, target_system=1).message().param2 == 17
+    px4 = cmd.set_mode(PX4_AUTOPILOT.mode("MISSION").params, target_system=1).message()
+    assert (px4.param2, px4.param3) == (4, 4)  # PX4 main mode AUTO, sub mode MISSION
     assert cmd.request_message(242, target_system=1).message().param1 == 242
     with pytest.raises(ValueError):
         cmd.CommandLong(16, [0] * 8, target_system=1)
