@@ -13,6 +13,7 @@ from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent
+from gcs_planner.daemon.state import DaemonState
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -22,7 +23,7 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 
-class ControllerMixin:
+class ControllerMixin(DaemonState):
     def status(self) -> dict[str, Any]:
         return {
             "mission": self.mission.name,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import importlib
 import logging
 import time
@@ -160,7 +161,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.registry.start()
         self.registry.listen(self._on_vehicle_event)
         for s in self.vehicles:
-            self.registry.subscribe(s, lambda msg, s=s: self._on_raw(s, msg))
+            self.registry.subscribe(s, functools.partial(self._on_raw, s))
         if self.cfg.api_port is not None:
             token_path = self.cfg.token_file or (self.journal.dir / jn.TOKEN_FILE)
             token = jn.ensure_token(Path(token_path), self.cfg.token)
@@ -413,6 +414,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             goal = fm.goal_seq
             reached = goal in t.reached or t.current_seq > goal
         p, g = t.position_m, vc.vehicle.goal_m
+        assert p is not None  # checked on entry
         on_ground = t.landed_state == 1 if t.landed_state else float(p[2]) < ON_GROUND_BELOW_M
         before = vc.lifecycle.phase
         after = vc.lifecycle.observe(

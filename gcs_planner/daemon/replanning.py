@@ -27,6 +27,7 @@ from shapely.geometry import Point, Polygon
 from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.progress import predict_state
+from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.items import waypoint_seqs
@@ -56,7 +57,7 @@ def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | 
     return np.array([edge.x + 2.0 * step[0], edge.y + 2.0 * step[1], p[2]])
 
 
-class ReplanMixin:
+class ReplanMixin(DaemonState):
     async def _arrival_control(self) -> None:
         """Closed-loop trim of each vehicle's speed towards the team's common arrival time:
         planned speeds assume ideal legs; turns, acceleration and wind make vehicles late or
@@ -118,12 +119,13 @@ class ReplanMixin:
         return out
 
     def _nearest_zone(self, vc: VehicleControl) -> NoFlyZone | None:
-        p = vc.track.position_m
-        if p is None or not self.zones:
+        here = vc.track.position_m
+        if here is None or not self.zones:
             return None
+        p = here
 
         def dist(z: NoFlyZone) -> float:
-            c = z.center_m if z.is_circle else np.mean(z.polygon_m, axis=0)  # type: ignore[arg-type]
+            c = np.asarray(z.center_m if z.is_circle else np.mean(np.asarray(z.polygon_m), axis=0))
             return float(np.hypot(p[0] - c[0], p[1] - c[1]))
 
         return min((z for z, _ in self.zones), key=dist)

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from gcs_planner.autopilots import FlightRole
+from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.fence import fence_items
@@ -53,7 +54,7 @@ def densify_slopes(wps: np.ndarray, max_dz_m: float | None, takeoff: bool) -> np
     return np.asarray(out)
 
 
-class SyncMixin:
+class SyncMixin(DaemonState):
     async def _sync(self, vc: VehicleControl) -> bool:
         """Make sure the vehicle holds ``vc.wanted`` (download and compare first if it may)."""
         fm = vc.wanted
@@ -88,9 +89,9 @@ class SyncMixin:
                 vc.vehicle.name,
             )
             self._event_record("unclear_rejoin_leg", affected=[vc.sysid])
-        return self._flown(
-            vc, wps, fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps, fm.rev
-        )  # type: ignore[union-attr]
+        assert self.plan is not None
+        speed = fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps
+        return self._flown(vc, wps, speed, fm.rev)
 
     def _geometry(self):  # noqa: ANN202 - planning.geometry.WorldGeometry, imported lazily
         """The world's hard constraints as the planner checks them (cached per zone set)."""

@@ -1,0 +1,74 @@
+"""What the orchestrator's parts share: the attributes ``Orchestrator.__init__`` sets and the
+methods one part calls on another, declared once so that each part (sync, replanning, the
+controller, the journal) type-checks on its own. Declarations only: nothing here runs."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from gcs_planner.daemon import journal as jn
+    from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
+    from gcs_planner.daemon.link import LinkHub
+    from gcs_planner.daemon.planner_pool import PlannerPool
+    from gcs_planner.daemon.progress import MissionClock, ZoneCheck
+    from gcs_planner.daemon.registry import Registry
+    from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
+    from gcs_planner.mission.model import Mission
+    from gcs_planner.planning.result import Plan
+    from gcs_planner.world.model import NoFlyZone, World
+
+
+class DaemonState:
+    mission: Mission
+    cfg: DaemonConfig
+    hub: LinkHub
+    registry: Registry
+    journal: jn.Journal
+    pool: PlannerPool
+    zones: list[tuple[NoFlyZone, float]]
+    zone_check: ZoneCheck
+    plan: Plan | None
+    initial_plan: Plan | None
+    plan_rev: int
+    plan_t0_s: float
+    fence_rev: int
+    clock: MissionClock
+    phase: str
+    history: list[dict[str, Any]]
+    replans: list[dict[str, Any]]
+    fired: set[int]
+    trajectories: dict[int, list[tuple[float, float, float, float]]]
+    vehicles: dict[int, VehicleControl]
+    lead_s: float
+    resumed: bool
+    _events: asyncio.Queue[DaemonEvent]
+    _stop: asyncio.Event
+    _tasks: list[asyncio.Task[Any]]
+    _team_held: bool
+    _busy: bool
+
+    if TYPE_CHECKING:
+
+        def mission_time_s(self) -> float: ...
+        def world(self) -> World: ...
+        def mission_now(self) -> Mission: ...
+        def save(self) -> None: ...
+        def _queue(self, ev: DaemonEvent) -> None: ...
+        def _event_record(
+            self, kind: str, at_s: float | None = None, **fields: Any
+        ) -> dict[str, Any]: ...
+        async def _submit(self, ev: DaemonEvent, wait_s: float) -> dict[str, Any]: ...
+        async def _upload_fences(self, new_revision: bool = True) -> None: ...
+        async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool: ...
+        async def _timed_apply(
+            self, vc: VehicleControl, fm: FlownMission
+        ) -> tuple[bool, float]: ...
+        def _flown(
+            self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int
+        ) -> FlownMission: ...
+        def _from_here(self, vc: VehicleControl, wps: np.ndarray) -> np.ndarray: ...
+        def _zones_changed(self) -> None: ...
