@@ -260,7 +260,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         found = await self.registry.wait_connected(want, self.cfg.wait_vehicles_s)
         if found != want and not self.clock.launched:
             missing = ", ".join(self.vehicles[s].vehicle.name for s in sorted(want - found))
-            raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:.0f} s")
+            raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:g} s")
         if not restored:
             # built once the vehicles are heard: the autopilot decides the home placeholder
             assert self.plan is not None

@@ -191,6 +191,7 @@ class Track:
     armings: int = 0
     armed: bool = False
     positions_m: list[np.ndarray] = field(default_factory=list)  # ENU, z above home
+    times_s: list[float] = field(default_factory=list)  # monotonic time each position came
     texts: list[str] = field(default_factory=list)
 
 
@@ -234,6 +235,7 @@ class Watcher:
             elif kind == "GLOBAL_POSITION_INT":
                 enu = lla_to_enu(np.array([msg.lat * 1e-7, msg.lon * 1e-7, origin.alt_m]), origin)
                 track.positions_m.append(np.array([enu[0], enu[1], msg.relative_alt * 1e-3]))
+                track.times_s.append(time.monotonic())
             elif kind == "STATUSTEXT":
                 track.texts.append(str(msg.text))
         conn.close()

@@ -3,7 +3,8 @@
 One flight of the small mission, through everything that went wrong before: readiness before
 arming, verified uploads with per-vehicle speeds and the zones as fences (FENCE_TYPE chosen, read
 back), launch together, the scheduled pop-up zone with replan and in-flight re-upload, a 10 s cut
-of one vehicle's link (a relay dropping every byte), a daemon restart mid-flight, the daemon gone
+of one vehicle's link (a relay dropping every byte), a daemon restart mid-flight, an operator's
+zone through the API across a vehicle's remaining path (replanned in flight), the daemon gone
 while the vehicles land, and a restart after landing that must recognise them as arrived without
 arming anyone. Ground truth comes from each copter's second serial port, not from the daemon.
 
@@ -21,10 +22,11 @@ from typing import Any
 import numpy as np
 import pytest
 from daemon_rig import tiny_mission_file
-from sitl_rig import SitlFleet, TcpRelay, Watcher, find_sitl
+from sitl_rig import SitlFleet, TcpRelay, Track, Watcher, find_sitl
 
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.params import ParamRead
+from gcs_planner.daemon.progress import walk_along
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission import load
 from gcs_planner.mission.model import Mission
@@ -76,12 +78,13 @@ async def _until(cond: Any, timeout_s: float, serving: asyncio.Task[Any] | None 
         await asyncio.sleep(0.05)
 
 
-def _zone_hits(zone: NoFlyZone, since_positions: list[np.ndarray]) -> int:
+def _zone_hits(zone: NoFlyZone, track: Track, since_s: float) -> int:
+    """Positions inside the (circular) zone heard after it appeared."""
     c, r = np.asarray(zone.center_m), float(zone.radius_m or 0)
     return sum(
         1
-        for p in since_positions
-        if np.hypot(*(p[:2] - c)) < r and zone.floor_m <= p[2] <= zone.ceiling_m
+        for p, t in zip(track.positions_m, track.times_s, strict=True)
+        if t >= since_s and np.hypot(*(p[:2] - c)) < r and zone.floor_m <= p[2] <= zone.ceiling_m
     )
 
 
@@ -107,6 +110,7 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             await _until(
                 lambda: any(e["kind"] == "add_no_fly_zone" for e in orch.history), 60, serving
             )
+            out["zones_since"] = {"fire": time.monotonic()}
             out["fence"] = {  # the pop-up's fence is on board and enforced: read it back
                 s: [
                     await vc.run(ParamRead(name, target_system=s))
@@ -134,6 +138,16 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             serving = asyncio.create_task(orch.serve())
             await _until(lambda: orch.phase == "flying", 60, serving)
             assert orch.plan is not None and orch.resumed
+            # an operator's zone (the API call) 90 m ahead of uav1 on its remaining path
+            vc1 = orch.vehicles[1]
+            assert vc1.mission is not None and vc1.track.position_m is not None
+            k = vc1.mission.next_waypoint_index(vc1.track.current_seq)
+            rest = np.vstack([vc1.track.position_m[None, :], vc1.mission.waypoints_m[k:]])
+            ahead, _, _ = walk_along(rest, 90.0)
+            api_zone = NoFlyZone("api", center_m=ahead[:2].copy(), radius_m=15.0, ceiling_m=400.0)
+            out["zones_since"]["api"] = time.monotonic()
+            out["api_zone"] = api_zone
+            out["api_result"] = (await orch.add_zone(api_zone))["result"]
             # 3. the daemon goes away shortly before the arrivals; the copters land without it
             arrival_s = orch.plan_t0_s + orch.plan.arrival_time_s
             await _until(lambda: orch.mission_time_s() > arrival_s - 15.0, 120, serving)
@@ -177,8 +191,11 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
     assert out["after_cut"]["losses"] >= 1 and out["after_cut"]["reboots"] == 0, out["after_cut"]
     assert out["airborne_at_restart"], "the mid-flight restart happened after everyone landed"
     # nobody armed twice, everyone landed where planned, nobody entered a zone
-    zones = [z for z in mission.world.no_fly_zones] + [
-        NoFlyZone("fire", center_m=np.array([620.0, 640.0]), radius_m=60.0, ceiling_m=400.0)
+    api = out["api_result"]
+    assert 1 in api["affected"] and "error" not in api and all(api["uploads_ok"].values()), api
+    zones = [
+        NoFlyZone("fire", center_m=np.array([620.0, 640.0]), radius_m=60.0, ceiling_m=400.0),
+        out["api_zone"],
     ]
     for v in mission.vehicles:
         tr = watcher.tracks[v.sysid]
@@ -186,7 +203,6 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
         last = tr.positions_m[-1]
         assert np.hypot(*(last[:2] - v.goal_m[:2])) < 5.0 and last[2] < 1.0, (v.name, last)
         for z in zones:
-            if z.is_circle:
-                assert _zone_hits(z, tr.positions_m) == 0, (v.name, z.name)
+            assert _zone_hits(z, tr, out["zones_since"][z.name]) == 0, (v.name, z.name)
     assert all(x["arrived"] for x in third["vehicles"]), third["vehicles"]
     assert all(not p for p in out["download_problems"].values()), out["download_problems"]
