@@ -222,6 +222,7 @@ async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
         "zones": sum(bool(v["entered_no_fly_zone"]) for v in report["vehicles"]),
         "landed": landed,
         "arrival_s": max(a or 0 for a in arrivals),
+        "planning_s": popups[0].get("planning_s") or float("nan") if popups else float("nan"),
     }
 
 
@@ -229,15 +230,16 @@ async def main(args: argparse.Namespace) -> None:
     if args.sitl:
         print("\n### 3 ArduCopter SITL copters (speed-up 5), small mission with its pop-up zone\n")
         print(
-            "| run | spurious breaches | re-arms | affected | replan latency s | arrival spread s "
-            "| arrival s | entered zones | landed at goals |"
+            "| run | spurious breaches | re-arms | affected | replan latency s | of it planning s "
+            "| arrival spread s | arrival s | entered zones | landed at goals |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
         for i in range(args.repeats):
             r = await sitl_once(5.0)
             print(
                 f"| {i + 1} | {r['breaches']} | {r['rearms']} | {r['affected']} | "
-                f"{r['latency_s']:.2f} | {r['spread_s']:.2f} | {r['arrival_s']:.1f} | {r['zones']} | "
+                f"{r['latency_s']:.2f} | {r['planning_s']:.2f} | {r['spread_s']:.2f} | "
+                f"{r['arrival_s']:.1f} | {r['zones']} | "
                 f"{'yes' if r['landed'] else 'NO'} |",
                 flush=True,
             )
