@@ -410,7 +410,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         if fm is not None and not vc.lock.locked():
             if t.current_seq >= 0:
                 vc.next_wp = fm.next_waypoint_index(t.current_seq)  # survives a reboot
-                vc.next_wp_rev = fm.rev
+                vc.next_wp_of = fm
             goal = fm.goal_seq
             reached = goal in t.reached or t.current_seq > goal
         p, g = t.position_m, vc.vehicle.goal_m

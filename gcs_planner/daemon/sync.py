@@ -77,7 +77,7 @@ class SyncMixin(DaemonState):
 
     def _remaining_mission(self, vc: VehicleControl, fm: FlownMission) -> FlownMission:
         t = vc.track
-        if vc.next_wp is not None and vc.next_wp_rev == fm.rev:
+        if vc.next_wp is not None and vc.next_wp_of is fm:
             k = vc.next_wp
         else:
             k = fm.next_waypoint_index(t.current_seq) if t.current_seq >= 0 else fm.wp_offset

@@ -108,8 +108,8 @@ class VehicleControl:
     breach_pending: bool = False
     verified_by_id: int = 0
     verified_by_download: int = 0
-    next_wp: int | None = None  # plan waypoint index it was last flying to (and of which revision)
-    next_wp_rev: int = -1
+    next_wp: int | None = None  # index into next_wp_of.waypoints_m it was last flying to
+    next_wp_of: FlownMission | None = None  # (the very mission object: revisions are shared)
 
     @property
     def sysid(self) -> int:
