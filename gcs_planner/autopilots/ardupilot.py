@@ -26,6 +26,7 @@ _ROLES = {FlightRole.MISSION: "AUTO", FlightRole.HOLD: "BRAKE", FlightRole.ARM: 
 class ArduPilot(Autopilot):
     name = "ardupilot"
     home_placeholder = True
+    vertical_speed_params = (("WPNAV_SPEED_UP", 0.01), ("WPNAV_SPEED_DN", 0.01))  # cm/s
     launch_steps = (
         LaunchStep.MODE_ARM,
         LaunchStep.ARM,

@@ -49,6 +49,8 @@ class Autopilot(ABC):
     name: str
     home_placeholder: bool  # seq 0 of a mission is home (a placeholder is uploaded there)
     launch_steps: tuple[LaunchStep, ...]
+    # (parameter, factor to m/s) of the autopilot's climb and descent speed limits in missions
+    vertical_speed_params: tuple[tuple[str, float], tuple[str, float]]
 
     @abstractmethod
     def mode_name(self, custom_mode: int) -> str:

@@ -38,7 +38,7 @@ class DaemonConfig:
     # altitude first instead of along the leg; ArduCopter and vehicles_sim track the 3-D leg
     max_leg_climb_m: float | None = None
     brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
-    arrival_control_s: float | None = 2.0  # wall period of the arrival-time speed trim (None: off)
+    arrival_control_s: float | None = 2.0  # mission-time period of the speed trim (None: off)
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
     planner_memory_limit_bytes: int | None = 4 << 30  # RLIMIT_AS of a planner worker process
     planner_time_limit_s: float = 300.0  # a plan or replan taking longer is a failure

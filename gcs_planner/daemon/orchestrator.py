@@ -279,6 +279,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             *(self._sync(vc) for vc in self.vehicles.values() if vc.track.connected)
         )
         await self._upload_fences()
+        self._tasks += [  # in the background: an autopilot without them must not delay anything
+            asyncio.create_task(vc.read_vertical_limits(), name=f"limits {vc.sysid}")
+            for vc in self.vehicles.values()
+            if vc.track.connected
+        ]
         if self.cfg.launch and not self.clock.launched and not self._launch_would_repeat():
             not_ready = [vc.vehicle.name for vc in self.vehicles.values() if vc.mission is None]
             if not_ready:

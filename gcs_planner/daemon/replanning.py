@@ -61,10 +61,16 @@ class ReplanMixin(DaemonState):
     async def _arrival_control(self) -> None:
         """Closed-loop trim of each vehicle's speed towards the team's common arrival time:
         planned speeds assume ideal legs; turns, acceleration and wind make vehicles late or
-        early, and a small DO_CHANGE_SPEED now and then keeps them arriving together."""
+        early, and a small DO_CHANGE_SPEED now and then keeps them arriving together. The
+        period is in mission (vehicle) seconds: a SITL at speed-up 5 is trimmed five times as
+        often in wall time, as often per metre flown."""
         assert self.cfg.arrival_control_s is not None
+        last_s = -float("inf")
         while True:
-            await asyncio.sleep(self.cfg.arrival_control_s)
+            await asyncio.sleep(0.1)
+            if self.mission_time_s() - last_s < self.cfg.arrival_control_s:
+                continue
+            last_s = self.mission_time_s()
             if (
                 not self.clock.launched
                 or self.phase != "flying"
@@ -180,13 +186,17 @@ class ReplanMixin(DaemonState):
 
     def _speed_for_arrival_mps(self, vc: VehicleControl, time_left_s: float) -> float:
         v = vc.vehicle
+        climb, descent = v.climb_rate_mps, v.descent_rate_mps
+        if vc.vertical_limits_mps is not None:  # what the autopilot will really do
+            climb = min(climb, vc.vertical_limits_mps[0])
+            descent = min(descent, vc.vertical_limits_mps[1])
         return cooperation.speed_for_time_mps(
             self._remaining_path_m(vc),
             time_left_s,
             v.speed_min_mps,
             v.speed_max_mps,
-            v.climb_rate_mps,
-            v.descent_rate_mps,
+            climb,
+            descent,
         )
 
     async def _replan(

@@ -101,6 +101,7 @@ class VehicleControl:
     hold_mode_name: str | None = None  # None: the autopilot's own hold mode
     arrival_time_s: float | None = None
     arm_attempts: int = 0
+    vertical_limits_mps: tuple[float, float] | None = None  # climb, descent (its parameters)
     entered_no_fly_zone: bool = False
     zones_entered: set[str] = field(default_factory=set)
     upload_times_s: list[float] = field(default_factory=list)
@@ -367,6 +368,27 @@ class VehicleControl:
             ", ".join(f"{p.name}={p.value:g}" for p in wanted),
         )
         self.fence_enabled = True
+
+    async def read_vertical_limits(self) -> None:
+        """The autopilot's own climb and descent speeds in missions (ArduCopter 2.5 / 1.5 m/s by
+        default): the arrival trim must not expect the vehicle's nominal rates on steep legs."""
+        out = []
+        for name, factor in self.autopilot.vertical_speed_params:
+            try:
+                value = await self.run(
+                    ParamRead(
+                        name,
+                        target_system=self.sysid,
+                        target_component=self.track.compid,
+                        max_retries=2,
+                    )
+                )
+            except GcsPlannerError as exc:
+                log.info("vehicle %s: %s unknown (%s)", self.vehicle.name, name, exc)
+                return
+            out.append(float(value) * factor)
+        if all(v > 0 for v in out):
+            self.vertical_limits_mps = (out[0], out[1])
 
     async def hold(self, confirm: bool = True) -> None:
         await self.set_mode(FlightRole.HOLD, confirm=confirm)
