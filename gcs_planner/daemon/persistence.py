@@ -17,11 +17,12 @@ import numpy as np
 
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.progress import MissionClock
+from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.mavlink.items import MissionItem
 
 if TYPE_CHECKING:
-    from gcs_planner.daemon.orchestrator import Orchestrator
+    pass
 
 import logging
 
@@ -37,12 +38,13 @@ def _items_json(items: list[MissionItem]) -> list[dict[str, Any]]:
 
 def _items_from_json(rows: list[dict[str, Any]]) -> list[MissionItem]:
     return [
-        MissionItem(**{k: (float("nan") if v is None else v) for k, v in r.items()}) for r in rows
+        MissionItem(**{k: (float("nan") if v is None else v) for k, v in r.items()})  # type: ignore[arg-type]
+        for r in rows
     ]
 
 
-class JournalMixin:
-    def save(self: Orchestrator) -> bool:
+class JournalMixin(DaemonState):
+    def save(self) -> bool:
         """Write the snapshot; False (and the error logged, and kept in ``journal_error``) when
         it cannot be written. Never raises for the disk: supervising the flight comes first."""
         if self.plan is None:
@@ -65,7 +67,7 @@ class JournalMixin:
             self.journal_error = None
         return True
 
-    def _snapshot(self: Orchestrator) -> dict[str, Any]:
+    def _snapshot(self) -> dict[str, Any]:
         assert self.plan is not None
         return {
             "version": 1,
@@ -113,7 +115,7 @@ class JournalMixin:
             "held": vc.held,
         }
 
-    def restore(self: Orchestrator) -> bool:
+    def restore(self) -> bool:
         st = None if self.cfg.fresh else self.journal.load()
         if (
             not st
@@ -186,7 +188,7 @@ class JournalMixin:
         )
         return True
 
-    def requeue_pending(self: Orchestrator) -> None:
+    def requeue_pending(self) -> None:
         """Queue the operations a previous run accepted but did not finish (after a restart)."""
         from gcs_planner.daemon.config import DaemonEvent
 

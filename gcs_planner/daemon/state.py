@@ -50,13 +50,19 @@ class DaemonState:
     _tasks: list[asyncio.Task[Any]]
     _team_held: bool
     _busy: bool
+    pending: list[dict[str, Any]]  # accepted operations not yet done (journalled)
+    tickets: dict[str, dict[str, Any]]
+    _ticket_changed: asyncio.Event
+    _next_event: int
+    journal_error: str | None
+    launch_sent: bool
 
     if TYPE_CHECKING:
 
         def mission_time_s(self) -> float: ...
         def world(self) -> World: ...
         def mission_now(self) -> Mission: ...
-        def save(self) -> None: ...
+        def save(self) -> bool: ...
         def _queue(self, ev: DaemonEvent) -> None: ...
         def _event_record(
             self, kind: str, at_s: float | None = None, **fields: Any
