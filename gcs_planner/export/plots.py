@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import matplotlib
 
@@ -40,7 +41,9 @@ COLOURS = [
     "#2929cc", "#ccb829", "#006640", "#000d66", "#cc29cc", "#660040", "#666600", "#f0027f",
     "#ff9896", "#f2aa61", "#29cca3", "#660000",
 ]  # fmt: skip
-NO_FLY_STYLE = dict(facecolor="#e8b0b0", edgecolor="#a02020", hatch="///", alpha=0.8, lw=1.2)
+NO_FLY_STYLE: dict[str, Any] = dict(
+    facecolor="#e8b0b0", edgecolor="#a02020", hatch="///", alpha=0.8, lw=1.2
+)
 WIND_COLOUR = "#4c72b0"
 
 
@@ -72,7 +75,7 @@ def _draw_world(
         cb.set_label("building height (m), shade of each footprint")
         handles.append(Patch(facecolor="#8c8c8c", label="building (shade: height)"))
     for z in world.wind_zones:
-        c = np.asarray(z.center_m, dtype=float)
+        c = (float(z.center_m[0]), float(z.center_m[1]))
         ax.add_patch(Circle(c, z.radius_m, color=WIND_COLOUR, alpha=0.35, zorder=2, lw=0))
         ax.add_patch(
             Circle(
@@ -88,22 +91,22 @@ def _draw_world(
             Line2D([], [], color=WIND_COLOUR, ls=":", lw=1.0, label="wind zone safety ring")
         )
     zones = (*world.no_fly_zones, *extra_zones)
-    for z in zones:
-        ax.add_patch(Polygon(z.outline_m(), closed=True, zorder=3, **NO_FLY_STYLE))
-        cx, cy = np.asarray(z.outline_m()).mean(axis=0)
+    for nz in zones:
+        ax.add_patch(Polygon(nz.outline_m(), closed=True, zorder=3, **NO_FLY_STYLE))
+        cx, cy = np.asarray(nz.outline_m()).mean(axis=0)
         ax.annotate(
-            z.name, (cx, cy), color="#7a1010", fontsize=8, ha="center", weight="bold", zorder=6
+            nz.name, (cx, cy), color="#7a1010", fontsize=8, ha="center", weight="bold", zorder=6
         )
     if zones:
         handles.append(Patch(label="no-fly zone", **NO_FLY_STYLE))
     return handles
 
 
-def _marker(marker: str, label: str, ms: float, **kw: object) -> Line2D:
+def _marker(marker: str, label: str, ms: float, **kw: Any) -> Line2D:
     """A legend entry for a marker drawn in each vehicle's colour (shown in grey)."""
-    style: dict[str, object] = dict(color="#777777", mec="black", mew=0.8, ls="none")
+    style: dict[str, Any] = dict(color="#777777", mec="black", mew=0.8, ls="none")
     style.update(kw)
-    return Line2D([], [], marker=marker, ms=ms, label=label, **style)  # type: ignore[arg-type]
+    return Line2D([], [], marker=marker, ms=ms, label=label, **style)
 
 
 def _two_legends(ax: plt.Axes, vehicles: list[Artist], symbols: list[Artist]) -> None:
@@ -276,8 +279,8 @@ def _save(fig: Figure, path: str | Path) -> None:
     plt.close(fig)
 
 
-def write_plan_png(path: str | Path, mission: Mission, plan: Plan, **kw: object) -> None:
-    _save(plan_figure(mission, plan, **kw), path)  # type: ignore[arg-type]
+def write_plan_png(path: str | Path, mission: Mission, plan: Plan, **kw: Any) -> None:
+    _save(plan_figure(mission, plan, **kw), path)
 
 
 def replan_figure(
@@ -340,6 +343,6 @@ def replan_figure(
 
 
 def write_replan_png(
-    path: str | Path, mission: Mission, before: Plan, after: Plan, zone: NoFlyZone, **kw: object
+    path: str | Path, mission: Mission, before: Plan, after: Plan, zone: NoFlyZone, **kw: Any
 ) -> None:
-    _save(replan_figure(mission, before, after, zone, **kw), path)  # type: ignore[arg-type]
+    _save(replan_figure(mission, before, after, zone, **kw), path)
