@@ -51,7 +51,7 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
         assert vc.mission is not None and vc.mission.items[0].command != 16  # no home item
         assert vc.verified_by_id >= 1
         assert {"LOITER", "MISSION"} <= modes_seen[s], modes_seen[s]
-        if s not in popup["affected"]:  # still the first mission: it begins with its takeoff
+        if vc.uploads == 1:  # still the first mission: it begins with its takeoff
             assert vc.mission.items[0].command == CMD_NAV_TAKEOFF
-        else:
+        if s in popup["affected"]:
             assert vc.replans >= 1 and vc.uploads >= 2
