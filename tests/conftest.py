@@ -7,11 +7,18 @@ and tests under ``tests/interop`` are marked ``interop`` (third-party MAVLink pe
 
 from __future__ import annotations
 
+import os
 import socket
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+
+# MAVLink 2 for the whole test process, as in the daemon (gcs_planner.daemon.link sets it when it
+# is imported): pymavlink picks its dialect when mavutil is first imported but asks MAVLINK20 again
+# later (mavwp builds MISSION_ITEM with mission_type when it is set), so a test run in which
+# mavutil came before the daemon mixed a MAVLink 1 dialect with MAVLink 2 behaviour.
+os.environ.setdefault("MAVLINK20", "1")
 
 TESTS = Path(__file__).resolve().parent
 MARKER_BY_DIRECTORY = {"integration": pytest.mark.integration, "interop": pytest.mark.interop}

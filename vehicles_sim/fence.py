@@ -14,6 +14,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from .geo import GeoOrigin, lla_to_enu
 from .items import (
@@ -25,10 +26,10 @@ from .items import (
 )
 
 # FENCE_BREACH
-BREACH_NONE = 0
-BREACH_MINALT = 1
-BREACH_MAXALT = 2
-BREACH_BOUNDARY = 3
+BREACH_NONE = mavlink.FENCE_BREACH_NONE
+BREACH_MINALT = mavlink.FENCE_BREACH_MINALT
+BREACH_MAXALT = mavlink.FENCE_BREACH_MAXALT
+BREACH_BOUNDARY = mavlink.FENCE_BREACH_BOUNDARY
 
 
 def polygon_runs(items: Sequence[MissionItem]) -> list[list[MissionItem]] | str:

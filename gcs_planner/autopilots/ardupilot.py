@@ -17,9 +17,9 @@ from gcs_planner.autopilots.base import Autopilot, FenceParam, FlightRole, Launc
 
 _BY_NAME = {name: num for num, name in mavutil.mode_mapping_acm.items()}
 # AC_Fence's FENCE_TYPE bits
-FENCE_TYPE_ALT_MAX = 1
-FENCE_TYPE_CIRCLE = 2
-FENCE_TYPE_POLYGON = 4
+FENCE_TYPE_ALT_MAX = mavlink2.FENCE_TYPE_ALT_MAX
+FENCE_TYPE_CIRCLE = mavlink2.FENCE_TYPE_CIRCLE
+FENCE_TYPE_POLYGON = mavlink2.FENCE_TYPE_POLYGON
 _ROLES = {FlightRole.MISSION: "AUTO", FlightRole.HOLD: "BRAKE", FlightRole.ARM: "GUIDED"}
 
 

@@ -16,6 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from shapely.geometry import LinearRing, Polygon
 from shapely.validation import explain_validity
 
@@ -24,12 +25,12 @@ from gcs_planner.mavlink.items import FRAME_GLOBAL, MISSION_TYPE_FENCE, MissionI
 from gcs_planner.world.geodesy import Origin, en_to_lonlat
 from gcs_planner.world.model import NoFlyZone
 
-CMD_FENCE_RETURN_POINT = 5000
-CMD_FENCE_POLYGON_VERTEX_INCLUSION = 5001
-CMD_FENCE_POLYGON_VERTEX_EXCLUSION = 5002
-CMD_FENCE_CIRCLE_INCLUSION = 5003
-CMD_FENCE_CIRCLE_EXCLUSION = 5004
-CMD_RALLY_POINT = 5100
+CMD_FENCE_RETURN_POINT = mavlink2.MAV_CMD_NAV_FENCE_RETURN_POINT
+CMD_FENCE_POLYGON_VERTEX_INCLUSION = mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+CMD_FENCE_POLYGON_VERTEX_EXCLUSION = mavlink2.MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION
+CMD_FENCE_CIRCLE_INCLUSION = mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_INCLUSION
+CMD_FENCE_CIRCLE_EXCLUSION = mavlink2.MAV_CMD_NAV_FENCE_CIRCLE_EXCLUSION
+CMD_RALLY_POINT = mavlink2.MAV_CMD_NAV_RALLY_POINT
 MAX_FENCE_VERTICES = 70  # ArduPilot's default fence storage (NO_SPACE beyond it)
 
 
