@@ -25,6 +25,7 @@ import numpy as np
 from aiohttp import web
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from gcs_planner.daemon import live
 from gcs_planner.daemon.journal import zone_to_json
 from gcs_planner.errors import ApiError
 from gcs_planner.mission.loader import zone_from_model
@@ -423,6 +424,7 @@ def make_app(
     app.router.add_post("/hold", hold)
     app.router.add_post("/resume", resume)
     app.router.add_post("/vehicles/{sysid}/relaunch", relaunch)
+    live.install(app, controller)  # the operator's live page: /live/ (gcs_planner.daemon.live)
     return app
 
 

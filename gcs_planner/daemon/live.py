@@ -1,0 +1,504 @@
+"""The operator's live page on the control API: its public assets, the scene and the stream.
+
+``install(app, controller)`` (one call in ``api.make_app``) adds to the control API's app:
+
+- ``GET /live/`` and its assets (``gcs_planner/web``: HTML, JS, CSS, no build step, nothing from
+  outside the machine). They hold no data, so they are answered before the token check; the page
+  asks for the token (a login form, or ``#token=...`` in the URL fragment, which never reaches the
+  server or its logs) and sends it as ``Authorization: Bearer`` like the CLI does.
+- ``GET /live/scene`` (token): what does not change in flight: the city's footprints and heights,
+  wind zones, the scheduled pop-up zones, each vehicle's start and goal.
+- ``GET /live/stream`` (token): server-sent events. A ``snapshot`` (plan, zones, events so far,
+  flown tracks, replans with their before/after paths), then ``tick`` at ``rate_hz`` (each
+  vehicle's position, heading, mode, armed, link quality, battery, current item, cruise speed,
+  ETA against the common arrival) and, as they happen, ``plan``, ``zones``, ``event`` and
+  ``replan``.
+
+Operator actions from the page go through the control API's own endpoints (``POST /nofly``,
+``DELETE /nofly/{name}``, ``POST /hold``, ``POST /resume``): the same validation as the CLI.
+
+The feed reads the orchestrator's state and never changes it (:class:`OrchestratorFeed`); what the
+orchestrator does not keep (battery, message rate) it gets from its own subscription to the
+registry. A controller may bring its own feed with ``live_feed()`` (the static report viewer).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import json
+import logging
+import math
+import time
+from importlib import resources
+from typing import Any, Protocol
+
+import numpy as np
+from aiohttp import web
+
+from gcs_planner.daemon.journal import zone_to_json
+
+log = logging.getLogger(__name__)
+
+DEFAULT_RATE_HZ = 10.0
+_ASSETS = {
+    "/live/": ("index.html", "text/html"),
+    "/live/app.js": ("app.js", "text/javascript"),
+    "/live/style.css": ("style.css", "text/css"),
+}
+# the page may talk to this server only, and load nothing from anywhere else
+_HEADERS = {
+    "Content-Security-Policy": "default-src 'none'; script-src 'self'; style-src 'self' 'unsafe-inline'; "
+    "connect-src 'self'; img-src 'self' data:; base-uri 'none'; form-action 'none'",
+    "Referrer-Policy": "no-referrer",
+    "X-Content-Type-Options": "nosniff",
+    "Cache-Control": "no-store",
+}
+_STOPPING: web.AppKey[asyncio.Event] = web.AppKey("live_stopping", asyncio.Event)
+_POLLER: web.AppKey[asyncio.Task[None]] = web.AppKey("live_poller", asyncio.Task)
+
+
+class Feed(Protocol):
+    """What the page is fed: a scene once, a snapshot per connection, then changes."""
+
+    rate_hz: float
+
+    def scene(self) -> dict[str, Any]: ...
+
+    def snapshot(self) -> dict[str, Any]: ...
+
+    def changes(self, cursor: dict[str, Any]) -> list[dict[str, Any]]:
+        """Messages since ``cursor`` (the feed's own per-connection bookkeeping, updated)."""
+        ...
+
+
+def _r(x: Any, nd: int = 2) -> Any:
+    if x is None:
+        return None
+    f = float(x)
+    return round(f, nd) if math.isfinite(f) else None
+
+
+def _pts(a: Any, nd: int = 1) -> list[list[float]]:
+    return np.round(np.asarray(a, dtype=float), nd).tolist() if a is not None else []
+
+
+def scene_of(mission: Any, mode: str, rate_hz: float) -> dict[str, Any]:
+    """The static part of the page: city, wind zones, scheduled pop-ups, vehicles."""
+    w = mission.world
+    return {
+        "mode": mode,
+        "mission": mission.name,
+        "origin": {
+            "lat_deg": mission.origin.lat_deg,
+            "lon_deg": mission.origin.lon_deg,
+            "alt_m": mission.origin.alt_m,
+        },
+        "rate_hz": rate_hz,
+        "bounds_min_m": _pts(w.bounds_min_m),
+        "bounds_max_m": _pts(w.bounds_max_m),
+        "buildings": [{"f": _pts(b.footprint_m), "h": _r(b.height_m, 1)} for b in w.buildings],
+        "wind_zones": [
+            {
+                "name": z.name,
+                "center_m": _pts(z.center_m),
+                "radius_m": z.radius_m,
+                "safety_m": z.safety_m,
+            }
+            for z in w.wind_zones
+        ],
+        "scheduled": [
+            {"at_s": ev.at_s, "kind": ev.kind, "zone": zone_to_json(ev.zone)}
+            for ev in mission.events
+            if ev.zone is not None
+        ],
+        "vehicles": [
+            {
+                "sysid": v.sysid,
+                "name": v.name,
+                "start_m": _pts(v.start_m),
+                "goal_m": _pts(v.goal_m),
+                "speed_max_mps": v.speed_max_mps,
+            }
+            for v in mission.vehicles
+        ],
+    }
+
+
+def _remaining_m(pos: np.ndarray, waypoints: np.ndarray, next_index: int) -> float:
+    rest = waypoints[next_index:]
+    if not len(rest):
+        return 0.0
+    d = float(np.linalg.norm(rest[0] - pos))
+    return d + float(np.sum(np.linalg.norm(np.diff(rest, axis=0), axis=1)))
+
+
+class _Radio:
+    """Per vehicle, from the registry's raw messages: battery and how many messages arrive."""
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.battery_pct: int | None = None
+        self.voltage_v: float | None = None
+        self.rate_hz = 0.0
+        self._last = (time.monotonic(), 0)
+
+    def on_message(self, msg: Any) -> None:
+        self.count += 1
+        kind = msg.get_type()
+        if kind == "SYS_STATUS":
+            if msg.battery_remaining >= 0:
+                self.battery_pct = int(msg.battery_remaining)
+            if msg.voltage_battery != 65535:
+                self.voltage_v = msg.voltage_battery / 1000.0
+        elif kind == "BATTERY_STATUS" and msg.battery_remaining >= 0:
+            self.battery_pct = int(msg.battery_remaining)
+
+    def rate(self, now: float) -> float:
+        t0, n0 = self._last
+        if now - t0 >= 1.0:
+            inst = (self.count - n0) / (now - t0)
+            self.rate_hz = inst if self.rate_hz == 0.0 else 0.5 * self.rate_hz + 0.5 * inst
+            self._last = (now, self.count)
+        return self.rate_hz
+
+
+class OrchestratorFeed:
+    """Read-only views of a running orchestrator (its mission, plan, vehicles, history)."""
+
+    def __init__(self, orch: Any, rate_hz: float = DEFAULT_RATE_HZ) -> None:
+        self.orch = orch
+        self.rate_hz = rate_hz
+        self.radio = {s: _Radio() for s in orch.vehicles}
+        self.derived: list[dict[str, Any]] = []  # events the history does not record
+        self._marks: dict[int, tuple[Any, ...]] = {s: (0, 0, False, False) for s in orch.vehicles}
+        for s, radio in self.radio.items():
+            orch.registry.subscribe(s, radio.on_message)
+
+    def scene(self) -> dict[str, Any]:
+        return scene_of(self.orch.mission, "live", self.rate_hz)
+
+    # -- pieces ------------------------------------------------------------------------------
+    def _paths(self) -> dict[int, np.ndarray]:
+        """Each vehicle's planned path: the mission on board, else the one wanted, else the plan."""
+        o = self.orch
+        out = {}
+        for s, vc in o.vehicles.items():
+            fm = vc.mission or vc.wanted
+            if fm is not None:
+                out[s] = np.asarray(fm.waypoints_m, dtype=float)
+            elif o.plan is not None:
+                out[s] = np.asarray(o.plan.vehicle(s).waypoints_m, dtype=float)
+        return out
+
+    def _plan_key(self) -> tuple[Any, ...]:
+        o = self.orch
+        return (
+            o.plan_rev,
+            *(id(vc.mission or vc.wanted) for vc in o.vehicles.values()),
+        )
+
+    def plan_msg(self) -> dict[str, Any]:
+        o = self.orch
+        paths = self._paths()
+        vehicles = []
+        for s, vc in o.vehicles.items():
+            vp = o.plan.vehicle(s) if o.plan is not None else None
+            vehicles.append(
+                {
+                    "sysid": s,
+                    "waypoints_m": _pts(paths.get(s)),
+                    "cruise_speed_mps": _r(self._cruise(vc, vp)),
+                }
+            )
+        return {
+            "type": "plan",
+            "revision": o.plan_rev,
+            "arrival_s": None if o.plan is None else _r(o.plan_t0_s + o.plan.arrival_time_s),
+            "vehicles": vehicles,
+        }
+
+    @staticmethod
+    def _cruise(vc: Any, vp: Any) -> float | None:
+        if vc.mission is not None and vc.mission.speed_mps:
+            return float(vc.mission.speed_mps)
+        return None if vp is None else float(vp.cruise_speed_mps)
+
+    def zones_msg(self) -> dict[str, Any]:
+        return {
+            "type": "zones",
+            "zones": [{**zone_to_json(z), "since_s": _r(t)} for z, t in self.orch.zones],
+        }
+
+    def _replan_msg(self, r: dict[str, Any]) -> dict[str, Any]:
+        before, after = r["before"], r["after"]
+        return {
+            "type": "replan",
+            "at_s": _r(r["at_s"]),
+            "zone": r["zone"].name,
+            "before": {str(v.sysid): _pts(v.waypoints_m) for v in before.vehicles},
+            "after": {str(v.sysid): _pts(v.waypoints_m) for v in after.vehicles},
+            "positions_m": {str(k): _pts(v) for k, v in r["positions_m"].items()},
+        }
+
+    def tick(self) -> dict[str, Any]:
+        o = self.orch
+        now_wall = time.monotonic()
+        t = o.mission_time_s()
+        arrival = None if o.plan is None else o.plan_t0_s + o.plan.arrival_time_s
+        vehicles = []
+        for s, vc in o.vehicles.items():
+            tr = vc.track
+            radio = self.radio[s]
+            vp = o.plan.vehicle(s) if o.plan is not None else None
+            cruise = self._cruise(vc, vp)
+            pos = tr.position_m
+            fm = vc.mission
+            # the plan waypoint it flies to, from the item the vehicle says is current
+            next_wp = fm.next_waypoint_index(tr.current_seq) if fm and tr.current_seq >= 0 else None
+            eta = None
+            if vc.arrived:
+                eta = vc.arrival_time_s
+            elif not o.clock.launched:
+                eta = arrival
+            elif pos is not None and cruise and fm is not None and next_wp is not None:
+                eta = t + _remaining_m(pos, np.asarray(fm.waypoints_m), next_wp) / cruise
+            hb_age = self._age(o, tr.last_heartbeat_s)
+            vehicles.append(
+                {
+                    "sysid": s,
+                    "name": vc.vehicle.name,
+                    "p": None if pos is None else [round(float(x), 2) for x in pos],
+                    "vel": [round(float(x), 2) for x in tr.velocity_mps],
+                    "hdg": _r(tr.heading_deg, 1),
+                    "mode": tr.mode_name,
+                    "armed": tr.armed,
+                    "conn": tr.connected,
+                    "hb_age_s": _r(hb_age, 1),
+                    "rx_hz": _r(radio.rate(now_wall), 1),
+                    "batt_pct": radio.battery_pct,
+                    "batt_v": _r(radio.voltage_v),
+                    "seq": tr.current_seq,
+                    "total": tr.mission_total,
+                    "next_wp": next_wp,
+                    "cruise_mps": _r(cruise),
+                    "eta_s": _r(eta, 1),
+                    "state": vc.state,
+                    "held": vc.held,
+                    "arrived": vc.arrived,
+                    "in_zone": vc.entered_no_fly_zone,
+                    "uploads": vc.uploads,
+                    "replans": vc.replans,
+                }
+            )
+        return {
+            "type": "tick",
+            "t_s": _r(t),
+            "phase": o.phase,
+            "launched": o.clock.launched,
+            "arrival_s": _r(arrival),
+            "vehicles": vehicles,
+        }
+
+    def _age(self, o: Any, stamp_s: float) -> float | None:
+        if not math.isfinite(stamp_s):
+            return None
+        return float(o.registry.clock() - stamp_s)
+
+    def _vehicle_marks(self) -> dict[int, tuple[Any, ...]]:
+        return {
+            s: (vc.uploads, vc.fence_uploads, vc.entered_no_fly_zone, vc.track.connected)
+            for s, vc in self.orch.vehicles.items()
+        }
+
+    def poll(self) -> None:
+        """Record what the history does not: verified uploads, breaches, link lost and back
+        (called at the feed's rate whether or not a page is connected)."""
+        o = self.orch
+        t = _r(o.mission_time_s())
+        out = self.derived
+        marks = self._vehicle_marks()
+
+        def tr_losses(s: int) -> int:
+            return int(o.vehicles[s].track.losses)
+
+        for s, now in marks.items():
+            old = self._marks[s]
+            if old == now:
+                continue
+            name = o.vehicles[s].vehicle.name
+            if now[0] > old[0]:
+                out.append({"at_s": t, "kind": "upload_verified", "affected": [s], "vehicle": name})
+            if now[1] > old[1]:
+                out.append({"at_s": t, "kind": "fence_verified", "affected": [s], "vehicle": name})
+            if now[2] and not old[2]:
+                out.append({"at_s": t, "kind": "breach", "affected": [s], "vehicle": name})
+            if now[3] != old[3]:
+                kind = "link_lost" if not now[3] else "link_back" if tr_losses(s) else "connected"
+                out.append({"at_s": t, "kind": kind, "affected": [s], "vehicle": name})
+        self._marks = marks
+
+    # -- the protocol ------------------------------------------------------------------------
+    def snapshot(self) -> dict[str, Any]:
+        o = self.orch
+        return {
+            "type": "snapshot",
+            "plan": self.plan_msg(),
+            "zones": self.zones_msg(),
+            "events": sorted([*o.history, *self.derived], key=lambda e: float(e["at_s"])),
+            "tracks": {
+                str(s): [[round(x, 1) for x in p] for p in tr[-3000:]]
+                for s, tr in o.trajectories.items()
+            },
+            "replans": [self._replan_msg(r) for r in o.replans],
+            "tick": self.tick(),
+        }
+
+    def cursor(self) -> dict[str, Any]:
+        o = self.orch
+        return {
+            "plan": self._plan_key(),
+            "zones": tuple(z.name for z, _ in o.zones),
+            "events": len(o.history),
+            "replans": len(o.replans),
+            "derived": len(self.derived),
+        }
+
+    def changes(self, cursor: dict[str, Any]) -> list[dict[str, Any]]:
+        o = self.orch
+        if not cursor:
+            cursor.update(self.cursor())
+            return []
+        out: list[dict[str, Any]] = []
+        zones = tuple(z.name for z, _ in o.zones)
+        if zones != cursor["zones"]:
+            cursor["zones"] = zones
+            out.append(self.zones_msg())
+        for r in o.replans[cursor["replans"] :]:
+            out.append(self._replan_msg(r))
+        cursor["replans"] = len(o.replans)
+        key = self._plan_key()
+        if key != cursor["plan"]:
+            cursor["plan"] = key
+            out.append(self.plan_msg())
+        for ev in o.history[cursor["events"] :]:
+            out.append({"type": "event", "event": ev})
+        cursor["events"] = len(o.history)
+        for ev in self.derived[cursor["derived"] :]:
+            out.append({"type": "event", "event": ev})
+        cursor["derived"] = len(self.derived)
+        out.append(self.tick())
+        return out
+
+
+def _sse(msg: dict[str, Any]) -> bytes:
+    data = json.dumps(msg, separators=(",", ":"), allow_nan=False, default=_json_default)
+    return f"event: {msg['type']}\ndata: {data}\n\n".encode()
+
+
+def _json_default(x: Any) -> Any:
+    if isinstance(x, np.generic):
+        return x.item()
+    if isinstance(x, np.ndarray):
+        return x.tolist()
+    if isinstance(x, (set, frozenset, tuple)):
+        return list(x)
+    return str(x)
+
+
+def _asset(name: str) -> bytes:
+    return (resources.files("gcs_planner.web") / name).read_bytes()
+
+
+def feed_for(controller: Any, rate_hz: float = DEFAULT_RATE_HZ) -> Feed | None:
+    """The controller's own feed (``live_feed()``), an orchestrator's, or none (page only)."""
+    own = getattr(controller, "live_feed", None)
+    if callable(own):
+        feed: Feed = own()
+        return feed
+    if all(hasattr(controller, a) for a in ("registry", "vehicles", "mission", "history")):
+        return OrchestratorFeed(controller, rate_hz)
+    return None
+
+
+def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE_HZ) -> None:
+    """Add the live page to the control API's ``app`` (before it starts)."""
+    feed = feed_for(controller, rate_hz)
+    stopping = asyncio.Event()
+    app[_STOPPING] = stopping
+
+    @web.middleware
+    async def public_assets(request: web.Request, handler: Any) -> web.StreamResponse:
+        # outermost: the page's files carry no data and the browser must get them to log in
+        if request.method in ("GET", "HEAD"):
+            if request.path == "/live":
+                raise web.HTTPFound("/live/")
+            asset = _ASSETS.get(request.path)
+            if asset is not None:
+                return web.Response(
+                    body=_asset(asset[0]), content_type=asset[1], charset="utf-8", headers=_HEADERS
+                )
+        return await handler(request)
+
+    app.middlewares.insert(0, public_assets)
+
+    def need_feed() -> Feed:
+        if feed is None:
+            raise web.HTTPNotFound(text="this server has no live feed")
+        return feed
+
+    async def scene(_: web.Request) -> web.Response:
+        return web.json_response(need_feed().scene(), dumps=_dumps, headers=_HEADERS)
+
+    async def stream(request: web.Request) -> web.StreamResponse:
+        f = need_feed()
+        resp = web.StreamResponse(
+            headers={**_HEADERS, "Content-Type": "text/event-stream", "X-Accel-Buffering": "no"}
+        )
+        await resp.prepare(request)
+        cursor: dict[str, Any] = {}
+        period_s = 1.0 / max(f.rate_hz, 0.1)
+        try:
+            await resp.write(_sse(f.snapshot()))
+            f.changes(cursor)
+            while not stopping.is_set():
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(stopping.wait(), period_s)
+                if stopping.is_set():
+                    break
+                msgs = f.changes(cursor)
+                if msgs:
+                    await resp.write(b"".join(_sse(m) for m in msgs))
+                else:
+                    await resp.write(b": keep-alive\n\n")
+        except ConnectionResetError:
+            pass  # the page went away
+        return resp
+
+    async def poll_feed() -> None:
+        poll = getattr(feed, "poll", None)
+        while poll is not None and not stopping.is_set():
+            poll()
+            with contextlib.suppress(asyncio.TimeoutError):
+                await asyncio.wait_for(stopping.wait(), 1.0 / max(rate_hz, 0.1))
+
+    async def on_startup(_: web.Application) -> None:
+        app[_POLLER] = asyncio.create_task(poll_feed(), name="live feed")
+
+    async def on_shutdown(_: web.Application) -> None:
+        stopping.set()
+        task = app.get(_POLLER)
+        if task is not None:
+            await task
+
+    app.on_startup.append(on_startup)
+    app.on_shutdown.append(on_shutdown)
+    app.router.add_get("/live/scene", scene)
+    app.router.add_get("/live/stream", stream)
+
+
+def _dumps(obj: Any) -> str:
+    return json.dumps(obj, allow_nan=False, default=_json_default)
+
+
+__all__ = ["DEFAULT_RATE_HZ", "Feed", "OrchestratorFeed", "feed_for", "install", "scene_of"]

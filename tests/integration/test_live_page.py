@@ -1,0 +1,130 @@
+"""The live page in a real browser (Debian's headless Chromium) against the daemon flying the
+simulator on loopback: refused without the token, vehicles moving, a zone drawn on the map
+triggering a replan that the page shows. Screenshots go to the test's tmp directory."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from browser_rig import browser_page, chromium_or_skip
+from daemon_rig import daemon_with_sim, tiny_mission_file
+
+from gcs_planner.mission import load
+
+pytestmark = pytest.mark.integration
+TOKEN = "live-test-token-1234"
+PUBLIC = {"/live/", "/live/app.js", "/live/style.css"}
+
+
+def _status(url: str, token: str | None = None) -> int:
+    req = urllib.request.Request(url)
+    if token is not None:
+        req.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return r.status
+    except urllib.error.HTTPError as e:
+        return e.code
+
+
+async def _wait(page, js: str, timeout_s: float) -> None:
+    # a function, not a string: the page's CSP (rightly) forbids eval
+    await page.wait_for_function(f"() => ({js})", timeout=timeout_s * 1000)
+
+
+@pytest.mark.timeout(120)
+def test_live_page_in_chromium(tmp_path: Path) -> None:
+    chromium_or_skip()
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> None:
+        async with daemon_with_sim(
+            mission, tmp_path, speedup=4.0, daemon={"api_port": 0, "token": TOKEN}
+        ) as (orch, _sim, _serving):
+            while orch.api is None or orch.api.port == 0:
+                await asyncio.sleep(0.05)
+            base = orch.api.url
+            # over plain HTTP: every data path refuses a request without the token
+            for path in ("/live/scene", "/live/stream", "/status", "/plan", "/nofly"):
+                assert await asyncio.to_thread(_status, base + path) == 401, path
+                assert await asyncio.to_thread(_status, base + path, "wrong") == 401, path
+            async with browser_page(tmp_path / "profile") as page:
+                accepted: list[str] = []
+                page.on(
+                    "response",
+                    lambda r: accepted.append(r.url) if r.ok and r.url.startswith(base) else None,
+                )
+                # no token: the login form, and nothing but the page's own files is served
+                await page.goto(base + "/live/")
+                await page.wait_for_selector("#login:not(.hidden)")
+                await page.fill("#token", "not-the-token")
+                await page.click("#login-form button")
+                await _wait(
+                    page,
+                    "document.getElementById('login-error').textContent.includes('refused')",
+                    10,
+                )
+                assert {u[len(base) :] for u in accepted} <= PUBLIC, accepted
+                assert await page.evaluate("window.__live.tick") is None
+                await page.screenshot(path=str(tmp_path / "login.png"))
+
+                # the token in the fragment: it never reaches the server, and leaves the address bar
+                await page.goto(base + f"/live/#token={TOKEN}")
+                await _wait(page, "window.__live.tick && window.__live.tick.launched", 60)
+                assert TOKEN not in page.url
+                first = await page.evaluate("window.__live.tick.vehicles.map(v => v.p)")
+                await _wait(
+                    page,
+                    f"window.__live.tick.vehicles.some((v, i) => v.p && {json.dumps(first)}[i] "
+                    f"&& Math.hypot(v.p[0] - {json.dumps(first)}[i][0], v.p[1] - {json.dumps(first)}[i][1]) > 10)",
+                    30,
+                )
+                ticks = await page.evaluate("window.__live.ticks")
+                assert ticks > 10
+                await page.click(".veh >> nth=0")
+                await page.screenshot(path=str(tmp_path / "flying.png"))
+
+                # draw a circle zone on uav1's path well ahead of it
+                plan = orch.plan
+                assert plan is not None
+                w = np.asarray(plan.vehicles[0].waypoints_m, dtype=float)
+                seg = np.linalg.norm(np.diff(w[:, :2], axis=0), axis=1)
+                target = 0.6 * seg.sum()
+                k = int(np.searchsorted(np.cumsum(seg), target))
+                f = (target - np.cumsum(seg)[k - 1] if k else target) / seg[k]
+                c = w[k, :2] + f * (w[k + 1, :2] - w[k, :2])
+                rev0 = await page.evaluate("window.__live.plan.revision")
+                cx, cy = await page.evaluate(f"toScreen({c[0]}, {c[1]})")
+                ex, _ = await page.evaluate(f"toScreen({c[0] + 35.0}, {c[1]})")
+                box = await page.locator("#map").bounding_box()
+                await page.fill("#z-name", "drawn")
+                await page.click("#tool-circle")
+                await page.mouse.move(box["x"] + cx, box["y"] + cy)
+                await page.mouse.down()
+                await page.mouse.move(box["x"] + ex, box["y"] + cy, steps=5)
+                await page.mouse.up()
+                await _wait(
+                    page,
+                    "window.__live.events.some(e => e.kind === 'add_no_fly_zone' && e.zone === 'drawn' "
+                    "&& e.replan_latency_s !== null && e.replan_latency_s !== undefined)",
+                    40,
+                )
+                await _wait(page, f"window.__live.plan.revision > {rev0}", 10)
+                zones = await page.evaluate("window.__live.zones.map(z => z.name)")
+                assert "drawn" in zones
+                assert [z.name for z, _ in orch.zones] == ["drawn"]  # through the real API
+                replans = await page.evaluate("window.__live.replans.map(r => r.zone)")
+                assert replans == ["drawn"]
+                text = await page.inner_text("#events")
+                assert "replanned" in text and "zone drawn" in text
+                await page.screenshot(path=str(tmp_path / "replanned.png"))
+                assert page.errors == []  # type: ignore[attr-defined]
+            orch.stop()
+
+    asyncio.run(main())
