@@ -43,6 +43,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "status": ("gcs_planner.commands.status", "status of a running daemon (control API)"),
     "nofly": ("gcs_planner.commands.nofly", "add / list / remove no-fly zones on a running daemon"),
     "hold": ("gcs_planner.commands.hold", "tell a running daemon to hold or resume the team"),
+    "view": (
+        "gcs_planner.commands.view",
+        "the live page over a plan's report.json (planning without flying)",
+    ),
 }
 
 

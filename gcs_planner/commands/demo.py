@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--timeout", type=float, default=300.0, metavar="S", help="give up after S wall seconds"
     )
+    p.add_argument(
+        "--open", action="store_true", help="open the live view in a browser (its URL is printed)"
+    )
 
 
 def _embedded_mission() -> Path:
@@ -99,6 +102,7 @@ async def run_demo(
     timeout_s: float = 300.0,
     quiet: bool = False,
     replan_hold: bool = True,
+    open_page: bool = False,
 ) -> dict[str, Any]:
     """Plan, simulate, fly, replan; returns the report (also written to ``out``)."""
     from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
@@ -184,6 +188,11 @@ async def run_demo(
         say(
             f"simulated vehicles on UDP ports {sim.ports}; daemon on {port}; API {orch.api.url if orch.api else '-'}"
         )
+        if orch.api is not None:  # the live page (gcs_planner.daemon.live)
+            from gcs_planner.daemon import journal, live
+
+            token = journal.ensure_token(orch.journal.dir / journal.TOKEN_FILE)  # the daemon's
+            live.announce(orch.api.url, token, say, open_browser=open_page)
         watcher = asyncio.create_task(_narrate(orch, say))
         try:
             report = await asyncio.wait_for(orch.serve(), timeout_s)
@@ -381,6 +390,7 @@ def run(args: argparse.Namespace) -> int:
             loss=args.loss,
             timeout_s=args.timeout,
             replan_hold=not args.replan_fly_on,
+            open_page=args.open,
         )
     )
     ok = all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"])

@@ -15,6 +15,14 @@ HELP = "status of a running daemon (control API)"
 def add_arguments(p: argparse.ArgumentParser) -> None:
     add_client_arguments(p)
     p.add_argument("--json", action="store_true", help="print the daemon's JSON answer instead")
+    p.add_argument(
+        "--watch",
+        nargs="?",
+        const=0.5,
+        type=float,
+        metavar="S",
+        help="a live terminal view, redrawn every S seconds (default 0.5) until Ctrl-C",
+    )
 
 
 def _fmt(x: object, nd: int = 1) -> str:
@@ -77,6 +85,10 @@ def render(st: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.watch is not None:
+        from gcs_planner.commands.watch import watch
+
+        return watch(ApiClient.from_args(args), interval_s=max(args.watch, 0.05))
     st = ApiClient.from_args(args).request("GET", "/status")
     print(json.dumps(st, indent=2) if args.json else render(st))
     return 0

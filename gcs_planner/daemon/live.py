@@ -497,8 +497,34 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
     app.router.add_get("/live/stream", stream)
 
 
+def page_url(api_url: str, token: str) -> str:
+    """The live page's address with the token in the fragment (browsers never send a fragment,
+    so it reaches no server log); for the operator's terminal only, never for a log line."""
+    return f"{api_url}/live/#token={token}"
+
+
+def announce(api_url: str, token: str, say: Any, open_browser: bool = False) -> None:
+    """Print the live page's address and, if asked, open it in the desktop's browser."""
+    url = page_url(api_url, token)
+    say(f"live view: {url}")
+    if open_browser:
+        import webbrowser
+
+        if not webbrowser.open(url):
+            say("(no browser could be opened here: open the address above)")
+
+
 def _dumps(obj: Any) -> str:
     return json.dumps(obj, allow_nan=False, default=_json_default)
 
 
-__all__ = ["DEFAULT_RATE_HZ", "Feed", "OrchestratorFeed", "feed_for", "install", "scene_of"]
+__all__ = [
+    "DEFAULT_RATE_HZ",
+    "Feed",
+    "OrchestratorFeed",
+    "announce",
+    "feed_for",
+    "install",
+    "page_url",
+    "scene_of",
+]

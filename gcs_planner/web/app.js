@@ -525,6 +525,12 @@ function renderVehicles() {
     const eta = v.arrived ? `<b class="good">arrived ${fmt(v.eta_s, 1)}</b>` : v.eta_s === null ? "-" :
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
     const mode = v.held ? "hold" : "";
+    if (S.scene.mode === "report") {
+      return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
+      <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span><span>${esc(v.state)}</span></div>
+      <div class="grid"><span>cruise <b>${fmt(v.cruise_mps, 2)}</b> m/s</span><span>arrival <b>${fmt(v.eta_s, 1)}</b> s</span>
+      <span>clearance <b>${fmt(v.clearance_m, 1)}</b> m</span><span>waypoints <b>${v.total}</b></span></div></div>`;
+    }
     return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span>
       <span class="mode ${mode}">${esc(v.mode)}</span><span class="${v.armed ? "meh" : ""}">${v.armed ? "ARMED" : "disarmed"}</span>

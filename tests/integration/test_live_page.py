@@ -5,6 +5,7 @@ triggering a replan that the page shows. Screenshots go to the test's tmp direct
 from __future__ import annotations
 
 import asyncio
+import io
 import json
 import urllib.error
 import urllib.request
@@ -14,7 +15,10 @@ import numpy as np
 import pytest
 from browser_rig import browser_page, chromium_or_skip
 from daemon_rig import daemon_with_sim, tiny_mission_file
+from rich.console import Console
 
+from gcs_planner.commands.watch import watch
+from gcs_planner.daemon.client import ApiClient
 from gcs_planner.mission import load
 
 pytestmark = pytest.mark.integration
@@ -86,7 +90,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     30,
                 )
                 ticks = await page.evaluate("window.__live.ticks")
-                assert ticks > 10
+                await _wait(page, f"window.__live.ticks >= {ticks + 5}", 5)  # it keeps pushing
                 await page.click(".veh >> nth=0")
                 await page.screenshot(path=str(tmp_path / "flying.png"))
 
@@ -125,6 +129,60 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 assert "replanned" in text and "zone drawn" in text
                 await page.screenshot(path=str(tmp_path / "replanned.png"))
                 assert page.errors == []  # type: ignore[attr-defined]
+            # the terminal view of the same state (status --watch), two polls
+            out = io.StringIO()
+            client = ApiClient(base, TOKEN)
+            console = Console(file=out, width=160, force_terminal=False)
+            assert await asyncio.to_thread(watch, client, 0.05, 2, console) == 0
+            screen = out.getvalue()
+            assert "uav1 (1)" in screen and "drawn" in screen and "replanned" in screen
             orch.stop()
 
     asyncio.run(main())
+
+
+@pytest.mark.timeout(120)
+def test_report_viewer_in_chromium(tmp_path: Path) -> None:
+    """``gcs-planner view`` over ``gcs-planner plan``'s report.json: the same page, static."""
+    chromium_or_skip()
+    from gcs_planner.cli import main
+    from gcs_planner.commands.view import load_report
+    from gcs_planner.daemon.api import ApiServer
+    from gcs_planner.daemon.report_view import ReportController
+
+    mission_file = tiny_mission_file(tmp_path, keep_events=True)
+    assert (
+        main(["plan", str(mission_file), "--out", str(tmp_path / "out"), "--no-plot", "--quiet"])
+        == 0
+    )
+    mission, doc = load_report(tmp_path / "out", None)
+
+    async def main_() -> None:
+        server = ApiServer(ReportController(mission, doc), TOKEN, mission.origin, port=0)
+        await server.start()
+        try:
+            # a report viewer changes nothing, with a clear error through the same API
+            code = await asyncio.to_thread(_status, server.url + "/live/scene")
+            assert code == 401
+            async with browser_page(tmp_path / "profile") as page:
+                await page.goto(server.url + f"/live/#token={TOKEN}")
+                await _wait(page, "window.__live.plan && window.__live.tick", 20)
+                paths = await page.evaluate(
+                    "window.__live.plan.vehicles.map(v => v.waypoints_m.length)"
+                )
+                assert paths == [len(v["waypoints_enu_m"]) for v in doc["vehicles"]]
+                assert await page.is_hidden("#tools")  # no zone drawing on a report
+                scheduled = await page.evaluate(
+                    "window.__live.scene.scheduled.map(e => e.zone.name)"
+                )
+                assert scheduled == ["fire"]
+                await page.click(".veh >> nth=1")
+                await _wait(
+                    page, "document.getElementById('ptitle').textContent.includes('uav2')", 5
+                )
+                await page.screenshot(path=str(tmp_path / "report.png"))
+                assert page.errors == []  # type: ignore[attr-defined]
+        finally:
+            await server.stop()
+
+    asyncio.run(main_())
