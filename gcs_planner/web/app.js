@@ -7,7 +7,7 @@
 const S = {
   token: null, scene: null, plan: null, zones: [], events: [], tracks: {}, replans: [],
   tick: null, selected: null, view: null, tool: null, draft: null, connected: false,
-  bbox: [], colors: {}, frameMs: [], firstPaintMs: null, ticks: 0, profileDirty: true,
+  bbox: [], colors: {}, frameMs: [], rafGapMs: [], firstPaintMs: null, ticks: 0, profileDirty: true,
 };
 window.__live = S; // for the tests and the benchmark
 
@@ -130,7 +130,7 @@ function onTick(t) {
       if (!v.p) continue;
       const tr = S.tracks[v.sysid] || (S.tracks[v.sysid] = []);
       const last = tr[tr.length - 1];
-      if (!last || Math.hypot(last[0] - v.p[0], last[1] - v.p[1], last[2] - v.p[2]) > 1.0) {
+      if (!last || Math.hypot(last[0] - v.p[0], last[1] - v.p[1], last[2] - v.p[2]) > 3.0) {
         tr.push(v.p);
         if (tr.length > 5000) tr.splice(0, tr.length - 5000);
       }
@@ -142,7 +142,9 @@ function onTick(t) {
   const ph = $("phase");
   ph.textContent = t.phase;
   ph.className = "badge " + ({ flying: "ok", done: "ok", report: "ok", starting: "warn", planning: "warn", connecting: "warn", uploading: "warn", launching: "warn" }[t.phase] || "");
-  renderVehicles();
+  // the side panel is DOM: at most 4 redraws a second (the map keeps the full rate)
+  const now = performance.now();
+  if (!S.panelAt || now - S.panelAt > 250) { S.panelAt = now; renderVehicles(); }
   if (S.selected !== null) S.profileDirty = true;
 }
 
@@ -675,6 +677,8 @@ function drawProfile() {
 // -- the frame loop --------------------------------------------------------------------------
 let lastProfile = 0;
 function frame(now) {
+  if (S.lastRaf !== undefined) { S.rafGapMs.push(now - S.lastRaf); if (S.rafGapMs.length > 600) S.rafGapMs.shift(); }
+  S.lastRaf = now;
   if (S.dirty) { S.dirty = false; draw(); }
   if (S.profileDirty && now - lastProfile > 250) { S.profileDirty = false; lastProfile = now; drawProfile(); }
   requestAnimationFrame(frame);
