@@ -528,10 +528,26 @@ function renderVehicles() {
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
     const mode = v.held ? "hold" : "";
     if (S.scene.mode === "report") {
-      return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
+      if (t.vehicles.length > 8) { // a fleet: one line each
+      return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
+      <span class="name" style="color:${c}">${esc(v.name)}</span><span class="mode ${mode}">${esc(v.mode)}</span>
+      <span class="${v.armed ? "meh" : ""}">${v.armed ? "ARM" : "-"}</span><span>${v.p ? fmt(v.p[2], 0) : "-"} m</span>
+      <span>${link}</span><span>${v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>`}</span>
+      <span>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</span><span>${eta}</span>
+      <span class="${v.in_zone ? "bad" : ""}">${v.in_zone ? "IN ZONE" : esc(v.state)}</span></div>`;
+    }
+    return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span><span>${esc(v.state)}</span></div>
       <div class="grid"><span>cruise <b>${fmt(v.cruise_mps, 2)}</b> m/s</span><span>arrival <b>${fmt(v.eta_s, 1)}</b> s</span>
       <span>clearance <b>${fmt(v.clearance_m, 1)}</b> m</span><span>waypoints <b>${v.total}</b></span></div></div>`;
+    }
+    if (t.vehicles.length > 8) { // a fleet: one line each
+      return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
+      <span class="name" style="color:${c}">${esc(v.name)}</span><span class="mode ${mode}">${esc(v.mode)}</span>
+      <span class="${v.armed ? "meh" : ""}">${v.armed ? "ARM" : "-"}</span><span>${v.p ? fmt(v.p[2], 0) : "-"} m</span>
+      <span>${link}</span><span>${v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>`}</span>
+      <span>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</span><span>${eta}</span>
+      <span class="${v.in_zone ? "bad" : ""}">${v.in_zone ? "IN ZONE" : esc(v.state)}</span></div>`;
     }
     return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span>
@@ -544,7 +560,8 @@ function renderVehicles() {
         <span>ETA ${eta}</span><span>batt ${batt}</span>
       </div></div>`;
   }).join("");
-  if (html !== vehKey) { $("vehicles").innerHTML = html; vehKey = html; }
+  const head = t.vehicles.length > 8 ? `<div class="veh row head"><span>name</span><span>mode</span><span>arm</span><span>alt</span><span>link</span><span>batt</span><span>item</span><span>ETA vs common</span><span>state</span></div>` : "";
+  if (html !== vehKey) { $("vehicles").innerHTML = head + html; vehKey = html; }
 }
 $("vehicles").addEventListener("click", (e) => {
   const el = e.target.closest(".veh"); if (el) select(+el.dataset.s);
