@@ -15,7 +15,9 @@
   ``replan``.
 
 Operator actions from the page go through the control API's own endpoints (``POST /nofly``,
-``DELETE /nofly/{name}``, ``POST /hold``, ``POST /resume``): the same validation as the CLI.
+``DELETE /nofly/{name}``, ``POST /hold``, ``POST /resume``): the same validation as the CLI. One
+vehicle is held or resumed with ``POST /live/vehicles/{sysid}/hold|resume`` (token), which the
+control API does not have yet.
 
 The feed reads the orchestrator's state and never changes it (:class:`OrchestratorFeed`); what the
 orchestrator does not keep (battery, message rate) it gets from its own subscription to the
@@ -37,6 +39,7 @@ import numpy as np
 from aiohttp import web
 
 from gcs_planner.daemon.journal import zone_to_json
+from gcs_planner.errors import ApiError, GcsPlannerError
 
 log = logging.getLogger(__name__)
 
@@ -338,6 +341,40 @@ class OrchestratorFeed:
                 out.append({"at_s": t, "kind": kind, "affected": [s], "vehicle": name})
         self._marks = marks
 
+    async def vehicle_action(self, sysid: int, action: str) -> dict[str, Any]:
+        """Hold or resume one vehicle, as ``POST /hold`` / ``/resume`` do for the team.
+
+        The control API has no per-vehicle hold yet; until it has, this is the one place the
+        page changes a vehicle other than through it. A vehicle held here is resumed by the
+        orchestrator after its next verified re-upload (a replan), like one held for a replan.
+        """
+        from gcs_planner.daemon.vehicle import MODE_AUTO
+
+        o = self.orch
+        vc = o.vehicles.get(sysid)
+        if vc is None:
+            raise ApiError(f"no vehicle with system id {sysid} in this mission")
+        name = vc.vehicle.name
+        if not vc.track.connected:
+            raise ApiError(f"{name} is not connected")
+        if action == "hold":
+            if vc.arrived:
+                raise ApiError(f"{name} has arrived: nothing to hold")
+            act = vc.hold(o.cfg.hold_mode)
+        else:
+            if vc.mission is None:
+                raise ApiError(f"{name} has no verified mission on board to resume")
+            act = vc.set_mode(MODE_AUTO)
+        try:
+            await act
+        except GcsPlannerError as exc:
+            o._event_record(action, affected=[sysid], failed=[sysid], error=str(exc))
+            raise ApiError(f"{action} {name}: {exc}") from exc
+        if action == "resume":
+            vc.held = False
+        o._event_record(action, affected=[sysid], failed=[])
+        return {"held" if action == "hold" else "resumed": [sysid], "failed": []}
+
     # -- the protocol ------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:
         o = self.orch
@@ -485,6 +522,18 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
     async def on_startup(_: web.Application) -> None:
         app[_POLLER] = asyncio.create_task(poll_feed(), name="live feed")
 
+    async def vehicle_action(request: web.Request) -> web.Response:
+        f = need_feed()
+        action = request.match_info["action"]
+        act = getattr(f, "vehicle_action", None)
+        if act is None:
+            raise ApiError("this server has no vehicles to hold or resume")
+        try:
+            sysid = int(request.match_info["sysid"])
+        except ValueError as exc:
+            raise ApiError("the vehicle is its system id, a number") from exc
+        return web.json_response(await act(sysid, action))
+
     async def on_shutdown(_: web.Application) -> None:
         stopping.set()
         task = app.get(_POLLER)
@@ -495,6 +544,7 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
     app.on_shutdown.append(on_shutdown)
     app.router.add_get("/live/scene", scene)
     app.router.add_get("/live/stream", stream)
+    app.router.add_post(r"/live/vehicles/{sysid}/{action:hold|resume}", vehicle_action)
 
 
 def page_url(api_url: str, token: str) -> str:

@@ -306,7 +306,7 @@ function draw() {
     label(`no-fly ${z.name} · ${limits(z)}`, x - 50, y, "#ffd0d0", "rgba(90,20,20,.85)");
   }
   // the latest replan: the paths before it, dashed
-  const last = S.replans[S.replans.length - 1];
+  const last = S.shownReplan !== undefined && S.replans[S.shownReplan] ? S.replans[S.shownReplan] : S.replans[S.replans.length - 1];
   if (last) {
     ctx.setLineDash([5, 5]); ctx.lineWidth = 1.5;
     for (const [k, pts] of Object.entries(last.before)) {
@@ -314,6 +314,9 @@ function draw() {
       ctx.strokeStyle = color(+k) + "88"; pathOf(pts); ctx.stroke();
     }
     ctx.setLineDash([]);
+    if (last !== S.replans[S.replans.length - 1]) { // an earlier replan: its "after" too
+      for (const [k, pts] of Object.entries(last.after)) { ctx.strokeStyle = color(+k) + "cc"; ctx.lineWidth = 1.5; pathOf(pts); ctx.stroke(); }
+    }
   }
   // planned paths
   if (S.plan) {
@@ -462,7 +465,15 @@ function pick(sx, sy) {
   }
   if (best !== null) select(best);
 }
-function select(sysid) { S.selected = sysid; S.profileDirty = true; S.dirty = true; renderVehicles(); }
+function select(sysid) {
+  S.selected = sysid; S.profileDirty = true; S.dirty = true; renderVehicles();
+  const live = S.scene && S.scene.mode !== "report";
+  $("vbtns").classList.toggle("hidden", !live);
+  const name = vname(sysid);
+  $("btn-vhold").textContent = "Hold " + name; $("btn-vresume").textContent = "Resume " + name;
+}
+$("btn-vhold").onclick = () => holdResume(`/live/vehicles/${S.selected}/hold`, "hold " + vname(S.selected));
+$("btn-vresume").onclick = () => holdResume(`/live/vehicles/${S.selected}/resume`, "resume " + vname(S.selected));
 
 function setTool(t) {
   S.tool = t;
@@ -605,10 +616,16 @@ function describe(ev) {
 function renderEvents() {
   const items = S.events.slice(-200).map((ev, i) => [ev, i]).sort((a, b) => b[0].at_s - a[0].at_s || b[1] - a[1]).map(([ev]) => {
     const [k, cls, text] = describe(ev);
-    return `<li class="${cls}"><span class="t">${fmt(ev.at_s, 1)}</span><span class="k">${esc(k)}</span><span>${esc(text)}</span></li>`;
+    const r = cls === "replan" ? S.replans.findIndex((x) => x.zone === ev.zone && Math.abs((x.at_s || 0) - ev.at_s) < 0.05) : -1;
+    return `<li class="${cls}${r >= 0 ? " pick" : ""}"${r >= 0 ? ` data-r="${r}" title="show this replan's paths before (dashed) and after"` : ""}><span class="t" title="mission time, s">${ev.at_s <= 0 && ev.kind !== "launch" ? "pre" : fmt(ev.at_s, 1)}</span><span class="k">${esc(k)}</span><span>${esc(text)}</span></li>`;
   });
   $("events").innerHTML = items.join("") || `<li><span class="t"></span><span>nothing yet</span></li>`;
 }
+
+$("events").addEventListener("click", (e) => {
+  const li = e.target.closest("li[data-r]");
+  if (li) { S.shownReplan = +li.dataset.r; S.dirty = true; toast(`showing the replan around ${S.replans[S.shownReplan].zone}: before dashed, after solid`, true); }
+});
 
 // -- the altitude profile of the selected vehicle over the roofs ------------------------------
 function roofAt(e, n) {
@@ -624,6 +641,15 @@ function roofAt(e, n) {
     if (inside) h = bs[i].h;
   }
   return h;
+}
+
+function insideZone(z, e, n) {
+  if (z.center_m) return Math.hypot(e - z.center_m[0], n - z.center_m[1]) <= z.radius_m;
+  const f = z.polygon_m; let inside = false;
+  for (let a = 0, b = f.length - 1; a < f.length; b = a++) {
+    if ((f[a][1] > n) !== (f[b][1] > n) && e < ((f[b][0] - f[a][0]) * (n - f[a][1])) / (f[b][1] - f[a][1]) + f[a][0]) inside = !inside;
+  }
+  return inside;
 }
 
 function sampleLine(pts, stepM) {
@@ -676,7 +702,17 @@ function drawProfile() {
   all.forEach((p, i) => { c.lineTo(X(p[0]), Y(roofs[i])); });
   c.lineTo(X(all[all.length - 1][0]), Y(0)); c.closePath();
   c.fillStyle = "#3a4656"; c.fill();
-  // the zones' floors and ceilings where the path crosses them would clutter: show clearance instead
+  // no-fly zones (red) and scheduled pop-ups (orange) where the line crosses them, floor to ceiling
+  const active = new Set(S.zones.map((z) => z.name));
+  const bands = S.zones.map((z) => [z, "rgba(239,83,80,.35)"]).concat(
+    S.scene.scheduled.filter((e) => !active.has(e.zone.name)).map((e) => [e.zone, "rgba(255,159,28,.25)"]));
+  for (const [z, fill] of bands) {
+    const top = Y(Math.min(z.ceiling_m === null || z.ceiling_m === undefined ? zMax : z.ceiling_m, zMax)), bot = Y(Math.max(0, z.floor_m || 0));
+    c.fillStyle = fill;
+    for (let i = 1; i < all.length; i++) {
+      if (insideZone(z, all[i][1], all[i][2])) c.fillRect(X(all[i - 1][0]), top, Math.max(1, X(all[i][0]) - X(all[i - 1][0])), bot - top);
+    }
+  }
   const col = color(s);
   if (fl.length) { c.strokeStyle = "#ffffff"; c.lineWidth = 1.5; c.beginPath(); fl.forEach((p, i) => (i ? c.lineTo(X(p[0]), Y(p[3])) : c.moveTo(X(p[0]), Y(p[3])))); c.stroke(); }
   if (ah.length) { c.strokeStyle = col; c.lineWidth = 2; c.beginPath(); ah.forEach((p, i) => (i ? c.lineTo(X(p[0]), Y(p[3])) : c.moveTo(X(p[0]), Y(p[3])))); c.stroke(); }

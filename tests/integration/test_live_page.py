@@ -128,6 +128,18 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 text = await page.inner_text("#events")
                 assert "replanned" in text and "zone drawn" in text
                 await page.screenshot(path=str(tmp_path / "replanned.png"))
+                # hold one vehicle from the page, then resume it
+                await page.click(".veh >> nth=1")
+                await page.click("#btn-vhold")
+                await _wait(
+                    page,
+                    "window.__live.events.some(e => e.kind === 'hold' && e.affected[0] === 2)",
+                    10,
+                )
+                await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", 10)
+                await page.click("#btn-vresume")
+                await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", 10)
+                assert not orch.vehicles[2].held
                 assert page.errors == []  # type: ignore[attr-defined]
             # the terminal view of the same state (status --watch), two polls
             out = io.StringIO()

@@ -1,0 +1,138 @@
+"""The live page's server side over real HTTP on loopback, without a browser: which paths need the
+token, the page's security headers, the scene and the server-sent-event stream (a report viewer
+here: no daemon needed), and the terminal view's screen."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import urllib.error
+import urllib.request
+from pathlib import Path
+
+import aiohttp
+import pytest
+from daemon_rig import tiny_mission_file
+from rich.console import Console
+
+from gcs_planner.commands.watch import render
+from gcs_planner.daemon.api import ApiServer
+from gcs_planner.daemon.live import page_url
+from gcs_planner.daemon.report_view import ReportController
+from gcs_planner.mission import load
+
+TOKEN = "http-test-token"
+
+
+def _get(url: str, token: str | None = None, method: str = "GET") -> tuple[int, dict, bytes]:
+    req = urllib.request.Request(url, method=method, data=b"{}" if method == "POST" else None)
+    if token is not None:
+        req.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(req, timeout=5) as r:
+            return r.status, dict(r.headers), r.read()
+    except urllib.error.HTTPError as e:
+        return e.code, dict(e.headers), e.read()
+
+
+def _report(mission) -> dict:
+    wps = {
+        v.sysid: [list(map(float, v.start_m)), [100.0, 100.0, 40.0], list(map(float, v.goal_m))]
+        for v in mission.vehicles
+    }
+    return {
+        "mission": mission.name,
+        "arrival_time_s": 200.0,
+        "vehicles": [
+            {"name": v.name, "sysid": v.sysid, "waypoints_enu_m": wps[v.sysid],
+             "cruise_speed_mps": 6.0, "length_m": 1000.0, "min_clearance_m": 9.0}
+            for v in mission.vehicles
+        ],
+    }  # fmt: skip
+
+
+@pytest.mark.timeout(30)
+def test_live_paths_token_headers_and_stream(tmp_path: Path) -> None:
+    mission = load(str(tiny_mission_file(tmp_path, keep_events=True)))
+
+    async def main() -> None:
+        server = ApiServer(
+            ReportController(mission, _report(mission)), TOKEN, mission.origin, port=0
+        )
+        await server.start()
+        try:
+            url = server.url
+            # the page's own files need no token, and carry a CSP that allows this server only
+            for path in ("/live/", "/live/app.js", "/live/style.css"):
+                code, headers, body = await asyncio.to_thread(_get, url + path)
+                assert code == 200 and body, path
+                assert b"http://" not in body and b"https://" not in body, path  # nothing remote
+                assert "default-src 'none'" in headers["Content-Security-Policy"]
+                assert "connect-src 'self'" in headers["Content-Security-Policy"]
+            code, _, body = await asyncio.to_thread(_get, url + "/live/")
+            assert b"app.js" in body and b"http" not in body.replace(b"http-equiv", b"")
+            # every data path refuses without the token or with a wrong one
+            for path, method in [
+                ("/live/scene", "GET"),
+                ("/live/stream", "GET"),
+                ("/live/vehicles/1/hold", "POST"),
+                ("/status", "GET"),
+                ("/nofly", "POST"),
+            ]:
+                assert (await asyncio.to_thread(_get, url + path, None, method))[0] == 401
+                assert (await asyncio.to_thread(_get, url + path, "nope", method))[0] == 401
+            code, _, body = await asyncio.to_thread(_get, url + "/live/scene", TOKEN)
+            scene = json.loads(body) if code == 200 else {}
+            # the stream: a snapshot first, as server-sent events
+            async with aiohttp.ClientSession() as http:
+                async with http.get(
+                    url + "/live/stream", headers={"Authorization": f"Bearer {TOKEN}"}
+                ) as resp:
+                    assert resp.status == 200
+                    assert resp.headers["Content-Type"].startswith("text/event-stream")
+                    assert await resp.content.readline() == b"event: snapshot\n"
+                    line = await resp.content.readline()
+            assert line.startswith(b"data: ")
+            snap = json.loads(line[6:])
+            assert [v["sysid"] for v in snap["plan"]["vehicles"]] == [
+                v.sysid for v in mission.vehicles
+            ]
+            assert snap["tick"]["phase"] == "report"
+            # a report viewer changes nothing, with a clear error
+            code, _, body = await asyncio.to_thread(
+                _get, url + "/live/vehicles/1/hold", TOKEN, "POST"
+            )
+            assert code == 400 and b"no vehicles" in body
+            code, _, body = await asyncio.to_thread(_get, url + "/hold", TOKEN, "POST")
+            assert code == 400 and b"report viewer" in body
+        finally:
+            await server.stop()
+        assert scene.get("mode") == "report" and scene["scheduled"][0]["zone"]["name"] == "fire"
+        assert len(scene["buildings"]) == len(mission.world.buildings)
+
+    asyncio.run(main())
+    assert page_url("http://127.0.0.1:1", "t0k") == "http://127.0.0.1:1/live/#token=t0k"
+
+
+def test_watch_screen_shows_vehicles_events_and_a_lost_link() -> None:
+    st = {
+        "mission": "m", "phase": "flying", "plan_revision": 3, "mission_time_s": 12.5,
+        "planned_arrival_s": 99.0, "zones": ["fire"],
+        "vehicles": [
+            {"name": "uav1", "sysid": 1, "connected": True, "mode": "AUTO", "armed": True,
+             "position_enu_m": [1.0, 2.0, 30.0], "current_seq": 3, "mission_total": 9,
+             "state": "flying", "uploads": 2, "replans": 1},
+            {"name": "uav2", "sysid": 2, "connected": False, "mode": "BRAKE", "armed": True,
+             "position_enu_m": None, "entered_no_fly_zone": True},
+        ],
+        "events": [{"at_s": 10.0, "kind": "add_no_fly_zone", "zone": "fire", "affected": [1],
+                    "replan_latency_s": 0.8, "arrival_time_s": 99.0}],
+    }  # fmt: skip
+    console = Console(width=140, record=True)
+    console.print(render(st))
+    text = console.export_text()
+    assert "uav1 (1)" in text and "3/9" in text and "LOST" in text and "IN NO-FLY ZONE" in text
+    assert "replanned [1] in 0.80 s" in text and "plan rev 3" in text
+    console = Console(width=140, record=True)
+    console.print(render(None, "cannot reach the daemon"))
+    assert "no answer from the daemon" in console.export_text()
