@@ -40,6 +40,7 @@ from aiohttp import web
 
 from gcs_planner.daemon.journal import zone_to_json
 from gcs_planner.errors import ApiError, GcsPlannerError
+from gcs_planner.planning.cooperation import flight_time_s
 
 log = logging.getLogger(__name__)
 
@@ -126,14 +127,6 @@ def scene_of(mission: Any, mode: str, rate_hz: float) -> dict[str, Any]:
             for v in mission.vehicles
         ],
     }
-
-
-def _remaining_m(pos: np.ndarray, waypoints: np.ndarray, next_index: int) -> float:
-    rest = waypoints[next_index:]
-    if not len(rest):
-        return 0.0
-    d = float(np.linalg.norm(rest[0] - pos))
-    return d + float(np.sum(np.linalg.norm(np.diff(rest, axis=0), axis=1)))
 
 
 class _Radio:
@@ -265,7 +258,9 @@ class OrchestratorFeed:
             elif not o.clock.launched:
                 eta = arrival
             elif pos is not None and cruise and fm is not None and next_wp is not None:
-                eta = t + _remaining_m(pos, np.asarray(fm.waypoints_m), next_wp) / cruise
+                rest = np.vstack([np.asarray(pos, dtype=float)[None], fm.waypoints_m[next_wp:]])
+                v = vc.vehicle  # steep legs at the climb / descent rate, as the planner counts
+                eta = t + flight_time_s(rest, cruise, v.climb_rate_mps, v.descent_rate_mps)
             hb_age = self._age(o, tr.last_heartbeat_s)
             vehicles.append(
                 {
@@ -318,7 +313,7 @@ class OrchestratorFeed:
         """Record what the history does not: verified uploads, breaches, link lost and back
         (called at the feed's rate whether or not a page is connected)."""
         o = self.orch
-        t = _r(o.mission_time_s())
+        t = _r(o.mission_time_s()) if o.clock.launched else None  # None: before launch
         out = self.derived
         marks = self._vehicle_marks()
 
@@ -382,7 +377,7 @@ class OrchestratorFeed:
             "type": "snapshot",
             "plan": self.plan_msg(),
             "zones": self.zones_msg(),
-            "events": sorted([*o.history, *self.derived], key=lambda e: float(e["at_s"])),
+            "events": sorted([*o.history, *self.derived], key=lambda e: -1.0 if e["at_s"] is None else float(e["at_s"])),
             "tracks": {
                 str(s): [[round(x, 1) for x in p] for p in tr[-3000:]]
                 for s, tr in o.trajectories.items()

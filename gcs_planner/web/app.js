@@ -601,8 +601,8 @@ function describe(ev) {
       if (ev.replan_latency_s === null || ev.replan_latency_s === undefined) return ["zone", "warn", `${what}: crosses no remaining path, fence updated`];
       return ["replan", "replan", `${what}: replanned ${who} in ${fmt(ev.replan_latency_s, 2)} s (planning ${fmt(ev.planning_s, 2)} s), arrival ${fmt(ev.arrival_time_s, 1)} s`];
     }
-    case "upload_verified": return ["upload ok", "good", `${ev.vehicle}: mission verified`];
-    case "fence_verified": return ["fence ok", "good", `${ev.vehicle}: fence verified`];
+    case "upload_verified": return ["upload ok", "good", `mission verified on ${ev.vehicle}`];
+    case "fence_verified": return ["fence ok", "good", `fence verified on ${ev.vehicle}`];
     case "upload_failed": case "fence_upload_failed": return [ev.kind.replace(/_/g, " "), "bad", who + (ev.error ? ": " + ev.error : "")];
     case "breach": return ["BREACH", "bad", `${ev.vehicle} entered a no-fly zone`];
     case "link_lost": return ["link lost", "bad", ev.vehicle];
@@ -613,11 +613,24 @@ function describe(ev) {
     default: return [ev.kind, "", who];
   }
 }
+const GROUPED = new Set(["upload_verified", "fence_verified", "connected", "link_back"]);
+function grouped(list) {
+  // one line for a kind that every vehicle reports at about the same time ("fence ok uav1, uav2")
+  const out = [];
+  for (const ev of list) {
+    const prev = GROUPED.has(ev.kind) ? out.slice(-6).find((p) => p.kind === ev.kind && Math.abs((p.at_s ?? -1) - (ev.at_s ?? -1)) < 2) : null;
+    if (prev) {
+      prev.vehicle = ev.vehicle + ", " + prev.vehicle;
+    } else out.push({ ...ev });
+  }
+  return out;
+}
 function renderEvents() {
-  const items = S.events.slice(-200).map((ev, i) => [ev, i]).sort((a, b) => b[0].at_s - a[0].at_s || b[1] - a[1]).map(([ev]) => {
+  const sorted = S.events.slice(-300).map((ev, i) => [ev, i]).sort((a, b) => (b[0].at_s ?? -1) - (a[0].at_s ?? -1) || b[1] - a[1]).map(([ev]) => ev);
+  const items = grouped(sorted).map((ev) => {
     const [k, cls, text] = describe(ev);
     const r = cls === "replan" ? S.replans.findIndex((x) => x.zone === ev.zone && Math.abs((x.at_s || 0) - ev.at_s) < 0.05) : -1;
-    return `<li class="${cls}${r >= 0 ? " pick" : ""}"${r >= 0 ? ` data-r="${r}" title="show this replan's paths before (dashed) and after"` : ""}><span class="t" title="mission time, s">${ev.at_s <= 0 && ev.kind !== "launch" ? "pre" : fmt(ev.at_s, 1)}</span><span class="k">${esc(k)}</span><span>${esc(text)}</span></li>`;
+    return `<li class="${cls}${r >= 0 ? " pick" : ""}"${r >= 0 ? ` data-r="${r}" title="show this replan's paths before (dashed) and after"` : ""}><span class="t" title="mission time, s">${ev.at_s === null ? "pre" : fmt(ev.at_s, 1)}</span><span class="k">${esc(k)}</span><span>${esc(text)}</span></li>`;
   });
   $("events").innerHTML = items.join("") || `<li><span class="t"></span><span>nothing yet</span></li>`;
 }
