@@ -186,6 +186,15 @@ async def main(args: argparse.Namespace) -> None:
                     "() => window.__live.firstPaintMs !== null", timeout=30000
                 )
                 first_paint = await page.evaluate("window.__live.firstPaintMs")
+                stages = await page.evaluate(
+                    "[performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd,"
+                    " window.__live.sceneMs, window.__live.snapshotMs]"
+                )
+                print(
+                    "page loaded %.0f ms, scene %.0f ms, snapshot %.0f ms, drawn %.0f ms"
+                    % (*stages, first_paint),
+                    file=sys.stderr,
+                )
                 await page.click(".veh >> nth=0")  # the altitude profile is drawn too
                 t1 = time.monotonic()
                 await page.evaluate(

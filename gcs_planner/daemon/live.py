@@ -129,6 +129,20 @@ def scene_of(mission: Any, mode: str, rate_hz: float) -> dict[str, Any]:
     }
 
 
+def _thin(track: list[tuple[float, float, float, float]], step_m: float = 3.0) -> list[list[float]]:
+    """A flown track (t, e, n, u) with points at least ``step_m`` apart, at most 2000 of them
+    (the page keeps the same spacing for what it receives later)."""
+    out: list[list[float]] = []
+    last: tuple[float, float, float, float] | None = None
+    for p in track:
+        if last is None or math.dist(p[1:], last[1:]) >= step_m:
+            out.append([round(x, 1) for x in p])
+            last = p
+    if track and (last is not track[-1]):
+        out.append([round(x, 1) for x in track[-1]])
+    return out[-2000:]
+
+
 class _Radio:
     """Per vehicle, from the registry's raw messages: battery and how many messages arrive."""
 
@@ -378,10 +392,7 @@ class OrchestratorFeed:
             "plan": self.plan_msg(),
             "zones": self.zones_msg(),
             "events": sorted([*o.history, *self.derived], key=lambda e: -1.0 if e["at_s"] is None else float(e["at_s"])),
-            "tracks": {
-                str(s): [[round(x, 1) for x in p] for p in tr[-3000:]]
-                for s, tr in o.trajectories.items()
-            },
+            "tracks": {str(s): _thin(tr) for s, tr in o.trajectories.items()},
             "replans": [self._replan_msg(r) for r in o.replans],
             "tick": self.tick(),
         }

@@ -62,7 +62,7 @@ async function start(token) {
   }
   sessionStorage.setItem("gcs-planner-token", token);
   $("login").classList.add("hidden");
-  S.scene = scene;
+  S.scene = scene; S.sceneMs = performance.now();
   onScene();
   S.gen = (S.gen || 0) + 1;
   stream(S.gen);
@@ -109,6 +109,7 @@ function setLink(up) {
 function onMessage(m) {
   switch (m.type) {
     case "snapshot":
+      if (S.snapshotMs === undefined) S.snapshotMs = performance.now();
       S.plan = m.plan; S.zones = m.zones.zones; S.events = m.events; S.replans = m.replans;
       S.tracks = {};
       for (const [k, pts] of Object.entries(m.tracks)) S.tracks[k] = pts.map((p) => [p[1], p[2], p[3]]);
