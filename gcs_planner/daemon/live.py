@@ -391,7 +391,10 @@ class OrchestratorFeed:
             "type": "snapshot",
             "plan": self.plan_msg(),
             "zones": self.zones_msg(),
-            "events": sorted([*o.history, *self.derived], key=lambda e: -1.0 if e["at_s"] is None else float(e["at_s"])),
+            "events": sorted(
+                [*o.history, *self.derived],
+                key=lambda e: -1.0 if e["at_s"] is None else float(e["at_s"]),
+            ),
             "tracks": {str(s): _thin(tr) for s, tr in o.trajectories.items()},
             "replans": [self._replan_msg(r) for r in o.replans],
             "tick": self.tick(),
@@ -504,9 +507,12 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
         try:
             await resp.write(_sse(f.snapshot()))
             f.changes(cursor)
+            loop = asyncio.get_running_loop()
+            due = loop.time()
             while not stopping.is_set():
+                due = max(due + period_s, loop.time())  # a steady rate, not period + work
                 with contextlib.suppress(asyncio.TimeoutError):
-                    await asyncio.wait_for(stopping.wait(), period_s)
+                    await asyncio.wait_for(stopping.wait(), due - loop.time())
                 if stopping.is_set():
                     break
                 msgs = f.changes(cursor)
