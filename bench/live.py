@@ -190,9 +190,10 @@ async def main(args: argparse.Namespace) -> None:
                     "[performance.getEntriesByType('navigation')[0].domContentLoadedEventEnd,"
                     " window.__live.sceneMs, window.__live.snapshotMs]"
                 )
+                loaded, scene, snap = stages
                 print(
-                    "page loaded %.0f ms, scene %.0f ms, snapshot %.0f ms, drawn %.0f ms"
-                    % (*stages, first_paint),
+                    f"page loaded {loaded:.0f} ms, scene {scene:.0f} ms, "
+                    f"snapshot {snap:.0f} ms, drawn {first_paint:.0f} ms",
                     file=sys.stderr,
                 )
                 await page.click(".veh >> nth=0")  # the altitude profile is drawn too
