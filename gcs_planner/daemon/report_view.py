@@ -91,13 +91,20 @@ class ReportFeed:
 
     def snapshot(self) -> dict[str, Any]:
         doc = self.ctl.report
+        # the launched plan's common arrival (a demo's final plan counts from its last replan)
         arrival = doc.get("arrival_time_s")
         final = doc.get("final_plan")
-        shown = final or doc
         replans = []
+        initial = _paths(doc)
+        shown = dict(initial)
         if final:
-            before, after = _paths(doc), _paths(final)
-            changed = {s: p for s, p in after.items() if p != before.get(s)}
+            replanned = {int(v["sysid"]) for v in doc["vehicles"] if v.get("replans", 1)}
+            after = _paths(final)
+            changed = {
+                s: p for s, p in after.items() if s in replanned and p != initial.get(s)
+            }
+            shown.update(changed)
+            before = initial
             if changed:
                 replans.append(
                     {
@@ -112,17 +119,17 @@ class ReportFeed:
         vehicles = [
             {
                 "sysid": int(v["sysid"]),
-                "waypoints_m": v.get("waypoints_enu_m") or [],
+                "waypoints_m": shown[int(v["sysid"])],
                 "cruise_speed_mps": v.get("final_cruise_speed_mps") or v.get("cruise_speed_mps"),
             }
-            for v in shown["vehicles"]
+            for v in doc["vehicles"]
         ]
         tick = {
             "type": "tick",
             "t_s": 0.0,
             "phase": "report",
             "launched": False,
-            "arrival_s": shown.get("arrival_time_s", arrival),
+            "arrival_s": arrival,
             "vehicles": [
                 {
                     "sysid": int(v["sysid"]),
@@ -141,7 +148,7 @@ class ReportFeed:
                     "total": len(v.get("waypoints_enu_m") or []),
                     "next_wp": 0,
                     "cruise_mps": v.get("cruise_speed_mps"),
-                    "eta_s": v.get("arrival_time_s") or shown.get("arrival_time_s", arrival),
+                    "eta_s": v.get("arrival_time_s") or arrival,
                     "state": f"{v.get('length_m', 0):.0f} m path"
                     + ("" if v.get("feasible", True) else " INFEASIBLE"),
                     "held": False,
@@ -159,7 +166,7 @@ class ReportFeed:
             "plan": {
                 "type": "plan",
                 "revision": 2 if replans else 1,
-                "arrival_s": shown.get("arrival_time_s", arrival),
+                "arrival_s": arrival,
                 "vehicles": vehicles,
             },
             "zones": {"type": "zones", "zones": self.ctl.zones_json()},

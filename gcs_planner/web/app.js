@@ -137,7 +137,7 @@ function onTick(t) {
       }
     }
   }
-  $("clock").textContent = fmt(t.t_s, 1) + " s";
+  $("clock").textContent = t.phase === "report" ? "-" : fmt(t.t_s, 1) + " s";
   $("arrival").textContent = fmt(t.arrival_s, 1) + " s";
   $("rev").textContent = S.plan ? S.plan.revision : "-";
   const ph = $("phase");
@@ -550,8 +550,8 @@ function renderVehicles() {
     }
     return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span><span>${esc(v.state)}</span></div>
-      <div class="grid"><span>cruise <b>${fmt(v.cruise_mps, 2)}</b> m/s</span><span>arrival <b>${fmt(v.eta_s, 1)}</b> s</span>
-      <span>clearance <b>${fmt(v.clearance_m, 1)}</b> m</span><span>waypoints <b>${v.total}</b></span></div></div>`;
+      <div class="grid"><span title="m/s">cruise <b>${fmt(v.cruise_mps, 2)}</b></span><span title="s">arrival <b>${fmt(v.eta_s, 1)}</b></span>
+      <span title="least distance to a building, m">clear <b>${fmt(v.clearance_m, 1)}</b> m</span><span><b>${v.total}</b> waypoints</span></div></div>`;
     }
     if (t.vehicles.length > 8) { // a fleet: one line each
       return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
