@@ -100,9 +100,7 @@ class ReportFeed:
         if final:
             replanned = {int(v["sysid"]) for v in doc["vehicles"] if v.get("replans", 1)}
             after = _paths(final)
-            changed = {
-                s: p for s, p in after.items() if s in replanned and p != initial.get(s)
-            }
+            changed = {s: p for s, p in after.items() if s in replanned and p != initial.get(s)}
             shown.update(changed)
             before = initial
             if changed:

@@ -15,7 +15,7 @@ import pytest
 from daemon_rig import tiny_mission_file
 from rich.console import Console
 
-from gcs_planner.commands.watch import render
+from gcs_planner.commands.watch import LiveState, render
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.live import page_url
 from gcs_planner.daemon.report_view import ReportController
@@ -115,24 +115,29 @@ def test_live_paths_token_headers_and_stream(tmp_path: Path) -> None:
 
 
 def test_watch_screen_shows_vehicles_events_and_a_lost_link() -> None:
-    st = {
-        "mission": "m", "phase": "flying", "plan_revision": 3, "mission_time_s": 12.5,
-        "planned_arrival_s": 99.0, "zones": ["fire"],
-        "vehicles": [
-            {"name": "uav1", "sysid": 1, "connected": True, "mode": "AUTO", "armed": True,
-             "position_enu_m": [1.0, 2.0, 30.0], "current_seq": 3, "mission_total": 9,
-             "state": "flying", "uploads": 2, "replans": 1},
-            {"name": "uav2", "sysid": 2, "connected": False, "mode": "BRAKE", "armed": True,
-             "position_enu_m": None, "entered_no_fly_zone": True},
-        ],
-        "events": [{"at_s": 10.0, "kind": "add_no_fly_zone", "zone": "fire", "affected": [1],
-                    "replan_latency_s": 0.8, "arrival_time_s": 99.0}],
-    }  # fmt: skip
-    console = Console(width=140, record=True)
-    console.print(render(st))
+    def veh(sysid, **kw):
+        return {"sysid": sysid, "name": f"uav{sysid}", "p": [1.0, 2.0, 30.0], "hdg": 40.0,
+                "mode": "AUTO", "armed": True, "conn": True, "rx_hz": 35.0, "batt_pct": 80,
+                "seq": 3, "total": 9, "cruise_mps": 6.5, "eta_s": 101.5, "state": "flying",
+                "held": False, "in_zone": False, **kw}  # fmt: skip
+
+    tick = {"type": "tick", "t_s": 12.5, "phase": "flying", "arrival_s": 99.0,
+            "vehicles": [veh(1), veh(2, conn=False, in_zone=True, batt_pct=12, eta_s=None)]}  # fmt: skip
+    state = LiveState("small-city")
+    state.apply(
+        {"type": "snapshot", "plan": {"revision": 3}, "zones": {"zones": [{"name": "fire"}]},
+         "events": [{"at_s": None, "kind": "connected", "vehicle": "uav1"}], "tick": tick}
+    )  # fmt: skip
+    state.apply(
+        {"type": "event", "event": {"at_s": 10.0, "kind": "add_no_fly_zone", "zone": "fire",
+         "affected": [1], "replan_latency_s": 0.8, "arrival_time_s": 99.0}}
+    )  # fmt: skip
+    console = Console(width=160, record=True)
+    console.print(render(state))
     text = console.export_text()
     assert "uav1 (1)" in text and "3/9" in text and "LOST" in text and "IN NO-FLY ZONE" in text
-    assert "replanned [1] in 0.80 s" in text and "plan rev 3" in text
-    console = Console(width=140, record=True)
-    console.print(render(None, "cannot reach the daemon"))
-    assert "no answer from the daemon" in console.export_text()
+    assert "replanned [1] in 0.80 s" in text and "plan rev 3" in text and "zones fire" in text
+    assert "+2.5" in text and "12%" in text and "pre" in text  # ETA against the common arrival
+    console = Console(width=160, record=True)
+    console.print(render(LiveState(), "cannot reach the daemon"))
+    assert "waiting for the daemon: cannot reach the daemon" in console.export_text()

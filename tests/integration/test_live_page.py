@@ -107,6 +107,22 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 cx, cy = await page.evaluate(f"toScreen({c[0]}, {c[1]})")
                 ex, _ = await page.evaluate(f"toScreen({c[0] + 35.0}, {c[1]})")
                 box = await page.locator("#map").bounding_box()
+                # a zone the API refuses: the page says why, and nothing is added
+                await page.fill("#z-floor", "300")
+                await page.fill("#z-ceiling", "100")
+                await page.click("#tool-circle")
+                await page.mouse.move(box["x"] + cx, box["y"] + cy)
+                await page.mouse.down()
+                await page.mouse.move(box["x"] + ex, box["y"] + cy, steps=3)
+                await page.mouse.up()
+                await _wait(
+                    page, "document.getElementById('toast').textContent.includes('refused')", 10
+                )
+                toast = await page.inner_text("#toast")
+                assert "floor_m (300.0) must be below ceiling_m (100.0)" in toast
+                assert orch.zones == []
+                await page.fill("#z-floor", "0")
+                await page.fill("#z-ceiling", "400")
                 await page.fill("#z-name", "drawn")
                 await page.click("#tool-circle")
                 await page.mouse.move(box["x"] + cx, box["y"] + cy)
@@ -128,6 +144,10 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 text = await page.inner_text("#events")
                 assert "replanned" in text and "zone drawn" in text
                 await page.screenshot(path=str(tmp_path / "replanned.png"))
+                # remove the zone from the page
+                await page.click("#zones button[data-z='drawn']")
+                await _wait(page, "window.__live.zones.length === 0", 10)
+                assert orch.zones == []
                 # hold one vehicle from the page, then resume it
                 await page.click(".veh >> nth=1")
                 await page.click("#btn-vhold")
@@ -147,7 +167,9 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
             console = Console(file=out, width=160, force_terminal=False)
             assert await asyncio.to_thread(watch, client, 0.05, 2, console) == 0
             screen = out.getvalue()
-            assert "uav1 (1)" in screen and "drawn" in screen and "replanned" in screen
+            (tmp_path / "watch.txt").write_text(screen)  # to look at
+            assert "uav1 (1)" in screen and "resume [2]" in screen
+            assert "last replan:" in screen and "add_no_fly_zone drawn: replanned [" in screen
             orch.stop()
 
     asyncio.run(main())
