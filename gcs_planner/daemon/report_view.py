@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from gcs_planner.daemon.journal import zone_to_json
-from gcs_planner.daemon.live import DEFAULT_RATE_HZ, scene_of
+from gcs_planner.daemon.live_feed import DEFAULT_RATE_HZ, scene_of
 from gcs_planner.errors import ApiError
 from gcs_planner.mission.model import Mission
 from gcs_planner.world.model import NoFlyZone
