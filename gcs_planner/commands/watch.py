@@ -136,7 +136,7 @@ def render(state: LiveState, error: str | None = None, events: int = 8) -> Group
             else Text(f"{delta:+.1f}", style="red" if abs(delta) > 5 else "green"),
             state_text,
         )
-    replans = [e for e in state.events if "replan_latency_s" in e or e.get("error")]
+    replans = [e for e in state.events if e.get("replan_latency_s") is not None or e.get("error")]
     last = Text(
         "last replan: "
         + (f"{_f(replans[-1].get('at_s'))} s  {_event_text(replans[-1])}" if replans else "none"),

@@ -148,6 +148,24 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await page.click("#zones button[data-z='drawn']")
                 await _wait(page, "window.__live.zones.length === 0", 10)
                 assert orch.zones == []
+                # a polygon far from every path: added, fenced, nobody replanned
+                corners = [(880.0, 60.0), (960.0, 60.0), (920.0, 130.0)]
+                await page.fill("#z-name", "corner")
+                await page.click("#tool-poly")
+                for e, n in corners:
+                    x, y = await page.evaluate(f"toScreen({e}, {n})")
+                    await page.mouse.click(box["x"] + x, box["y"] + y)
+                await page.keyboard.press("Enter")
+                await _wait(page, "window.__live.zones.some(z => z.name === 'corner')", 20)
+                await _wait(
+                    page,
+                    "window.__live.events.some(e => e.zone === 'corner' && e.affected.length === 0)",
+                    20,
+                )
+                drawn = await page.evaluate("window.__live.zones.find(z => z.name === 'corner')")
+                assert len(drawn["polygon_m"]) == 3
+                for (e, n), (ge, gn) in zip(corners, drawn["polygon_m"], strict=True):
+                    assert abs(e - ge) < 1.5 and abs(n - gn) < 1.5  # where it was drawn
                 # hold one vehicle from the page, then resume it
                 await page.click(".veh >> nth=1")
                 await page.click("#btn-vhold")
