@@ -40,8 +40,10 @@ def load_report(path: Path, mission_path: Path | None) -> tuple[object, dict[str
     source = mission_path or (Path(str(doc["source"])) if doc.get("source") else None)
     if source is None:
         raise GcsPlannerError(f"{file} names no mission file: give --mission")
-    if not source.is_absolute() and not source.exists():
-        source = file.parent / source
+    # as written (a path from where plan ran, or an embedded mission's name), else beside the report
+    beside = file.parent / source
+    if not source.exists() and not source.is_absolute() and beside.exists():
+        source = beside
     return load(str(source)), doc
 
 

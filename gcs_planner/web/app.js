@@ -441,7 +441,7 @@ map.addEventListener("click", (e) => {
   if (first && S.draft.pts.length >= 3 && Math.hypot(w[0] - first[0], w[1] - first[1]) * S.view.scale < 8) return finishPoly();
   S.draft.pts.push(w); S.dirty = true;
 });
-map.addEventListener("dblclick", (e) => { if (S.tool === "poly") { e.preventDefault(); finishPoly(); } });
+map.addEventListener("dblclick", (e) => { e.preventDefault(); if (S.tool === "poly") finishPoly(); else if (!S.tool) fit(); });
 window.addEventListener("keydown", (e) => {
   if (e.key === "Escape") { S.draft = null; setTool(null); }
   if (e.key === "Enter" && S.tool === "poly") finishPoly();
@@ -723,8 +723,11 @@ function drawProfile() {
   for (const [z, fill] of bands) {
     const top = Y(Math.min(z.ceiling_m === null || z.ceiling_m === undefined ? zMax : z.ceiling_m, zMax)), bot = Y(Math.max(0, z.floor_m || 0));
     c.fillStyle = fill;
-    for (let i = 1; i < all.length; i++) {
-      if (insideZone(z, all[i][1], all[i][2])) c.fillRect(X(all[i - 1][0]), top, Math.max(1, X(all[i][0]) - X(all[i - 1][0])), bot - top);
+    let from = null; // one rectangle per run of samples inside the zone
+    for (let i = 0; i <= all.length; i++) {
+      const inside = i < all.length && insideZone(z, all[i][1], all[i][2]);
+      if (inside && from === null) from = all[Math.max(0, i - 1)][0];
+      if (!inside && from !== null) { c.fillRect(X(from), top, Math.max(1, X(all[i - 1][0]) - X(from)), bot - top); from = null; }
     }
   }
   const col = color(s);
@@ -736,8 +739,9 @@ function drawProfile() {
   }
   let minClr = Infinity;
   ah.forEach((p, i) => { const r = roofs[fl.length + i]; if (r > 0) minClr = Math.min(minClr, p[3] - r); });
-  $("ptitle").innerHTML = `altitude profile: <b style="color:${col}">${esc(v.name)}</b> · flown (white) / planned ahead (colour) over the roofs · ` +
-    `now ${v.p ? fmt(v.p[2], 1) : "-"} m, roof below ${v.p ? fmt(roofAt(v.p[0], v.p[1]), 0) : "-"} m` +
+  $("ptitle").innerHTML = `altitude profile: <b style="color:${col}">${esc(v.name)}</b> · ` +
+    (v.p ? `flown (white) / planned ahead (colour) over the roofs · now ${fmt(v.p[2], 1)} m, roof below ${fmt(roofAt(v.p[0], v.p[1]), 0)} m`
+      : "planned path over the roofs, no-fly zones red, scheduled ones orange") +
     (Number.isFinite(minClr) ? ` · least clearance above a roof ahead <b class="${minClr < 8 ? "bad" : ""}">${fmt(minClr, 1)} m</b>` : "");
 }
 

@@ -141,3 +141,23 @@ def test_watch_screen_shows_vehicles_events_and_a_lost_link() -> None:
     console = Console(width=160, record=True)
     console.print(render(LiveState(), "cannot reach the daemon"))
     assert "waiting for the daemon: cannot reach the daemon" in console.export_text()
+
+
+def test_view_finds_the_reports_mission_and_refuses_bad_reports(tmp_path: Path) -> None:
+    from gcs_planner.commands.view import load_report
+    from gcs_planner.errors import GcsPlannerError
+
+    (tmp_path / "report.json").write_text(json.dumps({"source": "small", "vehicles": []}))
+    mission, doc = load_report(tmp_path, None)  # an embedded mission's name
+    assert mission.name == "small-city" and doc["vehicles"] == []
+    (tmp_path / "m.yaml").write_text(tiny_mission_file(tmp_path).read_text())
+    (tmp_path / "report.json").write_text(json.dumps({"source": "m.yaml", "vehicles": []}))
+    assert load_report(tmp_path / "report.json", None)[0].name == "small-city"  # beside it
+    (tmp_path / "report.json").write_text("{not json")
+    with pytest.raises(GcsPlannerError, match="is not JSON"):
+        load_report(tmp_path, None)
+    (tmp_path / "report.json").write_text(json.dumps({"vehicles": []}))
+    with pytest.raises(GcsPlannerError, match="give --mission"):
+        load_report(tmp_path, None)
+    with pytest.raises(GcsPlannerError, match="cannot read"):
+        load_report(tmp_path / "missing.json", None)
