@@ -296,7 +296,9 @@ function draw() {
     ctx.fillStyle = "rgba(255,159,28,.08)"; ctx.fill();
     ctx.setLineDash([7, 5]); ctx.strokeStyle = "#ff9f1c"; ctx.lineWidth = 2; ctx.stroke(); ctx.setLineDash([]);
     const [x, y] = toScreen(...zoneCenter(ev.zone));
-    label(`${ev.zone.name} pops up at T ${fmt(ev.at_s, 0)} s · ${limits(ev.zone)}`, x - 60, y, "#ffc46b");
+    const left = tick && tick.launched ? ev.at_s - tick.t_s : null;
+    const when = left !== null && left > 0 ? `in ${fmt(left, 0)} s` : `at T ${fmt(ev.at_s, 0)} s`;
+    label(`${ev.zone.name} pops up ${when} · ${limits(ev.zone)}`, x - 60, y, "#ffc46b");
   }
   // active no-fly zones
   for (const z of S.zones) {
