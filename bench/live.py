@@ -38,7 +38,7 @@ from gcs_planner.mission import load
 from gcs_planner.planning.result import Plan, VehiclePlan
 
 ROOT = Path(__file__).resolve().parents[1]
-SMALL = ROOT / "gcs_planner" / "missions" / "small.yaml"
+SMALL = ROOT / "missions" / "small.yaml"
 CHROMIUM = "/usr/bin/chromium"
 FLAGS = [
     "--headless",

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.journal import zone_to_json
 from gcs_planner.daemon.live_feed import DEFAULT_RATE_HZ, scene_of
 from gcs_planner.errors import ApiError
@@ -59,16 +60,22 @@ class ReportController:
         return [zone_to_json(z) for z in self.mission.world.no_fly_zones]
 
     def _refuse(self) -> ApiError:
-        return ApiError("this is a report viewer: there is no daemon here to change")
+        return HttpError(409, "this is a report viewer: there is no daemon here to change")
 
-    async def add_zone(self, zone: NoFlyZone, source: str = "api") -> dict[str, Any]:
+    def next_zone_name(self) -> str:
+        return "zone-1"
+
+    def submit_zone(self, zone: NoFlyZone) -> str:
         raise self._refuse()
 
-    async def remove_zone(self, name: str) -> bool:
+    def submit_remove_zone(self, name: str) -> str | None:
         raise self._refuse()
 
-    async def replan_now(self) -> dict[str, Any]:
+    def submit_replan(self) -> str:
         raise self._refuse()
+
+    def event_json(self, event_id: str) -> dict[str, Any] | None:
+        return None  # nothing was ever submitted here
 
     async def hold(self) -> dict[str, Any]:
         raise self._refuse()

@@ -106,18 +106,24 @@ function setLink(up) {
   el.className = "badge " + (up ? "ok" : "off");
 }
 
+function normZone(z) {
+  // the API's zone vocabulary (the mission schema's): a circle is {circle: {center_m, radius_m}}
+  if (z.circle) { z.center_m = z.circle.center_m; z.radius_m = z.circle.radius_m; }
+  return z;
+}
+
 function onMessage(m) {
   switch (m.type) {
     case "snapshot":
       if (S.snapshotMs === undefined) S.snapshotMs = performance.now();
-      S.plan = m.plan; S.zones = m.zones.zones; S.events = m.events; S.replans = m.replans;
+      S.plan = m.plan; S.zones = m.zones.zones.map(normZone); S.events = m.events; S.replans = m.replans;
       S.tracks = {};
       for (const [k, pts] of Object.entries(m.tracks)) S.tracks[k] = pts.map((p) => [p[1], p[2], p[3]]);
       onTick(m.tick); renderZones(); renderEvents(); S.profileDirty = true;
       break;
     case "tick": onTick(m); break;
     case "plan": S.plan = m; S.profileDirty = true; break;
-    case "zones": S.zones = m.zones; renderZones(); break;
+    case "zones": S.zones = m.zones.map(normZone); renderZones(); break;
     case "replan": S.replans.push(m); break;
     case "event": S.events.push(m.event); renderEvents(); break;
   }
@@ -159,6 +165,7 @@ function onScene() {
   document.title = sc.mission + " · gcs-planner live";
   if (sc.mode === "report") { $("actions").classList.add("hidden"); $("tools").classList.add("hidden"); }
   sc.vehicles.forEach((v, i) => color(v.sysid, i));
+  sc.scheduled.forEach((e) => normZone(e.zone));
   S.hmax = Math.max(1, ...sc.buildings.map((b) => b.h));
   S.bbox = sc.buildings.map((b) => {
     let x0 = Infinity, y0 = Infinity, x1 = -Infinity, y1 = -Infinity;
@@ -427,7 +434,7 @@ window.addEventListener("mousemove", (e) => {
 window.addEventListener("mouseup", (e) => {
   if (S.draft && S.draft.kind === "circle" && S.draft.c) {
     const d = S.draft; S.draft = null;
-    if (d.r * S.view.scale >= 4) submitZone({ circle_enu_m: { center_m: d.c, radius_m: Math.round(d.r * 10) / 10 } });
+    if (d.r * S.view.scale >= 4) submitZone({ circle: { center_m: d.c, radius_m: Math.round(d.r * 10) / 10 } });
     setTool(null);
     return;
   }
@@ -454,7 +461,7 @@ function finishPoly() {
   if (!d || d.pts.length < 3) { toast("a polygon needs at least 3 vertices"); return; }
   // a double click also adds its two clicks as vertices: drop repeats
   const pts = d.pts.filter((p, i) => i === 0 || Math.hypot(p[0] - d.pts[i - 1][0], p[1] - d.pts[i - 1][1]) > 0.5);
-  submitZone({ polygon_enu_m: pts.map((p) => [Math.round(p[0] * 10) / 10, Math.round(p[1] * 10) / 10]) });
+  submitZone({ polygon_m: pts.map((p) => [Math.round(p[0] * 10) / 10, Math.round(p[1] * 10) / 10]) });
 }
 
 function pick(sx, sy) {
@@ -499,15 +506,29 @@ async function submitZone(shape) {
   if (name) body.name = name;
   toast("adding the zone; the daemon replans the vehicles it crosses …", true);
   try {
-    const out = await api("POST", "/nofly", body);
-    const res = out.result || {};
-    toast(res.error ? `zone ${out.zone.name}: ${res.error}` : `zone ${out.zone.name} added` +
-      (res.replan_latency_s !== undefined && res.replan_latency_s !== null ? `, replanned in ${fmt(res.replan_latency_s, 2)} s` : ""), !res.error);
+    const out = await api("POST", "/nofly", body); // 202: follow the event it queued
     $("z-name").value = "";
+    const res = (await follow(out)) || {};
+    const name = out.zone ? out.zone.name : body.name || "";
+    toast(res.error ? `zone ${name}: ${res.error}` : `zone ${name} added` +
+      (res.replan_latency_s !== undefined && res.replan_latency_s !== null ? `, replanned in ${fmt(res.replan_latency_s, 2)} s` : ""), !res.error);
   } catch (e) { toast("zone refused: " + e.message); }
 }
+async function follow(accepted) {
+  // GET /events/{id} until the daemon has done the work (the API answers 202 at once)
+  if (!accepted || !accepted.status_url) return accepted && accepted.result;
+  for (let i = 0; i < 240; i++) {
+    const ev = await api("GET", accepted.status_url);
+    if (ev.state !== "queued" && ev.state !== "running") return ev.result || (ev.error ? { error: ev.error } : {});
+    await new Promise((r) => setTimeout(r, 250));
+  }
+  return { error: "no answer from the daemon within 60 s (see the events)" };
+}
 async function removeZone(name) {
-  try { await api("DELETE", "/nofly/" + encodeURIComponent(name)); toast(`zone ${name} removed`, true); } catch (e) { toast("remove failed: " + e.message); }
+  try {
+    const res = (await follow(await api("DELETE", "/nofly/" + encodeURIComponent(name)))) || {};
+    toast(res.error ? `remove ${name}: ${res.error}` : `zone ${name} removed`, !res.error);
+  } catch (e) { toast("remove failed: " + e.message); }
 }
 async function holdResume(path, what) {
   try {

@@ -104,7 +104,7 @@ def test_live_paths_token_headers_and_stream(tmp_path: Path) -> None:
             )
             assert code == 400 and b"no vehicles" in body
             code, _, body = await asyncio.to_thread(_get, url + "/hold", TOKEN, "POST")
-            assert code == 400 and b"report viewer" in body
+            assert code == 409 and b"report viewer" in body
         finally:
             await server.stop()
         assert scene.get("mode") == "report" and scene["scheduled"][0]["zone"]["name"] == "fire"

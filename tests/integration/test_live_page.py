@@ -119,7 +119,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     page, "document.getElementById('toast').textContent.includes('refused')", 10
                 )
                 toast = await page.inner_text("#toast")
-                assert "floor_m (300.0) must be below ceiling_m (100.0)" in toast
+                assert "ceiling_m must be above floor_m" in toast
                 assert orch.zones == []
                 await page.fill("#z-floor", "0")
                 await page.fill("#z-ceiling", "400")
