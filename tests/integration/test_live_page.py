@@ -177,6 +177,11 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", 10)
                 await page.click("#btn-vresume")
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", 10)
+                await _wait(
+                    page,
+                    "window.__live.events.some(e => e.kind === 'resume' && e.affected[0] === 2)",
+                    10,
+                )  # recorded once the daemon has let go of it
                 assert not orch.vehicles[2].held
                 assert page.errors == []  # type: ignore[attr-defined]
             # the terminal view of the same state (status --watch), two polls
