@@ -317,7 +317,7 @@ class OrchestratorFeed:
         page changes a vehicle other than through it. A vehicle held here is resumed by the
         orchestrator after its next verified re-upload (a replan), like one held for a replan.
         """
-        from gcs_planner.daemon.vehicle import MODE_AUTO
+        from gcs_planner.autopilots import FlightRole
 
         o = self.orch
         vc = o.vehicles.get(sysid)
@@ -329,11 +329,11 @@ class OrchestratorFeed:
         if action == "hold":
             if vc.arrived:
                 raise ApiError(f"{name} has arrived: nothing to hold")
-            act = vc.hold(o.cfg.hold_mode)
+            act = vc.hold()
         else:
             if vc.mission is None:
                 raise ApiError(f"{name} has no verified mission on board to resume")
-            act = vc.set_mode(MODE_AUTO)
+            act = vc.set_mode(FlightRole.MISSION)
         try:
             await act
         except GcsPlannerError as exc:
