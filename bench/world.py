@@ -69,6 +69,18 @@ def brute_near_pairs(ps_box: np.ndarray, points: np.ndarray, radius: float):
     return out
 
 
+def queries(
+    side: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """A swarm's paths, their samples flat, and ``LEG_M`` legs (a, b) from every 20th sample."""
+    paths = swarm(side, rng)
+    flat = paths.reshape(-1, 3)
+    a = flat[::20]
+    heading = rng.uniform(0, 2 * np.pi, len(a))
+    b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
+    return paths, flat, a, b
+
+
 def rate(fn: Callable[[], object], n_points: int, budget_s: float) -> float:
     """Points per second of the best call in ``budget_s`` of repeated calls (other helpers'
     load on a shared machine only ever slows calls down)."""
@@ -82,6 +94,13 @@ def rate(fn: Callable[[], object], n_points: int, budget_s: float) -> float:
     return n_points / min(times)
 
 
+def timed(
+    nb: int, budget_s: float, calls: list[tuple[str, Callable[[], object], int]]
+) -> list[tuple[int, str, float]]:
+    """Rows (buildings, method, points/s) of ``calls``: (method, call, points a call), in order."""
+    return [(nb, method, rate(fn, n_points, budget_s)) for method, fn, n_points in calls]
+
+
 def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list, float]:
     """Rows (buildings, method, samples/s) for one city, and its index build time."""
     bs, side = city(target)
@@ -90,45 +109,37 @@ def measure(target: int, budget: float, rng: np.random.Generator) -> tuple[list,
     ps = PrismSet.from_buildings(bs)
     ps._grid(RADIUS_M)  # noqa: SLF001 - the index build, timed apart from the queries
     build_s = time.perf_counter() - t0
-    paths = swarm(side, rng)
-    flat = paths.reshape(-1, 3)
+    paths, flat, a, b = queries(side, rng)
     n = len(flat)
-    a = flat[::20]
-    heading = rng.uniform(0, 2 * np.pi, len(a))
-    b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
     box = ps._box[: ps.n]  # noqa: SLF001 - brute force uses the same per-building parameters
     sub = flat[: max(200, 4_000_000 // nb)]
     turn = np.array([[math.cos(0.21), -math.sin(0.21)], [math.sin(0.21), math.cos(0.21)]])
     rot = PrismSet.from_buildings([Building(b.footprint_m @ turn.T, b.height_m) for b in bs])
     flat_rot = np.c_[flat[:, :2] @ turn.T, flat[:, 2]]
-    rows = [
-        (nb, "indexed near_pairs", rate(lambda: ps.near_pairs(flat, RADIUS_M), n, budget)),
-        (
-            nb,
-            "indexed path_obstacle_distances",
-            rate(lambda: ps.path_obstacle_distances(paths, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            "indexed signed_distance",
-            rate(lambda: ps.signed_distance(flat, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            "indexed near_pairs, footprints turned 12 deg (polygon kernel)",
-            rate(lambda: rot.near_pairs(flat_rot, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            f"indexed segment_clearance ({LEG_M:.0f} m legs/s)",
-            rate(lambda: ps.segment_clearance(a, b, RADIUS_M), len(a), budget),
-        ),
-        (
-            nb,
-            "brute force near_pairs",
-            rate(lambda: brute_near_pairs(box, sub, RADIUS_M), len(sub), budget),
-        ),
-    ]
+    rows = timed(
+        nb,
+        budget,
+        [
+            ("indexed near_pairs", lambda: ps.near_pairs(flat, RADIUS_M), n),
+            (
+                "indexed path_obstacle_distances",
+                lambda: ps.path_obstacle_distances(paths, RADIUS_M),
+                n,
+            ),
+            ("indexed signed_distance", lambda: ps.signed_distance(flat, RADIUS_M), n),
+            (
+                "indexed near_pairs, footprints turned 12 deg (polygon kernel)",
+                lambda: rot.near_pairs(flat_rot, RADIUS_M),
+                n,
+            ),
+            (
+                f"indexed segment_clearance ({LEG_M:.0f} m legs/s)",
+                lambda: ps.segment_clearance(a, b, RADIUS_M),
+                len(a),
+            ),
+            ("brute force near_pairs", lambda: brute_near_pairs(box, sub, RADIUS_M), len(sub)),
+        ],
+    )
     # the two methods must agree, or the speed-up means nothing
     got = ps.near_pairs(sub, RADIUS_M)
     ref = np.concatenate([np.c_[i, k] for i, k, _ in brute_near_pairs(box, sub, RADIUS_M)])
@@ -156,12 +167,8 @@ def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[
     build_s = time.perf_counter() - t0
     kernels = MeshWorld.from_buildings(bs)  # prism buildings in a mesh world: prism kernels
     towers = _towers(bs)
-    paths = swarm(side, rng)
-    flat = paths.reshape(-1, 3)
+    paths, flat, a, b = queries(side, rng)
     n = len(flat)
-    a = flat[::20]
-    heading = rng.uniform(0, 2 * np.pi, len(a))
-    b = a + LEG_M * np.c_[np.cos(heading), np.sin(heading), np.zeros(len(a))]
     ps = PrismSet.from_buildings(bs)
     # the extruded prisms are the prisms: the exact answers must be the prism set's
     np.testing.assert_allclose(
@@ -169,38 +176,38 @@ def measure_mesh(target: int, budget: float, rng: np.random.Generator) -> tuple[
         ps.signed_distance(flat[:4000], RADIUS_M),
         atol=1e-9,
     )
-    rows = [
-        (
-            nb,
-            "mesh near_pairs (prisms as 12 triangles)",
-            rate(lambda: mw.near_pairs(flat, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            "mesh signed_distance (prisms as 12 triangles)",
-            rate(lambda: mw.signed_distance(flat, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            f"mesh segment_clearance ({LEG_M:.0f} m legs/s, prisms as 12 triangles)",
-            rate(lambda: mw.segment_clearance(a, b, RADIUS_M), len(a), budget),
-        ),
-        (
-            nb,
-            "mesh near_pairs (prism buildings, prism kernels)",
-            rate(lambda: kernels.near_pairs(flat, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            "mesh signed_distance (towers of 320 triangles)",
-            rate(lambda: towers.signed_distance(flat, RADIUS_M), n, budget),
-        ),
-        (
-            nb,
-            f"mesh segment_clearance ({LEG_M:.0f} m legs/s, towers of 320 triangles)",
-            rate(lambda: towers.segment_clearance(a, b, RADIUS_M), len(a), budget),
-        ),
-    ]
+    rows = timed(
+        nb,
+        budget,
+        [
+            ("mesh near_pairs (prisms as 12 triangles)", lambda: mw.near_pairs(flat, RADIUS_M), n),
+            (
+                "mesh signed_distance (prisms as 12 triangles)",
+                lambda: mw.signed_distance(flat, RADIUS_M),
+                n,
+            ),
+            (
+                f"mesh segment_clearance ({LEG_M:.0f} m legs/s, prisms as 12 triangles)",
+                lambda: mw.segment_clearance(a, b, RADIUS_M),
+                len(a),
+            ),
+            (
+                "mesh near_pairs (prism buildings, prism kernels)",
+                lambda: kernels.near_pairs(flat, RADIUS_M),
+                n,
+            ),
+            (
+                "mesh signed_distance (towers of 320 triangles)",
+                lambda: towers.signed_distance(flat, RADIUS_M),
+                n,
+            ),
+            (
+                f"mesh segment_clearance ({LEG_M:.0f} m legs/s, towers of 320 triangles)",
+                lambda: towers.segment_clearance(a, b, RADIUS_M),
+                len(a),
+            ),
+        ],
+    )
     return rows, build_s
 
 
