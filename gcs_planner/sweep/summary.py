@@ -57,6 +57,65 @@ def _groups(sweep: Sweep) -> list[tuple[str, str]]:
     return [(sc.name, label) for sc in sweep.scenarios for label, _ in sweep.variants]
 
 
+def _paired_tests(
+    sweep: Sweep,
+    rows: list[Row],
+    scn: str,
+    var: str,
+    pair_by: tuple[str, ...],
+    value: str,
+    *,
+    feasible: bool,
+) -> list[tuple[object, ...]]:
+    """Rows (scenario, variant, method, *wilcoxon_row) of the baseline against every other method
+    on one group's runs paired by the ``pair_by`` columns, comparing the ``value`` column (of the
+    feasible runs only with ``feasible``); a method with fewer than two pairs gets no row."""
+
+    def runs(meth: str) -> list[Row]:
+        return [
+            r
+            for r in rows
+            if r["scenario"] == scn
+            and r["variant"] == var
+            and r["method"] == meth
+            and (r["feasible"] or not feasible)
+        ]
+
+    def key(r: Row) -> tuple[Scalar, ...]:
+        return tuple(r[c] for c in pair_by)
+
+    base = {key(r): float(r[value]) for r in runs(sweep.baseline)}  # type: ignore[arg-type]
+    out: list[tuple[object, ...]] = []
+    for meth in sweep.methods:
+        if meth == sweep.baseline:
+            continue
+        pairs = [(base[key(r)], float(r[value])) for r in runs(meth) if key(r) in base]  # type: ignore[arg-type]
+        if len(pairs) >= 2:
+            a, b = np.array(pairs).T
+            out.append((scn, var, meth, *wilcoxon_row(a, b)))
+    return out
+
+
+def _tests_md(sweep: Sweep, tests: list[tuple[object, ...]], paired: str) -> str:
+    """The Wilcoxon section: ``paired`` says what was paired and what d is."""
+    return (
+        f"### Wilcoxon signed-rank test, {sweep.baseline} against each method\n\n{paired}\n\n"
+        + table(
+            tests,
+            (
+                "scenario",
+                "variant",
+                "method",
+                "pairs",
+                "baseline lower",
+                "median d",
+                "p",
+                "verdict",
+            ),
+        )
+    )
+
+
 def vehicle_md(sweep: Sweep, rows: list[Row], refs: list[Row]) -> str:
     ref = {(r["scenario"], r["variant"], r["vehicle"]): r for r in refs}
     rv = _reference_variant(sweep)
@@ -96,25 +155,7 @@ def vehicle_md(sweep: Sweep, rows: list[Row], refs: list[Row]) -> str:
                     f"{np.mean([r['evaluations'] for r in rs]):.0f}",
                 )
             )
-        base = {
-            (r["vehicle"], r["seed"]): float(r["cost"])  # type: ignore[arg-type]
-            for r in rows
-            if r["scenario"] == scn and r["variant"] == var and r["method"] == sweep.baseline
-        }
-        for meth in sweep.methods:
-            if meth == sweep.baseline:
-                continue
-            pairs = [
-                (base[(r["vehicle"], r["seed"])], float(r["cost"]))  # type: ignore[arg-type]
-                for r in rows
-                if r["scenario"] == scn
-                and r["variant"] == var
-                and r["method"] == meth
-                and (r["vehicle"], r["seed"]) in base
-            ]
-            if len(pairs) >= 2:
-                a, b = np.array(pairs).T
-                tests.append((scn, var, meth, *wilcoxon_row(a, b)))
+        tests += _paired_tests(sweep, rows, scn, var, ("vehicle", "seed"), "cost", feasible=False)
     head = (
         "scenario",
         "variant",
@@ -139,20 +180,10 @@ def vehicle_md(sweep: Sweep, rows: list[Row], refs: list[Row]) -> str:
     ]
     if tests:
         parts.append(
-            f"### Wilcoxon signed-rank test, {sweep.baseline} against each method\n\n"
-            f"Paired runs (same vehicle, same seed); d = cost({sweep.baseline}) - cost(method).\n\n"
-            + table(
+            _tests_md(
+                sweep,
                 tests,
-                (
-                    "scenario",
-                    "variant",
-                    "method",
-                    "pairs",
-                    "baseline lower",
-                    "median d",
-                    "p",
-                    "verdict",
-                ),
+                f"Paired runs (same vehicle, same seed); d = cost({sweep.baseline}) - cost(method).",
             )
         )
     return "\n\n".join(parts)
@@ -188,29 +219,7 @@ def team_md(sweep: Sweep, rows: list[Row]) -> str:
                     f"{np.mean([r['evaluations'] for r in rs]):.0f}",
                 )
             )
-        base = {
-            r["seed"]: float(r["total_length_m"])  # type: ignore[arg-type]
-            for r in rows
-            if r["scenario"] == scn
-            and r["variant"] == var
-            and r["method"] == sweep.baseline
-            and r["feasible"]
-        }
-        for meth in sweep.methods:
-            if meth == sweep.baseline:
-                continue
-            pairs = [
-                (base[r["seed"]], float(r["total_length_m"]))  # type: ignore[arg-type]
-                for r in rows
-                if r["scenario"] == scn
-                and r["variant"] == var
-                and r["method"] == meth
-                and r["feasible"]
-                and r["seed"] in base
-            ]
-            if len(pairs) >= 2:
-                a, b = np.array(pairs).T
-                tests.append((scn, var, meth, *wilcoxon_row(a, b)))
+        tests += _paired_tests(sweep, rows, scn, var, ("seed",), "total_length_m", feasible=True)
     head = (
         "scenario",
         "variant",
@@ -228,20 +237,11 @@ def team_md(sweep: Sweep, rows: list[Row]) -> str:
     parts = ["### Per scenario, variant and method (whole team)\n\n" + table(out, head)]
     if tests:
         parts.append(
-            f"### Wilcoxon signed-rank test, {sweep.baseline} against each method\n\n"
-            f"Paired feasible runs (same seed); d = total length({sweep.baseline}) - total length(method), m.\n\n"
-            + table(
+            _tests_md(
+                sweep,
                 tests,
-                (
-                    "scenario",
-                    "variant",
-                    "method",
-                    "pairs",
-                    "baseline lower",
-                    "median d",
-                    "p",
-                    "verdict",
-                ),
+                "Paired feasible runs (same seed); "
+                f"d = total length({sweep.baseline}) - total length(method), m.",
             )
         )
     return "\n\n".join(parts)
