@@ -48,6 +48,7 @@ from gcs_planner.console import HelpFormatter, TaskProgress  # noqa: E402
 from gcs_planner.planning.config import PlannerConfig  # noqa: E402
 from gcs_planner.planning.planner import geometry_for, is_acceptable  # noqa: E402
 from gcs_planner.planning.reference import reference_bounds  # noqa: E402
+from gcs_planner.sweep.summary import table, wilcoxon_row  # noqa: E402
 from gcs_planner.world.query import PrismSet  # noqa: E402
 
 SUITES = ("reference", "optimisers", "team", "ompl", "popup")
@@ -76,12 +77,6 @@ def _solid(name: str) -> PrismSet:
     if name not in _SOLID:
         _SOLID[name] = PrismSet.from_buildings(_scn(name).mission.world.buildings)
     return _SOLID[name]
-
-
-def table(rows: list[tuple[object, ...]], head: tuple[str, ...]) -> str:
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
-    return "\n".join(out)
 
 
 # ---- reference ---------------------------------------------------------------------------------
@@ -224,8 +219,6 @@ def _opt_task(name: str, method: str, vi: int, seed: int) -> Run:
 def optimisers_md(
     names: list[str], methods: list[str], runs: list[Run], refs: dict, out: Path
 ) -> str:
-    from scipy.stats import wilcoxon
-
     parts = [
         "### Optimisers at equal evaluation budgets\n\n"
         + bl.with_budget_note(PlannerConfig(settings=_scn(names[0]).mission.planner))
@@ -283,22 +276,7 @@ def optimisers_md(
             if len(pairs) < 2:
                 continue
             a, b = np.array(pairs).T
-            d = a - b
-            p = wilcoxon(a, b).pvalue if np.any(d != 0) else 1.0
-            verdict = "ECM-PIO better" if np.median(d) < 0 else "baseline better"
-            if p >= 0.05:
-                verdict = "no significant difference"
-            tests.append(
-                (
-                    n,
-                    meth,
-                    len(pairs),
-                    f"{100 * np.mean(d < 0):.0f} %",
-                    f"{np.median(d):+.4g}",
-                    f"{p:.3g}",
-                    verdict,
-                )
-            )
+            tests.append((n, meth, *wilcoxon_row(a, b, "ECM-PIO better", "baseline better")))
     head = (
         "scenario",
         "method",

@@ -30,6 +30,7 @@ from gcs_planner.mission.loader import load_mission
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.planner import geometry_for, is_acceptable, plan, plan_vehicle
+from gcs_planner.sweep.summary import table
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import scenarios  # noqa: E402  (bench/ is not a package)
@@ -79,12 +80,6 @@ def run_one(mission: Mission, vehicle: Vehicle, cfg: PlannerConfig, seed: int, g
     wall = time.perf_counter() - t
     ok = bool(res.feasible and is_acceptable(res, cfg))
     return Run(res.cost, ok, res.length_m, res.evaluations, wall)
-
-
-def table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
-    out = ["| " + " | ".join(head) + " |", "|" + "|".join("---" for _ in head) + "|"]
-    out += ["| " + " | ".join(r) + " |" for r in rows]
-    return "\n".join(out)
 
 
 def main() -> None:

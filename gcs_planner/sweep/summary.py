@@ -31,13 +31,16 @@ def _f(x: float, fmt: str = ".4f") -> str:
     return "-" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
-def wilcoxon_row(a: np.ndarray, b: np.ndarray) -> tuple[int, str, str, str, str]:
-    """(pairs, share where a < b, median of a - b, p, verdict) of a two-sided signed-rank test."""
+def wilcoxon_row(
+    a: np.ndarray, b: np.ndarray, lower: str = "baseline lower", higher: str = "baseline higher"
+) -> tuple[int, str, str, str, str]:
+    """(pairs, share where a < b, median of a - b, p, verdict) of a two-sided signed-rank test;
+    the verdict is ``lower`` or ``higher`` (a against b) where it is significant."""
     from scipy.stats import wilcoxon
 
     d = a - b
     p = float(wilcoxon(a, b).pvalue) if np.any(d != 0) else 1.0
-    verdict = "baseline lower" if np.median(d) < 0 else "baseline higher"
+    verdict = lower if np.median(d) < 0 else higher
     if p >= 0.05 or np.median(d) == 0:
         verdict = "no significant difference"
     return len(d), f"{100 * np.mean(d < 0):.0f} %", f"{np.median(d):+.4g}", f"{p:.3g}", verdict
