@@ -17,7 +17,7 @@ import numpy as np
 
 from gcs_planner.daemon.journal import zone_to_json
 from gcs_planner.errors import ApiError, GcsPlannerError
-from gcs_planner.planning.cooperation import flight_time_s
+from gcs_planner.planning.flight import arrival_time_s
 
 DEFAULT_RATE_HZ = 10.0
 
@@ -234,7 +234,7 @@ class OrchestratorFeed:
             elif pos is not None and cruise and fm is not None and next_wp is not None:
                 rest = np.vstack([np.asarray(pos, dtype=float)[None], fm.waypoints_m[next_wp:]])
                 v = vc.vehicle  # steep legs at the climb / descent rate, as the planner counts
-                eta = t + flight_time_s(rest, cruise, v.climb_rate_mps, v.descent_rate_mps)
+                eta = t + arrival_time_s(rest, cruise, v.climb_rate_mps, v.descent_rate_mps)
             hb_age = self._age(o, tr.last_heartbeat_s)
             vehicles.append(
                 {

@@ -31,7 +31,7 @@ from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.mavlink.items import waypoint_seqs
-from gcs_planner.planning import cooperation
+from gcs_planner.planning import flight
 from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
 
@@ -190,7 +190,7 @@ class ReplanMixin(DaemonState):
         if vc.vertical_limits_mps is not None:  # what the autopilot will really do
             climb = min(climb, vc.vertical_limits_mps[0])
             descent = min(descent, vc.vertical_limits_mps[1])
-        return cooperation.speed_for_time_mps(
+        return flight.speed_for_time_mps(
             self._remaining_path_m(vc),
             time_left_s,
             v.speed_min_mps,

@@ -135,50 +135,6 @@ def lengthen(
     return None
 
 
-def flight_time_s(
-    path_m: FloatArray,
-    speed_mps: float,
-    climb_rate_mps: float,
-    descent_rate_mps: float,
-    *,
-    stop_speed_mps: float | None = None,
-    from_rest: bool = True,
-) -> float:
-    """Time to arrival over a polyline (K, 3) at ``speed_mps``: the one flight-time model
-    (``planning.flight``: stops, acceleration, steep legs at the climb or descent rate)."""
-    return flight.arrival_time_s(
-        path_m,
-        speed_mps,
-        climb_rate_mps,
-        descent_rate_mps,
-        stop_speed_mps=stop_speed_mps,
-        from_rest=from_rest,
-    )
-
-
-def speed_for_time_mps(
-    path_m: FloatArray,
-    time_s: float,
-    speed_min_mps: float,
-    speed_max_mps: float,
-    climb_rate_mps: float,
-    descent_rate_mps: float,
-    *,
-    from_rest: bool = True,
-) -> float:
-    """The cruise speed within [min, max] whose ``flight_time_s`` over the path is ``time_s``
-    (the limit that comes closest when none is): what keeps a flying team arriving together."""
-    return flight.speed_for_time_mps(
-        path_m,
-        time_s,
-        speed_min_mps,
-        speed_max_mps,
-        climb_rate_mps,
-        descent_rate_mps,
-        from_rest=from_rest,
-    )
-
-
 def coordinate_paths(
     paths_m: Sequence[FloatArray],
     vmin_mps: Sequence[float],

@@ -68,16 +68,16 @@ def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
     # two stretches between stops pays v / a = 2 s to accelerate and brake
     w = np.array([[0.0, 0, 70], [100.0, 0, 70], [110.0, 0, 40]])
     assert flight.stops(w, 5.0).tolist() == [True, True, True]
-    assert cooperation.flight_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0 + 4.0 + 1.0)
-    v = cooperation.speed_for_time_mps(w, 45.0, 1.0, 12.0, 5.0, 3.0)
-    assert cooperation.flight_time_s(w, v, 5.0, 3.0, stop_speed_mps=12.0) == pytest.approx(
+    assert flight.arrival_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0 + 4.0 + 1.0)
+    v = flight.speed_for_time_mps(w, 45.0, 1.0, 12.0, 5.0, 3.0)
+    assert flight.arrival_time_s(w, v, 5.0, 3.0, stop_speed_mps=12.0) == pytest.approx(
         45.0, rel=1e-6
     )
     # a plain length / time would have asked for 131.6 / 45 = 2.9 m/s and been late
     assert v > np.linalg.norm(np.diff(w, axis=0), axis=1).sum() / 45.0
     # out of reach: the limits
-    assert cooperation.speed_for_time_mps(w, 12.0, 1.0, 12.0, 5.0, 3.0) == 12.0
-    assert cooperation.speed_for_time_mps(w, 1e4, 1.0, 12.0, 5.0, 3.0) == 1.0
+    assert flight.speed_for_time_mps(w, 12.0, 1.0, 12.0, 5.0, 3.0) == 12.0
+    assert flight.speed_for_time_mps(w, 1e4, 1.0, 12.0, 5.0, 3.0) == 1.0
 
 
 def test_shallow_corners_are_passed_sharp_ones_stopped_on() -> None:
