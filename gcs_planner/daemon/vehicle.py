@@ -28,12 +28,11 @@ import numpy as np
 from gcs_planner.autopilots import Autopilot, FlightRole, LaunchStep, ModeRequest
 from gcs_planner.daemon.link import LinkHub, mavlink2
 from gcs_planner.daemon.machines import run_machine
-from gcs_planner.daemon.params import ParamRead
 from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferError
 from gcs_planner.mavlink import command as cmd
 from gcs_planner.mavlink.items import MissionItem, waypoint_seqs
-from gcs_planner.mavlink.param import ParamSet
+from gcs_planner.mavlink.param import ParamRead, ParamSet
 from gcs_planner.mavlink.transfer import MissionDownload, MissionUpload, SetCurrent
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission.model import Vehicle

@@ -25,8 +25,8 @@ from daemon_rig import tiny_mission_file
 from sitl_rig import SitlFleet, TcpRelay, Track, Watcher, find_sitl
 
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
-from gcs_planner.daemon.params import ParamRead
 from gcs_planner.daemon.progress import walk_along
+from gcs_planner.mavlink.param import ParamRead
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission import load
 from gcs_planner.mission.model import Mission
