@@ -227,13 +227,28 @@ def mission_items_from_waypoints(
     ground[:, 2] = 0.0
     lla = _lla(ground, origin)
     nan = float("nan")
-    out: list[dict[str, Any]] = []
+    out: list[MissionItem] = []
 
     def add(
-        cmd: int, frame: int, p: Sequence[float], lat: float = 0, lon: float = 0, z: float = 0.0
+        cmd: int, frame: int, p: Sequence[float], lat: int = 0, lon: int = 0, z: float = 0.0
     ) -> None:
+        p1, p2, p3, p4 = (float(v) for v in p)
         out.append(
-            dict(command=cmd, frame=frame, p=tuple(float(v) for v in p), x=lat, y=lon, z=float(z))
+            MissionItem(
+                seq=len(out),
+                frame=frame,
+                command=cmd,
+                current=1 if not out else 0,  # MAVSDK's MissionRaw wants exactly one current item
+                autocontinue=1,
+                param1=p1,
+                param2=p2,
+                param3=p3,
+                param4=p4,
+                x=int(lat),
+                y=int(lon),
+                z=float(z),
+                mission_type=MISSION_TYPE_MISSION,
+            )
         )
 
     if home_placeholder:
@@ -293,24 +308,7 @@ def mission_items_from_waypoints(
     elif vehicle.final_action == "rtl":
         add(CMD_NAV_RETURN_TO_LAUNCH, FRAME_MISSION, (0, 0, 0, 0))
 
-    return [
-        MissionItem(
-            seq=i,
-            frame=d["frame"],
-            command=d["command"],
-            current=1 if i == 0 else 0,  # MAVSDK's MissionRaw wants exactly one current item
-            autocontinue=1,
-            param1=d["p"][0],
-            param2=d["p"][1],
-            param3=d["p"][2],
-            param4=d["p"][3],
-            x=int(d["x"]),
-            y=int(d["y"]),
-            z=d["z"],
-            mission_type=MISSION_TYPE_MISSION,
-        )
-        for i, d in enumerate(out)
-    ]
+    return out
 
 
 def has_home_placeholder(items: Sequence[MissionItem]) -> bool:
