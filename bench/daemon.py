@@ -23,6 +23,7 @@ import tempfile
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -33,14 +34,19 @@ from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.mavlink.items import mission_items_from_waypoints
 from gcs_planner.mission import load
-from gcs_planner.mission.model import Vehicle
+from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.world.model import NoFlyZone
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 SMALL = Path(__file__).resolve().parents[1] / "missions" / "small.yaml"
 
 
-async def upload_once(loss: float, seed: int) -> tuple[float, int, bool]:
+async def upload_once(
+    seed: int, *, rerequest_on_duplicate: bool = True, **impairment: float
+) -> tuple[float, int, bool, float]:
+    """One verified upload of a 100-item mission to one simulated vehicle with the simulator's
+    ``impairment`` (loss, latency_s, duplicate, reorder): (seconds, failed attempts, stored ==
+    sent, the link's measured rtt ms). bench/links.py runs it with more impairments."""
     mission = load(str(SMALL))
     o = mission.origin
     hub = LinkHub()
@@ -55,8 +61,9 @@ async def upload_once(loss: float, seed: int) -> tuple[float, int, bool]:
             o.alt_m,
             [SimVehicleSpec(1, (0.0, 0.0, 0.0))],
             gcs_port=link.local_port or 0,
-            loss=loss,
             seed=seed,
+            rerequest_on_duplicate=rerequest_on_duplicate,
+            **impairment,  # type: ignore[arg-type]
         )
     )
     await sim.start()
@@ -72,11 +79,11 @@ async def upload_once(loss: float, seed: int) -> tuple[float, int, bool]:
         await vc.upload_with_retries(items, attempts=5)
         dt = time.monotonic() - t0
         stored = sim.vehicles[1].store.items(0)
-        ok = len(stored) == 100 and all(
+        ok = len(stored) == len(items) and all(
             (a.command, a.x, a.y) == (b.command, b.x, b.y)
             for a, b in zip(items[1:], stored[1:], strict=True)
         )
-        return dt, vc.upload_failures, ok
+        return dt, vc.upload_failures, ok, hub.link_quality(1)["rtt_ms"]
     finally:
         await sim.stop()
         await reg.close()
@@ -111,10 +118,11 @@ def team_mission(n: int):
     return replace(m, vehicles=vehicles, planner=planner, events=())
 
 
-async def replan_once(n: int, speedup: float) -> dict[str, float]:
-    mission = team_mission(n)
-    if n <= 3:
-        mission = replace(mission, events=())
+async def replan_once(mission: Mission, speedup: float, **impairment: float) -> dict[str, Any]:
+    """Fly ``mission`` on the simulator (with its ``impairment``: loss, seed, ...) under the daemon
+    and raise a no-fly zone across the paths 30 s into the flight: the zone's replan record
+    (affected, planning_s, latency_s, ok), the initial plan + upload + launch time and each
+    vehicle's link estimates. bench/links.py runs it on lossy links."""
     o = mission.origin
     with tempfile.TemporaryDirectory() as state:
         cfg = DaemonConfig(
@@ -142,6 +150,7 @@ async def replan_once(n: int, speedup: float) -> dict[str, float]:
                 ],
                 gcs_port=orch.gcs_port or 0,
                 speedup=speedup,
+                **impairment,  # type: ignore[arg-type]
             )
         )
         await sim.start()
@@ -157,6 +166,7 @@ async def replan_once(n: int, speedup: float) -> dict[str, float]:
                 "bench", center_m=np.array([520.0, 560.0]), radius_m=70.0, floor_m=0, ceiling_m=400
             )
             rec = (await orch.add_zone(zone))["result"]
+            links = [vc.describe()["link"] for vc in orch.vehicles.values()]
         finally:
             orch.stop()
             await serving
@@ -167,6 +177,7 @@ async def replan_once(n: int, speedup: float) -> dict[str, float]:
         "latency_s": rec.get("replan_latency_s") or float("nan"),
         "initial_s": plan_s,
         "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
+        "links": links,
     }
 
 
@@ -249,7 +260,7 @@ async def main(args: argparse.Namespace) -> None:
         print("| loss each way | median s | min s | max s | failed attempts | stored == sent |")
         print("|---:|---:|---:|---:|---:|:---:|")
         for loss in (0.0, 0.1, 0.3):
-            runs = [await upload_once(loss, seed) for seed in range(args.repeats)]
+            runs = [await upload_once(seed, loss=loss) for seed in range(args.repeats)]
             times = [r[0] for r in runs]
             print(
                 f"| {loss:.0%} | {statistics.median(times):.2f} | {min(times):.2f} | {max(times):.2f} "
@@ -265,7 +276,10 @@ async def main(args: argparse.Namespace) -> None:
         print("|---:|---:|---:|---:|:---:|---:|")
         for n in args.sizes:
             for _ in range(args.repeats if n <= 3 else 1):
-                r = await replan_once(n, args.speedup)
+                mission = team_mission(n)
+                if n <= 3:
+                    mission = replace(mission, events=())
+                r = await replan_once(mission, args.speedup)
                 print(
                     f"| {n} | {r['affected']} | {r['planning_s']:.2f} | {r['latency_s']:.2f} | "
                     f"{'yes' if r['ok'] else 'NO'} | {r['initial_s']:.1f} |"

@@ -39,21 +39,15 @@ import os
 import random
 import socket
 import statistics
-import tempfile
 import time
 import urllib.request
-from pathlib import Path
 
-import numpy as np
-from daemon import team_mission  # bench/daemon.py: small.yaml with n vehicles
+from daemon import replan_once, team_mission, upload_once  # bench/daemon.py
 
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.link import LinkHub, mavlink2
-from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.world.geodesy import Origin
-from gcs_planner.world.model import NoFlyZone
-from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 ORIGIN = Origin(47.397742, 8.545594, 488.0)
 
@@ -175,55 +169,14 @@ async def load(args: argparse.Namespace) -> None:
     await hub.close()
 
 
-async def upload_once(seed: int, vehicle_ignores_duplicates: bool, **impairment: float) -> tuple:
-    """bench/daemon.py's 100-item verified upload, with any simulator impairment."""
-    from gcs_planner.daemon.vehicle import VehicleControl
-    from gcs_planner.mavlink.items import mission_items_from_waypoints
-    from gcs_planner.mission.model import Vehicle
-
-    o = ORIGIN
-    hub = LinkHub()
-    link = await hub.add("udpin:127.0.0.1:0")
-    reg = Registry(hub, {1: "bench"}, o)
-    hub.start()
-    reg.start()
-    sim = Simulation(
-        SimConfig(
-            o.lat_deg, o.lon_deg, o.alt_m, [SimVehicleSpec(1, (0.0, 0.0, 0.0))],
-            gcs_port=link.local_port or 0, seed=seed,
-            rerequest_on_duplicate=not vehicle_ignores_duplicates, **impairment,  # type: ignore[arg-type]
-        )
-    )  # fmt: skip
-    await sim.start()
-    try:
-        assert await reg.wait_connected({1}, 20.0) == {1}
-        v = Vehicle("bench", 1, np.zeros(3), np.array([900.0, 900, 40]), 4, 12, 10000, 15)
-        t = np.linspace(0.0, 1.0, 96)[:, None]
-        wps = np.vstack([[0.0, 0, 0], np.hstack([900 * t, 900 * t**2, 30 + 10 * t])])
-        items = mission_items_from_waypoints(wps, 8.0, v, o, takeoff=True)
-        vc = VehicleControl(v, reg.tracks[1], hub, reg)
-        t0 = time.monotonic()
-        await vc.upload_with_retries(items, attempts=5)
-        dt = time.monotonic() - t0
-        stored = sim.vehicles[1].store.items(0)
-        ok = len(stored) == len(items) and all(
-            (a.command, a.x, a.y) == (b.command, b.x, b.y)
-            for a, b in zip(items[1:], stored[1:], strict=True)
-        )
-        return dt, vc.upload_failures, ok, hub.link_quality(1)["rtt_ms"]
-    finally:
-        await sim.stop()
-        await reg.close()
-        await hub.close()
-
-
 async def upload(args: argparse.Namespace) -> None:
     imp = dict(
         loss=args.loss, latency_s=args.latency_ms / 1000.0, duplicate=args.duplicate,
         reorder=args.reorder,
     )  # fmt: skip
     runs = [
-        await upload_once(s, args.vehicle_ignores_duplicates, **imp) for s in range(args.repeats)
+        await upload_once(s, rerequest_on_duplicate=not args.vehicle_ignores_duplicates, **imp)
+        for s in range(args.repeats)
     ]
     times = [r[0] for r in runs]
     print("| loss | one-way latency ms | duplicate | reorder | vehicle on a resent item "
@@ -238,65 +191,13 @@ async def upload(args: argparse.Namespace) -> None:
     )
 
 
-async def replan_once(loss: float, seed: int, speedup: float) -> dict:
-    mission = team_mission(3)
-    o = mission.origin
-    with tempfile.TemporaryDirectory() as state:
-        cfg = DaemonConfig(
-            links=["udpin:127.0.0.1:0"],
-            launch=True,
-            api_port=None,
-            state_dir=Path(state),
-            time_scale=speedup,
-            fresh=True,
-            wait_vehicles_s=30.0,
-        )
-        orch = Orchestrator(mission, cfg)
-        await orch.start()
-        specs = [
-            SimVehicleSpec(
-                v.sysid, tuple(float(x) for x in v.start_m), speed_max_mps=v.speed_max_mps
-            )
-            for v in mission.vehicles
-        ]
-        sim = Simulation(
-            SimConfig(
-                o.lat_deg, o.lon_deg, o.alt_m, specs, gcs_port=orch.gcs_port or 0,
-                speedup=speedup, loss=loss, seed=seed,
-            )
-        )  # fmt: skip
-        await sim.start()
-        serving = asyncio.create_task(orch.serve())
-        try:
-            while orch.phase != "flying" or orch.mission_time_s() < 30.0:
-                if serving.done():
-                    serving.result()
-                await asyncio.sleep(0.1)
-            zone = NoFlyZone(
-                "bench", center_m=np.array([520.0, 560.0]), radius_m=70.0, floor_m=0, ceiling_m=400
-            )
-            rec = (await orch.add_zone(zone))["result"]
-            links = [vc.describe()["link"] for vc in orch.vehicles.values()]
-        finally:
-            orch.stop()
-            await serving
-            await sim.stop()
-    return {
-        "affected": len(rec.get("affected", [])),
-        "latency_s": rec.get("replan_latency_s") or float("nan"),
-        "planning_s": rec.get("planning_s") or 0.0,
-        "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
-        "links": links,
-    }
-
-
 async def replan(args: argparse.Namespace) -> None:
     print("| loss each way | run | affected | latency s | planning s | latency - planning s "
           "| all uploads ok | link estimates (rtt ms, loss down, loss up) |")  # fmt: skip
     print("|---:|---:|---:|---:|---:|---:|:---:|---|")
     for loss in args.losses:
         for seed in range(args.repeats):
-            r = await replan_once(loss, seed, args.speedup)
+            r = await replan_once(team_mission(3), args.speedup, loss=loss, seed=seed)
             est = "; ".join(f"{q['rtt_ms']}, {q['loss_down']}, {q['loss_up']}" for q in r["links"])
             print(
                 f"| {loss:.0%} | {seed} | {r['affected']} | {r['latency_s']:.2f} "
