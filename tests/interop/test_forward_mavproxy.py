@@ -9,16 +9,13 @@ from __future__ import annotations
 
 import asyncio
 import os
-import shutil
-import signal
-import socket
-import subprocess
-import sys
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
+from mavproxy_peer import start_mavproxy, stop_mavproxy  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from gcs_planner.daemon.forward import Forwarder  # noqa: E402
@@ -30,24 +27,9 @@ pytestmark = [pytest.mark.interop, pytest.mark.timeout(90)]
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
 
 
-def mavproxy_command() -> list[str]:
-    exe = shutil.which("mavproxy.py")
-    if exe is not None:
-        return [exe]
-    try:
-        import MAVProxy.mavproxy  # noqa: F401
-    except Exception as exc:
-        pytest.skip(f"MAVProxy is not installed or cannot be imported: {exc}")
-    return [sys.executable, "-m", "MAVProxy.mavproxy"]
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def test_mavproxy_watches_through_the_daemon_read_only(tmp_path: Path) -> None:
+def test_mavproxy_watches_through_the_daemon_read_only(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
     master_port, out_port = free_udp_port(), free_udp_port()
 
     async def main() -> None:
@@ -63,23 +45,7 @@ def test_mavproxy_watches_through_the_daemon_read_only(tmp_path: Path) -> None:
             )
         )
         await sim.start()
-        proxy = subprocess.Popen(
-            [
-                *mavproxy_command(),
-                f"--master=udpin:127.0.0.1:{master_port}",
-                f"--out=udpout:127.0.0.1:{out_port}",
-                "--daemon",
-                "--non-interactive",
-                "--no-state",
-                "--default-modules=",
-                "--source-system=254",
-            ],  # fmt: skip
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            cwd=tmp_path,
-            start_new_session=True,
-        )
+        proxy = start_mavproxy(master_port, out_port, tmp_path)
         conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{out_port}", source_system=255, source_component=190
         )
@@ -99,12 +65,7 @@ def test_mavproxy_watches_through_the_daemon_read_only(tmp_path: Path) -> None:
             assert not sim.vehicles[1].ap.armed  # nothing reached the vehicle
         finally:
             conn.close()
-            try:
-                os.killpg(proxy.pid, signal.SIGTERM)
-                proxy.wait(10)
-            except (ProcessLookupError, subprocess.TimeoutExpired):
-                os.killpg(proxy.pid, signal.SIGKILL)
-                proxy.wait(5)
+            stop_mavproxy(proxy)
             await sim.stop()
             await hub.close()
 

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 import subprocess
 import sys
 import time
@@ -17,22 +16,12 @@ from pathlib import Path
 import pytest
 
 os.environ.setdefault("MAVLINK20", "1")
+from mavproxy_peer import start_mavproxy, stop_mavproxy  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
 pytestmark = pytest.mark.timeout(90)
 LAT, LON, ALT = 47.397742, 8.545594, 488.0
-
-
-def mavproxy_command() -> list[str]:
-    exe = shutil.which("mavproxy.py")
-    if exe is not None:
-        return [exe]
-    try:
-        import MAVProxy.mavproxy  # noqa: F401
-    except Exception as exc:
-        pytest.skip(f"MAVProxy is not installed or cannot be imported: {exc}")
-    return [sys.executable, "-m", "MAVProxy.mavproxy"]
 
 
 def items() -> list[tuple[int, int, int, int, float, float]]:
@@ -108,22 +97,7 @@ def test_mavproxy_routes_upload_download_and_commands(
     proxy = None
     conn = None
     try:
-        proxy = subprocess.Popen(
-            [
-                *mavproxy_command(),
-                f"--master=udpin:127.0.0.1:{master_port}",
-                f"--out=udpout:127.0.0.1:{out_port}",
-                "--daemon",
-                "--non-interactive",
-                "--no-state",
-                "--default-modules=",
-                "--source-system=254",
-            ],  # fmt: skip
-            stdin=subprocess.DEVNULL,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.STDOUT,
-            cwd=tmp_path,
-        )
+        proxy = start_mavproxy(master_port, out_port, tmp_path)
         conn = mavutil.mavlink_connection(
             f"udpin:127.0.0.1:{out_port}", source_system=255, source_component=190
         )
@@ -154,12 +128,7 @@ def test_mavproxy_routes_upload_download_and_commands(
         if conn is not None:
             conn.close()
         if proxy is not None:
-            proxy.terminate()
-            try:
-                proxy.communicate(timeout=10)
-            except subprocess.TimeoutExpired:
-                proxy.kill()
-                proxy.communicate()
+            stop_mavproxy(proxy)
         sim.terminate()
         try:
             _, err = sim.communicate(timeout=10)
