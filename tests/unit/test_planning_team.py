@@ -12,6 +12,7 @@ from gcs_planner.planning import cooperation, flight, separation
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.emergency import VehicleState, affected_vehicles, replan
 from gcs_planner.planning.planner import geometry_for, plan
+from gcs_planner.planning.result import VehiclePlan
 from gcs_planner.world.geodesy import Origin
 from gcs_planner.world.model import NoFlyZone, World
 
@@ -25,6 +26,18 @@ FAST = PlannerSettings(
     no_fly_margin_m=5.0,
     seed=3,
 )
+
+
+def model_arrival_s(vp: VehiclePlan, v: Vehicle) -> float:
+    """The flight-time model's arrival of a planned vehicle at its cruise speed (stops decided at
+    its top speed, as the planner does)."""
+    return flight.arrival_time_s(
+        vp.waypoints_m,
+        vp.cruise_speed_mps,
+        v.climb_rate_mps,
+        v.descent_rate_mps,
+        stop_speed_mps=v.speed_max_mps,
+    )
 
 
 def test_coordination_is_the_window_midpoint_of_eq_13() -> None:
@@ -174,14 +187,7 @@ def test_plan_is_feasible_with_clearance_on_the_flown_legs(city_plan) -> None:
     for vp in p.vehicles:
         v = m.vehicle(vp.sysid)
         assert v.speed_min_mps - 1e-9 <= vp.cruise_speed_mps <= v.speed_max_mps + 1e-9
-        t = flight.arrival_time_s(
-            vp.waypoints_m,
-            vp.cruise_speed_mps,
-            v.climb_rate_mps,
-            v.descent_rate_mps,
-            stop_speed_mps=v.speed_max_mps,
-        )
-        assert t == pytest.approx(p.arrival_time_s, abs=0.01)
+        assert model_arrival_s(vp, v) == pytest.approx(p.arrival_time_s, abs=0.01)
     # the issue's rule: paths apart in 3D and the vehicles apart in 4D
     assert p.min_separation_m >= m.planner.separation_m
     assert p.min_approach_4d_m >= m.planner.separation_m
@@ -271,14 +277,7 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
     for vpn, st in zip(r.plan.vehicles, states, strict=True):
         np.testing.assert_allclose(vpn.waypoints_m[0], st.position_m)
         v = m.vehicle(vpn.sysid)
-        t = flight.arrival_time_s(
-            vpn.waypoints_m,
-            vpn.cruise_speed_mps,
-            v.climb_rate_mps,
-            v.descent_rate_mps,
-            stop_speed_mps=v.speed_max_mps,
-        )
-        assert t == pytest.approx(r.plan.arrival_time_s, abs=0.01)
+        assert model_arrival_s(vpn, v) == pytest.approx(r.plan.arrival_time_s, abs=0.01)
     assert set(r.affected) <= set(r.replanned)
     unaffected = [v for v in r.plan.vehicles if v.sysid not in r.replanned]
     for v in unaffected:
