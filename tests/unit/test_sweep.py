@@ -140,14 +140,20 @@ def plan_with(method, vehicle, geometry, config, rng):
 """
 
 
+def boom_sweep(tmp_path: Path, methods_src: str, waypoints: str = "waypoints: [4, 5]") -> Path:
+    """VEHICLE_SWEEP with ``boom`` from ``methods_src`` (written as methods.py) in place of pio,
+    no reference, and ``waypoints`` for its waypoints setting."""
+    (tmp_path / "methods.py").write_text(methods_src)
+    text = VEHICLE_SWEEP.replace(
+        "methods: [ecm-pio, pio]", "methods: [ecm-pio, boom]\nmethods_from: methods.py"
+    ).replace("reference: {levels: 1}\n", "")
+    return write(tmp_path, text.replace("waypoints: [4, 5]", waypoints))
+
+
 def test_a_failing_cell_is_recorded_and_retried_not_fatal(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    (tmp_path / "methods.py").write_text(BROKEN_METHODS)
-    text = VEHICLE_SWEEP.replace(
-        "methods: [ecm-pio, pio]", "methods: [ecm-pio, boom]\nmethods_from: methods.py"
-    )
-    sweep = write(tmp_path, text.replace("reference: {levels: 1}\n", ""))
+    sweep = boom_sweep(tmp_path, BROKEN_METHODS)
     out = tmp_path / "out"
     assert main(["sweep", str(sweep), "--out", str(out), "--workers", "1", "--quiet"]) == 1
     err = capsys.readouterr().err
@@ -199,11 +205,7 @@ CRASHING_METHODS = BROKEN_METHODS.replace(
 def test_a_dying_worker_process_loses_its_cells_not_the_sweep(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    (tmp_path / "methods.py").write_text(CRASHING_METHODS)
-    text = VEHICLE_SWEEP.replace(
-        "methods: [ecm-pio, pio]", "methods: [ecm-pio, boom]\nmethods_from: methods.py"
-    ).replace("reference: {levels: 1}\n", "")
-    sweep = write(tmp_path, text.replace("waypoints: [4, 5]", "waypoints: [5]"))
+    sweep = boom_sweep(tmp_path, CRASHING_METHODS, "waypoints: [5]")
     out = tmp_path / "out"
     args = ["sweep", str(sweep), "--out", str(out), "--ray", "off", "--workers", "2", "--quiet"]
     assert main(args) == 1
