@@ -94,47 +94,36 @@ def flight_from_items(items: Sequence[MissionItem], origin: Origin, vehicle: Veh
     pts = [home]
     holds = [0.0]
     stops = [True]
-    vertical: list[bool] = []
     speed = math.nan
     arrival = -1
+
+    def add(p: FloatArray, hold_s: float = 0.0, stop: bool = True) -> None:
+        pts.append(p)
+        holds.append(hold_s)
+        stops.append(stop)
+
     for it in its:
         if it.command == CMD_DO_CHANGE_SPEED:
             speed = float(it.param2)
         elif it.command == CMD_NAV_TAKEOFF:
             top = pts[-1].copy()
             top[2] = home[2] + float(it.z)
-            pts.append(top)
-            holds.append(0.0)
-            stops.append(True)
-            vertical.append(True)
+            add(top)
         elif it.command == CMD_NAV_WAYPOINT:
-            p = np.append(_en(it, origin), home[2] + float(it.z))
-            pts.append(p)
-            holds.append(float(it.param1))
-            stops.append(float(it.param1) > 0)
-            vertical.append(math.hypot(*(p[:2] - pts[-2][:2])) < 0.5)
+            add(np.append(_en(it, origin), home[2] + float(it.z)), float(it.param1), it.param1 > 0)
         elif it.command == CMD_NAV_LAND:
             top = np.append(_en(it, origin), pts[-1][2])
             if math.hypot(*(top[:2] - pts[-1][:2])) > 0.5:
-                pts.append(top)  # flown to at the current height first
-                holds.append(0.0)
-                stops.append(True)
-                vertical.append(False)
+                add(top)  # flown to at the current height first
             stops[-1] = True
             arrival = len(pts) - 1
             foot = pts[-1].copy()
             foot[2] = home[2]
-            pts.append(foot)
-            holds.append(0.0)
-            stops.append(True)
-            vertical.append(True)
+            add(foot)
         elif it.command == CMD_NAV_LOITER_UNLIM:
             p = np.append(_en(it, origin), home[2] + float(it.z))
             if np.linalg.norm(p - pts[-1]) > 0.5:
-                pts.append(p)
-                holds.append(0.0)
-                stops.append(True)
-                vertical.append(False)
+                add(p)
             stops[-1] = True
         elif it.command == CMD_NAV_RETURN_TO_LAUNCH:
             raise ValueError("an RTL return is not a planned path: not validated")
@@ -159,6 +148,7 @@ def flight_from_items(items: Sequence[MissionItem], origin: Origin, vehicle: Veh
     pts = [pts[k] for k in keep]
     holds = [holds[k] for k in keep]
     stops = [stops[k] for k in keep]
+    # vertical legs: of the points kept
     vertical = [math.hypot(*(b[:2] - a[:2])) < 0.5 for a, b in zip(pts[:-1], pts[1:], strict=True)]
     return Flight(
         vehicle.sysid,
