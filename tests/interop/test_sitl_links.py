@@ -6,7 +6,7 @@ RTT-timed machines (ArduCopter answers with legacy MISSION_REQUEST and returns f
 the key provisioned with SETUP_SIGNING; then a daemon hub with the key gets ArduCopter's signed
 frames through its check and a PARAM_SET confirmed, while a hub without the key hears nothing.
 
-The firmware is ../shared/ardupilot-sitl/arducopter from the project root, or $ARDUPILOT_SITL.
+The firmware is ../shared/ardupilot-sitl/arducopter from the project root, or $GCS_PLANNER_SITL (as tests/integration/sitl_rig.py).
 Each run has its own directory (eeprom.bin), probed free ports, and is killed by process group.
 """
 
@@ -38,7 +38,7 @@ pytestmark = [pytest.mark.interop, pytest.mark.timeout(150)]
 ROOT = Path(__file__).resolve().parents[2]
 _CANDIDATES = [ROOT.parent / "shared", ROOT.parent.parent / "shared"]  # main checkout, worktree
 SITL = Path(
-    os.environ.get("ARDUPILOT_SITL")
+    os.environ.get("GCS_PLANNER_SITL")
     or next(
         (str(c / "ardupilot-sitl" / "arducopter") for c in _CANDIDATES if c.exists()),
         str(_CANDIDATES[0] / "ardupilot-sitl" / "arducopter"),
@@ -62,7 +62,7 @@ def _port_free(port: int) -> bool:
 def sitl(tmp_path: Path) -> Iterator[int]:
     """One ArduCopter SITL instance; yields its serial1 TCP port."""
     if not SITL.exists():
-        pytest.skip(f"ArduCopter SITL not found at {SITL} (set ARDUPILOT_SITL)")
+        pytest.skip(f"ArduCopter SITL not found at {SITL} (set GCS_PLANNER_SITL)")
     parm = SITL.parent / "copter.parm"
     for inst in range(7, 40):
         ports = [5760 + 10 * inst + k for k in (0, 2, 3)] + [5501 + 10 * inst, 9002 + 10 * inst]
