@@ -25,7 +25,17 @@ class ParamSpec:
     ptype: int
 
 
-def default_specs(sysid: int, speed_max_mps: float, fence_action: str) -> list[ParamSpec]:
+def default_specs(
+    sysid: int,
+    speed_max_mps: float,
+    fence_action: str,
+    *,
+    climb_rate_mps: float = 2.5,
+    descent_rate_mps: float = 1.5,
+) -> list[ParamSpec]:
+    """The parameters a vehicle answers with. WPNAV_SPEED and WPNAV_SPEED_UP/DN say what this
+    vehicle really flies (its top speed and its climb and descent rates; ArduCopter's defaults
+    are 2.5 and 1.5 m/s), as a ground station reading them must be able to rely on."""
     action = FENCE_ACTIONS.get(fence_action)
     if action is None:
         raise ValueError(
@@ -42,8 +52,8 @@ def default_specs(sysid: int, speed_max_mps: float, fence_action: str) -> list[P
         ParamSpec("FENCE_MARGIN", 2.0, PARAM_REAL32),
         ParamSpec("WPNAV_SPEED", round(speed_max_mps * 100.0), PARAM_REAL32),
         ParamSpec("WPNAV_RADIUS", 200.0, PARAM_REAL32),
-        ParamSpec("WPNAV_SPEED_UP", 250.0, PARAM_REAL32),
-        ParamSpec("WPNAV_SPEED_DN", 150.0, PARAM_REAL32),
+        ParamSpec("WPNAV_SPEED_UP", round(climb_rate_mps * 100.0), PARAM_REAL32),
+        ParamSpec("WPNAV_SPEED_DN", round(descent_rate_mps * 100.0), PARAM_REAL32),
         ParamSpec("WP_YAW_BEHAVIOR", 2.0, PARAM_INT8),
         ParamSpec("RTL_ALT", 1500.0, PARAM_INT32),
         ParamSpec("LAND_SPEED", 50.0, PARAM_INT32),

@@ -136,7 +136,15 @@ class Simulation:
         self, i: int, spec: SimVehicleSpec, params: Params | None = None
     ) -> SimVehicle:
         cfg = self.cfg
-        params = params or Params(default_specs(spec.sysid, spec.speed_max_mps, cfg.fence_action))
+        params = params or Params(
+            default_specs(
+                spec.sysid,
+                spec.speed_max_mps,
+                cfg.fence_action,
+                climb_rate_mps=spec.climb_rate_mps,
+                descent_rate_mps=spec.descent_rate_mps,
+            )
+        )
         pos = self.fleet.pos_m[i].copy()
         personality = PERSONALITIES[cfg.autopilot]
         home_placeholder = cfg.home_placeholder and personality.home_placeholder
