@@ -33,6 +33,7 @@ from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.mavlink.items import mission_items_from_waypoints
+from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.mission import load
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.world.model import NoFlyZone
@@ -76,7 +77,7 @@ async def upload_once(
         assert len(items) == 100, len(items)
         vc = VehicleControl(v, reg.tracks[1], hub, reg)
         t0 = time.monotonic()
-        await vc.upload_with_retries(items, attempts=5)
+        await vc.upload_verified(items, policy=UPLOADS.with_attempts(5))
         dt = time.monotonic() - t0
         stored = sim.vehicles[1].store.items(0)
         ok = len(stored) == len(items) and all(

@@ -1,9 +1,10 @@
 """The asyncio adapter that runs one sans-IO machine (``mavlink/protocol.py``) against one vehicle.
 
 It feeds the machine every message from that vehicle's system id, fires ``on_timer`` at
-``deadline()``, sends what the machine says to send, and returns the Done value or raises
-MissionTransferError (transfers) / CommandError (commands) with the machine's reason. The mission
-layer's timeouts are in seconds on the monotonic clock used here.
+``deadline()``, sends what the machine says to send, hands every ``Retry`` (an attempt that
+failed and will be tried again, ``mavlink/retry.py``) to ``on_retry``, and returns the Done value
+or raises MissionTransferError (transfers) / CommandError (``command=True``) with the machine's
+reason. The mission layer's timeouts are in seconds on the monotonic clock used here.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from typing import Any
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.errors import CommandError, MissionTransferError
-from gcs_planner.mavlink.protocol import Done, Failed, Machine, Send
+from gcs_planner.mavlink.protocol import Done, Failed, Machine, Retry, Send
 
 
 async def run_machine(
@@ -27,17 +28,26 @@ async def run_machine(
     *,
     clock: Callable[[], float] = time.monotonic,
     idle_timeout_s: float = 60.0,
+    command: bool | None = None,
+    on_retry: Callable[[Retry], None] | None = None,
 ) -> Any:
-    """Drive ``machine`` to completion for vehicle ``sysid``; its Done value, or raise."""
+    """Drive ``machine`` to completion for vehicle ``sysid``; its Done value, or raise.
+    ``command`` None: a machine with a ``command`` and no ``mission_type`` is a command."""
     inbox: asyncio.Queue[Any] = asyncio.Queue()
     unsubscribe = registry.subscribe(sysid, inbox.put_nowait)
-    is_command = hasattr(machine, "command") and not hasattr(machine, "mission_type")
+    is_command = (
+        hasattr(machine, "command") and not hasattr(machine, "mission_type")
+        if command is None
+        else command
+    )
     try:
         events = machine.start(clock())
         while True:
             for ev in events:
                 if isinstance(ev, Send):
                     hub.send(ev.message, sysid)
+                elif isinstance(ev, Retry) and on_retry is not None:
+                    on_retry(ev)
             for ev in events:
                 if isinstance(ev, Done):
                     return ev.value

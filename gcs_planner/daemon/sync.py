@@ -27,6 +27,7 @@ from gcs_planner.mavlink.items import (
     first_waypoint_seq,
     mission_items_from_waypoints,
 )
+from gcs_planner.mavlink.retry import UPLOADS, RetryPolicy
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.supervisor.rejoin import rejoin
 
@@ -167,7 +168,7 @@ class SyncMixin(DaemonState):
             vc.state = "uploading"
             vc.mission = None
             try:
-                await vc.upload_with_retries(fm.items, attempts=self.cfg.upload_attempts)
+                await vc.upload_verified(fm.items, policy=self._upload_policy())
                 if fm.in_flight:
                     await vc.set_current(first_waypoint_seq(fm.items))
                     if vc.held and not self._team_held:
@@ -209,9 +210,14 @@ class SyncMixin(DaemonState):
         ok = await self._apply(vc, fm, save=False)
         return ok, time.monotonic()
 
+    def _upload_policy(self) -> RetryPolicy:
+        return UPLOADS.with_attempts(self.cfg.upload_attempts)
+
     async def _retry_later(self, vc: VehicleControl, fm: FlownMission) -> None:
+        """The held vehicle keeps wanting its safe mission: a new round of attempts after the
+        policy's longest backoff, for as long as it is wanted and not on board."""
         while vc.wanted is fm and vc.mission is not fm and not self._stop.is_set():
-            await asyncio.sleep(3.0)
+            await asyncio.sleep(UPLOADS.delay_s(len(UPLOADS.backoff_s)))
             if vc.wanted is fm and vc.track.connected:
                 await self._apply(vc, fm)
                 return
@@ -228,9 +234,7 @@ class SyncMixin(DaemonState):
                 return
             async with vc.lock:
                 try:
-                    await vc.upload_with_retries(
-                        items, mission_type=1, attempts=self.cfg.upload_attempts
-                    )
+                    await vc.upload_verified(items, mission_type=1, policy=self._upload_policy())
                     vc.fence_items, vc.fence_rev = items, rev
                     vc.fence_uploads += 1
                     if items and not vc.fence_enabled:

@@ -4,9 +4,12 @@ A :class:`VehicleControl` serialises everything sent to one vehicle behind a loc
 one transfer at a time and DENIES the rest), runs the sans-IO machines through ``machines.py``,
 and keeps the bookkeeping the report needs (uploads, failures, what the vehicle is flying).
 
-Every upload is verified: by the vehicle's opaque mission id where it streams one (PX4), otherwise
-by downloading the mission back and comparing it with a tolerance (ArduPilot). A transfer that
-failed after every item went out (a lost final ACK) is also checked by download before retrying.
+Every upload is the one sans-IO upload-and-verify machine (``mavlink.verified_upload``), timed by
+the vehicle's link round trip: verified by the vehicle's opaque mission id where it streams one
+(PX4, the simulator), otherwise by downloading the mission back and comparing it with a tolerance
+(ArduPilot); a transfer that failed after every item went out (a lost final ACK) is checked by
+download before anything is sent again. Uploads, parameter sets and commands are tried again
+under the one retry policy (``mavlink.retry``); arming is the same policy with a time budget.
 
 What differs between firmwares (mode numbers, the launch sequence, the hold mode, fence
 parameters, the home placeholder) comes from the vehicle's autopilot personality
@@ -18,8 +21,10 @@ after an operator confirmed it, and one that arrived never.
 from __future__ import annotations
 
 import asyncio
+import functools
 import logging
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -33,20 +38,36 @@ from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferErr
 from gcs_planner.mavlink import command as cmd
 from gcs_planner.mavlink.items import MissionItem, waypoint_seqs
 from gcs_planner.mavlink.param import ParamRead, ParamSet
-from gcs_planner.mavlink.transfer import MissionDownload, MissionUpload, SetCurrent
-from gcs_planner.mavlink.verify import items_match
+from gcs_planner.mavlink.protocol import Retry
+from gcs_planner.mavlink.retry import (
+    COMMANDS,
+    PARAMS,
+    UPLOADS,
+    Retryable,
+    Retrying,
+    RetryPolicy,
+    not_ready,
+    transient,
+)
+from gcs_planner.mavlink.transfer import MissionDownload, SetCurrent
+from gcs_planner.mavlink.verified_upload import (
+    IdProof,
+    VerifiedBy,
+    VerifiedUpload,
+    VerifiedUploadResult,
+)
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.supervisor.lifecycle import Lifecycle, Phase
 
 log = logging.getLogger(__name__)
 
-ARM_BACKOFF_S = (1.0, 2.0, 3.0, 5.0)  # between refused arming attempts, then 5 s each
 # Every machine runs on the link's retransmission timeout (``hub.quality(sysid).rtt``, fed by the
 # machines' own exchanges and the hub's pings): a lost item, request or answer costs about one
 # round trip, not the vehicle's 0.25-1 s re-request. Quick retries backing off to 1 s: an upload
 # gives up after ~5 s without a word from the vehicle (PX4's abort time), a download after ~15 s.
 DOWNLOAD_ITEM_TIMEOUT_S, DOWNLOAD_RETRIES = 0.25, 20
 UPLOAD_ITEM_TIMEOUT_S, UPLOAD_RETRIES = 0.5, 10
+WAIT_LINK_S = 15.0  # an upload waits this long for a lost link to come back before it starts
 
 
 @dataclass
@@ -133,10 +154,49 @@ class VehicleControl:
         """Its heartbeat shows the autopilot's mission mode."""
         return self.autopilot.is_role(self.track.custom_mode, FlightRole.MISSION)
 
-    async def run(self, machine: Any) -> Any:
-        if getattr(machine, "rtt", False) is None:  # a machine that can time itself by the link
+    def timed(self, machine: Any) -> Any:
+        """``machine`` timed by this vehicle's link (its retransmission timeout) if it can be."""
+        if getattr(machine, "rtt", False) is None:
             machine.rtt = self.hub.quality(self.sysid).rtt
-        return await run_machine(machine, self.hub, self.registry, self.sysid)
+        return machine
+
+    async def run(self, machine: Any, *, command: bool | None = None, on_retry: Any = None) -> Any:
+        return await run_machine(
+            self.timed(machine),
+            self.hub,
+            self.registry,
+            self.sysid,
+            command=command,
+            on_retry=on_retry,
+        )
+
+    async def retrying(
+        self,
+        make: Callable[[], Any],
+        policy: RetryPolicy,
+        what: str,
+        *,
+        retryable: Retryable = transient,
+        command: bool = False,
+        on_retry: Callable[[Retry], None] | None = None,
+    ) -> Any:
+        """``make()`` (a fresh machine per attempt, timed by the link) under ``policy``; every
+        failed attempt that is tried again is logged at warning level, saying why."""
+
+        def said(r: Retry) -> None:
+            log.warning(
+                "vehicle %s: %s failed (%s); attempt %d in %.1f s",
+                self.vehicle.name,
+                what,
+                r.failed.reason,
+                r.attempt + 1,
+                r.delay_s,
+            )
+            if on_retry is not None:
+                on_retry(r)
+
+        machine = Retrying(lambda _n: self.timed(make()), policy, retryable=retryable)
+        return await self.run(machine, command=command, on_retry=said)
 
     # -- transfers ----------------------------------------------------------------------------
     async def download(self, mission_type: int = 0) -> list[MissionItem]:
@@ -151,84 +211,55 @@ class VehicleControl:
         )
         return list(res.items)
 
-    async def _verify(self, items: list[MissionItem], opaque_id: int, mission_type: int) -> None:
-        """The vehicle's opaque id for this mission type in MISSION_CURRENT equal to the ACK's
-        (PX4 and the simulator stream one); else (ArduPilot: 0) download and compare."""
-        attr = {0: "mission_id", 1: "fence_id"}.get(mission_type)
-        if opaque_id and attr is not None and self.track.streams_opaque_ids:
-            end = time.monotonic() + 2.0
-            while time.monotonic() < end:
-                if getattr(self.track, attr) == opaque_id:
-                    self.verified_by_id += 1
-                    return
-                await asyncio.sleep(0.02)
-            log.info(
-                "vehicle %s: opaque id %d not confirmed; verifying by download",
-                self.vehicle.name,
-                opaque_id,
-            )
-        got = await self.download(mission_type)
-        problems = items_match(items, got, autopilot=self.autopilot.name)
-        if problems:
-            raise MissionTransferError(
-                f"verification failed: {'; '.join(problems[:3])}", sysid=self.sysid
-            )
-        self.verified_by_download += 1
-
-    async def upload_verified(self, items: list[MissionItem], mission_type: int = 0) -> None:
-        """One upload plus verification; raises MissionTransferError."""
+    async def upload_verified(
+        self, items: list[MissionItem], mission_type: int = 0, *, policy: RetryPolicy = UPLOADS
+    ) -> None:
+        """The one sans-IO upload-and-verify machine (``mavlink.verified_upload``) on this
+        vehicle's link, under ``policy``; waits (bounded) for a lost link to come back first. Raises
+        MissionTransferError with the vehicle's reason when the policy's attempts are spent."""
+        if self.track.ever_seen and not await self.wait_connected(WAIT_LINK_S):
+            self.upload_failures += 1
+            raise MissionTransferError("vehicle not connected", sysid=self.sysid)
         t0 = time.monotonic()
-        up = MissionUpload(
+        what = {0: "mission", 1: "fence", 2: "rally"}.get(mission_type, "transfer")
+        up = VerifiedUpload(
             items,
-            item_timeout_s=UPLOAD_ITEM_TIMEOUT_S,
-            max_retries=UPLOAD_RETRIES,
             target_system=self.sysid,
             target_component=self.track.compid,
+            autopilot=self.autopilot.name,
             mission_type=mission_type,
+            policy=policy,
+            # PX4 and the simulator stream the opaque id they ACK: that is their proof; others
+            # (ArduPilot: 0) are downloaded and compared
+            id_proof=IdProof.STREAM if self.track.streams_opaque_ids else IdProof.DOWNLOAD,
+            item_timeout_s=UPLOAD_ITEM_TIMEOUT_S,
+            max_retries=UPLOAD_RETRIES,
+            download_item_timeout_s=DOWNLOAD_ITEM_TIMEOUT_S,
+            download_max_retries=DOWNLOAD_RETRIES,
+            rtt=self.hub.quality(self.sysid).rtt,
         )
-        try:
-            opaque = await self.run(up)
-        except MissionTransferError:
-            if not up.all_items_sent:
-                raise
-            opaque = 0  # every item went out: perhaps only the final ACK was lost; check
-            log.info(
-                "vehicle %s: upload ended without ACK after the last item; checking",
-                self.vehicle.name,
-            )
-        await self._verify(items, int(opaque or 0), mission_type)
-        self.upload_times_s.append(time.monotonic() - t0)
 
-    async def upload_with_retries(
-        self,
-        items: list[MissionItem],
-        mission_type: int = 0,
-        *,
-        attempts: int = 3,
-        wait_link_s: float = 15.0,
-    ) -> None:
-        last: GcsPlannerError | None = None
-        for attempt in range(1, attempts + 1):
-            if not await self.wait_connected(wait_link_s):
-                last = MissionTransferError("vehicle not connected", sysid=self.sysid)
-                continue
-            try:
-                await self.upload_verified(items, mission_type)
-                return
-            except (MissionTransferError, CommandError) as exc:
-                last = exc
-                self.upload_failures += 1
-                log.warning(
-                    "vehicle %s: %s upload attempt %d/%d failed: %s",
-                    self.vehicle.name,
-                    "fence" if mission_type == 1 else "mission",
-                    attempt,
-                    attempts,
-                    exc,
-                )
-                await asyncio.sleep(0.3 * attempt)
-        assert last is not None
-        raise last
+        def said(r: Retry) -> None:
+            self.upload_failures += 1
+            log.warning(
+                "vehicle %s: %s upload attempt %d failed: %s; again in %.1f s",
+                self.vehicle.name,
+                what,
+                r.attempt,
+                r.failed.reason,
+                r.delay_s,
+            )
+
+        try:
+            res: VerifiedUploadResult = await self.run(up, on_retry=said)
+        except MissionTransferError:
+            self.upload_failures += 1
+            raise
+        if res.verified_by is VerifiedBy.OPAQUE_ID:
+            self.verified_by_id += 1
+        else:
+            self.verified_by_download += 1
+        self.upload_times_s.append(time.monotonic() - t0)
 
     async def wait_connected(self, timeout_s: float) -> bool:
         end = time.monotonic() + timeout_s
@@ -239,13 +270,18 @@ class VehicleControl:
         return True
 
     async def set_current(self, seq: int) -> None:
-        await self.run(
-            SetCurrent(seq, target_system=self.sysid, target_component=self.track.compid)
+        await self.retrying(
+            lambda: SetCurrent(seq, target_system=self.sysid, target_component=self.track.compid),
+            COMMANDS,
+            f"setting current item {seq}",
         )
 
     # -- commands -----------------------------------------------------------------------------
-    async def command(self, machine: cmd.CommandLong) -> None:
-        await self.run(machine)
+    async def command(
+        self, make: Callable[[], cmd.CommandLong], policy: RetryPolicy = COMMANDS
+    ) -> None:
+        """A COMMAND_LONG (a fresh one per attempt) under the one retry policy."""
+        await self.retrying(make, policy, make().name, command=True)
 
     def mode_for(self, role: FlightRole) -> ModeRequest:
         if role is FlightRole.HOLD and self.hold_mode_name:
@@ -256,7 +292,9 @@ class VehicleControl:
         req = self.mode_for(role)
         self.commanded_mode = req.custom_mode
         await self.command(
-            cmd.set_mode(req.params, target_system=self.sysid, target_component=self.track.compid)
+            lambda: cmd.set_mode(
+                req.params, target_system=self.sysid, target_component=self.track.compid
+            )
         )
         if not confirm:
             return
@@ -266,37 +304,46 @@ class VehicleControl:
             await asyncio.sleep(0.05)
 
     async def arm(self, deadline_s: float) -> None:
-        """Arm, retrying refusals with backoff until ``deadline_s`` (monotonic); each refusal is
-        logged with the autopilot's own STATUSTEXT reasons; the last refusal is raised."""
-        n = 0
-        while True:
-            t0 = time.monotonic()
-            self.arm_attempts += 1
-            try:
-                await self.command(
-                    cmd.arm(target_system=self.sysid, target_component=self.track.compid)
-                )
-                return
-            except CommandError as exc:
-                await asyncio.sleep(0.2)  # the reasons follow the refusal
-                why = (
-                    "; ".join(dict.fromkeys(self.track.readiness.last_refusals(t0))) or "no reason"
-                )
-                wait_s = ARM_BACKOFF_S[min(n, len(ARM_BACKOFF_S) - 1)]
-                n += 1
-                if time.monotonic() + wait_s > deadline_s:
-                    raise CommandError(
-                        f"vehicle {self.vehicle.name}: arming refused {n} times ({exc}); "
-                        f"the autopilot says: {why}"
-                    ) from exc
-                log.warning(
-                    "vehicle %s: arming refused (%s): %s; retrying in %.0f s",
+        """Arm under the one retry policy with a time budget (``deadline_s``, monotonic):
+        ArduCopter refuses (FAILED) until its pre-arm checks pass. Each refusal is logged with
+        the autopilot's own STATUSTEXT reasons (they follow the refusal by a moment); the last
+        refusal is raised with them."""
+        loop = asyncio.get_running_loop()
+        t0 = [time.monotonic()]  # when the attempt being judged started
+
+        def reasons(since_s: float) -> str:
+            texts = self.track.readiness.last_refusals(since_s)
+            return "; ".join(dict.fromkeys(texts)) or "no reason"
+
+        def refused(r: Retry) -> None:
+            since, t0[0] = t0[0], time.monotonic() + r.delay_s
+            loop.call_later(
+                0.2,
+                lambda: log.warning(
+                    "vehicle %s: arming refused (%s): %s",
                     self.vehicle.name,
-                    exc,
-                    why,
-                    wait_s,
-                )
-                await asyncio.sleep(wait_s)
+                    r.failed.reason,
+                    reasons(since),
+                ),
+            )
+
+        machine = Retrying(
+            lambda _n: self.timed(
+                cmd.arm(target_system=self.sysid, target_component=self.track.compid)
+            ),
+            COMMANDS.until(deadline_s),
+            retryable=not_ready,
+        )
+        try:
+            await self.run(machine, command=True, on_retry=refused)
+        except CommandError as exc:
+            await asyncio.sleep(0.2)  # the reasons follow the refusal
+            raise CommandError(
+                f"vehicle {self.vehicle.name}: arming refused {machine.attempts} times ({exc}); "
+                f"the autopilot says: {reasons(t0[0])}"
+            ) from exc
+        finally:
+            self.arm_attempts += machine.attempts
 
     async def launch(self, deadline_s: float) -> None:
         """The autopilot's launch sequence (ArduCopter: GUIDED, arm, AUTO, MISSION_START; PX4:
@@ -315,7 +362,7 @@ class VehicleControl:
                         await self.set_mode(FlightRole.MISSION)
                     elif step is LaunchStep.MISSION_START:
                         await self.command(
-                            cmd.mission_start(
+                            lambda: cmd.mission_start(
                                 target_system=self.sysid, target_component=self.track.compid
                             )
                         )
@@ -331,7 +378,7 @@ class VehicleControl:
         item (or a mode change back to AUTO) would otherwise leave the vehicle at another speed."""
         try:
             await self.command(
-                cmd.CommandLong(
+                lambda: cmd.CommandLong(
                     mavlink2.MAV_CMD_DO_CHANGE_SPEED,
                     [1, float(speed_mps), -1, 0],
                     target_system=self.sysid,
@@ -347,15 +394,22 @@ class VehicleControl:
         """The autopilot's fence parameters (ArduPilot: FENCE_TYPE polygons and circles only, so
         no home circle, then FENCE_ENABLE=1), each confirmed by its echo and then read back."""
         wanted = self.autopilot.fence_params(altitude_max_m=alt_max_m)
+        compid = self.track.compid
         for p in wanted:
-            await self.run(
-                ParamSet(
-                    p.name, p.value, target_system=self.sysid, target_component=self.track.compid
-                )
+            await self.retrying(
+                functools.partial(
+                    ParamSet, p.name, p.value, target_system=self.sysid, target_component=compid
+                ),
+                PARAMS,
+                f"setting {p.name}",
             )
         for p in wanted:
-            got = await self.run(
-                ParamRead(p.name, target_system=self.sysid, target_component=self.track.compid)
+            got = await self.retrying(
+                functools.partial(
+                    ParamRead, p.name, target_system=self.sysid, target_component=compid
+                ),
+                PARAMS,
+                f"reading {p.name}",
             )
             if abs(float(got) - p.value) > 1e-3:
                 raise MissionTransferError(

@@ -3,7 +3,9 @@
 A machine is driven by three calls, each returning a list of events:
 ``start(now)``, ``receive(msg, now)`` (a decoded pymavlink message) and ``on_timer(now)`` (called at or
 after ``deadline()``). Events are ``Send(message)`` (a pymavlink message object to encode and send),
-``Done(value)`` and ``Failed(reason, result)``. After Done or Failed, ``finished`` is true and the
+``Done(value)`` and ``Failed(reason, result)``; a machine that tries again by itself
+(``mavlink/retry.py``) also says ``Retry(failed, delay_s, attempt)`` so its driver can tell the
+operator why (the driver needs not act on it). After Done or Failed, ``finished`` is true and the
 machine ignores further input. Time is seconds on any monotonic clock the caller chooses.
 """
 
@@ -29,7 +31,14 @@ class Failed:
     result: int | None = None  # MAV_MISSION_RESULT or MAV_RESULT when the peer gave one
 
 
-Event = Send | Done | Failed
+@dataclass(frozen=True)
+class Retry:
+    failed: Failed  # why the attempt that just ended failed
+    delay_s: float  # the next attempt starts this long after
+    attempt: int  # the number of the attempt that failed (1 = the first)
+
+
+Event = Send | Done | Failed | Retry
 
 
 class Machine(Protocol):

@@ -1,14 +1,22 @@
-"""PURE sans-IO upload-then-verify: the transfer the daemon should run after every plan change.
+"""PURE sans-IO upload-then-verify: the one transfer the daemon runs for every mission, fence and
+rally change (``daemon/vehicle.py`` drives it on the event loop; the tests in virtual time).
 
-``VerifiedUpload`` composes ``MissionUpload`` and ``MissionDownload`` (same Machine contract):
+One attempt (:class:`VerifiedAttempt`) composes ``MissionUpload`` and ``MissionDownload`` (same
+``protocol.Machine`` contract, both timed by the link's round trip when given an ``RttEstimator``):
 
-1. upload; an ACCEPTED ack with a non-zero ``opaque_id`` is the vehicle's own proof (PX4) -> Done;
-2. otherwise download and compare with ``items_match`` (ArduPilot leaves opaque ids at 0);
+1. upload; an ACCEPTED ack with a non-zero ``opaque_id`` is the vehicle's own proof: taken as it
+   is (``IdProof.ACK``), or only once its MISSION_CURRENT streams that id for this mission type
+   (``IdProof.STREAM``, what the daemon asks of a vehicle seen streaming ids; PX4 and the
+   simulator do), falling back to a download when that does not come within ``id_confirm_s``;
+2. otherwise (ArduPilot leaves opaque ids at 0, or ``IdProof.DOWNLOAD``) download and compare
+   with ``items_match`` (ArduPilot's frame and home-item quirks included);
 3. an upload that timed out after every item went out (the final ACK lost: MAVSDK's server, for
-   one, does not answer a repeated last item) is also checked by download before anything is
-   re-sent (docs/mavlink.md);
-4. a timeout, OPERATION_CANCELLED or a mismatch retries the whole upload up to ``attempts``
-   times; an explicit refusal (DENIED, NO_SPACE, UNSUPPORTED_FRAME, ...) fails at once.
+   one, does not answer a repeated last item) is checked by download before anything is re-sent
+   (docs/mavlink.md).
+
+:class:`VerifiedUpload` runs attempts under the one retry policy (``mavlink/retry.py``): a
+timeout, OPERATION_CANCELLED, a mismatch or a failed verification download is tried again after
+the policy's backoff; an explicit refusal (DENIED, NO_SPACE, UNSUPPORTED_FRAME, ...) fails at once.
 
 Done(value=VerifiedUploadResult).
 """
@@ -17,11 +25,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import Enum
 from typing import Any
 
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
 from gcs_planner.mavlink.items import MissionItem
+from gcs_planner.mavlink.link_quality import RttEstimator
 from gcs_planner.mavlink.protocol import Done, Event, Failed
+from gcs_planner.mavlink.retry import UPLOADS, Retrying, RetryPolicy
 from gcs_planner.mavlink.transfer import (
     MAV_MISSION_OPERATION_CANCELLED,
     DownloadResult,
@@ -30,137 +41,209 @@ from gcs_planner.mavlink.transfer import (
 )
 from gcs_planner.mavlink.verify import items_match
 
+# MISSION_CURRENT's opaque-id field of each mission type (MISSION, FENCE, RALLY)
+ID_FIELD = {0: "mission_id", 1: "fence_id", 2: "rally_points_id"}
+
+
+class IdProof(Enum):
+    ACK = "ack"  # a non-zero opaque id in the ACK proves the upload
+    STREAM = "stream"  # ... once MISSION_CURRENT reports the same id
+    DOWNLOAD = "download"  # always download and compare
+
+
+class VerifiedBy(Enum):
+    OPAQUE_ID = "opaque_id"
+    DOWNLOAD = "download"
+
 
 @dataclass(frozen=True)
 class VerifiedUploadResult:
     opaque_id: int  # 0 when the vehicle gives none
-    verified_by: str  # "opaque_id" or "download"
+    verified_by: VerifiedBy
     attempts: int  # uploads started
     stored: list[MissionItem] = field(default_factory=list)  # what the download returned
 
 
-class VerifiedUpload:
+class Stage(Enum):
+    UPLOAD = "upload"
+    CONFIRM_ID = "confirm id"
+    DOWNLOAD = "download"
+
+
+class VerifiedAttempt:
+    """One upload and its verification. ``retryable`` says, once it failed, whether another
+    attempt could succeed."""
+
     def __init__(
         self,
         items: Sequence[MissionItem],
         *,
         target_system: int,
         autopilot: str,
+        attempt: int = 1,
         target_component: int = 1,
         mission_type: int = 0,
-        attempts: int = 3,
+        id_proof: IdProof = IdProof.ACK,
+        id_confirm_s: float = 2.0,
         handshake_timeout_s: float = 1.5,
         item_timeout_s: float = 1.0,
         max_retries: int = 5,
         download_item_timeout_s: float = 0.25,
         download_max_retries: int = 20,
         gcs_system: int | None = GCS_SYSTEM_ID,
+        rtt: RttEstimator | None = None,
     ) -> None:
         self.items = list(items)
         self.target_system = target_system
-        self.target_component = target_component
         self.mission_type = mission_type
         self.autopilot = autopilot
-        self.attempts = attempts
+        self.attempt = attempt
+        self.id_proof = id_proof
+        self.id_confirm_s = id_confirm_s
         common: dict[str, Any] = dict(
             target_system=target_system,
             target_component=target_component,
             mission_type=mission_type,
             gcs_system=gcs_system,
+            rtt=rtt,
         )
-        self._kw: dict[str, Any] = dict(
-            common,
-            handshake_timeout_s=handshake_timeout_s,
-            item_timeout_s=item_timeout_s,
-            max_retries=max_retries,
-        )
-        self._download_kw: dict[str, Any] = dict(
+        self._download_kw = dict(
             common, item_timeout_s=download_item_timeout_s, max_retries=download_max_retries
         )
         self.finished = False
-        self.result: Done | Failed | None = None
-        self.uploads_started = 0
-        self.stage = "upload"
-        self.problems: list[str] = []  # of the last verification
-        self._opaque_id = 0
-        self._sub: MissionUpload | MissionDownload = MissionUpload(self.items, **self._kw)
+        self.retryable = False
+        self.stage = Stage.UPLOAD
+        self.problems: list[str] = []  # of the verification
+        self.opaque_id = 0
+        self._id_deadline: float | None = None
+        self._sub: MissionUpload | MissionDownload = MissionUpload(
+            self.items,
+            handshake_timeout_s=handshake_timeout_s,
+            item_timeout_s=item_timeout_s,
+            max_retries=max_retries,
+            **common,
+        )
 
     def deadline(self) -> float | None:
-        return None if self.finished else self._sub.deadline()
+        if self.finished:
+            return None
+        if self.stage is Stage.CONFIRM_ID:
+            return self._id_deadline
+        return self._sub.deadline()
 
     def start(self, now: float) -> list[Event]:
-        return self._start_upload(now)
+        return self._handle(self._sub.start(now), now)
 
     def receive(self, msg: Any, now: float) -> list[Event]:
         if self.finished:
             return []
+        if self.stage is Stage.CONFIRM_ID:
+            return self._confirm(msg)
         return self._handle(self._sub.receive(msg, now), now)
 
     def on_timer(self, now: float) -> list[Event]:
         if self.finished:
             return []
+        if self.stage is Stage.CONFIRM_ID:
+            if self._id_deadline is not None and now >= self._id_deadline:
+                return self._start_download(now)  # the id was not streamed back: compare items
+            return []
         return self._handle(self._sub.on_timer(now), now)
 
-    def _start_upload(self, now: float) -> list[Event]:
-        self.uploads_started += 1
-        self.stage = "upload"
-        self._sub = MissionUpload(self.items, **self._kw)
-        return self._handle(self._sub.start(now), now)
+    # -- stages -------------------------------------------------------------------------------
+    def _confirm(self, msg: Any) -> list[Event]:
+        if msg.get_type() != "MISSION_CURRENT" or msg.get_srcSystem() != self.target_system:
+            return []
+        if int(getattr(msg, ID_FIELD.get(self.mission_type, ""), 0) or 0) != self.opaque_id:
+            return []
+        return self._done(VerifiedBy.OPAQUE_ID, [])
 
     def _start_download(self, now: float) -> list[Event]:
-        self.stage = "download"
+        self.stage = Stage.DOWNLOAD
         self._sub = MissionDownload(**self._download_kw)
         return self._handle(self._sub.start(now), now)
 
-    def _finish(self, event: Done | Failed) -> list[Event]:
+    def _done(self, by: VerifiedBy, stored: list[MissionItem]) -> list[Event]:
         self.finished = True
-        self.result = event
-        return [event]
+        return [Done(VerifiedUploadResult(self.opaque_id, by, self.attempt, stored))]
 
-    def _retry_or_fail(self, now: float, reason: str, result: int | None) -> list[Event]:
-        if self.uploads_started < self.attempts:
-            return self._start_upload(now)
-        return self._finish(Failed(f"{reason} (after {self.uploads_started} uploads)", result))
+    def _fail(self, reason: str, result: int | None, retryable: bool) -> list[Event]:
+        self.finished, self.retryable = True, retryable
+        return [Failed(reason, result)]
 
     def _handle(self, events: list[Event], now: float) -> list[Event]:
         out: list[Event] = []
         for ev in events:
             if isinstance(ev, Done):
-                out += self._on_done(ev, now)
-            elif isinstance(ev, Failed):
-                out += self._on_failed(ev, now)
-            else:
-                out.append(ev)
+                return [*out, *self._on_done(ev, now)]
+            if isinstance(ev, Failed):
+                return [*out, *self._on_failed(ev, now)]
+            out.append(ev)
         return out
 
     def _on_done(self, ev: Done, now: float) -> list[Event]:
-        if self.stage == "upload":
-            self._opaque_id = int(ev.value or 0)
-            if self._opaque_id:
-                return self._finish(
-                    Done(VerifiedUploadResult(self._opaque_id, "opaque_id", self.uploads_started))
-                )
+        if self.stage is Stage.UPLOAD:
+            self.opaque_id = int(ev.value or 0)
+            if self.opaque_id and self.id_proof is IdProof.ACK:
+                return self._done(VerifiedBy.OPAQUE_ID, [])
+            if self.opaque_id and self.id_proof is IdProof.STREAM:
+                self.stage, self._id_deadline = Stage.CONFIRM_ID, now + self.id_confirm_s
+                return []
             return self._start_download(now)
         assert isinstance(ev.value, DownloadResult)
         self.problems = items_match(self.items, ev.value.items, autopilot=self.autopilot)
         if not self.problems:
-            return self._finish(
-                Done(
-                    VerifiedUploadResult(
-                        self._opaque_id, "download", self.uploads_started, list(ev.value.items)
-                    )
-                )
-            )
+            return self._done(VerifiedBy.DOWNLOAD, list(ev.value.items))
         shown = "; ".join(self.problems[:3]) + (" ..." if len(self.problems) > 3 else "")
-        return self._retry_or_fail(now, f"vehicle stored a different mission: {shown}", None)
+        return self._fail(f"vehicle stored a different mission: {shown}", None, True)
 
     def _on_failed(self, ev: Failed, now: float) -> list[Event]:
-        if self.stage == "upload":
+        if self.stage is Stage.UPLOAD:
             sub = self._sub
             assert isinstance(sub, MissionUpload)
             if ev.result is None and sub.all_items_sent:
                 return self._start_download(now)  # the final ACK may just have been lost
-            if ev.result is None or ev.result == MAV_MISSION_OPERATION_CANCELLED:
-                return self._retry_or_fail(now, ev.reason, ev.result)
-            return self._finish(ev)
-        return self._retry_or_fail(now, f"verification download failed: {ev.reason}", ev.result)
+            retry = ev.result is None or ev.result == MAV_MISSION_OPERATION_CANCELLED
+            return self._fail(ev.reason, ev.result, retry)
+        return self._fail(f"verification download failed: {ev.reason}", ev.result, True)
+
+
+class VerifiedUpload(Retrying):
+    """Verified attempts under ``policy`` (default ``retry.UPLOADS``); keyword arguments as for
+    :class:`VerifiedAttempt`."""
+
+    def __init__(
+        self,
+        items: Sequence[MissionItem],
+        *,
+        target_system: int,
+        autopilot: str,
+        policy: RetryPolicy = UPLOADS,
+        **kw: Any,
+    ) -> None:
+        self.items = list(items)
+        self.mission_type = int(kw.get("mission_type", 0))
+        super().__init__(
+            lambda n: VerifiedAttempt(
+                self.items, target_system=target_system, autopilot=autopilot, attempt=n, **kw
+            ),
+            policy,
+            retryable=lambda failed, attempt: bool(attempt.retryable),
+        )
+
+    @property
+    def uploads_started(self) -> int:
+        return self.attempts
+
+    @property
+    def stage(self) -> Stage:
+        return self.current.stage if self.current is not None else Stage.UPLOAD
+
+    @property
+    def problems(self) -> list[str]:
+        return list(self.current.problems) if self.current is not None else []
+
+    @property
+    def all_items_sent(self) -> bool:
+        sub = getattr(self.current, "_sub", None)
+        return isinstance(sub, MissionUpload) and sub.all_items_sent

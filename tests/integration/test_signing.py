@@ -23,6 +23,7 @@ from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.mavlink.items import mission_items_from_waypoints
+from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.mavlink.signing import key_from_text, sign_frame, timestamp_from_unix
 from gcs_planner.mission import load
 from gcs_planner.mission.model import Vehicle
@@ -180,7 +181,7 @@ async def _sim_upload(vehicle_key: bytes) -> tuple[bool, int]:
         wps = np.array([[0.0, 0, 0], [0, 0, 20], [100, 0, 20]])
         items = mission_items_from_waypoints(wps, 8.0, v, ORIGIN, takeoff=True)
         vc = VehicleControl(v, reg.tracks[1], hub, reg)
-        await vc.upload_with_retries(items, attempts=1)
+        await vc.upload_verified(items, policy=UPLOADS.with_attempts(1))
         stored = sim.vehicles[1].store.items(0)
         ok = [(i.command, i.x, i.y) for i in stored[1:]] == [
             (i.command, i.x, i.y) for i in items[1:]

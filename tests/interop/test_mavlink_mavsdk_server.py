@@ -21,7 +21,7 @@ from gcs_planner.mavlink.codec import Codec, heartbeat
 from gcs_planner.mavlink.items import mission_items_from_waypoints
 from gcs_planner.mavlink.protocol import Done, Failed, Send
 from gcs_planner.mavlink.transfer import DownloadResult, MissionDownload, MissionUpload, SetCurrent
-from gcs_planner.mavlink.verified_upload import VerifiedUpload
+from gcs_planner.mavlink.verified_upload import VerifiedBy, VerifiedUpload
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.world.geodesy import Origin
@@ -159,5 +159,5 @@ def test_verified_upload_with_loss(vehicle_factory: Any) -> None:
         )
         res = veh.run(vu)
         assert isinstance(res, Done), (seed, res)
-        assert res.value.verified_by == "download"
+        assert res.value.verified_by is VerifiedBy.DOWNLOAD
         assert items_match(items, res.value.stored, autopilot="px4") == []

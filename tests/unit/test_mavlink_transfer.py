@@ -18,6 +18,7 @@ from virtual_link import VEHICLE, Link
 from gcs_planner.mavlink.codec import Codec
 from gcs_planner.mavlink.items import MissionItem
 from gcs_planner.mavlink.protocol import Done, Failed, Send
+from gcs_planner.mavlink.retry import RetryPolicy
 from gcs_planner.mavlink.transfer import (
     DownloadResult,
     MissionClear,
@@ -25,7 +26,7 @@ from gcs_planner.mavlink.transfer import (
     MissionUpload,
     SetCurrent,
 )
-from gcs_planner.mavlink.verified_upload import VerifiedUpload, VerifiedUploadResult
+from gcs_planner.mavlink.verified_upload import VerifiedBy, VerifiedUpload, VerifiedUploadResult
 
 
 def make_items(n: int, mission_type: int = 0) -> list[MissionItem]:
@@ -551,7 +552,10 @@ def test_verified_upload_under_loss() -> None:
         vu = VerifiedUpload(items, target_system=VEHICLE, autopilot="px4")
         res, _ = link.run(vu, veh)
         assert isinstance(res, Done), (seed, res)
-        assert isinstance(res.value, VerifiedUploadResult) and res.value.verified_by == "download"
+        assert (
+            isinstance(res.value, VerifiedUploadResult)
+            and res.value.verified_by is VerifiedBy.DOWNLOAD
+        )
         assert same_items(veh.stores[0], items) and same_items(res.value.stored, items)
 
 
@@ -576,7 +580,7 @@ def test_verified_upload_recovers_lost_final_ack_by_download() -> None:
     link = DropFinalAck(random.Random(0))
     vu = VerifiedUpload(items, target_system=VEHICLE, autopilot="px4")
     res, _ = link.run(vu, veh)
-    assert isinstance(res, Done) and res.value.verified_by == "download"
+    assert isinstance(res, Done) and res.value.verified_by is VerifiedBy.DOWNLOAD
     assert vu.uploads_started == 1 and veh.completed_uploads == 1  # nothing was uploaded twice
 
 
@@ -609,7 +613,9 @@ def test_verified_upload_with_ardupilot_download_quirks() -> None:
 
 def test_verified_upload_mismatch_retries_then_fails() -> None:
     veh = FakeVehicle(mangle_z_m=1.0)
-    vu = VerifiedUpload(make_items(3), target_system=VEHICLE, autopilot="px4", attempts=2)
+    vu = VerifiedUpload(
+        make_items(3), target_system=VEHICLE, autopilot="px4", policy=RetryPolicy(attempts=2)
+    )
     res, _ = Link(random.Random(0)).run(vu, veh)
     assert (
         isinstance(res, Failed) and "different mission" in res.reason and "altitude" in res.reason
