@@ -63,6 +63,7 @@ class LinkStats:
     tx_packets: int = 0
     tx_dropped: int = 0
     connects: int = 0
+    connect_failures: int = 0  # TCP connection attempts that failed (refused, unreachable)
     rx_foreign: int = 0  # frames of a known system id from an address it is not pinned to
     rx_rejected_signature: int = 0  # unsigned, badly signed or replayed frames dropped
 
@@ -276,17 +277,34 @@ class TcpLink(Link):
         self._task = asyncio.create_task(self._run(), name=f"tcp {self.url}")
 
     async def _run(self) -> None:
+        refused = 0  # connection attempts failed in a row
         while not self._closing:
             try:
                 reader, writer = await asyncio.open_connection(self.host, self.port)
             except OSError as exc:
-                log.debug("%s: connect failed: %s", self.url, exc)
+                refused += 1
+                self.stats.connect_failures += 1
+                # the operator must see at once that nothing answers there (a wrong port, the
+                # vehicle or SITL not up yet); repeats of the same failure only at debug level
+                log.log(
+                    logging.WARNING if refused == 1 else logging.DEBUG,
+                    "link %s: cannot connect to %s:%d (%s); retrying every %g s",
+                    self.url,
+                    self.host,
+                    self.port,
+                    exc.strerror or exc,
+                    self.retry_s,
+                )
                 await asyncio.sleep(self.retry_s)
                 continue
             self._writer = writer
             self._codecs.clear()  # a new stream: no half frame from the old one
             self.stats.connects += 1
-            log.info("link %s connected", self.url)
+            if refused:
+                log.info("link %s connected after %d failed attempts", self.url, refused)
+            else:
+                log.info("link %s connected", self.url)
+            refused = 0
             try:
                 while True:
                     data = await reader.read(65536)

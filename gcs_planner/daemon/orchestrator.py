@@ -34,6 +34,7 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
 from gcs_planner.daemon.controller import ControllerMixin
+from gcs_planner.daemon.flown_tracks import FlownTracks
 from gcs_planner.daemon.forward import Forwarder
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.persistence import JournalMixin
@@ -98,6 +99,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.trajectories: dict[int, list[tuple[float, float, float, float]]] = {
             v.sysid: [] for v in mission.vehicles
         }
+        self.flown_tracks = FlownTracks(self.journal.dir)  # the trajectories, across restarts
         self.vehicles = {
             v.sysid: VehicleControl(
                 v,
@@ -198,6 +200,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         await self.registry.close()
         await self.hub.close()
         self.pool.close()
+        self.flown_tracks.close()
         self.journal.unlock()
         log.info("stopped; state in %s", self.journal.dir)
 
@@ -235,6 +238,12 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
 
     async def _main(self) -> None:
         restored = self.restore()
+        if restored:
+            # what was flown before the restart stays in the report
+            for s, before in self.flown_tracks.load(set(self.vehicles)).items():
+                self.trajectories[s][:0] = before
+        else:
+            self.flown_tracks.reset()
         if restored and self.clock.launched:
             for vc in self.vehicles.values():
                 vc.lifecycle.resumed_in_flight()  # its first telemetry says landed or flying
@@ -398,6 +407,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         traj = self.trajectories[sysid]
         if not traj or t - traj[-1][0] >= 0.2:
             traj.append((t, float(p[0]), float(p[1]), float(p[2])))
+            self.flown_tracks.append(sysid, traj[-1])
         hit = self.zone_check.inside(p, t)
         if hit and not vc.arrived:
             if not vc.entered_no_fly_zone:

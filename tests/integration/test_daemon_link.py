@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import logging
 import socket
 from collections.abc import Callable
 
@@ -211,6 +212,46 @@ def test_tcp_link_reconnects() -> None:
             await hub.close()
             server.close()
             await server.wait_closed()
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_refused_tcp_link_is_logged_at_the_default_level_with_address_and_retry() -> None:
+    """Nothing listening at the address: the operator sees it at once (WARNING, not -vv), once,
+    with the address and the retry; when a server comes up there, the link connects."""
+
+    async def main() -> None:
+        records: list[logging.LogRecord] = []
+        handler = logging.Handler(logging.DEBUG)
+        handler.emit = records.append  # type: ignore[method-assign]
+        logger = logging.getLogger("gcs_planner.daemon.link")
+        logger.addHandler(handler)
+        old_level = logger.level
+        logger.setLevel(logging.DEBUG)
+        with socket.socket() as s:  # a port nothing listens on (bound, then closed)
+            s.bind(("127.0.0.1", 0))
+            port = s.getsockname()[1]
+        hub = LinkHub()
+        link = await hub.add(f"tcp:127.0.0.1:{port}")
+        link.retry_s = 0.05
+        server = None
+        try:
+            await until(lambda: link.stats.connect_failures >= 3, timeout_s=5.0)
+            warned = [r for r in records if r.levelno >= logging.WARNING]
+            assert len(warned) == 1, [r.getMessage() for r in warned]
+            text = warned[0].getMessage()
+            assert f"127.0.0.1:{port}" in text and "retrying every 0.05 s" in text, text
+            server = await asyncio.start_server(lambda r, w: None, "127.0.0.1", port)
+            await until(lambda: link.stats.connects == 1, timeout_s=5.0)
+            assert any("connected after" in r.getMessage() for r in records)
+        finally:
+            logger.removeHandler(handler)
+            logger.setLevel(old_level)
+            await hub.close()
+            if server is not None:
+                server.close()
+                await server.wait_closed()
 
     asyncio.run(main())
 

@@ -377,6 +377,9 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
     for v in report["vehicles"]:
         assert v["arrived"], report
         assert v["uploads"] == 1, v  # the restarted daemon found its mission on board: no re-upload
+        # the report covers the flight before the kill too (tracks kept in the state dir): the
+        # whole planned path was flown, not only the part after mission time 60 s
+        assert v["flown_length_m"] >= 0.9 * v["path_length_m"], v
     journal = json.loads((state / "state.json").read_text())
     assert [z["name"] for z in journal["zones"]] == ["keep"]
     assert all(s >= 1 for s in seq_before.values())
