@@ -15,6 +15,12 @@ Before ``launch`` every vehicle must be ready to arm (SYS_STATUS pre-arm bit, EK
 backoff. Only breaches of the daemon's own zones are replanned around (``supervisor.breach``); a
 reboot is told from a link loss by the boot clock; a vehicle that came down away from its goal is
 never launched again without an operator's confirmation (``POST /vehicles/{sysid}/relaunch``).
+
+Those per-vehicle decisions are made by each vehicle's pure supervisor
+(``supervisor.vehicle_mission``, ``VehicleControl.mission_state``): ``_on_vehicle_event``,
+``_check_arrival`` and the uploads turn what happens into its typed events (``_feed``), and
+``_execute`` carries out the commands it answers (resync, hold, retry an upload, replan around a
+breach, ask the operator, record an arrival); ``_supervise`` fires its timers.
 """
 
 from __future__ import annotations
@@ -51,6 +57,7 @@ from gcs_planner.mavlink.items import (
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor import breach
+from gcs_planner.supervisor import vehicle_mission as vm
 from gcs_planner.supervisor.lifecycle import LaunchRefused, Observation, Phase
 from gcs_planner.world.model import NoFlyZone
 
@@ -246,7 +253,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             self.flown_tracks.reset()
         if restored and self.clock.launched:
             for vc in self.vehicles.values():
-                vc.lifecycle.resumed_in_flight()  # its first telemetry says landed or flying
+                # its first telemetry says landed (arrived or away) or flying
+                vc.mission_state.handle(vm.Resumed(time.monotonic()))
         if not restored:
             self.phase = "planning"
             t0 = time.monotonic()
@@ -284,6 +292,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     in_flight=False,
                 )
         self.phase = "uploading"
+        for vc in self.vehicles.values():  # from now on a vehicle back or rebooted is resynced
+            vc.mission_state.handle(vm.Syncing(time.monotonic()))
         await asyncio.gather(
             *(self._sync(vc) for vc in self.vehicles.values() if vc.track.connected)
         )
@@ -431,25 +441,60 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         p, g = t.position_m, vc.vehicle.goal_m
         assert p is not None  # checked on entry
         on_ground = t.landed_state == 1 if t.landed_state else float(p[2]) < ON_GROUND_BELOW_M
-        before = vc.lifecycle.phase
-        after = vc.lifecycle.observe(
-            Observation(
-                armed=t.armed,
-                on_ground=on_ground,
-                near_goal=float(np.hypot(p[0] - g[0], p[1] - g[1])) < self.cfg.landed_near_goal_m,
-                reached_goal=reached,
-            )
+        seen = Observation(
+            armed=t.armed,
+            on_ground=on_ground,
+            near_goal=float(np.hypot(p[0] - g[0], p[1] - g[1])) < self.cfg.landed_near_goal_m,
+            reached_goal=reached,
         )
-        if after is before:
-            return
-        if after is Phase.ARRIVED:
-            vc.arrival_time_s = round(self.mission_time_s(), 2)
-            vc.state = "arrived"
-            log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
-            self._event_record("arrival", affected=[vc.sysid], landed=not t.armed)
-            self.save()
-        elif after is Phase.LANDED_AWAY:
-            self._landed_away(vc)
+        self._feed(vc, vm.Observed(time.monotonic(), seen))
+
+    # -- the vehicles' pure supervisors (supervisor.vehicle_mission) ---------------------------
+    def _feed(self, vc: VehicleControl, ev: vm.Event) -> list[vm.Command]:
+        """One typed event into the vehicle's supervisor; its commands are carried out here
+        (the asynchronous ones queued or started as tasks) and returned."""
+        cmds = vc.mission_state.handle(ev)
+        self._execute(vc, cmds)
+        return cmds
+
+    def _execute(self, vc: VehicleControl, cmds: list[vm.Command]) -> None:
+        for c in cmds:
+            if isinstance(c, vm.Resync):
+                if self.phase in ("starting", "planning", "connecting"):
+                    continue  # the team's own uploads come next
+                source = "reboot" if c.reason is vm.ResyncReason.REBOOT else "vehicle"
+                self._queue(DaemonEvent("resync", sysid=vc.sysid, source=source))
+            elif isinstance(c, vm.ReplanBreach):
+                log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
+                self._queue(DaemonEvent("fence_breach", sysid=vc.sysid, source="vehicle"))
+            elif isinstance(c, vm.NeedsOperator):
+                self._landed_away(vc)
+            elif isinstance(c, vm.Arrived):
+                vc.arrival_time_s = round(self.mission_time_s(), 2)
+                vc.state = "arrived"
+                log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
+                self._event_record("arrival", affected=[vc.sysid], landed=not vc.track.armed)
+                self.save()
+            elif isinstance(c, vm.RetryUpload):
+                fm = vc.wanted
+                if fm is not None and fm.serial == c.serial and vc.mission is not fm:
+                    self._tasks.append(asyncio.create_task(self._apply(vc, fm)))
+            elif isinstance(c, vm.Hold):
+                self._tasks.append(asyncio.create_task(self._hold_quietly(vc)))
+            # ForeignBreach is reported by _on_breach, which knows the fence's words
+
+    async def _hold_quietly(self, vc: VehicleControl) -> None:
+        with contextlib.suppress(GcsPlannerError):
+            await vc.hold()
+            log.warning("vehicle %s told to hold", vc.vehicle.name)
+
+    def _supervise(self) -> None:
+        """Timers of the vehicles' supervisors (upload retries)."""
+        now = time.monotonic()
+        for vc in self.vehicles.values():
+            due = vc.mission_state.deadline()
+            if due is not None and now >= due:
+                self._execute(vc, vc.mission_state.on_timer(now))
 
     def _landed_away(self, vc: VehicleControl) -> None:
         vc.state = "on the ground: needs confirmation"
@@ -472,27 +517,25 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             return
         if kind in ("current", "reached", "armed"):
             self._check_arrival(vc)
+        now = time.monotonic()
         if kind == "mission_lost":
             vc.mission = None
-            if self.phase in ("flying", "ready"):
-                self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
-        elif kind == "back" and self.phase not in ("starting", "planning", "connecting"):
-            self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
-        elif kind == "discovered" and self.phase in ("flying", "ready"):
-            self._queue(DaemonEvent("resync", sysid=t.sysid, source="vehicle"))
+            self._feed(vc, vm.MissionLost(now))
+        elif kind == "back":
+            self._feed(vc, vm.LinkBack(now))
+        elif kind == "lost":
+            self._feed(vc, vm.LinkLost(now))
+        elif kind == "discovered":
+            self._feed(vc, vm.Discovered(now))
         elif kind == "rebooted":
             self.clock.rebase(t.sysid, t.time_boot_ms / 1000.0, self.mission_time_s())
             vc.mission = None  # whatever it holds now, it is not what we verified
             vc.fence_rev = -1
             vc.fence_enabled = False
             p = t.position_m
-            before = vc.lifecycle.phase
-            vc.lifecycle.rebooted(on_ground=not t.armed or p is None or p[2] < ON_GROUND_BELOW_M)
             self._event_record("reboot", affected=[t.sysid])
-            if vc.lifecycle.phase is Phase.LANDED_AWAY and before is not Phase.LANDED_AWAY:
-                self._landed_away(vc)
-            if self.phase in ("flying", "ready"):
-                self._queue(DaemonEvent("resync", sysid=t.sysid, source="reboot"))
+            on_ground = not t.armed or p is None or p[2] < ON_GROUND_BELOW_M
+            self._feed(vc, vm.Rebooted(now, on_ground=on_ground))
         elif kind == "fence_breach":
             self._on_breach(vc, int(info.get("breach_type", 0)))
         elif (
@@ -519,22 +562,19 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         dist = None if t.position_m is None else self.zone_check.distance_m(t.position_m)
         near = self.mission.planner.no_fly_margin_m + 15.0
         kind = breach.classify(breach_type, recent, dist, near)
-        if kind is not breach.BreachKind.OWN_ZONE:
-            self.foreign_breaches += 1
-            log.error(
-                "vehicle %s breached a fence that is not one of our zones (%s; %s): not replanning",
-                vc.vehicle.name,
-                kind.value,
-                recent or f"breach_type {breach_type}",
-            )
-            self._event_record(
-                "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
-            )
-            return
-        if not vc.breach_pending:
-            log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
-            vc.breach_pending = True  # one replan per breach, however many ways it is reported
-            self._queue(DaemonEvent("fence_breach", sysid=t.sysid, source="vehicle"))
+        for c in self._feed(vc, vm.BreachReported(time.monotonic(), kind)):
+            if isinstance(c, vm.ForeignBreach):
+                self.foreign_breaches += 1
+                log.error(
+                    "vehicle %s breached a fence that is not one of our zones (%s; %s): "
+                    "not replanning",
+                    vc.vehicle.name,
+                    kind.value,
+                    recent or f"breach_type {breach_type}",
+                )
+                self._event_record(
+                    "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
+                )
 
     def _queue(self, ev: DaemonEvent) -> None:
         if ev.at_s is None:
@@ -553,6 +593,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
     async def _scheduler(self) -> None:
         while True:
             await asyncio.sleep(0.05)
+            self._supervise()
             if not self.clock.launched or self.phase != "flying":
                 continue
             now = self.mission_time_s()
@@ -642,7 +683,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     vc.held = True  # the fence stopped it: resume once the new mission is on board
                 return await self._replan(ev, zone, force=[vc.sysid])
             finally:
-                vc.breach_pending = False
+                vc.mission_state.handle(vm.BreachHandled(time.monotonic()))
         if ev.kind == "replan":
             zones = [z for z, _ in self.zones]
             if not zones:

@@ -4,8 +4,9 @@
 vehicle back from a link loss), and never re-flies a finished leg: a vehicle that is flying (or
 rebooted mid-mission) gets only what is left of its path from where it is. ``_apply`` uploads with
 retries, makes the first new waypoint current in flight (confirmed through MISSION_CURRENT) and
-repeats the speed as a command; when it keeps failing the vehicle is told to hold and the upload
-is retried in the background. Fences go to every vehicle after the missions.
+repeats the speed as a command; when it keeps failing the vehicle's supervisor
+(``supervisor.vehicle_mission``) has it held and retried on the retry policy's backoff. Fences go
+to every vehicle after the missions.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from gcs_planner.mavlink.items import (
 )
 from gcs_planner.mavlink.retry import UPLOADS, RetryPolicy
 from gcs_planner.mavlink.verify import items_match
+from gcs_planner.supervisor import vehicle_mission as vm
 from gcs_planner.supervisor.rejoin import rejoin
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
@@ -67,6 +69,8 @@ class SyncMixin(DaemonState):
                     got = await vc.download()
                 if not items_match(fm.items, got, autopilot=vc.autopilot.name):
                     vc.mission = fm
+                    vc.mission_state.handle(vm.Wanted(time.monotonic(), fm.serial))
+                    vc.mission_state.handle(vm.UploadVerified(time.monotonic(), fm.serial))
                     vc.state = "flying" if self.clock.launched and not vc.arrived else "ready"
                     log.info(
                         "vehicle %s already holds mission revision %d", vc.vehicle.name, fm.rev
@@ -161,10 +165,14 @@ class SyncMixin(DaemonState):
         return FlownMission(rev, items, dense, 1, in_flight=in_flight, speed_mps=speed)
 
     async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool:
+        """Upload ``fm`` (verified) and, in flight, make its first waypoint current; what a
+        failure leads to (hold, a later retry) is the vehicle supervisor's decision."""
         vc.wanted = fm
+        vc.mission_state.handle(vm.Wanted(time.monotonic(), fm.serial))
         async with vc.lock:
             if vc.wanted is not fm:
                 return False  # superseded while waiting for the lock
+            vc.mission_state.handle(vm.UploadStarted(time.monotonic(), fm.serial))
             vc.state = "uploading"
             vc.mission = None
             try:
@@ -180,6 +188,7 @@ class SyncMixin(DaemonState):
                 vc.track.reached.clear()
                 vc.track.last_reached = -1
                 vc.mission = fm
+                vc.mission_state.handle(vm.UploadVerified(time.monotonic(), fm.serial))
                 vc.uploads += 1
                 vc.state = "flying" if self.clock.launched else "ready"
                 log.info(
@@ -195,15 +204,21 @@ class SyncMixin(DaemonState):
                     "vehicle %s: mission revision %d failed: %s", vc.vehicle.name, fm.rev, exc
                 )
                 self._event_record("upload_failed", affected=[vc.sysid], error=str(exc))
-                if self.clock.launched and vc.track.armed and not vc.held:
+                failed = vm.UploadFailed(
+                    time.monotonic(),
+                    fm.serial,
+                    airborne=self.clock.launched and vc.track.armed,
+                    held=vc.held,
+                )
+                # it must not fly on with what it holds: held now; retried on the policy's
+                # backoff by the supervisor's timer (Orchestrator._supervise)
+                if any(isinstance(c, vm.Hold) for c in vc.mission_state.handle(failed)):
                     with contextlib.suppress(GcsPlannerError):
                         await vc.hold()
                         log.warning("vehicle %s told to hold", vc.vehicle.name)
                 ok = False
         if save:
             self.save()
-        if not ok:
-            self._tasks.append(asyncio.create_task(self._retry_later(vc, fm)))
         return ok
 
     async def _timed_apply(self, vc: VehicleControl, fm: FlownMission) -> tuple[bool, float]:
@@ -212,15 +227,6 @@ class SyncMixin(DaemonState):
 
     def _upload_policy(self) -> RetryPolicy:
         return UPLOADS.with_attempts(self.cfg.upload_attempts)
-
-    async def _retry_later(self, vc: VehicleControl, fm: FlownMission) -> None:
-        """The held vehicle keeps wanting its safe mission: a new round of attempts after the
-        policy's longest backoff, for as long as it is wanted and not on board."""
-        while vc.wanted is fm and vc.mission is not fm and not self._stop.is_set():
-            await asyncio.sleep(UPLOADS.delay_s(len(UPLOADS.backoff_s)))
-            if vc.wanted is fm and vc.track.connected:
-                await self._apply(vc, fm)
-                return
 
     async def _upload_fences(self, new_revision: bool = True) -> None:
         zones = [z for z, _ in self.zones]

@@ -13,15 +13,17 @@ under the one retry policy (``mavlink.retry``); arming is the same policy with a
 
 What differs between firmwares (mode numbers, the launch sequence, the hold mode, fence
 parameters, the home placeholder) comes from the vehicle's autopilot personality
-(``gcs_planner.autopilots``); whether it may be launched at all from its lifecycle
-(``supervisor.lifecycle``): a vehicle that came down away from its goal is launched again only
-after an operator confirmed it, and one that arrived never.
+(``gcs_planner.autopilots``); whether it may be launched at all from its lifecycle, which its pure
+supervisor (``mission_state``, ``supervisor.vehicle_mission``) owns with what it should hold: a
+vehicle that came down away from its goal is launched again only after an operator confirmed it,
+and one that arrived never.
 """
 
 from __future__ import annotations
 
 import asyncio
 import functools
+import itertools
 import logging
 import time
 from collections.abc import Callable
@@ -58,6 +60,7 @@ from gcs_planner.mavlink.verified_upload import (
 )
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.supervisor.lifecycle import Lifecycle, Phase
+from gcs_planner.supervisor.vehicle_mission import VehicleMission
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +73,9 @@ UPLOAD_ITEM_TIMEOUT_S, UPLOAD_RETRIES = 0.5, 10
 WAIT_LINK_S = 15.0  # an upload waits this long for a lost link to come back before it starts
 
 
+_serials = itertools.count(1)
+
+
 @dataclass
 class FlownMission:
     """What a vehicle flies (or should): items plus how they map onto the plan's waypoints."""
@@ -80,6 +86,7 @@ class FlownMission:
     wp_offset: int  # NAV_WAYPOINT k flies to waypoints_m[k + wp_offset]
     in_flight: bool = False  # uploaded while flying: make the first waypoint current after upload
     speed_mps: float = 0.0  # the cruise speed its DO_CHANGE_SPEED carries
+    serial: int = field(default_factory=_serials.__next__)  # this mission, for the supervisor
 
     def next_waypoint_index(self, current_seq: int) -> int:
         seqs = waypoint_seqs(self.items)
@@ -117,7 +124,8 @@ class VehicleControl:
     commanded_mode: int | None = None
     held: bool = False
     state: str = "waiting"
-    lifecycle: Lifecycle = field(default_factory=Lifecycle)
+    # its mission state and lifecycle decisions, pure (supervisor.vehicle_mission)
+    mission_state: VehicleMission = field(default_factory=VehicleMission)
     hold_mode_name: str | None = None  # None: the autopilot's own hold mode
     arrival_time_s: float | None = None
     arm_attempts: int = 0
@@ -126,7 +134,6 @@ class VehicleControl:
     zones_entered: set[str] = field(default_factory=set)
     upload_times_s: list[float] = field(default_factory=list)
     fence_enabled: bool = False
-    breach_pending: bool = False
     verified_by_id: int = 0
     verified_by_download: int = 0
     next_wp: int | None = None  # index into next_wp_of.waypoints_m it was last flying to
@@ -139,6 +146,10 @@ class VehicleControl:
     @property
     def autopilot(self) -> Autopilot:
         return self.track.personality
+
+    @property
+    def lifecycle(self) -> Lifecycle:
+        return self.mission_state.lifecycle
 
     @property
     def arrived(self) -> bool:
@@ -452,6 +463,7 @@ class VehicleControl:
         d.update(
             state=self.state,
             lifecycle=self.lifecycle.phase.value,
+            mission_sync=self.mission_state.sync.value,
             needs_confirmation=self.lifecycle.needs_confirmation,
             arm_attempts=self.arm_attempts,
             uploads=self.uploads,
