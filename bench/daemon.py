@@ -193,10 +193,11 @@ async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
         raise SystemExit(why)
     mission = load(str(SMALL))
     fleet = SitlFleet(binary, mission, speedup=speedup)
-    fleet.start()
-    watcher = Watcher(fleet)
-    watcher.start()
+    watcher = None
     try:
+        fleet.start()  # inside the try: a start that fails half way still stops what it started
+        watcher = Watcher(fleet)
+        watcher.start()
         with tempfile.TemporaryDirectory() as state:
             cfg = DaemonConfig(
                 links=[f"tcp:127.0.0.1:{si.port}" for _, si in sorted(fleet.instances.items())],
@@ -213,8 +214,10 @@ async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
         while any(t.armed for t in watcher.tracks.values()) and time.monotonic() < end:
             await asyncio.sleep(0.2)  # let them land and disarm
     finally:
-        watcher.close()
+        if watcher is not None:
+            watcher.close()
         fleet.close()
+    assert watcher is not None
     events = report["events"]
     popups = [e for e in events if e["kind"] == "add_no_fly_zone"]
     arrivals = [v["arrival_time_s"] for v in report["vehicles"]]
@@ -243,17 +246,40 @@ async def main(args: argparse.Namespace) -> None:
         print("\n### 3 ArduCopter SITL copters (speed-up 5), small mission with its pop-up zone\n")
         print(
             "| run | spurious breaches | re-arms | affected | replan latency s | of it planning s "
-            "| arrival spread s | arrival s | entered zones | landed at goals |"
+            "| arrival spread s | arrival s | entered zones | landed at goals | ok |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|:---:|")
+        rows: list[dict[str, Any]] = []
         for i in range(args.repeats):
-            r = await sitl_once(5.0)
+            try:
+                r: dict[str, Any] = dict(await sitl_once(5.0))
+            except Exception as exc:  # a failed flight is a row, and the batch goes on
+                print(f"| {i + 1} | FAILED: {type(exc).__name__}: {exc} |", flush=True)
+                rows.append({"ok": False})
+                continue
+            r["ok"] = (
+                r["breaches"] == 0
+                and r["rearms"] == 0
+                and r["zones"] == 0
+                and bool(r["landed"])
+                and r["spread_s"] >= 0
+            )
+            rows.append(r)
             print(
                 f"| {i + 1} | {r['breaches']} | {r['rearms']} | {r['affected']} | "
                 f"{r['latency_s']:.2f} | {r['planning_s']:.2f} | {r['spread_s']:.2f} | "
                 f"{r['arrival_s']:.1f} | {r['zones']} | "
-                f"{'yes' if r['landed'] else 'NO'} |",
+                f"{'yes' if r['landed'] else 'NO'} | {'yes' if r['ok'] else 'NO'} |",
                 flush=True,
+            )
+        lat = [r["latency_s"] for r in rows if r.get("ok")]
+        rest = [r["latency_s"] - r["planning_s"] for r in rows if r.get("ok")]
+        print(f"\n{sum(bool(r.get('ok')) for r in rows)} of {len(rows)} flights succeeded.")
+        if lat:
+            print(
+                f"Replan latency median {statistics.median(lat):.2f} s (max {max(lat):.2f} s, "
+                f"{sum(x < 0.5 for x in lat)} of {len(lat)} under 0.5 s); without the planning: "
+                f"median {statistics.median(rest):.2f} s, max {max(rest):.2f} s."
             )
         return
     if not args.skip_upload:
