@@ -439,13 +439,16 @@ class VehicleControl:
         out = []
         for name, factor in self.autopilot.vertical_speed_params:
             try:
-                value = await self.run(
-                    ParamRead(
+                value = await self.retrying(
+                    functools.partial(
+                        ParamRead,
                         name,
                         target_system=self.sysid,
                         target_component=self.track.compid,
                         max_retries=2,
-                    )
+                    ),
+                    PARAMS.with_attempts(1),  # optional: an autopilot without them is fine
+                    f"reading {name}",
                 )
             except GcsPlannerError as exc:
                 log.info("vehicle %s: %s unknown (%s)", self.vehicle.name, name, exc)

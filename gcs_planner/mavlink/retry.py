@@ -73,7 +73,10 @@ class RetryPolicy:
 
 UPLOADS = RetryPolicy(attempts=3)  # a verified upload (mission, fence, rally), from the count
 PARAMS = RetryPolicy(attempts=2)  # a parameter set (its machine resends PARAM_SET itself)
-COMMANDS = RetryPolicy(attempts=2)  # a COMMAND_LONG that timed out or was rejected for now
+# A COMMAND_LONG resends itself (on the link's round trip) until ~5 s of silence: one attempt.
+# A second would only make a replan that holds a vehicle whose link is gone wait twice as long
+# before it plans; arming, which is refused until the vehicle is ready, has a time budget.
+COMMANDS = RetryPolicy(attempts=1)
 
 
 def transient(failed: Failed, machine: Any) -> bool:
