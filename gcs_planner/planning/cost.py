@@ -28,6 +28,7 @@ from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
 from gcs_planner.mission.model import Vehicle
+from gcs_planner.planning import kernels
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.encoding import Encoding
 from gcs_planner.planning.field import SlackField
@@ -37,6 +38,8 @@ from gcs_planner.world import sdf
 from gcs_planner.world.query import PrismSet
 
 FloatArray = NDArray[np.float64]
+# the route frame's compiled evaluation (``kernels``); False: numpy everywhere (the reference)
+USE_KERNELS = True
 Stray = tuple[int, NDArray[np.intp], float]  # column (0 start, 1 goal), positions, stray (m)
 
 
@@ -154,6 +157,11 @@ class PathCost:
         self._memo: dict[bytes, tuple[float, int]] = {}  # pigeon -> (cost, call number)
         self._memo_log: deque[tuple[int, list[bytes]]] = deque()  # keys each call added
         self._calls = 0
+        # the route frame's samples, steps and field lookup run compiled (``kernels``); False
+        # takes the numpy path (the reference the kernels are tested against)
+        self.use_kernels = USE_KERNELS and isinstance(smoother, RouteSmoother)
+        self._band = kernels.band(smoother.b0) if self.use_kernels else None
+        self._lat_ctrl_max = 0.0  # largest |lateral| of the last kernel call's control points
 
     def __call__(self, x: FloatArray) -> FloatArray:
         """Costs (P,); pigeons identical to one of the last ``memo_calls`` calls' fresh ones are
@@ -203,27 +211,44 @@ class PathCost:
         x = np.atleast_2d(np.asarray(x, dtype=float))
         n_p = x.shape[0]
         self.evaluations += n_p
-        ctrl, clips = self.encoding.decode(x)
         sm = self.smoother
+        route = isinstance(sm, RouteSmoother)
+        if route and self.use_kernels:
+            ctrl, clips = np.zeros((0, 0, 3)), 0  # the kernel reads the two offsets only
+        else:
+            ctrl, clips = self.encoding.decode(x)
         a0, n_sp = sm.n_vertical_start, sm.n_spline
         b0 = a0 + n_sp
-        route = isinstance(sm, RouteSmoother)
-        comp = spline_components(sm.b0, ctrl)  # route frame: offsets (lateral, -, altitude)
-        lat_off = np.ascontiguousarray(comp[0]) if route else None  # read four times
-        px, py, pz = self._samples(comp, lat_off)
-        self.clip_count += clips
         s = self.config.settings
-        n_s = px.shape[1]
-        dx, dy, dz = np.diff(px, axis=1), np.diff(py, axis=1), np.diff(pz, axis=1)
-        # step lengths (P, N-1), computed in place to spare (P, N-1, 3) temporaries
-        seg = dx * dx
-        tmp = dz * dz
-        seg += tmp
-        np.multiply(dy, dy, out=tmp)
-        seg += tmp
-        np.sqrt(seg, out=seg)  # (P, N-1)
-        length = seg.sum(axis=1)
-        gap = seg.max(axis=1)
+        self.clip_count += clips
+        climb: FloatArray | None = None
+        out_band: FloatArray | None = None
+        lat_off: FloatArray | None
+        dx: FloatArray | None
+        dy: FloatArray | None
+        dz: FloatArray | None
+        seg: FloatArray | None
+        if route and self.use_kernels:
+            # compiled: samples, length, largest step and climb excess in one pass per pigeon
+            px, py, pz, lat_off, length, gap, climb, out_band = self._route_kernel(x)
+            n_s = px.shape[1]
+            dx = dy = dz = seg = None
+        else:
+            comp = spline_components(sm.b0, ctrl)  # route frame: offsets (lateral, -, altitude)
+            lat_off = np.ascontiguousarray(comp[0]) if route else None  # read four times
+            px, py, pz = self._samples(comp, lat_off)
+            n_s = px.shape[1]
+            dx, dy, dz = np.diff(px, axis=1), np.diff(py, axis=1), np.diff(pz, axis=1)
+            # step lengths (P, N-1), computed in place to spare (P, N-1, 3) temporaries
+            sq = dx * dx
+            tmp = dz * dz
+            sq += tmp
+            np.multiply(dy, dy, out=tmp)
+            sq += tmp
+            np.sqrt(sq, out=sq)  # (P, N-1)
+            length = sq.sum(axis=1)
+            gap = sq.max(axis=1)
+            seg = sq
         h = np.maximum(length / max(n_s - 1, 1), 1e-6)  # mean spacing: weight per sample
         parts: dict[str, FloatArray] = {}
         eps = self.config.epsilon_m
@@ -237,8 +262,25 @@ class PathCost:
                 float(sampling_margin(max(self.solid_required, 1.0), self.gap_cap)),
             )
             # the altitude offsets are the spline samples' z (copied into ``pz``)
-            lat_bound = float(np.abs(ctrl[..., 0]).max()) * self._basis_bound
-            parts["field"] = self.field.deficit_sum(lat_off, pz[:, a0:b0], need, lat_bound) * h
+            if self.use_kernels:
+                fld = self.field
+                parts["field"] = (
+                    kernels.field_deficit_sum(
+                        lat_off,
+                        pz[:, a0:b0],
+                        need,
+                        fld.slack,
+                        fld.cell_floor_3d(),
+                        fld.lateral0_m,
+                        fld.altitude0_m,
+                        fld.step_lateral_m,
+                        fld.step_altitude_m,
+                    )
+                    * h
+                )
+            else:
+                lat_bound = float(np.abs(ctrl[..., 0]).max()) * self._basis_bound
+                parts["field"] = self.field.deficit_sum(lat_off, pz[:, a0:b0], need, lat_bound) * h
             cols = self._column_index
         n_e = n_s if isinstance(cols, slice) else cols.size
         flat_cache: list[FloatArray] = []
@@ -316,7 +358,8 @@ class PathCost:
                 # route samples that close to a zone's reach can matter (the same values)
                 # (any bound >= the largest |lateral| keeps a superset: the same values; the
                 # control points' bound holds as every basis row sums to ~1, see __init__)
-                lat = float(np.abs(ctrl[..., 0]).max()) * self._basis_bound
+                lat_c = self._lat_ctrl_max if ctrl.size == 0 else float(np.abs(ctrl[..., 0]).max())
+                lat = lat_c * self._basis_bound
                 reach_m = np.maximum(self.wind_safe, float(mw.max()))
                 rel = np.flatnonzero((self._route_wind_m - lat < reach_m).any(axis=1))
                 keep = np.concatenate([np.arange(a0), a0 + rel, np.arange(b0, n_s)])
@@ -348,13 +391,19 @@ class PathCost:
 
         z = pz[:, a0:b0]
         lo, hi = s.altitude_min_m, s.altitude_max_m
-        if z.size and z.min() >= lo and z.max() <= hi:
+        if out_band is not None:
+            parts["altitude"] = out_band * h
+        elif z.size and z.min() >= lo and z.max() <= hi:
             parts["altitude"] = np.zeros(n_p)  # a sum of zeros: the same value, no pass
         else:
             parts["altitude"] = (np.maximum(lo - z, 0.0) + np.maximum(z - hi, 0.0)).sum(axis=1) * h
         parts["range"] = np.maximum(length - self.vehicle.range_m, 0.0)
-        sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
-        parts["climb"] = self._climb(sx, sy, sz, seg[:, a0 : a0 + n_sp - 1])
+        if climb is not None:
+            parts["climb"] = climb
+        else:
+            assert dx is not None and dy is not None and dz is not None and seg is not None
+            sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
+            parts["climb"] = self._climb(sx, sy, sz, seg[:, a0 : a0 + n_sp - 1])
         if (
             self.vehicle.turn_radius_m > 0
             and not isinstance(sm, RouteSmoother)  # its curvature is zero (route corners)
@@ -379,6 +428,46 @@ class PathCost:
         return Evaluation(
             cost, feasible, violation, length, f_solid, f_wind, f_length, parts, clips
         )
+
+    def _route_kernel(self, x: FloatArray) -> tuple[FloatArray, ...]:
+        """Route frame, compiled (``kernels.route_paths``): the samples x, y, z (P, N), the
+        spline's lateral offsets (P, S), and per pigeon the length, largest step and climb
+        excess, and the spline samples' unweighted excursion out of the altitude band: what
+        ``_samples``, the step lengths, ``_climb`` and the altitude term give."""
+        sm = self.smoother
+        assert isinstance(sm, RouteSmoother) and self._band is not None
+        c_lat, c_alt = self.encoding.decode_route(x)
+        n_p = x.shape[0]
+        n_s = sm.n_vertical_start + sm.n_spline + sm.n_vertical_goal
+        px, py, pz = np.empty((3, n_p, n_s))
+        lat = np.empty((n_p, sm.n_spline))
+        length, gap, climb, altitude = np.empty((4, n_p))
+        kernels.route_paths(
+            self._band[0],
+            self._band[1],
+            c_lat,
+            c_alt,
+            sm.route_xy,
+            sm.normal_xy,
+            self.encoding.start_m,
+            self.encoding.goal_m,
+            self._f_start,
+            self._f_goal,
+            self.tan_climb,
+            self._sin_climb,
+            self.config.settings.altitude_min_m,
+            self.config.settings.altitude_max_m,
+            px,
+            py,
+            pz,
+            lat,
+            length,
+            gap,
+            climb,
+            altitude,
+        )
+        self._lat_ctrl_max = float(np.abs(c_lat).max())
+        return px, py, pz, lat, length, gap, climb, altitude
 
     def _samples(
         self, comp: tuple[FloatArray, FloatArray, FloatArray], lateral: FloatArray | None = None

@@ -121,6 +121,35 @@ class Encoding:
         ctrl = np.concatenate([a[:, None], clipped, b[:, None]], axis=1)
         return ctrl, count
 
+    def decode_route(self, x: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """Route frame: the control points' lateral offsets and altitudes, each (P, D + 2)
+        contiguous: ``decode(x)[0][..., 0]`` and ``[..., 2]`` with the same arithmetic, without
+        the (P, D + 2, 3) array (the compiled cost reads only these two)."""
+        assert self.frame == "route"
+        x = np.asarray(x, dtype=float)
+        p = x.shape[0]
+        off = int(self.ground_start) + int(self.ground_goal)
+        d = self.waypoints
+        lo, hi = self._lateral_range()
+        lat = np.zeros((p, d + 2))
+        lat[:, 1:-1] = lo + x[:, off::2] * (hi - lo)
+        alt = np.empty((p, d + 2))
+        alt[:, 1:-1] = self.altitude_lo_m + x[:, off + 1 :: 2] * (
+            self.altitude_hi_m - self.altitude_lo_m
+        )
+        top = self.altitude_hi_m
+        col = 0
+        alt[:, 0] = self.start_m[2]
+        alt[:, -1] = self.goal_m[2]
+        if self.ground_start:
+            lo_s = min(self.takeoff_lo_m, top)
+            alt[:, 0] = lo_s + x[:, col] * (top - lo_s)
+            col += 1
+        if self.ground_goal:
+            lo_g = min(self.approach_lo_m, top)
+            alt[:, -1] = lo_g + x[:, col] * (top - lo_g)
+        return lat, alt
+
     def encode(
         self, mid_m: FloatArray, takeoff_m: float | None = None, approach_m: float | None = None
     ) -> FloatArray:

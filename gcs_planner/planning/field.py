@@ -167,6 +167,11 @@ class SlackField:
         assert self._floor is not None
         return self._floor
 
+    def cell_floor_3d(self) -> NDArray[np.float32]:
+        """``cell_floor`` as (S, NL-1, NZ-1) (a view)."""
+        s, nl, nz = self.slack.shape
+        return self.cell_floor().reshape(s, nl - 1, nz - 1)
+
     def deficit(
         self, lateral_m: FloatArray, altitude_m: FloatArray, need_m: FloatArray
     ) -> FloatArray:

@@ -1,0 +1,184 @@
+"""PURE compiled inner loops of the route-frame cost (numba): one pass per pigeon, no temporaries.
+
+``PathCost.evaluate`` in the route frame spends most of its time on whole-swarm numpy passes
+over (P, S) arrays: the spline product, the samples (route + normal x lateral, the vertical
+columns), the step lengths, the climb excess and the slack-field lookup, some thirty passes of
+tens of thousands of elements per call. These kernels do the same arithmetic sample by sample:
+
+- ``route_paths``: the B-spline samples from the four non-zero basis weights of each row (a
+  clamped cubic B-spline row has at most four), the full paths with their columns, the path
+  length, the largest step and the climb-angle excess (``PathCost._samples``, ``_climb``);
+- ``field_deficit_sum``: ``SlackField.deficit_sum`` (cell floor first, the exact 4-node bound
+  only where the floor does not clear the need).
+
+The values equal the numpy path's to rounding (sums are sequential instead of pairwise, dot
+products in another order: ~1e-15 relative; ``tests/unit/test_speed_kernels.py`` compares them
+within 1e-9). Compiled once per machine (``cache=True`` keeps the machine code beside this file).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+
+def band(b0: FloatArray, width: int = 4) -> tuple[NDArray[np.int64], FloatArray]:
+    """Per basis row (S, n), the first column ``j0`` of a window of ``width`` columns holding
+    all its non-zeros, and the window's weights (S, width): ``b0[s] @ c == w[s] @ c[j0[s]:]``
+    up to the order of the sum. Raises when a row has non-zeros farther apart than ``width``."""
+    s, n = b0.shape
+    w = min(width, n)
+    nz = b0 != 0.0
+    first = np.where(nz.any(axis=1), nz.argmax(axis=1), 0)
+    j0 = np.minimum(first, n - w).astype(np.int64)
+    last = n - 1 - nz[:, ::-1].argmax(axis=1)
+    if np.any(nz.any(axis=1) & (last >= j0 + w)):
+        raise ValueError("a basis row has non-zeros beyond the band")
+    cols = j0[:, None] + np.arange(w)[None, :]
+    return j0, np.ascontiguousarray(np.take_along_axis(b0, cols, axis=1))
+
+
+@njit(cache=True, nogil=True)
+def route_paths(  # type: ignore[no-untyped-def]
+    j0,
+    w,
+    ctrl_lat,
+    ctrl_alt,
+    route_xy,
+    normal_xy,
+    start,
+    goal,
+    f_start,
+    f_goal,
+    tan_climb,
+    sin_climb,
+    altitude_lo,
+    altitude_hi,
+    px,
+    py,
+    pz,
+    lat,
+    length,
+    gap,
+    climb,
+    altitude,
+):
+    """Fill the samples px, py, pz (P, Ns) and the spline's lateral offsets lat (P, S) of the
+    route frame's control points (lateral and altitude (P, n)), and per pigeon the length, the
+    largest step, the climb excess over the spline's steps and the spline samples' excursion
+    out of the altitude band (a sum, not yet weighted; see module docstring). A step climbs
+    beyond the limit only if ``|dz| > sin_climb * seg`` (``sin_climb`` a hair below the limit's
+    sine): the others skip the hypot, as ``PathCost._climb`` does for a whole swarm."""
+    n_p = ctrl_lat.shape[0]
+    n_sp = j0.shape[0]
+    width = w.shape[1]
+    a0 = f_start.shape[0]
+    g0 = f_goal.shape[0]
+    b0 = a0 + n_sp
+    n_s = b0 + g0
+    for p in range(n_p):
+        for s in range(n_sp):
+            j = j0[s]
+            la = 0.0
+            al = 0.0
+            for k in range(width):
+                la += w[s, k] * ctrl_lat[p, j + k]
+                al += w[s, k] * ctrl_alt[p, j + k]
+            lat[p, s] = la
+            px[p, a0 + s] = route_xy[s, 0] + normal_xy[s, 0] * la
+            py[p, a0 + s] = route_xy[s, 1] + normal_xy[s, 1] * la
+            pz[p, a0 + s] = al
+        if a0:
+            tx, ty, tz = px[p, a0], py[p, a0], pz[p, a0]
+            for i in range(a0):
+                px[p, i] = start[0] + f_start[i] * (tx - start[0])
+                py[p, i] = start[1] + f_start[i] * (ty - start[1])
+                pz[p, i] = start[2] + f_start[i] * (tz - start[2])
+        if g0:
+            tx, ty, tz = px[p, b0 - 1], py[p, b0 - 1], pz[p, b0 - 1]
+            for i in range(g0):
+                px[p, b0 + i] = tx + f_goal[i] * (goal[0] - tx)
+                py[p, b0 + i] = ty + f_goal[i] * (goal[1] - ty)
+                pz[p, b0 + i] = tz + f_goal[i] * (goal[2] - tz)
+        out_band = 0.0
+        for s in range(a0, b0):
+            z = pz[p, s]
+            out_band += max(altitude_lo - z, 0.0) + max(z - altitude_hi, 0.0)
+        altitude[p] = out_band
+        total = 0.0
+        big = 0.0
+        up = 0.0
+        for i in range(n_s - 1):
+            dx = px[p, i + 1] - px[p, i]
+            dy = py[p, i + 1] - py[p, i]
+            dz = pz[p, i + 1] - pz[p, i]
+            seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            total += seg
+            if seg > big:
+                big = seg
+            if a0 <= i < b0 - 1 and abs(dz) > sin_climb * seg:
+                e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
+                if e > 0.0:
+                    up += e
+        length[p] = total
+        gap[p] = big
+        climb[p] = up
+
+
+@njit(cache=True, nogil=True)
+def field_deficit_sum(  # type: ignore[no-untyped-def]
+    lat,
+    alt,
+    need,
+    slack,
+    floor,
+    lateral0,
+    altitude0,
+    step_l,
+    step_a,
+):
+    """``SlackField.deficit_sum`` (P,) of lateral offsets and altitudes (P, S) for needs (P,):
+    ``slack`` (S, NL, NZ) and its cell floor (S, NL-1, NZ-1) (see ``field``)."""
+    n_p, n_s = lat.shape
+    nl = slack.shape[1]
+    nz = slack.shape[2]
+    diag = math.hypot(step_l, step_a)
+    inv_l = 1.0 / step_l
+    inv_a = 1.0 / step_a
+    out = np.zeros(n_p)
+    # sample by sample over the whole swarm: the pigeons read the same row of the tables
+    for s in range(n_s):
+        for p in range(n_p):
+            u = (lat[p, s] - lateral0) * inv_l
+            v = (alt[p, s] - altitude0) * inv_a
+            fi = math.floor(u)
+            fi = min(max(fi, 0.0), nl - 2.0)
+            fk = math.floor(v)
+            fk = min(max(fk, 0.0), nz - 2.0)
+            i0 = int(fi)
+            k0 = int(fk)
+            fl = np.float64(floor[s, i0, k0])
+            # a clamped point outside the grid is farther from the nodes than the cell diagonal
+            fl -= max(max(fi - u, u - fi - 1.0), 0.0) * step_l
+            fl -= max(max(fk - v, v - fk - 1.0), 0.0) * step_a
+            if fl < need[p] + diag:
+                fu = (u - fi) * step_l
+                fv = (v - fk) * step_a
+                best = -np.inf
+                for di in range(2):
+                    du = fu - di * step_l
+                    du2 = du * du
+                    for dk in range(2):
+                        dv = fv - dk * step_a
+                        val = np.float64(slack[s, i0 + di, k0 + dk]) - math.sqrt(du2 + dv * dv)
+                        if val > best:
+                            best = val
+                d = need[p] - best
+                if d > 0.0:
+                    out[p] += d
+    return out
