@@ -159,7 +159,10 @@ class PathCost:
         self._calls = 0
         # the route frame's samples, steps and field lookup run compiled (``kernels``); False
         # takes the numpy path (the reference the kernels are tested against)
-        self.use_kernels = USE_KERNELS and isinstance(smoother, RouteSmoother)
+        # (``route_paths`` reads four weights per basis row: at least four control points)
+        self.use_kernels = (
+            USE_KERNELS and isinstance(smoother, RouteSmoother) and smoother.b0.shape[1] >= 4
+        )
         self._band = kernels.band(smoother.b0) if self.use_kernels else None
         self._lat_ctrl_max = 0.0  # largest |lateral| of the last kernel call's control points
 

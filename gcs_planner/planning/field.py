@@ -21,6 +21,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial import cKDTree
 
+from gcs_planner.planning import kernels
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.world import sdf
 
@@ -71,13 +72,14 @@ class SlackField:
             return (cols[:, None] * nz + np.arange(nz)[None, :]).reshape(-1)
 
         req = geometry.building_required_m
-        slack = np.full(s * nl * nz, cap_m)
         by_column = (
             _box_building_slack(geometry, cxy, z, req, cap_m) if geometry.buildings.n else None
         )
         if by_column is not None:
-            slack = np.minimum(slack, by_column.reshape(-1))
-        elif geometry.buildings.n:
+            slack = by_column.reshape(-1)  # (at most the cap already)
+        else:
+            slack = np.full(s * nl * nz, cap_m)
+        if by_column is None and geometry.buildings.n:
             if geometry.cap is not None:
                 # the height cap depends on x, y only: read it once per column of the grid
                 col = np.zeros((s * nl, 3))
@@ -348,45 +350,16 @@ def _box_building_slack(
         return out
     bx = box[ib]
     dh = sdf.box_sd(cxy[ip, 0], cxy[ip, 1], bx[:, 0], bx[:, 1], bx[:, 2], bx[:, 3])
-    # a column outside a box whose slab spans every altitude of the grid is at the same
-    # distance at all of them: combine_3d(dh > 0, dv <= 0) = sqrt(dh * dh) + 0 (one value)
-    flat_pair = (dh > 0.0) & (bx[:, 4] <= z.min()) & (bx[:, 5] >= z.max())
-    if flat_pair.any():
-        sel = np.flatnonzero(flat_pair)
-        val = np.minimum(np.sqrt(dh[sel] * dh[sel]), reach) - req
-        _min_rows(out, ip[sel], val[:, None])
-    rest = np.flatnonzero(~flat_pair)
-    chunk = max(1, 2_000_000 // max(len(z), 1))
-    for k0 in range(0, rest.size, chunk):
-        sel = rest[k0 : k0 + chunk]
-        pi, dhc, bc = ip[sel], dh[sel], bx[sel]
-        # contiguous (K, 1) slabs: broadcasting strided columns of ``bc`` is several times slower
-        lo_k, hi_k = (np.ascontiguousarray(bc[:, c])[:, None] for c in (4, 5))
-        dv = sdf.vertical_sd(z[None, :], lo_k, hi_k)
-        # combine_3d(dh, dv) with the per-pair parts once per pair, then the cap; in place
-        oh = np.maximum(dhc, 0.0)
-        d = np.maximum(dv, 0.0)
-        d *= d
-        d += (oh * oh)[:, None]
-        np.sqrt(d, out=d)
-        m = np.maximum(dhc[:, None], dv)
-        np.minimum(m, 0.0, out=m)
-        d += m
-        np.minimum(d, reach, out=d)
-        d -= req
-        _min_rows(out, pi, d)
+    # per pair and altitude: combine_3d(dh, vertical_sd(z, floor, ceiling)), capped at the
+    # reach, less the requirement, the smallest per column kept (compiled: ``kernels``)
+    kernels.box_column_slack(
+        out,
+        ip,
+        dh,
+        np.ascontiguousarray(bx[:, 4]),
+        np.ascontiguousarray(bx[:, 5]),
+        np.ascontiguousarray(z, dtype=float),
+        float(reach),
+        float(req),
+    )
     return out
-
-
-def _min_rows(out: FloatArray, rows: NDArray[np.int64], values: FloatArray) -> None:
-    """``out[rows[k]] = min(out[rows[k]], values[k])`` for rows sorted ascending: by rank within
-    the row (the rank-r entries of all rows at once, distinct rows), cheaper than a reduceat
-    over (K, NZ) rows when rows hold few entries each; min is exact, so in any order."""
-    if not rows.size:
-        return
-    start = np.flatnonzero(np.r_[True, rows[1:] != rows[:-1]])
-    counts = np.diff(np.r_[start, rows.size])
-    for r in range(int(counts.max())):
-        live = start[counts > r] + r
-        rr = rows[live]
-        out[rr] = np.minimum(out[rr], values[live])

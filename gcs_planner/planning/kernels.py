@@ -76,52 +76,64 @@ def route_paths(  # type: ignore[no-untyped-def]
     sine): the others skip the hypot, as ``PathCost._climb`` does for a whole swarm."""
     n_p = ctrl_lat.shape[0]
     n_sp = j0.shape[0]
-    width = w.shape[1]
     a0 = f_start.shape[0]
     g0 = f_goal.shape[0]
     b0 = a0 + n_sp
     n_s = b0 + g0
     for p in range(n_p):
+        cl = ctrl_lat[p]
+        ca = ctrl_alt[p]
+        xr = px[p]
+        yr = py[p]
+        zr = pz[p]
+        lr = lat[p]
+        out_band = 0.0
         for s in range(n_sp):
             j = j0[s]
-            la = 0.0
-            al = 0.0
-            for k in range(width):
-                la += w[s, k] * ctrl_lat[p, j + k]
-                al += w[s, k] * ctrl_alt[p, j + k]
-            lat[p, s] = la
-            px[p, a0 + s] = route_xy[s, 0] + normal_xy[s, 0] * la
-            py[p, a0 + s] = route_xy[s, 1] + normal_xy[s, 1] * la
-            pz[p, a0 + s] = al
-        if a0:
-            tx, ty, tz = px[p, a0], py[p, a0], pz[p, a0]
-            for i in range(a0):
-                px[p, i] = start[0] + f_start[i] * (tx - start[0])
-                py[p, i] = start[1] + f_start[i] * (ty - start[1])
-                pz[p, i] = start[2] + f_start[i] * (tz - start[2])
-        if g0:
-            tx, ty, tz = px[p, b0 - 1], py[p, b0 - 1], pz[p, b0 - 1]
-            for i in range(g0):
-                px[p, b0 + i] = tx + f_goal[i] * (goal[0] - tx)
-                py[p, b0 + i] = ty + f_goal[i] * (goal[1] - ty)
-                pz[p, b0 + i] = tz + f_goal[i] * (goal[2] - tz)
-        out_band = 0.0
-        for s in range(a0, b0):
-            z = pz[p, s]
-            out_band += max(altitude_lo - z, 0.0) + max(z - altitude_hi, 0.0)
+            w0 = w[s, 0]
+            w1 = w[s, 1]
+            w2 = w[s, 2]
+            w3 = w[s, 3]
+            la = w0 * cl[j] + w1 * cl[j + 1] + w2 * cl[j + 2] + w3 * cl[j + 3]
+            al = w0 * ca[j] + w1 * ca[j + 1] + w2 * ca[j + 2] + w3 * ca[j + 3]
+            lr[s] = la
+            xr[a0 + s] = route_xy[s, 0] + normal_xy[s, 0] * la
+            yr[a0 + s] = route_xy[s, 1] + normal_xy[s, 1] * la
+            zr[a0 + s] = al
+            out_band += max(altitude_lo - al, 0.0) + max(al - altitude_hi, 0.0)
         altitude[p] = out_band
+        if a0:
+            tx, ty, tz = xr[a0], yr[a0], zr[a0]
+            for i in range(a0):
+                xr[i] = start[0] + f_start[i] * (tx - start[0])
+                yr[i] = start[1] + f_start[i] * (ty - start[1])
+                zr[i] = start[2] + f_start[i] * (tz - start[2])
+        if g0:
+            tx, ty, tz = xr[b0 - 1], yr[b0 - 1], zr[b0 - 1]
+            for i in range(g0):
+                xr[b0 + i] = tx + f_goal[i] * (goal[0] - tx)
+                yr[b0 + i] = ty + f_goal[i] * (goal[1] - ty)
+                zr[b0 + i] = tz + f_goal[i] * (goal[2] - tz)
         total = 0.0
         big = 0.0
         up = 0.0
-        for i in range(n_s - 1):
-            dx = px[p, i + 1] - px[p, i]
-            dy = py[p, i + 1] - py[p, i]
-            dz = pz[p, i + 1] - pz[p, i]
+        x0 = xr[0]
+        y0 = yr[0]
+        z0 = zr[0]
+        for i in range(1, n_s):  # the step from sample i - 1 to i
+            x1 = xr[i]
+            y1 = yr[i]
+            z1 = zr[i]
+            dx = x1 - x0
+            dy = y1 - y0
+            dz = z1 - z0
+            x0 = x1
+            y0 = y1
+            z0 = z1
             seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
             total += seg
-            if seg > big:
-                big = seg
-            if a0 <= i < b0 - 1 and abs(dz) > sin_climb * seg:
+            big = max(big, seg)
+            if abs(dz) > sin_climb * seg and a0 < i < b0:  # a step of the spline
                 e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
                 if e > 0.0:
                     up += e
@@ -151,22 +163,21 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
     inv_l = 1.0 / step_l
     inv_a = 1.0 / step_a
     out = np.zeros(n_p)
-    # sample by sample over the whole swarm: the pigeons read the same row of the tables
-    for s in range(n_s):
-        for p in range(n_p):
+    for p in range(n_p):
+        thr = need[p] + diag
+        acc = 0.0
+        for s in range(n_s):
             u = (lat[p, s] - lateral0) * inv_l
             v = (alt[p, s] - altitude0) * inv_a
-            fi = math.floor(u)
-            fi = min(max(fi, 0.0), nl - 2.0)
-            fk = math.floor(v)
-            fk = min(max(fk, 0.0), nz - 2.0)
+            fi = min(max(math.floor(u), 0.0), nl - 2.0)
+            fk = min(max(math.floor(v), 0.0), nz - 2.0)
             i0 = int(fi)
             k0 = int(fk)
             fl = np.float64(floor[s, i0, k0])
             # a clamped point outside the grid is farther from the nodes than the cell diagonal
             fl -= max(max(fi - u, u - fi - 1.0), 0.0) * step_l
             fl -= max(max(fk - v, v - fk - 1.0), 0.0) * step_a
-            if fl < need[p] + diag:
+            if fl < thr:
                 fu = (u - fi) * step_l
                 fv = (v - fk) * step_a
                 best = -np.inf
@@ -180,5 +191,38 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
                             best = val
                 d = need[p] - best
                 if d > 0.0:
-                    out[p] += d
+                    acc += d
+        out[p] = acc
     return out
+
+
+@njit(cache=True, nogil=True)
+def box_column_slack(  # type: ignore[no-untyped-def]
+    out,
+    rows,
+    dh,
+    floor_m,
+    ceiling_m,
+    z,
+    reach,
+    req,
+):
+    """``out[r, j] = min(out[r, j], min(sd(r, j), reach) - req)`` over the pairs (row ``rows[k]``,
+    box k) and altitudes ``z[j]``, with ``sd`` the prism signed distance from the pair's
+    horizontal distance ``dh[k]`` and its slab ``floor_m[k]..ceiling_m[k]`` (``sdf.combine_3d``
+    of ``sdf.vertical_sd``, the same operations): ``field._box_building_slack``'s combination."""
+    nz = z.shape[0]
+    for k in range(rows.shape[0]):
+        r = rows[k]
+        d_h = dh[k]
+        oh = max(d_h, 0.0)
+        oh2 = oh * oh
+        lo = floor_m[k]
+        hi = ceiling_m[k]
+        for j in range(nz):
+            dv = max(lo - z[j], z[j] - hi)
+            ov = max(dv, 0.0)
+            d = math.sqrt(ov * ov + oh2) + min(max(d_h, dv), 0.0)
+            d = min(d, reach) - req
+            if d < out[r, j]:
+                out[r, j] = d
