@@ -3,7 +3,8 @@
 ``plan_figure``: the top view (buildings shaded by height with a colour bar, wind zones with their
 safety rings, no-fly zones hatched, each vehicle's flown path in its own colour with start/goal
 markers and waypoints, the smoothed curve faint underneath), the altitude profile along each path
-over the roofs beneath it, and the convergence curves (best cost vs evaluations, log scale).
+over the roofs beneath it, and the optimiser's progress: each vehicle's best cost against evaluations
+as the percentage below its best seed, with where the landmark stage and the polish begin.
 ``replan_figure``: old paths dashed, new paths solid, the pop-up zone, positions and new starts.
 """
 
@@ -174,6 +175,12 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
     axp = fig.add_subplot(gs[0, 1])
     axc = fig.add_subplot(gs[1, 1])
     s = mission.planner
+    plateau = penalty_plateau(mission, plan)
+    iters = tuple(
+        int(plan.settings.get(k, getattr(s, k)))  # type: ignore[call-overload]
+        for k in ("iterations_geomagnetic", "iterations_landmark")
+    )
+    marks: dict[float, str] = {}
     span = float(np.max(np.asarray(world.bounds_max_m[:2]) - world.bounds_min_m[:2]))
     vehicle_lines: list[Artist] = []
     for k, vp in enumerate(plan.vehicles):
@@ -206,20 +213,9 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
         roofs = roofs_under(world, pts, prisms)
         axp.fill_between(dist / 1000, roofs, step="mid", color=col, alpha=0.18, lw=0)
         axp.plot(dist / 1000, pts[:, 2], color=col, lw=1.8, label=vp.name)
-        # convergence
-        if len(vp.convergence):
-            xe = (
-                vp.convergence_evaluations
-                if len(vp.convergence_evaluations)
-                else np.arange(len(vp.convergence))
-            )
-            axc.semilogy(
-                np.maximum(xe, 1),
-                vp.convergence,
-                color=col,
-                lw=1.6,
-                label=f"{vp.name} (final {vp.cost:.3f})",
-            )
+        # convergence: what the optimiser gained over its seeded swarm
+        if len(vp.convergence) > 1:
+            _progress_curve(axc, vp, plateau, iters, col, marks)
     axp.axhspan(s.altitude_min_m, s.altitude_max_m, color="#2ca02c", alpha=0.05, zorder=0)
     for y in (s.altitude_min_m, s.altitude_max_m):
         axp.axhline(y, color="#2ca02c", ls=":", lw=1)
@@ -249,11 +245,23 @@ def plan_figure(mission: Mission, plan: Plan, *, title: str | None = None) -> Fi
         ncol=min(len(per_vehicle) + 2, 4),
     )
     axp.set_ylim(0, max(s.altitude_max_m * 1.1, 10))
-    axc.set_xlabel("cost evaluations")
-    axc.set_ylabel("best cost (log)")
-    axc.set_title("convergence (feasible costs are below the penalty plateau)", fontsize=10)
-    axc.grid(True, which="both", alpha=0.25)
-    axc.legend(fontsize=7 if n > 8 else 8, ncol=max(1, -(-n // 10)))
+    axc.set_xlabel("cost evaluations (of that vehicle's last optimisation)")
+    axc.set_ylabel("best cost below the best seed (%)")
+    axc.set_title("optimiser's progress over its seeded swarm (0 % = the best seed)", fontsize=10)
+    axc.grid(True, alpha=0.25)
+    for k, (e, label) in enumerate(sorted(marks.items())):
+        axc.axvline(e, color="#555555", ls=":", lw=1.0)
+        axc.annotate(
+            label,
+            (e, 1.0),
+            xycoords=("data", "axes fraction"),
+            xytext=(-3, -10 - 10 * k),
+            textcoords="offset points",
+            ha="right",
+            fontsize=7,
+            color="#555555",
+        )
+    axc.legend(fontsize=7 if n > 8 else 8, ncol=max(1, -(-n // 10)), loc="lower right")
     _frame(ax, world)
     symbols = [
         _marker("^", "start", 9),
@@ -277,6 +285,50 @@ def _save(fig: Figure, path: str | Path) -> None:
     legends = [a for ax in fig.axes for a in ax.get_children() if isinstance(a, Legend)]
     fig.savefig(path, bbox_inches="tight", bbox_extra_artists=legends)
     plt.close(fig)
+
+
+def penalty_plateau(mission: Mission, plan: Plan) -> float:
+    """The cost above which a path is infeasible (``PathCost.bound``: every feasible cost is
+    below it, every infeasible one above it plus one)."""
+    st = plan.settings
+    eps = float(st.get("epsilon_m", 0.5))  # type: ignore[arg-type]
+    k1, k2, k3 = (float(st.get(k, 1.0)) for k in ("k1", "k2", "k3"))  # type: ignore[arg-type]
+    nb = max(len(mission.world.buildings), 1)
+    nw = max(len(mission.world.wind_zones), 1)
+    return k1 * nb / eps + k2 * nw / eps + k3
+
+
+def _progress_curve(
+    axc: Any,
+    vp: Any,
+    plateau: float,
+    iters: tuple[int, ...],
+    col: Any,
+    marks: dict[float, str],
+) -> None:
+    """One vehicle's best cost against evaluations as the percentage below its best seed (the
+    first feasible best when the seeds were all infeasible), with where the stages end."""
+    c = np.asarray(vp.convergence, dtype=float)
+    e = (
+        np.asarray(vp.convergence_evaluations, dtype=float)
+        if len(vp.convergence_evaluations)
+        else np.arange(len(c), dtype=float)
+    )
+    ok = np.flatnonzero(c < plateau)
+    if not ok.size:
+        return
+    i0 = int(ok[0])
+    ref = c[i0]
+    gain = 100.0 * (ref - c) / abs(ref)
+    label = f"{vp.name}: {ref:.3f} -> {c[-1]:.3f} ({gain[-1]:.2f} % below the best seed)"
+    if i0 > 0:
+        label += f"; feasible after {int(e[i0])} evaluations"
+    axc.step(e[i0:], gain[i0:], where="post", color=col, lw=1.6, label=label)
+    # history: the seeds, one point per geomagnetic then per landmark iteration, then the polish
+    n1, n2 = iters
+    if len(c) >= n1 + n2 + 2:
+        marks.setdefault(float(e[n1]), "geomagnetic stage ends")
+        marks.setdefault(float(e[n1 + n2]), "landmark ends, polish")
 
 
 def write_plan_png(path: str | Path, mission: Mission, plan: Plan, **kw: Any) -> None:

@@ -12,7 +12,13 @@ import pytest
 from matplotlib.legend import Legend
 from matplotlib.lines import Line2D
 
-from gcs_planner.export.plots import COLOURS, plan_figure, replan_figure, vehicle_colour
+from gcs_planner.export.plots import (
+    COLOURS,
+    penalty_plateau,
+    plan_figure,
+    replan_figure,
+    vehicle_colour,
+)
 from gcs_planner.mission.loader import load_mission
 from gcs_planner.planning.planner import plan
 
@@ -74,11 +80,27 @@ def test_colour_bar_is_under_the_map(small_plan) -> None:  # type: ignore[no-unt
     fig = plan_figure(mission, p)
     fig.canvas.draw()
     ax = fig.axes[0]
-    (axc,) = [a for a in fig.axes if a.get_title().startswith("convergence")]
+    (axc,) = [a for a in fig.axes if a.get_title().startswith("optimiser's progress")]
     (bar,) = [a for a in fig.axes if "building height" in a.get_xlabel()]
     box, mapbox = bar.get_position(), ax.get_position()
     assert box.y1 < mapbox.y0 and box.width > box.height  # horizontal, below the map
     assert box.x1 < axc.get_position().x0  # nowhere near the convergence panel's y-axis
+
+
+def test_progress_panel_shows_each_vehicles_gain_over_its_best_seed(small_plan) -> None:  # type: ignore[no-untyped-def]
+    mission, p = small_plan
+    fig = plan_figure(mission, p)
+    (axc,) = [a for a in fig.axes if a.get_title().startswith("optimiser's progress")]
+    plateau = penalty_plateau(mission, p)
+    curves = [ln for ln in axc.lines if ln.get_label().startswith("uav")]
+    assert len(curves) == len(p.vehicles)
+    for vp, ln in zip(p.vehicles, curves, strict=True):
+        c = np.asarray(vp.convergence)
+        ref = c[np.flatnonzero(c < plateau)[0]]  # the first feasible best
+        y = np.asarray(ln.get_ydata())
+        assert y[0] == 0.0 and np.all(np.diff(y) >= 0.0)  # best-so-far only improves
+        assert y[-1] == pytest.approx(100.0 * (ref - vp.cost) / ref)
+    assert {t.get_text() for t in axc.texts} == {"geomagnetic stage ends", "landmark ends, polish"}
 
 
 def test_replan_figure_explains_its_symbols(small_plan) -> None:  # type: ignore[no-untyped-def]
