@@ -23,7 +23,7 @@ from collections.abc import Callable, Iterable, Sequence
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs_planner.world import sdf
+from gcs_planner.world import kernels, sdf
 from gcs_planner.world.grid import BucketGrid
 from gcs_planner.world.model import Building, NoFlyZone, WindZone
 
@@ -33,6 +33,7 @@ IntArray = NDArray[np.int64]
 KIND_BOX, KIND_POLYGON, KIND_CIRCLE = 0, 1, 2
 _FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
 _CHUNK = 32768  # most points per vectorised pass
+USE_KERNELS = True  # box-only sets query through ``kernels``; False: numpy (the reference)
 _PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
 _FIRST_RING_M = 16.0  # smallest radius of signed_distance's expanding search
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
@@ -87,6 +88,7 @@ class PrismSet:
             vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
             self._buckets.append((va, ve, vinv))
         self._needs_refine = bool((self._kind[: self.n] != KIND_BOX).any())
+
         self._grids: dict[float, BucketGrid] = {}
         ext = np.maximum(self._box[: self.n, 2], self._box[: self.n, 3]) * 2
         self._typical_m = float(np.median(ext)) if self.n else 10.0
@@ -219,6 +221,28 @@ class PrismSet:
 
     # ---- kernels ------------------------------------------------------------------------------
 
+    @property
+    def _compiled(self) -> bool:
+        """Only boxes (and a plain ``PrismSet``, not a subclass with its own kernels): the
+        queries run compiled (``kernels``, the same values); ``USE_KERNELS = False`` keeps numpy
+        (the reference the kernels are tested against)."""
+        return USE_KERNELS and not self._needs_refine and type(self) is PrismSet
+
+    def _kernel_min_sd(self, q: FloatArray, grid: BucketGrid) -> FloatArray:
+        """``_pair_sd(q, candidates).min(axis=1)`` compiled (box prisms only; inf where a
+        point has no candidate, where the numpy path reads the far dummy: both are far)."""
+        return kernels.min_sd(  # type: ignore[no-any-return]
+            np.ascontiguousarray(q),
+            grid.table,
+            grid.x0,
+            grid.y0,
+            grid.cell_m,
+            grid.nx,
+            grid.ny,
+            self._box,
+            self.n,
+        )
+
     def _pair_sd(self, p: FloatArray, ids: NDArray[np.int32], threshold: float) -> FloatArray:
         """Signed distances (internal: not deflated) between points ``p`` (N, 3) and candidate ids
         (N, K); exact where below ``threshold``, a lower bound (>= threshold) elsewhere."""
@@ -273,6 +297,16 @@ class PrismSet:
         while todo.size:
             grid = self._grid(r + self.inflate_m)
             settled = []
+            if self._compiled:
+                q = p[todo]
+                d = self._kernel_min_sd(q, grid) - self.inflate_m
+                near = d < r
+                out[todo[near]] = d[near]
+                if r >= cap:
+                    break
+                todo = todo[~near]
+                r = min(4.0 * r, cap)
+                continue
             for s in self._slices(todo.size, grid):
                 q = p[todo[s]]
                 ids = grid.candidates(q[:, 0], q[:, 1])
@@ -300,6 +334,20 @@ class PrismSet:
         r = float(radius_m) + self.inflate_m
         grid = self._grid(r)
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if self._compiled:
+            return kernels.near_pairs(  # type: ignore[no-any-return]
+                np.ascontiguousarray(p),
+                grid.table,
+                grid.x0,
+                grid.y0,
+                grid.cell_m,
+                grid.nx,
+                grid.ny,
+                self._box,
+                self.n,
+                r,
+                float(self.inflate_m),
+            )
         pts, prs, ds = [], [], []
         for s in self._slices(len(p), grid):
             ids = grid.candidates(p[s, 0], p[s, 1])
