@@ -159,11 +159,14 @@ class PathCost:
         self._calls = 0
         # the route frame's samples, steps and field lookup run compiled (``kernels``); False
         # takes the numpy path (the reference the kernels are tested against)
-        # (``route_paths`` reads four weights per basis row: at least four control points)
-        self.use_kernels = (
-            USE_KERNELS and isinstance(smoother, RouteSmoother) and smoother.b0.shape[1] >= 4
+        # (the kernels read four weights per basis row: at least four control points)
+        self.use_kernels = USE_KERNELS and smoother.b0.shape[1] >= 4
+        self._band = kernels.band(smoother.b0) if smoother.b0.shape[1] >= 4 else None
+        self._bands12 = (
+            (*kernels.band(smoother.b1), *kernels.band(smoother.b2))
+            if self._band is not None and not isinstance(smoother, RouteSmoother)
+            else None
         )
-        self._band = kernels.band(smoother.b0) if self.use_kernels else None
         self._lat_ctrl_max = 0.0  # largest |lateral| of the last kernel call's control points
 
     def __call__(self, x: FloatArray) -> FloatArray:
@@ -226,6 +229,7 @@ class PathCost:
         self.clip_count += clips
         climb: FloatArray | None = None
         out_band: FloatArray | None = None
+        bend: FloatArray | None = None
         lat_off: FloatArray | None
         dx: FloatArray | None
         dy: FloatArray | None
@@ -234,6 +238,12 @@ class PathCost:
         if route and self.use_kernels:
             # compiled: samples, length, largest step and climb excess in one pass per pigeon
             px, py, pz, lat_off, length, gap, climb, out_band = self._route_kernel(x)
+            n_s = px.shape[1]
+            dx = dy = dz = seg = None
+        elif self.use_kernels:
+            # compiled, line frame: the same, and the curvature term
+            px, py, pz, length, gap, climb, out_band, bend = self._line_kernel(ctrl)
+            lat_off = None
             n_s = px.shape[1]
             dx = dy = dz = seg = None
         else:
@@ -407,7 +417,9 @@ class PathCost:
             assert dx is not None and dy is not None and dz is not None and seg is not None
             sx, sy, sz = (d[:, a0 : a0 + n_sp - 1] for d in (dx, dy, dz))
             parts["climb"] = self._climb(sx, sy, sz, seg[:, a0 : a0 + n_sp - 1])
-        if (
+        if bend is not None:
+            parts["curvature"] = bend if self.vehicle.turn_radius_m > 0 else np.zeros(n_p)
+        elif (
             self.vehicle.turn_radius_m > 0
             and not isinstance(sm, RouteSmoother)  # its curvature is zero (route corners)
         ):
@@ -471,6 +483,41 @@ class PathCost:
         )
         self._lat_ctrl_max = float(np.abs(c_lat).max())
         return px, py, pz, lat, length, gap, climb, altitude
+
+    def _line_kernel(self, ctrl: FloatArray) -> tuple[FloatArray, ...]:
+        """Line frame, compiled (``kernels.line_paths``): the samples x, y, z (P, N), and per
+        pigeon the length, largest step, climb excess, unweighted altitude-band excursion and
+        curvature term."""
+        sm = self.smoother
+        assert self._band is not None and self._bands12 is not None
+        n_p = ctrl.shape[0]
+        n_s = sm.n_vertical_start + sm.n_spline + sm.n_vertical_goal
+        px, py, pz = np.empty((3, n_p, n_s))
+        length, gap, climb, altitude, bend = np.empty((5, n_p))
+        kernels.line_paths(
+            self._band[0],
+            self._band[1],
+            *self._bands12,
+            np.ascontiguousarray(ctrl),
+            self.encoding.start_m,
+            self.encoding.goal_m,
+            self._f_start,
+            self._f_goal,
+            self.tan_climb,
+            self._sin_climb,
+            self.config.settings.altitude_min_m,
+            self.config.settings.altitude_max_m,
+            float(self.vehicle.turn_radius_m),
+            px,
+            py,
+            pz,
+            length,
+            gap,
+            climb,
+            altitude,
+            bend,
+        )
+        return px, py, pz, length, gap, climb, altitude, bend
 
     def _samples(
         self, comp: tuple[FloatArray, FloatArray, FloatArray], lateral: FloatArray | None = None

@@ -226,3 +226,128 @@ def box_column_slack(  # type: ignore[no-untyped-def]
             d = min(d, reach) - req
             if d < out[r, j]:
                 out[r, j] = d
+
+
+@njit(cache=True, nogil=True)
+def line_paths(  # type: ignore[no-untyped-def]
+    j0,
+    w,
+    j1,
+    w1,
+    j2,
+    w2,
+    ctrl,
+    start,
+    goal,
+    f_start,
+    f_goal,
+    tan_climb,
+    sin_climb,
+    altitude_lo,
+    altitude_hi,
+    turn_radius,
+    px,
+    py,
+    pz,
+    length,
+    gap,
+    climb,
+    altitude,
+    curvature,
+):
+    """The line frame's ``route_paths``: world control points ``ctrl`` (P, n, 3); also the
+    curvature term (``turn_radius`` > 0): over the spline's inner samples, how far the
+    curvature ``|r' x r''| / |r'|^3`` times the turn radius exceeds 1, times the next step's
+    length (``PathCost.evaluate``'s ``parts["curvature"]``, from the derivative bases' bands)."""
+    n_p = ctrl.shape[0]
+    n_sp = j0.shape[0]
+    a0 = f_start.shape[0]
+    g0 = f_goal.shape[0]
+    b0 = a0 + n_sp
+    n_s = b0 + g0
+    for p in range(n_p):
+        c = ctrl[p]
+        xr = px[p]
+        yr = py[p]
+        zr = pz[p]
+        out_band = 0.0
+        for s in range(n_sp):
+            j = j0[s]
+            v0 = w[s, 0]
+            v1 = w[s, 1]
+            v2 = w[s, 2]
+            v3 = w[s, 3]
+            xr[a0 + s] = v0 * c[j, 0] + v1 * c[j + 1, 0] + v2 * c[j + 2, 0] + v3 * c[j + 3, 0]
+            yr[a0 + s] = v0 * c[j, 1] + v1 * c[j + 1, 1] + v2 * c[j + 2, 1] + v3 * c[j + 3, 1]
+            al = v0 * c[j, 2] + v1 * c[j + 1, 2] + v2 * c[j + 2, 2] + v3 * c[j + 3, 2]
+            zr[a0 + s] = al
+            out_band += max(altitude_lo - al, 0.0) + max(al - altitude_hi, 0.0)
+        altitude[p] = out_band
+        if a0:
+            tx, ty, tz = xr[a0], yr[a0], zr[a0]
+            for i in range(a0):
+                xr[i] = start[0] + f_start[i] * (tx - start[0])
+                yr[i] = start[1] + f_start[i] * (ty - start[1])
+                zr[i] = start[2] + f_start[i] * (tz - start[2])
+        if g0:
+            tx, ty, tz = xr[b0 - 1], yr[b0 - 1], zr[b0 - 1]
+            for i in range(g0):
+                xr[b0 + i] = tx + f_goal[i] * (goal[0] - tx)
+                yr[b0 + i] = ty + f_goal[i] * (goal[1] - ty)
+                zr[b0 + i] = tz + f_goal[i] * (goal[2] - tz)
+        total = 0.0
+        big = 0.0
+        up = 0.0
+        x0 = xr[0]
+        y0 = yr[0]
+        z0 = zr[0]
+        for i in range(1, n_s):  # the step from sample i - 1 to i
+            x1 = xr[i]
+            y1 = yr[i]
+            z1 = zr[i]
+            dx = x1 - x0
+            dy = y1 - y0
+            dz = z1 - z0
+            x0 = x1
+            y0 = y1
+            z0 = z1
+            seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
+            total += seg
+            big = max(big, seg)
+            if abs(dz) > sin_climb * seg and a0 < i < b0:  # a step of the spline
+                e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
+                if e > 0.0:
+                    up += e
+        length[p] = total
+        gap[p] = big
+        climb[p] = up
+        bend = 0.0
+        if turn_radius > 0.0:
+            for s in range(1, n_sp - 1):
+                ja = j1[s]
+                jb = j2[s]
+                d1x = d1y = d1z = 0.0
+                d2x = d2y = d2z = 0.0
+                for k in range(4):
+                    d1x += w1[s, k] * c[ja + k, 0]
+                    d1y += w1[s, k] * c[ja + k, 1]
+                    d1z += w1[s, k] * c[ja + k, 2]
+                    d2x += w2[s, k] * c[jb + k, 0]
+                    d2y += w2[s, k] * c[jb + k, 1]
+                    d2z += w2[s, k] * c[jb + k, 2]
+                cx = d1y * d2z - d1z * d2y
+                cy = d1z * d2x - d1x * d2z
+                cz = d1x * d2y - d1y * d2x
+                cr = math.sqrt(cx * cx + cy * cy + cz * cz)
+                sp = math.sqrt(d1x * d1x + d1y * d1y + d1z * d1z)
+                if sp <= 1e-9:
+                    continue
+                kappa = cr / (sp * sp * sp)
+                over = kappa * turn_radius - 1.0 - 1e-6
+                if over > 0.0:
+                    i = a0 + s
+                    dx = xr[i + 1] - xr[i]
+                    dy = yr[i + 1] - yr[i]
+                    dz = zr[i + 1] - zr[i]
+                    bend += over * math.sqrt(dx * dx + dy * dy + dz * dz)
+        curvature[p] = bend

@@ -1,4 +1,4 @@
-"""The compiled route-frame cost (``planning.kernels``) gives the numpy evaluation's values.
+"""The compiled cost (``planning.kernels``, both frames) gives the numpy evaluation's values.
 
 Random encodings over whole swarms and one pigeon at a time, in worlds with buildings, a no-fly
 zone, a wind zone and another vehicle's path; costs and every violation term within 1e-9
@@ -37,6 +37,10 @@ def costs(kind: str) -> PathCost:
     cfg = PlannerConfig(settings=PlannerSettings(waypoints=6, building_safety_m=8.0))
     route = np.array([[0.0, 0.0, 90.0], [60.0, 300.0, 90.0], [400.0, 400.0, 90.0]])
     tubes = [np.array([[0.0, 400.0, 50.0], [400.0, 0.0, 50.0]])] if kind == "tube" else []
+    if kind.startswith("line"):  # the line frame: exact building queries, curvature checked
+        v = Vehicle("v", 1, start, goal, 4.0, 12.0, 3000.0, 40.0)
+        tubes = [np.array([[0.0, 400.0, 50.0], [400.0, 0.0, 50.0]])] if kind == "line-tube" else []
+        return build_cost(v, start, goal, geo, cfg, frame="line", tubes=tubes, tube_radius_m=15.0)
     return build_cost(
         v, start, goal, geo, cfg, frame="route", route_m=route, tubes=tubes, tube_radius_m=15.0
     )
@@ -51,10 +55,10 @@ def both(c: PathCost, x: np.ndarray):  # type: ignore[no-untyped-def]
     return fast, slow
 
 
-@pytest.mark.parametrize("kind", ["buildings", "wind", "zone", "tube"])
+@pytest.mark.parametrize("kind", ["buildings", "wind", "zone", "tube", "line", "line-tube"])
 def test_compiled_route_cost_is_the_numpy_cost(kind: str) -> None:
     c = costs(kind)
-    assert c.use_kernels  # the route frame takes the kernels by default
+    assert c.use_kernels  # both frames take the kernels by default
     rng = np.random.default_rng(11)
     # uniform pigeons, and pigeons near the band's top and the corridor's edges (clipped)
     x = np.concatenate(
@@ -63,6 +67,11 @@ def test_compiled_route_cost_is_the_numpy_cost(kind: str) -> None:
             np.clip(rng.normal(0.5, 0.6, (40, c.encoding.dim)), 0, 1),
         ]
     )
+    if kind.startswith("line"):  # and near-straight paths over the roofs (feasible ones)
+        enc = c.encoding
+        line = np.array([enc.encode(enc.straight_mid(a), a, a) for a in (85.0, 90.0, 95.0)])
+        near = np.clip(line[rng.integers(0, 3, 30)] + rng.normal(0, 0.01, (30, enc.dim)), 0, 1)
+        x = np.concatenate([x, near])
     fast, slow = both(c, x)
     np.testing.assert_array_equal(fast.feasible, slow.feasible)
     assert 0 < int(fast.feasible.sum()) < len(x)  # both kinds of pigeon are compared
@@ -74,7 +83,12 @@ def test_compiled_route_cost_is_the_numpy_cost(kind: str) -> None:
     for k, v in slow.parts.items():
         assert_close(fast.parts[k], v)
     # the obstacles are in the comparison (the route frame's field holds all but the columns')
-    assert slow.parts["field"].max() > 0.0
+    if kind.startswith("line"):
+        assert slow.parts["buildings"].max() > 0.0
+        assert slow.parts["curvature"].max() > 0.0 and slow.parts["climb"].max() > 0.0
+        assert kind == "line" or slow.parts["separation"].max() > 0.0
+    else:
+        assert slow.parts["field"].max() > 0.0
     assert kind != "wind" or slow.f_wind.max() > 0.0
     # one pigeon at a time gives the swarm's values (nothing couples the pigeons)
     for i in range(0, len(x), 9):
