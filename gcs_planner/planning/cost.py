@@ -280,7 +280,8 @@ class PathCost:
                 parts["field"] = (
                     kernels.field_deficit_sum(
                         lat_off,
-                        pz[:, a0:b0],
+                        pz,
+                        a0,
                         need,
                         fld.slack,
                         fld.cell_floor_3d(),

@@ -145,7 +145,8 @@ def route_paths(  # type: ignore[no-untyped-def]
 @njit(cache=True, nogil=True)
 def field_deficit_sum(  # type: ignore[no-untyped-def]
     lat,
-    alt,
+    pz,
+    a0,
     need,
     slack,
     floor,
@@ -154,8 +155,9 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
     step_l,
     step_a,
 ):
-    """``SlackField.deficit_sum`` (P,) of lateral offsets and altitudes (P, S) for needs (P,):
-    ``slack`` (S, NL, NZ) and its cell floor (S, NL-1, NZ-1) (see ``field``)."""
+    """``SlackField.deficit_sum`` (P,) of lateral offsets (P, S) and altitudes ``pz[:, a0:a0 + S]``
+    (the full paths' z) for needs (P,): ``slack`` (S, NL, NZ) and its cell floor (S, NL-1, NZ-1)
+    (see ``field``)."""
     n_p, n_s = lat.shape
     nl = slack.shape[1]
     nz = slack.shape[2]
@@ -168,7 +170,7 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
         acc = 0.0
         for s in range(n_s):
             u = (lat[p, s] - lateral0) * inv_l
-            v = (alt[p, s] - altitude0) * inv_a
+            v = (pz[p, a0 + s] - altitude0) * inv_a
             fi = min(max(math.floor(u), 0.0), nl - 2.0)
             fk = min(max(math.floor(v), 0.0), nz - 2.0)
             i0 = int(fi)
