@@ -27,6 +27,7 @@ class ArduPilot(Autopilot):
     name = "ardupilot"
     home_placeholder = True
     vertical_speed_params = (("WPNAV_SPEED_UP", 0.01), ("WPNAV_SPEED_DN", 0.01))  # cm/s
+    stop_params = (("WPNAV_ACCEL", 0.01), ("WPNAV_SPEED", 0.01))  # cm/s/s, cm/s
     launch_steps = (
         LaunchStep.MODE_ARM,
         LaunchStep.ARM,

@@ -51,6 +51,9 @@ class Autopilot(ABC):
     launch_steps: tuple[LaunchStep, ...]
     # (parameter, factor to m/s) of the autopilot's climb and descent speed limits in missions
     vertical_speed_params: tuple[tuple[str, float], tuple[str, float]]
+    # (parameter, factor to SI) of the horizontal acceleration it brakes with (m/s^2) and of its
+    # top horizontal speed (m/s): the bound of where a vehicle told to hold comes to rest
+    stop_params: tuple[tuple[str, float], tuple[str, float]]
 
     @abstractmethod
     def mode_name(self, custom_mode: int) -> str:

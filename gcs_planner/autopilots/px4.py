@@ -25,6 +25,7 @@ class PX4(Autopilot):
     name = "px4"
     home_placeholder = False
     vertical_speed_params = (("MPC_Z_VEL_MAX_UP", 1.0), ("MPC_Z_VEL_MAX_DN", 1.0))
+    stop_params = (("MPC_ACC_HOR", 1.0), ("MPC_XY_VEL_MAX", 1.0))
     launch_steps = (LaunchStep.MODE_ARM, LaunchStep.ARM, LaunchStep.MODE_MISSION)
 
     def mode_name(self, custom_mode: int) -> str:

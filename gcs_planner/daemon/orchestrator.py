@@ -119,6 +119,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         }
         self.foreign_breaches = 0  # breaches of fences that are not our zones (reported only)
         self.lead_s = cfg.replan_lead_s
+        self.stop_limits_read: dict[int, tuple[float, float]] = {}  # braking accel, top speed
         self._events: asyncio.Queue[DaemonEvent] = asyncio.Queue()
         self._stop = asyncio.Event()
         self._tasks: list[asyncio.Task[Any]] = []
@@ -300,6 +301,10 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         await self._upload_fences()
         self._tasks += [  # in the background: an autopilot without them must not delay anything
             asyncio.create_task(vc.read_vertical_limits(), name=f"limits {vc.sysid}")
+            for vc in self.vehicles.values()
+            if vc.track.connected
+        ] + [
+            asyncio.create_task(self._read_stop_limits(vc), name=f"stop limits {vc.sysid}")
             for vc in self.vehicles.values()
             if vc.track.connected
         ]

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import asyncio
 import concurrent.futures
+import concurrent.futures.process  # BrokenProcessPool (not imported by concurrent.futures)
 import contextlib
 import ctypes
 import logging

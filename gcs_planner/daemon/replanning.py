@@ -1,23 +1,30 @@
 """Replanning around a pop-up zone, re-coordinating the team's arrival, and keeping it.
 
-Affected vehicles (whose remaining path meets the zone) hold (BRAKE) while the planner's emergency
-function plans them from where they stop (by default; ``replan_hold=False`` lets them fly on and
-predicts where they will be); each gets its new path uploaded, made current, and is resumed. A
-vehicle the planner had to move as well to keep the paths apart (``ReplanResult.replanned``)
-flies on while it is planned, from where it is predicted to be, and gets its new path the same
-way; should the upload take longer than it needs to reach the new start (one turning radius
-ahead), it turns back to it along its own track. The others keep their missions and only get a
-new speed for the team's new arrival time, from where they really are once the new paths are on
-board. While flying, a slow loop trims every vehicle's
-speed towards that common arrival time (turns and acceleration make vehicles late).
+Affected vehicles (whose remaining path meets the zone) are told to hold (BRAKE) and planned at
+once, in parallel with the hold, from the stopping point bounded from their state at the event
+(``supervisor.hold.stop_bound``; ``replan_hold=False`` lets them fly on and predicts where they
+will be). An infeasible replan is tried again with other seeds while they hold. A vehicle the
+planner had to move as well to keep the paths apart (``ReplanResult.replanned``) is planned from
+where it is predicted to be, and held before its new mission goes up. Every such vehicle gets its
+new mission uploaded and verified while it holds, then goes back to AUTO only as its
+``ResumeGate`` allows (``daemon.resume``): the hold confirmed from telemetry (mode and speed) and
+the leg from where it rests to its new path checked against buildings, zones and the other
+vehicles, or, still braking, straight on to its bounded stopping point. A connecting leg that
+cannot be made safe keeps it holding, with an error, a ``replan_refused`` event and the reason in
+the replan's record. The others keep their missions and only get a new speed for the team's new
+arrival time, from where they really are once the new paths are on board. While flying, a slow
+loop trims every vehicle's speed towards that common arrival time (turns and acceleration make
+vehicles late).
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import logging
 import time
+from collections.abc import Coroutine, Mapping
 from dataclasses import replace as dc_replace
 from typing import TYPE_CHECKING, Any
 
@@ -27,18 +34,23 @@ from shapely.geometry import Point, Polygon
 from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.progress import predict_state
+from gcs_planner.daemon.resume import Outcome, bound_now, gated_apply, other_paths, separated
 from gcs_planner.daemon.state import DaemonState
-from gcs_planner.daemon.vehicle import VehicleControl
-from gcs_planner.errors import GcsPlannerError
-from gcs_planner.mavlink.items import waypoint_seqs
+from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
+from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
+from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
+from gcs_planner.mavlink.param import ParamRead
+from gcs_planner.mavlink.retry import PARAMS, UPLOADS
 from gcs_planner.planning import flight
 from gcs_planner.planning.result import Plan
+from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
 from gcs_planner.world.model import NoFlyZone
 
 if TYPE_CHECKING:
     pass
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
+REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
 
 
 def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | None:
@@ -115,11 +127,20 @@ class ReplanMixin(DaemonState):
             fm, want = vc.mission, vc.wanted
             if not vc.held or vc.arrived or fm is None or want is None or fm.rev != want.rev:
                 continue
-            try:
-                await vc.set_mode(FlightRole.MISSION, confirm=False)
-            except GcsPlannerError:
+            # through its gate: from where it holds now, on a checked leg
+            res = await gated_apply(
+                vc,
+                fm,
+                self._stop_limits(vc),
+                self._leg_check(vc, fm.speed_mps),
+                policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+                may_resume=lambda: not self._team_held,
+                upload=False,
+            )
+            if not res.ok:
+                log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, res.refused)
+                self._event_record("replan_refused", affected=[vc.sysid], reason=res.refused)
                 continue
-            vc.held = False
             out.append(vc.sysid)
             log.warning("vehicle %s resumes the mission its replan uploaded", vc.vehicle.name)
         return out
@@ -148,10 +169,11 @@ class ReplanMixin(DaemonState):
         return p
 
     def vehicle_states(
-        self, lead_s: float, braking: set[int] | frozenset[int] = frozenset()
+        self, lead_s: float, braking: Mapping[int, np.ndarray] | None = None
     ) -> list[Any]:
-        """Planner states: vehicles in ``braking`` where they will come to rest (straight ahead,
-        at ``brake_decel_mps2``), the others walked ``lead_s`` (wall) ahead along their paths."""
+        """Planner states: vehicles in ``braking`` at rest at the stopping point given (their
+        ``supervisor.hold.stop_bound``), the others walked ``lead_s`` (wall) ahead along their
+        paths."""
         from gcs_planner.planning.emergency import VehicleState
 
         assert self.plan is not None
@@ -164,9 +186,8 @@ class ReplanMixin(DaemonState):
                 out.append(VehicleState(s, wp0, np.zeros(3), 1, arrived=vc.arrived))
                 continue
             k = fm.next_waypoint_index(t.current_seq)
-            if s in braking:
-                v = np.asarray(t.velocity_mps, dtype=float)
-                stop = t.position_m + v * np.linalg.norm(v) / (2.0 * self.cfg.brake_decel_mps2)
+            if braking and s in braking:
+                stop = np.asarray(braking[s], dtype=float)
                 out.append(VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived))
                 continue
             speed = fm.speed_mps or vp.cruise_speed_mps
@@ -227,20 +248,23 @@ class ReplanMixin(DaemonState):
                 replan_latency_s=None,
                 **({"resumed": resumed} if resumed else {}),
             )
-        held: set[int] = set()
+        # Hold the affected vehicles and plan at once, in parallel: the plan starts from each
+        # one's stopping point bounded from its state now (supervisor.hold), not from where a
+        # hold confirmed seconds later would tell.
+        bounds: dict[int, StopBound] = {}
+        hold_task: asyncio.Future[list[Any]] | None = None
+        targets: list[VehicleControl] = []
         if self.cfg.replan_hold and self.clock.launched:
-            # Stop the affected vehicles where they are, rather than let them fly on towards
-            # the zone for however long planning takes; the new path starts where they stopped.
             targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
-            res = await asyncio.gather(
-                *(vc.hold(confirm=False) for vc in targets),
-                return_exceptions=True,
+            for vc in targets:
+                b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)
+                if b is not None:
+                    bounds[vc.sysid] = b
+            hold_task = asyncio.gather(
+                *(vc.hold(confirm=False) for vc in targets), return_exceptions=True
             )
-            held = {
-                vc.sysid for vc, r in zip(targets, res, strict=True) if not isinstance(r, Exception)
-            }
         t_snapshot_s = self.mission_time_s()
-        states = self.vehicle_states(self.lead_s, frozenset(held))
+        states = self.vehicle_states(self.lead_s, {s: b.point_m for s, b in bounds.items()})
         # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
         # planned from there: plan it from the nearest point outside, and fly it out first.
         exits: dict[int, np.ndarray] = {}
@@ -260,10 +284,39 @@ class ReplanMixin(DaemonState):
                 )
         seed = self.mission.planner.seed * 1000 + self.plan_rev
         t0 = time.monotonic()
+        held: set[int] = set()
+        hold_s: float | None = None
         try:
-            _, result = await self.pool.replan(
-                self.mission_now(), view, states, zone, seed, force=True
+            planning = asyncio.ensure_future(
+                self.pool.replan(self.mission_now(), view, states, zone, seed, force=True)
             )
+            if hold_task is not None:
+                res = await hold_task
+                hold_s = time.monotonic() - t_event
+                held = {
+                    vc.sysid
+                    for vc, r in zip(targets, res, strict=True)
+                    if not isinstance(r, BaseException)
+                }
+            for attempt in range(1, REPLAN_SEEDS + 1):
+                try:
+                    _, result = await planning
+                    break
+                except InfeasibleMissionError as exc:
+                    # the vehicles hold: another seed costs a planning time, not a vehicle
+                    if attempt == REPLAN_SEEDS:
+                        raise
+                    log.warning("replan around %s: %s; trying another seed", zone.name, exc)
+                    planning = asyncio.ensure_future(
+                        self.pool.replan(
+                            self.mission_now(),
+                            view,
+                            states,
+                            zone,
+                            seed + 7919 * attempt,
+                            force=True,
+                        )
+                    )
         except Exception as exc:  # a failed, killed or timed-out planner is a reported failure
             # the others fly on with paths that are clear of the zone; these wait for an operator
             log.error(
@@ -306,19 +359,31 @@ class ReplanMixin(DaemonState):
             vp = new_plan.vehicle(vc.sysid)
             wps = np.asarray(vp.waypoints_m, dtype=float)
             if vc.sysid in exits:  # from where it is, out of the zone, then the planned path
-                wps = np.vstack([exits[vc.sysid][None, :], wps])
-            else:  # it moved while this was planned: from where it is now, never behind it
-                wps = self._from_here(vc, wps)
-            fm = self._flown(vc, wps, vp.cruise_speed_mps, rev)
-            vc.wanted = fm
-            applies.append((vc.sysid, self._timed_apply(vc, fm)))
+                fm = self._flown(
+                    vc, np.vstack([exits[vc.sysid][None, :], wps]), vp.cruise_speed_mps, rev
+                )
+                vc.wanted = fm
+                applies.append((vc.sysid, self._plain_apply(vc, fm)))
+                continue
+            applies.append(
+                (
+                    vc.sysid,
+                    self._apply_replanned(
+                        vc, wps, vp.cruise_speed_mps, rev, bounds.get(vc.sysid), vc.sysid in held
+                    ),
+                )
+            )
         # intent before acting: a daemon killed during the uploads restarts wanting the new
         # missions (it completes them), never the old ones that cross the zone
         self.save()
         results = await asyncio.gather(*(a for _, a in applies))
         ok = {s: r[0] for (s, _), r in zip(applies, results, strict=True)}
         done_at = {s: r[1] for (s, _), r in zip(applies, results, strict=True)}
+        outcomes = {s: r[2] for (s, _), r in zip(applies, results, strict=True) if r[2]}
         latency_s = max(done_at.values(), default=time.monotonic()) - t_event
+        resumed_at = [o.resumed_at_s for o in outcomes.values() if o.resumed_at_s is not None]
+        uploaded_at = [o.uploaded_at_s for o in outcomes.values() if o.uploaded_at_s is not None]
+        refused = {s: o.refused for s, o in outcomes.items() if o.refused}
         # Held vehicles start their new paths now, not at the snapshot: the team's arrival moves
         # with them, and the others' speeds are set for it from where they really are.
         t_start_s = self.mission_time_s() if held else t_snapshot_s
@@ -339,6 +404,15 @@ class ReplanMixin(DaemonState):
             held=sorted(held),
             replan_latency_s=round(latency_s, 3),
             planning_s=round(planning_s, 3),
+            hold_s=None if hold_s is None else round(hold_s, 3),
+            uploaded_s=round(max(uploaded_at) - t_event, 3) if uploaded_at else None,
+            resumed_s=round(max(resumed_at) - t_event, 3) if resumed_at else None,
+            resumed_from={
+                str(s): "hold" if o.confirmed else "stopping point"
+                for s, o in outcomes.items()
+                if o.ok
+            },
+            refused={str(k): v for k, v in refused.items()},
             uploads_ok={str(k): v for k, v in ok.items()},
             speeds_mps={str(k): round(v, 2) for k, v in speeds.items()},
             plan_revision=rev,
@@ -374,9 +448,10 @@ class ReplanMixin(DaemonState):
             )
             if not same:
                 vc.replans += 1
-                wps = self._from_here(vc, np.asarray(vp.waypoints_m, dtype=float))
-                new_fm = self._flown(vc, wps, vp.cruise_speed_mps, self.plan_rev)
-                await self._apply(vc, new_fm, save=False)
+                wps = np.asarray(vp.waypoints_m, dtype=float)
+                await self._apply_replanned(
+                    vc, wps, vp.cruise_speed_mps, self.plan_rev, None, False
+                )
                 out[vc.sysid] = vp.cruise_speed_mps
                 continue
             speed = self._speed_for_arrival_mps(vc, max(arrival_s - now, 1e-3))
@@ -384,3 +459,164 @@ class ReplanMixin(DaemonState):
                 fm.speed_mps = speed
             out[vc.sysid] = fm.speed_mps
         return out
+
+    # -- resuming a replanned vehicle (supervisor.hold through daemon.resume) ---------------------
+    def _stop_limits(self, vc: VehicleControl) -> StopLimits:
+        """Its braking deceleration (the smaller of its WPNAV_ACCEL and ``brake_decel_mps2``) and
+        top speed (the larger of its WPNAV_SPEED and the mission's)."""
+        decel, speed = self.cfg.brake_decel_mps2, vc.vehicle.speed_max_mps
+        read = self.stop_limits_read.get(vc.sysid)
+        if read is not None:
+            decel, speed = min(decel, read[0]), max(speed, read[1])
+        return StopLimits(decel_mps2=decel, speed_max_mps=speed)
+
+    async def _read_stop_limits(self, vc: VehicleControl) -> None:
+        """The autopilot's braking acceleration and top speed parameters (in the background)."""
+        out = []
+        for name, factor in vc.autopilot.stop_params:
+            try:
+                value = await vc.retrying(
+                    functools.partial(
+                        ParamRead,
+                        name,
+                        target_system=vc.sysid,
+                        target_component=vc.track.compid,
+                        max_retries=2,
+                    ),
+                    PARAMS.with_attempts(1),  # optional: an autopilot without them is fine
+                    f"reading {name}",
+                )
+            except GcsPlannerError as exc:
+                log.info("vehicle %s: %s unknown (%s)", vc.vehicle.name, name, exc)
+                return
+            out.append(float(value) * factor)
+        if all(v > 0 for v in out):
+            self.stop_limits_read[vc.sysid] = (out[0], out[1])
+
+    def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:
+        """A connecting leg as the planner checks a leg: clear of buildings and zones (no
+        tolerance, ``extra_m`` more), and ``separation_m`` (+ ``extra_m``) from the others."""
+        sep = self.mission.planner.separation_m
+
+        def ok(a: np.ndarray, b: np.ndarray, extra_m: float) -> bool:
+            a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+            if not bool(self._geometry().legs_clear(a[None], b[None], -extra_m)[0]):
+                return False
+            return separated(a, b, speed_mps, other_paths(self.vehicles, vc.sysid), sep + extra_m)
+
+        return ok
+
+    async def _plain_apply(
+        self, vc: VehicleControl, fm: FlownMission
+    ) -> tuple[bool, float, Outcome | None]:
+        ok, t = await self._timed_apply(vc, fm)
+        return ok, t, None
+
+    async def _gated_once(
+        self, vc: VehicleControl, fm: FlownMission, lim: StopLimits, speed_mps: float
+    ) -> Outcome:
+        """One gated upload and resume; a failed upload is retried in the background (it holds
+        meanwhile), a refused resume is reported (it holds for an operator)."""
+        out = await gated_apply(
+            vc,
+            fm,
+            lim,
+            self._leg_check(vc, speed_mps),
+            policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+            may_resume=lambda: not self._team_held,
+        )
+        if out.uploaded_at_s is None and out.refused:
+            vc.state = "upload failed"
+            log.error(
+                "vehicle %s: mission revision %d failed: %s; it holds, retrying",
+                vc.vehicle.name,
+                fm.rev,
+                out.refused,
+            )
+            self._event_record("upload_failed", affected=[vc.sysid], error=out.refused)
+            self._tasks.append(asyncio.create_task(self._retry_gated(vc, fm, lim, speed_mps)))
+        elif out.refused:
+            log.error(
+                "vehicle %s: not resumed on mission revision %d, it keeps holding: %s",
+                vc.vehicle.name,
+                fm.rev,
+                out.refused,
+            )
+            self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+        return out
+
+    async def _retry_gated(
+        self, vc: VehicleControl, fm: FlownMission, lim: StopLimits, speed_mps: float
+    ) -> None:
+        while vc.wanted is fm and vc.mission is not fm and not self._stop.is_set():
+            await asyncio.sleep(3.0)
+            if not (vc.wanted is fm and vc.track.connected):
+                continue
+            out = await gated_apply(
+                vc,
+                fm,
+                lim,
+                self._leg_check(vc, speed_mps),
+                policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+                may_resume=lambda: not self._team_held,
+            )
+            if out.ok:
+                log.info("vehicle %s: resumed on mission revision %d", vc.vehicle.name, fm.rev)
+            elif out.refused and out.uploaded_at_s is not None:
+                log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, out.refused)
+                self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+            if out.uploaded_at_s is not None:
+                return
+
+    def _apply_replanned(
+        self,
+        vc: VehicleControl,
+        wps: np.ndarray,
+        speed_mps: float,
+        rev: int,
+        bound: StopBound | None,
+        held: bool,
+    ) -> Coroutine[Any, Any, tuple[bool, float, Outcome | None]]:
+        """The new path ``wps`` (planned from ``bound.point_m`` or a predicted position) onto a
+        flying vehicle: held (if not yet), uploaded while it holds, and resumed only as its
+        ``ResumeGate`` allows. With ``replan_hold`` off (or on the ground), the old way: from
+        where it is, uploaded while it flies on. Builds ``vc.wanted`` now (the journal's intent);
+        the coroutine does the rest: (resumed, when its current item was confirmed, outcome)."""
+        p = vc.track.position_m
+        flying = self.clock.launched and vc.track.armed and p is not None
+        if not (self.cfg.replan_hold and flying and p is not None and p[2] >= ON_GROUND_BELOW_M):
+            fm = self._flown(vc, self._from_here(vc, wps), speed_mps, rev)
+            vc.wanted = fm
+
+            return self._plain_apply(vc, fm)
+        lim = self._stop_limits(vc)
+        b = bound if bound is not None else bound_now(vc, lim, self.cfg.time_scale)
+        from_m = p if b is None else b.from_m
+        fm = self._flown(
+            vc, np.vstack([np.asarray(from_m, dtype=float)[None, :], wps]), speed_mps, rev
+        )
+        vc.wanted = fm
+
+        async def gated() -> tuple[bool, float, Outcome | None]:
+            if not held and not vc.held:
+                try:
+                    await vc.hold(confirm=False)
+                except GcsPlannerError as exc:
+                    log.error(
+                        "vehicle %s: hold before its re-upload refused: %s", vc.vehicle.name, exc
+                    )
+            if (
+                b is not None
+                and not self._geometry().legs_clear(
+                    b.from_m[None], b.point_m[None], -lim.lateral_m
+                )[0]
+            ):
+                log.warning(
+                    "vehicle %s: its braking line to %s comes close to a building or zone",
+                    vc.vehicle.name,
+                    np.round(b.point_m, 1).tolist(),
+                )
+            out = await self._gated_once(vc, fm, lim, speed_mps)
+            return out.ok, out.current_at_s or time.monotonic(), out
+
+        return gated()

@@ -1,0 +1,116 @@
+"""A replan's way back to AUTO, daemon against vehicles_sim over real UDP: the affected vehicle
+holds, gets its new mission verified, and only then (current item set on a checked leg) flies it;
+a connecting leg that cannot be made safe keeps it holding, loudly."""
+
+from __future__ import annotations
+
+import asyncio
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
+
+from gcs_planner.daemon.progress import walk_along
+from gcs_planner.mission import load
+from gcs_planner.world.model import NoFlyZone
+from vehicles_sim.autopilot_types import Mode
+
+
+def _spy_modes(
+    sim: Any, sysid: int, log: list[tuple[int, list[tuple[int, int, int]], int]]
+) -> None:
+    """Record every mode the simulated vehicle is put in, with the mission it holds then."""
+    ap = sim.vehicles[sysid].ap
+    store = sim.vehicles[sysid].store
+    real = ap.set_mode
+
+    def set_mode(mode: int, now: float, reason: str = "GCS") -> bool:
+        items = [(i.command, i.x, i.y) for i in store.items(0)]
+        log.append((int(mode), items, int(ap.current_seq)))
+        return real(mode, now, reason)
+
+    ap.set_mode = set_mode
+
+
+def _zone_on_path(orch: Any) -> NoFlyZone:
+    """Across uav1's path, 60 % along it (as test_daemon_failover's zone, which the tiny
+    planner budget replans reliably)."""
+    vp = orch.plan.vehicle(1)
+    c = walk_along(np.asarray(vp.waypoints_m), 0.6 * vp.length_m)[0]
+    return NoFlyZone("popup", center_m=c[:2], radius_m=35.0, floor_m=0, ceiling_m=400)
+
+
+async def _fly_to(orch: Any, serving: asyncio.Task[Any], t_s: float) -> None:
+    while orch.phase != "flying" or orch.mission_time_s() < t_s:
+        assert not serving.done(), serving.result()
+        await asyncio.sleep(0.05)
+
+
+@pytest.mark.timeout(120)
+def test_the_held_vehicle_flies_its_new_mission_only_once_it_is_verified(tmp_path: Path) -> None:
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> tuple[dict[str, Any], list[Any], Any, Any]:
+        async with daemon_with_sim(
+            mission,
+            tmp_path,
+            speedup=10.0,
+            # no arrival trim: a DO_CHANGE_SPEED of it in flight when the test stops the daemon
+            # has been seen to keep close() waiting (run_machine under a cancel, see the report)
+            daemon={"arrival_control_s": None},
+            sim={"loss": 0.2, "seed": 3},
+        ) as (orch, sim, serving):
+            await _fly_to(orch, serving, 30.0)
+            modes: list[Any] = []
+            _spy_modes(sim, 1, modes)
+            out = (await orch.add_zone(_zone_on_path(orch)))["result"]
+            vc = orch.vehicles[1]
+            return out, modes, vc.mission, vc.track.mode_name
+
+    out, modes, fm, mode = asyncio.run(main())
+    assert 1 in out["held"] and not out["refused"], out
+    assert out["resumed_from"]["1"] in ("hold", "stopping point"), out
+    assert out["hold_s"] is not None and out["resumed_s"] >= out["uploaded_s"], out
+    assert [m for m, _, _ in modes][:1] == [int(Mode.BRAKE)], modes  # held first
+    autos = [(items, cur) for m, items, cur in modes if m == int(Mode.AUTO)]
+    assert autos, modes
+    items, current = autos[0]
+    # at the moment it was put back in AUTO it held the new mission, and its current item was
+    # one of the new waypoints, not the start of the old mission
+    # (seq 0 is home: the vehicle keeps its own there)
+    assert fm is not None and items[1:] == [(i.command, i.x, i.y) for i in fm.items][1:]
+    assert current >= 1 and items[current][0] == 16
+    assert mode == "AUTO"
+
+
+@pytest.mark.timeout(120)
+def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
+    tmp_path: Path,
+) -> None:
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any], list[Any]]:
+        async with daemon_with_sim(mission, tmp_path, speedup=10.0) as (orch, sim, serving):
+            await _fly_to(orch, serving, 30.0)
+            # the world check of every connecting leg says "not clear" (a city where the vehicle
+            # stopped boxed in): nothing may resume
+            orch._leg_check = lambda vc, speed: lambda a, b, extra: False
+            modes: list[Any] = []
+            _spy_modes(sim, 1, modes)
+            out = (await orch.add_zone(_zone_on_path(orch)))["result"]
+            t_end = orch.mission_time_s() + 5.0
+            while orch.mission_time_s() < t_end:  # it stays where it stopped
+                await asyncio.sleep(0.05)
+            return out, list(orch.history), orch.vehicles[1].describe(), modes
+
+    out, history, vehicle, modes = asyncio.run(main())
+    assert "1" in out["refused"] and "no clear leg" in out["refused"]["1"], out
+    assert out["uploads_ok"]["1"] is False
+    refusals = [e for e in history if e["kind"] == "replan_refused"]
+    assert refusals and refusals[0]["affected"] == [1], history
+    assert vehicle["held"] and vehicle["mode"] == "BRAKE", vehicle
+    assert vehicle["mission_rev"] == out["plan_revision"]  # the new mission is on board, verified
+    assert np.linalg.norm(vehicle["velocity_enu_mps"]) < 0.3, vehicle
+    assert int(Mode.AUTO) not in [m for m, _, _ in modes], modes
