@@ -3,13 +3,17 @@
 1. Upload time of a 100-item mission to one simulated vehicle at 0 %, 10 % and 30 % packet loss
    (each direction), verified (opaque id or download and compare) every time.
 2. Replan latency: a no-fly zone raised mid-flight across the paths, from the event to every
-   affected vehicle confirmed (MISSION_CURRENT) on its new first waypoint, for 3 and 20 vehicles.
+   affected vehicle confirmed (MISSION_CURRENT) on its new first waypoint, for 3 and 20 vehicles,
+   the 3-vehicle rows at each of ``--losses`` (each way); where the time goes: the hold acked,
+   planning (in parallel with the hold), every new mission verified on board, every vehicle back
+   in AUTO, and whether each resumed from a confirmed hold or from its bounded stopping point.
 
 3. ``--sitl``: the small mission with its scheduled pop-up zone flown by 3 real ArduCopter SITL
    copters (speed-up 5, ``tests/integration/sitl_rig.py``): spurious breaches, re-arms (from
    each copter's second port), replan latency, arrival spread, landed at the goal.
 
-    python bench/daemon.py [--repeats N] [--sizes 3,20] [--skip-upload] [--skip-replan]
+    python bench/daemon.py [--repeats N] [--sizes 3,20] [--losses 0,0.1,0.2,0.3] [--skip-upload]
+        [--skip-replan]
     python bench/daemon.py --sitl [--repeats N]
 """
 
@@ -172,10 +176,16 @@ async def replan_once(mission: Mission, speedup: float, **impairment: float) -> 
             orch.stop()
             await serving
             await sim.stop()
+    nan = float("nan")
     return {
         "affected": len(rec.get("affected", [])),
         "planning_s": rec.get("planning_s") or 0.0,
-        "latency_s": rec.get("replan_latency_s") or float("nan"),
+        "latency_s": rec.get("replan_latency_s") or nan,
+        "hold_s": rec.get("hold_s") or nan,
+        "uploaded_s": rec.get("uploaded_s") or nan,
+        "resumed_s": rec.get("resumed_s") or nan,
+        "resumed_from": sorted((rec.get("resumed_from") or {}).values()),
+        "refused": len(rec.get("refused") or {}),
         "initial_s": plan_s,
         "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
         "links": links,
@@ -298,19 +308,25 @@ async def main(args: argparse.Namespace) -> None:
             "\n### Replan latency: event -> every affected vehicle confirmed on its new first waypoint\n"
         )
         print(
-            "| vehicles | affected | planning s | latency s | all uploads ok | initial plan + upload + launch s |"
+            "| vehicles | loss each way | affected | latency s | planning s | hold acked s "
+            "| uploaded s | resumed (AUTO) s | resumed from | refused | all uploads ok "
+            "| initial plan + upload + launch s |"
         )
-        print("|---:|---:|---:|---:|:---:|---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|:---:|---:|")
         for n in args.sizes:
-            for _ in range(args.repeats if n <= 3 else 1):
-                mission = team_mission(n)
-                if n <= 3:
-                    mission = replace(mission, events=())
-                r = await replan_once(mission, args.speedup)
-                print(
-                    f"| {n} | {r['affected']} | {r['planning_s']:.2f} | {r['latency_s']:.2f} | "
-                    f"{'yes' if r['ok'] else 'NO'} | {r['initial_s']:.1f} |"
-                )
+            for loss in args.losses if n <= 3 else [0.0]:
+                for seed in range(args.repeats if n <= 3 else 1):
+                    mission = team_mission(n)
+                    if n <= 3:
+                        mission = replace(mission, events=())
+                    r = await replan_once(mission, args.speedup, loss=loss, seed=seed)
+                    print(
+                        f"| {n} | {loss:.0%} | {r['affected']} | {r['latency_s']:.2f} "
+                        f"| {r['planning_s']:.2f} | {r['hold_s']:.2f} | {r['uploaded_s']:.2f} "
+                        f"| {r['resumed_s']:.2f} | {', '.join(r['resumed_from']) or '-'} "
+                        f"| {r['refused']} | {'yes' if r['ok'] else 'NO'} | {r['initial_s']:.1f} |",
+                        flush=True,
+                    )
 
 
 if __name__ == "__main__":
@@ -318,6 +334,12 @@ if __name__ == "__main__":
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sizes", type=lambda s: [int(x) for x in s.split(",")], default=[3, 20])
     p.add_argument("--speedup", type=float, default=4.0)
+    p.add_argument(
+        "--losses",
+        type=lambda s: [float(x) for x in s.split(",")],
+        default=[0.0],
+        help="packet loss each way of the replan rows (3 vehicles), e.g. 0,0.1,0.2,0.3",
+    )
     p.add_argument("--skip-upload", action="store_true")
     p.add_argument("--skip-replan", action="store_true")
     p.add_argument("--sitl", action="store_true", help="3 ArduCopter SITL copters instead")
