@@ -99,6 +99,7 @@ class PathCost:
         )
         self.tubes = tuple(np.asarray(t, dtype=float) for t in tubes)
         self.seed_routes: tuple[FloatArray, ...] = ()  # extra seeds (see single.seeds)
+        self.route_altitude_m: float | None = None  # route frame: the corridor route's level
         top = float(geometry.world.bounds_max_m[2])
         self.wind_full_height = bool(
             np.all(self.wind_f <= 0.0) and np.all(self.wind_h >= max(top, s.altitude_max_m))

@@ -141,6 +141,9 @@ def build_cost(
         vehicle, config, enc, sm, geometry, tubes=tubes, tube_radius_m=tube_radius_m, field=field
     )
     cost.seed_routes = tuple(np.asarray(r, dtype=float) for r in seed_routes)
+    if fr == "route":
+        assert route_m is not None
+        cost.route_altitude_m = float(np.clip(route_m[0, 2], lo, hi))
     return cost
 
 
@@ -157,9 +160,14 @@ def seeds(cost: PathCost, config: PlannerConfig):  # type: ignore[no-untyped-def
         lo, hi = enc.altitude_lo_m, enc.altitude_hi_m
         rows = []
         if enc.frame == "route":
-            # the route itself at the top of the band, then lower copies and lateral jitter
+            # the route itself at its own altitude (clear there: the corridor search found it
+            # at that level), then copies a little higher or lower, and lateral jitter
+            top = cost.route_altitude_m if cost.route_altitude_m is not None else hi
             for k in range(n_line + n_corr):
-                a = hi - (hi - lo) * (0.0 if k < max(n_line // 2, 1) else 0.3 * rng.random())
+                a = top - (hi - lo) * (0.0 if k < max(n_line // 2, 1) else 0.3 * rng.random())
+                if k % 2 and k >= max(n_line // 2, 1) and top < hi:
+                    a = top + (hi - top) * rng.random()  # higher: clearer, a little longer
+                a = float(np.clip(a, lo, hi))
                 r = enc.route_seed(a)
                 if k >= n_line:
                     r = r + 0.05 * rng.standard_normal(r.shape)

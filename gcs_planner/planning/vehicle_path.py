@@ -198,6 +198,36 @@ def corridor_grid_key(geometry: WorldGeometry, config: PlannerConfig) -> tuple[f
     return hi, config.corridor_cell(span)
 
 
+def corridor_levels(geometry: WorldGeometry, config: PlannerConfig) -> list[float]:
+    """The altitudes the corridor search tries: the top of the band, then ``CORRIDOR_LEVELS``
+    - 1 lower ones evenly down the band (each level's grid is built once per world)."""
+    s = config.settings
+    hi, _ = corridor_grid_key(geometry, config)
+    lo = float(max(s.altitude_min_m, geometry.world.bounds_min_m[2]))
+    step = (hi - lo) / CORRIDOR_LEVELS
+    return [hi - k * step for k in range(CORRIDOR_LEVELS)]
+
+
+CORRIDOR_LEVELS = 4
+
+
+def route_estimate_m(
+    route_m: FloatArray, start_m: FloatArray, goal_m: FloatArray, vehicle: Vehicle
+) -> float:
+    """A flown-length estimate of a path along a corridor route at its level: the route's plan
+    length plus what climbing to that level and coming down to the goal add when flown at the
+    climb angle (a height h climbed over a horizontal run costs ``h tan(angle / 2)`` more than
+    the run), the takeoff column to the takeoff altitude being vertical anyway."""
+    z = float(route_m[0, 2])
+    half = math.tan(math.radians(vehicle.max_climb_angle_deg) / 2.0)
+    z0 = float(start_m[2])
+    if z0 < flight.ON_GROUND_M:
+        z0 = max(z0, min(vehicle.takeoff_altitude_m, z))
+    climb = max(z - z0, 0.0) + max(z - float(goal_m[2]), 0.0)
+    plan = float(np.linalg.norm(np.diff(route_m[:, :2], axis=0), axis=1).sum())
+    return plan + half * climb
+
+
 def corridor_routes(
     vehicle: Vehicle,
     start_m: FloatArray,
@@ -208,24 +238,37 @@ def corridor_routes(
     *,
     plan_view: bool = False,
 ) -> list[FloatArray]:
-    """The corridor route (a list of one), or an empty list when the grid has none."""
-    hi, cell = corridor_grid_key(geometry, config)
-    r = corridor.route(
-        geometry,
-        np.asarray(start_m, float),
-        vehicle.goal_m,
-        hi,
-        cell,
-        pad_m=CORRIDOR_PAD_CELLS * cell,
-        moves=CORRIDOR_MOVES,
-        tolerance_m=config.flown_tolerance_m,
-        cache=geometry.route_cache,
-        spacing_m=config.spacing_m(),
-        tubes=tubes,
-        tube_radius_m=tube_radius_m,
-        plan_view=plan_view,
-    )
-    return [] if r is None else [r]
+    """Corridor routes at the levels of ``corridor_levels``, the one with the shortest
+    ``route_estimate_m`` first (the lowest safe cruise wins over climbing to the ceiling when
+    the roofs below can be passed round), at most two; empty when no level has one. A lower
+    level is searched only while the straight line at it could still beat the best route."""
+    _, cell = corridor_grid_key(geometry, config)
+    start = np.asarray(start_m, float)
+    found: list[tuple[float, FloatArray]] = []
+    for level in corridor_levels(geometry, config):
+        if found:
+            straight = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
+            if route_estimate_m(straight, start, vehicle.goal_m, vehicle) >= found[0][0]:
+                continue
+        r = corridor.route(
+            geometry,
+            start,
+            vehicle.goal_m,
+            level,
+            cell,
+            pad_m=CORRIDOR_PAD_CELLS * cell,
+            moves=CORRIDOR_MOVES,
+            tolerance_m=config.flown_tolerance_m,
+            cache=geometry.route_cache,
+            spacing_m=config.spacing_m(),
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+            plan_view=plan_view,
+        )
+        if r is not None:
+            found.append((route_estimate_m(r, start, vehicle.goal_m, vehicle), r))
+            found.sort(key=lambda e: e[0])
+    return [r for _, r in found[:2]]
 
 
 def corridor_route(
