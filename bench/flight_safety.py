@@ -77,7 +77,7 @@ def offline(missions: int, seeds: int, vehicles: int | None, first: int) -> None
             print(
                 f"mission {k:3d} seed {s}: {len(m.vehicles):2d} vehicles  plan {t_plan[-1]:5.1f} s  "
                 f"clear {r.min_clearance_m:5.2f} m  sep {r.min_separation_m:6.2f} m  "
-                f"4D {r.min_approach_4d_m:6.1f} m  spread {spreads[-1]:.3f} s  "
+                f"4D {r.min_approach_4d_m:6.1f} m  buffered {r.min_buffered_m:6.1f} m  spread {spreads[-1]:.3f} s  "
                 f"violations {len(r.violations)}",
                 flush=True,
             )

@@ -194,3 +194,102 @@ def segment_cylinder_m(
             x2 = lo + g * (hi - lo)
             f2 = f(x2)
     return min(f(0.0), f(1.0), f1, f2)
+
+
+def point_triangle_m(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArray) -> float:
+    """Distance from point p to the triangle abc (3D; Ericson 5.1.5's Voronoi regions)."""
+    ab, ac, ap = b - a, c - a, p - a
+    area = float(np.linalg.norm(np.cross(ab, ac)))
+    if area <= 1e-12 * max(float(ab @ ab + ac @ ac), 1e-300):  # degenerate: its sides
+        return float(point_segment_m(p[None], np.array([a, b, a]), np.array([b, c, c])).min())
+    d1, d2 = float(ab @ ap), float(ac @ ap)
+    if d1 <= 0 and d2 <= 0:
+        return float(np.linalg.norm(p - a))
+    bp = p - b
+    d3, d4 = float(ab @ bp), float(ac @ bp)
+    if d3 >= 0 and d4 <= d3:
+        return float(np.linalg.norm(p - b))
+    vc = d1 * d4 - d3 * d2
+    if vc <= 0 and d1 >= 0 and d3 <= 0:
+        return float(np.linalg.norm(p - (a + d1 / (d1 - d3) * ab)))
+    cp = p - c
+    d5, d6 = float(ab @ cp), float(ac @ cp)
+    if d6 >= 0 and d5 <= d6:
+        return float(np.linalg.norm(p - c))
+    vb = d5 * d2 - d1 * d6
+    if vb <= 0 and d2 >= 0 and d6 <= 0:
+        return float(np.linalg.norm(p - (a + d2 / (d2 - d6) * ac)))
+    va = d3 * d6 - d5 * d4
+    if va <= 0 and (d4 - d3) >= 0 and (d5 - d6) >= 0:
+        w = (d4 - d3) / ((d4 - d3) + (d5 - d6))
+        return float(np.linalg.norm(p - (b + w * (c - b))))
+    den = va + vb + vc
+    v, w = vb / den, vc / den
+    return float(np.linalg.norm(p - (a + v * ab + w * ac)))
+
+
+def _clip(poly: list[tuple[float, float]], a: float, b: float, c: float) -> list:
+    """The part of a convex polygon (s, t) where a s + b t <= c (Sutherland-Hodgman)."""
+    out = []
+    eps = 1e-9 * (1.0 + max(abs(x) for pt in poly for x in pt))  # a band of width 0 is a line
+    for k, p in enumerate(poly):
+        q = poly[(k + 1) % len(poly)]
+        fp, fq = a * p[0] + b * p[1] - c, a * q[0] + b * q[1] - c
+        if fp <= eps:
+            out.append(p)
+        if (fp < -eps and fq > eps) or (fq < -eps and fp > eps):
+            u = fp / (fp - fq)
+            out.append((p[0] + u * (q[0] - p[0]), p[1] + u * (q[1] - p[1])))
+    return out
+
+
+def buffered_approach_m(
+    wa: FloatArray, ta: FloatArray, wb: FloatArray, tb: FloatArray, buffer_s: float, reach: float
+) -> float:
+    """Smallest distance between motion a at time s and motion b at time t, |s - t| <= buffer_s
+    (each motion piecewise linear through its points at its times, held at its first point
+    before and its last after): the separation that holds when either vehicle runs up to the
+    buffer late. Exact: on a pair of time pieces the relative position is an affine image of the
+    parameter polygon (rectangle cut by the band), a planar convex polygon whose distance to the
+    origin is that of its fan of triangles. Pairs whose boxes are ``reach`` apart are skipped
+    (the result is then min(reach, ...), enough to compare with a separation below it)."""
+    d = max(float(buffer_s), 0.0)
+    span = max(ta[-1], tb[-1]) - min(ta[0], tb[0]) + d + 1.0
+
+    def pieces(w: FloatArray, t: FloatArray) -> list[tuple[float, float, FloatArray, FloatArray]]:
+        tt = np.concatenate([[t[0] - span], t, [t[-1] + span]])
+        ww = np.concatenate([w[:1], w, w[-1:]])
+        return [
+            (float(tt[k]), float(tt[k + 1]), ww[k], ww[k + 1])
+            for k in range(len(tt) - 1)
+            if tt[k + 1] > tt[k]
+        ]
+
+    best = float(reach)
+    pb = pieces(np.asarray(wb, float), np.asarray(tb, float))
+    for a0, a1, p0, p1 in pieces(np.asarray(wa, float), np.asarray(ta, float)):
+        alo, ahi = np.minimum(p0, p1), np.maximum(p0, p1)
+        for b0, b1, q0, q1 in pb:
+            if a0 - b1 > d or b0 - a1 > d:
+                continue
+            gap = np.maximum(0.0, np.maximum(alo - np.maximum(q0, q1), np.minimum(q0, q1) - ahi))
+            if float(np.linalg.norm(gap)) >= best:
+                continue
+            poly = [(a0, b0), (a1, b0), (a1, b1), (a0, b1)]
+            poly = _clip(poly, 1.0, -1.0, d)  # s - t <= d
+            poly = _clip(poly, -1.0, 1.0, d) if poly else poly  # t - s <= d
+            if not poly:
+                continue
+            img = [
+                p0 + (s - a0) / (a1 - a0) * (p1 - p0) - (q0 + (t - b0) / (b1 - b0) * (q1 - q0))
+                for s, t in poly
+            ]
+            origin = np.zeros(3)
+            if len(img) < 3:
+                best = min(
+                    best, float(point_segment_m(origin[None], img[0][None], img[-1][None])[0])
+                )
+                continue
+            for k in range(1, len(img) - 1):
+                best = min(best, point_triangle_m(origin, img[0], img[k], img[k + 1]))
+    return best

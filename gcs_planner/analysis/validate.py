@@ -8,7 +8,9 @@ exact tests of ``analysis.exact`` (no sampling, none of the planner's geometry c
 
 - clearance to every building >= the building safety distance, zones (no-fly grown by their
   margin, wind cylinders) not entered;
-- every pair of flights >= ``separation_m`` apart in 3D, and at the assigned speeds in time;
+- every pair of flights >= ``separation_m`` apart at the assigned speeds in time, and, by the
+  mission's ``separation_rule``: in 3D (``3d``), or at every pair of moments up to
+  ``separation_buffer_s`` apart (``4d``: a vehicle may run that late);
 - speeds within the vehicle's range; every leg within the climb angle (a vertical leg only
   between two stops), the ceiling kept;
 - pass-through corners: the corner cut at the vehicle's top speed within the corner budget;
@@ -70,6 +72,7 @@ class Validation:
     min_zone_clearance_m: float = math.inf
     min_separation_m: float = math.inf
     min_approach_4d_m: float = math.inf
+    min_buffered_m: float = math.inf  # 4d rule: the closest approach with the timing buffer
     arrival_s: dict[int, float] = field(default_factory=dict)
     length_m: dict[int, float] = field(default_factory=dict)
 
@@ -330,7 +333,9 @@ def validate(
                 out.violations.append(f"{v.name}: enters wind zone {wz.name or '?'}")
         timeline[v.sysid] = times_s(f, v)
         out.arrival_s[v.sysid] = float(timeline[v.sysid][f.arrival])
-    # separation, 3D and in time
+    # separation: 3D (rule "3d"), at the assigned speeds, and with the 4d rule's timing buffer
+    rule = s.separation_rule
+    buffer_s = float(s.separation_buffer_s)
     ids = sorted(flights)
     names = {v.sysid: v.name for v in mission.vehicles}
     for i, a in enumerate(ids):
@@ -340,7 +345,7 @@ def validate(
                 wa[:-1, None], wa[1:, None], wb[None, :-1], wb[None, 1:]
             ).min()
             out.min_separation_m = min(out.min_separation_m, float(d))
-            if d < s.separation_m - quantum_m:
+            if rule == "3d" and d < s.separation_m - quantum_m:
                 out.violations.append(
                     f"{names[a]}/{names[b]}: flights {d:.2f} m apart ({s.separation_m} m required)"
                 )
@@ -351,6 +356,16 @@ def validate(
                     f"{names[a]}/{names[b]}: vehicles {d4:.2f} m apart in time "
                     f"({s.separation_m} m required)"
                 )
+            if rule == "4d":
+                db = exact.buffered_approach_m(
+                    wa, timeline[a], wb, timeline[b], buffer_s, s.separation_m + 1.0
+                )
+                out.min_buffered_m = min(out.min_buffered_m, db)
+                if db < s.separation_m - quantum_m:
+                    out.violations.append(
+                        f"{names[a]}/{names[b]}: vehicles {db:.2f} m apart when one runs up to "
+                        f"{buffer_s:g} s late ({s.separation_m} m required)"
+                    )
     if len(out.arrival_s) > 1:
         spread = max(out.arrival_s.values()) - min(out.arrival_s.values())
         if spread > arrival_spread_s:

@@ -37,9 +37,27 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--separation-rule",
         choices=["3d", "4d"],
-        default="3d",
-        help="3d (default): the paths keep separation_m apart, so the vehicles do; 4d: only the "
-        "vehicles at their assigned speeds must (paths may cross if their timing differs)",
+        default=None,
+        help="default: the mission's (planner.separation_rule, 4d unless it says otherwise). "
+        "3d: the whole paths keep separation_m apart (crossing only above or below); 4d: the "
+        "vehicles do at their assigned speeds even when either runs up to --separation-buffer "
+        "seconds late (paths may cross at different times)",
+    )
+    p.add_argument(
+        "--separation-buffer",
+        type=float,
+        default=None,
+        metavar="S",
+        help="the 4d rule's timing margin in seconds (default: the mission's "
+        "planner.separation_buffer_s, 30)",
+    )
+    p.add_argument(
+        "--deconfliction",
+        choices=["layers", "between"],
+        default="layers",
+        help="how a conflicting path is moved: layers (default): replanned in 3D, so it may "
+        "pass above or below the others; between: the paper's rule, first between the other "
+        "paths in plan view (no crossing), then in 3D",
     )
     p.add_argument(
         "--separation-pick",
@@ -51,10 +69,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mutation",
         choices=["paper", "adaptive"],
-        default="paper",
-        help="ECM-PIO's mutation: paper (default): eq. 5 alone; adaptive: pigeons that have "
-        "gathered on the best are mutated around it at an adaptive scale (lower costs at the same "
-        "evaluations; bench/RESULTS.md)",
+        default="adaptive",
+        help="ECM-PIO's mutation: adaptive (default): pigeons that have gathered on the best are "
+        "mutated around it at an adaptive scale (lower costs at the same evaluations; "
+        "bench/RESULTS.md); paper: eq. 5 alone",
     )
     p.add_argument("--no-plot", action="store_true", help="skip plan.png")
     p.add_argument(
@@ -161,6 +179,11 @@ def run(args: argparse.Namespace) -> int:
         s = replace(s, seed=int(args.seed))
     if args.algorithm:
         s = replace(s, algorithm=args.algorithm)
+    # the rule is the mission's: written into its settings, so what checks the plan agrees
+    if args.separation_rule:
+        s = replace(s, separation_rule=args.separation_rule)
+    if args.separation_buffer is not None:
+        s = replace(s, separation_buffer_s=float(args.separation_buffer))
     mission = replace(mission, planner=s)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -170,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
     workers = min(workers, len(mission.vehicles))
     config = PlannerConfig(
         settings=s,
-        separation_rule=args.separation_rule,
+        deconfliction=args.deconfliction,
         separation_pick=args.separation_pick,
         ecm_pio_mutation=args.mutation,
     )

@@ -56,6 +56,7 @@ def report(mission: Mission, plan: Plan, *, wall_time_s: float | None = None) ->
                 "min_clearance_m": round(vp.min_clearance_m, 3),
                 "min_no_fly_clearance_m": vp.min_no_fly_clearance_m,
                 "loiter_m": vp.loiter_m,
+                "start_hold_s": vp.start_hold_s,
                 "evaluations": vp.evaluations,
                 "waypoints_enu_m": np.round(w, 3),
                 # altitudes AMSL on the mission's datum (ground = origin altitude), as uploaded

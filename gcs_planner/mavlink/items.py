@@ -190,6 +190,7 @@ def mission_items(
         origin,
         takeoff=bool(wps[0, 2] < ON_GROUND_BELOW_M),
         home_placeholder=home_placeholder,
+        start_hold_s=float(getattr(vp, "start_hold_s", 0.0)),
     )
 
 
@@ -202,8 +203,12 @@ def mission_items_from_waypoints(
     takeoff: bool,
     home_placeholder: bool | None = None,
     include_start: bool = False,
+    start_hold_s: float = 0.0,
 ) -> list[MissionItem]:
     """Items for ENU waypoints (K, 3), start first, goal last.
+
+    ``start_hold_s``: the plan's start delay, the hold time (param1) of the NAV_WAYPOINT at the
+    top of the takeoff column (``flight.start_hold_index``).
 
     ``waypoints_m[0]`` is where the vehicle is (or will be) when the mission starts: it gets no
     NAV_WAYPOINT unless ``include_start`` (useful for an in-flight re-upload whose start lies a
@@ -284,11 +289,16 @@ def mission_items_from_waypoints(
     land_column = vehicle.final_action == "land" and flight.landing_column(wps)
     last = wps.shape[0] - 1 if land_column else wps.shape[0]
     hold = flight.holds(wps, float(vehicle.speed_max_mps))
+    if start_hold_s > 0 and not (takeoff and flight.can_hold_at_start(wps)):
+        raise ValueError("a start hold needs a takeoff column from the ground")
     for k in range(first, last):
+        p1 = flight.STOP_HOLD_S if hold[k] else 0.0
+        if start_hold_s > 0 and k == flight.start_hold_index(wps):
+            p1 = float(start_hold_s)
         add(
             CMD_NAV_WAYPOINT,
             FRAME_GLOBAL_RELATIVE_ALT_INT,
-            (flight.STOP_HOLD_S if hold[k] else 0, float(vehicle.acceptance_radius_m), 0, nan),
+            (p1, float(vehicle.acceptance_radius_m), 0, nan),
             deg_e7(lla[k, 0]),
             deg_e7(lla[k, 1]),
             float(wps[k, 2]),

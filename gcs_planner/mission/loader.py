@@ -301,6 +301,8 @@ def build_mission(
         wind_safety_m=p.safety_m.wind,
         no_fly_margin_m=p.safety_m.no_fly,
         separation_m=p.separation_m,
+        separation_rule=p.separation_rule,
+        separation_buffer_s=p.separation_buffer_s,
         altitude_min_m=p.altitude_m.min,
         altitude_max_m=p.altitude_m.max,
         seed=p.seed,

@@ -56,6 +56,11 @@ class PlannerSettings:
     wind_safety_m: float = 30.0  # default l_wind_safe for zones that do not give one
     no_fly_margin_m: float = 5.0  # clearance kept from no-fly zones
     separation_m: float = 20.0
+    # "4d": the vehicles keep separation_m at every moment even when either runs up to
+    # separation_buffer_s late or early against the plan (paths may cross at different times);
+    # "3d": their whole paths keep it (crossing only above or below)
+    separation_rule: str = "4d"
+    separation_buffer_s: float = 30.0
     altitude_min_m: float = 10.0
     altitude_max_m: float = 120.0
     seed: int = 1

@@ -269,6 +269,8 @@ class PlannerModel(Strict):
     weights: WeightsModel = WeightsModel()
     safety_m: SafetyModel = SafetyModel()
     separation_m: NonNeg = 20.0
+    separation_rule: Literal["3d", "4d"] = "4d"
+    separation_buffer_s: NonNeg = 30.0
     altitude_m: AltitudeBandModel = AltitudeBandModel()
     seed: int = 1
 

@@ -35,7 +35,7 @@ class PlannerConfig:
     # ECM-PIO's mutation: "adaptive" (pigeons collapsed onto the best are mutated around it with
     # an adaptive Cauchy scale, optimisers/ecm_pio.py) or "paper" (eq. 5 alone, which stalls once
     # the swarm has collapsed)
-    ecm_pio_mutation: str = "paper"
+    ecm_pio_mutation: str = "adaptive"
     pio_min_pigeons: int = 4  # floor of the classic landmark operator's halving
     init: str = "mixed"  # "random" | "mixed" (straight line, high band, corridor seeds + random)
     init_line_fraction: float = 0.2
@@ -43,23 +43,45 @@ class PlannerConfig:
     polish_evaluations: int = 300  # local refinement of the best pigeon (0: off)
     # flown legs / cooperation
     flown_tolerance_m: float = 0.0  # flown legs may undercut the safety distance by this (m)
-    separation_rounds: int = 6  # prioritised replans of conflicting pairs
-    separation_rule: str = "3d"  # "3d": paths (hence vehicles) apart; "4d": the vehicles only
+    separation_rounds: int = 3  # replans per vehicle in conflict (prioritised planning)
+    # None: the mission's (PlannerSettings.separation_rule / separation_buffer_s); "3d": paths
+    # (hence vehicles) apart; "4d": the vehicles apart with the buffer's timing margin
+    separation_rule: str | None = None
+    separation_buffer_s: float | None = None
+    # how a conflicting path is moved: "layers" (replanned in 3D against the others' paths, so it
+    # may cross above or below them: altitude layers); "between" (the paper's rule: first in the
+    # corridor between the other paths in plan view, no crossing, then in 3D)
+    deconfliction: str = "layers"
     separation_pick: str = "fitness"  # which of a conflicting pair is replanned: "fitness" the
     # worse one (the paper); "shortest": both are, the shorter team is kept (twice the replans)
     loiter_slack: float = 0.1  # lengthened paths get this much speed margin above V_min
+    # a start delay (a hold at the top of the takeoff column) of up to this long replaces a
+    # loiter when the arrival window is empty (0: loiters only)
+    start_hold_max_s: float = 300.0
 
     def __post_init__(self) -> None:
         choices = {
             "frame": ("auto", "line", "route"),
             "init": ("random", "mixed"),
             "ecm_pio_mutation": ("paper", "adaptive"),
-            "separation_rule": ("3d", "4d"),
+            "separation_rule": (None, "3d", "4d"),
+            "deconfliction": ("layers", "between"),
             "separation_pick": ("fitness", "shortest"),
         }
         for name, allowed in choices.items():
             if getattr(self, name) not in allowed:
                 raise ValueError(f"{name} must be one of {allowed}, not {getattr(self, name)!r}")
+
+    @property
+    def rule(self) -> str:
+        """The separation rule in force: this config's, else the mission's."""
+        return self.separation_rule or self.settings.separation_rule
+
+    @property
+    def buffer_s(self) -> float:
+        """The 4D rule's timing margin (s): this config's, else the mission's."""
+        b = self.separation_buffer_s
+        return float(self.settings.separation_buffer_s if b is None else b)
 
     @property
     def landmark_halving(self) -> bool:
@@ -85,5 +107,7 @@ class PlannerConfig:
         out: dict[str, object] = dict(s)
         out.update(d)
         out["landmark_halving"] = self.landmark_halving
+        out["separation_rule"] = self.rule
+        out["separation_buffer_s"] = self.buffer_s
         out["sample_spacing_m"] = self.spacing_m()
         return out

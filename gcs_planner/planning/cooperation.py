@@ -5,7 +5,9 @@ With lengths L_i and per-vehicle speed ranges [Vmin_i, Vmax_i], a common arrival
 ``t_r = 1/2 (max L / Vmax + min L / Vmin)`` (identical to the paper's formula when all vehicles share
 one speed range) and eq. 14 gives ``V_i = L_i / t_r``.
 
-When the window is empty, the vehicles whose paths are too short get a loiter: laps of a regular
+When the window is empty, the vehicles whose paths are too short wait at the top of their takeoff
+column first (a start delay: ``coordinate_paths`` with ``hold_max_s``; no length added); where
+that is not possible (an airborne start, a longer wait than allowed) they get a loiter: laps of a regular
 polygon (a circle the autopilot flies as straight legs, radius at least the turn radius) inserted at
 a point of their path where every leg of it is clear, so that their new length fits the window
 with ``loiter_slack`` of speed margin. If no such loiter is clear, coordination fails.
@@ -30,6 +32,10 @@ class Coordination:
     arrival_time_s: float
     speeds_mps: tuple[float, ...]
     window_s: tuple[float, float]  # (earliest common arrival, latest)
+    holds_s: tuple[float, ...] = ()  # start hold per vehicle (empty: none)
+
+    def hold_s(self, k: int) -> float:
+        return float(self.holds_s[k]) if self.holds_s else 0.0
 
 
 def time_window(
@@ -141,10 +147,18 @@ def coordinate_paths(
     vmax_mps: Sequence[float],
     climb_mps: Sequence[float],
     descent_mps: Sequence[float],
+    *,
+    hold_max_s: float = 0.0,
+    slack: float = 0.1,
 ) -> Coordination | None:
     """Eqs. 13-14 on the flight-time model instead of length over speed: the window is
     ``[max_i T_i(Vmax_i), min_i T_i(Vmin_i)]``, its midpoint the arrival time, and each speed
-    the one whose model time is that arrival (None when the window is empty)."""
+    the one whose model time is that arrival.
+
+    When the window is empty and ``hold_max_s`` > 0, the vehicles that would arrive early even
+    at their lowest speed (``slack`` above it) wait at the top of their takeoff column instead
+    (a start delay, ``flight.can_hold_at_start``): the arrival is the earliest common one with
+    ``slack`` of margin, ``t = (1 + slack) max_i T_i(Vmax_i)``. None when even that fails."""
     t_fast = [
         flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
         for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
@@ -154,11 +168,26 @@ def coordinate_paths(
         for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
     ]
     lo, hi = max(t_fast), min(t_slow)
-    if lo > hi + 1e-6:
+    if lo <= hi + 1e-6:
+        t_r = 0.5 * (lo + hi)
+        speeds = tuple(
+            flight.speed_for_time_mps(w, t_r, a, b, c, d)
+            for w, a, b, c, d in zip(
+                paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True
+            )
+        )
+        return Coordination(t_r, speeds, (lo, hi))
+    if hold_max_s <= 0.0:
         return None
-    t_r = 0.5 * (lo + hi)
-    speeds = tuple(
-        flight.speed_for_time_mps(w, t_r, a, b, c, d)
-        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
-    )
-    return Coordination(t_r, speeds, (lo, hi))
+    t_r = (1.0 + slack) * lo
+    holds, speeds_h = [], []
+    for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True):
+        v_easy = min(a * (1.0 + slack), b)
+        t_easy = flight.arrival_time_s(w, v_easy, c, d, stop_speed_mps=b)
+        # whole seconds: ArduCopter stores a waypoint's hold time as an integer
+        h = float(math.ceil(max(t_r - t_easy, 0.0) - 1e-9))
+        if h > 0.0 and (h > hold_max_s or not flight.can_hold_at_start(w)):
+            return None
+        holds.append(h)
+        speeds_h.append(flight.speed_for_time_mps(w, t_r, a, b, c, d, start_hold_s=h))
+    return Coordination(t_r, tuple(speeds_h), (lo, hi), tuple(holds))

@@ -1,17 +1,36 @@
 """PURE team coordination and separation (paper section 3.2): arrival times, then no conflicts.
 
 ``coordinate_team`` applies eqs. 13-14 to the team's flown lengths (loitering the short paths when
-the window is empty). ``resolve_separation`` enforces the separation rule: while two paths come
-closer than ``separation_m`` (in 3D; with ``separation_rule = "4d"`` only the vehicles at their
-assigned speeds must), the worse-fitness path of the closest pair is replanned (prioritised
-planning) and the team re-coordinated. With ``separation_pick = "shortest"`` (not in the paper)
-both of the pair are replanned and the shorter team is kept.
+the window is empty; a loiter keeps clear of buildings and of the other vehicles' paths).
 
-Each replan first follows the paper: the path's corridor search keeps to the space between the
-other paths in plan view (no crossing); when that space does not join its start to its goal, or
-no clear path is found in it, the path is replanned with the other paths as 3D tubes only, so it
-may pass above or below them. If separation cannot be restored,
-planning fails naming the pair and their distance.
+``resolve_separation`` enforces the mission's separation rule on the whole flights (takeoff and
+landing columns included):
+
+- ``"3d"``: every pair of paths keeps ``separation_m`` apart in space (crossings only above or
+  below each other: altitude layers);
+- ``"4d"`` (the default of a mission): the vehicles keep ``separation_m`` apart at every moment
+  even when either of them runs up to ``separation_buffer_s`` late or early against the plan
+  (``separation.buffered_approach``, exact): an ASTM F3548-style operational intent, each path a
+  volume over a time window. Paths may cross in plan view at the same height when their times
+  there differ by more than the buffer.
+
+Prioritised planning: vehicles in no conflict are never touched. Of the vehicles in conflict one
+is replanned at a time, against the paths of the vehicles it must stay clear of (under ``3d``
+all others; under ``4d`` the ones it conflicts with, accumulated over the rounds), so a replanned
+vehicle carries no conflict with them any more. Which one: never one whose own fixed parts (its
+start and takeoff column, its goal and landing column) are within the separation of its
+partner's path (moving it cannot help), first the ``preferred`` ones (emergency: the affected
+vehicles), then the one in most conflicts (fewest replans, hence the least added length), then
+the worse fitness (the paper). With ``separation_pick = "shortest"`` the best two candidates are
+both replanned and the shorter team kept. A vehicle whose replan fails is set aside until
+another path changes.
+
+How a path is moved (``deconfliction``): ``"layers"`` (default) replans it with the other paths
+as 3D tubes (radius ``separation_m`` + 1 m), so it passes above or below them where that is
+shorter than going round; ``"between"`` follows the paper first: its corridor search keeps to
+the space between the other paths in plan view (no crossing), falling back to 3D tubes when that
+space does not join its start to its goal. If separation cannot be restored, planning fails
+naming the pair and their distance.
 """
 
 from __future__ import annotations
@@ -67,7 +86,8 @@ def coordinate_team(
 ) -> cooperation.Coordination:
     """Speeds and the arrival time for the active vehicles (the flight-time model of
     ``planning.flight``); loiters the short paths if needed. A vehicle loitered before gets its
-    path without that loiter back first, so loiters never stack."""
+    path without that loiter back first, so loiters never stack. A loiter keeps the building
+    clearance and ``separation_m`` from the other active vehicles' paths."""
     act = list(active) if active is not None else [True] * len(team.vehicles)
     idx = [i for i, a in enumerate(act) if a]
     vs = [team.vehicles[i] for i in idx]
@@ -80,17 +100,47 @@ def coordinate_team(
             team.waypoints[i] = team.unloitered.pop(i)
             team.loiter[i] = 0.0
 
-    def coordinate() -> cooperation.Coordination | None:
+    def coordinate(hold_max_s: float = 0.0) -> cooperation.Coordination | None:
         return cooperation.coordinate_paths(
-            [team.waypoints[i] for i in idx], vmin, vmax, climb, descent
+            [team.waypoints[i] for i in idx],
+            vmin,
+            vmax,
+            climb,
+            descent,
+            hold_max_s=hold_max_s,
+            slack=config.loiter_slack,
         )
 
-    co = coordinate()
+    # each coordination replaces the last one's waits and loiters (and their notes)
+    team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+    co = coordinate(config.start_hold_max_s)
     if co is not None:
+        for k, i in enumerate(idx):
+            if co.hold_s(k) > 0.0:
+                team.notes.append(
+                    f"{team.vehicles[i].name}: waits {co.hold_s(k):.0f} s at the top of its "
+                    "takeoff column to arrive together"
+                )
         return co
 
-    def clear(a: FloatArray, b: FloatArray) -> bool:
-        return bool((geometry.leg_margins(a, b) >= -config.flown_tolerance_m).all())
+    sep = config.settings.separation_m
+
+    def clear_of_others(i: int):  # type: ignore[no-untyped-def]
+        def clear(a: FloatArray, b: FloatArray) -> bool:
+            if not bool((geometry.leg_margins(a, b) >= -config.flown_tolerance_m).all()):
+                return False
+            for j in idx:
+                if j == i:
+                    continue
+                o = np.asarray(team.waypoints[j], dtype=float)
+                if len(o) < 2:
+                    continue
+                d = separation.segment_distances(a[:, None], b[:, None], o[None, :-1], o[None, 1:])
+                if float(d.min()) < sep:
+                    return False
+            return True
+
+        return clear
 
     base = {i: team.waypoints[i] for i in idx}
     lengths = [polyline_length(base[i]) for i in idx]
@@ -114,7 +164,12 @@ def coordinate_team(
             # corners passed through at the top speed: the loiter adds length, not stops
             k_vert, r_min = flight.loiter_shape(v.speed_max_mps, v.turn_radius_m)
             got = cooperation.lengthen(
-                base[i], float(extra), r_min, clear, config.settings.altitude_min_m, k_vert
+                base[i],
+                float(extra),
+                r_min,
+                clear_of_others(i),
+                config.settings.altitude_min_m,
+                k_vert,
             )
             if got is None:
                 raise InfeasibleMissionError(
@@ -148,23 +203,30 @@ def _rates(team: Team, idx: Sequence[int]) -> list[tuple[float, float, float]]:
     ]
 
 
-def pick_replanned(team: Team, cands: list[int], i: int, j: int, sep: float) -> int:
-    """The vehicle of a conflicting pair to replan: not one whose own start or goal lies within
-    the separation of the other's path (moving it cannot help), else the worse fitness."""
-    if len(cands) == 1:
-        return cands[0]
+def fixed_parts(team: Team, k: int) -> tuple[FloatArray, FloatArray]:
+    """Segments (a, b) (each (n, 3)) of vehicle k's flight that no replan can move: its start
+    with the takeoff column to the takeoff altitude, its goal with the landing column."""
+    w = np.asarray(team.waypoints[k], dtype=float)
+    v = team.vehicles[k]
+    s = w[0].copy()
+    top = s.copy()
+    if s[2] < flight.ON_GROUND_M:
+        top[2] = max(top[2], v.takeoff_altitude_m)
+    g = w[flight.arrival_index(w)]
+    return np.array([s, g, g]), np.array([top, w[-1], g])
 
-    def pinned(k: int, other: int) -> bool:
-        w = team.waypoints[k]
-        ends = np.array([w[0], w[flight.arrival_index(w)], w[-1]])
-        o = team.waypoints[other]
-        d = separation.segment_distances(ends[:, None], ends[:, None], o[None, :-1], o[None, 1:])
-        return bool(d.min() < sep)
 
-    pi, pj = pinned(i, j), pinned(j, i)
-    if pi != pj:
-        return j if pi else i
-    return max(cands, key=team.cost)
+def pinned_by(team: Team, k: int, other: int, sep: float) -> bool:
+    """True when k's fixed parts come within ``sep`` of ``other``'s path."""
+    a, b = fixed_parts(team, k)
+    o = np.asarray(team.waypoints[other], dtype=float)
+    if len(o) < 2:
+        o = np.concatenate([o, o])
+    d = separation.segment_distances(a[:, None], b[:, None], o[None, :-1], o[None, 1:])
+    return bool(d.min() < sep)
+
+
+REPLAN_ATTEMPTS = 2  # a replan whose flown legs miss a clearance runs again (next random draws)
 
 
 def replan_apart(
@@ -179,11 +241,12 @@ def replan_apart(
 ) -> tuple[SingleResult, str] | None:
     """A new path for ``worse`` kept ``separation_m`` (+1 m) from the ``others``' paths, and how:
     ``"between"`` (the paper's rule: its corridor lies between the other paths in plan view) or
-    ``"3d"`` (it may pass above or below them). None when neither gives a clear path."""
+    ``"3d"`` (it may pass above or below them). None when no clear path is found."""
     v = team.vehicles[worse]
     tubes = [team.waypoints[k] for k in others]
     radius_m = config.settings.separation_m + 1.0
-    for how in ("between", "3d"):
+    hows = ("between", "3d") if config.deconfliction == "between" else ("3d",)
+    for how in (h for h in hows for _ in range(REPLAN_ATTEMPTS)):
         routes = None
         cfg = config
         if how == "between":
@@ -231,10 +294,33 @@ def _team_length_m(team: Team, idx: Sequence[int], k: int, res: SingleResult) ->
     return float(sum(polyline_length(w) for w in paths))
 
 
-def _closest_pair(team: Team, idx: Sequence[int], metric: FloatArray) -> tuple[int, int]:
-    a, b = np.unravel_index(int(np.argmin(metric)), metric.shape)
-    i, j = sorted((idx[int(a)], idx[int(b)]))
-    return i, j
+def separations(
+    team: Team, idx: Sequence[int], co: cooperation.Coordination, config: PlannerConfig
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Matrices (n, n) over the active vehicles: 3D path distances, 4D closest approaches at the
+    assigned speeds, and the 4D closest approaches with the rule's timing buffer (inf on the
+    diagonal)."""
+    paths = [np.asarray(team.waypoints[i], dtype=float) for i in idx]
+    rates = _rates(team, idx)
+    holds = [co.hold_s(k) for k in range(len(idx))]
+    times = [
+        separation.timeline(w, s, rates=r, start_hold_s=h)
+        for w, s, r, h in zip(paths, co.speeds_mps, rates, holds, strict=True)
+    ]
+    d3, d4 = separation.pairwise(paths, list(co.speeds_mps), rates, holds)
+    db = np.full_like(d3, np.inf)
+    buf = config.buffer_s
+    for a in range(len(idx)):
+        for b in range(a + 1, len(idx)):
+            # the buffered approach lies between the 3D distance and the CPA: compute it only
+            # where the separation could be at stake
+            if d3[a, b] >= config.settings.separation_m:
+                db[a, b] = db[b, a] = d3[a, b]
+                continue
+            db[a, b] = db[b, a] = separation.buffered_approach(
+                paths[a], times[a], paths[b], times[b], buf
+            )
+    return d3, d4, db
 
 
 def resolve_separation(
@@ -249,111 +335,140 @@ def resolve_separation(
     starts: Sequence[FloatArray] | None = None,
     preferred: Sequence[bool] | None = None,
 ) -> tuple[cooperation.Coordination, float, float]:
-    """Replan until no pair conflicts (see module docstring); the final 3D and 4D minima.
+    """Replan until no pair conflicts (see module docstring); the final 3D and 4D minima (4D:
+    the buffered approach under the ``4d`` rule, the plain closest approach under ``3d``).
 
     ``replannable``: who may get a new path (default all); ``preferred``: who is tried first
     of a conflicting pair (emergency replanning: the vehicles the zone affects); ``starts``:
     where a replanned path begins (default the vehicle's start). Raises
     InfeasibleMissionError when the separation rule cannot be met."""
     sep = config.settings.separation_m
+    rule = config.rule
     n = len(team.vehicles)
     act = list(active) if active is not None else [True] * n
     can = list(replannable) if replannable is not None else [True] * n
     pref = list(preferred) if preferred is not None else [True] * n
     idx = [i for i in range(n) if act[i]]
-    tried: set[tuple[int, int, int]] = set()
-    for rnd in range(config.separation_rounds):
-        speeds = dict(zip(idx, co.speeds_mps, strict=True))
-        d3, d4 = separation.pairwise(
-            [team.waypoints[i] for i in idx], [speeds[i] for i in idx], _rates(team, idx)
-        )
-        metric = d3 if config.separation_rule == "3d" else d4
-        if len(idx) < 2 or metric.min() >= sep:
+    pos = {i: k for k, i in enumerate(idx)}
+    avoid: dict[int, set[int]] = {i: set() for i in idx}  # 4d: whom a replan keeps clear of
+    failed: set[int] = set()  # replans that failed since the last change of any path
+    budget = max(config.separation_rounds, 1) * max(len(idx), 1)
+    rnd = 0
+    while rnd < budget and len(idx) >= 2:
+        d3, _, db = separations(team, idx, co, config)
+        metric = d3 if rule == "3d" else db
+        pairs = [
+            (idx[a], idx[b])
+            for a in range(len(idx))
+            for b in range(a + 1, len(idx))
+            if metric[a, b] < sep
+        ]
+        if not pairs:
             break
-        i, j = _closest_pair(team, idx, metric)
-        cands = [k for k in (i, j) if can[k]]
-        if cands:
-            first = pick_replanned(team, cands, i, j, sep)
-            cands = [first] + [k for k in cands if k != first]
-            cands.sort(key=lambda k: not pref[k])  # stable: the pick's order within each group
-        cands = [k for k in cands if (i, j, k) not in tried]
+        partners: dict[int, set[int]] = {}
+        for i, j in pairs:
+            partners.setdefault(i, set()).add(j)
+            partners.setdefault(j, set()).add(i)
+
+        # a vehicle whose own fixed parts are near a partner's path cannot clear it by moving
+        movable = [
+            k
+            for k in partners
+            if can[k]
+            and k not in failed
+            and not any(pinned_by(team, k, j, sep) for j in partners[k])
+        ]
+        cands = sorted(movable, key=lambda k: (not pref[k], -len(partners[k]), -team.cost(k)))
         if not cands:
+            i, j = min(pairs, key=lambda p: metric[pos[p[0]], pos[p[1]]])
             team.notes.append(
-                f"{team.vehicles[i].name}/{team.vehicles[j].name}: {float(metric.min()):.1f} m "
-                f"apart; no replan separates them"
+                f"{team.vehicles[i].name}/{team.vehicles[j].name}: "
+                f"{float(metric[pos[i], pos[j]]):.1f} m apart; no replan separates them"
             )
             break
+        tries = cands[:2] if config.separation_pick == "shortest" else cands[:1]
         trials: list[tuple[int, SingleResult, str]] = []
-        for worse in cands:
-            tried.add((i, j, worse))
-            v = team.vehicles[worse]
+        for k in tries:
+            rnd += 1
+            v = team.vehicles[k]
+            worst = min(float(metric[pos[k], pos[j]]) for j in partners[k])
+            names = ", ".join(team.vehicles[j].name for j in sorted(partners[k]))
             if progress:
                 progress(
                     ProgressEvent(
                         "separation",
                         v.name,
-                        rnd + 1,
-                        config.separation_rounds,
-                        float(metric.min()),
+                        rnd,
+                        budget,
+                        worst,
                         0,
-                        f"{team.vehicles[i].name}/{team.vehicles[j].name} "
-                        f"{float(metric.min()):.1f} m < {sep} m: replanning {v.name}",
+                        f"{v.name} {worst:.1f} m < {sep} m from {names}: replanning {v.name}",
                     )
                 )
-            start = starts[worse] if starts is not None else v.start_m
-            others = [k for k in idx if k != worse]
-            got = replan_apart(team, worse, others, geometry, config, rng, progress, start)
+            if rule == "3d":
+                others = [j for j in idx if j != k]
+            else:
+                avoid[k] |= partners[k]
+                others = sorted(avoid[k])
+            # a path that pins k (k's own ends are near it) cannot be avoided by k: that one
+            # moves instead, later
+            others = [j for j in others if not pinned_by(team, k, j, sep)]
+            start = starts[k] if starts is not None else v.start_m
+            got = replan_apart(team, k, others, geometry, config, rng, progress, start)
             if got is None:
+                failed.add(k)
                 team.notes.append(f"{v.name}: no path clear of the other paths found")
                 continue
-            trials.append((worse, *got))
-            if config.separation_pick == "fitness":
-                break  # the paper: the worse-fitness path is replanned, the other only if it fails
+            trials.append((k, *got))
         if not trials:
-            break
-        # "shortest": both of the pair were replanned; keep the shorter team
+            continue
         keep = [t for t in trials if pref[t[0]]] or trials  # a preferred one that works first
-        worse, res, how = min(keep, key=lambda t: _team_length_m(team, idx, t[0], t[1]))
-        v = team.vehicles[worse]
-        team.results[worse] = res
-        team.waypoints[worse] = _with_prefix(team, worse, res)
-        team.loiter[worse] = 0.0
-        team.unloitered.pop(worse, None)
-        team.replanned.add(worse)
+        k, res, how = min(keep, key=lambda t: _team_length_m(team, idx, t[0], t[1]))
+        v = team.vehicles[k]
+        team.results[k] = res
+        team.waypoints[k] = _with_prefix(team, k, res)
+        team.loiter[k] = 0.0
+        team.unloitered.pop(k, None)
+        team.replanned.add(k)
+        failed.clear()
         where = (
             "between the other paths (in plan view)"
             if how == "between"
             else "around the other paths (in 3D: above or below them where it crosses)"
         )
-        team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1}")
+        team.notes.append(f"{v.name}: replanned {where}, separation round {rnd}")
         co = coordinate_team(team, geometry, config, act)
-    speeds = dict(zip(idx, co.speeds_mps, strict=True))
-    d3, d4 = separation.pairwise(
-        [team.waypoints[i] for i in idx], [speeds[i] for i in idx], _rates(team, idx)
-    )
     if len(idx) < 2:
         return co, float("inf"), float("inf")
-    min3, min4 = float(d3.min()), float(d4.min())
-    if min4 < sep or (min3 < sep and config.separation_rule == "3d"):
-        a, b = np.unravel_index(int(np.argmin(d4 if min4 < sep else d3)), d3.shape)
+    d3, d4, db = separations(team, idx, co, config)
+    min3 = float(d3.min())
+    min4 = float((db if rule == "4d" else d4).min())
+    metric = d3 if rule == "3d" else db
+    if float(metric.min()) < sep or min4 < sep:
+        bad = metric if float(metric.min()) < sep else (db if rule == "4d" else d4)
+        a, b = np.unravel_index(int(np.argmin(bad)), d3.shape)
         i, j = sorted((idx[int(a)], idx[int(b)]))
-        p3, p4 = float(d3[a, b]), float(d4[a, b])
+        p3, p4, pb = float(d3[a, b]), float(d4[a, b]), float(db[a, b])
         names = f"{team.vehicles[i].name} and {team.vehicles[j].name}"
+        timing = (
+            f"within {pb:.1f} m with {config.buffer_s:g} s of timing margin (the 4d rule)"
+            if rule == "4d"
+            else f"within {p4:.1f} m at the assigned speeds"
+        )
         raise InfeasibleMissionError(
             f"separation: the paths of {names} come within {p3:.1f} m of each other and the "
-            f"vehicles within {p4:.1f} m at the assigned speeds ({sep} m required); replanning "
-            f"could not separate them; a wider altitude band, more separation_rounds or other "
-            f"start/goal pairs may"
+            f"vehicles {timing} ({sep} m required); replanning could not separate them; a wider "
+            f"altitude band, more separation_rounds or other start/goal pairs may"
             + (
                 "; separation_rule '4d' would accept paths that only the vehicles' timing keeps "
                 "apart"
-                if p4 >= sep
+                if rule == "3d" and p4 >= sep
                 else ""
             )
         )
     if min3 < sep:
         team.notes.append(
-            f"paths come within {min3:.1f} m in space but the vehicles never "
-            f"closer than {min4:.1f} m in time (accepted by the 4D rule)"
+            f"paths come within {min3:.1f} m in space but the vehicles never closer than "
+            f"{min4:.1f} m in time, even {config.buffer_s:g} s late (accepted by the 4D rule)"
         )
     return co, min3, min4

@@ -166,8 +166,12 @@ def waypoint_times_s(
     stop_speed_mps: float | None = None,
     from_rest: bool = True,
     accel_mps2: float = ACCEL_MPS2,
+    start_hold_s: float = 0.0,
 ) -> FloatArray:
     """Times (K,) at which the vehicle reaches each waypoint, from 0 at the first.
+
+    ``start_hold_s``: a hold at the top of the takeoff column (``start_hold_index``) before the
+    vehicle sets off: the start delay that coordinates arrival without lengthening the path.
 
     ``stop_speed_mps`` decides the stop corners (default ``speed_mps``; the planner passes the
     vehicle's maximum so the stops do not change with the assigned speed); ``from_rest=False``
@@ -206,7 +210,26 @@ def waypoint_times_s(
         extra[legs[-1]] += 0.5 * loss
         if hold[a]:
             extra[legs[0]] += STOP_HOLD_S
+    if start_hold_s > 0.0:
+        extra[start_hold_index(w)] += float(start_hold_s)
     return np.concatenate([[0.0], np.cumsum(leg_s + extra)])
+
+
+def can_hold_at_start(waypoints_m: FloatArray) -> bool:
+    """True when the path starts with a takeoff column from the ground (a start hold is flown
+    at its top, on the NAV_WAYPOINT there)."""
+    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+    return bool(
+        len(w) > 2
+        and w[0, 2] < ON_GROUND_M
+        and math.hypot(*(w[1, :2] - w[0, :2])) < VERTICAL_H_M
+        and w[1, 2] > w[0, 2] + ON_GROUND_M
+    )
+
+
+def start_hold_index(waypoints_m: FloatArray) -> int:
+    """The leg a start hold delays: the one leaving the takeoff column's top (index 1)."""
+    return 1 if can_hold_at_start(waypoints_m) else 0
 
 
 def arrival_time_s(
@@ -217,6 +240,7 @@ def arrival_time_s(
     *,
     stop_speed_mps: float | None = None,
     from_rest: bool = True,
+    start_hold_s: float = 0.0,
 ) -> float:
     """Time from the first waypoint to arrival (``arrival_index``) under this model."""
     w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
@@ -229,6 +253,7 @@ def arrival_time_s(
         descent_rate_mps,
         stop_speed_mps=stop_speed_mps,
         from_rest=from_rest,
+        start_hold_s=start_hold_s,
     )
     return float(t[arrival_index(w)])
 
@@ -242,6 +267,7 @@ def speed_for_time_mps(
     descent_rate_mps: float,
     *,
     from_rest: bool = True,
+    start_hold_s: float = 0.0,
 ) -> float:
     """The cruise speed in [min, max] whose ``arrival_time_s`` is ``time_s`` (the nearer limit
     when none is); stops are decided at ``speed_max_mps``. Where several speeds give the time
@@ -258,6 +284,7 @@ def speed_for_time_mps(
             descent_rate_mps,
             stop_speed_mps=speed_max_mps,
             from_rest=from_rest,
+            start_hold_s=start_hold_s,
         )
 
     lo, hi = float(speed_min_mps), float(speed_max_mps)

@@ -73,9 +73,23 @@ class _InitialTask:
 
 
 def _initial_plan(task: _InitialTask) -> SingleResult:
-    """One vehicle's initial plan (module level so a process pool can pickle it)."""
+    """One vehicle's initial plan (module level so a process pool can pickle it). A search
+    whose flown legs miss the clearance (it happens for some random streams where the spline
+    passes and its straight legs do not) is run again on the same stream, up to
+    ``INITIAL_ATTEMPTS`` times, every evaluation counted."""
     v = task.vehicle
-    return plan_vehicle(v, v.start_m, task.geometry, task.config, task.rng, progress=task.progress)
+    spent = 0
+    for _ in range(INITIAL_ATTEMPTS):
+        res = plan_vehicle(
+            v, v.start_m, task.geometry, task.config, task.rng, progress=task.progress
+        )
+        spent += res.evaluations
+        if is_acceptable(res, task.config) and res.feasible:
+            break
+    return replace(res, evaluations=spent)
+
+
+INITIAL_ATTEMPTS = 3
 
 
 def plan(
@@ -171,11 +185,13 @@ def assemble(
     data with the new waypoints, length and speed."""
     act = list(active) if active is not None else [True] * len(team.vehicles)
     speeds = iter(co.speeds_mps)
+    holds = iter(co.holds_s or [0.0] * len(co.speeds_mps))
     vps = []
     for i, v in enumerate(team.vehicles):
         w = team.waypoints[i]
         base = team.base[i] if team.base else None
         speed = float(next(speeds)) if act[i] else (base.cruise_speed_mps if base else 0.0)
+        hold = float(next(holds)) if act[i] else (base.start_hold_s if base else 0.0)
         length = polyline_length(w)
         margin = float(geo.leg_margins(w[:-1], w[1:]).min()) if len(w) > 1 else 0.0
         common = dict(
@@ -186,6 +202,7 @@ def assemble(
             min_clearance_m=geo.building_clearance(w),
             loiter_m=team.loiter[i],
             min_no_fly_clearance_m=geo.no_fly_clearance(w),
+            start_hold_s=hold,
         )
         r = team.results[i]
         if r is None:

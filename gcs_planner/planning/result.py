@@ -30,6 +30,7 @@ class VehiclePlan:
     )  # x of convergence
     loiter_m: float = 0.0  # length added by a coordination loiter (laps flown as straight legs)
     min_no_fly_clearance_m: float = float("inf")  # to the no-fly zones grown by the margin
+    start_hold_s: float = 0.0  # wait at the top of the takeoff column (arrival coordination)
 
 
 @dataclass(frozen=True, eq=False)

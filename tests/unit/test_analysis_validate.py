@@ -137,8 +137,18 @@ def test_validator_catches_separation_and_sharp_pass_through_corner(small_plan) 
     # make the 90 deg corner a pass-through (the builder holds there)
     ia = [replace(it, param1=0.0) if it.command == 16 else it for it in ia]
     r = validate(replace(m, vehicles=(a, b)), {a.sysid: ia, b.sysid: ib})
-    assert any("flights" in x and "apart" in x for x in r.violations)
+    # the mission's default 4d rule: b passes a's corner point ~15 s after a, inside 30 s
+    assert any("apart when one runs up to 30 s late" in x for x in r.violations), r.violations
+    assert not any(x.endswith(" m required)") and "flights" in x for x in r.violations)
     assert any("corner" in x for x in r.violations)
+    # the 3d rule: the paths themselves are 6 m apart
+    m3 = replace(m, vehicles=(a, b), planner=replace(m.planner, separation_rule="3d"))
+    r3 = validate(m3, {a.sysid: ia, b.sysid: ib})
+    assert any("flights" in x and "apart" in x for x in r3.violations)
+    assert not any("late" in x for x in r3.violations)
+    # with a buffer shorter than their ~15 s the 4d rule accepts the crossing
+    m4 = replace(m, vehicles=(a, b), planner=replace(m.planner, separation_buffer_s=5.0))
+    assert not any("apart" in x for x in validate(m4, {a.sysid: ia, b.sysid: ib}).violations)
 
 
 @settings(

@@ -33,8 +33,10 @@ SETTINGS = PlannerSettings(
     separation_m=20.0,
     altitude_min_m=40.0,
     altitude_max_m=90.0,
+    separation_rule="3d",
     seed=1,
 )
+PAPER = PlannerConfig(settings=SETTINGS, deconfliction="between")  # the paper's no-crossing rule
 
 
 def vehicle(i: int, start, goal, name: str | None = None) -> Vehicle:
@@ -54,7 +56,7 @@ def test_pair_on_one_side_of_a_tower_is_replanned_between_the_paths() -> None:
     world = World((tower,), np.array([-50.0, -120, 0]), np.array([350.0, 260, 100]))
     vs = [vehicle(1, [0, -30, 45], [300, -30, 45]), vehicle(2, [0, 30, 45], [300, 30, 45])]
     m = Mission("between", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
-    p = plan(m, np.random.default_rng(1))
+    p = plan(m, np.random.default_rng(1), config=PAPER)
     assert any("replanned between the other paths" in n for n in p.notes), p.notes
     assert p.min_separation_m >= 20.0 and p.min_approach_4d_m >= 20.0
     # no crossing in plan view: the legs keep 20 m apart even with the altitudes ignored
@@ -95,7 +97,7 @@ def test_paths_that_cannot_be_separated_in_3d_fail_with_the_pair_named() -> None
 
 def test_the_4d_rule_accepts_paths_that_timing_keeps_apart() -> None:
     m = swap_mission()
-    cfg = PlannerConfig(settings=m.planner, separation_rule="4d")
+    cfg = PlannerConfig(settings=m.planner, separation_rule="4d", separation_buffer_s=0.0)
     p = plan(m, np.random.default_rng(1), config=cfg)
     assert p.min_separation_m < 20.0 <= p.min_approach_4d_m
     assert any("accepted by the 4D rule" in n for n in p.notes)
@@ -110,10 +112,8 @@ def test_shortest_pick_replans_both_and_keeps_the_shorter_team() -> None:
     def total(p) -> float:
         return sum(vp.length_m for vp in p.vehicles)
 
-    paper = plan(m, np.random.default_rng(1))
-    both = plan(
-        m, np.random.default_rng(1), config=PlannerConfig(m.planner, separation_pick="shortest")
-    )
+    paper = plan(m, np.random.default_rng(1), config=PAPER)
+    both = plan(m, np.random.default_rng(1), config=replace(PAPER, separation_pick="shortest"))
     # the paper's pick is one of the two tried (same random stream up to it), so never shorter
     assert total(both) <= total(paper) + 1e-6
     assert total(both) < total(paper) - 50.0  # here: uav1 steps aside (619 m vs 711 m in all)
@@ -186,7 +186,7 @@ def test_a_4d_failure_names_the_pair_that_is_too_close_in_time() -> None:
     ]
     world = World((), np.array([-100.0, -200, 0]), np.array([400.0, 300, 100]))
     m = Mission("4d", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS)
-    cfg = PlannerConfig(settings=SETTINGS, separation_rule="4d")
+    cfg = PlannerConfig(settings=SETTINGS, separation_rule="4d", separation_buffer_s=0.0)
     geo = geometry_for(m, cfg)
     team = Team(list(vs), [None] * 3, [p.copy() for p in paths], [0.0] * 3, [])
     co = coordinate_team(team, geo, cfg)
@@ -224,3 +224,81 @@ def test_route_frame_without_a_corridor_route_is_an_infeasible_mission() -> None
     m = Mission("wall", Origin(47.0, 8.0, 400.0), world, (v,), SETTINGS)
     with pytest.raises(InfeasibleMissionError, match="uav1"):
         plan(m, np.random.default_rng(1), config=PlannerConfig(settings=SETTINGS, frame="route"))
+
+
+# ---- prioritised planning, 3D layers and the 4D rule with its timing buffer --------------------
+
+
+def _straight_team(paths, cfg):  # type: ignore[no-untyped-def]
+    vs = [
+        vehicle(k + 1, p[0], p[-1], name=n)
+        for k, (n, p) in enumerate(zip("abcdef"[: len(paths)], paths, strict=True))
+    ]
+    world = World((), np.array([-100.0, -200, 0]), np.array([400.0, 300, 100]))
+    m = Mission("t", Origin(47.0, 8.0, 400.0), world, tuple(vs), cfg.settings)
+    geo = geometry_for(m, cfg)
+    team = Team(list(vs), [None] * len(vs), [p.copy() for p in paths], [0.0] * len(vs), [])
+    return team, geo, coordinate_team(team, geo, cfg)
+
+
+def test_vehicles_in_no_conflict_are_never_touched_and_the_crossing_passes_above_or_below() -> None:
+    """a and b cross at one height at the same moment; c flies far from both. One of a, b is
+    replanned in 3D (over or under the other: no plan-view detour), c keeps its path exactly."""
+    cfg = PlannerConfig(settings=SETTINGS)  # 3d rule, layers
+    paths = [
+        np.array([[0, 0, 45], [300, 200, 45]], float),
+        np.array([[0, 200, 45], [300, 0, 45]], float),
+        np.array([[0, -180, 45], [300, -180, 45]], float),
+    ]
+    team, geo, co = _straight_team(paths, cfg)
+    _, min3, _ = resolve_separation(team, geo, cfg, np.random.default_rng(0), None, co)
+    assert min3 >= 20.0
+    assert len(team.replanned) == 1 and 2 not in team.replanned, team.notes
+    np.testing.assert_array_equal(team.waypoints[2], paths[2])
+    k = next(iter(team.replanned))
+    new = team.waypoints[k]
+    assert plan_view_distance_m(new, paths[1 - k]) < 1.0  # still crosses in plan view ...
+    assert float(np.abs(new[:, 2] - 45.0).max()) >= 19.0  # ... above or below the other
+
+
+def test_4d_buffer_accepts_a_crossing_at_different_times_and_not_within_the_buffer() -> None:
+    """a crosses b's track ~20 s after b has passed (same height). With a 10 s buffer the
+    crossing stands untouched; with 60 s one of them is moved and the buffered approach holds."""
+    paths = [
+        np.array([[250, -250, 45], [250, 200, 45]], float),
+        np.array([[0, 0, 45], [300, 0, 45]], float),
+    ]
+    for buffer_s, moved in ((10.0, False), (60.0, True)):
+        cfg = PlannerConfig(settings=SETTINGS, separation_rule="4d", separation_buffer_s=buffer_s)
+        team, geo, co = _straight_team(paths, cfg)
+        _, min3, min4 = resolve_separation(team, geo, cfg, np.random.default_rng(0), None, co)
+        assert bool(team.replanned) == moved, (buffer_s, team.notes)
+        assert min4 >= 20.0
+        if not moved:
+            assert min3 < 1.0 and any("accepted by the 4D rule" in n for n in team.notes)
+
+
+def test_buffered_approach_is_exact_and_agrees_with_the_independent_validator() -> None:
+    from gcs_planner.analysis import exact
+    from gcs_planner.planning import separation
+
+    rng = np.random.default_rng(7)
+    for _ in range(40):
+        wa, wb = rng.uniform(0, 100, (6, 3)), rng.uniform(0, 100, (5, 3))
+        wa[2] = wa[1]  # a hold
+        ta = np.cumsum(np.r_[0, rng.uniform(0.5, 10, 5)])
+        tb = np.cumsum(np.r_[0, rng.uniform(0.5, 10, 4)]) + rng.uniform(-5, 5)
+        for buf in (0.0, 4.0, 1e5):
+            got = separation.buffered_approach(wa, ta, wb, tb, buf)
+            assert got == pytest.approx(
+                exact.buffered_approach_m(wa, ta, wb, tb, buf, 1e9), abs=1e-9
+            )
+            # dense sampling of the same motions never finds a closer pair
+            s = np.linspace(ta[0] - buf - 1, max(ta[-1], tb[-1]) + buf + 1, 600)
+            pa = np.stack([np.interp(s, ta, wa[:, k]) for k in range(3)], -1)
+            for shift in np.linspace(-min(buf, 60), min(buf, 60), 9):
+                pb = np.stack([np.interp(s + shift, tb, wb[:, k]) for k in range(3)], -1)
+                assert got <= float(np.linalg.norm(pa - pb, axis=1).min()) + 1e-9
+        assert separation.buffered_approach(wa, ta, wb, tb, 1e5) == pytest.approx(
+            separation.path_distance(wa, wb), abs=1e-9
+        )
