@@ -73,23 +73,9 @@ class _InitialTask:
 
 
 def _initial_plan(task: _InitialTask) -> SingleResult:
-    """One vehicle's initial plan (module level so a process pool can pickle it). A search
-    whose flown legs miss the clearance (it happens for some random streams where the spline
-    passes and its straight legs do not) is run again on the same stream, up to
-    ``INITIAL_ATTEMPTS`` times, every evaluation counted."""
+    """One vehicle's initial plan (module level so a process pool can pickle it)."""
     v = task.vehicle
-    spent = 0
-    for _ in range(INITIAL_ATTEMPTS):
-        res = plan_vehicle(
-            v, v.start_m, task.geometry, task.config, task.rng, progress=task.progress
-        )
-        spent += res.evaluations
-        if is_acceptable(res, task.config) and res.feasible:
-            break
-    return replace(res, evaluations=spent)
-
-
-INITIAL_ATTEMPTS = 3
+    return plan_vehicle(v, v.start_m, task.geometry, task.config, task.rng, progress=task.progress)
 
 
 def plan(

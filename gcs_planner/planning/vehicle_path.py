@@ -98,7 +98,47 @@ def is_acceptable(res: SingleResult, config: PlannerConfig) -> bool:
     return res.leg_margin_m >= -config.flown_tolerance_m and res.length_m <= res.vehicle.range_m
 
 
+FLOWN_ATTEMPTS = 3  # searches per plan_vehicle call while the spline passes and the legs do not
+
+
 def plan_vehicle(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    *,
+    progress: Progress | None = None,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    stage_label: str | None = None,
+    routes: Sequence[FloatArray] | None = None,
+) -> SingleResult:
+    """``plan_once``, run again on the same random stream (up to ``FLOWN_ATTEMPTS`` searches,
+    every evaluation counted) when its best spline passes every hard constraint but the straight
+    legs turned from it miss the clearance: that happens for some random streams (the flown-leg
+    extraction, ``single.finish``), and another search of the same problem avoids it."""
+    spent = 0
+    for _ in range(FLOWN_ATTEMPTS):
+        res = plan_once(
+            vehicle,
+            start_m,
+            geometry,
+            config,
+            rng,
+            progress=progress,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+            stage_label=stage_label,
+            routes=routes,
+        )
+        spent += res.evaluations
+        if not res.feasible or is_acceptable(res, config):
+            break
+    return res if spent == res.evaluations else replace(res, evaluations=spent)
+
+
+def plan_once(
     vehicle: Vehicle,
     start_m: FloatArray,
     geometry: WorldGeometry,
