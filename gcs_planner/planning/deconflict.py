@@ -17,9 +17,10 @@ landing columns included):
 Prioritised planning: vehicles in no conflict are never touched. Of the vehicles in conflict one
 is replanned at a time, against the paths of the vehicles it must stay clear of (under ``3d``
 all others; under ``4d`` the ones it conflicts with, accumulated over the rounds), so a replanned
-vehicle carries no conflict with them any more. Which one: never one whose own fixed parts (its
-start and takeoff column, its goal and landing column) are within the separation of its
-partner's path (moving it cannot help), first the ``preferred`` ones (emergency: the affected
+vehicle carries no conflict with them any more. Which one: under ``3d`` never one whose own
+fixed parts (its start and takeoff column, its goal and landing column) are within the
+separation of its partner's path (moving it cannot help; under ``4d`` it keeps clear of the rest
+of that path, ``tube_clear_of``, and the timing decides), first the ``preferred`` ones (emergency: the affected
 vehicles), then the one in most conflicts (fewest replans, hence the least added length), then
 the worse fitness (the paper). With ``separation_pick = "shortest"`` the best two candidates are
 both replanned and the shorter team kept. A vehicle whose replan fails is set aside until
@@ -229,6 +230,31 @@ def pinned_by(team: Team, k: int, other: int, sep: float) -> bool:
 REPLAN_ATTEMPTS = 2  # a replan whose flown legs miss a clearance runs again (next random draws)
 
 
+def tube_clear_of(team: Team, j: int, k: int, sep: float) -> list[FloatArray]:
+    """j's path as tubes for k's replan, without the legs that pass within the separation of
+    k's own fixed parts (k cannot keep away from those; under the 4d rule their timing may still
+    keep the vehicles apart, which the final check decides)."""
+    w = np.asarray(team.waypoints[j], dtype=float)
+    if len(w) < 2:
+        return [w]
+    a, b = fixed_parts(team, k)
+    d = separation.segment_distances(w[:-1, None], w[1:, None], a[None], b[None]).min(axis=1)
+    out: list[FloatArray] = []
+    run: list[FloatArray] = []
+    for i, near in enumerate(d < sep + 1.0):
+        if near:
+            if len(run) > 1:
+                out.append(np.array(run))
+            run = []
+            continue
+        if not run:
+            run = [w[i]]
+        run.append(w[i + 1])
+    if len(run) > 1:
+        out.append(np.array(run))
+    return out
+
+
 def replan_apart(
     team: Team,
     worse: int,
@@ -238,12 +264,14 @@ def replan_apart(
     rng: np.random.Generator,
     progress: Progress | None,
     start_m: FloatArray,
+    tubes: Sequence[FloatArray] | None = None,
 ) -> tuple[SingleResult, str] | None:
-    """A new path for ``worse`` kept ``separation_m`` (+1 m) from the ``others``' paths, and how:
-    ``"between"`` (the paper's rule: its corridor lies between the other paths in plan view) or
-    ``"3d"`` (it may pass above or below them). None when no clear path is found."""
+    """A new path for ``worse`` kept ``separation_m`` (+1 m) from the ``others``' paths (or the
+    given ``tubes``), and how: ``"between"`` (the paper's rule: its corridor lies between the
+    other paths in plan view) or ``"3d"`` (it may pass above or below them). None when no clear
+    path is found."""
     v = team.vehicles[worse]
-    tubes = [team.waypoints[k] for k in others]
+    tubes = list(tubes) if tubes is not None else [team.waypoints[k] for k in others]
     radius_m = config.settings.separation_m + 1.0
     hows = ("between", "3d") if config.deconfliction == "between" else ("3d",)
     for how in (h for h in hows for _ in range(REPLAN_ATTEMPTS)):
@@ -370,13 +398,14 @@ def resolve_separation(
             partners.setdefault(i, set()).add(j)
             partners.setdefault(j, set()).add(i)
 
-        # a vehicle whose own fixed parts are near a partner's path cannot clear it by moving
+        # under 3d a vehicle whose own fixed parts are near a partner's path cannot clear it by
+        # moving (under 4d their timing may, so it is tried with that part of the tube cut out)
         movable = [
             k
             for k in partners
             if can[k]
             and k not in failed
-            and not any(pinned_by(team, k, j, sep) for j in partners[k])
+            and (rule == "4d" or not any(pinned_by(team, k, j, sep) for j in partners[k]))
         ]
         cands = sorted(movable, key=lambda k: (not pref[k], -len(partners[k]), -team.cost(k)))
         if not cands:
@@ -410,11 +439,16 @@ def resolve_separation(
             else:
                 avoid[k] |= partners[k]
                 others = sorted(avoid[k])
-            # a path that pins k (k's own ends are near it) cannot be avoided by k: that one
-            # moves instead, later
-            others = [j for j in others if not pinned_by(team, k, j, sep)]
+            # a path that pins k (k's own ends are near it) cannot be avoided by k: under 3d
+            # that one moves instead, later; under 4d k keeps clear of the rest of it
+            tubes: list[FloatArray] = []
+            for j in others:
+                if not pinned_by(team, k, j, sep):
+                    tubes.append(team.waypoints[j])
+                elif rule == "4d":
+                    tubes.extend(tube_clear_of(team, j, k, sep))
             start = starts[k] if starts is not None else v.start_m
-            got = replan_apart(team, k, others, geometry, config, rng, progress, start)
+            got = replan_apart(team, k, others, geometry, config, rng, progress, start, tubes)
             if got is None:
                 failed.add(k)
                 team.notes.append(f"{v.name}: no path clear of the other paths found")
