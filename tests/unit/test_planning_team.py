@@ -37,6 +37,7 @@ def model_arrival_s(vp: VehiclePlan, v: Vehicle) -> float:
         v.climb_rate_mps,
         v.descent_rate_mps,
         stop_speed_mps=v.speed_max_mps,
+        start_hold_s=vp.start_hold_s,
     )
 
 
@@ -73,6 +74,30 @@ def test_empty_window_and_the_loiter_that_fixes_it() -> None:
     )
     assert co is not None
     assert cooperation.lengthen(w, 50.0, 10.0, lambda a, b: False, 10.0) is None
+
+
+def test_a_short_path_waits_at_its_takeoff_top_instead_of_flying_a_loiter() -> None:
+    """900 m and 120 m paths cannot arrive together within 4-12 m/s: the short one waits at the
+    top of its takeoff column (whole seconds, the hold of that NAV_WAYPOINT), adds no length,
+    and the exported items, read back by the independent validator, arrive together."""
+    from gcs_planner.analysis.validate import validate
+    from gcs_planner.mavlink.items import mission_items
+
+    vs = [vehicle(1, [0, 0, 0], [900, 0, 40]), vehicle(2, [0, 150, 0], [120, 150, 40])]
+    world = World((), np.array([-100.0, -100, 0]), np.array([1000.0, 300, 100]))
+    m = Mission("wait", Origin(47.0, 8.0, 400.0), world, tuple(vs), FAST)
+    p = plan(m, np.random.default_rng(1))
+    long_, short = p.vehicles
+    assert long_.start_hold_s == 0.0 and short.start_hold_s > 10.0
+    assert short.start_hold_s == float(int(short.start_hold_s))
+    assert short.loiter_m == 0.0 and not any("loiter" in n for n in p.notes)
+    assert any("waits" in n for n in p.notes)
+    for vp, v in zip(p.vehicles, vs, strict=True):
+        assert model_arrival_s(vp, v) == pytest.approx(p.arrival_time_s, abs=0.01)
+    items = {vp.sysid: mission_items(vp, m.vehicle(vp.sysid), m.origin) for vp in p.vehicles}
+    assert any(it.param1 == short.start_hold_s for it in items[2])
+    r = validate(m, items, planned_arrival_s=p.arrival_time_s)
+    assert r.ok, r.violations
 
 
 def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
