@@ -15,12 +15,13 @@ landing columns included):
   there differ by more than the buffer.
 
 Prioritised planning: vehicles in no conflict are never touched. Of the vehicles in conflict one
-is replanned at a time, against the paths of the vehicles it must stay clear of (under ``3d``
-all others; under ``4d`` the ones it conflicts with, accumulated over the rounds), so a replanned
-vehicle carries no conflict with them any more. Which one: under ``3d`` never one whose own
+is replanned at a time, against what it must stay clear of: under ``3d`` all other paths; under
+``4d`` only the legs of its partners' paths that it meets within the buffer (their volumes over
+their time windows, ``conflict_legs``, kept over the rounds while those paths stand), so it may
+still cross the rest of their paths at other times. Which one: under ``3d`` never one whose own
 fixed parts (its start and takeoff column, its goal and landing column) are within the
-separation of its partner's path (moving it cannot help; under ``4d`` it keeps clear of the rest
-of that path, ``tube_clear_of``, and the timing decides), first the ``preferred`` ones (emergency: the affected
+separation of its partner's path (moving it cannot help; under ``4d`` a replan that cannot keep
+out of a reserved leg fails and the partner is tried), first the ``preferred`` ones (emergency: the affected
 vehicles), then the one in most conflicts (fewest replans, hence the least added length), then
 the worse fitness (the paper). With ``separation_pick = "shortest"`` the best two candidates are
 both replanned and the shorter team kept. A vehicle whose replan fails is set aside until
@@ -230,29 +231,18 @@ def pinned_by(team: Team, k: int, other: int, sep: float) -> bool:
 REPLAN_ATTEMPTS = 2  # a replan whose flown legs miss a clearance runs again (next random draws)
 
 
-def tube_clear_of(team: Team, j: int, k: int, sep: float) -> list[FloatArray]:
-    """j's path as tubes for k's replan, without the legs that pass within the separation of
-    k's own fixed parts (k cannot keep away from those; under the 4d rule their timing may still
-    keep the vehicles apart, which the final check decides)."""
-    w = np.asarray(team.waypoints[j], dtype=float)
-    if len(w) < 2:
-        return [w]
-    a, b = fixed_parts(team, k)
-    d = separation.segment_distances(w[:-1, None], w[1:, None], a[None], b[None]).min(axis=1)
-    out: list[FloatArray] = []
-    run: list[FloatArray] = []
-    for i, near in enumerate(d < sep + 1.0):
-        if near:
-            if len(run) > 1:
-                out.append(np.array(run))
-            run = []
-            continue
-        if not run:
-            run = [w[i]]
-        run.append(w[i + 1])
-    if len(run) > 1:
-        out.append(np.array(run))
-    return out
+def conflict_legs(
+    wj: FloatArray, tj: FloatArray, wk: FloatArray, tk: FloatArray, buffer_s: float, sep: float
+) -> list[FloatArray]:
+    """The legs of j's path (as 2-point tubes) that k's motion comes within ``sep`` of with a
+    timing margin of ``buffer_s``: the part of j's volume over its time window that k's replan
+    must keep out of (4d rule; the rest of j's path k may cross)."""
+    near = separation.buffered_by_leg(wj, tj, wk, tk, buffer_s) < sep
+    w = np.asarray(wj, dtype=float)
+    return [w[i : i + 2] for i in np.flatnonzero(near)]
+
+
+TUBE_TIME_MARGIN_S = 15.0  # reserved legs: the buffer plus this (a replan shifts k's timing)
 
 
 def replan_apart(
@@ -324,10 +314,10 @@ def _team_length_m(team: Team, idx: Sequence[int], k: int, res: SingleResult) ->
 
 def separations(
     team: Team, idx: Sequence[int], co: cooperation.Coordination, config: PlannerConfig
-) -> tuple[FloatArray, FloatArray, FloatArray]:
+) -> tuple[FloatArray, FloatArray, FloatArray, list[FloatArray]]:
     """Matrices (n, n) over the active vehicles: 3D path distances, 4D closest approaches at the
     assigned speeds, and the 4D closest approaches with the rule's timing buffer (inf on the
-    diagonal)."""
+    diagonal); and each active vehicle's timeline."""
     paths = [np.asarray(team.waypoints[i], dtype=float) for i in idx]
     rates = _rates(team, idx)
     holds = [co.hold_s(k) for k in range(len(idx))]
@@ -348,7 +338,7 @@ def separations(
             db[a, b] = db[b, a] = separation.buffered_approach(
                 paths[a], times[a], paths[b], times[b], buf
             )
-    return d3, d4, db
+    return d3, d4, db, times
 
 
 def resolve_separation(
@@ -378,12 +368,12 @@ def resolve_separation(
     pref = list(preferred) if preferred is not None else [True] * n
     idx = [i for i in range(n) if act[i]]
     pos = {i: k for k, i in enumerate(idx)}
-    avoid: dict[int, set[int]] = {i: set() for i in idx}  # 4d: whom a replan keeps clear of
+    reserved: dict[tuple[int, int], list[FloatArray]] = {}  # 4d: (k, j) -> j's legs k avoids
     failed: set[int] = set()  # replans that failed since the last change of any path
     budget = max(config.separation_rounds, 1) * max(len(idx), 1)
     rnd = 0
     while rnd < budget and len(idx) >= 2:
-        d3, _, db = separations(team, idx, co, config)
+        d3, _, db, times = separations(team, idx, co, config)
         metric = d3 if rule == "3d" else db
         pairs = [
             (idx[a], idx[b])
@@ -434,19 +424,28 @@ def resolve_separation(
                         f"{v.name} {worst:.1f} m < {sep} m from {names}: replanning {v.name}",
                     )
                 )
-            if rule == "3d":
-                others = [j for j in idx if j != k]
-            else:
-                avoid[k] |= partners[k]
-                others = sorted(avoid[k])
-            # a path that pins k (k's own ends are near it) cannot be avoided by k: under 3d
-            # that one moves instead, later; under 4d k keeps clear of the rest of it
             tubes: list[FloatArray] = []
-            for j in others:
-                if not pinned_by(team, k, j, sep):
-                    tubes.append(team.waypoints[j])
-                elif rule == "4d":
-                    tubes.extend(tube_clear_of(team, j, k, sep))
+            if rule == "3d":
+                # a path that pins k (k's own ends are near it) cannot be avoided by k: that one
+                # moves instead, later
+                others = [j for j in idx if j != k and not pinned_by(team, k, j, sep)]
+                tubes = [team.waypoints[j] for j in others]
+            else:
+                # 4d: the legs of each partner's path that k meets within the buffer (plus a
+                # margin: the replan shifts k's timing), kept from earlier rounds while that
+                # partner's path stands
+                for j in partners[k]:
+                    got_legs = conflict_legs(
+                        team.waypoints[j],
+                        times[pos[j]],
+                        team.waypoints[k],
+                        times[pos[k]],
+                        config.buffer_s + TUBE_TIME_MARGIN_S,
+                        sep + 1.0,
+                    )
+                    reserved.setdefault((k, j), []).extend(got_legs)
+                others = sorted(j for (kk, j) in reserved if kk == k)
+                tubes = [leg for j in others for leg in reserved[(k, j)]]
             start = starts[k] if starts is not None else v.start_m
             got = replan_apart(team, k, others, geometry, config, rng, progress, start, tubes)
             if got is None:
@@ -465,6 +464,8 @@ def resolve_separation(
         team.unloitered.pop(k, None)
         team.replanned.add(k)
         failed.clear()
+        for key in [key for key in reserved if key[1] == k]:  # k's old legs are gone
+            del reserved[key]
         where = (
             "between the other paths (in plan view)"
             if how == "between"
@@ -474,7 +475,7 @@ def resolve_separation(
         co = coordinate_team(team, geometry, config, act)
     if len(idx) < 2:
         return co, float("inf"), float("inf")
-    d3, d4, db = separations(team, idx, co, config)
+    d3, d4, db, _ = separations(team, idx, co, config)
     min3 = float(d3.min())
     min4 = float((db if rule == "4d" else d4).min())
     metric = d3 if rule == "3d" else db

@@ -158,7 +158,7 @@ def _pieces(
     t = np.concatenate([[times[0] - lead_s], times, [times[-1] + tail_s]])
     p = np.concatenate([w[:1], w, w[-1:]])
     keep = np.diff(t) > 1e-12
-    return t[:-1][keep], t[1:][keep], p[:-1][keep], p[1:][keep]
+    return t[:-1][keep], t[1:][keep], p[:-1][keep], p[1:][keep], np.flatnonzero(keep) - 1
 
 
 def buffered_approach(
@@ -173,12 +173,34 @@ def buffered_approach(
     {band}; its minimum is the rectangle's minimiser when that lies in the band, else on the
     polygon's edges: the four rectangle sides (a point against a clipped segment) and the two
     band lines (a relative motion that is linear in time)."""
+    return float(_buffered_matrix(wa, ta, wb, tb, buffer_s)[0].min())
+
+
+def buffered_by_leg(
+    wa: FloatArray, ta: FloatArray, wb: FloatArray, tb: FloatArray, buffer_s: float
+) -> FloatArray:
+    """Per leg of a (K_a - 1,): the buffered approach of a on that leg to all of b (inf for a
+    leg of zero duration)."""
+    best, legs = _buffered_matrix(wa, ta, wb, tb, buffer_s)
+    out = np.full(len(np.asarray(wa)) - 1, np.inf)
+    per = best.min(axis=1)
+    ok = (legs >= 0) & (legs < len(out))
+    np.minimum.at(out, legs[ok], per[ok])
+    return out
+
+
+def _buffered_matrix(
+    wa: FloatArray, ta: FloatArray, wb: FloatArray, tb: FloatArray, buffer_s: float
+) -> tuple[FloatArray, NDArray[np.int64]]:
+    """(distance per pair of time pieces (Pa, Pb), leg of a of each of a's pieces (-1 or K_a - 1:
+    the holds before and after))."""
     a = np.asarray(wa, dtype=float)
     b = np.asarray(wb, dtype=float)
     d = max(float(buffer_s), 0.0)
     span = max(float(ta[-1]), float(tb[-1])) - min(float(ta[0]), float(tb[0])) + d + 1.0
-    a0, a1, pa0, pa1 = (x[:, None] for x in _pieces(a, np.asarray(ta, float), span, span))
-    b0, b1, pb0, pb1 = (x[None] for x in _pieces(b, np.asarray(tb, float), span, span))
+    *pa, legs = _pieces(a, np.asarray(ta, float), span, span)
+    a0, a1, pa0, pa1 = (x[:, None] for x in pa)
+    b0, b1, pb0, pb1 = (x[None] for x in _pieces(b, np.asarray(tb, float), span, span)[:4])
     best = np.full(np.broadcast_shapes(a0.shape, b0.shape), np.inf)
 
     def seg_point(p: FloatArray, q0: FloatArray, q1: FloatArray, ok: NDArray[np.bool_]) -> None:
@@ -217,7 +239,7 @@ def buffered_approach(
     ts_a = a0 + s * (a1 - a0)
     ts_b = b0 + t * (b1 - b0)
     np.minimum(best, np.where(np.abs(ts_a - ts_b) <= d, dist, np.inf), out=best)
-    return float(best.min())
+    return best, legs
 
 
 def _closest_params(
