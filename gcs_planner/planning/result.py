@@ -38,7 +38,8 @@ class Plan:
     vehicles: tuple[VehiclePlan, ...]
     arrival_time_s: float  # common arrival time from the moment the plan starts being flown
     min_separation_m: float  # smallest 3D distance between any two vehicles' flown paths
-    min_approach_4d_m: float  # closest approach in time at the assigned speeds
+    min_approach_4d_m: float  # closest approach in time at the assigned speeds (4d rule: with
+    # the timing buffer, planning.separation.buffered_approach)
     algorithm: str
     seed: int
     evaluations: int
