@@ -151,14 +151,15 @@ def _at(
 
 def _pieces(
     w: FloatArray, times: FloatArray, lead_s: float, tail_s: float
-) -> tuple[FloatArray, ...]:
-    """Time pieces (t0, t1, p0, p1) of a motion, held at its first point ``lead_s`` before it
-    starts and at its last ``tail_s`` after it ends (a late vehicle waits at home; an arrived one
-    stays where it ended)."""
+) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, NDArray[np.int64]]:
+    """Time pieces (t0, t1, p0, p1) of a motion and the leg of each (-1: the hold before), held
+    at its first point ``lead_s`` before it starts and at its last ``tail_s`` after it ends (a
+    late vehicle waits at home; an arrived one stays where it ended)."""
     t = np.concatenate([[times[0] - lead_s], times, [times[-1] + tail_s]])
     p = np.concatenate([w[:1], w, w[-1:]])
     keep = np.diff(t) > 1e-12
-    return t[:-1][keep], t[1:][keep], p[:-1][keep], p[1:][keep], np.flatnonzero(keep) - 1
+    legs = (np.flatnonzero(keep) - 1).astype(np.int64)
+    return t[:-1][keep], t[1:][keep], p[:-1][keep], p[1:][keep], legs
 
 
 def buffered_approach(
@@ -239,7 +240,7 @@ def _buffered_matrix(
     ts_a = a0 + s * (a1 - a0)
     ts_b = b0 + t * (b1 - b0)
     np.minimum(best, np.where(np.abs(ts_a - ts_b) <= d, dist, np.inf), out=best)
-    return best, legs
+    return np.asarray(best, dtype=float), legs
 
 
 def _closest_params(
