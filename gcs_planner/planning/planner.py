@@ -3,10 +3,12 @@
 1. Each vehicle's path is optimised alone (ECM-PIO or PIO on the eq. 12 cost) and turned into
    flown straight legs; a vehicle without a feasible path raises InfeasibleMissionError.
 2. Time coordination (eqs. 13-14): one arrival time, a cruise speed per vehicle; if the window is
-   empty the short paths get a loiter (``cooperation.lengthen``) or planning fails.
-3. Separation (``deconflict``): pairs closer than ``separation_m`` replan the worse-fitness
-   (higher cost) vehicle in the corridor between the other paths (prioritised planning), then
-   re-coordinate.
+   empty the early vehicles wait at the top of their takeoff column (a start delay), else the
+   short paths get a loiter (``cooperation.lengthen``), or planning fails.
+3. Separation (``deconflict``, the mission's ``3d`` or ``4d`` rule): prioritised planning; the
+   vehicles in no conflict keep their paths, a conflicting one is replanned in 3D (altitude
+   layers; the paper's between-the-paths corridor with ``deconfliction = "between"``), then the
+   team is re-coordinated.
 
 One vehicle's pipeline is ``vehicle_path.plan_vehicle``; the names other modules used to import
 from here are re-exported.
