@@ -42,7 +42,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     ),
     "status": ("gcs_planner.commands.status", "status of a running daemon (control API)"),
     "nofly": ("gcs_planner.commands.nofly", "add / list / remove no-fly zones on a running daemon"),
-    "hold": ("gcs_planner.commands.hold", "tell a running daemon to hold or resume the team"),
+    "hold": (
+        "gcs_planner.commands.hold",
+        "tell a running daemon to hold the team or one vehicle (or resume it)",
+    ),
+    "resume": (
+        "gcs_planner.commands.resume",
+        "tell a running daemon to resume the team or one vehicle",
+    ),
     "view": (
         "gcs_planner.commands.view",
         "the live page over a plan's report.json (planning without flying)",

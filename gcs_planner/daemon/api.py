@@ -2,17 +2,18 @@
 
 Endpoints (all but ``/openapi.json`` need ``Authorization: Bearer TOKEN``, scheme in any case):
 GET /status, GET /plan, GET /nofly, POST /nofly, DELETE /nofly/{name}, POST /replan,
-GET /events/{id}, POST /hold, POST /resume. The default port is 14580 (next to the MAVLink GCS port
-14550, outside the SITL ranges); the token is generated into ``STATE_DIR/api-token`` (mode 0600)
-unless given.
+GET /events/{id}, POST /hold, POST /resume (the team, or ``{"sysid": N}`` one vehicle). The default
+port is 14580 (next to the MAVLink GCS port 14550, outside the SITL ranges); the token is generated
+into ``STATE_DIR/api-token`` (mode 0600) unless given.
 
 Every input is validated here, at the edge, before the daemon sees it: the body is at most
 ``MAX_BODY_BYTES`` and ``MAX_JSON_DEPTH`` deep, parsed strictly (no numbers as strings, no booleans
 as numbers, no NaN) by the mission schema's own zone model (one vocabulary for YAML and JSON), and
 a zone must lie within ``MAX_ZONE_OUTSIDE_BOUNDS_M`` of the mission's bounds. Anything else is a 4xx
-with a one-line ``{"error": ...}``. Calls that make the daemon work (a zone, its removal, a replan)
-answer at once with 202 and an event id to follow at ``GET /events/{id}``. The OpenAPI description
-is generated from the same models and lists every status code a handler can return.
+with a one-line ``{"error": ...}``. Calls that make the daemon work (a zone, its removal, a replan,
+a hold, a resume) answer at once with 202 and an event id to follow at ``GET /events/{id}``. The
+OpenAPI description is generated from the same models and lists every status code a handler can
+return.
 """
 
 from __future__ import annotations
@@ -23,7 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 from aiohttp import web
-from pydantic import BaseModel, ConfigDict, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
 from gcs_planner.daemon import live
 from gcs_planner.daemon.journal import zone_to_json
@@ -71,9 +72,9 @@ class Controller(Protocol):
 
     def event_json(self, event_id: str) -> dict[str, Any] | None: ...
 
-    async def hold(self) -> dict[str, Any]: ...
+    def submit_hold(self, sysid: int | None) -> str: ...
 
-    async def resume(self) -> dict[str, Any]: ...
+    def submit_resume(self, sysid: int | None) -> str: ...
 
     def submit_relaunch(self, sysid: int) -> str: ...
 
@@ -103,8 +104,27 @@ class ZonesOut(_Out):
     zones: list[dict[str, Any]]
 
 
-class TeamOut(_Out):
+class VehicleIn(BaseModel):
+    """The body of ``POST /hold`` and ``POST /resume``: absent (or ``{}``) for the whole team."""
+
+    model_config = ConfigDict(extra="forbid", strict=True)
+    sysid: int | None = Field(
+        None, ge=1, le=255, description="the one vehicle to hold or resume; absent: the team"
+    )
+
+
+class OperatorResult(_Out):
+    """The ``result`` of a hold or resume event (``GET /events/{id}``)."""
+
+    scope: str  # team | vehicle
+    sysid: int | None
+    held: list[int] | None = None  # confirmed by each vehicle's heartbeat
+    resumed: list[int] | None = None
+    deferred: dict[str, str]  # sysid -> why the daemon does it later by itself
     failed: list[int]
+    reasons: dict[str, str]  # sysid -> why it failed
+    journalled: bool
+    error: str | None = None
 
 
 # -- parsing -------------------------------------------------------------------------------------
@@ -152,6 +172,18 @@ def parse_zone(data: bytes, origin: Origin, default_name: str) -> NoFlyZone:
     except ValidationError as exc:
         raise HttpError(400, one_line(exc)) from exc
     return zone_from_model(origin, model, model.name or default_name)
+
+
+def parse_vehicle(data: bytes) -> int | None:
+    """A hold/resume body -> the one vehicle's system id, or None for the team (400 if bad)."""
+    if not data.strip():
+        return None
+    if not json_depth_ok(data):
+        raise HttpError(400, f"the body nests deeper than {MAX_JSON_DEPTH} levels")
+    try:
+        return VehicleIn.model_validate_json(data, strict=True).sysid
+    except ValidationError as exc:
+        raise HttpError(400, one_line(exc)) from exc
 
 
 def check_zone_reach(
@@ -202,7 +234,8 @@ def build_openapi() -> dict[str, Any]:
             ("accepted", AcceptedOut),
             ("event", EventOut),
             ("zones", ZonesOut),
-            ("team", TeamOut),
+            ("vehicle", VehicleIn),
+            ("operator", OperatorResult),
         )
     }
     free = {"type": "object"}
@@ -214,6 +247,7 @@ def build_openapi() -> dict[str, Any]:
         errors: tuple[int, ...] = (),
         body: dict[str, Any] | None = None,
         params: list[dict[str, Any]] | None = None,
+        body_required: bool = True,
     ) -> dict[str, Any]:
         codes = sorted({401, 405, *errors} | ({400, 413} if body is not None else set()))
         responses: dict[str, Any] = {
@@ -233,7 +267,10 @@ def build_openapi() -> dict[str, Any]:
             "responses": responses,
         }
         if body is not None:
-            o["requestBody"] = {"required": True, "content": {"application/json": {"schema": body}}}
+            o["requestBody"] = {
+                "required": body_required,
+                "content": {"application/json": {"schema": body}},
+            }
         if params:
             o["parameters"] = params
         return o
@@ -289,9 +326,31 @@ def build_openapi() -> dict[str, Any]:
                     params=path_param("id"),
                 )
             },
-            "/hold": {"post": op("every vehicle holds position (BRAKE)", 200, out["team"])},
+            "/hold": {
+                "post": op(
+                    'the operator holds the team (no body) or one vehicle ({"sysid": N}) in '
+                    "position (BRAKE); it stays held through replans and re-uploads until the "
+                    "operator resumes it; the event's result (OperatorResult) says which "
+                    "vehicles confirmed the hold by their heartbeat, and why the others did not",
+                    202,
+                    out["accepted"],
+                    (404, 409),
+                    body=out["vehicle"],
+                    body_required=False,
+                )
+            },
             "/resume": {
-                "post": op("every held vehicle resumes its mission (AUTO)", 200, out["team"])
+                "post": op(
+                    "the operator resumes the team (no body) or one vehicle: each held one "
+                    "whose verified mission is the plan's goes back to it (AUTO); the event's "
+                    "result (OperatorResult) says which confirmed, which the daemon resumes "
+                    "later by itself (deferred) and why any failed",
+                    202,
+                    out["accepted"],
+                    (404,),
+                    body=out["vehicle"],
+                    body_required=False,
+                )
             },
             "/vehicles/{sysid}/relaunch": {
                 "post": op(
@@ -400,11 +459,13 @@ def make_app(
             raise HttpError(404, f"no event {request.match_info['id']!r}")
         return web.json_response(ev)
 
-    async def hold(_: web.Request) -> web.Response:
-        return web.json_response(await controller.hold())
+    async def hold(request: web.Request) -> web.Response:
+        sysid = parse_vehicle(await body_of(request))
+        return accepted(controller.submit_hold(sysid), sysid=sysid)
 
-    async def resume(_: web.Request) -> web.Response:
-        return web.json_response(await controller.resume())
+    async def resume(request: web.Request) -> web.Response:
+        sysid = parse_vehicle(await body_of(request))
+        return accepted(controller.submit_resume(sysid), sysid=sysid)
 
     async def relaunch(request: web.Request) -> web.Response:
         raw = request.match_info["sysid"]

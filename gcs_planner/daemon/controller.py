@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
+from enum import Enum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -14,6 +15,8 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent
 from gcs_planner.daemon.state import DaemonState
+from gcs_planner.daemon.vehicle import VehicleControl
+from gcs_planner.errors import GcsPlannerError
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -21,6 +24,14 @@ if TYPE_CHECKING:
     pass
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
+
+
+class Outcome(Enum):
+    """What became of one vehicle in an operator's hold or resume."""
+
+    DONE = "done"  # confirmed by its heartbeat
+    DEFERRED = "deferred"  # the daemon does it itself later (link back, upload verified)
+    FAILED = "failed"  # refused or not confirmed
 
 
 class ControllerMixin(DaemonState):
@@ -35,7 +46,11 @@ class ControllerMixin(DaemonState):
             if self.plan is None
             else round(self.plan_t0_s + self.plan.arrival_time_s, 2),
             "zones": [z.name for z, _ in self.zones],
-            "vehicles": [vc.describe() for vc in self.vehicles.values()],
+            "vehicles": [
+                {**vc.describe(), "operator_held": s in self.operator_held}
+                for s, vc in self.vehicles.items()
+            ],
+            "team_held": self._team_held,
             "events": self.history[-20:],
             "links": self.hub.stats(),
             "journal": {"ok": self.journal_error is None, "error": self.journal_error},
@@ -56,36 +71,36 @@ class ControllerMixin(DaemonState):
 
     # -- operations the API submits: recorded (journal) before they are queued ------------------
     def next_zone_name(self) -> str:
-        taken = {z.name for z, _ in self.zones} | {p["zone"]["name"] for p in self.pending}
+        taken = {z.name for z, _ in self.zones} | self._pending_zone_names()
         n = len(taken) + 1
         while f"zone-{n}" in taken:
             n += 1
         return f"zone-{n}"
+
+    def _pending_zone_names(self) -> set[str]:
+        return {p["zone"]["name"] for p in self.pending if p["kind"] == "add_no_fly_zone"}
 
     def _accept(self, ev: DaemonEvent, intent: dict[str, Any] | None) -> str:
         """Journal ``intent`` (with the event's id) and queue ``ev``; HttpError 503 when the
         daemon has no plan yet or cannot journal the operation (it is then not taken)."""
         if self.plan is None:
             raise HttpError(503, f"the daemon has no plan yet (phase {self.phase}); retry later")
-        self._next_event += 1
-        ev.id = f"{self._next_event}"
+        ev.id = self._ticket(ev.kind)
         if intent is not None:
             self.pending.append({"id": ev.id, **intent})
             if not self.save():
                 self.pending.pop()
+                self.tickets.pop(ev.id, None)
                 raise HttpError(
                     503,
                     f"refused: the journal cannot be written ({self.journal_error}); the "
                     "operation could not survive a restart",
                 )
-        self.tickets[ev.id] = {"id": ev.id, "kind": ev.kind, "state": "queued", "result": None}
-        while len(self.tickets) > 1000:
-            self.tickets.pop(next(iter(self.tickets)))
         self._queue(ev)
         return ev.id
 
     def submit_zone(self, zone: NoFlyZone) -> str:
-        taken = {z.name for z, _ in self.zones} | {p["zone"]["name"] for p in self.pending}
+        taken = {z.name for z, _ in self.zones} | self._pending_zone_names()
         if zone.name in taken:
             raise HttpError(
                 409, f"a zone named '{zone.name}' exists; remove it first or pick another name"
@@ -101,7 +116,8 @@ class ControllerMixin(DaemonState):
         return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
 
     def submit_replan(self) -> str:
-        return self._accept(DaemonEvent("replan"), None)
+        """The operator's replan: journalled as an intent (so a restart redoes it) and queued."""
+        return self._accept(DaemonEvent("replan"), {"kind": "replan", "reason": "operator"})
 
     def event_json(self, event_id: str) -> dict[str, Any] | None:
         return self.tickets.get(event_id)
@@ -139,28 +155,173 @@ class ControllerMixin(DaemonState):
             return {"error": str(exc)}
         return await self.wait_event(event_id)
 
-    async def hold(self) -> dict[str, Any]:
-        self._team_held = True
-        targets = [vc for vc in self.vehicles.values() if vc.track.connected and not vc.arrived]
-        res = await asyncio.gather(*(vc.hold() for vc in targets), return_exceptions=True)
-        failed = [vc.sysid for vc, r in zip(targets, res, strict=True) if isinstance(r, Exception)]
-        self._event_record("hold", affected=[vc.sysid for vc in targets], failed=failed)
-        return {"held": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
+    # -- the operator's hold and resume: answered at once, followed at GET /events/{id} ---------
+    def _vehicles_for(self, sysid: int | None) -> list[VehicleControl]:
+        """The team (``sysid`` None) or that one vehicle (HttpError 404 when it is not ours)."""
+        if sysid is None:
+            return list(self.vehicles.values())
+        vc = self.vehicles.get(sysid)
+        if vc is None:
+            raise HttpError(404, f"no vehicle with system id {sysid} in this mission")
+        return [vc]
 
-    async def resume(self) -> dict[str, Any]:
-        self._team_held = False
-        targets = [vc for vc in self.vehicles.values() if vc.held and vc.mission is not None]
-        res = await asyncio.gather(
-            *(vc.set_mode(FlightRole.MISSION) for vc in targets), return_exceptions=True
+    def _ticket(self, kind: str) -> str:
+        """A new event id with its ticket (state ``queued``) for ``GET /events/{id}``."""
+        self._next_event += 1
+        event_id = f"{self._next_event}"
+        self.tickets[event_id] = {"id": event_id, "kind": kind, "state": "queued", "result": None}
+        while len(self.tickets) > 1000:
+            self.tickets.pop(next(iter(self.tickets)))
+        return event_id
+
+    def submit_hold(self, sysid: int | None = None) -> str:
+        """The operator holds the team or one vehicle. The hold flag is set (and journalled) at
+        once, before any command goes out: from now on no re-upload or replan sends the vehicle
+        back to its mission; only :meth:`submit_resume` does. The commands and their
+        confirmation (the heartbeat's mode) run in the background; the event says who held.
+        A journal that cannot be written does not stop a hold (it is the safe side); the
+        result says so."""
+        targets = [vc for vc in self._vehicles_for(sysid) if not vc.arrived]
+        if sysid is not None and not targets:
+            raise HttpError(409, f"vehicle {self.vehicles[sysid].vehicle.name} has arrived")
+        if sysid is None:
+            self._team_held = True
+        self.operator_held |= {vc.sysid for vc in targets}
+        journalled = self.save()
+        event_id = self._ticket("hold")
+        self._spawn_operator(event_id, "hold", sysid, targets, journalled)
+        return event_id
+
+    def submit_resume(self, sysid: int | None = None) -> str:
+        """The operator resumes the team or one vehicle: its operator hold is cleared (and
+        journalled) at once, then each held vehicle whose verified mission is the one the plan
+        wants goes back to it (AUTO); the event says who resumed and why the others did not."""
+        chosen = self._vehicles_for(sysid)
+        if sysid is None:
+            self._team_held = False
+            targets = [vc for vc in chosen if vc.held or vc.sysid in self.operator_held]
+        else:
+            self._team_held = False  # the team as a whole is no longer held
+            targets = chosen
+        self.operator_held -= {vc.sysid for vc in chosen}
+        journalled = self.save()
+        event_id = self._ticket("resume")
+        self._spawn_operator(event_id, "resume", sysid, targets, journalled)
+        return event_id
+
+    def _spawn_operator(
+        self,
+        event_id: str,
+        action: str,
+        sysid: int | None,
+        targets: list[VehicleControl],
+        journalled: bool,
+    ) -> None:
+        # not through the event queue: a hold must never wait behind a replan in progress
+        task = asyncio.create_task(
+            self._operator(event_id, action, sysid, targets, journalled),
+            name=f"{action} {event_id}",
         )
-        failed = []
-        for vc, r in zip(targets, res, strict=True):
-            if isinstance(r, Exception):
-                failed.append(vc.sysid)
+        self._tasks.append(task)
+        task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
+
+    async def _operator(
+        self,
+        event_id: str,
+        action: str,
+        sysid: int | None,
+        targets: list[VehicleControl],
+        journalled: bool,
+    ) -> None:
+        ticket = self.tickets.get(event_id)
+        if ticket is not None:
+            ticket["state"] = "running"
+        one = self._hold_one if action == "hold" else self._resume_one
+        outs = await asyncio.gather(*(one(vc) for vc in targets), return_exceptions=True)
+        done: list[int] = []
+        deferred: dict[str, str] = {}
+        reasons: dict[str, str] = {}
+        for vc, out in zip(targets, outs, strict=True):
+            if isinstance(out, BaseException):
+                reasons[str(vc.sysid)] = f"{type(out).__name__}: {out}"
+            elif out[0] is Outcome.DONE:
+                done.append(vc.sysid)
             else:
-                vc.held = False
-        self._event_record("resume", affected=[vc.sysid for vc in targets], failed=failed)
-        return {"resumed": [vc.sysid for vc in targets if vc.sysid not in failed], "failed": failed}
+                (deferred if out[0] is Outcome.DEFERRED else reasons)[str(vc.sysid)] = out[1]
+        failed = sorted(int(s) for s in reasons)
+        scope = "team" if sysid is None else "vehicle"
+        self._event_record(
+            action,
+            affected=[vc.sysid for vc in targets],
+            failed=failed,
+            scope=scope,
+            reasons=reasons,
+            deferred=deferred,
+        )
+        result: dict[str, Any] = {
+            "scope": scope,
+            "sysid": sysid,
+            "held" if action == "hold" else "resumed": done,
+            "deferred": deferred,
+            "failed": failed,
+            "reasons": reasons,
+            "journalled": journalled,
+        }
+        if not journalled:
+            result["warning"] = (
+                f"the journal cannot be written ({self.journal_error}): a restarted daemon "
+                f"would not know of this {action}"
+            )
+        if failed:
+            result["error"] = "; ".join(
+                f"{self.vehicles[s].vehicle.name}: {reasons[str(s)]}" for s in failed
+            )
+        if ticket is not None:
+            ticket["state"] = "failed" if failed else "done"
+            ticket["result"] = result
+            self._ticket_changed.set()
+
+    async def _hold_one(self, vc: VehicleControl) -> tuple[Outcome, str]:
+        """Hold one vehicle, confirmed from its heartbeat's mode."""
+        if not vc.track.connected:
+            return Outcome.DEFERRED, "not connected: it is told to hold when its link is back"
+        try:
+            await vc.hold()  # waits for the heartbeat to show the hold mode (a few seconds)
+        except GcsPlannerError as exc:
+            return Outcome.FAILED, f"the hold command failed: {exc}"
+        want = vc.mode_for(FlightRole.HOLD).custom_mode
+        if vc.track.custom_mode != want:
+            return Outcome.FAILED, f"not confirmed: its heartbeat still says {vc.track.mode_name}"
+        return Outcome.DONE, ""
+
+    async def _resume_one(self, vc: VehicleControl) -> tuple[Outcome, str]:
+        """Send one vehicle back to its mission (AUTO), confirmed from its heartbeat. Never onto
+        a mission that is not the verified one the plan wants, nor during a replan: the daemon
+        resumes those itself once their new mission is verified (its operator hold is gone)."""
+        if vc.arrived:
+            return Outcome.FAILED, "it has arrived"
+        if self._busy and vc.held:
+            return Outcome.DEFERRED, "a replan is in progress: it resumes when that is done"
+        if vc.mission is None or (vc.wanted is not None and vc.wanted is not vc.mission):
+            return Outcome.DEFERRED, "its mission is being uploaded: it resumes once verified"
+        if not vc.track.connected:
+            return Outcome.FAILED, "not connected"
+        try:
+            await vc.set_mode(FlightRole.MISSION)
+        except GcsPlannerError as exc:
+            return Outcome.FAILED, f"the mode command failed: {exc}"
+        if not vc.flying_mission:
+            return Outcome.FAILED, f"not confirmed: its heartbeat still says {vc.track.mode_name}"
+        vc.held = False
+        return Outcome.DONE, ""
+
+    async def hold(self, sysid: int | None = None) -> dict[str, Any]:
+        """``submit_hold`` and wait for its result (tests)."""
+        return await self.wait_event(self.submit_hold(sysid))
+
+    async def resume(self, sysid: int | None = None) -> dict[str, Any]:
+        """``submit_resume`` and wait for its result (tests)."""
+        return await self.wait_event(self.submit_resume(sysid))
 
     # -- results ------------------------------------------------------------------------------
     def _flown_clearance_m(self, traj: np.ndarray) -> float | None:

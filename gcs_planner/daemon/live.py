@@ -10,14 +10,14 @@
   wind zones, the scheduled pop-up zones, each vehicle's start and goal.
 - ``GET /live/stream`` (token): server-sent events. A ``snapshot`` (plan, zones, events so far,
   flown tracks, replans with their before/after paths), then ``tick`` at ``rate_hz`` (each
-  vehicle's position, heading, mode, armed, link quality, battery, current item, cruise speed,
+  vehicle's position, heading, mode, armed, link quality (message rate, round trip, loss down and
+  up), battery, operator hold, current item, cruise speed,
   ETA against the common arrival) and, as they happen, ``plan``, ``zones``, ``event`` and
   ``replan``.
 
 Operator actions from the page go through the control API's own endpoints (``POST /nofly``,
-``DELETE /nofly/{name}``, ``POST /hold``, ``POST /resume``): the same validation as the CLI. One
-vehicle is held or resumed with ``POST /live/vehicles/{sysid}/hold|resume`` (token), which the
-control API does not have yet.
+``DELETE /nofly/{name}``, ``POST /hold``, ``POST /resume``, with ``{"sysid": N}`` for one vehicle),
+each followed at ``GET /events/{id}``: the same validation and the same answers as the CLI.
 
 What is streamed comes from a feed (``live_feed.py``): an orchestrator's, read-only, or the one a
 controller brings with ``live_feed()`` (the static report viewer, ``report_view.py``).
@@ -36,7 +36,6 @@ import numpy as np
 from aiohttp import web
 
 from gcs_planner.daemon.live_feed import DEFAULT_RATE_HZ, Feed, OrchestratorFeed
-from gcs_planner.errors import ApiError
 
 log = logging.getLogger(__name__)
 
@@ -154,18 +153,6 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
     async def on_startup(_: web.Application) -> None:
         app[_POLLER] = asyncio.create_task(poll_feed(), name="live feed")
 
-    async def vehicle_action(request: web.Request) -> web.Response:
-        f = need_feed()
-        action = request.match_info["action"]
-        act = getattr(f, "vehicle_action", None)
-        if act is None:
-            raise ApiError("this server has no vehicles to hold or resume")
-        try:
-            sysid = int(request.match_info["sysid"])
-        except ValueError as exc:
-            raise ApiError("the vehicle is its system id, a number") from exc
-        return web.json_response(await act(sysid, action))
-
     async def on_shutdown(_: web.Application) -> None:
         stopping.set()
         task = app.get(_POLLER)
@@ -176,7 +163,6 @@ def install(app: web.Application, controller: Any, rate_hz: float = DEFAULT_RATE
     app.on_shutdown.append(on_shutdown)
     app.router.add_get("/live/scene", scene)
     app.router.add_get("/live/stream", stream)
-    app.router.add_post(r"/live/vehicles/{sysid}/{action:hold|resume}", vehicle_action)
 
 
 def page_url(api_url: str, token: str) -> str:

@@ -1,8 +1,8 @@
 """What the live page is fed: the scene, a snapshot per connection, then the changes.
 
 :class:`OrchestratorFeed` reads a running orchestrator's state (mission, plan, vehicles, zones,
-history, replans, flown tracks) and never changes it, except for the one per-vehicle hold/resume
-the control API does not have yet. What the orchestrator does not keep, it gets for itself: battery
+history, replans, flown tracks) and never changes it (the page acts through the control API).
+What the orchestrator does not keep, it gets for itself: battery
 and message rate from its own subscription to the registry's raw messages, and the events the
 history does not record (verified uploads, breaches, link lost and back) by polling.
 """
@@ -16,7 +16,6 @@ from typing import Any, Protocol
 import numpy as np
 
 from gcs_planner.daemon.journal import zone_to_json
-from gcs_planner.errors import ApiError, GcsPlannerError
 from gcs_planner.planning.flight import arrival_time_s
 
 DEFAULT_RATE_HZ = 10.0
@@ -236,6 +235,7 @@ class OrchestratorFeed:
                 v = vc.vehicle  # steep legs at the climb / descent rate, as the planner counts
                 eta = t + arrival_time_s(rest, cruise, v.climb_rate_mps, v.descent_rate_mps)
             hb_age = self._age(o, tr.last_heartbeat_s)
+            link = o.hub.link_quality(s)
             vehicles.append(
                 {
                     "sysid": s,
@@ -248,6 +248,10 @@ class OrchestratorFeed:
                     "conn": tr.connected,
                     "hb_age_s": _r(hb_age, 1),
                     "rx_hz": _r(radio.rate(now_wall), 1),
+                    # the hub's estimates (the same as in status): round trip, loss each way
+                    "rtt_ms": link.get("rtt_ms"),
+                    "loss_dn": link.get("loss_down"),
+                    "loss_up": link.get("loss_up"),
                     "batt_pct": radio.battery_pct,
                     "batt_v": _r(radio.voltage_v),
                     "seq": tr.current_seq,
@@ -257,6 +261,7 @@ class OrchestratorFeed:
                     "eta_s": _r(eta, 1),
                     "state": vc.state,
                     "held": vc.held,
+                    "op_held": s in o.operator_held,
                     "arrived": vc.arrived,
                     "in_zone": vc.entered_no_fly_zone,
                     "uploads": vc.uploads,
@@ -309,40 +314,6 @@ class OrchestratorFeed:
                 kind = "link_lost" if not now[3] else "link_back" if tr_losses(s) else "connected"
                 out.append({"at_s": t, "kind": kind, "affected": [s], "vehicle": name})
         self._marks = marks
-
-    async def vehicle_action(self, sysid: int, action: str) -> dict[str, Any]:
-        """Hold or resume one vehicle, as ``POST /hold`` / ``/resume`` do for the team.
-
-        The control API has no per-vehicle hold yet; until it has, this is the one place the
-        page changes a vehicle other than through it. A vehicle held here is resumed by the
-        orchestrator after its next verified re-upload (a replan), like one held for a replan.
-        """
-        from gcs_planner.autopilots import FlightRole
-
-        o = self.orch
-        vc = o.vehicles.get(sysid)
-        if vc is None:
-            raise ApiError(f"no vehicle with system id {sysid} in this mission")
-        name = vc.vehicle.name
-        if not vc.track.connected:
-            raise ApiError(f"{name} is not connected")
-        if action == "hold":
-            if vc.arrived:
-                raise ApiError(f"{name} has arrived: nothing to hold")
-            act = vc.hold()
-        else:
-            if vc.mission is None:
-                raise ApiError(f"{name} has no verified mission on board to resume")
-            act = vc.set_mode(FlightRole.MISSION)
-        try:
-            await act
-        except GcsPlannerError as exc:
-            o._event_record(action, affected=[sysid], failed=[sysid], error=str(exc))
-            raise ApiError(f"{action} {name}: {exc}") from exc
-        if action == "resume":
-            vc.held = False
-        o._event_record(action, affected=[sysid], failed=[])
-        return {"held" if action == "hold" else "resumed": [sysid], "failed": []}
 
     # -- the protocol ------------------------------------------------------------------------
     def snapshot(self) -> dict[str, Any]:

@@ -133,6 +133,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self._next_event = 0
         self.journal_error: str | None = None  # why the journal cannot be written now
         self.launch_sent = False  # journalled before the launch commands go out
+        # vehicles the operator holds (POST /hold): no re-upload or replan sends them back to
+        # their mission; only the operator's resume does (journalled: survives a restart)
+        self.operator_held: set[int] = set()
 
     # -- clock and state ----------------------------------------------------------------------
     def boot_s(self) -> dict[int, float]:
@@ -299,6 +302,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             *(self._sync(vc) for vc in self.vehicles.values() if vc.track.connected)
         )
         await self._upload_fences()
+        await self._keep_operator_holds()
         self._tasks += [  # in the background: an autopilot without them must not delay anything
             asyncio.create_task(vc.read_vertical_limits(), name=f"limits {vc.sysid}")
             for vc in self.vehicles.values()
@@ -471,7 +475,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 self._queue(DaemonEvent("resync", sysid=vc.sysid, source=source))
             elif isinstance(c, vm.ReplanBreach):
                 log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
-                self._queue(DaemonEvent("fence_breach", sysid=vc.sysid, source="vehicle"))
+                zone = self._nearest_zone(vc)
+                ev = DaemonEvent("fence_breach", zone=zone, sysid=vc.sysid, source="vehicle")
+                reason = f"{vc.vehicle.name} breached {zone.name if zone else 'a zone fence'}"
+                self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, zone)
+                self._queue(ev)
             elif isinstance(c, vm.NeedsOperator):
                 self._landed_away(vc)
             elif isinstance(c, vm.Arrived):
@@ -581,6 +589,26 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
                 )
 
+    def _intend(self, ev: DaemonEvent, intent: dict[str, Any], zone: NoFlyZone | None) -> None:
+        """Journal a replan the daemon starts by itself (a breach) before acting on it: a restart
+        redoes it. Never refused: a breach is handled whether or not the disk can record it."""
+        ev.id = self._ticket(ev.kind)
+        zone_json = None if zone is None else jn.zone_to_json(zone)
+        self.pending.append({"id": ev.id, **intent, "zone": zone_json})
+        self.save()
+
+    async def _keep_operator_holds(self, vcs: list[VehicleControl] | None = None) -> None:
+        """A vehicle the operator holds that flies its mission anyway (it was out of reach when
+        the hold went out, or it came back from a reboot or a restart) is told to hold again."""
+        for vc in vcs if vcs is not None else list(self.vehicles.values()):
+            if vc.sysid not in self.operator_held or vc.arrived or not vc.track.connected:
+                continue
+            if vc.track.armed and vc.flying_mission:
+                log.warning("vehicle %s: the operator holds it; holding it again", vc.vehicle.name)
+                with contextlib.suppress(GcsPlannerError):
+                    await vc.hold(confirm=False)
+            vc.held = True
+
     def _queue(self, ev: DaemonEvent) -> None:
         if ev.at_s is None:
             ev.at_s = self.mission_time_s()
@@ -647,6 +675,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             ok = await self._sync(vc)  # never launches: see "relaunch"
             if vc.fence_rev != self.fence_rev:
                 await self._upload_fences(new_revision=False)  # only to whoever lacks it
+            await self._keep_operator_holds([vc])
             return {"resynced": ev.sysid, "ok": ok}
         if ev.kind == "relaunch":
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
@@ -681,7 +710,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         if ev.kind == "fence_breach":
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             try:
-                zone = self._nearest_zone(vc)
+                named = ev.zone.name if ev.zone is not None else None
+                zone = next((z for z, _ in self.zones if z.name == named), None)
+                zone = zone or self._nearest_zone(vc)
                 if zone is None:
                     return {"ignored": "no zone"}
                 if not vc.flying_mission:

@@ -29,6 +29,10 @@ import logging
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 
+# the operations journalled before they are acted on (``pending``), redone after a restart
+PENDING_KINDS = ("add_no_fly_zone", "remove_no_fly_zone", "fence_breach", "replan")
+
+
 def _items_json(items: list[MissionItem]) -> list[dict[str, Any]]:
     return [
         {k: (None if isinstance(v, float) and v != v else v) for k, v in it.__dict__.items()}
@@ -89,6 +93,7 @@ class JournalMixin(DaemonState):
             "pending": self.pending,
             "launch_sent": self.launch_sent or self.clock.launched,
             "team_held": self._team_held,
+            "operator_held": sorted(self.operator_held),
             "next_event": self._next_event,
         }
 
@@ -149,12 +154,14 @@ class JournalMixin(DaemonState):
         self.pending = []
         for p in st.get("pending", []):
             try:
-                jn.zone_from_json(p["zone"])
-                self.pending.append({"id": str(p["id"]), "kind": str(p["kind"]), "zone": p["zone"]})
+                self.pending.append(self._pending_from_json(p))
             except (KeyError, TypeError, ValueError) as exc:
                 log.error("journal: dropping an invalid pending operation: %s", exc)
         self.launch_sent = bool(st.get("launch_sent"))
         self._team_held = bool(st.get("team_held"))
+        self.operator_held = {
+            int(s) for s in st.get("operator_held", []) if int(s) in self.vehicles
+        }
         self._next_event = int(st.get("next_event", 0))
         self.fired = set(st.get("fired", []))
         self.clock = MissionClock.from_json(st.get("clock") or {}, self.cfg.time_scale)
@@ -175,7 +182,7 @@ class JournalMixin(DaemonState):
             vc.arrived, vc.arrival_time_s = bool(d.get("arrived")), d.get("arrival_time_s")
             vc.entered_no_fly_zone = bool(d.get("entered_no_fly_zone"))
             vc.zones_entered = set(d.get("zones_entered", []))
-            vc.held = bool(d.get("held"))
+            vc.held = bool(d.get("held")) or vc.sysid in self.operator_held
         self.resumed = True
         self._zones_changed()
         log.info(
@@ -188,14 +195,38 @@ class JournalMixin(DaemonState):
         )
         return True
 
+    def _pending_from_json(self, p: dict[str, Any]) -> dict[str, Any]:
+        """One journalled intent, checked (KeyError, TypeError, ValueError when it is bad)."""
+        kind = str(p["kind"])
+        if kind not in PENDING_KINDS:
+            raise ValueError(f"unknown operation {kind!r}")
+        out: dict[str, Any] = {"id": str(p["id"]), "kind": kind, "zone": None}
+        if p.get("zone") is not None:
+            jn.zone_from_json(p["zone"])
+            out["zone"] = p["zone"]
+        elif kind in ("add_no_fly_zone", "remove_no_fly_zone"):
+            raise KeyError("zone")
+        if kind == "fence_breach":
+            out["sysid"] = int(p["sysid"])
+            if out["sysid"] not in self.vehicles:
+                raise ValueError(f"no vehicle {out['sysid']}")
+        if p.get("reason") is not None:
+            out["reason"] = str(p["reason"])
+        return out
+
     def requeue_pending(self) -> None:
-        """Queue the operations a previous run accepted but did not finish (after a restart)."""
+        """Queue the operations a previous run accepted or started but did not finish (after a
+        restart): zones added or removed, replans after a breach or asked by the operator. The
+        vehicles they held stay held until the redone replan has their new missions on board."""
         from gcs_planner.daemon.config import DaemonEvent
 
         for p in self.pending:
-            zone = jn.zone_from_json(p["zone"])
+            zone = None if p.get("zone") is None else jn.zone_from_json(p["zone"])
+            sysid = p.get("sysid")
             log.warning(
-                "completing %s of zone %s accepted before the restart", p["kind"], zone.name
+                "completing %s%s accepted before the restart",
+                p["kind"],
+                f" ({p['reason']})" if p.get("reason") else f" of zone {zone.name}" if zone else "",
             )
             self.tickets[p["id"]] = {
                 "id": p["id"],
@@ -203,4 +234,8 @@ class JournalMixin(DaemonState):
                 "state": "queued",
                 "result": None,
             }
-            self._queue(DaemonEvent(p["kind"], zone=zone, source="journal", id=p["id"]))
+            if sysid is not None:
+                self.vehicles[sysid].mission_state.breach_pending = True  # one replan, not two
+            self._queue(
+                DaemonEvent(p["kind"], zone=zone, sysid=sysid, source="journal", id=p["id"])
+            )

@@ -127,6 +127,8 @@ class ReplanMixin(DaemonState):
             fm, want = vc.mission, vc.wanted
             if not vc.held or vc.arrived or fm is None or want is None or fm.rev != want.rev:
                 continue
+            if vc.sysid in self.operator_held:
+                continue  # held by the operator: only the operator's resume lets it go
             # through its gate: from where it holds now, on a checked leg
             res = await gated_apply(
                 vc,
@@ -134,7 +136,7 @@ class ReplanMixin(DaemonState):
                 self._stop_limits(vc),
                 self._leg_check(vc, fm.speed_mps),
                 policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda: not self._team_held,
+                may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
                 upload=False,
             )
             if not res.ok:
@@ -388,7 +390,7 @@ class ReplanMixin(DaemonState):
         # with them, and the others' speeds are set for it from where they really are.
         t_start_s = self.mission_time_s() if held else t_snapshot_s
         arrival_s = t_start_s + new_plan.arrival_time_s
-        for s in held - replanned:
+        for s in held - replanned - self.operator_held:
             await self.vehicles[s].set_mode(FlightRole.MISSION, confirm=False)
             self.vehicles[s].held = False
         speeds = await self._recoordinate(replanned, arrival_s, new_plan)
@@ -523,7 +525,7 @@ class ReplanMixin(DaemonState):
             lim,
             self._leg_check(vc, speed_mps),
             policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-            may_resume=lambda: not self._team_held,
+            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
         )
         if out.uploaded_at_s is None and out.refused:
             vc.state = "upload failed"
@@ -558,7 +560,7 @@ class ReplanMixin(DaemonState):
                 lim,
                 self._leg_check(vc, speed_mps),
                 policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda: not self._team_held,
+                may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
             )
             if out.ok:
                 log.info("vehicle %s: resumed on mission revision %d", vc.vehicle.name, fm.rev)

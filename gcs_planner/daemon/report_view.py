@@ -77,10 +77,10 @@ class ReportController:
     def event_json(self, event_id: str) -> dict[str, Any] | None:
         return None  # nothing was ever submitted here
 
-    async def hold(self) -> dict[str, Any]:
+    def submit_hold(self, sysid: int | None) -> str:
         raise self._refuse()
 
-    async def resume(self) -> dict[str, Any]:
+    def submit_resume(self, sysid: int | None) -> str:
         raise self._refuse()
 
     def live_feed(self) -> ReportFeed:

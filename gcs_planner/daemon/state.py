@@ -50,6 +50,7 @@ class DaemonState:
     _stop: asyncio.Event
     _tasks: list[asyncio.Task[Any]]
     _team_held: bool
+    operator_held: set[int]  # vehicles the operator holds: only the operator resumes them
     _busy: bool
     pending: list[dict[str, Any]]  # accepted operations not yet done (journalled)
     tickets: dict[str, dict[str, Any]]

@@ -179,7 +179,7 @@ class SyncMixin(DaemonState):
                 await vc.upload_verified(fm.items, policy=self._upload_policy())
                 if fm.in_flight:
                     await vc.set_current(first_waypoint_seq(fm.items))
-                    if vc.held and not self._team_held:
+                    if vc.held and not self._team_held and vc.sysid not in self.operator_held:
                         await vc.set_mode(FlightRole.MISSION, confirm=False)
                         vc.held = False
                     # the current item is past the DO_CHANGE_SPEED item, and entering AUTO may

@@ -1,7 +1,8 @@
 // gcs-planner live page: the daemon's state on a canvas in ENU metres (no tiles, no libraries).
 // Data: GET /live/scene once, then the server-sent events of GET /live/stream, both with the
 // control API's bearer token. Actions use the control API itself (POST /nofly, DELETE /nofly/N,
-// POST /hold, POST /resume), exactly as the CLI does.
+// POST /hold, POST /resume, with {"sysid": N} for one vehicle), each followed at GET /events/ID,
+// exactly as the CLI does.
 "use strict";
 
 const S = {
@@ -482,8 +483,8 @@ function select(sysid) {
   const name = vname(sysid);
   $("btn-vhold").textContent = "Hold " + name; $("btn-vresume").textContent = "Resume " + name;
 }
-$("btn-vhold").onclick = () => holdResume(`/live/vehicles/${S.selected}/hold`, "hold " + vname(S.selected));
-$("btn-vresume").onclick = () => holdResume(`/live/vehicles/${S.selected}/resume`, "resume " + vname(S.selected));
+$("btn-vhold").onclick = () => holdResume("/hold", "hold " + vname(S.selected), { sysid: S.selected });
+$("btn-vresume").onclick = () => holdResume("/resume", "resume " + vname(S.selected), { sysid: S.selected });
 
 function setTool(t) {
   S.tool = t;
@@ -530,11 +531,17 @@ async function removeZone(name) {
     toast(res.error ? `remove ${name}: ${res.error}` : `zone ${name} removed`, !res.error);
   } catch (e) { toast("remove failed: " + e.message); }
 }
-async function holdResume(path, what) {
+async function holdResume(path, what, body) {
+  // 202 at once; the event's result says which vehicles confirmed (by their heartbeat)
   try {
-    const out = await api("POST", path);
-    const failed = out.failed || [];
-    toast(`${what}: ${(out.held || out.resumed || []).length} vehicle(s)` + (failed.length ? `, FAILED ${failed.join(", ")}` : ""), !failed.length);
+    toast(`${what}: sent, waiting for the vehicles to confirm …`, true);
+    const res = (await follow(await api("POST", path, body))) || {};
+    const done = res.held || res.resumed || [];
+    const later = Object.entries(res.deferred || {}).map(([s, why]) => `${vname(+s)} ${why}`);
+    const failed = (res.failed || []).map((s) => `${vname(s)}: ${(res.reasons || {})[s] || "no confirmation"}`);
+    if (res.error && !res.failed) failed.push(res.error);
+    toast(`${what}: ${done.length ? done.map(vname).join(", ") + " confirmed" : "no vehicle confirmed"}` +
+      (later.length ? `; ${later.join("; ")}` : "") + (failed.length ? `; FAILED ${failed.join("; ")}` : ""), !failed.length);
   } catch (e) { toast(what + " failed: " + e.message); }
 }
 $("btn-hold").onclick = () => holdResume("/hold", "hold");
@@ -550,18 +557,39 @@ function toast(msg, info) {
 // -- side panel ------------------------------------------------------------------------------
 function esc(s) { return String(s).replace(/[&<>"']/g, (c) => ({ "&": "&amp;", "<": "&lt;", ">": "&gt;", '"': "&quot;", "'": "&#39;" }[c])); }
 
+function pct(x) { return x === null || x === undefined ? "-" : `${Math.round(100 * x)}%`; }
+function linkText(v) {
+  // the daemon's link estimates: message rate, smoothed round trip, loss each way
+  if (!v.conn) return `<b class="bad">LOST</b>`;
+  const worst = Math.max(v.loss_dn || 0, v.loss_up || 0);
+  const cls = v.hb_age_s > 2 || worst > 0.2 ? "bad" : worst > 0.05 || v.rtt_ms > 250 ? "meh" : "good";
+  const rtt = v.rtt_ms === null || v.rtt_ms === undefined ? "rtt -" : `${fmt(v.rtt_ms, v.rtt_ms < 10 ? 1 : 0)} ms`;
+  return `<b class="${cls}">${fmt(v.rx_hz, 0)}/s</b> · <b>${rtt}</b> · loss <b class="${cls}">${pct(v.loss_dn)}/${pct(v.loss_up)}</b>`;
+}
+
+function linkShort(v) { // a fleet row: the round trip, coloured by the worse loss
+  if (!v.conn) return `<b class="bad">LOST</b>`;
+  const worst = Math.max(v.loss_dn || 0, v.loss_up || 0);
+  const cls = v.hb_age_s > 2 || worst > 0.2 ? "bad" : worst > 0.05 ? "meh" : "good";
+  return `<b class="${cls}">${v.rtt_ms === null || v.rtt_ms === undefined ? "-" : fmt(v.rtt_ms, 0) + "ms"}</b>`;
+}
+function linkTitle(v) {
+  return `${fmt(v.rx_hz, 0)} msg/s, round trip ${fmt(v.rtt_ms, 1)} ms, loss down ${pct(v.loss_dn)} up ${pct(v.loss_up)}`;
+}
+
 let vehKey = "";
 function renderVehicles() {
   const t = S.tick; if (!t) return;
   const arrival = t.arrival_s;
   const html = t.vehicles.map((v) => {
     const c = color(v.sysid);
-    const link = !v.conn ? `<b class="bad">LOST</b>` : `<b class="${v.hb_age_s > 2 ? "meh" : "good"}">${fmt(v.rx_hz, 0)}/s</b>`;
+    const link = linkText(v);
     const batt = v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>` + (v.batt_v ? ` ${fmt(v.batt_v, 1)}V` : "");
     const d = v.eta_s !== null && arrival !== null ? v.eta_s - arrival : null;
     const eta = v.arrived ? `<b class="good">arrived ${fmt(v.eta_s, 1)}</b>` : v.eta_s === null ? "-" :
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
-    const mode = v.held ? "hold" : "";
+    const mode = v.held || v.op_held ? "hold" : "";
+    const state = v.in_zone ? `<span class="bad">IN ZONE</span>` : v.op_held ? `<span class="meh" title="held by the operator: only Resume lets it go">OPERATOR HOLD</span>` : `<span>${esc(v.state)}</span>`;
     if (S.scene.mode === "report") {
       if (t.vehicles.length > 8) { // a fleet: one line each
       return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
@@ -580,19 +608,20 @@ function renderVehicles() {
       return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <span class="name" style="color:${c}">${esc(v.name)}</span><span class="mode ${mode}">${esc(v.mode)}</span>
       <span class="${v.armed ? "meh" : ""}">${v.armed ? "ARM" : "-"}</span><span>${v.p ? fmt(v.p[2], 0) : "-"} m</span>
-      <span>${link}</span><span>${v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>`}</span>
+      <span title="${linkTitle(v)}">${linkShort(v)}</span><span>${v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>`}</span>
       <span>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</span><span>${eta}</span>
-      <span class="${v.in_zone ? "bad" : ""}">${v.in_zone ? "IN ZONE" : esc(v.state)}</span></div>`;
+      ${state}</div>`;
     }
     return `<div class="veh${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
       <div class="top"><span class="name" style="color:${c}">${esc(v.name)}</span>
       <span class="mode ${mode}">${esc(v.mode)}</span><span class="${v.armed ? "meh" : ""}">${v.armed ? "ARMED" : "disarmed"}</span>
-      <span class="${v.in_zone ? "bad" : ""}">${v.in_zone ? "IN ZONE" : esc(v.state)}</span></div>
+      ${state}</div>
       <div class="grid">
         <span>alt <b>${v.p ? fmt(v.p[2], 1) : "-"}</b> m</span><span>hdg <b>${fmt(v.hdg, 0)}</b>°</span>
-        <span>gs <b>${fmt(Math.hypot(v.vel[0], v.vel[1]), 1)}</b></span><span>link ${link}</span>
-        <span>item <b>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</b></span><span>cruise <b>${fmt(v.cruise_mps, 1)}</b></span>
-        <span>ETA ${eta}</span><span>batt ${batt}</span>
+        <span>gs <b>${fmt(Math.hypot(v.vel[0], v.vel[1]), 1)}</b></span><span>cruise <b>${fmt(v.cruise_mps, 1)}</b></span>
+        <span>item <b>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</b></span><span>batt ${batt}</span>
+        <span class="wide">ETA ${eta}</span>
+        <span class="wide link" title="messages a second · round trip · loss down (vehicle to us) / up">link ${link}</span>
       </div></div>`;
   }).join("");
   const head = t.vehicles.length > 8 ? `<div class="veh row head"><span>name</span><span>mode</span><span>arm</span><span>alt</span><span>link</span><span>batt</span><span>item</span><span>ETA vs common</span><span>state</span></div>` : "";
@@ -633,7 +662,8 @@ function describe(ev) {
     case "link_back": return ["link back", "good", ev.vehicle];
     case "connected": return ["connected", "good", ev.vehicle];
     case "arrival": return ["arrival", "good", who];
-    case "hold": case "resume": return [ev.kind, "warn", who + ((ev.failed || []).length ? ` (failed ${ev.failed.map(vname).join(", ")})` : "")];
+    case "hold": case "resume": return [ev.kind, (ev.failed || []).length ? "bad" : "warn", (ev.scope === "team" ? "team: " : "") + (who || "no vehicle") +
+      ((ev.failed || []).length ? ` (FAILED ${ev.failed.map((s) => vname(s) + ((ev.reasons || {})[s] ? ": " + ev.reasons[s] : "")).join(", ")})` : "")];
     default: return [ev.kind, "", who];
   }
 }

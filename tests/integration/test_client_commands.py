@@ -35,6 +35,7 @@ class ScriptedController:
         ]
         self.replan: dict[str, Any] = {"affected": [2, 1], "replan_latency_s": 0.8123}
         self.events: dict[str, dict[str, Any]] = {}  # what GET /events/{id} answers
+        self.asked: list[tuple[str, int | None]] = []  # hold/resume requests, in order
 
     def status(self) -> dict[str, Any]:
         vehicle = {
@@ -90,11 +91,30 @@ class ScriptedController:
     def event_json(self, event_id: str) -> dict[str, Any] | None:
         return self.events.get(event_id)
 
-    async def hold(self) -> dict[str, Any]:
-        return {"held": [1], "failed": [2]}
+    def submit_hold(self, sysid: int | None) -> str:
+        self.asked.append(("hold", sysid))
+        return self._event(
+            "hold",
+            {
+                "scope": "team",
+                "sysid": sysid,
+                "held": [1],
+                "deferred": {"3": "not connected: it is told to hold when its link is back"},
+                "failed": [2],
+                "reasons": {"2": "not confirmed: its heartbeat still says AUTO"},
+                "journalled": True,
+                "error": "uav2: not confirmed: its heartbeat still says AUTO",
+            },
+        )
 
-    async def resume(self) -> dict[str, Any]:
-        return {"resumed": [1, 2], "failed": []}
+    def submit_resume(self, sysid: int | None) -> str:
+        self.asked.append(("resume", sysid))
+        out = [1, 2] if sysid is None else [sysid]
+        return self._event(
+            "resume",
+            {"scope": "team", "sysid": sysid, "resumed": out, "deferred": {}, "failed": [],
+             "reasons": {}, "journalled": True},
+        )  # fmt: skip
 
 
 @pytest.fixture
@@ -175,12 +195,19 @@ def test_nofly_remove_and_hold(cli: Callable[..., tuple[int, str]]) -> None:
     assert cli("nofly", "remove", "fire") == (0, "removed zone fire\n")
     rc, out = cli("hold")
     assert rc == 1  # a vehicle did not confirm: an error, not a silent 0
-    assert [line.split() for line in out.splitlines()] == [
+    assert [line.split()[:3] for line in out.splitlines()] == [
         ["sysid", "result"],
-        ["1", "holding"],
-        ["2", "FAILED", "(no", "confirmation)"],
+        ["1", "holding", "(confirmed)"],
+        ["2", "FAILED:", "not"],
+        ["3", "later:", "not"],
     ]
+    assert "heartbeat still says AUTO" in out and "when its link is back" in out
     rc, out = cli("hold", "--resume")
-    assert rc == 0 and [line.split()[-1] for line in out.splitlines()[1:]] == ["resuming"] * 2
-    rc, raw = cli("hold", "--json")
-    assert json.loads(raw) == {"held": [1], "failed": [2]}
+    assert rc == 0 and [line.split()[1] for line in out.splitlines()[1:]] == ["resumed"] * 2
+    rc, out = cli("resume", "--sysid", "2")
+    assert rc == 0 and [line.split()[0] for line in out.splitlines()[1:]] == ["2"]
+    rc, raw = cli("hold", "--json", "--sysid", "1")
+    ev = json.loads(raw)
+    assert ev["state"] == "failed" and ev["result"]["failed"] == [2]
+    rc, out = cli("hold", "--no-wait")
+    assert rc == 0 and out.startswith("accepted as event")

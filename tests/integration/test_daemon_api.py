@@ -36,6 +36,7 @@ class FakeController:
         self.zones: list = []
         self.events: dict[str, dict[str, Any]] = {}
         self.held = False
+        self.held_sysid: int | None = None
 
     def status(self):
         return {"mission": "m", "vehicles": [], "zones": [z.name for z in self.zones]}
@@ -71,13 +72,16 @@ class FakeController:
     def event_json(self, event_id):
         return self.events.get(event_id)
 
-    async def hold(self):
+    def submit_hold(self, sysid):
+        if sysid not in (None, 1):
+            raise HttpError(404, f"no vehicle with system id {sysid} in this mission")
         self.held = True
-        return {"held": [1], "failed": []}
+        self.held_sysid = sysid
+        return self._event("hold")
 
-    async def resume(self):
+    def submit_resume(self, sysid):
         self.held = False
-        return {"resumed": [1], "failed": []}
+        return self._event("resume")
 
 
 @pytest.fixture
@@ -227,7 +231,16 @@ def test_cli_client_and_nofly_body(served) -> None:
         client.request("POST", "/nofly", nofly.zone_body(args))
     with pytest.raises(ApiError, match="401"):
         ApiClient(server.url, "nope").request("GET", "/status")
-    assert http(server, "/hold", "POST")[0] == 200 and ctl.held
+    code, out, _ = http(server, "/hold", "POST")
+    assert code == 202 and out["status_url"] == f"/events/{out['event']}" and ctl.held
+    assert ctl.held_sysid is None  # no body: the team
+    code, out, _ = http(server, "/hold", "POST", {"sysid": 1})
+    assert code == 202 and ctl.held_sysid == 1 and out["sysid"] == 1
+    for bad in ({"sysid": "1"}, {"sysid": 0}, {"sysid": 256}, {"sysid": True}, {"who": 1}, [1]):
+        code, out, _ = http(server, "/hold", "POST", bad)
+        assert code == 400 and "\n" not in out["error"], bad
+    assert http(server, "/resume", "POST", {"sysid": 1})[0] == 202 and not ctl.held
+    assert http(server, "/hold", "POST", {"sysid": 7})[0] == 404 and not ctl.held
 
 
 @pytest.mark.timeout(120)

@@ -75,7 +75,7 @@ def test_live_paths_token_headers_and_stream(tmp_path: Path) -> None:
             for path, method in [
                 ("/live/scene", "GET"),
                 ("/live/stream", "GET"),
-                ("/live/vehicles/1/hold", "POST"),
+                ("/hold", "POST"),
                 ("/status", "GET"),
                 ("/nofly", "POST"),
             ]:
@@ -99,10 +99,6 @@ def test_live_paths_token_headers_and_stream(tmp_path: Path) -> None:
             ]
             assert snap["tick"]["phase"] == "report"
             # a report viewer changes nothing, with a clear error
-            code, _, body = await asyncio.to_thread(
-                _get, url + "/live/vehicles/1/hold", TOKEN, "POST"
-            )
-            assert code == 400 and b"no vehicles" in body
             code, _, body = await asyncio.to_thread(_get, url + "/hold", TOKEN, "POST")
             assert code == 409 and b"report viewer" in body
         finally:

@@ -1,0 +1,108 @@
+"""The operator's hold of one vehicle over real UDP with the simulator on loopback: answered at
+once (an event to follow), confirmed by the vehicle's heartbeat, journalled, kept through a replan
+and its verified re-upload (the re-upload must not send the held vehicle back to AUTO), and let go
+only by the operator's resume; the team then arrives with nobody in the zone."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from daemon_rig import daemon_with_sim, tiny_mission_file
+
+from gcs_planner.autopilots import FlightRole
+from gcs_planner.daemon.orchestrator import Orchestrator
+from gcs_planner.daemon.progress import walk_along
+from gcs_planner.mission import load
+from gcs_planner.world.model import NoFlyZone
+
+pytestmark = pytest.mark.integration
+
+
+async def _until(what: str, cond, timeout_s: float) -> None:  # noqa: ANN001
+    """Poll the in-process daemon's state for ``cond`` (it changes on telemetry, not on a
+    signal a test can await)."""
+    end = asyncio.get_running_loop().time() + timeout_s
+    while not cond():
+        assert asyncio.get_running_loop().time() < end, f"timed out waiting for {what}"
+        await asyncio.sleep(0.05)
+
+
+def _zone_ahead(orch: Orchestrator, sysid: int, ahead_m: float, radius_m: float) -> NoFlyZone:
+    """A circle on the vehicle's remaining path, ``ahead_m`` past where it is now."""
+    vc = orch.vehicles[sysid]
+    assert vc.mission is not None and vc.track.position_m is not None
+    k = vc.mission.next_waypoint_index(vc.track.current_seq)
+    rest = np.vstack([vc.track.position_m[None], vc.mission.waypoints_m[k:]])
+    centre = walk_along(rest, ahead_m)[0]
+    return NoFlyZone("ahead", center_m=centre[:2], radius_m=radius_m, floor_m=0.0, ceiling_m=400.0)
+
+
+@pytest.mark.timeout(150)
+def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_go(
+    tmp_path: Path,
+) -> None:
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> dict:
+        async with daemon_with_sim(mission, tmp_path, speedup=12.0) as (orch, _sim, serving):
+            v1, v2 = orch.vehicles[1], orch.vehicles[2]
+            await _until(
+                "both flying their missions",
+                lambda: (
+                    orch.clock.launched
+                    and all(
+                        vc.flying_mission and vc.track.current_seq >= 3
+                        for vc in orch.vehicles.values()
+                    )
+                ),
+                60,
+            )
+            hold_mode = v2.mode_for(FlightRole.HOLD).custom_mode
+            # one vehicle: the answer comes at once, the result once its heartbeat says BRAKE
+            event_id = orch.submit_hold(2)
+            assert orch.tickets[event_id]["state"] in ("queued", "running")
+            assert 2 in orch.operator_held  # before any command went out
+            res = await orch.wait_event(event_id)
+            assert res["held"] == [2] and res["failed"] == [] and res["journalled"], res
+            assert v2.track.custom_mode == hold_mode and v1.flying_mission
+            journal = json.loads((orch.journal.dir / "state.json").read_text())
+            assert journal["operator_held"] == [2]
+            status = {v["sysid"]: v for v in orch.status()["vehicles"]}
+            assert status[2]["operator_held"] and not status[1]["operator_held"]
+
+            # a zone ahead of the held vehicle: it is replanned and re-uploaded, verified, and
+            # stays in its hold; the daemon never commands it back to AUTO
+            uploads_before, rev_before = v2.uploads, v2.mission.rev if v2.mission else None
+            out = await orch.add_zone(_zone_ahead(orch, 2, 60.0, 25.0))
+            rec = out["result"]
+            assert 2 in rec["affected"] and rec["uploads_ok"]["2"] is True, rec
+            assert v2.uploads == uploads_before + 1 and v2.mission is not None
+            assert v2.mission.rev != rev_before and v2.mission is v2.wanted
+            assert v2.commanded_mode == hold_mode  # nothing since the hold asked for AUTO
+            t_done = v2.track.last_heartbeat_s
+            clock = orch.registry.clock
+            await _until(
+                "a heartbeat 1.5 s after the re-upload", lambda: clock() - t_done > 1.5, 10
+            )
+            assert v2.track.last_heartbeat_s > t_done
+            assert v2.track.custom_mode == hold_mode and v2.held and 2 in orch.operator_held
+
+            # the operator's resume of the vehicle is what lets it go
+            res = await orch.resume(2)
+            assert res["resumed"] == [2] and res["failed"] == [], res
+            assert v2.flying_mission and not v2.held and not orch.operator_held
+            journal = json.loads((orch.journal.dir / "state.json").read_text())
+            assert journal["operator_held"] == []
+            report = await asyncio.wait_for(serving, 120)
+        return report
+
+    report = asyncio.run(main())
+    vehicles = {v["sysid"]: v for v in report["vehicles"]}
+    assert all(v["arrived"] for v in vehicles.values()), report
+    assert not any(v["entered_no_fly_zone"] for v in vehicles.values()), report
+    kinds = [(e["kind"], e.get("affected")) for e in report["events"]]
+    assert ("hold", [2]) in kinds and ("resume", [2]) in kinds
