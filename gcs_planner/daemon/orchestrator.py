@@ -474,12 +474,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 source = "reboot" if c.reason is vm.ResyncReason.REBOOT else "vehicle"
                 self._queue(DaemonEvent("resync", sysid=vc.sysid, source=source))
             elif isinstance(c, vm.ReplanBreach):
-                log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
-                zone = self._nearest_zone(vc)
-                ev = DaemonEvent("fence_breach", zone=zone, sysid=vc.sysid, source="vehicle")
-                reason = f"{vc.vehicle.name} breached {zone.name if zone else 'a zone fence'}"
-                self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, zone)
-                self._queue(ev)
+                self._start_breach_replan(vc)
             elif isinstance(c, vm.NeedsOperator):
                 self._landed_away(vc)
             elif isinstance(c, vm.Arrived):
@@ -588,6 +583,18 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 self._event_record(
                     "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
                 )
+
+    def _start_breach_replan(self, vc: VehicleControl) -> str:
+        """Journal (with the zone it breached, as the reason) and queue the replan of a vehicle
+        that breached one of our zones (its supervisor says so once per breach); its event id."""
+        log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
+        zone = self._nearest_zone(vc)
+        ev = DaemonEvent("fence_breach", zone=zone, sysid=vc.sysid, source="vehicle")
+        reason = f"{vc.vehicle.name} breached {zone.name if zone else 'a zone fence'}"
+        self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, zone)
+        self._queue(ev)
+        assert ev.id is not None
+        return ev.id
 
     def _intend(self, ev: DaemonEvent, intent: dict[str, Any], zone: NoFlyZone | None) -> None:
         """Journal a replan the daemon starts by itself (a breach) before acting on it: a restart

@@ -1,10 +1,13 @@
 """What the orchestrator writes to (and resumes from) its journal: plan, zones, per-vehicle
 missions and counters, the mission clock, the event history, and its intents.
 
-Intents are written before acting: an accepted zone (or removal) stays in ``pending`` until its
-replan is finished or has failed and been reported; ``launch_sent`` is written before the first
-launch command. A restart queues the pending operations again and never launches a team whose
-launch was sent. When the journal cannot be written (disk full, directory gone) the daemon keeps
+Intents are written before acting: an accepted zone (or removal), a replan the daemon starts
+after a breach of one of its zones (with the vehicle and the zone) and the operator's replan stay
+in ``pending`` until the replan is finished or has failed and been reported; ``launch_sent`` is
+written before the first launch command; the operator's holds (``operator_held``) as they are
+set. A restart queues the pending operations again (the vehicles they held stay held until the
+redone replan has their new missions on board), keeps the operator's holds, and never launches a
+team whose launch was sent. When the journal cannot be written (disk full, directory gone) the daemon keeps
 supervising from memory, logs the failure loudly (and when it recovers), shows it in ``/status``,
 and the API refuses new operations it could not journal.
 """

@@ -584,7 +584,10 @@ function renderVehicles() {
   const html = t.vehicles.map((v) => {
     const c = color(v.sysid);
     const link = linkText(v);
-    const batt = v.batt_pct === null ? "-" : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>` + (v.batt_v ? ` ${fmt(v.batt_v, 1)}V` : "");
+    // the remaining charge where the autopilot reports it, else the voltage (both in the title)
+    const batt = v.batt_pct === null || v.batt_pct === undefined ? (v.batt_v ? `<b>${fmt(v.batt_v, 1)} V</b>` : "-")
+      : `<b class="${v.batt_pct < 25 ? "bad" : v.batt_pct < 50 ? "meh" : ""}">${v.batt_pct}%</b>`;
+    const battTitle = `battery ${v.batt_pct === null || v.batt_pct === undefined ? "-" : v.batt_pct + "%"}${v.batt_v ? ", " + fmt(v.batt_v, 2) + " V" : ""}`;
     const d = v.eta_s !== null && arrival !== null ? v.eta_s - arrival : null;
     const eta = v.arrived ? `<b class="good">arrived ${fmt(v.eta_s, 1)}</b>` : v.eta_s === null ? "-" :
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
@@ -619,7 +622,7 @@ function renderVehicles() {
       <div class="grid">
         <span>alt <b>${v.p ? fmt(v.p[2], 1) : "-"}</b> m</span><span>hdg <b>${fmt(v.hdg, 0)}</b>°</span>
         <span>gs <b>${fmt(Math.hypot(v.vel[0], v.vel[1]), 1)}</b></span><span>cruise <b>${fmt(v.cruise_mps, 1)}</b></span>
-        <span>item <b>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</b></span><span>batt ${batt}</span>
+        <span>item <b>${v.seq < 0 ? "-" : v.seq}/${v.total || "-"}</b></span><span title="${battTitle}">batt ${batt}</span>
         <span class="wide">ETA ${eta}</span>
         <span class="wide link" title="messages a second · round trip · loss down (vehicle to us) / up">link ${link}</span>
       </div></div>`;

@@ -175,6 +175,19 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     10,
                 )
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", 10)
+                # through the control API: the orchestrator's operator hold, shown on the page
+                assert orch.operator_held == {2}
+                await _wait(page, "window.__live.tick.vehicles[1].op_held", 5)
+                await _wait(
+                    page,
+                    "document.getElementById('toast').textContent.includes('uav2 confirmed')",
+                    10,
+                )
+                assert "OPERATOR HOLD" in await page.inner_text(".veh >> nth=1")
+                # the link column: message rate, round trip and loss from the daemon's estimates
+                link = await page.inner_text(".veh >> nth=0 >> .link")
+                assert "/s" in link and " ms" in link and "loss" in link and "%" in link, link
+                await page.screenshot(path=str(tmp_path / "held.png"))
                 await page.click("#btn-vresume")
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", 10)
                 await _wait(
@@ -182,7 +195,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     "window.__live.events.some(e => e.kind === 'resume' && e.affected[0] === 2)",
                     10,
                 )  # recorded once the daemon has let go of it
-                assert not orch.vehicles[2].held
+                assert not orch.vehicles[2].held and not orch.operator_held
                 assert page.errors == []  # type: ignore[attr-defined]
             # the terminal view of the same state (status --watch), two polls
             out = io.StringIO()

@@ -19,6 +19,8 @@ from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
 from gcs_planner.daemon.orchestrator import Orchestrator
 from gcs_planner.mission import load
 from gcs_planner.planning.result import Plan, VehiclePlan
+from gcs_planner.supervisor import vehicle_mission as vm
+from gcs_planner.supervisor.breach import BreachKind
 from gcs_planner.world.model import NoFlyZone
 
 MISSION = load(Path(__file__).resolve().parents[2] / "missions" / "small.yaml")
@@ -158,3 +160,124 @@ def test_every_write_failing_is_refused_not_raised(tmp_path: Path) -> None:
     o.journal.fail_at = set()
     o.submit_zone(_zone(1))  # recovered: taken again
     assert o.journal_error is None and [p["zone"]["name"] for p in o.pending] == ["z1"]
+
+
+# a script of the daemon's own replans and the operator's holds: a vehicle breaches one of our
+# zones (the daemon journals the replan it starts), the operator asks for a replan, a replan holds
+# its vehicles and is finished, the operator holds or resumes one vehicle
+Op = tuple[str, int]
+OPS = st.one_of(
+    st.tuples(st.just("breach"), st.sampled_from([1, 2, 3])),
+    st.tuples(st.just("replan"), st.just(0)),
+    st.tuples(st.just("begin"), st.integers(0, 5)),
+    st.tuples(st.just("finish"), st.integers(0, 5)),
+    st.tuples(st.just("hold"), st.sampled_from([1, 2, 3])),
+    st.tuples(st.just("resume"), st.sampled_from([1, 2, 3])),
+)
+
+
+@settings(
+    max_examples=80,
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+    database=None,
+)
+@given(
+    ops=st.lists(OPS, min_size=1, max_size=12),
+    failing=st.one_of(
+        st.just(set()),
+        st.integers(2, 14).map(lambda k: set(range(k, 100))),
+        st.sets(st.integers(2, 20)),
+    ),
+    kill_after=st.integers(0, 12),
+)
+def test_a_restart_after_any_kill_redoes_every_started_replan_and_keeps_operator_holds(
+    tmp_path_factory: pytest.TempPathFactory,
+    ops: list[Op],
+    failing: set[int],
+    kill_after: int,
+) -> None:
+    """Kill -9 after any step: every breach or operator replan whose intent reached the disk is
+    redone after the restart unless it finished (none is silently dropped, none invented); a
+    vehicle a started replan held is still held; the operator's holds are those the last write
+    that reached the disk knew (a hold or resume goes ahead when the disk is full: a hold is the
+    safe side, and a resume the disk missed comes back as a hold)."""
+    state = tmp_path_factory.mktemp("state")
+    o = _fresh(state)
+    o.journal.fail_at = failing
+    for vc in o.vehicles.values():  # a launched team in flight, past its first uploads
+        vc.mission_state.handle(vm.Resumed(0.0))
+        vc.mission_state.handle(vm.Syncing(0.0))
+    started: list[DaemonEvent] = []  # replans started, in order
+    durable: set[str] = set()  # their ids whose intent was journalled
+    finished: set[str] = set()
+    held_by: dict[str, int] = {}  # replan id -> the vehicle it held (breach replans)
+    hold_on_disk: set[str] = set()  # those whose hold a later successful write carried
+    op_held: set[int] = set()  # the operator's holds as the last successful write saw them
+
+    async def run() -> None:
+        nonlocal op_held
+        for k, (op, x) in enumerate(ops):
+            if k >= kill_after:
+                return  # kill -9
+            if op == "breach":  # reported to its supervisor, as telemetry does
+                cmds = o._feed(o.vehicles[x], vm.BreachReported(0.0, BreachKind.OWN_ZONE))
+                if not any(isinstance(c, vm.ReplanBreach) for c in cmds):
+                    continue  # one already pending for it
+                started.append(o._events.get_nowait())
+                if o.journal_error is None:
+                    durable.add(str(started[-1].id))
+            elif op == "replan":
+                try:
+                    o.submit_replan()
+                except HttpError as exc:
+                    assert exc.status == 503 and "journal" in str(exc)
+                    continue
+                started.append(o._events.get_nowait())
+                durable.add(str(started[-1].id))
+            elif op == "begin" and x < len(started) and started[x].sysid is not None:
+                # what _replan does first: hold the vehicle, then journal the new missions
+                ev = started[x]
+                o.vehicles[ev.sysid].held = True  # type: ignore[index]
+                held_by[str(ev.id)] = ev.sysid  # type: ignore[assignment]
+                o.save()
+            elif op == "finish" and x < len(started) and str(started[x].id) not in finished:
+                ev = started[x]
+                if ev.sysid is not None:  # what the breach handler says when it is done
+                    o.vehicles[ev.sysid].mission_state.handle(vm.BreachHandled(0.0))
+                o._finish_event(ev, {"affected": []})
+                finished.add(str(ev.id))
+            elif op in ("hold", "resume"):
+                submit = o.submit_hold if op == "hold" else o.submit_resume
+                event_id = submit(x)
+                await o.wait_event(event_id)  # no link: nothing is sent, nothing hangs
+            if o.journal_error is None:  # the last write succeeded: the disk has what is held
+                hold_on_disk.update(held_by)
+                op_held = set(o.operator_held)
+
+    asyncio.run(run())
+    again = _orch(state)
+    assert again.restore()
+    redone = {p["id"]: p for p in again.pending}
+    # none silently dropped, none invented
+    assert durable - finished <= set(redone), (durable, finished, redone)
+    assert set(redone) <= {str(ev.id) for ev in started}
+    for ev in started:
+        p = redone.get(str(ev.id))
+        if p is None:
+            continue
+        assert p["kind"] == ev.kind and p.get("sysid") == ev.sysid
+        assert p.get("reason")  # why it was started: which vehicle breached, or the operator
+    # held by a started replan that is redone after the restart: still held (never resumed on
+    # the mission the breach interrupted); where no write after the hold reached the disk, the
+    # redone replan holds it again from its mode (not modelled here)
+    for rid, sysid in held_by.items():
+        if rid in redone and rid in hold_on_disk:
+            assert again.vehicles[sysid].held, (rid, sysid)
+    assert again.operator_held == op_held
+    assert all(again.vehicles[s].held for s in op_held)
+    # and the restart queues each again, with its vehicle
+    again.requeue_pending()
+    assert [(e.kind, e.sysid, e.id) for e in _drain(again)] == [
+        (p["kind"], p.get("sysid"), p["id"]) for p in again.pending
+    ]
