@@ -383,3 +383,59 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
     journal = json.loads((state / "state.json").read_text())
     assert [z["name"] for z in journal["zones"]] == ["keep"]
     assert all(s >= 1 for s in seq_before.values())
+
+
+@pytest.mark.timeout(150)
+def test_daemon_killed_during_an_operator_replan_redoes_it_and_nobody_stays_held(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
+    """SIGKILL while ``POST /replan`` holds the team (its vehicles stopped, the replan not done):
+    the journal holds the replan as an intent, the restarted daemon redoes it, resumes every
+    vehicle on its new mission and the team arrives; nothing is left pending."""
+    path = tiny_mission_file(tmp_path)
+    state, log = tmp_path / "state", tmp_path / "daemon.log"
+    port = free_udp_port()
+    with sim_process(path, port, tmp_path):
+        first = _daemon(path, port, state, log)
+        try:
+            url, token = _wait_api(state, first, log)
+            end = time.monotonic() + 60
+            while not _api(url, token, "/status")[1]["launched"]:
+                assert time.monotonic() < end, "never launched"
+                time.sleep(0.1)
+            body = {"name": "far", "circle": {"center_m": [1080, 40], "radius_m": 10}}
+            assert _api(url, token, "/nofly", "POST", body)[0] == 202  # a zone to replan around
+            code, accepted = _api(url, token, "/replan", "POST")
+            assert code == 202
+            end = time.monotonic() + 30
+            while True:  # until the replan has stopped a vehicle, then kill -9 at once
+                vehicles = _api(url, token, "/status")[1]["vehicles"]
+                if any(v["held"] for v in vehicles):
+                    break
+                ev = _api(url, token, accepted["status_url"])[1]
+                assert ev["state"] in ("queued", "running"), ev
+                assert time.monotonic() < end, "the replan never held a vehicle"
+                time.sleep(0.02)
+        finally:
+            first.kill()  # no clean shutdown
+            first.wait(10)
+        killed = json.loads((state / "state.json").read_text())
+        intents = [(p["kind"], p.get("reason")) for p in killed["pending"]]
+        assert ("replan", "operator") in intents, killed["pending"]
+        second = _daemon(path, port, state, log)
+        try:
+            _wait_api(state, second, log)
+            second.wait(120)
+        finally:
+            if second.poll() is None:
+                second.kill()
+                second.wait(10)
+    assert second.returncode == 0, log.read_text()[-3000:]
+    text = log.read_text()
+    assert "completing replan (operator)" in text, text[-3000:]
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert all(v["arrived"] for v in report["vehicles"]), report
+    assert not any(v["entered_no_fly_zone"] for v in report["vehicles"]), report
+    redone = [e for e in report["events"] if e["kind"] == "replan" and e["source"] == "journal"]
+    assert len(redone) == 1 and sorted(redone[0]["affected"]) == [1, 2, 3], redone
+    assert json.loads((state / "state.json").read_text())["pending"] == []

@@ -5,6 +5,7 @@ here: no daemon needed), and the terminal view's screen."""
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import json
 import urllib.error
 import urllib.request
@@ -157,3 +158,48 @@ def test_view_finds_the_reports_mission_and_refuses_bad_reports(tmp_path: Path) 
         load_report(tmp_path, None)
     with pytest.raises(GcsPlannerError, match="cannot read"):
         load_report(tmp_path / "missing.json", None)
+
+
+@pytest.mark.timeout(120)
+def test_demo_open_prints_and_opens_a_live_page_address_that_works(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``gcs-planner demo --open``: the desktop's browser (here ``$BROWSER``, a command that notes
+    the address it is given) is opened on the address the demo prints, and that address (token in
+    the fragment) gets the page and, with its token, the live scene while the demo flies."""
+    import sys
+    import webbrowser
+
+    from gcs_planner.commands.demo import run_demo
+
+    opened = tmp_path / "opened.txt"
+    script = tmp_path / "browser.py"
+    script.write_text(f"import sys; open({str(opened)!r}, 'w').write(sys.argv[1])\n")
+    monkeypatch.setenv("BROWSER", f"{sys.executable} {script} %s")
+    monkeypatch.setattr(webbrowser, "_tryorder", None)  # read $BROWSER again
+    monkeypatch.setattr(webbrowser, "_browsers", {})
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> tuple[int, int, dict]:
+        demo = asyncio.create_task(
+            run_demo(mission, out=tmp_path / "out", speedup=10.0, open_page=True, timeout_s=100)
+        )
+        try:
+            while not opened.exists() or not opened.read_text():
+                assert not demo.done(), demo.result()
+                await asyncio.sleep(0.05)
+            url = opened.read_text()
+            page, token = url.split("#token=")
+            code_page = (await asyncio.to_thread(_get, page))[0]
+            code, _, body = await asyncio.to_thread(_get, page + "scene", token)
+            return code_page, code, json.loads(body)
+        finally:
+            demo.cancel()  # the address works: the rest of the flight is another test's
+            with contextlib.suppress(asyncio.CancelledError):
+                await demo
+
+    code_page, code_scene, scene = asyncio.run(main())
+    assert code_page == 200 and code_scene == 200 and scene["mode"] == "live"
+    printed = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("live view: ")]
+    assert printed == [f"live view: {opened.read_text()}"]
+    assert printed[0].startswith("live view: http://127.0.0.1:") and "/live/#token=" in printed[0]
