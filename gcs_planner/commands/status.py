@@ -71,7 +71,7 @@ def render(st: dict[str, Any]) -> str:
                 v.get("replans", 0),
                 _fmt(lq.get("rtt_ms")),
                 _loss(lq),
-                v.get("state", ""),
+                _state(v),
             ]
         )
     if not rows:
@@ -82,6 +82,12 @@ def render(st: dict[str, Any]) -> str:
     ]  # fmt: skip
     right = {"sysid", "seq", "east m", "north m", "up m", "uploads", "replans", "rtt ms"}
     return head + "\n" + table(header, rows, right=right)
+
+
+def _state(v: dict[str, Any]) -> str:
+    """The vehicle's state, and whether the operator holds it (only a resume lets it go)."""
+    state = str(v.get("state", ""))
+    return f"{state} (OPERATOR HOLD)" if v.get("operator_held") else state
 
 
 def run(args: argparse.Namespace) -> int:

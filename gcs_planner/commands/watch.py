@@ -111,6 +111,8 @@ def render(state: LiveState, error: str | None = None, events: int = 8) -> Group
         state_text: Text | str = str(v.get("state", ""))
         if v.get("in_zone"):
             state_text = Text("IN NO-FLY ZONE", style="bold red")
+        elif v.get("op_held"):
+            state_text = Text(f"{state_text} (OPERATOR HOLD)", style="bold yellow")
         elif v.get("held"):
             state_text = Text(f"{state_text} (held)", style="yellow")
         eta = v.get("eta_s")
