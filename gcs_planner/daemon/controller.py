@@ -296,12 +296,21 @@ class ControllerMixin(DaemonState):
 
     async def _resume_one(self, vc: VehicleControl) -> tuple[Outcome, str]:
         """Send one vehicle back to its mission (AUTO), confirmed from its heartbeat. Never onto
-        a mission that is not the verified one the plan wants, nor during a replan: the daemon
-        resumes those itself once their new mission is verified (its operator hold is gone)."""
+        a mission that is not the verified one the plan wants (the daemon resumes it itself once
+        that is verified: its operator hold is gone), nor in the middle of a replan."""
         if vc.arrived:
             return Outcome.FAILED, "it has arrived"
         if self._busy and vc.held:
-            return Outcome.DEFERRED, "a replan is in progress: it resumes when that is done"
+            # a replan may be holding it for its new path: let that finish (it lets go of the
+            # vehicles it held, now that the operator does not), then resume what is left
+            try:
+                await asyncio.wait_for(
+                    self._worker_idle.wait(), self.cfg.planner_time_limit_s + 60.0
+                )
+            except asyncio.TimeoutError:
+                return Outcome.FAILED, "the replan in progress did not finish"
+            if not vc.held and vc.flying_mission:
+                return Outcome.DONE, ""
         if vc.mission is None or (vc.wanted is not None and vc.wanted is not vc.mission):
             return Outcome.DEFERRED, "its mission is being uploaded: it resumes once verified"
         if not vc.track.connected:

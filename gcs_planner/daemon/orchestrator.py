@@ -122,6 +122,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.stop_limits_read: dict[int, tuple[float, float]] = {}  # braking accel, top speed
         self._events: asyncio.Queue[DaemonEvent] = asyncio.Queue()
         self._stop = asyncio.Event()
+        self._worker_idle = asyncio.Event()  # no event being handled (an operator's resume waits)
+        self._worker_idle.set()
         self._tasks: list[asyncio.Task[Any]] = []
         self.resumed = False
         self.started_wall_s = time.monotonic()
@@ -647,6 +649,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         while True:
             ev = await self._events.get()
             self._busy = True
+            self._worker_idle.clear()
             ticket = self.tickets.get(ev.id or "")
             if ticket is not None:
                 ticket["state"] = "running"
@@ -657,6 +660,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 result = {"error": str(exc)}
             finally:
                 self._busy = False
+                self._worker_idle.set()
             self._finish_event(ev, result)
 
     def _finish_event(self, ev: DaemonEvent, result: dict[str, Any]) -> None:

@@ -52,6 +52,7 @@ class DaemonState:
     _team_held: bool
     operator_held: set[int]  # vehicles the operator holds: only the operator resumes them
     _busy: bool
+    _worker_idle: asyncio.Event
     pending: list[dict[str, Any]]  # accepted operations not yet done (journalled)
     tickets: dict[str, dict[str, Any]]
     _ticket_changed: asyncio.Event

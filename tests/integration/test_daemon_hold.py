@@ -31,14 +31,16 @@ async def _until(what: str, cond, timeout_s: float) -> None:  # noqa: ANN001
         await asyncio.sleep(0.05)
 
 
-def _zone_ahead(orch: Orchestrator, sysid: int, ahead_m: float, radius_m: float) -> NoFlyZone:
+def _zone_ahead(
+    orch: Orchestrator, sysid: int, ahead_m: float, radius_m: float, name: str = "ahead"
+) -> NoFlyZone:
     """A circle on the vehicle's remaining path, ``ahead_m`` past where it is now."""
     vc = orch.vehicles[sysid]
     assert vc.mission is not None and vc.track.position_m is not None
     k = vc.mission.next_waypoint_index(vc.track.current_seq)
     rest = np.vstack([vc.track.position_m[None], vc.mission.waypoints_m[k:]])
     centre = walk_along(rest, ahead_m)[0]
-    return NoFlyZone("ahead", center_m=centre[:2], radius_m=radius_m, floor_m=0.0, ceiling_m=400.0)
+    return NoFlyZone(name, center_m=centre[:2], radius_m=radius_m, floor_m=0.0, ceiling_m=400.0)
 
 
 @pytest.mark.timeout(150)
@@ -97,6 +99,17 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
             assert v2.flying_mission and not v2.held and not orch.operator_held
             journal = json.loads((orch.journal.dir / "state.json").read_text())
             assert journal["operator_held"] == []
+
+            # the team held, a replan started, the team resumed while it runs: the resume waits
+            # for the replan (never onto the old paths mid-replan) and then every vehicle flies
+            res = await orch.hold()
+            assert sorted(res["held"]) == [1, 2, 3] and orch._team_held, res
+            zone_event = orch.submit_zone(_zone_ahead(orch, 1, 60.0, 20.0, "ahead-1"))
+            await _until("the replan running", lambda: orch._busy, 10)
+            res = await orch.resume()
+            assert orch.tickets[zone_event]["state"] in ("done", "failed")  # it waited for it
+            assert sorted(res["resumed"]) == [1, 2, 3] and res["failed"] == [], res
+            assert all(vc.flying_mission and not vc.held for vc in orch.vehicles.values())
             report = await asyncio.wait_for(serving, 120)
         return report
 
