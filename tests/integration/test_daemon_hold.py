@@ -1,7 +1,8 @@
 """The operator's hold of one vehicle over real UDP with the simulator on loopback: answered at
 once (an event to follow), confirmed by the vehicle's heartbeat, journalled, kept through a replan
 and its verified re-upload (the re-upload must not send the held vehicle back to AUTO), and let go
-only by the operator's resume; the team then arrives with nobody in the zone."""
+only by the operator's resume; a vehicle out of reach is held when its link is back; a team resume
+during a replan waits for it; the team then arrives with nobody in the zone."""
 
 from __future__ import annotations
 
@@ -50,8 +51,10 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
     mission = load(str(tiny_mission_file(tmp_path)))
 
     async def main() -> dict:
-        async with daemon_with_sim(mission, tmp_path, speedup=12.0) as (orch, _sim, serving):
-            v1, v2 = orch.vehicles[1], orch.vehicles[2]
+        async with daemon_with_sim(
+            mission, tmp_path, speedup=12.0, daemon={"lost_after_s": 2.0}
+        ) as (orch, sim, serving):
+            v1, v2, v3 = orch.vehicles[1], orch.vehicles[2], orch.vehicles[3]
             await _until(
                 "both flying their missions",
                 lambda: (
@@ -64,6 +67,19 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
                 60,
             )
             hold_mode = v2.mode_for(FlightRole.HOLD).custom_mode
+            # out of reach when the operator holds it: it is held as soon as its link is back
+            sim.set_link_down(3, True)
+            await _until("uav3 lost", lambda: not v3.track.connected, 10)
+            res = await orch.hold(3)
+            assert res["held"] == [] and res["failed"] == [] and "3" in res["deferred"], res
+            sim.set_link_down(3, False)
+            await _until(
+                "uav3 back and holding",
+                lambda: v3.track.connected and v3.track.custom_mode == hold_mode,
+                20,
+            )
+            res = await orch.resume(3)
+            assert res["resumed"] == [3] and v3.flying_mission and not orch.operator_held, res
             # one vehicle: the answer comes at once, the result once its heartbeat says BRAKE
             event_id = orch.submit_hold(2)
             assert orch.tickets[event_id]["state"] in ("queued", "running")
