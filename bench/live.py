@@ -196,7 +196,7 @@ async def main(args: argparse.Namespace) -> None:
                     f"snapshot {snap:.0f} ms, drawn {first_paint:.0f} ms",
                     file=sys.stderr,
                 )
-                await page.click(".veh >> nth=0")  # the altitude profile is drawn too
+                await page.click(".veh[data-s] >> nth=0")  # the altitude profile is drawn too
                 t1 = time.monotonic()
                 await page.evaluate(
                     "window.__live.frameMs = []; window.__live.rafGapMs = []; window.__live.ticks = 0"

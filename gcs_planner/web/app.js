@@ -592,7 +592,8 @@ function renderVehicles() {
     const eta = v.arrived ? `<b class="good">arrived ${fmt(v.eta_s, 1)}</b>` : v.eta_s === null ? "-" :
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
     const mode = v.held || v.op_held ? "hold" : "";
-    const state = v.in_zone ? `<span class="bad">IN ZONE</span>` : v.op_held ? `<span class="meh" title="held by the operator: only Resume lets it go">OPERATOR HOLD</span>` : `<span>${esc(v.state)}</span>`;
+    const fleet = t.vehicles.length > 8;
+    const state = v.in_zone ? `<span class="bad">IN ZONE</span>` : v.op_held ? `<span class="meh" title="held by the operator: only Resume lets it go">${fleet ? "OP HOLD" : "OPERATOR HOLD"}</span>` : `<span>${esc(v.state)}</span>`;
     if (S.scene.mode === "report") {
       if (t.vehicles.length > 8) { // a fleet: one line each
       return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">
@@ -631,7 +632,7 @@ function renderVehicles() {
   if (html !== vehKey) { $("vehicles").innerHTML = head + html; vehKey = html; }
 }
 $("vehicles").addEventListener("click", (e) => {
-  const el = e.target.closest(".veh"); if (el) select(+el.dataset.s);
+  const el = e.target.closest(".veh[data-s]"); if (el) select(+el.dataset.s); // not the header row
 });
 
 function renderZones() {
