@@ -1,5 +1,11 @@
 """The orchestrator's face to the control API (status, plan, zones, replan, hold, resume) and
-its final report."""
+its final report.
+
+Operations that make the daemon work are recorded (journalled where they must survive a restart)
+and answered with an event id at once. The operator's hold and resume of the team or one vehicle
+set the orchestrator's ``operator_held`` flags first (a vehicle in it is never sent back to its
+mission by a re-upload or a replan), then command and confirm each vehicle in the background.
+"""
 
 from __future__ import annotations
 
@@ -222,8 +228,7 @@ class ControllerMixin(DaemonState):
             self._operator(event_id, action, sysid, targets, journalled),
             name=f"{action} {event_id}",
         )
-        self._tasks.append(task)
-        task.add_done_callback(lambda t: self._tasks.remove(t) if t in self._tasks else None)
+        self._tasks.append(task)  # cancelled with the others when the daemon stops
 
     async def _operator(
         self,

@@ -7,9 +7,10 @@ in ``pending`` until the replan is finished or has failed and been reported; ``l
 written before the first launch command; the operator's holds (``operator_held``) as they are
 set. A restart queues the pending operations again (the vehicles they held stay held until the
 redone replan has their new missions on board), keeps the operator's holds, and never launches a
-team whose launch was sent. When the journal cannot be written (disk full, directory gone) the daemon keeps
-supervising from memory, logs the failure loudly (and when it recovers), shows it in ``/status``,
-and the API refuses new operations it could not journal.
+team whose launch was sent. When the journal cannot be written (disk full, directory gone) the
+daemon keeps supervising from memory, logs the failure loudly (and when it recovers), shows it in
+``/status``, and the API refuses new operations it could not journal (not a hold or resume: they
+go ahead and say they were not journalled).
 """
 
 from __future__ import annotations
@@ -162,9 +163,12 @@ class JournalMixin(DaemonState):
                 log.error("journal: dropping an invalid pending operation: %s", exc)
         self.launch_sent = bool(st.get("launch_sent"))
         self._team_held = bool(st.get("team_held"))
-        self.operator_held = {
-            int(s) for s in st.get("operator_held", []) if int(s) in self.vehicles
-        }
+        self.operator_held = set()
+        for s in st.get("operator_held", []):
+            if isinstance(s, int) and s in self.vehicles:
+                self.operator_held.add(s)
+            else:
+                log.error("journal: dropping an operator hold of unknown vehicle %r", s)
         self._next_event = int(st.get("next_event", 0))
         self.fired = set(st.get("fired", []))
         self.clock = MissionClock.from_json(st.get("clock") or {}, self.cfg.time_scale)
