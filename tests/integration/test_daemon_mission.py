@@ -385,13 +385,25 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
     assert all(s >= 1 for s in seq_before.values())
 
 
-@pytest.mark.timeout(150)
-def test_daemon_killed_during_an_operator_replan_redoes_it_and_nobody_stays_held(
+def _follow(url: str, token: str, accepted: dict, timeout_s: float = 30.0) -> dict:
+    end = time.monotonic() + timeout_s
+    while True:
+        ev = _api(url, token, accepted["status_url"])[1]
+        if ev["state"] in ("done", "failed"):
+            return ev
+        assert time.monotonic() < end, ev
+        time.sleep(0.05)
+
+
+@pytest.mark.timeout(180)
+def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operators_hold(
     tmp_path: Path, free_udp_port: Callable[[], int]
 ) -> None:
-    """SIGKILL while ``POST /replan`` holds the team (its vehicles stopped, the replan not done):
-    the journal holds the replan as an intent, the restarted daemon redoes it, resumes every
-    vehicle on its new mission and the team arrives; nothing is left pending."""
+    """SIGKILL while ``POST /replan`` holds the team (its vehicles stopped, the replan not done),
+    with uav2 held by the operator: the journal holds the replan as an intent and the operator's
+    hold; the restarted daemon redoes the replan and resumes the vehicles it held, but uav2 stays
+    in its hold (its new mission on board) until the operator resumes it; then the team arrives
+    and nothing is left pending."""
     path = tiny_mission_file(tmp_path)
     state, log = tmp_path / "state", tmp_path / "daemon.log"
     port = free_udp_port()
@@ -405,12 +417,15 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_nobody_stays_held
                 time.sleep(0.1)
             body = {"name": "far", "circle": {"center_m": [1080, 40], "radius_m": 10}}
             assert _api(url, token, "/nofly", "POST", body)[0] == 202  # a zone to replan around
+            code, accepted = _api(url, token, "/hold", "POST", {"sysid": 2})
+            assert code == 202
+            assert _follow(url, token, accepted)["result"]["held"] == [2]
             code, accepted = _api(url, token, "/replan", "POST")
             assert code == 202
             end = time.monotonic() + 30
-            while True:  # until the replan has stopped a vehicle, then kill -9 at once
+            while True:  # until the replan has stopped another vehicle, then kill -9 at once
                 vehicles = _api(url, token, "/status")[1]["vehicles"]
-                if any(v["held"] for v in vehicles):
+                if any(v["held"] for v in vehicles if v["sysid"] != 2):
                     break
                 ev = _api(url, token, accepted["status_url"])[1]
                 assert ev["state"] in ("queued", "running"), ev
@@ -422,9 +437,26 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_nobody_stays_held
         killed = json.loads((state / "state.json").read_text())
         intents = [(p["kind"], p.get("reason")) for p in killed["pending"]]
         assert ("replan", "operator") in intents, killed["pending"]
+        assert killed["operator_held"] == [2]
         second = _daemon(path, port, state, log)
         try:
-            _wait_api(state, second, log)
+            url, token = _wait_api(state, second, log)
+            end = time.monotonic() + 60
+            while True:  # until the replan is redone and the others fly on (heartbeats say so)
+                st = _api(url, token, "/status")[1]
+                v = {x["sysid"]: x for x in st["vehicles"]}
+                redone = any(
+                    e["kind"] == "replan" and e.get("source") == "journal" for e in st["events"]
+                )
+                flying = all(v[s]["mode"] == "AUTO" and not v[s]["held"] for s in (1, 3))
+                if redone and not st["pending"] and flying:
+                    break
+                assert time.monotonic() < end, (st["pending"], v)
+                time.sleep(0.1)
+            assert v[2]["operator_held"] and v[2]["held"] and v[2]["mode"] == "BRAKE", v[2]
+            code, accepted = _api(url, token, "/resume", "POST", {"sysid": 2})
+            assert code == 202
+            assert _follow(url, token, accepted)["result"]["resumed"] == [2]
             second.wait(120)
         finally:
             if second.poll() is None:
