@@ -10,7 +10,9 @@ mission by a re-upload or a replan), then command and confirm each vehicle in th
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import logging
+import time
 from enum import Enum
 from typing import TYPE_CHECKING, Any
 
@@ -305,15 +307,12 @@ class ControllerMixin(DaemonState):
         that is verified: its operator hold is gone), nor in the middle of a replan."""
         if vc.arrived:
             return Outcome.FAILED, "it has arrived"
-        if self._busy and vc.held:
-            # a replan may be holding it for its new path: let that finish (it lets go of the
-            # vehicles it held, now that the operator does not), then resume what is left
-            try:
-                await asyncio.wait_for(
-                    self._worker_idle.wait(), self.cfg.planner_time_limit_s + 60.0
-                )
-            except asyncio.TimeoutError:
-                return Outcome.FAILED, "the replan in progress did not finish"
+        if vc.held and (self._busy or not self._events.empty()):
+            # a replan running or queued (a zone accepted, a breach) may cross its path or be
+            # holding it for a new one: let those finish first (they let go of the vehicles they
+            # held, now that the operator does not), then resume what is still held
+            if not await self._events_done(self.cfg.planner_time_limit_s + 60.0):
+                return Outcome.FAILED, "the replans in progress did not finish"
             if not vc.held and vc.flying_mission:
                 return Outcome.DONE, ""
         if vc.mission is None or (vc.wanted is not None and vc.wanted is not vc.mission):
@@ -328,6 +327,20 @@ class ControllerMixin(DaemonState):
             return Outcome.FAILED, f"not confirmed: its heartbeat still says {vc.track.mode_name}"
         vc.held = False
         return Outcome.DONE, ""
+
+    async def _events_done(self, limit_s: float) -> bool:
+        """Until no event is being handled or waiting; False after ``limit_s``."""
+        end = time.monotonic() + limit_s
+        while self._busy or not self._events.empty():
+            left_s = end - time.monotonic()
+            if left_s <= 0:
+                return False
+            if self._busy:
+                with contextlib.suppress(asyncio.TimeoutError):
+                    await asyncio.wait_for(self._worker_idle.wait(), left_s)
+            else:
+                await asyncio.sleep(0.02)  # the worker takes the next one on its next turn
+        return True
 
     async def hold(self, sysid: int | None = None) -> dict[str, Any]:
         """``submit_hold`` and wait for its result (tests)."""

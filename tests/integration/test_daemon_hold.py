@@ -52,7 +52,7 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
 
     async def main() -> dict:
         async with daemon_with_sim(
-            mission, tmp_path, speedup=12.0, daemon={"lost_after_s": 2.0}
+            mission, tmp_path, speedup=8.0, daemon={"lost_after_s": 2.0}
         ) as (orch, sim, serving):
             v1, v2, v3 = orch.vehicles[1], orch.vehicles[2], orch.vehicles[3]
             await _until(
@@ -69,7 +69,7 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
             hold_mode = v2.mode_for(FlightRole.HOLD).custom_mode
             # out of reach when the operator holds it: it is held as soon as its link is back
             sim.set_link_down(3, True)
-            await _until("uav3 lost", lambda: not v3.track.connected, 10)
+            await _until("uav3 lost", lambda: not v3.track.connected, 30)
             res = await orch.hold(3)
             assert res["held"] == [] and res["failed"] == [] and "3" in res["deferred"], res
             sim.set_link_down(3, False)
@@ -116,13 +116,12 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
             journal = json.loads((orch.journal.dir / "state.json").read_text())
             assert journal["operator_held"] == []
 
-            # the team held, a replan started, the team resumed while it runs: the resume waits
-            # for the replan (never onto the old paths mid-replan) and then every vehicle flies
+            # the team held, a zone accepted, the team resumed before its replan ran: the resume
+            # waits for the replan (never onto the old paths that cross the zone), then all fly
             res = await orch.hold()
             assert sorted(res["held"]) == [1, 2, 3] and orch._team_held, res
             zone_event = orch.submit_zone(_zone_ahead(orch, 1, 60.0, 20.0, "ahead-1"))
-            await _until("the replan running", lambda: orch._busy, 10)
-            res = await orch.resume()
+            res = await orch.resume()  # at once: the zone is accepted, its replan not yet run
             assert orch.tickets[zone_event]["state"] in ("done", "failed")  # it waited for it
             assert sorted(res["resumed"]) == [1, 2, 3] and res["failed"] == [], res
             assert all(vc.flying_mission and not vc.held for vc in orch.vehicles.values())
@@ -132,6 +131,8 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
     report = asyncio.run(main())
     vehicles = {v["sysid"]: v for v in report["vehicles"]}
     assert all(v["arrived"] for v in vehicles.values()), report
-    assert not any(v["entered_no_fly_zone"] for v in vehicles.values()), report
+    assert not any(v["entered_no_fly_zone"] for v in vehicles.values()), [
+        (v["sysid"], v["zones_entered"]) for v in vehicles.values()
+    ] + [e for e in report["events"] if e["kind"] in ("add_no_fly_zone", "hold", "resume")]
     kinds = [(e["kind"], e.get("affected")) for e in report["events"]]
     assert ("hold", [2]) in kinds and ("resume", [2]) in kinds
