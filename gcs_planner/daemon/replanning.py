@@ -136,7 +136,7 @@ class ReplanMixin(DaemonState):
                 self._stop_limits(vc),
                 self._leg_check(vc, fm.speed_mps),
                 policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+                may_resume=lambda s=vc.sysid: not self._team_held and s not in self.operator_held,
                 upload=False,
             )
             if not res.ok:
