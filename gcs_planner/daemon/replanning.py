@@ -139,6 +139,9 @@ class ReplanMixin(DaemonState):
                 may_resume=lambda s=vc.sysid: not self._team_held and s not in self.operator_held,
                 upload=False,
             )
+            if res.deferred:
+                log.info("vehicle %s: keeps holding: %s", vc.vehicle.name, res.deferred)
+                continue
             if not res.ok:
                 log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, res.refused)
                 self._event_record("replan_refused", affected=[vc.sysid], reason=res.refused)
@@ -415,6 +418,7 @@ class ReplanMixin(DaemonState):
                 if o.ok
             },
             refused={str(k): v for k, v in refused.items()},
+            deferred={str(s): o.deferred for s, o in outcomes.items() if o.deferred},
             uploads_ok={str(k): v for k, v in ok.items()},
             speeds_mps={str(k): round(v, 2) for k, v in speeds.items()},
             plan_revision=rev,
@@ -537,6 +541,14 @@ class ReplanMixin(DaemonState):
             )
             self._event_record("upload_failed", affected=[vc.sysid], error=out.refused)
             self._tasks.append(asyncio.create_task(self._retry_gated(vc, fm, lim, speed_mps)))
+        elif out.deferred:
+            log.info(
+                "vehicle %s: mission revision %d verified; it keeps holding: %s",
+                vc.vehicle.name,
+                fm.rev,
+                out.deferred,
+            )
+            self._event_record("resume_deferred", affected=[vc.sysid], reason=out.deferred)
         elif out.refused:
             log.error(
                 "vehicle %s: not resumed on mission revision %d, it keeps holding: %s",

@@ -71,7 +71,8 @@ def bound_now(vc: VehicleControl, lim: StopLimits, time_scale: float = 1.0) -> S
 @dataclass
 class Outcome:
     ok: bool  # resumed on the new mission
-    refused: str | None = None  # why it keeps holding
+    refused: str | None = None  # why it keeps holding (an unsafe way back, a failed upload)
+    deferred: str | None = None  # verified and safe, but the team or an operator holds it
     current_at_s: float | None = None  # monotonic: its new current item confirmed
     resumed_at_s: float | None = None  # monotonic: the mission mode acknowledged
     uploaded_at_s: float | None = None
@@ -181,7 +182,7 @@ async def gated_apply(
                     continue
                 if d.step is Step.RESUME:
                     if not may_resume():
-                        out.refused = "held by the team or an operator: resumes with them"
+                        out.deferred = "held by the team or an operator: resumes with them"
                         break
                     await vc.set_mode(FlightRole.MISSION, confirm=False)
                     gate.mark_resumed()

@@ -98,6 +98,7 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
             out = await orch.add_zone(_zone_ahead(orch, 2, 60.0, 25.0))
             rec = out["result"]
             assert 2 in rec["affected"], rec  # uploads_ok says resumed: False, as it must be
+            assert "2" in rec["deferred"] and "2" not in rec["refused"], rec  # held, not unsafe
             assert v2.uploads == uploads_before + 1 and v2.mission is not None
             assert v2.mission.rev != rev_before and v2.mission is v2.wanted
             assert v2.commanded_mode == hold_mode  # nothing since the hold asked for AUTO
