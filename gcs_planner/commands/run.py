@@ -80,6 +80,22 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--planner-thread", action="store_true", help="plan in a thread, not a worker process"
     )
     p.add_argument(
+        "--ray",
+        default=None,
+        metavar="ADDRESS",
+        help="send the planning jobs (initial plan, replans) to a Ray cluster: 'local' (a Ray "
+        "instance here), HOST:PORT, ray://HOST:PORT or auto (needs the 'scale' extra); when it "
+        "cannot be reached or a job fails there, the local planner worker runs it (logged)",
+    )
+    p.add_argument(
+        "--ray-connect-timeout",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="how long after the start a planning job waits for the Ray cluster before it runs "
+        "on the local worker (default 30)",
+    )
+    p.add_argument(
         "--report", type=Path, default=None, metavar="F", help="write the final report (JSON)"
     )
     p.add_argument(
@@ -165,6 +181,8 @@ def run(args: argparse.Namespace) -> int:
         wait_vehicles_s=args.wait,
         time_scale=args.time_scale,
         planner="thread" if args.planner_thread else "process",
+        ray=args.ray,
+        ray_connect_timeout_s=args.ray_connect_timeout,
         exit_when_done=args.exit_when_done,
         fresh=args.fresh,
         replan_hold=not args.replan_fly_on,

@@ -42,6 +42,8 @@ class DaemonConfig:
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
     planner_memory_limit_bytes: int | None = 4 << 30  # RLIMIT_AS of a planner worker process
     planner_time_limit_s: float = 300.0  # a plan or replan taking longer is a failure
+    ray: str | None = None  # plan on this Ray cluster ("local": here), local worker as fallback
+    ray_connect_timeout_s: float = 30.0  # a job waits this long after start for the cluster
     # MAVLink 2 signing (mavlink/signing.py): the team's 32-byte key, never logged or shown
     signing_key: bytes | None = field(default=None, repr=False)
     signing_keys: dict[int, bytes] = field(default_factory=dict, repr=False)  # per sysid

@@ -89,6 +89,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             cfg.planner,
             memory_limit_bytes=cfg.planner_memory_limit_bytes,
             time_limit_s=cfg.planner_time_limit_s,
+            ray=cfg.ray,
+            ray_connect_timeout_s=cfg.ray_connect_timeout_s,
         )
         self.api: ApiServer | None = None
         self.zones: list[tuple[NoFlyZone, float]] = [(z, -1.0) for z in mission.world.no_fly_zones]

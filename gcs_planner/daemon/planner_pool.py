@@ -11,6 +11,14 @@ host's processes), a job taking longer than the time limit is killed, and the wo
 daemon (``PR_SET_PDEATHSIG`` on Linux, plus a parent-pid watchdog thread elsewhere or if the
 signal is missed), so a SIGKILLed daemon leaves no orphan planner. A job that fails any of these
 ways raises :class:`PlannerFailedError`; a fresh worker serves the next job.
+
+With ``ray=ADDRESS`` (``"local"``: a Ray instance on this machine) the jobs go to a Ray cluster
+first (:class:`RayJobs`) and the local worker stays warm beside it as the fallback: the cluster is
+joined in a background thread (never on the event loop), a job waits for that connection at most
+``ray_connect_timeout_s`` after the start, and a job the cluster cannot run (unreachable, a worker
+or node lost, gcs-planner missing there) runs on the local worker instead, with a warning in the
+log. A planning error the job itself raises (an infeasible mission) is the job's result either way.
+The plan is the same wherever it runs: a job is a pure function of its arguments and seed.
 """
 
 from __future__ import annotations
@@ -101,6 +109,104 @@ def replan_job(
     return affected, emergency.replan(mission, plan, states, zone, np.random.default_rng(seed))
 
 
+class _Fallback(Exception):
+    """The cluster could not run a job (why in the message): run it locally."""
+
+
+class RayJobs:
+    """Planning jobs as Ray tasks on the cluster at ``address`` (see the module docstring)."""
+
+    def __init__(self, address: str, connect_timeout_s: float = 30.0) -> None:
+        self.address = address
+        self.connect_timeout_s = connect_timeout_s
+        self.jobs_on_cluster = 0
+        self.fallbacks = 0
+        self._ray: concurrent.futures.Future[Any] = concurrent.futures.Future()
+        self._deadline_s = 0.0
+        self._started_here = False
+        self._remotes: dict[Any, Any] = {}
+        self._closing = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        self._deadline_s = time.monotonic() + self.connect_timeout_s
+        self._thread = threading.Thread(target=self._connect, name="ray", daemon=True)
+        self._thread.start()
+
+    def _connect(self) -> None:
+        """The thread owning the Ray driver: it stays alive until ``close`` and shuts a local
+        instance down itself (Ray's processes die with the *thread* that started them)."""
+        try:
+            import ray
+
+            from gcs_planner.cluster import connect
+
+            was = ray.is_initialized()
+            got = connect(self.address)
+            self._started_here = not was
+            self._ray.set_result(got)
+            log.info(
+                "planning on Ray %s (%s CPUs)", self.address, got.cluster_resources().get("CPU")
+            )
+        except BaseException as exc:  # ImportError, ClusterError, whatever ray.init raises
+            self._ray.set_exception(exc)
+            return
+        self._closing.wait()
+        if self._started_here:
+            with contextlib.suppress(Exception):
+                got.shutdown()
+
+    async def _cluster(self) -> Any:
+        """The initialised ``ray`` module, waiting for the connection until the deadline."""
+        try:
+            return await asyncio.wait_for(
+                asyncio.shield(asyncio.wrap_future(self._ray)),
+                max(self._deadline_s - time.monotonic(), 0.0),
+            )
+        except asyncio.TimeoutError:
+            raise _Fallback(
+                f"Ray {self.address} not connected within {self.connect_timeout_s:.0f} s"
+            ) from None
+        except Exception as exc:
+            raise _Fallback(f"Ray {self.address} unavailable: {exc}") from None
+
+    async def run(self, fn: Any, args: tuple[Any, ...], time_limit_s: float) -> Any:
+        """``fn(*args)`` on the cluster; raises ``_Fallback`` when the cluster cannot run it."""
+        ray = await self._cluster()
+        from ray.exceptions import RayError, RayTaskError
+
+        remote = self._remotes.get(fn)
+        if remote is None:
+            remote = self._remotes[fn] = ray.remote(num_cpus=1, max_retries=1)(fn)
+        try:  # pickling the mission and submitting are off the loop too (a client may block)
+            ref = await asyncio.wait_for(asyncio.to_thread(remote.remote, *args), 30.0)
+        except (asyncio.TimeoutError, RayError, ConnectionError, OSError) as exc:
+            raise _Fallback(f"Ray {self.address}: cannot submit the job: {exc!r}") from None
+        try:
+            out = await asyncio.wait_for(asyncio.wrap_future(ref.future()), time_limit_s)
+        except asyncio.TimeoutError as exc:
+            asyncio.get_running_loop().run_in_executor(None, lambda: ray.cancel(ref, force=True))
+            raise PlannerFailedError(
+                f"the planner took longer than {time_limit_s:.0f} s on Ray and was stopped"
+            ) from exc
+        except RayTaskError as exc:
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, GcsPlannerError):
+                raise cause from None  # the job's own answer (e.g. infeasible), not the cluster's
+            why = f"{type(cause).__name__}: {cause}" if cause is not None else str(exc)
+            last = why.strip().splitlines()[-1:] or [""]
+            raise _Fallback(f"Ray {self.address}: the job failed there: {last[0]}") from None
+        except (RayError, ConnectionError, OSError) as exc:
+            raise _Fallback(f"Ray {self.address}: {type(exc).__name__}: {exc}") from None
+        self.jobs_on_cluster += 1
+        return out
+
+    def close(self) -> None:
+        self._closing.set()
+        if self._thread is not None and self._ray.done():  # a connection still being tried
+            self._thread.join(30.0)  # is left to the process exit (a daemon thread)
+
+
 class PlannerPool:
     def __init__(
         self,
@@ -108,11 +214,14 @@ class PlannerPool:
         *,
         memory_limit_bytes: int | None = 4 << 30,
         time_limit_s: float = 300.0,
+        ray: str | None = None,
+        ray_connect_timeout_s: float = 30.0,
     ) -> None:
         self.kind = kind
         self.memory_limit_bytes = memory_limit_bytes
         self.time_limit_s = time_limit_s
         self.failures = 0
+        self.ray = None if ray is None else RayJobs(ray, ray_connect_timeout_s)
         self._pool: concurrent.futures.Executor | None = None
         self._warm: concurrent.futures.Future[bool] | None = None
 
@@ -128,6 +237,8 @@ class PlannerPool:
         return pool
 
     def start(self) -> None:
+        if self.ray is not None:
+            self.ray.start()
         if self.kind == "process":
             self._pool = self._new_process_pool()
         else:
@@ -160,6 +271,15 @@ class PlannerPool:
         self._pool = self._new_process_pool()
 
     async def _call(self, fn: Any, *args: Any) -> Any:
+        if self.ray is not None:
+            try:
+                return await self.ray.run(fn, args, self.time_limit_s)
+            except _Fallback as exc:
+                self.ray.fallbacks += 1
+                log.warning("%s; planning on the local worker instead", exc)
+        return await self._call_local(fn, *args)
+
+    async def _call_local(self, fn: Any, *args: Any) -> Any:
         assert self._pool is not None, "start() first"
         loop = asyncio.get_running_loop()
         fut = loop.run_in_executor(self._pool, fn, *args)
@@ -219,6 +339,8 @@ class PlannerPool:
 
     def close(self) -> None:
         """End the workers now (a stop must not wait for a plan in progress)."""
+        if self.ray is not None:
+            self.ray.close()
         if self._pool is not None:
             if self.kind == "process":
                 self._kill_workers()
