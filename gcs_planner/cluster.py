@@ -1,13 +1,14 @@
 """Ray, the optional distributed engine (``pip install -e '.[scale]'``): connecting, fleet planning.
 
 ``connect("local")`` starts a Ray instance on this machine (``num_cpus`` of it; its workers at
-this process's priority, not Ray's default nice 15), ``connect(ADDRESS)``
-joins a running cluster (``ray start --head`` prints the address; the nodes need gcs-planner
-installed, the same version). ``RayMap`` is a ``map_fn`` for ``planner.plan``: each vehicle's
-initial plan runs as a Ray task, and the world geometry the tasks share goes into the object store
-once (``ray.put``) instead of being pickled into every task; each worker process deserialises it
-once and keeps it for the next tasks of the same plan. The per-vehicle random streams are spawned
-by the planner before the tasks exist, so the plan is the same as in one process.
+this process's priority, not Ray's default nice 15), ``connect(ADDRESS)`` joins a running cluster
+(``ray start --head`` prints the address; the nodes need gcs-planner installed, the same version).
+``RayMap`` is a ``map_fn`` for ``planner.plan``: each vehicle's initial plan (and, with
+``separation_batch``, each replan of a separation round) runs as a Ray task, and the world
+geometry the tasks share goes into the object store once (``ray.put``) instead of being pickled
+into every task; each worker process deserialises it once and keeps it for the next tasks of the
+same plan. The random streams are spawned by the planner before the tasks exist, so the plan is
+the same as in one process.
 """
 
 from __future__ import annotations
@@ -121,15 +122,19 @@ class RayMap:
         self.ray = connect(address)
         self.shared = shared
         self._remote = self.ray.remote(num_cpus=1)(_call)
-        self.puts = 0  # objects put into the store (one per distinct shared value per call)
+        self.puts = 0  # objects put into the store (one per distinct shared value)
+        # value id -> (the value, kept alive so the id stays its own; its object ref): the
+        # separation rounds call again with the same geometry, which is then not put again
+        self._kept: dict[int, tuple[Any, Any]] = {}
         self.task_s: list[float] = []  # the last call's seconds inside fn, per task
         self.fetch_s: list[float] = []  # ... and to get the shared values (0 once cached)
         self.call_s = 0.0  # the last call's wall seconds, puts included
+        self.calls: list[int] = []  # tasks per call, in call order
 
     def __call__(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
         t0 = time.perf_counter()
         items = list(tasks)
-        refs: dict[int, Any] = {}
+        self.calls.append(len(items))
         futures = []
         for t in items:
             shared: dict[str, list[Any]] = {}
@@ -139,10 +144,12 @@ class RayMap:
                     if name not in names:
                         continue
                     value = getattr(t, name)
-                    if id(value) not in refs:
-                        refs[id(value)] = self.ray.put(value)
+                    if id(value) not in self._kept:
+                        while len(self._kept) >= 2:  # one plan at a time, maybe the next one
+                            del self._kept[next(iter(self._kept))]
+                        self._kept[id(value)] = (value, self.ray.put(value))
                         self.puts += 1
-                    shared[name] = [refs[id(value)]]
+                    shared[name] = [self._kept[id(value)][1]]
                 if shared:
                     t = dataclasses.replace(t, **dict.fromkeys(shared))
             futures.append(self._remote.remote(fn, t, shared))

@@ -33,12 +33,21 @@ shorter than going round; ``"between"`` follows the paper first: its corridor se
 the space between the other paths in plan view (no crossing), falling back to 3D tubes when that
 space does not join its start to its goal. If separation cannot be restored, planning fails
 naming the pair and their distance.
+
+The map hook (``separation_batch``, ``map_fn``): with ``config.separation_batch`` each round
+replans one vehicle of every disjoint conflicting pair (closest pairs first; of a pair not one
+pinned by the other's path, the preferred one, else the worse fitness), each against all other
+paths at the round's start and on its own child stream of ``rng``, through ``map_fn`` (default
+the builtin ``map``); the results are applied in pair order, so the plan is the same whatever runs
+the replans (one process, a process pool, Ray). The rounds above are then not run.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import copy
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -55,6 +64,7 @@ from gcs_planner.planning.single import SingleResult
 from gcs_planner.planning.vehicle_path import corridor_routes, is_acceptable, plan_vehicle
 
 FloatArray = NDArray[np.float64]
+MapFn = Callable[[Callable[[Any], Any], Iterable[Any]], Iterable[Any]]
 
 
 @dataclass
@@ -352,14 +362,16 @@ def resolve_separation(
     replannable: Sequence[bool] | None = None,
     starts: Sequence[FloatArray] | None = None,
     preferred: Sequence[bool] | None = None,
+    map_fn: MapFn | None = None,
 ) -> tuple[cooperation.Coordination, float, float]:
     """Replan until no pair conflicts (see module docstring); the final 3D and 4D minima (4D:
     the buffered approach under the ``4d`` rule, the plain closest approach under ``3d``).
 
     ``replannable``: who may get a new path (default all); ``preferred``: who is tried first
     of a conflicting pair (emergency replanning: the vehicles the zone affects); ``starts``:
-    where a replanned path begins (default the vehicle's start). Raises
-    InfeasibleMissionError when the separation rule cannot be met."""
+    where a replanned path begins (default the vehicle's start); ``map_fn``: runs a batch
+    round's replans (only with ``config.separation_batch``). Raises InfeasibleMissionError when
+    the separation rule cannot be met."""
     sep = config.settings.separation_m
     rule = config.rule
     n = len(team.vehicles)
@@ -371,6 +383,11 @@ def resolve_separation(
     reserved: dict[tuple[int, int], list[FloatArray]] = {}  # 4d: (k, j) -> j's legs k avoids
     failed: set[int] = set()  # replans that failed since the last change of any path
     budget = max(config.separation_rounds, 1) * max(len(idx), 1)
+    if config.separation_batch:  # the map hook (module docstring): rounds of parallel replans
+        co = _separate_in_batches(
+            team, geometry, config, rng, progress, co, act, can, pref, starts, map_fn or map
+        )
+        budget = 0
     rnd = 0
     while rnd < budget and len(idx) >= 2:
         d3, _, db, times = separations(team, idx, co, config)
@@ -507,3 +524,129 @@ def resolve_separation(
             f"{min4:.1f} m in time, even {config.buffer_s:g} s late (accepted by the 4D rule)"
         )
     return co, min3, min4
+
+
+# ---- the map hook: a round's replans of disjoint conflicting pairs as independent tasks ------
+
+
+@dataclass(frozen=True)
+class _ApartTask:
+    """One replan of a batch round (module level and a dataclass with a ``geometry`` field, so
+    a process pool pickles it and ``cluster.RayMap`` shares the geometry through its store)."""
+
+    team: Team
+    worse: int
+    others: tuple[int, ...]
+    geometry: WorldGeometry
+    config: PlannerConfig
+    rng: np.random.Generator
+    start_m: FloatArray
+
+
+def _replan_apart_task(task: _ApartTask) -> tuple[tuple[SingleResult, str] | None, int]:
+    """``replan_apart`` of one task, and the evaluations it spent (counted on a shallow copy:
+    the caller's team is left unchanged, also when threads share it)."""
+    team = copy.copy(task.team)
+    before = team.evaluations
+    got = replan_apart(
+        team,
+        task.worse,
+        list(task.others),
+        task.geometry,
+        task.config,
+        task.rng,
+        None,
+        task.start_m,
+    )
+    return got, team.evaluations - before
+
+
+def _separate_in_batches(
+    team: Team,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    rng: np.random.Generator,
+    progress: Progress | None,
+    co: cooperation.Coordination,
+    act: list[bool],
+    can: list[bool],
+    pref: list[bool],
+    starts: Sequence[FloatArray] | None,
+    map_fn: MapFn,
+) -> cooperation.Coordination:
+    sep = config.settings.separation_m
+    idx = [i for i, a in enumerate(act) if a]
+    tried: set[tuple[int, int, int]] = set()
+    for rnd in range(config.separation_rounds):
+        if len(idx) < 2:
+            break
+        d3, _, db, _ = separations(team, idx, co, config)
+        metric = d3 if config.rule == "3d" else db
+        if metric.min() >= sep:
+            break
+        a, b = np.nonzero(np.triu(metric < sep, 1))
+        busy: set[int] = set()
+        jobs: list[tuple[int, int, int, float]] = []
+        for o in np.argsort(metric[a, b], kind="stable"):
+            i, j = sorted((idx[int(a[o])], idx[int(b[o])]))
+            if i in busy or j in busy:
+                continue
+            cands = [k for k in (i, j) if can[k] and (i, j, k) not in tried]
+            # not one pinned by its partner's path, then the preferred, then the worse fitness
+            cands.sort(
+                key=lambda k: (
+                    pinned_by(team, k, j if k == i else i, sep),
+                    not pref[k],
+                    -team.cost(k),
+                )
+            )
+            if not cands:
+                continue
+            busy.update((i, j))  # a replan that found no clear path is not tried again
+            jobs.append((i, j, cands[0], float(metric[a[o], b[o]])))
+        if not jobs:
+            team.notes.append(f"separation round {rnd + 1}: no replan separates the pairs left")
+            break
+        tasks = []
+        for (i, j, worse, d), r in zip(jobs, rng.spawn(len(jobs)), strict=True):
+            v = team.vehicles[worse]
+            if progress:
+                progress(
+                    ProgressEvent(
+                        "separation",
+                        v.name,
+                        rnd + 1,
+                        config.separation_rounds,
+                        d,
+                        0,
+                        f"{team.vehicles[i].name}/{team.vehicles[j].name} {d:.1f} m < {sep} m: "
+                        f"replanning {v.name} ({len(jobs)} at once)",
+                    )
+                )
+            start = starts[worse] if starts is not None else v.start_m
+            others = tuple(  # as above: a path that pins it is not avoided by it
+                k for k in idx if k != worse and not pinned_by(team, worse, k, sep)
+            )
+            tasks.append(_ApartTask(team, worse, others, geometry, config, r, start))
+        applied = 0
+        for (i, j, worse, _d), (got, spent) in zip(
+            jobs, map_fn(_replan_apart_task, tasks), strict=True
+        ):
+            team.evaluations += spent
+            v = team.vehicles[worse]
+            if got is None:
+                tried.add((i, j, worse))
+                team.notes.append(f"{v.name}: no path clear of the other paths found")
+                continue
+            res, how = got
+            team.results[worse] = res
+            team.waypoints[worse] = _with_prefix(team, worse, res)
+            team.loiter[worse] = 0.0
+            team.unloitered.pop(worse, None)
+            team.replanned.add(worse)
+            where = "between the other paths (in plan view)" if how == "between" else "in 3D"
+            team.notes.append(f"{v.name}: replanned {where}, separation round {rnd + 1} (batch)")
+            applied += 1
+        if applied:
+            co = coordinate_team(team, geometry, config, act)
+    return co

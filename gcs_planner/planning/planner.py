@@ -142,7 +142,7 @@ def plan(
         sum(r.evaluations for r in results),
     )
     co = coordinate_team(team, geo, cfg)
-    co, min3, min4 = resolve_separation(team, geo, cfg, rng, progress, co)
+    co, min3, min4 = resolve_separation(team, geo, cfg, rng, progress, co, map_fn=map_fn)
     return assemble(team, co, geo, cfg, min3, min4)
 
 

@@ -75,3 +75,55 @@ def test_plan_command_on_ray_writes_the_same_missions(tmp_path: Path) -> None:
         assert main(args + extra) == 0
         outs[label] = {p.name: p.read_bytes() for p in sorted(out.glob("*.waypoints"))}
     assert outs["one"] and outs["one"] == outs["ray"]
+
+
+def test_batch_separation_rounds_on_ray_give_the_in_process_plan() -> None:
+    from test_separation_map import assert_same, outcome
+
+    one = outcome()
+    rm = RayMap("local")
+    dist = outcome(rm)
+    if isinstance(one, str):  # infeasible both ways, with the same message
+        assert one == dist
+        assert rm.calls[:2] == [4, 2] and rm.puts == 1
+        return
+    assert_same(one, dist)
+    # the initial plans, then the first round's replans, one task per disjoint pair; the
+    # geometry went into the store once for the initial plans and the rounds together
+    assert rm.calls[:2] == [4, 2] and rm.puts == 1
+    assert sum("(batch)" in n for n in dist.notes) >= 2
+
+
+def test_daemon_planner_jobs_run_on_ray_and_fall_back_when_a_task_fails(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    import asyncio
+    import logging
+
+    from gcs_planner.daemon.planner_pool import PlannerPool, plan_job
+
+    m = load_mission_text(MISSION, file="tiny.yaml")
+    driver = os.getpid()
+
+    def only_here(pid: int) -> int:  # a task that fails on the cluster, not in this process
+        if os.getpid() != pid:
+            raise RuntimeError("no such input on this node")
+        return pid
+
+    async def main() -> tuple[object, int, PlannerPool]:
+        pool = PlannerPool("thread", ray="local")
+        pool.start()
+        try:
+            return await pool.plan(m, 5), await pool.call(only_here, driver), pool
+        finally:
+            pool.close()
+
+    with caplog.at_level(logging.WARNING, logger="gcs_planner.daemon.planner_pool"):
+        got, here, pool = asyncio.run(main())
+    assert pool.ray is not None and pool.ray.jobs_on_cluster == 1 and pool.ray.fallbacks == 1
+    assert here == driver
+    assert "the job failed there: RuntimeError: no such input on this node" in caplog.text
+    assert "planning on the local worker instead" in caplog.text
+    local = plan_job(m, 5)
+    for a, b in zip(local.vehicles, got.vehicles, strict=True):  # type: ignore[attr-defined]
+        assert np.array_equal(a.waypoints_m, b.waypoints_m) and a.cost == b.cost
