@@ -10,6 +10,7 @@ never on time or place; the wall time and the worker go into ``CellResult`` besi
 
 from __future__ import annotations
 
+import math
 import os
 import socket
 import time
@@ -23,6 +24,7 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.result import Plan
 from gcs_planner.sweep.spec import Cell, Scalar, Source, apply_settings, load_methods_module
 
 # column -> type, per kind; every row of a kind has exactly these columns in this order
@@ -55,6 +57,23 @@ COLUMNS: dict[str, list[tuple[str, type]]] = {
         ("min_separation_m", float),
         ("min_approach_4d_m", float),
         ("evaluations", int),
+        ("reason", str),
+    ],
+    "flight": [
+        *_ID,
+        ("loss", float),
+        ("planned", bool),
+        ("planned_arrival_s", float),
+        ("planned_min_separation_m", float),
+        ("arrived", int),
+        ("vehicles", int),
+        ("flown_ok", bool),
+        ("flown_clearance_m", float),
+        ("flown_no_fly_clearance_m", float),
+        ("flown_separation_m", float),
+        ("flown_arrival_spread_s", float),
+        ("max_sample_gap_s", float),
+        ("violations", str),
         ("reason", str),
     ],
     "reference": [
@@ -125,7 +144,7 @@ def geometry_of(source: Source, mission: Mission, config: PlannerConfig) -> Worl
 
 def _config(cell: Cell, mission: Mission, base_method: str) -> PlannerConfig:
     cfg = apply_settings(PlannerConfig(settings=mission.planner), cell.settings)
-    if cell.kind == "team":
+    if cell.kind in ("team", "flight"):
         if cell.methods_from:
             cfg = load_methods_module(cell.methods_from).config_for(base_method, cfg)
         else:
@@ -157,15 +176,19 @@ def _vehicle_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
     }
 
 
-def _team_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
+def _team_plan(cell: Cell, mission: Mission) -> Plan:
     from gcs_planner.planning.planner import plan
 
     base, _, pick = cell.method.partition("+")
     cfg = _config(cell, mission, base)
     if pick:
         cfg = replace(cfg, separation_pick=pick)
+    return plan(mission, np.random.default_rng(cell.seed), config=cfg)
+
+
+def _team_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
     try:
-        p = plan(mission, np.random.default_rng(cell.seed), config=cfg)
+        p = _team_plan(cell, mission)
     except InfeasibleMissionError as exc:
         nan = float("nan")
         return {
@@ -200,6 +223,59 @@ def _team_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
     }
 
 
+def _flight_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
+    """The team's plan (as a team cell makes it), flown by the daemon in vehicles_sim. A flown
+    clearance of inf: no building (zone) within its safety distance + 2 m of any telemetry point
+    (``analysis.flown`` looks no farther)."""
+    from gcs_planner.sweep.flights import fly
+
+    assert cell.loss is not None and cell.speedup is not None and cell.timeout_s is not None
+    nan = math.nan
+    row: dict[str, Scalar] = {"loss": cell.loss, "vehicles": len(mission.vehicles)}
+    try:
+        p = _team_plan(cell, mission)
+    except InfeasibleMissionError as exc:
+        return {
+            **row,
+            **dict.fromkeys(("planned_arrival_s", "planned_min_separation_m"), nan),
+            "planned": False,
+            "arrived": 0,
+            "flown_ok": False,
+            **dict.fromkeys(
+                (
+                    "flown_clearance_m",
+                    "flown_no_fly_clearance_m",
+                    "flown_separation_m",
+                    "flown_arrival_spread_s",
+                    "max_sample_gap_s",
+                ),
+                nan,
+            ),
+            "violations": "",
+            "reason": str(exc),
+        }
+    # the daemon plans its replans from the mission's own settings: give it the cell's
+    m = replace(mission, planner=_config(cell, mission, cell.method.partition("+")[0]).settings)
+    f = fly(m, p, speedup=cell.speedup, loss=cell.loss, seed=cell.seed, timeout_s=cell.timeout_s)
+    fs = f.safety
+    reason = f"not every vehicle arrived within {cell.timeout_s:.0f} s" if f.timed_out else ""
+    return {
+        **row,
+        "planned": True,
+        "planned_arrival_s": float(p.arrival_time_s),
+        "planned_min_separation_m": float(p.min_separation_m),
+        "arrived": f.arrived,
+        "flown_ok": fs.ok and f.arrived == len(mission.vehicles),
+        "flown_clearance_m": float(min(fs.clearance_m.values(), default=nan)),
+        "flown_no_fly_clearance_m": float(min(fs.zone_clearance_m.values(), default=nan)),
+        "flown_separation_m": float(min(fs.separation_m.values(), default=nan)),
+        "flown_arrival_spread_s": f.arrival_spread_s,
+        "max_sample_gap_s": float(fs.max_sample_gap_s),
+        "violations": "; ".join(fs.violations),
+        "reason": reason,
+    }
+
+
 def _reference_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
     from gcs_planner.planning.reference import reference_bounds
 
@@ -229,7 +305,12 @@ def _reference_row(cell: Cell, mission: Mission) -> dict[str, Scalar]:
     }
 
 
-_ROWS = {"vehicle": _vehicle_row, "team": _team_row, "reference": _reference_row}
+_ROWS = {
+    "vehicle": _vehicle_row,
+    "team": _team_row,
+    "flight": _flight_row,
+    "reference": _reference_row,
+}
 
 
 def execute(cell: Cell) -> CellResult:

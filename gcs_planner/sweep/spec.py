@@ -4,7 +4,8 @@ A sweep crosses scenarios (mission files or generated city families) x planner-s
 (a grid) x seeds x methods, and for ``kind: vehicle`` also each benchmarked vehicle::
 
     name: optimisers
-    kind: vehicle                 # vehicle: each vehicle planned alone; team: the whole plan
+    kind: vehicle                 # vehicle: each vehicle planned alone; team: the whole plan;
+                                  # flight: the whole plan, then flown in vehicles_sim (below)
     scenarios:
       - {mission: small}                                  # vehicles: all (default), first, [0, 2]
       - {name: city-base, city: {variant: base}, vehicles: first}
@@ -16,6 +17,8 @@ A sweep crosses scenarios (mission files or generated city families) x planner-s
     settings: {pigeons: [30, 50]} # PlannerSettings or PlannerConfig names -> values (a grid)
     reference: {levels: 4}        # certified bounds per vehicle: length / bound ratios
     baseline: ecm-pio             # the Wilcoxon tests pair every other method with this one
+    flight: {speedup: 20, loss: [0, 0.2]}   # kind flight: the daemon flies each plan with
+                                  # vehicles_sim in this process, at this speed-up, per link loss
 
 Every cell has a key, a hash of what determines its result (the mission file's bytes, the city
 spec, the settings, method, seed, vehicle and the methods module's bytes), so a finished cell is
@@ -92,10 +95,16 @@ class ReferenceModel(_Strict):
     levels: Annotated[int, Field(ge=1, le=8)] = 4
 
 
+class FlightModel(_Strict):
+    speedup: Annotated[float, Field(gt=0, le=100)] = 20.0
+    loss: Annotated[list[Annotated[float, Field(ge=0, le=0.9)]], Field(min_length=1)] = [0.0]
+    timeout_s: Annotated[float, Field(gt=0)] = 900.0
+
+
 class SweepModel(_Strict):
     name: Annotated[str, Field(min_length=1)]
     description: str = ""
-    kind: Literal["vehicle", "team"] = "vehicle"
+    kind: Literal["vehicle", "team", "flight"] = "vehicle"
     scenarios: Annotated[list[ScenarioModel], Field(min_length=1)]
     seeds: SeedRangeModel | Annotated[list[int], Field(min_length=1)]
     methods: Annotated[list[Annotated[str, Field(min_length=1)]], Field(min_length=1)] = ["ecm-pio"]
@@ -103,12 +112,26 @@ class SweepModel(_Strict):
     settings: dict[str, Annotated[list[Scalar], Field(min_length=1)]] = {}
     reference: ReferenceModel | None = None
     baseline: str | None = None
+    flight: FlightModel | None = None
+
+    @model_validator(mode="after")
+    def _flight_only_for_flights(self) -> SweepModel:
+        if self.flight is not None and self.kind != "flight":
+            raise ValueError("'flight:' is for kind: flight (plans flown in vehicles_sim)")
+        return self
 
 
 _ALL_KEYS = sorted(
     {
         n
-        for m in (SeedRangeModel, CityModel, ScenarioModel, ReferenceModel, SweepModel)
+        for m in (
+            SeedRangeModel,
+            CityModel,
+            ScenarioModel,
+            ReferenceModel,
+            FlightModel,
+            SweepModel,
+        )
         for n in m.model_fields
     }
 )
@@ -130,7 +153,8 @@ class Source:
 
 @dataclass(frozen=True)
 class Cell:
-    """One experiment: ``kind`` "vehicle" (one vehicle alone), "team" or "reference"."""
+    """One experiment: ``kind`` "vehicle" (one vehicle alone), "team", "flight" (the team's
+    plan flown at ``speedup`` with ``loss`` on every link) or "reference"."""
 
     kind: str
     scenario: str
@@ -143,6 +167,9 @@ class Cell:
     methods_from: str | None = None
     methods_sha: str | None = None
     levels: int | None = None
+    loss: float | None = None
+    speedup: float | None = None
+    timeout_s: float | None = None
 
     @property
     def key(self) -> str:
@@ -156,6 +183,8 @@ class Cell:
             "methods": self.methods_sha,
             "levels": self.levels,
         }
+        if self.kind == "flight":  # (the other kinds' keys stay what they were)
+            ident["flight"] = [self.loss, self.speedup]
         blob = json.dumps(ident, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()[:16]
 
@@ -182,6 +211,7 @@ class Sweep:
     methods_sha: str | None
     reference_levels: int | None
     baseline: str
+    flight: tuple[float, tuple[float, ...], float] | None = None  # speedup, losses, timeout_s
     cells: tuple[Cell, ...] = field(default=())
     references: tuple[Cell, ...] = field(default=())
 
@@ -295,7 +325,7 @@ def _methods(model: SweepModel, file: str, lines: dict[tuple[Any, ...], int], mo
     known = tuple(getattr(module, "METHODS", ())) if module is not None else BUILTIN_METHODS
     for i, m in enumerate(model.methods):
         base, _, pick = m.partition("+")
-        if pick and (model.kind != "team" or pick not in SEPARATION_PICKS):
+        if pick and (model.kind == "vehicle" or pick not in SEPARATION_PICKS):
             raise _error(
                 f"'{m}': '+{pick}' names a separation pick ({', '.join(SEPARATION_PICKS)}) and only a team sweep has one",
                 file,
@@ -310,7 +340,7 @@ def _methods(model: SweepModel, file: str, lines: dict[tuple[Any, ...], int], mo
                 lines,
                 ("methods", i),
             )
-        if model.kind == "team" and module is None and base not in BUILTIN_METHODS:
+        if model.kind != "vehicle" and module is None and base not in BUILTIN_METHODS:
             raise _error(
                 f"a team sweep plans with {', '.join(BUILTIN_METHODS)}", file, lines, ("methods", i)
             )
@@ -426,6 +456,7 @@ def load_sweep_text(text: str, *, file: str = "<sweep>", base: Path | None = Non
         if isinstance(model.seeds, list)
         else tuple(range(model.seeds.first, model.seeds.first + model.seeds.count))
     )
+    fm = (model.flight or FlightModel()) if model.kind == "flight" else None
     sweep = Sweep(
         name=model.name,
         description=model.description,
@@ -439,6 +470,7 @@ def load_sweep_text(text: str, *, file: str = "<sweep>", base: Path | None = Non
         methods_sha=methods_sha,
         reference_levels=model.reference.levels if model.reference else None,
         baseline=model.baseline or model.methods[0],
+        flight=None if fm is None else (fm.speedup, tuple(fm.loss), fm.timeout_s),
     )
     return replace(sweep, cells=expand(sweep), references=reference_cells(sweep))
 
@@ -462,21 +494,26 @@ def expand(sweep: Sweep) -> tuple[Cell, ...]:
                     vehicles: tuple[int | None, ...] = (
                         sc.vehicles if sweep.kind == "vehicle" else (None,)
                     )
+                    losses: tuple[float | None, ...] = sweep.flight[1] if sweep.flight else (None,)
                     for vi in vehicles:
-                        out.append(
-                            Cell(
-                                kind=sweep.kind,
-                                scenario=sc.name,
-                                source=sc.source,
-                                variant=label,
-                                settings=settings,
-                                method=method,
-                                seed=seed,
-                                vehicle=vi,
-                                methods_from=sweep.methods_from,
-                                methods_sha=sweep.methods_sha,
+                        for loss in losses:
+                            out.append(
+                                Cell(
+                                    kind=sweep.kind,
+                                    scenario=sc.name,
+                                    source=sc.source,
+                                    variant=label,
+                                    settings=settings,
+                                    method=method,
+                                    seed=seed,
+                                    vehicle=vi,
+                                    methods_from=sweep.methods_from,
+                                    methods_sha=sweep.methods_sha,
+                                    loss=loss,
+                                    speedup=sweep.flight[0] if sweep.flight else None,
+                                    timeout_s=sweep.flight[2] if sweep.flight else None,
+                                )
                             )
-                        )
     return tuple(out)
 
 

@@ -279,6 +279,71 @@ def reference_md(refs: list[Row]) -> str:
     )
 
 
+def flight_md(sweep: Sweep, rows: list[Row]) -> str:
+    """Per scenario, variant, method and link loss: how the planned missions flew."""
+    assert sweep.flight is not None
+    out = []
+    for scn, var in _groups(sweep):
+        for meth in sweep.methods:
+            for loss in sweep.flight[1]:
+                rs = [
+                    r
+                    for r in rows
+                    if (r["scenario"], r["variant"], r["method"]) == (scn, var, meth)
+                    and r["loss"] == loss
+                ]
+                if not rs:
+                    continue
+                flown = [r for r in rs if r["planned"]]
+
+                def worst(col: str, rs: list[Row] = flown) -> str:
+                    vals = [float(r[col]) for r in rs if r[col] == r[col]]  # type: ignore[arg-type]
+                    return _f(min(vals), ".2f") if vals else "-"
+
+                spreads = [float(r["flown_arrival_spread_s"]) for r in flown]  # type: ignore[arg-type]
+                spreads = [x for x in spreads if x == x]
+                out.append(
+                    (
+                        scn,
+                        var,
+                        meth,
+                        f"{100 * loss:.0f} %",
+                        len(rs),
+                        f"{100 * len(flown) / len(rs):.0f} %",
+                        f"{sum(int(r['arrived']) == int(r['vehicles']) for r in flown)}/{len(flown)}",  # type: ignore[call-overload]
+                        f"{sum(bool(r['flown_ok']) for r in flown)}/{len(flown)}",
+                        worst("flown_clearance_m"),
+                        worst("flown_separation_m"),
+                        worst("planned_min_separation_m"),
+                        _f(max(spreads), ".1f") if spreads else "-",
+                        _f(float(np.median(spreads)), ".1f") if spreads else "-",
+                    )
+                )
+    head = (
+        "scenario",
+        "variant",
+        "method",
+        "loss",
+        "runs",
+        "planned",
+        "all arrived",
+        "flown safe",
+        "min flown clear m",
+        "min flown sep m",
+        "min planned sep m",
+        "max arrival spread s",
+        "median spread s",
+    )
+    s = sweep.flight
+    return (
+        f"### Flights (vehicles_sim at {s[0]:g}x, the daemon flying each plan)\n\n"
+        "Flown clearance and separation from telemetry (`analysis.flown`); arrival spread: "
+        "first to last arrival of a run, mission seconds; inf: nothing within the safety distance "
+        "+ 2 m of any telemetry point. Flown numbers vary between runs "
+        "(timing), the planned ones do not.\n\n" + table(out, head)
+    )
+
+
 def summary_md(
     sweep: Sweep,
     rows: list[Row],
@@ -295,6 +360,7 @@ def summary_md(
         f"{len(sweep.cells)} cells ({sweep.kind}): {len(sweep.scenarios)} scenarios x "
         f"{len(sweep.variants)} variants x {len(sweep.seeds)} seeds x {len(sweep.methods)} methods"
         + (" x their vehicles" if sweep.kind == "vehicle" else "")
+        + (f" x {len(sweep.flight[1])} link losses" if sweep.flight else "")
         + f"; {len(rows)} in the table"
         + (f", {missing} still to run" if missing else "")
         + (f", {failed} failed (errors.csv)" if failed else "")
@@ -303,6 +369,10 @@ def summary_md(
     parts = [head]
     if refs:
         parts.append(reference_md(refs))
-    parts.append(vehicle_md(sweep, rows, refs) if sweep.kind == "vehicle" else team_md(sweep, rows))
+    kinds = {
+        "vehicle": lambda: vehicle_md(sweep, rows, refs),
+        "flight": lambda: flight_md(sweep, rows),
+    }
+    parts.append(kinds.get(sweep.kind, lambda: team_md(sweep, rows))())
     parts.append("### Timing\n\n" + timing)
     return "\n\n".join(parts) + "\n"

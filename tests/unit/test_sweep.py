@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import re
 import sys
 from pathlib import Path
 
@@ -249,3 +250,32 @@ def test_an_unreachable_cluster_is_one_line_not_a_hang(
     assert not (tmp_path / "o" / "results.csv").exists() or not _rows(
         tmp_path / "o" / "results.csv"
     )
+
+
+FLIGHTS = (
+    TEAM_SWEEP.replace("kind: team", "kind: flight") + "flight: {speedup: 30, loss: [0, 0.1]}\n"
+)
+
+
+def test_flight_cells_cross_the_link_losses_and_key_them(tmp_path: Path) -> None:
+    s = load_sweep(write(tmp_path, FLIGHTS))
+    assert s.flight == (30.0, (0.0, 0.1), 900.0)
+    assert len(s.cells) == 3 * 3 * 2  # seeds x methods x losses
+    assert len({c.key for c in s.cells}) == len(s.cells)
+    team = load_sweep(write(tmp_path, TEAM_SWEEP))  # the team cells' keys are what they were
+    assert {c.key for c in team.cells}.isdisjoint(c.key for c in s.cells)
+    assert [c.loss for c in s.cells[:2]] == [0.0, 0.1] and s.cells[0].speedup == 30.0
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        (TEAM_SWEEP + "flight: {speedup: 30}\n", "'flight:' is for kind: flight"),
+        (FLIGHTS.replace("loss: [0, 0.1]", "loss: [0, 1.5]"), "less than or equal to 0.9"),
+        (FLIGHTS.replace("speedup: 30", "sped: 30"), "unknown key (did you mean 'speedup'?)"),
+    ],
+)
+def test_bad_flight_sections_are_one_line_errors(tmp_path: Path, text: str, message: str) -> None:
+    write(tmp_path, TEAM_SWEEP)
+    with pytest.raises(MissionFileError, match=re.escape(message)):
+        load_sweep_text(text, file="s.yaml", base=tmp_path)

@@ -1,0 +1,107 @@
+"""Flying a sweep cell's plan: the daemon and ``vehicles_sim`` in this process, over loopback UDP.
+
+``fly`` runs the real ground station (``daemon.orchestrator``: upload, launch, telemetry, in-flight
+replans of the mission's scheduled events) against simulated vehicles at ``speedup`` with
+``loss`` on every link, until every vehicle arrived or ``timeout_s`` (wall) passed, and measures
+the flight with ``analysis.flown`` (the same flown-safety check ``run --exit-when-done`` and
+``bench/flight_safety.py`` use). The flown numbers depend on timing (asyncio, UDP, the machine's
+load), so unlike the planned columns they are not identical between runs.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import math
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+from gcs_planner.analysis.flown import FlownSafety, flown_safety
+from gcs_planner.mission.model import Mission
+from gcs_planner.planning.result import Plan
+
+
+@dataclass(frozen=True)
+class Flown:
+    arrived: int  # vehicles that arrived
+    arrival_spread_s: float  # between the first and the last arrival (mission seconds)
+    safety: FlownSafety
+    timed_out: bool
+
+
+async def _fly(
+    mission: Mission, plan: Plan, speedup: float, loss: float, seed: int, timeout_s: float
+) -> Flown:
+    from gcs_planner.daemon.config import DaemonConfig
+    from gcs_planner.daemon.orchestrator import Orchestrator
+    from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+    with tempfile.TemporaryDirectory(prefix="gcs-planner-sweep-") as state:
+        cfg = DaemonConfig(
+            links=["udpin:127.0.0.1:0"],
+            launch=True,
+            api_port=None,
+            state_dir=Path(state),
+            wait_vehicles_s=30.0,
+            time_scale=speedup,
+            planner="thread",  # replans: this process is already a sweep worker
+            exit_when_done=True,
+            plan=plan,
+            fresh=True,
+        )
+        orch = Orchestrator(mission, cfg)
+        await orch.start()
+        o = mission.origin
+        sim = Simulation(
+            SimConfig(
+                origin_lat_deg=o.lat_deg,
+                origin_lon_deg=o.lon_deg,
+                origin_alt_m=o.alt_m,
+                vehicles=[
+                    SimVehicleSpec(
+                        sysid=v.sysid,
+                        start_enu_m=tuple(float(x) for x in v.start_m),
+                        name=v.name,
+                        speed_max_mps=v.speed_max_mps,
+                        turn_radius_m=v.turn_radius_m,
+                        climb_rate_mps=v.climb_rate_mps,
+                        descent_rate_mps=v.descent_rate_mps,
+                    )
+                    for v in mission.vehicles
+                ],
+                gcs_port=orch.gcs_port or 0,
+                speedup=speedup,
+                loss=loss,
+                seed=seed,
+            )
+        )
+        await sim.start()
+        serving = asyncio.create_task(orch.serve())
+        try:
+            done, _ = await asyncio.wait({serving}, timeout=timeout_s)
+            if not done:
+                orch.stop()
+            report = await serving
+        finally:
+            if not serving.done():
+                orch.stop()
+                await serving
+            await sim.stop()
+    arrivals = [v["arrival_time_s"] for v in report["vehicles"] if v["arrived"]]
+    spread = max(arrivals) - min(arrivals) if arrivals else math.nan
+    return Flown(
+        len(arrivals), float(spread), flown_safety(orch.mission, orch.trajectories), not done
+    )
+
+
+def fly(
+    mission: Mission,
+    plan: Plan,
+    *,
+    speedup: float,
+    loss: float,
+    seed: int,
+    timeout_s: float,
+) -> Flown:
+    """Fly ``plan`` (see the module docstring); ``seed`` seeds the simulated link loss."""
+    return asyncio.run(_fly(mission, plan, speedup, loss, seed, timeout_s))
