@@ -1,23 +1,19 @@
-"""The benchmark suite: ECM-PIO against its baselines and against the reference optimum.
+"""The paper benchmarks: the sweep files run through the sweep engine, plus OMPL and pop-ups.
 
     python bench/paper.py                      # full run (see RESULTS.md for the exact command)
-    python bench/paper.py --quick              # < 2 minutes: small world, 3 seeds, short budgets
+    python bench/paper.py --quick              # a few minutes: small world, 3 seeds
     python bench/paper.py --only reference,optimisers --scenarios small,city-base --seeds 20
-    python bench/paper.py --out DIR            # plots and per-suite Markdown (default bench/out/)
+    python bench/paper.py --out DIR            # per-suite Markdown and the sweeps' tables
 
-Sub-benchmarks (``--only``):
+The ``reference``, ``optimisers`` and ``team`` suites are ``sweeps/paper.yaml`` and
+``sweeps/paper-team.yaml`` run by ``gcs-planner sweep`` (one code path: the same cells, tables,
+Wilcoxon tests and bounds ratios, resumable, on Ray local by default, ``--ray ADDRESS`` for a
+cluster, ``--jobs 1`` in this process); this script only narrows them (``--seeds``,
+``--scenarios``, ``--methods``, ``--quick``) into ``OUT/sweep-*.yaml`` and runs them into
+``OUT/sweep-*/`` (see ``summary.md`` there). Two suites are not sweep cells (yet) and run here:
 
-- ``reference``: the certified bracket [lower, upper] on each benchmarked vehicle's shortest
-  flyable path (``planning.reference``), cached in ``OUT/reference.json``.
-- ``optimisers``: per scenario and method over seeds, each vehicle planned alone by
-  ``planner.plan_vehicle`` with the method as optimiser at ECM-PIO's evaluation budget
-  (``baselines.py``): feasibility, best / mean / std / worst cost, flown length and its ratio to
-  both bounds, minimum clearance, maximum curvature x R_min of the smoothed path, evaluations,
-  wall time; Wilcoxon signed-rank test of ECM-PIO against each baseline on the paired runs; plots
-  of cost against evaluations and of length / upper bound.
-- ``team``: the whole cooperative plan (``planner.plan``) of the paper's three UAVs with ECM-PIO
-  and classic PIO over seeds: lengths, their spread, arrival time, speeds, separation (Table 3).
-- ``ompl``: OMPL's RRT*, Informed RRT*, BIT* on the same worlds for a wall-clock budget.
+- ``ompl``: OMPL's RRT*, Informed RRT*, BIT* on the same worlds for a wall-clock budget (not
+  deterministic: a time budget), against the optimisers sweep's ECM-PIO rows and bounds.
 - ``popup``: the mission's pop-up no-fly zone while the team flies: ``emergency.replan``.
 
 Every table is printed as Markdown and written to ``OUT/<suite>.md``.
@@ -26,18 +22,19 @@ Every table is printed as Markdown and written to ``OUT/<suite>.md``.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
-import math
+import multiprocessing
 import os
 import platform
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import asdict, dataclass, is_dataclass
-from dataclasses import replace as dc_replace
+from dataclasses import asdict, is_dataclass
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
@@ -46,18 +43,13 @@ import scenarios as sc  # noqa: E402
 
 from gcs_planner.console import HelpFormatter, TaskProgress  # noqa: E402
 from gcs_planner.planning.config import PlannerConfig  # noqa: E402
-from gcs_planner.planning.planner import geometry_for, is_acceptable  # noqa: E402
-from gcs_planner.planning.reference import reference_bounds  # noqa: E402
-from gcs_planner.sweep.summary import table, wilcoxon_row  # noqa: E402
+from gcs_planner.sweep.summary import table  # noqa: E402
 from gcs_planner.world.query import PrismSet  # noqa: E402
 
 SUITES = ("reference", "optimisers", "team", "ompl", "popup")
-PAPER_TABLE3 = {"ecm-pio": (8.39, 8.27, 8.32), "other (EPIO)": (8.40, 8.15, 8.11)}
+SWEEPS = Path(__file__).resolve().parents[1] / "sweeps"
 
-# ---- per-process caches (workers rebuild them once per scenario) -----------------------------
 _SCN: dict[str, sc.Scenario] = {}
-_GEO: dict[str, object] = {}
-_SOLID: dict[str, PrismSet] = {}
 
 
 def _scn(name: str) -> sc.Scenario:
@@ -66,420 +58,89 @@ def _scn(name: str) -> sc.Scenario:
     return _SCN[name]
 
 
-def _geo(name: str) -> object:
-    if name not in _GEO:
-        s = _scn(name)
-        _GEO[name] = geometry_for(s.mission, PlannerConfig(settings=s.mission.planner))
-    return _GEO[name]
+# ---- the sweep suites ----------------------------------------------------------------------------
 
 
-def _solid(name: str) -> PrismSet:
-    if name not in _SOLID:
-        _SOLID[name] = PrismSet.from_buildings(_scn(name).mission.world.buildings)
-    return _SOLID[name]
+def _scenario_name(s: dict) -> str:
+    return str(s.get("name") or Path(str(s["mission"])).stem)
 
 
-# ---- reference ---------------------------------------------------------------------------------
+def narrowed_sweep(
+    src: Path,
+    out: Path,
+    *,
+    seeds: int,
+    scenarios: list[str] | None = None,
+    methods: list[str] | None = None,
+    levels: int | None = None,
+    team_mission: str | None = None,
+) -> Path:
+    """``src`` with fewer seeds / scenarios / methods, written to ``out/sweep-NAME.yaml``
+    (``methods_from`` made absolute, so the copy finds bench/baselines.py)."""
+    doc = yaml.safe_load(src.read_text())
+    first = doc["seeds"]["first"] if isinstance(doc["seeds"], dict) else doc["seeds"][0]
+    doc["seeds"] = {"first": first, "count": seeds}
+    if scenarios is not None:
+        known = {_scenario_name(s): s for s in doc["scenarios"]}
+        missing = [n for n in scenarios if n not in known]
+        if missing:
+            raise SystemExit(f"{src.name} has no scenario {missing[0]!r} (it has {list(known)})")
+        doc["scenarios"] = [known[n] for n in scenarios]
+    if team_mission is not None:
+        doc["scenarios"] = [{"mission": team_mission}]
+    if methods is not None:
+        doc["methods"] = [m for m in doc["methods"] if m.partition("+")[0] in methods]
+    if levels is not None and "reference" in doc:
+        doc["reference"] = {"levels": levels}
+    if "methods_from" in doc:
+        doc["methods_from"] = str((src.parent / doc["methods_from"]).resolve())
+    path = out / f"sweep-{doc['name']}.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
 
 
-def _reference_task(name: str, vi: int, levels: int) -> dict[str, object]:
-    m = _scn(name).mission
-    v = m.vehicles[vi]
-    s = m.planner
-    t = time.perf_counter()
-    r = reference_bounds(
-        m.world,
-        v.start_m,
-        v.goal_m,
-        safety_m=s.building_safety_m,
-        altitude_min_m=s.altitude_min_m,
-        altitude_max_m=min(s.altitude_max_m, float(m.world.bounds_max_m[2])),
-        no_fly_margin_m=s.no_fly_margin_m,
-        takeoff_altitude_m=v.takeoff_altitude_m,
-        wind_zones_hard=PlannerConfig().wind_inside_infeasible,
-        levels=levels,
-    )
-    return {
-        "key": f"{name}/{v.name}",
-        "straight_m": r.straight_m,
-        "lower_m": r.lower_m,
-        "upper_m": r.upper_m,
-        "gap": r.gap,
-        "exact": r.lower_exact,
-        "time_s": time.perf_counter() - t,
-        "levels": levels,
-    }
+def run_sweep(path: Path, out: Path, executor: list[str]) -> Path:
+    from gcs_planner.cli import main as cli
+
+    where = out / path.stem
+    rc = cli(["sweep", str(path), "--out", str(where), *executor])
+    if rc != 0:
+        raise SystemExit(f"gcs-planner sweep {path} failed (exit {rc})")
+    return where
 
 
-def references(names: list[str], out: Path, pool: ProcessPoolExecutor, levels: int) -> dict:
-    path = out / "reference.json"
-    cache = json.loads(path.read_text()) if path.exists() else {}
-    todo = []
-    for n in names:
-        m = _scn(n).mission
-        for vi in _scn(n).vehicles:
-            if f"{n}/{m.vehicles[vi].name}" not in cache:
-                todo.append((n, vi))
-    futs = [pool.submit(_reference_task, n, vi, levels) for n, vi in todo]
-    bar = TaskProgress("reference bounds", len(futs), unit="vehicle", interval_s=30.0)
-    for f in as_completed(futs):
-        r = f.result()
-        cache[str(r["key"])] = r
-        path.write_text(json.dumps(cache, indent=1))
-        bar.advance(1, str(r["key"]))
-    bar.close()
-    return cache
+def _typed(path: Path) -> list[dict]:
+    def conv(v: str) -> object:
+        if v in ("True", "False"):
+            return v == "True"
+        try:
+            return float(v)
+        except ValueError:
+            return v
+
+    if not path.exists():
+        return []
+    with path.open() as fh:
+        return [{k: conv(v) for k, v in r.items()} for r in csv.DictReader(fh)]
 
 
-def reference_md(names: list[str], refs: dict) -> str:
-    rows = []
-    for n in names:
-        m = _scn(n).mission
-        for vi in _scn(n).vehicles:
-            r = refs[f"{n}/{m.vehicles[vi].name}"]
-            rows.append(
-                (
-                    n,
-                    m.vehicles[vi].name,
-                    f"{r['straight_m']:.0f}",
-                    f"{r['lower_m']:.1f}",
-                    f"{r['upper_m']:.1f}",
-                    f"{100 * r['gap']:.2f}",
-                    "yes" if r["exact"] else "no",
-                    f"{r['time_s']:.1f}",
-                )
-            )
-    head = ("scenario", "vehicle", "straight m", "lower m", "upper m", "gap %", "lower exact", "s")
-    return "### Reference optimum (certified bracket on the shortest flyable path)\n\n" + table(
-        rows, head
-    )
-
-
-# ---- optimisers --------------------------------------------------------------------------------
-
-
-@dataclass
-class Run:
-    scenario: str
-    method: str
-    vehicle: str
-    seed: int
-    cost: float
-    feasible: bool
-    length_m: float
-    clearance_m: float
-    curvature: float  # max curvature x R_min of the smoothed path (<= 1: within the turn limit)
-    evaluations: int
-    wall_s: float
-    hist: list[float]
-    hist_e: list[float]
-
-
-def _max_curvature(p: np.ndarray) -> float:
-    """Largest horizontal Menger curvature (1/m) of a sampled path (vertical columns dropped)."""
-    xy = p[:, :2]
-    keep = np.r_[True, np.hypot(*np.diff(xy, axis=0).T) > 1e-3]
-    xy = xy[keep]
-    if len(xy) < 3:
-        return 0.0
-    a, b, c = xy[:-2], xy[1:-1], xy[2:]
-    ab, bc, ac = b - a, c - b, c - a
-    cross = np.abs(ab[:, 0] * bc[:, 1] - ab[:, 1] * bc[:, 0])
-    den = np.linalg.norm(ab, axis=1) * np.linalg.norm(bc, axis=1) * np.linalg.norm(ac, axis=1)
-    return float(np.max(2 * cross / np.maximum(den, 1e-12)))
-
-
-def _opt_task(name: str, method: str, vi: int, seed: int) -> Run:
-    s = _scn(name)
-    m = s.mission
-    v = m.vehicles[vi]
-    cfg = PlannerConfig(settings=m.planner)
-    t = time.perf_counter()
-    res = bl.plan_with(method, v, _geo(name), cfg, np.random.default_rng(seed))
-    wall = time.perf_counter() - t
-    w = res.waypoints_m
-    clear = float(_solid(name).segment_clearance(w[:-1], w[1:], 1e3).min())
-    return Run(
-        name,
-        method,
-        v.name,
-        seed,
-        float(res.cost),
-        bool(res.feasible and is_acceptable(res, cfg)),
-        float(res.length_m),
-        clear,
-        _max_curvature(res.smoothed_m) * v.turn_radius_m,
-        int(res.evaluations),
-        wall,
-        [float(x) for x in res.convergence],
-        [float(x) for x in res.convergence_evaluations],
-    )
-
-
-def optimisers_md(
-    names: list[str], methods: list[str], runs: list[Run], refs: dict, out: Path
-) -> str:
-    parts = [
-        "### Optimisers at equal evaluation budgets\n\n"
-        + bl.with_budget_note(PlannerConfig(settings=_scn(names[0]).mission.planner))
-        + ". Costs: eq. 12 plus penalties (lower is better); lengths: flown legs of feasible "
-        "plans; length / bound: mean over feasible runs of the flown length over the vehicle's "
-        "reference bound; clearance: smallest 3D distance of the flown legs to a building over the "
-        "feasible runs (the planner's flown legs keep the safety distance exactly: flown_tolerance_m "
-        "= 0); "
-        "curvature: largest horizontal curvature of the smoothed path times R_min over all runs "
-        "(> 1 means tighter than the turn radius: in the route frame the planner does not check "
-        "the spline's curvature, the autopilot turns at the route's corner waypoints)."
+def sweep_rows(where: Path) -> tuple[dict, list[dict]]:
+    """(reference bounds by "scenario/vehicle", the result rows with each cell's wall time)."""
+    refs = {f"{r['scenario']}/{r['vehicle']}": r for r in _typed(where / "reference.csv")}
+    wall = {r["cell"]: r["wall_s"] for r in _typed(where / "timings.csv")}
+    rows = [
+        {**r, "wall_s": wall.get(r["cell"], float("nan"))} for r in _typed(where / "results.csv")
     ]
-    rows, tests = [], []
-    for n in names:
-        for meth in methods:
-            rs = [r for r in runs if r.scenario == n and r.method == meth]
-            if not rs:
-                continue
-            c = np.array([r.cost for r in rs])
-            ok = [r for r in rs if r.feasible]
-            lengths = np.array([r.length_m for r in ok])
-            up = np.array([r.length_m / refs[f"{n}/{r.vehicle}"]["upper_m"] for r in ok])
-            lo = np.array([r.length_m / refs[f"{n}/{r.vehicle}"]["lower_m"] for r in ok])
-            rows.append(
-                (
-                    n,
-                    meth,
-                    f"{100 * len(ok) / len(rs):.0f} %",
-                    f"{c.min():.4f}",
-                    f"{c.mean():.4f}",
-                    f"{c.std():.4f}",
-                    f"{c.max():.4f}",
-                    f"{lengths.mean():.0f}" if ok else "-",
-                    f"{up.mean():.4f}" if ok else "-",
-                    f"{lo.mean():.4f}" if ok else "-",
-                    f"{lo.min():.4f}" if ok else "-",
-                    f"{min(r.clearance_m for r in ok):.2f}" if ok else "-",
-                    f"{max(r.curvature for r in rs):.2f}",
-                    f"{np.mean([r.evaluations for r in rs]):.0f}",
-                    f"{np.mean([r.wall_s for r in rs]):.2f}",
-                    len(rs),
-                )
-            )
-        base = {
-            (r.vehicle, r.seed): r.cost for r in runs if r.scenario == n and r.method == "ecm-pio"
-        }
-        for meth in methods:
-            if meth == "ecm-pio":
-                continue
-            pairs = [
-                (base[(r.vehicle, r.seed)], r.cost)
-                for r in runs
-                if r.scenario == n and r.method == meth and (r.vehicle, r.seed) in base
-            ]
-            if len(pairs) < 2:
-                continue
-            a, b = np.array(pairs).T
-            tests.append((n, meth, *wilcoxon_row(a, b, "ECM-PIO better", "baseline better")))
-    head = (
-        "scenario",
-        "method",
-        "feasible",
-        "best",
-        "mean",
-        "std",
-        "worst",
-        "length m",
-        "len/upper",
-        "len/lower",
-        "min clear m",
-        "max curv x Rmin",
-        "evals",
-        "wall s",
-        "runs",
-    )
-    parts.append(table(rows, head))
-    parts.append(
-        "Wilcoxon signed-rank test, ECM-PIO against each baseline on the paired runs (same "
-        "vehicle, same seed); d = cost(ECM-PIO) - cost(baseline):\n\n"
-        + table(
-            tests, ("scenario", "baseline", "pairs", "ECM-PIO lower", "median d", "p", "verdict")
-        )
-    )
-    _plot_convergence(names, methods, runs, out)
-    _plot_ratio(names, methods, runs, refs, out)
-    parts.append(f"Plots: `{out}/convergence_<scenario>.png`, `{out}/length_ratio.png`.")
-    return "\n\n".join(parts)
+    return refs, rows
 
 
-def _plot_convergence(names: list[str], methods: list[str], runs: list[Run], out: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    for n in names:
-        fig, ax = plt.subplots(figsize=(7, 4.5))
-        finals = []
-        for meth in methods:
-            rs = [r for r in runs if r.scenario == n and r.method == meth and r.hist]
-            if not rs:
-                continue
-            top = max(r.hist_e[-1] for r in rs)
-            grid = np.linspace(0, top, 300)
-            curves = []
-            for r in rs:
-                e, h = np.array(r.hist_e), np.array(r.hist)
-                idx = np.clip(np.searchsorted(e, grid, side="right") - 1, 0, len(h) - 1)
-                curves.append(h[idx])
-            med = np.median(np.array(curves), axis=0)
-            finals.append(float(med[-1]))
-            ax.plot(grid, med, label=meth)
-        if finals:
-            # infeasible starts (penalty costs) go off the top: the feasible end is what differs
-            span = max(finals) - min(finals)
-            ax.set_ylim(min(finals) - 0.5 * span - 1e-3, max(finals) + 3 * span + 1e-3)
-        ax.set_xlabel("cost evaluations")
-        ax.set_ylabel("best cost so far (median over runs)")
-        ax.set_title(f"{n}: best cost against evaluations (same budget)")
-        ax.legend()
-        fig.tight_layout()
-        fig.savefig(out / f"convergence_{n}.png", dpi=110)
-        plt.close(fig)
+def _section(where: Path, title: str) -> str:
+    """The sweep's summary.md under a suite heading (its own heading dropped)."""
+    md = (where / "summary.md").read_text().split("\n", 1)[1].strip()
+    return f"### {title} (`gcs-planner sweep`, {where})\n\n{md}"
 
 
-def _plot_ratio(names, methods, runs, refs, out: Path) -> None:  # type: ignore[no-untyped-def]
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(names), figsize=(3.2 * len(names), 4), squeeze=False)
-    for ax, n in zip(axes[0], names, strict=True):
-        data = []
-        for meth in methods:
-            data.append(
-                [
-                    r.length_m / refs[f"{n}/{r.vehicle}"]["upper_m"]
-                    for r in runs
-                    if r.scenario == n and r.method == meth and r.feasible
-                ]
-                or [np.nan]
-            )
-        ax.boxplot(data, tick_labels=methods)
-        ax.axhline(1.0, color="k", lw=0.8)
-        ax.set_title(n)
-        ax.tick_params(axis="x", rotation=60)
-    axes[0][0].set_ylabel("flown length / upper reference bound")
-    fig.tight_layout()
-    fig.savefig(out / "length_ratio.png", dpi=110)
-    plt.close(fig)
-
-
-# ---- team (Table 3) ----------------------------------------------------------------------------
-
-
-def _team_task(name: str, method: str, seed: int) -> dict[str, object]:
-    from gcs_planner.planning.planner import plan
-
-    m = _scn(name).mission
-    base, _, pick = method.partition("+")  # "ecm-pio+shortest": separation_pick = "shortest"
-    cfg = bl.config_for(base, PlannerConfig(settings=m.planner))
-    if pick:
-        cfg = dc_replace(cfg, separation_pick=pick)
-    t = time.perf_counter()
-    p = plan(m, np.random.default_rng(seed), config=cfg)
-    wall = time.perf_counter() - t
-    lengths = [vp.length_m for vp in p.vehicles]
-    speeds_ok = all(
-        v.speed_min_mps - 1e-6 <= vp.cruise_speed_mps <= v.speed_max_mps + 1e-6
-        for v, vp in zip(m.vehicles, p.vehicles, strict=True)
-    )
-    arrivals = [vp.length_m / vp.cruise_speed_mps for vp in p.vehicles]
-    return {
-        "method": method,
-        "seed": seed,
-        "lengths": lengths,
-        "feasible": all(vp.feasible for vp in p.vehicles),
-        "arrival_s": p.arrival_time_s,
-        "arrival_spread_s": max(arrivals) - min(arrivals),
-        "speeds_ok": speeds_ok,
-        "min_sep_m": p.min_separation_m,
-        "min_4d_m": p.min_approach_4d_m,
-        "wall_s": wall,
-    }
-
-
-def team_md(name: str, rows_in: list[dict], refs: dict) -> str:
-    m = _scn(name).mission
-    rows = []
-    for meth in sorted({r["method"] for r in rows_in}, key=lambda x: x != "ecm-pio"):
-        rs = [r for r in rows_in if r["method"] == meth]
-        L = np.array([r["lengths"] for r in rs]) / 1000.0
-        spread = L.max(axis=1) - L.min(axis=1)
-        rows.append(
-            (
-                meth,
-                len(rs),
-                f"{100 * np.mean([r['feasible'] for r in rs]):.0f} %",
-                " / ".join(f"{x:.2f}" for x in L.mean(axis=0)),
-                f"{spread.mean():.3f} (std {spread.std():.3f})",
-                f"{np.mean([r['arrival_s'] for r in rs]):.0f}",
-                f"{max(r['arrival_spread_s'] for r in rs):.2g}",
-                "yes" if all(r["speeds_ok"] for r in rs) else "NO",
-                f"{min(r['min_sep_m'] for r in rs):.1f}",
-                f"{min(r['min_4d_m'] for r in rs):.1f}",
-                f"{np.mean([r['wall_s'] for r in rs]):.1f}",
-            )
-        )
-    for label, vals in PAPER_TABLE3.items():
-        rows.append(
-            (
-                f"paper: {label}",
-                "-",
-                "-",
-                " / ".join(f"{x:.2f}" for x in vals),
-                f"{max(vals) - min(vals):.3f}",
-                "-",
-                "-",
-                "-",
-                "-",
-                "-",
-                "-",
-            )
-        )
-    up = [refs.get(f"{name}/{v.name}", {}).get("upper_m", math.nan) / 1000 for v in m.vehicles]
-    lo = [refs.get(f"{name}/{v.name}", {}).get("lower_m", math.nan) / 1000 for v in m.vehicles]
-    rows.append(
-        (
-            "reference lower / upper",
-            "-",
-            "-",
-            " / ".join(f"{a:.2f}-{b:.2f}" for a, b in zip(lo, up, strict=True)),
-            "-",
-            "-",
-            "-",
-            "-",
-            "-",
-            "-",
-            "-",
-        )
-    )
-    head = (
-        "method",
-        "seeds",
-        "feasible",
-        "mean lengths km (UAV1/2/3)",
-        "length spread km",
-        "arrival s",
-        "max arrival spread s",
-        "speeds in limits",
-        "min sep m",
-        "min 4D m",
-        "wall s",
-    )
-    return f"### Three-vehicle cooperative plan of {name} (cf. the paper's Table 3)\n\n" + table(
-        rows, head
-    )
-
-
-# ---- OMPL --------------------------------------------------------------------------------------
+# ---- OMPL ----------------------------------------------------------------------------------------
 
 
 def _ompl_task(name: str, planner: str, vi: int, seed: int, time_s: float) -> dict[str, object]:
@@ -491,7 +152,7 @@ def _ompl_task(name: str, planner: str, vi: int, seed: int, time_s: float) -> di
     return d
 
 
-def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[Run]) -> str:
+def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[dict]) -> str:
     rows = []
     for n in names:
         for p in sorted({r["planner"] for r in runs if r["scenario"] == n}):
@@ -515,10 +176,13 @@ def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[Run])
         eco = [
             r
             for r in opt_runs
-            if r.scenario == n and r.method == "ecm-pio" and r.feasible and r.vehicle in veh
+            if r["scenario"] == n
+            and r["method"] == "ecm-pio"
+            and r["feasible"]
+            and r["vehicle"] in veh
         ]
         if eco:
-            ratio = [r.length_m / refs[f"{n}/{r.vehicle}"]["upper_m"] for r in eco]
+            ratio = [r["length_m"] / refs[f"{n}/{r['vehicle']}"]["upper_m"] for r in eco]
             rows.append(
                 (
                     n,
@@ -526,10 +190,10 @@ def ompl_md(names: list[str], runs: list[dict], refs: dict, opt_runs: list[Run])
                     "-",
                     len(eco),
                     "-",
-                    f"{np.mean([r.length_m for r in eco]):.0f}",
+                    f"{np.mean([r['length_m'] for r in eco]):.0f}",
                     f"{np.mean(ratio):.4f}",
-                    f"{min(r.clearance_m for r in eco):.2f}",
-                    f"{np.mean([r.wall_s for r in eco]):.1f}",
+                    f"{min(r['min_clearance_m'] for r in eco):.2f}",
+                    f"{np.mean([r['wall_s'] for r in eco]):.1f}",
                 )
             )
     head = (
@@ -575,7 +239,9 @@ def _popup_task(name: str, method: str, seed: int, where: str = "event") -> dict
     try:
         rr = replan(m, p0, states, zone, rng, config=cfg)
     except InfeasibleMissionError as exc:
-        return {
+        return {  # a failed replan is a row of the table (it used to be dropped: no scenario)
+            "scenario": name,
+            "where": where,
             "method": method,
             "seed": seed,
             "ok": False,
@@ -691,7 +357,7 @@ def machine() -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
-    ap.add_argument("--quick", action="store_true", help="smoke run, under two minutes")
+    ap.add_argument("--quick", action="store_true", help="smoke run, a few minutes")
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--only", default=",".join(SUITES), help=f"comma-separated of {SUITES}")
     ap.add_argument(
@@ -705,7 +371,13 @@ def main() -> None:
     ap.add_argument("--ompl-time", type=float, default=10.0)
     ap.add_argument("--ompl-scenarios", default="paper-uav1,city-base,small")
     ap.add_argument("--levels", type=int, default=4, help="reference altitude levels")
-    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument(
+        "--jobs",
+        type=int,
+        default=os.cpu_count() or 1,
+        help="OMPL / pop-up processes; 1: the sweeps in this process too (--workers 1)",
+    )
+    ap.add_argument("--ray", default=None, help="the sweeps on this Ray cluster (default local)")
     ap.add_argument(
         "--report-only", action="store_true", help="tables from the cached results, run nothing"
     )
@@ -725,53 +397,47 @@ def main() -> None:
     if bl.ompl_available() is not None and "ompl" in only:
         print(f"OMPL unavailable: {bl.ompl_available()}", flush=True)
         only.remove("ompl")
+    executor = ["--workers", "1"] if args.jobs == 1 else (["--ray", args.ray] if args.ray else [])
+    if args.report_only:
+        executor.append("--dry-run")
     t0 = time.perf_counter()
     print(
         f"machine: {machine()}\ncommand: python bench/paper.py {' '.join(sys.argv[1:])}\n",
         flush=True,
     )
     sections = []
-    with ProcessPoolExecutor(max_workers=max(args.jobs, 1)) as pool:
-        ref_names = sorted(
-            set(names)
-            | ({"paper"} if "team" in only and not args.quick else set())
-            | (set(args.ompl_scenarios.split(",")) if "ompl" in only else set())
+    refs: dict = {}
+    opt_rows: list[dict] = []
+    if {"reference", "optimisers", "ompl"} & set(only):
+        onames = [s for s in args.ompl_scenarios.split(",") if s] if "ompl" in only else []
+        scen = list(dict.fromkeys(names + onames))
+        path = narrowed_sweep(
+            SWEEPS / "paper.yaml",
+            out,
+            seeds=args.seeds if "optimisers" in only else 1,
+            scenarios=scen,
+            methods=methods if "optimisers" in only else ["ecm-pio"],
+            levels=args.levels,
         )
-        refs = (
-            references(ref_names, out, pool, args.levels)
-            if {"reference", "optimisers", "ompl", "team"} & set(only)
-            else {}
+        where = run_sweep(path, out, executor)
+        refs, opt_rows = sweep_rows(where)
+        if {"reference", "optimisers"} & set(only) and (where / "summary.md").exists():
+            sections.append(("optimisers", _section(where, "Reference bounds and optimisers")))
+            print(sections[-1][1] + "\n", flush=True)
+    if "team" in only:
+        path = narrowed_sweep(
+            SWEEPS / "paper-team.yaml",
+            out,
+            seeds=args.team_seeds,
+            team_mission="small" if args.quick else None,
         )
-        if "reference" in only:
-            sections.append(("reference", reference_md(ref_names, refs)))
+        where = run_sweep(path, out, executor)
+        if (where / "summary.md").exists():
+            sections.append(("team", _section(where, "The whole team")))
             print(sections[-1][1] + "\n", flush=True)
-        runs: list[Run] = []
-        if "optimisers" in only or "ompl" in only:
-            # seeds outermost: a partial run still has every method on the same seeds
-            tasks = [
-                (n, meth, vi, 1000 + k)
-                for n in names
-                for k in range(args.seeds)
-                for meth in methods
-                for vi in _scn(n).vehicles
-            ]
-            todo = tasks if "optimisers" in only else []
-            got = _run_cached(pool, _opt_task, todo, out / "runs.jsonl", args.report_only)
-            runs = [Run(**d) for d in got]
-        if "optimisers" in only:
-            sections.append(("optimisers", optimisers_md(names, methods, runs, refs, out)))
-            print(sections[-1][1] + "\n", flush=True)
-        if "team" in only:
-            team_name = "small" if args.quick else "paper"
-            tasks = [
-                (team_name, meth, 1 + k)
-                for k in range(args.team_seeds)
-                for meth in ("ecm-pio", "pio", "ecm-pio+shortest")
-            ]
-            team_rows = _run_cached(pool, _team_task, tasks, out / "team.jsonl", args.report_only)
-            if team_rows:
-                sections.append(("team", team_md(team_name, team_rows, refs)))
-                print(sections[-1][1] + "\n", flush=True)
+    # spawned, not forked: this process may hold a Ray driver's threads by now
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=max(args.jobs, 1), mp_context=ctx) as pool:
         if "ompl" in only:
             onames = [s for s in args.ompl_scenarios.split(",") if s]
             tasks = [
@@ -782,7 +448,7 @@ def main() -> None:
             ]
             orows = _run_cached(pool, _ompl_task, tasks, out / "ompl.jsonl", args.report_only)
             if orows:
-                sections.append(("ompl", ompl_md(onames, orows, refs, runs)))
+                sections.append(("ompl", ompl_md(onames, orows, refs, opt_rows)))
                 print(sections[-1][1] + "\n", flush=True)
         if "popup" in only:
             pnames = ["small"] if args.quick else ["small", "paper"]

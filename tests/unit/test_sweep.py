@@ -174,28 +174,31 @@ def test_shipped_sweep_files_load(name: str) -> None:
     assert s.cells and len({c.key for c in s.cells}) == len(s.cells)
 
 
-def test_paper_sweep_cell_is_bench_paper_run() -> None:
-    """sweeps/paper.yaml reproduces bench/paper.py's optimisers suite cell for cell."""
+def test_bench_paper_runs_the_paper_sweep_files_cells(tmp_path: Path) -> None:
+    """bench/paper.py is a wrapper: its narrowed sweeps hold cells of sweeps/paper.yaml and
+    sweeps/paper-team.yaml (same keys, so the same rows), nothing of its own."""
     sys.path.insert(0, str(REPO / "bench"))
     import paper
 
-    from gcs_planner.sweep.cells import execute
-
-    sweep = load_sweep(REPO / "sweeps" / "paper.yaml")
-    cell = next(
-        c
-        for c in sweep.cells
-        if (c.scenario, c.method, c.vehicle, c.seed) == ("small", "random", 2, 1001)
+    full = {c.key for c in load_sweep(REPO / "sweeps" / "paper.yaml").cells}
+    path = paper.narrowed_sweep(
+        REPO / "sweeps" / "paper.yaml",
+        tmp_path,
+        seeds=2,
+        scenarios=["small", "city-base"],
+        methods=["ecm-pio", "pio"],
     )
-    want = paper._opt_task("small", "random", 2, 1001)
-    got = execute(cell).row
-    assert got is not None
-    assert (got["cost"], got["length_m"], got["feasible"], got["evaluations"]) == (
-        want.cost,
-        want.length_m,
-        want.feasible,
-        want.evaluations,
-    )
+    narrow = load_sweep(path)
+    assert len(narrow.cells) == (3 + 1) * 2 * 2  # (small's 3 + city-base's 1 vehicle) x 2 x 2
+    assert {c.key for c in narrow.cells} <= full
+    team = load_sweep(paper.narrowed_sweep(REPO / "sweeps" / "paper-team.yaml", tmp_path, seeds=3))
+    assert {c.key for c in team.cells} <= {
+        c.key for c in load_sweep(REPO / "sweeps" / "paper-team.yaml").cells
+    }
+    with pytest.raises(SystemExit, match="no scenario 'nowhere'"):
+        paper.narrowed_sweep(
+            REPO / "sweeps" / "paper.yaml", tmp_path, seeds=1, scenarios=["nowhere"]
+        )
 
 
 CRASHING_METHODS = BROKEN_METHODS.replace(
