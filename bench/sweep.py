@@ -3,6 +3,7 @@
     python bench/sweep.py                 # both parts
     python bench/sweep.py --part sweep    # 200 cells: throughput, overhead per cell, identity
     python bench/sweep.py --part fleet    # 50 vehicles, 5 km city: one process vs Ray local
+    python bench/sweep.py --part rounds   # separation rounds as parallel tasks: 8 crossing pairs
 
 ``sweep``: the sweep below (small.yaml, two vehicles, 50 seeds, ECM-PIO and PIO at a short budget)
 through ``gcs-planner sweep`` three times, ``--workers 1``, ``--ray local`` and a plain process pool
@@ -14,6 +15,11 @@ reports wall time, throughput, the mean cell time inside the worker, the overhea
 city, 6233 buildings) planned by ``planner.plan`` in this process and with ``cluster.RayMap``
 (initial plans as Ray tasks, geometry ``ray.put`` once); checks the plans are identical and
 projects the time on N nodes of c cores from the measured per-task times (model printed).
+
+``rounds``: the separation rounds as parallel tasks (``separation_batch``): 8 pairs of vehicles
+whose straight paths cross (``crossing_pairs``), planned with a timed builtin ``map`` in this
+process and with ``cluster.RayMap``; prints the rounds' time, the replans per round and whether
+the plans are identical.
 """
 
 from __future__ import annotations
@@ -157,17 +163,102 @@ def part_fleet() -> None:
     ray.shutdown()
 
 
+def crossing_pairs(pairs: int):  # type: ignore[no-untyped-def]
+    """``pairs`` pairs of vehicles swapping corners of 300 m squares 600 m apart in an empty
+    world: each pair's straight paths cross, so every pair conflicts and no two pairs do."""
+    from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
+    from gcs_planner.world.geodesy import Origin
+    from gcs_planner.world.model import World
+
+    vs = []
+    for k in range(pairs):
+        x0 = 600.0 * k
+        for j, (a, b) in enumerate((([x0, 0], [x0 + 300, 300]), ([x0 + 300, 0], [x0, 300]))):
+            i = 2 * k + j + 1
+            vs.append(
+                Vehicle(
+                    f"uav{i}",
+                    i,
+                    np.array([*a, 45.0]),
+                    np.array([*b, 45.0]),
+                    4.0,
+                    12.0,
+                    3000.0,
+                    10.0,
+                )
+            )
+    s = PlannerSettings(
+        pigeons=30,
+        iterations_geomagnetic=40,
+        iterations_landmark=20,
+        waypoints=5,
+        separation_m=20.0,
+        altitude_min_m=40.0,
+        altitude_max_m=90.0,
+        seed=1,
+    )
+    world = World((), np.array([-100.0, -100, 0]), np.array([600.0 * pairs + 100, 400, 100]))
+    return Mission("crossings", Origin(47.0, 8.0, 400.0), world, tuple(vs), s)
+
+
+def part_rounds(pairs: int = 8) -> None:
+    """Separation rounds as parallel tasks (``separation_batch``): one process vs Ray local."""
+    from gcs_planner.cluster import RayMap, connect
+    from gcs_planner.planning.config import PlannerConfig
+    from gcs_planner.planning.planner import plan
+
+    m = crossing_pairs(pairs)
+    cfg = PlannerConfig(settings=m.planner, separation_batch=True)
+    print(f"rounds: {pairs} crossing pairs ({2 * pairs} vehicles), separation_batch; {_load()}")
+    calls: list[tuple[int, float]] = []
+
+    def timed_map(fn, tasks):  # type: ignore[no-untyped-def]
+        t = time.perf_counter()
+        out = list(map(fn, tasks))
+        calls.append((len(out), time.perf_counter() - t))
+        return out
+
+    t = time.perf_counter()
+    p1 = plan(m, np.random.default_rng(1), config=cfg, map_fn=timed_map)
+    one_s = time.perf_counter() - t
+    rounds_one = sum(d for _, d in calls[1:])
+    print(
+        f"one process: {one_s:.1f} s, of it separation rounds {rounds_one:.1f} s "
+        f"(replans per round {[n for n, _ in calls[1:]]}); {_load()}",
+        flush=True,
+    )
+    ray = connect("local")
+    rm = RayMap("local")
+    t = time.perf_counter()
+    p2 = plan(m, np.random.default_rng(1), config=cfg, map_fn=rm)
+    ray_s = time.perf_counter() - t
+    same = all(
+        np.array_equal(a.waypoints_m, b.waypoints_m) and a.cruise_speed_mps == b.cruise_speed_mps
+        for a, b in zip(p1.vehicles, p2.vehicles, strict=True)
+    ) and (p1.notes == p2.notes)
+    print(
+        f"Ray local: {ray_s:.1f} s, of it separation rounds {sum(rm.calls_s[1:]):.1f} s "
+        f"(replans per round {rm.calls[1:]}); {rm.puts} geometry put; plans identical: {same}; "
+        f"{_load()}",
+        flush=True,
+    )
+    print(f"commit {_commit()}")
+    ray.shutdown()
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--part", choices=["sweep", "fleet", "all"], default="all")
+    ap.add_argument("--part", choices=["sweep", "fleet", "rounds", "all"], default="all")
     args = ap.parse_args()
     print(f"commit {_commit()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
     if args.part in ("sweep", "all"):
         part_sweep()
     if args.part in ("fleet", "all"):
         part_fleet()
+    if args.part in ("rounds", "all"):
+        part_rounds()
 
 
 if __name__ == "__main__":

@@ -130,6 +130,7 @@ class RayMap:
         self.fetch_s: list[float] = []  # ... and to get the shared values (0 once cached)
         self.call_s = 0.0  # the last call's wall seconds, puts included
         self.calls: list[int] = []  # tasks per call, in call order
+        self.calls_s: list[float] = []  # ... and each call's wall seconds
 
     def __call__(self, fn: Callable[[Any], Any], tasks: Iterable[Any]) -> list[Any]:
         t0 = time.perf_counter()
@@ -157,4 +158,5 @@ class RayMap:
         self.task_s = [g[2] for g in got]
         self.fetch_s = [g[1] for g in got]
         self.call_s = time.perf_counter() - t0
+        self.calls_s.append(self.call_s)
         return [g[0] for g in got]
