@@ -18,7 +18,8 @@ joined in a background thread (never on the event loop), a job waits for that co
 ``ray_connect_timeout_s`` after the start, and a job the cluster cannot run (unreachable, a worker
 or node lost, gcs-planner missing there) runs on the local worker instead, with a warning in the
 log. A planning error the job itself raises (an infeasible mission) is the job's result either way.
-The plan is the same wherever it runs: a job is a pure function of its arguments and seed.
+The initial plan's vehicles fan out over the cluster as nested tasks. The plan is the same
+wherever it runs: a job is a pure function of its arguments and seed.
 """
 
 from __future__ import annotations
@@ -95,6 +96,15 @@ def plan_job(mission: Mission, seed: int) -> Plan:
     return plan(mission, np.random.default_rng(seed))
 
 
+def plan_job_on_cluster(mission: Mission, seed: int) -> Plan:
+    """``plan_job`` as a Ray task: the vehicles' initial plans fan out as nested tasks
+    (``cluster.RayMap``, the geometry through the object store); the same plan."""
+    from gcs_planner.cluster import RayMap
+    from gcs_planner.planning.planner import plan
+
+    return plan(mission, np.random.default_rng(seed), map_fn=RayMap("auto"))
+
+
 def replan_job(
     mission: Mission, plan: Plan, states: list[Any], zone: NoFlyZone, seed: int, force: bool = False
 ) -> tuple[list[int], Any]:
@@ -137,9 +147,11 @@ class RayJobs:
         """The thread owning the Ray driver: it stays alive until ``close`` and shuts a local
         instance down itself (Ray's processes die with the *thread* that started them)."""
         try:
-            import ray
+            from gcs_planner.cluster import INSTALL_HINT, ClusterError, connect, ray_available
 
-            from gcs_planner.cluster import connect
+            if not ray_available():
+                raise ClusterError(INSTALL_HINT)
+            import ray
 
             was = ray.is_initialized()
             got = connect(self.address)
@@ -175,6 +187,7 @@ class RayJobs:
         ray = await self._cluster()
         from ray.exceptions import RayError, RayTaskError
 
+        fn = _ON_CLUSTER.get(fn, fn)
         remote = self._remotes.get(fn)
         if remote is None:
             remote = self._remotes[fn] = ray.remote(num_cpus=1, max_retries=1)(fn)
@@ -205,6 +218,9 @@ class RayJobs:
         self._closing.set()
         if self._thread is not None and self._ray.done():  # a connection still being tried
             self._thread.join(30.0)  # is left to the process exit (a daemon thread)
+
+
+_ON_CLUSTER = {plan_job: plan_job_on_cluster}  # what a job runs as on the cluster
 
 
 class PlannerPool:
