@@ -91,6 +91,13 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "cluster's ADDRESS; the world geometry is shared through the object store (needs the "
         "'scale' extra; the plan is the same)",
     )
+    p.add_argument(
+        "--separation-batch",
+        action="store_true",
+        help="each separation round replans one vehicle of every disjoint conflicting pair at "
+        "once, as parallel tasks (with --workers or --ray); the default replans the closest pair "
+        "per round (the paper)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
@@ -196,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
         deconfliction=args.deconfliction,
         separation_pick=args.separation_pick,
         ecm_pio_mutation=args.mutation,
+        separation_batch=args.separation_batch,
     )
     rng = np.random.default_rng(s.seed)
     try:

@@ -101,3 +101,25 @@ def test_without_the_switch_a_map_fn_leaves_the_rounds_as_they_were() -> None:
         mapped = plan(m, np.random.default_rng(1), map_fn=pool.map)
     assert_same(paper, mapped)
     assert not any("(batch)" in n for n in paper.notes)
+
+
+def test_plan_command_separation_batch_is_the_same_in_forked_workers(tmp_path) -> None:  # noqa: ANN001
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from sweep_files import MISSION
+
+    from gcs_planner.cli import main
+
+    (tmp_path / "tiny.yaml").write_text(MISSION)  # two vehicles whose diagonals cross
+    outs = {}
+    for w in ("1", "2"):
+        out = tmp_path / f"w{w}"
+        args = ["plan", str(tmp_path / "tiny.yaml"), "--separation-batch", "--workers", w]
+        assert main([*args, "--out", str(out), "--no-plot", "--quiet"]) == 0
+        outs[w] = {p.name: p.read_bytes() for p in sorted(out.glob("*.waypoints"))}
+        notes = json.loads((out / "report.json").read_text())["notes"]
+        assert any("separation round 1 (batch)" in n for n in notes), notes
+    assert outs["1"] and outs["1"] == outs["2"]
