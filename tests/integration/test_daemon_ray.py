@@ -3,7 +3,7 @@
 An address where a TCP port accepts connections but no Ray answers (the worst case: the connection
 attempt does not fail, it hangs) still flies ``vehicles-sim`` to arrival, planned by the local
 worker after the bounded wait, with the fallback in the log. With a local Ray instance the daemon's
-plan is the one the local worker makes. Without Ray installed the first test still holds (the
+plan is the one the local worker makes, and the replan around a pop-up zone runs there too. Without Ray installed the first test still holds (the
 import fails, the local worker plans); the second skips.
 """
 
@@ -16,15 +16,17 @@ import socket
 import subprocess
 import sys
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
 from daemon_rig import daemon_with_sim, tiny_mission_file
-from test_daemon_mission import SPEEDUP, sim_process
+from test_daemon_mission import SPEEDUP, sim_process, zone_on_path
 
 from gcs_planner.daemon.planner_pool import plan_job
 from gcs_planner.mission import load
+from gcs_planner.mission.model import ScheduledEvent
 
 
 @pytest.mark.timeout(120)
@@ -97,9 +99,12 @@ def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
     )
     mission = load(str(tiny_mission_file(tmp_path)))
     local = plan_job(mission, mission.planner.seed)
+    # a pop-up zone on vehicle 1's path: the in-flight replan is a cluster job too
+    zone = zone_on_path(local, 1, 0.55, 35.0)
+    m = replace(mission, events=(ScheduledEvent(35.0, "add_no_fly_zone", zone),))
 
     async def main() -> tuple[object, dict]:
-        async with daemon_with_sim(mission, tmp_path, speedup=SPEEDUP, daemon={"ray": "local"}) as (
+        async with daemon_with_sim(m, tmp_path, speedup=SPEEDUP, daemon={"ray": "local"}) as (
             orch,
             _sim,
             serving,
@@ -110,8 +115,11 @@ def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
     with caplog.at_level(logging.INFO, logger="gcs_planner.daemon.planner_pool"):
         orch, report = asyncio.run(main())
     pool = orch.pool  # type: ignore[attr-defined]
-    assert pool.ray.jobs_on_cluster == 1 and pool.ray.fallbacks == 0, caplog.text
+    assert pool.ray.jobs_on_cluster == 2 and pool.ray.fallbacks == 0, caplog.text
     assert "planning on Ray local" in caplog.text
     for a, b in zip(local.vehicles, orch.initial_plan.vehicles, strict=True):  # type: ignore[attr-defined]
         assert np.array_equal(a.waypoints_m, b.waypoints_m) and a.cost == b.cost
     assert all(v["arrived"] for v in report["vehicles"]), report
+    replans = [e for e in report["events"] if e["kind"] == "add_no_fly_zone"]
+    assert len(replans) == 1 and 1 in replans[0]["affected"], replans
+    assert not any(v["entered_no_fly_zone"] for v in report["vehicles"]), report
