@@ -127,3 +127,29 @@ def test_daemon_planner_jobs_run_on_ray_and_fall_back_when_a_task_fails(
     local = plan_job(m, 5)
     for a, b in zip(local.vehicles, got.vehicles, strict=True):  # type: ignore[attr-defined]
         assert np.array_equal(a.waypoints_m, b.waypoints_m) and a.cost == b.cost
+
+
+def test_flight_cells_fly_in_ray_workers_with_the_in_process_plans(tmp_path: Path) -> None:
+    import csv
+
+    flights = (
+        TEAM_SWEEP.replace("kind: team", "kind: flight")
+        .replace("methods: [ecm-pio, pio, ecm-pio+shortest]", "methods: [ecm-pio]")
+        .replace("seeds: [1, 2, 3]", "seeds: [2]")
+        + "flight: {speedup: 25, timeout_s: 120}\n"
+    )
+    sweep = write(tmp_path, flights)
+    out = tmp_path / "ray"
+    assert main(["sweep", str(sweep), "--out", str(out), "--ray", "local", "--quiet"]) == 0
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert len(rows) == 1 and all(r["flown_ok"] == "True" and r["arrived"] == "2" for r in rows)
+    # the planned columns are the team cells' plans: the same as in this process
+    from gcs_planner.sweep.cells import execute
+    from gcs_planner.sweep.spec import load_sweep
+
+    team = {c.seed: execute(c).row for c in load_sweep(sweep).cells}  # (flies again, here)
+    for r in rows:
+        here = team[int(r["seed"])]
+        assert here is not None
+        assert float(r["planned_arrival_s"]) == here["planned_arrival_s"]
+        assert float(r["planned_min_separation_m"]) == here["planned_min_separation_m"]
