@@ -90,7 +90,7 @@ def test_run_with_an_unreachable_cluster_flies_on_the_local_planner(
     assert vehicles and all(v["arrived"] for v in vehicles), vehicles
 
 
-@pytest.mark.timeout(150)
+@pytest.mark.timeout(300)
 def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
@@ -104,7 +104,9 @@ def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
     m = replace(mission, events=(ScheduledEvent(35.0, "add_no_fly_zone", zone),))
 
     async def main() -> tuple[object, dict]:
-        async with daemon_with_sim(m, tmp_path, speedup=SPEEDUP, daemon={"ray": "local"}) as (
+        async with daemon_with_sim(
+            m, tmp_path, speedup=SPEEDUP, daemon={"ray": "local", "ray_connect_timeout_s": 150.0}
+        ) as (
             orch,
             _sim,
             serving,
@@ -114,6 +116,8 @@ def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
 
     with caplog.at_level(logging.INFO, logger="gcs_planner.daemon.planner_pool"):
         orch, report = asyncio.run(main())
+    # (a local Ray instance took up to 26 s to start on this loaded 2-core machine: the
+    # connection wait is long here so that the test checks the cluster path, not the fallback)
     pool = orch.pool  # type: ignore[attr-defined]
     assert pool.ray.jobs_on_cluster == 2 and pool.ray.fallbacks == 0, caplog.text
     assert "planning on Ray local" in caplog.text
