@@ -139,7 +139,7 @@ class RayMap:
         futures = []
         for t in items:
             shared: dict[str, list[Any]] = {}
-            if dataclasses.is_dataclass(t):
+            if dataclasses.is_dataclass(t) and not isinstance(t, type):
                 names = {f.name for f in dataclasses.fields(t)}
                 for name in self.shared:
                     if name not in names:

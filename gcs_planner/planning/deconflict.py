@@ -541,6 +541,7 @@ class _ApartTask:
     config: PlannerConfig
     rng: np.random.Generator
     start_m: FloatArray
+    tubes: tuple[FloatArray, ...] | None = None  # 4d: the partner's legs it meets in time
 
 
 def _replan_apart_task(task: _ApartTask) -> tuple[tuple[SingleResult, str] | None, int]:
@@ -557,6 +558,7 @@ def _replan_apart_task(task: _ApartTask) -> tuple[tuple[SingleResult, str] | Non
         task.rng,
         None,
         task.start_m,
+        task.tubes,
     )
     return got, team.evaluations - before
 
@@ -580,7 +582,8 @@ def _separate_in_batches(
     for rnd in range(config.separation_rounds):
         if len(idx) < 2:
             break
-        d3, _, db, _ = separations(team, idx, co, config)
+        d3, _, db, times = separations(team, idx, co, config)
+        pos = {i: k for k, i in enumerate(idx)}
         metric = d3 if config.rule == "3d" else db
         if metric.min() >= sep:
             break
@@ -591,7 +594,15 @@ def _separate_in_batches(
             i, j = sorted((idx[int(a[o])], idx[int(b[o])]))
             if i in busy or j in busy:
                 continue
-            cands = [k for k in (i, j) if can[k] and (i, j, k) not in tried]
+            # under 3d one whose own fixed parts are near its partner's path cannot clear it
+            # by moving (as in the sequential rounds); under 4d its timing may
+            cands = [
+                k
+                for k in (i, j)
+                if can[k]
+                and (i, j, k) not in tried
+                and (config.rule == "4d" or not pinned_by(team, k, j if k == i else i, sep))
+            ]
             # not one pinned by its partner's path, then the preferred, then the worse fitness
             cands.sort(
                 key=lambda k: (
@@ -624,10 +635,25 @@ def _separate_in_batches(
                     )
                 )
             start = starts[worse] if starts is not None else v.start_m
-            others = tuple(  # as above: a path that pins it is not avoided by it
-                k for k in idx if k != worse and not pinned_by(team, worse, k, sep)
-            )
-            tasks.append(_ApartTask(team, worse, others, geometry, config, r, start))
+            tubes: tuple[FloatArray, ...] | None = None
+            if config.rule == "3d":
+                others = tuple(  # as above: a path that pins it is not avoided by it
+                    k for k in idx if k != worse and not pinned_by(team, worse, k, sep)
+                )
+            else:  # as above: the partner's legs that it meets within the buffer (plus margin)
+                partner = j if worse == i else i
+                others = (partner,)
+                tubes = tuple(
+                    conflict_legs(
+                        team.waypoints[partner],
+                        times[pos[partner]],
+                        team.waypoints[worse],
+                        times[pos[worse]],
+                        config.buffer_s + TUBE_TIME_MARGIN_S,
+                        sep + 1.0,
+                    )
+                )
+            tasks.append(_ApartTask(team, worse, others, geometry, config, r, start, tubes))
         applied = 0
         for (i, j, worse, _d), (got, spent) in zip(
             jobs, map_fn(_replan_apart_task, tasks), strict=True

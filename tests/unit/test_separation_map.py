@@ -58,8 +58,8 @@ def assert_same(a, b) -> None:  # noqa: ANN001
 
 @pytest.mark.xfail(
     strict=True,
-    reason="since main's deconflict rewrite (buffered 4D rule, pinned partners) the batch rounds "
-    "leave this crossing pair 0 m apart after their replans; the sequential rounds separate it",
+    reason="the batch rounds' replans come back feasible but still through their partner's path "
+    "(0 m apart) where the sequential rounds' replan of the same vehicle clears it; not yet found",
 )
 def test_a_batch_round_replans_every_disjoint_pair_and_separates_them() -> None:
     p = plan(two_crossings(), np.random.default_rng(1), config=BATCH)
