@@ -7,8 +7,13 @@ protocol; turns autopilot events into MISSION_ITEM_REACHED, MISSION_CURRENT, STA
 FENCE_STATUS and an immediate HEARTBEAT on mode or arming changes. Messages addressed to another
 system id are ignored and counted (``counters["other_target"]``).
 
-Message builders live in ``telemetry.py``. Telemetry intervals are in wall-clock seconds: a 20x simulation streams as often as a 1x one
-(each message just shows more flight), so ground stations see their usual rates.
+Message builders live in ``telemetry.py``. Telemetry intervals are in wall-clock seconds: a 20x
+simulation streams as often as a 1x one (each message just shows more flight), so ground stations
+see their usual rates. Except the position stream (``SIM_CLOCK_STREAMS``): its interval counts in
+simulated seconds, so a track recorded from telemetry has the spacing a real flight would give it
+(a 20x flight at 5 Hz wall would be sampled every 4 s, 60 m apart at 15 m/s, and a ground station
+checking flown clearance could not see what happened between); it is sent at most once per
+telemetry tick (50 Hz wall).
 """
 
 from __future__ import annotations
@@ -28,7 +33,7 @@ from .geo import GeoOrigin, lla_to_enu
 from .mission_store import MissionStore
 from .params import Params
 from .personality import ARDUPILOT, Personality
-from .telemetry import FAST_STREAMS, SLOW_STREAMS, Kinematics
+from .telemetry import FAST_STREAMS, SIM_CLOCK_STREAMS, SLOW_STREAMS, Kinematics
 
 log = logging.getLogger("vehicles_sim")
 
@@ -338,6 +343,7 @@ class SimVehicle:
 
     def tick_telemetry(self, now_wall: float) -> None:
         """Send whatever stream is due (called by the runner every few wall milliseconds)."""
+        now_sim = self.sim_time()
         for out in self.store.on_timer(now_wall):
             self.send(out)
         if self.endpoint.down:
@@ -346,9 +352,10 @@ class SimVehicle:
             self.next_heartbeat = now_wall + 1.0
             self.send(self.heartbeat())
         for msg_id, interval in self.intervals.items():
-            if interval <= 0.0 or now_wall < self.next_due.get(msg_id, 0.0):
+            now = now_sim if msg_id in SIM_CLOCK_STREAMS else now_wall
+            if interval <= 0.0 or now < self.next_due.get(msg_id, -math.inf):
                 continue
-            self.next_due[msg_id] = now_wall + interval
+            self.next_due[msg_id] = now + interval
             out = self.build(msg_id)
             if out is not None:
                 self.send(out)
