@@ -1,11 +1,20 @@
 """PURE flown safety from telemetry: how close each vehicle really came, and whether that is safe.
 
 A track is the telemetry positions ``(t_s, east, north, up)``. Clearance to buildings and
-zones is the exact distance of every telemetry *point* (a real position; a chord between two
-samples seconds apart would cut corners the vehicle flew round, so it is not used; the largest
-gap between samples is reported with the result). Separation interpolates both tracks linearly on
-the union of their timestamps (the relative motion is then linear between breakpoints: closed-form
-minimum).
+zones is the exact distance (``analysis.exact``: segment-prism, segment-cylinder, no sampling) of
+every telemetry point and of every *chord* between consecutive points at most
+``CHORD_GAP_S`` apart, so a cut between two samples is seen, not hidden by the sampling: over
+such a gap the vehicle flies nearly straight (at 15 m/s and ArduCopter's 2.5 m/s^2 a 1 s arc
+leaves its chord by < 0.3 m). A longer gap (telemetry lost) is not taken as a straight flight:
+its chord could cut a corner the vehicle flew round and raise a false alarm, or miss a real one.
+It is bounded instead: between samples ``dt`` apart a vehicle that flies at most ``v`` stays in
+the ellipsoid with the two samples as foci and ``v dt`` as major axis, within
+``b = sqrt((v dt)^2 - L^2) / 2`` of the chord; a gap whose chord distance minus ``b`` is below
+the limit is reported as *unobserved* (``unobserved`` in the result: where telemetry cannot show
+the flight was safe), never silently passed. The longest gap is reported too.
+
+Separation interpolates both tracks linearly on the union of their timestamps (the relative
+motion is then linear between breakpoints: closed-form minimum).
 
 A flight is unsafe when it came closer to a building than ``building_safety_m`` minus the
 tracking tolerance (``planning.flight.TRACKING_TOLERANCE_M``, 1 m: the corner budget plus the
@@ -30,6 +39,7 @@ from gcs_planner.planning.flight import TRACKING_TOLERANCE_M
 
 FloatArray = NDArray[np.float64]
 AIRBORNE_M = 1.0
+CHORD_GAP_S = 1.0  # consecutive samples at most this far apart are joined by their chord
 
 
 @dataclass
@@ -40,6 +50,7 @@ class FlownSafety:
     violations: list[str] = field(default_factory=list)
     tolerance_m: float = TRACKING_TOLERANCE_M
     max_sample_gap_s: float = 0.0  # the longest time between two telemetry points of a track
+    unobserved: list[str] = field(default_factory=list)  # gaps that could hide an unsafe pass
 
     @property
     def ok(self) -> bool:
@@ -57,6 +68,7 @@ class FlownSafety:
             "min_no_fly_clearance_m": clean(self.zone_clearance_m),
             "min_separation_m": clean(self.separation_m),
             "violations": list(self.violations),
+            "unobserved": list(self.unobserved),
         }
 
 
@@ -64,18 +76,39 @@ def _air(track: FloatArray) -> FloatArray:
     return track[track[:, 3] > AIRBORNE_M]
 
 
-def _clearance(
-    points: FloatArray, footprint: FloatArray, z0: float, z1: float, reach: float
-) -> float:
+def _chords(track: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Segments (a, b, dt) of an airborne track: each point (a zero-length segment) and each
+    chord between consecutive airborne points, ``dt`` its time gap (0 for the points)."""
+    air = track[:, 3] > AIRBORNE_M
+    both = air[:-1] & air[1:]
+    p = track[air, 1:]
+    a = np.concatenate([p, track[:-1][both, 1:]])
+    b = np.concatenate([p, track[1:][both, 1:]])
+    dt = np.concatenate([np.zeros(len(p)), np.diff(track[:, 0])[both]])
+    return a, b, dt
+
+
+def _segment_distances(
+    a: FloatArray, b: FloatArray, footprint: FloatArray, z0: float, z1: float, reach: float
+) -> FloatArray:
+    """Exact distances (S,) of segments a->b to the prism; inf beyond ``reach`` (box test)."""
     lo, hi = footprint.min(axis=0), footprint.max(axis=0)
-    a = b = points
-    sl, sh = a, b
+    sl, sh = np.minimum(a, b), np.maximum(a, b)
     gap = np.maximum(0.0, np.maximum(np.r_[lo, z0][None] - sh, sl - np.r_[hi, z1][None]))
-    near = np.flatnonzero(np.linalg.norm(gap, axis=1) <= reach)
-    best = math.inf
-    for k in near:
-        best = min(best, exact.segment_prism_m(a[k], b[k], footprint, z0, z1))
-    return best
+    out = np.full(len(a), math.inf)
+    for k in np.flatnonzero(np.linalg.norm(gap, axis=1) <= reach):
+        out[k] = exact.segment_prism_m(a[k], b[k], footprint, z0, z1)
+    return out
+
+
+def _cylinder_distances(
+    a: FloatArray, b: FloatArray, center: FloatArray, radius: float, z0: float, z1: float
+) -> FloatArray:
+    d = exact.point_cylinder_m(a, center, radius, z0, z1)
+    moving = np.flatnonzero(np.linalg.norm(b - a, axis=1) > 1e-9)
+    for k in moving:
+        d[k] = exact.segment_cylinder_m(a[k], b[k], center, radius, z0, z1)
+    return np.asarray(d, dtype=float)
 
 
 def _pair_m(ta: FloatArray, tb: FloatArray) -> float:
@@ -108,29 +141,49 @@ def flown_safety(
     out = FlownSafety(tolerance_m=tolerance_m)
     names = {v.sysid: v.name for v in mission.vehicles}
     arr = {k: np.asarray(v, dtype=float).reshape(-1, 4) for k, v in tracks.items() if len(v) > 1}
+    vehicles = {v.sysid: v for v in mission.vehicles}
     for sid, tr in arr.items():
-        air = _air(tr)
         if len(tr) > 1:
             out.max_sample_gap_s = max(out.max_sample_gap_s, float(np.diff(tr[:, 0]).max()))
         name = names.get(sid, str(sid))
-        c = math.inf
-        z = math.inf
-        if len(air):
-            pts = air[:, 1:]
-            for b in mission.world.buildings:
-                fp = np.asarray(b.footprint_m, dtype=float)
-                c = min(c, _clearance(pts, fp, 0.0, float(b.height_m), s.building_safety_m + 2.0))
+        a, b, dt = _chords(tr)
+        observed = dt <= CHORD_GAP_S
+        # how far a vehicle may stray from a long gap's chord (the ellipsoid's half minor axis)
+        v = vehicles.get(sid)
+        v_max = max(v.speed_max_mps, v.climb_rate_mps, v.descent_rate_mps) if v else 30.0
+        length = np.linalg.norm(b - a, axis=1)
+        stray = 0.5 * np.sqrt(np.maximum(0.0, (v_max * dt) ** 2 - length**2))
+        c = z = math.inf
+        if len(a):
+            to_b = np.full(len(a), math.inf)
+            for bd in mission.world.buildings:
+                fp = np.asarray(bd.footprint_m, dtype=float)
+                reach = s.building_safety_m + 2.0 + float(stray.max(initial=0.0))
+                to_b = np.minimum(
+                    to_b, _segment_distances(a, b, fp, 0.0, float(bd.height_m), reach)
+                )
+            to_z = np.full(len(a), math.inf)
             for zone in mission.world.no_fly_zones:
                 if zone.is_circle:
                     assert zone.center_m is not None and zone.radius_m is not None
-                    d = float(
-                        exact.point_cylinder_m(
-                            pts, zone.center_m, zone.radius_m, zone.floor_m, zone.ceiling_m
-                        ).min()
+                    d = _cylinder_distances(
+                        a, b, zone.center_m, zone.radius_m, zone.floor_m, zone.ceiling_m
                     )
                 else:
-                    d = _clearance(pts, zone.outline_m(), zone.floor_m, zone.ceiling_m, 50.0)
-                z = min(z, d)
+                    d = _segment_distances(
+                        a, b, zone.outline_m(), zone.floor_m, zone.ceiling_m, 50.0 + stray.max()
+                    )
+                to_z = np.minimum(to_z, d)
+            c = float(to_b[observed].min(initial=math.inf))
+            z = float(to_z[observed].min(initial=math.inf))
+            limit = s.building_safety_m - tolerance_m
+            for k in np.flatnonzero(~observed & ((to_b - stray < limit) | (to_z - stray < 0))):
+                what = "a building" if to_b[k] - stray[k] < limit else "a no-fly zone"
+                bound = to_b[k] if what == "a building" else to_z[k]
+                out.unobserved.append(
+                    f"{name}: no telemetry for {dt[k]:.1f} s at ({a[k, 0]:.0f}, {a[k, 1]:.0f}, "
+                    f"{a[k, 2]:.0f}) m: it may have come within {bound - stray[k]:.1f} m of {what}"
+                )
         out.clearance_m[sid] = c
         out.zone_clearance_m[sid] = z
         if c < s.building_safety_m - tolerance_m:

@@ -45,3 +45,39 @@ def test_separation_is_in_time_not_only_in_space() -> None:
     late = _track([(50, -50, 50), (50, 50, 50)], t0=100, dt=10)
     fs = flown_safety(m, {1: a + [(200.0, 100, 0, 50)], 2: [(0.0, 50, -50, 50)] + late})
     assert fs.separation_m[1] > 40 and fs.ok
+
+
+def test_a_cut_between_two_samples_is_seen_and_a_long_gap_is_reported() -> None:
+    m = load("small")
+    m = replace(m, vehicles=m.vehicles[:1])
+    b = m.world.buildings[0]
+    fp = np.asarray(b.footprint_m, float)
+    lo, hi = fp.min(axis=0), fp.max(axis=0)
+    y = 0.5 * (lo[1] + hi[1])
+    low = 0.5 * b.height_m
+    # two samples either side of the building, 30 s apart (telemetry lost): the chord through
+    # the building is not taken as flown (the vehicle had time to fly round), so the flight is
+    # neither passed on it nor failed, but the gap is reported
+    a, c = (lo[0] - 9.0, y, low), (hi[0] + 9.0, y, low)
+    fs = flown_safety(m, {1: _track([a, c], dt=30.0)})
+    assert fs.ok and fs.clearance_m[1] == pytest.approx(9.0, abs=1e-6)
+    assert fs.unobserved and "no telemetry for 30.0 s" in fs.unobserved[0]
+    assert fs.as_dict()["unobserved"] == fs.unobserved
+
+
+def test_the_chord_of_a_short_gap_counts_exactly() -> None:
+    m = load("small")
+    m = replace(m, vehicles=m.vehicles[:1])
+    b = m.world.buildings[0]
+    fp = np.asarray(b.footprint_m, float)
+    lo, hi = fp.min(axis=0), fp.max(axis=0)
+    low = 0.5 * b.height_m
+    # a 12 m chord flown in 1 s diagonally past the building's corner: both samples 7.8 m from
+    # the building (safe on their own), the chord 5 m from the corner (unsafe)
+    corner = np.array([hi[0], hi[1]])
+    u = np.array([1.0, -1.0]) / np.sqrt(2.0)
+    n = np.array([1.0, 1.0]) / np.sqrt(2.0)
+    p0, p1 = corner + 5.0 * n - 6.0 * u, corner + 5.0 * n + 6.0 * u
+    fs = flown_safety(m, {1: _track([(*p0, low), (*p1, low)], dt=1.0)})
+    assert fs.clearance_m[1] == pytest.approx(5.0, abs=1e-6) and not fs.ok
+    assert not fs.unobserved
