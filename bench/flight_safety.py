@@ -1,14 +1,20 @@
 """Flight safety benchmark: exact validation over the generated family, flown safety, arrivals.
 
     python bench/flight_safety.py offline --missions 50 --seeds 3 [--vehicles N]
-    python bench/flight_safety.py flown --loss 0 0.1 0.2 0.3 [--runs 1]
+    python bench/flight_safety.py flown [--missions small paper] [--generated 20] \
+        [--loss 0 0.1 0.2 0.3] [--runs 1] [--speedup 20] [--out DIR]
     python bench/flight_safety.py ratio --missions 10
 
 ``offline``: each generated mission (``analysis.family``) x planner seed is planned; the uploaded
 items are checked by the exact validator (``analysis.validate``, whole flight). Prints the plan
 rate, the violation count, the offline arrival spread (flight-time model re-derived from the
-items) and timings. ``flown``: ``gcs-planner demo`` on ``small`` in vehicles_sim at each loss;
-prints each run's flown clearance / separation (telemetry, exact) and the flown arrival spread.
+items) and timings. ``flown``: ``gcs-planner demo`` (the daemon, vehicles_sim behind the lossy
+relay) on each mission at each loss; prints per run the flown clearance and separation from
+telemetry (``analysis.flown``, exact) and from the simulator's true positions, the flown arrival
+spread, the largest distance flown from the planned polylines, and the pass rate per loss
+(clearance >= safety - 1 m, separation >= separation_m, true arrival spread <= 3 s at 0 %
+loss). The daemon's arrival times are when it heard of the arrival; the true spread is from the
+simulator's positions (the first pass within 2 m of each final plan's arrival point).
 ``ratio``: the whole-flight length over ``gcs-planner reference``'s bound per vehicle.
 """
 
@@ -93,30 +99,213 @@ def offline(missions: int, seeds: int, vehicles: int | None, first: int) -> None
     )
 
 
-def flown(losses: list[float], runs: int, speedup: float) -> None:
-    from gcs_planner.commands.demo import run_demo
+def _flown_missions(names: list[str], generated: int, vehicles: int | None, first: int):  # type: ignore[no-untyped-def]
     from gcs_planner.mission import load
 
-    for loss in losses:
-        for r in range(runs):
-            m = load("small")
-            with tempfile.TemporaryDirectory() as out:
-                rep = asyncio.run(
-                    run_demo(
-                        m, out=Path(out), speedup=speedup, loss=loss, quiet=True, timeout_s=400
-                    )
+    generated_mission = _family()
+    out = [load(n) for n in names]
+    out += [generated_mission(k, vehicles) for k in range(first, first + generated)]
+    return out
+
+
+def _recording_simulation(
+    truth: dict[int, list[tuple[float, float, float, float]]], every_s: float
+):  # type: ignore[no-untyped-def]
+    """vehicles_sim's Simulation that also records every vehicle's true position (the physics
+    state, not telemetry) every ``every_s`` simulated seconds: the ground truth the telemetry
+    check is compared with."""
+    from vehicles_sim import runner
+
+    class Recording(runner.Simulation):
+        def _step(self) -> None:
+            super()._step()
+            t = self.sim_time_s
+            for v in self.vehicles.values():
+                tr = truth.setdefault(v.sysid, [])
+                if not tr or t - tr[-1][0] >= every_s - 1e-9:
+                    p = self.fleet.pos_m[v.index]
+                    tr.append((t, float(p[0]), float(p[1]), float(p[2])))
+
+    return Recording
+
+
+def _deviation_m(track: np.ndarray, polylines: list[np.ndarray]) -> tuple[float, np.ndarray]:
+    """The largest distance of the airborne track from the nearest of the planned polylines
+    (the plan at launch and after each replan), and where it was."""
+    from gcs_planner.analysis.exact import point_segment_m
+
+    air = track[track[:, 3] > 1.0, 1:]
+    if not len(air) or not polylines:
+        return 0.0, np.zeros(3)
+    d = np.full(len(air), np.inf)
+    for w in polylines:
+        if len(w) < 2:
+            continue
+        for a, b in zip(w[:-1], w[1:], strict=True):
+            d = np.minimum(d, point_segment_m(air, a[None], b[None]))
+    k = int(np.argmax(d))
+    return float(d[k]), air[k]
+
+
+def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
+    """When each vehicle's true position first came within 2 m (WPNAV_RADIUS) of its final
+    plan's arrival point: the flown arrival, free of the daemon's telemetry timing."""
+    from gcs_planner.planning.flight import arrival_index
+
+    out = []
+    for v in final_plan["vehicles"]:
+        w = np.asarray(v["waypoints_enu_m"], float)
+        tr = np.asarray(truth.get(v["sysid"], []), float).reshape(-1, 4)
+        if len(w) < 2 or not len(tr):
+            continue
+        d = np.linalg.norm(tr[:, 1:] - w[arrival_index(w)], axis=1)
+        hit = np.flatnonzero(d <= 2.0)
+        if len(hit):
+            out.append(float(tr[hit[0], 0]))
+    return out
+
+
+def flown(
+    names: list[str],
+    generated: int,
+    vehicles: int | None,
+    first: int,
+    losses: list[float],
+    runs: int,
+    speedup: float,
+    out_dir: Path | None,
+    timeout_s: float = 300.0,
+) -> int:
+    """Fly each mission at each loss through the daemon (``gcs-planner demo``: the daemon, the
+    lossy vehicles_sim relay) and print per cell the flown clearance and separation (from
+    telemetry, and from the simulator's true positions), the flown arrival spread and whether it
+    passed; returns the number of failed runs."""
+    import json
+    from unittest import mock
+
+    from gcs_planner.analysis import flown as flown_mod
+    from gcs_planner.analysis.flown import flown_safety
+    from gcs_planner.commands.demo import run_demo
+    from gcs_planner.daemon.planner_pool import PlannerPool
+    from gcs_planner.errors import GcsPlannerError
+
+    plans: dict[str, object] = {}
+    real_plan = PlannerPool.plan
+
+    async def cached_plan(self, mission, seed):  # type: ignore[no-untyped-def]
+        # the plan depends on the mission and the seed only: plan once per mission, fly it at
+        # every loss (saves the shared cores most of this benchmark's planning)
+        key = f"{mission.name}/{len(mission.vehicles)}/{seed}"
+        if key not in plans:
+            plans[key] = await real_plan(self, mission, seed)
+        return plans[key]
+
+    cells: dict[float, list[bool]] = {x: [] for x in losses}
+    failed = 0
+    for m in _flown_missions(names, generated, vehicles, first):
+        s = m.planner
+        for loss in losses:
+            for r in range(runs):
+                truth: dict[int, list[tuple[float, float, float, float]]] = {}
+                seen: dict[int, list] = {}
+
+                def keep(mission, tracks, seen=seen, **kw):  # type: ignore[no-untyped-def]
+                    seen.update({k: list(v) for k, v in tracks.items()})  # the daemon's telemetry
+                    return flown_safety(mission, tracks, **kw)
+
+                t0 = time.perf_counter()
+                with (
+                    tempfile.TemporaryDirectory() as out,
+                    mock.patch("vehicles_sim.runner.Simulation", _recording_simulation(truth, 0.2)),
+                    mock.patch.object(PlannerPool, "plan", cached_plan),
+                    mock.patch.object(flown_mod, "flown_safety", keep),
+                ):
+                    try:
+                        rep = asyncio.run(
+                            run_demo(
+                                m, out=Path(out), speedup=speedup, loss=loss, quiet=True,
+                                timeout_s=timeout_s,
+                            )
+                        )  # fmt: skip
+                    except GcsPlannerError as exc:
+                        print(f"{m.name} loss {loss:.0%} run {r}: DID NOT FLY {exc}", flush=True)
+                        cells[loss].append(False)
+                        failed += 1
+                        continue
+                wall = time.perf_counter() - t0
+                fs = rep["flown_safety"]
+                true = flown_safety(m, truth)
+                arr = [
+                    v["arrival_time_s"] for v in rep["vehicles"] if v["arrival_time_s"] is not None
+                ]
+                clr = min(
+                    (x for x in fs["min_clearance_m"].values() if x is not None), default=np.inf
                 )
-            fs = rep["flown_safety"]
-            arr = [v["arrival_time_s"] for v in rep["vehicles"] if v["arrival_time_s"] is not None]
-            clr = min(x for x in fs["min_clearance_m"].values() if x is not None)
-            sep = min(x for x in fs["min_separation_m"].values() if x is not None)
-            print(
-                f"small loss {loss:.0%} run {r}: flown clearance {clr:.2f} m (>= "
-                f"{m.planner.building_safety_m - 1.0}), separation {sep:.2f} m (>= "
-                f"{m.planner.separation_m - 1.0}), arrivals spread {max(arr) - min(arr):.1f} s, "
-                f"ok {fs['ok']}, sample gap {fs['max_sample_gap_s']} s {fs['violations']}",
-                flush=True,
-            )
+                sep = min(
+                    (x for x in fs["min_separation_m"].values() if x is not None), default=np.inf
+                )
+                t_clr = min(true.clearance_m.values(), default=np.inf)
+                t_sep = min(true.separation_m.values(), default=np.inf)
+                spread = max(arr) - min(arr) if arr else np.inf
+                t_arr = _true_arrivals_s(truth, rep["final_plan"])
+                t_spread = max(t_arr) - min(t_arr) if len(t_arr) == len(m.vehicles) else np.inf
+                polys = {
+                    v["sysid"]: [np.asarray(v["waypoints_enu_m"], float)] for v in rep["vehicles"]
+                }
+                for v in rep["final_plan"]["vehicles"]:
+                    polys.setdefault(v["sysid"], []).append(np.asarray(v["waypoints_enu_m"], float))
+                dev = {
+                    sid: _deviation_m(np.asarray(tr, float), polys.get(sid, []))
+                    for sid, tr in truth.items()
+                }
+                worst = max(dev, key=lambda k: dev[k][0]) if dev else None
+                arrived = all(v["arrived"] for v in rep["vehicles"])
+                ok = (
+                    arrived
+                    and clr >= s.building_safety_m - 1.0
+                    and t_clr >= s.building_safety_m - 1.0
+                    and sep >= s.separation_m
+                    and t_sep >= s.separation_m
+                    and (loss > 0 or t_spread <= 3.0)
+                )
+                cells[loss].append(ok)
+                failed += not ok
+                print(
+                    f"{m.name:>14} {len(m.vehicles):2d} veh loss {loss:3.0%} run {r}: clearance "
+                    f"{clr:6.2f} m (true {t_clr:6.2f}, >= {s.building_safety_m - 1.0:g})  "
+                    f"separation {sep:6.1f} m (true {t_sep:6.1f}, >= {s.separation_m:g})  "
+                    f"spread {spread:5.1f} s (true {t_spread:5.1f})  max off-plan {dev[worst][0] if worst else 0:5.1f} m  "
+                    f"gap {fs['max_sample_gap_s']:4.1f} s  unobserved {len(fs['unobserved'])}  "
+                    f"{'ok' if ok else 'FAIL'}  ({wall:.0f} s wall)",
+                    flush=True,
+                )
+                for msg in fs["violations"] + true.violations + fs["unobserved"][:3]:
+                    print(f"      {msg}", flush=True)
+                if out_dir is not None:
+                    out_dir.mkdir(parents=True, exist_ok=True)
+                    name = f"{m.name}-{len(m.vehicles)}v-loss{round(100 * loss)}-run{r}.json"
+                    (out_dir / name).write_text(
+                        json.dumps(
+                            {
+                                "report": rep,
+                                "truth": {str(k): v for k, v in truth.items()},
+                                "telemetry": {str(k): v for k, v in seen.items()},
+                                "telemetry_ok": fs["ok"],
+                                "true_violations": true.violations,
+                                "worst_off_plan": {
+                                    str(k): [d, list(p)] for k, (d, p) in dev.items()
+                                },
+                            },
+                            default=str,
+                        )
+                    )
+    print()
+    for loss, oks in cells.items():
+        print(
+            f"loss {loss:3.0%}: {sum(oks)}/{len(oks)} runs passed "
+            f"({100.0 * sum(oks) / max(len(oks), 1):.0f} %)"
+        )
+    return failed
 
 
 def ratio(missions: int, first: int) -> None:
@@ -166,9 +355,15 @@ def main() -> None:
     o.add_argument("--vehicles", type=int, default=None)
     o.add_argument("--first", type=int, default=0)
     f = sub.add_parser("flown")
+    f.add_argument("--missions", nargs="*", default=["small", "paper"])
+    f.add_argument("--generated", type=int, default=20, help="generated missions (family)")
+    f.add_argument("--vehicles", type=int, default=None, help="vehicles per generated mission")
+    f.add_argument("--first", type=int, default=0)
     f.add_argument("--loss", type=float, nargs="+", default=[0.0, 0.1, 0.2, 0.3])
     f.add_argument("--runs", type=int, default=1)
-    f.add_argument("--speedup", type=float, default=15.0)
+    f.add_argument("--speedup", type=float, default=20.0)
+    f.add_argument("--out", type=Path, default=None, help="write each run (tracks too) here")
+    f.add_argument("--timeout", type=float, default=300.0, help="wall seconds per run")
     r = sub.add_parser("ratio")
     r.add_argument("--missions", type=int, default=10)
     r.add_argument("--first", type=int, default=0)
@@ -176,7 +371,11 @@ def main() -> None:
     if a.what == "offline":
         offline(a.missions, a.seeds, a.vehicles, a.first)
     elif a.what == "flown":
-        flown(a.loss, a.runs, a.speedup)
+        failed = flown(
+            a.missions, a.generated, a.vehicles, a.first, a.loss, a.runs, a.speedup, a.out,
+            a.timeout,
+        )  # fmt: skip
+        raise SystemExit(1 if failed else 0)
     else:
         ratio(a.missions, a.first)
 
