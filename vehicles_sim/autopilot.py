@@ -35,6 +35,7 @@ from .autopilot_types import (
 )
 from .fence import BREACH_NONE, Fence
 from .geo import GeoOrigin, lla_to_enu
+from .model import SCURVE_BLEND_K
 from .params import Params
 
 # re-exported: the vehicle glue and tests take the autopilot's vocabulary from here
@@ -514,10 +515,13 @@ class Autopilot:
         reach = nav.radius_m
         if not nav.stop and nav.turn_k > 0.0:
             # ArduCopter's S-curve blends into the next leg where an arc within WPNAV_ACCEL of
-            # lateral acceleration at the current speed would start: r tan(turn / 2), r = v^2 / a
+            # lateral acceleration at the current speed would start, r tan(turn / 2) with
+            # r = v^2 / a, but never later than SCURVE_BLEND_K r before the corner (SITL blends
+            # even a 6 degree corner over ~0.26 r either side: model.SCURVE_BLEND_K)
             v_h = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
             accel = self.params.get("WPNAV_ACCEL", 250.0) / 100.0
-            arc = min(v_h * v_h / max(accel, 0.1) * nav.turn_k, nav.blend_max_m)
+            k = max(nav.turn_k, SCURVE_BLEND_K)
+            arc = min(v_h * v_h / max(accel, 0.1) * k, nav.blend_max_m)
             reach = max(reach, arc)
         # a hold counts from when the vehicle is at rest on the waypoint (the S-curve ends
         # there), not from when it comes within the radius still braking

@@ -184,10 +184,20 @@ def step(
 
 CARROT_S = 1.0  # how far ahead on the leg a tracking vehicle aims, in seconds of flight
 CARROT_MIN_M = 3.0
+# ... and at least this many v^2 / a ahead. ArduCopter's S-curves (WPNAV_JERK) blend a pass-through
+# corner over about 0.26 v^2 / a either side of it (measured in SITL, bench/corners.py: 10 m at
+# 10 m/s, ~23 m when 15 m/s is asked), so it leaves the polyline by ~0.26 v^2 / a sin(turn / 2);
+# with 0.4 (blend start and carrot) vehicles_sim cuts every measured corner by 5-45 % more than
+# SITL did: conservative, so what the tests fly is no kinder than a real copter.
+SCURVE_BLEND_K = 0.4
 
 
 def _carrot(
-    pos_m: FloatArray, origin_m: FloatArray, target_m: FloatArray, speed_mps: FloatArray
+    pos_m: FloatArray,
+    origin_m: FloatArray,
+    target_m: FloatArray,
+    speed_mps: FloatArray,
+    accel_mps2: FloatArray,
 ) -> FloatArray:
     """Aim points (n, 3): the projection on origin -> target, advanced along it, capped at the
     target; rows without an origin (NaN) or with a degenerate leg aim at the target."""
@@ -197,7 +207,8 @@ def _carrot(
     safe = np.where(ok, length, 1.0)
     u = leg / safe[:, None]
     along = np.einsum("ij,ij->i", np.nan_to_num(pos_m - origin_m), np.nan_to_num(u))
-    ahead = np.maximum(CARROT_MIN_M, CARROT_S * np.asarray(speed_mps, dtype=float))
+    v = np.asarray(speed_mps, dtype=float)
+    ahead = np.maximum(np.maximum(CARROT_MIN_M, CARROT_S * v), SCURVE_BLEND_K * v * v / accel_mps2)
     s = np.clip(along + ahead, 0.0, safe)
     aim = np.nan_to_num(origin_m) + s[:, None] * np.nan_to_num(u)
     return np.where(ok[:, None], aim, target_m)
@@ -224,7 +235,9 @@ def pursuit_velocity(
     target = np.asarray(target_m, dtype=float)
     aim = target
     if origin_m is not None:
-        aim = _carrot(state.pos_m, np.asarray(origin_m, dtype=float), target, speed_mps)
+        aim = _carrot(
+            state.pos_m, np.asarray(origin_m, dtype=float), target, speed_mps, state.accel_mps2
+        )
     to_target = target - state.pos_m
     delta = aim - state.pos_m
     dist_h = np.hypot(delta[:, 0], delta[:, 1])
