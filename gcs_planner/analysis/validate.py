@@ -13,7 +13,8 @@ exact tests of ``analysis.exact`` (no sampling, none of the planner's geometry c
   ``separation_buffer_s`` apart (``4d``: a vehicle may run that late);
 - speeds within the vehicle's range; every leg within the climb angle (a vertical leg only
   between two stops), the ceiling kept;
-- pass-through corners: the corner cut at the vehicle's top speed within the corner budget;
+- pass-through corners: the corner cut at the vehicle's top speed (the larger of an arc's and
+  ArduCopter's measured S-curve blend's) within the corner budget;
 - timing: the arrival times (the documented flight-time model, re-derived here from the items)
   of all vehicles within ``arrival_spread_s``.
 
@@ -50,6 +51,7 @@ FloatArray = NDArray[np.float64]
 ACCEL_MPS2 = 2.5
 VERT_ACCEL_MPS2 = 2.5
 CORNER_BUDGET_M = 0.5
+BLEND_R = 0.3  # S-curve blend start before a pass-through corner, in r = v^2 / a
 
 
 @dataclass(frozen=True)
@@ -281,7 +283,10 @@ def validate(
             out.violations.append(
                 f"{v.name}: {w[:, 2].max():.1f} m above the {s.altitude_max_m} m ceiling"
             )
-        # pass-through corners: the arc at the top speed within the budget
+        # pass-through corners at the top speed within the budget: the larger of the arc's cut
+        # and the S-curve blend's (ArduCopter SITL, bench/corners.py: the blend starts about
+        # BLEND_R of r = v^2 / a before the corner, so the vertex is missed by that times
+        # sin(turn / 2))
         r = v.speed_max_mps**2 / ACCEL_MPS2
         for k in range(1, len(w) - 1):
             if f.stop[k]:
@@ -289,7 +294,7 @@ def validate(
             d1, d2 = w[k] - w[k - 1], w[k + 1] - w[k]
             c = float(np.dot(d1, d2) / max(np.linalg.norm(d1) * np.linalg.norm(d2), 1e-12))
             th = math.acos(max(-1.0, min(1.0, c)))
-            cut = r * (1 / math.cos(min(th / 2, 1.5)) - 1)
+            cut = max(r * (1 / math.cos(min(th / 2, 1.5)) - 1), BLEND_R * r * math.sin(th / 2))
             tangent = r * math.tan(min(th / 2, 1.5))
             fits = tangent <= 0.5 * min(np.linalg.norm(d1), np.linalg.norm(d2)) + quantum_m
             if cut > CORNER_BUDGET_M + quantum_m or not fits:

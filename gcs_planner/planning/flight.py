@@ -7,7 +7,11 @@ and the daemon's in-flight arrival trim.
 Corners. ArduCopter rounds a pass-through waypoint (S-curves, WPNAV_ACCEL) instead of flying the
 polyline. A corner of 3D turn angle ``theta`` flown at ``v`` on an arc whose lateral
 acceleration stays within ``a`` has radius ``r = v^2 / a`` and leaves the polyline by at most
-``r (1 / cos(theta / 2) - 1)`` (the arc's midpoint to the vertex). A corner is passed through
+``r (1 / cos(theta / 2) - 1)`` (the arc's midpoint to the vertex); ArduCopter's jerk-limited
+S-curve starts blending about 0.26 r before the corner whatever its angle (measured in SITL,
+bench/corners.py), so it misses the vertex by ~0.26 r sin(theta / 2), far more on a shallow
+corner; the bound is the larger of the two, the blend's with ``SCURVE_CUT_K`` = 0.3 (at 12 m/s
+a corner of at most ~3.3 degrees is passed through). A corner is passed through
 only when that cut, at the vehicle's *maximum* speed, is at most ``CORNER_CUT_BUDGET_M`` and the
 arc's tangent length ``r tan(theta / 2)`` fits in half of each adjacent leg; every other corner,
 and both ends of every vertical column, is a *stop*: the item gets a hold time (param1 =
@@ -38,6 +42,7 @@ BoolArray = NDArray[np.bool_]
 ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL default, 250 cm/s/s
 VERT_ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL_Z default, 250 cm/s/s
 CORNER_CUT_BUDGET_M = 0.5  # a pass-through corner may leave the polyline by at most this
+SCURVE_CUT_K = 0.3  # ArduCopter SITL cut 6-14 deg corners by 0.26 v^2 / a sin(turn / 2)
 TRACKING_TOLERANCE_M = 1.0  # flown clearance may undercut the planned safety by at most this
 STOP_HOLD_S = 1.0  # hold at a stop corner (ArduCopter stores whole seconds)
 VERTICAL_H_M = 0.5  # a leg with less horizontal extent than this is a vertical column
@@ -66,12 +71,16 @@ def turn_angles_rad(waypoints_m: FloatArray) -> FloatArray:
 def corner_cut_m(
     turn_rad: FloatArray, speed_mps: float, accel_mps2: float = ACCEL_MPS2
 ) -> FloatArray:
-    """How far an arc at ``speed_mps`` within ``accel_mps2`` of lateral acceleration leaves the
-    corner's polyline (bound: arc midpoint to vertex); infinite for a reversal."""
+    """How far a corner passed at ``speed_mps`` leaves its polyline: the larger of an arc within
+    ``accel_mps2`` of lateral acceleration (its midpoint to the vertex, ``r (1 / cos(turn / 2)
+    - 1)``, ``r = v^2 / a``) and ArduCopter's S-curve blend, which SITL was measured to start
+    ~0.26 r before the corner whatever the angle (bench/corners.py), ``SCURVE_CUT_K r
+    sin(turn / 2)``; infinite for a reversal."""
     th = np.asarray(turn_rad, dtype=float)
     r = speed_mps**2 / accel_mps2
     half = np.minimum(th / 2.0, math.pi / 2 - 1e-9)
-    return np.where(th >= math.pi - 1e-6, np.inf, r * (1.0 / np.cos(half) - 1.0))
+    cut = np.maximum(r * (1.0 / np.cos(half) - 1.0), SCURVE_CUT_K * r * np.sin(half))
+    return np.where(th >= math.pi - 1e-6, np.inf, cut)
 
 
 def corner_tangent_m(
@@ -123,9 +132,10 @@ def stops(
 
 
 def loiter_shape(speed_max_mps: float, turn_radius_m: float) -> tuple[int, float]:
-    """(vertices, inscribed radius) of a loiter polygon whose corners are all passed through at
-    the top speed (each within the corner budget, each arc fitting its sides) and no tighter
-    than the turn radius."""
+    """(vertices, inscribed radius) of a loiter polygon whose corners an *arc* at the top speed
+    would pass within the corner budget (each arc fitting its sides), no tighter than the turn
+    radius. Under the S-curve bound of ``corner_cut_m`` these corners are stops (a hold each):
+    the wait is flown stop-and-go on the checked polygon, and timed so by this model."""
     r = speed_max_mps**2 / ACCEL_MPS2
     half = math.acos(1.0 / (1.0 + CORNER_CUT_BUDGET_M / r))
     k = max(12, math.ceil(math.pi / (0.95 * half)))

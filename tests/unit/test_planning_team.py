@@ -119,10 +119,12 @@ def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
 
 
 def test_shallow_corners_are_passed_sharp_ones_stopped_on() -> None:
-    # 5 deg at 12 m/s: arc radius 57.6 m cuts 0.05 m; 30 deg cuts 2 m > the 0.5 m budget
-    w = np.array([[0.0, 0, 50], [200.0, 0, 50], [400.0, 17.5, 50], [500.0, 75.2, 50]])
+    # 2 deg at 12 m/s: ArduCopter's S-curve (r = 57.6 m) cuts 0.3 r sin 1 deg = 0.30 m; 25 deg
+    # 3.7 m > the 0.5 m budget (5 deg would cut 0.75 m: a stop too)
+    w = np.array([[0.0, 0, 50], [200.0, 0, 50], [400.0, 6.98, 50], [489.1, 52.4, 50]])
     th = np.degrees(flight.turn_angles_rad(w))
-    assert th[1] == pytest.approx(5.0, abs=0.1) and th[2] == pytest.approx(25.0, abs=0.5)
+    assert th[1] == pytest.approx(2.0, abs=0.1) and th[2] == pytest.approx(25.0, abs=0.5)
+    assert flight.stops(np.array([[0.0, 0, 50], [200.0, 0, 50], [400, 17.5, 50]]), 12.0)[1]
     assert flight.stops(w, 12.0).tolist() == [True, False, True, True]
     assert flight.holds(w, 12.0).tolist() == [False, False, True, False]
     # the time is one stretch to the stop, one after it, plus the hold
