@@ -9,7 +9,8 @@ Ornstein-Uhlenbeck gusts drawn from a seeded ``numpy.random.Generator``.
 Frames: ENU metres about the simulation origin. ``vel_mps`` is the air-relative velocity the
 vehicle controls; the ground track adds the wind. ``yaw_rad`` is a compass heading (0 north,
 clockwise positive, as MAVLink reports it). Below ``HOVER_SPEED_MPS`` a copter may rotate in place,
-so the turn-rate limit applies only to a moving vehicle.
+so the turn-rate limit applies only to a moving vehicle, and only while the wanted direction is
+within 90 degrees of its track (beyond that it brakes along its line, as a copter does).
 """
 
 from __future__ import annotations
@@ -142,8 +143,15 @@ def step(
     dv_scale = np.where(dv_norm > dv_max, dv_max / np.maximum(dv_norm, 1e-9), 1.0)
     v_hover = v_h + dv * dv_scale[:, None]
 
+    # A wanted direction more than 90 degrees off the track (a target behind: a mission changed
+    # in flight, a waypoint set back) is not turned towards at v / R: a copter brakes along its
+    # line and flies back along it (ArduCopter's WPNav starts the new leg from its stopping
+    # point); turning instead swung a 20 m/s vehicle tens of metres off the path it had flown.
     moving = speed > HOVER_SPEED_MPS
+    behind = moving & (np.abs(err) > 0.5 * np.pi)
+    slower = np.maximum(speed - dv_max, 0.0) / np.maximum(speed, 1e-9)
     v_h_new = np.where(moving[:, None], v_moving, v_hover)
+    v_h_new = np.where(behind[:, None], v_h * slower[:, None], v_h_new)
 
     # Vertical channel.
     vz_d = np.clip(cmd[:, 2], -state.descent_rate_mps, state.climb_rate_mps)

@@ -121,3 +121,25 @@ def test_shallow_and_steep_legs_are_flown_along_the_straight_3d_line() -> None:
         worst = np.maximum(worst, np.abs(s.pos_m[:, 2] - line_z))
     assert np.all(np.linalg.norm(s.pos_m - target, axis=1) < 0.5)
     assert worst[0] < 2.0 and worst[1] < 4.0, worst
+
+
+def test_a_target_behind_is_reached_by_braking_along_the_line_not_by_a_turn() -> None:
+    # at 20 m/s north with a 30 m turning radius, the target 200 m behind: the vehicle brakes on
+    # its line and flies back along it (as ArduCopter does), never swinging out sideways
+    state = model.make_fleet(np.zeros((1, 3)), 20.0, 30.0, 5.0, 3.0)
+    state = model.replace(
+        state,
+        pos_m=np.array([[0.0, 0.0, 50.0]]),
+        vel_mps=np.array([[0.0, 20.0, 0.0]]),
+        ground_m=np.zeros(1),
+    )
+    target = np.array([[0.0, -200.0, 50.0]])
+    xs = []
+    for _ in range(600):
+        cmd = model.pursuit_velocity(
+            state, target, np.array([20.0]), np.array([True]), np.array([True])
+        )
+        state = model.step(state, model.Commands(cmd), 0.1)
+        xs.append(state.pos_m[0, 0])
+    assert max(abs(x) for x in xs) < 0.5
+    assert np.linalg.norm(state.pos_m[0] - target[0]) < 2.0
