@@ -83,14 +83,14 @@ def test_a_leg_started_off_its_line_is_flown_back_onto_it() -> None:
 def test_shallow_corner_is_rounded_like_arducopter_and_sharp_hold_is_flown_to() -> None:
     # 12 deg at 12 m/s, passed through. ArduCopter SITL's S-curve leaves such a corner by about
     # 0.26 r sin(turn / 2), r = v^2 / a (bench/corners.py; 1.6 m here, far more than the arc
-    # bound 57.6 (1 / cos 6 deg - 1) = 0.32 m): vehicles_sim cuts it at least as much, not
-    # absurdly more
+    # bound 57.6 (1 / cos 6 deg - 1) = 0.32 m): vehicles_sim cuts it about as much (within the
+    # -15..+25 % it showed against SITL's own corners, with some slack)
     w = [(0.0, 0.0, 40.0), (0.0, 300.0, 40.0), (62.4, 593.4, 40.0), (362.4, 593.4, 40.0)]
     track = _fly(w, hold_at=(2,))
     poly = np.array(w)
     dev = [_dist_to_polyline(p, poly) for p in track if p[1] > 5]
     sitl_m = 0.26 * 12.0**2 / 2.5 * np.sin(np.radians(6.0))
-    assert sitl_m <= max(dev) < 2.0 * sitl_m
+    assert 0.75 * sitl_m <= max(dev) < 1.5 * sitl_m
     # ... near the corner only: back on the next leg halfway along it
     mid = track[(track[:, 1] > 420) & (track[:, 1] < 500)]
     assert np.abs(mid[:, 0] - (mid[:, 1] - 300.0) * 62.4 / 293.4).max() < 0.2
