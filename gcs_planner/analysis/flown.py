@@ -166,14 +166,14 @@ def flown_safety(
             for zone in mission.world.no_fly_zones:
                 if zone.is_circle:
                     assert zone.center_m is not None and zone.radius_m is not None
-                    d = _cylinder_distances(
+                    dz = _cylinder_distances(
                         a, b, zone.center_m, zone.radius_m, zone.floor_m, zone.ceiling_m
                     )
                 else:
-                    d = _segment_distances(
+                    dz = _segment_distances(
                         a, b, zone.outline_m(), zone.floor_m, zone.ceiling_m, 50.0 + stray.max()
                     )
-                to_z = np.minimum(to_z, d)
+                to_z = np.minimum(to_z, dz)
             c = float(to_b[observed].min(initial=math.inf))
             z = float(to_z[observed].min(initial=math.inf))
             limit = s.building_safety_m - tolerance_m

@@ -70,7 +70,7 @@ def test_the_chord_of_a_short_gap_counts_exactly() -> None:
     m = replace(m, vehicles=m.vehicles[:1])
     b = m.world.buildings[0]
     fp = np.asarray(b.footprint_m, float)
-    lo, hi = fp.min(axis=0), fp.max(axis=0)
+    hi = fp.max(axis=0)
     low = 0.5 * b.height_m
     # a 12 m chord flown in 1 s diagonally past the building's corner: both samples 7.8 m from
     # the building (safe on their own), the chord 5 m from the corner (unsafe)
