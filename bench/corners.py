@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 ALT_M = 30.0
 LEG_M = 120.0
-TURNS_DEG = (6.0, 10.0, 12.0, 14.0, 45.0, 90.0, 20.0)
+TURNS_DEG = (3.0, 6.0, 10.0, 12.0, 14.0, 45.0, 90.0, 20.0)
 
 
 def corner_path(turns_deg: tuple[float, ...] = TURNS_DEG, leg_m: float = LEG_M) -> np.ndarray:
