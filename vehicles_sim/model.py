@@ -9,7 +9,8 @@ Ornstein-Uhlenbeck gusts drawn from a seeded ``numpy.random.Generator``.
 Frames: ENU metres about the simulation origin. ``vel_mps`` is the air-relative velocity the
 vehicle controls; the ground track adds the wind. ``yaw_rad`` is a compass heading (0 north,
 clockwise positive, as MAVLink reports it). Below ``HOVER_SPEED_MPS`` a copter may rotate in place,
-so the turn-rate limit applies only to a moving vehicle.
+so the turn-rate limit applies only to a moving vehicle, and only while the wanted direction is
+within 90 degrees of its track (beyond that it brakes along its line, as a copter does).
 """
 
 from __future__ import annotations
@@ -142,8 +143,15 @@ def step(
     dv_scale = np.where(dv_norm > dv_max, dv_max / np.maximum(dv_norm, 1e-9), 1.0)
     v_hover = v_h + dv * dv_scale[:, None]
 
+    # A wanted direction more than 90 degrees off the track (a target behind: a mission changed
+    # in flight, a waypoint set back) is not turned towards at v / R: a copter brakes along its
+    # line and flies back along it (ArduCopter's WPNav starts the new leg from its stopping
+    # point); turning instead swung a 20 m/s vehicle tens of metres off the path it had flown.
     moving = speed > HOVER_SPEED_MPS
+    behind = moving & (np.abs(err) > 0.5 * np.pi)
+    slower = np.maximum(speed - dv_max, 0.0) / np.maximum(speed, 1e-9)
     v_h_new = np.where(moving[:, None], v_moving, v_hover)
+    v_h_new = np.where(behind[:, None], v_h * slower[:, None], v_h_new)
 
     # Vertical channel.
     vz_d = np.clip(cmd[:, 2], -state.descent_rate_mps, state.climb_rate_mps)
@@ -184,10 +192,22 @@ def step(
 
 CARROT_S = 1.0  # how far ahead on the leg a tracking vehicle aims, in seconds of flight
 CARROT_MIN_M = 3.0
+# ... and at least this many v^2 / a ahead. ArduCopter's S-curves (WPNAV_JERK) blend a pass-through
+# corner over about 0.26 v^2 / a either side of it (measured in SITL, bench/corners.py: 10 m at
+# 10 m/s, ~23 m when 15 m/s is asked), so it leaves the polyline by ~0.26 v^2 / a sin(turn / 2);
+# with 0.3 (blend start and carrot, the planner's bound too: flight.SCURVE_CUT_K) vehicles_sim
+# cuts the measured corners within -15 / +25 % of SITL. (0.4, every corner cut more than SITL,
+# was tried: then the sim cut more than the planner budgets, and flew 6.9 m past an 8 m safety
+# distance on a generated mission: bench/flight_safety.py flown.)
+SCURVE_BLEND_K = 0.3
 
 
 def _carrot(
-    pos_m: FloatArray, origin_m: FloatArray, target_m: FloatArray, speed_mps: FloatArray
+    pos_m: FloatArray,
+    origin_m: FloatArray,
+    target_m: FloatArray,
+    speed_mps: FloatArray,
+    accel_mps2: FloatArray,
 ) -> FloatArray:
     """Aim points (n, 3): the projection on origin -> target, advanced along it, capped at the
     target; rows without an origin (NaN) or with a degenerate leg aim at the target."""
@@ -197,7 +217,8 @@ def _carrot(
     safe = np.where(ok, length, 1.0)
     u = leg / safe[:, None]
     along = np.einsum("ij,ij->i", np.nan_to_num(pos_m - origin_m), np.nan_to_num(u))
-    ahead = np.maximum(CARROT_MIN_M, CARROT_S * np.asarray(speed_mps, dtype=float))
+    v = np.asarray(speed_mps, dtype=float)
+    ahead = np.maximum(np.maximum(CARROT_MIN_M, CARROT_S * v), SCURVE_BLEND_K * v * v / accel_mps2)
     s = np.clip(along + ahead, 0.0, safe)
     aim = np.nan_to_num(origin_m) + s[:, None] * np.nan_to_num(u)
     return np.where(ok[:, None], aim, target_m)
@@ -224,7 +245,9 @@ def pursuit_velocity(
     target = np.asarray(target_m, dtype=float)
     aim = target
     if origin_m is not None:
-        aim = _carrot(state.pos_m, np.asarray(origin_m, dtype=float), target, speed_mps)
+        aim = _carrot(
+            state.pos_m, np.asarray(origin_m, dtype=float), target, speed_mps, state.accel_mps2
+        )
     to_target = target - state.pos_m
     delta = aim - state.pos_m
     dist_h = np.hypot(delta[:, 0], delta[:, 1])
