@@ -598,11 +598,13 @@ class ReplanMixin(DaemonState):
         the coroutine does the rest: (resumed, when its current item was confirmed, outcome)."""
         p = vc.track.position_m
         flying = self.clock.launched and vc.track.armed and p is not None
-        if not (self.cfg.replan_hold and flying and p is not None and p[2] >= ON_GROUND_BELOW_M):
-            fm = self._flown(vc, self._from_here(vc, wps), speed_mps, rev)
+        airborne = flying and p is not None and p[2] >= ON_GROUND_BELOW_M
+        here = self._from_here(vc, wps) if not (self.cfg.replan_hold and airborne) else None
+        if here is not None:
+            fm = self._flown(vc, here, speed_mps, rev)
             vc.wanted = fm
-
             return self._plain_apply(vc, fm)
+        # held (replan_hold, or flying on with no clear leg from where it is): through its gate
         lim = self._stop_limits(vc)
         b = bound if bound is not None else bound_now(vc, lim, self.cfg.time_scale)
         from_m = p if b is None else b.from_m

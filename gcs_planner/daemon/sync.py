@@ -121,21 +121,22 @@ class SyncMixin(DaemonState):
         )
         return bool(ok[0])
 
-    def _from_here(self, vc: VehicleControl, wps: np.ndarray) -> np.ndarray:
+    def _from_here(self, vc: VehicleControl, wps: np.ndarray) -> np.ndarray | None:
         """``wps`` (a plan path for a flying vehicle) from where the vehicle is now: never a
-        start behind it. Falls back to the plan's own start (checked by the planner) when the
-        leg from here to the rest of the path is not clear."""
+        start behind it. None when the leg from here to the rest of the path is not clear: the
+        caller must hold the vehicle and bring it back on a checked leg, never send it across
+        an unchecked one to the plan's own start."""
         p = vc.track.position_m
         if p is None or len(wps) < 2 or not vc.track.armed or p[2] < ON_GROUND_BELOW_M:
             return wps
         out, _ = rejoin(wps, p)
         if not self.leg_clear(out[0], out[1]):
             log.warning(
-                "vehicle %s: the leg from where it is to its new path is not clear; it flies to "
-                "the planned start",
+                "vehicle %s: the leg from where it is to its new path is not clear; it holds "
+                "and rejoins on a checked leg",
                 vc.vehicle.name,
             )
-            return wps
+            return None
         return out
 
     def _flown(self, vc: VehicleControl, wps: np.ndarray, speed: float, rev: int) -> FlownMission:
