@@ -13,7 +13,7 @@ tens of thousands of elements per call. These kernels do the same arithmetic sam
 
 The values equal the numpy path's to rounding (sums are sequential instead of pairwise, dot
 products in another order: ~1e-15 relative; ``tests/unit/test_speed_kernels.py`` compares them
-within 1e-9). Compiled once per machine (``cache=True`` keeps the machine code beside this file).
+within 1e-9). Compiled once per machine and cached where ``gcs_planner.numba_cache`` finds room.
 """
 
 from __future__ import annotations
@@ -23,6 +23,10 @@ import math
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+from gcs_planner.numba_cache import cache_enabled
+
+_CACHE = cache_enabled(__file__)
 
 FloatArray = NDArray[np.float64]
 
@@ -43,7 +47,7 @@ def band(b0: FloatArray, width: int = 4) -> tuple[NDArray[np.int64], FloatArray]
     return j0, np.ascontiguousarray(np.take_along_axis(b0, cols, axis=1))
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def route_paths(  # type: ignore[no-untyped-def]
     j0,
     w,
@@ -142,7 +146,7 @@ def route_paths(  # type: ignore[no-untyped-def]
         climb[p] = up
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def field_deficit_sum(  # type: ignore[no-untyped-def]
     lat,
     pz,
@@ -198,7 +202,7 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
     return out
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def box_column_slack(  # type: ignore[no-untyped-def]
     out,
     rows,
@@ -230,7 +234,7 @@ def box_column_slack(  # type: ignore[no-untyped-def]
                 out[r, j] = d
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def line_paths(  # type: ignore[no-untyped-def]
     j0,
     w,

@@ -6,7 +6,8 @@ axis-aligned box (the generated cities, the paper's world): the same operations 
 ``sdf.box_sd`` and ``sdf.combine_3d`` of ``sdf.vertical_sd`` in the same order, so the same
 values bit for bit (``tests/unit/test_speed_world_kernels.py``), and the same pair order (by
 point, then by the grid row's order). Padding entries of a grid row (the far-away dummy prism)
-are skipped: it is never within any radius. Compiled once per machine (``cache=True``).
+are skipped: it is never within any radius. Compiled once per machine, cached where
+``gcs_planner.numba_cache`` finds room.
 """
 
 from __future__ import annotations
@@ -16,8 +17,12 @@ import math
 import numpy as np
 from numba import njit
 
+from gcs_planner.numba_cache import cache_enabled
 
-@njit(cache=True, nogil=True, inline="always")
+_CACHE = cache_enabled(__file__)
+
+
+@njit(cache=_CACHE, nogil=True, inline="always")
 def _box_sd3(x, y, z, b):  # type: ignore[no-untyped-def]
     qx = abs(x - b[0]) - b[2]
     qy = abs(y - b[1]) - b[3]
@@ -30,7 +35,7 @@ def _box_sd3(x, y, z, b):  # type: ignore[no-untyped-def]
     return math.sqrt(oh * oh + ov * ov) + min(max(dh, dv), 0.0)
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=_CACHE, nogil=True, inline="always")
 def _row(x, y, x0, y0, cell_m, nx, ny):  # type: ignore[no-untyped-def]
     ix = math.floor((x - x0) / cell_m)
     iy = math.floor((y - y0) / cell_m)
@@ -39,7 +44,7 @@ def _row(x, y, x0, y0, cell_m, nx, ny):  # type: ignore[no-untyped-def]
     return nx * ny
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def near_pairs(p, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate):  # type: ignore[no-untyped-def]
     """(point, prism, distance - inflate) of every candidate closer than ``radius`` (internal
     units), sorted by point: ``PrismSet.near_pairs`` of box prisms."""
@@ -68,7 +73,7 @@ def near_pairs(p, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate):  # 
     return pt[:m].copy(), pr[:m].copy(), dd[:m].copy()
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def min_sd(p, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyped-def]
     """Per point, the smallest signed distance (internal units) to its candidates, inf when the
     grid row lists none: ``PrismSet._pair_sd(...).min(axis=1)`` of box prisms."""
