@@ -59,7 +59,7 @@ from gcs_planner.mavlink.verified_upload import (
     VerifiedUploadResult,
 )
 from gcs_planner.mission.model import Vehicle
-from gcs_planner.supervisor.lifecycle import Lifecycle, Phase
+from gcs_planner.supervisor.lifecycle import LaunchRefused, Lifecycle, Phase
 from gcs_planner.supervisor.vehicle_mission import VehicleMission
 
 log = logging.getLogger(__name__)
@@ -358,13 +358,17 @@ class VehicleControl:
 
     async def launch(self, deadline_s: float) -> None:
         """The autopilot's launch sequence (ArduCopter: GUIDED, arm, AUTO, MISSION_START; PX4:
-        LOITER, arm, MISSION). Refused (LaunchRefused) unless the lifecycle allows it."""
+        LOITER, arm, MISSION). Refused (LaunchRefused) unless the lifecycle allows it and a
+        verified mission is on board right before it arms and again before the mission mode: a
+        resync or a retry that failed while we waited for readiness (or for the lock) leaves an
+        empty, truncated or unverified mission, which must never be flown."""
         confirmed = self.lifecycle.phase is Phase.CONFIRMED
         self.lifecycle.launching()
         try:
             async with self.lock:
                 self.state = "launching"
                 for step in self.autopilot.launch_steps:
+                    self._require_verified_mission(step)
                     if step is LaunchStep.MODE_ARM:
                         await self.set_mode(FlightRole.ARM)
                     elif step is LaunchStep.ARM:
@@ -383,6 +387,13 @@ class VehicleControl:
             self.lifecycle.launch_failed(confirmed)
             self.state = "launch failed"
             raise
+
+    def _require_verified_mission(self, step: LaunchStep) -> None:
+        if self.mission is None or not self.mission_state.verified:
+            raise LaunchRefused(
+                f"vehicle {self.vehicle.name}: no verified mission on board "
+                f"(mission sync {self.mission_state.sync.value}), not going on to {step.name}"
+            )
 
     async def set_speed(self, speed_mps: float) -> bool:
         """DO_CHANGE_SPEED as a command: a current item set past the mission's DO_CHANGE_SPEED

@@ -18,6 +18,8 @@ from gcs_planner.errors import MissionTransferError
 from gcs_planner.mavlink.items import MissionItem, mission_items_from_waypoints, waypoint_seqs
 from gcs_planner.mavlink.link_quality import LinkQuality
 from gcs_planner.mission.model import Vehicle
+from gcs_planner.supervisor import vehicle_mission as vm
+from gcs_planner.supervisor.lifecycle import LaunchRefused, Phase
 from gcs_planner.world.geodesy import Origin
 from vehicles_sim import items as vit
 from vehicles_sim.codec import Codec as SimCodec
@@ -148,3 +150,69 @@ def test_flown_mission_maps_seqs_to_plan_waypoints() -> None:
     assert fm.next_waypoint_index(seqs[-1] + 1) == 3  # landing at the goal
     assert fm.goal_seq == seqs[-1]
     assert isinstance(Link, type)
+
+
+async def _verified(vc: VehicleControl) -> None:
+    """vc holds a mission uploaded and verified through the store, as sync._apply leaves it."""
+    items = _items()
+    wps = np.array([[0.0, 0, 0], [100, 0, 30], [200, 100, 40], [500, 500, 40]])
+    await vc.upload_verified(items)
+    vc.mission = FlownMission(1, items, wps, 1)
+    for ev in (
+        vm.Syncing(0.0),
+        vm.Wanted(0.0, 1),
+        vm.UploadStarted(0.0, 1),
+        vm.UploadVerified(0.0, 1),
+    ):
+        vc.mission_state.handle(ev)
+    assert vc.mission_state.verified
+
+
+@pytest.mark.timeout(10)
+def test_launch_refused_without_a_verified_mission() -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        with pytest.raises(LaunchRefused, match="no verified mission"):
+            await vc.launch(asyncio.get_running_loop().time() + 5)
+        assert "COMMAND_LONG" not in hub.sent  # not even the mode for arming
+        assert vc.lifecycle.phase is Phase.WAITING  # may be launched once a mission is verified
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(10)
+def test_launch_refused_when_the_mission_is_lost_while_it_waits_for_the_lock() -> None:
+    """A resync during readiness holds the lock, fails its re-upload and drops the mission: the
+    launch queued behind it must not arm on what the vehicle holds now."""
+
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        await _verified(vc)
+        async with vc.lock:
+            launch = asyncio.create_task(vc.launch(asyncio.get_running_loop().time() + 5))
+            await asyncio.sleep(0.01)
+            assert not launch.done()  # waiting for the lock
+            vc.mission = None  # sync._apply: the re-upload started...
+            vc.mission_state.handle(vm.UploadStarted(1.0, 1))
+            vc.mission_state.handle(vm.UploadFailed(1.0, 1, airborne=False, held=False))
+        with pytest.raises(LaunchRefused, match="no verified mission"):
+            await launch
+        assert "COMMAND_LONG" not in hub.sent
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(10)
+def test_launch_with_a_verified_mission_goes_on_to_the_mode_command() -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        await _verified(vc)
+        launch = asyncio.create_task(vc.launch(asyncio.get_running_loop().time() + 5))
+        while "COMMAND_LONG" not in hub.sent and not launch.done():
+            await asyncio.sleep(0.01)
+        assert "COMMAND_LONG" in hub.sent  # the store never answers it: stop here
+        launch.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await launch
+
+    asyncio.run(main())
