@@ -80,9 +80,36 @@ def _worker_init(parent_pid: int, memory_limit_bytes: int | None) -> None:
 
 
 def _warm() -> bool:
+    """Import the planner and run every compiled kernel once (a two-building world, a few
+    pigeons in both frames), so the machine code is loaded from numba's cache, or compiled,
+    before the pool says it is ready and not in the first (re)plan after a worker start."""
     import gcs_planner.planning.emergency  # noqa: F401
     import gcs_planner.planning.planner  # noqa: F401
+    from gcs_planner.mission.model import PlannerSettings, Vehicle
+    from gcs_planner.planning.config import PlannerConfig
+    from gcs_planner.planning.geometry import WorldGeometry
+    from gcs_planner.planning.single import build_cost
+    from gcs_planner.world.model import Building, World
 
+    square = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])
+    world = World(
+        (Building(square + [40.0, 40.0], 30.0), Building(square + [40.0, 100.0], 50.0)),
+        np.array([0.0, 0.0, 0.0]),
+        np.array([160.0, 160.0, 100.0]),
+    )
+    geo = WorldGeometry.build(world, building_required_m=5.0, no_fly_margin_m=5.0)
+    start, goal = np.array([10.0, 10.0, 0.0]), np.array([150.0, 150.0, 40.0])
+    vehicle = Vehicle("warm", 1, start, goal, 4.0, 12.0, 3000.0, 10.0)
+    cfg = PlannerConfig(settings=PlannerSettings(waypoints=4, building_safety_m=5.0))
+    route = np.array([[10.0, 10.0, 70.0], [90.0, 20.0, 70.0], [150.0, 150.0, 70.0]])
+    rng = np.random.default_rng(0)
+    points = rng.uniform([0.0, 0.0, 0.0], [160.0, 160.0, 100.0], (4, 3))
+    geo.buildings.signed_distance(points, 50.0)  # the leg checks and telemetry clearance
+    geo.buildings.segment_clearance(points[:-1], points[1:], 50.0)
+    for frame, route_m in (("route", route), ("line", None)):
+        c = build_cost(vehicle, start, goal, geo, cfg, frame=frame, route_m=route_m)
+        c.evaluate(rng.random((3, c.encoding.dim)))
+        c.evaluate(rng.random(c.encoding.dim))
     return True
 
 

@@ -1,0 +1,59 @@
+"""The planner worker's ``_warm`` runs every compiled kernel with the signatures a real plan uses,
+so the first (re)plan after a worker start neither loads nor compiles machine code.
+
+In a fresh process with an empty numba cache: after ``_warm`` every kernel has a compiled
+signature, and evaluating the real costs of both frames (the kernel tests' worlds) adds none.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+_PROBE = """
+import sys
+sys.path.insert(0, {tests!r})
+import numpy as np
+from numba.core.registry import CPUDispatcher
+from gcs_planner.planning import kernels as pk
+from gcs_planner.world import kernels as wk
+
+def compiled():
+    return {{
+        f"{{m.__name__}}.{{n}}": len(d.signatures)
+        for m in (pk, wk) for n, d in vars(m).items() if isinstance(d, CPUDispatcher)
+    }}
+
+from gcs_planner.daemon.planner_pool import _warm
+assert all(v == 0 for v in compiled().values()), compiled()
+_warm()
+after_warm = compiled()
+from test_speed_kernels import costs
+rng = np.random.default_rng(1)
+for kind in ("buildings", "wind", "zone", "tube", "line", "line-tube"):
+    c = costs(kind)
+    c.evaluate(rng.random((7, c.encoding.dim)))
+    c.evaluate(rng.random(c.encoding.dim))
+print(after_warm)
+print(compiled())
+"""
+
+
+def test_warm_compiles_every_kernel_a_plan_uses(tmp_path: Path) -> None:
+    tests = str(Path(__file__).parent)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    r = subprocess.run(
+        [sys.executable, "-c", _PROBE.format(tests=tests)],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    after_warm, after_plans = (eval(line) for line in r.stdout.split("\n")[:2])  # noqa: S307
+    inner = {"gcs_planner.world.kernels._box_sd3", "gcs_planner.world.kernels._row"}
+    missing = [k for k, v in after_warm.items() if v == 0 and k not in inner]
+    assert not missing, f"_warm left these kernels cold: {missing}"
+    assert after_plans == after_warm  # no new signature, so no compile, in the real plans
