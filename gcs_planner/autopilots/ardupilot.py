@@ -26,6 +26,7 @@ _ROLES = {FlightRole.MISSION: "AUTO", FlightRole.HOLD: "BRAKE", FlightRole.ARM: 
 class ArduPilot(Autopilot):
     name = "ardupilot"
     home_placeholder = True
+    atomic_upload = False  # the old mission is truncated at MISSION_COUNT
     vertical_speed_params = (("WPNAV_SPEED_UP", 0.01), ("WPNAV_SPEED_DN", 0.01))  # cm/s
     stop_params = (("WPNAV_ACCEL", 0.01), ("WPNAV_SPEED", 0.01))  # cm/s/s, cm/s
     launch_steps = (

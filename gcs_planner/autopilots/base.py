@@ -48,6 +48,7 @@ class FenceParam:
 class Autopilot(ABC):
     name: str
     home_placeholder: bool  # seq 0 of a mission is home (a placeholder is uploaded there)
+    atomic_upload: bool  # a failed upload leaves the old mission (else it is truncated at COUNT)
     launch_steps: tuple[LaunchStep, ...]
     # (parameter, factor to m/s) of the autopilot's climb and descent speed limits in missions
     vertical_speed_params: tuple[tuple[str, float], tuple[str, float]]

@@ -24,6 +24,7 @@ def custom_mode(main_mode: int, sub_mode: int) -> int:
 class PX4(Autopilot):
     name = "px4"
     home_placeholder = False
+    atomic_upload = True  # double-buffered mission storage: a completed upload switches at once
     vertical_speed_params = (("MPC_Z_VEL_MAX_UP", 1.0), ("MPC_Z_VEL_MAX_DN", 1.0))
     stop_params = (("MPC_ACC_HOR", 1.0), ("MPC_XY_VEL_MAX", 1.0))
     launch_steps = (LaunchStep.MODE_ARM, LaunchStep.ARM, LaunchStep.MODE_MISSION)

@@ -492,13 +492,21 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 if fm is not None and fm.serial == c.serial and vc.mission is not fm:
                     self._tasks.append(asyncio.create_task(self._apply(vc, fm)))
             elif isinstance(c, vm.Hold):
-                self._tasks.append(asyncio.create_task(self._hold_quietly(vc)))
+                self._tasks.append(asyncio.create_task(self._hold_ordered(vc)))
             # ForeignBreach is reported by _on_breach, which knows the fence's words
 
-    async def _hold_quietly(self, vc: VehicleControl) -> None:
-        with contextlib.suppress(GcsPlannerError):
+    async def _hold_ordered(self, vc: VehicleControl) -> None:
+        """The supervisor's Hold: confirmed by the heartbeat, or an error logged and journalled
+        (it may still be flying its mission); the supervisor hears which."""
+        try:
             await vc.hold()
-            log.warning("vehicle %s told to hold", vc.vehicle.name)
+        except GcsPlannerError as exc:
+            log.error("vehicle %s: HOLD FAILED, it may still be flying: %s", vc.vehicle.name, exc)
+            self._event_record("hold_failed", affected=[vc.sysid], error=str(exc))
+            vc.mission_state.handle(vm.HoldResult(time.monotonic(), confirmed=False))
+            return
+        log.warning("vehicle %s told to hold (confirmed)", vc.vehicle.name)
+        vc.mission_state.handle(vm.HoldResult(time.monotonic(), confirmed=True))
 
     def _supervise(self) -> None:
         """Timers of the vehicles' supervisors (upload retries)."""

@@ -28,6 +28,7 @@ from gcs_planner.mavlink.items import (
     first_waypoint_seq,
     mission_items_from_waypoints,
 )
+from gcs_planner.mavlink.protocol import Retry
 from gcs_planner.mavlink.retry import UPLOADS, RetryPolicy
 from gcs_planner.mavlink.verify import items_match
 from gcs_planner.supervisor import vehicle_mission as vm
@@ -176,8 +177,23 @@ class SyncMixin(DaemonState):
             vc.mission_state.handle(vm.UploadStarted(time.monotonic(), fm.serial))
             vc.state = "uploading"
             vc.mission = None
+
+            def retrying(_r: Retry) -> None:
+                # ArduPilot dropped the old mission at MISSION_COUNT: holding now, not after
+                # the retries are spent, keeps it from flying AUTO on a partial mission
+                self._feed(
+                    vc,
+                    vm.UploadRetrying(
+                        time.monotonic(),
+                        fm.serial,
+                        airborne=self.clock.launched and vc.track.armed,
+                        held=vc.held,
+                        truncated=not vc.autopilot.atomic_upload,
+                    ),
+                )
+
             try:
-                await vc.upload_verified(fm.items, policy=self._upload_policy())
+                await vc.upload_verified(fm.items, policy=self._upload_policy(), on_retry=retrying)
                 if fm.in_flight:
                     await vc.set_current(first_waypoint_seq(fm.items))
                     if vc.held and not self._team_held and vc.sysid not in self.operator_held:
@@ -211,12 +227,10 @@ class SyncMixin(DaemonState):
                     airborne=self.clock.launched and vc.track.armed,
                     held=vc.held,
                 )
-                # it must not fly on with what it holds: held now; retried on the policy's
-                # backoff by the supervisor's timer (Orchestrator._supervise)
-                if any(isinstance(c, vm.Hold) for c in vc.mission_state.handle(failed)):
-                    with contextlib.suppress(GcsPlannerError):
-                        await vc.hold()
-                        log.warning("vehicle %s told to hold", vc.vehicle.name)
+                # it must not fly on with what it holds: the supervisor orders a hold (carried
+                # out, confirmed or reported failed, by Orchestrator._execute); retried on the
+                # policy's backoff by the supervisor's timer (Orchestrator._supervise)
+                self._feed(vc, failed)
                 ok = False
         if save:
             self.save()

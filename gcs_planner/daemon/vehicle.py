@@ -70,6 +70,7 @@ log = logging.getLogger(__name__)
 # gives up after ~5 s without a word from the vehicle (PX4's abort time), a download after ~15 s.
 DOWNLOAD_ITEM_TIMEOUT_S, DOWNLOAD_RETRIES = 0.25, 20
 UPLOAD_ITEM_TIMEOUT_S, UPLOAD_RETRIES = 0.5, 10
+MODE_CONFIRM_S = 3.0  # a mode change is done when the heartbeat shows it within this
 WAIT_LINK_S = 15.0  # an upload waits this long for a lost link to come back before it starts
 
 
@@ -223,7 +224,12 @@ class VehicleControl:
         return list(res.items)
 
     async def upload_verified(
-        self, items: list[MissionItem], mission_type: int = 0, *, policy: RetryPolicy = UPLOADS
+        self,
+        items: list[MissionItem],
+        mission_type: int = 0,
+        *,
+        policy: RetryPolicy = UPLOADS,
+        on_retry: Callable[[Retry], None] | None = None,
     ) -> None:
         """The one sans-IO upload-and-verify machine (``mavlink.verified_upload``) on this
         vehicle's link, under ``policy``; waits (bounded) for a lost link to come back first. Raises
@@ -260,6 +266,8 @@ class VehicleControl:
                 r.failed.reason,
                 r.delay_s,
             )
+            if on_retry is not None:
+                on_retry(r)
 
         try:
             res: VerifiedUploadResult = await self.run(up, on_retry=said)
@@ -310,9 +318,15 @@ class VehicleControl:
         if not confirm:
             return
         # the heartbeat is the confirmation; fence logic must not mistake our own change for a breach
-        end = time.monotonic() + 3.0
+        end = time.monotonic() + MODE_CONFIRM_S
         while self.track.custom_mode != req.custom_mode and time.monotonic() < end:
             await asyncio.sleep(0.05)
+        if self.track.custom_mode != req.custom_mode:  # ACKed (or not) but never flown
+            raise CommandError(
+                f"vehicle {self.vehicle.name}: mode {req.name} not confirmed by its heartbeat "
+                f"within {MODE_CONFIRM_S:.0f} s (it shows "
+                f"{self.autopilot.mode_name(self.track.custom_mode)})"
+            )
 
     async def arm(self, deadline_s: float) -> None:
         """Arm under the one retry policy with a time budget (``deadline_s``, monotonic):
@@ -469,6 +483,8 @@ class VehicleControl:
             self.vertical_limits_mps = (out[0], out[1])
 
     async def hold(self, confirm: bool = True) -> None:
+        """The hold mode; ``held`` only once it is done (with ``confirm``: the heartbeat shows
+        it, else CommandError)."""
         await self.set_mode(FlightRole.HOLD, confirm=confirm)
         self.held = True
 

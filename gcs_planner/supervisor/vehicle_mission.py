@@ -10,7 +10,9 @@ and what its own actions ended in (an upload verified or failed), and executes w
   back from a link loss, rebooted, lost its mission, or was discovered late). A link loss is a
   loss, not a reboot: only a ``Rebooted`` event (the boot clock, ``supervisor.liveness``) resets
   what it is known to hold, and nothing here ever launches a vehicle;
-* ``Hold``: an airborne vehicle whose safe mission could not be uploaded stops where it is;
+* ``Hold``: an airborne vehicle whose safe mission could not be uploaded stops where it is (on
+  the first failed attempt already when the autopilot truncates its mission at MISSION_COUNT);
+  one order at a time, and ordered again at the next failure when it was not confirmed;
 * ``RetryUpload``: the mission it still wants, again, on the one retry policy's backoff
   (``mavlink.retry``), for as long as it is wanted and not on board;
 * ``ReplanBreach`` once per breach of one of our zones (however many ways it is reported), and
@@ -114,6 +116,27 @@ class UploadFailed:
 
 
 @dataclass(frozen=True)
+class UploadRetrying:
+    """An attempt at the wanted mission failed and will be tried again. ``truncated``: the
+    autopilot drops its old mission at MISSION_COUNT (ArduPilot: uploads are not atomic), so
+    from now on it holds a partial mission."""
+
+    t_s: float
+    serial: int
+    airborne: bool
+    held: bool
+    truncated: bool
+
+
+@dataclass(frozen=True)
+class HoldResult:
+    """What an ordered Hold ended in: confirmed by the heartbeat, or not (refused, lost)."""
+
+    t_s: float
+    confirmed: bool
+
+
+@dataclass(frozen=True)
 class BreachReported:
     t_s: float
     kind: BreachKind
@@ -153,6 +176,8 @@ Event = (
     | UploadStarted
     | UploadVerified
     | UploadFailed
+    | UploadRetrying
+    | HoldResult
     | BreachReported
     | BreachHandled
     | Observed
@@ -213,6 +238,7 @@ class VehicleMission:
     retry_at_s: float | None = None
     reboots: int = 0
     losses: int = 0
+    holding: bool = False  # a Hold is ordered and its result not known yet
 
     @property
     def verified(self) -> bool:
@@ -287,7 +313,15 @@ class VehicleMission:
             self.sync = Sync.FAILED
             self.failures += 1
             self.retry_at_s = ev.t_s + self.policy.delay_s(self.failures)
-            return [Hold()] if ev.airborne and not ev.held else []
+            return self._hold() if ev.airborne and not ev.held else []
+        if isinstance(ev, UploadRetrying):
+            # flying on a truncated mission until the retries are spent (~20 s) is not safe
+            if ev.serial != self.wanted or not (ev.airborne and ev.truncated) or ev.held:
+                return []
+            return self._hold()
+        if isinstance(ev, HoldResult):
+            self.holding = False  # not confirmed: the next failure of the upload orders it again
+            return []
         if isinstance(ev, BreachReported):
             if self.lifecycle.phase is not Phase.AIRBORNE or not self.syncing:
                 return []
@@ -317,6 +351,12 @@ class VehicleMission:
             self.lifecycle.resumed_in_flight()
             return []
         raise TypeError(f"not a vehicle event: {ev!r}")
+
+    def _hold(self) -> list[Command]:
+        if self.holding:
+            return []  # one order at a time: its result comes as HoldResult
+        self.holding = True
+        return [Hold()]
 
     def _resync(self, why: ResyncReason) -> list[Command]:
         if not self.syncing or self.lifecycle.arrived:

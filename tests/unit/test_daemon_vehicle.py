@@ -14,7 +14,7 @@ import pytest
 from gcs_planner.daemon.link import Link, mavlink2, new_codec
 from gcs_planner.daemon.registry import Registry
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
-from gcs_planner.errors import MissionTransferError
+from gcs_planner.errors import CommandError, MissionTransferError
 from gcs_planner.mavlink.items import MissionItem, mission_items_from_waypoints, waypoint_seqs
 from gcs_planner.mavlink.link_quality import LinkQuality
 from gcs_planner.mission.model import Vehicle
@@ -42,6 +42,7 @@ class MemoryHub:
         self.back = new_codec()
         self.sent: list[str] = []
         self.drop_acks = 0
+        self.ack_commands = False
         self.link = LinkQuality()
 
     def subscribe(self, fn):
@@ -55,6 +56,12 @@ class MemoryHub:
 
     def send(self, msg, sysid: int) -> bool:
         self.sent.append(msg.get_type())
+        if msg.get_type() == "COMMAND_LONG" and self.ack_commands:
+            # an autopilot that ACCEPTs every command but never changes its mode
+            ack = mavlink2.MAVLink_command_ack_message(msg.command, 0, 0, 0, 255, 190)
+            data = ack.pack(mavlink2.MAVLink(None, 1, 1))
+            asyncio.get_running_loop().call_later(0.001, self._answer, data)
+            return True
         frame = msg.pack(self.enc)
         loop = asyncio.get_running_loop()
         for copy in range(2 if self.duplicate else 1):
@@ -214,5 +221,18 @@ def test_launch_with_a_verified_mission_goes_on_to_the_mode_command() -> None:
         launch.cancel()
         with pytest.raises(asyncio.CancelledError):
             await launch
+
+    asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_a_mode_change_the_heartbeat_never_shows_is_an_error_and_not_held() -> None:
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        hub.ack_commands = True
+        with pytest.raises(CommandError, match="not confirmed by its heartbeat"):
+            await vc.hold()
+        assert "COMMAND_LONG" in hub.sent  # it was asked, and ACKed
+        assert not vc.held  # so the supervisor orders the hold again
 
     asyncio.run(main())

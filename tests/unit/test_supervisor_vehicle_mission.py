@@ -18,6 +18,7 @@ from gcs_planner.supervisor.vehicle_mission import (
     Discovered,
     ForeignBreach,
     Hold,
+    HoldResult,
     LinkBack,
     LinkLost,
     NeedsOperator,
@@ -32,6 +33,8 @@ from gcs_planner.supervisor.vehicle_mission import (
     Sync,
     Syncing,
     UploadFailed,
+    UploadRetrying,
+    UploadStarted,
     UploadVerified,
     VehicleMission,
     Wanted,
@@ -163,3 +166,28 @@ def test_nothing_is_resynced_before_the_team_is_uploaded() -> None:
     assert vm.handle(Syncing(7.0)) == []
     vm.handle(LinkLost(8.0))
     assert vm.handle(LinkBack(9.0)) == [Resync(ResyncReason.BACK)]
+
+
+def test_a_truncating_autopilot_is_held_at_the_first_failed_attempt_and_again_until_confirmed() -> (
+    None
+):
+    vm = airborne()
+    vm.handle(Wanted(10.0, 2))
+    vm.handle(UploadStarted(10.0, 2))
+    # PX4 keeps its old mission on a failed upload; on the ground nothing flies it: no hold
+    assert vm.handle(UploadRetrying(11.0, 2, airborne=True, held=False, truncated=False)) == []
+    assert vm.handle(UploadRetrying(11.0, 2, airborne=False, held=False, truncated=True)) == []
+    assert vm.handle(UploadRetrying(11.0, 1, airborne=True, held=False, truncated=True)) == []
+    # ArduPilot truncated its mission at MISSION_COUNT: hold now, not ~20 s later
+    assert vm.handle(UploadRetrying(11.0, 2, airborne=True, held=False, truncated=True)) == [Hold()]
+    # duplicated failures while the order is out: one order at a time
+    assert vm.handle(UploadRetrying(12.0, 2, airborne=True, held=False, truncated=True)) == []
+    assert vm.handle(UploadFailed(13.0, 2, airborne=True, held=False)) == []
+    # the hold was not confirmed (refused or lost): the next failure orders it again
+    assert vm.handle(HoldResult(13.5, confirmed=False)) == []
+    assert vm.handle(HoldResult(13.5, confirmed=False)) == []  # a duplicate changes nothing
+    assert vm.on_timer(20.0) == [RetryUpload(2)]
+    assert vm.handle(UploadRetrying(21.0, 2, airborne=True, held=False, truncated=True)) == [Hold()]
+    assert vm.handle(HoldResult(21.5, confirmed=True)) == []
+    # confirmed: the vehicle is held now, later failures do not order it again
+    assert vm.handle(UploadFailed(22.0, 2, airborne=True, held=True)) == []
