@@ -49,7 +49,7 @@ from gcs_planner.daemon.progress import MissionClock, ZoneCheck
 from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.daemon.replanning import ReplanMixin
 from gcs_planner.daemon.sync import SyncMixin
-from gcs_planner.daemon.vehicle import VehicleControl
+from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError, LinkError
 from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
@@ -490,10 +490,22 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             elif isinstance(c, vm.RetryUpload):
                 fm = vc.wanted
                 if fm is not None and fm.serial == c.serial and vc.mission is not fm:
-                    self._tasks.append(asyncio.create_task(self._apply(vc, fm)))
+                    self._tasks.append(asyncio.create_task(self._retry_upload(vc, fm)))
             elif isinstance(c, vm.Hold):
-                self._tasks.append(asyncio.create_task(self._hold_ordered(vc)))
+                vc.hold_task = asyncio.create_task(self._hold_ordered(vc))
+                self._tasks.append(vc.hold_task)
             # ForeignBreach is reported by _on_breach, which knows the fence's words
+
+    async def _retry_upload(self, vc: VehicleControl, fm: FlownMission) -> bool:
+        """The supervisor's RetryUpload. In flight, never ``fm`` as it was built at the first
+        failure (its first waypoint is where the vehicle stood then): what is left of it from
+        where the vehicle is now, through the sync path's ``_remaining_mission`` (the connecting
+        leg from here checked). ``fm`` never was on board, so the vehicle is still on its way to
+        ``fm``'s first target."""
+        if fm.in_flight and self.clock.launched and not vc.arrived:
+            vc.next_wp, vc.next_wp_of = fm.wp_offset, fm
+            fm = self._remaining_mission(vc, fm)
+        return await self._apply(vc, fm)
 
     async def _hold_ordered(self, vc: VehicleControl) -> None:
         """The supervisor's Hold: confirmed by the heartbeat, or an error logged and journalled

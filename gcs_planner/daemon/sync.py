@@ -195,6 +195,8 @@ class SyncMixin(DaemonState):
             try:
                 await vc.upload_verified(fm.items, policy=self._upload_policy(), on_retry=retrying)
                 if fm.in_flight:
+                    if vc.hold_task is not None:  # a hold ordered meanwhile: done before resuming
+                        await asyncio.wait([vc.hold_task])
                     await vc.set_current(first_waypoint_seq(fm.items))
                     if vc.held and not self._team_held and vc.sysid not in self.operator_held:
                         await vc.set_mode(FlightRole.MISSION, confirm=False)

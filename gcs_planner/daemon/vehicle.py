@@ -139,6 +139,7 @@ class VehicleControl:
     verified_by_download: int = 0
     next_wp: int | None = None  # index into next_wp_of.waypoints_m it was last flying to
     next_wp_of: FlownMission | None = None  # (the very mission object: revisions are shared)
+    hold_task: asyncio.Task[None] | None = None  # the supervisor's last Hold order, carried out
 
     @property
     def sysid(self) -> int:

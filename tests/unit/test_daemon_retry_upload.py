@@ -1,0 +1,54 @@
+"""The supervisor's RetryUpload in flight re-uploads what is left of the wanted mission from where
+the vehicle is now (through the sync path, connecting leg checked), never the mission built at the
+first failure (review finding 4). The orchestrator's own methods on a bare instance: no sockets."""
+
+from __future__ import annotations
+
+import asyncio
+from types import SimpleNamespace
+
+import numpy as np
+from test_daemon_vehicle import ORIGIN, _setup
+
+from gcs_planner.daemon.orchestrator import Orchestrator
+from gcs_planner.daemon.vehicle import FlownMission
+from gcs_planner.supervisor import vehicle_mission as vm
+
+
+def test_retry_in_flight_starts_from_where_the_vehicle_is_now() -> None:
+    async def main() -> None:
+        _, _, _, vc = _setup()
+        orch = Orchestrator.__new__(Orchestrator)
+        orch.clock = SimpleNamespace(launched=True)  # type: ignore[assignment]
+        orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
+        orch.cfg = SimpleNamespace(max_leg_climb_m=0.0)  # type: ignore[assignment]
+        orch.plan = SimpleNamespace()  # type: ignore[assignment]
+        legs: list[tuple[np.ndarray, np.ndarray]] = []
+        orch.leg_clear = lambda a, b: legs.append((a, b)) or True  # type: ignore[method-assign]
+        applied: list[FlownMission] = []
+
+        async def apply(vc_, fm, save=True):  # type: ignore[no-untyped-def]
+            applied.append(fm)
+            return True
+
+        orch._apply = apply  # type: ignore[method-assign]
+        # built at the first failure, from where it stood then (0, 0, 40), never on board
+        then = np.array([[0.0, 0.0, 40.0], [100.0, 0.0, 40.0], [200.0, 100.0, 40.0]])
+        vc.track.position_m, vc.track.armed = then[0].copy(), True
+        stale = orch._flown(vc, then, 9.0, 3)
+        assert stale.in_flight and np.array_equal(stale.waypoints_m[0], then[0])
+        vc.wanted = stale
+        vc.track.position_m = np.array([60.0, 5.0, 40.0])  # it flew on, then was held here
+        vc.track.current_seq = 2  # of the truncated mission it holds: means nothing for stale
+        orch._tasks = []
+        orch._execute(vc, [vm.RetryUpload(stale.serial)])  # what the supervisor's timer says
+        assert await asyncio.gather(*orch._tasks) == [True]
+        (sent,) = applied
+        assert sent is not stale
+        assert np.array_equal(sent.waypoints_m[0], vc.track.position_m)  # from here...
+        assert np.array_equal(sent.waypoints_m[1:], then[1:])  # ...to the same targets
+        assert sent.rev == stale.rev and sent.in_flight
+        (leg,) = legs  # the connecting leg from here was checked
+        assert np.array_equal(leg[0], vc.track.position_m) and np.array_equal(leg[1], then[1])
+
+    asyncio.run(main())
