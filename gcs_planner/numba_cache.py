@@ -61,7 +61,8 @@ def _temporary_cache_dir() -> Path | None:
 def cache_enabled(source_file: str) -> bool:
     """True when numba can cache the kernels of ``source_file``; sets ``numba.config.CACHE_DIR``
     to a private temporary dir when neither ``__pycache__`` nor the user cache dir is writable."""
-    if numba.config.CACHE_DIR and _writable(Path(numba.config.CACHE_DIR)):
+    configured = getattr(numba.config, "CACHE_DIR", "")  # set from NUMBA_CACHE_DIR at import
+    if configured and _writable(Path(configured)):
         return True
     if _writable(Path(source_file).resolve().parent / "__pycache__"):
         return True
@@ -70,5 +71,5 @@ def cache_enabled(source_file: str) -> bool:
     fallback = _temporary_cache_dir()
     if fallback is None:
         return False
-    numba.config.CACHE_DIR = str(fallback)
+    setattr(numba.config, "CACHE_DIR", str(fallback))  # noqa: B010 - untyped module attribute
     return True

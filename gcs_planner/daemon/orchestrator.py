@@ -504,7 +504,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         ``fm``'s first target."""
         if fm.in_flight and self.clock.launched and not vc.arrived:
             vc.next_wp, vc.next_wp_of = fm.wp_offset, fm
-            fm = self._remaining_mission(vc, fm)
+            return await self._apply_remaining(vc, fm)
         return await self._apply(vc, fm)
 
     async def _hold_ordered(self, vc: VehicleControl) -> None:

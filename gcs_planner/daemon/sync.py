@@ -78,10 +78,30 @@ class SyncMixin(DaemonState):
                     )
                     return True
             if self.clock.launched and not vc.arrived:
-                fm = self._remaining_mission(vc, fm)  # never re-fly a finished leg
+                return await self._apply_remaining(vc, fm)  # never re-fly a finished leg
         return await self._apply(vc, fm)
 
+    async def _apply_remaining(self, vc: VehicleControl, fm: FlownMission) -> bool:
+        """What is left of ``fm`` from where the vehicle is. When the leg from there to its next
+        waypoint is not clear and it is airborne, it is held and brought back through its gate
+        (``daemon.resume``: a checked leg from where it comes to rest, or it keeps holding and
+        says so), never flown across the unchecked leg."""
+        rem, clear = self._remaining(vc, fm)
+        p = vc.track.position_m
+        airborne = vc.track.armed and p is not None and p[2] >= ON_GROUND_BELOW_M
+        if clear or not airborne or not self.cfg.replan_hold:
+            return await self._apply(vc, rem)
+        with contextlib.suppress(GcsPlannerError):
+            await vc.hold(confirm=False)
+        out = await self._gated_once(vc, rem, self._stop_limits(vc), rem.speed_mps or 0.0)
+        return out.ok
+
     def _remaining_mission(self, vc: VehicleControl, fm: FlownMission) -> FlownMission:
+        return self._remaining(vc, fm)[0]
+
+    def _remaining(self, vc: VehicleControl, fm: FlownMission) -> tuple[FlownMission, bool]:
+        """What is left of ``fm`` from the vehicle's position, and whether the leg from there to
+        its next waypoint is clear of buildings and zones."""
         t = vc.track
         if vc.next_wp is not None and vc.next_wp_of is fm:
             k = vc.next_wp
@@ -89,15 +109,18 @@ class SyncMixin(DaemonState):
             k = fm.next_waypoint_index(t.current_seq) if t.current_seq >= 0 else fm.wp_offset
         pos = t.position_m if t.position_m is not None else fm.waypoints_m[0]
         wps = np.vstack([pos[None, :], fm.waypoints_m[k:]])
+        clear = True
         if len(wps) > 1 and t.position_m is not None and not self.leg_clear(wps[0], wps[1]):
+            clear = False
             log.error(
-                "vehicle %s: the leg from where it is to its next waypoint is not clear",
+                "vehicle %s: the leg from where it is to its next waypoint is not clear; it "
+                "holds and rejoins on a checked leg",
                 vc.vehicle.name,
             )
             self._event_record("unclear_rejoin_leg", affected=[vc.sysid])
         assert self.plan is not None
         speed = fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps
-        return self._flown(vc, wps, speed, fm.rev)
+        return self._flown(vc, wps, speed, fm.rev), clear
 
     def _geometry(self):  # noqa: ANN202 - planning.geometry.WorldGeometry, imported lazily
         """The world's hard constraints as the planner checks them (cached per zone set)."""

@@ -52,3 +52,48 @@ def test_retry_in_flight_starts_from_where_the_vehicle_is_now() -> None:
         assert np.array_equal(leg[0], vc.track.position_m) and np.array_equal(leg[1], then[1])
 
     asyncio.run(main())
+
+
+def test_retry_with_an_unclear_leg_from_here_holds_and_goes_through_the_gate() -> None:
+    """The leg from where the vehicle is to its next waypoint is not clear: it is told to hold
+    and the mission goes through its resume gate (a checked leg from where it comes to rest, or
+    it keeps holding), never straight to ``_apply`` that would fly it across that leg."""
+
+    async def main() -> None:
+        _, _, _, vc = _setup()
+        orch = Orchestrator.__new__(Orchestrator)
+        orch.clock = SimpleNamespace(launched=True)  # type: ignore[assignment]
+        orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
+        orch.cfg = SimpleNamespace(max_leg_climb_m=0.0, replan_hold=True)  # type: ignore[assignment]
+        orch.plan = SimpleNamespace()  # type: ignore[assignment]
+        orch.leg_clear = lambda a, b: False  # type: ignore[method-assign]
+        orch._event_record = lambda *a, **k: {}  # type: ignore[method-assign]
+        orch._stop_limits = lambda vc_: "limits"  # type: ignore[method-assign]
+        calls: list[str] = []
+
+        async def apply(vc_, fm, save=True):  # type: ignore[no-untyped-def]
+            calls.append("apply")
+            return True
+
+        async def hold(confirm=True):  # type: ignore[no-untyped-def]
+            calls.append("hold")
+
+        async def gated(vc_, fm, lim, speed_mps):  # type: ignore[no-untyped-def]
+            calls.append("gate")
+            assert lim == "limits" and np.array_equal(fm.waypoints_m[0], vc.track.position_m)
+            return SimpleNamespace(ok=False)
+
+        orch._apply = apply  # type: ignore[method-assign]
+        orch._gated_once = gated  # type: ignore[method-assign]
+        vc.hold = hold  # type: ignore[method-assign]
+        then = np.array([[0.0, 0.0, 40.0], [100.0, 0.0, 40.0], [200.0, 100.0, 40.0]])
+        vc.track.position_m, vc.track.armed = then[0].copy(), True
+        stale = orch._flown(vc, then, 9.0, 3)
+        vc.wanted = stale
+        vc.track.position_m = np.array([60.0, 5.0, 40.0])
+        orch._tasks = []
+        orch._execute(vc, [vm.RetryUpload(stale.serial)])
+        assert await asyncio.gather(*orch._tasks) == [False]  # it keeps holding: not resumed
+        assert calls == ["hold", "gate"]
+
+    asyncio.run(main())
