@@ -6,7 +6,10 @@
   ``gcs-planner plan paper --workers 1`` reports as its wall time; target < 0.5 s);
 - ``city10``: 10 vehicles on a 2 km city (``sweep.families.city_mission``; target < 3 s);
 - ``replan``: ``emergency.replan`` of the team after a zone is dropped on UAV1's remaining path,
-  on paper.yaml and small.yaml (the daemon's in-flight replanning path; target < 0.2 s).
+  on paper.yaml and small.yaml (the daemon's in-flight replanning path; target < 0.2 s), in a
+  warm process (a planner worker that has planned or replanned this world before: the world's
+  zone-independent geometry is reused) and cold (that geometry built in every replan, as in a
+  worker's first job).
 
 Each case is run once to warm up (the compiled kernels load from their cache, the first run on a
 machine compiles them), then ``--repeats`` times; wall and CPU time are reported as medians with
@@ -84,7 +87,8 @@ def case_plan(name: str, repeats: int) -> dict[str, Any]:
     )
 
 
-def case_replan(name: str, repeats: int) -> dict[str, Any]:
+def case_replan(name: str, repeats: int, *, cold: bool = False) -> dict[str, Any]:
+    from gcs_planner.planning import geometry
     from gcs_planner.planning.emergency import replan
 
     m = load_mission(name)
@@ -95,6 +99,8 @@ def case_replan(name: str, repeats: int) -> dict[str, Any]:
     zone = scenarios.zone_on_path(p0, states, 0, 0.3, zone)
 
     def once() -> tuple[Any, ...]:
+        if cold:
+            geometry._STATIC.clear()
         rr = replan(m, p0, states, zone, np.random.default_rng(2), config=cfg)
         return (*_plan_key(rr.plan), tuple(rr.affected), tuple(rr.replanned))
 
@@ -117,6 +123,9 @@ def main(argv: list[str] | None = None) -> int:
     if "replan" in only:
         for name in ("paper", "small"):
             cases.append((f"replan {name}", lambda n=name: case_replan(n, args.repeats)))
+            cases.append(
+                (f"replan {name}, cold", lambda n=name: case_replan(n, args.repeats, cold=True))
+            )
     commit = _commit()
     print(
         "| case | commit | wall s (median) | wall s (min) | cpu s (median) | load 1 min | same plan |"

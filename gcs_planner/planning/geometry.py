@@ -2,10 +2,20 @@
 
 Buildings (raw footprints), no-fly zones grown by the no-fly margin, wind zones (raw cylinders);
 ``leg_clearance`` is the one conservative test every flown straight leg must pass.
+
+The parts that do not depend on the no-fly zones (the buildings' index with its lazily built
+query grids, the height cap, the wind zones) are remembered per world content (``_STATIC``, a few
+worlds): an in-flight replan adds one zone to a world already planned in the same process and
+only builds the zones' set. The key is a digest of the arrays those parts are built from, so a
+world read afresh (a daemon's planner worker gets a pickled copy per job) finds them, and any
+change to a building or wind zone builds anew. The reused parts answer every query exactly as
+freshly built ones would (each query grid depends on its radius only).
 """
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -106,6 +116,62 @@ class HeightCap:
 
 
 @dataclass(frozen=True, eq=False)
+class _Static:
+    """What ``WorldGeometry.build`` makes from the buildings and wind zones alone."""
+
+    buildings: PrismSet
+    wind: PrismSet | None
+    cap: HeightCap | None
+
+
+_STATIC: OrderedDict[bytes, _Static] = OrderedDict()
+_STATIC_WORLDS = 4  # a worker plans a few worlds at a time: bound the memory
+
+
+def _digest_arrays(h: Any, *arrays: Any) -> None:
+    for a in arrays:
+        b = np.ascontiguousarray(a, dtype=float) if a is not None else np.zeros(0)
+        h.update(str(b.shape).encode())
+        h.update(b.tobytes())
+
+
+def static_key(world: World, building_required_m: float) -> bytes:
+    """A digest of everything the zone-independent parts are built from: every building's
+    footprint, height and solid, every wind zone's cylinder, and the required clearance (the
+    height cap's radius)."""
+    h = hashlib.blake2b(digest_size=20)
+    h.update(np.float64(building_required_m).tobytes())
+    h.update(np.int64(len(world.buildings)).tobytes())
+    for b in world.buildings:
+        _digest_arrays(h, b.footprint_m, [b.height_m])
+        if b.solid is not None:
+            _digest_arrays(h, b.solid.vertices_m, b.solid.faces)
+        else:
+            h.update(b"-")
+    h.update(np.int64(len(world.wind_zones)).tobytes())
+    for z in world.wind_zones:
+        _digest_arrays(h, z.center_m, [z.radius_m, z.floor_m, z.ceiling_m])
+    return h.digest()
+
+
+def _static_parts(world: World, building_required_m: float, reuse: bool) -> _Static:
+    key = static_key(world, building_required_m) if reuse else b""
+    if reuse and key in _STATIC:
+        _STATIC.move_to_end(key)
+        return _STATIC[key]
+    part = _Static(
+        building_obstacles(world.buildings),  # a mesh world's buildings as triangles
+        PrismSet.from_wind_zones(world.wind_zones) if world.wind_zones else None,
+        HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0),
+    )
+    if reuse:
+        _STATIC[key] = part
+        while len(_STATIC) > _STATIC_WORLDS:
+            _STATIC.popitem(last=False)
+    return part
+
+
+@dataclass(frozen=True, eq=False)
 class WorldGeometry:
     world: World
     buildings: PrismSet  # a world.mesh.MeshWorld (exact triangles) when buildings have solids
@@ -135,22 +201,24 @@ class WorldGeometry:
         building_required_m: float,
         no_fly_margin_m: float,
         wind_hard: bool = True,
+        reuse: bool = True,
     ) -> WorldGeometry:
+        """The geometry of ``world``; with ``reuse``, its zone-independent parts come from
+        ``_STATIC`` when a world with the same buildings and wind zones was built before."""
         nf = (
             PrismSet.from_no_fly_zones(world.no_fly_zones, inflate_m=no_fly_margin_m)
             if world.no_fly_zones
             else None
         )
-        wz = PrismSet.from_wind_zones(world.wind_zones) if world.wind_zones else None
-        cap = HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0)
+        part = _static_parts(world, float(building_required_m), reuse)
         return cls(
             world,
-            building_obstacles(world.buildings),  # a mesh world's buildings as triangles
+            part.buildings,
             nf,
-            wz,
+            part.wind,
             float(building_required_m),
             wind_hard,
-            cap,
+            part.cap,
         )
 
     def leg_margins(self, a: FloatArray, b: FloatArray, slack_cap_m: float = 1.0) -> FloatArray:
