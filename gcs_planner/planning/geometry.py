@@ -307,17 +307,13 @@ class WorldGeometry:
         lower: the same boolean)."""
         req = self.building_required_m
         tol = float(tolerance_m)
-
-        def failed(best: FloatArray) -> NDArray[np.bool_]:
-            return np.asarray(best - req < -tol)
-
         sc = slack_cap(tol)
         # intervals already proven farther than the threshold (by a micrometre: the distances'
         # roundings are ~1e-12 m) need no refinement for the boolean
         settle = _SETTLE_M - tol
         ok = (
             self.buildings.segment_clearance(
-                a, b, max(req, 1.0) + sc, stop=failed, settle_m=req + settle
+                a, b, max(req, 1.0) + sc, stop_below=(req, tol), settle_m=req + settle
             )
             - req
             >= -tol

@@ -95,3 +95,102 @@ def min_sd(p, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyp
                 best = d
         out[i] = best
     return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _point_min_sd(x, y, z, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyped-def]
+    row = _row(x, y, x0, y0, cell_m, nx, ny)
+    best = np.inf
+    for k in range(table.shape[1]):
+        j = table[row, k]
+        if j == pad:
+            continue
+        d = _box_sd3(x, y, z, box[j])
+        if d < best:
+            best = d
+    return best
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _ring_sd(x, y, z, g1, f1, g2, f2, nring, box, pad, inflate, cap):  # type: ignore[no-untyped-def]
+    """``PrismSet.signed_distance`` of one point with at most two rings: grid tables g1, g2
+    with ``f = (x0, y0, cell_m, nx, ny, ring radius)``."""
+    d = _point_min_sd(x, y, z, g1, f1[0], f1[1], f1[2], int(f1[3]), int(f1[4]), box, pad)
+    d = d - inflate
+    if d < f1[5]:
+        return min(d, cap)
+    if nring == 1:
+        return cap
+    d = _point_min_sd(x, y, z, g2, f2[0], f2[1], f2[2], int(f2[3]), int(f2[4]), box, pad)
+    d = d - inflate
+    if d < f2[5]:
+        return min(d, cap)
+    return cap
+
+
+@njit(cache=True, nogil=True)
+def segment_clearance(  # type: ignore[no-untyped-def]
+    a, b, seg_len, n_int, cap, inner, g1, f1, g2, f2, nring, box, pad, inflate, tol,
+    use_stop, stop_req, stop_tol, use_settle, settle,
+):  # fmt: skip
+    """``PrismSet.segment_clearance`` of box prisms, one segment at a time: the same samples,
+    the same branch-and-bound levels (each level's tests read the best value after the level
+    before, as the numpy path's do), so the same values bit for bit."""
+    m = a.shape[0]
+    best = np.full(m, cap)
+    for i in range(m):
+        n = n_int[i]
+        ax, ay, az = a[i, 0], a[i, 1], a[i, 2]
+        dx, dy, dz = b[i, 0] - ax, b[i, 1] - ay, b[i, 2] - az
+        length = seg_len[i]
+        t0 = np.empty(n)
+        t1 = np.empty(n)
+        d0 = np.empty(n)
+        d1 = np.empty(n)
+        prev = _ring_sd(ax, ay, az, g1, f1, g2, f2, nring, box, pad, inflate, inner)
+        bi = cap
+        for k in range(n):
+            tk = (k + 1) / n
+            dk = _ring_sd(
+                ax + tk * dx, ay + tk * dy, az + tk * dz, g1, f1, g2, f2, nring, box, pad,
+                inflate, inner,
+            )  # fmt: skip
+            t0[k] = k / n
+            t1[k] = tk
+            d0[k] = prev
+            d1[k] = dk
+            bi = min(bi, min(prev, dk))
+            prev = dk
+        cnt = n
+        while cnt > 0:
+            if use_stop and bi - stop_req < -stop_tol:
+                break
+            kept = 0
+            for j in range(cnt):
+                h = (t1[j] - t0[j]) * length
+                bound = (d0[j] + d1[j] - h) / 2.0
+                if bound < bi - tol and (not use_settle or bound < settle):
+                    t0[kept] = t0[j]
+                    t1[kept] = t1[j]
+                    d0[kept] = d0[j]
+                    d1[kept] = d1[j]
+                    kept += 1
+            if kept == 0:
+                break
+            n0 = np.empty(2 * kept)
+            n1 = np.empty(2 * kept)
+            e0 = np.empty(2 * kept)
+            e1 = np.empty(2 * kept)
+            for j in range(kept):
+                tm = (t0[j] + t1[j]) / 2.0
+                dm = _ring_sd(
+                    ax + tm * dx, ay + tm * dy, az + tm * dz, g1, f1, g2, f2, nring, box, pad,
+                    inflate, inner,
+                )  # fmt: skip
+                bi = min(bi, dm)
+                n0[j], n1[j], e0[j], e1[j] = t0[j], tm, d0[j], dm
+                n0[kept + j], n1[kept + j], e0[kept + j], e1[kept + j] = tm, t1[j], dm, d1[j]
+            t0, t1, d0, d1 = n0, n1, e0, e1
+            cnt = 2 * kept
+        best[i] = bi
+    return best

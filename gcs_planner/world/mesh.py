@@ -393,9 +393,10 @@ class MeshWorld(PrismSet):
         *,
         stop: Callable[[FloatArray], NDArray[np.bool_]] | None = None,
         settle_m: float | None = None,
+        stop_below: tuple[float, float] | None = None,
     ) -> FloatArray:
         """``segment_distance_m`` of each leg ``a -> b`` ((M, 3) each), capped at
-        ``max_distance_m``: exact, so ``stop`` and ``settle_m`` (the prism set's shortcuts for
+        ``max_distance_m``: exact, so ``stop``, ``stop_below`` and ``settle_m`` (the prism set's shortcuts for
         boolean tests) change nothing and are accepted for the same interface."""
         a = np.asarray(a_m, dtype=float).reshape(-1, 3)
         b = np.asarray(b_m, dtype=float).reshape(-1, 3)

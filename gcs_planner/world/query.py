@@ -219,6 +219,18 @@ class PrismSet:
             self._grids[key] = grid
         return grid
 
+    def _rings(self, cap: float) -> list[tuple[NDArray[np.int32], FloatArray]]:
+        """``signed_distance``'s expanding radii up to ``cap``, each with its grid's table and
+        ``(x0, y0, cell_m, nx, ny, radius)``: what the compiled segment query reads."""
+        out = []
+        r = min(cap, max(_FIRST_RING_M, self._typical_m))
+        while True:
+            g = self._grid(r + self.inflate_m)
+            out.append((g.table, np.array([g.x0, g.y0, g.cell_m, g.nx, g.ny, r], dtype=float)))
+            if r >= cap or len(out) > 2:
+                return out
+            r = min(4.0 * r, cap)
+
     # ---- kernels ------------------------------------------------------------------------------
 
     @property
@@ -389,6 +401,7 @@ class PrismSet:
         *,
         stop: Callable[[FloatArray], NDArray[np.bool_]] | None = None,
         settle_m: float | None = None,
+        stop_below: tuple[float, float] | None = None,
     ) -> FloatArray:
         """Minimum signed distance along each straight segment ``a -> b`` ((M, 3) each), capped at
         ``max_distance_m``. Never above the true minimum by more than 0.05 m.
@@ -404,6 +417,8 @@ class PrismSet:
         ``settle_m`` (for tests ``minimum >= t``, with ``settle_m`` a micrometre or so above t):
         intervals whose bound is already at least ``settle_m`` are not refined; the value
         returned may then exceed the minimum, but only where both are at least t.
+        ``stop_below = (req, tol)``: ``stop`` as ``best - req < -tol`` (the form the compiled
+        path takes; give one of the two).
         """
         a = np.asarray(a_m, dtype=float).reshape(-1, 3)
         b = np.asarray(b_m, dtype=float).reshape(-1, 3)
@@ -414,6 +429,37 @@ class PrismSet:
         step = min(max(cap, 2.0), 50.0)
         inner = cap + step
         n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
+        if stop is None and self._compiled and self.n and len(a):
+            rings = self._rings(inner)
+            if len(rings) <= 2:
+                (g1, f1), (g2, f2) = rings[0], rings[-1]
+                return kernels.segment_clearance(  # type: ignore[no-any-return]
+                    np.ascontiguousarray(a),
+                    np.ascontiguousarray(b),
+                    seg_len,
+                    n_int,
+                    cap,
+                    inner,
+                    g1,
+                    f1,
+                    g2,
+                    f2,
+                    len(rings),
+                    self._box,
+                    self.n,
+                    self.inflate_m,
+                    _SEGMENT_TOL_M,
+                    stop_below is not None,
+                    *(stop_below or (0.0, 0.0)),
+                    settle_m is not None,
+                    0.0 if settle_m is None else float(settle_m),
+                )
+        if stop_below is not None:
+            req, tol = stop_below
+
+            def stop(best: FloatArray) -> NDArray[np.bool_]:
+                return np.asarray(best - req < -tol)
+
         # the n + 1 sample points of each segment once: interval j's right end (j + 1) / n is
         # interval j + 1's left end, the same point (bit for bit) and so the same distance
         n_pt = n_int + 1
