@@ -70,13 +70,8 @@ def free_grid(
     pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)
     pad = cell_m * math.sqrt(2.0) / 2.0 if pad_m is None else float(pad_m)
     need = geometry.building_required_m + pad
-    ok = np.ones(len(pts), dtype=bool)
-    if geometry.cap is not None:
-        near = geometry.cap.may_be_near(pts, min(need, geometry.cap.radius_m))
-        idx = np.flatnonzero(near)
-        ok[idx] = geometry.buildings.signed_distance(pts[idx], need + 1.0) >= need
-    elif geometry.buildings.n:
-        ok = geometry.buildings.signed_distance(pts, need + 1.0) >= need
+    key = ("free_grid", *lo.tolist(), *hi.tolist(), float(cell_m), float(altitude_m))
+    ok = geometry.clear_of_buildings(pts, need, key)  # remembered per world: zones vary
     if geometry.no_fly is not None:
         ok &= geometry.no_fly.signed_distance(pts, pad + 1.0) >= pad
     if geometry.wind is not None and geometry.wind_hard:

@@ -122,10 +122,12 @@ class _Static:
     buildings: PrismSet
     wind: PrismSet | None
     cap: HeightCap | None
+    memo: dict[Any, Any] = field(default_factory=dict)  # see WorldGeometry.clear_of_buildings
 
 
 _STATIC: OrderedDict[bytes, _Static] = OrderedDict()
 _STATIC_WORLDS = 4  # a worker plans a few worlds at a time: bound the memory
+_MEMO_ENTRIES = 16  # corridor grids' building tests kept per world (altitudes x cells)
 
 
 def _digest_arrays(h: Any, *arrays: Any) -> None:
@@ -181,6 +183,33 @@ class WorldGeometry:
     wind_hard: bool
     cap: HeightCap | None = None
     route_cache: dict[tuple[float, float], Any] = field(default_factory=dict)  # corridor grids
+    static_memo: dict[Any, Any] = field(default_factory=dict)  # shared by the same world's builds
+
+    def clear_of_buildings(
+        self, points_m: FloatArray, need_m: float, key: Any = None
+    ) -> NDArray[np.bool_]:
+        """Per point (N,), the signed distance to the buildings is at least ``need_m`` (points
+        the height cap proves clear are not queried). With ``key`` (which must determine the
+        points, e.g. a corridor grid's bounds, cell and altitude), the answer is remembered with
+        the world's zone-independent parts: a replan's corridor grid (the same cells, one zone
+        more) only tests the zones. Returns a new array."""
+        memo_key = None if key is None else (key, float(need_m))
+        if memo_key is not None and memo_key in self.static_memo:
+            return np.array(self.static_memo[memo_key])
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        need = float(need_m)
+        ok = np.ones(len(pts), dtype=bool)
+        if self.cap is not None:
+            near = self.cap.may_be_near(pts, min(need, self.cap.radius_m))
+            idx = np.flatnonzero(near)
+            ok[idx] = self.buildings.signed_distance(pts[idx], need + 1.0) >= need
+        elif self.buildings.n:
+            ok = self.buildings.signed_distance(pts, need + 1.0) >= need
+        if memo_key is not None:
+            while len(self.static_memo) >= _MEMO_ENTRIES:
+                self.static_memo.pop(next(iter(self.static_memo), None), None)
+            self.static_memo[memo_key] = ok.copy()
+        return ok
 
     def near_buildings(
         self, points_m: FloatArray, radius_m: float
@@ -219,6 +248,7 @@ class WorldGeometry:
             float(building_required_m),
             wind_hard,
             part.cap,
+            static_memo=part.memo,
         )
 
     def leg_margins(self, a: FloatArray, b: FloatArray, slack_cap_m: float = 1.0) -> FloatArray:

@@ -111,3 +111,20 @@ def test_a_changed_building_is_built_anew() -> None:
     )
     assert g2.buildings is g1.buildings and g2.cap is g1.cap
     assert g1.no_fly is None and g2.no_fly is not None
+
+
+def test_a_corridor_grid_with_a_new_zone_equals_a_fresh_one() -> None:
+    from gcs_planner.planning.corridor import free_grid
+
+    w = small_city_world()
+    z = NoFlyZone("z", center_m=np.array([200.0, 200.0]), radius_m=30.0, ceiling_m=300.0)
+    kw = {"building_required_m": 8.0, "no_fly_margin_m": 5.0}
+    g0 = WorldGeometry.build(w, **kw)
+    before = free_grid(g0, 40.0, 10.0).free  # remembers the buildings' part
+    warm = WorldGeometry.build(w.with_no_fly_zone(z), **kw)
+    assert warm.static_memo is g0.static_memo and warm.static_memo
+    fresh = WorldGeometry.build(w.with_no_fly_zone(z), **kw, reuse=False)
+    got = free_grid(warm, 40.0, 10.0).free
+    np.testing.assert_array_equal(got, free_grid(fresh, 40.0, 10.0).free)
+    assert (before & ~got).any()  # the zone closed cells the buildings left free
+    np.testing.assert_array_equal(free_grid(g0, 40.0, 10.0).free, before)  # not modified
