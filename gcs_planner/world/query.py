@@ -36,7 +36,6 @@ _CHUNK = 32768  # most points per vectorised pass
 USE_KERNELS = True  # box-only sets query through ``kernels``; False: numpy (the reference)
 _PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
 _FIRST_RING_M = 16.0  # smallest radius of signed_distance's expanding search
-_MANY_POINTS, _FEW_PRISMS = 2048, 16  # signed_distance's bounding-box prefilter applies
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
 
 
@@ -305,23 +304,6 @@ class PrismSet:
             return np.full(shape, cap)
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         out = np.full(len(p), cap)
-        if len(p) > _MANY_POINTS and self.n <= _FEW_PRISMS and not self._compiled:
-            # a few zones over many points (a corridor grid): the points outside every prism's
-            # bounding box grown by the cap (and a metre) read the cap; only the others are
-            # queried (each point's value does not depend on the others: the same values)
-            b = self._box[: self.n]
-            g = cap + self.inflate_m + 1.0
-            near = (
-                (np.abs(p[:, None, 0] - b[None, :, 0]) <= b[None, :, 2] + g)
-                & (np.abs(p[:, None, 1] - b[None, :, 1]) <= b[None, :, 3] + g)
-                & (p[:, None, 2] >= b[None, :, 4] - g)
-                & (p[:, None, 2] <= b[None, :, 5] + g)
-            ).any(axis=1)
-            if not near.all():
-                idx = np.flatnonzero(near)
-                if idx.size:
-                    out[idx] = self.signed_distance(p[idx], cap)
-                return out.reshape(shape)
         todo = np.arange(len(p))
         r = min(cap, max(_FIRST_RING_M, self._typical_m))
         while todo.size:

@@ -57,23 +57,3 @@ def test_segment_clearance_is_the_numpy_branch_and_bound(
             full = ps.segment_clearance(a, b, cap)
             np.testing.assert_array_equal(fast - req >= -tol, full - req >= -tol)
     assert rings >= {1, 2}  # both kernel shapes were compared
-
-
-def test_few_zones_over_many_points_read_the_same_distances(monkeypatch) -> None:
-    from gcs_planner.world.model import NoFlyZone
-
-    zs = [
-        NoFlyZone(
-            "c", center_m=np.array([100.0, 50.0]), radius_m=30.0, floor_m=10.0, ceiling_m=90.0
-        ),
-        NoFlyZone("p", polygon_m=np.array([[300.0, 300], [360, 310], [320, 380]]), ceiling_m=200.0),
-    ]
-    ps = PrismSet.from_no_fly_zones(zs, inflate_m=5.0)
-    assert not ps._compiled
-    p = np.random.default_rng(1).uniform([-100.0, -100.0, 0.0], [500.0, 500.0, 250.0], (6000, 3))
-    for cap in (0.5, 8.0, 60.0):
-        whole = ps.signed_distance(p, cap)
-        monkeypatch.setattr(query, "_MANY_POINTS", 10**9)  # the prefilter off
-        np.testing.assert_array_equal(whole, ps.signed_distance(p, cap))
-        monkeypatch.setattr(query, "_MANY_POINTS", 2048)
-        assert (whole < 0).any() and (whole == cap).any()
