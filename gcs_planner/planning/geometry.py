@@ -2,10 +2,20 @@
 
 Buildings (raw footprints), no-fly zones grown by the no-fly margin, wind zones (raw cylinders);
 ``leg_clearance`` is the one conservative test every flown straight leg must pass.
+
+The parts that do not depend on the no-fly zones (the buildings' index with its lazily built
+query grids, the height cap, the wind zones) are remembered per world content (``_STATIC``, a few
+worlds): an in-flight replan adds one zone to a world already planned in the same process and
+only builds the zones' set. The key is a digest of the arrays those parts are built from, so a
+world read afresh (a daemon's planner worker gets a pickled copy per job) finds them, and any
+change to a building or wind zone builds anew. The reused parts answer every query exactly as
+freshly built ones would (each query grid depends on its radius only).
 """
 
 from __future__ import annotations
 
+import hashlib
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -106,6 +116,64 @@ class HeightCap:
 
 
 @dataclass(frozen=True, eq=False)
+class _Static:
+    """What ``WorldGeometry.build`` makes from the buildings and wind zones alone."""
+
+    buildings: PrismSet
+    wind: PrismSet | None
+    cap: HeightCap | None
+    memo: dict[Any, Any] = field(default_factory=dict)  # see WorldGeometry.clear_of_buildings
+
+
+_STATIC: OrderedDict[bytes, _Static] = OrderedDict()
+_STATIC_WORLDS = 4  # a worker plans a few worlds at a time: bound the memory
+_MEMO_ENTRIES = 16  # corridor grids' building tests kept per world (altitudes x cells)
+
+
+def _digest_arrays(h: Any, *arrays: Any) -> None:
+    for a in arrays:
+        b = np.ascontiguousarray(a, dtype=float) if a is not None else np.zeros(0)
+        h.update(str(b.shape).encode())
+        h.update(b.tobytes())
+
+
+def static_key(world: World, building_required_m: float) -> bytes:
+    """A digest of everything the zone-independent parts are built from: every building's
+    footprint, height and solid, every wind zone's cylinder, and the required clearance (the
+    height cap's radius)."""
+    h = hashlib.blake2b(digest_size=20)
+    h.update(np.float64(building_required_m).tobytes())
+    h.update(np.int64(len(world.buildings)).tobytes())
+    for b in world.buildings:
+        _digest_arrays(h, b.footprint_m, [b.height_m])
+        if b.solid is not None:
+            _digest_arrays(h, b.solid.vertices_m, b.solid.faces)
+        else:
+            h.update(b"-")
+    h.update(np.int64(len(world.wind_zones)).tobytes())
+    for z in world.wind_zones:
+        _digest_arrays(h, z.center_m, [z.radius_m, z.floor_m, z.ceiling_m])
+    return h.digest()
+
+
+def _static_parts(world: World, building_required_m: float, reuse: bool) -> _Static:
+    key = static_key(world, building_required_m) if reuse else b""
+    if reuse and key in _STATIC:
+        _STATIC.move_to_end(key)
+        return _STATIC[key]
+    part = _Static(
+        building_obstacles(world.buildings),  # a mesh world's buildings as triangles
+        PrismSet.from_wind_zones(world.wind_zones) if world.wind_zones else None,
+        HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0),
+    )
+    if reuse:
+        _STATIC[key] = part
+        while len(_STATIC) > _STATIC_WORLDS:
+            _STATIC.popitem(last=False)
+    return part
+
+
+@dataclass(frozen=True, eq=False)
 class WorldGeometry:
     world: World
     buildings: PrismSet  # a world.mesh.MeshWorld (exact triangles) when buildings have solids
@@ -115,6 +183,33 @@ class WorldGeometry:
     wind_hard: bool
     cap: HeightCap | None = None
     route_cache: dict[tuple[float, float], Any] = field(default_factory=dict)  # corridor grids
+    static_memo: dict[Any, Any] = field(default_factory=dict)  # shared by the same world's builds
+
+    def clear_of_buildings(
+        self, points_m: FloatArray, need_m: float, key: Any = None
+    ) -> NDArray[np.bool_]:
+        """Per point (N,), the signed distance to the buildings is at least ``need_m`` (points
+        the height cap proves clear are not queried). With ``key`` (which must determine the
+        points, e.g. a corridor grid's bounds, cell and altitude), the answer is remembered with
+        the world's zone-independent parts: a replan's corridor grid (the same cells, one zone
+        more) only tests the zones. Returns a new array."""
+        memo_key = None if key is None else (key, float(need_m))
+        if memo_key is not None and memo_key in self.static_memo:
+            return np.array(self.static_memo[memo_key])
+        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        need = float(need_m)
+        ok = np.ones(len(pts), dtype=bool)
+        if self.cap is not None:
+            near = self.cap.may_be_near(pts, min(need, self.cap.radius_m))
+            idx = np.flatnonzero(near)
+            ok[idx] = self.buildings.signed_distance(pts[idx], need + 1.0) >= need
+        elif self.buildings.n:
+            ok = self.buildings.signed_distance(pts, need + 1.0) >= need
+        if memo_key is not None:
+            while len(self.static_memo) >= _MEMO_ENTRIES:
+                self.static_memo.pop(next(iter(self.static_memo), None), None)
+            self.static_memo[memo_key] = ok.copy()
+        return ok
 
     def near_buildings(
         self, points_m: FloatArray, radius_m: float
@@ -135,22 +230,25 @@ class WorldGeometry:
         building_required_m: float,
         no_fly_margin_m: float,
         wind_hard: bool = True,
+        reuse: bool = True,
     ) -> WorldGeometry:
+        """The geometry of ``world``; with ``reuse``, its zone-independent parts come from
+        ``_STATIC`` when a world with the same buildings and wind zones was built before."""
         nf = (
             PrismSet.from_no_fly_zones(world.no_fly_zones, inflate_m=no_fly_margin_m)
             if world.no_fly_zones
             else None
         )
-        wz = PrismSet.from_wind_zones(world.wind_zones) if world.wind_zones else None
-        cap = HeightCap.build(world, radius_m=max(building_required_m, 10.0) + 15.0)
+        part = _static_parts(world, float(building_required_m), reuse)
         return cls(
             world,
-            building_obstacles(world.buildings),  # a mesh world's buildings as triangles
+            part.buildings,
             nf,
-            wz,
+            part.wind,
             float(building_required_m),
             wind_hard,
-            cap,
+            part.cap,
+            static_memo=part.memo,
         )
 
     def leg_margins(self, a: FloatArray, b: FloatArray, slack_cap_m: float = 1.0) -> FloatArray:
@@ -239,17 +337,13 @@ class WorldGeometry:
         lower: the same boolean)."""
         req = self.building_required_m
         tol = float(tolerance_m)
-
-        def failed(best: FloatArray) -> NDArray[np.bool_]:
-            return np.asarray(best - req < -tol)
-
         sc = slack_cap(tol)
         # intervals already proven farther than the threshold (by a micrometre: the distances'
         # roundings are ~1e-12 m) need no refinement for the boolean
         settle = _SETTLE_M - tol
         ok = (
             self.buildings.segment_clearance(
-                a, b, max(req, 1.0) + sc, stop=failed, settle_m=req + settle
+                a, b, max(req, 1.0) + sc, stop_below=(req, tol), settle_m=req + settle
             )
             - req
             >= -tol
