@@ -106,6 +106,10 @@ def _warm() -> bool:
     points = rng.uniform([0.0, 0.0, 0.0], [160.0, 160.0, 100.0], (4, 3))
     geo.buildings.signed_distance(points, 50.0)  # the leg checks and telemetry clearance
     geo.buildings.segment_clearance(points[:-1], points[1:], 50.0)
+    for cap_m in (5.0, 10.0):  # the leg tests' caps: the compiled branch and bound and its rings
+        geo.buildings.signed_distance(points, cap_m)
+        geo.buildings.segment_clearance(points[:-1], points[1:], cap_m, stop_below=(5.0, 0.05))
+        geo.buildings.segment_clearance(points[:-1], points[1:], cap_m)
     for frame, route_m in (("route", route), ("line", None)):
         c = build_cost(vehicle, start, goal, geo, cfg, frame=frame, route_m=route_m)
         c.evaluate(rng.random((3, c.encoding.dim)))

@@ -48,6 +48,50 @@ def band(b0: FloatArray, width: int = 4) -> tuple[NDArray[np.int64], FloatArray]
 
 
 @njit(cache=_CACHE, nogil=True)
+def _ends_and_steps(  # type: ignore[no-untyped-def]
+    xr, yr, zr, a0, b0, g0, n_s, start, goal, f_start, f_goal, sin_climb, tan_climb
+):
+    """Both frames' common tail of one path: the straight start and goal pieces joined to the
+    spline's ends (in place), then the path's length, its longest step and its climb excess."""
+    if a0:
+        tx, ty, tz = xr[a0], yr[a0], zr[a0]
+        for i in range(a0):
+            xr[i] = start[0] + f_start[i] * (tx - start[0])
+            yr[i] = start[1] + f_start[i] * (ty - start[1])
+            zr[i] = start[2] + f_start[i] * (tz - start[2])
+    if g0:
+        tx, ty, tz = xr[b0 - 1], yr[b0 - 1], zr[b0 - 1]
+        for i in range(g0):
+            xr[b0 + i] = tx + f_goal[i] * (goal[0] - tx)
+            yr[b0 + i] = ty + f_goal[i] * (goal[1] - ty)
+            zr[b0 + i] = tz + f_goal[i] * (goal[2] - tz)
+    total = 0.0
+    big = 0.0
+    up = 0.0
+    x0 = xr[0]
+    y0 = yr[0]
+    z0 = zr[0]
+    for i in range(1, n_s):  # the step from sample i - 1 to i
+        x1 = xr[i]
+        y1 = yr[i]
+        z1 = zr[i]
+        dx = x1 - x0
+        dy = y1 - y0
+        dz = z1 - z0
+        x0 = x1
+        y0 = y1
+        z0 = z1
+        seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
+        total += seg
+        big = max(big, seg)
+        if abs(dz) > sin_climb * seg and a0 < i < b0:  # a step of the spline
+            e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
+            if e > 0.0:
+                up += e
+    return total, big, up
+
+
+@njit(cache=_CACHE, nogil=True)
 def route_paths(  # type: ignore[no-untyped-def]
     j0,
     w,
@@ -106,41 +150,9 @@ def route_paths(  # type: ignore[no-untyped-def]
             zr[a0 + s] = al
             out_band += max(altitude_lo - al, 0.0) + max(al - altitude_hi, 0.0)
         altitude[p] = out_band
-        if a0:
-            tx, ty, tz = xr[a0], yr[a0], zr[a0]
-            for i in range(a0):
-                xr[i] = start[0] + f_start[i] * (tx - start[0])
-                yr[i] = start[1] + f_start[i] * (ty - start[1])
-                zr[i] = start[2] + f_start[i] * (tz - start[2])
-        if g0:
-            tx, ty, tz = xr[b0 - 1], yr[b0 - 1], zr[b0 - 1]
-            for i in range(g0):
-                xr[b0 + i] = tx + f_goal[i] * (goal[0] - tx)
-                yr[b0 + i] = ty + f_goal[i] * (goal[1] - ty)
-                zr[b0 + i] = tz + f_goal[i] * (goal[2] - tz)
-        total = 0.0
-        big = 0.0
-        up = 0.0
-        x0 = xr[0]
-        y0 = yr[0]
-        z0 = zr[0]
-        for i in range(1, n_s):  # the step from sample i - 1 to i
-            x1 = xr[i]
-            y1 = yr[i]
-            z1 = zr[i]
-            dx = x1 - x0
-            dy = y1 - y0
-            dz = z1 - z0
-            x0 = x1
-            y0 = y1
-            z0 = z1
-            seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
-            total += seg
-            big = max(big, seg)
-            if abs(dz) > sin_climb * seg and a0 < i < b0:  # a step of the spline
-                e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
-                if e > 0.0:
-                    up += e
+        total, big, up = _ends_and_steps(
+            xr, yr, zr, a0, b0, g0, n_s, start, goal, f_start, f_goal, sin_climb, tan_climb
+        )
         length[p] = total
         gap[p] = big
         climb[p] = up
@@ -289,41 +301,9 @@ def line_paths(  # type: ignore[no-untyped-def]
             zr[a0 + s] = al
             out_band += max(altitude_lo - al, 0.0) + max(al - altitude_hi, 0.0)
         altitude[p] = out_band
-        if a0:
-            tx, ty, tz = xr[a0], yr[a0], zr[a0]
-            for i in range(a0):
-                xr[i] = start[0] + f_start[i] * (tx - start[0])
-                yr[i] = start[1] + f_start[i] * (ty - start[1])
-                zr[i] = start[2] + f_start[i] * (tz - start[2])
-        if g0:
-            tx, ty, tz = xr[b0 - 1], yr[b0 - 1], zr[b0 - 1]
-            for i in range(g0):
-                xr[b0 + i] = tx + f_goal[i] * (goal[0] - tx)
-                yr[b0 + i] = ty + f_goal[i] * (goal[1] - ty)
-                zr[b0 + i] = tz + f_goal[i] * (goal[2] - tz)
-        total = 0.0
-        big = 0.0
-        up = 0.0
-        x0 = xr[0]
-        y0 = yr[0]
-        z0 = zr[0]
-        for i in range(1, n_s):  # the step from sample i - 1 to i
-            x1 = xr[i]
-            y1 = yr[i]
-            z1 = zr[i]
-            dx = x1 - x0
-            dy = y1 - y0
-            dz = z1 - z0
-            x0 = x1
-            y0 = y1
-            z0 = z1
-            seg = math.sqrt((dx * dx + dz * dz) + dy * dy)
-            total += seg
-            big = max(big, seg)
-            if abs(dz) > sin_climb * seg and a0 < i < b0:  # a step of the spline
-                e = abs(dz) - tan_climb * math.hypot(dx, dy) - 1e-6
-                if e > 0.0:
-                    up += e
+        total, big, up = _ends_and_steps(
+            xr, yr, zr, a0, b0, g0, n_s, start, goal, f_start, f_goal, sin_climb, tan_climb
+        )
         length[p] = total
         gap[p] = big
         climb[p] = up

@@ -97,7 +97,7 @@ def min_sd(p, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyp
     return out
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=_CACHE, nogil=True, inline="always")
 def _point_min_sd(x, y, z, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyped-def]
     row = _row(x, y, x0, y0, cell_m, nx, ny)
     best = np.inf
@@ -111,7 +111,7 @@ def _point_min_sd(x, y, z, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ig
     return best
 
 
-@njit(cache=True, nogil=True, inline="always")
+@njit(cache=_CACHE, nogil=True, inline="always")
 def _ring_sd(x, y, z, g1, f1, g2, f2, nring, box, pad, inflate, cap):  # type: ignore[no-untyped-def]
     """``PrismSet.signed_distance`` of one point with at most two rings: grid tables g1, g2
     with ``f = (x0, y0, cell_m, nx, ny, ring radius)``."""
@@ -128,7 +128,7 @@ def _ring_sd(x, y, z, g1, f1, g2, f2, nring, box, pad, inflate, cap):  # type: i
     return cap
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=_CACHE, nogil=True)
 def segment_clearance(  # type: ignore[no-untyped-def]
     a, b, seg_len, n_int, cap, inner, g1, f1, g2, f2, nring, box, pad, inflate, tol,
     use_stop, stop_req, stop_tol, use_settle, settle,

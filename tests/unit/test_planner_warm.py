@@ -23,7 +23,8 @@ from gcs_planner.world import kernels as wk
 def compiled():
     return {{
         f"{{m.__name__}}.{{n}}": len(d.signatures)
-        for m in (pk, wk) for n, d in vars(m).items() if isinstance(d, CPUDispatcher)
+        for m in (pk, wk) for n, d in vars(m).items()
+        if isinstance(d, CPUDispatcher) and d.targetoptions.get("inline") != "always"
     }}
 
 from gcs_planner.daemon.planner_pool import _warm
@@ -53,7 +54,7 @@ def test_warm_compiles_every_kernel_a_plan_uses(tmp_path: Path) -> None:
     )
     assert r.returncode == 0, r.stderr[-2000:]
     after_warm, after_plans = (eval(line) for line in r.stdout.split("\n")[:2])  # noqa: S307
-    inner = {"gcs_planner.world.kernels._box_sd3", "gcs_planner.world.kernels._row"}
-    missing = [k for k, v in after_warm.items() if v == 0 and k not in inner]
+    # helpers inlined into their callers (inline="always") have no signatures of their own
+    missing = [k for k, v in after_warm.items() if v == 0]
     assert not missing, f"_warm left these kernels cold: {missing}"
     assert after_plans == after_warm  # no new signature, so no compile, in the real plans
