@@ -107,7 +107,8 @@ async def run_demo(
     """Plan, simulate, fly, replan; returns the report (also written to ``out``)."""
     from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
     from gcs_planner.daemon.planner_pool import PlannerPool
-    from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec  # the demo edge only
+    from gcs_planner.sim_team import team_sim_config
+    from vehicles_sim.runner import Simulation  # the demo edge only
 
     def say(msg: str) -> None:
         if not quiet:
@@ -159,31 +160,7 @@ async def run_demo(
         await orch.start()
         port = orch.gcs_port
         assert port is not None
-        o = mission.origin
-        sim = Simulation(
-            SimConfig(
-                origin_lat_deg=o.lat_deg,
-                origin_lon_deg=o.lon_deg,
-                origin_alt_m=o.alt_m,
-                vehicles=[
-                    SimVehicleSpec(
-                        sysid=v.sysid,
-                        start_enu_m=tuple(float(x) for x in v.start_m),
-                        name=v.name,
-                        speed_max_mps=v.speed_max_mps,
-                        turn_radius_m=v.turn_radius_m,
-                        climb_rate_mps=v.climb_rate_mps,
-                        descent_rate_mps=v.descent_rate_mps,
-                    )
-                    for v in mission.vehicles
-                ],
-                gcs_host="127.0.0.1",
-                gcs_port=port,
-                base_port=0,
-                speedup=speedup,
-                loss=loss,
-            )
-        )
+        sim = Simulation(team_sim_config(mission, port, speedup, loss))
         await sim.start()
         say(
             f"simulated vehicles on UDP ports {sim.ports}; daemon on {port}; API {orch.api.url if orch.api else '-'}"

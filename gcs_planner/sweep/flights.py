@@ -34,7 +34,8 @@ async def _fly(
 ) -> Flown:
     from gcs_planner.daemon.config import DaemonConfig
     from gcs_planner.daemon.orchestrator import Orchestrator
-    from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+    from gcs_planner.sim_team import team_sim_config
+    from vehicles_sim.runner import Simulation
 
     with tempfile.TemporaryDirectory(prefix="gcs-planner-sweep-") as state:
         cfg = DaemonConfig(
@@ -51,30 +52,7 @@ async def _fly(
         )
         orch = Orchestrator(mission, cfg)
         await orch.start()
-        o = mission.origin
-        sim = Simulation(
-            SimConfig(
-                origin_lat_deg=o.lat_deg,
-                origin_lon_deg=o.lon_deg,
-                origin_alt_m=o.alt_m,
-                vehicles=[
-                    SimVehicleSpec(
-                        sysid=v.sysid,
-                        start_enu_m=tuple(float(x) for x in v.start_m),
-                        name=v.name,
-                        speed_max_mps=v.speed_max_mps,
-                        turn_radius_m=v.turn_radius_m,
-                        climb_rate_mps=v.climb_rate_mps,
-                        descent_rate_mps=v.descent_rate_mps,
-                    )
-                    for v in mission.vehicles
-                ],
-                gcs_port=orch.gcs_port or 0,
-                speedup=speedup,
-                loss=loss,
-                seed=seed,
-            )
-        )
+        sim = Simulation(team_sim_config(mission, orch.gcs_port or 0, speedup, loss, seed))
         await sim.start()
         serving = asyncio.create_task(orch.serve())
         try:
