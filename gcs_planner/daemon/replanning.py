@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import functools
 import logging
 import time
 from collections.abc import Coroutine, Mapping
@@ -39,8 +38,7 @@ from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
 from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
-from gcs_planner.mavlink.param import ParamRead
-from gcs_planner.mavlink.retry import PARAMS, UPLOADS
+from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.planning import flight
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
@@ -478,25 +476,8 @@ class ReplanMixin(DaemonState):
 
     async def _read_stop_limits(self, vc: VehicleControl) -> None:
         """The autopilot's braking acceleration and top speed parameters (in the background)."""
-        out = []
-        for name, factor in vc.autopilot.stop_params:
-            try:
-                value = await vc.retrying(
-                    functools.partial(
-                        ParamRead,
-                        name,
-                        target_system=vc.sysid,
-                        target_component=vc.track.compid,
-                        max_retries=2,
-                    ),
-                    PARAMS.with_attempts(1),  # optional: an autopilot without them is fine
-                    f"reading {name}",
-                )
-            except GcsPlannerError as exc:
-                log.info("vehicle %s: %s unknown (%s)", vc.vehicle.name, name, exc)
-                return
-            out.append(float(value) * factor)
-        if all(v > 0 for v in out):
+        out = await vc.read_optional_params(vc.autopilot.stop_params)
+        if out and all(v > 0 for v in out):
             self.stop_limits_read[vc.sysid] = (out[0], out[1])
 
     def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:

@@ -26,7 +26,7 @@ import functools
 import itertools
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -459,11 +459,12 @@ class VehicleControl:
         )
         self.fence_enabled = True
 
-    async def read_vertical_limits(self) -> None:
-        """The autopilot's own climb and descent speeds in missions (ArduCopter 2.5 / 1.5 m/s by
-        default): the arrival trim must not expect the vehicle's nominal rates on steep legs."""
+    async def read_optional_params(self, params: Sequence[tuple[str, float]]) -> list[float] | None:
+        """Each ``(name, factor)`` parameter's value times its factor, one attempt each; None
+        (logged) at the first the autopilot does not answer: these are optional, and an
+        autopilot without them is fine."""
         out = []
-        for name, factor in self.autopilot.vertical_speed_params:
+        for name, factor in params:
             try:
                 value = await self.retrying(
                     functools.partial(
@@ -473,14 +474,20 @@ class VehicleControl:
                         target_component=self.track.compid,
                         max_retries=2,
                     ),
-                    PARAMS.with_attempts(1),  # optional: an autopilot without them is fine
+                    PARAMS.with_attempts(1),
                     f"reading {name}",
                 )
             except GcsPlannerError as exc:
                 log.info("vehicle %s: %s unknown (%s)", self.vehicle.name, name, exc)
-                return
+                return None
             out.append(float(value) * factor)
-        if all(v > 0 for v in out):
+        return out
+
+    async def read_vertical_limits(self) -> None:
+        """The autopilot's own climb and descent speeds in missions (ArduCopter 2.5 / 1.5 m/s by
+        default): the arrival trim must not expect the vehicle's nominal rates on steep legs."""
+        out = await self.read_optional_params(self.autopilot.vertical_speed_params)
+        if out and all(v > 0 for v in out):
             self.vertical_limits_mps = (out[0], out[1])
 
     async def hold(self, confirm: bool = True) -> None:
