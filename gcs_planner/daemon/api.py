@@ -358,7 +358,7 @@ def build_openapi() -> dict[str, Any]:
                     "flies what is left of its path); refused for any other vehicle",
                     202,
                     out["accepted"],
-                    (404, 409, 503),
+                    (400, 404, 409, 503),  # 400: a system id that is not a number
                     params=path_param("sysid"),
                 )
             },

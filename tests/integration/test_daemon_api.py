@@ -178,6 +178,14 @@ def test_zones_are_accepted_at_once_and_followed_by_event(served) -> None:
 
 
 @pytest.mark.timeout(30)
+def test_every_code_a_vehicle_route_answers_is_documented(served) -> None:
+    server, _ = served
+    doc = build_openapi()["paths"]["/vehicles/{sysid}/relaunch"]["post"]["responses"]
+    code, out, _ = http(server, "/vehicles/abc/relaunch", "POST")
+    assert code == 400 and "number" in out["error"] and str(code) in doc
+
+
+@pytest.mark.timeout(30)
 def test_bad_requests_get_a_4xx_with_one_line(served) -> None:
     server, ctl = served
     far = {"circle": {"center_m": [5e6, 0], "radius_m": 5}}
