@@ -298,6 +298,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     1,
                     takeoff=bool(vp.waypoints_m[0, 2] < ON_GROUND_BELOW_M),
                     in_flight=False,
+                    # the start delay the team's arrival time was planned with
+                    start_hold_s=vp.start_hold_s,
                 )
         self.phase = "uploading"
         for vc in self.vehicles.values():  # from now on a vehicle back or rebooted is resynced

@@ -109,6 +109,13 @@ class ReplanMixin(DaemonState):
                 seqs = waypoint_seqs(fm.items)
                 if not seqs or vc.track.current_seq < seqs[0]:
                     continue  # still taking off: the mission's own speed item comes first
+                first = next((i for i in fm.items if i.seq == seqs[0]), None)
+                if (
+                    vc.track.current_seq == seqs[0]
+                    and first is not None
+                    and first.param1 > flight.STOP_HOLD_S
+                ):
+                    continue  # its start hold: the planned arrival already counts the wait
                 speed = self._speed_for_arrival_mps(vc, arrival_s - now)
                 if abs(speed - fm.speed_mps) > 0.05:  # 0.15 m/s let a vehicle end 4-5 s late
                     async with vc.lock:

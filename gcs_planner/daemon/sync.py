@@ -177,7 +177,10 @@ class SyncMixin(DaemonState):
         *,
         takeoff: bool,
         in_flight: bool,
+        start_hold_s: float = 0.0,
     ) -> FlownMission:
+        """The mission to fly ``wps`` at ``speed``; ``start_hold_s`` (the plan's start delay, flown
+        at the takeoff column's top) only for the launch upload: the planned arrival counts it."""
         dense = densify_slopes(np.asarray(wps, dtype=float), self.cfg.max_leg_climb_m, takeoff)
         items = mission_items_from_waypoints(
             dense,
@@ -186,6 +189,7 @@ class SyncMixin(DaemonState):
             self.mission.origin,
             takeoff=takeoff,
             home_placeholder=vc.autopilot.home_placeholder,
+            start_hold_s=start_hold_s,
         )
         return FlownMission(rev, items, dense, 1, in_flight=in_flight, speed_mps=speed)
 
