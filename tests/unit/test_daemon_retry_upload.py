@@ -97,3 +97,22 @@ def test_retry_with_an_unclear_leg_from_here_holds_and_goes_through_the_gate() -
         assert calls == ["hold", "gate"]
 
     asyncio.run(main())
+
+
+def test_the_launch_upload_carries_the_planned_start_hold() -> None:
+    """The plan's start delay (the wait at the takeoff column's top that times the team's
+    arrival) is the hold time of that NAV_WAYPOINT in what the daemon uploads: without it the
+    vehicle sets off at once and arrives that much early (generated family-9: 82 s)."""
+    from pymavlink.dialects.v20 import common as mav
+
+    _, _, _, vc = _setup()
+    orch = Orchestrator.__new__(Orchestrator)
+    orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
+    orch.cfg = SimpleNamespace(max_leg_climb_m=0.0)  # type: ignore[assignment]
+    wps = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 40.0], [100.0, 0.0, 40.0], [200.0, 100.0, 40.0]])
+    fm = orch._build(vc, wps, 9.0, 1, takeoff=True, in_flight=False, start_hold_s=37.0)
+    # (seq 0: ArduPilot's home placeholder)
+    holds = [it.param1 for it in fm.items if it.command == mav.MAV_CMD_NAV_WAYPOINT and it.seq]
+    assert holds[0] == 37.0 and 37.0 not in holds[1:]
+    plain = orch._build(vc, wps, 9.0, 1, takeoff=True, in_flight=False)
+    assert 37.0 not in [it.param1 for it in plain.items]
