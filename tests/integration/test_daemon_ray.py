@@ -41,8 +41,11 @@ def test_run_with_an_unreachable_cluster_flies_on_the_local_planner(
     address = f"127.0.0.1:{silent.getsockname()[1]}"
     log = tmp_path / "daemon.log"
     report = tmp_path / "report.json"
+    # nothing here depends on real-time margins (no replan, no hold): the flight runs at twice
+    # the other tests' speed-up, the same in the simulator and the daemon's clock
+    speedup = 2 * SPEEDUP
     try:
-        with sim_process(path, port, tmp_path), open(log, "w") as out:
+        with sim_process(path, port, tmp_path, speedup=speedup), open(log, "w") as out:
             proc = subprocess.Popen(
                 [
                     sys.executable,
@@ -58,7 +61,7 @@ def test_run_with_an_unreachable_cluster_flies_on_the_local_planner(
                     "--state-dir",
                     str(tmp_path / "state"),
                     "--time-scale",
-                    str(SPEEDUP),
+                    str(speedup),
                     "--exit-when-done",
                     "--planner-thread",
                     "--ray",
