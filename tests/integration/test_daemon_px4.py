@@ -26,7 +26,7 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
     modes_seen: dict[int, set[str]] = {1: set(), 2: set(), 3: set()}
 
     async def main() -> tuple[dict, dict]:
-        async with daemon_with_sim(mission, tmp_path, speedup=15.0, sim={"autopilot": "px4"}) as (
+        async with daemon_with_sim(mission, tmp_path, speedup=25.0, sim={"autopilot": "px4"}) as (
             orch,
             sim,
             serving,
