@@ -166,6 +166,23 @@ def grid_route(
     return xy
 
 
+def masked_graph(graph: RouteGraph, free: NDArray[np.bool_]) -> RouteGraph:
+    """``route_graph(free)`` from ``graph``, the 8-connected graph of a grid with every cell of
+    ``free`` free (``free`` only closes cells of it, e.g. near other vehicles' paths): its
+    edges between cells that stay free, renumbered in the same cell order, so it is the graph
+    ``route_graph`` builds without the four shifted passes."""
+    keep = free[graph.fi, graph.fj]
+    new_id = np.cumsum(keep) - 1
+    coo = graph.csr.tocoo()
+    m = keep[coo.row] & keep[coo.col]
+    n = int(keep.sum())
+    csr = coo_matrix((coo.data[m], (new_id[coo.row[m]], new_id[coo.col[m]])), shape=(n, n)).tocsr()
+    ids = np.full(free.shape, -1, dtype=np.int64)
+    fi, fj = graph.fi[keep], graph.fj[keep]
+    ids[fi, fj] = np.arange(n)
+    return RouteGraph(csr, ids, fi, fj)
+
+
 def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) -> FreeGrid:
     """A copy of the grid with the cells near other vehicles' paths (3D, at the grid's altitude)
     marked occupied, so a separation replan searches a corridor that keeps clear of them."""
@@ -256,16 +273,80 @@ def route(
     with ``plan_view`` in plan view (the tubes are walls at every altitude, so the route keeps
     to the space between them and crosses none; None when that space does not join the ends)."""
     grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
+    memo = None
+    if cache is not None:  # the same search again (a separation round repeats some): same route
+        memo = (
+            "route",
+            np.asarray(start_m, float).tobytes(),
+            np.asarray(goal_m, float).tobytes(),
+            *_grid_key(altitude_m, cell_m, pad_m),
+            moves,
+            float(tolerance_m),
+            float(spacing_m),
+            plan_view,
+            float(tube_radius_m),
+            tuple(np.asarray(t, float).tobytes() for t in tubes),
+        )
+        if memo in cache:
+            hit: FloatArray | None = cache[memo]
+            return None if hit is None else hit.copy()
+    found = _route(
+        geometry,
+        start_m,
+        goal_m,
+        altitude_m,
+        cell_m,
+        grid,
+        cache,
+        tubes,
+        tube_radius_m,
+        spacing_m,
+        plan_view,
+        pad_m,
+        moves,
+    )
+    if memo is not None and cache is not None:
+        cache[memo] = None if found is None else found.copy()
+    return found
+
+
+def _route(
+    geometry: WorldGeometry,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    altitude_m: float,
+    cell_m: float,
+    grid: FreeGrid,
+    cache: dict[Any, Any] | None,
+    tubes: Sequence[FloatArray],
+    tube_radius_m: float,
+    spacing_m: float,
+    plan_view: bool,
+    pad_m: float | None,
+    moves: int,
+) -> FloatArray | None:
     if plan_view:
         tubes = [flatten(t, altitude_m) for t in tubes]
     graph = None
-    if tubes:
-        grid = block_tubes(grid, tubes, tube_radius_m)
-    elif cache is not None:
+    start_xy = np.asarray(start_m[:2], float)
+    goal_xy = np.asarray(goal_m[:2], float)
+    if cache is not None:
         graph = cached_graph(geometry, altitude_m, cell_m, cache, pad_m, moves)
-    xy = grid_route(
-        grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves, graph
-    )
+    if tubes:
+        base = grid
+        grid = block_tubes(grid, tubes, tube_radius_m)
+        if graph is not None and moves == 8:  # the 16-connected moves' via cells: built anew
+            free = grid.free.copy()
+            ends = (base.index(start_xy), base.index(goal_xy))
+            if all(base.free[e] for e in ends):
+                for e in ends:
+                    free[e] = True  # as grid_route frees the end cells
+                graph = masked_graph(graph, free)
+            else:
+                graph = None
+        else:
+            graph = None
+    xy = grid_route(grid, start_xy, goal_xy, moves, graph)
     if xy is None:
         return None
     # densify to half a cell so the string pulling can choose good corners

@@ -281,16 +281,19 @@ def corridor_routes(
     """Corridor routes at the levels of ``corridor_levels``, the one with the shortest
     ``route_estimate_m`` first (the lowest safe cruise wins over climbing to the ceiling when
     the roofs below can be passed round), at most two; empty when no level has one. A lower
-    level is searched only while the straight line at it could still beat the best route."""
+    level is searched only while the straight line at it could still beat the best route.
+
+    With ``tubes`` (a separation replan; its rounds search the same vehicle again and again)
+    the route at a level clear of nothing but the world (remembered in the geometry's route
+    cache) bounds the one that must also keep clear of the tubes: a level without such a route
+    has none with tubes (its free cells are fewer), and one whose route could not enter the two
+    best is not searched with tubes."""
     _, cell = corridor_grid_key(geometry, config)
     start = np.asarray(start_m, float)
     found: list[tuple[float, FloatArray]] = []
-    for level in corridor_levels(geometry, config):
-        if found:
-            straight = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
-            if route_estimate_m(straight, start, vehicle.goal_m, vehicle) >= found[0][0]:
-                continue
-        r = corridor.route(
+
+    def search(level: float, with_tubes: bool) -> FloatArray | None:
+        return corridor.route(
             geometry,
             start,
             vehicle.goal_m,
@@ -301,10 +304,24 @@ def corridor_routes(
             tolerance_m=config.flown_tolerance_m,
             cache=geometry.route_cache,
             spacing_m=config.spacing_m(),
-            tubes=tubes,
-            tube_radius_m=tube_radius_m,
-            plan_view=plan_view,
+            tubes=tubes if with_tubes else (),
+            tube_radius_m=tube_radius_m if with_tubes else 0.0,
+            plan_view=plan_view and with_tubes,
         )
+
+    for level in corridor_levels(geometry, config):
+        if found:
+            straight = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
+            if route_estimate_m(straight, start, vehicle.goal_m, vehicle) >= found[0][0]:
+                continue
+        if tubes:
+            open_route = search(level, False)
+            if open_route is None:
+                continue
+            bound = route_estimate_m(open_route, start, vehicle.goal_m, vehicle)
+            if len(found) >= 2 and bound >= found[1][0]:
+                continue
+        r = search(level, True)
         if r is not None:
             found.append((route_estimate_m(r, start, vehicle.goal_m, vehicle), r))
             found.sort(key=lambda e: e[0])

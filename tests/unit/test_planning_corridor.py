@@ -150,3 +150,34 @@ def test_knight_moves_do_not_jump_over_a_blocked_cell() -> None:
     assert all(free[i, j] for i, j in cells)
     # every step passes only free cells: through the two doors
     assert [1, 1] in cells.tolist() and [3, 1] in cells.tolist()
+
+
+def test_masked_graph_is_the_graph_of_the_closed_grid() -> None:
+    """A separation replan's grid (cells near other paths closed) reuses the open grid's graph:
+    the same nodes in the same order, the same weighted edges as building it anew."""
+    rng = np.random.default_rng(5)
+    free = rng.random((30, 24)) < 0.8
+    closed = free & (rng.random(free.shape) < 0.7)
+    base = corridor.route_graph(free, 4.0)
+    got = corridor.masked_graph(base, closed)
+    want = corridor.route_graph(closed, 4.0)
+    assert np.array_equal(got.ids, want.ids)
+    assert np.array_equal(got.fi, want.fi) and np.array_equal(got.fj, want.fj)
+    assert (got.csr != want.csr).nnz == 0 and got.csr.nnz == want.csr.nnz
+
+
+def test_route_with_tubes_is_remembered_and_equal_to_a_fresh_search(wall) -> None:
+    """With a cache, a route around another vehicle's path (searched on the open grid's graph
+    with those cells closed) equals the one searched without any cache, and a repeated search
+    returns the same route (a copy: the caller may change it)."""
+    v = vehicle()
+    tube = np.array([[100.0, -60.0, 100.0], [100.0, 60.0, 100.0]])
+    kw = dict(spacing_m=8.0, tubes=[tube], tube_radius_m=6.0)
+    fresh = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, **kw)
+    cache: dict = {}
+    first = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, cache=cache, **kw)
+    assert fresh is not None and first is not None
+    assert np.array_equal(first, fresh)
+    first[:] = 0.0
+    again = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, cache=cache, **kw)
+    assert again is not None and np.array_equal(again, fresh)
