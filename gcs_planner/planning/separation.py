@@ -17,30 +17,7 @@ FloatArray = NDArray[np.float64]
 
 def segment_distances(p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray) -> FloatArray:
     """Minimum distances (...) between segments p0->p1 and q0->q1 (broadcast (..., 3))."""
-    d1 = p1 - p0
-    d2 = q1 - q0
-    r = p0 - q0
-    a = np.einsum("...k,...k->...", d1, d1)
-    e = np.einsum("...k,...k->...", d2, d2)
-    f = np.einsum("...k,...k->...", d2, r)
-    c = np.einsum("...k,...k->...", d1, r)
-    b = np.einsum("...k,...k->...", d1, d2)
-    denom = a * e - b * b
-    tiny = 1e-12
-    s = np.where(
-        denom > tiny * np.maximum(a * e, tiny),
-        np.clip((b * f - c * e) / np.where(denom > 0, denom, 1.0), 0.0, 1.0),
-        0.0,
-    )
-    t = (b * s + f) / np.where(e > tiny, e, 1.0)
-    t = np.where(e > tiny, t, 0.0)
-    # clamp t and recompute s (Ericson, Real-Time Collision Detection 5.1.9)
-    s = np.where(t < 0, np.clip(-c / np.where(a > tiny, a, 1.0), 0, 1), s)
-    s = np.where(t > 1, np.clip((b - c) / np.where(a > tiny, a, 1.0), 0, 1), s)
-    s = np.where(a > tiny, s, 0.0)
-    t = np.clip(t, 0.0, 1.0)
-    diff = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
-    return np.sqrt(np.einsum("...k,...k->...", diff, diff))
+    return _closest_params(p0, p1, q0, q1)[2]
 
 
 def path_distance(wa: FloatArray, wb: FloatArray) -> float:
@@ -247,7 +224,7 @@ def _closest_params(
     p0: FloatArray, p1: FloatArray, q0: FloatArray, q1: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Parameters (s, t) in [0, 1] of a closest pair of points of segments p0->p1, q0->q1 and
-    their distance (Ericson 5.1.9, as ``segment_distances``)."""
+    their distance (Ericson, Real-Time Collision Detection 5.1.9)."""
     p0, p1, q0, q1 = np.broadcast_arrays(p0, p1, q0, q1)
     d1 = p1 - p0
     d2 = q1 - q0
