@@ -22,9 +22,11 @@ from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent
+from gcs_planner.daemon.resume import gated_apply
 from gcs_planner.daemon.state import DaemonState
-from gcs_planner.daemon.vehicle import VehicleControl
+from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, VehicleControl
 from gcs_planner.errors import GcsPlannerError
+from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -319,13 +321,36 @@ class ControllerMixin(DaemonState):
             return Outcome.DEFERRED, "its mission is being uploaded: it resumes once verified"
         if not vc.track.connected:
             return Outcome.FAILED, "not connected"
-        try:
-            await vc.set_mode(FlightRole.MISSION)
-        except GcsPlannerError as exc:
-            return Outcome.FAILED, f"the mode command failed: {exc}"
+        if not vc.held and vc.flying_mission:
+            return Outcome.DONE, ""  # not held (the operator's hold was never flown): nothing to do
+        if not vc.track.armed:
+            return (
+                Outcome.FAILED,
+                "it is on the ground: a relaunch (POST /relaunch) needs your go-ahead",
+            )
+        # through its gate, as the daemon's own resumes: from where it holds, onto the path on a
+        # connecting leg checked against buildings, zones and the others' paths; never across one
+        fm = vc.mission
+        assert fm is not None  # checked above
+        out = await gated_apply(
+            vc,
+            fm,
+            self._stop_limits(vc),
+            self._leg_check(vc, fm.speed_mps),
+            policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+            upload=False,
+        )
+        if out.deferred:
+            return Outcome.DEFERRED, out.deferred
+        if not out.ok:
+            self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+            return Outcome.FAILED, f"not resumed: {out.refused}"
+        end = time.monotonic() + MODE_CONFIRM_S
+        while not vc.flying_mission and time.monotonic() < end:
+            await asyncio.sleep(0.05)
         if not vc.flying_mission:
             return Outcome.FAILED, f"not confirmed: its heartbeat still says {vc.track.mode_name}"
-        vc.held = False
         return Outcome.DONE, ""
 
     async def _events_done(self, limit_s: float) -> bool:

@@ -263,7 +263,9 @@ class OrchestratorFeed:
                     "held": vc.held,
                     "op_held": s in o.operator_held,
                     "arrived": vc.arrived,
-                    "in_zone": vc.entered_no_fly_zone,
+                    # inside a zone now (the card's alarm), and ever in this flight (the report's)
+                    "in_zone": bool(pos is not None and o.zone_check.inside(pos, t)),
+                    "entered_zone": vc.entered_no_fly_zone,
                     "uploads": vc.uploads,
                     "replans": vc.replans,
                 }

@@ -593,7 +593,12 @@ function renderVehicles() {
       `<b>${fmt(v.eta_s, 0)}</b> <span class="${d === null ? "" : Math.abs(d) > 5 ? "bad" : Math.abs(d) > 2 ? "meh" : "good"}">${d === null ? "" : (d >= 0 ? "+" : "") + fmt(d, 1)}</span>`;
     const mode = v.held || v.op_held ? "hold" : "";
     const fleet = t.vehicles.length > 8;
-    const state = v.in_zone ? `<span class="bad">IN ZONE</span>` : v.op_held ? `<span class="meh" title="held by the operator: only Resume lets it go">${fleet ? "OP HOLD" : "OPERATOR HOLD"}</span>` : `<span>${esc(v.state)}</span>`;
+    // badges side by side: an operator's hold stays visible while the vehicle is in a zone
+    const badges = [];
+    if (v.in_zone) badges.push(`<span class="bad" title="inside a no-fly zone now">IN ZONE</span>`);
+    else if (v.entered_zone) badges.push(`<span class="bad" title="entered a no-fly zone in this flight (the report says which)">WAS IN ZONE</span>`);
+    if (v.op_held) badges.push(`<span class="meh" title="held by the operator: only Resume lets it go">${fleet ? "OP HOLD" : "OPERATOR HOLD"}</span>`);
+    const state = badges.length ? badges.join(" ") : `<span>${esc(v.state)}</span>`;
     if (S.scene.mode === "report") {
       if (t.vehicles.length > 8) { // a fleet: one line each
       return `<div class="veh row${S.selected === v.sysid ? " sel" : ""}" style="--c:${c}" data-s="${v.sysid}">

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import io
 import json
+import time
 import urllib.error
 import urllib.request
 from pathlib import Path
@@ -42,10 +43,36 @@ async def _wait(page, js: str, timeout_s: float) -> None:
     await page.wait_for_function(f"() => ({js})", timeout=timeout_s * 1000)
 
 
+class Stages:
+    """Where the test is, with the time each step began: a test stopped by its own deadline
+    says which step it was in (and how long the earlier ones took) instead of a bare timeout."""
+
+    def __init__(self) -> None:
+        self.t0_s = time.monotonic()
+        self.done: list[tuple[str, float]] = []
+
+    def __call__(self, name: str) -> None:
+        self.done.append((name, time.monotonic() - self.t0_s))
+
+    def __str__(self) -> str:
+        return "; ".join(f"{n} @{t:.1f} s" for n, t in self.done)
+
+
+def _run_within(coro_fn, stages: Stages, limit_s: float) -> None:
+    async def bounded() -> None:
+        try:
+            await asyncio.wait_for(coro_fn(), limit_s)
+        except TimeoutError:
+            pytest.fail(f"stuck after {limit_s:.0f} s in step {stages.done[-1][0]!r} ({stages})")
+
+    asyncio.run(bounded())
+
+
 @pytest.mark.timeout(120)
 def test_live_page_in_chromium(tmp_path: Path) -> None:
     chromium_or_skip()
     mission = load(str(tiny_mission_file(tmp_path)))
+    stage = Stages()
 
     async def main() -> None:
         async with daemon_with_sim(
@@ -54,6 +81,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
             while orch.api is None or orch.api.port == 0:
                 await asyncio.sleep(0.05)
             base = orch.api.url
+            stage("daemon up")
             # over plain HTTP: every data path refuses a request without the token
             for path in ("/live/scene", "/live/stream", "/status", "/plan", "/nofly"):
                 assert await asyncio.to_thread(_status, base + path) == 401, path
@@ -64,6 +92,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     "response",
                     lambda r: accepted.append(r.url) if r.ok and r.url.startswith(base) else None,
                 )
+                stage("browser up")
                 # no token: the login form, and nothing but the page's own files is served
                 await page.goto(base + "/live/")
                 await page.wait_for_selector("#login:not(.hidden)")
@@ -78,6 +107,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 assert await page.evaluate("window.__live.tick") is None
                 await page.screenshot(path=str(tmp_path / "login.png"))
 
+                stage("login refused")
                 # the token in the fragment: it never reaches the server, and leaves the address bar
                 await page.goto(base + f"/live/#token={TOKEN}")
                 await _wait(page, "window.__live.tick && window.__live.tick.launched", 60)
@@ -89,6 +119,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     f"&& Math.hypot(v.p[0] - {json.dumps(first)}[i][0], v.p[1] - {json.dumps(first)}[i][1]) > 10)",
                     30,
                 )
+                stage("vehicles moving")
                 ticks = await page.evaluate("window.__live.ticks")
                 await _wait(page, f"window.__live.ticks >= {ticks + 5}", 5)  # it keeps pushing
                 await page.click(".veh >> nth=0")
@@ -99,7 +130,19 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 assert plan is not None
                 w = np.asarray(plan.vehicles[0].waypoints_m, dtype=float)
                 seg = np.linalg.norm(np.diff(w[:, :2], axis=0), axis=1)
-                target = 0.6 * seg.sum()
+                # where uav1 is now along its path (under load the flight is further on than
+                # planned): the zone goes half way along what it has left to fly
+                here = np.asarray(orch.vehicles[1].track.position_m, dtype=float)[:2]
+                cum = np.concatenate([[0.0], np.cumsum(seg)])
+                d = w[1:, :2] - w[:-1, :2]
+                u = np.clip(
+                    np.einsum("ij,ij->i", here - w[:-1, :2], d) / np.maximum(seg**2, 1e-9), 0, 1
+                )
+                near = np.linalg.norm(w[:-1, :2] + u[:, None] * d - here, axis=1)
+                s_now = float(
+                    cum[int(np.argmin(near))] + u[int(np.argmin(near))] * seg[int(np.argmin(near))]
+                )
+                target = s_now + 0.5 * (seg.sum() - s_now)
                 k = int(np.searchsorted(np.cumsum(seg), target))
                 f = (target - np.cumsum(seg)[k - 1] if k else target) / seg[k]
                 c = w[k, :2] + f * (w[k + 1, :2] - w[k, :2])
@@ -107,6 +150,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 cx, cy = await page.evaluate(f"toScreen({c[0]}, {c[1]})")
                 ex, _ = await page.evaluate(f"toScreen({c[0] + 35.0}, {c[1]})")
                 box = await page.locator("#map").bounding_box()
+                stage("zone placed")
                 # a zone the API refuses: the page says why, and nothing is added
                 await page.fill("#z-floor", "300")
                 await page.fill("#z-ceiling", "100")
@@ -123,6 +167,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 assert orch.zones == []
                 await page.fill("#z-floor", "0")
                 await page.fill("#z-ceiling", "400")
+                stage("refused zone shown")
                 await page.fill("#z-name", "drawn")
                 await page.click("#tool-circle")
                 await page.mouse.move(box["x"] + cx, box["y"] + cy)
@@ -135,6 +180,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     "&& e.replan_latency_s !== null && e.replan_latency_s !== undefined)",
                     40,
                 )
+                stage("replan shown")
                 await _wait(page, f"window.__live.plan.revision > {rev0}", 10)
                 zones = await page.evaluate("window.__live.zones.map(z => z.name)")
                 assert "drawn" in zones
@@ -145,10 +191,12 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 assert "replanned" in text and "zone drawn" in text
                 await page.screenshot(path=str(tmp_path / "replanned.png"))
                 # remove the zone from the page
+                stage("zone removal")
                 await page.click("#zones button[data-z='drawn']")
                 await _wait(page, "window.__live.zones.length === 0", 10)
                 assert orch.zones == []
                 # a polygon far from every path: added, fenced, nobody replanned
+                stage("polygon zone")
                 corners = [(880.0, 60.0), (960.0, 60.0), (920.0, 130.0)]
                 await page.fill("#z-name", "corner")
                 await page.click("#tool-poly")
@@ -167,6 +215,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 for (e, n), (ge, gn) in zip(corners, drawn["polygon_m"], strict=True):
                     assert abs(e - ge) < 1.5 and abs(n - gn) < 1.5  # where it was drawn
                 # hold one vehicle from the page, then resume it
+                stage("hold")
                 await page.click(".veh >> nth=1")
                 await page.click("#btn-vhold")
                 await _wait(
@@ -196,11 +245,17 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     # vehicle was back in AUTO a few seconds after its hold was confirmed; the
                     # cause is not found yet (an open defect of issue 16, in the session note)
                     card = await page.inner_text(".veh >> nth=1")
-                    pytest.xfail(f"operator hold lost after confirmation under load: {card!r}")
+                    v2 = orch.vehicles[2]
+                    pytest.xfail(
+                        f"operator hold lost after confirmation under load: card {card!r}; "
+                        f"daemon: mode {v2.track.mode_name}, held {v2.held}, operator_held "
+                        f"{orch.operator_held}, history {[h['kind'] for h in orch.history][-8:]}"
+                    )
                 # the link column: message rate, round trip and loss from the daemon's estimates
                 link = await page.inner_text(".veh >> nth=0 >> .link")
                 assert "/s" in link and " ms" in link and "loss" in link and "%" in link, link
                 await page.screenshot(path=str(tmp_path / "held.png"))
+                stage("resume")
                 await page.click("#btn-vresume")
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", 10)
                 await _wait(
@@ -210,6 +265,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 )  # recorded once the daemon has let go of it
                 assert not orch.vehicles[2].held and not orch.operator_held
                 assert page.errors == []  # type: ignore[attr-defined]
+            stage("status --watch")
             # the terminal view of the same state (status --watch), two polls
             out = io.StringIO()
             client = ApiClient(base, TOKEN)
@@ -221,7 +277,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
             assert "last replan:" in screen and "add_no_fly_zone drawn: replanned [" in screen
             orch.stop()
 
-    asyncio.run(main())
+    _run_within(main, stage, 105.0)
 
 
 @pytest.mark.timeout(120)
