@@ -211,10 +211,11 @@ class ResumeGate:
         p = np.asarray(s.position_m, dtype=float)
         if hold_confirmed(s, self.limits):
             # at rest: rejoin the path (its braking line first) from here, the nearest vertex
-            # not behind it first, earlier ones if that leg is not clear
+            # not behind it first, earlier ones if that leg is not clear, then later ones (a
+            # checked straight leg past a vertex it cannot reach beats holding for ever)
             _, first = rejoin(path, p) if len(path) >= 2 else (path, f)
             k = max(f, first)
-            for j in [k, *range(k - 1, f - 1, -1)]:
+            for j in [k, *range(k - 1, f - 1, -1), *range(k + 1, len(path))]:
                 d = self._valid(s, j)
                 if d is not None:
                     return d

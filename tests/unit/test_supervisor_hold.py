@@ -126,6 +126,19 @@ def test_the_gate_refuses_a_connecting_leg_it_cannot_clear() -> None:
     assert not gate.checked_legs
 
 
+def test_the_gate_rejoins_further_on_when_the_next_vertices_are_blocked() -> None:
+    path = np.array([[0.0, 0, 30], [0, 20, 30], [0, 60, 30], [30, 60, 30]])
+    # at rest at (0, 30): the vertex ahead (0, 60) and the one behind (0, 20) are both walled
+    # off; the straight leg to (30, 60) is clear, and is the one taken
+    wall = [(np.array([0.0, 25.0, 30.0]), 3.0), (np.array([0.0, 45.0, 30.0]), 3.0)]
+    gate = ResumeGate(LIM, _clear(wall))
+    gate.verified(path, 1)
+    gate.observe(Sample(1.0, np.array([0.0, 30.0, 30.0]), np.zeros(3), True))
+    d = gate.step()
+    assert d.step is Step.SET_CURRENT and d.first_index == 3 and d.confirmed
+    assert all(_seg_dist(c, *d.leg_m) >= r for c, r in wall)
+
+
 def test_a_braking_vehicle_resumes_only_onto_the_stop_ahead_of_its_braking_distance() -> None:
     path = np.array([[0.0, 0, 30], [0, 30, 30], [30, 60, 30]])
     gate = ResumeGate(LIM, _clear([]))
