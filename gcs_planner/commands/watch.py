@@ -42,6 +42,8 @@ def _event_text(ev: dict[str, Any]) -> str:
         )
     if ev.get("vehicle"):
         return f"{kind} {ev['vehicle']}"
+    if ev.get("reason"):  # replan_refused, resume_deferred, stranded: why it holds
+        return f"{kind} [{who}]: {ev['reason']}"
     return f"{kind} [{who}]" if who else kind
 
 

@@ -55,7 +55,7 @@ class DaemonConfig:
 
 @dataclass
 class DaemonEvent:
-    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | resync | relaunch
+    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | rejoin | resync | relaunch
     zone: NoFlyZone | None = None
     sysid: int | None = None
     source: str = "api"

@@ -345,7 +345,8 @@ class ControllerMixin(DaemonState):
             return Outcome.DEFERRED, out.deferred
         if not out.ok:
             self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
-            return Outcome.FAILED, f"not resumed: {out.refused}"
+            self._request_rejoin(vc, out.refused)  # a new path from where it holds, then resumed
+            return Outcome.FAILED, f"not resumed: {out.refused}; replanning it from where it holds"
         end = time.monotonic() + MODE_CONFIRM_S
         while not vc.flying_mission and time.monotonic() < end:
             await asyncio.sleep(0.05)

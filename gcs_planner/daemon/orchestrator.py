@@ -140,6 +140,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         # vehicles the operator holds (POST /hold): no re-upload or replan sends them back to
         # their mission; only the operator's resume does (journalled: survives a restart)
         self.operator_held: set[int] = set()
+        self.rejoins: dict[int, int] = {}  # per sysid: rejoin replans in a row (replanning)
 
     # -- clock and state ----------------------------------------------------------------------
     def boot_s(self) -> dict[int, float]:
@@ -755,6 +756,16 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 return await self._replan(ev, zone, force=[vc.sysid])
             finally:
                 vc.mission_state.handle(vm.BreachHandled(time.monotonic()))
+        if ev.kind == "rejoin":  # its way back was refused: a new path from where it holds
+            vc = self.vehicles[ev.sysid]  # type: ignore[index]
+            if vc.arrived or not vc.held or not vc.track.armed:
+                return {"ignored": f"vehicle {vc.vehicle.name} is not holding in flight"}
+            if vc.sysid in self.operator_held or self._team_held:
+                return {"ignored": "held by the operator: the operator's resume decides"}
+            zone = self._nearest_zone(vc)
+            if zone is None:
+                return {"ignored": "no zones to replan around"}
+            return await self._replan(ev, zone, force=[vc.sysid])
         if ev.kind == "replan":
             zones = [z for z, _ in self.zones]
             if not zones:

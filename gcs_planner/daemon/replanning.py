@@ -49,6 +49,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
+REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
 def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | None:
@@ -545,7 +546,35 @@ class ReplanMixin(DaemonState):
                 out.refused,
             )
             self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+            self._request_rejoin(vc, out.refused)
+        elif out.ok:
+            self.rejoins.pop(vc.sysid, None)
         return out
+
+    def _request_rejoin(self, vc: VehicleControl, reason: str | None) -> None:
+        """Its way back onto the new path was refused (no clear straight leg from where it
+        holds): plan it a new path from there (a ``rejoin`` replan, journalled as an intent),
+        at most REJOINS times in a row; after that it holds for an operator, loudly."""
+        n = self.rejoins.get(vc.sysid, 0)
+        if n >= REJOINS or not self.zones:
+            log.error(
+                "vehicle %s: no safe way back after %d replans from where it holds; it keeps "
+                "holding for an operator (POST /replan, or a zone removed)",
+                vc.vehicle.name,
+                n,
+            )
+            self._event_record("stranded", affected=[vc.sysid], reason=reason, rejoins=n)
+            return
+        self.rejoins[vc.sysid] = n + 1
+        ev = DaemonEvent("rejoin", sysid=vc.sysid, source="daemon")
+        self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, None)
+        self._queue(ev)
+        log.warning(
+            "vehicle %s: replanning it from where it holds (attempt %d of %d)",
+            vc.vehicle.name,
+            n + 1,
+            REJOINS,
+        )
 
     async def _retry_gated(
         self, vc: VehicleControl, fm: FlownMission, lim: StopLimits, speed_mps: float
@@ -567,6 +596,7 @@ class ReplanMixin(DaemonState):
             elif out.refused and out.uploaded_at_s is not None:
                 log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, out.refused)
                 self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+                self._request_rejoin(vc, out.refused)
             if out.uploaded_at_s is not None:
                 return
 

@@ -657,8 +657,8 @@ function describe(ev) {
   const who = (ev.affected || []).map(vname).join(", ");
   switch (ev.kind) {
     case "launch": return ["launch", "good", `${(ev.affected || []).length} vehicles`];
-    case "add_no_fly_zone": case "replan": case "fence_breach": {
-      const what = ev.kind === "add_no_fly_zone" ? `zone ${ev.zone} (${ev.source})` : ev.kind === "replan" ? "replan" : `fence breach ${who}`;
+    case "add_no_fly_zone": case "replan": case "fence_breach": case "rejoin": {
+      const what = ev.kind === "add_no_fly_zone" ? `zone ${ev.zone} (${ev.source})` : ev.kind === "replan" ? "replan" : ev.kind === "rejoin" ? "from where it holds" : `fence breach ${who}`;
       if (ev.error) return ["replan", "bad", `${what}: ${ev.error}`];
       if (ev.replan_latency_s === null || ev.replan_latency_s === undefined) return ["zone", "warn", `${what}: crosses no remaining path, fence updated`];
       return ["replan", "replan", `${what}: replanned ${who} in ${fmt(ev.replan_latency_s, 2)} s (planning ${fmt(ev.planning_s, 2)} s), arrival ${fmt(ev.arrival_time_s, 1)} s`];
@@ -671,6 +671,9 @@ function describe(ev) {
     case "link_back": return ["link back", "good", ev.vehicle];
     case "connected": return ["connected", "good", ev.vehicle];
     case "arrival": return ["arrival", "good", who];
+    case "replan_refused": return ["way back refused", "bad", `${who}: ${ev.reason || ""}; it holds`];
+    case "resume_deferred": return ["resume deferred", "warn", `${who}: ${ev.reason || ""}`];
+    case "stranded": return ["STRANDED", "bad", `${who} holds for an operator after ${ev.rejoins} replans from where it holds: ${ev.reason || ""}`];
     case "hold": case "resume": return [ev.kind, (ev.failed || []).length ? "bad" : "warn", (ev.scope === "team" ? "team: " : "") + (who || "no vehicle") +
       ((ev.failed || []).length ? ` (FAILED ${ev.failed.map((s) => vname(s) + ((ev.reasons || {})[s] ? ": " + ev.reasons[s] : "")).join(", ")})` : "")];
     default: return [ev.kind, "", who];

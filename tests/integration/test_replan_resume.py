@@ -103,6 +103,10 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
             t_end = orch.mission_time_s() + 5.0
             while orch.mission_time_s() < t_end:  # it stays where it stopped
                 await asyncio.sleep(0.05)
+            # replanned from where it holds, each way back refused too, until it is given up on
+            while not any(e["kind"] == "stranded" for e in orch.history):
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
             return out, list(orch.history), orch.vehicles[1].describe(), modes
 
     out, history, vehicle, modes = asyncio.run(main())
@@ -110,7 +114,52 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
     assert out["uploads_ok"]["1"] is False
     refusals = [e for e in history if e["kind"] == "replan_refused"]
     assert refusals and refusals[0]["affected"] == [1], history
+    rejoins = [e for e in history if e["kind"] == "rejoin" and 1 in e["affected"]]
+    stranded = next(e for e in history if e["kind"] == "stranded")
+    # three times from where it holds (the third one's record follows the verdict), then no more
+    assert stranded["affected"] == [1] and stranded["rejoins"] == 3, stranded
+    assert len(rejoins) >= 2, history
     assert vehicle["held"] and vehicle["mode"] == "BRAKE", vehicle
-    assert vehicle["mission_rev"] == out["plan_revision"]  # the new mission is on board, verified
+    assert vehicle["mission_rev"] >= rejoins[-1]["plan_revision"]  # on board, verified
     assert np.linalg.norm(vehicle["velocity_enu_mps"]) < 0.3, vehicle
     assert int(Mode.AUTO) not in [m for m, _, _ in modes], modes
+
+
+@pytest.mark.timeout(120)
+def test_a_refused_way_back_is_replanned_from_where_it_holds(tmp_path: Path) -> None:
+    """The way back from where it stopped is refused once (as when it stopped far from where
+    the replan assumed, boxed in): the daemon plans it a new path from there (a journalled
+    ``rejoin`` replan) and it resumes that, instead of holding until an operator comes."""
+    mission = load(str(tiny_mission_file(tmp_path)))
+
+    async def main() -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
+        async with daemon_with_sim(mission, tmp_path, speedup=10.0) as (orch, _sim, serving):
+            await _fly_to(orch, serving, 30.0)
+            real = orch._leg_check
+            blocked = {"on": True}
+
+            def check(vc: Any, speed: float) -> Any:
+                ok = real(vc, speed)
+                return lambda a, b, extra: not blocked["on"] and ok(a, b, extra)
+
+            orch._leg_check = check
+            out = (await orch.add_zone(_zone_on_path(orch)))["result"]
+            blocked["on"] = False  # the city lets it out now: the rejoin replan must find it
+            while not any(e["kind"] == "rejoin" for e in orch.history):
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
+            vc = orch.vehicles[1]
+            while vc.held or not vc.flying_mission:
+                assert not serving.done(), serving.result()
+                await asyncio.sleep(0.05)
+            return out, list(orch.history), vc.describe()
+
+    out, history, vehicle = asyncio.run(main())
+    assert "1" in out["refused"], out
+    kinds = [e["kind"] for e in history]
+    assert kinds.index("replan_refused") < kinds.index("rejoin"), kinds
+    rejoin = next(e for e in history if e["kind"] == "rejoin")
+    assert rejoin["affected"] == [1] and rejoin["replan_latency_s"] is not None, rejoin
+    assert "1" in rejoin["resumed_from"], rejoin  # back on its new path through the gate
+    assert "stranded" not in kinds, kinds
+    assert vehicle["mode"] == "AUTO" and not vehicle["held"], vehicle
