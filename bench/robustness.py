@@ -293,11 +293,42 @@ def _events(state: Path) -> list[dict[str, Any]]:
     return out
 
 
-def run_kills(k_points: int, d: Path, seed: int = 1) -> dict[str, Any]:
+ZONE_RADIUS_M = 25.0
+KEEP_CLEAR_M = ZONE_RADIUS_M + 5.0 + 15.0  # radius, the no-fly margin, room to manoeuvre
+
+
+def zone_centre(plan: dict[str, Any], v: dict[str, Any], index: int) -> np.ndarray:
+    """A point on vehicle ``v``'s path, near its waypoint ``index``, for a zone across that path:
+    never on a start or a goal of the team (a zone over a goal leaves no path to finish on: the
+    daemon then holds that vehicle and reports it, a different test than a kill)."""
+    w = np.asarray(v["waypoints_m"], dtype=float)
+    ends = np.asarray(
+        [p for u in plan["vehicles"] for p in (u["waypoints_m"][0], u["waypoints_m"][-1])],
+        dtype=float,
+    )
+    pts = []  # the path every 10 m, from the first waypoint in the air
+    for a, b in zip(w[1:-1], w[2:], strict=True):
+        n = max(1, int(np.linalg.norm(b - a) // 10.0))
+        pts += [a + (b - a) * (j / n) for j in range(n)]
+    pts.append(w[-1])
+    want = w[min(len(w) - 2, index)]
+    order = sorted(range(len(pts)), key=lambda i: float(np.linalg.norm(pts[i] - want)))
+    for i in order:
+        if np.min(np.hypot(*(ends[:, :2] - pts[i][:2]).T)) > KEEP_CLEAR_M:
+            return pts[i]
+    raise RuntimeError(f"no point on {v['name']}'s path clear of the starts and goals")
+
+
+def run_kills(
+    k_points: int, d: Path, seed: int = 1, only_points: set[int] | None = None
+) -> dict[str, Any]:
     rng = random.Random(seed)
+    delays_s = [rng.uniform(0.0, 2.5) for _ in range(k_points)]  # before, during, after the replan
     mission = tiny_mission(d)
     rows = []
     for k in range(k_points):
+        if only_points is not None and k not in only_points:
+            continue
         kd = d / f"kill-{k}"
         kd.mkdir()
         port = free_udp_port()
@@ -310,15 +341,17 @@ def run_kills(k_points: int, d: Path, seed: int = 1) -> dict[str, Any]:
                 st = wait_flying(api, first, min_s=3.0 + 4.0 * (k % 5))
                 plan = api("/plan")[1]["plan"]
                 v = plan["vehicles"][k % len(plan["vehicles"])]
-                w = np.asarray(v["waypoints_m"], dtype=float)
-                c = w[min(len(w) - 2, 2 + k % 3)]
+                c = zone_centre(plan, v, 2 + k % 3)
                 code, out = api(
                     "/nofly",
                     "POST",
-                    {"name": f"k{k}", "circle": {"center_m": [c[0], c[1]], "radius_m": 25.0}},
+                    {
+                        "name": f"k{k}",
+                        "circle": {"center_m": [c[0], c[1]], "radius_m": ZONE_RADIUS_M},
+                    },
                 )
                 row["accepted"] = code == 202
-                delay_s = rng.uniform(0.0, 2.5)  # before, during, after the replan
+                delay_s = delays_s[k]
                 time.sleep(delay_s)
                 row["delay_s"] = round(delay_s, 2)
                 row["phase_at_kill"] = st["phase"]
@@ -349,6 +382,8 @@ def run_kills(k_points: int, d: Path, seed: int = 1) -> dict[str, Any]:
             if report["vehicles"]
             else sum(not v.get("arrived") for v in journal.get("vehicles", {}).values())
         )
+        # a vehicle the daemon could not finish and said so (exit 1, the report's not_finished)
+        row["reported_unfinished"] = [x["name"] for x in report.get("not_finished", [])]
         row["launches"] = sum(e["kind"] == "launch" for e in ev)
         row["relaunches"] = sum(e["kind"] == "relaunch" for e in ev)
         rows.append(row)
@@ -358,6 +393,8 @@ def run_kills(k_points: int, d: Path, seed: int = 1) -> dict[str, Any]:
         "zones_lost": sum(r["zone_lost"] for r in rows),
         "vehicles_stuck": sum(r["stuck"] for r in rows),
         "relaunches": sum(max(r["launches"] - 1, 0) + r["relaunches"] for r in rows),
+        "daemon_never_exited": sum(r["exit"] is None for r in rows),
+        "exit_codes": dict(Counter(str(r["exit"]) for r in rows)),
         "event_states_at_kill": dict(Counter(str(r.get("event_state")) for r in rows)),
     }
 
@@ -441,21 +478,37 @@ def main() -> None:
     ap.add_argument("--kills", type=int, default=20)
     ap.add_argument("--datagrams", type=int, default=100_000)
     ap.add_argument("--only", choices=["api", "kill", "forge"], action="append")
+    ap.add_argument(
+        "--points",
+        help="kill: run only these of the --kills points (comma-separated indices, e.g. 1,3)",
+    )
+    ap.add_argument(
+        "--out",
+        type=Path,
+        help="keep every run's logs and state directories here (default: a temporary directory, "
+        "deleted at the end)",
+    )
     args = ap.parse_args()
     parts = args.only or ["api", "kill", "forge"]
     commit = subprocess.run(
         ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, cwd=ROOT
     ).stdout.strip()
     print(f"commit {commit}, {os.cpu_count()} cores, python {sys.version.split()[0]}")
-    with tempfile.TemporaryDirectory(prefix="gcs-robust-") as tmp:
-        d = Path(tmp)
+    with contextlib.ExitStack() as stack:
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=False)
+            d = args.out
+        else:
+            d = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="gcs-robust-")))
+        print(f"logs and state directories in {d}", flush=True)
         if "api" in parts:
             t0 = time.monotonic()
             r = run_api(args.requests, d)
             print(f"api ({time.monotonic() - t0:.0f} s): {json.dumps(r)}", flush=True)
         if "kill" in parts:
             t0 = time.monotonic()
-            r = run_kills(args.kills, d)
+            only = None if not args.points else {int(x) for x in args.points.split(",")}
+            r = run_kills(args.kills, d, only_points=only)
             print(f"kill ({time.monotonic() - t0:.0f} s): {json.dumps(r)}", flush=True)
         if "forge" in parts:
             t0 = time.monotonic()

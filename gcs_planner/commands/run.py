@@ -75,7 +75,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="X",
         help="mission seconds per wall second when no vehicle clock is heard (simulators)",
     )
-    p.add_argument("--exit-when-done", action="store_true", help="exit once every vehicle arrived")
+    p.add_argument(
+        "--exit-when-done",
+        action="store_true",
+        help="exit once every vehicle arrived, or holds after a replan that kept failing "
+        "(then with exit code 1, the report's not_finished saying which and why)",
+    )
     p.add_argument(
         "--planner-thread", action="store_true", help="plan in a thread, not a worker process"
     )
@@ -205,6 +210,12 @@ def run(args: argparse.Namespace) -> int:
         for msg in fs.violations:
             logging.getLogger(__name__).error("unsafe flight: %s", msg)
         safe = fs.ok
+        # a vehicle left holding after its replan kept failing did not finish: never exit 0
+        for v in report.get("not_finished", []):
+            logging.getLogger(__name__).error(
+                "vehicle %s did not finish: %s", v["name"], v["reason"]
+            )
+            safe = False
     if args.report:
         args.report.write_text(json.dumps(report, indent=1, default=str))
     return 0 if safe else 1

@@ -59,6 +59,7 @@ from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor import breach
 from gcs_planner.supervisor import vehicle_mission as vm
 from gcs_planner.supervisor.lifecycle import LaunchRefused, Observation, Phase
+from gcs_planner.supervisor.replan_retry import FailedReplans
 from gcs_planner.world.model import NoFlyZone
 
 log = logging.getLogger(__name__)
@@ -141,6 +142,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         # their mission; only the operator's resume does (journalled: survives a restart)
         self.operator_held: set[int] = set()
         self.rejoins: dict[int, int] = {}  # per sysid: rejoin replans in a row (replanning)
+        # replans that failed, their vehicles holding: retried with a backoff (journalled)
+        self.failed_replans = FailedReplans()
 
     # -- clock and state ----------------------------------------------------------------------
     def boot_s(self) -> dict[int, float]:
@@ -161,6 +164,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
 
     def _zones_changed(self) -> None:
         self.zone_check.set(list(self.zones))
+        self.failed_replans.zones_changed(self.mission_time_s())  # what made them fail may be gone
 
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
@@ -242,7 +246,31 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 t.cancel()
             self.save()
             await self.close()
-        return self.report()
+        report = self.report()
+        report["not_finished"] = self.not_finished()
+        return report
+
+    def not_finished(self) -> list[dict[str, Any]]:
+        """Every vehicle that has not arrived, and why (a failed replan's reason when it holds
+        for one, else what it was doing)."""
+        stranded = self.failed_replans.stranded()
+        waiting = {s: f.reason for f in self.failed_replans.failures.values() for s in f.sysids}
+        out = []
+        for s, vc in self.vehicles.items():
+            if vc.arrived:
+                continue
+            p = vc.track.position_m
+            out.append(
+                {
+                    "name": vc.vehicle.name,
+                    "sysid": s,
+                    "stranded": s in stranded,
+                    "reason": stranded.get(s) or waiting.get(s) or vc.state,
+                    "held": vc.held,
+                    "position_m": None if p is None else np.round(p, 1).tolist(),
+                }
+            )
+        return out
 
     @property
     def gcs_port(self) -> int | None:
@@ -354,7 +382,16 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         while not self._stop.is_set():
             if self.cfg.exit_when_done and self.clock.launched and self._all_done():
                 self.phase = "done"
-                log.info("every vehicle arrived")
+                stranded = self.failed_replans.stranded()
+                if stranded:
+                    for s, why in sorted(stranded.items()):
+                        log.error(
+                            "done, but vehicle %s could not finish (left holding): %s",
+                            self.vehicles[s].vehicle.name,
+                            why,
+                        )
+                else:
+                    log.info("every vehicle arrived")
                 break
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 0.2)
@@ -419,7 +456,14 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             await asyncio.sleep(0.2)
 
     def _all_done(self) -> bool:
-        return all(vc.arrived for vc in self.vehicles.values()) and self._events.empty()
+        """Every vehicle arrived, or holds after a replan that kept failing (stranded: the
+        report says which and why), and no event is waiting or being handled."""
+        stranded = self.failed_replans.stranded()
+        return (
+            all(vc.arrived or s in stranded for s, vc in self.vehicles.items())
+            and self._events.empty()
+            and not self._busy
+        )
 
     # -- telemetry ----------------------------------------------------------------------------
     def _on_raw(self, sysid: int, msg: Any) -> None:
@@ -489,6 +533,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 vc.state = "arrived"
                 log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
                 self._event_record("arrival", affected=[vc.sysid], landed=not vc.track.armed)
+                self.failed_replans.forget_vehicle(vc.sysid)
                 self.save()
             elif isinstance(c, vm.RetryUpload):
                 fm = vc.wanted
@@ -661,6 +706,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         while True:
             await asyncio.sleep(0.05)
             self._supervise()
+            self._queue_due_retries()
             if not self.clock.launched or self.phase != "flying":
                 continue
             now = self.mission_time_s()
@@ -766,6 +812,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             if zone is None:
                 return {"ignored": "no zones to replan around"}
             return await self._replan(ev, zone, force=[vc.sysid])
+        if ev.kind == "retry_replan":
+            return await self._retry_replan(ev)
         if ev.kind == "replan":
             zones = [z for z, _ in self.zones]
             if not zones:

@@ -7,7 +7,9 @@ in ``pending`` until the replan is finished or has failed and been reported; ``l
 written before the first launch command; the operator's holds (``operator_held``) as they are
 set. A restart queues the pending operations again (the vehicles they held stay held until the
 redone replan has their new missions on board), keeps the operator's holds, and never launches a
-team whose launch was sent. When the journal cannot be written (disk full, directory gone) the
+team whose launch was sent. A replan that failed (its vehicles holding) is journalled in
+``failed_replans`` with its vehicles, zone, reason and attempts (``supervisor.replan_retry``):
+a restart retries it at once and keeps its vehicles held. When the journal cannot be written (disk full, directory gone) the
 daemon keeps supervising from memory, logs the failure loudly (and when it recovers), shows it in
 ``/status``, and the API refuses new operations it could not journal (not a hold or resume: they
 go ahead and say they were not journalled).
@@ -34,7 +36,7 @@ log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 
 # the operations journalled before they are acted on (``pending``), redone after a restart
-PENDING_KINDS = ("add_no_fly_zone", "remove_no_fly_zone", "fence_breach", "replan")
+PENDING_KINDS = ("add_no_fly_zone", "remove_no_fly_zone", "fence_breach", "replan", "rejoin")
 
 
 def _items_json(items: list[MissionItem]) -> list[dict[str, Any]]:
@@ -99,6 +101,7 @@ class JournalMixin(DaemonState):
             "team_held": self._team_held,
             "operator_held": sorted(self.operator_held),
             "next_event": self._next_event,
+            "failed_replans": [f.to_json() for f in self.failed_replans.failures.values()],
         }
 
     def _vehicle_json(self, vc: VehicleControl) -> dict[str, Any]:
@@ -170,6 +173,19 @@ class JournalMixin(DaemonState):
             else:
                 log.error("journal: dropping an operator hold of unknown vehicle %r", s)
         self._next_event = int(st.get("next_event", 0))
+        self.failed_replans.failures.clear()
+        for f in st.get("failed_replans", []):
+            try:
+                got = self.failed_replans.restored(f, -float("inf"))  # due at once
+            except (KeyError, TypeError, ValueError, AttributeError) as exc:
+                log.error("journal: dropping an invalid failed replan: %s", exc)
+                continue
+            unknown = [s for s in got.sysids if s not in self.vehicles]
+            if unknown:
+                self.failed_replans.succeeded(got.id)
+                log.error(
+                    "journal: dropping failed replan %s of unknown vehicles %s", got.id, unknown
+                )
         self.fired = set(st.get("fired", []))
         self.clock = MissionClock.from_json(st.get("clock") or {}, self.cfg.time_scale)
         self.history = list(st.get("history", []))
@@ -189,16 +205,22 @@ class JournalMixin(DaemonState):
             vc.arrived, vc.arrival_time_s = bool(d.get("arrived")), d.get("arrival_time_s")
             vc.entered_no_fly_zone = bool(d.get("entered_no_fly_zone"))
             vc.zones_entered = set(d.get("zones_entered", []))
-            vc.held = bool(d.get("held")) or vc.sysid in self.operator_held
+            vc.held = (
+                bool(d.get("held"))
+                or vc.sysid in self.operator_held
+                or vc.sysid in self.failed_replans.waiting()
+            )
         self.resumed = True
         self._zones_changed()
         log.info(
-            "resumed from %s: plan revision %d, %d zones, launched=%s, %d pending operation(s)",
+            "resumed from %s: plan revision %d, %d zones, launched=%s, %d pending operation(s), "
+            "%d failed replan(s) to retry",
             self.journal.dir,
             self.plan_rev,
             len(self.zones),
             self.clock.launched,
             len(self.pending),
+            len(self.failed_replans.failures),
         )
         return True
 
@@ -213,7 +235,7 @@ class JournalMixin(DaemonState):
             out["zone"] = p["zone"]
         elif kind in ("add_no_fly_zone", "remove_no_fly_zone"):
             raise KeyError("zone")
-        if kind == "fence_breach":
+        if kind in ("fence_breach", "rejoin"):  # of one vehicle
             out["sysid"] = int(p["sysid"])
             if out["sysid"] not in self.vehicles:
                 raise ValueError(f"no vehicle {out['sysid']}")
@@ -241,7 +263,7 @@ class JournalMixin(DaemonState):
                 "state": "queued",
                 "result": None,
             }
-            if sysid is not None:
+            if sysid is not None and p["kind"] == "fence_breach":
                 self.vehicles[sysid].mission_state.breach_pending = True  # one replan, not two
             self._queue(
                 DaemonEvent(p["kind"], zone=zone, sysid=sysid, source="journal", id=p["id"])

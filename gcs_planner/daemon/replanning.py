@@ -3,7 +3,12 @@
 Affected vehicles (whose remaining path meets the zone) are told to hold (BRAKE) and planned at
 once, in parallel with the hold, from the stopping point bounded from their state at the event
 (``supervisor.hold.stop_bound``; ``replan_hold=False`` lets them fly on and predicts where they
-will be). An infeasible replan is tried again with other seeds while they hold. A vehicle the
+will be). An infeasible replan is tried again with other seeds while they hold; a vehicle
+whose goal lies in a zone is never sent to the planner (no path can end there). A replan that
+still fails leaves its vehicles holding and is retried (``supervisor.replan_retry``: journalled,
+on a backoff, at once when the zones change, with a larger search each time, from where they
+hold); after three failures they are stranded: an error and a ``stranded`` event, their
+state says so, and ``--exit-when-done`` ends (exit 1) reporting them in ``not_finished``. A vehicle the
 planner had to move as well to keep the paths apart (``ReplanResult.replanned``) is planned from
 where it is predicted to be, and held before its new mission goes up. Every such vehicle gets its
 new mission uploaded and verified while it holds, then goes back to AUTO only as its
@@ -39,6 +44,7 @@ from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
 from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
 from gcs_planner.mavlink.retry import UPLOADS
+from gcs_planner.mission.model import Mission
 from gcs_planner.planning import flight
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
@@ -66,6 +72,31 @@ def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | 
     n = float(np.linalg.norm(d))
     step = d / n if n > 1e-6 else np.array([1.0, 0.0])
     return np.array([edge.x + 2.0 * step[0], edge.y + 2.0 * step[1], p[2]])
+
+
+def goal_blocked(zone: NoFlyZone, goal_m: np.ndarray, margin_m: float) -> bool:
+    """True when ``goal_m`` is within ``margin_m`` of the zone (in its height band): no path
+    can end there, the planner need not be asked."""
+    return exit_point(zone, np.asarray(goal_m, dtype=float), margin_m) is not None
+
+
+def relaxed(mission: Mission, attempts: int) -> Mission:
+    """The mission a retry plans with after ``attempts`` failures: a larger search (pigeons and
+    iterations doubled per failure, at most 4x), the same constraints (never a smaller safety
+    distance)."""
+    k = 2 ** min(max(attempts, 0), 2)
+    if k == 1:
+        return mission
+    p = mission.planner
+    return dc_replace(
+        mission,
+        planner=dc_replace(
+            p,
+            pigeons=p.pigeons * k,
+            iterations_geomagnetic=p.iterations_geomagnetic * k,
+            iterations_landmark=p.iterations_landmark * k,
+        ),
+    )
 
 
 class ReplanMixin(DaemonState):
@@ -151,6 +182,7 @@ class ReplanMixin(DaemonState):
             if not res.ok:
                 log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, res.refused)
                 self._event_record("replan_refused", affected=[vc.sysid], reason=res.refused)
+                self._request_rejoin(vc, res.refused)  # a new path from where it holds
                 continue
             out.append(vc.sysid)
             log.warning("vehicle %s resumes the mission its replan uploaded", vc.vehicle.name)
@@ -294,12 +326,21 @@ class ReplanMixin(DaemonState):
                     out[1],
                 )
         seed = self.mission.planner.seed * 1000 + self.plan_rev
+        # a retry of a failed replan searches harder (and with other seeds)
+        failure = self.failed_replans.failures.get(ev.id or "") if ev.source == "retry" else None
+        tries = 0 if failure is None else failure.attempts
+        seed += 104729 * tries
+        planning_mission = relaxed(self.mission_now(), tries)
         t0 = time.monotonic()
         held: set[int] = set()
         hold_s: float | None = None
         try:
+            # never ask the planner for the impossible: a goal in a zone has no path to it
+            blocked = self._goals_blocked(affected)
+            if blocked:
+                raise InfeasibleMissionError("; ".join(blocked.values()))
             planning = asyncio.ensure_future(
-                self.pool.replan(self.mission_now(), view, states, zone, seed, force=True)
+                self.pool.replan(planning_mission, view, states, zone, seed, force=True)
             )
             if hold_task is not None:
                 res = await hold_task
@@ -320,7 +361,7 @@ class ReplanMixin(DaemonState):
                     log.warning("replan around %s: %s; trying another seed", zone.name, exc)
                     planning = asyncio.ensure_future(
                         self.pool.replan(
-                            self.mission_now(),
+                            planning_mission,
                             view,
                             states,
                             zone,
@@ -329,15 +370,20 @@ class ReplanMixin(DaemonState):
                         )
                     )
         except Exception as exc:  # a failed, killed or timed-out planner is a reported failure
-            # the others fly on with paths that are clear of the zone; these wait for an operator
+            # the others fly on with paths that are clear of the zone; these hold, and the
+            # replan is tried again (supervisor.replan_retry) until it succeeds
             log.error(
                 "replanning around %s failed: %s; holding %s", zone.name, exc, sorted(affected)
             )
+            if hold_task is not None and not hold_task.done():
+                with contextlib.suppress(Exception):
+                    await hold_task
             for s in sorted(affected):
                 vc = self.vehicles[s]
                 if vc.track.armed and not vc.held:
                     with contextlib.suppress(GcsPlannerError):
                         await vc.hold(confirm=False)
+            retry = self._replan_failed(ev, zone, sorted(affected), str(exc))
             return self._event_record(
                 ev.kind,
                 at_s,
@@ -345,6 +391,7 @@ class ReplanMixin(DaemonState):
                 source=ev.source,
                 affected=sorted(affected),
                 error=str(exc),
+                **retry,
             )
         planning_s = time.monotonic() - t0
         new_plan: Plan = result.plan
@@ -395,6 +442,9 @@ class ReplanMixin(DaemonState):
         resumed_at = [o.resumed_at_s for o in outcomes.values() if o.resumed_at_s is not None]
         uploaded_at = [o.uploaded_at_s for o in outcomes.values() if o.uploaded_at_s is not None]
         refused = {s: o.refused for s, o in outcomes.items() if o.refused}
+        # those refused a way back are replanned from where they hold (rejoin), and handed to
+        # the failed-replan retry once those run out: only the others are done with it
+        self._replan_succeeded(ev, replanned, set(refused))
         # Held vehicles start their new paths now, not at the snapshot: the team's arrival moves
         # with them, and the others' speeds are set for it from where they really are.
         t_start_s = self.mission_time_s() if held else t_snapshot_s
@@ -471,6 +521,177 @@ class ReplanMixin(DaemonState):
                 fm.speed_mps = speed
             out[vc.sysid] = fm.speed_mps
         return out
+
+    # -- a replan that failed: held, retried, given up on loudly (supervisor.replan_retry) -------
+    def _goals_blocked(self, sysids: set[int] | list[int]) -> dict[int, str]:
+        """The vehicles among ``sysids`` whose goal lies in a zone in force (within the planner's
+        no-fly margin): sysid -> why they cannot finish while that zone stands."""
+        margin_m = self.mission.planner.no_fly_margin_m
+        out: dict[int, str] = {}
+        for s in sorted(sysids):
+            v = self.vehicles[s].vehicle
+            for z, _ in self.zones:
+                if goal_blocked(z, v.goal_m, margin_m):
+                    out[s] = (
+                        f"vehicle {v.name}: its goal {np.round(v.goal_m, 1).tolist()} lies in "
+                        f"no-fly zone {z.name!r} (or its {margin_m:g} m margin): no path can end "
+                        "there while the zone stands"
+                    )
+                    break
+        return out
+
+    def _replan_failed(
+        self,
+        ev: DaemonEvent,
+        zone: NoFlyZone | None,
+        sysids: list[int],
+        reason: str,
+        attempts: int | None = None,
+    ) -> dict[str, Any]:
+        """Journal the failed replan as an intent (the held vehicles, the zone, why, how often),
+        to be tried again; say loudly when its vehicles are given up on. Fields for its record."""
+        from gcs_planner.daemon import journal as jn
+
+        sysids = [s for s in sysids if not self.vehicles[s].arrived]
+        if not sysids:
+            return {}
+        if ev.id is None:  # a scheduled zone: no API ticket yet, but a retry needs an id
+            ev.id = self._ticket(ev.kind)
+        before = self.failed_replans.failures.get(ev.id)
+        kind = before.kind if before is not None else ev.kind
+        zone_json: dict[str, Any] | None
+        if zone is not None:
+            zone_json = jn.zone_to_json(zone)
+        else:
+            zone_json = before.zone if before is not None else None
+        now_s = self.mission_time_s()  # the backoff counts in mission seconds (a sped-up SITL's)
+        was_stranded = (
+            before is not None and before.attempts >= self.failed_replans.schedule.stranded_after
+        )
+        f = self.failed_replans.failed(ev.id, kind, sysids, reason, now_s, zone_json, attempts)
+        wait_s = f.due_s - now_s
+        stranded = f.attempts >= self.failed_replans.schedule.stranded_after
+        for s in f.sysids:
+            vc = self.vehicles[s]
+            vc.state = (
+                f"STRANDED, holding: {reason}"
+                if stranded
+                else f"holding: replan failed ({f.attempts}x), retry in {wait_s:.0f} s: {reason}"
+            )
+        if stranded and not was_stranded:
+            t = self.mission_time_s()
+            where = []
+            for s in f.sysids:
+                p = self.vehicles[s].track.position_m
+                inside = [] if p is None else self.zone_check.inside(p, t)
+                where.append(
+                    f"{self.vehicles[s].vehicle.name} at "
+                    f"{'?' if p is None else np.round(p, 1).tolist()}"
+                    + (f" INSIDE {', '.join(sorted(inside))}" if inside else "")
+                )
+            log.error(
+                "VEHICLE(S) %s CANNOT FINISH: the replan failed %d times (%s); they hold where "
+                "they stopped; retried every %.0f s (mission time) and at once when the zones "
+                "change (remove or move the zone, or take them over)",
+                "; ".join(where),
+                f.attempts,
+                reason,
+                self.failed_replans.schedule.max_s,
+            )
+            self._event_record(
+                "stranded", affected=list(f.sysids), reason=reason, rejoins=f.attempts, where=where
+            )
+        self.save()
+        return {"retry": {"attempts": f.attempts, "in_s": round(wait_s, 1), "stranded": stranded}}
+
+    def _replan_succeeded(self, ev: DaemonEvent, replanned: set[int], refused: set[int]) -> None:
+        """The vehicles with a new path that were not refused their way back (``refused``: the
+        rejoin replans take those on) no longer wait for a failed replan's retry."""
+        f = self.failed_replans.failures.get(ev.id or "") if ev.source == "retry" else None
+        done = None
+        if f is not None and not set(f.sysids) & refused:
+            done = self.failed_replans.succeeded(f.id)
+        for s in replanned - refused:
+            self.failed_replans.forget_vehicle(s)
+        if done is not None:
+            log.warning(
+                "replan %s succeeded after %d failed attempt(s): %s fly on",
+                done.id,
+                done.attempts,
+                ", ".join(self.vehicles[s].vehicle.name for s in done.sysids),
+            )
+            self._event_record("replan_retry_succeeded", affected=list(done.sysids))
+
+    def _queue_due_retries(self) -> None:
+        """Queue the failed replans that are due again (the scheduler's tick)."""
+        if not self.clock.launched or self.phase != "flying":
+            return
+        for f in self.failed_replans.due(self.mission_time_s()):
+            f.sysids = tuple(s for s in f.sysids if not self.vehicles[s].arrived)
+            if not f.sysids:
+                self.failed_replans.succeeded(f.id)
+                continue
+            self.failed_replans.taken(f.id)
+            log.info("retrying replan %s for %s (attempt %d)", f.id, list(f.sysids), f.attempts + 1)
+            self._queue(DaemonEvent("retry_replan", source="retry", id=f.id))
+
+    async def _retry_replan(self, ev: DaemonEvent) -> dict[str, Any]:
+        """One more attempt at a failed replan: its held vehicles planned anew from where they
+        hold, in the world as it is now (a zone removed since is not avoided any more)."""
+        f = self.failed_replans.failures.get(ev.id or "")
+        if f is None:
+            return {"ignored": "no longer needed"}
+        try:
+            sysids = [s for s in f.sysids if not self.vehicles[s].arrived]
+            if not sysids:
+                self.failed_replans.succeeded(f.id)
+                return {"ignored": "its vehicles arrived"}
+            named = None if f.zone is None else f.zone.get("name")
+            zone = next((z for z, _ in self.zones if z.name == named), None)
+            if zone is None and self.zones:
+                zone = self.zones[-1][0]
+            if zone is None:  # no zone left at all: back onto the missions they hold
+                return await self._resume_held_on_board(ev, sysids)
+            return await self._replan(ev, zone, force=sysids)
+        finally:
+            g = self.failed_replans.failures.get(f.id)
+            if g is not None and g.running:  # the attempt ended without a verdict: due later
+                g.running = False
+                g.due_s = self.mission_time_s() + self.failed_replans.schedule.delay_s(g.attempts)
+
+    async def _resume_held_on_board(self, ev: DaemonEvent, sysids: list[int]) -> dict[str, Any]:
+        """With no zone in force, the held vehicles' own missions are clear: each resumes the one
+        on board, through its gate (from where it holds, on a checked leg)."""
+        resumed, refused = [], {}
+        for s in sysids:
+            vc = self.vehicles[s]
+            fm = vc.mission
+            if fm is None or vc.sysid in self.operator_held:
+                refused[s] = "no verified mission on board" if fm is None else "operator hold"
+                continue
+            out = await gated_apply(
+                vc,
+                fm,
+                self._stop_limits(vc),
+                self._leg_check(vc, fm.speed_mps),
+                policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+                may_resume=lambda s=s: not self._team_held and s not in self.operator_held,
+                upload=False,
+            )
+            if out.ok:
+                resumed.append(s)
+            else:
+                refused[s] = out.refused or out.deferred or "not resumed"
+        if refused:
+            rec = self._event_record(
+                ev.kind, affected=sysids, error="; ".join(f"{k}: {v}" for k, v in refused.items())
+            )
+            rec.update(self._replan_failed(ev, None, sorted(refused), rec["error"]))
+            return rec
+        done = self.failed_replans.succeeded(ev.id or "")
+        if done is not None:
+            self._event_record("replan_retry_succeeded", affected=list(done.sysids))
+        return self._event_record(ev.kind, affected=sysids, resumed=resumed)
 
     # -- resuming a replanned vehicle (supervisor.hold through daemon.resume) ---------------------
     def _stop_limits(self, vc: VehicleControl) -> StopLimits:
@@ -559,11 +780,25 @@ class ReplanMixin(DaemonState):
         if n >= REJOINS or not self.zones:
             log.error(
                 "vehicle %s: no safe way back after %d replans from where it holds; it keeps "
-                "holding for an operator (POST /replan, or a zone removed)",
+                "holding (POST /replan, or a zone removed)",
                 vc.vehicle.name,
                 n,
             )
-            self._event_record("stranded", affected=[vc.sysid], reason=reason, rejoins=n)
+            # stranded (the event, --exit-when-done's not_finished), and still retried: one
+            # failure per vehicle, its count going on when a retry is refused again
+            known = self.failed_replans.of_vehicle(vc.sysid)
+            self._replan_failed(
+                DaemonEvent(
+                    "rejoin",
+                    sysid=vc.sysid,
+                    source="daemon",
+                    id=None if known is None else known.id,
+                ),
+                None,
+                [vc.sysid],
+                f"no safe way back after {n} replans from where it holds: {reason}",
+                attempts=None if known else max(self.failed_replans.schedule.stranded_after, n),
+            )
             return
         self.rejoins[vc.sysid] = n + 1
         ev = DaemonEvent("rejoin", sysid=vc.sysid, source="daemon")

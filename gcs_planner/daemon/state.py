@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from gcs_planner.mission.model import Mission
     from gcs_planner.planning.result import Plan
     from gcs_planner.supervisor import vehicle_mission as vm
+    from gcs_planner.supervisor.replan_retry import FailedReplans
     from gcs_planner.world.model import NoFlyZone, World
 
 
@@ -61,6 +62,7 @@ class DaemonState:
     _next_event: int
     journal_error: str | None
     launch_sent: bool
+    failed_replans: FailedReplans  # replans that failed, their vehicles holding (retried)
 
     if TYPE_CHECKING:
 
@@ -96,3 +98,4 @@ class DaemonState:
         async def _apply_remaining(self, vc: VehicleControl, fm: FlownMission) -> bool: ...
         def _zones_changed(self) -> None: ...
         def _geometry(self) -> Any: ...
+        def _ticket(self, kind: str) -> str: ...
