@@ -10,9 +10,12 @@ from typing import Any
 
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import DEFAULT_API_PORT
+from gcs_planner.daemon.events import EventKind, EventSource
 from gcs_planner.daemon.link import DEFAULT_UDP_LISTEN
 from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
+
+__all__ = ["DaemonConfig", "DaemonEvent", "EventKind", "EventSource"]
 
 
 @dataclass
@@ -55,11 +58,15 @@ class DaemonConfig:
 
 @dataclass
 class DaemonEvent:
-    kind: str  # add_no_fly_zone | remove_no_fly_zone | fence_breach | replan | rejoin | resync | relaunch
+    kind: EventKind  # a str from the journal is converted (an unknown one is a ValueError)
     zone: NoFlyZone | None = None
     sysid: int | None = None
-    source: str = "api"
+    source: EventSource = EventSource.API
     raised_wall_s: float = field(default_factory=time.monotonic)
     at_s: float | None = None  # mission time it was raised
     done: asyncio.Future[dict[str, Any]] | None = None
     id: str | None = None  # accepted through the API (GET /events/{id}); journalled while pending
+
+    def __post_init__(self) -> None:
+        self.kind = EventKind(self.kind)
+        self.source = EventSource(self.source)

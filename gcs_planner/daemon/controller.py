@@ -21,7 +21,7 @@ import numpy as np
 from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
-from gcs_planner.daemon.config import DaemonEvent
+from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.resume import gated_apply
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, VehicleControl
@@ -115,19 +115,21 @@ class ControllerMixin(DaemonState):
             raise HttpError(
                 409, f"a zone named '{zone.name}' exists; remove it first or pick another name"
             )
-        ev = DaemonEvent("add_no_fly_zone", zone=zone, source="api")
+        ev = DaemonEvent(EventKind.ADD_ZONE, zone=zone, source=EventSource.API)
         return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
 
     def submit_remove_zone(self, name: str) -> str | None:
         zone = next((z for z, _ in self.zones if z.name == name), None)
         if zone is None:
             return None
-        ev = DaemonEvent("remove_no_fly_zone", zone=zone)
+        ev = DaemonEvent(EventKind.REMOVE_ZONE, zone=zone)
         return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
 
     def submit_replan(self) -> str:
         """The operator's replan: journalled as an intent (so a restart redoes it) and queued."""
-        return self._accept(DaemonEvent("replan"), {"kind": "replan", "reason": "operator"})
+        return self._accept(
+            DaemonEvent(EventKind.REPLAN), {"kind": EventKind.REPLAN, "reason": "operator"}
+        )
 
     def event_json(self, event_id: str) -> dict[str, Any] | None:
         return self.tickets.get(event_id)
@@ -155,7 +157,9 @@ class ControllerMixin(DaemonState):
                 409, f"vehicle {vc.vehicle.name} is {vc.lifecycle.phase.value}: not relaunched"
             )
         self._event_record("relaunch_confirmed", affected=[sysid])
-        return self._accept(DaemonEvent("relaunch", sysid=sysid, source="api"), None)
+        return self._accept(
+            DaemonEvent(EventKind.RELAUNCH, sysid=sysid, source=EventSource.API), None
+        )
 
     async def confirm_relaunch(self, sysid: int) -> dict[str, Any]:
         """``submit_relaunch`` and wait for it (tests); {"error": ...} when refused."""

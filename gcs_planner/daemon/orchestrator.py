@@ -38,7 +38,7 @@ import numpy as np
 
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import ApiServer
-from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
+from gcs_planner.daemon.config import DaemonConfig, DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.controller import ControllerMixin
 from gcs_planner.daemon.flown_tracks import FlownTracks
 from gcs_planner.daemon.forward import Forwarder
@@ -522,8 +522,12 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             if isinstance(c, vm.Resync):
                 if self.phase in ("starting", "planning", "connecting"):
                     continue  # the team's own uploads come next
-                source = "reboot" if c.reason is vm.ResyncReason.REBOOT else "vehicle"
-                self._queue(DaemonEvent("resync", sysid=vc.sysid, source=source))
+                source = (
+                    EventSource.REBOOT
+                    if c.reason is vm.ResyncReason.REBOOT
+                    else EventSource.VEHICLE
+                )
+                self._queue(DaemonEvent(EventKind.RESYNC, sysid=vc.sysid, source=source))
             elif isinstance(c, vm.ReplanBreach):
                 self._start_breach_replan(vc)
             elif isinstance(c, vm.NeedsOperator):
@@ -661,7 +665,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         that breached one of our zones (its supervisor says so once per breach); its event id."""
         log.warning("vehicle %s: breach of zone fence", vc.vehicle.name)
         zone = self._nearest_zone(vc)
-        ev = DaemonEvent("fence_breach", zone=zone, sysid=vc.sysid, source="vehicle")
+        ev = DaemonEvent(
+            EventKind.FENCE_BREACH, zone=zone, sysid=vc.sysid, source=EventSource.VEHICLE
+        )
         reason = f"{vc.vehicle.name} breached {zone.name if zone else 'a zone fence'}"
         self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, zone)
         self._queue(ev)
@@ -714,7 +720,11 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 if i not in self.fired and now >= ev.at_s:
                     self.fired.add(i)
                     log.info("scheduled event %d (%s) at %.1f s", i, ev.kind, now)
-                    self._queue(DaemonEvent(ev.kind, zone=ev.zone, source="schedule", at_s=now))
+                    self._queue(
+                        DaemonEvent(
+                            EventKind(ev.kind), zone=ev.zone, source=EventSource.SCHEDULE, at_s=now
+                        )
+                    )
 
     async def _event_worker(self) -> None:
         while True:
@@ -750,7 +760,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             ev.done.set_result(result)
 
     async def _handle(self, ev: DaemonEvent) -> dict[str, Any]:
-        if ev.kind == "resync":
+        if ev.kind is EventKind.RESYNC:
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             if vc.arrived:
                 return {"resynced": ev.sysid, "ok": True, "arrived": True}
@@ -759,7 +769,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 await self._upload_fences(new_revision=False)  # only to whoever lacks it
             await self._keep_operator_holds([vc])
             return {"resynced": ev.sysid, "ok": ok}
-        if ev.kind == "relaunch":
+        if ev.kind is EventKind.RELAUNCH:
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             if vc.lifecycle.phase is not Phase.CONFIRMED:
                 return {"error": f"vehicle {vc.vehicle.name} is {vc.lifecycle.phase.value}"}
@@ -779,17 +789,17 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 await vc.set_speed(vc.mission.speed_mps)
             self._event_record("relaunch", affected=[vc.sysid])
             return {"relaunched": vc.sysid}
-        if ev.kind == "add_no_fly_zone":
+        if ev.kind is EventKind.ADD_ZONE:
             assert ev.zone is not None
             self._begin_zone(ev.zone)
             return await self._replan(ev, ev.zone)
-        if ev.kind == "remove_no_fly_zone":
+        if ev.kind is EventKind.REMOVE_ZONE:
             self.zones = [(z, t) for z, t in self.zones if z.name != ev.zone.name]  # type: ignore[union-attr]
             self._zones_changed()
             await self._upload_fences()
             self.save()
             return {"removed": ev.zone.name}  # type: ignore[union-attr]
-        if ev.kind == "fence_breach":
+        if ev.kind is EventKind.FENCE_BREACH:
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             try:
                 named = ev.zone.name if ev.zone is not None else None
@@ -802,7 +812,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 return await self._replan(ev, zone, force=[vc.sysid])
             finally:
                 vc.mission_state.handle(vm.BreachHandled(time.monotonic()))
-        if ev.kind == "rejoin":  # its way back was refused: a new path from where it holds
+        if ev.kind is EventKind.REJOIN:  # its way back was refused: a new path from where it holds
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             if vc.arrived or not vc.held or not vc.track.armed:
                 return {"ignored": f"vehicle {vc.vehicle.name} is not holding in flight"}
@@ -812,9 +822,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             if zone is None:
                 return {"ignored": "no zones to replan around"}
             return await self._replan(ev, zone, force=[vc.sysid])
-        if ev.kind == "retry_replan":
+        if ev.kind is EventKind.RETRY_REPLAN:
             return await self._retry_replan(ev)
-        if ev.kind == "replan":
+        if ev.kind is EventKind.REPLAN:
             zones = [z for z, _ in self.zones]
             if not zones:
                 return {"ignored": "no zones to replan around"}

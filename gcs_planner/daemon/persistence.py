@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from gcs_planner.daemon import journal as jn
+from gcs_planner.daemon.events import EventKind
 from gcs_planner.daemon.progress import MissionClock
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
@@ -36,7 +37,16 @@ log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 
 # the operations journalled before they are acted on (``pending``), redone after a restart
-PENDING_KINDS = ("add_no_fly_zone", "remove_no_fly_zone", "fence_breach", "replan", "rejoin")
+# the operations journalled as intents until done (a restart redoes them)
+PENDING_KINDS = frozenset(
+    {
+        EventKind.ADD_ZONE,
+        EventKind.REMOVE_ZONE,
+        EventKind.FENCE_BREACH,
+        EventKind.REPLAN,
+        EventKind.REJOIN,
+    }
+)
 
 
 def _items_json(items: list[MissionItem]) -> list[dict[str, Any]]:
@@ -227,15 +237,15 @@ class JournalMixin(DaemonState):
     def _pending_from_json(self, p: dict[str, Any]) -> dict[str, Any]:
         """One journalled intent, checked (KeyError, TypeError, ValueError when it is bad)."""
         kind = str(p["kind"])
-        if kind not in PENDING_KINDS:
+        if kind not in PENDING_KINDS:  # (a StrEnum: its members equal their journal strings)
             raise ValueError(f"unknown operation {kind!r}")
         out: dict[str, Any] = {"id": str(p["id"]), "kind": kind, "zone": None}
         if p.get("zone") is not None:
             jn.zone_from_json(p["zone"])
             out["zone"] = p["zone"]
-        elif kind in ("add_no_fly_zone", "remove_no_fly_zone"):
+        elif kind in (EventKind.ADD_ZONE, EventKind.REMOVE_ZONE):
             raise KeyError("zone")
-        if kind in ("fence_breach", "rejoin"):  # of one vehicle
+        if kind in (EventKind.FENCE_BREACH, EventKind.REJOIN):  # of one vehicle
             out["sysid"] = int(p["sysid"])
             if out["sysid"] not in self.vehicles:
                 raise ValueError(f"no vehicle {out['sysid']}")
@@ -247,7 +257,7 @@ class JournalMixin(DaemonState):
         """Queue the operations a previous run accepted or started but did not finish (after a
         restart): zones added or removed, replans after a breach or asked by the operator. The
         vehicles they held stay held until the redone replan has their new missions on board."""
-        from gcs_planner.daemon.config import DaemonEvent
+        from gcs_planner.daemon.config import DaemonEvent, EventSource
 
         for p in self.pending:
             zone = None if p.get("zone") is None else jn.zone_from_json(p["zone"])
@@ -263,8 +273,14 @@ class JournalMixin(DaemonState):
                 "state": "queued",
                 "result": None,
             }
-            if sysid is not None and p["kind"] == "fence_breach":
+            if sysid is not None and p["kind"] == EventKind.FENCE_BREACH:
                 self.vehicles[sysid].mission_state.breach_pending = True  # one replan, not two
             self._queue(
-                DaemonEvent(p["kind"], zone=zone, sysid=sysid, source="journal", id=p["id"])
+                DaemonEvent(
+                    EventKind(p["kind"]),
+                    zone=zone,
+                    sysid=sysid,
+                    source=EventSource.JOURNAL,
+                    id=p["id"],
+                )
             )

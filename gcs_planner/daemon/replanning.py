@@ -36,7 +36,7 @@ import numpy as np
 from shapely.geometry import Point, Polygon
 
 from gcs_planner.autopilots import FlightRole
-from gcs_planner.daemon.config import DaemonEvent
+from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.progress import predict_state
 from gcs_planner.daemon.resume import Outcome, bound_now, gated_apply, other_paths, separated
 from gcs_planner.daemon.state import DaemonState
@@ -280,7 +280,7 @@ class ReplanMixin(DaemonState):
         if not affected:
             await self._upload_fences()
             log.info("zone %s crosses no remaining path; fence updated", zone.name)
-            resumed = await self._resume_after_restart() if ev.source == "journal" else []
+            resumed = await self._resume_after_restart() if ev.source is EventSource.JOURNAL else []
             self.save()
             return self._event_record(
                 ev.kind,
@@ -327,7 +327,11 @@ class ReplanMixin(DaemonState):
                 )
         seed = self.mission.planner.seed * 1000 + self.plan_rev
         # a retry of a failed replan searches harder (and with other seeds)
-        failure = self.failed_replans.failures.get(ev.id or "") if ev.source == "retry" else None
+        failure = (
+            self.failed_replans.failures.get(ev.id or "")
+            if ev.source is EventSource.RETRY
+            else None
+        )
         tries = 0 if failure is None else failure.attempts
         seed += 104729 * tries
         planning_mission = relaxed(self.mission_now(), tries)
@@ -607,7 +611,11 @@ class ReplanMixin(DaemonState):
     def _replan_succeeded(self, ev: DaemonEvent, replanned: set[int], refused: set[int]) -> None:
         """The vehicles with a new path that were not refused their way back (``refused``: the
         rejoin replans take those on) no longer wait for a failed replan's retry."""
-        f = self.failed_replans.failures.get(ev.id or "") if ev.source == "retry" else None
+        f = (
+            self.failed_replans.failures.get(ev.id or "")
+            if ev.source is EventSource.RETRY
+            else None
+        )
         done = None
         if f is not None and not set(f.sysids) & refused:
             done = self.failed_replans.succeeded(f.id)
@@ -633,7 +641,7 @@ class ReplanMixin(DaemonState):
                 continue
             self.failed_replans.taken(f.id)
             log.info("retrying replan %s for %s (attempt %d)", f.id, list(f.sysids), f.attempts + 1)
-            self._queue(DaemonEvent("retry_replan", source="retry", id=f.id))
+            self._queue(DaemonEvent(EventKind.RETRY_REPLAN, source=EventSource.RETRY, id=f.id))
 
     async def _retry_replan(self, ev: DaemonEvent) -> dict[str, Any]:
         """One more attempt at a failed replan: its held vehicles planned anew from where they
@@ -789,9 +797,9 @@ class ReplanMixin(DaemonState):
             known = self.failed_replans.of_vehicle(vc.sysid)
             self._replan_failed(
                 DaemonEvent(
-                    "rejoin",
+                    EventKind.REJOIN,
                     sysid=vc.sysid,
-                    source="daemon",
+                    source=EventSource.DAEMON,
                     id=None if known is None else known.id,
                 ),
                 None,
@@ -801,7 +809,7 @@ class ReplanMixin(DaemonState):
             )
             return
         self.rejoins[vc.sysid] = n + 1
-        ev = DaemonEvent("rejoin", sysid=vc.sysid, source="daemon")
+        ev = DaemonEvent(EventKind.REJOIN, sysid=vc.sysid, source=EventSource.DAEMON)
         self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, None)
         self._queue(ev)
         log.warning(
