@@ -22,6 +22,7 @@ from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
+from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.resume import gated_apply
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, VehicleControl
@@ -156,7 +157,7 @@ class ControllerMixin(DaemonState):
             raise HttpError(
                 409, f"vehicle {vc.vehicle.name} is {vc.lifecycle.phase.value}: not relaunched"
             )
-        self._event_record("relaunch_confirmed", affected=[sysid])
+        self._event_record(Record.RELAUNCH_CONFIRMED, affected=[sysid])
         return self._accept(
             DaemonEvent(EventKind.RELAUNCH, sysid=sysid, source=EventSource.API), None
         )
@@ -264,7 +265,7 @@ class ControllerMixin(DaemonState):
         failed = sorted(int(s) for s in reasons)
         scope = "team" if sysid is None else "vehicle"
         self._event_record(
-            action,
+            Record(action),
             affected=[vc.sysid for vc in targets],
             failed=failed,
             scope=scope,
@@ -348,7 +349,7 @@ class ControllerMixin(DaemonState):
         if out.deferred:
             return Outcome.DEFERRED, out.deferred
         if not out.ok:
-            self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+            self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=out.refused)
             self._request_rejoin(vc, out.refused)  # a new path from where it holds, then resumed
             return Outcome.FAILED, f"not resumed: {out.refused}; replanning it from where it holds"
         end = time.monotonic() + MODE_CONFIRM_S

@@ -29,3 +29,35 @@ class EventSource(StrEnum):
     JOURNAL = "journal"  # accepted before a restart, completed after it
     DAEMON = "daemon"  # the daemon's own follow-up (a rejoin)
     RETRY = "retry"  # a failed replan tried again
+
+
+class Record(StrEnum):
+    """What the daemon records in its history (besides the events it handles): the journal's
+    ``events.jsonl``, the report and the live page read these kinds."""
+
+    ARRIVAL = "arrival"  # a vehicle reached its goal
+    FENCE_UPLOAD_FAILED = "fence_upload_failed"  # a fence upload failed (retried)
+    HOLD_FAILED = "hold_failed"  # a hold before a re-upload was not confirmed
+    LAUNCH = "launch"  # the team was launched
+    LAUNCH_ADOPTED = "launch_adopted"  # a restarted daemon found the team airborne
+    LAUNCH_REFUSED = "launch_refused"  # a vehicle refused to arm or start
+    MODE_TAKEN = "mode_taken"  # the pilot (or a failsafe) took a vehicle out of the mission mode
+    NEEDS_CONFIRMATION = (
+        "needs_confirmation"  # a vehicle came down away from its goal: an operator decides
+    )
+    REBOOT = "reboot"  # a vehicle rebooted (from its boot clock)
+    RELAUNCH = "relaunch"  # a vehicle launched again on the operator's go-ahead
+    RELAUNCH_CONFIRMED = "relaunch_confirmed"  # the operator's go-ahead for a relaunch
+    REPLAN_REFUSED = "replan_refused"  # a held vehicle's way back was refused: it holds
+    REPLAN_RETRY_SUCCEEDED = "replan_retry_succeeded"  # a failed replan succeeded when tried again
+    RESUME_DEFERRED = (
+        "resume_deferred"  # a vehicle's new mission is on board; the team or the operator holds it
+    )
+    UNCLEAR_REJOIN_LEG = (
+        "unclear_rejoin_leg"  # a re-upload's connecting leg could not be checked: it holds
+    )
+    UPLOAD_FAILED = "upload_failed"  # a mission upload failed: it holds, the upload is retried
+    FOREIGN_FENCE_BREACH = "foreign_fence_breach"  # a breach of a fence that is not one of our zones (reported, not replanned)
+    STRANDED = "stranded"  # a vehicle cannot finish: it holds for an operator
+    HOLD = "hold"  # the operator's hold (team or vehicle)
+    RESUME = "resume"  # the operator's resume (team or vehicle)

@@ -40,6 +40,7 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.config import DaemonConfig, DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.controller import ControllerMixin
+from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.flown_tracks import FlownTracks
 from gcs_planner.daemon.forward import Forwarder
 from gcs_planner.daemon.link import LinkHub
@@ -375,7 +376,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     "launch failed: " + "; ".join(f"{vc.vehicle.name}: {r}" for vc, r in failed)
                 )
             self.clock.launch(self.boot_s())
-            self._event_record("launch", affected=sorted(self.vehicles))
+            self._event_record(Record.LAUNCH, affected=sorted(self.vehicles))
             self.save()
         self.phase = "flying" if self.clock.launched else "ready"
         self.requeue_pending()
@@ -419,13 +420,13 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 ", ".join(vc.vehicle.name for vc in armed),
             )
             self.clock.launch(self.boot_s())
-            self._event_record("launch_adopted", affected=[vc.sysid for vc in armed])
+            self._event_record(Record.LAUNCH_ADOPTED, affected=[vc.sysid for vc in armed])
         else:
             log.error(
                 "not launching: a launch was sent before the restart and the team is on the "
                 "ground (landed, or the launch failed); check the vehicles, then run with --fresh"
             )
-            self._event_record("launch_refused", affected=sorted(self.vehicles))
+            self._event_record(Record.LAUNCH_REFUSED, affected=sorted(self.vehicles))
         self.save()
         return True
 
@@ -536,7 +537,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 vc.arrival_time_s = round(self.mission_time_s(), 2)
                 vc.state = "arrived"
                 log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
-                self._event_record("arrival", affected=[vc.sysid], landed=not vc.track.armed)
+                self._event_record(Record.ARRIVAL, affected=[vc.sysid], landed=not vc.track.armed)
                 self.failed_replans.forget_vehicle(vc.sysid)
                 self.save()
             elif isinstance(c, vm.RetryUpload):
@@ -566,7 +567,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             await vc.hold()
         except GcsPlannerError as exc:
             log.error("vehicle %s: HOLD FAILED, it may still be flying: %s", vc.vehicle.name, exc)
-            self._event_record("hold_failed", affected=[vc.sysid], error=str(exc))
+            self._event_record(Record.HOLD_FAILED, affected=[vc.sysid], error=str(exc))
             vc.mission_state.handle(vm.HoldResult(time.monotonic(), confirmed=False))
             return
         log.warning("vehicle %s told to hold (confirmed)", vc.vehicle.name)
@@ -588,7 +589,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             vc.vehicle.name,
             vc.sysid,
         )
-        self._event_record("needs_confirmation", affected=[vc.sysid])
+        self._event_record(Record.NEEDS_CONFIRMATION, affected=[vc.sysid])
 
     _team_held = False
     _busy = False  # an event is being handled
@@ -617,7 +618,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             vc.fence_rev = -1
             vc.fence_enabled = False
             p = t.position_m
-            self._event_record("reboot", affected=[t.sysid])
+            self._event_record(Record.REBOOT, affected=[t.sysid])
             on_ground = not t.armed or p is None or p[2] < ON_GROUND_BELOW_M
             self._feed(vc, vm.Rebooted(now, on_ground=on_ground))
         elif kind == "fence_breach":
@@ -636,7 +637,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 vc.vehicle.name,
                 t.personality.mode_name(info["new"]),
             )
-            self._event_record("mode_taken", affected=[t.sysid], mode=t.mode_name, text=t.last_text)
+            self._event_record(
+                Record.MODE_TAKEN, affected=[t.sysid], mode=t.mode_name, text=t.last_text
+            )
 
     def _on_breach(self, vc: VehicleControl, breach_type: int) -> None:
         t = vc.track
@@ -657,7 +660,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                     recent or f"breach_type {breach_type}",
                 )
                 self._event_record(
-                    "foreign_fence_breach", affected=[vc.sysid], fence=kind.value, text=recent
+                    Record.FOREIGN_FENCE_BREACH, affected=[vc.sysid], fence=kind.value, text=recent
                 )
 
     def _start_breach_replan(self, vc: VehicleControl) -> str:
@@ -699,7 +702,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             ev.at_s = self.mission_time_s()
         self._events.put_nowait(ev)
 
-    def _event_record(self, kind: str, at_s: float | None = None, **fields: Any) -> dict[str, Any]:
+    def _event_record(
+        self, kind: Record | EventKind, at_s: float | None = None, **fields: Any
+    ) -> dict[str, Any]:
         at = self.mission_time_s() if at_s is None else at_s
         rec = {"at_s": round(at, 2), "kind": kind, **fields}
         log.info("event %s at %.1f s", kind, at, extra={"fields": {"event": rec}})
@@ -787,7 +792,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
                 return {"error": str(exc)}
             if vc.mission.speed_mps:
                 await vc.set_speed(vc.mission.speed_mps)
-            self._event_record("relaunch", affected=[vc.sysid])
+            self._event_record(Record.RELAUNCH, affected=[vc.sysid])
             return {"relaunched": vc.sysid}
         if ev.kind is EventKind.ADD_ZONE:
             assert ev.zone is not None

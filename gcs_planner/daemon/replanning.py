@@ -37,6 +37,7 @@ from shapely.geometry import Point, Polygon
 
 from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
+from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.progress import predict_state
 from gcs_planner.daemon.resume import Outcome, bound_now, gated_apply, other_paths, separated
 from gcs_planner.daemon.state import DaemonState
@@ -181,7 +182,7 @@ class ReplanMixin(DaemonState):
                 continue
             if not res.ok:
                 log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, res.refused)
-                self._event_record("replan_refused", affected=[vc.sysid], reason=res.refused)
+                self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=res.refused)
                 self._request_rejoin(vc, res.refused)  # a new path from where it holds
                 continue
             out.append(vc.sysid)
@@ -603,7 +604,11 @@ class ReplanMixin(DaemonState):
                 self.failed_replans.schedule.max_s,
             )
             self._event_record(
-                "stranded", affected=list(f.sysids), reason=reason, rejoins=f.attempts, where=where
+                Record.STRANDED,
+                affected=list(f.sysids),
+                reason=reason,
+                rejoins=f.attempts,
+                where=where,
             )
         self.save()
         return {"retry": {"attempts": f.attempts, "in_s": round(wait_s, 1), "stranded": stranded}}
@@ -628,7 +633,7 @@ class ReplanMixin(DaemonState):
                 done.attempts,
                 ", ".join(self.vehicles[s].vehicle.name for s in done.sysids),
             )
-            self._event_record("replan_retry_succeeded", affected=list(done.sysids))
+            self._event_record(Record.REPLAN_RETRY_SUCCEEDED, affected=list(done.sysids))
 
     def _queue_due_retries(self) -> None:
         """Queue the failed replans that are due again (the scheduler's tick)."""
@@ -698,7 +703,7 @@ class ReplanMixin(DaemonState):
             return rec
         done = self.failed_replans.succeeded(ev.id or "")
         if done is not None:
-            self._event_record("replan_retry_succeeded", affected=list(done.sysids))
+            self._event_record(Record.REPLAN_RETRY_SUCCEEDED, affected=list(done.sysids))
         return self._event_record(ev.kind, affected=sysids, resumed=resumed)
 
     # -- resuming a replanned vehicle (supervisor.hold through daemon.resume) ---------------------
@@ -757,7 +762,7 @@ class ReplanMixin(DaemonState):
                 fm.rev,
                 out.refused,
             )
-            self._event_record("upload_failed", affected=[vc.sysid], error=out.refused)
+            self._event_record(Record.UPLOAD_FAILED, affected=[vc.sysid], error=out.refused)
             self._tasks.append(asyncio.create_task(self._retry_gated(vc, fm, lim, speed_mps)))
         elif out.deferred:
             log.info(
@@ -766,7 +771,7 @@ class ReplanMixin(DaemonState):
                 fm.rev,
                 out.deferred,
             )
-            self._event_record("resume_deferred", affected=[vc.sysid], reason=out.deferred)
+            self._event_record(Record.RESUME_DEFERRED, affected=[vc.sysid], reason=out.deferred)
         elif out.refused:
             log.error(
                 "vehicle %s: not resumed on mission revision %d, it keeps holding: %s",
@@ -774,7 +779,7 @@ class ReplanMixin(DaemonState):
                 fm.rev,
                 out.refused,
             )
-            self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+            self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=out.refused)
             self._request_rejoin(vc, out.refused)
         elif out.ok:
             self.rejoins.pop(vc.sysid, None)
@@ -838,7 +843,7 @@ class ReplanMixin(DaemonState):
                 log.info("vehicle %s: resumed on mission revision %d", vc.vehicle.name, fm.rev)
             elif out.refused and out.uploaded_at_s is not None:
                 log.error("vehicle %s: keeps holding: %s", vc.vehicle.name, out.refused)
-                self._event_record("replan_refused", affected=[vc.sysid], reason=out.refused)
+                self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=out.refused)
                 self._request_rejoin(vc, out.refused)
             if out.uploaded_at_s is not None:
                 return

@@ -12,6 +12,7 @@ import numpy as np
 if TYPE_CHECKING:
     from gcs_planner.daemon import journal as jn
     from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
+    from gcs_planner.daemon.events import EventKind, Record
     from gcs_planner.daemon.link import LinkHub
     from gcs_planner.daemon.planner_pool import PlannerPool
     from gcs_planner.daemon.progress import MissionClock, ZoneCheck
@@ -78,7 +79,7 @@ class DaemonState:
         def _request_rejoin(self, vc: VehicleControl, reason: str | None) -> None: ...
         def _feed(self, vc: VehicleControl, ev: vm.Event) -> list[vm.Command]: ...
         def _event_record(
-            self, kind: str, at_s: float | None = None, **fields: Any
+            self, kind: Record | EventKind, at_s: float | None = None, **fields: Any
         ) -> dict[str, Any]: ...
         async def _submit(self, ev: DaemonEvent, wait_s: float) -> dict[str, Any]: ...
         async def _upload_fences(self, new_revision: bool = True) -> None: ...

@@ -19,6 +19,7 @@ import time
 import numpy as np
 
 from gcs_planner.autopilots import FlightRole
+from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError
@@ -117,7 +118,7 @@ class SyncMixin(DaemonState):
                 "holds and rejoins on a checked leg",
                 vc.vehicle.name,
             )
-            self._event_record("unclear_rejoin_leg", affected=[vc.sysid])
+            self._event_record(Record.UNCLEAR_REJOIN_LEG, affected=[vc.sysid])
         assert self.plan is not None
         speed = fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps
         return self._flown(vc, wps, speed, fm.rev), clear
@@ -249,7 +250,7 @@ class SyncMixin(DaemonState):
                 log.error(
                     "vehicle %s: mission revision %d failed: %s", vc.vehicle.name, fm.rev, exc
                 )
-                self._event_record("upload_failed", affected=[vc.sysid], error=str(exc))
+                self._event_record(Record.UPLOAD_FAILED, affected=[vc.sysid], error=str(exc))
                 failed = vm.UploadFailed(
                     time.monotonic(),
                     fm.serial,
@@ -291,6 +292,8 @@ class SyncMixin(DaemonState):
                         await vc.enable_fence()
                 except GcsPlannerError as exc:
                     log.error("vehicle %s: fence upload failed: %s", vc.vehicle.name, exc)
-                    self._event_record("fence_upload_failed", affected=[vc.sysid], error=str(exc))
+                    self._event_record(
+                        Record.FENCE_UPLOAD_FAILED, affected=[vc.sysid], error=str(exc)
+                    )
 
         await asyncio.gather(*(one(vc) for vc in self.vehicles.values()))
