@@ -1,6 +1,13 @@
 """Corner rounding: real ArduCopter SITL against vehicles_sim and the planner's corner-cut bound.
 
     python bench/corners.py [--speed 15] [--speedup 5] [--sitl PATH]
+    python bench/corners.py --stops [--speeds 4 7 10] [--speedup 5]
+
+``--stops``: the time each stop costs. Per cruise speed one flight (SITL and vehicles_sim) of
+legs of 100 m and 40 m with corners of 20-135 degrees and a 3-degree one, built as the planner
+builds items (held corners get the 1 s hold); per leg it prints the time from reaching one
+vertex (first within 1 m of it) to reaching the next beside the flight-time model's, and per
+speed the mean excess over the model per stop, and the takeoff column's time.
 
 One mission with corners of several turn angles is built the way the planner builds items
 (``planning.flight.holds`` decides which corners get a 1 s hold, at the vehicle's top speed;
@@ -33,14 +40,26 @@ LEG_M = 120.0
 TURNS_DEG = (3.0, 6.0, 10.0, 12.0, 14.0, 45.0, 90.0, 20.0)
 
 
-def corner_path(turns_deg: tuple[float, ...] = TURNS_DEG, leg_m: float = LEG_M) -> np.ndarray:
+# (turn at the leg's start in degrees, leg length in metres) of the --stops flight
+STOP_LEGS = (
+    (0.0, 100.0), (20.0, 100.0), (45.0, 100.0), (90.0, 100.0), (135.0, 100.0),
+    (90.0, 40.0), (90.0, 40.0), (20.0, 40.0), (3.0, 100.0), (45.0, 100.0),
+)  # fmt: skip
+
+
+def corner_path(
+    turns_deg: tuple[float, ...] = TURNS_DEG,
+    leg_m: float = LEG_M,
+    legs_m: tuple[float, ...] | None = None,
+) -> np.ndarray:
     """Waypoints (K, 3): the takeoff top at home, then legs turning alternately right and left
-    by each angle, at ``ALT_M``."""
+    by each angle, at ``ALT_M`` (``legs_m``: each leg's length, the first one's included)."""
     pts = [np.array([0.0, 0.0, ALT_M])]
     heading = 0.0  # radians from north, clockwise
-    for k, th in enumerate((0.0, *turns_deg)):
+    lengths = legs_m or (leg_m,) * (len(turns_deg) + 1)
+    for k, (th, length) in enumerate(zip((0.0, *turns_deg), lengths, strict=True)):
         heading += math.radians(th) * (1 if k % 2 else -1)
-        step = leg_m * np.array([math.sin(heading), math.cos(heading), 0.0])
+        step = length * np.array([math.sin(heading), math.cos(heading), 0.0])
         pts.append(pts[-1] + step)
     return np.array(pts)
 
@@ -248,6 +267,71 @@ def corners(track: np.ndarray, w: np.ndarray) -> list[tuple[float, float, float]
     return out
 
 
+def reach_times_s(track: np.ndarray, w: np.ndarray, near_m: float = 1.0) -> np.ndarray:
+    """Per waypoint of ``w`` the first time the track came within ``near_m`` of it (after
+    reaching the previous one; its closest approach when it never did)."""
+    out = []
+    i0 = 0
+    for k in range(len(w)):
+        d = np.linalg.norm(track[i0:, 1:] - w[k], axis=1)
+        hit = np.flatnonzero(d <= near_m)
+        i = i0 + (int(hit[0]) if len(hit) else int(np.argmin(d)))
+        out.append(float(track[i, 0]))
+        i0 = i
+    return np.array(out)
+
+
+def stop_timing(speeds: list[float], speedup: float, binary: Path | None) -> None:
+    """The --stops measurement (module docstring)."""
+    from gcs_planner.planning.flight import stops, waypoint_times_s
+    from vehicles_sim.geo import GeoOrigin
+
+    origin = GeoOrigin(47.397742, 8.545594, 488.0)
+    turns = tuple(t for t, _ in STOP_LEGS[1:])
+    w = corner_path(turns, legs_m=tuple(length for _, length in STOP_LEGS))
+    full = np.vstack([[0.0, 0.0, 0.0], w])
+    summary = []
+    t_col = float(waypoint_times_s(full[:2], 1.0, 5.0, 3.0)[1])
+    for v in speeds:
+        items = mission_items(w, v, origin)
+        st = stops(w, v)
+        model_t = waypoint_times_s(w, v, 5.0, 3.0, stop_speed_mps=v)
+        tracks = {"vehicles_sim": fly_vehicles_sim(items, origin, v)}
+        if binary is not None:
+            tracks["SITL"] = fly_sitl(binary, items, origin, speedup)
+        reach = {name: reach_times_s(tr, w) for name, tr in tracks.items()}
+        print(f"\ncruise {v:g} m/s: leg times, reach (first within 1 m) to reach")
+        print(
+            f"{'leg':>4} {'m':>5} {'turn at end':>11} {'stop':>5} {'model s':>8} "
+            + " ".join(f"{n + ' s':>14}" for n in reach)
+        )
+        for k in range(len(w) - 1):
+            turn_end = turns[k] if k < len(turns) else 0.0
+            length = float(np.linalg.norm(w[k + 1] - w[k]))
+            m = model_t[k + 1] - model_t[k]
+            row = " ".join(
+                f"{r[k + 1] - r[k]:8.1f} ({r[k + 1] - r[k] - m:+4.1f})" for r in reach.values()
+            )
+            print(
+                f"{k:4d} {length:5.0f} {turn_end:11.0f} {'yes' if st[k + 1] else 'no':>5} {m:8.1f} {row}"
+            )
+        n_stops = int(st[1:-1].sum())  # stops between the first and last waypoint
+        line = [f"{v:g} m/s"]
+        for name, r in reach.items():
+            excess = (r[-1] - r[0]) - (model_t[-1] - model_t[0])
+            top = tracks[name]
+            up = top[np.flatnonzero(top[:, 3] > 0.5)[0] :] if (top[:, 3] > 0.5).any() else top
+            t_top = reach_times_s(up, w[:1])[0] - up[0, 0]
+            line.append(
+                f"{name}: {excess:+.1f} s over {n_stops} stops = {excess / max(n_stops, 1):+.2f} s/stop, "
+                f"takeoff to {ALT_M:g} m {t_top:.1f} s (model {t_col:.1f})"
+            )
+        summary.append("; ".join(line))
+    print()
+    for row in summary:
+        print(row)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--speed", type=float, default=15.0, help="cruise = top speed, m/s")
@@ -260,9 +344,21 @@ def main() -> None:
         help="also set WPNAV_SPEED to the cruise (SITL was seen to ignore the DO_CHANGE_SPEED)",
     )
     ap.add_argument("--save", type=Path, default=None, help="write both tracks here (.npz)")
+    ap.add_argument("--stops", action="store_true", help="measure the time per stop instead")
+    ap.add_argument("--speeds", type=float, nargs="+", default=[4.0, 7.0, 10.0])
+    ap.add_argument("--no-sitl", action="store_true", help="fly vehicles_sim only")
     a = ap.parse_args()
     sys.path.insert(0, str(ROOT / "tests" / "integration"))
     from sitl_rig import find_sitl
+
+    if a.stops:
+        binary, why = (a.sitl, "") if a.sitl else find_sitl()
+        if a.no_sitl:
+            binary, why = None, "--no-sitl"
+        if binary is None:
+            print(f"SITL not run: {why}")
+        stop_timing(a.speeds, a.speedup, binary)
+        return
 
     from gcs_planner.planning.flight import (
         corner_cut_m,

@@ -53,6 +53,7 @@ __all__ = [
 ON_GROUND_M = 0.05
 TAKEOFF_TOLERANCE_M = 0.5
 HOLD_CAPTURE_MPS = 0.5
+STOP_SETTLE_S = 0.9  # a held waypoint's time beyond its hold (measured in SITL)
 BLEND_MAX_TURN_RAD = math.radians(60.0)  # corners blended into the next leg up to this turn
 STOP_TURN_RAD = math.radians(120.0)  # ... and braked to rest from this turn on
 
@@ -529,7 +530,13 @@ class Autopilot:
         settled = nav.hold_s <= 0.0 or v_now < HOLD_CAPTURE_MPS
         if nav.t_arrived is None and dist <= reach and settled:
             nav.t_arrived = now
-        if nav.t_arrived is not None and now - nav.t_arrived >= nav.hold_s:
+        settle_s = 0.0
+        if nav.hold_s > 0.0 and nav.origin_m is not None and _dist_h(nav.origin_m, q) >= 0.5:
+            # ArduCopter stops ~0.6 m past a held waypoint and creeps back onto it before its
+            # hold runs out: STOP_SETTLE_S more than the hold after a horizontal approach
+            # (SITL, bench/corners.py --stops; planning.flight counts it as well)
+            settle_s = STOP_SETTLE_S
+        if nav.t_arrived is not None and now - nav.t_arrived >= nav.hold_s + settle_s:
             self._finish_nav(now)
             return self._update_auto_next(now, on_ground)
         return Guidance(

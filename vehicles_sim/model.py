@@ -1,7 +1,8 @@
 """Kinematic multicopter model, vectorised over every vehicle of a simulation (pure).
 
 One call of :func:`step` advances all vehicles by one fixed step ``dt_s``. The model owns the
-physical limits: horizontal speed and (tangential) acceleration, turn rate derived from the
+physical limits: horizontal speed, (tangential) acceleration and its rate of change (jerk, as
+ArduCopter's S-curves limit it: WPNAV_JERK), turn rate derived from the
 minimum turning radius (at speed ``v`` the heading turns at most ``v / R`` rad/s), climb and
 descent rates with a vertical acceleration limit, the ground, and an optional steady wind with
 Ornstein-Uhlenbeck gusts drawn from a seeded ``numpy.random.Generator``.
@@ -23,6 +24,7 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 HOVER_SPEED_MPS = 0.5
+JERK_MPS3 = 1.0  # ArduCopter's WPNAV_JERK default
 AIRBORNE_CLEARANCE_M = 0.1
 
 
@@ -41,6 +43,8 @@ class FleetState:
     descent_rate_mps: FloatArray  # (n,)
     vert_accel_mps2: FloatArray  # (n,)
     gust_mps: FloatArray  # (n, 2) current gust on top of the steady wind
+    jerk_mps3: FloatArray  # (n,) horizontal jerk limit (WPNAV_JERK)
+    accel_h_mps2: FloatArray  # (n,) current rate of change of the horizontal speed
 
     @property
     def n(self) -> int:
@@ -75,6 +79,7 @@ def make_fleet(
     descent_rate_mps: FloatArray,
     accel_mps2: FloatArray | None = None,
     vert_accel_mps2: FloatArray | None = None,
+    jerk_mps3: FloatArray | None = None,
 ) -> FleetState:
     """A fleet at rest on the ground at ``pos_m`` (its up coordinate is taken as the ground)."""
     pos = np.asarray(pos_m, dtype=float).reshape(-1, 3).copy()
@@ -97,6 +102,8 @@ def make_fleet(
         descent_rate_mps=col(descent_rate_mps, 3.0),
         vert_accel_mps2=col(vert_accel_mps2, 2.5),
         gust_mps=np.zeros((n, 2)),
+        jerk_mps3=col(jerk_mps3, JERK_MPS3),
+        accel_h_mps2=np.zeros(n),
     )
 
 
@@ -131,16 +138,30 @@ def step(
     err = _wrap(theta_d - theta)
     speed_wanted = sd * np.clip(1.5 * np.cos(err) + 0.5, 0.0, 1.0)
     dv_max = state.accel_mps2 * dt_s
-    speed_new = speed + np.clip(speed_wanted - speed, -dv_max, dv_max)
+    # speeding up, the acceleration builds up at most at the jerk limit and eases off as the
+    # wanted speed nears (sqrt(2 j dv): no overshoot), as an S-curve does; slowing down follows
+    # the wanted speed within the acceleration limit (the stopping profile the autopilot asks
+    # for, ``stopping_speed_mps``, is itself the jerk-limited one)
+    dv_want = speed_wanted - speed
+    j = state.jerk_mps3
+    acc_goal = np.minimum(
+        state.accel_mps2, np.minimum(np.sqrt(2.0 * j * np.abs(dv_want)), np.abs(dv_want) / dt_s)
+    )
+    acc_prev = np.maximum(state.accel_h_mps2, 0.0)
+    acc_up = np.minimum(acc_goal, acc_prev + j * dt_s)
+    acc = np.where(dv_want >= 0.0, acc_up, np.maximum(dv_want / dt_s, -state.accel_mps2))
+    speed_new = speed + acc * dt_s
     speed_new = np.clip(speed_new, 0.0, state.speed_max_mps)
     turn_max = speed_new / state.turn_radius_m * dt_s
     theta_new = theta + np.clip(err, -turn_max, turn_max)
     v_moving = speed_new[:, None] * np.stack([np.cos(theta_new), np.sin(theta_new)], axis=1)
 
-    # Hovering: accelerate directly towards the wanted velocity (a copter can go any way).
+    # Hovering: accelerate directly towards the wanted velocity (a copter can go any way),
+    # the acceleration building up at the jerk limit when it speeds up.
     dv = vd_h - v_h
     dv_norm = np.hypot(dv[:, 0], dv[:, 1])
-    dv_scale = np.where(dv_norm > dv_max, dv_max / np.maximum(dv_norm, 1e-9), 1.0)
+    dv_hover = np.where(sd > speed, np.minimum(dv_max, (acc_prev + j * dt_s) * dt_s), dv_max)
+    dv_scale = np.where(dv_norm > dv_hover, dv_hover / np.maximum(dv_norm, 1e-9), 1.0)
     v_hover = v_h + dv * dv_scale[:, None]
 
     # A wanted direction more than 90 degrees off the track (a target behind: a mission changed
@@ -183,11 +204,19 @@ def step(
     v_h_new = np.where((on_ground & (vz_new <= 0.0))[:, None], 0.0, v_h_new)
 
     speed_out = np.hypot(v_h_new[:, 0], v_h_new[:, 1])
+    accel_h = (speed_out - speed) / dt_s
     yaw = np.where(
         speed_out > HOVER_SPEED_MPS, np.arctan2(v_h_new[:, 0], v_h_new[:, 1]), state.yaw_rad
     )
     vel = np.concatenate([v_h_new, vz_new[:, None]], axis=1)
-    return replace(state, pos_m=pos, vel_mps=vel, yaw_rad=yaw % (2.0 * np.pi), gust_mps=gust)
+    return replace(
+        state,
+        pos_m=pos,
+        vel_mps=vel,
+        yaw_rad=yaw % (2.0 * np.pi),
+        gust_mps=gust,
+        accel_h_mps2=accel_h,
+    )
 
 
 CARROT_S = 1.0  # how far ahead on the leg a tracking vehicle aims, in seconds of flight
@@ -224,6 +253,19 @@ def _carrot(
     return np.where(ok[:, None], aim, target_m)
 
 
+def stopping_speed_mps(
+    dist_m: FloatArray, accel_mps2: FloatArray, jerk_mps3: FloatArray
+) -> FloatArray:
+    """The speed from which a jerk-limited stop (deceleration at most ``accel_mps2``, its rate
+    of change at most ``jerk_mps3``) ends in ``dist_m``: the inverse of the stopping distance
+    ``v (v / a + a / j) / 2`` (``v sqrt(v / j)`` below ``v = a^2 / j``)."""
+    d = np.maximum(np.asarray(dist_m, dtype=float), 0.0)
+    a, j = accel_mps2, jerk_mps3
+    low = np.cbrt(d * d * j)
+    high = 0.5 * (-a * a / j + np.sqrt((a * a / j) ** 2 + 8.0 * a * d))
+    return np.where(low < a * a / j, low, high)
+
+
 def pursuit_velocity(
     state: FleetState,
     target_m: FloatArray,
@@ -255,7 +297,7 @@ def pursuit_velocity(
     dz = delta[:, 2]
     speed = np.minimum(np.asarray(speed_mps, dtype=float), state.speed_max_mps)
     stop = np.asarray(stop_at_target, dtype=bool)
-    brake = np.sqrt(2.0 * state.accel_mps2 * 0.8 * dist_target_h)
+    brake = stopping_speed_mps(dist_target_h, state.accel_mps2, state.jerk_mps3)
     speed = np.where(stop, np.minimum(speed, np.minimum(brake, dist_target_h / 0.5)), speed)
     # Fly a straight 3-D line: the horizontal part waits for the vertical part when the height
     # to gain or lose is large, so a vehicle does not arrive above or below its target and orbit.
@@ -266,8 +308,13 @@ def pursuit_velocity(
     v_h = unit * speed[:, None]
     # ... and the vertical part follows the horizontal progress (ArduCopter's WPNav tracks the
     # 3-D leg): a shallow long leg climbs along it, not at full rate at its start, which would
-    # leave the straight leg the planner checked for clearance. Close in, close the error.
-    vz_line = dz * speed / np.maximum(dist_h, 1e-9)
+    # leave the straight leg the planner checked for clearance. It follows the speed the vehicle
+    # flies, not the one it is asked for: while the horizontal speed still builds up (jerk and
+    # acceleration limits) a vertical rate set from the commanded speed dipped a descending
+    # leg 2 m below its line, 8.3 m from a building with 10 m safety (paper, bench/flight_safety.py).
+    # Close in, close the error.
+    v_now = np.hypot(state.vel_mps[:, 0], state.vel_mps[:, 1])
+    vz_line = dz * np.minimum(speed, v_now + 0.25) / np.maximum(dist_h, 1e-9)
     vz = np.where(dist_h > 1.0, vz_line, 1.0 * dz)
     vz = np.clip(vz, -state.descent_rate_mps, state.climb_rate_mps)
     out = np.concatenate([v_h, vz[:, None]], axis=1)

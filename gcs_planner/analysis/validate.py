@@ -50,6 +50,8 @@ FloatArray = NDArray[np.float64]
 # the documented flight model's constants (README "Flown as planned"), restated on purpose
 ACCEL_MPS2 = 2.5
 VERT_ACCEL_MPS2 = 2.5
+JERK_MPS3 = 1.0  # WPNAV_JERK: horizontal stretches are jerk-limited S-curves
+SETTLE_S = 0.9  # a held stop lasts this much beyond its hold
 CORNER_BUDGET_M = 0.5
 BLEND_R = 0.3  # S-curve blend start before a pass-through corner, in r = v^2 / a
 
@@ -167,11 +169,33 @@ def flight_from_items(items: Sequence[MissionItem], origin: Origin, vehicle: Veh
 
 
 def _stretch_s(length_m: float, v: float, a: float) -> float:
+    """Rest to rest at most ``v`` with acceleration at most ``a`` (a trapezoid)."""
     if length_m <= 0:
         return 0.0
     if length_m >= v * v / a:
         return length_m / v + v / a
     return 2.0 * math.sqrt(length_m / a)
+
+
+def _scurve_s(length_m: float, v: float, a: float, j: float) -> float:
+    """Rest to rest at most ``v``, acceleration at most ``a``, jerk at most ``j``: the peak
+    speed is found by bisection on the distance of the two speed ramps (each ramp to ``u``
+    takes ``u / a + a / j``, or ``2 sqrt(u / j)`` below ``a^2 / j``, and covers ``u t / 2``)."""
+    if length_m <= 0:
+        return 0.0
+
+    def ramp(u: float) -> tuple[float, float]:
+        t = u / a + a / j if u >= a * a / j else 2.0 * math.sqrt(u / j)
+        return t, 0.5 * u * t
+
+    t, d = ramp(v)
+    if 2 * d <= length_m:
+        return 2 * t + (length_m - 2 * d) / v
+    lo, hi = 0.0, v
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if 2 * ramp(mid)[1] <= length_m else (lo, mid)
+    return 2 * ramp(lo)[0]
 
 
 def times_s(f: Flight, vehicle: Vehicle) -> FloatArray:
@@ -196,8 +220,12 @@ def times_s(f: Flight, vehicle: Vehicle) -> FloatArray:
             )
         else:
             total = float(length[legs].sum())
-            loss = _stretch_s(total, v, ACCEL_MPS2) - total / v
-        extra[legs[0]] += 0.5 * max(loss, 0.0) + f.hold_s[a]
+            loss = _scurve_s(total, v, ACCEL_MPS2, JERK_MPS3) - total / v
+        # a held stop settles after a horizontal approach (not atop a vertical column: the
+        # start hold at the takeoff's top)
+        level = a > 0 and not bool(f.vertical[a - 1])
+        settle = SETTLE_S if f.hold_s[a] > 0 and level else 0.0
+        extra[legs[0]] += 0.5 * max(loss, 0.0) + f.hold_s[a] + settle
         extra[legs[-1]] += 0.5 * max(loss, 0.0)
     for k in range(len(seg)):
         t.append(t[-1] + float(leg_t[k] + extra[k]))

@@ -19,9 +19,15 @@ and both ends of every vertical column, is a *stop*: the item gets a hold time (
 the flown geometry is the checked polyline there. Flown clearance is then the planned clearance
 minus at most the corner budget and the tracking error: ``TRACKING_TOLERANCE_M`` in all.
 
-Time. Between two stops the vehicle accelerates from rest at ``ACCEL_MPS2``, cruises and
-brakes to rest again (a trapezoid profile: ``l / v + v / a``, or ``2 sqrt(l / a)`` when the
-stretch is too short to reach ``v``); each leg takes at least its height change over the climb
+Time. Between two stops the vehicle accelerates from rest, cruises and brakes to rest again
+on ArduCopter's jerk-limited S-curve (acceleration at most ``ACCEL_MPS2``, its rate of change
+at most ``JERK_MPS3``, WPNAV_JERK: ``l / v + v / a + a / j`` on a long stretch, ``l / v + 2
+sqrt(v / j)`` when ``v < a^2 / j``, the peak speed's profile when the stretch is too short to
+reach ``v``); a held stop reached on a leg that is not vertical costs ``STOP_SETTLE_S`` more
+than its hold (SITL overshoots the
+vertex by ~0.6 m, comes to rest and creeps back before it sets off: measured with
+bench/corners.py --stops, 3.5-3.9 s per stop over the trapezoid at 4-10 m/s, of which the
+S-curve explains 2.4-2.5 s); each leg takes at least its height change over the climb
 or descent rate (a steep leg is flown at the vertical rate whatever the cruise speed); vertical
 columns are flown at the climb / descent rate with ``VERT_ACCEL_MPS2``; a stop corner adds its
 hold. The time is non-increasing in the cruise speed, so a speed for a given time is found by
@@ -40,6 +46,8 @@ FloatArray = NDArray[np.float64]
 BoolArray = NDArray[np.bool_]
 
 ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL default, 250 cm/s/s
+JERK_MPS3 = 1.0  # ArduCopter WPNAV_JERK default, 1 m/s/s/s
+STOP_SETTLE_S = 0.9  # a held stop's time beyond its hold and the S-curve (SITL, bench/corners.py)
 VERT_ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL_Z default, 250 cm/s/s
 CORNER_CUT_BUDGET_M = 0.5  # a pass-through corner may leave the polyline by at most this
 SCURVE_CUT_K = 0.3  # ArduCopter SITL cut 6-14 deg corners by 0.26 v^2 / a sin(turn / 2)
@@ -157,14 +165,35 @@ def holds(
     return out
 
 
-def _stretch_s(length_m: float, speed_mps: float, accel_mps2: float) -> float:
-    """Rest-to-rest time over ``length_m`` at most ``speed_mps`` (trapezoid or triangle)."""
+def _ramp(speed_mps: float, accel_mps2: float, jerk_mps3: float) -> tuple[float, float]:
+    """(time, distance) of a jerk-limited S-curve from rest to ``speed_mps`` (or back)."""
+    v, a, j = speed_mps, accel_mps2, jerk_mps3
+    t = v / a + a / j if v >= a * a / j else 2.0 * math.sqrt(v / j)
+    return t, 0.5 * v * t
+
+
+def _stretch_s(
+    length_m: float, speed_mps: float, accel_mps2: float, jerk_mps3: float | None = JERK_MPS3
+) -> float:
+    """Rest-to-rest time over ``length_m`` at most ``speed_mps``: ArduCopter's jerk-limited
+    S-curve (``jerk_mps3``), or the trapezoid (``None``: constant acceleration)."""
     if length_m <= 0.0:
         return 0.0
     v, a = max(speed_mps, 1e-9), accel_mps2
-    if length_m >= v * v / a:
-        return length_m / v + v / a
-    return 2.0 * math.sqrt(length_m / a)
+    if jerk_mps3 is None:
+        if length_m >= v * v / a:
+            return length_m / v + v / a
+        return 2.0 * math.sqrt(length_m / a)
+    j = jerk_mps3
+    t_ramp, d_ramp = _ramp(v, a, j)
+    if 2.0 * d_ramp <= length_m:
+        return 2.0 * t_ramp + (length_m - 2.0 * d_ramp) / v
+    # too short to reach v: the peak speed whose two ramps cover the stretch
+    half = 0.5 * length_m
+    peak = (half * half * j) ** (1.0 / 3.0)  # v * sqrt(v / j) = half, when v < a^2 / j
+    if peak >= a * a / j:  # v (v / a + a / j) / 2 = half
+        peak = 0.5 * (-a * a / j + math.sqrt((a * a / j) ** 2 + 8.0 * a * half))
+    return 2.0 * _ramp(peak, a, j)[0]
 
 
 def waypoint_times_s(
@@ -207,7 +236,7 @@ def waypoint_times_s(
         legs = np.arange(a, b)
         if vertical[legs].all():
             r = float(rate[legs[0]])
-            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2) - float(
+            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2, None) - float(
                 vert_s[legs].sum()
             )
         else:
@@ -219,7 +248,9 @@ def waypoint_times_s(
         extra[legs[0]] += 0.5 * loss
         extra[legs[-1]] += 0.5 * loss
         if hold[a]:
-            extra[legs[0]] += STOP_HOLD_S
+            extra[legs[0]] += STOP_HOLD_S + (
+                STOP_SETTLE_S if a > 0 and not vertical[a - 1] else 0.0
+            )
     if start_hold_s > 0.0:
         extra[start_hold_index(w)] += float(start_hold_s)
     return np.concatenate([[0.0], np.cumsum(leg_s + extra)])

@@ -102,11 +102,15 @@ def test_a_short_path_waits_at_its_takeoff_top_instead_of_flying_a_loiter() -> N
 
 def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
     # 100 m level, then a 30 m descent over 10 m: at 5 m/s the descent takes 30 / 3 = 10 s, not
-    # its length over the speed (6.3 s); the 72 deg corner is a stop (1 s hold), and each of the
-    # two stretches between stops pays v / a = 2 s to accelerate and brake
+    # its length over the speed (6.3 s); the 72 deg corner is a stop (1 s hold and the settle),
+    # and each of the two stretches between stops pays the S-curve's ramps to accelerate and
+    # brake: 2 sqrt(v / j) = 4.47 s at 5 m/s (below a^2 / j = 6.25 m/s), not the trapezoid's 2 s
     w = np.array([[0.0, 0, 70], [100.0, 0, 70], [110.0, 0, 40]])
     assert flight.stops(w, 5.0).tolist() == [True, True, True]
-    assert flight.arrival_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(20.0 + 10.0 + 4.0 + 1.0)
+    ramps = 2.0 * np.sqrt(5.0 / flight.JERK_MPS3)
+    assert flight.arrival_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(
+        20.0 + 10.0 + 2 * ramps + flight.STOP_HOLD_S + flight.STOP_SETTLE_S
+    )
     v = flight.speed_for_time_mps(w, 45.0, 1.0, 12.0, 5.0, 3.0)
     assert flight.arrival_time_s(w, v, 5.0, 3.0, stop_speed_mps=12.0) == pytest.approx(
         45.0, rel=1e-6
@@ -127,17 +131,22 @@ def test_shallow_corners_are_passed_sharp_ones_stopped_on() -> None:
     assert flight.stops(np.array([[0.0, 0, 50], [200.0, 0, 50], [400, 17.5, 50]]), 12.0)[1]
     assert flight.stops(w, 12.0).tolist() == [True, False, True, True]
     assert flight.holds(w, 12.0).tolist() == [False, False, True, False]
-    # the time is one stretch to the stop, one after it, plus the hold
+    # the time is one stretch to the stop, one after it (each pays the S-curve's ramps, v / a +
+    # a / j at 10 m/s), plus the hold and its settle
     t = flight.waypoint_times_s(w, 10.0, 5.0, 3.0)
     leg = np.linalg.norm(np.diff(w, axis=0), axis=1)
-    assert t[-1] == pytest.approx(leg.sum() / 10.0 + 2 * 10.0 / 2.5 + 1.0)
+    ramps = 10.0 / flight.ACCEL_MPS2 + flight.ACCEL_MPS2 / flight.JERK_MPS3
+    assert t[-1] == pytest.approx(
+        leg.sum() / 10.0 + 2 * ramps + flight.STOP_HOLD_S + flight.STOP_SETTLE_S
+    )
 
 
 def test_landing_column_is_flown_after_arrival() -> None:
     w = np.array([[0.0, 0, 0], [0.0, 0, 30], [300.0, 0, 30], [300.0, 0, 0]])
     assert flight.landing_column(w) and flight.arrival_index(w) == 2
     # takeoff: 30 m at 5 m/s with 2.5 m/s/s (2 s of acceleration loss), then 300 m at 10 m/s
-    assert flight.arrival_time_s(w, 10.0, 5.0, 3.0) == pytest.approx(6.0 + 2.0 + 30.0 + 4.0)
+    # on the S-curve (v / a + a / j = 6.5 s of ramps)
+    assert flight.arrival_time_s(w, 10.0, 5.0, 3.0) == pytest.approx(6.0 + 2.0 + 30.0 + 6.5)
 
 
 def test_loiter_polygon_is_closed_with_exact_length_and_min_radius() -> None:
