@@ -13,8 +13,11 @@ relay) on each mission at each loss; prints per run the flown clearance and sepa
 telemetry (``analysis.flown``, exact) and from the simulator's true positions, the flown arrival
 spread, the largest distance flown from the planned polylines, and the pass rate per loss
 (clearance >= safety - 1 m, separation >= separation_m, true arrival spread <= 3 s at 0 %
-loss). The daemon's arrival times are when it heard of the arrival; the true spread is from the
-simulator's positions (the first pass within 2 m of each final plan's arrival point).
+loss), and per loss and over all lossy flights (issue 14's row) the safe runs (clearance and
+separation), the worst clearance against its limit, the worst separation, and the daemon's false
+reboots (its ``reboot`` events: vehicles_sim is never rebooted here) and lost vehicles (its
+"lost: no heartbeat" declarations, counted from its log). The daemon's arrival times are when it heard of the arrival; the true spread is from the
+simulator's positions (the first pass within 0.5 m of each final plan's arrival point).
 ``ratio``: the whole-flight length over ``gcs-planner reference``'s bound per vehicle.
 """
 
@@ -31,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+ARRIVED_M = 0.5  # a vehicle's true position this close to its arrival point: it arrived
 
 
 def _family():  # type: ignore[no-untyped-def]
@@ -148,8 +152,10 @@ def _deviation_m(track: np.ndarray, polylines: list[np.ndarray]) -> tuple[float,
 
 
 def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
-    """When each vehicle's true position first came within 2 m (WPNAV_RADIUS) of its final
-    plan's arrival point: the flown arrival, free of the daemon's telemetry timing."""
+    """When each vehicle's true position first came within ``ARRIVED_M`` of its final plan's
+    arrival point: the flown arrival, free of the daemon's telemetry timing. The arrival point
+    is a stop, so the vehicle comes to rest on it; 2 m (WPNAV_RADIUS) counted a vehicle arrived
+    while it held on the waypoint before, when the last leg was a 0.6 m step (2.6 s early)."""
     from gcs_planner.planning.flight import arrival_index
 
     out = []
@@ -159,7 +165,7 @@ def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
         if len(w) < 2 or not len(tr):
             continue
         d = np.linalg.norm(tr[:, 1:] - w[arrival_index(w)], axis=1)
-        hit = np.flatnonzero(d <= 2.0)
+        hit = np.flatnonzero(d <= ARRIVED_M)
         if len(hit):
             out.append(float(tr[hit[0], 0]))
     return out
@@ -200,7 +206,26 @@ def flown(
             plans[key] = await real_plan(self, mission, seed)
         return plans[key]
 
+    import logging
+
+    class LostCounter(logging.Handler):
+        """Counts the daemon registry's "vehicle ... lost: no heartbeat" declarations."""
+
+        def __init__(self) -> None:
+            super().__init__(logging.WARNING)
+            self.count = 0
+
+        def emit(self, record: logging.LogRecord) -> None:
+            self.count += " lost: no heartbeat" in record.getMessage()
+
+    lost_counter = LostCounter()
+    registry_log = logging.getLogger("gcs_planner.daemon.registry")
+    registry_log.addHandler(lost_counter)
+    if registry_log.getEffectiveLevel() > logging.WARNING:
+        registry_log.setLevel(logging.WARNING)
+
     cells: dict[float, list[bool]] = {x: [] for x in losses}
+    rows: dict[float, list[dict[str, float]]] = {x: [] for x in losses}
     failed = 0
     for m in _flown_missions(names, generated, vehicles, first):
         s = m.planner
@@ -214,6 +239,7 @@ def flown(
                     return flown_safety(mission, tracks, **kw)
 
                 t0 = time.perf_counter()
+                lost_before = lost_counter.count
                 with (
                     tempfile.TemporaryDirectory() as out,
                     mock.patch("vehicles_sim.runner.Simulation", _recording_simulation(truth, 0.2)),
@@ -270,12 +296,32 @@ def flown(
                 )
                 cells[loss].append(ok)
                 failed += not ok
+                reboots = sum(e["kind"] == "reboot" for e in rep["events"])
+                lost = lost_counter.count - lost_before
+                rows[loss].append(
+                    {
+                        "safe": float(
+                            min(clr, t_clr) >= s.building_safety_m - 1.0
+                            and min(sep, t_sep) >= s.separation_m
+                        ),
+                        "clearance_margin_m": min(clr, t_clr) - (s.building_safety_m - 1.0),
+                        "clearance_m": min(clr, t_clr),
+                        "required_m": s.building_safety_m - 1.0,
+                        "separation_m": min(sep, t_sep),
+                        "separation_required_m": s.separation_m,
+                        "spread_s": t_spread,
+                        "reboots": reboots,
+                        "lost": lost,
+                        "arrived": float(arrived),
+                    }
+                )
                 print(
                     f"{m.name:>14} {len(m.vehicles):2d} veh loss {loss:3.0%} run {r}: clearance "
                     f"{clr:6.2f} m (true {t_clr:6.2f}, >= {s.building_safety_m - 1.0:g})  "
                     f"separation {sep:6.1f} m (true {t_sep:6.1f}, >= {s.separation_m:g})  "
                     f"spread {spread:5.1f} s (true {t_spread:5.1f})  max off-plan {dev[worst][0] if worst else 0:5.1f} m  "
                     f"gap {fs['max_sample_gap_s']:4.1f} s  unobserved {len(fs['unobserved'])}  "
+                    f"reboots {reboots} lost {lost}  "
                     f"{'ok' if ok else 'FAIL'}  ({wall:.0f} s wall)",
                     flush=True,
                 )
@@ -299,11 +345,41 @@ def flown(
                             default=str,
                         )
                     )
+    registry_log.removeHandler(lost_counter)
     print()
     for loss, oks in cells.items():
         print(
             f"loss {loss:3.0%}: {sum(oks)}/{len(oks)} runs passed "
             f"({100.0 * sum(oks) / max(len(oks), 1):.0f} %)"
+        )
+    print(
+        "\n| loss | runs | passed | safe (clearance and separation) | arrived | worst clearance "
+        "margin (clearance vs required) | worst separation (required) | true arrival spread max "
+        "(median) | false reboots | lost vehicles |\n|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+    )
+    groups = [(f"{x:.0%}", rows[x], cells[x]) for x in losses]
+    lossy = [x for x in losses if x > 0]
+    if len(lossy) > 1:
+        groups.append(
+            (
+                "lossy (" + ", ".join(f"{x:.0%}" for x in lossy) + ")",
+                [r for x in lossy for r in rows[x]],
+                [c for x in lossy for c in cells[x]],
+            )
+        )
+    for name, rs, oks in groups:
+        if not rs:
+            continue
+        w = min(rs, key=lambda r: r["clearance_margin_m"])
+        ws = min(rs, key=lambda r: r["separation_m"] - r["separation_required_m"])
+        spreads = [r["spread_s"] for r in rs]
+        print(
+            f"| {name} | {len(rs)} | {sum(oks)} | {int(sum(r['safe'] for r in rs))} | "
+            f"{int(sum(r['arrived'] for r in rs))} | {w['clearance_margin_m']:+.2f} m "
+            f"({w['clearance_m']:.2f} vs {w['required_m']:g}) | {ws['separation_m']:.1f} m "
+            f"({ws['separation_required_m']:g}) | {max(spreads):.1f} s "
+            f"({statistics.median(spreads):.1f} s) | {int(sum(r['reboots'] for r in rs))} | "
+            f"{int(sum(r['lost'] for r in rs))} |"
         )
     return failed
 

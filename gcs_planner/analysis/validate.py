@@ -218,15 +218,21 @@ def times_s(f: Flight, vehicle: Vehicle) -> FloatArray:
             loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2) - float(
                 vert_s[legs].sum()
             )
+            up = down = max(loss, 0.0)
         else:
+            # each end ramps at the speed its leg is flown at (below the cruise on a leg the
+            # climb or descent rate limits)
             total = float(length[legs].sum())
-            loss = _scurve_s(total, v, ACCEL_MPS2, JERK_MPS3) - total / v
+            u0 = float(length[legs[0]] / leg_t[legs[0]])
+            u1 = float(length[legs[-1]] / leg_t[legs[-1]])
+            up = max(_scurve_s(total, u0, ACCEL_MPS2, JERK_MPS3) - total / u0, 0.0)
+            down = max(_scurve_s(total, u1, ACCEL_MPS2, JERK_MPS3) - total / u1, 0.0)
         # a held stop settles after a horizontal approach (not atop a vertical column: the
         # start hold at the takeoff's top)
         level = a > 0 and not bool(f.vertical[a - 1])
         settle = SETTLE_S if f.hold_s[a] > 0 and level else 0.0
-        extra[legs[0]] += 0.5 * max(loss, 0.0) + f.hold_s[a] + settle
-        extra[legs[-1]] += 0.5 * max(loss, 0.0)
+        extra[legs[0]] += 0.5 * up + f.hold_s[a] + settle
+        extra[legs[-1]] += 0.5 * down
     for k in range(len(seg)):
         t.append(t[-1] + float(leg_t[k] + extra[k]))
     return np.array(t)

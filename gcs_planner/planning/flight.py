@@ -239,14 +239,20 @@ def waypoint_times_s(
             loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2, None) - float(
                 vert_s[legs].sum()
             )
+            up = down = max(loss, 0.0)
         else:
+            # the speed ramps at the speed each end leg is flown at: a climb- or descent-limited
+            # leg is flown slower than the cruise speed, and its S-curve ramps are shorter
             lsum = float(length[legs].sum())
-            loss = _stretch_s(lsum, v, accel_mps2) - lsum / v
-            if a == 0 and not from_rest:
-                loss *= 0.5  # already cruising: only the braking at the stretch's end
-        loss = max(loss, 0.0)
-        extra[legs[0]] += 0.5 * loss
-        extra[legs[-1]] += 0.5 * loss
+
+            def ramps_s(leg: int, lsum: float = lsum) -> float:
+                u = float(length[leg] / max(leg_s[leg], 1e-9))
+                return max(_stretch_s(lsum, u, accel_mps2) - lsum / u, 0.0)
+
+            up = 0.0 if a == 0 and not from_rest else ramps_s(int(legs[0]))  # cruising already
+            down = ramps_s(int(legs[-1]))
+        extra[legs[0]] += 0.5 * up
+        extra[legs[-1]] += 0.5 * down
         if hold[a]:
             extra[legs[0]] += STOP_HOLD_S + (
                 STOP_SETTLE_S if a > 0 and not vertical[a - 1] else 0.0

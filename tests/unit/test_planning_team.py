@@ -104,12 +104,14 @@ def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
     # 100 m level, then a 30 m descent over 10 m: at 5 m/s the descent takes 30 / 3 = 10 s, not
     # its length over the speed (6.3 s); the 72 deg corner is a stop (1 s hold and the settle),
     # and each of the two stretches between stops pays the S-curve's ramps to accelerate and
-    # brake: 2 sqrt(v / j) = 4.47 s at 5 m/s (below a^2 / j = 6.25 m/s), not the trapezoid's 2 s
+    # brake at the speed it is flown at: 2 sqrt(u / j) below a^2 / j = 6.25 m/s (4.47 s at
+    # 5 m/s, not the trapezoid's 2 s), the steep leg at u = 31.6 m / 10 s = 3.16 m/s
     w = np.array([[0.0, 0, 70], [100.0, 0, 70], [110.0, 0, 40]])
     assert flight.stops(w, 5.0).tolist() == [True, True, True]
-    ramps = 2.0 * np.sqrt(5.0 / flight.JERK_MPS3)
+    u = np.hypot(10.0, 30.0) / 10.0
+    ramps = 2.0 * np.sqrt(5.0 / flight.JERK_MPS3) + 2.0 * np.sqrt(u / flight.JERK_MPS3)
     assert flight.arrival_time_s(w, 5.0, 5.0, 3.0) == pytest.approx(
-        20.0 + 10.0 + 2 * ramps + flight.STOP_HOLD_S + flight.STOP_SETTLE_S
+        20.0 + 10.0 + ramps + flight.STOP_HOLD_S + flight.STOP_SETTLE_S
     )
     v = flight.speed_for_time_mps(w, 45.0, 1.0, 12.0, 5.0, 3.0)
     assert flight.arrival_time_s(w, v, 5.0, 3.0, stop_speed_mps=12.0) == pytest.approx(

@@ -143,3 +143,53 @@ def test_a_target_behind_is_reached_by_braking_along_the_line_not_by_a_turn() ->
         xs.append(state.pos_m[0, 0])
     assert max(abs(x) for x in xs) < 0.5
     assert np.linalg.norm(state.pos_m[0] - target[0]) < 2.0
+
+
+def test_speeding_up_is_jerk_limited_as_an_s_curve() -> None:
+    # from rest towards a far target at 10 m/s: the acceleration builds up at most at the jerk
+    # limit (WPNAV_JERK), never above WPNAV_ACCEL, and 10 m/s is reached after v / a + a / j
+    s = model.make_fleet(np.array([[0.0, 0.0, 0.0]]), 10.0, 15.0, 5.0, 3.0)
+    s = model.replace(s, pos_m=np.array([[0.0, 0.0, 30.0]]), ground_m=np.zeros(1))
+    target = np.array([[0.0, 2000.0, 30.0]])
+    prev_acc, reached_s, t = 0.0, None, 0.0
+    while t < 20.0:
+        cmd = model.pursuit_velocity(
+            s, target, np.array([10.0]), np.array([True]), np.array([True])
+        )
+        s = model.step(s, model.Commands(cmd), DT)
+        t += DT
+        acc = float(s.accel_h_mps2[0])
+        assert acc <= prev_acc + float(s.jerk_mps3[0]) * DT + 1e-9
+        assert acc <= float(s.accel_mps2[0]) + 1e-9
+        prev_acc = acc
+        if reached_s is None and np.hypot(*s.vel_mps[0, :2]) >= 10.0 - 1e-6:
+            reached_s = t
+    assert reached_s is not None
+    assert abs(reached_s - (10.0 / 2.5 + 2.5 / 1.0)) < 0.5, reached_s
+
+
+def test_stopping_speed_inverts_the_jerk_limited_stopping_distance() -> None:
+    a, j = 2.5, 1.0
+    v = np.array([0.5, 2.0, 6.0, 6.25, 8.0, 15.0])
+    t = np.where(v >= a * a / j, v / a + a / j, 2.0 * np.sqrt(v / j))
+    np.testing.assert_allclose(model.stopping_speed_mps(0.5 * v * t, a, j), v, rtol=1e-9)
+
+
+def test_a_leg_flown_from_rest_keeps_its_line_while_the_speed_builds_up() -> None:
+    # paper at 10 % loss: from a stop, a leg descending 35 m over 149 m at 16 m/s (the descent
+    # rate, 3 m/s, bounds it). While the horizontal speed built up, a vertical rate taken from the
+    # commanded speed sank the vehicle 2 m below its line, 8.3 m from a building (10 m safety)
+    start = np.array([[0.0, 0.0, 119.0]])
+    s = model.make_fleet(np.zeros((1, 3)), 16.0, 15.0, 5.0, 3.0)
+    s = model.replace(s, pos_m=start.copy(), ground_m=np.zeros(1))
+    target = np.array([[149.0, 0.0, 84.5]])
+    worst = 0.0
+    for _ in range(600):
+        cmd = model.pursuit_velocity(
+            s, target, np.array([16.0]), np.array([True]), np.array([True]), start
+        )
+        s = model.step(s, model.Commands(cmd), DT)
+        frac = np.clip(s.pos_m[0, 0] / 149.0, 0.0, 1.0)
+        worst = max(worst, abs(s.pos_m[0, 2] - (119.0 - 34.5 * frac)))
+    assert np.linalg.norm(s.pos_m[0] - target[0]) < 0.5
+    assert worst < 0.5, worst

@@ -1,0 +1,75 @@
+"""vehicles_sim flies a path in the time planning.flight says: the model the team's common
+arrival time comes from (S-curve stretches between stops, a hold and its settle at each held
+corner, corners passed through at speed) and the simulator's autopilot and physics agree."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from gcs_planner.planning import flight
+from vehicles_sim import items as it
+from vehicles_sim import model
+from vehicles_sim.autopilot import Autopilot, ItemReached, Mode
+from vehicles_sim.geo import GeoOrigin, enu_to_lla
+from vehicles_sim.params import Params, default_specs
+
+ORIGIN = GeoOrigin(47.397742, 8.545594, 488.0)
+
+
+def _items(w: np.ndarray, speed: float) -> list[it.MissionItem]:
+    hold = flight.holds(np.vstack([[0.0, 0.0, 0.0], w]), speed)[1:]
+    out = [
+        it.MissionItem(0, 0, it.NAV_WAYPOINT),
+        it.MissionItem(1, 3, it.NAV_TAKEOFF, z=float(w[0, 2])),
+        it.MissionItem(2, 2, it.DO_CHANGE_SPEED, param1=1, param2=speed, param3=-1),
+    ]
+    for k, p in enumerate(w[1:], start=1):
+        lat, lon, _ = enu_to_lla(np.asarray(p, float), ORIGIN)
+        out.append(
+            it.MissionItem(
+                len(out), 6, it.NAV_WAYPOINT, param1=flight.STOP_HOLD_S if hold[k] else 0.0,
+                x=round(lat * 1e7), y=round(lon * 1e7), z=float(p[2]),
+            )
+        )  # fmt: skip
+    return out
+
+
+def _reached_s(items: list[it.MissionItem], speed: float) -> dict[int, float]:
+    params = Params(default_specs(1, speed, "report"))
+    s = model.make_fleet(np.zeros((1, 3)), speed, 15.0, 5.0, 3.0)
+    ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
+    ap.set_mission(items, 0.0)
+    ap.set_mode(Mode.GUIDED, 0.0)
+    ap.arm(0.0)
+    ap.set_mode(Mode.AUTO, 0.0)
+    t, out = 0.0, {}
+    while t < 600.0 and len(items) - 1 not in out:
+        g = ap.update(t, s.pos_m[0], s.vel_mps[0])
+        origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
+        cmd = model.pursuit_velocity(
+            s, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
+            np.array([g.active]), origin,
+        )  # fmt: skip
+        s = model.step(s, model.Commands(cmd), 0.1)
+        t += 0.1
+        out.update({e.seq: t for e in ap.drain_events() if isinstance(e, ItemReached)})
+    return out
+
+
+@pytest.mark.parametrize("speed", [5.0, 10.0])
+def test_vehicles_sim_flies_a_path_of_stops_in_the_model_time(speed: float) -> None:
+    # a zigzag at 30 m: held 90 and 135 degree corners, one 40 m leg, a 2 degree corner passed
+    w = np.array(
+        [[0, 0, 30], [0, 150, 30], [150, 150, 30], [44, 44, 30], [44, 84, 30], [49.2, 233.9, 30]],
+        dtype=float,
+    )
+    st = flight.stops(w, speed)
+    assert st[1:4].all() and not st[4]
+    t_model = flight.waypoint_times_s(w, speed, 5.0, 3.0, stop_speed_mps=speed)
+    reached = _reached_s(_items(w, speed), speed)
+    first, last = 1, len(w) + 1  # item seq of w[0] (NAV_TAKEOFF to its top) and of w[-1]
+    flown = reached[last] - reached[first]
+    # measured: within 2 % (0.3-0.8 s per stop slower than the model; ArduCopter SITL flew such
+    # stops 0.2 s faster to 0.2 s slower than the model, bench/corners.py --stops)
+    assert flown == pytest.approx(t_model[-1] - t_model[0], rel=0.03)
