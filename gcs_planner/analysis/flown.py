@@ -7,6 +7,8 @@ every telemetry point and of every *chord* between consecutive points at most
 such a gap the vehicle flies nearly straight (at 15 m/s and ArduCopter's 2.5 m/s^2 a 1 s arc
 leaves its chord by < 0.3 m). A longer gap (telemetry lost) is not taken as a straight flight:
 its chord could cut a corner the vehicle flew round and raise a false alarm, or miss a real one.
+Neither is a chord longer than the vehicle can fly in its time gap (1.5 x the top speed, + 2 m):
+its points were stamped wrong (received together after a stall); it is reported as unobserved.
 It is bounded instead: between samples ``dt`` apart a vehicle that flies at most ``v`` stays in
 the ellipsoid with the two samples as foci and ``v dt`` as major axis, within
 ``b = sqrt((v dt)^2 - L^2) / 2`` of the chord; a gap whose chord distance minus ``b`` is below
@@ -40,6 +42,8 @@ from gcs_planner.planning.flight import TRACKING_TOLERANCE_M
 FloatArray = NDArray[np.float64]
 AIRBORNE_M = 1.0
 CHORD_GAP_S = 1.0  # consecutive samples at most this far apart are joined by their chord
+TIMING_SLACK = 1.5  # a chord longer than 1.5 x (top speed x its time) + 2 m was stamped wrong
+TIMING_SLACK_M = 2.0
 
 
 @dataclass
@@ -147,11 +151,15 @@ def flown_safety(
             out.max_sample_gap_s = max(out.max_sample_gap_s, float(np.diff(tr[:, 0]).max()))
         name = names.get(sid, str(sid))
         a, b, dt = _chords(tr)
-        observed = dt <= CHORD_GAP_S
         # how far a vehicle may stray from a long gap's chord (the ellipsoid's half minor axis)
         v = vehicles.get(sid)
         v_max = max(v.speed_max_mps, v.climb_rate_mps, v.descent_rate_mps) if v else 30.0
         length = np.linalg.norm(b - a, axis=1)
+        # a chord longer than the vehicle can fly in its time gap was stamped wrong (positions
+        # queued through a stall of the receiver arrive together: 100 m in 0.6 s was seen, and
+        # its chord cut a building the vehicle had flown round): not a straight flight either
+        mistimed = length > v_max * dt * TIMING_SLACK + TIMING_SLACK_M
+        observed = (dt <= CHORD_GAP_S) & ~mistimed
         stray = 0.5 * np.sqrt(np.maximum(0.0, (v_max * dt) ** 2 - length**2))
         c = z = math.inf
         if len(a):
@@ -177,7 +185,14 @@ def flown_safety(
             c = float(to_b[observed].min(initial=math.inf))
             z = float(to_z[observed].min(initial=math.inf))
             limit = s.building_safety_m - tolerance_m
-            for k in np.flatnonzero(~observed & ((to_b - stray < limit) | (to_z - stray < 0))):
+            for k in np.flatnonzero(mistimed & ((to_b < limit) | (to_z < 0))):
+                out.unobserved.append(
+                    f"{name}: telemetry stamped {dt[k]:.1f} s apart {length[k]:.0f} m apart at "
+                    f"({a[k, 0]:.0f}, {a[k, 1]:.0f}, {a[k, 2]:.0f}) m (faster than it flies): "
+                    "the flight between them is not known"
+                )
+            gap = ~observed & ~mistimed
+            for k in np.flatnonzero(gap & ((to_b - stray < limit) | (to_z - stray < 0))):
                 what = "a building" if to_b[k] - stray[k] < limit else "a no-fly zone"
                 bound = to_b[k] if what == "a building" else to_z[k]
                 out.unobserved.append(

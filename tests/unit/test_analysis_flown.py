@@ -81,3 +81,22 @@ def test_the_chord_of_a_short_gap_counts_exactly() -> None:
     fs = flown_safety(m, {1: _track([(*p0, low), (*p1, low)], dt=1.0)})
     assert fs.clearance_m[1] == pytest.approx(5.0, abs=1e-6) and not fs.ok
     assert not fs.unobserved
+
+
+def test_a_chord_faster_than_the_vehicle_flies_is_mistimed_not_flown() -> None:
+    # family-3 at 10 % loss: after a 76 s stall of the receiving process, queued positions were
+    # stamped 0.6 s apart but 100 m apart; their chord cut a building the vehicle had flown
+    # round (3.3 m "flown", 8.0 m true). A chord longer than the vehicle can fly in its time is
+    # not a straight flight: the points count, the flight between them is reported unobserved
+    m = load("small")
+    m = replace(m, vehicles=m.vehicles[:1])
+    b = m.world.buildings[0]
+    fp = np.asarray(b.footprint_m, float)
+    lo, hi = fp.min(axis=0), fp.max(axis=0)
+    y = 0.5 * (lo[1] + hi[1])
+    low = 0.5 * b.height_m
+    a, c = (lo[0] - 9.0, y, low), (hi[0] + 9.0, y, low)
+    fs = flown_safety(m, {1: _track([a, c], dt=0.6)})
+    assert fs.ok and fs.clearance_m[1] == pytest.approx(9.0, abs=1e-6)
+    assert fs.unobserved and "faster than it flies" in fs.unobserved[0]
+    # (a chord the vehicle can fly in its time still counts: the 12 m corner cut in 1 s above)
