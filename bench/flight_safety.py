@@ -17,7 +17,7 @@ loss), and per loss and over all lossy flights (issue 14's row) the safe runs (c
 separation), the worst clearance against its limit, the worst separation, and the daemon's false
 reboots (its ``reboot`` events: vehicles_sim is never rebooted here) and lost vehicles (its
 "lost: no heartbeat" declarations, counted from its log). The daemon's arrival times are when it heard of the arrival; the true spread is from the
-simulator's positions (the first pass within 0.5 m of each final plan's arrival point).
+simulator's positions (within 2 m of each final plan's arrival point, its earlier waypoints passed in order).
 ``ratio``: the whole-flight length over ``gcs-planner reference``'s bound per vehicle.
 """
 
@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
-ARRIVED_M = 0.5  # a vehicle's true position this close to its arrival point: it arrived
+ARRIVED_M = 2.0  # a vehicle's true position this close to a waypoint: it reached it
 
 
 def _family():  # type: ignore[no-untyped-def]
@@ -152,10 +152,11 @@ def _deviation_m(track: np.ndarray, polylines: list[np.ndarray]) -> tuple[float,
 
 
 def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
-    """When each vehicle's true position first came within ``ARRIVED_M`` of its final plan's
-    arrival point: the flown arrival, free of the daemon's telemetry timing. The arrival point
-    is a stop, so the vehicle comes to rest on it; 2 m (WPNAV_RADIUS) counted a vehicle arrived
-    while it held on the waypoint before, when the last leg was a 0.6 m step (2.6 s early)."""
+    """When each vehicle's true position came within ``ARRIVED_M`` (WPNAV_RADIUS) of its final
+    plan's arrival point, having passed within it of each earlier waypoint of that plan in
+    order: the flown arrival, free of the daemon's telemetry timing. (The first pass near the
+    arrival point alone counted a vehicle holding 0.6 m before its landing column's top as
+    arrived 2.6 s early.)"""
     from gcs_planner.planning.flight import arrival_index
 
     out = []
@@ -164,10 +165,15 @@ def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
         tr = np.asarray(truth.get(v["sysid"], []), float).reshape(-1, 4)
         if len(w) < 2 or not len(tr):
             continue
-        d = np.linalg.norm(tr[:, 1:] - w[arrival_index(w)], axis=1)
-        hit = np.flatnonzero(d <= ARRIVED_M)
-        if len(hit):
-            out.append(float(tr[hit[0], 0]))
+        i = 0
+        for k in range(arrival_index(w) + 1):
+            hit = np.flatnonzero(np.linalg.norm(tr[i:, 1:] - w[k], axis=1) <= ARRIVED_M)
+            if len(hit):
+                i += int(hit[0])
+            elif k == arrival_index(w):
+                i = -1
+        if i >= 0:
+            out.append(float(tr[i, 0]))
     return out
 
 
