@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Coroutine, Mapping
 from dataclasses import replace as dc_replace
@@ -56,6 +57,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
+TRIM_MOVING_MPS = 1.0  # the arrival trim adjusts a vehicle flying at least this fast
 REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
@@ -149,6 +151,11 @@ class ReplanMixin(DaemonState):
                     and first.param1 > flight.STOP_HOLD_S
                 ):
                     continue  # its start hold: the planned arrival already counts the wait
+                if math.hypot(*vc.track.velocity_mps[:2]) < TRIM_MOVING_MPS:
+                    # at rest on a held corner: the remaining path from here does not know the
+                    # hold left (a trim there slowed family-1's uav8 to 5.7 m/s from 6.7 and it
+                    # ended 7 s late; bench/flight_safety.py): trim once it cruises again
+                    continue
                 speed = self._speed_for_arrival_mps(vc, arrival_s - now)
                 if abs(speed - fm.speed_mps) > 0.05:  # 0.15 m/s let a vehicle end 4-5 s late
                     async with vc.lock:
@@ -255,6 +262,9 @@ class ReplanMixin(DaemonState):
         if vc.vertical_limits_mps is not None:  # what the autopilot will really do
             climb = min(climb, vc.vertical_limits_mps[0])
             descent = min(descent, vc.vertical_limits_mps[1])
+        # a cruising vehicle does not accelerate from rest at its position (the flight-time
+        # model's ramp from rest would count ~2-3 s it does not fly)
+        moving = math.hypot(*vc.track.velocity_mps[:2]) >= TRIM_MOVING_MPS
         return flight.speed_for_time_mps(
             self._remaining_path_m(vc),
             time_left_s,
@@ -262,6 +272,7 @@ class ReplanMixin(DaemonState):
             v.speed_max_mps,
             climb,
             descent,
+            from_rest=not moving,
         )
 
     async def _replan(
