@@ -262,9 +262,6 @@ class ReplanMixin(DaemonState):
         if vc.vertical_limits_mps is not None:  # what the autopilot will really do
             climb = min(climb, vc.vertical_limits_mps[0])
             descent = min(descent, vc.vertical_limits_mps[1])
-        # a cruising vehicle does not accelerate from rest at its position (the flight-time
-        # model's ramp from rest would count ~2-3 s it does not fly)
-        moving = math.hypot(*vc.track.velocity_mps[:2]) >= TRIM_MOVING_MPS
         return flight.speed_for_time_mps(
             self._remaining_path_m(vc),
             time_left_s,
@@ -272,7 +269,6 @@ class ReplanMixin(DaemonState):
             v.speed_max_mps,
             climb,
             descent,
-            from_rest=not moving,
         )
 
     async def _replan(
