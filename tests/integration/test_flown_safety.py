@@ -61,14 +61,15 @@ def _check(m: Mission, report: dict[str, Any]) -> None:
     assert all(c is not None for c in clearances)
 
 
-# Measured: after the pop-up replan with hold, a held vehicle may come to rest off the start the
-# replan assumed; when the leg from there to the new path is not clear, the daemon's fallback
-# (daemon/sync.py ``_from_here``) uploads the plan from its own start, and the vehicle flies the
-# unchecked leg from where it stopped to that start (-5.8 m and -1.1 m from a building in two of
-# three runs of small at 0 % loss, none in the benchmark's). The enforcement catches it; the
-# fallback must get a checked connecting leg (the links/super helpers' daemon code).
+# Not yet reliable, measured 2026-12-17 on a loaded machine (load 6-14, this test and
+# bench/flight_safety.py): small 0 % flew safely in 1 of 4 runs, 20 % in 1 of 2; the failures seen:
+# after the pop-up replan "cannot coordinate arrival times after lengthening" left uav1 holding to
+# the timeout, and uploads stalled ("no new request for 10 s"; one failure's cause not captured).
+# Earlier, the daemon's fallback to an unchecked
+# leg to the planned start flew -5.8 m from a building (since replaced by checked rejoins).
 REPLAN_FALLBACK = pytest.mark.xfail(
-    reason="daemon/sync.py _from_here falls back to an unchecked leg to the planned start",
+    reason="the pop-up replan of small is not yet reliable (coordination after lengthening, "
+    "uploads under load)",
     strict=False,
 )
 CASES = [
