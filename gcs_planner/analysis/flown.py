@@ -93,9 +93,15 @@ def _chords(track: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
 
 
 def _segment_distances(
-    a: FloatArray, b: FloatArray, footprint: FloatArray, z0: float, z1: float, reach: float
+    a: FloatArray,
+    b: FloatArray,
+    footprint: FloatArray,
+    z0: float,
+    z1: float,
+    reach: FloatArray | float,
 ) -> FloatArray:
-    """Exact distances (S,) of segments a->b to the prism; inf beyond ``reach`` (box test)."""
+    """Exact distances (S,) of segments a->b to the prism; inf beyond ``reach`` (each
+    segment's own, (S,) or one for all; a box test: the box gap bounds the distance below)."""
     lo, hi = footprint.min(axis=0), footprint.max(axis=0)
     sl, sh = np.minimum(a, b), np.maximum(a, b)
     gap = np.maximum(0.0, np.maximum(np.r_[lo, z0][None] - sh, sl - np.r_[hi, z1][None]))
@@ -166,7 +172,9 @@ def flown_safety(
             to_b = np.full(len(a), math.inf)
             for bd in mission.world.buildings:
                 fp = np.asarray(bd.footprint_m, dtype=float)
-                reach = s.building_safety_m + 2.0 + float(stray.max(initial=0.0))
+                # each chord's own reach: a long gap's stray must not make every other chord
+                # an exact test against every building (159,417 of them for one 97 s gap)
+                reach = s.building_safety_m + 2.0 + stray
                 to_b = np.minimum(
                     to_b, _segment_distances(a, b, fp, 0.0, float(bd.height_m), reach)
                 )
@@ -179,7 +187,7 @@ def flown_safety(
                     )
                 else:
                     dz = _segment_distances(
-                        a, b, zone.outline_m(), zone.floor_m, zone.ceiling_m, 50.0 + stray.max()
+                        a, b, zone.outline_m(), zone.floor_m, zone.ceiling_m, 50.0 + stray
                     )
                 to_z = np.minimum(to_z, dz)
             c = float(to_b[observed].min(initial=math.inf))

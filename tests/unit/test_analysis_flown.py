@@ -100,3 +100,38 @@ def test_a_chord_faster_than_the_vehicle_flies_is_mistimed_not_flown() -> None:
     assert fs.ok and fs.clearance_m[1] == pytest.approx(9.0, abs=1e-6)
     assert fs.unobserved and "faster than it flies" in fs.unobserved[0]
     # (a chord the vehicle can fly in its time still counts: the 12 m corner cut in 1 s above)
+
+
+def test_a_long_gap_costs_exact_tests_only_on_its_own_chord(monkeypatch) -> None:  # noqa: ANN001
+    """A 97 s gap lets the vehicle stray hundreds of metres from that chord: that chord is
+    tested against every building in reach, but the other chords only against buildings near
+    them (a gap's reach given to every chord made 159,417 exact tests of one daemon's report).
+    The verdict is the same as with every chord tested against every building."""
+    import gcs_planner.analysis.flown as flown_mod
+
+    m = load("small")
+    m = replace(m, vehicles=m.vehicles[:1])
+    xs = np.linspace(0.0, 40.0, 12)  # a normal track (1 s steps), high over the city
+    before = _track([(x, 20.0, 130.0) for x in xs])
+    after = _track([(x + 400.0, 400.0, 130.0) for x in xs], t0=before[-1][0] + 97.0)
+    calls = {"n": 0}
+    real = flown_mod.exact.segment_prism_m
+
+    def counting(*a, **k):  # noqa: ANN002, ANN003, ANN202
+        calls["n"] += 1
+        return real(*a, **k)
+
+    monkeypatch.setattr(flown_mod.exact, "segment_prism_m", counting)
+    fs = flown_safety(m, {1: before + after})
+    n_buildings = len(m.world.buildings)
+    assert calls["n"] < 4 * n_buildings, calls  # not (points + chords) x buildings
+    assert fs.unobserved and "no telemetry for 97.0 s" in fs.unobserved[0]
+    # the same verdict as an exact test of every chord against every building
+    flown_mod_reach = flown_mod._segment_distances  # (12 + 12 points, 23 chords)
+
+    def everything(a, b, fp, z0, z1, reach):  # noqa: ANN001, ANN202
+        return flown_mod_reach(a, b, fp, z0, z1, np.inf)
+
+    monkeypatch.setattr(flown_mod, "_segment_distances", everything)
+    slow = flown_safety(m, {1: before + after})
+    assert slow.ok == fs.ok and slow.unobserved == fs.unobserved
