@@ -11,6 +11,7 @@ import os
 import socket
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -45,3 +46,16 @@ def _free_udp_port() -> int:
 def free_udp_port() -> Callable[[], int]:
     """A function returning a UDP port on 127.0.0.1 that was free a moment ago (the OS picked it)."""
     return _free_udp_port
+
+
+@pytest.fixture(scope="session")
+def small_plan() -> tuple[Any, Any]:
+    """(mission, plan) of the example ``small`` mission at its own seed, planned once for the
+    session: the tests that read it (plots, validation) must not change it."""
+    import numpy as np
+
+    from gcs_planner.mission import load
+    from gcs_planner.planning.planner import plan
+
+    m = load("small")
+    return m, plan(m, np.random.default_rng(m.planner.seed))

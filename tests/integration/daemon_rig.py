@@ -2,7 +2,9 @@
 
 ``tiny_mission_file`` writes small.yaml with a tiny planner budget; ``daemon_with_sim`` runs the
 daemon on an ephemeral loopback port with the mission's vehicles simulated in-process, and always
-stops both, whatever the test does.
+stops both, whatever the test does. ``streams_for(speedup)``: the telemetry rates for a test that
+flies faster than ``REFERENCE_SPEEDUP``, so that its flight is sampled as densely in simulated time
+(zone entries, flown lengths, clearances) as one at 15x.
 """
 
 from __future__ import annotations
@@ -15,10 +17,20 @@ from pathlib import Path
 from typing import Any
 
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.daemon.registry import DEFAULT_STREAMS_HZ
 from gcs_planner.mission.model import Mission
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
+# the speed-up the daemon tests' margins were set at: telemetry at the daemon's default wall rates
+REFERENCE_SPEEDUP = 15.0
+
+
+def streams_for(speedup: float) -> dict[int, float]:
+    """The daemon's default stream rates (wall Hz), scaled up so that above 15x the samples per
+    simulated second stay those of a 15x flight (the simulator's rates are wall-clock rates)."""
+    k = max(1.0, speedup / REFERENCE_SPEEDUP)
+    return {msg_id: hz * k for msg_id, hz in DEFAULT_STREAMS_HZ.items()}
 
 
 def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_rig import daemon_with_sim, tiny_mission_file
+from daemon_rig import daemon_with_sim, streams_for, tiny_mission_file
 
 from gcs_planner.daemon.link import mavlink2
 from gcs_planner.daemon.progress import walk_along
@@ -26,14 +26,16 @@ SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 @pytest.mark.timeout(120)
 def test_denied_reupload_holds_the_vehicle_then_retries_and_resumes(tmp_path: Path) -> None:
     mission = load(str(tiny_mission_file(tmp_path)))
-    speedup = 15.0
+    # twice the rig's reference speed-up (telemetry scaled with it): the zone is 60 % along
+    # uav1's path when it is at ~15 %, ~700 m of margin for the denied uploads before the hold
+    speedup = 30.0
 
     async def main() -> tuple[dict, list[str]]:
         async with daemon_with_sim(
             mission,
             tmp_path,
             speedup=speedup,
-            daemon={"upload_attempts": 2},
+            daemon={"upload_attempts": 2, "streams_hz": streams_for(speedup)},
             sim={"stall_timeout_s": 1.0},
         ) as (orch, sim, serving):
             rogue = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

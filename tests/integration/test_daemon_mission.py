@@ -30,9 +30,11 @@ from daemon_rig import tiny_mission_file
 
 from gcs_planner.daemon.link import mavlink2
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
+from gcs_planner.daemon.planner_pool import plan_job
 from gcs_planner.daemon.progress import walk_along
 from gcs_planner.mission import load
-from gcs_planner.mission.model import ScheduledEvent
+from gcs_planner.mission.model import Mission, ScheduledEvent
+from gcs_planner.planning.result import Plan
 from gcs_planner.world.model import NoFlyZone
 
 SPEEDUP = 15.0
@@ -94,6 +96,15 @@ def sim_process(
         log.close()
 
 
+@pytest.fixture(scope="module")
+def tiny_planned(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Mission, Plan]:
+    """The tiny mission's file, the mission and its plan at its own seed, planned once for the
+    tests that hand the daemon a plan (what they test starts after planning); read-only."""
+    path = tiny_mission_file(tmp_path_factory.mktemp("tiny"))
+    mission = load(str(path))
+    return path, mission, plan_job(mission, mission.planner.seed)
+
+
 def zone_on_path(
     plan, sysid: int, fraction: float, radius_m: float, name: str = "popup"
 ) -> NoFlyZone:
@@ -125,14 +136,12 @@ def check_all_verified(orch: Orchestrator) -> None:
 
 
 @pytest.mark.timeout(150)
-def test_full_mission_popup_zone_replan_and_arrival_together(tmp_path: Path) -> None:
-    path = tiny_mission_file(tmp_path)
-    mission = load(str(path))
+def test_full_mission_popup_zone_replan_and_arrival_together(
+    tmp_path: Path, tiny_planned: tuple[Path, Mission, Plan]
+) -> None:
+    path, mission, plan = tiny_planned
 
     async def main() -> dict:
-        from gcs_planner.daemon.planner_pool import plan_job
-
-        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
         zone = zone_on_path(plan, 1, 0.55, 35.0)
         m = replace(mission, events=(ScheduledEvent(35.0, "add_no_fly_zone", zone),))
         orch = Orchestrator(m, daemon_config(tmp_path, launch=True, exit_when_done=True, plan=plan))
@@ -157,14 +166,12 @@ def test_full_mission_popup_zone_replan_and_arrival_together(tmp_path: Path) -> 
 
 
 @pytest.mark.timeout(90)
-def test_lossy_link_garbage_and_unknown_systems_still_upload_verified(tmp_path: Path) -> None:
-    path = tiny_mission_file(tmp_path)
-    mission = load(str(path))
+def test_lossy_link_garbage_and_unknown_systems_still_upload_verified(
+    tmp_path: Path, tiny_planned: tuple[Path, Mission, Plan]
+) -> None:
+    path, mission, plan = tiny_planned
 
     async def main() -> None:
-        from gcs_planner.daemon.planner_pool import plan_job
-
-        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
         zone = NoFlyZone(
             "z",
             polygon_m=np.array([[1050.0, 50], [1090, 50], [1090, 90], [1050, 90]]),
@@ -222,14 +229,12 @@ def test_lossy_link_garbage_and_unknown_systems_still_upload_verified(tmp_path: 
 
 
 @pytest.mark.timeout(90)
-def test_vehicles_that_stop_answering_mid_upload_are_uploaded_when_back(tmp_path: Path) -> None:
-    path = tiny_mission_file(tmp_path)
-    mission = load(str(path))
+def test_vehicles_that_stop_answering_mid_upload_are_uploaded_when_back(
+    tmp_path: Path, tiny_planned: tuple[Path, Mission, Plan]
+) -> None:
+    path, mission, plan = tiny_planned
 
     async def main() -> None:
-        from gcs_planner.daemon.planner_pool import plan_job
-
-        plan = await asyncio.to_thread(plan_job, mission, mission.planner.seed)
         orch = Orchestrator(mission, daemon_config(tmp_path, plan=plan, upload_attempts=4))
         await orch.start()
         with sim_process(path, orch.gcs_port, tmp_path) as proc:

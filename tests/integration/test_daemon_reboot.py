@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_rig import daemon_with_sim, tiny_mission_file
+from daemon_rig import daemon_with_sim, streams_for, tiny_mission_file
 
 from gcs_planner.mission import load
 
@@ -24,11 +24,16 @@ def test_rebooted_vehicle_is_resynchronised_and_relaunched_only_when_confirmed(
     tmp_path: Path,
 ) -> None:
     mission = load(str(tiny_mission_file(tmp_path)))
-    speedup = 15.0
+    # twice the rig's reference speed-up (telemetry scaled with it): nothing here is a real-time
+    # margin (the simulated reboot puts the vehicle on the ground at once, the relaunch waits)
+    speedup = 30.0
 
     async def main() -> tuple[dict, dict]:
         async with daemon_with_sim(
-            mission, tmp_path, speedup=speedup, daemon={"lost_after_s": 2.0}
+            mission,
+            tmp_path,
+            speedup=speedup,
+            daemon={"lost_after_s": 2.0, "streams_hz": streams_for(speedup)},
         ) as (orch, sim, serving):
             while orch.mission_time_s() < 70.0:
                 assert not serving.done(), serving.result()

@@ -82,12 +82,6 @@ def test_cylinder_distance() -> None:
     assert d < 0
 
 
-@pytest.fixture(scope="module")
-def small_plan():
-    m = load("small")
-    return m, plan(m, np.random.default_rng(m.planner.seed))
-
-
 def test_small_plan_items_validate_as_the_whole_flight(small_plan) -> None:
     m, p = small_plan
     items = {vp.sysid: mission_items(vp, m.vehicle(vp.sysid), m.origin) for vp in p.vehicles}

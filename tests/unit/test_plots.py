@@ -19,8 +19,6 @@ from gcs_planner.export.plots import (
     replan_figure,
     vehicle_colour,
 )
-from gcs_planner.mission.loader import load_mission
-from gcs_planner.planning.planner import plan
 
 
 def _lab(hex_colour: str) -> np.ndarray:
@@ -41,12 +39,6 @@ def test_twenty_vehicles_get_twenty_distinct_colours() -> None:
     white = _lab("#ffffff")
     assert all(np.linalg.norm(_lab(c) - white) > 30.0 for c in colours)  # none vanishes on white
     assert len(COLOURS) == 20
-
-
-@pytest.fixture(scope="module")
-def small_plan():  # type: ignore[no-untyped-def]
-    mission = load_mission("small")
-    return mission, plan(mission, np.random.default_rng(mission.planner.seed))
 
 
 def _style(line: Line2D) -> tuple[str, str]:
