@@ -137,17 +137,26 @@ def plan_job_on_cluster(mission: Mission, seed: int) -> Plan:
 
 
 def replan_job(
-    mission: Mission, plan: Plan, states: list[Any], zone: NoFlyZone, seed: int, force: bool = False
+    mission: Mission,
+    plan: Plan,
+    states: list[Any],
+    zone: NoFlyZone,
+    seed: int,
+    force: bool = False,
+    also: tuple[int, ...] = (),
 ) -> tuple[list[int], Any]:
-    """(affected sysids, ReplanResult or None when no remaining path meets the zone)."""
+    """(affected sysids, ReplanResult or None when no remaining path meets the zone). ``also``:
+    vehicles replanned from where they are whatever the zone (emergency.replan's ``also``)."""
     from gcs_planner.planning import emergency
 
     # replan() adds the zone to the world itself; the daemon's mission may already hold it
     mission = mission.with_world(mission.world.without_no_fly_zone(zone.name))
-    affected = list(emergency.affected_vehicles(plan, states, zone, mission.planner))
+    found = emergency.affected_vehicles(plan, states, zone, mission.planner)
+    affected = list(dict.fromkeys([*found, *also]))
     if not affected and not force:
         return [], None
-    return affected, emergency.replan(mission, plan, states, zone, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed)
+    return affected, emergency.replan(mission, plan, states, zone, rng, also=also)
 
 
 class _Fallback(Exception):
@@ -374,9 +383,10 @@ class PlannerPool:
         zone: NoFlyZone,
         seed: int,
         force: bool = False,
+        also: tuple[int, ...] = (),
     ) -> tuple[list[int], Any]:
         result: tuple[list[int], Any] = await self._call(
-            replan_job, mission, plan, states, zone, seed, force
+            replan_job, mission, plan, states, zone, seed, force, also
         )
         return result
 

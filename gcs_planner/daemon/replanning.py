@@ -351,8 +351,14 @@ class ReplanMixin(DaemonState):
             blocked = self._goals_blocked(affected)
             if blocked:
                 raise InfeasibleMissionError("; ".join(blocked.values()))
+            # a rejoin (and its retries): the held vehicle is planned anew from where it holds,
+            # whether or not the zone meets its path (its way back was refused, not crossed)
+            rejoin = ev.kind is EventKind.REJOIN or (
+                failure is not None and failure.kind == EventKind.REJOIN
+            )
+            also = tuple(sorted(force or ())) if rejoin else ()
             planning = asyncio.ensure_future(
-                self.pool.replan(planning_mission, view, states, zone, seed, force=True)
+                self.pool.replan(planning_mission, view, states, zone, seed, force=True, also=also)
             )
             if hold_task is not None:
                 res = await hold_task
@@ -379,6 +385,7 @@ class ReplanMixin(DaemonState):
                             zone,
                             seed + 7919 * attempt,
                             force=True,
+                            also=also,
                         )
                     )
         except Exception as exc:  # a failed, killed or timed-out planner is a reported failure

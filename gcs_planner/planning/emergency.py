@@ -164,15 +164,18 @@ def replan(
     *,
     progress: Progress | None = None,
     config: PlannerConfig | None = None,
+    also: Sequence[int] = (),
 ) -> ReplanResult:
-    """Replan the team around a new no-fly zone (see module docstring)."""
+    """Replan the team around a new no-fly zone (see module docstring). ``also``: sysids
+    replanned from their states whether or not the zone meets their paths (a held vehicle whose
+    way back onto its path was refused)."""
     check_work(mission.world, states, zone)
     cfg = config or PlannerConfig(settings=mission.planner)
     s = cfg.settings
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))
     geo = geometry_for(new_mission, cfg)
     by_id = {st.sysid: st for st in states}
-    affected = affected_vehicles(plan, states, zone, s)
+    affected = list(dict.fromkeys([*affected_vehicles(plan, states, zone, s), *also]))
     vehicles = list(mission.vehicles)
     n = len(vehicles)
     results: list[SingleResult | None] = [None] * n

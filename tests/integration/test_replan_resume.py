@@ -48,6 +48,15 @@ async def _fly_to(orch: Any, serving: asyncio.Task[Any], t_s: float) -> None:
         await asyncio.sleep(0.05)
 
 
+async def _until(orch: Any, serving: asyncio.Task[Any], cond: Any, wall_s: float) -> None:
+    """Until ``cond()``, failing with what happened (the history's kinds) after ``wall_s``."""
+    end = asyncio.get_running_loop().time() + wall_s
+    while not cond():
+        assert not serving.done(), serving.result()
+        assert asyncio.get_running_loop().time() < end, [e["kind"] for e in orch.history]
+        await asyncio.sleep(0.05)
+
+
 @pytest.mark.timeout(120)
 def test_the_held_vehicle_flies_its_new_mission_only_once_it_is_verified(tmp_path: Path) -> None:
     mission = load(str(tiny_mission_file(tmp_path)))
@@ -104,9 +113,13 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
             while orch.mission_time_s() < t_end:  # it stays where it stopped
                 await asyncio.sleep(0.05)
             # replanned from where it holds, each way back refused too, until it is given up on
-            while not any(e["kind"] == "stranded" for e in orch.history):
-                assert not serving.done(), serving.result()
-                await asyncio.sleep(0.05)
+            # (uav2, moved to keep clear of uav1's new paths, may be given up on first)
+            await _until(
+                orch,
+                serving,
+                lambda: any(e["kind"] == "stranded" and 1 in e["affected"] for e in orch.history),
+                60.0,
+            )
             return out, list(orch.history), orch.vehicles[1].describe(), modes
 
     out, history, vehicle, modes = asyncio.run(main())
@@ -115,7 +128,7 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
     refusals = [e for e in history if e["kind"] == "replan_refused"]
     assert refusals and refusals[0]["affected"] == [1], history
     rejoins = [e for e in history if e["kind"] == "rejoin" and 1 in e["affected"]]
-    stranded = next(e for e in history if e["kind"] == "stranded")
+    stranded = next(e for e in history if e["kind"] == "stranded" and 1 in e["affected"])
     # three times from where it holds (the third one's record follows the verdict), then no more
     assert stranded["affected"] == [1] and stranded["rejoins"] == 3, stranded
     assert len(rejoins) >= 2, history
@@ -132,34 +145,52 @@ def test_a_refused_way_back_is_replanned_from_where_it_holds(tmp_path: Path) -> 
     ``rejoin`` replan) and it resumes that, instead of holding until an operator comes."""
     mission = load(str(tiny_mission_file(tmp_path)))
 
-    async def main() -> tuple[dict[str, Any], list[dict[str, Any]], dict[str, Any]]:
+    async def main() -> tuple[Any, ...]:
         async with daemon_with_sim(mission, tmp_path, speedup=10.0) as (orch, _sim, serving):
             await _fly_to(orch, serving, 30.0)
             real = orch._leg_check
-            blocked = {"on": True}
+            # first every way back is refused; then every way onto the refused path's vertices
+            # (as if boxed in towards them): only a path planned anew from where it holds passes
+            blocked: dict[str, Any] = {"all": True, "to": np.empty((0, 3))}
 
             def check(vc: Any, speed: float) -> Any:
                 ok = real(vc, speed)
-                return lambda a, b, extra: not blocked["on"] and ok(a, b, extra)
+
+                def leg(a: np.ndarray, b: np.ndarray, extra: float) -> bool:
+                    if vc.sysid == 1 and (
+                        blocked["all"]
+                        or np.linalg.norm(blocked["to"] - np.asarray(b), axis=1).min(initial=9e9)
+                        < 1.0
+                    ):
+                        return False
+                    return ok(a, b, extra)
+
+                return leg
 
             orch._leg_check = check
             out = (await orch.add_zone(_zone_on_path(orch)))["result"]
-            blocked["on"] = False  # the city lets it out now: the rejoin replan must find it
-            while not any(e["kind"] == "rejoin" for e in orch.history):
-                assert not serving.done(), serving.result()
-                await asyncio.sleep(0.05)
             vc = orch.vehicles[1]
-            while vc.held or not vc.flying_mission:
-                assert not serving.done(), serving.result()
-                await asyncio.sleep(0.05)
-            return out, list(orch.history), vc.describe()
+            assert vc.mission is not None
+            refused_path = np.asarray(vc.mission.waypoints_m, dtype=float)
+            blocked.update({"all": False, "to": refused_path})
+            await _until(orch, serving, lambda: not vc.held and vc.flying_mission, 60.0)
+            # recorded once done
+            await _until(
+                orch, serving, lambda: any(e["kind"] == "rejoin" for e in orch.history), 30.0
+            )
+            assert vc.mission is not None
+            return out, list(orch.history), vc.describe(), refused_path, vc.mission.waypoints_m
 
-    out, history, vehicle = asyncio.run(main())
+    out, history, vehicle, refused_path, flown_path = asyncio.run(main())
+    # it flies a new path: its first waypoint away from where it held is none of the refused
+    fp = np.asarray(flown_path, dtype=float)
+    first = fp[np.flatnonzero(np.linalg.norm(fp - fp[0], axis=1) > 2.0)[0]]
+    assert np.linalg.norm(refused_path - first, axis=1).min() >= 1.0, (first, refused_path)
     assert "1" in out["refused"], out
     kinds = [e["kind"] for e in history]
     assert kinds.index("replan_refused") < kinds.index("rejoin"), kinds
     rejoin = next(e for e in history if e["kind"] == "rejoin")
-    assert rejoin["affected"] == [1] and rejoin["replan_latency_s"] is not None, rejoin
+    assert 1 in rejoin["affected"] and rejoin["replan_latency_s"] is not None, rejoin
     assert "1" in rejoin["resumed_from"], rejoin  # back on its new path through the gate
     assert "stranded" not in kinds, kinds
     assert vehicle["mode"] == "AUTO" and not vehicle["held"], vehicle
