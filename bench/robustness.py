@@ -384,6 +384,8 @@ def run_kills(
         )
         # a vehicle the daemon could not finish and said so (exit 1, the report's not_finished)
         row["reported_unfinished"] = [x["name"] for x in report.get("not_finished", [])]
+        # the flown-safety check of --exit-when-done (analysis.flown, from telemetry)
+        row["unsafe"] = (report.get("flown_safety") or {}).get("violations", [])
         row["launches"] = sum(e["kind"] == "launch" for e in ev)
         row["relaunches"] = sum(e["kind"] == "relaunch" for e in ev)
         rows.append(row)
@@ -394,6 +396,7 @@ def run_kills(
         "vehicles_stuck": sum(r["stuck"] for r in rows),
         "relaunches": sum(max(r["launches"] - 1, 0) + r["relaunches"] for r in rows),
         "daemon_never_exited": sum(r["exit"] is None for r in rows),
+        "unsafe_flights": sum(bool(r["unsafe"]) for r in rows),
         "exit_codes": dict(Counter(str(r["exit"]) for r in rows)),
         "event_states_at_kill": dict(Counter(str(r.get("event_state")) for r in rows)),
     }

@@ -115,7 +115,10 @@ class JournalMixin(DaemonState):
         }
 
     def _vehicle_json(self, vc: VehicleControl) -> dict[str, Any]:
-        fm = vc.mission or vc.wanted
+        # the mission the plan wants (the intent), not the one still on board: a daemon killed
+        # between a replan's save and its uploads must restart wanting the new mission, never
+        # re-upload the superseded one (it crosses the new zone, from where the vehicle was)
+        fm = vc.wanted or vc.mission
         return {
             "mission": None
             if fm is None

@@ -210,3 +210,27 @@ def test_a_retry_whose_vehicle_was_refused_its_way_back_is_not_a_success(tmp_pat
     o._replan_succeeded(ev, {3}, refused=set())
     assert not o.failed_replans.failures
     assert [e["kind"] for e in o.history] == ["stranded", "replan_retry_succeeded"]
+
+
+def test_the_journal_carries_the_wanted_mission_not_the_superseded_one_on_board(
+    tmp_path: Path,
+) -> None:
+    """A replan journals its new missions before uploading them; until the upload starts the old
+    one is still ``vc.mission``. Killed there, the restart must want the new one (kill bench
+    point 12: the old one came back, was re-uploaded to a vehicle already flying the new one,
+    and flew it 1.7 m from a building)."""
+    from gcs_planner.daemon.vehicle import FlownMission
+
+    o = _orch(tmp_path)
+    vc = o.vehicles[2]
+    old = FlownMission(1, [], np.array([[0.0, 200, 30], [1000, 1000, 40]]), 1, False)
+    new = FlownMission(2, [], np.array([[100.0, 250, 40], [1000, 1000, 40]]), 1, True)
+    vc.mission, vc.wanted = old, new
+    assert o.save()
+    again = _orch(tmp_path)
+    assert again.restore()
+    got = again.vehicles[2].wanted
+    assert got is not None and got.rev == 2 and got.in_flight
+    assert np.allclose(got.waypoints_m, new.waypoints_m)
+    vc.mission = new  # verified on board: the same, and said to be verified
+    assert o._snapshot()["vehicles"]["2"]["verified"] is True
