@@ -523,9 +523,13 @@ class ReplanMixin(DaemonState):
             if not same:
                 vc.replans += 1
                 wps = np.asarray(vp.waypoints_m, dtype=float)
-                await self._apply_replanned(
+                apply = self._apply_replanned(
                     vc, wps, vp.cruise_speed_mps, self.plan_rev, None, False
                 )
+                # intent before acting, as for the replanned ones: killed during this upload,
+                # a restart must want this new path, not re-upload the one it replaces
+                self.save()
+                await apply
                 out[vc.sysid] = vp.cruise_speed_mps
                 continue
             speed = self._speed_for_arrival_mps(vc, max(arrival_s - now, 1e-3))
