@@ -170,7 +170,12 @@ class ReplanMixin(DaemonState):
             return out
         for vc in self.vehicles.values():
             fm, want = vc.mission, vc.wanted
-            if not vc.held or vc.arrived or fm is None or want is None or fm.rev != want.rev:
+            # held by the killed daemon, even when its journal did not learn it (killed between
+            # the hold and the next save: kill bench point 15 sat in BRAKE for ever)
+            braked = vc.track.custom_mode == vc.mode_for(FlightRole.HOLD).custom_mode
+            if not (vc.held or braked) or vc.arrived or fm is None or want is None:
+                continue
+            if fm.rev != want.rev:
                 continue
             if vc.sysid in self.operator_held:
                 continue  # held by the operator: only the operator's resume lets it go
