@@ -72,10 +72,12 @@ def free_grid(
     need = geometry.building_required_m + pad
     key = ("free_grid", *lo.tolist(), *hi.tolist(), float(cell_m), float(altitude_m))
     ok = geometry.clear_of_buildings(pts, need, key)  # remembered per world: zones vary
-    if geometry.no_fly is not None:
-        ok &= geometry.no_fly.signed_distance(pts, pad + 1.0) >= pad
-    if geometry.wind is not None and geometry.wind_hard:
-        ok &= geometry.wind.signed_distance(pts, pad + 1.0) >= pad
+    # the zones are a handful of prisms: only the cells near one's bounding box are queried
+    # (the others are farther than ``pad`` from it, hence clear: the same answer)
+    for zones, hard in ((geometry.no_fly, True), (geometry.wind, geometry.wind_hard)):
+        if zones is not None and hard:
+            near = np.flatnonzero(ok & zones.may_be_within(pts, pad))
+            ok[near] = zones.signed_distance(pts[near], pad + 1.0) >= pad
     return FreeGrid(
         float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), ok.reshape(nx, ny)
     )

@@ -332,6 +332,24 @@ class PrismSet:
             r = min(4.0 * r, cap)
         return np.minimum(out, cap).reshape(shape)
 
+    def may_be_within(self, points_m: ArrayLike, distance_m: float) -> NDArray[np.bool_]:
+        """Per point ``(...)``: it lies within ``distance_m`` (plus the inflation) of some
+        prism's bounding box, closed; False proves its signed distance is more than
+        ``distance_m`` (a prism lies inside its box, the same floor and ceiling). One pass per
+        prism: for the few zones of a world, not for its buildings."""
+        shape = np.shape(points_m)[:-1]
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        out = np.zeros(len(p), dtype=bool)
+        r = float(distance_m) + self.inflate_m
+        for cx, cy, hx, hy, lo, hi in self._box[: self.n]:
+            out |= (
+                (np.abs(p[:, 0] - cx) <= hx + r)
+                & (np.abs(p[:, 1] - cy) <= hy + r)
+                & (p[:, 2] >= lo - r)
+                & (p[:, 2] <= hi + r)
+            )
+        return out.reshape(shape)
+
     def penetration(self, points_m: ArrayLike) -> FloatArray:
         """Depth ``(...) >= 0`` of points ``(..., 3)`` inside any prism (0 outside)."""
         return np.maximum(-self.signed_distance(points_m, 0.0), 0.0)

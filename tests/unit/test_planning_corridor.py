@@ -181,3 +181,28 @@ def test_route_with_tubes_is_remembered_and_equal_to_a_fresh_search(wall) -> Non
     first[:] = 0.0
     again = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, cache=cache, **kw)
     assert again is not None and np.array_equal(again, fresh)
+
+
+def test_a_free_grid_with_zones_equals_the_zone_test_of_every_cell(wall) -> None:
+    """The grid queries the zones only near their boxes: the same cells as testing them all."""
+    from dataclasses import replace
+
+    from gcs_planner.world.model import NoFlyZone, WindZone
+
+    world = wall.world.with_no_fly_zone(
+        NoFlyZone("z", center_m=np.array([100.0, 20.0]), radius_m=30.0, ceiling_m=500.0)
+    )
+    world = replace(world, wind_zones=(WindZone(np.array([320.0, -100.0]), 25.0, 30.0),))
+    geo = WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
+    grid = corridor.free_grid(geo, 90.0, 6.0)
+    nx, ny = grid.free.shape
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    xy = grid.centre(ix.ravel(), iy.ravel())
+    pts = np.column_stack([xy, np.full(len(xy), 90.0)])
+    pad = 6.0 * np.sqrt(0.5)
+    want = geo.clear_of_buildings(pts, 8.0 + pad)
+    for zones in (geo.no_fly, geo.wind):
+        assert zones is not None
+        want &= zones.signed_distance(pts, pad + 1.0) >= pad
+    np.testing.assert_array_equal(grid.free.ravel(), want)
+    assert (~want & geo.clear_of_buildings(pts, 8.0 + pad)).sum() > 20  # the zones close cells

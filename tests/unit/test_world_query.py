@@ -133,6 +133,29 @@ def test_circles_and_no_fly_zones_match_brute_force(seed, radius):
     )  # the shapely circle is a 1024-gon
 
 
+@settings(max_examples=30, deadline=None)
+@given(st.integers(0, 2**31), st.floats(0.5, 25.0), st.floats(0.0, 6.0))
+def test_a_point_not_within_a_zone_box_is_farther_than_the_distance(seed, dist, inflate):
+    """``may_be_within`` False proves the signed distance exceeds the distance: the corridor grid
+    queries only the cells it leaves True."""
+    rng = np.random.default_rng(seed)
+    zones = [
+        NoFlyZone(
+            f"c{j}",
+            center_m=rng.uniform(-60, 60, 2),
+            radius_m=float(rng.uniform(2, 30)),
+            floor_m=float(rng.choice([0.0, 20.0])),
+            ceiling_m=float(rng.choice([40.0, np.inf])),
+        )
+        for j in range(int(rng.integers(1, 4)))
+    ]
+    ps = PrismSet.from_no_fly_zones(zones, inflate_m=inflate)
+    pts = np.column_stack([rng.uniform(-120, 120, (600, 2)), rng.uniform(0, 80, 600)])
+    far = ~ps.may_be_within(pts, dist)
+    assert far.any() and (~far).any()
+    assert (ps.signed_distance(pts[far], dist + 1.0) > dist).all()
+
+
 def test_wind_zones_are_exact_circles():
     ps = PrismSet.from_wind_zones([WindZone(np.array([10.0, 0.0]), 5.0, 30.0, ceiling_m=50.0)])
     pts = np.array([[20.0, 0.0, 10.0], [10.0, 3.0, 10.0], [10.0, 0.0, 60.0], [18.0, 0.0, 54.0]])
