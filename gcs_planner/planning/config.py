@@ -62,6 +62,19 @@ class PlannerConfig:
     # each against the paths at the round's start on its own random stream, so planner.plan's
     # map_fn (Ray, a process pool) runs them in parallel; False: the closest pair only (the paper)
     separation_batch: bool = False
+    # the replan budget: an in-flight emergency replan (``emergency.replan``: the affected
+    # vehicles and the separation rounds that follow) and, with ``separation_replan_budget``,
+    # every separation replan of a plan, run ECM-PIO with at most this many pigeons, geomagnetic
+    # and landmark iterations and polish evaluations (each the smaller of this and the
+    # mission's; None: the mission's). Those replans start from a corridor route that already
+    # clears the new zone or the other paths, where the optimiser refines a seed rather than
+    # searches (bench/speed.py: the same lengths within ~0.1 % at 1/8 of the evaluations), and
+    # a replan is waited for in flight (issue 13: < 0.2 s).
+    replan_pigeons: int | None = 20
+    replan_iterations_geomagnetic: int | None = 30
+    replan_iterations_landmark: int | None = 10
+    replan_polish_evaluations: int | None = 100
+    separation_replan_budget: bool = True
 
     def __post_init__(self) -> None:
         choices = {
@@ -101,6 +114,25 @@ class PlannerConfig:
         if self.sample_spacing_m is not None:
             return float(self.sample_spacing_m)
         return float(min(max(self.settings.building_safety_m, 2.0), 20.0))
+
+    def for_replans(self) -> PlannerConfig:
+        """This config with the replan budget in force (see the fields above); the smaller of
+        each limit and the mission's own, so a replan never optimises longer than a plan."""
+        s = self.settings
+
+        def cap(own: int, limit: int | None) -> int:
+            return own if limit is None else min(own, limit)
+
+        return replace(
+            self.with_settings(
+                pigeons=cap(s.pigeons, self.replan_pigeons),
+                iterations_geomagnetic=cap(
+                    s.iterations_geomagnetic, self.replan_iterations_geomagnetic
+                ),
+                iterations_landmark=cap(s.iterations_landmark, self.replan_iterations_landmark),
+            ),
+            polish_evaluations=cap(self.polish_evaluations, self.replan_polish_evaluations),
+        )
 
     def with_settings(self, **changes: object) -> PlannerConfig:
         return replace(self, settings=replace(self.settings, **changes))  # type: ignore[arg-type]

@@ -25,7 +25,8 @@ out of a reserved leg fails and the partner is tried), first the ``preferred`` o
 vehicles), then the one in most conflicts (fewest replans, hence the least added length), then
 the worse fitness (the paper). With ``separation_pick = "shortest"`` the best two candidates are
 both replanned and the shorter team kept. A vehicle whose replan fails is set aside until
-another path changes.
+another path changes. A separation replan runs on the replan budget
+(``PlannerConfig.for_replans``) unless ``separation_replan_budget`` is off.
 
 How a path is moved (``deconfliction``): ``"layers"`` (default) replans it with the other paths
 as 3D tubes (radius ``separation_m`` + 1 m), so it passes above or below them where that is
@@ -273,6 +274,8 @@ def replan_apart(
     v = team.vehicles[worse]
     tubes = list(tubes) if tubes is not None else [team.waypoints[k] for k in others]
     radius_m = config.settings.separation_m + 1.0
+    if config.separation_replan_budget:
+        config = config.for_replans()  # the replan budget (PlannerConfig.replan_pigeons, ...)
     hows = ("between", "3d") if config.deconfliction == "between" else ("3d",)
     for how in (h for h in hows for _ in range(REPLAN_ATTEMPTS)):
         routes = None

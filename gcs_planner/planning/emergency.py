@@ -16,6 +16,11 @@
    planning" applies and any airborne vehicle of the pair may get a new path, from one turning
    radius ahead of where it is (``ReplanResult.replanned`` lists every new path).
 
+Every optimisation of a replan (the affected vehicles and the separation rounds after them)
+runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 30 + 10
+iterations, 100 polish evaluations by default; a documented setting, recorded in
+``Plan.settings``): the vehicles are in the air, and the corridor seeds already clear the zone.
+
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.
 """
 
@@ -169,6 +174,7 @@ def replan(
     check_work(mission.world, states, zone)
     cfg = config or PlannerConfig(settings=mission.planner)
     s = cfg.settings
+    rcfg = cfg.for_replans()  # in flight: the replan budget (PlannerConfig.replan_pigeons, ...)
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))
     geo = geometry_for(new_mission, cfg)
     by_id = {st.sysid: st for st in states}
@@ -209,7 +215,7 @@ def replan(
                 f"at {np.round(pos, 1).tolist()}: it must leave the zone before a path can be planned",
                 vehicle=v.name,
             )
-        res = plan_vehicle(v, p0, geo, cfg, rng, progress=progress)
+        res = plan_vehicle(v, p0, geo, rcfg, rng, progress=progress)
         evaluations += res.evaluations
         if not is_acceptable(res, cfg):
             raise InfeasibleMissionError(
@@ -226,7 +232,7 @@ def replan(
     co = coordinate_team(team, geo, cfg, active)
     hit = [v.sysid in affected for v in vehicles]
     co, min3, min4 = resolve_separation(
-        team, geo, cfg, rng, progress, co, active, active, starts, preferred=hit
+        team, geo, rcfg, rng, progress, co, active, active, starts, preferred=hit
     )
     for i in sorted(team.replanned):
         if not hit[i]:

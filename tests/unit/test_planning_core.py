@@ -247,3 +247,20 @@ def test_infeasible_always_ranks_below_feasible_random_swarm() -> None:
     ev = c.evaluate(x)
     assert ev.feasible.any() and (~ev.feasible).any()
     assert ev.cost[ev.feasible].max() < ev.cost[~ev.feasible].min()
+
+
+def test_the_replan_budget_is_the_smaller_of_its_limits_and_the_missions() -> None:
+    from dataclasses import replace
+
+    big = PlannerConfig(settings=PlannerSettings(pigeons=50, iterations_geomagnetic=100))
+    r = big.for_replans()
+    s = r.settings
+    assert (s.pigeons, s.iterations_geomagnetic, s.iterations_landmark) == (20, 30, 10)
+    assert r.polish_evaluations == 100 and r.for_replans() == r
+    assert big.settings.pigeons == 50  # the plan's own config is left as it was
+    tiny = PlannerConfig(settings=PlannerSettings(pigeons=6, iterations_landmark=4))
+    assert tiny.for_replans().settings.pigeons == 6  # never more than the mission's
+    assert tiny.for_replans().settings.iterations_landmark == 4
+    off = replace(big, replan_pigeons=None, replan_iterations_geomagnetic=None)
+    assert off.for_replans().settings.pigeons == 50
+    assert off.for_replans().settings.iterations_geomagnetic == 100
