@@ -203,9 +203,9 @@ def plan_once(
             )
         spent = len(probe.cost)
     # the route frame, in the routes' order (the probe's evaluations are counted); the next only
-    # if the first's flown path is not acceptable
-    costs = [
-        build_cost(
+    # if the first's flown path is not acceptable (its cost, with its slack field, built only then)
+    for k, r in enumerate(routes):
+        cost = build_cost(
             vehicle,
             start_m,
             vehicle.goal_m,
@@ -216,12 +216,9 @@ def plan_once(
             tubes=tubes,
             tube_radius_m=tube_radius_m,
         )
-        for r in routes
-    ]
-    for k, cost in enumerate(costs):
         res = optimise(cost, config, rng, progress=progress, label=label)
         spent += res.evaluations
-        if (is_acceptable(res, config) and res.feasible) or k == len(costs) - 1:
+        if (is_acceptable(res, config) and res.feasible) or k == len(routes) - 1:
             break
     return replace(
         res,
