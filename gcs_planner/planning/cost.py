@@ -122,6 +122,7 @@ class PathCost:
             self.tube_lo, self.tube_hi = pts.min(axis=0), pts.max(axis=0)
             hc = [float(np.hypot(pts[:, 0] - e[0], pts[:, 1] - e[1]).min()) for e in ends]
             self._tube_hclear_m = (hc[0], hc[1])
+        self.ends_blocked = self._ends_in_tubes(field is None)
         # route frame: distance of each route sample to each wind zone's edge (wind prefilter)
         self._route_wind_m: FloatArray | None = None
         if isinstance(smoother, RouteSmoother) and self.wind:
@@ -169,6 +170,28 @@ class PathCost:
             else None
         )
         self._lat_ctrl_max = 0.0  # largest |lateral| of the last kernel call's control points
+
+    def _ends_in_tubes(self, all_samples: bool) -> bool:
+        """True when no pigeon can keep out of the tubes: every path's first and last samples
+        are its start and goal, and one of them that the tube test reads (every sample, or in
+        the route frame with its slack field a vertical column's only) is nearer a tube than
+        the tube radius by that test (``_tube_violation``: the KD-tree distance less half the
+        step, against a need of at least the radius), so each pigeon has a separation deficit."""
+        if not self.tube_a.size:
+            return False
+        sm = self.smoother
+        ends = [
+            e
+            for e, read in (
+                (self.encoding.start_m, all_samples or sm.n_vertical_start > 0),
+                (self.encoding.goal_m, all_samples or sm.n_vertical_goal > 0),
+            )
+            if read
+        ]
+        if not ends:
+            return False
+        d, _ = self.tube_tree.query(np.asarray(ends, dtype=float), k=1)
+        return bool((d - self.tube_step / 2.0 < self.tube_radius_m - 1e-6).any())
 
     def __call__(self, x: FloatArray) -> FloatArray:
         """Costs (P,); pigeons identical to one of the last ``memo_calls`` calls' fresh ones are

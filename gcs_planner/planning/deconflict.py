@@ -298,6 +298,8 @@ def replan_apart(
             routes=routes,
         )
         team.evaluations += res.evaluations
+        if res.stats.get("ends_blocked"):
+            return None  # its start or goal lies in a tube: no attempt can clear it
         if not (is_acceptable(res, config) and res.feasible):
             continue
         if how == "between" and any(plan_view_distance_m(res.waypoints_m, t) < 1.0 for t in tubes):

@@ -245,6 +245,21 @@ def optimise(
     else:
         opt = optimisers.make(name, landmark_halving=halving, **common)
     problem = Problem(cost.encoding.dim, cost, seeds(cost, config), name=label or "")
+    if cost.ends_blocked:
+        # no pigeon can be feasible (its start or goal is inside another path's tube): the
+        # initial swarm is evaluated for a best (infeasible) answer, and the search is skipped
+        x0 = np.clip(problem.initial(rng, s.pigeons, problem.dim), 0.0, 1.0)
+        f0 = problem.evaluate(x0)
+        k = int(np.argmin(f0))
+        return finish(
+            cost,
+            config,
+            x0[k],
+            np.array([f0[k]]),
+            np.array([float(problem.evaluations)]),
+            problem.evaluations,
+            {"ends_blocked": 1.0, "encoding_clips": float(cost.clip_count)},
+        )
 
     def cb(info: IterationInfo) -> None:
         if progress:

@@ -220,6 +220,8 @@ def plan_once(
         spent += res.evaluations
         if (is_acceptable(res, config) and res.feasible) or k == len(routes) - 1:
             break
+        if res.stats.get("ends_blocked"):
+            break  # the next route has the same start and goal in the same tubes
     return replace(
         res,
         evaluations=spent,

@@ -302,3 +302,43 @@ def test_buffered_approach_is_exact_and_agrees_with_the_independent_validator() 
         assert separation.buffered_approach(wa, ta, wb, tb, 1e5) == pytest.approx(
             separation.path_distance(wa, wb), abs=1e-9
         )
+
+
+@pytest.mark.parametrize("frame", ["line", "route"])
+def test_a_goal_inside_another_paths_tube_is_refused_without_a_search(frame: str) -> None:
+    """A tube through the goal makes every pigeon infeasible (the goal is a sample of every
+    path): ``PathCost.ends_blocked`` says so, and the replan spends only its initial swarm."""
+    from gcs_planner.planning.geometry import WorldGeometry
+    from gcs_planner.planning.single import build_cost, optimise
+
+    s = PlannerSettings(pigeons=8, iterations_geomagnetic=6, iterations_landmark=3, waypoints=4)
+    cfg = replace(PlannerConfig(settings=s), frame=frame)
+    world = World((), np.array([-100.0, -100, 0]), np.array([700.0, 400, 150]))
+    geo = WorldGeometry.build(world, building_required_m=5.0, no_fly_margin_m=5.0)
+    v = Vehicle("v", 1, np.zeros(3), np.array([500.0, 0, 40]), 4.0, 12.0, 3000.0, 10.0)
+    route = np.array([[0.0, 0, 60], [500.0, 0, 60]]) if frame == "route" else None
+    through = [np.array([[500.0, -200, 45], [500.0, 200, 45]])]  # 5 m above the goal
+    away = [np.array([[250.0, 300, 45], [260.0, 380, 45]])]
+    kind = None if frame == "line" else "route"
+    blocked = build_cost(
+        v,
+        v.start_m,
+        v.goal_m,
+        geo,
+        cfg,
+        tubes=through,
+        tube_radius_m=11.0,
+        frame=kind,
+        route_m=route,
+    )
+    assert blocked.ends_blocked
+    x = np.random.default_rng(0).random((40, blocked.encoding.dim))
+    ev = blocked.evaluate(x)
+    assert not ev.feasible.any() and (ev.parts["separation"] > 0).all()
+    res = optimise(blocked, cfg, np.random.default_rng(1))
+    assert res.stats["ends_blocked"] == 1.0 and not res.feasible
+    assert res.evaluations == s.pigeons
+    clear = build_cost(
+        v, v.start_m, v.goal_m, geo, cfg, tubes=away, tube_radius_m=11.0, frame=kind, route_m=route
+    )
+    assert not clear.ends_blocked
