@@ -68,10 +68,12 @@ class PlannerConfig:
     # and landmark iterations and polish evaluations (each the smaller of this and the
     # mission's; None: the mission's). Those replans start from a corridor route that already
     # clears the new zone or the other paths, where the optimiser refines a seed rather than
-    # searches (bench/speed.py: the same lengths within ~0.1 % at 1/8 of the evaluations), and
-    # a replan is waited for in flight (issue 13: < 0.2 s).
+    # searches, and a replan is waited for in flight (issue 13: < 0.2 s). bench/RESULTS.md:
+    # on small.yaml's pop-up (10 seeds) 20 pigeons with 60 + 10 iterations give the full
+    # budget's team length (1.0085 against 1.0084 of the upper bounds); with 30 + 10 the
+    # less converged first replan set off separation rounds in 4 of 10 seeds (up to 1.049).
     replan_pigeons: int | None = 20
-    replan_iterations_geomagnetic: int | None = 30
+    replan_iterations_geomagnetic: int | None = 60
     replan_iterations_landmark: int | None = 10
     replan_polish_evaluations: int | None = 100
     separation_replan_budget: bool = True

@@ -17,7 +17,7 @@
    radius ahead of where it is (``ReplanResult.replanned`` lists every new path).
 
 Every optimisation of a replan (the affected vehicles and the separation rounds after them)
-runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 30 + 10
+runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 60 + 10
 iterations, 100 polish evaluations by default; a documented setting, recorded in
 ``Plan.settings``): the vehicles are in the air, and the corridor seeds already clear the zone.
 

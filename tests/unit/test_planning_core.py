@@ -255,7 +255,7 @@ def test_the_replan_budget_is_the_smaller_of_its_limits_and_the_missions() -> No
     big = PlannerConfig(settings=PlannerSettings(pigeons=50, iterations_geomagnetic=100))
     r = big.for_replans()
     s = r.settings
-    assert (s.pigeons, s.iterations_geomagnetic, s.iterations_landmark) == (20, 30, 10)
+    assert (s.pigeons, s.iterations_geomagnetic, s.iterations_landmark) == (20, 60, 10)
     assert r.polish_evaluations == 100 and r.for_replans() == r
     assert big.settings.pigeons == 50  # the plan's own config is left as it was
     tiny = PlannerConfig(settings=PlannerSettings(pigeons=6, iterations_landmark=4))
