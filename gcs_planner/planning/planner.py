@@ -34,10 +34,10 @@ from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.planning.vehicle_path import (
+    CORRIDOR_MOVES,
     CORRIDOR_PAD_CELLS,
     check_endpoints,
     corridor_grid_key,
-    corridor_levels,
     corridor_route,
     describe_failure,
     geometry_for,
@@ -104,11 +104,12 @@ def plan(
     streams = rng.spawn(len(vehicles))
     serial = map_fn is None
     if not serial and cfg.frame in ("auto", "route"):
-        # the corridor grids depend on the world only: build them once here, so every worker
-        # receives them with the geometry instead of building its own
-        _, cell = corridor_grid_key(geo, cfg)
-        for level in corridor_levels(geo, cfg):
-            corridor.cached_grid(geo, level, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell)
+        # the corridor grids and their graphs depend on the world only: build them once here,
+        # so every worker receives them with the geometry instead of building its own
+        hi, cell = corridor_grid_key(geo, cfg)
+        corridor.cached_graph(
+            geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell, CORRIDOR_MOVES
+        )
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

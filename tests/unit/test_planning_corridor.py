@@ -152,51 +152,18 @@ def test_knight_moves_do_not_jump_over_a_blocked_cell() -> None:
     assert [1, 1] in cells.tolist() and [3, 1] in cells.tolist()
 
 
-def _dijkstra_length(free: np.ndarray, s: tuple[int, int], g: tuple[int, int], moves: int) -> float:
-    """The reference: scipy's Dijkstra on the graph of the free cells (the same move rules)."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import dijkstra
-
-    nx, ny = free.shape
-    rows, cols, wts = [], [], []
-    for (di, dj), via in corridor._MOVES[: moves // 2]:
-        for i in range(nx):
-            for j in range(ny):
-                k, m = i + di, j + dj
-                if not (0 <= k < nx and 0 <= m < ny and free[i, j] and free[k, m]):
-                    continue
-                if all(free[i + vi, j + vj] for vi, vj in via):
-                    rows.append(i * ny + j)
-                    cols.append(k * ny + m)
-                    wts.append(float(np.hypot(di, dj)))
-    csr = coo_matrix((wts, (rows, cols)), shape=(nx * ny, nx * ny)).tocsr()
-    d = dijkstra(csr, directed=False, indices=s[0] * ny + s[1])
-    return float(d[g[0] * ny + g[1]])
-
-
-@pytest.mark.parametrize("moves", [8, 16])
-@pytest.mark.parametrize("seed", range(6))
-def test_a_star_route_is_as_short_as_dijkstras(moves: int, seed: int) -> None:
-    """``astar.grid_path`` (via ``grid_route``) finds a route exactly as short as Dijkstra over
-    the whole grid's graph, through free cells by legal moves only, or none when there is none."""
-    rng = np.random.default_rng(seed)
-    free = rng.random((26, 19)) < (0.62 if seed % 3 else 0.45)
-    s, g = (1, 2), (24, 15)
-    free[s] = free[g] = True
-    grid = corridor.FreeGrid(0.0, 0.0, 1.0, 50.0, free)
-    xy = corridor.grid_route(grid, np.array([1.5, 2.5]), np.array([24.5, 15.5]), moves)
-    want = _dijkstra_length(free, s, g, moves)
-    if not np.isfinite(want):
-        assert xy is None
-        return
-    assert xy is not None
-    cells = np.floor(xy).astype(int)
-    assert all(free[i, j] for i, j in cells)
-    steps = {d for d, _ in corridor._MOVES[: moves // 2]}
-    steps |= {(-a, -b) for a, b in steps}
-    assert all(tuple(d) in steps for d in np.diff(cells, axis=0).tolist())
-    length = np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()
-    assert length == pytest.approx(want, rel=1e-12)
+def test_masked_graph_is_the_graph_of_the_closed_grid() -> None:
+    """A separation replan's grid (cells near other paths closed) reuses the open grid's graph:
+    the same nodes in the same order, the same weighted edges as building it anew."""
+    rng = np.random.default_rng(5)
+    free = rng.random((30, 24)) < 0.8
+    closed = free & (rng.random(free.shape) < 0.7)
+    base = corridor.route_graph(free, 4.0)
+    got = corridor.masked_graph(base, closed)
+    want = corridor.route_graph(closed, 4.0)
+    assert np.array_equal(got.ids, want.ids)
+    assert np.array_equal(got.fi, want.fi) and np.array_equal(got.fj, want.fj)
+    assert (got.csr != want.csr).nnz == 0 and got.csr.nnz == want.csr.nnz
 
 
 def test_route_with_tubes_is_remembered_and_equal_to_a_fresh_search(wall) -> None:
