@@ -146,6 +146,7 @@ class _Bars:
 
     def __init__(self, iterations: int, enabled: bool) -> None:
         self.iterations = iterations
+        self.replan_iterations = iterations  # a separation round's (the replan budget's)
         self.enabled = enabled
         self.bars: dict[str, TaskProgress] = {}
 
@@ -157,6 +158,7 @@ class _Bars:
         if bar is None:
             bar = self.bars[name] = TaskProgress(name, self.iterations, unit="it")
         elif ev.stage == "geomagnetic" and ev.iteration == 1 and bar.n > 0:
+            bar.total = self.replan_iterations
             bar.restart()  # this vehicle is planned again (a separation round)
         if ev.stage in ("geomagnetic", "landmark", "polish"):
             bar.advance(1, f"{ev.stage} {ev.iteration}/{ev.iterations} best {ev.best_cost:.4g}")
@@ -205,6 +207,9 @@ def run(args: argparse.Namespace) -> int:
         ecm_pio_mutation=args.mutation,
         separation_batch=args.separation_batch,
     )
+    if config.separation_replan_budget:
+        r = config.for_replans().settings
+        bars.replan_iterations = r.iterations_geomagnetic + r.iterations_landmark + 1
     rng = np.random.default_rng(s.seed)
     try:
         if args.ray:

@@ -84,5 +84,10 @@ def test_plan_to_a_pipe_writes_no_escape_codes(
     assert main(["plan", "small", "--out", str(tmp_path), "--workers", "1", "--no-plot"]) == 0
     err = capsys.readouterr().err
     assert "\x1b" not in err and "\r" not in err
+    # each bar ends at its own total: 1 + 60 + 30 iterations, or a separation round's replan
+    # budget (PlannerConfig.for_replans: 1 + 60 + 10) for a vehicle replanned last in one
     for name in ("uav1", "uav2", "uav3"):
-        assert any(line.startswith(f"{name}: done 91/91 in ") for line in err.splitlines()), err
+        assert any(
+            line.startswith((f"{name}: done 91/91 in ", f"{name}: done 71/71 in "))
+            for line in err.splitlines()
+        ), err
