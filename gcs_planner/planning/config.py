@@ -75,7 +75,9 @@ class PlannerConfig:
     replan_pigeons: int | None = 20
     replan_iterations_geomagnetic: int | None = 60
     replan_iterations_landmark: int | None = 10
-    replan_polish_evaluations: int | None = 100
+    # None: the plan's own polish (300 by default); the daemon's tiny test missions, whose
+    # pigeons and iterations are below the caps, then replan exactly as without the budget
+    replan_polish_evaluations: int | None = None
     separation_replan_budget: bool = True
 
     def __post_init__(self) -> None:

@@ -18,7 +18,7 @@
 
 Every optimisation of a replan (the affected vehicles and the separation rounds after them)
 runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 60 + 10
-iterations, 100 polish evaluations by default; a documented setting, recorded in
+iterations by default, the plan's own polish; a documented setting, recorded in
 ``Plan.settings``): the vehicles are in the air, and the corridor seeds already clear the zone.
 
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.

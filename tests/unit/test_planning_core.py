@@ -256,7 +256,8 @@ def test_the_replan_budget_is_the_smaller_of_its_limits_and_the_missions() -> No
     r = big.for_replans()
     s = r.settings
     assert (s.pigeons, s.iterations_geomagnetic, s.iterations_landmark) == (20, 60, 10)
-    assert r.polish_evaluations == 100 and r.for_replans() == r
+    assert r.polish_evaluations == big.polish_evaluations and r.for_replans() == r
+    assert replace(big, replan_polish_evaluations=100).for_replans().polish_evaluations == 100
     assert big.settings.pigeons == 50  # the plan's own config is left as it was
     tiny = PlannerConfig(settings=PlannerSettings(pigeons=6, iterations_landmark=4))
     assert tiny.for_replans().settings.pigeons == 6  # never more than the mission's

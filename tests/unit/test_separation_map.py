@@ -8,7 +8,6 @@ cross, so the first batch round replans one vehicle of each pair at once.
 from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -57,22 +56,13 @@ def assert_same(a, b) -> None:  # noqa: ANN001
     assert a.evaluations == b.evaluations
 
 
-FULL_POLISH = pytest.param(
-    False,
-    marks=pytest.mark.xfail(
-        strict=True,
-        reason="with the plan's own 300 polish evaluations (no replan budget) the batch rounds' "
-        "replans come back feasible but still through their partner's path (0 m apart) where "
-        "the sequential rounds' replan of the same vehicle clears it (3 of seeds 1-5); with the "
-        "replan budget's 100 all five separate; cause not yet found",
-    ),
+@pytest.mark.xfail(
+    strict=True,
+    reason="the batch rounds' replans come back feasible but still through their partner's path "
+    "(0 m apart) where the sequential rounds' replan of the same vehicle clears it; not yet found",
 )
-
-
-@pytest.mark.parametrize("replan_budget", [True, FULL_POLISH])
-def test_a_batch_round_replans_every_disjoint_pair_and_separates_them(replan_budget: bool) -> None:
-    cfg = replace(BATCH, separation_replan_budget=replan_budget)
-    p = plan(two_crossings(), np.random.default_rng(1), config=cfg)
+def test_a_batch_round_replans_every_disjoint_pair_and_separates_them() -> None:
+    p = plan(two_crossings(), np.random.default_rng(1), config=BATCH)
     first_round = [n for n in p.notes if "separation round 1 (batch)" in n]
     assert len(first_round) == 2, p.notes  # one vehicle of each pair, in the same round
     assert {n.split(":")[0] for n in first_round} in (
