@@ -211,11 +211,17 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self._stop.set()
 
     async def close(self) -> None:
+        # cancelled until done: a cancellation can be lost (Python 3.11's asyncio.wait_for drops
+        # one that arrives as its inner future completes), and a task that lost one would keep
+        # the daemon from stopping for ever; it is sent again every half second
+        pending = {t for t in self._tasks if not t.done()}
+        while pending:
+            for t in pending:
+                t.cancel()
+            _, pending = await asyncio.wait(pending, timeout=0.5)
         for t in self._tasks:
-            t.cancel()
-        for t in self._tasks:
-            with contextlib.suppress(asyncio.CancelledError, Exception):
-                await t
+            if not t.cancelled() and t.exception() is not None:
+                log.debug("task %s ended with %r", t.get_name(), t.exception())
         if self.api is not None:
             await self.api.stop()
         await self.registry.close()

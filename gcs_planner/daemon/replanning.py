@@ -58,6 +58,9 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
 TRIM_MOVING_MPS = 1.0  # the arrival trim adjusts a vehicle flying at least this fast
+# a connecting leg may come this much closer to a building than the safety distance (its start
+# is on a path planned at exactly that distance; the flown check allows 1 m of tracking)
+CONNECT_TOLERANCE_M = 0.25
 REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
@@ -746,13 +749,16 @@ class ReplanMixin(DaemonState):
             self.stop_limits_read[vc.sysid] = (out[0], out[1])
 
     def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:
-        """A connecting leg as the planner checks a leg: clear of buildings and zones (no
-        tolerance, ``extra_m`` more), and ``separation_m`` (+ ``extra_m``) from the others."""
+        """A connecting leg as the planner checks a leg: clear of buildings and zones (within
+        CONNECT_TOLERANCE_M, ``extra_m`` more), and ``separation_m`` (+ ``extra_m``) from the
+        others. (A vehicle holds on its path, which passes buildings at the safety distance: a
+        leg from there onto the next vertex may undercut it by centimetres.)"""
         sep = self.mission.planner.separation_m
 
         def ok(a: np.ndarray, b: np.ndarray, extra_m: float) -> bool:
             a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
-            if not bool(self._geometry().legs_clear(a[None], b[None], -extra_m)[0]):
+            tol_m = CONNECT_TOLERANCE_M - extra_m
+            if not bool(self._geometry().legs_clear(a[None], b[None], tol_m)[0]):
                 return False
             return separated(a, b, speed_mps, other_paths(self.vehicles, vc.sysid), sep + extra_m)
 

@@ -10,6 +10,7 @@ flies faster than ``REFERENCE_SPEEDUP``, so that its flight is sampled as densel
 from __future__ import annotations
 
 import asyncio
+import io
 import re
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
@@ -31,6 +32,9 @@ def streams_for(speedup: float) -> dict[int, float]:
     simulated second stay those of a 15x flight (the simulator's rates are wall-clock rates)."""
     k = max(1.0, speedup / REFERENCE_SPEEDUP)
     return {msg_id: hz * k for msg_id, hz in DEFAULT_STREAMS_HZ.items()}
+
+
+STOP_WITHIN_S = 10.0  # SIGTERM's budget is 2 s (README); in-process under a loaded test run
 
 
 def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:
@@ -93,5 +97,16 @@ async def daemon_with_sim(
     finally:
         if not serving.done():
             orch.stop()
+            # a daemon that does not stop soon after being told is a defect: say where it is
+            done, _ = await asyncio.wait({serving}, timeout=STOP_WITHIN_S)
+            if not done:
+                stacks = io.StringIO()
+                for t in asyncio.all_tasks():
+                    if t is not asyncio.current_task():
+                        t.print_stack(limit=4, file=stacks)
+                await simulation.stop()
+                raise AssertionError(
+                    f"the daemon did not stop within {STOP_WITHIN_S:g} s:\n{stacks.getvalue()}"
+                )
             await serving
         await simulation.stop()
