@@ -227,9 +227,12 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 # through the control API: the orchestrator's operator hold, shown on the page
                 assert orch.operator_held == {2}
                 await _wait(page, "window.__live.tick.vehicles[1].op_held", 5)
+                # confirmed by its heartbeat: the hold event has no failure (the toast saying so
+                # is transient, and a later one may replace it before it is read)
                 await _wait(
                     page,
-                    "document.getElementById('toast').textContent.includes('uav2 confirmed')",
+                    "window.__live.events.some(e => e.kind === 'hold' && e.affected[0] === 2 "
+                    "&& (e.failed || []).length === 0)",
                     10,
                 )
                 from playwright.async_api import TimeoutError as PageTimeout

@@ -151,6 +151,8 @@ def test_a_point_not_within_a_zone_box_is_farther_than_the_distance(seed, dist, 
     ]
     ps = PrismSet.from_no_fly_zones(zones, inflate_m=inflate)
     pts = np.column_stack([rng.uniform(-120, 120, (600, 2)), rng.uniform(0, 80, 600)])
+    # and each zone's centre at 30 m (inside it): both kinds of point are always there
+    pts = np.vstack([pts, [[*z.center_m, 30.0] for z in zones]])
     far = ~ps.may_be_within(pts, dist)
     assert far.any() and (~far).any()
     assert (ps.signed_distance(pts[far], dist + 1.0) > dist).all()
