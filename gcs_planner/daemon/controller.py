@@ -23,11 +23,9 @@ from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.events import Record
-from gcs_planner.daemon.resume import gated_apply
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, VehicleControl
 from gcs_planner.errors import GcsPlannerError
-from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -337,15 +335,7 @@ class ControllerMixin(DaemonState):
         # connecting leg checked against buildings, zones and the others' paths; never across one
         fm = vc.mission
         assert fm is not None  # checked above
-        out = await gated_apply(
-            vc,
-            fm,
-            self._stop_limits(vc),
-            self._leg_check(vc, fm.speed_mps),
-            policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
-            upload=False,
-        )
+        out = await self._through_gate(vc, fm, upload=False)
         if out.deferred:
             return Outcome.DEFERRED, out.deferred
         if not out.ok:

@@ -183,15 +183,7 @@ class ReplanMixin(DaemonState):
             if vc.sysid in self.operator_held:
                 continue  # held by the operator: only the operator's resume lets it go
             # through its gate: from where it holds now, on a checked leg
-            res = await gated_apply(
-                vc,
-                fm,
-                self._stop_limits(vc),
-                self._leg_check(vc, fm.speed_mps),
-                policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda s=vc.sysid: not self._team_held and s not in self.operator_held,
-                upload=False,
-            )
+            res = await self._through_gate(vc, fm, upload=False)
             if res.deferred:
                 log.info("vehicle %s: keeps holding: %s", vc.vehicle.name, res.deferred)
                 continue
@@ -708,15 +700,7 @@ class ReplanMixin(DaemonState):
             if fm is None or vc.sysid in self.operator_held:
                 refused[s] = "no verified mission on board" if fm is None else "operator hold"
                 continue
-            out = await gated_apply(
-                vc,
-                fm,
-                self._stop_limits(vc),
-                self._leg_check(vc, fm.speed_mps),
-                policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda s=s: not self._team_held and s not in self.operator_held,
-                upload=False,
-            )
+            out = await self._through_gate(vc, fm, upload=False)
             if out.ok:
                 resumed.append(s)
             else:
@@ -747,6 +731,23 @@ class ReplanMixin(DaemonState):
         out = await vc.read_optional_params(vc.autopilot.stop_params)
         if out and all(v > 0 for v in out):
             self.stop_limits_read[vc.sysid] = (out[0], out[1])
+
+    async def _through_gate(
+        self, vc: VehicleControl, fm: FlownMission, *, upload: bool = True
+    ) -> Outcome:
+        """``fm`` onto the holding ``vc`` (uploaded first unless ``upload`` is False: it is on
+        board, verified) and back to AUTO only as its resume gate allows: from where it holds,
+        on a connecting leg checked against buildings, zones and the others' paths, and only
+        while neither the team nor the operator holds it."""
+        return await gated_apply(
+            vc,
+            fm,
+            self._stop_limits(vc),
+            self._leg_check(vc, fm.speed_mps),
+            policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
+            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+            upload=upload,
+        )
 
     def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:
         """A connecting leg as the planner checks a leg: clear of buildings and zones (within
