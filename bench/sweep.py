@@ -2,10 +2,12 @@
 
     python bench/sweep.py                 # both parts
     python bench/sweep.py --part sweep    # 200 cells: throughput, overhead per cell, identity
+    python bench/sweep.py --part sweep --budget paper   # the same cells at the paper's budget
     python bench/sweep.py --part fleet    # 50 vehicles, 5 km city: one process vs Ray local
     python bench/sweep.py --part rounds   # separation rounds as parallel tasks: 8 crossing pairs
 
-``sweep``: the sweep below (small.yaml, two vehicles, 50 seeds, ECM-PIO and PIO at a short budget)
+``sweep``: the sweep below (small.yaml, two vehicles, 50 seeds, ECM-PIO and PIO at a short budget, or the
+paper's with ``--budget paper``)
 through ``gcs-planner sweep`` three times, ``--workers 1``, ``--ray local`` and a plain process pool
 (``--ray off --workers NCPU``, to tell Ray's overhead from the machine's), into fresh directories;
 reports wall time, throughput, the mean cell time inside the worker, the overhead per cell
@@ -43,10 +45,14 @@ scenarios:
 seeds: {first: 1, count: 50}
 methods: [ecm-pio, pio]
 settings:
-  pigeons: [20]
-  iterations_geomagnetic: [30]
-  iterations_landmark: [15]
+  pigeons: [PIGEONS]
+  iterations_geomagnetic: [NC1]
+  iterations_landmark: [NC2]
 """
+
+# the planner budget of each cell: ``short`` (20 pigeons, 30 + 15 iterations: tens of ms a cell,
+# where Ray's fixed cost per task shows) or the paper's own (M = 50, Nc1 = 100, Nc2 = 50)
+BUDGETS = {"short": (20, 30, 15), "paper": (50, 100, 50)}
 
 
 def _load() -> str:
@@ -84,11 +90,17 @@ def _dir(label: str) -> str:
     return label.replace("--", "").replace(" ", "-")
 
 
-def part_sweep() -> None:
+def part_sweep(budget: str) -> None:
+    pigeons, nc1, nc2 = BUDGETS[budget]
     with tempfile.TemporaryDirectory(prefix="bench-sweep-") as d:
         root = Path(d)
         sweep = root / "bench-200.yaml"
-        sweep.write_text(SWEEP_YAML)
+        sweep.write_text(
+            SWEEP_YAML.replace("PIGEONS", str(pigeons))
+            .replace("NC1", str(nc1))
+            .replace("NC2", str(nc2))
+        )
+        print(f"budget {budget}: {pigeons} pigeons, {nc1} + {nc2} iterations", flush=True)
         print(f"before: {_load()}", flush=True)
         rows = []
         cpus = os.cpu_count() or 1
@@ -251,10 +263,16 @@ def main() -> None:
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
     ap.add_argument("--part", choices=["sweep", "fleet", "rounds", "all"], default="all")
+    ap.add_argument(
+        "--budget",
+        choices=sorted(BUDGETS),
+        default="short",
+        help="the sweep part's planner budget per cell (default: %(default)s)",
+    )
     args = ap.parse_args()
     print(f"commit {_commit()}, {os.cpu_count()} cores, Python {sys.version.split()[0]}")
     if args.part in ("sweep", "all"):
-        part_sweep()
+        part_sweep(args.budget)
     if args.part in ("fleet", "all"):
         part_fleet()
     if args.part in ("rounds", "all"):
