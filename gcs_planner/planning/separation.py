@@ -244,6 +244,8 @@ def _closest_params(
     t = np.where(e > tiny, (b * s + f) / np.where(e > tiny, e, 1.0), 0.0)
     s = np.where(t < 0, np.clip(-c / np.where(a > tiny, a, 1.0), 0, 1), s)
     s = np.where(t > 1, np.clip((b - c) / np.where(a > tiny, a, 1.0), 0, 1), s)
+    # q0->q1 a point (a vehicle holding, a repeated waypoint): the closest point of p0->p1 to it
+    s = np.where(e > tiny, s, np.clip(-c / np.where(a > tiny, a, 1.0), 0.0, 1.0))
     s = np.where(a > tiny, s, 0.0)
     t = np.clip(t, 0.0, 1.0)
     diff = (p0 + s[..., None] * d1) - (q0 + t[..., None] * d2)
