@@ -59,5 +59,7 @@ class Record(StrEnum):
     UPLOAD_FAILED = "upload_failed"  # a mission upload failed: it holds, the upload is retried
     FOREIGN_FENCE_BREACH = "foreign_fence_breach"  # a breach of a fence that is not one of our zones (reported, not replanned)
     STRANDED = "stranded"  # a vehicle cannot finish: it holds for an operator
+    YIELD = "yield"  # a vehicle holds: another one holds in the air on its path ahead
+    YIELD_END = "yield_end"  # ... and goes on: the way is clear again
     HOLD = "hold"  # the operator's hold (team or vehicle)
     RESUME = "resume"  # the operator's resume (team or vehicle)

@@ -51,6 +51,7 @@ from gcs_planner.daemon.registry import Registry, VehicleTrack
 from gcs_planner.daemon.replanning import ReplanMixin
 from gcs_planner.daemon.sync import SyncMixin
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
+from gcs_planner.daemon.yielding import YieldMixin
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError, LinkError
 from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
@@ -68,7 +69,7 @@ log = logging.getLogger(__name__)
 __all__ = ["DaemonConfig", "DaemonEvent", "Orchestrator"]
 
 
-class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
+class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerMixin):
     def __init__(self, mission: Mission, cfg: DaemonConfig) -> None:
         self.mission = mission
         self.cfg = cfg
@@ -124,6 +125,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         self.foreign_breaches = 0  # breaches of fences that are not our zones (reported only)
         self.lead_s = cfg.replan_lead_s
         self.stop_limits_read: dict[int, tuple[float, float]] = {}  # braking accel, top speed
+        self.yielding: dict[int, asyncio.Task[None]] = {}
         self._events: asyncio.Queue[DaemonEvent] = asyncio.Queue()
         self._stop = asyncio.Event()
         self._worker_idle = asyncio.Event()  # no event being handled (an operator's resume waits)
@@ -345,10 +347,22 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
         )
         await self._upload_fences()
         await self._keep_operator_holds()
+        connected = [vc for vc in self.vehicles.values() if vc.track.connected]
+        rates_set: set[int] = set()
+        if self.cfg.set_vertical_rates and not self.clock.launched:
+            # the plan is timed with the mission's climb and descent rates: make them the
+            # autopilot's (ArduCopter flies missions at its own WPNAV_SPEED_UP/DN otherwise)
+            done = await asyncio.gather(
+                *(
+                    vc.set_vertical_limits(vc.vehicle.climb_rate_mps, vc.vehicle.descent_rate_mps)
+                    for vc in connected
+                )
+            )
+            rates_set = {vc.sysid for vc, ok in zip(connected, done, strict=True) if ok}
         self._tasks += [  # in the background: an autopilot without them must not delay anything
             asyncio.create_task(vc.read_vertical_limits(), name=f"limits {vc.sysid}")
-            for vc in self.vehicles.values()
-            if vc.track.connected
+            for vc in connected
+            if vc.sysid not in rates_set
         ] + [
             asyncio.create_task(self._read_stop_limits(vc), name=f"stop limits {vc.sysid}")
             for vc in self.vehicles.values()
@@ -724,6 +738,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, ControllerMixin):
             await asyncio.sleep(0.05)
             self._supervise()
             self._queue_due_retries()
+            self._check_yields()
             if not self.clock.launched or self.phase != "flying":
                 continue
             now = self.mission_time_s()

@@ -211,14 +211,22 @@ async def gated_apply(
 
 
 def other_paths(vehicles: dict[int, VehicleControl], sysid: int) -> list[tuple[np.ndarray, float]]:
-    """Every other flying vehicle's remaining path from where it is (and its speed)."""
+    """Every other airborne vehicle's remaining path from where it is (and its speed). One that
+    is not flying its mission (it holds) is there twice: where it is, for as long as it holds
+    (a point: it may hold on someone's path for minutes, whatever the plan's timing said), and
+    its remaining path from there (it may be resumed at any moment)."""
     out = []
     for s, o in vehicles.items():
         fm, p = o.wanted or o.mission, o.track.position_m
-        if s == sysid or o.arrived or fm is None or p is None or not len(fm.waypoints_m):
+        if s == sysid or o.arrived or p is None:
+            continue
+        here = np.asarray(p, dtype=float)[None, :]
+        if not o.flying_mission and o.track.armed:
+            out.append((np.vstack([here, here]), 0.1))
+        if fm is None or not len(fm.waypoints_m):
             continue
         k = fm.next_waypoint_index(o.track.current_seq)
-        path = np.vstack([np.asarray(p, dtype=float)[None, :], fm.waypoints_m[k:]])
+        path = np.vstack([here, fm.waypoints_m[k:]])
         out.append((path, max(fm.speed_mps or o.vehicle.speed_min_mps, 0.1)))
     return out
 

@@ -58,6 +58,7 @@ class DaemonState:
     _busy: bool
     _worker_idle: asyncio.Event
     pending: list[dict[str, Any]]  # accepted operations not yet done (journalled)
+    yielding: dict[int, asyncio.Task[None]]  # vehicles holding for one held on their path
     tickets: dict[str, dict[str, Any]]
     _ticket_changed: asyncio.Event
     _next_event: int
