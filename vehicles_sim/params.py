@@ -71,6 +71,7 @@ class Params:
         self._specs = list(specs)
         self._index = {s.name: i for i, s in enumerate(self._specs)}
         self._values = {s.name: s.default for s in self._specs}
+        self.revision = 0  # grows with every stored value: readers cache what they derive
 
     def __contains__(self, name: str) -> bool:
         return name in self._values
@@ -87,6 +88,7 @@ class Params:
             return False
         spec = self._specs[self._index[name]]
         self._values[name] = float(round(value)) if spec.ptype != PARAM_REAL32 else float(value)
+        self.revision += 1
         return True
 
     def index(self, name: str) -> int:

@@ -123,6 +123,7 @@ class Simulation:
         self.vehicles: dict[int, SimVehicle] = {}
         self.ports: dict[int, int] = {}
         self.steps = 0
+        self._param_revs: tuple[int, ...] = ()
 
     # ------------------------------------------------------------------ clock
     @property
@@ -242,9 +243,28 @@ class Simulation:
                 await asyncio.sleep(0)
         self._refresh_kinematics()
 
+    def _vertical_rates(self, vs: list[SimVehicle]) -> None:
+        """The climb and descent rates each vehicle flies are its WPNAV_SPEED_UP/DN (cm/s), as in
+        ArduCopter: a ground station that sets them changes how fast it climbs and descends."""
+        revs = tuple(v.params.revision for v in vs)
+        if revs == self._param_revs:
+            return
+        self._param_revs = revs
+        climb = self.fleet.climb_rate_mps.copy()
+        descent = self.fleet.descent_rate_mps.copy()
+        for v in vs:
+            up = v.params.get("WPNAV_SPEED_UP", 0.0) / 100.0
+            down = v.params.get("WPNAV_SPEED_DN", 0.0) / 100.0
+            if up > 0.0:
+                climb[v.index] = up
+            if down > 0.0:
+                descent[v.index] = down
+        self.fleet = replace(self.fleet, climb_rate_mps=climb, descent_rate_mps=descent)
+
     def _step(self) -> None:
-        fleet, t = self.fleet, self._sim_t
         vs = list(self.vehicles.values())
+        self._vertical_rates(vs)
+        fleet, t = self.fleet, self._sim_t
         guidance = [v.ap.update(t, fleet.pos_m[v.index], fleet.vel_mps[v.index]) for v in vs]
         targets = np.array([g.target_m for g in guidance]).reshape(-1, 3)
         speeds = np.array([g.speed_mps for g in guidance])

@@ -45,6 +45,12 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--no-api", action="store_true", help="no control API")
     p.add_argument(
+        "--keep-vehicle-rates",
+        action="store_true",
+        help="do not set each vehicle's climb/descent limits in missions (ArduPilot "
+        "WPNAV_SPEED_UP/DN) to the mission's rates before launch; read and plan with its own",
+    )
+    p.add_argument(
         "--state-dir",
         type=Path,
         default=None,
@@ -197,6 +203,7 @@ def run(args: argparse.Namespace) -> int:
         signing_provision=args.signing_provision,
         forward=list(args.forward),
         hold_mode=args.hold_mode,
+        set_vertical_rates=not args.keep_vehicle_rates,
     )
     orch = Orchestrator(mission, cfg)
     report = asyncio.run(serve(orch))

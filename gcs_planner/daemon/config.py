@@ -54,6 +54,9 @@ class DaemonConfig:
     signing_provision: bool = False  # send SETUP_SIGNING to unsigned vehicles on TCP links
     forward: list[str] = field(default_factory=list)  # udpout:HOST:PORT watchers (forward.py)
     landed_near_goal_m: float = 15.0  # disarmed on the ground this close to its goal: arrived
+    # before a launch, set each vehicle's climb/descent limits in missions to the mission's rates
+    # (False: keep the autopilot's own, read and planned with: --keep-vehicle-rates)
+    set_vertical_rates: bool = True
 
 
 @dataclass

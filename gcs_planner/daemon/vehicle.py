@@ -483,6 +483,62 @@ class VehicleControl:
             out.append(float(value) * factor)
         return out
 
+    async def set_vertical_limits(self, climb_mps: float, descent_mps: float) -> bool:
+        """The mission's climb and descent rates as the autopilot's own limits in missions
+        (ArduPilot WPNAV_SPEED_UP/DN, PX4 its vertical speed limits), each confirmed by its echo
+        and read back, so the vehicle climbs and descends at the rates its plan was timed with
+        (ArduCopter's defaults, 2.5 / 1.5 m/s, are slower than most missions assume). False,
+        logged, when the autopilot refuses or does not answer: its rates are then read instead."""
+        (up_name, up_f), (dn_name, dn_f) = self.autopilot.vertical_speed_params
+        wanted = ((up_name, climb_mps / up_f), (dn_name, descent_mps / dn_f))
+        compid = self.track.compid
+        try:
+            before = await self.read_optional_params(self.autopilot.vertical_speed_params)
+            for name, value in wanted:
+                await self.retrying(
+                    functools.partial(
+                        ParamSet, name, value, target_system=self.sysid, target_component=compid
+                    ),
+                    PARAMS,
+                    f"setting {name}",
+                )
+                got = await self.retrying(
+                    functools.partial(
+                        ParamRead, name, target_system=self.sysid, target_component=compid
+                    ),
+                    PARAMS,
+                    f"reading {name}",
+                )
+                if abs(float(got) - value) > 1e-3 * max(1.0, abs(value)):
+                    raise MissionTransferError(
+                        f"{name} reads back {got:g}, not {value:g}", sysid=self.sysid
+                    )
+        except GcsPlannerError as exc:
+            log.warning(
+                "vehicle %s: could not set its climb/descent rates to the mission's "
+                "%.1f / %.1f m/s (%s); its own rates are read and planned with instead",
+                self.vehicle.name,
+                climb_mps,
+                descent_mps,
+                exc,
+            )
+            return False
+        self.vertical_limits_mps = (climb_mps, descent_mps)
+        was = "" if before is None else f" (were {before[0]:.1f} / {before[1]:.1f} m/s)"
+        log.info(
+            "vehicle %s: climb/descent rates in missions set to the mission's %.1f / %.1f m/s "
+            "(%s=%g, %s=%g)%s",
+            self.vehicle.name,
+            climb_mps,
+            descent_mps,
+            up_name,
+            wanted[0][1],
+            dn_name,
+            wanted[1][1],
+            was,
+        )
+        return True
+
     async def read_vertical_limits(self) -> None:
         """The autopilot's own climb and descent speeds in missions (ArduCopter 2.5 / 1.5 m/s by
         default): the arrival trim must not expect the vehicle's nominal rates on steep legs."""

@@ -306,3 +306,41 @@ def test_commands_params_targets_link_down_and_reboot() -> None:
 
 def test_upload_survives_an_impaired_link() -> None:
     asyncio.run(_test_upload_survives_an_impaired_link())
+
+
+async def _test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn() -> None:
+    # as in ArduCopter: a ground station's PARAM_SET of WPNAV_SPEED_UP / _DN (cm/s) is the rate
+    # the vehicle then climbs and descends at in AUTO (the daemon sets them to the mission's)
+    sim = Simulation(config(lockstep=True))
+    await sim.start()
+    gcs = await open_gcs(sim)
+    lat7, lon7 = int(LAT * 1e7), int(LON * 1e7)
+    climb = [(0, 16, 0, 0, 0.0), (3, 22, 0, 0, 40.0), (3, 16, lat7 + 100, lon7, 40.0)]
+    try:
+        for name, value in ((b"WPNAV_SPEED_UP", 150.0), (b"WPNAV_SPEED_DN", 120.0)):
+            gcs.send(mav.MAVLink_param_set_message(1, 1, name, value, 9))
+            p, _ = await gcs.expect("PARAM_VALUE", pred=lambda m, n=name: m.param_id == n.decode())
+            assert p.param_value == value
+        assert await gcs.upload(climb) == 0
+        assert await gcs.command(176, 1, 4) == 0  # GUIDED
+        assert await gcs.command(400, 1) == 0  # arm
+        assert await gcs.command(176, 1, 3) == 0  # AUTO: the takeoff to 40 m
+        rates = []
+        for _ in range(20):  # 10 s: 15 m of the 40 m climb
+            await sim.advance(0.5)
+            rates.append(float(sim.fleet.vel_mps[0, 2]))
+        assert max(rates) == pytest.approx(1.5, abs=0.02)  # not its 5 m/s spec rate
+        # ... and the new value takes effect in flight too
+        gcs.send(mav.MAVLink_param_set_message(1, 1, b"WPNAV_SPEED_UP", 300.0, 9))
+        await gcs.expect("PARAM_VALUE", pred=lambda m: m.param_id == "WPNAV_SPEED_UP")
+        await sim.advance(1.5)
+        assert float(sim.fleet.vel_mps[0, 2]) == pytest.approx(3.0, abs=0.02)
+        assert float(sim.fleet.descent_rate_mps[0]) == pytest.approx(1.2)
+        assert float(sim.fleet.climb_rate_mps[1]) == pytest.approx(5.0)  # the other: its own
+    finally:
+        gcs.transport.close()  # type: ignore[union-attr]
+        await sim.stop()
+
+
+def test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn() -> None:
+    asyncio.run(_test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn())

@@ -114,7 +114,7 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             out["fence"] = {  # the pop-up's fence is on board and enforced: read it back
                 s: [
                     await vc.run(ParamRead(name, target_system=s))
-                    for name in ("FENCE_ENABLE", "FENCE_TYPE")
+                    for name in ("FENCE_ENABLE", "FENCE_TYPE", "WPNAV_SPEED_UP", "WPNAV_SPEED_DN")
                 ]
                 for s, vc in orch.vehicles.items()
             }
@@ -179,7 +179,13 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
         watcher.close()
     first, third = out["first"], out["third"]
     # fences: polygons and circles only (no home circle), read back from the vehicle
-    assert all(v == [1.0, 4.0] for v in out["fence"].values()), out["fence"]
+    assert all(v[:2] == [1.0, 4.0] for v in out["fence"].values()), out["fence"]
+    # the mission's climb and descent rates are the autopilot's own (ArduCopter's defaults are
+    # 250 / 150 cm/s): the copters climb and descend at the rates their plans were timed with
+    rates = {
+        v.sysid: [v.climb_rate_mps * 100.0, v.descent_rate_mps * 100.0] for v in mission.vehicles
+    }
+    assert all(v[2:] == pytest.approx(rates[s]) for s, v in out["fence"].items()), out["fence"]
     events = first["events"] + out["second"]["events"] + third["events"]
     kinds = [e["kind"] for e in events]
     assert "fence_breach" not in kinds and "foreign_fence_breach" not in kinds, kinds
