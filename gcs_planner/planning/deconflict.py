@@ -187,7 +187,7 @@ def coordinate_team(
             if got is None:
                 raise InfeasibleMissionError(
                     f"cannot arrive together: path lengths {min(lengths):.0f}-{max(lengths):.0f} m "
-                    f"(ratio {max(lengths) / min(lengths):.2f}) exceed the speed ratio allowed by "
+                    f"(ratio {max(lengths) / max(min(lengths), 1e-9):.2f}) exceed the speed ratio allowed by "
                     f"the speed ranges, and no clear loiter of {extra:.0f} m fits along the path",
                     vehicle=v.name,
                 )

@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
-from gcs_planner.planning import limits
+from gcs_planner.planning import flight, limits
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.planner import (
@@ -82,6 +82,16 @@ def remaining_path(vp: VehiclePlan, state: VehicleState) -> FloatArray:
         return pos
     k = int(np.clip(state.next_waypoint_index, 0, len(vp.waypoints_m)))
     return np.concatenate([pos, np.asarray(vp.waypoints_m[k:], dtype=float)])
+
+
+AT_GOAL_M = 1.0  # a kept vehicle with less than this to fly to its arrival point is there
+
+
+def _to_arrival_m(path_m: FloatArray) -> float:
+    """The length of ``path_m`` up to its arrival waypoint (the top of a landing column)."""
+    w = np.asarray(path_m, dtype=float).reshape(-1, 3)
+    k = flight.arrival_index(w)
+    return float(np.linalg.norm(np.diff(w[: k + 1], axis=0), axis=1).sum()) if k > 0 else 0.0
 
 
 def _zone_set(zone: NoFlyZone, margin_m: float) -> PrismSet:
@@ -199,14 +209,18 @@ def replan(
         if st is None:  # no telemetry: assume it has not moved along its plan
             st = VehicleState(v.sysid, vp.waypoints_m[0], np.zeros(3), 1)
         base.append(vp)
-        active.append(not st.arrived)
+        rem = remaining_path(vp, st)
+        # a kept vehicle at its goal (its arrival not heard yet: it holds there, or descends its
+        # landing column) has no path left to time: coordinated like an arrived one
+        at_goal = v.sysid not in affected and _to_arrival_m(rem) < AT_GOAL_M
+        active.append(not (st.arrived or at_goal))
         pos = np.asarray(st.position_m, dtype=float)
         starts.append(pos)
         p0, note = start_ahead(st, vp, v, geo, cfg.flown_tolerance_m)
         if v.sysid not in affected:
             # kept; should separation need to move it, it starts ahead like the affected ones
-            waypoints.append(remaining_path(vp, st))
-            if not st.arrived:
+            waypoints.append(rem)
+            if active[i]:
                 starts[i] = p0
                 prefix[i] = pos[None] if np.linalg.norm(p0 - pos) > 1e-6 else None
             continue

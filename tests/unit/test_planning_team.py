@@ -286,6 +286,25 @@ def state_at(vp, t_s: float) -> VehicleState:
     return VehicleState(vp.sysid, w[k - 1] + f * (w[k] - w[k - 1]), d * vp.cruise_speed_mps, k)
 
 
+def test_emergency_replan_with_a_kept_vehicle_at_its_goal_not_yet_arrived(city_plan) -> None:
+    # its arrival not heard yet (holding on its goal, or past its last waypoint): nothing left
+    # to time, so it is coordinated like an arrived one; it made every team replan fail
+    # (a zero-length path: "float division by zero" in the daemon, then stranded)
+    m, p = city_plan
+    states = [state_at(v, 12.0) for v in p.vehicles]
+    last = p.vehicles[1]
+    k = flight.arrival_index(last.waypoints_m)
+    states[1] = VehicleState(last.sysid, last.waypoints_m[k].copy(), np.zeros(3), k + 1)
+    w = p.vehicles[0].waypoints_m
+    rem = np.concatenate([states[0].position_m[None], w[states[0].next_waypoint_index :]])
+    cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rem, axis=0), axis=1))]
+    centre = np.array([np.interp(0.6 * cum[-1], cum, rem[:, j]) for j in range(2)])
+    zone = NoFlyZone("fire", center_m=centre, radius_m=25.0, floor_m=0.0, ceiling_m=500.0)
+    r = replan(m, p, states, zone, np.random.default_rng(4))
+    assert 1 in r.affected and 2 not in r.affected
+    assert r.plan.vehicle(1).feasible
+
+
 def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
     m, p = city_plan
     vp = p.vehicles[0]
