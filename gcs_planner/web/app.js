@@ -673,6 +673,8 @@ function describe(ev) {
     case "arrival": return ["arrival", "good", who];
     case "replan_refused": return ["way back refused", "bad", `${who}: ${ev.reason || ""}; it holds`];
     case "resume_deferred": return ["resume deferred", "warn", `${who}: ${ev.reason || ""}`];
+    case "yield": return ["yields", "warn", `${who} holds: ${vname(ev.to)} holds in the air ${fmt(ev.distance_m, 1)} m from its path ahead`];
+    case "yield_end": return ev.resumed ? ["goes on", "good", `${who}: the way is clear`] : ["still holding", "bad", `${who}: ${ev.reason || ""}`];
     case "stranded": return ["STRANDED", "bad", `${who} holds for an operator after ${ev.rejoins} replans from where it holds: ${ev.reason || ""}`];
     case "hold": case "resume": return [ev.kind, (ev.failed || []).length ? "bad" : "warn", (ev.scope === "team" ? "team: " : "") + (who || "no vehicle") +
       ((ev.failed || []).length ? ` (FAILED ${ev.failed.map((s) => vname(s) + ((ev.reasons || {})[s] ? ": " + ev.reasons[s] : "")).join(", ")})` : "")];
