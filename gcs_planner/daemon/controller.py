@@ -24,7 +24,7 @@ from gcs_planner.daemon.api import HttpError
 from gcs_planner.daemon.config import DaemonEvent, EventKind, EventSource
 from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.state import DaemonState
-from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, VehicleControl
+from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
@@ -342,7 +342,7 @@ class ControllerMixin(DaemonState):
             self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=out.refused)
             self._request_rejoin(vc, out.refused)  # a new path from where it holds, then resumed
             return Outcome.FAILED, f"not resumed: {out.refused}; replanning it from where it holds"
-        end = time.monotonic() + MODE_CONFIRM_S
+        end = time.monotonic() + vc.mode_confirm_s()
         while not vc.flying_mission and time.monotonic() < end:
             await asyncio.sleep(0.05)
         if not vc.flying_mission:

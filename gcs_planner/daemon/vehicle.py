@@ -308,26 +308,49 @@ class VehicleControl:
             return self.autopilot.mode(self.hold_mode_name)
         return self.autopilot.role_mode(role)
 
+    def mode_confirm_s(self) -> float:
+        """How long a mode change may take to show in the heartbeat: MODE_CONFIRM_S, or three of
+        this link's typical (95th percentile) heartbeat gaps when they are longer (a lossy or
+        loaded link delays the one heartbeat a second that confirms it)."""
+        return max(MODE_CONFIRM_S, 3.0 * self.track.link.typical_gap_s())
+
     async def set_mode(self, role: FlightRole, confirm: bool = True) -> None:
         req = self.mode_for(role)
         self.commanded_mode = req.custom_mode
-        await self.command(
-            lambda: cmd.set_mode(
-                req.params, target_system=self.sysid, target_component=self.track.compid
+
+        async def send() -> None:
+            await self.command(
+                lambda: cmd.set_mode(
+                    req.params, target_system=self.sysid, target_component=self.track.compid
+                )
             )
-        )
+
+        await send()
         if not confirm:
             return
-        # the heartbeat is the confirmation; fence logic must not mistake our own change for a breach
-        end = time.monotonic() + MODE_CONFIRM_S
-        while self.track.custom_mode != req.custom_mode and time.monotonic() < end:
-            await asyncio.sleep(0.05)
-        if self.track.custom_mode != req.custom_mode:  # ACKed (or not) but never flown
-            raise CommandError(
-                f"vehicle {self.vehicle.name}: mode {req.name} not confirmed by its heartbeat "
-                f"within {MODE_CONFIRM_S:.0f} s (it shows "
-                f"{self.autopilot.mode_name(self.track.custom_mode)})"
-            )
+        # the heartbeat is the confirmation; fence logic must not mistake our own change for a
+        # breach. Not seen in time: asked once more (an ACK can come while the change is lost
+        # to a reboot of its mode logic, or the heartbeats that show it were lost), then refused.
+        window_s = self.mode_confirm_s()
+        for attempt in range(2):
+            end = time.monotonic() + window_s
+            while self.track.custom_mode != req.custom_mode and time.monotonic() < end:
+                await asyncio.sleep(0.05)
+            if self.track.custom_mode == req.custom_mode:
+                return
+            if attempt == 0:
+                log.info(
+                    "vehicle %s: mode %s not shown by its heartbeat within %.1f s; asking again",
+                    self.vehicle.name,
+                    req.name,
+                    window_s,
+                )
+                await send()
+        raise CommandError(  # ACKed (or not) but never flown
+            f"vehicle {self.vehicle.name}: mode {req.name} not confirmed by its heartbeat "
+            f"within 2 x {window_s:.1f} s (it shows "
+            f"{self.autopilot.mode_name(self.track.custom_mode)})"
+        )
 
     async def arm(self, deadline_s: float) -> None:
         """Arm under the one retry policy with a time budget (``deadline_s``, monotonic):

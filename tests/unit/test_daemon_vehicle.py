@@ -11,9 +11,10 @@ import asyncio
 import numpy as np
 import pytest
 
+from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.link import Link, mavlink2, new_codec
 from gcs_planner.daemon.registry import Registry
-from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
+from gcs_planner.daemon.vehicle import MODE_CONFIRM_S, FlownMission, VehicleControl
 from gcs_planner.errors import CommandError, MissionTransferError
 from gcs_planner.mavlink.items import MissionItem, mission_items_from_waypoints, waypoint_seqs
 from gcs_planner.mavlink.link_quality import LinkQuality
@@ -236,3 +237,36 @@ def test_a_mode_change_the_heartbeat_never_shows_is_an_error_and_not_held() -> N
         assert not vc.held  # so the supervisor orders the hold again
 
     asyncio.run(main())
+
+
+@pytest.mark.timeout(20)
+def test_a_mode_change_not_shown_in_time_is_asked_for_again_and_then_confirmed() -> None:
+    # under load (or a lossy link) the heartbeat that shows the new mode comes late, or the
+    # change itself was lost: the mode is asked for once more before it is called refused
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        hub.ack_commands = True
+        want = vc.mode_for(FlightRole.HOLD).custom_mode
+        asks = []
+
+        def send(msg, sysid: int) -> bool:  # noqa: ANN001
+            if msg.get_type() == "COMMAND_LONG":
+                asks.append(asyncio.get_running_loop().time())
+                if len(asks) == 2:  # the second request is flown (the first one was lost)
+                    vc.track.custom_mode = want
+            return MemoryHub.send(hub, msg, sysid)
+
+        hub.send = send  # type: ignore[method-assign]
+        await vc.hold()
+        assert vc.held and len(asks) == 2
+        assert asks[1] - asks[0] >= vc.mode_confirm_s() - 0.1
+
+    asyncio.run(main())
+
+
+def test_the_mode_confirmation_window_grows_with_the_links_heartbeat_gaps() -> None:
+    store, hub, reg, vc = _setup()
+    assert vc.mode_confirm_s() == MODE_CONFIRM_S
+    for k in range(40):  # a heartbeat every 2.5 s
+        vc.track.link.heartbeat(2.5 * k)
+    assert vc.mode_confirm_s() == pytest.approx(7.5)
