@@ -215,51 +215,92 @@ def waypoint_times_s(
     ``stop_speed_mps`` decides the stop corners (default ``speed_mps``; the planner passes the
     vehicle's maximum so the stops do not change with the assigned speed); ``from_rest=False``
     for a vehicle already cruising at the first point (the daemon's remaining path)."""
-    w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
-    k = len(w)
-    if k < 2:
-        return np.zeros(k)
-    seg, length, horiz = _legs(w)
-    dz = seg[:, 2]
-    vertical = horiz < VERTICAL_H_M
-    rate = np.where(dz > 0, climb_rate_mps, descent_rate_mps)
-    vert_s = np.abs(dz) / np.maximum(rate, 1e-9)
-    v = max(float(speed_mps), 1e-9)
-    leg_s = np.where(vertical, vert_s, np.maximum(length / v, vert_s))
     sv = float(stop_speed_mps if stop_speed_mps is not None else speed_mps)
-    st = stops(w, sv, accel_mps2)
-    hold = holds(w, sv, accel_mps2)
-    # the acceleration loss of each stretch between stops, split over its first and last legs
-    extra = np.zeros(k - 1)
-    bounds = np.flatnonzero(st)
-    for a, b in zip(bounds[:-1], bounds[1:], strict=True):
-        legs = np.arange(a, b)
-        if vertical[legs].all():
-            r = float(rate[legs[0]])
-            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2, None) - float(
-                vert_s[legs].sum()
-            )
-            up = down = max(loss, 0.0)
-        else:
-            # the speed ramps at the speed each end leg is flown at: a climb- or descent-limited
-            # leg is flown slower than the cruise speed, and its S-curve ramps are shorter
-            lsum = float(length[legs].sum())
+    timing = _Timing(
+        waypoints_m, sv, climb_rate_mps, descent_rate_mps, from_rest, accel_mps2, start_hold_s
+    )
+    return timing.times_s(speed_mps)
 
-            def ramps_s(leg: int, lsum: float = lsum) -> float:
-                u = float(length[leg] / max(leg_s[leg], 1e-9))
-                return max(_stretch_s(lsum, u, accel_mps2) - lsum / u, 0.0)
 
-            up = 0.0 if a == 0 and not from_rest else ramps_s(int(legs[0]))  # cruising already
-            down = ramps_s(int(legs[-1]))
-        extra[legs[0]] += 0.5 * up
-        extra[legs[-1]] += 0.5 * down
-        if hold[a]:
-            extra[legs[0]] += STOP_HOLD_S + (
-                STOP_SETTLE_S if a > 0 and not vertical[a - 1] else 0.0
-            )
-    if start_hold_s > 0.0:
-        extra[start_hold_index(w)] += float(start_hold_s)
-    return np.concatenate([[0.0], np.cumsum(leg_s + extra)])
+class _Timing:
+    """The speed-independent part of ``waypoint_times_s`` for one path (its legs, stops, holds
+    and stretches between stops), so that a search over the cruise speed does it once."""
+
+    def __init__(
+        self,
+        waypoints_m: FloatArray,
+        stop_speed_mps: float,
+        climb_rate_mps: float,
+        descent_rate_mps: float,
+        from_rest: bool,
+        accel_mps2: float,
+        start_hold_s: float,
+    ) -> None:
+        w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
+        self.k = k = len(w)
+        self.accel_mps2 = accel_mps2
+        self.start_hold: tuple[int, float] | None = None
+        if k < 2:
+            return
+        seg, self.length, horiz = _legs(w)
+        dz = seg[:, 2]
+        self.vertical = horiz < VERTICAL_H_M
+        self.rate = np.where(dz > 0, climb_rate_mps, descent_rate_mps)
+        self.vert_s = np.abs(dz) / np.maximum(self.rate, 1e-9)
+        st = stops(w, stop_speed_mps, accel_mps2)
+        hold = holds(w, stop_speed_mps, accel_mps2)
+        # per stretch between stops: (its legs, first and last leg, vertical loss or None,
+        # whether its start ramps up, its held start's extra time)
+        self.stretches: list[tuple[NDArray[np.intp], float | None, bool, float]] = []
+        bounds = np.flatnonzero(st)
+        for a, b in zip(bounds[:-1], bounds[1:], strict=True):
+            legs = np.arange(a, b)
+            vloss: float | None = None
+            if self.vertical[legs].all():
+                r = float(self.rate[legs[0]])
+                loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2, None) - float(
+                    self.vert_s[legs].sum()
+                )
+                vloss = max(loss, 0.0)
+            ramps_up = not (a == 0 and not from_rest)  # cruising already at the first point
+            held = 0.0
+            if hold[a]:
+                held = STOP_HOLD_S + (STOP_SETTLE_S if a > 0 and not self.vertical[a - 1] else 0.0)
+            self.stretches.append((legs, vloss, ramps_up, held))
+        if start_hold_s > 0.0:
+            self.start_hold = (start_hold_index(w), float(start_hold_s))
+
+    def times_s(self, speed_mps: float) -> FloatArray:
+        k = self.k
+        if k < 2:
+            return np.zeros(k)
+        length, vert_s, accel = self.length, self.vert_s, self.accel_mps2
+        v = max(float(speed_mps), 1e-9)
+        leg_s = np.where(self.vertical, vert_s, np.maximum(length / v, vert_s))
+        # the acceleration loss of each stretch between stops, split over its first and last legs
+        extra = np.zeros(k - 1)
+        for legs, vloss, ramps_up, held in self.stretches:
+            if vloss is not None:
+                up = down = vloss
+            else:
+                # the speed ramps at the speed each end leg is flown at: a climb- or descent-
+                # limited leg is flown slower than the cruise speed, and its S-curve ramps are
+                # shorter
+                lsum = float(length[legs].sum())
+
+                def ramps_s(leg: int, lsum: float = lsum) -> float:
+                    u = float(length[leg] / max(leg_s[leg], 1e-9))
+                    return max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
+
+                up = ramps_s(int(legs[0])) if ramps_up else 0.0
+                down = ramps_s(int(legs[-1]))
+            extra[legs[0]] += 0.5 * up
+            extra[legs[-1]] += 0.5 * down
+            if held:
+                extra[legs[0]] += held
+        if self.start_hold is not None:
+            extra[self.start_hold[0]] += self.start_hold[1]
+        return np.concatenate([[0.0], np.cumsum(leg_s + extra)])
 
 
 def can_hold_at_start(waypoints_m: FloatArray) -> bool:
@@ -323,16 +364,13 @@ def speed_for_time_mps(
     if len(w) < 2:
         return float(speed_min_mps)
 
+    timing = _Timing(
+        w, speed_max_mps, climb_rate_mps, descent_rate_mps, from_rest, ACCEL_MPS2, start_hold_s
+    )
+    k_arrival = arrival_index(w)
+
     def duration_s(speed: float) -> float:
-        return arrival_time_s(
-            w,
-            speed,
-            climb_rate_mps,
-            descent_rate_mps,
-            stop_speed_mps=speed_max_mps,
-            from_rest=from_rest,
-            start_hold_s=start_hold_s,
-        )
+        return float(timing.times_s(speed)[k_arrival])
 
     lo, hi = float(speed_min_mps), float(speed_max_mps)
     if duration_s(hi) >= time_s:
