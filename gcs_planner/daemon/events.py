@@ -58,6 +58,7 @@ class Record(StrEnum):
     )
     UPLOAD_FAILED = "upload_failed"  # a mission upload failed: it holds, the upload is retried
     FOREIGN_FENCE_BREACH = "foreign_fence_breach"  # a breach of a fence that is not one of our zones (reported, not replanned)
+    NO_WAY_OUT = "no_way_out"  # a vehicle in a zone has no safe leg out of it: it holds there
     STRANDED = "stranded"  # a vehicle cannot finish: it holds for an operator
     YIELD = "yield"  # a vehicle holds: another one holds in the air on its path ahead
     YIELD_END = "yield_end"  # ... and goes on: the way is clear again

@@ -19,7 +19,10 @@ cannot be made safe keeps it holding, with an error, a ``replan_refused`` event 
 the replan's record. The others keep their missions and only get a new speed for the team's new
 arrival time, from where they really are once the new paths are on board. While flying, a slow
 loop trims every vehicle's speed towards that common arrival time (turns and acceleration make
-vehicles late).
+vehicles late). A vehicle inside a zone (it popped up on top of it, or a breach) is first flown
+out by the nearest way whose point and straight leg keep the safety distance (``exit_point``:
+around the grown outline, or over its ceiling); with none it holds there, with an error and a
+``no_way_out`` event, and the replan fails (retried while it holds).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ import contextlib
 import logging
 import math
 import time
-from collections.abc import Coroutine, Mapping
+from collections.abc import Callable, Coroutine, Mapping
 from dataclasses import replace as dc_replace
 from typing import TYPE_CHECKING, Any
 
@@ -46,11 +49,11 @@ from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
 from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
 from gcs_planner.mavlink.retry import UPLOADS
-from gcs_planner.mission.model import Mission
+from gcs_planner.mission.model import Mission, PlannerSettings
 from gcs_planner.planning import flight
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
-from gcs_planner.world.model import NoFlyZone
+from gcs_planner.world.model import NoFlyZone, World
 
 if TYPE_CHECKING:
     pass
@@ -64,26 +67,121 @@ CONNECT_TOLERANCE_M = 0.25
 REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
-def exit_point(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> np.ndarray | None:
-    """The nearest point ``margin_m`` outside the zone's footprint, when ``p`` is closer than
-    that to it within its height band; None when ``p`` is clear."""
+EXIT_STEP_M = 2.0  # an exit point lies this far beyond the zone's grown outline
+EXIT_DIRECTIONS = 72  # exit points tried around the grown outline (and the nearest one)
+LegClear = Callable[[np.ndarray, np.ndarray], bool]
+
+
+def _grown(zone: NoFlyZone, margin_m: float) -> Polygon:
+    return Polygon(zone.outline_m(96)).buffer(margin_m)
+
+
+def inside_margin(zone: NoFlyZone, p: np.ndarray, margin_m: float) -> bool:
+    """``p`` is closer than ``margin_m`` to the zone's footprint, within its height band."""
     if not (zone.floor_m - margin_m <= p[2] <= zone.ceiling_m + margin_m):
-        return None
-    shape = Polygon(zone.outline_m(96)).buffer(margin_m)
+        return False
+    return bool(_grown(zone, margin_m).contains(Point(float(p[0]), float(p[1]))))
+
+
+def exit_candidates(
+    zone: NoFlyZone,
+    p: np.ndarray,
+    margin_m: float,
+    altitude_m: tuple[float, float] | None = None,
+    directions: int = EXIT_DIRECTIONS,
+) -> list[np.ndarray]:
+    """Points ``EXIT_STEP_M`` beyond the zone grown by ``margin_m``, nearest to ``p`` first:
+    at ``p``'s altitude across the grown outline (its nearest point, then ``directions`` points
+    spread around it), and straight up over the ceiling or down under the floor when that
+    stays within ``altitude_m`` (min, max). Empty when ``p`` is clear of the zone."""
+    p = np.asarray(p, dtype=float)
+    if not inside_margin(zone, p, margin_m):
+        return []
+    shape = _grown(zone, margin_m)
+    ring = shape.exterior
     here = Point(float(p[0]), float(p[1]))
-    if not shape.contains(here):
+    centre = np.array(shape.centroid.coords[0])
+    out: list[np.ndarray] = []
+    for s in [ring.project(here), *(ring.length * k / directions for k in range(directions))]:
+        e = ring.interpolate(s)
+        edge = np.array([e.x, e.y])
+        d = edge - p[:2]
+        n = float(np.linalg.norm(d))
+        if n < 1e-6:  # on the outline: outwards from the middle
+            d = edge - centre
+            n = max(float(np.linalg.norm(d)), 1e-9)
+        q = edge + EXIT_STEP_M * d / n
+        if shape.contains(Point(float(q[0]), float(q[1]))):  # a concave outline: back inside
+            continue
+        out.append(np.array([q[0], q[1], p[2]]))
+    if altitude_m is not None:
+        lo, hi = altitude_m
+        top = zone.ceiling_m + margin_m + EXIT_STEP_M
+        if top <= hi:
+            out.append(np.array([p[0], p[1], top]))
+        bottom = zone.floor_m - margin_m - EXIT_STEP_M
+        if zone.floor_m > 0.0 and bottom >= lo:
+            out.append(np.array([p[0], p[1], bottom]))
+    out.sort(key=lambda q: float(np.linalg.norm(q - p)))  # stable: the nearest point first
+    return out
+
+
+def exit_point(
+    zone: NoFlyZone,
+    p: np.ndarray,
+    margin_m: float,
+    clear: LegClear,
+    altitude_m: tuple[float, float] | None = None,
+) -> np.ndarray | None:
+    """The nearest way out of the zone grown by ``margin_m`` (``exit_candidates``) whose straight
+    leg ``p -> q`` (and point ``q``) ``clear(p, q)`` accepts; None when ``p`` is clear of the
+    zone. Raises ``InfeasibleMissionError`` when no way out is safe: the vehicle must hold
+    where it is rather than fly an unchecked leg."""
+    p = np.asarray(p, dtype=float)
+    cands = exit_candidates(zone, p, margin_m, altitude_m)
+    if not cands:
         return None
-    edge = shape.exterior.interpolate(shape.exterior.project(here))
-    d = np.array([edge.x - p[0], edge.y - p[1]])
-    n = float(np.linalg.norm(d))
-    step = d / n if n > 1e-6 else np.array([1.0, 0.0])
-    return np.array([edge.x + 2.0 * step[0], edge.y + 2.0 * step[1], p[2]])
+    for q in cands:
+        if clear(p, q):
+            return q
+    raise InfeasibleMissionError(
+        f"no safe way out of no-fly zone {zone.name!r} from {np.round(p, 1).tolist()}: none of "
+        f"the {len(cands)} exits {margin_m:g} m + {EXIT_STEP_M:g} m outside it (nearest "
+        f"{float(np.linalg.norm(cands[0] - p)):.1f} m away) keeps the safety distance on its "
+        "leg and point"
+    )
+
+
+def way_out_check(world: World, zone: NoFlyZone, settings: PlannerSettings) -> LegClear:
+    """``clear(p, q)`` for a way out of ``zone`` from ``p`` inside it, as the planner checks a
+    flown leg (``WorldGeometry.legs_clear``): the leg keeps the safety distance from buildings
+    (within CONNECT_TOLERANCE_M: ``p`` may lie on a path planned at exactly that distance), the
+    other zones' margins and hard wind zones; the point ``q`` keeps them all, ``zone``'s too."""
+    from gcs_planner.planning.geometry import WorldGeometry
+
+    def build(w: World) -> WorldGeometry:
+        return WorldGeometry.build(
+            w,
+            building_required_m=settings.building_safety_m,
+            no_fly_margin_m=settings.no_fly_margin_m,
+        )
+
+    every = build(world.without_no_fly_zone(zone.name).with_no_fly_zone(zone))
+    rest = build(world.without_no_fly_zone(zone.name))
+
+    def clear(p: np.ndarray, q: np.ndarray) -> bool:
+        a, b = np.asarray(p, dtype=float)[None], np.asarray(q, dtype=float)[None]
+        return bool(every.legs_clear(b, b, 0.0)[0]) and bool(
+            rest.legs_clear(a, b, CONNECT_TOLERANCE_M)[0]
+        )
+
+    return clear
 
 
 def goal_blocked(zone: NoFlyZone, goal_m: np.ndarray, margin_m: float) -> bool:
     """True when ``goal_m`` is within ``margin_m`` of the zone (in its height band): no path
     can end there, the planner need not be asked."""
-    return exit_point(zone, np.asarray(goal_m, dtype=float), margin_m) is not None
+    return inside_margin(zone, np.asarray(goal_m, dtype=float), margin_m)
 
 
 def relaxed(mission: Mission, attempts: int) -> Mission:
@@ -318,12 +416,39 @@ class ReplanMixin(DaemonState):
         states = self.vehicle_states(self.lead_s, {s: b.point_m for s, b in bounds.items()})
         # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
         # planned from there: plan it from the nearest point outside, and fly it out first.
+        # The way out is checked as a flown leg (buildings, the other zones, its end clear of
+        # every zone); a vehicle with no safe way out holds where it is, loudly, and the
+        # replan fails (retried while it holds) rather than fly it an unchecked leg.
         exits: dict[int, np.ndarray] = {}
+        trapped: dict[int, str] = {}
         margin_m = self.mission.planner.no_fly_margin_m + 3.0
+        clear: LegClear | None = None
         for i, st in enumerate(states):
-            out = exit_point(zone, np.asarray(st.position_m, dtype=float), margin_m)
-            if out is not None and st.sysid in affected:
-                exits[st.sysid] = np.asarray(st.position_m, dtype=float)
+            pos = np.asarray(st.position_m, dtype=float)
+            if st.sysid not in affected or not inside_margin(zone, pos, margin_m):
+                continue
+            if clear is None:
+                clear = way_out_check(self.world(), zone, self.mission.planner)
+            name = self.vehicles[st.sysid].vehicle.name
+            try:
+                ps = self.mission.planner
+                out = exit_point(zone, pos, margin_m, clear, (ps.altitude_min_m, ps.altitude_max_m))
+            except InfeasibleMissionError as exc:
+                trapped[st.sysid] = f"vehicle {name}: {exc.reason}"
+                log.error(
+                    "vehicle %s is within %.0f m of %s and has NO SAFE WAY OUT (%s): it holds "
+                    "there for an operator",
+                    name,
+                    margin_m,
+                    zone.name,
+                    exc.reason,
+                )
+                self._event_record(
+                    Record.NO_WAY_OUT, at_s, zone=zone.name, affected=[st.sysid], error=exc.reason
+                )
+                continue
+            if out is not None:
+                exits[st.sysid] = pos
                 states[i] = dc_replace(st, position_m=out, velocity_mps=np.zeros(3))
                 log.warning(
                     "vehicle %s is within %.0f m of %s: leaving it by (%.0f, %.0f) first",
@@ -351,6 +476,8 @@ class ReplanMixin(DaemonState):
             blocked = self._goals_blocked(affected)
             if blocked:
                 raise InfeasibleMissionError("; ".join(blocked.values()))
+            if trapped:
+                raise InfeasibleMissionError("; ".join(trapped.values()))
             # a rejoin (and its retries): the held vehicle is planned anew from where it holds,
             # whether or not the zone meets its path (its way back was refused, not crossed)
             rejoin = ev.kind is EventKind.REJOIN or (

@@ -20,10 +20,11 @@ SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"
 
 def test_exit_point_is_just_outside_the_grown_zone() -> None:
     z = NoFlyZone("c", center_m=np.array([0.0, 0]), radius_m=20.0, floor_m=0, ceiling_m=100)
-    p = exit_point(z, np.array([5.0, 0, 30]), 5.0)
+    anywhere = lambda a, b: True  # noqa: E731 - no building: every way out is clear
+    p = exit_point(z, np.array([5.0, 0, 30]), 5.0, anywhere)
     assert p is not None and 26.5 < p[0] < 28.0 and abs(p[1]) < 1.0 and p[2] == 30.0
-    assert exit_point(z, np.array([40.0, 0, 30]), 5.0) is None
-    assert exit_point(z, np.array([5.0, 0, 150]), 5.0) is None  # above the ceiling
+    assert exit_point(z, np.array([40.0, 0, 30]), 5.0, anywhere) is None
+    assert exit_point(z, np.array([5.0, 0, 150]), 5.0, anywhere) is None  # above the ceiling
 
 
 @pytest.mark.timeout(120)
