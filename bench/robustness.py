@@ -97,6 +97,8 @@ def simulator(mission: Path, port: int, d: Path) -> Iterator[subprocess.Popen]:
             "brake",
             "--ports-file",
             str(ports),
+            "--track-file",
+            str(d / TRUTH),
         ],
         d / "sim.log",
     )
@@ -108,6 +110,66 @@ def simulator(mission: Path, port: int, d: Path) -> Iterator[subprocess.Popen]:
         yield proc
     finally:
         _end(proc)
+
+
+TRUTH = "truth.jsonl"  # the simulator's own record of where every vehicle really was
+
+
+def truth_tracks(d: Path) -> tuple[dict[int, list[tuple[float, float, float, float]]], list[float]]:
+    """The simulator's tracks (sysid -> [(sim t, e, n, u)]) and each line's wall time."""
+    tracks: dict[int, list[tuple[float, float, float, float]]] = {}
+    walls: list[float] = []
+    with contextlib.suppress(FileNotFoundError):
+        for line in (d / TRUTH).read_text().splitlines():
+            try:
+                rec = json.loads(line)
+            except ValueError:  # the last line, cut by the SIGKILL
+                continue
+            walls.append(float(rec["wall_s"]))
+            for sid, (e, n, u) in rec["enu_m"].items():
+                tracks.setdefault(int(sid), []).append((float(rec["t_s"]), e, n, u))
+    return tracks, walls
+
+
+def truth_check(
+    mission_path: Path, d: Path, zone: dict[str, Any] | None, accepted_wall_s: float | None
+) -> dict[str, Any]:
+    """Safety of the true flight (not the daemon's telemetry, which stops while it is dead):
+    ``analysis.flown`` on the simulator's tracks (buildings, separation), and which vehicles
+    entered ``zone`` (a circle, as journalled) after it was accepted without being inside it
+    then (one inside when it appears is flown out)."""
+    from gcs_planner.analysis import exact
+    from gcs_planner.analysis.flown import flown_safety
+    from gcs_planner.mission import load
+
+    tracks, walls = truth_tracks(d)
+    fs = flown_safety(load(str(mission_path)), tracks)
+    entered: list[int] = []
+    if zone is not None and accepted_wall_s is not None and walls:
+        k0 = int(np.searchsorted(np.asarray(walls), accepted_wall_s))
+        c = zone["circle"]
+        top = zone.get("ceiling_m")
+        top = float("inf") if top is None else float(top)
+        for sid, tr in sorted(tracks.items()):
+            p = np.asarray(tr, dtype=float)[k0:, 1:]
+            if not len(p):
+                continue
+            inside = (
+                exact.point_cylinder_m(
+                    p, np.asarray(c["center_m"], float), float(c["radius_m"]), zone["floor_m"], top
+                )
+                < 0.0
+            )
+            if inside[1:].any() and not inside[0]:
+                entered.append(sid)
+    return {
+        "truth_violations": fs.violations,
+        "truth_min_clearance_m": min(fs.clearance_m.values(), default=None),
+        "truth_min_separation_m": min(fs.separation_m.values(), default=None),
+        "truth_max_gap_s": round(fs.max_sample_gap_s, 2),
+        "truth_entered_zone": entered,
+        "truth_unobserved": len(fs.unobserved),  # gaps (a stalled simulator) that could hide one
+    }
 
 
 def daemon(mission: Path, port: int, state: Path, log: Path, *extra: str) -> subprocess.Popen:
@@ -334,6 +396,7 @@ def run_kills(
         port = free_udp_port()
         state, log = kd / "state", kd / "daemon.log"
         row: dict[str, Any] = {"point": k}
+        accepted_wall_s: float | None = None
         with simulator(mission, port, kd):
             first = daemon(mission, port, state, log)
             try:
@@ -351,6 +414,7 @@ def run_kills(
                     },
                 )
                 row["accepted"] = code == 202
+                accepted_wall_s = time.time() if code == 202 else None
                 delay_s = delays_s[k]
                 time.sleep(delay_s)
                 row["delay_s"] = round(delay_s, 2)
@@ -386,6 +450,9 @@ def run_kills(
         row["reported_unfinished"] = [x["name"] for x in report.get("not_finished", [])]
         # the flown-safety check of --exit-when-done (analysis.flown, from telemetry)
         row["unsafe"] = (report.get("flown_safety") or {}).get("violations", [])
+        row["entered_zone"] = [x["name"] for x in report["vehicles"] if x["entered_no_fly_zone"]]
+        zone = next((z for z in journal.get("zones", []) if z["name"] == f"k{k}"), None)
+        row.update(truth_check(mission, kd, zone, accepted_wall_s))
         row["launches"] = sum(e["kind"] == "launch" for e in ev)
         row["relaunches"] = sum(e["kind"] == "relaunch" for e in ev)
         rows.append(row)
@@ -397,6 +464,17 @@ def run_kills(
         "relaunches": sum(max(r["launches"] - 1, 0) + r["relaunches"] for r in rows),
         "daemon_never_exited": sum(r["exit"] is None for r in rows),
         "unsafe_flights": sum(bool(r["unsafe"]) for r in rows),
+        "unsafe_true_flights": sum(bool(r["truth_violations"]) for r in rows),
+        "entered_zone_telemetry": sum(bool(r["entered_zone"]) for r in rows),
+        "entered_zone_truth": sum(bool(r["truth_entered_zone"]) for r in rows),
+        "truth_min_clearance_m": min(
+            (r["truth_min_clearance_m"] for r in rows if r["truth_min_clearance_m"] is not None),
+            default=None,
+        ),
+        "truth_min_separation_m": min(
+            (r["truth_min_separation_m"] for r in rows if r["truth_min_separation_m"] is not None),
+            default=None,
+        ),
         "exit_codes": dict(Counter(str(r["exit"]) for r in rows)),
         "event_states_at_kill": dict(Counter(str(r.get("event_state")) for r in rows)),
     }

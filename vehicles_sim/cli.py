@@ -7,6 +7,9 @@ Ports: vehicle i (0-based, in file order) binds 127.0.0.1:(base-port + i); ``--b
 takes ephemeral ports. ``--ports-file FILE`` writes ``{"sysid": port, ...}`` as JSON once every
 socket is bound (written atomically: scripts can poll for it). Every vehicle sends to the ground
 station at ``--gcs`` (default 127.0.0.1:14550) and answers whoever talks to it.
+``--track-file FILE`` appends where every vehicle truly is, every ``--track-period`` simulated
+seconds, one JSON line each (``{"t_s": sim time, "wall_s": epoch, "enu_m": {"sysid": [e, n, u]}}``,
+flushed per line): the ground truth a test compares the ground station's telemetry with.
 Exit: SIGINT or SIGTERM stop cleanly with status 0; a bad mission file or flag exits 2.
 """
 
@@ -19,6 +22,7 @@ import logging
 import os
 import signal
 import sys
+import time
 from pathlib import Path
 
 import yaml
@@ -124,6 +128,10 @@ def build_parser() -> argparse.ArgumentParser:
         help="with --signing-key, still accept unsigned frames (counted)",
     )
     p.add_argument("--ports-file", help="write {sysid: port} JSON here once bound")
+    p.add_argument("--track-file", help="append every vehicle's true position here (JSON lines)")
+    p.add_argument(
+        "--track-period", type=float, default=0.5, help="simulated seconds between track lines"
+    )
     p.add_argument("-v", "--verbose", action="count", default=0, help="also log every command")
     return p
 
@@ -245,7 +253,25 @@ def _write_ports(path: str, ports: dict[int, int]) -> None:
     os.replace(tmp, path)
 
 
-async def run(cfg: SimConfig, ports_file: str | None) -> int:
+async def _write_track(sim: Simulation, path: str, period_s: float) -> None:
+    """Every ``period_s`` simulated seconds, one line of true positions (module docstring)."""
+    with open(path, "a", buffering=1) as fh:  # line-buffered: a killed simulator loses no line
+        while True:
+            pos = {
+                str(s): [round(float(x), 3) for x in sim.fleet.pos_m[v.index]]
+                for s, v in sim.vehicles.items()
+            }
+            line = {"t_s": round(sim.sim_time_s, 3), "wall_s": time.time(), "enu_m": pos}
+            fh.write(json.dumps(line) + "\n")
+            await asyncio.sleep(period_s / sim.cfg.speedup)
+
+
+async def run(
+    cfg: SimConfig,
+    ports_file: str | None,
+    track_file: str | None = None,
+    track_period_s: float = 0.5,
+) -> int:
     sim = Simulation(cfg)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -263,7 +289,14 @@ async def run(cfg: SimConfig, ports_file: str | None) -> int:
         log.info(
             "%d vehicles up, speedup %gx, ground station %s", len(sim.vehicles), cfg.speedup, gcs
         )
+        track = (
+            asyncio.create_task(_write_track(sim, track_file, track_period_s))
+            if track_file
+            else None
+        )
         await stop.wait()
+        if track is not None:
+            track.cancel()
         log.info("stopping at simulated t=%.1f s", sim.sim_time_s)
     finally:
         await sim.stop()
@@ -278,7 +311,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     try:
         cfg = config_from_args(args)
-        return asyncio.run(run(cfg, args.ports_file))
+        if args.track_period <= 0:
+            raise UsageError("--track-period must be positive")
+        return asyncio.run(run(cfg, args.ports_file, args.track_file, args.track_period))
     except UsageError as exc:
         print(f"vehicles-sim: error: {exc}", file=sys.stderr)
         return 2

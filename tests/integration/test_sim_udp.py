@@ -54,7 +54,14 @@ def sim(
 ) -> Iterator[tuple[subprocess.Popen[bytes], dict[int, int], int]]:
     gcs_port = free_udp_port()
     proc, ports = start_sim(
-        tmp_path, str(MISSION_YAML), "--speedup", "25", "--gcs", f"127.0.0.1:{gcs_port}"
+        tmp_path,
+        str(MISSION_YAML),
+        "--speedup",
+        "25",
+        "--gcs",
+        f"127.0.0.1:{gcs_port}",
+        "--track-file",
+        str(tmp_path / "truth.jsonl"),
     )
     try:
         yield proc, ports, gcs_port
@@ -167,7 +174,7 @@ def command(conn: mavutil.mavfile, cmd: int, *params: float) -> int:
 
 
 def test_upload_download_fly_mission_and_exit_cleanly(
-    sim: tuple[subprocess.Popen[bytes], dict[int, int], int],
+    sim: tuple[subprocess.Popen[bytes], dict[int, int], int], tmp_path: Path
 ) -> None:
     proc, ports, gcs_port = sim
     assert sorted(ports) == [1, 2, 3]
@@ -226,6 +233,12 @@ def test_upload_download_fly_mission_and_exit_cleanly(
     log = err.decode()
     assert "reached item 6" in log and "ARMED" in log
     assert "uav3: ARMED" not in log  # the command for sysid 3 sent to vehicle 2 was not obeyed
+    # --track-file: the true positions, in simulated time; only vehicle 2 flew
+    lines = [json.loads(x) for x in (tmp_path / "truth.jsonl").read_text().splitlines()]
+    t = [x["t_s"] for x in lines]
+    assert len(lines) > 20 and t == sorted(t) and t[-1] > 20.0
+    up = {s: max(x["enu_m"][s][2] for x in lines) for s in ("1", "2", "3")}
+    assert up["2"] > 5.0 and up["1"] == 0.0 and up["3"] == 0.0, up
 
 
 def test_bad_arguments_exit_2(tmp_path: Path) -> None:
