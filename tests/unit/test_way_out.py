@@ -107,3 +107,16 @@ def test_the_leg_may_not_cross_another_zone_and_clear_points_need_no_exit() -> N
     # its end keeps the other zone's margin
     assert Point(q[:2]).distance(Polygon(other.polygon_m)) >= SETTINGS.no_fly_margin_m - 0.05
     assert exit_point(z, np.array([40.0, 0, 30]), MARGIN_M, lambda a, b: False) is None
+
+
+def test_a_leg_through_a_building_is_refused_even_when_both_ends_are_clear() -> None:
+    z = zone()
+    here = np.array([6.0, 0.0, 30.0])
+    wall = box(16.5, -3.0, 19.5, 3.0)  # inside the zone, between the vehicle and the nearest exit
+    w = world(wall)
+    nearest = exit_candidates(z, here, MARGIN_M, BAND)[0]
+    assert Point(here[:2]).distance(Polygon(wall.footprint_m)) > SETTINGS.building_safety_m
+    assert Point(nearest[:2]).distance(Polygon(wall.footprint_m)) > SETTINGS.building_safety_m
+    assert clearance_m(w, here, nearest) == 0.0  # straight through it
+    q = exit_point(z, here, MARGIN_M, way_out_check(w, z, SETTINGS), BAND)
+    assert q is not None and clearance_m(w, here, q) >= SETTINGS.building_safety_m - 0.3
