@@ -69,6 +69,7 @@ REJOINS = 3  # a vehicle whose way back was refused is replanned from where it h
 
 EXIT_STEP_M = 2.0  # an exit point lies this far beyond the zone's grown outline
 EXIT_DIRECTIONS = 72  # exit points tried around the grown outline (and the nearest one)
+EXIT_NO_CLOSER_M = 0.1  # a way out from too near a building may come this much nearer (precision)
 LegClear = Callable[[np.ndarray, np.ndarray], bool]
 
 
@@ -156,7 +157,10 @@ def way_out_check(world: World, zone: NoFlyZone, settings: PlannerSettings) -> L
     """``clear(p, q)`` for a way out of ``zone`` from ``p`` inside it, as the planner checks a
     flown leg (``WorldGeometry.legs_clear``): the leg keeps the safety distance from buildings
     (within CONNECT_TOLERANCE_M: ``p`` may lie on a path planned at exactly that distance), the
-    other zones' margins and hard wind zones; the point ``q`` keeps them all, ``zone``'s too."""
+    other zones' margins and hard wind zones; the point ``q`` keeps them all, ``zone``'s too.
+    A vehicle already closer than that to a building (tracking, a breach) may leave on a leg
+    that comes no closer to buildings than it is (holding there is no safer), the rest as
+    always."""
     from gcs_planner.planning.geometry import WorldGeometry
 
     def build(w: World) -> WorldGeometry:
@@ -168,11 +172,21 @@ def way_out_check(world: World, zone: NoFlyZone, settings: PlannerSettings) -> L
 
     every = build(world.without_no_fly_zone(zone.name).with_no_fly_zone(zone))
     rest = build(world.without_no_fly_zone(zone.name))
+    req = rest.building_required_m
+    free = build(dc_replace(world.without_no_fly_zone(zone.name), buildings=()))  # the rest
 
     def clear(p: np.ndarray, q: np.ndarray) -> bool:
         a, b = np.asarray(p, dtype=float)[None], np.asarray(q, dtype=float)[None]
-        return bool(every.legs_clear(b, b, 0.0)[0]) and bool(
-            rest.legs_clear(a, b, CONNECT_TOLERANCE_M)[0]
+        if not every.legs_clear(b, b, 0.0)[0]:
+            return False
+        if rest.legs_clear(a, b, CONNECT_TOLERANCE_M)[0]:
+            return True
+        here_m = float(rest.buildings.segment_clearance(a, a, req + 1.0)[0]) - req
+        if here_m >= -CONNECT_TOLERANCE_M:  # it is not too close to a building: refused
+            return False
+        leg_m = float(rest.buildings.segment_clearance(a, b, req + 1.0)[0]) - req
+        return leg_m >= here_m - EXIT_NO_CLOSER_M and bool(
+            free.legs_clear(a, b, CONNECT_TOLERANCE_M)[0]
         )
 
     return clear

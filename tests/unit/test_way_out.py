@@ -120,3 +120,20 @@ def test_a_leg_through_a_building_is_refused_even_when_both_ends_are_clear() -> 
     assert clearance_m(w, here, nearest) == 0.0  # straight through it
     q = exit_point(z, here, MARGIN_M, way_out_check(w, z, SETTINGS), BAND)
     assert q is not None and clearance_m(w, here, q) >= SETTINGS.building_safety_m - 0.3
+
+
+def test_a_vehicle_already_too_near_a_building_leaves_by_a_leg_that_comes_no_nearer() -> None:
+    z = zone()
+    wall = box(-40.0, -30.0, 0.5, 30.0)  # 9.5 m west of the vehicle: inside its 10 m
+    w = world(wall)
+    clear = way_out_check(w, z, SETTINGS)
+    q = exit_point(z, HERE, MARGIN_M, clear, BAND)
+    assert q is not None and q[0] > 25.0  # east, straight away from it
+    here_m = Point(HERE[:2]).distance(Polygon(wall.footprint_m))
+    assert here_m == pytest.approx(9.5)
+    # but not past it: a leg that comes nearer than it is, to a point clear of it, is refused
+    past = np.array([-5.0, 45.0, 30.0])
+    assert Point(past[:2]).distance(Polygon(wall.footprint_m)) > SETTINGS.building_safety_m
+    assert not clear(HERE, past)
+    assert clear(HERE, np.array([40.0, 45.0, 30.0]))  # away from it: clear
+    assert clearance_m(w, HERE, q) >= here_m - 0.1
