@@ -278,7 +278,7 @@ def _full_report(
     from gcs_planner.export.plots import write_replan_png
     from gcs_planner.export.report import report as plan_report
 
-    doc = plan_report(orch.mission, orch.initial_plan, wall_time_s=plan_wall_s)
+    doc = plan_report(orch.mission, orch.team.initial_plan, wall_time_s=plan_wall_s)
     flight = {v["sysid"]: v for v in report["vehicles"]}
     safety = flown_safety(orch.mission, orch.trajectories)
     for msg in safety.violations:
@@ -313,7 +313,7 @@ def _full_report(
         if e["kind"] not in ("arrival",)
     ]
     doc["arrivals_s"] = {str(k): f["arrival_time_s"] for k, f in flight.items()}
-    doc["final_plan"] = plan_report(orch.mission, orch.plan)
+    doc["final_plan"] = plan_report(orch.mission, orch.team.plan)
     doc["speedup"] = speedup
     doc["flown_min_separation_m"] = report.get("flown_min_separation_m")
     doc["links"] = report["links"]
@@ -342,9 +342,9 @@ def _full_report(
     replan_figure(
         out / "flight.png",
         orch.mission.world,
-        orch.initial_plan,
-        orch.plan,
-        [z for z, _ in orch.zones],
+        orch.team.initial_plan,
+        orch.team.plan,
+        [z for z, _ in orch.team.zones],
         tracks,
         title=f"{orch.mission.name}: planned at launch / flown",
     )

@@ -26,6 +26,7 @@ from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import VehicleControl
 from gcs_planner.errors import GcsPlannerError
+from gcs_planner.supervisor.team import Intent, IntentKind, ZoneNameTaken
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import NoFlyZone
 
@@ -48,57 +49,51 @@ class ControllerMixin(DaemonState):
         return {
             "mission": self.mission.name,
             "phase": self.phase,
-            "plan_revision": self.plan_rev,
+            "plan_revision": self.team.plan_rev,
             "mission_time_s": round(self.mission_time_s(), 2),
             "launched": self.clock.launched,
             "planned_arrival_s": None
-            if self.plan is None
-            else round(self.plan_t0_s + self.plan.arrival_time_s, 2),
-            "zones": [z.name for z, _ in self.zones],
+            if self.team.plan is None
+            else round(self.team.plan_t0_s + self.team.plan.arrival_time_s, 2),
+            "zones": [z.name for z, _ in self.team.zones],
             "vehicles": [
-                {**vc.describe(), "operator_held": s in self.operator_held}
+                {**vc.describe(), "operator_held": s in self.team.operator_held}
                 for s, vc in self.vehicles.items()
             ],
-            "team_held": self._team_held,
+            "team_held": self.team.team_held,
             "events": self.history[-20:],
             "links": self.hub.stats(),
             "journal": {"ok": self.journal_error is None, "error": self.journal_error},
-            "pending": [p["id"] for p in self.pending],
+            "pending": [p.id for p in self.team.pending],
         }
 
     def plan_json(self) -> dict[str, Any]:
-        if self.plan is None:
+        if self.team.plan is None:
             return {"revision": 0, "plan": None}
         return {
-            "revision": self.plan_rev,
-            "t0_s": self.plan_t0_s,
-            "plan": jn.plan_to_json(self.plan),
+            "revision": self.team.plan_rev,
+            "t0_s": self.team.plan_t0_s,
+            "plan": jn.plan_to_json(self.team.plan),
         }
 
     def zones_json(self) -> list[dict[str, Any]]:
-        return [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones]
+        return [{**jn.zone_to_json(z), "since_s": t} for z, t in self.team.zones]
 
     # -- operations the API submits: recorded (journal) before they are queued ------------------
     def next_zone_name(self) -> str:
-        taken = {z.name for z, _ in self.zones} | self._pending_zone_names()
-        n = len(taken) + 1
-        while f"zone-{n}" in taken:
-            n += 1
-        return f"zone-{n}"
+        return self.team.next_zone_name()
 
-    def _pending_zone_names(self) -> set[str]:
-        return {p["zone"]["name"] for p in self.pending if p["kind"] == "add_no_fly_zone"}
-
-    def _accept(self, ev: DaemonEvent, intent: dict[str, Any] | None) -> str:
-        """Journal ``intent`` (with the event's id) and queue ``ev``; HttpError 503 when the
-        daemon has no plan yet or cannot journal the operation (it is then not taken)."""
-        if self.plan is None:
+    def _accept(self, ev: DaemonEvent, intent: bool, reason: str | None = None) -> str:
+        """Journal the event as an intent (``intent``; with its zone, vehicle and ``reason``)
+        and queue it; HttpError 503 when the daemon has no plan yet or cannot journal the
+        operation (it is then not taken)."""
+        if self.team.plan is None:
             raise HttpError(503, f"the daemon has no plan yet (phase {self.phase}); retry later")
         ev.id = self._ticket(ev.kind)
-        if intent is not None:
-            self.pending.append({"id": ev.id, **intent})
+        if intent:
+            self.team.open(Intent(ev.id, IntentKind(ev.kind), ev.zone, ev.sysid, reason))
             if not self.save():
-                self.pending.pop()
+                self.team.close(ev.id)
                 self.tickets.pop(ev.id, None)
                 raise HttpError(
                     503,
@@ -109,26 +104,22 @@ class ControllerMixin(DaemonState):
         return ev.id
 
     def submit_zone(self, zone: NoFlyZone) -> str:
-        taken = {z.name for z, _ in self.zones} | self._pending_zone_names()
-        if zone.name in taken:
-            raise HttpError(
-                409, f"a zone named '{zone.name}' exists; remove it first or pick another name"
-            )
+        try:
+            self.team.check_new_zone(zone)
+        except ZoneNameTaken as exc:
+            raise HttpError(409, str(exc)) from None
         ev = DaemonEvent(EventKind.ADD_ZONE, zone=zone, source=EventSource.API)
-        return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
+        return self._accept(ev, intent=True)
 
     def submit_remove_zone(self, name: str) -> str | None:
-        zone = next((z for z, _ in self.zones if z.name == name), None)
+        zone = self.team.zone(name)
         if zone is None:
             return None
-        ev = DaemonEvent(EventKind.REMOVE_ZONE, zone=zone)
-        return self._accept(ev, {"kind": ev.kind, "zone": jn.zone_to_json(zone)})
+        return self._accept(DaemonEvent(EventKind.REMOVE_ZONE, zone=zone), intent=True)
 
     def submit_replan(self) -> str:
         """The operator's replan: journalled as an intent (so a restart redoes it) and queued."""
-        return self._accept(
-            DaemonEvent(EventKind.REPLAN), {"kind": EventKind.REPLAN, "reason": "operator"}
-        )
+        return self._accept(DaemonEvent(EventKind.REPLAN), intent=True, reason="operator")
 
     def event_json(self, event_id: str) -> dict[str, Any] | None:
         return self.tickets.get(event_id)
@@ -157,7 +148,7 @@ class ControllerMixin(DaemonState):
             )
         self._event_record(Record.RELAUNCH_CONFIRMED, affected=[sysid])
         return self._accept(
-            DaemonEvent(EventKind.RELAUNCH, sysid=sysid, source=EventSource.API), None
+            DaemonEvent(EventKind.RELAUNCH, sysid=sysid, source=EventSource.API), intent=False
         )
 
     async def confirm_relaunch(self, sysid: int) -> dict[str, Any]:
@@ -197,9 +188,7 @@ class ControllerMixin(DaemonState):
         targets = [vc for vc in self._vehicles_for(sysid) if not vc.arrived]
         if sysid is not None and not targets:
             raise HttpError(409, f"vehicle {self.vehicles[sysid].vehicle.name} has arrived")
-        if sysid is None:
-            self._team_held = True
-        self.operator_held |= {vc.sysid for vc in targets}
+        self.team.hold([vc.sysid for vc in targets], team=sysid is None)
         journalled = self.save()
         event_id = self._ticket("hold")
         self._spawn_operator(event_id, "hold", sysid, targets, journalled)
@@ -211,12 +200,10 @@ class ControllerMixin(DaemonState):
         wants goes back to it (AUTO); the event says who resumed and why the others did not."""
         chosen = self._vehicles_for(sysid)
         if sysid is None:
-            self._team_held = False
-            targets = [vc for vc in chosen if vc.held or vc.sysid in self.operator_held]
+            targets = [vc for vc in chosen if vc.held or vc.sysid in self.team.operator_held]
         else:
-            self._team_held = False  # the team as a whole is no longer held
             targets = chosen
-        self.operator_held -= {vc.sysid for vc in chosen}
+        self.team.release(vc.sysid for vc in chosen)  # the team as a whole is no longer held
         journalled = self.save()
         event_id = self._ticket("resume")
         self._spawn_operator(event_id, "resume", sysid, targets, journalled)
@@ -405,8 +392,8 @@ class ControllerMixin(DaemonState):
     def report(self) -> dict[str, Any]:
         vehicles = []
         for s, vc in self.vehicles.items():
-            vp0 = self.initial_plan.vehicle(s) if self.initial_plan else None
-            vp = self.plan.vehicle(s) if self.plan else None
+            vp0 = self.team.initial_plan.vehicle(s) if self.team.initial_plan else None
+            vp = self.team.plan.vehicle(s) if self.team.plan else None
             traj = (
                 np.asarray([p[1:] for p in self.trajectories[s]])
                 if self.trajectories[s]
@@ -428,11 +415,11 @@ class ControllerMixin(DaemonState):
                     if vp0 is None
                     else round(vp0.cruise_speed_mps, 2),
                     "planned_arrival_time_s": None
-                    if self.plan is None
-                    else round(self.plan_t0_s + self.plan.arrival_time_s, 2),
+                    if self.team.plan is None
+                    else round(self.team.plan_t0_s + self.team.plan.arrival_time_s, 2),
                     "initial_planned_arrival_time_s": None
-                    if self.initial_plan is None
-                    else round(self.initial_plan.arrival_time_s, 2),
+                    if self.team.initial_plan is None
+                    else round(self.team.initial_plan.arrival_time_s, 2),
                     "min_clearance_m": None
                     if vp0 is None
                     else round(min(vp0.min_clearance_m, vp.min_clearance_m if vp else 1e9), 2),
@@ -451,7 +438,7 @@ class ControllerMixin(DaemonState):
         return {
             "mission": self.mission.name,
             "phase": self.phase,
-            "plan_revision": self.plan_rev,
+            "plan_revision": self.team.plan_rev,
             "vehicles": vehicles,
             "flown_min_separation_m": self._flown_separation_m(),
             "events": self.history,

@@ -156,14 +156,14 @@ class OrchestratorFeed:
             fm = vc.mission or vc.wanted
             if fm is not None:
                 out[s] = np.asarray(fm.waypoints_m, dtype=float)
-            elif o.plan is not None:
-                out[s] = np.asarray(o.plan.vehicle(s).waypoints_m, dtype=float)
+            elif o.team.plan is not None:
+                out[s] = np.asarray(o.team.plan.vehicle(s).waypoints_m, dtype=float)
         return out
 
     def _plan_key(self) -> tuple[Any, ...]:
         o = self.orch
         return (
-            o.plan_rev,
+            o.team.plan_rev,
             *(id(vc.mission or vc.wanted) for vc in o.vehicles.values()),
         )
 
@@ -172,7 +172,7 @@ class OrchestratorFeed:
         paths = self._paths()
         vehicles = []
         for s, vc in o.vehicles.items():
-            vp = o.plan.vehicle(s) if o.plan is not None else None
+            vp = o.team.plan.vehicle(s) if o.team.plan is not None else None
             vehicles.append(
                 {
                     "sysid": s,
@@ -182,8 +182,10 @@ class OrchestratorFeed:
             )
         return {
             "type": "plan",
-            "revision": o.plan_rev,
-            "arrival_s": None if o.plan is None else _r(o.plan_t0_s + o.plan.arrival_time_s),
+            "revision": o.team.plan_rev,
+            "arrival_s": None
+            if o.team.plan is None
+            else _r(o.team.plan_t0_s + o.team.plan.arrival_time_s),
             "vehicles": vehicles,
         }
 
@@ -196,7 +198,7 @@ class OrchestratorFeed:
     def zones_msg(self) -> dict[str, Any]:
         return {
             "type": "zones",
-            "zones": [{**zone_to_json(z), "since_s": _r(t)} for z, t in self.orch.zones],
+            "zones": [{**zone_to_json(z), "since_s": _r(t)} for z, t in self.orch.team.zones],
         }
 
     def _replan_msg(self, r: dict[str, Any]) -> dict[str, Any]:
@@ -214,12 +216,12 @@ class OrchestratorFeed:
         o = self.orch
         now_wall = time.monotonic()
         t = o.mission_time_s()
-        arrival = None if o.plan is None else o.plan_t0_s + o.plan.arrival_time_s
+        arrival = None if o.team.plan is None else o.team.plan_t0_s + o.team.plan.arrival_time_s
         vehicles = []
         for s, vc in o.vehicles.items():
             tr = vc.track
             radio = self.radio[s]
-            vp = o.plan.vehicle(s) if o.plan is not None else None
+            vp = o.team.plan.vehicle(s) if o.team.plan is not None else None
             cruise = self._cruise(vc, vp)
             pos = tr.position_m
             fm = vc.mission
@@ -261,7 +263,7 @@ class OrchestratorFeed:
                     "eta_s": _r(eta, 1),
                     "state": vc.state,
                     "held": vc.held,
-                    "op_held": s in o.operator_held,
+                    "op_held": s in o.team.operator_held,
                     "arrived": vc.arrived,
                     # inside a zone now (the card's alarm), and ever in this flight (the report's)
                     "in_zone": bool(pos is not None and o.zone_check.inside(pos, t)),
@@ -337,7 +339,7 @@ class OrchestratorFeed:
         o = self.orch
         return {
             "plan": self._plan_key(),
-            "zones": tuple(z.name for z, _ in o.zones),
+            "zones": tuple(z.name for z, _ in o.team.zones),
             "events": len(o.history),
             "replans": len(o.replans),
             "derived": len(self.derived),
@@ -349,7 +351,7 @@ class OrchestratorFeed:
             cursor.update(self.cursor())
             return []
         out: list[dict[str, Any]] = []
-        zones = tuple(z.name for z, _ in o.zones)
+        zones = tuple(z.name for z, _ in o.team.zones)
         if zones != cursor["zones"]:
             cursor["zones"] = zones
             out.append(self.zones_msg())

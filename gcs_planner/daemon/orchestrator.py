@@ -57,11 +57,10 @@ from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
 )
 from gcs_planner.mission.model import Mission
-from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor import breach
 from gcs_planner.supervisor import vehicle_mission as vm
 from gcs_planner.supervisor.lifecycle import LaunchRefused, Observation, Phase
-from gcs_planner.supervisor.replan_retry import FailedReplans
+from gcs_planner.supervisor.team import Intent, IntentKind, Team
 from gcs_planner.world.model import NoFlyZone
 
 log = logging.getLogger(__name__)
@@ -96,18 +95,14 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             ray_connect_timeout_s=cfg.ray_connect_timeout_s,
         )
         self.api: ApiServer | None = None
-        self.zones: list[tuple[NoFlyZone, float]] = [(z, -1.0) for z in mission.world.no_fly_zones]
+        # the plan, the zones, the intents, the operator's holds, the failed replans: the team
+        # supervisor's alone (supervisor.team); the parts read and change them through it
+        self.team = Team(mission.world.no_fly_zones)
         self.zone_check = ZoneCheck()
-        self.plan: Plan | None = None
-        self.initial_plan: Plan | None = None
-        self.plan_rev = 0
-        self.plan_t0_s = 0.0  # mission time the current plan's arrival time counts from
-        self.fence_rev = 0
         self.clock = MissionClock(cfg.time_scale)
         self.phase = "starting"
         self.history: list[dict[str, Any]] = []
         self.replans: list[dict[str, Any]] = []  # before/after plans of each replan (figures)
-        self.fired: set[int] = set()
         self.trajectories: dict[int, list[tuple[float, float, float, float]]] = {
             v.sysid: [] for v in mission.vehicles
         }
@@ -133,20 +128,10 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         self._tasks: list[asyncio.Task[Any]] = []
         self.resumed = False
         self.started_wall_s = time.monotonic()
-        # operations accepted (journalled) but not finished: [{"id", "kind", "zone"}]; a restart
-        # queues them again, so a zone the API accepted is never lost
-        self.pending: list[dict[str, Any]] = []
         self.tickets: dict[str, dict[str, Any]] = {}  # event id -> state for GET /events/{id}
         self._ticket_changed = asyncio.Event()
         self._next_event = 0
         self.journal_error: str | None = None  # why the journal cannot be written now
-        self.launch_sent = False  # journalled before the launch commands go out
-        # vehicles the operator holds (POST /hold): no re-upload or replan sends them back to
-        # their mission; only the operator's resume does (journalled: survives a restart)
-        self.operator_held: set[int] = set()
-        self.rejoins: dict[int, int] = {}  # per sysid: rejoin replans in a row (replanning)
-        # replans that failed, their vehicles holding: retried with a backoff (journalled)
-        self.failed_replans = FailedReplans()
 
     # -- clock and state ----------------------------------------------------------------------
     def boot_s(self) -> dict[int, float]:
@@ -157,7 +142,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
 
     def world(self) -> Any:
         w = self.mission.world
-        for z, _ in self.zones:
+        for z, _ in self.team.zones:
             if all(z.name != e.name for e in w.no_fly_zones):
                 w = w.with_no_fly_zone(z)
         return w
@@ -166,8 +151,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         return self.mission.with_world(self.world())
 
     def _zones_changed(self) -> None:
-        self.zone_check.set(list(self.zones))
-        self.failed_replans.zones_changed(self.mission_time_s())  # what made them fail may be gone
+        self.zone_check.set(list(self.team.zones))
+        # what made the failed replans fail may be gone
+        self.team.failed_replans.zones_changed(self.mission_time_s())
 
     # -- lifecycle ----------------------------------------------------------------------------
     async def start(self) -> None:
@@ -262,8 +248,10 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
     def not_finished(self) -> list[dict[str, Any]]:
         """Every vehicle that has not arrived, and why (a failed replan's reason when it holds
         for one, else what it was doing)."""
-        stranded = self.failed_replans.stranded()
-        waiting = {s: f.reason for f in self.failed_replans.failures.values() for s in f.sysids}
+        stranded = self.team.failed_replans.stranded()
+        waiting = {
+            s: f.reason for f in self.team.failed_replans.failures.values() for s in f.sysids
+        }
         out = []
         for s, vc in self.vehicles.items():
             if vc.arrived:
@@ -304,17 +292,17 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         if not restored:
             self.phase = "planning"
             t0 = time.monotonic()
-            self.plan = self.cfg.plan or await self.pool.plan(
+            plan = self.cfg.plan or await self.pool.plan(
                 self.mission_now(), self.mission.planner.seed
             )
-            bad = [v for v in self.plan.vehicles if not v.feasible]
+            bad = [v for v in plan.vehicles if not v.feasible]
             if bad:
                 raise InfeasibleMissionError(
                     bad[0].infeasible_reason or "no feasible path", vehicle=bad[0].name
                 )
-            self.initial_plan, self.plan_rev = self.plan, 1
+            self.team.start(plan)
             log.info(
-                "planned in %.1f s: arrival %.1f s", time.monotonic() - t0, self.plan.arrival_time_s
+                "planned in %.1f s: arrival %.1f s", time.monotonic() - t0, plan.arrival_time_s
             )
             self.save()
         self.phase = "connecting"
@@ -326,9 +314,9 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:g} s")
         if not restored:
             # built once the vehicles are heard: the autopilot decides the home placeholder
-            assert self.plan is not None
+            assert self.team.plan is not None
             for vc in self.vehicles.values():
-                vp = self.plan.vehicle(vc.sysid)
+                vp = self.team.plan.vehicle(vc.sysid)
                 vc.wanted = self._build(
                     vc,
                     np.asarray(vp.waypoints_m, dtype=float),
@@ -377,7 +365,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             self.phase = "waiting for readiness"
             await self._wait_ready(deadline_s)
             self.phase = "launching"
-            self.launch_sent = True
+            self.team.launching()
             if not self.save():
                 raise GcsPlannerError(
                     f"not launching: the journal cannot record the launch ({self.journal_error})"
@@ -403,7 +391,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         while not self._stop.is_set():
             if self.cfg.exit_when_done and self.clock.launched and self._all_done():
                 self.phase = "done"
-                stranded = self.failed_replans.stranded()
+                stranded = self.team.failed_replans.stranded()
                 if stranded:
                     for s, why in sorted(stranded.items()):
                         log.error(
@@ -419,8 +407,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
 
     def _begin_zone(self, zone: NoFlyZone) -> None:
         """The zone is in force (fence, checks, journal) before its replan starts."""
-        if all(z.name != zone.name for z, _ in self.zones):  # not again when completing one
-            self.zones.append((zone, self.mission_time_s()))
+        self.team.add_zone(zone, self.mission_time_s())  # not again when completing one
         self._zones_changed()
         self.save()
 
@@ -431,7 +418,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         armed = [
             vc for vc in self.vehicles.values() if vc.track.armed or vc.track.landed_state >= 2
         ]
-        if not self.launch_sent and not armed:
+        if not self.team.launch_sent and not armed:
             return False
         if armed:
             log.error(
@@ -479,7 +466,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
     def _all_done(self) -> bool:
         """Every vehicle arrived, or holds after a replan that kept failing (stranded: the
         report says which and why), and no event is waiting or being handled."""
-        stranded = self.failed_replans.stranded()
+        stranded = self.team.failed_replans.stranded()
         return (
             all(vc.arrived or s in stranded for s, vc in self.vehicles.items())
             and self._events.empty()
@@ -558,7 +545,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 vc.state = "arrived"
                 log.info("vehicle %s arrived at %.1f s", vc.vehicle.name, vc.arrival_time_s)
                 self._event_record(Record.ARRIVAL, affected=[vc.sysid], landed=not vc.track.armed)
-                self.failed_replans.forget_vehicle(vc.sysid)
+                self.team.failed_replans.forget_vehicle(vc.sysid)
                 self.save()
             elif isinstance(c, vm.RetryUpload):
                 fm = vc.wanted
@@ -611,7 +598,6 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         )
         self._event_record(Record.NEEDS_CONFIRMATION, affected=[vc.sysid])
 
-    _team_held = False
     _busy = False  # an event is being handled
 
     def _on_vehicle_event(self, kind: str, t: VehicleTrack, info: dict[str, Any]) -> None:
@@ -692,24 +678,31 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             EventKind.FENCE_BREACH, zone=zone, sysid=vc.sysid, source=EventSource.VEHICLE
         )
         reason = f"{vc.vehicle.name} breached {zone.name if zone else 'a zone fence'}"
-        self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, zone)
+        self._intend(ev, zone=zone, sysid=vc.sysid, reason=reason)
         self._queue(ev)
         assert ev.id is not None
         return ev.id
 
-    def _intend(self, ev: DaemonEvent, intent: dict[str, Any], zone: NoFlyZone | None) -> None:
-        """Journal a replan the daemon starts by itself (a breach) before acting on it: a restart
-        redoes it. Never refused: a breach is handled whether or not the disk can record it."""
+    def _intend(
+        self,
+        ev: DaemonEvent,
+        *,
+        zone: NoFlyZone | None = None,
+        sysid: int | None = None,
+        reason: str | None = None,
+    ) -> None:
+        """Journal a replan the daemon starts by itself (a breach, a rejoin) before acting on it
+        (an intent of the team supervisor's): a restart redoes it. Never refused: a breach is
+        handled whether or not the disk can record it."""
         ev.id = self._ticket(ev.kind)
-        zone_json = None if zone is None else jn.zone_to_json(zone)
-        self.pending.append({"id": ev.id, **intent, "zone": zone_json})
+        self.team.open(Intent(ev.id, IntentKind(ev.kind), zone, sysid, reason))
         self.save()
 
     async def _keep_operator_holds(self, vcs: list[VehicleControl] | None = None) -> None:
         """A vehicle the operator holds that flies its mission anyway (it was out of reach when
         the hold went out, or it came back from a reboot or a restart) is told to hold again."""
         for vc in vcs if vcs is not None else list(self.vehicles.values()):
-            if vc.sysid not in self.operator_held or vc.arrived or not vc.track.connected:
+            if vc.sysid not in self.team.operator_held or vc.arrived or not vc.track.connected:
                 continue
             if vc.track.armed and vc.flying_mission:
                 log.warning("vehicle %s: the operator holds it; holding it again", vc.vehicle.name)
@@ -742,15 +735,15 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             if not self.clock.launched or self.phase != "flying":
                 continue
             now = self.mission_time_s()
-            for i, ev in enumerate(self.mission.events):
-                if i not in self.fired and now >= ev.at_s:
-                    self.fired.add(i)
-                    log.info("scheduled event %d (%s) at %.1f s", i, ev.kind, now)
-                    self._queue(
-                        DaemonEvent(
-                            EventKind(ev.kind), zone=ev.zone, source=EventSource.SCHEDULE, at_s=now
-                        )
+            events = self.mission.events
+            for i in self.team.fire_due([e.at_s for e in events], now):
+                e = events[i]
+                log.info("scheduled event %d (%s) at %.1f s", i, e.kind, now)
+                self._queue(
+                    DaemonEvent(
+                        EventKind(e.kind), zone=e.zone, source=EventSource.SCHEDULE, at_s=now
                     )
+                )
 
     async def _event_worker(self) -> None:
         while True:
@@ -772,11 +765,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
 
     def _finish_event(self, ev: DaemonEvent, result: dict[str, Any]) -> None:
         """An event is done (or failed and reported, its vehicles held): no longer an intent."""
-        if ev.id is not None:
-            before = len(self.pending)
-            self.pending = [p for p in self.pending if p["id"] != ev.id]
-            if len(self.pending) != before:
-                self.save()
+        if self.team.close(ev.id) is not None:
+            self.save()
         ticket = self.tickets.get(ev.id or "")
         if ticket is not None:
             ticket["state"] = "failed" if result.get("error") else "done"
@@ -791,7 +781,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             if vc.arrived:
                 return {"resynced": ev.sysid, "ok": True, "arrived": True}
             ok = await self._sync(vc)  # never launches: see "relaunch"
-            if vc.fence_rev != self.fence_rev:
+            if vc.fence_rev != self.team.fence_rev:
                 await self._upload_fences(new_revision=False)  # only to whoever lacks it
             await self._keep_operator_holds([vc])
             return {"resynced": ev.sysid, "ok": ok}
@@ -803,7 +793,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 return {"error": "no mission for it"}
             # what is left of its path, from where it stands (never the start: it flew that)
             ok = await self._apply(vc, self._remaining_mission(vc, vc.wanted))
-            if vc.fence_rev != self.fence_rev:
+            if vc.fence_rev != self.team.fence_rev:
                 await self._upload_fences(new_revision=False)
             if not ok or vc.mission is None:
                 return {"error": "its remaining mission could not be uploaded"}
@@ -820,17 +810,17 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             self._begin_zone(ev.zone)
             return await self._replan(ev, ev.zone)
         if ev.kind is EventKind.REMOVE_ZONE:
-            self.zones = [(z, t) for z, t in self.zones if z.name != ev.zone.name]  # type: ignore[union-attr]
+            assert ev.zone is not None
+            self.team.remove_zone(ev.zone.name)
             self._zones_changed()
             await self._upload_fences()
             self.save()
-            return {"removed": ev.zone.name}  # type: ignore[union-attr]
+            return {"removed": ev.zone.name}
         if ev.kind is EventKind.FENCE_BREACH:
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             try:
                 named = ev.zone.name if ev.zone is not None else None
-                zone = next((z for z, _ in self.zones if z.name == named), None)
-                zone = zone or self._nearest_zone(vc)
+                zone = self.team.zone(named) or self._nearest_zone(vc)
                 if zone is None:
                     return {"ignored": "no zone"}
                 if not vc.flying_mission:
@@ -842,7 +832,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             vc = self.vehicles[ev.sysid]  # type: ignore[index]
             if vc.arrived or not vc.held or not vc.track.armed:
                 return {"ignored": f"vehicle {vc.vehicle.name} is not holding in flight"}
-            if vc.sysid in self.operator_held or self._team_held:
+            if not self.team.may_resume(vc.sysid):
                 return {"ignored": "held by the operator: the operator's resume decides"}
             zone = self._nearest_zone(vc)
             if zone is None:
@@ -851,8 +841,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         if ev.kind is EventKind.RETRY_REPLAN:
             return await self._retry_replan(ev)
         if ev.kind is EventKind.REPLAN:
-            zones = [z for z, _ in self.zones]
-            if not zones:
+            last = self.team.latest_zone()
+            if last is None:
                 return {"ignored": "no zones to replan around"}
-            return await self._replan(ev, zones[-1], force=sorted(self.vehicles))
+            return await self._replan(ev, last, force=sorted(self.vehicles))
         return {"ignored": ev.kind}

@@ -17,36 +17,19 @@ go ahead and say they were not journalled).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
+import logging
+from typing import Any
 
 import numpy as np
 
-from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.events import EventKind
 from gcs_planner.daemon.progress import MissionClock
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
 from gcs_planner.mavlink.items import MissionItem
-
-if TYPE_CHECKING:
-    pass
-
-import logging
+from gcs_planner.supervisor.team import IntentKind, Team
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
-
-
-# the operations journalled before they are acted on (``pending``), redone after a restart
-# the operations journalled as intents until done (a restart redoes them)
-PENDING_KINDS = frozenset(
-    {
-        EventKind.ADD_ZONE,
-        EventKind.REMOVE_ZONE,
-        EventKind.FENCE_BREACH,
-        EventKind.REPLAN,
-        EventKind.REJOIN,
-    }
-)
 
 
 def _items_json(items: list[MissionItem]) -> list[dict[str, Any]]:
@@ -67,7 +50,7 @@ class JournalMixin(DaemonState):
     def save(self) -> bool:
         """Write the snapshot; False (and the error logged, and kept in ``journal_error``) when
         it cannot be written. Never raises for the disk: supervising the flight comes first."""
-        if self.plan is None:
+        if self.team.plan is None:
             return False
         try:
             self.journal.save(self._snapshot())
@@ -88,7 +71,8 @@ class JournalMixin(DaemonState):
         return True
 
     def _snapshot(self) -> dict[str, Any]:
-        assert self.plan is not None
+        """The team supervisor's part (plan, zones, intents, holds, failed replans: its own
+        ``to_json``) and the daemon's (mission identity, clock, history, the vehicles)."""
         return {
             "version": 1,
             "mission": {
@@ -96,22 +80,11 @@ class JournalMixin(DaemonState):
                 "source": self.mission.source,
                 "sysids": sorted(self.vehicles),
             },
-            "plan": jn.plan_to_json(self.plan),
-            "initial_plan": jn.plan_to_json(self.initial_plan or self.plan),
-            "plan_rev": self.plan_rev,
-            "plan_t0_s": self.plan_t0_s,
-            "fence_rev": self.fence_rev,
-            "zones": [{**jn.zone_to_json(z), "since_s": t} for z, t in self.zones],
-            "fired": sorted(self.fired),
+            **self.team.to_json(launched=self.clock.launched),
             "clock": self.clock.to_json(),
             "history": self.history,
             "vehicles": {str(s): self._vehicle_json(vc) for s, vc in self.vehicles.items()},
-            "pending": self.pending,
-            "launch_sent": self.launch_sent or self.clock.launched,
-            "team_held": self._team_held,
-            "operator_held": sorted(self.operator_held),
             "next_event": self._next_event,
-            "failed_replans": [f.to_json() for f in self.failed_replans.failures.values()],
         }
 
     def _vehicle_json(self, vc: VehicleControl) -> dict[str, Any]:
@@ -161,45 +134,12 @@ class JournalMixin(DaemonState):
                 "the journalled mission in %s was flown to the end; use --fresh to fly it again",
                 self.journal.dir,
             )
-        self.plan = jn.plan_from_json(st["plan"])
-        self.initial_plan = jn.plan_from_json(st.get("initial_plan") or st["plan"])
-        self.plan_rev, self.plan_t0_s = int(st["plan_rev"]), float(st["plan_t0_s"])
-        self.fence_rev = int(st.get("fence_rev", 0))
-        self.zones = []
-        for z in st["zones"]:
-            try:
-                self.zones.append((jn.zone_from_json(z), float(z.get("since_s", -1.0))))
-            except ValueError as exc:
-                log.error("journal: dropping an invalid zone: %s", exc)
-        self.pending = []
-        for p in st.get("pending", []):
-            try:
-                self.pending.append(self._pending_from_json(p))
-            except (KeyError, TypeError, ValueError) as exc:
-                log.error("journal: dropping an invalid pending operation: %s", exc)
-        self.launch_sent = bool(st.get("launch_sent"))
-        self._team_held = bool(st.get("team_held"))
-        self.operator_held = set()
-        for s in st.get("operator_held", []):
-            if isinstance(s, int) and s in self.vehicles:
-                self.operator_held.add(s)
-            else:
-                log.error("journal: dropping an operator hold of unknown vehicle %r", s)
+        self.team, dropped = Team.from_json(
+            st, self.vehicles, schedule=self.team.failed_replans.schedule
+        )
+        for why in dropped:
+            log.error("journal: %s", why)
         self._next_event = int(st.get("next_event", 0))
-        self.failed_replans.failures.clear()
-        for f in st.get("failed_replans", []):
-            try:
-                got = self.failed_replans.restored(f, -float("inf"))  # due at once
-            except (KeyError, TypeError, ValueError, AttributeError) as exc:
-                log.error("journal: dropping an invalid failed replan: %s", exc)
-                continue
-            unknown = [s for s in got.sysids if s not in self.vehicles]
-            if unknown:
-                self.failed_replans.succeeded(got.id)
-                log.error(
-                    "journal: dropping failed replan %s of unknown vehicles %s", got.id, unknown
-                )
-        self.fired = set(st.get("fired", []))
         self.clock = MissionClock.from_json(st.get("clock") or {}, self.cfg.time_scale)
         self.history = list(st.get("history", []))
         for s, d in st.get("vehicles", {}).items():
@@ -220,8 +160,8 @@ class JournalMixin(DaemonState):
             vc.zones_entered = set(d.get("zones_entered", []))
             vc.held = (
                 bool(d.get("held"))
-                or vc.sysid in self.operator_held
-                or vc.sysid in self.failed_replans.waiting()
+                or vc.sysid in self.team.operator_held
+                or vc.sysid in self.team.failed_replans.waiting()
             )
         self.resumed = True
         self._zones_changed()
@@ -229,32 +169,13 @@ class JournalMixin(DaemonState):
             "resumed from %s: plan revision %d, %d zones, launched=%s, %d pending operation(s), "
             "%d failed replan(s) to retry",
             self.journal.dir,
-            self.plan_rev,
-            len(self.zones),
+            self.team.plan_rev,
+            len(self.team.zones),
             self.clock.launched,
-            len(self.pending),
-            len(self.failed_replans.failures),
+            len(self.team.pending),
+            len(self.team.failed_replans.failures),
         )
         return True
-
-    def _pending_from_json(self, p: dict[str, Any]) -> dict[str, Any]:
-        """One journalled intent, checked (KeyError, TypeError, ValueError when it is bad)."""
-        kind = str(p["kind"])
-        if kind not in PENDING_KINDS:  # (a StrEnum: its members equal their journal strings)
-            raise ValueError(f"unknown operation {kind!r}")
-        out: dict[str, Any] = {"id": str(p["id"]), "kind": kind, "zone": None}
-        if p.get("zone") is not None:
-            jn.zone_from_json(p["zone"])
-            out["zone"] = p["zone"]
-        elif kind in (EventKind.ADD_ZONE, EventKind.REMOVE_ZONE):
-            raise KeyError("zone")
-        if kind in (EventKind.FENCE_BREACH, EventKind.REJOIN):  # of one vehicle
-            out["sysid"] = int(p["sysid"])
-            if out["sysid"] not in self.vehicles:
-                raise ValueError(f"no vehicle {out['sysid']}")
-        if p.get("reason") is not None:
-            out["reason"] = str(p["reason"])
-        return out
 
     def requeue_pending(self) -> None:
         """Queue the operations a previous run accepted or started but did not finish (after a
@@ -262,28 +183,21 @@ class JournalMixin(DaemonState):
         vehicles they held stay held until the redone replan has their new missions on board."""
         from gcs_planner.daemon.config import DaemonEvent, EventSource
 
-        for p in self.pending:
-            zone = None if p.get("zone") is None else jn.zone_from_json(p["zone"])
-            sysid = p.get("sysid")
+        for p in self.team.pending:
             log.warning(
                 "completing %s%s accepted before the restart",
-                p["kind"],
-                f" ({p['reason']})" if p.get("reason") else f" of zone {zone.name}" if zone else "",
+                p.kind,
+                f" ({p.reason})" if p.reason else f" of zone {p.zone.name}" if p.zone else "",
             )
-            self.tickets[p["id"]] = {
-                "id": p["id"],
-                "kind": p["kind"],
-                "state": "queued",
-                "result": None,
-            }
-            if sysid is not None and p["kind"] == EventKind.FENCE_BREACH:
-                self.vehicles[sysid].mission_state.breach_pending = True  # one replan, not two
+            self.tickets[p.id] = {"id": p.id, "kind": p.kind, "state": "queued", "result": None}
+            if p.sysid is not None and p.kind is IntentKind.FENCE_BREACH:
+                self.vehicles[p.sysid].mission_state.breach_pending = True  # one replan, not two
             self._queue(
                 DaemonEvent(
-                    EventKind(p["kind"]),
-                    zone=zone,
-                    sysid=sysid,
+                    EventKind(p.kind),
+                    zone=p.zone,
+                    sysid=p.sysid,
                     source=EventSource.JOURNAL,
-                    id=p["id"],
+                    id=p.id,
                 )
             )

@@ -234,13 +234,13 @@ class ReplanMixin(DaemonState):
             if (
                 not self.clock.launched
                 or self.phase != "flying"
-                or self._team_held
-                or self.plan is None
+                or self.team.team_held
+                or self.team.plan is None
                 or self._busy
                 or not self._events.empty()
             ):
                 continue
-            arrival_s = self.plan_t0_s + self.plan.arrival_time_s
+            arrival_s = self.team.plan_t0_s + self.team.plan.arrival_time_s
             now = self.mission_time_s()
             if arrival_s - now < 5.0:
                 continue
@@ -281,7 +281,7 @@ class ReplanMixin(DaemonState):
         """Completing a replan a killed daemon had started: the vehicles it held whose new
         mission is on board (verified) resume it; the others stay held for an operator."""
         out: list[int] = []
-        if self._team_held or not self.clock.launched:
+        if self.team.team_held or not self.clock.launched:
             return out
         for vc in self.vehicles.values():
             fm, want = vc.mission, vc.wanted
@@ -292,7 +292,7 @@ class ReplanMixin(DaemonState):
                 continue
             if fm.rev != want.rev:
                 continue
-            if vc.sysid in self.operator_held:
+            if vc.sysid in self.team.operator_held:
                 continue  # held by the operator: only the operator's resume lets it go
             # through its gate: from where it holds now, on a checked leg
             res = await self._through_gate(vc, fm, upload=False)
@@ -310,7 +310,7 @@ class ReplanMixin(DaemonState):
 
     def _nearest_zone(self, vc: VehicleControl) -> NoFlyZone | None:
         here = vc.track.position_m
-        if here is None or not self.zones:
+        if here is None or not self.team.zones:
             return None
         p = here
 
@@ -318,13 +318,13 @@ class ReplanMixin(DaemonState):
             c = np.asarray(z.center_m if z.is_circle else np.mean(np.asarray(z.polygon_m), axis=0))
             return float(np.hypot(p[0] - c[0], p[1] - c[1]))
 
-        return min((z for z, _ in self.zones), key=dist)
+        return min((z for z, _ in self.team.zones), key=dist)
 
     def plan_view(self) -> Plan:
         """The plan as the vehicles fly it: each vehicle's waypoints are those of the mission on
         board (what ``next_waypoint_index`` in its state counts in)."""
-        assert self.plan is not None
-        p = self.plan
+        assert self.team.plan is not None
+        p = self.team.plan
         for vc in self.vehicles.values():
             fm = vc.mission or vc.wanted
             if fm is not None:
@@ -339,11 +339,11 @@ class ReplanMixin(DaemonState):
         paths."""
         from gcs_planner.planning.emergency import VehicleState
 
-        assert self.plan is not None
+        assert self.team.plan is not None
         out = []
         for s, vc in self.vehicles.items():
             fm, t = vc.mission or vc.wanted, vc.track
-            vp = self.plan.vehicle(s)
+            vp = self.team.plan.vehicle(s)
             if fm is None or t.position_m is None:
                 wp0 = np.asarray(vp.waypoints_m[0], float)
                 out.append(VehicleState(s, wp0, np.zeros(3), 1, arrived=vc.arrived))
@@ -386,10 +386,10 @@ class ReplanMixin(DaemonState):
     async def _replan(
         self, ev: DaemonEvent, zone: NoFlyZone, force: list[int] | None = None
     ) -> dict[str, Any]:
-        """Replan around ``zone`` (already in self.zones). See the module docstring."""
+        """Replan around ``zone`` (already in force: ``team.zones``). See the module docstring."""
         from gcs_planner.planning import emergency
 
-        assert self.plan is not None
+        assert self.team.plan is not None
         t_event = ev.raised_wall_s
         at_s = ev.at_s if ev.at_s is not None else self.mission_time_s()
         view = self.plan_view()
@@ -472,10 +472,10 @@ class ReplanMixin(DaemonState):
                     out[0],
                     out[1],
                 )
-        seed = self.mission.planner.seed * 1000 + self.plan_rev
+        seed = self.mission.planner.seed * 1000 + self.team.plan_rev
         # a retry of a failed replan searches harder (and with other seeds)
         failure = (
-            self.failed_replans.failures.get(ev.id or "")
+            self.team.failed_replans.failures.get(ev.id or "")
             if ev.source is EventSource.RETRY
             else None
         )
@@ -567,8 +567,7 @@ class ReplanMixin(DaemonState):
         )
         # the affected, and any other vehicle separation had to move
         replanned = set(result.replanned) | (affected & set(force or ())) | set(exits)
-        self.plan_rev += 1
-        rev = self.plan_rev
+        rev = self.team.new_revision()
         applies = []
         for vc in self.vehicles.values():
             if vc.arrived or vc.sysid not in replanned:
@@ -609,11 +608,11 @@ class ReplanMixin(DaemonState):
         # with them, and the others' speeds are set for it from where they really are.
         t_start_s = self.mission_time_s() if held else t_snapshot_s
         arrival_s = t_start_s + new_plan.arrival_time_s
-        for s in held - replanned - self.operator_held:
+        for s in held - replanned - self.team.operator_held:
             await self.vehicles[s].set_mode(FlightRole.MISSION, confirm=False)
             self.vehicles[s].held = False
         speeds = await self._recoordinate(replanned, arrival_s, new_plan)
-        self.plan, self.plan_t0_s = new_plan, arrival_s - new_plan.arrival_time_s
+        self.team.adopt(new_plan, arrival_s - new_plan.arrival_time_s)
         self.lead_s = max(0.5 * self.lead_s + 0.5 * (time.monotonic() - t_event), 0.2)
         await self._upload_fences()
         rec = self._event_record(
@@ -672,7 +671,7 @@ class ReplanMixin(DaemonState):
                 vc.replans += 1
                 wps = np.asarray(vp.waypoints_m, dtype=float)
                 apply = self._apply_replanned(
-                    vc, wps, vp.cruise_speed_mps, self.plan_rev, None, False
+                    vc, wps, vp.cruise_speed_mps, self.team.plan_rev, None, False
                 )
                 # intent before acting, as for the replanned ones: killed during this upload,
                 # a restart must want this new path, not re-upload the one it replaces
@@ -694,7 +693,7 @@ class ReplanMixin(DaemonState):
         out: dict[int, str] = {}
         for s in sorted(sysids):
             v = self.vehicles[s].vehicle
-            for z, _ in self.zones:
+            for z, _ in self.team.zones:
                 if goal_blocked(z, v.goal_m, margin_m):
                     out[s] = (
                         f"vehicle {v.name}: its goal {np.round(v.goal_m, 1).tolist()} lies in "
@@ -721,7 +720,7 @@ class ReplanMixin(DaemonState):
             return {}
         if ev.id is None:  # a scheduled zone: no API ticket yet, but a retry needs an id
             ev.id = self._ticket(ev.kind)
-        before = self.failed_replans.failures.get(ev.id)
+        before = self.team.failed_replans.failures.get(ev.id)
         kind = before.kind if before is not None else ev.kind
         zone_json: dict[str, Any] | None
         if zone is not None:
@@ -730,11 +729,12 @@ class ReplanMixin(DaemonState):
             zone_json = before.zone if before is not None else None
         now_s = self.mission_time_s()  # the backoff counts in mission seconds (a sped-up SITL's)
         was_stranded = (
-            before is not None and before.attempts >= self.failed_replans.schedule.stranded_after
+            before is not None
+            and before.attempts >= self.team.failed_replans.schedule.stranded_after
         )
-        f = self.failed_replans.failed(ev.id, kind, sysids, reason, now_s, zone_json, attempts)
+        f = self.team.failed_replans.failed(ev.id, kind, sysids, reason, now_s, zone_json, attempts)
         wait_s = f.due_s - now_s
-        stranded = f.attempts >= self.failed_replans.schedule.stranded_after
+        stranded = f.attempts >= self.team.failed_replans.schedule.stranded_after
         for s in f.sysids:
             vc = self.vehicles[s]
             vc.state = (
@@ -760,7 +760,7 @@ class ReplanMixin(DaemonState):
                 "; ".join(where),
                 f.attempts,
                 reason,
-                self.failed_replans.schedule.max_s,
+                self.team.failed_replans.schedule.max_s,
             )
             self._event_record(
                 Record.STRANDED,
@@ -776,15 +776,15 @@ class ReplanMixin(DaemonState):
         """The vehicles with a new path that were not refused their way back (``refused``: the
         rejoin replans take those on) no longer wait for a failed replan's retry."""
         f = (
-            self.failed_replans.failures.get(ev.id or "")
+            self.team.failed_replans.failures.get(ev.id or "")
             if ev.source is EventSource.RETRY
             else None
         )
         done = None
         if f is not None and not set(f.sysids) & refused:
-            done = self.failed_replans.succeeded(f.id)
+            done = self.team.failed_replans.succeeded(f.id)
         for s in replanned - refused:
-            self.failed_replans.forget_vehicle(s)
+            self.team.failed_replans.forget_vehicle(s)
         if done is not None:
             log.warning(
                 "replan %s succeeded after %d failed attempt(s): %s fly on",
@@ -798,38 +798,38 @@ class ReplanMixin(DaemonState):
         """Queue the failed replans that are due again (the scheduler's tick)."""
         if not self.clock.launched or self.phase != "flying":
             return
-        for f in self.failed_replans.due(self.mission_time_s()):
+        for f in self.team.failed_replans.due(self.mission_time_s()):
             f.sysids = tuple(s for s in f.sysids if not self.vehicles[s].arrived)
             if not f.sysids:
-                self.failed_replans.succeeded(f.id)
+                self.team.failed_replans.succeeded(f.id)
                 continue
-            self.failed_replans.taken(f.id)
+            self.team.failed_replans.taken(f.id)
             log.info("retrying replan %s for %s (attempt %d)", f.id, list(f.sysids), f.attempts + 1)
             self._queue(DaemonEvent(EventKind.RETRY_REPLAN, source=EventSource.RETRY, id=f.id))
 
     async def _retry_replan(self, ev: DaemonEvent) -> dict[str, Any]:
         """One more attempt at a failed replan: its held vehicles planned anew from where they
         hold, in the world as it is now (a zone removed since is not avoided any more)."""
-        f = self.failed_replans.failures.get(ev.id or "")
+        f = self.team.failed_replans.failures.get(ev.id or "")
         if f is None:
             return {"ignored": "no longer needed"}
         try:
             sysids = [s for s in f.sysids if not self.vehicles[s].arrived]
             if not sysids:
-                self.failed_replans.succeeded(f.id)
+                self.team.failed_replans.succeeded(f.id)
                 return {"ignored": "its vehicles arrived"}
             named = None if f.zone is None else f.zone.get("name")
-            zone = next((z for z, _ in self.zones if z.name == named), None)
-            if zone is None and self.zones:
-                zone = self.zones[-1][0]
+            zone = self.team.zone(named) or self.team.latest_zone()
             if zone is None:  # no zone left at all: back onto the missions they hold
                 return await self._resume_held_on_board(ev, sysids)
             return await self._replan(ev, zone, force=sysids)
         finally:
-            g = self.failed_replans.failures.get(f.id)
+            g = self.team.failed_replans.failures.get(f.id)
             if g is not None and g.running:  # the attempt ended without a verdict: due later
                 g.running = False
-                g.due_s = self.mission_time_s() + self.failed_replans.schedule.delay_s(g.attempts)
+                g.due_s = self.mission_time_s() + self.team.failed_replans.schedule.delay_s(
+                    g.attempts
+                )
 
     async def _resume_held_on_board(self, ev: DaemonEvent, sysids: list[int]) -> dict[str, Any]:
         """With no zone in force, the held vehicles' own missions are clear: each resumes the one
@@ -838,7 +838,7 @@ class ReplanMixin(DaemonState):
         for s in sysids:
             vc = self.vehicles[s]
             fm = vc.mission
-            if fm is None or vc.sysid in self.operator_held:
+            if fm is None or vc.sysid in self.team.operator_held:
                 refused[s] = "no verified mission on board" if fm is None else "operator hold"
                 continue
             out = await self._through_gate(vc, fm, upload=False)
@@ -852,7 +852,7 @@ class ReplanMixin(DaemonState):
             )
             rec.update(self._replan_failed(ev, None, sorted(refused), rec["error"]))
             return rec
-        done = self.failed_replans.succeeded(ev.id or "")
+        done = self.team.failed_replans.succeeded(ev.id or "")
         if done is not None:
             self._event_record(Record.REPLAN_RETRY_SUCCEEDED, affected=list(done.sysids))
         return self._event_record(ev.kind, affected=sysids, resumed=resumed)
@@ -886,7 +886,7 @@ class ReplanMixin(DaemonState):
             self._stop_limits(vc),
             self._leg_check(vc, fm.speed_mps),
             policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+            may_resume=lambda: self.team.may_resume(vc.sysid),
             upload=upload,
         )
 
@@ -923,7 +923,7 @@ class ReplanMixin(DaemonState):
             lim,
             self._leg_check(vc, speed_mps),
             policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-            may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+            may_resume=lambda: self.team.may_resume(vc.sysid),
         )
         if out.uploaded_at_s is None and out.refused:
             vc.state = "upload failed"
@@ -953,15 +953,15 @@ class ReplanMixin(DaemonState):
             self._event_record(Record.REPLAN_REFUSED, affected=[vc.sysid], reason=out.refused)
             self._request_rejoin(vc, out.refused)
         elif out.ok:
-            self.rejoins.pop(vc.sysid, None)
+            self.team.rejoined(vc.sysid)
         return out
 
     def _request_rejoin(self, vc: VehicleControl, reason: str | None) -> None:
         """Its way back onto the new path was refused (no clear straight leg from where it
         holds): plan it a new path from there (a ``rejoin`` replan, journalled as an intent),
         at most REJOINS times in a row; after that it holds for an operator, loudly."""
-        n = self.rejoins.get(vc.sysid, 0)
-        if n >= REJOINS or not self.zones:
+        n = self.team.rejoins(vc.sysid)
+        if n >= REJOINS or not self.team.zones:
             log.error(
                 "vehicle %s: no safe way back after %d replans from where it holds; it keeps "
                 "holding (POST /replan, or a zone removed)",
@@ -970,7 +970,7 @@ class ReplanMixin(DaemonState):
             )
             # stranded (the event, --exit-when-done's not_finished), and still retried: one
             # failure per vehicle, its count going on when a retry is refused again
-            known = self.failed_replans.of_vehicle(vc.sysid)
+            known = self.team.failed_replans.of_vehicle(vc.sysid)
             self._replan_failed(
                 DaemonEvent(
                     EventKind.REJOIN,
@@ -981,12 +981,14 @@ class ReplanMixin(DaemonState):
                 None,
                 [vc.sysid],
                 f"no safe way back after {n} replans from where it holds: {reason}",
-                attempts=None if known else max(self.failed_replans.schedule.stranded_after, n),
+                attempts=None
+                if known
+                else max(self.team.failed_replans.schedule.stranded_after, n),
             )
             return
-        self.rejoins[vc.sysid] = n + 1
+        self.team.count_rejoin(vc.sysid)
         ev = DaemonEvent(EventKind.REJOIN, sysid=vc.sysid, source=EventSource.DAEMON)
-        self._intend(ev, {"kind": ev.kind, "sysid": vc.sysid, "reason": reason}, None)
+        self._intend(ev, sysid=vc.sysid, reason=reason)
         self._queue(ev)
         log.warning(
             "vehicle %s: replanning it from where it holds (attempt %d of %d)",
@@ -1008,7 +1010,7 @@ class ReplanMixin(DaemonState):
                 lim,
                 self._leg_check(vc, speed_mps),
                 policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
-                may_resume=lambda: not self._team_held and vc.sysid not in self.operator_held,
+                may_resume=lambda: self.team.may_resume(vc.sysid),
             )
             if out.ok:
                 log.info("vehicle %s: resumed on mission revision %d", vc.vehicle.name, fm.rev)

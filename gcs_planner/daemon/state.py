@@ -19,9 +19,8 @@ if TYPE_CHECKING:
     from gcs_planner.daemon.registry import Registry
     from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
     from gcs_planner.mission.model import Mission
-    from gcs_planner.planning.result import Plan
     from gcs_planner.supervisor import vehicle_mission as vm
-    from gcs_planner.supervisor.replan_retry import FailedReplans
+    from gcs_planner.supervisor.team import Team
     from gcs_planner.world.model import NoFlyZone, World
 
 
@@ -32,18 +31,12 @@ class DaemonState:
     registry: Registry
     journal: jn.Journal
     pool: PlannerPool
-    zones: list[tuple[NoFlyZone, float]]
+    team: Team  # the plan, zones, intents, holds, rejoins, failed replans (supervisor.team)
     zone_check: ZoneCheck
-    plan: Plan | None
-    initial_plan: Plan | None
-    plan_rev: int
-    plan_t0_s: float
-    fence_rev: int
     clock: MissionClock
     phase: str
     history: list[dict[str, Any]]
     replans: list[dict[str, Any]]
-    fired: set[int]
     trajectories: dict[int, list[tuple[float, float, float, float]]]
     vehicles: dict[int, VehicleControl]
     lead_s: float
@@ -52,19 +45,13 @@ class DaemonState:
     _events: asyncio.Queue[DaemonEvent]
     _stop: asyncio.Event
     _tasks: list[asyncio.Task[Any]]
-    _team_held: bool
-    operator_held: set[int]  # vehicles the operator holds: only the operator resumes them
-    rejoins: dict[int, int]  # rejoin replans in a row per sysid, since its last resume
     _busy: bool
     _worker_idle: asyncio.Event
-    pending: list[dict[str, Any]]  # accepted operations not yet done (journalled)
     yielding: dict[int, asyncio.Task[None]]  # vehicles holding for one held on their path
     tickets: dict[str, dict[str, Any]]
     _ticket_changed: asyncio.Event
     _next_event: int
     journal_error: str | None
-    launch_sent: bool
-    failed_replans: FailedReplans  # replans that failed, their vehicles holding (retried)
 
     if TYPE_CHECKING:
 
@@ -74,7 +61,12 @@ class DaemonState:
         def save(self) -> bool: ...
         def _queue(self, ev: DaemonEvent) -> None: ...
         def _intend(
-            self, ev: DaemonEvent, intent: dict[str, Any], zone: NoFlyZone | None
+            self,
+            ev: DaemonEvent,
+            *,
+            zone: NoFlyZone | None = None,
+            sysid: int | None = None,
+            reason: str | None = None,
         ) -> None: ...
         def _nearest_zone(self, vc: VehicleControl) -> NoFlyZone | None: ...
         def _request_rejoin(self, vc: VehicleControl, reason: str | None) -> None: ...

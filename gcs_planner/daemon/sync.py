@@ -119,15 +119,15 @@ class SyncMixin(DaemonState):
                 vc.vehicle.name,
             )
             self._event_record(Record.UNCLEAR_REJOIN_LEG, affected=[vc.sysid])
-        assert self.plan is not None
-        speed = fm.speed_mps or self.plan.vehicle(vc.sysid).cruise_speed_mps
+        assert self.team.plan is not None
+        speed = fm.speed_mps or self.team.plan.vehicle(vc.sysid).cruise_speed_mps
         return self._flown(vc, wps, speed, fm.rev), clear
 
     def _geometry(self):  # noqa: ANN202 - planning.geometry.WorldGeometry, imported lazily
         """The world's hard constraints as the planner checks them (cached per zone set)."""
         from gcs_planner.planning.geometry import WorldGeometry
 
-        key = tuple(sorted(z.name for z, _ in self.zones))
+        key = tuple(sorted(z.name for z, _ in self.team.zones))
         cached = getattr(self, "_geometry_cache", None)
         if cached is None or cached[0] != key:
             s = self.mission.planner
@@ -226,7 +226,7 @@ class SyncMixin(DaemonState):
                     if vc.hold_task is not None:  # a hold ordered meanwhile: done before resuming
                         await asyncio.wait([vc.hold_task])
                     await vc.set_current(first_waypoint_seq(fm.items))
-                    if vc.held and not self._team_held and vc.sysid not in self.operator_held:
+                    if vc.held and self.team.may_resume(vc.sysid):
                         await vc.set_mode(FlightRole.MISSION, confirm=False)
                         vc.held = False
                     # the current item is past the DO_CHANGE_SPEED item, and entering AUTO may
@@ -274,11 +274,8 @@ class SyncMixin(DaemonState):
         return UPLOADS.with_attempts(self.cfg.upload_attempts)
 
     async def _upload_fences(self, new_revision: bool = True) -> None:
-        zones = [z for z, _ in self.zones]
-        items = fence_items(zones, self.mission.origin)
-        if new_revision:
-            self.fence_rev += 1
-        rev = self.fence_rev
+        items = fence_items(self.team.zones_in_force(), self.mission.origin)
+        rev = self.team.new_fence_revision() if new_revision else self.team.fence_rev
 
         async def one(vc: VehicleControl) -> None:
             if vc.fence_rev == rev or not vc.track.connected:

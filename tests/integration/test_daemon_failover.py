@@ -56,7 +56,7 @@ def test_denied_reupload_holds_the_vehicle_then_retries_and_resumes(tmp_path: Pa
                 while orch.phase != "flying" or orch.mission_time_s() < 30.0:
                     assert not serving.done(), serving.result()
                     await asyncio.sleep(0.05)
-                vp = orch.plan.vehicle(1)
+                vp = orch.team.plan.vehicle(1)
                 centre = walk_along(np.asarray(vp.waypoints_m), 0.6 * vp.length_m)[0]
                 busy.set()
                 pest = asyncio.create_task(keep_busy())

@@ -79,11 +79,11 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
                 20,
             )
             res = await orch.resume(3)
-            assert res["resumed"] == [3] and v3.flying_mission and not orch.operator_held, res
+            assert res["resumed"] == [3] and v3.flying_mission and not orch.team.operator_held, res
             # one vehicle: the answer comes at once, the result once its heartbeat says BRAKE
             event_id = orch.submit_hold(2)
             assert orch.tickets[event_id]["state"] in ("queued", "running")
-            assert 2 in orch.operator_held  # before any command went out
+            assert 2 in orch.team.operator_held  # before any command went out
             res = await orch.wait_event(event_id)
             assert res["held"] == [2] and res["failed"] == [] and res["journalled"], res
             assert v2.track.custom_mode == hold_mode and v1.flying_mission
@@ -108,19 +108,19 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
                 "a heartbeat 1.5 s after the re-upload", lambda: clock() - t_done > 1.5, 10
             )
             assert v2.track.last_heartbeat_s > t_done
-            assert v2.track.custom_mode == hold_mode and v2.held and 2 in orch.operator_held
+            assert v2.track.custom_mode == hold_mode and v2.held and 2 in orch.team.operator_held
 
             # the operator's resume of the vehicle is what lets it go
             res = await orch.resume(2)
             assert res["resumed"] == [2] and res["failed"] == [], res
-            assert v2.flying_mission and not v2.held and not orch.operator_held
+            assert v2.flying_mission and not v2.held and not orch.team.operator_held
             journal = json.loads((orch.journal.dir / "state.json").read_text())
             assert journal["operator_held"] == []
 
             # the team held, a zone accepted, the team resumed before its replan ran: the resume
             # waits for the replan (never onto the old paths that cross the zone), then all fly
             res = await orch.hold()
-            assert sorted(res["held"]) == [1, 2, 3] and orch._team_held, res
+            assert sorted(res["held"]) == [1, 2, 3] and orch.team.team_held, res
             zone_event = orch.submit_zone(_zone_ahead(orch, 1, 60.0, 20.0, "ahead-1"))
             res = await orch.resume()  # at once: the zone is accepted, its replan not yet run
             assert orch.tickets[zone_event]["state"] in ("done", "failed")  # it waited for it

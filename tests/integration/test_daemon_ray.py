@@ -124,7 +124,7 @@ def test_run_on_a_local_ray_plans_what_the_local_worker_plans(
     pool = orch.pool  # type: ignore[attr-defined]
     assert pool.ray.jobs_on_cluster == 2 and pool.ray.fallbacks == 0, caplog.text
     assert "planning on Ray local" in caplog.text
-    for a, b in zip(local.vehicles, orch.initial_plan.vehicles, strict=True):  # type: ignore[attr-defined]
+    for a, b in zip(local.vehicles, orch.team.initial_plan.vehicles, strict=True):  # type: ignore[attr-defined]
         assert np.array_equal(a.waypoints_m, b.waypoints_m) and a.cost == b.cost
     assert all(v["arrived"] for v in report["vehicles"]), report
     replans = [e for e in report["events"] if e["kind"] == "add_no_fly_zone"]

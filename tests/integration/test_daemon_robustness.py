@@ -194,7 +194,7 @@ def test_a_planner_worker_that_cannot_plan_is_a_reported_failure_with_the_vehicl
             while orch.phase != "flying" or orch.mission_time_s() < 20.0:
                 assert not serving.done(), serving.result()
                 await asyncio.sleep(0.05)
-            vp = orch.plan.vehicle(1)
+            vp = orch.team.plan.vehicle(1)
             k = len(vp.waypoints_m) // 2
             c = np.asarray(vp.waypoints_m[k], dtype=float)
             zone = NoFlyZone("blocked", center_m=c[:2], radius_m=30.0, floor_m=0, ceiling_m=400)
@@ -202,7 +202,7 @@ def test_a_planner_worker_that_cannot_plan_is_a_reported_failure_with_the_vehicl
             await asyncio.sleep(0.5)
             vehicle = orch.vehicles[1].describe()
             alive = not serving.done()
-            return out, vehicle, alive and "blocked" in [z.name for z, _ in orch.zones]
+            return out, vehicle, alive and "blocked" in [z.name for z, _ in orch.team.zones]
 
     out, vehicle, alive = asyncio.run(main())
     assert "error" in out["result"] and "planner" in out["result"]["error"], out

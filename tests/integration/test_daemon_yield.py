@@ -59,9 +59,9 @@ def test_a_vehicle_yields_to_one_held_on_its_path_and_goes_on_when_it_has_left(
     async def main() -> tuple[dict, float, list[str]]:
         async with daemon_with_sim(mission, tmp_path, speedup=10.0) as (orch, sim, serving):
             a, b = orch.vehicles[1], orch.vehicles[2]
-            await _until("the plan", lambda: orch.plan is not None, 60)
-            assert orch.plan is not None
-            pa, pb = (orch.plan.vehicle(s).waypoints_m for s in (1, 2))
+            await _until("the plan", lambda: orch.team.plan is not None, 60)
+            assert orch.team.plan is not None
+            pa, pb = (orch.team.plan.vehicle(s).waypoints_m for s in (1, 2))
             assert path_distance(pa, pb) < 1.0  # the premise: the paths cross (4D-separated)
             closest = [np.inf]
             stop = asyncio.Event()

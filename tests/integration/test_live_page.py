@@ -126,7 +126,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await page.screenshot(path=str(tmp_path / "flying.png"))
 
                 # draw a circle zone on uav1's path well ahead of it
-                plan = orch.plan
+                plan = orch.team.plan
                 assert plan is not None
                 w = np.asarray(plan.vehicles[0].waypoints_m, dtype=float)
                 seg = np.linalg.norm(np.diff(w[:, :2], axis=0), axis=1)
@@ -164,7 +164,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 )
                 toast = await page.inner_text("#toast")
                 assert "ceiling_m must be above floor_m" in toast
-                assert orch.zones == []
+                assert not orch.team.zones
                 await page.fill("#z-floor", "0")
                 await page.fill("#z-ceiling", "400")
                 stage("refused zone shown")
@@ -184,7 +184,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await _wait(page, f"window.__live.plan.revision > {rev0}", 10)
                 zones = await page.evaluate("window.__live.zones.map(z => z.name)")
                 assert "drawn" in zones
-                assert [z.name for z, _ in orch.zones] == ["drawn"]  # through the real API
+                assert [z.name for z, _ in orch.team.zones] == ["drawn"]  # through the real API
                 replans = await page.evaluate("window.__live.replans.map(r => r.zone)")
                 assert replans == ["drawn"]
                 text = await page.inner_text("#events")
@@ -194,7 +194,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 stage("zone removal")
                 await page.click("#zones button[data-z='drawn']")
                 await _wait(page, "window.__live.zones.length === 0", 10)
-                assert orch.zones == []
+                assert not orch.team.zones
                 # a polygon far from every path: added, fenced, nobody replanned
                 stage("polygon zone")
                 corners = [(880.0, 60.0), (960.0, 60.0), (920.0, 130.0)]
@@ -225,7 +225,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 )
                 await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", 10)
                 # through the control API: the orchestrator's operator hold, shown on the page
-                assert orch.operator_held == {2}
+                assert orch.team.operator_held == {2}
                 await _wait(page, "window.__live.tick.vehicles[1].op_held", 5)
                 # confirmed by its heartbeat: the hold event has no failure (the toast saying so
                 # is transient, and a later one may replace it before it is read)
@@ -252,7 +252,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     pytest.xfail(
                         f"operator hold lost after confirmation under load: card {card!r}; "
                         f"daemon: mode {v2.track.mode_name}, held {v2.held}, operator_held "
-                        f"{orch.operator_held}, history {[h['kind'] for h in orch.history][-8:]}"
+                        f"{orch.team.operator_held}, history {[h['kind'] for h in orch.history][-8:]}"
                     )
                 # the link column: message rate, round trip and loss from the daemon's estimates
                 link = await page.inner_text(".veh >> nth=0 >> .link")
@@ -266,7 +266,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     "window.__live.events.some(e => e.kind === 'resume' && e.affected[0] === 2)",
                     10,
                 )  # recorded once the daemon has let go of it
-                assert not orch.vehicles[2].held and not orch.operator_held
+                assert not orch.vehicles[2].held and not orch.team.operator_held
                 assert page.errors == []  # type: ignore[attr-defined]
             stage("status --watch")
             # the terminal view of the same state (status --watch), two polls

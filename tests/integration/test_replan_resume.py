@@ -37,7 +37,7 @@ def _spy_modes(
 def _zone_on_path(orch: Any) -> NoFlyZone:
     """Across uav1's path, 60 % along it (as test_daemon_failover's zone, which the tiny
     planner budget replans reliably)."""
-    vp = orch.plan.vehicle(1)
+    vp = orch.team.plan.vehicle(1)
     c = walk_along(np.asarray(vp.waypoints_m), 0.6 * vp.length_m)[0]
     return NoFlyZone("popup", center_m=c[:2], radius_m=35.0, floor_m=0, ceiling_m=400)
 

@@ -137,7 +137,7 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             await orch.start()
             serving = asyncio.create_task(orch.serve())
             await _until(lambda: orch.phase == "flying", 60, serving)
-            assert orch.plan is not None and orch.resumed
+            assert orch.team.plan is not None and orch.resumed
             # an operator's zone (the API call) 90 m ahead of uav1 on its remaining path
             vc1 = orch.vehicles[1]
             assert vc1.mission is not None and vc1.track.position_m is not None
@@ -149,7 +149,7 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             out["api_zone"] = api_zone
             out["api_result"] = (await orch.add_zone(api_zone))["result"]
             # 3. the daemon goes away shortly before the arrivals; the copters land without it
-            arrival_s = orch.plan_t0_s + orch.plan.arrival_time_s
+            arrival_s = orch.team.plan_t0_s + orch.team.plan.arrival_time_s
             await _until(lambda: orch.mission_time_s() > arrival_s - 15.0, 120, serving)
             # what each flies now, downloaded back and compared with what was verified
             out["download_problems"] = {}

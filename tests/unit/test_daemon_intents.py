@@ -46,8 +46,7 @@ def _orch(state: Path) -> Orchestrator:
 
 def _fresh(state: Path) -> Orchestrator:
     o = _orch(state)
-    o.plan = o.initial_plan = PLAN
-    o.plan_rev = 1
+    o.team.start(PLAN)
     assert o.save()
     return o
 
@@ -97,7 +96,7 @@ def _play(
                 o._finish_event(accepted[i], {"affected": []})
             elif op == "launch":
                 # what _main does: the intent first, and no launch if it cannot be recorded
-                o.launch_sent = True
+                o.team.launching()
                 if o.save():
                     launched = True
 
@@ -132,12 +131,12 @@ def test_a_restart_after_any_failure_and_any_kill_loses_nothing_and_repeats_no_l
     accepted, launched = _play(state, steps, failing, kill_after)
     again = _orch(state)
     assert again.restore()  # the snapshot written at start survives any later failure
-    in_force = {z.name for z, _ in again.zones}
-    pending = {p["zone"]["name"] for p in again.pending}
+    in_force = {z.name for z, _ in again.team.zones}
+    pending = {p.zone.name for p in again.team.pending if p.zone is not None}
     assert accepted <= in_force | pending, (accepted, in_force, pending)
     assert not (in_force | pending) - accepted - {z.name for z in MISSION.world.no_fly_zones}
     if launched:
-        assert again.launch_sent  # so _launch_would_repeat() holds the team back
+        assert again.team.launch_sent  # so _launch_would_repeat() holds the team back
     # and what it brings back is what the API would accept
     again.requeue_pending()
     assert {ev.zone.name for ev in _drain(again)} == pending
@@ -155,11 +154,11 @@ def test_every_write_failing_is_refused_not_raised(tmp_path: Path) -> None:
     o.journal.fail_at = set(range(0, 10_000))
     with pytest.raises(HttpError, match="journal cannot be written"):
         o.submit_zone(_zone(1))
-    assert not o.pending and o.journal_error and "No space left" in o.journal_error
+    assert not o.team.pending and o.journal_error and "No space left" in o.journal_error
     assert o.status()["journal"]["ok"] is False
     o.journal.fail_at = set()
     o.submit_zone(_zone(1))  # recovered: taken again
-    assert o.journal_error is None and [p["zone"]["name"] for p in o.pending] == ["z1"]
+    assert o.journal_error is None and [p.zone.name for p in o.team.pending if p.zone] == ["z1"]
 
 
 # a script of the daemon's own replans and the operator's holds: a vehicle breaches one of our
@@ -253,12 +252,12 @@ def test_a_restart_after_any_kill_redoes_every_started_replan_and_keeps_operator
                 await o.wait_event(event_id)  # no link: nothing is sent, nothing hangs
             if o.journal_error is None:  # the last write succeeded: the disk has what is held
                 hold_on_disk.update(held_by)
-                op_held = set(o.operator_held)
+                op_held = set(o.team.operator_held)
 
     asyncio.run(run())
     again = _orch(state)
     assert again.restore()
-    redone = {p["id"]: p for p in again.pending}
+    redone = {p.id: p for p in again.team.pending}
     # none silently dropped, none invented
     assert durable - finished <= set(redone), (durable, finished, redone)
     assert set(redone) <= {str(ev.id) for ev in started}
@@ -266,18 +265,18 @@ def test_a_restart_after_any_kill_redoes_every_started_replan_and_keeps_operator
         p = redone.get(str(ev.id))
         if p is None:
             continue
-        assert p["kind"] == ev.kind and p.get("sysid") == ev.sysid
-        assert p.get("reason")  # why it was started: which vehicle breached, or the operator
+        assert p.kind == ev.kind and p.sysid == ev.sysid
+        assert p.reason  # why it was started: which vehicle breached, or the operator
     # held by a started replan that is redone after the restart: still held (never resumed on
     # the mission the breach interrupted); where no write after the hold reached the disk, the
     # redone replan holds it again from its mode (not modelled here)
     for rid, sysid in held_by.items():
         if rid in redone and rid in hold_on_disk:
             assert again.vehicles[sysid].held, (rid, sysid)
-    assert again.operator_held == op_held
+    assert again.team.operator_held == op_held
     assert all(again.vehicles[s].held for s in op_held)
     # and the restart queues each again, with its vehicle
     again.requeue_pending()
     assert [(e.kind, e.sysid, e.id) for e in _drain(again)] == [
-        (p["kind"], p.get("sysid"), p["id"]) for p in again.pending
+        (p.kind, p.sysid, p.id) for p in again.team.pending
     ]

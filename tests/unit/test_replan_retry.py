@@ -148,8 +148,8 @@ def _plan() -> Plan:
 def _orch(state: Path) -> Orchestrator:
     cfg = DaemonConfig(links=[], api_port=None, state_dir=state, plan=_plan(), planner="thread")
     o = Orchestrator(MISSION, cfg)
-    o.plan = o.initial_plan = cfg.plan
-    o.plan_rev = 1
+    assert cfg.plan is not None
+    o.team.start(cfg.plan)
     return o
 
 
@@ -163,7 +163,7 @@ def test_the_daemon_journals_a_failed_replan_strands_it_loudly_and_a_restart_ret
     o = _orch(tmp_path)
     goal = MISSION.vehicles[2].goal_m
     zone = NoFlyZone("on-goal", center_m=np.asarray(goal[:2]), radius_m=25.0)
-    o.zones.append((zone, 1.0))
+    o.team.add_zone(zone, 1.0)
     assert o._goals_blocked([1, 2, 3]).keys() == {3}
     ev = DaemonEvent("add_no_fly_zone", zone=zone, id="5")
     for attempt in (1, 2, 3):
@@ -181,7 +181,7 @@ def test_the_daemon_journals_a_failed_replan_strands_it_loudly_and_a_restart_ret
     # the journal carries it: a restart retries it at once, the vehicle still held, stranded
     again = _orch(tmp_path)
     assert again.restore()
-    assert again.vehicles[3].held and again.failed_replans.stranded().keys() == {3}
+    assert again.vehicles[3].held and again.team.failed_replans.stranded().keys() == {3}
     again.clock.launch({})
     again.phase = "flying"
     again._queue_due_retries()
@@ -197,18 +197,21 @@ def test_a_retry_whose_vehicle_was_refused_its_way_back_is_not_a_success(tmp_pat
     run out: one failure per vehicle, its count going on, so it strands instead of looping); a
     retry that resumes every vehicle ends it, with a ``replan_retry_succeeded`` event."""
     o = _orch(tmp_path)
-    o.zones.append((NoFlyZone("z", center_m=np.array([500.0, 500.0]), radius_m=20.0), 1.0))
-    o.failed_replans.failed("9", "add_no_fly_zone", [1, 3], "infeasible", 0.0)
+    o.team.add_zone(NoFlyZone("z", center_m=np.array([500.0, 500.0]), radius_m=20.0), 1.0)
+    o.team.failed_replans.failed("9", "add_no_fly_zone", [1, 3], "infeasible", 0.0)
     ev = DaemonEvent("retry_replan", source="retry", id="9")
     o._replan_succeeded(ev, {1, 3}, refused={3})
-    assert o.failed_replans.waiting() == {3} and "9" in o.failed_replans.failures
+    assert o.team.failed_replans.waiting() == {3} and "9" in o.team.failed_replans.failures
     for _ in range(4):  # the rejoins ran out, again and again: one failure, stranded once
-        o.rejoins[3] = 3
+        while o.team.rejoins(3) < 3:
+            o.team.count_rejoin(3)
         o._request_rejoin(o.vehicles[3], "no clear leg")
-    assert list(o.failed_replans.failures) == ["9"] and o.failed_replans.stranded().keys() == {3}
+    assert list(o.team.failed_replans.failures) == [
+        "9"
+    ] and o.team.failed_replans.stranded().keys() == {3}
     assert [e["kind"] for e in o.history] == ["stranded"]
     o._replan_succeeded(ev, {3}, refused=set())
-    assert not o.failed_replans.failures
+    assert not o.team.failed_replans.failures
     assert [e["kind"] for e in o.history] == ["stranded", "replan_retry_succeeded"]
 
 
