@@ -86,9 +86,7 @@ IntentOp = tuple[str, int]
 
 @settings(max_examples=150, deadline=None, database=None)
 @given(
-    st.lists(
-        st.tuples(st.sampled_from(["open", "close", "kill"]), st.integers(0, 5)), max_size=40
-    )
+    st.lists(st.tuples(st.sampled_from(["open", "close", "kill"]), st.integers(0, 5)), max_size=40)
 )
 def test_intents_opened_and_closed_in_any_order_match_a_model_and_survive_kills(
     ops: list[IntentOp],
