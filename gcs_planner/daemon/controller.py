@@ -2,9 +2,10 @@
 its final report.
 
 Operations that make the daemon work are recorded (journalled where they must survive a restart)
-and answered with an event id at once. The operator's hold and resume of the team or one vehicle
-set the orchestrator's ``operator_held`` flags first (a vehicle in it is never sent back to its
-mission by a re-upload or a replan), then command and confirm each vehicle in the background.
+and answered with an event id at once (the journalled ones as intents of the team supervisor,
+``supervisor.team``). The operator's hold and resume of the team or one vehicle set the team
+supervisor's holds first (a vehicle it holds is never sent back to its mission by a re-upload or
+a replan), then command and confirm each vehicle in the background.
 """
 
 from __future__ import annotations

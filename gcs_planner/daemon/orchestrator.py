@@ -16,11 +16,20 @@ backoff. Only breaches of the daemon's own zones are replanned around (``supervi
 reboot is told from a link loss by the boot clock; a vehicle that came down away from its goal is
 never launched again without an operator's confirmation (``POST /vehicles/{sysid}/relaunch``).
 
-Those per-vehicle decisions are made by each vehicle's pure supervisor
-(``supervisor.vehicle_mission``, ``VehicleControl.mission_state``): ``_on_vehicle_event``,
-``_check_arrival`` and the uploads turn what happens into its typed events (``_feed``), and
-``_execute`` carries out the commands it answers (resync, hold, retry an upload, replan around a
-breach, ask the operator, record an arrival); ``_supervise`` fires its timers.
+Who owns what. The team-level state is the team supervisor's alone (``supervisor.team``,
+``self.team``): the plan and its revision, the zones in force and the fence revision, the
+journalled intents (zones accepted or removed, replans started after a breach or by the operator,
+rejoins), whether the launch was sent, the scheduled events fired, the operator's and the team's
+holds, the rejoin counts and the failed replans being retried; every part below reads it and
+changes it only through its methods. The per-vehicle decisions are each vehicle's pure
+supervisor's (``supervisor.vehicle_mission``, ``VehicleControl.mission_state``):
+``_on_vehicle_event``, ``_check_arrival`` and the uploads turn what happens into its typed events
+(``_feed``), and ``_execute`` carries out the commands it answers (resync, hold, retry an upload,
+replan around a breach, ask the operator, record an arrival); ``_supervise`` fires its timers.
+What is left here (``daemon.state`` declares it) is the runtime: links, registry, planner pool,
+journal, the event queue and its tickets, the mission clock, the history, the trajectories.
+The parts: ``persistence`` (the journal), ``sync`` (uploads), ``replanning``, ``controller``
+(the control API and the report).
 """
 
 from __future__ import annotations

@@ -1,18 +1,22 @@
-"""What the orchestrator writes to (and resumes from) its journal: plan, zones, per-vehicle
-missions and counters, the mission clock, the event history, and its intents.
+"""What the orchestrator writes to (and resumes from) its journal: the team supervisor's state
+(``supervisor.team``: plan, zones, intents, holds, failed replans, through its own
+``to_json``/``from_json``), per-vehicle missions and counters, the mission clock and the event
+history. This module owns the file and the vehicles' part; restoring the team is a pure function
+of the file (``Team.from_json``), whose drops are logged here, one line each.
 
 Intents are written before acting: an accepted zone (or removal), a replan the daemon starts
-after a breach of one of its zones (with the vehicle and the zone) and the operator's replan stay
-in ``pending`` until the replan is finished or has failed and been reported; ``launch_sent`` is
-written before the first launch command; the operator's holds (``operator_held``) as they are
-set. A restart queues the pending operations again (the vehicles they held stay held until the
-redone replan has their new missions on board), keeps the operator's holds, and never launches a
-team whose launch was sent. A replan that failed (its vehicles holding) is journalled in
-``failed_replans`` with its vehicles, zone, reason and attempts (``supervisor.replan_retry``):
-a restart retries it at once and keeps its vehicles held. When the journal cannot be written (disk full, directory gone) the
-daemon keeps supervising from memory, logs the failure loudly (and when it recovers), shows it in
-``/status``, and the API refuses new operations it could not journal (not a hold or resume: they
-go ahead and say they were not journalled).
+after a breach of one of its zones (with the vehicle and the zone), a rejoin and the operator's
+replan stay in ``pending`` until the replan is finished or has failed and been reported;
+``launch_sent`` is written before the first launch command; the operator's holds
+(``operator_held``) as they are set. A restart queues the pending operations again (the vehicles
+they held stay held until the redone replan has their new missions on board), keeps the
+operator's holds, and never launches a team whose launch was sent. A replan that failed (its
+vehicles holding) is journalled in ``failed_replans`` with its vehicles, zone, reason and
+attempts (``supervisor.replan_retry``): a restart retries it at once and keeps its vehicles held.
+When the journal cannot be written (disk full, directory gone) the daemon keeps supervising from
+memory, logs the failure loudly (and when it recovers), shows it in ``/status``, and the API
+refuses new operations it could not journal (not a hold or resume: they go ahead and say they
+were not journalled).
 """
 
 from __future__ import annotations

@@ -1,6 +1,12 @@
 """What the orchestrator's parts share: the attributes ``Orchestrator.__init__`` sets and the
 methods one part calls on another, declared once so that each part (sync, replanning, the
-controller, the journal) type-checks on its own. Declarations only: nothing here runs."""
+controller, the journal) type-checks on its own. Declarations only: nothing here runs.
+
+The team-level state is not here: it is ``team`` (``supervisor.team.Team``), which alone owns
+the plan, the zones, the journalled intents, the operator's holds, the rejoin counts and the
+failed replans; the parts go through its methods. What is declared here is the runtime around
+it (links, registry, planner pool, journal, clock, event queue, tickets, history) and the
+vehicles (each with its own pure supervisor, ``VehicleControl.mission_state``)."""
 
 from __future__ import annotations
 
