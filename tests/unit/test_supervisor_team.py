@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import copy
 import json
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -15,7 +16,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from gcs_planner.daemon.config import DaemonConfig
 from gcs_planner.daemon.events import EventKind
+from gcs_planner.daemon.orchestrator import Orchestrator
+from gcs_planner.mission import load
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.supervisor.team import Intent, IntentKind, Team, ZoneNameTaken
 from gcs_planner.world.model import NoFlyZone
@@ -309,3 +313,63 @@ def test_zones_in_the_old_journal_vocabulary_are_read() -> None:
     assert not dropped
     ((z, since_s),) = again.zones
     assert z.name == "old" and z.radius_m == 30.0 and since_s == 12.5
+
+
+def test_the_daemon_journal_keeps_the_keys_it_had_and_reads_intents_written_before(
+    tmp_path: Path,
+) -> None:
+    """state.json as the daemon writes it through the team: the same top-level keys as before the
+    team supervisor; intents in the dict shape the daemon wrote before they were typed are read
+    back and queued again with their vehicle and zone."""
+    mission = load(Path(__file__).resolve().parents[2] / "missions" / "small.yaml")
+    plan = _plan()  # its vehicles are the mission's (uav1..3, system ids 1..3)
+    cfg = DaemonConfig(links=[], api_port=None, state_dir=tmp_path, plan=plan, planner="thread")
+    o = Orchestrator(mission, cfg)
+    o.team.start(plan)
+    assert o.save()
+    st_ = json.loads((tmp_path / "state.json").read_text(encoding="utf-8"))
+    assert set(st_) == {
+        "version",
+        "mission",
+        "plan",
+        "initial_plan",
+        "plan_rev",
+        "plan_t0_s",
+        "fence_rev",
+        "zones",
+        "fired",
+        "clock",
+        "history",
+        "vehicles",
+        "pending",
+        "launch_sent",
+        "team_held",
+        "operator_held",
+        "next_event",
+        "failed_replans",
+    }
+    z = {
+        "name": "zb",
+        "floor_m": 0.0,
+        "ceiling_m": None,
+        "circle": {"center_m": [300.0, 300.0], "radius_m": 20.0},
+    }
+    st_["pending"] = [  # as _accept, _intend and submit_replan wrote them
+        {"id": "1", "kind": "add_no_fly_zone", "zone": z},
+        {"id": "2", "kind": "fence_breach", "sysid": 2, "reason": "uav2 breached zb", "zone": z},
+        {"id": "3", "kind": "replan", "reason": "operator"},
+    ]
+    (tmp_path / "state.json").write_text(json.dumps(st_), encoding="utf-8")
+    again = Orchestrator(mission, cfg)
+    assert again.restore()
+    again.requeue_pending()
+    queued = []
+    while not again._events.empty():
+        ev = again._events.get_nowait()
+        queued.append((ev.kind, ev.id, ev.sysid, None if ev.zone is None else ev.zone.name))
+    assert queued == [
+        ("add_no_fly_zone", "1", None, "zb"),
+        ("fence_breach", "2", 2, "zb"),
+        ("replan", "3", None, None),
+    ]
+    assert again.vehicles[2].mission_state.breach_pending  # one replan for it, not two
