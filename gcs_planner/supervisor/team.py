@@ -67,6 +67,7 @@ class Intent:
     reason: str | None = None  # what the log says when a restart completes it
 
     def __post_init__(self) -> None:
+        # KeyError, as for a journalled intent that lacks the field (the reader's one line)
         if self.kind in ZONE_INTENTS and self.zone is None:
             raise KeyError("zone")
         if self.kind in VEHICLE_INTENTS and self.sysid is None:
@@ -147,9 +148,8 @@ class Team:
         """The first plan (revision 1): the one the team takes off with."""
         if self._plan is not None:
             raise ValueError(f"the team already has a plan (revision {self._plan_rev})")
-        self._plan = self._initial_plan = plan
-        self._plan_rev = max(self._plan_rev, 1)
-        return self._plan_rev
+        self._plan, self._initial_plan, self._plan_rev = plan, plan, 1
+        return 1
 
     def new_revision(self) -> int:
         """The revision of a replan's missions, before they are uploaded (the plan they come
