@@ -61,23 +61,15 @@ def _check(m: Mission, report: dict[str, Any]) -> None:
     assert all(c is not None for c in clearances)
 
 
-# Not yet reliable, measured 2026-12-17 on a loaded machine (load 6-14, this test and
-# bench/flight_safety.py): small 0 % flew safely in 1 of 4 runs, 20 % in 1 of 2; the failures seen:
-# after the pop-up replan "cannot coordinate arrival times after lengthening" left uav1 holding to
-# the timeout, and uploads stalled ("no new request for 10 s"; one failure's cause not captured).
-# Earlier, the daemon's fallback to an unchecked
-# leg to the planned start flew -5.8 m from a building (since replaced by checked rejoins).
-REPLAN_FALLBACK = pytest.mark.xfail(
-    reason="the pop-up replan of small is not yet reliable (coordination after lengthening, "
-    "uploads under load)",
-    strict=False,
-)
 CASES = [
     pytest.param("generated", 0.0, 20.0, id="generated-0%"),
     pytest.param("generated", 0.1, 20.0, id="generated-10%"),
     pytest.param("generated", 0.2, 20.0, id="generated-20%"),
-    pytest.param("small", 0.0, 20.0, id="small-0%", marks=REPLAN_FALLBACK),
-    pytest.param("small", 0.2, 20.0, id="small-20%", marks=REPLAN_FALLBACK),
+    # (xfail until 2026-12-17: the failures seen were a vehicle flying past one holding on its
+    # path, a replan failing on a vehicle at its goal, a launch's mode change unconfirmed under
+    # load; all three are fixed, and 8 of 8 runs passed at 0 and 20 % beside another test process)
+    pytest.param("small", 0.0, 20.0, id="small-0%"),
+    pytest.param("small", 0.2, 20.0, id="small-20%"),
 ]
 
 
