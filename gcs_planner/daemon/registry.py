@@ -36,6 +36,9 @@ from gcs_planner.world.geodesy import Origin, lla_to_enu
 
 log = logging.getLogger(__name__)
 
+WATCH_S = 0.25  # the liveness watchdog's period
+STALL_S = 1.0  # a watchdog tick this much later than due: the daemon itself stalled
+
 # message id -> rate in Hz (vehicle clock). Position drives replanning; the rest is bookkeeping.
 DEFAULT_STREAMS_HZ: dict[int, float] = {
     33: 5.0,  # GLOBAL_POSITION_INT
@@ -367,9 +370,23 @@ class Registry:
         self._task = asyncio.create_task(self._watch(), name="registry watchdog")
 
     async def _watch(self) -> None:
+        last = self.clock()
         while True:
-            await asyncio.sleep(0.25)
-            self.check(self.clock())
+            await asyncio.sleep(WATCH_S)
+            now = self.clock()
+            stalled_s = now - last - WATCH_S
+            last = now
+            if stalled_s > STALL_S:
+                # this process did not run (CPU starved, a long GC, a suspended VM): the frames
+                # of that time wait unread in the socket, and a check now would read them as a
+                # silence; it is excused, and the check waits a tick for them to be read
+                log.warning(
+                    "the daemon itself stalled for %.1f s: not counted as link silence", stalled_s
+                )
+                for t in self.tracks.values():
+                    t.link.excuse(stalled_s)
+                continue
+            self.check(now)
 
     def check(self, now: float) -> None:
         for t in self.tracks.values():

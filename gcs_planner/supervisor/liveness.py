@@ -2,7 +2,7 @@
 
 :class:`LinkMonitor` declares a vehicle lost after a timeout scaled to the heartbeat gaps seen
 on its link (a lossy radio drops a few heartbeats in a row now and then; that is not a loss), at
-least ``base_s``. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
+least ``base_s``; a stall of the daemon itself (``excuse``) does not count as silence. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
 clock (``time_boot_ms`` of SYSTEM_TIME and the position messages): after a link loss it has run
 on; after a reboot it went back, or advanced far less than the wall time since (at the rate it
 was seen to run, so a SITL speed-up is no reboot). A silence alone is never a reboot.
@@ -42,6 +42,12 @@ class LinkMonitor:
 
     def timeout_s(self) -> float:
         return min(self.cap_s, max(self.base_s, self.gap_factor * self.typical_gap_s()))
+
+    def excuse(self, stalled_s: float) -> None:
+        """We did not run for ``stalled_s`` (our own process stalled: its frames wait unread in
+        the socket): that time is no silence of the vehicle's."""
+        if stalled_s > 0.0 and math.isfinite(self.last_heartbeat_s):
+            self.last_heartbeat_s += stalled_s
 
     def check(self, now_s: float) -> bool:
         """True exactly once when the vehicle becomes lost at ``now_s``."""

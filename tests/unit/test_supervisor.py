@@ -178,3 +178,13 @@ def test_rejoin_never_starts_behind_the_vehicle() -> None:
     loop = np.array([[0.0, 0, 30], [100, 0, 30], [100, 0.5, 30], [0, 0.5, 30]])
     out, first = rejoin(loop, np.array([50.0, 0.25, 30.0]))
     assert first == 1
+
+
+def test_a_stall_of_our_own_is_no_silence_of_the_vehicle() -> None:
+    m = LinkMonitor(base_s=5.0)
+    for k in range(10):
+        m.heartbeat(float(k))
+    # we did not run from 9.2 s to 17.2 s: the heartbeats of that time wait in the socket
+    m.excuse(8.0)
+    assert not m.check(17.3)  # not lost: 0.1 s of silence after the excused stall
+    assert m.check(17.0 + 5.1)  # a real silence after it still is
