@@ -5,8 +5,9 @@ through the gaps, and a random swarm rarely finds the one corridor that is open.
 optimising, the planner looks for a corridor: at one altitude (the top of the band by default,
 where the fewest buildings are in the way), cells of a horizontal grid are free when their centre
 is at least ``required + cell * sqrt(2) / 2`` from every building (exact 3D signed distance), from
-the grown no-fly zones and from the wind cylinders; Dijkstra on the 8-connected free cells gives a
-route, which is string-pulled to straight legs that pass the exact leg test.
+the grown no-fly zones and from the wind cylinders; the shortest chain of 8-connected free cells
+(``grid_search``, a compiled A*) gives a route, which is string-pulled to straight legs that pass
+the exact leg test.
 
 Those routes are used in two ways (``PlannerConfig.frame``, ``init``): as seeds of the line-frame
 swarm, and as the reference line of the ``route`` frame, in which the pigeons' D waypoints are
@@ -23,13 +24,12 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from gcs_planner.planning import limits
 from gcs_planner.planning.cost import sampling_margin
 from gcs_planner.planning.flown import select_legs, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.grid_search import shortest_cells
 from gcs_planner.planning.separation import segment_distances
 
 FloatArray = NDArray[np.float64]
@@ -83,106 +83,20 @@ def free_grid(
     )
 
 
-# 16-connected moves (half of them: the graph is undirected) with the cells each one crosses; the
-# knight's moves bring the grid metric within 2.7 % of the Euclidean one (8-connected: 8.2 %), so
-# the search picks the way round the towers that is really the shortest
-_MOVES: tuple[tuple[tuple[int, int], tuple[tuple[int, int], ...]], ...] = (
-    ((1, 0), ()),
-    ((0, 1), ()),
-    ((1, 1), ()),
-    ((1, -1), ()),
-    ((2, 1), ((1, 0), (1, 1))),
-    ((1, 2), ((0, 1), (1, 1))),
-    ((2, -1), ((1, 0), (1, -1))),
-    ((1, -2), ((0, -1), (1, -1))),
-)
-
-
-def _shifted(a: NDArray[np.int64], di: int, dj: int) -> NDArray[np.int64]:
-    """``out[i, j] = a[i + di, j + dj]``, -1 outside the array."""
-    out = np.full(a.shape, -1, dtype=a.dtype)
-    nx, ny = a.shape
-    out[max(0, -di) : nx - max(0, di), max(0, -dj) : ny - max(0, dj)] = a[
-        max(0, di) : nx - max(0, -di), max(0, dj) : ny - max(0, -dj)
-    ]
-    return out
-
-
-@dataclass(frozen=True, eq=False)
-class RouteGraph:
-    """The free cells of a grid as an undirected weighted graph (node k = cell (fi[k], fj[k]))."""
-
-    csr: Any  # scipy.sparse.csr_matrix (n, n)
-    ids: NDArray[np.int64]  # (nx, ny): node of each cell, -1 where occupied
-    fi: NDArray[np.int64]
-    fj: NDArray[np.int64]
-
-
-def route_graph(free: NDArray[np.bool_], cell_m: float, moves: int = 8) -> RouteGraph:
-    """The graph of ``moves``-connected free cells (8 or 16)."""
-    ids = np.full(free.shape, -1, dtype=np.int64)
-    fi, fj = np.nonzero(free)
-    ids[fi, fj] = np.arange(len(fi))
-    rows, cols, wts = [], [], []
-    for (di, dj), via in _MOVES[: moves // 2]:
-        b = _shifted(ids, di, dj)
-        m = (ids >= 0) & (b >= 0)
-        for vi, vj in via:  # the cells a long move passes through must be free as well
-            m &= _shifted(ids, vi, vj) >= 0
-        rows.append(ids[m])
-        cols.append(b[m])
-        wts.append(np.full(int(m.sum()), cell_m * math.hypot(di, dj)))
-    n = len(fi)
-    csr = coo_matrix(
-        (np.concatenate(wts), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)
-    ).tocsr()
-    return RouteGraph(csr, ids, fi, fj)
-
-
 def grid_route(
-    grid: FreeGrid,
-    start_xy: FloatArray,
-    goal_xy: FloatArray,
-    moves: int = 8,
-    graph: RouteGraph | None = None,
+    grid: FreeGrid, start_xy: FloatArray, goal_xy: FloatArray, moves: int = 8
 ) -> FloatArray | None:
-    """Cell-centre polyline (K, 2) from start to goal through free cells, or None. ``graph``:
-    ``route_graph`` of this grid, built once for many searches (used when both end cells are
-    free in it; the ends are always searchable, their legs are checked exactly by the caller)."""
+    """Cell-centre polyline (K, 2) from start to goal through free cells, or None. The end
+    cells are always searchable (their legs are checked exactly by the caller); ``moves``: 8,
+    or 16 with the knight's moves (``grid_search``; the 16 bring the grid metric within 2.7 %
+    of the Euclidean one, the 8 within 8.2 %)."""
     s, g = grid.index(start_xy), grid.index(goal_xy)
-    if graph is None or graph.ids[s] < 0 or graph.ids[g] < 0:
-        free = grid.free.copy()
-        free[s] = free[g] = True
-        graph = route_graph(free, grid.cell_m, moves)
-    src, dst = int(graph.ids[s]), int(graph.ids[g])
-    dist, pred = dijkstra(graph.csr, directed=False, indices=src, return_predecessors=True)
-    if not np.isfinite(dist[dst]):
+    cells = shortest_cells(grid.free, s, g, grid.cell_m, moves)
+    if cells is None:
         return None
-    chain = [dst]
-    while chain[-1] != src:
-        chain.append(int(pred[chain[-1]]))
-    chain.reverse()
-    cells = np.array(chain)
-    xy = grid.centre(graph.fi[cells], graph.fj[cells])
+    xy = grid.centre(cells[:, 0], cells[:, 1])
     xy[0], xy[-1] = start_xy, goal_xy
     return xy
-
-
-def masked_graph(graph: RouteGraph, free: NDArray[np.bool_]) -> RouteGraph:
-    """``route_graph(free)`` from ``graph``, the 8-connected graph of a grid with every cell of
-    ``free`` free (``free`` only closes cells of it, e.g. near other vehicles' paths): its
-    edges between cells that stay free, renumbered in the same cell order, so it is the graph
-    ``route_graph`` builds without the four shifted passes."""
-    keep = free[graph.fi, graph.fj]
-    new_id = np.cumsum(keep) - 1
-    coo = graph.csr.tocoo()
-    m = keep[coo.row] & keep[coo.col]
-    n = int(keep.sum())
-    csr = coo_matrix((coo.data[m], (new_id[coo.row[m]], new_id[coo.col[m]])), shape=(n, n)).tocsr()
-    ids = np.full(free.shape, -1, dtype=np.int64)
-    fi, fj = graph.fi[keep], graph.fj[keep]
-    ids[fi, fj] = np.arange(n)
-    return RouteGraph(csr, ids, fi, fj)
 
 
 def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) -> FreeGrid:
@@ -236,24 +150,6 @@ def cached_grid(
     return grid
 
 
-def cached_graph(
-    geometry: WorldGeometry,
-    altitude_m: float,
-    cell_m: float,
-    cache: dict[Any, Any],
-    pad_m: float | None = None,
-    moves: int = 8,
-) -> RouteGraph:
-    """``route_graph`` of the cached grid, remembered in ``cache`` too (the graph of the grid
-    without tubes depends on the world only, and is searched for every vehicle)."""
-    key = ("graph", *_grid_key(altitude_m, cell_m, pad_m), moves)
-    graph = cache.get(key)
-    if graph is None:
-        grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
-        graph = cache[key] = route_graph(grid.free, grid.cell_m, moves)
-    return graph
-
-
 def route(
     geometry: WorldGeometry,
     start_m: FloatArray,
@@ -299,12 +195,10 @@ def route(
         altitude_m,
         cell_m,
         grid,
-        cache,
         tubes,
         tube_radius_m,
         spacing_m,
         plan_view,
-        pad_m,
         moves,
     )
     if memo is not None and cache is not None:
@@ -319,36 +213,19 @@ def _route(
     altitude_m: float,
     cell_m: float,
     grid: FreeGrid,
-    cache: dict[Any, Any] | None,
     tubes: Sequence[FloatArray],
     tube_radius_m: float,
     spacing_m: float,
     plan_view: bool,
-    pad_m: float | None,
     moves: int,
 ) -> FloatArray | None:
     if plan_view:
         tubes = [flatten(t, altitude_m) for t in tubes]
-    graph = None
     start_xy = np.asarray(start_m[:2], float)
     goal_xy = np.asarray(goal_m[:2], float)
-    if cache is not None:
-        graph = cached_graph(geometry, altitude_m, cell_m, cache, pad_m, moves)
     if tubes:
-        base = grid
         grid = block_tubes(grid, tubes, tube_radius_m)
-        if graph is not None and moves == 8:  # the 16-connected moves' via cells: built anew
-            free = grid.free.copy()
-            ends = (base.index(start_xy), base.index(goal_xy))
-            if all(base.free[e] for e in ends):
-                for e in ends:
-                    free[e] = True  # as grid_route frees the end cells
-                graph = masked_graph(graph, free)
-            else:
-                graph = None
-        else:
-            graph = None
-    xy = grid_route(grid, start_xy, goal_xy, moves, graph)
+    xy = grid_route(grid, start_xy, goal_xy, moves)
     if xy is None:
         return None
     # densify to half a cell so the string pulling can choose good corners

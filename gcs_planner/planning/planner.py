@@ -34,7 +34,6 @@ from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.planning.vehicle_path import (
-    CORRIDOR_MOVES,
     CORRIDOR_PAD_CELLS,
     check_endpoints,
     corridor_grid_key,
@@ -104,12 +103,10 @@ def plan(
     streams = rng.spawn(len(vehicles))
     serial = map_fn is None
     if not serial and cfg.frame in ("auto", "route"):
-        # the corridor grids and their graphs depend on the world only: build them once here,
-        # so every worker receives them with the geometry instead of building its own
+        # the corridor grid depends on the world only: build it once here, so every worker
+        # receives it with the geometry instead of building its own
         hi, cell = corridor_grid_key(geo, cfg)
-        corridor.cached_graph(
-            geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell, CORRIDOR_MOVES
-        )
+        corridor.cached_grid(geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

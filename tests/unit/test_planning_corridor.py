@@ -152,18 +152,70 @@ def test_knight_moves_do_not_jump_over_a_blocked_cell() -> None:
     assert [1, 1] in cells.tolist() and [3, 1] in cells.tolist()
 
 
-def test_masked_graph_is_the_graph_of_the_closed_grid() -> None:
-    """A separation replan's grid (cells near other paths closed) reuses the open grid's graph:
-    the same nodes in the same order, the same weighted edges as building it anew."""
-    rng = np.random.default_rng(5)
-    free = rng.random((30, 24)) < 0.8
-    closed = free & (rng.random(free.shape) < 0.7)
-    base = corridor.route_graph(free, 4.0)
-    got = corridor.masked_graph(base, closed)
-    want = corridor.route_graph(closed, 4.0)
-    assert np.array_equal(got.ids, want.ids)
-    assert np.array_equal(got.fi, want.fi) and np.array_equal(got.fj, want.fj)
-    assert (got.csr != want.csr).nnz == 0 and got.csr.nnz == want.csr.nnz
+def _dijkstra_length(free: np.ndarray, s: tuple, g: tuple, cell_m: float, moves: int) -> float:
+    """The shortest chain's length by scipy's Dijkstra on a graph built cell by cell here (the
+    reference for the compiled A*: written apart from it)."""
+    from scipy.sparse import lil_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    free = free.copy()
+    free[s] = free[g] = True
+    nx, ny = free.shape
+    steps = [(1, 0, ()), (0, 1, ()), (1, 1, ()), (1, -1, ())]
+    if moves == 16:
+        steps += [
+            (2, 1, ((1, 0), (1, 1))),
+            (1, 2, ((0, 1), (1, 1))),
+            (2, -1, ((1, 0), (1, -1))),
+            (1, -2, ((0, -1), (1, -1))),
+        ]
+    graph = lil_matrix((nx * ny, nx * ny))
+    for i in range(nx):
+        for j in range(ny):
+            for di, dj, via in steps:
+                a, b = i + di, j + dj
+                if not (0 <= a < nx and 0 <= b < ny and free[i, j] and free[a, b]):
+                    continue
+                if all(free[i + vi, j + vj] for vi, vj in via):
+                    graph[i * ny + j, a * ny + b] = cell_m * np.hypot(di, dj)
+    d = dijkstra(graph.tocsr(), directed=False, indices=s[0] * ny + s[1])
+    return float(d[g[0] * ny + g[1]])
+
+
+@pytest.mark.parametrize("moves", [8, 16])
+def test_compiled_search_finds_the_shortest_chain(moves: int) -> None:
+    """The A*'s chain is a chain of free moves (knight's moves not over an occupied cell) and
+    as short as scipy's Dijkstra says the shortest is; None exactly where Dijkstra finds no way."""
+    from gcs_planner.planning.grid_search import shortest_cells
+
+    rng = np.random.default_rng(11)
+    found = 0
+    for trial in range(30):
+        free = rng.random((28, 22)) < (0.55 if trial % 3 else 0.75)
+        s = (int(rng.integers(28)), int(rng.integers(22)))
+        g = (int(rng.integers(28)), int(rng.integers(22)))
+        want = _dijkstra_length(free, s, g, 4.0, moves)
+        cells = shortest_cells(free, s, g, 4.0, moves)
+        if not np.isfinite(want):
+            assert cells is None
+            continue
+        found += 1
+        assert cells is not None and tuple(cells[0]) == s and tuple(cells[-1]) == g
+        steps = np.diff(cells, axis=0)
+        ok = free.copy()
+        ok[s] = ok[g] = True
+        assert all(ok[i, j] for i, j in cells)
+        for (i, j), (di, dj) in zip(cells[:-1], steps, strict=True):
+            assert max(abs(di), abs(dj)) <= (2 if moves == 16 else 1)
+            if max(abs(di), abs(dj)) == 2:  # a knight's move: both cells it passes are free
+                assert abs(di) + abs(dj) == 3
+                long_i = abs(di) == 2
+                a = (i + di // 2, j) if long_i else (i, j + dj // 2)
+                b = (i + di // 2, j + dj) if long_i else (i + di, j + dj // 2)
+                assert ok[a] and ok[b]
+        length = float(np.sum(4.0 * np.hypot(steps[:, 0], steps[:, 1])))
+        assert length == pytest.approx(want, abs=1e-9)
+    assert found >= 10  # the trials do reach the goal often enough to test the lengths
 
 
 def test_route_with_tubes_is_remembered_and_equal_to_a_fresh_search(wall) -> None:

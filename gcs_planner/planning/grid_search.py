@@ -1,0 +1,189 @@
+"""PURE shortest cell paths on a corridor grid: a compiled A* over the free cells (numba).
+
+The corridor search (``planning.corridor``) asks for the shortest chain of free cells between two
+cells of a boolean grid, with 8 moves (the diagonals included) or 16 (the knight's moves too, each
+of which must not jump over an occupied cell: the two cells it passes are free as well). A move's
+length is ``cell_m * hypot(di, dj)``.
+
+A* with the straight-line distance to the goal as its estimate (never more than any chain's
+length, and consistent: a move never shortens it by more than the move's own length) settles the
+goal at its shortest length, and looks at the cells in the ellipse around the two ends instead of
+the whole grid as a one-to-all Dijkstra does. Nothing is built per search but the search's own
+arrays, so a grid that differs from the last one (a new no-fly zone, cells near other vehicles'
+paths closed) costs no graph construction. Ties between chains of equal length are broken by the
+order cells were reached (first come first served), so a search is deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+from gcs_planner.numba_cache import cache_enabled
+
+_CACHE = cache_enabled(__file__)
+
+# half of the moves (the other half are their opposites), with the cells a long move passes
+# through: (di, dj, via1_i, via1_j, via2_i, via2_j, has_via)
+_HALF = (
+    (1, 0, 0, 0, 0, 0, 0),
+    (0, 1, 0, 0, 0, 0, 0),
+    (1, 1, 0, 0, 0, 0, 0),
+    (1, -1, 0, 0, 0, 0, 0),
+    (2, 1, 1, 0, 1, 1, 1),
+    (1, 2, 0, 1, 1, 1, 1),
+    (2, -1, 1, 0, 1, -1, 1),
+    (1, -2, 0, -1, 1, -1, 1),
+)
+
+
+def _move_table(moves: int) -> NDArray[np.int64]:
+    """Every move of an ``moves``-connected grid (8 or 16) as rows of ``_HALF``'s layout."""
+    if moves not in (8, 16):
+        raise ValueError(f"moves must be 8 or 16, not {moves}")
+    rows = []
+    for di, dj, ai, aj, bi, bj, via in _HALF[: moves // 2]:
+        rows.append((di, dj, ai, aj, bi, bj, via))
+        rows.append((-di, -dj, -ai, -aj, -bi, -bj, via))
+    return np.array(rows, dtype=np.int64)
+
+
+_TABLES = {m: _move_table(m) for m in (8, 16)}
+
+
+@njit(cache=_CACHE)
+def _sift_up(key: NDArray[np.float64], order: NDArray[np.int64], node: NDArray[np.int64], k: int):
+    while k > 0:
+        p = (k - 1) // 2
+        if key[p] < key[k] or (key[p] == key[k] and order[p] < order[k]):
+            break
+        key[p], key[k] = key[k], key[p]
+        order[p], order[k] = order[k], order[p]
+        node[p], node[k] = node[k], node[p]
+        k = p
+
+
+@njit(cache=_CACHE)
+def _sift_down(
+    key: NDArray[np.float64], order: NDArray[np.int64], node: NDArray[np.int64], n: int
+) -> None:
+    k = 0
+    while True:
+        a = 2 * k + 1
+        if a >= n:
+            break
+        b = a + 1
+        c = a
+        if b < n and (key[b] < key[a] or (key[b] == key[a] and order[b] < order[a])):
+            c = b
+        if key[k] < key[c] or (key[k] == key[c] and order[k] < order[c]):
+            break
+        key[k], key[c] = key[c], key[k]
+        order[k], order[c] = order[c], order[k]
+        node[k], node[c] = node[c], node[k]
+        k = c
+
+
+@njit(cache=_CACHE)
+def _astar(
+    free: NDArray[np.bool_],
+    si: int,
+    sj: int,
+    gi: int,
+    gj: int,
+    table: NDArray[np.int64],
+    cell_m: float,
+) -> NDArray[np.int64]:
+    nx, ny = free.shape
+    n = nx * ny
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    step = np.empty(len(table))
+    for m in range(len(table)):
+        step[m] = cell_m * math.sqrt(float(table[m, 0] ** 2 + table[m, 1] ** 2))
+    cap = 1024
+    key = np.empty(cap)
+    order = np.empty(cap, dtype=np.int64)
+    node = np.empty(cap, dtype=np.int64)
+    size = 0
+    pushed = 0
+    src = si * ny + sj
+    dst = gi * ny + gj
+    g[src] = 0.0
+    key[0] = cell_m * math.hypot(float(gi - si), float(gj - sj))
+    order[0] = 0
+    node[0] = src
+    size = 1
+    pushed = 1
+    while size > 0:
+        u = node[0]
+        size -= 1
+        key[0], order[0], node[0] = key[size], order[size], node[size]
+        _sift_down(key, order, node, size)
+        if done[u]:
+            continue
+        done[u] = True
+        if u == dst:
+            break
+        ui, uj = u // ny, u % ny
+        for m in range(len(table)):
+            vi, vj = ui + table[m, 0], uj + table[m, 1]
+            if vi < 0 or vi >= nx or vj < 0 or vj >= ny or not free[vi, vj]:
+                continue
+            if table[m, 6] and not (
+                free[ui + table[m, 2], uj + table[m, 3]]
+                and free[ui + table[m, 4], uj + table[m, 5]]
+            ):
+                continue
+            v = vi * ny + vj
+            if done[v]:
+                continue
+            gv = g[u] + step[m]
+            if gv >= g[v]:
+                continue
+            g[v] = gv
+            parent[v] = u
+            if size == cap:
+                cap *= 2
+                key = np.concatenate((key, np.empty(cap - size)))
+                order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
+                node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
+            key[size] = gv + cell_m * math.hypot(float(gi - vi), float(gj - vj))
+            order[size] = pushed
+            node[size] = v
+            pushed += 1
+            size += 1
+            _sift_up(key, order, node, size - 1)
+    if not done[dst]:
+        return np.empty((0, 2), dtype=np.int64)
+    k = 1
+    w = dst
+    while w != src:
+        w = parent[w]
+        k += 1
+    out = np.empty((k, 2), dtype=np.int64)
+    w = dst
+    for r in range(k - 1, -1, -1):
+        out[r, 0] = w // ny
+        out[r, 1] = w % ny
+        w = parent[w]
+    return out
+
+
+def shortest_cells(
+    free: NDArray[np.bool_],
+    start: tuple[int, int],
+    goal: tuple[int, int],
+    cell_m: float,
+    moves: int = 8,
+) -> NDArray[np.int64] | None:
+    """The cells (K, 2) of a shortest chain from ``start`` to ``goal`` through the ``free``
+    cells (the two end cells count as free), or None when the free cells do not join them."""
+    grid = np.array(free, dtype=np.bool_, order="C")
+    grid[start] = grid[goal] = True
+    cells = _astar(grid, start[0], start[1], goal[0], goal[1], _TABLES[moves], float(cell_m))
+    return cells if len(cells) else None
