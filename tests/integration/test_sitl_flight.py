@@ -138,12 +138,25 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
             serving = asyncio.create_task(orch.serve())
             await _until(lambda: orch.phase == "flying", 60, serving)
             assert orch.team.plan is not None and orch.resumed
-            # an operator's zone (the API call) 90 m ahead of uav1 on its remaining path
+            # an operator's zone (the API call) 90 m or more ahead of uav1 on its remaining path,
+            # where no other copter is within its stopping distance of it (one that is cannot
+            # help entering it: that is not what this step tests)
             vc1 = orch.vehicles[1]
             assert vc1.mission is not None and vc1.track.position_m is not None
             k = vc1.mission.next_waypoint_index(vc1.track.current_seq)
             rest = np.vstack([vc1.track.position_m[None, :], vc1.mission.waypoints_m[k:]])
-            ahead, _, _ = walk_along(rest, 90.0)
+            keep_m = 15.0 + mission.planner.no_fly_margin_m + 50.0
+            others = [
+                vc.track.position_m[:2]
+                for s, vc in orch.vehicles.items()
+                if s != 1 and vc.track.position_m is not None
+            ]
+            for along_m in np.arange(90.0, 400.0, 10.0):
+                ahead, _, _ = walk_along(rest, float(along_m))
+                if all(np.hypot(*(p - ahead[:2])) > keep_m for p in others):
+                    break
+            else:
+                raise AssertionError(f"no place for the API zone ahead of uav1: {others}")
             api_zone = NoFlyZone("api", center_m=ahead[:2].copy(), radius_m=15.0, ceiling_m=400.0)
             out["zones_since"]["api"] = time.monotonic()
             out["api_zone"] = api_zone
