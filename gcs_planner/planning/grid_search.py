@@ -5,13 +5,15 @@ cells of a boolean grid, with 8 moves (the diagonals included) or 16 (the knight
 of which must not jump over an occupied cell: the two cells it passes are free as well). A move's
 length is ``cell_m * hypot(di, dj)``.
 
-A* with the straight-line distance to the goal as its estimate (never more than any chain's
-length, and consistent: a move never shortens it by more than the move's own length) settles the
-goal at its shortest length, and looks at the cells in the ellipse around the two ends instead of
-the whole grid as a one-to-all Dijkstra does. Nothing is built per search but the search's own
+A* settles the goal at its shortest length with an estimate of the remaining length that is never
+more than any chain's and consistent (a move never shortens it by more than the move's own
+length): the octile distance with 8 moves (the exact length on an empty grid), the straight line
+with 16. Among cells of equal estimate the one farthest from the start goes first, so on open
+ground the search runs straight at the goal instead of filling the ellipse around the two ends,
+let alone the whole grid as a one-to-all Dijkstra does. Nothing is built per search but the search's own
 arrays, so a grid that differs from the last one (a new no-fly zone, cells near other vehicles'
-paths closed) costs no graph construction. Ties between chains of equal length are broken by the
-order cells were reached (first come first served), so a search is deterministic.
+paths closed) costs no graph construction. The remaining ties between chains of equal length are
+broken by the order cells were reached, so a search is deterministic.
 """
 
 from __future__ import annotations
@@ -55,36 +57,60 @@ _TABLES = {m: _move_table(m) for m in (8, 16)}
 
 
 @njit(cache=_CACHE)
-def _sift_up(key: NDArray[np.float64], order: NDArray[np.int64], node: NDArray[np.int64], k: int):
+def _before(
+    key: NDArray[np.float64], deep: NDArray[np.float64], order: NDArray[np.int64], a: int, b: int
+) -> bool:
+    """Heap order: the smaller estimate first; among equal ones the farther from the start
+    (towards the goal: fewer cells looked at), then the one reached first."""
+    if key[a] != key[b]:
+        return key[a] < key[b]
+    if deep[a] != deep[b]:
+        return deep[a] > deep[b]
+    return order[a] < order[b]
+
+
+@njit(cache=_CACHE)
+def _swap(key, deep, order, node, a: int, b: int) -> None:  # type: ignore[no-untyped-def]
+    key[a], key[b] = key[b], key[a]
+    deep[a], deep[b] = deep[b], deep[a]
+    order[a], order[b] = order[b], order[a]
+    node[a], node[b] = node[b], node[a]
+
+
+@njit(cache=_CACHE)
+def _sift_up(key, deep, order, node, k: int) -> None:  # type: ignore[no-untyped-def]
     while k > 0:
         p = (k - 1) // 2
-        if key[p] < key[k] or (key[p] == key[k] and order[p] < order[k]):
+        if not _before(key, deep, order, k, p):
             break
-        key[p], key[k] = key[k], key[p]
-        order[p], order[k] = order[k], order[p]
-        node[p], node[k] = node[k], node[p]
+        _swap(key, deep, order, node, p, k)
         k = p
 
 
 @njit(cache=_CACHE)
-def _sift_down(
-    key: NDArray[np.float64], order: NDArray[np.int64], node: NDArray[np.int64], n: int
-) -> None:
+def _sift_down(key, deep, order, node, n: int) -> None:  # type: ignore[no-untyped-def]
     k = 0
     while True:
         a = 2 * k + 1
         if a >= n:
             break
-        b = a + 1
         c = a
-        if b < n and (key[b] < key[a] or (key[b] == key[a] and order[b] < order[a])):
-            c = b
-        if key[k] < key[c] or (key[k] == key[c] and order[k] < order[c]):
+        if a + 1 < n and _before(key, deep, order, a + 1, a):
+            c = a + 1
+        if not _before(key, deep, order, c, k):
             break
-        key[k], key[c] = key[c], key[k]
-        order[k], order[c] = order[c], order[k]
-        node[k], node[c] = node[c], node[k]
+        _swap(key, deep, order, node, k, c)
         k = c
+
+
+@njit(cache=_CACHE)
+def _estimate(di: float, dj: float, cell_m: float, octile: bool) -> float:
+    """The estimate of the remaining length: exact on an empty 8-connected grid (octile), the
+    straight line with the knight's moves (shorter than octile, so octile would overestimate)."""
+    di, dj = abs(di), abs(dj)
+    if octile:
+        return cell_m * (max(di, dj) + (math.sqrt(2.0) - 1.0) * min(di, dj))
+    return cell_m * math.hypot(di, dj)
 
 
 @njit(cache=_CACHE)
@@ -105,16 +131,17 @@ def _astar(
     step = np.empty(len(table))
     for m in range(len(table)):
         step[m] = cell_m * math.sqrt(float(table[m, 0] ** 2 + table[m, 1] ** 2))
+    octile = len(table) == 8
     cap = 1024
     key = np.empty(cap)
+    deep = np.empty(cap)
     order = np.empty(cap, dtype=np.int64)
     node = np.empty(cap, dtype=np.int64)
-    size = 0
-    pushed = 0
     src = si * ny + sj
     dst = gi * ny + gj
     g[src] = 0.0
-    key[0] = cell_m * math.hypot(float(gi - si), float(gj - sj))
+    key[0] = _estimate(float(gi - si), float(gj - sj), cell_m, octile)
+    deep[0] = 0.0
     order[0] = 0
     node[0] = src
     size = 1
@@ -122,8 +149,8 @@ def _astar(
     while size > 0:
         u = node[0]
         size -= 1
-        key[0], order[0], node[0] = key[size], order[size], node[size]
-        _sift_down(key, order, node, size)
+        key[0], deep[0], order[0], node[0] = key[size], deep[size], order[size], node[size]
+        _sift_down(key, deep, order, node, size)
         if done[u]:
             continue
         done[u] = True
@@ -150,14 +177,16 @@ def _astar(
             if size == cap:
                 cap *= 2
                 key = np.concatenate((key, np.empty(cap - size)))
+                deep = np.concatenate((deep, np.empty(cap - size)))
                 order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
                 node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
-            key[size] = gv + cell_m * math.hypot(float(gi - vi), float(gj - vj))
+            key[size] = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, octile)
+            deep[size] = gv
             order[size] = pushed
             node[size] = v
             pushed += 1
             size += 1
-            _sift_up(key, order, node, size - 1)
+            _sift_up(key, deep, order, node, size - 1)
     if not done[dst]:
         return np.empty((0, 2), dtype=np.int64)
     k = 1
