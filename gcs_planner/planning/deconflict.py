@@ -17,8 +17,9 @@ landing columns included):
 Prioritised planning: vehicles in no conflict are never touched. Of the vehicles in conflict one
 is replanned at a time, against what it must stay clear of: under ``3d`` all other paths; under
 ``4d`` only the legs of its partners' paths that it meets within the buffer (their volumes over
-their time windows, ``conflict_legs``, kept over the rounds while those paths stand), so it may
-still cross the rest of their paths at other times. Which one: under ``3d`` never one whose own
+their time windows, and the legs its detour will reach that they fly while it flies,
+``conflict_legs``, kept over the rounds while those paths stand), so it may still cross the rest
+of their paths at other times. Which one: under ``3d`` never one whose own
 fixed parts (its start and takeoff column, its goal and landing column) are within the
 separation of its partner's path (moving it cannot help; under ``4d`` a replan that cannot keep
 out of a reserved leg fails and the partner is tried), first the ``preferred`` ones (emergency: the affected
@@ -245,14 +246,28 @@ REPLAN_ATTEMPTS = 2  # a replan whose flown legs miss a clearance runs again (ne
 def conflict_legs(
     wj: FloatArray, tj: FloatArray, wk: FloatArray, tk: FloatArray, buffer_s: float, sep: float
 ) -> list[FloatArray]:
-    """The legs of j's path (as 2-point tubes) that k's motion comes within ``sep`` of with a
-    timing margin of ``buffer_s``: the part of j's volume over its time window that k's replan
-    must keep out of (4d rule; the rest of j's path k may cross)."""
+    """The legs of j's path (as 2-point tubes) that k's replan must keep out of (4d rule; the
+    rest of j's path k may cross): those k's motion comes within ``sep`` of with a timing
+    margin of ``buffer_s``, and those within ``RESERVE_REACH_SEPARATIONS`` x ``sep`` of k's
+    path that j flies while k flies (its time window grown by ``buffer_s``). The first are the
+    conflict itself; the second are where the replan's detour goes: reserved only once met,
+    they cost one more round each (a replanned path moves beside the old conflict and meets
+    the next leg of the same path there; on the pop-up replans of bench/RESULTS.md this took
+    5-12 single-vehicle plans where the reach takes 1-3)."""
     near = separation.buffered_by_leg(wj, tj, wk, tk, buffer_s) < sep
     w = np.asarray(wj, dtype=float)
+    t = np.asarray(tj, dtype=float)
+    k = np.asarray(wk, dtype=float)
+    if len(w) >= 2 and len(k) >= 2:
+        flown_then = (t[1:] >= float(tk[0]) - buffer_s) & (t[:-1] <= float(tk[-1]) + buffer_s)
+        gap = separation.segment_distances(
+            w[:-1, None], w[1:, None], k[None, :-1], k[None, 1:]
+        ).min(axis=1)
+        near |= flown_then & (gap < RESERVE_REACH_SEPARATIONS * sep)
     return [w[i : i + 2] for i in np.flatnonzero(near)]
 
 
+RESERVE_REACH_SEPARATIONS = 3.0  # conflict_legs: how far from k's path j's legs are reserved
 TUBE_TIME_MARGIN_S = 15.0  # reserved legs: the buffer plus this (a replan shifts k's timing)
 
 
