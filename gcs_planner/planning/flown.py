@@ -37,6 +37,24 @@ def tube_margins(tubes: Sequence[FloatArray], radius_m: float) -> Margins | None
     return margins
 
 
+def climb_margins(
+    max_climb_tan: float, extra: Margins | None = None, tolerance_m: float = 0.0
+) -> Margins:
+    """Leg margins (M,) of the climb limit, in metres: how much less a leg climbs or descends
+    than ``max_climb_tan`` allows over its horizontal run (negative: too steep), less the
+    ``tolerance_m`` that the margins' test grants (the limit itself holds), with ``extra``'s
+    margins (the smaller of the two). A chord of a curve that bends in plan view runs shorter
+    over the ground than the curve: it can be steeper than any part of the curve, so string
+    pulling tests the climb of every chord it picks."""
+
+    def margins(a: FloatArray, b: FloatArray) -> FloatArray:
+        d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+        m = max_climb_tan * np.hypot(d[:, 0], d[:, 1]) - np.abs(d[:, 2]) - tolerance_m
+        return m if extra is None else np.minimum(m, extra(a, b))
+
+    return margins
+
+
 def _candidates(i: int, n: int, count: int) -> NDArray[np.int64]:
     near = np.arange(i + 1, min(i + 5, n))
     far = np.unique(np.round(np.geomspace(1, n - 1 - i, count)).astype(np.int64) + i)
@@ -117,9 +135,13 @@ def flown_waypoints(
     *,
     tolerance_m: float = 0.25,
     extra: Margins | None = None,
+    max_climb_tan: float | None = None,
 ) -> FloatArray:
     """Waypoints (K, 3): the start (on the ground if it was), the chosen spline samples (the
-    first is the takeoff top), and the goal (after the vertical descent if it is on the ground)."""
+    first is the takeoff top), and the goal (after the vertical descent if it is on the ground).
+    With ``max_climb_tan`` no chosen leg is steeper than that (``climb_margins``)."""
+    if max_climb_tan is not None:
+        extra = climb_margins(max_climb_tan, extra, tolerance_m)
     idx = select_legs(spline_m, geometry, tolerance_m=tolerance_m, extra=extra)
     pts = [np.asarray(start_m, dtype=float)[None]] if ground_start else []
     pts.append(spline_m[idx])

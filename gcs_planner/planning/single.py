@@ -11,7 +11,7 @@ paper's uniform initialisation.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -316,6 +316,7 @@ def finish(
         geo,
         tolerance_m=config.flown_tolerance_m,
         extra=tube_margins(cost.tubes, cost.tube_radius_m),
+        max_climb_tan=cost.tan_climb,
     )
     if len(wps) > 2:
         fixed = np.zeros(len(wps), dtype=bool)
@@ -340,7 +341,15 @@ def finish(
         )
         keep = np.r_[True, np.linalg.norm(np.diff(wps, axis=0), axis=1) > 1e-6]
         wps = wps[keep]
-    wps = drop_close_waypoints(wps)
+    wps = drop_close_waypoints(
+        wps,
+        leg_check(
+            geo,
+            cost.tan_climb,
+            config.flown_tolerance_m,
+            tube_margins(cost.tubes, cost.tube_radius_m),
+        ),
+    )
     wps = with_landing_column(wps, cost.vehicle)
     margin = float(geo.leg_margins(wps[:-1], wps[1:]).min()) if len(wps) > 1 else 0.0
     return SingleResult(
@@ -362,20 +371,57 @@ def finish(
 MIN_WAYPOINT_SPACING_M = 0.5  # closer waypoints are one (an upload of 0.06 m legs helps no one)
 
 
-def drop_close_waypoints(waypoints_m: FloatArray) -> FloatArray:
+def drop_close_waypoints(
+    waypoints_m: FloatArray, merge_ok: Callable[[FloatArray, FloatArray], bool] | None = None
+) -> FloatArray:
     """The path without interior waypoints closer than ``MIN_WAYPOINT_SPACING_M`` to the one
-    kept before them (the last waypoint is the goal and always kept: the one before it goes)."""
+    kept before them (the last waypoint is the goal and always kept: the one before it goes).
+    ``merge_ok(a, b)``: whether the leg that replaces the two around a dropped waypoint may be
+    flown (clear, within the climb limit); where it may not, the close waypoint stays (half a
+    metre of a leg can tip the merged one past the climb limit or into the clearance)."""
     w = np.asarray(waypoints_m, dtype=float)
     if len(w) < 3:
         return w
+
+    def may(a: FloatArray, b: FloatArray) -> bool:
+        return merge_ok is None or merge_ok(a, b)
+
     keep = [0]
     for i in range(1, len(w) - 1):
-        if np.linalg.norm(w[i] - w[keep[-1]]) >= MIN_WAYPOINT_SPACING_M:
+        if np.linalg.norm(w[i] - w[keep[-1]]) >= MIN_WAYPOINT_SPACING_M or not may(
+            w[keep[-1]], w[i + 1]
+        ):
             keep.append(i)
-    if len(keep) > 1 and np.linalg.norm(w[-1] - w[keep[-1]]) < MIN_WAYPOINT_SPACING_M:
+    if (
+        len(keep) > 1
+        and np.linalg.norm(w[-1] - w[keep[-1]]) < MIN_WAYPOINT_SPACING_M
+        and may(w[keep[-2]], w[-1])
+    ):
         keep.pop()
     keep.append(len(w) - 1)
     return w[keep]
+
+
+def leg_check(
+    geometry: WorldGeometry,
+    max_climb_tan: float,
+    tolerance_m: float,
+    extra: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
+) -> Callable[[FloatArray, FloatArray], bool]:
+    """Whether one leg a -> b may be flown: vertical (a column) or within the climb limit, and
+    clear by the flown tolerance (of ``extra``'s margins too: other vehicles' tubes)."""
+
+    def ok(a: FloatArray, b: FloatArray) -> bool:
+        d = np.asarray(b, dtype=float) - np.asarray(a, dtype=float)
+        h = math.hypot(float(d[0]), float(d[1]))
+        if h > 1e-6 and abs(float(d[2])) > max_climb_tan * h + 1e-6:
+            return False
+        aa, bb = np.asarray(a, dtype=float)[None], np.asarray(b, dtype=float)[None]
+        if not bool(geometry.legs_clear(aa, bb, tolerance_m)[0]):
+            return False
+        return extra is None or bool(extra(aa, bb)[0] >= -tolerance_m)
+
+    return ok
 
 
 def with_landing_column(waypoints_m: FloatArray, vehicle: Vehicle) -> FloatArray:
