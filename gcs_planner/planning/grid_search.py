@@ -23,6 +23,7 @@ import math
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+from scipy import ndimage
 
 from gcs_planner.numba_cache import cache_enabled
 
@@ -54,6 +55,7 @@ def _move_table(moves: int) -> NDArray[np.int64]:
 
 
 _TABLES = {m: _move_table(m) for m in (8, 16)}
+_EIGHT = np.ones((3, 3), dtype=bool)
 
 
 @njit(cache=_CACHE)
@@ -214,5 +216,11 @@ def shortest_cells(
     cells (the two end cells count as free), or None when the free cells do not join them."""
     grid = np.array(free, dtype=np.bool_, order="C")
     grid[start] = grid[goal] = True
+    # no chain when the two ends lie in different 8-connected parts of the free cells (a
+    # knight's move passes two free neighbours, so 16 moves join no more): labelling the grid
+    # costs ~1 ms where a search that cannot reach the goal visits every cell it can reach
+    parts, _ = ndimage.label(grid, structure=_EIGHT)
+    if parts[start] != parts[goal]:
+        return None
     cells = _astar(grid, start[0], start[1], goal[0], goal[1], _TABLES[moves], float(cell_m))
     return cells if len(cells) else None
