@@ -144,9 +144,11 @@ def replan_job(
     seed: int,
     force: bool = False,
     also: tuple[int, ...] = (),
+    exits: dict[int, np.ndarray] | None = None,
 ) -> tuple[list[int], Any]:
     """(affected sysids, ReplanResult or None when no remaining path meets the zone). ``also``:
-    vehicles replanned from where they are whatever the zone (emergency.replan's ``also``)."""
+    vehicles replanned from where they are whatever the zone, ``exits``: the ways out of it of
+    those inside it (emergency.replan's)."""
     from gcs_planner.planning import emergency
 
     # replan() adds the zone to the world itself; the daemon's mission may already hold it
@@ -156,7 +158,7 @@ def replan_job(
     if not affected and not force:
         return [], None
     rng = np.random.default_rng(seed)
-    return affected, emergency.replan(mission, plan, states, zone, rng, also=also)
+    return affected, emergency.replan(mission, plan, states, zone, rng, also=also, exits=exits)
 
 
 class _Fallback(Exception):
@@ -384,9 +386,10 @@ class PlannerPool:
         seed: int,
         force: bool = False,
         also: tuple[int, ...] = (),
+        exits: dict[int, np.ndarray] | None = None,
     ) -> tuple[list[int], Any]:
         result: tuple[list[int], Any] = await self._call(
-            replan_job, mission, plan, states, zone, seed, force, also
+            replan_job, mission, plan, states, zone, seed, force, also, exits
         )
         return result
 

@@ -437,7 +437,7 @@ class ReplanMixin(DaemonState):
         trapped: dict[int, str] = {}
         margin_m = self.mission.planner.no_fly_margin_m + 3.0
         clear: LegClear | None = None
-        for i, st in enumerate(states):
+        for st in states:
             pos = np.asarray(st.position_m, dtype=float)
             if st.sysid not in affected or not inside_margin(zone, pos, margin_m):
                 continue
@@ -461,9 +461,8 @@ class ReplanMixin(DaemonState):
                     Record.NO_WAY_OUT, at_s, zone=zone.name, affected=[st.sysid], error=exc.reason
                 )
                 continue
-            if out is not None:
-                exits[st.sysid] = pos
-                states[i] = dc_replace(st, position_m=out, velocity_mps=np.zeros(3))
+            if out is not None:  # the planner starts its path there, after this first leg
+                exits[st.sysid] = out
                 log.warning(
                     "vehicle %s is within %.0f m of %s: leaving it by (%.0f, %.0f) first",
                     self.vehicles[st.sysid].vehicle.name,
@@ -499,7 +498,9 @@ class ReplanMixin(DaemonState):
             )
             also = tuple(sorted(force or ())) if rejoin else ()
             planning = asyncio.ensure_future(
-                self.pool.replan(planning_mission, view, states, zone, seed, force=True, also=also)
+                self.pool.replan(
+                    planning_mission, view, states, zone, seed, force=True, also=also, exits=exits
+                )
             )
             if hold_task is not None:
                 res = await hold_task
@@ -527,6 +528,7 @@ class ReplanMixin(DaemonState):
                             seed + 7919 * attempt,
                             force=True,
                             also=also,
+                            exits=exits,
                         )
                     )
         except Exception as exc:  # a failed, killed or timed-out planner is a reported failure
@@ -576,9 +578,7 @@ class ReplanMixin(DaemonState):
             vp = new_plan.vehicle(vc.sysid)
             wps = np.asarray(vp.waypoints_m, dtype=float)
             if vc.sysid in exits:  # from where it is, out of the zone, then the planned path
-                fm = self._flown(
-                    vc, np.vstack([exits[vc.sysid][None, :], wps]), vp.cruise_speed_mps, rev
-                )
+                fm = self._flown(vc, wps, vp.cruise_speed_mps, rev)
                 vc.wanted = fm
                 applies.append((vc.sysid, self._plain_apply(vc, fm)))
                 continue

@@ -21,12 +21,14 @@ runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 60
 iterations by default, the plan's own polish; a documented setting, recorded in
 ``Plan.settings``): the vehicles are in the air, and the corridor seeds already clear the zone.
 
-Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position.
+Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position. A
+vehicle the zone popped up on (``exits``) flies out by the given way first: that leg is the first
+of its path, in the separation tests like every other.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -180,10 +182,15 @@ def replan(
     progress: Progress | None = None,
     config: PlannerConfig | None = None,
     also: Sequence[int] = (),
+    exits: Mapping[int, FloatArray] | None = None,
 ) -> ReplanResult:
     """Replan the team around a new no-fly zone (see module docstring). ``also``: sysids
     replanned from their states whether or not the zone meets their paths (a held vehicle whose
-    way back onto its path was refused)."""
+    way back onto its path was refused). ``exits``: sysid -> the point outside the zone an
+    affected vehicle inside it (or its margin) leaves by first (the caller checked that leg
+    against the world): its path is planned from there, and the way out is its first leg
+    (``waypoints_m`` = its position, the exit, then the path), so separation counts it too."""
+    exits = dict(exits or {})
     check_work(mission.world, states, zone)
     cfg = config or PlannerConfig(settings=mission.planner)
     s = cfg.settings
@@ -224,6 +231,9 @@ def replan(
                 starts[i] = p0
                 prefix[i] = pos[None] if np.linalg.norm(p0 - pos) > 1e-6 else None
             continue
+        if v.sysid in exits:  # out of the zone first: its path starts at the exit
+            p0 = np.asarray(exits[v.sysid], dtype=float)
+            note = f"{v.name}: leaves {zone.name!r} by {np.round(p0, 1).tolist()} first"
         if note:
             notes.append(note)
         if geo.leg_margins(p0[None], p0[None])[0] < -cfg.flown_tolerance_m:

@@ -364,3 +364,32 @@ def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:
     np.testing.assert_allclose(res.new_start_m[1], expect, atol=1e-6)
     assert any("not clear" in n for n in res.notes)
     assert res.plan.vehicle(1).min_no_fly_clearance_m >= -0.3
+
+
+def test_a_vehicle_inside_the_zone_leaves_by_its_exit_and_that_leg_is_in_the_plan(
+    city_plan,
+) -> None:
+    """The way out is the first leg of the replanned path (position, exit, then the path), so
+    the team's separation tests count it: the daemon no longer prepends it after planning."""
+    from gcs_planner.daemon.replanning import exit_point, way_out_check
+
+    m, p = city_plan
+    states = [state_at(v, 12.0) for v in p.vehicles]
+    st = states[0]
+    u = st.velocity_mps[:2] / np.linalg.norm(st.velocity_mps[:2])
+    # a zone that pops up on uav1: its centre 5 m ahead of it
+    zone = NoFlyZone(
+        "onto", center_m=st.position_m[:2] + 5.0 * u, radius_m=20.0, floor_m=0.0, ceiling_m=500.0
+    )
+    margin_m = m.planner.no_fly_margin_m + 3.0
+    clear = way_out_check(m.world, zone, m.planner)
+    out = exit_point(zone, st.position_m, margin_m, clear)
+    assert out is not None
+    r = replan(m, p, states, zone, np.random.default_rng(3), exits={1: out})
+    w = r.plan.vehicle(1).waypoints_m
+    np.testing.assert_allclose(w[0], st.position_m)
+    np.testing.assert_allclose(w[1], out)
+    np.testing.assert_allclose(r.new_start_m[1], out)
+    assert any("leaves 'onto'" in n for n in r.notes)
+    # the whole flights, the way out included, keep the separation rule (4d by default)
+    assert r.plan.min_approach_4d_m >= m.planner.separation_m
