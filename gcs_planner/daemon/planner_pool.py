@@ -110,6 +110,10 @@ def _warm() -> bool:
         geo.buildings.signed_distance(points, cap_m)
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m, stop_below=(5.0, 0.05))
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m)
+    from gcs_planner.planning.grid_search import shortest_cells
+
+    for moves in (8, 16):  # the corridor search's A* (and the labelling before it)
+        shortest_cells(np.ones((8, 8), dtype=bool), (0, 0), (7, 5), 1.0, moves)
     for frame, route_m in (("route", route), ("line", None)):
         c = build_cost(vehicle, start, goal, geo, cfg, frame=frame, route_m=route_m)
         c.evaluate(rng.random((3, c.encoding.dim)))
