@@ -248,6 +248,11 @@ async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
         "landed": landed,
         "arrival_s": max(a or 0 for a in arrivals),
         "planning_s": popups[0].get("planning_s") or float("nan") if popups else float("nan"),
+        **{
+            k: (popups[0].get(k) or float("nan")) if popups else float("nan")
+            for k in ("hold_s", "uploaded_s", "resumed_s")
+        },
+        "resumed_from": sorted((popups[0].get("resumed_from") or {}).values()) if popups else [],
     }
 
 
@@ -256,9 +261,10 @@ async def main(args: argparse.Namespace) -> None:
         print("\n### 3 ArduCopter SITL copters (speed-up 5), small mission with its pop-up zone\n")
         print(
             "| run | spurious breaches | re-arms | affected | replan latency s | of it planning s "
+            "| hold acked s | uploaded s | resumed (AUTO) s | resumed from "
             "| arrival spread s | arrival s | entered zones | landed at goals | ok |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|:---:|:---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|:---:|:---:|")
         rows: list[dict[str, Any]] = []
         for i in range(args.repeats):
             try:
@@ -277,7 +283,9 @@ async def main(args: argparse.Namespace) -> None:
             rows.append(r)
             print(
                 f"| {i + 1} | {r['breaches']} | {r['rearms']} | {r['affected']} | "
-                f"{r['latency_s']:.2f} | {r['planning_s']:.2f} | {r['spread_s']:.2f} | "
+                f"{r['latency_s']:.2f} | {r['planning_s']:.2f} | {r['hold_s']:.2f} | "
+                f"{r['uploaded_s']:.2f} | {r['resumed_s']:.2f} | {', '.join(r['resumed_from'])} | "
+                f"{r['spread_s']:.2f} | "
                 f"{r['arrival_s']:.1f} | {r['zones']} | "
                 f"{'yes' if r['landed'] else 'NO'} | {'yes' if r['ok'] else 'NO'} |",
                 flush=True,
