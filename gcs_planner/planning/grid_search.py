@@ -10,10 +10,11 @@ more than any chain's and consistent (a move never shortens it by more than the 
 length): the octile distance with 8 moves (the exact length on an empty grid), the straight line
 with 16. Among cells of equal estimate the one farthest from the start goes first, so on open
 ground the search runs straight at the goal instead of filling the ellipse around the two ends,
-let alone the whole grid as a one-to-all Dijkstra does. Nothing is built per search but the search's own
-arrays, so a grid that differs from the last one (a new no-fly zone, cells near other vehicles'
-paths closed) costs no graph construction. The remaining ties between chains of equal length are
-broken by the order cells were reached, so a search is deterministic.
+let alone the whole grid as a one-to-all Dijkstra does. Ends in different parts of the free cells
+are told first by labelling them (a search that cannot reach its goal visits every cell it can).
+Nothing else is built per search, so a grid that differs from the last one (a new no-fly zone,
+cells near other vehicles' paths closed) costs no graph construction. The remaining ties between
+chains of equal length are broken by the order cells were reached: a search is deterministic.
 """
 
 from __future__ import annotations
