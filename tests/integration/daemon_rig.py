@@ -38,7 +38,9 @@ STOP_WITHIN_S = 10.0  # SIGTERM's budget is 2 s (README); in-process under a loa
 
 
 def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:
-    """small.yaml with a tiny planner budget; without its scheduled events unless asked."""
+    """small.yaml with a tiny planner budget; without its scheduled events unless asked. With
+    them, the pop-up fire is centred on uav1's planned path (``_fire_on_path``): where the
+    tiny budget's paths go is the planner's business, the tests need the fire across one."""
     txt = SMALL.read_text()
     txt = re.sub(r"pigeons: \d+", "pigeons: 10", txt)
     txt = re.sub(r"iterations: \{[^}]*\}", "iterations: {geomagnetic: 15, landmark: 8}", txt)
@@ -47,7 +49,41 @@ def tiny_mission_file(tmp_path: Path, *, keep_events: bool = False) -> Path:
         txt = txt[: txt.index("events:")]
     path = tmp_path / "tiny.yaml"
     path.write_text(txt)
+    if keep_events:
+        x, y = _fire_on_path(path)
+        path.write_text(re.sub(r"center_m: \[[^]]*\]", f"center_m: [{x:.1f}, {y:.1f}]", txt))
     return path
+
+
+_FIRE: dict[str, tuple[float, float]] = {}
+
+
+def _fire_on_path(path: Path) -> tuple[float, float]:
+    """A centre for the fire on uav1's planned path (the daemon plans the same: same mission,
+    same seed), 40-70 % along it and at least its radius, its margin and 150 m from every
+    start and goal: the zone crosses uav1's remaining path when it pops up at 40 s, and no
+    vehicle starts, ends or (that early) flies inside it."""
+    import numpy as np
+
+    from gcs_planner.mission import load
+    from gcs_planner.planning.planner import plan
+
+    key = path.read_text()
+    if key in _FIRE:
+        return _FIRE[key]
+    m = load(str(path))
+    zone = m.events[0].zone
+    assert zone is not None and zone.radius_m is not None
+    w = plan(m, np.random.default_rng(m.planner.seed)).vehicle(1).waypoints_m[:, :2]
+    cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(w, axis=0), axis=1))]
+    ends = [p[:2] for v in m.vehicles for p in (v.start_m, v.goal_m)]
+    keep_m = zone.radius_m + m.planner.no_fly_margin_m + 150.0
+    for frac in (0.55, 0.5, 0.6, 0.45, 0.65, 0.4, 0.7):
+        c = np.array([np.interp(frac * cum[-1], cum, w[:, k]) for k in (0, 1)])
+        if all(float(np.linalg.norm(c - e)) > keep_m for e in ends):
+            _FIRE[key] = (float(c[0]), float(c[1]))
+            return _FIRE[key]
+    raise AssertionError("no place for the fire on uav1's path away from the starts and goals")
 
 
 @asynccontextmanager

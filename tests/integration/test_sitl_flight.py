@@ -213,7 +213,7 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
     api = out["api_result"]
     assert 1 in api["affected"] and "error" not in api and all(api["uploads_ok"].values()), api
     zones = [
-        NoFlyZone("fire", center_m=np.array([620.0, 640.0]), radius_m=60.0, ceiling_m=400.0),
+        next(e.zone for e in mission.events if e.zone is not None and e.zone.name == "fire"),
         out["api_zone"],
     ]
     for v in mission.vehicles:
