@@ -13,12 +13,18 @@ for the convex cylinder, by a bracketing search on a convex function to machine 
   ``F`` (found from its exact edge crossings) only ``d_z`` counts; a segment inside the prism
   gets a negative value (its sign is exact, its depth measured at the crossing intervals'
   interior breakpoints).
-- ``segment_cylinder_m``: the same for a disc footprint (convex: a golden-section search).
+- ``segment_cylinder_m``: the same for a disc footprint (convex: a golden-section search);
+  ``segments_cylinder_m`` runs that search on many segments at once.
+- ``prism_inside_intervals`` / ``cylinder_inside_intervals``: the parts of a segment inside the
+  (open) prism or cylinder, exactly: membership can change only where the segment crosses a
+  side (its exact edge or circle crossings) or the floor or ceiling, so it is constant between
+  those parameters and one test of each piece's middle decides it.
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numpy.typing import NDArray
@@ -194,6 +200,102 @@ def segment_cylinder_m(
             x2 = lo + g * (hi - lo)
             f2 = f(x2)
     return min(f(0.0), f(1.0), f1, f2)
+
+
+def segments_cylinder_m(
+    a: FloatArray, b: FloatArray, center: FloatArray, radius: float, z0: float, z1: float
+) -> FloatArray:
+    """:func:`segment_cylinder_m` of many segments a->b (S, 3) at once (the same search)."""
+    a = np.asarray(a, dtype=float).reshape(-1, 3)
+    b = np.asarray(b, dtype=float).reshape(-1, 3)
+    c = np.asarray(center, dtype=float)
+    d = b - a
+
+    def f(t: FloatArray) -> FloatArray:
+        return np.asarray(point_cylinder_m(a + t[:, None] * d, c, radius, z0, z1), dtype=float)
+
+    g = (math.sqrt(5.0) - 1.0) / 2.0
+    lo, hi = np.zeros(len(a)), np.ones(len(a))
+    x1, x2 = hi - g * (hi - lo), lo + g * (hi - lo)
+    f1, f2 = f(x1), f(x2)
+    for _ in range(80):
+        left = f1 <= f2  # the minimum is in [lo, x2]
+        hi = np.where(left, x2, hi)
+        lo = np.where(left, lo, x1)
+        nx1 = np.where(left, hi - g * (hi - lo), x2)
+        nx2 = np.where(left, x1, lo + g * (hi - lo))
+        nf = f(np.where(left, nx1, nx2))
+        f1, f2 = np.where(left, nf, f2), np.where(left, f1, nf)
+        x1, x2 = nx1, nx2
+    return np.minimum(np.minimum(f(np.zeros(len(a))), f(np.ones(len(a)))), np.minimum(f1, f2))
+
+
+def _inside_runs(
+    cuts: list[float] | FloatArray, inside_at: Callable[[FloatArray], NDArray[np.bool_]]
+) -> list[tuple[float, float]]:
+    """Merge the pieces between sorted ``cuts`` (in [0, 1]) whose middle ``inside_at(mids)``
+    says is inside into maximal runs (t_lo, t_hi)."""
+    c = np.unique(np.clip(np.asarray([0.0, 1.0, *cuts], dtype=float), 0.0, 1.0))
+    if len(c) < 2:
+        return []
+    mids = 0.5 * (c[:-1] + c[1:])
+    inside = inside_at(mids)
+    runs: list[tuple[float, float]] = []
+    for k in np.flatnonzero(inside):
+        lo, hi = float(c[k]), float(c[k + 1])
+        if runs and runs[-1][1] == lo:
+            runs[-1] = (runs[-1][0], hi)
+        else:
+            runs.append((lo, hi))
+    return runs
+
+
+def _band_cuts(a: FloatArray, d: FloatArray, z0: float, z1: float) -> list[float]:
+    return [] if abs(d[2]) <= 1e-15 else [(z0 - a[2]) / d[2], (z1 - a[2]) / d[2]]
+
+
+def prism_inside_intervals(
+    a: FloatArray, b: FloatArray, footprint: FloatArray, z0: float, z1: float
+) -> list[tuple[float, float]]:
+    """The parameter intervals of segment a->b (3,) inside the open prism ``footprint`` x
+    (z0, z1): plan view inside the polygon (even-odd) and strictly between floor and ceiling."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    poly = np.asarray(footprint, dtype=float)
+    d = b - a
+    cuts = [
+        *_edge_crossings(a[:2], b[:2], poly, np.roll(poly, -1, axis=0)),
+        *_band_cuts(a, d, z0, z1),
+    ]
+
+    def inside(t: FloatArray) -> NDArray[np.bool_]:
+        p = a[None] + t[:, None] * d[None]
+        return _point_in_polygon(p[:, :2], poly) & (p[:, 2] > z0) & (p[:, 2] < z1)
+
+    return _inside_runs(cuts, inside)
+
+
+def cylinder_inside_intervals(
+    a: FloatArray, b: FloatArray, center: FloatArray, radius: float, z0: float, z1: float
+) -> list[tuple[float, float]]:
+    """The parameter intervals of segment a->b (3,) inside the open cylinder (the circle's
+    crossings solved in closed form)."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    c = np.asarray(center, dtype=float)
+    d = b - a
+    w = a[:2] - c[:2]
+    qa, qb, qc = float(d[:2] @ d[:2]), 2.0 * float(w @ d[:2]), float(w @ w) - radius * radius
+    cuts = _band_cuts(a, d, z0, z1)
+    disc = qb * qb - 4.0 * qa * qc
+    if qa > 1e-18 and disc >= 0.0:
+        r = math.sqrt(disc)
+        cuts += [(-qb - r) / (2.0 * qa), (-qb + r) / (2.0 * qa)]
+
+    def inside(t: FloatArray) -> NDArray[np.bool_]:
+        p = a[None] + t[:, None] * d[None]
+        rr = np.hypot(p[:, 0] - c[0], p[:, 1] - c[1])
+        return (rr < radius) & (p[:, 2] > z0) & (p[:, 2] < z1)
+
+    return _inside_runs(cuts, inside)
 
 
 def point_triangle_m(p: FloatArray, a: FloatArray, b: FloatArray, c: FloatArray) -> float:

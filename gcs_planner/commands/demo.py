@@ -273,14 +273,15 @@ def _full_report(
     orch: Any, report: dict[str, Any], snapshot: Any, speedup: float, out: Path, plan_wall_s: float
 ) -> dict[str, Any]:
     """The planner's report.json of the launched plan, plus what happened in flight."""
-    from gcs_planner.analysis.flown import flown_safety
     from gcs_planner.daemon.figures import replan_figure
     from gcs_planner.export.plots import write_replan_png
     from gcs_planner.export.report import report as plan_report
 
     doc = plan_report(orch.mission, orch.team.initial_plan, wall_time_s=plan_wall_s)
     flight = {v["sysid"]: v for v in report["vehicles"]}
-    safety = flown_safety(orch.mission, orch.trajectories)
+    from gcs_planner.daemon.verdict import flown_verdict
+
+    safety = flown_verdict(orch)
     for msg in safety.violations:
         log.error("unsafe flight: %s", msg)
     doc["flown_safety"] = safety.as_dict()
@@ -370,6 +371,8 @@ def run(args: argparse.Namespace) -> int:
             open_page=args.open,
         )
     )
-    ok = all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"])
-    # an unsafe flight is an error, never a silent exit 0
+    ok = all(v["arrived"] for v in report["vehicles"])
+    # an unsafe flight is an error, never a silent exit 0: the flown-safety verdict counts every
+    # zone in force (a vehicle that entered one after it took effect; one inside when it
+    # appeared may leave it) and the daemon's own sampled zone flags it cannot explain
     return 0 if ok and report["flown_safety"]["ok"] else 1

@@ -209,10 +209,11 @@ def run(args: argparse.Namespace) -> int:
     report = asyncio.run(serve(orch))
     safe = True
     if args.exit_when_done:
-        # flown safety from telemetry (analysis.flown): an unsafe flight is an error, never exit 0
-        from gcs_planner.analysis.flown import flown_safety
+        # flown safety from telemetry (daemon.verdict: exact, against every zone in force, each
+        # from when it took effect): an unsafe flight is an error, never exit 0
+        from gcs_planner.daemon.verdict import flown_verdict
 
-        fs = flown_safety(orch.mission, orch.trajectories)
+        fs = flown_verdict(orch)
         report["flown_safety"] = fs.as_dict()
         for msg in fs.violations:
             logging.getLogger(__name__).error("unsafe flight: %s", msg)

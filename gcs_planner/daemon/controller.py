@@ -13,6 +13,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import math
 import time
 from enum import Enum
 from typing import TYPE_CHECKING, Any
@@ -442,6 +443,16 @@ class ControllerMixin(DaemonState):
             "plan_revision": self.team.plan_rev,
             "vehicles": vehicles,
             "flown_min_separation_m": self._flown_separation_m(),
+            # every zone in force in this flight, with its window (mission s; since -1: the
+            # mission's own, until null: still in force): what the flown verdict checks
+            "zone_history": [
+                {
+                    "name": z.name,
+                    "since_s": round(t0, 2),
+                    "until_s": None if math.isinf(t1) else round(t1, 2),
+                }
+                for z, t0, t1 in self.team.zone_history()
+            ],
             "events": self.history,
             "links": self.hub.stats(),
         }

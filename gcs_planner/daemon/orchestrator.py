@@ -820,7 +820,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             return await self._replan(ev, ev.zone)
         if ev.kind is EventKind.REMOVE_ZONE:
             assert ev.zone is not None
-            self.team.remove_zone(ev.zone.name)
+            self.team.remove_zone(ev.zone.name, self.mission_time_s())
             self._zones_changed()
             await self._upload_fences()
             self.save()

@@ -41,7 +41,7 @@ def zone_to_json(z: NoFlyZone) -> dict[str, Any]:
 def zone_from_json(d: dict[str, Any]) -> NoFlyZone:
     """The inverse of :func:`zone_to_json`, validated by the same model as a mission file's zones
     (so a journal cannot bring back a zone the API would refuse). Raises ValueError."""
-    d = {k: v for k, v in d.items() if k != "since_s"}
+    d = {k: v for k, v in d.items() if k not in ("since_s", "until_s")}
     if "center_m" in d:  # journals written before zones used the mission vocabulary
         d["circle"] = {"center_m": d.pop("center_m"), "radius_m": d.pop("radius_m")}
     try:

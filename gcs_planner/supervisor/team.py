@@ -6,8 +6,10 @@ operator's holds and the rejoin counters.
 - the plan the vehicles fly (``plan``, the first one as ``initial_plan``), its revision
   (``plan_rev``: only ever grows, one step per replan) and the mission time its arrival time
   counts from (``plan_t0_s``);
-- the no-fly zones in force, each with the mission time it was added (``zones``), and the
-  revision of the fence that carries them (``fence_rev``);
+- the no-fly zones in force, each with the mission time it was added (``zones``), the ones
+  removed in flight with the times they were in force (``zone_history``: what the flown-safety
+  verdict checks the telemetry against), and the revision of the fence that carries them
+  (``fence_rev``);
 - the intents (:class:`Intent`): operations accepted or started and not yet done (a zone to add
   or remove, a replan after a breach, the operator's replan, a rejoin), written to the journal
   before they are acted on and closed once finished or failed and reported; a restarted daemon
@@ -118,6 +120,7 @@ class Team:
         self._plan_t0_s = 0.0
         # the mission's own zones count from before the start (-1)
         self._zones: list[tuple[NoFlyZone, float]] = [(z, -1.0) for z in zones]
+        self._removed: list[tuple[NoFlyZone, float, float]] = []  # (zone, since_s, until_s)
         self._fence_rev = 0
         self._pending: dict[str, Intent] = {}  # by id, in the order they were opened
         self._launch_sent = False
@@ -226,11 +229,20 @@ class Team:
         self._zones.append((zone, float(now_s)))
         return True
 
-    def remove_zone(self, name: str) -> NoFlyZone | None:
-        """The zone of that name is no longer in force; None when there was none."""
-        gone = self.zone(name)
+    def remove_zone(self, name: str, now_s: float) -> NoFlyZone | None:
+        """The zone of that name is no longer in force from mission time ``now_s`` (kept in the
+        history); None when there was none."""
+        gone = [(z, t) for z, t in self._zones if z.name == name]
         self._zones = [(z, t) for z, t in self._zones if z.name != name]
-        return gone
+        self._removed += [(z, t, float(now_s)) for z, t in gone]
+        return gone[0][0] if gone else None
+
+    def zone_history(self) -> list[tuple[NoFlyZone, float, float]]:
+        """Every zone that was in force in this mission, (zone, since_s, until_s) in the order
+        they took effect: the removed ones, and those in force (until_s inf). Since -1: the
+        mission's own (before the start)."""
+        now = [(z, t, float("inf")) for z, t in self._zones]
+        return sorted([*self._removed, *now], key=lambda x: x[1])
 
     # -- intents -------------------------------------------------------------------------------
     @property
@@ -320,6 +332,9 @@ class Team:
             "plan_t0_s": self._plan_t0_s,
             "fence_rev": self._fence_rev,
             "zones": [{**zone_to_json(z), "since_s": t} for z, t in self._zones],
+            "removed_zones": [
+                {**zone_to_json(z), "since_s": t0, "until_s": t1} for z, t0, t1 in self._removed
+            ],
             "fired": sorted(self._fired),
             "pending": [i.to_json() for i in self._pending.values()],
             "launch_sent": self._launch_sent or launched,
@@ -351,6 +366,13 @@ class Team:
                 t._zones.append((zone_from_json(z), float(z.get("since_s", -1.0))))
             except ValueError as exc:
                 dropped.append(f"dropping an invalid zone: {exc}")
+        for z in st.get("removed_zones", []):  # journals before 2026-12-17 have none
+            try:
+                t._removed.append(
+                    (zone_from_json(z), float(z.get("since_s", -1.0)), float(z["until_s"]))
+                )
+            except (KeyError, TypeError, ValueError) as exc:
+                dropped.append(f"dropping an invalid removed zone: {exc}")
         for p in st.get("pending", []):
             try:
                 t.open(Intent.from_json(p, known))

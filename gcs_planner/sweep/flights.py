@@ -3,8 +3,8 @@
 ``fly`` runs the real ground station (``daemon.orchestrator``: upload, launch, telemetry, in-flight
 replans of the mission's scheduled events) against simulated vehicles at ``speedup`` with
 ``loss`` on every link, until every vehicle arrived or ``timeout_s`` (wall) passed, and measures
-the flight with ``analysis.flown`` (the same flown-safety check ``run --exit-when-done`` and
-``bench/flight_safety.py`` use). The flown numbers depend on timing (asyncio, UDP, the machine's
+the flight with ``daemon.verdict`` (``analysis.flown`` against every zone in force, each over
+its time: the check ``run --exit-when-done`` and ``demo`` use). The flown numbers depend on timing (asyncio, UDP, the machine's
 load), so unlike the planned columns they are not identical between runs.
 """
 
@@ -16,7 +16,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from gcs_planner.analysis.flown import FlownSafety, flown_safety
+from gcs_planner.analysis.flown import FlownSafety
 from gcs_planner.mission.model import Mission
 from gcs_planner.planning.result import Plan
 
@@ -34,6 +34,7 @@ async def _fly(
 ) -> Flown:
     from gcs_planner.daemon.config import DaemonConfig
     from gcs_planner.daemon.orchestrator import Orchestrator
+    from gcs_planner.daemon.verdict import flown_verdict
     from gcs_planner.sim_team import team_sim_config
     from vehicles_sim.runner import Simulation
 
@@ -67,9 +68,7 @@ async def _fly(
             await sim.stop()
     arrivals = [v["arrival_time_s"] for v in report["vehicles"] if v["arrived"]]
     spread = max(arrivals) - min(arrivals) if arrivals else math.nan
-    return Flown(
-        len(arrivals), float(spread), flown_safety(orch.mission, orch.trajectories), not done
-    )
+    return Flown(len(arrivals), float(spread), flown_verdict(orch), not done)
 
 
 def fly(

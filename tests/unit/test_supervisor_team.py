@@ -124,7 +124,7 @@ def _handle(t: Team, intent: Intent, now_s: float) -> None:
         t.add_zone(intent.zone, now_s)
     elif intent.kind is IntentKind.REMOVE_ZONE:
         assert intent.zone is not None
-        t.remove_zone(intent.zone.name)
+        t.remove_zone(intent.zone.name, now_s)
         t.new_fence_revision()
         t.close(intent.id)
         return
@@ -224,7 +224,7 @@ def test_zone_names_taken_count_accepted_zones_not_yet_in_force() -> None:
     assert t.next_zone_name() == "zone-3"  # two names taken
     assert t.add_zone(_zone(1), 5.0) and not t.add_zone(_zone(1), 6.0)  # completing it again
     assert [(z.name, s) for z, s in t.zones] == [("mission-zone", -1.0), ("z1", 5.0)]
-    assert t.remove_zone("z1") is not None and t.remove_zone("z1") is None
+    assert t.remove_zone("z1", 9.0) is not None and t.remove_zone("z1", 9.5) is None
     assert t.latest_zone() is not None and t.latest_zone().name == "mission-zone"  # type: ignore[union-attr]
 
 
@@ -337,6 +337,7 @@ def test_the_daemon_journal_keeps_the_keys_it_had_and_reads_intents_written_befo
         "plan_t0_s",
         "fence_rev",
         "zones",
+        "removed_zones",  # the zones removed in flight, with their windows (2026-12-17)
         "fired",
         "clock",
         "history",
