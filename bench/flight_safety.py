@@ -198,11 +198,13 @@ def flown(
     from gcs_planner.analysis import flown as flown_mod
     from gcs_planner.analysis.flown import flown_safety
     from gcs_planner.commands.demo import run_demo
+    from gcs_planner.daemon import verdict as verdict_mod
     from gcs_planner.daemon.planner_pool import PlannerPool
     from gcs_planner.errors import GcsPlannerError
 
     plans: dict[str, object] = {}
     real_plan = PlannerPool.plan
+    real_verdict = verdict_mod.flown_verdict
 
     async def cached_plan(self, mission, seed):  # type: ignore[no-untyped-def]
         # the plan depends on the mission and the seed only: plan once per mission, fly it at
@@ -239,10 +241,18 @@ def flown(
             for r in range(runs):
                 truth: dict[int, list[tuple[float, float, float, float]]] = {}
                 seen: dict[int, list] = {}
+                zones: list = []  # the daemon's zone timeline (every zone in force, its window)
 
-                def keep(mission, tracks, seen=seen, **kw):  # type: ignore[no-untyped-def]
+                def keep(mission, tracks, seen=seen, zones=zones, **kw):  # type: ignore[no-untyped-def]
                     seen.update({k: list(v) for k, v in tracks.items()})  # the daemon's telemetry
+                    zones[:] = list(kw.get("zones") or [])
                     return flown_safety(mission, tracks, **kw)
+
+                launch_boot_s: dict[int, float] = {}  # each vehicle's boot clock at launch
+
+                def keep_verdict(orch, launch_boot_s=launch_boot_s):  # type: ignore[no-untyped-def]
+                    launch_boot_s.update(orch.clock.offsets_s)
+                    return real_verdict(orch)
 
                 t0 = time.perf_counter()
                 lost_before = lost_counter.count
@@ -251,6 +261,7 @@ def flown(
                     mock.patch("vehicles_sim.runner.Simulation", _recording_simulation(truth, 0.2)),
                     mock.patch.object(PlannerPool, "plan", cached_plan),
                     mock.patch.object(flown_mod, "flown_safety", keep),
+                    mock.patch.object(verdict_mod, "flown_verdict", keep_verdict),
                 ):
                     try:
                         rep = asyncio.run(
@@ -266,7 +277,14 @@ def flown(
                         continue
                 wall = time.perf_counter() - t0
                 fs = rep["flown_safety"]
-                true = flown_safety(m, truth)
+                # the zones' windows are in mission time: the simulator's clock (its vehicles'
+                # boot clocks) minus the boot time at launch (the daemon's MissionClock)
+                t0_s = min(launch_boot_s.values(), default=0.0)
+                true = flown_safety(
+                    m,
+                    {s_: [(t - t0_s, *p) for t, *p in tr] for s_, tr in truth.items()},
+                    zones=zones or None,
+                )
                 arr = [
                     v["arrival_time_s"] for v in rep["vehicles"] if v["arrival_time_s"] is not None
                 ]

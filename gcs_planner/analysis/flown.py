@@ -110,7 +110,7 @@ class ZonePass:
 
     def as_dict(self, margin_m: float) -> dict[str, Any]:
         def r(x: float | None) -> float | None:
-            return None if x is None or not math.isfinite(x) else round(x, 2)
+            return None if x is None or not math.isfinite(x) else round(float(x), 2)
 
         return {
             "sysid": self.sysid,
@@ -346,7 +346,7 @@ def _zone_pass(
         zp.excused_depth_m = first[2]
         end_s = float(win.t1.max())
         if first[1] < end_s - EPS_S:
-            zp.left_at_s = first[1]
+            zp.left_at_s = float(first[1])
             checked = win.clipped(first[1], w.until_s)
         else:
             checked = win.clipped(math.inf, math.inf)
@@ -355,7 +355,7 @@ def _zone_pass(
                 f"{name} was inside no-fly zone '{z.name}' when it took effect at "
                 f"{w.since_s:.1f} s and had not left it when {why} ({first[2]:.1f} m deep at most)"
             )
-    zp.entries = [(r[0], r[2]) for r in merged]
+    zp.entries = [(float(r[0]), float(r[2])) for r in merged]
     if checked is win:
         dc = d
     else:

@@ -16,10 +16,12 @@ from __future__ import annotations
 
 import asyncio
 from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
+from daemon_rig import daemon_with_sim
 
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.progress import walk_along
@@ -165,3 +167,42 @@ def test_the_verdict_checks_zones_added_in_flight_across_a_restart_and_fails_an_
     late = flown_verdict(orch)
     assert not any("'late'" in v for v in late.violations), late.violations
     assert [p for p in late.zone_passes if p.sysid == 2 and p.window.zone.name == "late"]
+
+
+@pytest.mark.timeout(120)
+def test_a_zone_popping_up_on_a_vehicle_is_left_by_its_way_out_and_the_verdict_passes(
+    tmp_path: Path,
+) -> None:
+    """The rule for a vehicle inside a zone when it appears: the daemon brakes it and flies it
+    out by the nearest safe way; that part of its track is no violation (``inside_at_activation``,
+    ``left_at_s``), although the daemon's sampled flag saw it inside (explained, not unsafe)."""
+    (tmp_path / "m.yaml").write_text(MISSION)
+    mission = load(str(tmp_path / "m.yaml"))
+
+    async def main() -> Orchestrator:
+        async with daemon_with_sim(
+            mission, tmp_path, speedup=SPEEDUP, sim={"fence_action": "brake"}
+        ) as (orch, _sim, serving):
+            await _until("mission time 20 s", lambda: orch.mission_time_s() > 20.0, 60)
+            here = orch.vehicles[1].track.position_m
+            assert here is not None and here[2] > 10.0
+            zone = NoFlyZone("on-top", center_m=here[:2] + [5.0, 0.0], radius_m=25.0)
+            await orch.add_zone(zone)
+            await asyncio.wait_for(asyncio.shield(serving), 90)
+            return orch
+
+    orch = asyncio.run(main())
+    assert all(vc.arrived for vc in orch.vehicles.values())
+    assert orch.vehicles[1].zones_entered == {"on-top"}  # the daemon's own flag saw it inside
+    fs = flown_verdict(orch)
+    assert fs.ok, fs.violations
+    (zp,) = [p for p in fs.zone_passes if p.sysid == 1]
+    assert zp.inside_at_activation and zp.left_at_s is not None
+    assert zp.window.since_s < zp.left_at_s and zp.depth_at_activation_m > 0 and not zp.entries
+    assert fs.as_dict()["inside_at_activation"] == {"1": ["on-top"]}
+    # had it been outside when the zone took effect, the same track is an entry
+    orch.team.remove_zone("on-top", orch.mission_time_s())
+    orch.team.add_zone(replace(zp.window.zone, name="earlier"), 1.0)
+    orch.vehicles[1].zones_entered = set()
+    fs = flown_verdict(orch)
+    assert any(v.startswith("a entered no-fly zone 'earlier'") for v in fs.violations)
