@@ -12,8 +12,8 @@ items) and timings. ``flown``: ``gcs-planner demo`` (the daemon, vehicles_sim be
 relay) on each mission at each loss; prints per run the flown clearance and separation from
 telemetry (``analysis.flown``, exact) and from the simulator's true positions, the flown arrival
 spread, the largest distance flown from the planned polylines, and the pass rate per loss
-(clearance >= safety - 1 m, separation >= separation_m, true arrival spread <= 3 s at 0 %
-loss), and per loss and over all lossy flights (issue 14's row) the safe runs (clearance and
+(clearance >= safety - 1 m, separation >= separation_m, no vehicle inside a no-fly zone while
+it was in force, pop-up zones included, true arrival spread <= 3 s at 0 % loss), and per loss and over all lossy flights (issue 14's row) the safe runs (clearance and
 separation), the worst clearance against its limit, the worst separation, and the daemon's false
 reboots (its ``reboot`` events: vehicles_sim is never rebooted here) and lost vehicles (its
 "lost: no heartbeat" declarations, counted from its log). The daemon's arrival times are when it heard of the arrival; the true spread is from the
@@ -241,11 +241,11 @@ def flown(
             for r in range(runs):
                 truth: dict[int, list[tuple[float, float, float, float]]] = {}
                 seen: dict[int, list] = {}
-                zones: list = []  # the daemon's zone timeline (every zone in force, its window)
+                timeline: list = []  # the daemon's zones in force, each with its window
 
-                def keep(mission, tracks, seen=seen, zones=zones, **kw):  # type: ignore[no-untyped-def]
+                def keep(mission, tracks, seen=seen, timeline=timeline, **kw):  # type: ignore[no-untyped-def]
                     seen.update({k: list(v) for k, v in tracks.items()})  # the daemon's telemetry
-                    zones[:] = list(kw.get("zones") or [])
+                    timeline[:] = list(kw.get("zones") or [])
                     return flown_safety(mission, tracks, **kw)
 
                 launch_boot_s: dict[int, float] = {}  # each vehicle's boot clock at launch
@@ -283,7 +283,7 @@ def flown(
                 true = flown_safety(
                     m,
                     {s_: [(t - t0_s, *p) for t, *p in tr] for s_, tr in truth.items()},
-                    zones=zones or None,
+                    zones=timeline or None,
                 )
                 arr = [
                     v["arrival_time_s"] for v in rep["vehicles"] if v["arrival_time_s"] is not None
@@ -310,8 +310,16 @@ def flown(
                 }
                 worst = max(dev, key=lambda k: dev[k][0]) if dev else None
                 arrived = all(v["arrived"] for v in rep["vehicles"])
+                # no vehicle inside a zone while it was in force (telemetry, and the truth)
+                zones_ok = not any("no-fly zone" in x for x in fs["violations"] + true.violations)
+                z_clr = min(
+                    (x for x in fs["runtime_zone_clearance_m"].values() if x is not None),
+                    default=np.inf,
+                )
+                t_zclr = min(true.runtime_zone_clearance_m.values(), default=np.inf)
                 ok = (
                     arrived
+                    and zones_ok
                     and clr >= s.building_safety_m - 1.0
                     and t_clr >= s.building_safety_m - 1.0
                     and sep >= s.separation_m
@@ -343,6 +351,7 @@ def flown(
                     f"{m.name:>14} {len(m.vehicles):2d} veh loss {loss:3.0%} run {r}: clearance "
                     f"{clr:6.2f} m (true {t_clr:6.2f}, >= {s.building_safety_m - 1.0:g})  "
                     f"separation {sep:6.1f} m (true {t_sep:6.1f}, >= {s.separation_m:g})  "
+                    f"pop-up zones {z_clr:6.1f} m (true {t_zclr:6.1f}, >= 0)  "
                     f"spread {spread:5.1f} s (true {t_spread:5.1f})  max off-plan {dev[worst][0] if worst else 0:5.1f} m  "
                     f"gap {fs['max_sample_gap_s']:4.1f} s  unobserved {len(fs['unobserved'])}  "
                     f"reboots {reboots} lost {lost}  "

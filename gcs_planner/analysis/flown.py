@@ -307,15 +307,17 @@ def _zone_pass(
     if not len(win.a):
         return None
     d = _zone_distances(z, win.a, win.b, reach_m + win.stray)
-    ends = np.concatenate([win.a, win.b])
-    d_ends = _zone_distances(z, ends, ends, np.full(len(ends), reach_m))
-    da, db = d_ends[: len(win.a)], d_ends[len(win.a) :]
+
+    def at(p: FloatArray) -> FloatArray:  # exact signed distances of points (N, 3)
+        return _zone_distances(z, p, p, np.full(len(p), reach_m))
+
     moving = win.t1 > win.t0
     runs: list[list[float]] = []  # [t_lo, t_hi, depth] inside the zone
     for k in np.flatnonzero(d <= 0.0):
         if not win.observed[k]:
-            if moving[k] and da[k] < 0 and db[k] < 0:  # inside on both sides of a gap
-                runs.append([win.t0[k], win.t1[k], max(-da[k], -db[k])])
+            ends = at(np.stack([win.a[k], win.b[k]]))
+            if moving[k] and ends.max() < 0:  # inside on both sides of a gap
+                runs.append([win.t0[k], win.t1[k], -float(ends.min())])
             continue
         if not moving[k]:
             if d[k] < -DEPTH_EPS_M:
@@ -341,8 +343,8 @@ def _zone_pass(
     if merged and math.isfinite(w.since_s) and merged[0][0] <= w.since_s + EPS_S:
         first = merged.pop(0)
         zp.inside_at_activation = True
-        at = np.flatnonzero(win.t0 <= w.since_s + EPS_S)
-        zp.depth_at_activation_m = max(0.0, -float(da[at].min(initial=0.0)))
+        then = win.a[win.t0 <= w.since_s + EPS_S]  # where it was when the zone took effect
+        zp.depth_at_activation_m = max(0.0, -float(at(then).min(initial=0.0)))
         zp.excused_depth_m = first[2]
         end_s = float(win.t1.max())
         if first[1] < end_s - EPS_S:

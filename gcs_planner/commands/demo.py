@@ -204,6 +204,28 @@ async def run_demo(
         )
     else:
         say("UNSAFE FLIGHT: " + "; ".join(fs["violations"]))
+    for w in fs["zones_in_force"]:
+        if w["since_s"] is None:
+            continue  # the mission's own
+        passes = [
+            p for p in fs["zone_passes"] if p["zone"] == w["zone"] and p["since_s"] == w["since_s"]
+        ]
+        near = min(
+            (p for p in passes if p["clearance_m"] is not None and not p["inside_at_activation"]),
+            key=lambda p: p["clearance_m"],
+            default=None,
+        )
+        until = "" if w["until_s"] is None else f" to {w['until_s']:.1f} s"
+        closest = "" if near is None else f": closest {near['vehicle']} {near['clearance_m']} m"
+        left = [
+            f"{p['vehicle']} was inside when it appeared, left at {p['left_at_s']} s"
+            for p in passes
+            if p["inside_at_activation"]
+        ]
+        say(
+            f"zone '{w['zone']}' in force from {w['since_s']:.1f} s{until}{closest}"
+            + ("; " + "; ".join(left) if left else "")
+        )
     written = ["report.json", *(["replan.png"] if orch.replans else []), "flight.png"]
     say(f"wrote {', '.join(str(out / n) for n in written)}")
     if not orch.replans:
