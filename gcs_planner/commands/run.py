@@ -85,7 +85,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         "--exit-when-done",
         action="store_true",
         help="exit once every vehicle arrived, or holds after a replan that kept failing "
-        "(then with exit code 1, the report's not_finished saying which and why)",
+        "(then with exit code 1, the report's not_finished saying which and why); exit code 1 "
+        "too when the flight was unsafe (the report's flown_safety: buildings, separation, and "
+        "every no-fly zone from the time it took effect, pop-up and operator zones included)",
     )
     p.add_argument(
         "--planner-thread", action="store_true", help="plan in a thread, not a worker process"
