@@ -1,6 +1,6 @@
 """``gcs-planner run --exit-when-done`` exits 1 when a vehicle flew into a zone after it appeared.
 
-The operator's zone (``POST /nofly``) goes up 15 m ahead of a vehicle flying at cruise speed,
+The operator's zone (``POST /nofly``) goes up 10 m ahead of a vehicle flying at cruise speed,
 with the daemon run ``--replan-fly-on`` (the vehicles keep flying while they are replanned, as in
 the paper): it flies on into the zone for the replan's latency before its new mission takes it
 out. That is a flight inside a no-fly zone after it took effect, so the daemon (its own process,
@@ -47,7 +47,7 @@ planner:
   seed: 1
 """
 SPEEDUP = 5.0
-GAP_M = 15.0  # the zone's edge this far ahead of the vehicle when it goes up
+GAP_M = 10.0  # the zone's edge this far ahead of the vehicle when it goes up (~1.5 s of flight)
 RADIUS_M = 25.0
 
 
