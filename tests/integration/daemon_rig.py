@@ -34,6 +34,28 @@ def streams_for(speedup: float) -> dict[int, float]:
     return {msg_id: hz * k for msg_id, hz in DEFAULT_STREAMS_HZ.items()}
 
 
+def two_lanes_mission(name: str, goal_x_m: float) -> str:
+    """A mission file's text: two vehicles, a and b, flying east in parallel lanes 300 m apart
+    over open ground to ``goal_x_m``, on a tiny planner budget (the flown-zone tests)."""
+    lane = "speed_mps: {min: 4, max: 12}, range_m: 4000, turn_radius_m: 15"
+    return f"""\
+name: {name}
+origin: {{lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}}
+world:
+  bounds: {{min_m: [-300, -500, 0], max_m: [900, 500, 150]}}
+vehicles:
+  - {{name: a, sysid: 1, start_m: [0, 150, 0], goal_m: [{goal_x_m:g}, 150, 30], {lane}}}
+  - {{name: b, sysid: 2, start_m: [0, -150, 0], goal_m: [{goal_x_m:g}, -150, 30], {lane}}}
+planner:
+  pigeons: 10
+  iterations: {{geomagnetic: 15, landmark: 8}}
+  waypoints: 5
+  separation_m: 15
+  altitude_m: {{min: 25, max: 35}}
+  seed: 1
+"""
+
+
 STOP_WITHIN_S = 10.0  # SIGTERM's budget is 2 s (README); in-process under a loaded test run
 
 

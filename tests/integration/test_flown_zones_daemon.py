@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_rig import daemon_with_sim
+from daemon_rig import daemon_with_sim, two_lanes_mission
 
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
 from gcs_planner.daemon.progress import walk_along
@@ -32,24 +32,7 @@ from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
 
 pytestmark = pytest.mark.integration
 
-MISSION = """\
-name: zones-in-flight
-origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
-world:
-  bounds: {min_m: [-300, -500, 0], max_m: [900, 500, 150]}
-vehicles:
-  - {name: a, sysid: 1, start_m: [0, 150, 0], goal_m: [700, 150, 30], speed_mps: {min: 4, max: 12},
-     range_m: 4000, turn_radius_m: 15}
-  - {name: b, sysid: 2, start_m: [0, -150, 0], goal_m: [700, -150, 30],
-     speed_mps: {min: 4, max: 12}, range_m: 4000, turn_radius_m: 15}
-planner:
-  pigeons: 10
-  iterations: {geomagnetic: 15, landmark: 8}
-  waypoints: 5
-  separation_m: 15
-  altitude_m: {min: 25, max: 35}
-  seed: 1
-"""
+MISSION = two_lanes_mission("zones-in-flight", 700)
 SPEEDUP = 10.0
 
 

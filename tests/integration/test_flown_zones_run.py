@@ -25,27 +25,11 @@ from typing import Any
 
 import numpy as np
 import pytest
+from daemon_rig import two_lanes_mission
 
 pytestmark = pytest.mark.integration
 
-MISSION = """\
-name: run-into-a-zone
-origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
-world:
-  bounds: {min_m: [-300, -500, 0], max_m: [900, 500, 150]}
-vehicles:
-  - {name: a, sysid: 1, start_m: [0, 150, 0], goal_m: [600, 150, 30], speed_mps: {min: 4, max: 12},
-     range_m: 4000, turn_radius_m: 15}
-  - {name: b, sysid: 2, start_m: [0, -150, 0], goal_m: [600, -150, 30],
-     speed_mps: {min: 4, max: 12}, range_m: 4000, turn_radius_m: 15}
-planner:
-  pigeons: 10
-  iterations: {geomagnetic: 15, landmark: 8}
-  waypoints: 5
-  separation_m: 15
-  altitude_m: {min: 25, max: 35}
-  seed: 1
-"""
+MISSION = two_lanes_mission("run-into-a-zone", 600)
 SPEEDUP = 5.0
 GAP_M = 10.0  # the zone's edge this far ahead of the vehicle when it goes up (~1.5 s of flight)
 RADIUS_M = 25.0
