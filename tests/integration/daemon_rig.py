@@ -10,8 +10,12 @@ flies faster than ``REFERENCE_SPEEDUP``, so that its flight is sampled as densel
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import io
+import os
 import re
+import signal
+import subprocess
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -32,6 +36,19 @@ def streams_for(speedup: float) -> dict[int, float]:
     simulated second stay those of a 15x flight (the simulator's rates are wall-clock rates)."""
     k = max(1.0, speedup / REFERENCE_SPEEDUP)
     return {msg_id: hz * k for msg_id, hz in DEFAULT_STREAMS_HZ.items()}
+
+
+def stop_process(proc: subprocess.Popen[bytes]) -> None:
+    """End a process a test started: continued if it was stopped, SIGTERM, then SIGKILL."""
+    if proc.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, signal.SIGCONT)
+        proc.terminate()
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait(5)
 
 
 def two_lanes_mission(name: str, goal_x_m: float) -> str:

@@ -26,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_rig import tiny_mission_file
+from daemon_rig import stop_process, tiny_mission_file
 
 from gcs_planner.daemon.link import mavlink2
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
@@ -84,15 +84,7 @@ def sim_process(
             time.sleep(0.05)
         yield proc
     finally:
-        if proc.poll() is None:
-            with contextlib.suppress(ProcessLookupError):
-                os.kill(proc.pid, signal.SIGCONT)
-            proc.terminate()
-            try:
-                proc.wait(10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait(5)
+        stop_process(proc)
         log.close()
 
 

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -25,7 +23,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from daemon_rig import two_lanes_mission
+from daemon_rig import stop_process, two_lanes_mission
 
 pytestmark = pytest.mark.integration
 
@@ -35,18 +33,6 @@ GAP_M = 10.0  # the zone's edge this far ahead of the vehicle when it goes up (~
 RADIUS_M = 25.0
 
 
-def _stop(proc: subprocess.Popen[bytes]) -> None:
-    if proc.poll() is None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(proc.pid, signal.SIGCONT)
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
-
-
 @contextlib.contextmanager
 def _running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
     with open(log, "ab") as out:
@@ -54,7 +40,7 @@ def _running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
         try:
             yield proc
         finally:
-            _stop(proc)
+            stop_process(proc)
 
 
 def _api(url: str, token: str, path: str, body: Any = None) -> tuple[int, Any]:
