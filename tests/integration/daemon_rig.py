@@ -12,10 +12,13 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import io
+import json
 import os
 import re
 import signal
 import subprocess
+import urllib.error
+import urllib.request
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -49,6 +52,22 @@ def stop_process(proc: subprocess.Popen[bytes]) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5)
+
+
+def api_call(
+    url: str, token: str | None, path: str, method: str = "GET", body: Any = None
+) -> tuple[int, Any]:
+    """One request to the daemon's local API: (HTTP status, the JSON body or None)."""
+    req = urllib.request.Request(
+        url + path, method=method, data=None if body is None else json.dumps(body).encode()
+    )
+    if token:
+        req.add_header("Authorization", f"Bearer {token}")
+    try:
+        with urllib.request.urlopen(req, timeout=10) as r:
+            return r.status, json.loads(r.read())
+    except urllib.error.HTTPError as e:
+        return e.code, None
 
 
 def two_lanes_mission(name: str, goal_x_m: float) -> str:

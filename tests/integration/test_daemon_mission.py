@@ -18,15 +18,13 @@ import socket
 import subprocess
 import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 import pytest
-from daemon_rig import stop_process, tiny_mission_file
+from daemon_rig import api_call, stop_process, tiny_mission_file
 
 from gcs_planner.daemon.link import mavlink2
 from gcs_planner.daemon.orchestrator import DaemonConfig, Orchestrator
@@ -260,19 +258,6 @@ def test_vehicles_that_stop_answering_mid_upload_are_uploaded_when_back(
     asyncio.run(main())
 
 
-def _api(url: str, token: str | None, path: str, method: str = "GET", body=None):
-    req = urllib.request.Request(
-        url + path, method=method, data=None if body is None else json.dumps(body).encode()
-    )
-    if token:
-        req.add_header("Authorization", f"Bearer {token}")
-    try:
-        with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, json.loads(r.read())
-    except urllib.error.HTTPError as e:
-        return e.code, None
-
-
 def _daemon(path: Path, port: int, state: Path, log: Path) -> subprocess.Popen:
     return subprocess.Popen(
         [
@@ -310,7 +295,7 @@ def _wait_api(
         try:
             url = json.loads((state / "api.json").read_text())["url"]
             token = (state / "api-token").read_text().strip()
-            if _api(url, token, "/status")[0] == 200:
+            if api_call(url, token, "/status")[0] == 200:
                 return url, token
         except (OSError, ValueError, KeyError):
             pass
@@ -330,17 +315,18 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
         try:
             url, token = _wait_api(state, first, log)
             assert (
-                _api(url, None, "/status")[0] == 401 and _api(url, "x" + token, "/status")[0] == 401
+                api_call(url, None, "/status")[0] == 401
+                and api_call(url, "x" + token, "/status")[0] == 401
             )
             end = time.monotonic() + 60
             st = {}
             while time.monotonic() < end:
-                st = _api(url, token, "/status")[1]
+                st = api_call(url, token, "/status")[1]
                 if st["launched"] and st["mission_time_s"] > 60:
                     break
                 time.sleep(0.2)
             assert st.get("launched"), st
-            code, _ = _api(
+            code, _ = api_call(
                 url,
                 token,
                 "/nofly",
@@ -353,7 +339,7 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
             )
             assert code == 202  # accepted and journalled: killed now, the restart completes it
             seq_before = {
-                v["sysid"]: v["current_seq"] for v in _api(url, token, "/status")[1]["vehicles"]
+                v["sysid"]: v["current_seq"] for v in api_call(url, token, "/status")[1]["vehicles"]
             }
         finally:
             first.kill()  # no clean shutdown: the journal must already hold everything
@@ -385,7 +371,7 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
 def _follow(url: str, token: str, accepted: dict, timeout_s: float = 30.0) -> dict:
     end = time.monotonic() + timeout_s
     while True:
-        ev = _api(url, token, accepted["status_url"])[1]
+        ev = api_call(url, token, accepted["status_url"])[1]
         if ev["state"] in ("done", "failed"):
             return ev
         assert time.monotonic() < end, ev
@@ -409,22 +395,22 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operato
         try:
             url, token = _wait_api(state, first, log)
             end = time.monotonic() + 60
-            while not _api(url, token, "/status")[1]["launched"]:
+            while not api_call(url, token, "/status")[1]["launched"]:
                 assert time.monotonic() < end, "never launched"
                 time.sleep(0.1)
             body = {"name": "far", "circle": {"center_m": [1080, 40], "radius_m": 10}}
-            assert _api(url, token, "/nofly", "POST", body)[0] == 202  # a zone to replan around
-            code, accepted = _api(url, token, "/hold", "POST", {"sysid": 2})
+            assert api_call(url, token, "/nofly", "POST", body)[0] == 202  # a zone to replan around
+            code, accepted = api_call(url, token, "/hold", "POST", {"sysid": 2})
             assert code == 202
             assert _follow(url, token, accepted)["result"]["held"] == [2]
-            code, accepted = _api(url, token, "/replan", "POST")
+            code, accepted = api_call(url, token, "/replan", "POST")
             assert code == 202
             end = time.monotonic() + 30
             while True:  # until the replan has stopped another vehicle, then kill -9 at once
-                vehicles = _api(url, token, "/status")[1]["vehicles"]
+                vehicles = api_call(url, token, "/status")[1]["vehicles"]
                 if any(v["held"] for v in vehicles if v["sysid"] != 2):
                     break
-                ev = _api(url, token, accepted["status_url"])[1]
+                ev = api_call(url, token, accepted["status_url"])[1]
                 assert ev["state"] in ("queued", "running"), ev
                 assert time.monotonic() < end, "the replan never held a vehicle"
                 time.sleep(0.02)
@@ -440,7 +426,7 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operato
             url, token = _wait_api(state, second, log)
             end = time.monotonic() + 60
             while True:  # until the replan is redone and the others fly on (heartbeats say so)
-                st = _api(url, token, "/status")[1]
+                st = api_call(url, token, "/status")[1]
                 v = {x["sysid"]: x for x in st["vehicles"]}
                 redone = any(
                     e["kind"] == "replan" and e.get("source") == "journal" for e in st["events"]
@@ -451,7 +437,7 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operato
                 assert time.monotonic() < end, (st["pending"], v)
                 time.sleep(0.1)
             assert v[2]["operator_held"] and v[2]["held"] and v[2]["mode"] == "BRAKE", v[2]
-            code, accepted = _api(url, token, "/resume", "POST", {"sysid": 2})
+            code, accepted = api_call(url, token, "/resume", "POST", {"sysid": 2})
             assert code == 202
             assert _follow(url, token, accepted)["result"]["resumed"] == [2]
             second.wait(120)

@@ -15,15 +15,13 @@ import json
 import subprocess
 import sys
 import time
-import urllib.error
-import urllib.request
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
-from daemon_rig import stop_process, two_lanes_mission
+from daemon_rig import api_call, stop_process, two_lanes_mission
 
 pytestmark = pytest.mark.integration
 
@@ -41,20 +39,6 @@ def _running(cmd: list[str], log: Path) -> Iterator[subprocess.Popen[bytes]]:
             yield proc
         finally:
             stop_process(proc)
-
-
-def _api(url: str, token: str, path: str, body: Any = None) -> tuple[int, Any]:
-    req = urllib.request.Request(
-        url + path,
-        method="GET" if body is None else "POST",
-        data=None if body is None else json.dumps(body).encode(),
-    )
-    req.add_header("Authorization", f"Bearer {token}")
-    try:
-        with urllib.request.urlopen(req, timeout=10) as r:
-            return r.status, json.loads(r.read())
-    except urllib.error.HTTPError as e:
-        return e.code, None
 
 
 def _until(what: str, cond: Callable[[], Any], timeout_s: float, log: Path) -> Any:
@@ -91,7 +75,7 @@ def test_run_exits_1_naming_vehicle_zone_time_and_depth_when_one_flew_into_a_zon
             with contextlib.suppress(OSError, ValueError, KeyError):
                 url = json.loads((state / "api.json").read_text())["url"]
                 token = (state / "api-token").read_text().strip()
-                if _api(url, token, "/status")[0] == 200:
+                if api_call(url, token, "/status")[0] == 200:
                     return url, token
             return None
 
@@ -99,7 +83,7 @@ def test_run_exits_1_naming_vehicle_zone_time_and_depth_when_one_flew_into_a_zon
 
         def cruising() -> dict[str, Any] | None:
             assert proc.poll() is None, log.read_text()[-3000:]
-            st = _api(url, token, "/status")[1]
+            st = api_call(url, token, "/status")[1]
             a = st["vehicles"][0]
             v = np.asarray(a["velocity_enu_mps"][:2])
             if st["launched"] and a["position_enu_m"] and a["position_enu_m"][2] > 20.0:
@@ -111,7 +95,7 @@ def test_run_exits_1_naming_vehicle_zone_time_and_depth_when_one_flew_into_a_zon
         p, v = np.asarray(a["position_enu_m"][:2]), np.asarray(a["velocity_enu_mps"][:2])
         centre = p + v / np.linalg.norm(v) * (GAP_M + RADIUS_M)
         zone = {"name": "ahead", "circle": {"center_m": centre.tolist(), "radius_m": RADIUS_M}}
-        code, _ = _api(url, token, "/nofly", {**zone, "ceiling_m": 300})
+        code, _ = api_call(url, token, "/nofly", "POST", {**zone, "ceiling_m": 300})
         assert code == 202
         proc.wait(100)
     text = log.read_text()
