@@ -61,6 +61,9 @@ def default_specs(
         ParamSpec("DISARM_DELAY", 10.0, PARAM_INT8),
         ParamSpec("MIS_TOTAL", 0.0, PARAM_INT32),
         ParamSpec("GF_ACTION", 0.0, PARAM_INT32),  # PX4's fence switch (a PX4 personality)
+        # PX4's mission climb and descent limits (m/s; a PX4 personality flies these)
+        ParamSpec("MPC_Z_VEL_MAX_UP", climb_rate_mps, PARAM_REAL32),
+        ParamSpec("MPC_Z_VEL_MAX_DN", descent_rate_mps, PARAM_REAL32),
     ]
 
 

@@ -3,7 +3,8 @@
 The flight logic is one (``autopilot.py``, ArduCopter-like); a personality changes only what a
 ground station sees of it: HEARTBEAT.autopilot and the custom-mode numbering (ArduCopter's
 ``mode_mapping_acm`` numbers, or PX4's main/sub modes packed into custom_mode as pymavlink's
-``px4_map`` has them), how DO_SET_MODE is read, and whether seq 0 of a mission is home.
+``px4_map`` has them), how DO_SET_MODE is read, whether seq 0 of a mission is home, and which
+parameters set the climb and descent rates.
 """
 
 from __future__ import annotations
@@ -46,6 +47,12 @@ class Personality:
     name: str
     mav_autopilot: int
     home_placeholder: bool
+    # the parameters that set the climb and descent rates it flies missions at, and their unit
+    # in m/s (ArduCopter: WPNAV_SPEED_UP/DN in cm/s; PX4: MPC_Z_VEL_MAX_UP/DN in m/s)
+    vertical_speed_params: tuple[tuple[str, float], tuple[str, float]] = (
+        ("WPNAV_SPEED_UP", 0.01),
+        ("WPNAV_SPEED_DN", 0.01),
+    )
 
     def custom_mode(self, mode: Mode) -> int:
         """HEARTBEAT.custom_mode of a flight mode."""
@@ -72,5 +79,10 @@ class Personality:
 
 
 ARDUPILOT = Personality("ardupilot", mav.MAV_AUTOPILOT_ARDUPILOTMEGA, home_placeholder=True)
-PX4 = Personality("px4", mav.MAV_AUTOPILOT_PX4, home_placeholder=False)
+PX4 = Personality(
+    "px4",
+    mav.MAV_AUTOPILOT_PX4,
+    home_placeholder=False,
+    vertical_speed_params=(("MPC_Z_VEL_MAX_UP", 1.0), ("MPC_Z_VEL_MAX_DN", 1.0)),
+)
 PERSONALITIES = {"ardupilot": ARDUPILOT, "px4": PX4}

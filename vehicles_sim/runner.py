@@ -244,17 +244,21 @@ class Simulation:
         self._refresh_kinematics()
 
     def _vertical_rates(self, vs: list[SimVehicle]) -> None:
-        """The climb and descent rates each vehicle flies are its WPNAV_SPEED_UP/DN (cm/s), as in
-        ArduCopter: a ground station that sets them changes how fast it climbs and descends."""
+        """The climb and descent rates each vehicle flies are its personality's parameters
+        (ArduCopter's WPNAV_SPEED_UP/DN in cm/s, PX4's MPC_Z_VEL_MAX_UP/DN in m/s): a ground
+        station that sets them changes how fast it climbs and descends."""
         revs = tuple(v.params.revision for v in vs)
         if revs == self._param_revs:
             return
         self._param_revs = revs
+        (up_name, up_unit), (down_name, down_unit) = PERSONALITIES[
+            self.cfg.autopilot
+        ].vertical_speed_params
         climb = self.fleet.climb_rate_mps.copy()
         descent = self.fleet.descent_rate_mps.copy()
         for v in vs:
-            up = v.params.get("WPNAV_SPEED_UP", 0.0) / 100.0
-            down = v.params.get("WPNAV_SPEED_DN", 0.0) / 100.0
+            up = v.params.get(up_name, 0.0) * up_unit
+            down = v.params.get(down_name, 0.0) * down_unit
             if up > 0.0:
                 climb[v.index] = up
             if down > 0.0:

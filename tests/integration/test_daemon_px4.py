@@ -25,7 +25,7 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
     assert all(v.autopilot_override is None for v in mission.vehicles)
     modes_seen: dict[int, set[str]] = {1: set(), 2: set(), 3: set()}
 
-    async def main() -> tuple[dict, dict]:
+    async def main() -> tuple[dict, dict, dict]:
         async with daemon_with_sim(mission, tmp_path, speedup=25.0, sim={"autopilot": "px4"}) as (
             orch,
             sim,
@@ -40,9 +40,16 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
 
             orch.hub.subscribe(seen)
             report = await asyncio.wait_for(serving, 100)
-            return report, {s: vc for s, vc in orch.vehicles.items()}
+            # the mission's climb and descent rates, set through PX4's own parameters
+            rates = {
+                s: (v.params.get("MPC_Z_VEL_MAX_UP"), v.params.get("MPC_Z_VEL_MAX_DN"))
+                for s, v in sim.vehicles.items()
+            }
+            return report, {s: vc for s, vc in orch.vehicles.items()}, rates
 
-    report, vcs = asyncio.run(main())
+    report, vcs, rates = asyncio.run(main())
+    for v in mission.vehicles:
+        assert rates[v.sysid] == pytest.approx((v.climb_rate_mps, v.descent_rate_mps)), rates
     assert all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"]), report
     popup = next(e for e in report["events"] if e["kind"] == "add_no_fly_zone")
     assert popup["affected"] and all(popup["uploads_ok"].values()), popup

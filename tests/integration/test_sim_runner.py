@@ -344,3 +344,31 @@ async def _test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn() -> None:
 
 def test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn() -> None:
     asyncio.run(_test_climb_and_descent_rates_follow_wpnav_speed_up_and_dn())
+
+
+async def _test_px4_rates_follow_mpc_z_vel_max() -> None:
+    # a PX4 personality climbs and descends at its MPC_Z_VEL_MAX_UP / _DN (m/s), as PX4 does;
+    # ArduCopter's WPNAV_SPEED_UP means nothing to it
+    sim = Simulation(config(lockstep=True, autopilot="px4"))
+    await sim.start()
+    gcs = await open_gcs(sim)
+    try:
+        for name, value in (
+            (b"MPC_Z_VEL_MAX_UP", 1.5),
+            (b"MPC_Z_VEL_MAX_DN", 1.2),
+            (b"WPNAV_SPEED_UP", 400.0),
+        ):
+            gcs.send(mav.MAVLink_param_set_message(1, 1, name, value, 9))
+            p, _ = await gcs.expect("PARAM_VALUE", pred=lambda m, n=name: m.param_id == n.decode())
+            assert p.param_value == pytest.approx(value)
+        await sim.advance(0.1)
+        assert float(sim.fleet.climb_rate_mps[0]) == pytest.approx(1.5)
+        assert float(sim.fleet.descent_rate_mps[0]) == pytest.approx(1.2)
+        assert float(sim.fleet.climb_rate_mps[1]) == pytest.approx(5.0)  # the other: its own
+    finally:
+        gcs.transport.close()  # type: ignore[union-attr]
+        await sim.stop()
+
+
+def test_px4_rates_follow_mpc_z_vel_max() -> None:
+    asyncio.run(_test_px4_rates_follow_mpc_z_vel_max())
