@@ -252,8 +252,8 @@ def conflict_legs(
     path that j flies while k flies (its time window grown by ``buffer_s``). The first are the
     conflict itself; the second are where the replan's detour goes: reserved only once met,
     they cost one more round each (a replanned path moves beside the old conflict and meets
-    the next leg of the same path there; on the pop-up replans of bench/RESULTS.md this took
-    5-12 single-vehicle plans where the reach takes 1-3)."""
+    the next leg of the same path there; two of the daemon's pop-up replans in bench/RESULTS.md
+    took 7 and 12 single-vehicle plans that way, 4 each with the reach)."""
     near = separation.buffered_by_leg(wj, tj, wk, tk, buffer_s) < sep
     w = np.asarray(wj, dtype=float)
     t = np.asarray(tj, dtype=float)
