@@ -417,7 +417,11 @@ class ReplanMixin(DaemonState):
         bounds: dict[int, StopBound] = {}
         hold_task: asyncio.Future[list[Any]] | None = None
         targets: list[VehicleControl] = []
-        if self.cfg.replan_hold and self.clock.launched:
+        # A breach of our zone is held in fly-on mode too: the autopilot's fence already took
+        # the vehicle out of its mission (brake, RTL), and only a vehicle the daemon holds is
+        # sent back to it once its way out is verified on board (it stayed in BRAKE for good)
+        breach = ev.kind is EventKind.FENCE_BREACH
+        if (self.cfg.replan_hold or breach) and self.clock.launched:
             targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
             for vc in targets:
                 b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)

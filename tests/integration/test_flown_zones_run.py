@@ -52,16 +52,20 @@ def _until(what: str, cond: Callable[[], Any], timeout_s: float, log: Path) -> A
 
 
 @pytest.mark.timeout(150)
+@pytest.mark.parametrize("fence_action", ["report", "brake"])
 def test_run_exits_1_naming_vehicle_zone_time_and_depth_when_one_flew_into_a_zone(
-    tmp_path: Path, free_udp_port: Callable[[], int]
+    tmp_path: Path, free_udp_port: Callable[[], int], fence_action: str
 ) -> None:
+    """``brake``: the vehicle's own fence stops it in the zone; the breach replan holds it and,
+    its way out verified on board, sends it back to its mission (it stayed in BRAKE, never
+    arriving, when fly-on replans did not hold a breaching vehicle)."""
     path = tmp_path / "m.yaml"
     path.write_text(MISSION)
     state, log, sim_log = tmp_path / "state", tmp_path / "daemon.log", tmp_path / "sim.log"
     port = free_udp_port()
     ports = tmp_path / "ports.json"
     sim = [sys.executable, "-m", "vehicles_sim.cli", str(path), "--gcs", f"127.0.0.1:{port}"]
-    sim += ["--base-port", "0", "--speedup", str(SPEEDUP), "--fence-action", "report"]
+    sim += ["--base-port", "0", "--speedup", str(SPEEDUP), "--fence-action", fence_action]
     sim += ["--ports-file", str(ports)]
     daemon = [sys.executable, "-m", "gcs_planner.cli", "run", str(path), "--link"]
     daemon += [f"udpin:127.0.0.1:{port}", "--launch", "--state-dir", str(state), "--api-port"]
