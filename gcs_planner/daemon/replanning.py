@@ -50,7 +50,7 @@ from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
 from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
 from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.mission.model import Mission, PlannerSettings
-from gcs_planner.planning import flight
+from gcs_planner.planning import cooperation, flight
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
 from gcs_planner.world.model import NoFlyZone, World
@@ -61,6 +61,8 @@ if TYPE_CHECKING:
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
 TRIM_MOVING_MPS = 1.0  # the arrival trim adjusts a vehicle flying at least this fast
+ARRIVAL_SLIDE_LOG_S = 1.0  # the arrival trim logs a later common arrival in steps of this
+ARRIVAL_SLIDE_MARGIN_S = 5.0  # of the 4d buffer, kept for tracking when the arrival slides
 # a connecting leg may come this much closer to a building than the safety distance (its start
 # is on a path planned at exactly that distance; the flown check allows 1 m of tracking)
 CONNECT_TOLERANCE_M = 0.25
@@ -226,6 +228,7 @@ class ReplanMixin(DaemonState):
         often in wall time, as often per metre flown."""
         assert self.cfg.arrival_control_s is not None
         last_s = -float("inf")
+        slide_logged_s = -math.inf
         while True:
             await asyncio.sleep(0.1)
             if self.mission_time_s() - last_s < self.cfg.arrival_control_s:
@@ -240,32 +243,27 @@ class ReplanMixin(DaemonState):
                 or not self._events.empty()
             ):
                 continue
-            arrival_s = self.team.plan_t0_s + self.team.plan.arrival_time_s
+            planned_s = self.team.plan_t0_s + self.team.plan.arrival_time_s
             now = self.mission_time_s()
+            arrival_s = cooperation.slid_arrival_s(
+                planned_s,
+                [now + self._earliest_arrival_s(vc) for vc in self._trim_candidates()],
+                self._arrival_slide_max_s(),
+            )
             if arrival_s - now < 5.0:
                 continue
-            for vc in self.vehicles.values():
+            if arrival_s - planned_s > ARRIVAL_SLIDE_LOG_S and (
+                arrival_s - slide_logged_s > ARRIVAL_SLIDE_LOG_S
+            ):
+                slide_logged_s = arrival_s
+                log.info(
+                    "arrival together moved %.1f s later: a vehicle cannot arrive sooner at its "
+                    "top speed",
+                    arrival_s - planned_s,
+                )
+            for vc in self._trim_candidates():
                 fm = vc.mission
-                if (
-                    fm is None
-                    or vc.arrived
-                    or vc.held
-                    or not vc.track.connected
-                    or vc.lock.locked()
-                    or not vc.flying_mission
-                    or not fm.waypoints_m.size
-                ):
-                    continue
-                seqs = waypoint_seqs(fm.items)
-                if not seqs or vc.track.current_seq < seqs[0]:
-                    continue  # still taking off: the mission's own speed item comes first
-                first = next((i for i in fm.items if i.seq == seqs[0]), None)
-                if (
-                    vc.track.current_seq == seqs[0]
-                    and first is not None
-                    and first.param1 > flight.STOP_HOLD_S
-                ):
-                    continue  # its start hold: the planned arrival already counts the wait
+                assert fm is not None
                 if math.hypot(*vc.track.velocity_mps[:2]) < TRIM_MOVING_MPS:
                     # at rest on a held corner: the remaining path from here does not know the
                     # hold left (a trim there slowed family-1's uav8 to 5.7 m/s from 6.7 and it
@@ -368,12 +366,64 @@ class ReplanMixin(DaemonState):
         k = fm.next_waypoint_index(t.current_seq)
         return np.vstack([t.position_m[None, :], fm.waypoints_m[k:]])
 
-    def _speed_for_arrival_mps(self, vc: VehicleControl, time_left_s: float) -> float:
+    def _trim_candidates(self) -> list[VehicleControl]:
+        """The vehicles the arrival trim may adjust: flying their mission past its takeoff and
+        start hold, connected, not held, not busy."""
+        out = []
+        for vc in self.vehicles.values():
+            fm = vc.mission
+            if (
+                fm is None
+                or vc.arrived
+                or vc.held
+                or not vc.track.connected
+                or vc.lock.locked()
+                or not vc.flying_mission
+                or not fm.waypoints_m.size
+            ):
+                continue
+            seqs = waypoint_seqs(fm.items)
+            if not seqs or vc.track.current_seq < seqs[0]:
+                continue  # still taking off: the mission's own speed item comes first
+            first = next((i for i in fm.items if i.seq == seqs[0]), None)
+            if (
+                vc.track.current_seq == seqs[0]
+                and first is not None
+                and first.param1 > (flight.STOP_HOLD_S)
+            ):
+                continue  # its start hold: the planned arrival already counts the wait
+            out.append(vc)
+        return out
+
+    def _vertical_rates_mps(self, vc: VehicleControl) -> tuple[float, float]:
         v = vc.vehicle
         climb, descent = v.climb_rate_mps, v.descent_rate_mps
         if vc.vertical_limits_mps is not None:  # what the autopilot will really do
             climb = min(climb, vc.vertical_limits_mps[0])
             descent = min(descent, vc.vertical_limits_mps[1])
+        return climb, descent
+
+    def _earliest_arrival_s(self, vc: VehicleControl) -> float:
+        """Mission seconds from now until ``vc`` arrives at its top speed (the flight-time
+        model, from where it is)."""
+        climb, descent = self._vertical_rates_mps(vc)
+        return flight.arrival_time_s(
+            self._remaining_path_m(vc), vc.vehicle.speed_max_mps, climb, descent
+        )
+
+    def _arrival_slide_max_s(self) -> float:
+        """How much later than planned the trim may bring the team in: under the 4d rule its
+        timing buffer less ``ARRIVAL_SLIDE_MARGIN_S`` (the plan's separation holds while every
+        vehicle keeps within the buffer of its timeline, and a slid vehicle is at most the
+        slide behind it), under 3d any (the separation is in space)."""
+        p = self.mission.planner
+        if p.separation_rule != "4d":
+            return math.inf
+        return max(p.separation_buffer_s - ARRIVAL_SLIDE_MARGIN_S, 0.0)
+
+    def _speed_for_arrival_mps(self, vc: VehicleControl, time_left_s: float) -> float:
+        v = vc.vehicle
+        climb, descent = self._vertical_rates_mps(vc)
         return flight.speed_for_time_mps(
             self._remaining_path_m(vc),
             time_left_s,

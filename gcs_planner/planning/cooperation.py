@@ -191,3 +191,12 @@ def coordinate_paths(
         holds.append(h)
         speeds_h.append(flight.speed_for_time_mps(w, t_r, a, b, c, d, start_hold_s=h))
     return Coordination(t_r, tuple(speeds_h), (lo, hi), tuple(holds))
+
+
+def slid_arrival_s(planned_s: float, earliest_s: Sequence[float], max_slide_s: float) -> float:
+    """The team's common arrival time in flight: the planned one, or later when a vehicle can
+    no longer make it even at its top speed (held during a replan, slowed by the wind), so the
+    others slow down to arrive with it instead of ahead of it; at most ``max_slide_s`` later
+    (under the 4d rule part of the timing buffer the plan's separation holds within)."""
+    late_s = max((float(t) for t in earliest_s), default=-math.inf)
+    return float(planned_s + min(max(late_s - planned_s, 0.0), max(max_slide_s, 0.0)))

@@ -393,3 +393,14 @@ def test_a_vehicle_inside_the_zone_leaves_by_its_exit_and_that_leg_is_in_the_pla
     assert any("leaves 'onto'" in n for n in r.notes)
     # the whole flights, the way out included, keep the separation rule (4d by default)
     assert r.plan.min_approach_4d_m >= m.planner.separation_m
+
+
+def test_arrival_slides_to_a_late_vehicle_within_the_allowed_slide() -> None:
+    """In flight the others slow down to arrive with a vehicle that cannot make the planned
+    time any more (held through a replan), never more than the allowed slide later."""
+    slid_arrival_s = cooperation.slid_arrival_s
+    assert slid_arrival_s(100.0, [80.0, 95.0], 15.0) == 100.0  # all can make it: as planned
+    assert slid_arrival_s(100.0, [80.0, 108.5], 15.0) == 108.5  # one 8.5 s late: all with it
+    assert slid_arrival_s(100.0, [80.0, 140.0], 15.0) == 115.0  # at most the slide
+    assert slid_arrival_s(100.0, [], 15.0) == 100.0
+    assert slid_arrival_s(100.0, [130.0], float("inf")) == 130.0  # 3d rule: any
