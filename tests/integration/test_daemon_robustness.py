@@ -173,6 +173,7 @@ def test_a_planner_worker_that_cannot_plan_is_a_reported_failure_with_the_vehicl
     import numpy as np
     from daemon_rig import daemon_with_sim
 
+    from gcs_planner.daemon.progress import walk_along
     from gcs_planner.mission import load
     from gcs_planner.planning.planner import plan as plan_team
     from gcs_planner.world.model import NoFlyZone
@@ -194,9 +195,9 @@ def test_a_planner_worker_that_cannot_plan_is_a_reported_failure_with_the_vehicl
             while orch.phase != "flying" or orch.mission_time_s() < 20.0:
                 assert not serving.done(), serving.result()
                 await asyncio.sleep(0.05)
-            vp = orch.team.plan.vehicle(1)
-            k = len(vp.waypoints_m) // 2
-            c = np.asarray(vp.waypoints_m[k], dtype=float)
+            w = np.asarray(orch.team.plan.vehicle(1).waypoints_m, dtype=float)
+            c = walk_along(w, 0.5 * float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum()))[0]
+            # halfway along its path, not at its middle waypoint: that can be near the goal
             zone = NoFlyZone("blocked", center_m=c[:2], radius_m=30.0, floor_m=0, ceiling_m=400)
             out = await orch.add_zone(zone)
             await asyncio.sleep(0.5)

@@ -113,7 +113,7 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
             while orch.mission_time_s() < t_end:  # it stays where it stopped
                 await asyncio.sleep(0.05)
             # replanned from where it holds, each way back refused too, until it is given up on
-            # (uav2, moved to keep clear of uav1's new paths, may be given up on first)
+            # (uav2 or uav3, moved to keep clear of uav1's new paths, may be given up on first)
             await _until(
                 orch,
                 serving,
@@ -123,9 +123,11 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
             return out, list(orch.history), orch.vehicles[1].describe(), modes
 
     out, history, vehicle, modes = asyncio.run(main())
+    assert "refused" in out, out
     assert "1" in out["refused"] and "no clear leg" in out["refused"]["1"], out
     assert out["uploads_ok"]["1"] is False
-    refusals = [e for e in history if e["kind"] == "replan_refused"]
+    # uav1's own refusal (another vehicle moved by separation may be refused before it)
+    refusals = [e for e in history if e["kind"] == "replan_refused" and 1 in e["affected"]]
     assert refusals and refusals[0]["affected"] == [1], history
     rejoins = [e for e in history if e["kind"] == "rejoin" and 1 in e["affected"]]
     stranded = next(e for e in history if e["kind"] == "stranded" and 1 in e["affected"])
