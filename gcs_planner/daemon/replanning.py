@@ -245,9 +245,10 @@ class ReplanMixin(DaemonState):
                 continue
             planned_s = self.team.plan_t0_s + self.team.plan.arrival_time_s
             now = self.mission_time_s()
+            candidates = self._trim_candidates()
             arrival_s = cooperation.slid_arrival_s(
                 planned_s,
-                [now + self._earliest_arrival_s(vc) for vc in self._trim_candidates()],
+                [now + self._earliest_arrival_s(vc) for vc in candidates],
                 self._arrival_slide_max_s(),
             )
             if arrival_s - now < 5.0:
@@ -261,7 +262,7 @@ class ReplanMixin(DaemonState):
                     "top speed",
                     arrival_s - planned_s,
                 )
-            for vc in self._trim_candidates():
+            for vc in candidates:
                 fm = vc.mission
                 assert fm is not None
                 if math.hypot(*vc.track.velocity_mps[:2]) < TRIM_MOVING_MPS:
