@@ -315,7 +315,10 @@ def _progress_curve(
         else np.arange(len(c), dtype=float)
     )
     ok = np.flatnonzero(c < plateau)
-    if not ok.size:
+    if not ok.size:  # a separation replan kept for its legs (deconflict.legs_pass): no curve
+        axc.plot(
+            [], [], color=col, lw=1.6, label=f"{vp.name}: no feasible spline; its flown legs pass"
+        )
         return
     i0 = int(ok[0])
     ref = c[i0]

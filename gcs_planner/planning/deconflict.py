@@ -284,8 +284,9 @@ def replan_apart(
 ) -> tuple[SingleResult, str] | None:
     """A new path for ``worse`` kept ``separation_m`` (+1 m) from the ``others``' paths (or the
     given ``tubes``), and how: ``"between"`` (the paper's rule: its corridor lies between the
-    other paths in plan view) or ``"3d"`` (it may pass above or below them). None when no clear
-    path is found."""
+    other paths in plan view) or ``"3d"`` (it may pass above or below them). A result whose
+    spline the search left infeasible is kept when its flown legs pass (``legs_pass``). None
+    when no clear path is found."""
     v = team.vehicles[worse]
     tubes = list(tubes) if tubes is not None else [team.waypoints[k] for k in others]
     radius_m = config.settings.separation_m + 1.0
@@ -315,12 +316,48 @@ def replan_apart(
         team.evaluations += res.evaluations
         if res.stats.get("ends_blocked"):
             return None  # its start or goal lies in a tube: no attempt can clear it
-        if not (is_acceptable(res, config) and res.feasible):
+        if not is_acceptable(res, config):
             continue
         if how == "between" and any(plan_view_distance_m(res.waypoints_m, t) < 1.0 for t in tubes):
             continue  # the optimiser's offsets took it across one after all
-        return res, how
+        if res.feasible or legs_pass(res, tubes, radius_m):
+            return res, how
     return None
+
+
+# what the flown legs are tested on themselves (``WorldGeometry.leg_margins``, and the tubes in
+# ``legs_pass``): a spline that misses only these may still give legs that pass them
+LEG_TESTED_PARTS = frozenset({"buildings", "field", "no_fly", "wind", "separation"})
+
+
+def legs_pass(res: SingleResult, tubes: Sequence[FloatArray], radius_m: float) -> bool:
+    """True when the flown legs of a result whose spline is infeasible are a flyable path all
+    the same: the spline missed only constraints the legs are tested on themselves (the caller
+    checks ``is_acceptable``: the legs' clearance and range), the legs keep ``radius_m`` less
+    1 m from the ``tubes`` and no leg that is not a vertical column climbs or descends more
+    steeply than the vehicle may. The vehicle flies the legs; the spline is the optimiser's.
+    (Seen with the small replan budget: legs clear of everything, a spline through a roof.)"""
+    parts = res.evaluation.parts
+    if any(float(v[0]) > 0.0 for k, v in parts.items() if k not in LEG_TESTED_PARTS):
+        return False
+    w = np.asarray(res.waypoints_m, dtype=float)
+    if len(w) < 2:
+        return False
+    a, b = w[:-1], w[1:]
+    d = b - a
+    run = np.hypot(d[:, 0], d[:, 1])
+    tan_max = float(np.tan(np.radians(res.vehicle.max_climb_angle_deg)))
+    sloped = run > 1e-6
+    if bool((np.abs(d[sloped, 2]) > tan_max * run[sloped] + 1e-6).any()):
+        return False
+    for t in tubes:
+        t = np.asarray(t, dtype=float)
+        if len(t) < 2:
+            continue
+        gap = separation.segment_distances(a[:, None], b[:, None], t[None, :-1], t[None, 1:])
+        if float(gap.min()) < radius_m - 1.0:
+            return False
+    return True
 
 
 def plan_view_distance_m(wa: FloatArray, wb: FloatArray) -> float:

@@ -342,3 +342,31 @@ def test_a_goal_inside_another_paths_tube_is_refused_without_a_search(frame: str
         v, v.start_m, v.goal_m, geo, cfg, tubes=away, tube_radius_m=11.0, frame=kind, route_m=route
     )
     assert not clear.ends_blocked
+
+
+def test_a_replan_whose_spline_misses_is_kept_only_when_its_flown_legs_pass() -> None:
+    """``legs_pass``: the vehicle flies the legs, so a separation replan whose spline the small
+    replan budget left through a roof is kept when the legs keep clear (the caller tests their
+    clearance) and apart from the tubes, within the climb limit; never for a violation the legs
+    are not tested on (the altitude band), a leg near a tube or a leg too steep."""
+    from gcs_planner.planning.deconflict import legs_pass
+
+    world = World((), np.array([-100.0, -100, 0]), np.array([700.0, 400, 150]))
+    geo = geometry_for(Mission("m", Origin(47.0, 8.0, 400.0), world, (), SETTINGS), PAPER)
+    v = Vehicle("v", 1, np.array([0.0, 0, 50]), np.array([500.0, 0, 50]), 4.0, 12.0, 3000.0, 10.0)
+    res = plan_vehicle(v, v.start_m, geo, PAPER, np.random.default_rng(1))
+    assert res.feasible
+
+    def missing(part: str, **kw: object) -> object:
+        parts = {k: np.zeros(1) for k in res.evaluation.parts} | {part: np.ones(1)}
+        return replace(res, evaluation=replace(res.evaluation, parts=parts), **kw)
+
+    far = [np.array([[250.0, 300, 50], [260.0, 380, 50]])]
+    assert legs_pass(missing("buildings"), far, 21.0)  # type: ignore[arg-type]
+    assert legs_pass(missing("separation"), far, 21.0)  # type: ignore[arg-type]
+    assert not legs_pass(missing("altitude"), far, 21.0)  # type: ignore[arg-type]
+    near = [np.array([[250.0, 25, 50], [260.0, 80, 50]])]  # 25 m off the line, 20 m needed
+    assert legs_pass(missing("buildings"), near, 21.0)  # type: ignore[arg-type]
+    assert not legs_pass(missing("buildings"), near, 30.0)  # type: ignore[arg-type]
+    steep = np.array([[0.0, 0, 50], [10.0, 0, 90], [500.0, 0, 50]])  # 76 deg up
+    assert not legs_pass(missing("buildings", waypoints_m=steep), far, 21.0)  # type: ignore[arg-type]

@@ -88,6 +88,9 @@ def test_progress_panel_shows_each_vehicles_gain_over_its_best_seed(small_plan) 
     assert len(curves) == len(p.vehicles)
     for vp, ln in zip(p.vehicles, curves, strict=True):
         c = np.asarray(vp.convergence)
+        if not (c < plateau).any():  # kept for its legs by a separation replan: labelled so
+            assert len(ln.get_ydata()) == 0 and "no feasible spline" in ln.get_label()
+            continue
         ref = c[np.flatnonzero(c < plateau)[0]]  # the first feasible best
         y = np.asarray(ln.get_ydata())
         assert y[0] == 0.0 and np.all(np.diff(y) >= 0.0)  # best-so-far only improves
