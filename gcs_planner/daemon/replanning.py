@@ -248,7 +248,7 @@ class ReplanMixin(DaemonState):
             candidates = self._trim_candidates()
             arrival_s = cooperation.slid_arrival_s(
                 planned_s,
-                [now + self._earliest_arrival_s(vc) for vc in candidates],
+                [now + self._earliest_arrival_s(vc) for vc in [*candidates, *self._held_aloft()]],
                 self._arrival_slide_max_s(),
             )
             if arrival_s - now < 5.0:
@@ -395,6 +395,22 @@ class ReplanMixin(DaemonState):
                 continue  # its start hold: the planned arrival already counts the wait
             out.append(vc)
         return out
+
+    def _held_aloft(self) -> list[VehicleControl]:
+        """Vehicles held in the air with a mission to finish: not trimmed, but each second they
+        hold makes their earliest arrival later, and the others start slowing for them then
+        (counted only once they resumed, test_arrival_slide's uav3 was too near its goal by
+        then to slow enough, even at its slowest, and arrived 15 s before the held uav1)."""
+        return [
+            vc
+            for vc in self.vehicles.values()
+            if vc.held
+            and not vc.arrived
+            and vc.mission is not None
+            and vc.mission.waypoints_m.size
+            and vc.track.connected
+            and vc.track.armed
+        ]
 
     def _vertical_rates_mps(self, vc: VehicleControl) -> tuple[float, float]:
         v = vc.vehicle

@@ -7,17 +7,19 @@ from __future__ import annotations
 import asyncio
 import logging
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
 from daemon_rig import daemon_with_sim, tiny_mission_file
 
 from gcs_planner.mission import load
+from gcs_planner.planning import flight
 
 pytestmark = pytest.mark.integration
 
-LEFT_M = 800.0  # uav1 is held this far from its goal: about 120 s at its ~6.5 m/s
-HOLD_S = 55.0  # mission seconds it holds: more than it makes up at up to 12 m/s (it ends late)
+LEFT_M = 1000.0  # uav1 is held this far from its goal: about 150 s at its ~6.5 m/s
+LATE_S = 12.0  # it holds this much longer than it can make up at its top speed (it ends late)
 
 
 @pytest.mark.timeout(150)
@@ -41,9 +43,23 @@ def test_the_team_arrives_with_a_vehicle_held_too_long_to_catch_up(
                 await asyncio.sleep(0.05)
             assert orch.team.plan is not None
             planned_s = orch.team.plan_t0_s + orch.team.plan.arrival_time_s
+
+            def at(vc: Any, speed_mps: float) -> float:
+                climb, descent = orch._vertical_rates_mps(vc)
+                return flight.arrival_time_s(orch._remaining_path_m(vc), speed_mps, climb, descent)
+
+            # the others can still arrive that much later (at their slowest): the test has a
+            # case the slide can meet, whatever the plan's paths (the hold is sized from them)
+            room_s = min(
+                at(vc, vc.vehicle.speed_min_mps) - at(vc, vc.mission.speed_mps)
+                for vc in orch.vehicles.values()
+                if vc is not v1
+            )
+            assert room_s > LATE_S + 5.0, room_s
+            hold_s = at(v1, v1.mission.speed_mps) - at(v1, v1.vehicle.speed_max_mps) + LATE_S
             assert (await orch.hold(1))["held"] == [1]
             t0 = orch.mission_time_s()
-            while orch.mission_time_s() - t0 < HOLD_S:
+            while orch.mission_time_s() - t0 < hold_s:
                 await asyncio.sleep(0.05)
             assert (await orch.resume(1))["resumed"] == [1]
             return await asyncio.wait_for(serving, 120), planned_s
