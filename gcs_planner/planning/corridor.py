@@ -4,17 +4,10 @@ A smooth path of D waypoints across a city whose towers reach above the altitude
 through the gaps, and a random swarm rarely finds the one corridor that is open. So, before
 optimising, the planner looks for a corridor: at one altitude (the top of the band by default,
 where the fewest buildings are in the way), cells of a horizontal grid are free when their centre
-is at least ``required`` from the buildings' footprints grown horizontally
-(``route_building_pad_m``: a third of the cell's half diagonal, at least the slack the route's
-legs keep; exact 3D signed distance, ``WorldGeometry.cells_clear_of_buildings``: over a roof the
-cell needs ``required`` above it, no more) and at least the half diagonal from the grown no-fly
-zones and the wind cylinders. Padding the 3D distance by the half diagonal instead shut paper.yaml's
-routes out of every roof less than the pad below the cruise level and out of streets narrower than
-twice ``required`` plus the cell's diagonal, where string pulling finds clear legs (the team's
-length over the reference bounds 1.078 then, 1.032 now: ``bench/RESULTS.md``, seventh round).
-The route is only a seed: the shortest chain of 8-connected free cells (``grid_search``, a
-compiled A*) is string-pulled to straight legs that pass the exact leg test, and every plan is
-checked exactly.
+is at least ``required + cell * sqrt(2) / 2`` from every building (exact 3D signed distance), from
+the grown no-fly zones and from the wind cylinders; the shortest chain of 8-connected free cells
+(``grid_search``, a compiled A*) gives a route, which is string-pulled to straight legs that pass
+the exact leg test.
 
 Those routes are used in two ways (``PlannerConfig.frame``, ``init``): as seeds of the line-frame
 swarm, and as the reference line of the ``route`` frame, in which the pigeons' D waypoints are
@@ -62,18 +55,10 @@ class FreeGrid:
         return ix, iy
 
 
-BUILDING_PAD_FRACTION = 1.0 / 3.0  # of the half diagonal, the footprints' growth in the cell test
-
-
 def free_grid(
-    geometry: WorldGeometry,
-    altitude_m: float,
-    cell_m: float,
-    pad_m: float | None = None,
-    building_pad_m: float | None = None,
+    geometry: WorldGeometry, altitude_m: float, cell_m: float, pad_m: float | None = None
 ) -> FreeGrid:
-    """The free cells at one altitude over the world's bounds (see module docstring);
-    ``building_pad_m``: the footprints' growth (default ``BUILDING_PAD_FRACTION`` of the pad)."""
+    """The free cells at one altitude over the world's bounds (see module docstring)."""
     w = geometry.world
     lo = np.asarray(w.bounds_min_m[:2], dtype=float)
     hi = np.asarray(w.bounds_max_m[:2], dtype=float)
@@ -84,10 +69,9 @@ def free_grid(
     xy = np.stack([lo[0] + (ix.ravel() + 0.5) * cell_m, lo[1] + (iy.ravel() + 0.5) * cell_m], -1)
     pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)
     pad = cell_m * math.sqrt(2.0) / 2.0 if pad_m is None else float(pad_m)
+    need = geometry.building_required_m + pad
     key = ("free_grid", *lo.tolist(), *hi.tolist(), float(cell_m), float(altitude_m))
-    # remembered per world: zones vary
-    grow = BUILDING_PAD_FRACTION * pad if building_pad_m is None else float(building_pad_m)
-    ok = geometry.cells_clear_of_buildings(pts, geometry.building_required_m, grow, key)
+    ok = geometry.clear_of_buildings(pts, need, key)  # remembered per world: zones vary
     # the zones are a handful of prisms: only the cells near one's bounding box are queried
     # (the others are farther than ``pad`` from it, hence clear: the same answer)
     for zones, hard in ((geometry.no_fly, True), (geometry.wind, geometry.wind_hard)):
@@ -155,13 +139,12 @@ def cached_grid(
     cell_m: float,
     cache: dict[Any, Any] | None,
     pad_m: float | None = None,
-    building_pad_m: float | None = None,
 ) -> FreeGrid:
     """``free_grid``, remembered in ``cache`` (it depends on the world only)."""
-    key = (*_grid_key(altitude_m, cell_m, pad_m), building_pad_m)
+    key = _grid_key(altitude_m, cell_m, pad_m)
     grid = cache.get(key) if cache is not None else None
     if grid is None:
-        grid = free_grid(geometry, altitude_m, cell_m, pad_m, building_pad_m)
+        grid = free_grid(geometry, altitude_m, cell_m, pad_m)
         if cache is not None:
             cache[key] = grid
     return grid
@@ -187,14 +170,7 @@ def route(
     goal, or None when the grid has none. With ``tubes``, also clear of those paths: in 3D, or
     with ``plan_view`` in plan view (the tubes are walls at every altitude, so the route keeps
     to the space between them and crosses none; None when that space does not join the ends)."""
-    grid = cached_grid(
-        geometry,
-        altitude_m,
-        cell_m,
-        cache,
-        pad_m,
-        route_building_pad_m(geometry, cell_m, spacing_m),
-    )
+    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
     memo = None
     if cache is not None:  # the same search again (a separation round repeats some): same route
         memo = (
@@ -230,21 +206,6 @@ def route(
     return found
 
 
-def route_slack_m(geometry: WorldGeometry, spacing_m: float) -> float:
-    """What a route's legs keep beyond the hard clearance: the optimiser's sampled check asks
-    for the sampling margin on top (``cost.sampling_margin``), so the route itself must pass it."""
-    req = max(geometry.building_required_m, 1.0)
-    return float(sampling_margin(req, 1.5 * spacing_m)) + 0.3
-
-
-def route_building_pad_m(geometry: WorldGeometry, cell_m: float, spacing_m: float) -> float:
-    """The footprints' growth of a route's grid: ``BUILDING_PAD_FRACTION`` of the half diagonal,
-    at least the legs' slack (``route_slack_m``; less, and the chain of free cells runs where
-    string pulling cannot keep it)."""
-    half_diagonal = cell_m * math.sqrt(0.5)
-    return max(BUILDING_PAD_FRACTION * half_diagonal, route_slack_m(geometry, spacing_m))
-
-
 def _route(
     geometry: WorldGeometry,
     start_m: FloatArray,
@@ -274,7 +235,10 @@ def _route(
     dense = np.stack(
         [np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1]), np.full(len(s), altitude_m)], -1
     )
-    extra_m = route_slack_m(geometry, spacing_m)
+    # the legs keep a little more than the hard clearance: the optimiser's sampled check asks
+    # for the sampling margin on top (cost.sampling_margin), so the route itself must pass it
+    req = max(geometry.building_required_m, 1.0)
+    extra_m = float(sampling_margin(req, 1.5 * spacing_m)) + 0.3
     idx = select_legs(
         dense,
         geometry,

@@ -23,8 +23,6 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import maximum_filter
-from shapely.geometry import Polygon
-from shapely.geometry.polygon import orient
 
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import World
@@ -212,52 +210,6 @@ class WorldGeometry:
                 self.static_memo.pop(next(iter(self.static_memo), None), None)
             self.static_memo[memo_key] = ok.copy()
         return ok
-
-    def cells_clear_of_buildings(
-        self, points_m: FloatArray, need_m: float, pad_m: float, key: Any = None
-    ) -> NDArray[np.bool_]:
-        """Per point (N,), every point of the horizontal disc of radius ``pad_m`` around it (at
-        its altitude: a grid cell's square fits in it) is at least ``need_m`` from the buildings.
-        Tested as the point's distance to the footprints grown by ``pad_m`` (mitred: a
-        superset of footprint plus disc), up to the same roofs: a cell over a roof is free
-        once the roof is ``need_m`` below it, where padding the 3D distance by the cell (as
-        ``clear_of_buildings(points, need + pad)``) also wants the pad above the roof and shut
-        paper.yaml's routes out of every roof 102.6-110 m high (routes 6 % longer). A mesh
-        world's footprints enclose its solids. Remembered under ``key`` like
-        ``clear_of_buildings``."""
-        memo_key = None if key is None else ("cells", key, float(need_m), float(pad_m))
-        if memo_key is not None and memo_key in self.static_memo:
-            return np.array(self.static_memo[memo_key])
-        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        need, pad = float(need_m), max(float(pad_m), 0.0)
-        ok = np.ones(len(pts), dtype=bool)
-        if self.world.buildings:
-            grown = self._grown_footprints(pad)
-            idx = np.arange(len(pts))
-            if self.cap is not None and need + pad <= self.cap.radius_m:
-                # a point need_m above the tallest roof within need + pad of it is need_m from
-                # every grown footprint below that roof
-                idx = np.flatnonzero(self.cap.may_be_near(pts, need))
-            ok[idx] = grown.signed_distance(pts[idx], need + 1.0) >= need
-        if memo_key is not None:
-            while len(self.static_memo) >= _MEMO_ENTRIES:
-                self.static_memo.pop(next(iter(self.static_memo), None), None)
-            self.static_memo[memo_key] = ok.copy()
-        return ok
-
-    def _grown_footprints(self, pad_m: float) -> PrismSet:
-        key = ("grown footprints", round(pad_m, 6))
-        got = self.static_memo.get(key)
-        if got is None:
-            polys = []
-            for b in self.world.buildings:
-                g = Polygon(np.asarray(b.footprint_m, dtype=float)).buffer(
-                    pad_m, join_style="mitre", mitre_limit=10.0
-                )
-                polys.append(np.asarray(orient(g).exterior.coords, dtype=float)[:-1])
-            got = PrismSet.from_polygons(polys, 0.0, [b.height_m for b in self.world.buildings])
-            self.static_memo[key] = got
-        return got
 
     def near_buildings(
         self, points_m: FloatArray, radius_m: float

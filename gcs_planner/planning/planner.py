@@ -106,14 +106,7 @@ def plan(
         # the corridor grid depends on the world only: build it once here, so every worker
         # receives it with the geometry instead of building its own
         hi, cell = corridor_grid_key(geo, cfg)
-        corridor.cached_grid(
-            geo,
-            hi,
-            cell,
-            geo.route_cache,
-            CORRIDOR_PAD_CELLS * cell,
-            corridor.route_building_pad_m(geo, cell, cfg.spacing_m()),
-        )
+        corridor.cached_grid(geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

@@ -252,38 +252,9 @@ def test_a_free_grid_with_zones_equals_the_zone_test_of_every_cell(wall) -> None
     xy = grid.centre(ix.ravel(), iy.ravel())
     pts = np.column_stack([xy, np.full(len(xy), 90.0)])
     pad = 6.0 * np.sqrt(0.5)
-    buildings = geo.cells_clear_of_buildings(pts, 8.0, corridor.BUILDING_PAD_FRACTION * pad)
-    want = buildings.copy()
+    want = geo.clear_of_buildings(pts, 8.0 + pad)
     for zones in (geo.no_fly, geo.wind):
         assert zones is not None
         want &= zones.signed_distance(pts, pad + 1.0) >= pad
     np.testing.assert_array_equal(grid.free.ravel(), want)
-    assert (~want & buildings).sum() > 20  # the zones close cells
-
-
-def test_a_cell_over_a_roof_needs_the_clearance_above_it_and_no_more() -> None:
-    """The cell test grows the footprints horizontally: every point of the disc round a free
-    cell centre (at its altitude) is clear by the exact test, and a centre the clearance above
-    a roof is free, where padding the 3D distance wanted the pad above the roof too."""
-    b = [box(x, y, x + 30, y + 24, 20.0 + (x + y) % 50) for x in range(0, 300, 45) for y in (0, 40)]
-    world = World(tuple(b), np.array([-50.0, -50, 0]), np.array([350.0, 120, 120]))
-    geo = WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
-    rng = np.random.default_rng(4)
-    lo, hi = world.bounds_min_m, world.bounds_max_m
-    pts = np.column_stack(
-        [rng.uniform(lo[0], hi[0], 4000), rng.uniform(lo[1], hi[1], 4000), rng.uniform(5, 90, 4000)]
-    )
-    pad = 4.0
-    ok = geo.cells_clear_of_buildings(pts, 8.0, pad)
-    assert 100 < ok.sum() < len(ok)
-    a = rng.uniform(0.0, 2 * np.pi, (int(ok.sum()), 16))
-    r = pad * np.sqrt(rng.uniform(0.0, 1.0, a.shape))
-    disc = np.repeat(pts[ok][:, None], 16, axis=1)
-    disc[..., 0] += r * np.cos(a)
-    disc[..., 1] += r * np.sin(a)
-    assert geo.clear_of_buildings(disc.reshape(-1, 3), 8.0).all()
-    top = world.buildings[0]
-    centre = np.asarray(top.footprint_m, dtype=float).mean(axis=0)
-    above = np.array([[centre[0], centre[1], top.height_m + 8.5]])
-    assert geo.cells_clear_of_buildings(above, 8.0, pad).all()
-    assert not geo.clear_of_buildings(above, 8.0 + pad).any()
+    assert (~want & geo.clear_of_buildings(pts, 8.0 + pad)).sum() > 20  # the zones close cells

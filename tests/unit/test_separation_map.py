@@ -113,11 +113,7 @@ def test_plan_command_separation_batch_is_the_same_in_forked_workers(tmp_path) -
 
     from gcs_planner.cli import main
 
-    # two vehicles whose diagonals cross, in a thinner band: their initial paths cross less than
-    # 15 m apart in height (in 10-100 m they cross 15.3 m apart, and no separation round runs)
-    band = MISSION.replace("altitude_m: {min: 10, max: 100}", "altitude_m: {min: 30, max: 60}")
-    assert band != MISSION
-    (tmp_path / "tiny.yaml").write_text(band)
+    (tmp_path / "tiny.yaml").write_text(MISSION)  # two vehicles whose diagonals cross
     outs = {}
     for w in ("1", "2"):
         out = tmp_path / f"w{w}"
