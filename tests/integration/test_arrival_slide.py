@@ -56,7 +56,9 @@ def test_the_team_arrives_with_a_vehicle_held_too_long_to_catch_up(
                 if vc is not v1
             )
             assert room_s > LATE_S + 5.0, room_s
-            hold_s = at(v1, v1.mission.speed_mps) - at(v1, v1.vehicle.speed_max_mps) + LATE_S
+            # it could still make the planned arrival after a hold of ``spare_s`` at top speed
+            spare_s = planned_s - orch.mission_time_s() - at(v1, v1.vehicle.speed_max_mps)
+            hold_s = spare_s + LATE_S
             assert (await orch.hold(1))["held"] == [1]
             t0 = orch.mission_time_s()
             while orch.mission_time_s() - t0 < hold_s:
