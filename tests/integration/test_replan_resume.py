@@ -135,7 +135,9 @@ def test_a_connecting_leg_that_cannot_be_made_safe_keeps_the_vehicle_holding(
     assert stranded["affected"] == [1] and stranded["rejoins"] == 3, stranded
     assert len(rejoins) >= 2, history
     assert vehicle["held"] and vehicle["mode"] == "BRAKE", vehicle
-    assert vehicle["mission_rev"] >= rejoins[-1]["plan_revision"]  # on board, verified
+    # on board, verified: the last rejoin that planned (one may fail to: then it holds as it was)
+    planned = [e["plan_revision"] for e in rejoins if "plan_revision" in e]
+    assert planned and vehicle["mission_rev"] >= planned[-1], rejoins
     assert np.linalg.norm(vehicle["velocity_enu_mps"]) < 0.3, vehicle
     assert int(Mode.AUTO) not in [m for m, _, _ in modes], modes
 
