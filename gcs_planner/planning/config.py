@@ -58,6 +58,10 @@ class PlannerConfig:
     # a start delay (a hold at the top of the takeoff column) of up to this long replaces a
     # loiter when the arrival window is empty (0: loiters only)
     start_hold_max_s: float = 300.0
+    # True (in-flight replans): a vehicle no clear loiter lengthens enough flies its slowest and
+    # arrives early (said in the notes) instead of failing the plan: the vehicles are airborne,
+    # and a replan that fails keeps them holding
+    arrive_early_if_no_loiter: bool = False
     # True: a separation round replans one vehicle of every disjoint conflicting pair at once,
     # each against the paths at the round's start on its own random stream, so planner.plan's
     # map_fn (Ray, a process pool) runs them in parallel; False: the closest pair only (the paper)

@@ -193,6 +193,33 @@ def coordinate_paths(
     return Coordination(t_r, tuple(speeds_h), (lo, hi), tuple(holds))
 
 
+def earliest_together(
+    paths_m: Sequence[FloatArray],
+    vmin_mps: Sequence[float],
+    vmax_mps: Sequence[float],
+    climb_mps: Sequence[float],
+    descent_mps: Sequence[float],
+) -> Coordination:
+    """The coordination when the window is empty and nothing can lengthen the short paths: the
+    arrival is the earliest the slowest to arrive can make (``max_i T_i(Vmax_i)``), every vehicle
+    that can arrive then does, and the others fly their lowest speed and arrive before it (the
+    smallest spread speeds alone give)."""
+    t_fast = [
+        flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
+        for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    t_slow = [
+        flight.arrival_time_s(w, a, c, d, stop_speed_mps=b)
+        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    t_r = max(t_fast)
+    speeds = tuple(
+        flight.speed_for_time_mps(w, t_r, a, b, c, d)
+        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
+    )
+    return Coordination(t_r, speeds, (t_r, min(t_slow)))
+
+
 def slid_arrival_s(planned_s: float, earliest_s: Sequence[float], max_slide_s: float) -> float:
     """The team's common arrival time in flight: the planned one, or later when a vehicle can
     no longer make it even at its top speed (held during a replan, slowed by the wind), so the

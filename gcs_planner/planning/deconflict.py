@@ -158,6 +158,7 @@ def coordinate_team(
 
     base = {i: team.waypoints[i] for i in idx}
     lengths = [polyline_length(base[i]) for i in idx]
+    early: list[int] = []  # no clear loiter (arrive_early_if_no_loiter): they arrive early
     for attempt in range(4):
         t_fast = max(
             flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
@@ -185,6 +186,9 @@ def coordinate_team(
                 config.settings.altitude_min_m,
                 k_vert,
             )
+            if got is None and config.arrive_early_if_no_loiter:
+                early.append(i)
+                continue
             if got is None:
                 raise InfeasibleMissionError(
                     f"cannot arrive together: path lengths {min(lengths):.0f}-{max(lengths):.0f} m "
@@ -201,6 +205,22 @@ def coordinate_team(
             )
         co = coordinate()
         if co is not None:
+            return co
+        if early:  # a longer loiter fits no better: the next attempts cannot help
+            co = cooperation.earliest_together(
+                [team.waypoints[i] for i in idx], vmin, vmax, climb, descent
+            )
+            for k, i in enumerate(idx):
+                if i not in early:
+                    continue
+                t_i = flight.arrival_time_s(
+                    team.waypoints[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
+                )
+                team.notes.append(
+                    f"{team.vehicles[i].name}: arrives {co.arrival_time_s - t_i:.0f} s before "
+                    "the others at its lowest speed: no clear loiter fits along its path to "
+                    "arrive together"
+                )
             return co
     raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
 

@@ -29,7 +29,7 @@ of its path, in the separation tests like every other.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -192,7 +192,8 @@ def replan(
     (``waypoints_m`` = its position, the exit, then the path), so separation counts it too."""
     exits = dict(exits or {})
     check_work(mission.world, states, zone)
-    cfg = config or PlannerConfig(settings=mission.planner)
+    # airborne: a vehicle that cannot be made to arrive with the others arrives early instead
+    cfg = replace(config or PlannerConfig(settings=mission.planner), arrive_early_if_no_loiter=True)
     s = cfg.settings
     rcfg = cfg.for_replans()  # in flight: the replan budget (PlannerConfig.replan_pigeons, ...)
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))

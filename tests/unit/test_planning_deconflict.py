@@ -370,3 +370,37 @@ def test_a_replan_whose_spline_misses_is_kept_only_when_its_flown_legs_pass() ->
     assert not legs_pass(missing("buildings"), near, 30.0)  # type: ignore[arg-type]
     steep = np.array([[0.0, 0, 50], [10.0, 0, 90], [500.0, 0, 50]])  # 76 deg up
     assert not legs_pass(missing("buildings", waypoints_m=steep), far, 21.0)  # type: ignore[arg-type]
+
+
+def test_in_flight_a_vehicle_no_loiter_fits_arrives_early_instead_of_failing_the_replan() -> None:
+    """A short path in a street canyon (no loiter of at least the turn radius is clear) beside a
+    path four times longer: speeds alone cannot bring them together (4-12 m/s). A plan fails,
+    naming the loiter; an in-flight replan (``arrive_early_if_no_loiter``, as ``emergency.replan``
+    sets it) keeps both paths, flies the short one at its lowest speed and says how early."""
+    from gcs_planner.planning import flight
+
+    walls = (box(-50.0, 16.0, 400.0, 40.0, 100.0), box(-50.0, -40.0, 400.0, -16.0, 100.0))
+    world = World(walls, np.array([-100.0, -100, 0]), np.array([1500.0, 300, 150]))
+    short = np.array([[0.0, 0, 30], [300.0, 0, 30]])
+    long_ = np.array([[0.0, 150, 30], [1300.0, 150, 30]])
+    vs = [vehicle(1, short[0], short[-1]), vehicle(2, long_[0], long_[-1])]
+    cfg = replace(PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0)
+    m = Mission("canyon", Origin(47.0, 8.0, 400.0), world, tuple(vs), cfg.settings)
+    geo = geometry_for(m, cfg)
+
+    def team() -> Team:
+        return Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
+
+    with pytest.raises(InfeasibleMissionError, match="no clear loiter"):
+        coordinate_team(team(), geo, cfg)
+    t = team()
+    co = coordinate_team(t, geo, replace(cfg, arrive_early_if_no_loiter=True))
+    assert np.array_equal(t.waypoints[0], short) and t.loiter == [0.0, 0.0]
+    assert co.speeds_mps == pytest.approx((4.0, 12.0))
+    t_long = flight.arrival_time_s(long_, 12.0, vs[1].climb_rate_mps, vs[1].descent_rate_mps)
+    assert co.arrival_time_s == pytest.approx(t_long)
+    t_short = flight.arrival_time_s(
+        short, 4.0, vs[0].climb_rate_mps, vs[0].descent_rate_mps, stop_speed_mps=12.0
+    )
+    (note,) = [n for n in t.notes if "before the others" in n]
+    assert note.startswith("uav1: arrives ") and f"{co.arrival_time_s - t_short:.0f} s" in note
