@@ -159,7 +159,27 @@ def coordinate_team(
     base = {i: team.waypoints[i] for i in idx}
     lengths = [polyline_length(base[i]) for i in idx]
     early: list[int] = []  # no clear loiter (arrive_early_if_no_loiter): they arrive early
+
+    def arrive_early(why: str) -> cooperation.Coordination:
+        """In flight, without a common arrival: each vehicle as near the slowest one's as its
+        speeds allow (``cooperation.earliest_together``), and how early the others are."""
+        got = cooperation.earliest_together(
+            [team.waypoints[i] for i in idx], vmin, vmax, climb, descent
+        )
+        for k, i in enumerate(idx):
+            t_i = flight.arrival_time_s(
+                team.waypoints[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
+            )
+            if got.arrival_time_s - t_i >= 0.5:
+                team.notes.append(
+                    f"{team.vehicles[i].name}: arrives {got.arrival_time_s - t_i:.0f} s before "
+                    f"the others at its lowest speed: {why} to arrive together"
+                )
+        return got
+
     for attempt in range(4):
+        # a new attempt's loiters replace the last one's (and their notes)
+        team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
         t_fast = max(
             flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
             for i, b, c, d in zip(idx, vmax, climb, descent, strict=True)
@@ -207,21 +227,15 @@ def coordinate_team(
         if co is not None:
             return co
         if early:  # a longer loiter fits no better: the next attempts cannot help
-            co = cooperation.earliest_together(
-                [team.waypoints[i] for i in idx], vmin, vmax, climb, descent
-            )
-            for k, i in enumerate(idx):
-                if i not in early:
-                    continue
-                t_i = flight.arrival_time_s(
-                    team.waypoints[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
-                )
-                team.notes.append(
-                    f"{team.vehicles[i].name}: arrives {co.arrival_time_s - t_i:.0f} s before "
-                    "the others at its lowest speed: no clear loiter fits along its path to "
-                    "arrive together"
-                )
-            return co
+            return arrive_early("no clear loiter fits along its path")
+    if config.arrive_early_if_no_loiter:
+        # the loiters that fit overshoot (at least one lap at the turn radius): none, then
+        for i in idx:
+            team.waypoints[i] = base[i]
+            team.unloitered.pop(i, None)
+            team.loiter[i] = 0.0
+        team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+        return arrive_early("no loiter that fits brings the team together")
     raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
 
 

@@ -404,3 +404,40 @@ def test_in_flight_a_vehicle_no_loiter_fits_arrives_early_instead_of_failing_the
     )
     (note,) = [n for n in t.notes if "before the others" in n]
     assert note.startswith("uav1: arrives ") and f"{co.arrival_time_s - t_short:.0f} s" in note
+
+
+def test_in_flight_loiters_that_do_not_bring_the_team_together_give_way_to_early_arrival(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Every loiter that fits falls short of the window (seen on paper at 30 % loss: "cannot
+    coordinate arrival times after lengthening", the replan failing seed after seed): in flight
+    the paths are kept without loiters and the short one arrives early, said so; a plan before
+    flight still fails."""
+    from gcs_planner.planning import cooperation
+
+    short = np.array([[0.0, 0, 30], [300.0, 0, 30]])
+    long_ = np.array([[0.0, 150, 30], [1300.0, 150, 30]])
+    vs = [vehicle(1, short[0], short[-1]), vehicle(2, long_[0], long_[-1])]
+    cfg = replace(PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0)
+    world = World((), np.array([-100.0, -100, 0]), np.array([1500.0, 300, 150]))
+    geo = geometry_for(Mission("open", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS), cfg)
+
+    def too_short(w, extra_m, *a, **k):  # type: ignore[no-untyped-def]
+        # a 2 m dog-leg: clear, and far shorter than asked for
+        mid = 0.5 * (w[0] + w[-1]) + np.array([0.0, 1.0, 0.0])
+        return np.array([w[0], mid, w[-1]]), 0
+
+    monkeypatch.setattr(cooperation, "lengthen", too_short)
+
+    def team() -> Team:
+        return Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
+
+    with pytest.raises(InfeasibleMissionError, match="cannot coordinate arrival times"):
+        coordinate_team(team(), geo, cfg)
+    t = team()
+    co = coordinate_team(t, geo, replace(cfg, arrive_early_if_no_loiter=True))
+    assert np.array_equal(t.waypoints[0], short) and t.loiter == [0.0, 0.0] and not t.unloitered
+    assert co.speeds_mps == pytest.approx((4.0, 12.0))
+    assert [n for n in t.notes if "loiter of" in n] == []  # no stale notes of the attempts
+    (note,) = [n for n in t.notes if "before the others" in n]
+    assert note.startswith("uav1: arrives ") and "no loiter that fits" in note
