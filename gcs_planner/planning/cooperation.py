@@ -141,6 +141,26 @@ def lengthen(
     return None
 
 
+def model_times(
+    paths_m: Sequence[FloatArray],
+    vmin_mps: Sequence[float],
+    vmax_mps: Sequence[float],
+    climb_mps: Sequence[float],
+    descent_mps: Sequence[float],
+) -> tuple[list[float], list[float]]:
+    """Each path's arrival by the flight-time model (``flight.arrival_time_s``) at its top
+    speed and at its lowest, ``stop_speed_mps`` the top speed in both."""
+    t_fast = [
+        flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
+        for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    t_slow = [
+        flight.arrival_time_s(w, a, c, d, stop_speed_mps=b)
+        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
+    ]
+    return t_fast, t_slow
+
+
 def coordinate_paths(
     paths_m: Sequence[FloatArray],
     vmin_mps: Sequence[float],
@@ -159,14 +179,7 @@ def coordinate_paths(
     at their lowest speed (``slack`` above it) wait at the top of their takeoff column instead
     (a start delay, ``flight.can_hold_at_start``): the arrival is the earliest common one with
     ``slack`` of margin, ``t = (1 + slack) max_i T_i(Vmax_i)``. None when even that fails."""
-    t_fast = [
-        flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
-        for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
-    ]
-    t_slow = [
-        flight.arrival_time_s(w, a, c, d, stop_speed_mps=b)
-        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
-    ]
+    t_fast, t_slow = model_times(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps)
     lo, hi = max(t_fast), min(t_slow)
     if lo <= hi + 1e-6:
         t_r = 0.5 * (lo + hi)
@@ -204,14 +217,7 @@ def earliest_together(
     arrival is the earliest the slowest to arrive can make (``max_i T_i(Vmax_i)``), every vehicle
     that can arrive then does, and the others fly their lowest speed and arrive before it (the
     smallest spread speeds alone give)."""
-    t_fast = [
-        flight.arrival_time_s(w, b, c, d, stop_speed_mps=b)
-        for w, b, c, d in zip(paths_m, vmax_mps, climb_mps, descent_mps, strict=True)
-    ]
-    t_slow = [
-        flight.arrival_time_s(w, a, c, d, stop_speed_mps=b)
-        for w, a, b, c, d in zip(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps, strict=True)
-    ]
+    t_fast, t_slow = model_times(paths_m, vmin_mps, vmax_mps, climb_mps, descent_mps)
     t_r = max(t_fast)
     speeds = tuple(
         flight.speed_for_time_mps(w, t_r, a, b, c, d)

@@ -372,6 +372,22 @@ def test_a_replan_whose_spline_misses_is_kept_only_when_its_flown_legs_pass() ->
     assert not legs_pass(missing("buildings", waypoints_m=steep), far, 21.0)  # type: ignore[arg-type]
 
 
+def _short_beside_long(buildings):  # type: ignore[no-untyped-def]
+    """A 300 m path beside one of 1300 m (4-12 m/s: speeds alone cannot bring them together),
+    airborne, no start holds: (short, long, vehicles, config, geometry, a new team each call)."""
+    short = np.array([[0.0, 0, 30], [300.0, 0, 30]])
+    long_ = np.array([[0.0, 150, 30], [1300.0, 150, 30]])
+    vs = [vehicle(1, short[0], short[-1]), vehicle(2, long_[0], long_[-1])]
+    cfg = replace(PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0)
+    world = World(tuple(buildings), np.array([-100.0, -100, 0]), np.array([1500.0, 300, 150]))
+    geo = geometry_for(Mission("pair", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS), cfg)
+
+    def team() -> Team:
+        return Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
+
+    return short, long_, vs, cfg, geo, team
+
+
 def test_in_flight_a_vehicle_no_loiter_fits_arrives_early_instead_of_failing_the_replan() -> None:
     """A short path in a street canyon (no loiter of at least the turn radius is clear) beside a
     path four times longer: speeds alone cannot bring them together (4-12 m/s). A plan fails,
@@ -380,16 +396,7 @@ def test_in_flight_a_vehicle_no_loiter_fits_arrives_early_instead_of_failing_the
     from gcs_planner.planning import flight
 
     walls = (box(-50.0, 16.0, 400.0, 40.0, 100.0), box(-50.0, -40.0, 400.0, -16.0, 100.0))
-    world = World(walls, np.array([-100.0, -100, 0]), np.array([1500.0, 300, 150]))
-    short = np.array([[0.0, 0, 30], [300.0, 0, 30]])
-    long_ = np.array([[0.0, 150, 30], [1300.0, 150, 30]])
-    vs = [vehicle(1, short[0], short[-1]), vehicle(2, long_[0], long_[-1])]
-    cfg = replace(PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0)
-    m = Mission("canyon", Origin(47.0, 8.0, 400.0), world, tuple(vs), cfg.settings)
-    geo = geometry_for(m, cfg)
-
-    def team() -> Team:
-        return Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
+    short, long_, vs, cfg, geo, team = _short_beside_long(walls)
 
     with pytest.raises(InfeasibleMissionError, match="no clear loiter"):
         coordinate_team(team(), geo, cfg)
@@ -415,12 +422,7 @@ def test_in_flight_loiters_that_do_not_bring_the_team_together_give_way_to_early
     flight still fails."""
     from gcs_planner.planning import cooperation
 
-    short = np.array([[0.0, 0, 30], [300.0, 0, 30]])
-    long_ = np.array([[0.0, 150, 30], [1300.0, 150, 30]])
-    vs = [vehicle(1, short[0], short[-1]), vehicle(2, long_[0], long_[-1])]
-    cfg = replace(PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0)
-    world = World((), np.array([-100.0, -100, 0]), np.array([1500.0, 300, 150]))
-    geo = geometry_for(Mission("open", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS), cfg)
+    short, _, vs, cfg, geo, team = _short_beside_long(())
 
     def too_short(w, extra_m, *a, **k):  # type: ignore[no-untyped-def]
         # a 2 m dog-leg: clear, and far shorter than asked for
@@ -428,9 +430,6 @@ def test_in_flight_loiters_that_do_not_bring_the_team_together_give_way_to_early
         return np.array([w[0], mid, w[-1]]), 0
 
     monkeypatch.setattr(cooperation, "lengthen", too_short)
-
-    def team() -> Team:
-        return Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
 
     with pytest.raises(InfeasibleMissionError, match="cannot coordinate arrival times"):
         coordinate_team(team(), geo, cfg)
