@@ -51,6 +51,7 @@ from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
 from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.mission.model import Mission, PlannerSettings
 from gcs_planner.planning import cooperation, flight
+from gcs_planner.planning.deconflict import ARRIVES_EARLY
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
 from gcs_planner.world.model import NoFlyZone, World
@@ -628,6 +629,9 @@ class ReplanMixin(DaemonState):
             )
         planning_s = time.monotonic() - t0
         new_plan: Plan = result.plan
+        for note in result.notes:  # the team does not arrive together: the operator hears it
+            if ARRIVES_EARLY in note:
+                log.warning("replan around %s: %s", zone.name, note)
         self.replans.append(
             {
                 "at_s": at_s,

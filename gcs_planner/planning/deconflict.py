@@ -92,6 +92,9 @@ class Team:
         return b.cost if b is not None else 0.0
 
 
+ARRIVES_EARLY = "before the others at its lowest speed"  # in the note of an in-flight fallback
+
+
 def coordinate_team(
     team: Team,
     geometry: WorldGeometry,
@@ -172,8 +175,8 @@ def coordinate_team(
             )
             if got.arrival_time_s - t_i >= 0.5:
                 team.notes.append(
-                    f"{team.vehicles[i].name}: arrives {got.arrival_time_s - t_i:.0f} s before "
-                    f"the others at its lowest speed: {why} to arrive together"
+                    f"{team.vehicles[i].name}: arrives {got.arrival_time_s - t_i:.0f} s "
+                    f"{ARRIVES_EARLY}: {why} to arrive together"
                 )
         return got
 
