@@ -58,7 +58,7 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.planning import cooperation, flight, separation
 from gcs_planner.planning.config import PlannerConfig
-from gcs_planner.planning.flown import polyline_length
+from gcs_planner.planning.flown import climb_margins, polyline_length, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import VehiclePlan
@@ -95,6 +95,11 @@ class Team:
 ARRIVES_EARLY = "before the others at its lowest speed"  # in the note of an in-flight fallback
 
 
+def _drop_arrival_notes(team: Team) -> None:
+    """Forget the last coordination's waits, loiters and early arrivals (a new one says its own)."""
+    team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+
+
 def coordinate_team(
     team: Team,
     geometry: WorldGeometry,
@@ -129,7 +134,7 @@ def coordinate_team(
         )
 
     # each coordination replaces the last one's waits and loiters (and their notes)
-    team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+    _drop_arrival_notes(team)
     co = coordinate(config.start_hold_max_s)
     if co is not None:
         for k, i in enumerate(idx):
@@ -182,7 +187,7 @@ def coordinate_team(
 
     for attempt in range(4):
         # a new attempt's loiters replace the last one's (and their notes)
-        team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+        _drop_arrival_notes(team)
         t_fast = max(
             flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
             for i, b, c, d in zip(idx, vmax, climb, descent, strict=True)
@@ -237,7 +242,7 @@ def coordinate_team(
             team.waypoints[i] = base[i]
             team.unloitered.pop(i, None)
             team.loiter[i] = 0.0
-        team.notes[:] = [n for n in team.notes if not n.endswith("to arrive together")]
+        _drop_arrival_notes(team)
         return arrive_early("no loiter that fits brings the team together")
     raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
 
@@ -381,20 +386,12 @@ def legs_pass(res: SingleResult, tubes: Sequence[FloatArray], radius_m: float) -
     if len(w) < 2:
         return False
     a, b = w[:-1], w[1:]
-    d = b - a
-    run = np.hypot(d[:, 0], d[:, 1])
+    sloped = np.hypot(*(b - a)[:, :2].T) > 1e-6  # vertical columns are flown between stops
     tan_max = float(np.tan(np.radians(res.vehicle.max_climb_angle_deg)))
-    sloped = run > 1e-6
-    if bool((np.abs(d[sloped, 2]) > tan_max * run[sloped] + 1e-6).any()):
+    if bool((climb_margins(tan_max)(a[sloped], b[sloped]) < -1e-6).any()):
         return False
-    for t in tubes:
-        t = np.asarray(t, dtype=float)
-        if len(t) < 2:
-            continue
-        gap = separation.segment_distances(a[:, None], b[:, None], t[None, :-1], t[None, 1:])
-        if float(gap.min()) < radius_m - 1.0:
-            return False
-    return True
+    apart = tube_margins(tubes, radius_m - 1.0)
+    return apart is None or bool((apart(a, b) >= 0.0).all())
 
 
 def plan_view_distance_m(wa: FloatArray, wb: FloatArray) -> float:
