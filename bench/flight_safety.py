@@ -156,7 +156,9 @@ def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
     plan's arrival point, having passed within it of each earlier waypoint of that plan in
     order: the flown arrival, free of the daemon's telemetry timing. (The first pass near the
     arrival point alone counted a vehicle holding 0.6 m before its landing column's top as
-    arrived 2.6 s early.)"""
+    arrived 2.6 s early.) A waypoint closer than twice ``ARRIVED_M`` to the one before it is
+    reached within half that distance, nearer to it than to the one before: a vehicle stopped
+    1.1 m above its arrival point was counted as arrived 4 s before it got there."""
     from gcs_planner.planning.flight import arrival_index
 
     out = []
@@ -167,7 +169,13 @@ def _true_arrivals_s(truth: dict[int, list], final_plan: dict) -> list[float]:
             continue
         i = 0
         for k in range(arrival_index(w) + 1):
-            hit = np.flatnonzero(np.linalg.norm(tr[i:, 1:] - w[k], axis=1) <= ARRIVED_M)
+            near_m = ARRIVED_M
+            if k:
+                step_m = float(np.linalg.norm(w[k] - w[k - 1]))
+                if step_m < 1e-3:
+                    continue  # the same point again: reached with the one before
+                near_m = min(near_m, 0.5 * step_m)
+            hit = np.flatnonzero(np.linalg.norm(tr[i:, 1:] - w[k], axis=1) <= near_m)
             if len(hit):
                 i += int(hit[0])
             elif k == arrival_index(w):
