@@ -50,9 +50,10 @@ from gcs_planner.errors import GcsPlannerError, InfeasibleMissionError
 from gcs_planner.mavlink.items import ON_GROUND_BELOW_M, waypoint_seqs
 from gcs_planner.mavlink.retry import UPLOADS
 from gcs_planner.mission.model import Mission, PlannerSettings
-from gcs_planner.planning import cooperation, flight
+from gcs_planner.planning import flight
 from gcs_planner.planning.deconflict import ARRIVES_EARLY
 from gcs_planner.planning.result import Plan
+from gcs_planner.supervisor import arrival_trim
 from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
 from gcs_planner.world.model import NoFlyZone, World
 
@@ -61,7 +62,6 @@ if TYPE_CHECKING:
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
-TRIM_MOVING_MPS = 1.0  # the arrival trim adjusts a vehicle flying at least this fast
 ARRIVAL_SLIDE_LOG_S = 1.0  # the arrival trim logs a later common arrival in steps of this
 ARRIVAL_SLIDE_MARGIN_S = 5.0  # of the 4d buffer, kept for tracking when the arrival slides
 # a connecting leg may come this much closer to a building than the safety distance (its start
@@ -245,37 +245,31 @@ class ReplanMixin(DaemonState):
             ):
                 continue
             planned_s = self.team.plan_t0_s + self.team.plan.arrival_time_s
-            now = self.mission_time_s()
-            candidates = self._trim_candidates()
-            arrival_s = cooperation.slid_arrival_s(
+            decision = arrival_trim.trim(
+                self.mission_time_s(),
                 planned_s,
-                [now + self._earliest_arrival_s(vc) for vc in [*candidates, *self._held_aloft()]],
+                [self._trim_vehicle(vc) for vc in self._trim_candidates()],
+                [self._trim_vehicle(vc) for vc in self._held_aloft()],
                 self._arrival_slide_max_s(),
             )
-            if arrival_s - now < 5.0:
+            if decision is None:
                 continue
-            if arrival_s - planned_s > ARRIVAL_SLIDE_LOG_S and (
-                arrival_s - slide_logged_s > ARRIVAL_SLIDE_LOG_S
+            if decision.slide_s > ARRIVAL_SLIDE_LOG_S and (
+                decision.arrival_s - slide_logged_s > ARRIVAL_SLIDE_LOG_S
             ):
-                slide_logged_s = arrival_s
+                slide_logged_s = decision.arrival_s
                 log.info(
                     "arrival together moved %.1f s later: a vehicle cannot arrive sooner at its "
                     "top speed",
-                    arrival_s - planned_s,
+                    decision.slide_s,
                 )
-            for vc in candidates:
+            for cmd in decision.commands:
+                vc = self.vehicles[cmd.sysid]
                 fm = vc.mission
                 assert fm is not None
-                if math.hypot(*vc.track.velocity_mps[:2]) < TRIM_MOVING_MPS:
-                    # at rest on a held corner: the remaining path from here does not know the
-                    # hold left (a trim there slowed family-1's uav8 to 5.7 m/s from 6.7 and it
-                    # ended 7 s late; bench/flight_safety.py): trim once it cruises again
-                    continue
-                speed = self._speed_for_arrival_mps(vc, arrival_s - now)
-                if abs(speed - fm.speed_mps) > 0.05:  # 0.15 m/s let a vehicle end 4-5 s late
-                    async with vc.lock:
-                        if await vc.set_speed(speed):
-                            fm.speed_mps = speed
+                async with vc.lock:
+                    if await vc.set_speed(cmd.speed_mps):
+                        fm.speed_mps = cmd.speed_mps
 
     async def _resume_after_restart(self) -> list[int]:
         """Completing a replan a killed daemon had started: the vehicles it held whose new
@@ -421,12 +415,20 @@ class ReplanMixin(DaemonState):
             descent = min(descent, vc.vertical_limits_mps[1])
         return climb, descent
 
-    def _earliest_arrival_s(self, vc: VehicleControl) -> float:
-        """Mission seconds from now until ``vc`` arrives at its top speed (the flight-time
-        model, from where it is)."""
+    def _trim_vehicle(self, vc: VehicleControl) -> arrival_trim.TrimVehicle:
+        """What the arrival trim needs of ``vc`` (its mission is on board)."""
+        assert vc.mission is not None
+        v = vc.vehicle
         climb, descent = self._vertical_rates_mps(vc)
-        return flight.arrival_time_s(
-            self._remaining_path_m(vc), vc.vehicle.speed_max_mps, climb, descent
+        return arrival_trim.TrimVehicle(
+            vc.sysid,
+            self._remaining_path_m(vc),
+            vc.mission.speed_mps,
+            math.hypot(*vc.track.velocity_mps[:2]),
+            v.speed_min_mps,
+            v.speed_max_mps,
+            climb,
+            descent,
         )
 
     def _arrival_slide_max_s(self) -> float:
@@ -440,16 +442,7 @@ class ReplanMixin(DaemonState):
         return max(p.separation_buffer_s - ARRIVAL_SLIDE_MARGIN_S, 0.0)
 
     def _speed_for_arrival_mps(self, vc: VehicleControl, time_left_s: float) -> float:
-        v = vc.vehicle
-        climb, descent = self._vertical_rates_mps(vc)
-        return flight.speed_for_time_mps(
-            self._remaining_path_m(vc),
-            time_left_s,
-            v.speed_min_mps,
-            v.speed_max_mps,
-            climb,
-            descent,
-        )
+        return self._trim_vehicle(vc).speed_for_mps(time_left_s)
 
     async def _replan(
         self, ev: DaemonEvent, zone: NoFlyZone, force: list[int] | None = None
