@@ -10,7 +10,9 @@ on a backoff, at once when the zones change, with a larger search each time, fro
 hold); after three failures they are stranded: an error and a ``stranded`` event, their
 state says so, and ``--exit-when-done`` ends (exit 1) reporting them in ``not_finished``. A vehicle the
 planner had to move as well to keep the paths apart (``ReplanResult.replanned``) is planned from
-where it is predicted to be, and held before its new mission goes up. Every such vehicle gets its
+where it is predicted to be and flies on into its new path, uploaded while it flies, once the leg
+from where it is onto that path is checked (buildings, zones, the others' new paths; the record's
+``flown_on``); with no such leg it is held as the affected are. Every held vehicle gets its
 new mission uploaded and verified while it holds, then goes back to AUTO only as its
 ``ResumeGate`` allows (``daemon.resume``): the hold confirmed from telemetry (mode and speed) and
 the leg from where it rests to its new path checked against buildings, zones and the other
@@ -639,6 +641,7 @@ class ReplanMixin(DaemonState):
         replanned = set(result.replanned) | (affected & set(force or ())) | set(exits)
         rev = self.team.new_revision()
         applies = []
+        flying_on: set[int] = set()
         for vc in self.vehicles.values():
             if vc.arrived or vc.sysid not in replanned:
                 continue
@@ -650,11 +653,23 @@ class ReplanMixin(DaemonState):
                 vc.wanted = fm
                 applies.append((vc.sysid, self._plain_apply(vc, fm)))
                 continue
+            # moved by separation only: its old path is clear of the zone, and it flies on
+            # into its new one (no braking to a hold first) where the leg from where it is
+            # checks out, as a held vehicle's way back would
+            fly_on = vc.sysid not in affected and vc.sysid not in held and not vc.held
+            if fly_on:
+                flying_on.add(vc.sysid)
             applies.append(
                 (
                     vc.sysid,
                     self._apply_replanned(
-                        vc, wps, vp.cruise_speed_mps, rev, bounds.get(vc.sysid), vc.sysid in held
+                        vc,
+                        wps,
+                        vp.cruise_speed_mps,
+                        rev,
+                        bounds.get(vc.sysid),
+                        vc.sysid in held,
+                        fly_on=fly_on,
                     ),
                 )
             )
@@ -665,6 +680,7 @@ class ReplanMixin(DaemonState):
         ok = {s: r[0] for (s, _), r in zip(applies, results, strict=True)}
         done_at = {s: r[1] for (s, _), r in zip(applies, results, strict=True)}
         outcomes = {s: r[2] for (s, _), r in zip(applies, results, strict=True) if r[2]}
+        flown_on = sorted(s for s in flying_on if ok[s] and s not in outcomes)
         latency_s = max(done_at.values(), default=time.monotonic()) - t_event
         resumed_at = [o.resumed_at_s for o in outcomes.values() if o.resumed_at_s is not None]
         uploaded_at = [o.uploaded_at_s for o in outcomes.values() if o.uploaded_at_s is not None]
@@ -700,6 +716,7 @@ class ReplanMixin(DaemonState):
                 for s, o in outcomes.items()
                 if o.ok
             },
+            flown_on=flown_on,
             refused={str(k): v for k, v in refused.items()},
             deferred={str(s): o.deferred for s, o in outcomes.items() if o.deferred},
             uploads_ok={str(k): v for k, v in ok.items()},
@@ -1097,21 +1114,61 @@ class ReplanMixin(DaemonState):
         rev: int,
         bound: StopBound | None,
         held: bool,
+        *,
+        fly_on: bool = False,
     ) -> Coroutine[Any, Any, tuple[bool, float, Outcome | None]]:
         """The new path ``wps`` (planned from ``bound.point_m`` or a predicted position) onto a
         flying vehicle: held (if not yet), uploaded while it holds, and resumed only as its
-        ``ResumeGate`` allows. With ``replan_hold`` off (or on the ground), the old way: from
-        where it is, uploaded while it flies on. Builds ``vc.wanted`` now (the journal's intent);
-        the coroutine does the rest: (resumed, when its current item was confirmed, outcome)."""
+        ``ResumeGate`` allows. With ``replan_hold`` off (or on the ground), or ``fly_on`` (a
+        vehicle moved only to keep the paths apart: its old path is clear of the zone), from
+        where it is, uploaded while it flies on, once the leg from there onto the new path is
+        checked like a way back (buildings, zones, the others' paths); else held. Builds
+        ``vc.wanted`` now (the journal's intent); the coroutine does the rest: (resumed, when
+        its current item was confirmed, outcome)."""
         p = vc.track.position_m
         flying = self.clock.launched and vc.track.armed and p is not None
         airborne = flying and p is not None and p[2] >= ON_GROUND_BELOW_M
-        here = self._from_here(vc, wps) if not (self.cfg.replan_hold and airborne) else None
+        on = fly_on or not (self.cfg.replan_hold and airborne)
+        here = self._from_here(vc, wps) if on else None
         if here is not None:
             fm = self._flown(vc, here, speed_mps, rev)
             vc.wanted = fm
-            return self._plain_apply(vc, fm)
+            if not (fly_on and self.cfg.replan_hold and airborne):
+                return self._plain_apply(vc, fm)
+
+            async def flown_on() -> tuple[bool, float, Outcome | None]:
+                # checked once every new path is wanted (the others' are what it must keep
+                # clear of), from where it is by then
+                now = self._from_here(vc, wps)
+                if now is not None and self._leg_check(vc, speed_mps)(now[0], now[1], 0.0):
+                    log.info(
+                        "vehicle %s: flies on into its new path (moved to keep the paths apart)",
+                        vc.vehicle.name,
+                    )
+                    return await self._plain_apply(vc, self._flown(vc, now, speed_mps, rev))
+                log.warning(
+                    "vehicle %s: the leg from where it is onto its new path is not clear of "
+                    "the others; it holds and rejoins on a checked leg",
+                    vc.vehicle.name,
+                )
+                return await self._held_apply(vc, wps, speed_mps, rev, None, False)
+
+            return flown_on()
         # held (replan_hold, or flying on with no clear leg from where it is): through its gate
+        return self._held_apply(vc, wps, speed_mps, rev, bound, held)
+
+    def _held_apply(
+        self,
+        vc: VehicleControl,
+        wps: np.ndarray,
+        speed_mps: float,
+        rev: int,
+        bound: StopBound | None,
+        held: bool,
+    ) -> Coroutine[Any, Any, tuple[bool, float, Outcome | None]]:
+        """``_apply_replanned`` for a vehicle brought onto ``wps`` from a hold: ``vc.wanted`` now,
+        the hold, upload and gated resume in the coroutine."""
+        p = vc.track.position_m
         lim = self._stop_limits(vc)
         b = bound if bound is not None else bound_now(vc, lim, self.cfg.time_scale)
         from_m = p if b is None else b.from_m
