@@ -83,6 +83,14 @@ class PlannerConfig:
     # pigeons and iterations are below the caps, then replan exactly as without the budget
     replan_polish_evaluations: int | None = None
     separation_replan_budget: bool = True
+    # True: an in-flight replan plans each affected vehicle clear of the other vehicles'
+    # remaining paths in 3D from the start (their tubes, as a separation round would), and only
+    # if that finds no acceptable path plans it alone and lets the separation rounds part it
+    # from the others. The rounds' 4D crossings are shorter, but each round is a full plan: over
+    # 12 pop-up cases each, small.yaml went from 39 plans in 6.0 s to 18 in 3.4 s (team +0.04 %),
+    # paper.yaml from 33 in 11.9 s to 12 in 6.1 s (team +3.2 %), the daemon's captured
+    # 3-vehicle jobs from 0.69-0.85 s to 0.32-0.35 s (bench/RESULTS.md)
+    replan_clear_of_others: bool = True
 
     def __post_init__(self) -> None:
         choices = {

@@ -8,7 +8,9 @@
    not clear (inside the grown zone, too close to a building), the nearest clear point along the
    course (1/2, 1/4 of the radius) is taken, and failing that the current position (the vehicle
    brakes and turns on the spot, which a multicopter can do); this is recorded in ``notes``.
-   Affected vehicles are planned from there to their goals; the others keep their remaining
+   Affected vehicles are planned from there to their goals, clear in 3D of the others'
+   remaining paths (and of the affected planned before them) where that finds a path
+   (``PlannerConfig.replan_clear_of_others``), else alone; the others keep their remaining
    waypoints. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
    counted from now, eqs. 13-14, loiters if needed) and separation is enforced as in planning
    (``deconflict``): of a conflicting pair an affected vehicle is replanned first; when that
@@ -38,6 +40,7 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning import flight, limits
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.deconflict import legs_pass
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.planner import (
     Team,
@@ -211,6 +214,21 @@ def replan(
     notes: list[str] = []
     new_start: dict[int, FloatArray] = {}
     evaluations = 0
+    # the kept vehicles' remaining paths (and the affected ones' new paths, in turn): the
+    # tubes an affected vehicle is planned clear of (``PlannerConfig.replan_clear_of_others``)
+    radius_m = s.separation_m + 1.0
+    kept_paths: list[FloatArray] = []
+    new_paths: list[FloatArray] = []
+    for v in vehicles:
+        st = by_id.get(v.sysid)
+        if v.sysid in affected or (st is not None and st.arrived):
+            continue
+        vp = plan.vehicle(v.sysid)
+        if st is None:
+            st = VehicleState(v.sysid, vp.waypoints_m[0], np.zeros(3), 1)
+        rem = remaining_path(vp, st)
+        if _to_arrival_m(rem) >= AT_GOAL_M:
+            kept_paths.append(rem)
     for i, v in enumerate(vehicles):
         vp = plan.vehicle(v.sysid)
         st = by_id.get(v.sysid)
@@ -243,8 +261,32 @@ def replan(
                 f"at {np.round(pos, 1).tolist()}: it must leave the zone before a path can be planned",
                 vehicle=v.name,
             )
-        res = plan_vehicle(v, p0, geo, rcfg, rng, progress=progress)
-        evaluations += res.evaluations
+        res = None
+        tubes = [*kept_paths, *new_paths]
+        if cfg.replan_clear_of_others and tubes:
+            # clear of the others' paths from the start: no separation round to part them
+            tubed = plan_vehicle(
+                v,
+                p0,
+                geo,
+                rcfg,
+                rng,
+                progress=progress,
+                tubes=tubes,
+                tube_radius_m=radius_m,
+                stage_label=v.name,
+            )
+            evaluations += tubed.evaluations
+            if (
+                not tubed.stats.get("ends_blocked")
+                and is_acceptable(tubed, cfg)
+                and (tubed.feasible or legs_pass(tubed, tubes, radius_m))
+            ):
+                res = tubed
+        if res is None:
+            res = plan_vehicle(v, p0, geo, rcfg, rng, progress=progress)
+            evaluations += res.evaluations
+        new_paths.append(res.waypoints_m)
         if not is_acceptable(res, cfg):
             raise InfeasibleMissionError(
                 describe_failure(res, cfg.flown_tolerance_m), vehicle=v.name

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from city_worlds import small_city_world
@@ -342,6 +344,33 @@ def test_emergency_replan_avoids_a_zone_across_the_path(city_plan) -> None:
         np.testing.assert_allclose(
             v.waypoints_m[1:], p.vehicle(v.sysid).waypoints_m[st.next_waypoint_index :]
         )
+
+
+def test_an_affected_vehicle_is_replanned_clear_of_the_others_without_separation_rounds(
+    city_plan,
+) -> None:
+    """``replan_clear_of_others``: the affected vehicle is planned clear of the kept vehicle's
+    remaining path from the start, so the separation round the plain replan needs here (its
+    new path meets uav2's) is not run, and uav2 keeps its path."""
+    m, p = city_plan
+    states = [state_at(v, 12.0) for v in p.vehicles]
+    w = p.vehicles[0].waypoints_m
+    rem = np.concatenate([states[0].position_m[None], w[states[0].next_waypoint_index :]])
+    cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rem, axis=0), axis=1))]
+    centre = np.array([np.interp(0.3 * cum[-1], cum, rem[:, k]) for k in range(2)])
+    zone = NoFlyZone("fire", center_m=centre, radius_m=25.0, floor_m=0.0, ceiling_m=500.0)
+
+    def rounds(on: bool) -> tuple[int, object]:
+        cfg = replace(PlannerConfig(settings=m.planner), replan_clear_of_others=on)
+        r = replan(m, p, states, zone, np.random.default_rng(4), config=cfg)
+        return sum("separation round" in n for n in r.notes), r
+
+    plain, _ = rounds(False)
+    assert plain >= 1, "the scenario should need a separation round without the option"
+    n, r = rounds(True)
+    assert n == 0 and r.replanned == [1], r.notes
+    assert r.plan.min_separation_m >= m.planner.separation_m
+    assert r.plan.vehicle(1).feasible and r.plan.vehicle(1).min_no_fly_clearance_m >= -0.3
 
 
 def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:
