@@ -11,7 +11,8 @@
    Affected vehicles are planned from there to their goals, clear in 3D of the others'
    remaining paths (and of the affected planned before them) where that finds a path
    (``PlannerConfig.replan_clear_of_others``), else alone; the others keep their remaining
-   waypoints. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
+   waypoints, unless the leg from where one is to its next waypoint is not clear
+   (``unchecked_joins``: held off its path): it is replanned from there like an affected one. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
    counted from now, eqs. 13-14, loiters if needed) and separation is enforced as in planning
    (``deconflict``): of a conflicting pair an affected vehicle is replanned first; when that
    cannot separate the pair (or neither is affected), the paper's "restart the collaborative
@@ -41,6 +42,7 @@ from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning import flight, limits
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.deconflict import legs_pass
+from gcs_planner.planning.flown import climb_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.planner import (
     Team,
@@ -130,6 +132,39 @@ def affected_vehicles(
     return out
 
 
+JOIN_TOLERANCE_M = 0.25  # on its path, the leg from where it is may undercut its checked leg
+
+
+def unchecked_joins(
+    plan: Plan,
+    states: Sequence[VehicleState],
+    geometry: WorldGeometry,
+    vehicles: Sequence[Vehicle],
+) -> list[int]:
+    """Sysids whose remaining path begins with a leg no one checked: from where the vehicle is
+    to its next waypoint, not clear of buildings and zones (``JOIN_TOLERANCE_M``) or steeper
+    than it may climb. On its path that leg is part of a checked one; off it (held where its
+    way back was refused, pushed off by wind) it is not, and kept as it is a re-coordination
+    would send the vehicle along it (seen: a held vehicle's refused way back, 1.7 km through
+    buildings, uploaded with a loiter added and flown 13 m into a building)."""
+    out = []
+    by_id = {v.sysid: v for v in vehicles}
+    for st in states:
+        if st.arrived or st.sysid not in by_id:
+            continue
+        w = remaining_path(plan.vehicle(st.sysid), st)
+        if len(w) < 2 or float(np.linalg.norm(w[1] - w[0])) < 1e-6:
+            continue
+        a, b = w[:1], w[1:2]
+        bad = bool(geometry.leg_margins(a, b)[0] < -JOIN_TOLERANCE_M)
+        if np.hypot(*(b - a)[0, :2]) >= flight.VERTICAL_H_M:  # columns are flown vertically
+            tan_max = float(np.tan(np.radians(by_id[st.sysid].max_climb_angle_deg)))
+            bad |= bool(climb_margins(tan_max)(a, b)[0] < -JOIN_TOLERANCE_M)
+        if bad:
+            out.append(st.sysid)
+    return out
+
+
 def course_of(state: VehicleState, vp: VehiclePlan) -> FloatArray | None:
     """Unit horizontal course: the velocity's, or towards the next waypoint when hovering."""
     v = np.asarray(state.velocity_mps, dtype=float)[:2]
@@ -204,6 +239,9 @@ def replan(
     by_id = {st.sysid: st for st in states}
     affected = list(dict.fromkeys([*affected_vehicles(plan, states, zone, s), *also]))
     vehicles = list(mission.vehicles)
+    # a kept vehicle off its path (the leg to its next waypoint unchecked) is replanned too
+    joins = [x for x in unchecked_joins(plan, states, geo, vehicles) if x not in affected]
+    affected += joins
     n = len(vehicles)
     results: list[SingleResult | None] = [None] * n
     waypoints: list[FloatArray] = []
@@ -211,7 +249,12 @@ def replan(
     prefix: list[FloatArray | None] = [None] * n
     starts: list[FloatArray] = []
     active: list[bool] = []
-    notes: list[str] = []
+    notes: list[str] = [
+        f"{v.name}: the leg from where it is to its next waypoint is not clear: replanned "
+        "from there"
+        for v in vehicles
+        if v.sysid in joins
+    ]
     new_start: dict[int, FloatArray] = {}
     evaluations = 0
     # the kept vehicles' remaining paths (and the affected ones' new paths, in turn): the

@@ -373,6 +373,39 @@ def test_an_affected_vehicle_is_replanned_clear_of_the_others_without_separation
     assert r.plan.vehicle(1).feasible and r.plan.vehicle(1).min_no_fly_clearance_m >= -0.3
 
 
+def test_a_kept_vehicle_off_its_path_behind_a_building_is_replanned_not_sent_through_it(
+    city_plan,
+) -> None:
+    """uav2 holds off its path (its way back was refused) where the straight leg to its next
+    waypoint crosses a building; a replan for uav1's zone must not keep that leg as uav2's
+    "remaining path" (a re-coordination would upload it): uav2 is replanned from there."""
+    m, p = city_plan
+    geo = geometry_for(m, PlannerConfig(settings=m.planner))
+    w2 = p.vehicle(2).waypoints_m
+    k = len(w2) - 2  # flying to the top of its landing column
+    grid = np.array([[x, y, w2[k][2]] for x in range(0, 400, 10) for y in range(0, 400, 10)])
+    own = geo.leg_margins(grid, grid)  # clear where it holds (capped at 1 m)
+    leg = geo.leg_margins(grid, np.repeat(w2[k][None], len(grid), 0))
+    ok = np.flatnonzero((own >= 0.99) & (leg < -5.0))
+    mid = 0.5 * (w2[k - 1] + w2[k])
+    q = grid[ok[np.argmin(np.linalg.norm(grid[ok] - mid, axis=1))]]
+    states = [state_at(p.vehicles[0], 12.0), VehicleState(2, q, np.zeros(3), k)]
+    w = p.vehicles[0].waypoints_m
+    rem = np.concatenate([states[0].position_m[None], w[states[0].next_waypoint_index :]])
+    cum = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(rem, axis=0), axis=1))]
+    centre = np.array([np.interp(0.6 * cum[-1], cum, rem[:, j]) for j in range(2)])
+    zone = NoFlyZone("fire", center_m=centre, radius_m=25.0, floor_m=0.0, ceiling_m=500.0)
+    assert affected_vehicles(p, states, zone, m.planner) == [1]
+    r = replan(m, p, states, zone, np.random.default_rng(4))
+    assert 2 in r.replanned and any("uav2: the leg from where it is" in n for n in r.notes)
+    new = r.plan.vehicle(2).waypoints_m
+    np.testing.assert_allclose(new[0], q)
+    zgeo = geometry_for(
+        m.with_world(m.world.with_no_fly_zone(zone)), PlannerConfig(settings=m.planner)
+    )
+    assert zgeo.leg_margins(new[:-1], new[1:]).min() >= -0.3  # every leg it will fly is clear
+
+
 def test_point_ahead_inside_the_zone_falls_back_closer(city_plan) -> None:
     m, p = city_plan
     states = [state_at(v, 12.0) for v in p.vehicles]
