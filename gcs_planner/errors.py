@@ -88,3 +88,7 @@ class CommandError(GcsPlannerError):
 
 class ApiError(GcsPlannerError):
     """The control API refused a request or cannot be reached."""
+
+
+class UnsafeMissionError(GcsPlannerError):
+    """A mission the daemon will not upload: one of its legs is not clear (why in the message)."""

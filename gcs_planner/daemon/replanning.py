@@ -1010,7 +1010,10 @@ class ReplanMixin(DaemonState):
             policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
             may_resume=lambda: self.team.may_resume(vc.sysid),
         )
-        if out.uploaded_at_s is None and out.refused:
+        if fm.unsafe is not None:  # never to be uploaded: planned anew from where it holds
+            self._event_record(Record.UPLOAD_FAILED, affected=[vc.sysid], error=out.refused)
+            self._request_rejoin(vc, out.refused)
+        elif out.uploaded_at_s is None and out.refused:
             vc.state = "upload failed"
             log.error(
                 "vehicle %s: mission revision %d failed: %s; it holds, retrying",

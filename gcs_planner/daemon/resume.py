@@ -147,6 +147,11 @@ async def gated_apply(
         # the vehicle's supervisor knows what it wants and holds; its own retries of a failed
         # upload are not asked for (they resume without a gate): the caller retries through one
         vc.mission_state.handle(vm.Wanted(time.monotonic(), fm.serial))
+        if fm.unsafe is not None:  # never uploaded: it keeps holding
+            out.refused = f"mission revision {fm.rev} not uploaded: its {fm.unsafe}"
+            log.error("vehicle %s: %s", vc.vehicle.name, out.refused)
+            vc.state = "holding: " + out.refused
+            return out
         async with vc.lock:
             if upload or vc.mission is not fm:
                 vc.mission_state.handle(vm.UploadStarted(time.monotonic(), fm.serial))

@@ -22,7 +22,7 @@ from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon.events import Record
 from gcs_planner.daemon.state import DaemonState
 from gcs_planner.daemon.vehicle import FlownMission, VehicleControl
-from gcs_planner.errors import GcsPlannerError
+from gcs_planner.errors import GcsPlannerError, UnsafeMissionError
 from gcs_planner.mavlink.fence import fence_items
 from gcs_planner.mavlink.items import (
     ON_GROUND_BELOW_M,
@@ -36,6 +36,7 @@ from gcs_planner.supervisor import vehicle_mission as vm
 from gcs_planner.supervisor.rejoin import rejoin
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
+UNSAFE_LEG_M = 1.0  # a mission leg this far inside the safety distance is never uploaded
 
 
 def densify_slopes(wps: np.ndarray, max_dz_m: float | None, takeoff: bool) -> np.ndarray:
@@ -192,7 +193,34 @@ class SyncMixin(DaemonState):
             home_placeholder=vc.autopilot.home_placeholder,
             start_hold_s=start_hold_s,
         )
-        return FlownMission(rev, items, dense, 1, in_flight=in_flight, speed_mps=speed)
+        return FlownMission(
+            rev,
+            items,
+            dense,
+            1,
+            in_flight=in_flight,
+            speed_mps=speed,
+            unsafe=self._unsafe_leg(vc, np.asarray(wps, dtype=float)),
+        )
+
+    def _unsafe_leg(self, vc: VehicleControl, wps: np.ndarray) -> str | None:
+        """Why the path ``wps`` must not be uploaded, or None: a leg after the first (the first
+        is the way from where the vehicle is, which its resume gate or ``_from_here`` checks)
+        more than the tracking tolerance inside the safety distance of a building or a zone in
+        force. The planner's legs pass by construction; this is the daemon's own last check,
+        so that no path the planner did not check (a bug, a stale path) is ever flown."""
+        if len(wps) < 3:
+            return None
+        a, b = wps[1:-1], wps[2:]
+        m = self._geometry().leg_margins(a, b)
+        bad = np.flatnonzero(m < -UNSAFE_LEG_M)
+        if not bad.size:
+            return None
+        k = int(bad[np.argmin(m[bad])])
+        return (
+            f"leg {k + 1} from {np.round(a[k], 1).tolist()} to {np.round(b[k], 1).tolist()} comes "
+            f"{-float(m[k]):.1f} m inside the safety distance of a building or zone"
+        )
 
     async def _apply(self, vc: VehicleControl, fm: FlownMission, save: bool = True) -> bool:
         """Upload ``fm`` (verified) and, in flight, make its first waypoint current; what a
@@ -221,6 +249,8 @@ class SyncMixin(DaemonState):
                 )
 
             try:
+                if fm.unsafe is not None:
+                    raise UnsafeMissionError(f"not uploaded: its {fm.unsafe}")
                 await vc.upload_verified(fm.items, policy=self._upload_policy(), on_retry=retrying)
                 if fm.in_flight:
                     if vc.hold_task is not None:  # a hold ordered meanwhile: done before resuming
@@ -261,6 +291,8 @@ class SyncMixin(DaemonState):
                 # out, confirmed or reported failed, by Orchestrator._execute); retried on the
                 # policy's backoff by the supervisor's timer (Orchestrator._supervise)
                 self._feed(vc, failed)
+                if isinstance(exc, UnsafeMissionError) and failed.airborne:
+                    self._request_rejoin(vc, str(exc))  # a checked path from where it holds
                 ok = False
         if save:
             self.save()

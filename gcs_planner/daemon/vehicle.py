@@ -88,6 +88,8 @@ class FlownMission:
     in_flight: bool = False  # uploaded while flying: make the first waypoint current after upload
     speed_mps: float = 0.0  # the cruise speed its DO_CHANGE_SPEED carries
     serial: int = field(default_factory=_serials.__next__)  # this mission, for the supervisor
+    # why it must never be uploaded (a leg through a building or zone), None: it may
+    unsafe: str | None = None
 
     def next_waypoint_index(self, current_seq: int) -> int:
         seqs = waypoint_seqs(self.items)
