@@ -23,6 +23,8 @@ def test_retry_in_flight_starts_from_where_the_vehicle_is_now() -> None:
         orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
         orch.cfg = SimpleNamespace(max_leg_climb_m=0.0)  # type: ignore[assignment]
         orch.team = SimpleNamespace(plan=SimpleNamespace())  # type: ignore[assignment]
+        # no world here: the check of a mission's legs is test_unsafe_upload's
+        orch._unsafe_leg = lambda vc_, wps: None  # type: ignore[method-assign]
         legs: list[tuple[np.ndarray, np.ndarray]] = []
         orch.leg_clear = lambda a, b: legs.append((a, b)) or True  # type: ignore[method-assign]
         applied: list[FlownMission] = []
@@ -66,6 +68,8 @@ def test_retry_with_an_unclear_leg_from_here_holds_and_goes_through_the_gate() -
         orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
         orch.cfg = SimpleNamespace(max_leg_climb_m=0.0, replan_hold=True)  # type: ignore[assignment]
         orch.team = SimpleNamespace(plan=SimpleNamespace())  # type: ignore[assignment]
+        # no world here: the check of a mission's legs is test_unsafe_upload's
+        orch._unsafe_leg = lambda vc_, wps: None  # type: ignore[method-assign]
         orch.leg_clear = lambda a, b: False  # type: ignore[method-assign]
         orch._event_record = lambda *a, **k: {}  # type: ignore[method-assign]
         orch._stop_limits = lambda vc_: "limits"  # type: ignore[method-assign]
@@ -109,6 +113,7 @@ def test_the_launch_upload_carries_the_planned_start_hold() -> None:
     orch = Orchestrator.__new__(Orchestrator)
     orch.mission = SimpleNamespace(origin=ORIGIN)  # type: ignore[assignment]
     orch.cfg = SimpleNamespace(max_leg_climb_m=0.0)  # type: ignore[assignment]
+    orch._unsafe_leg = lambda vc_, wps: None  # type: ignore[method-assign]  (no world here)
     wps = np.array([[0.0, 0.0, 0.0], [0.0, 0.0, 40.0], [100.0, 0.0, 40.0], [200.0, 100.0, 40.0]])
     fm = orch._build(vc, wps, 9.0, 1, takeoff=True, in_flight=False, start_hold_s=37.0)
     # (seq 0: ArduPilot's home placeholder)
