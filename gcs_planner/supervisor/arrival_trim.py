@@ -12,6 +12,10 @@ in the air with a mission to finish) cannot make it (``cooperation.slid_arrival_
 ``slide_max_s``). Vehicles at rest are not trimmed (on a held corner the remaining path does not
 know the hold will end), nor in the last ``MIN_TIME_LEFT_S`` before the arrival (the stops ahead
 dominate), nor by less than ``DEADBAND_MPS``.
+
+The remaining flight is timed from rest at the vehicle's position (``flight``'s default), also
+for a vehicle in motion: timing it from its motion was tried and made the flown arrival spread
+worse (bench/RESULTS.md, eighth round).
 """
 
 from __future__ import annotations
@@ -29,7 +33,6 @@ FloatArray = NDArray[np.float64]
 MOVING_MPS = 1.0  # a vehicle slower than this over the ground is at rest: not trimmed
 MIN_TIME_LEFT_S = 5.0  # no trim this close to the common arrival
 DEADBAND_MPS = 0.05  # smaller changes are not sent (0.15 m/s let a vehicle end 4-5 s late)
-EARLIEST_SPEEDS = 8  # cruise speeds tried for the earliest arrival, evenly over the limits
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,27 +49,11 @@ class TrimVehicle:
     climb_mps: float
     descent_mps: float
 
-    @property
-    def from_rest(self) -> bool:
-        """Whether its remaining flight is timed from rest: only at rest (a held vehicle). A
-        moving one has no speed to build up from zero (timing it from rest added ~2-3 s to each
-        vehicle's time left, more at higher speeds: the trim brought the faster ones in early),
-        and one braking for a stop would be timed as if it set off again."""
-        return self.ground_speed_mps < MOVING_MPS
-
     def earliest_s(self) -> float:
-        """Seconds until it can arrive at the best speed within its limits (the flight-time
-        model). Not always the top speed: cruising already, a vehicle timed at a higher speed
-        also brakes longer, which near the end of its path costs more than it gains (timed at
-        its top speed, one 20 m from its arrival moved the team's arrival 2.6 s later)."""
-        speeds = {*np.linspace(self.speed_min_mps, self.speed_max_mps, EARLIEST_SPEEDS)}
-        if self.speed_min_mps <= self.speed_mps <= self.speed_max_mps:
-            speeds.add(self.speed_mps)
-        return min(
-            flight.arrival_time_s(
-                self.remaining_m, v, self.climb_mps, self.descent_mps, from_rest=self.from_rest
-            )
-            for v in speeds
+        """Seconds until it arrives at its top speed (the flight-time model, from rest where it
+        is: see the module docstring)."""
+        return flight.arrival_time_s(
+            self.remaining_m, self.speed_max_mps, self.climb_mps, self.descent_mps
         )
 
     def speed_for_mps(self, time_left_s: float) -> float:
@@ -78,7 +65,6 @@ class TrimVehicle:
             self.speed_max_mps,
             self.climb_mps,
             self.descent_mps,
-            from_rest=self.from_rest,
         )
 
 
