@@ -178,9 +178,15 @@ def test_a_refused_way_back_is_replanned_from_where_it_holds(tmp_path: Path) -> 
             refused_path = np.asarray(vc.mission.waypoints_m, dtype=float)
             blocked.update({"all": False, "to": refused_path})
             await _until(orch, serving, lambda: not vc.held and vc.flying_mission, 60.0)
-            # recorded once done
+            # recorded once done (the rejoin that resumed it: a later one if the first was
+            # refused too)
             await _until(
-                orch, serving, lambda: any(e["kind"] == "rejoin" for e in orch.history), 30.0
+                orch,
+                serving,
+                lambda: any(
+                    e["kind"] == "rejoin" and "1" in e.get("resumed_from", {}) for e in orch.history
+                ),
+                30.0,
             )
             assert vc.mission is not None
             return out, list(orch.history), vc.describe(), refused_path, vc.mission.waypoints_m
@@ -195,8 +201,10 @@ def test_a_refused_way_back_is_replanned_from_where_it_holds(tmp_path: Path) -> 
     assert "1" in out["refused"], out
     kinds = [e["kind"] for e in history]
     assert kinds.index("replan_refused") < kinds.index("rejoin"), kinds
-    rejoin = next(e for e in history if e["kind"] == "rejoin")
-    assert 1 in rejoin["affected"] and rejoin["replan_latency_s"] is not None, rejoin
-    assert "1" in rejoin["resumed_from"], rejoin  # back on its new path through the gate
+    rejoins = [e for e in history if e["kind"] == "rejoin" and 1 in e["affected"]]
+    assert rejoins and rejoins[0]["replan_latency_s"] is not None, rejoins
+    # back on a new path through the gate, after one of its rejoins (at most 3; a rejoin that
+    # finds the blocked vertices again is refused too: 1 in 10 runs needed a second one)
+    assert any("1" in e["resumed_from"] for e in rejoins), rejoins
     assert "stranded" not in kinds, kinds
     assert vehicle["mode"] == "AUTO" and not vehicle["held"], vehicle
