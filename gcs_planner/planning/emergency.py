@@ -12,7 +12,8 @@
    remaining paths (and of the affected planned before them) where that finds a path
    (``PlannerConfig.replan_clear_of_others``), else alone; the others keep their remaining
    waypoints, unless the leg from where one is to its next waypoint is not clear
-   (``unchecked_joins``: held off its path): it is replanned from there like an affected one. The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
+   (``unchecked_joins``: held off its path): it is replanned from there like an affected one.
+   The remaining lengths of every airborne vehicle are re-coordinated (one arrival time
    counted from now, eqs. 13-14, loiters if needed) and separation is enforced as in planning
    (``deconflict``): of a conflicting pair an affected vehicle is replanned first; when that
    cannot separate the pair (or neither is affected), the paper's "restart the collaborative
@@ -237,6 +238,12 @@ def replan(
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))
     geo = geometry_for(new_mission, cfg)
     by_id = {st.sysid: st for st in states}
+
+    def state_of(v: Vehicle) -> VehicleState:  # no telemetry: it has not moved along its plan
+        st = by_id.get(v.sysid)
+        return st if st is not None else VehicleState(v.sysid, start_of[v.sysid], np.zeros(3), 1)
+
+    start_of = {vp.sysid: vp.waypoints_m[0] for vp in plan.vehicles}
     affected = list(dict.fromkeys([*affected_vehicles(plan, states, zone, s), *also]))
     vehicles = list(mission.vehicles)
     # a kept vehicle off its path (the leg to its next waypoint unchecked) is replanned too
@@ -263,20 +270,15 @@ def replan(
     kept_paths: list[FloatArray] = []
     new_paths: list[FloatArray] = []
     for v in vehicles:
-        st = by_id.get(v.sysid)
-        if v.sysid in affected or (st is not None and st.arrived):
+        st = state_of(v)
+        if v.sysid in affected or st.arrived:
             continue
-        vp = plan.vehicle(v.sysid)
-        if st is None:
-            st = VehicleState(v.sysid, vp.waypoints_m[0], np.zeros(3), 1)
-        rem = remaining_path(vp, st)
+        rem = remaining_path(plan.vehicle(v.sysid), st)
         if _to_arrival_m(rem) >= AT_GOAL_M:
             kept_paths.append(rem)
     for i, v in enumerate(vehicles):
         vp = plan.vehicle(v.sysid)
-        st = by_id.get(v.sysid)
-        if st is None:  # no telemetry: assume it has not moved along its plan
-            st = VehicleState(v.sysid, vp.waypoints_m[0], np.zeros(3), 1)
+        st = state_of(v)
         base.append(vp)
         rem = remaining_path(vp, st)
         # a kept vehicle at its goal (its arrival not heard yet: it holds there, or descends its
