@@ -28,6 +28,10 @@ from gcs_planner.supervisor.obstruction import Flying, clear_of_held, obstructio
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 RECHECK_S = 0.25  # wall seconds between a yielding vehicle's looks at its way ahead
+# a yielding vehicle goes on only once the held one is this much more than the separation from
+# its way ahead: a vehicle holding drifts by about a metre, and one hovering on the limit (14.5 m
+# against 15 m, seen in CI) set the yielding one going again while it still held there
+CLEAR_MARGIN_M = 2.0
 
 
 class YieldMixin(DaemonState):
@@ -105,7 +109,7 @@ class YieldMixin(DaemonState):
                 k = fm.next_waypoint_index(vc.track.current_seq)
                 path = np.vstack([p[None, :], fm.waypoints_m[k:]])
                 reach = reach_m(Flying(path, fm.speed_mps or 0.0, self._stop_limits(vc).decel_mps2))
-                if not clear_of_held(path, held, sep, reach):
+                if not clear_of_held(path, held, sep + CLEAR_MARGIN_M, reach):
                     continue
                 if vc.flying_mission:
                     return  # something else (a replan, the operator) sent it on meanwhile
