@@ -185,6 +185,7 @@ async def replan_once(mission: Mission, speedup: float, **impairment: float) -> 
         "uploaded_s": rec.get("uploaded_s") or nan,
         "resumed_s": rec.get("resumed_s") or nan,
         "resumed_from": sorted((rec.get("resumed_from") or {}).values()),
+        "stop_past_m": sorted((rec.get("stop_past_m") or {}).values()),
         "refused": len(rec.get("refused") or {}),
         "initial_s": plan_s,
         "ok": all((rec.get("uploads_ok") or {}).values()) and "error" not in rec,
@@ -253,6 +254,7 @@ async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
             for k in ("hold_s", "uploaded_s", "resumed_s")
         },
         "resumed_from": sorted((popups[0].get("resumed_from") or {}).values()) if popups else [],
+        "stop_past_m": sorted((popups[0].get("stop_past_m") or {}).values()) if popups else [],
     }
 
 
@@ -261,10 +263,10 @@ async def main(args: argparse.Namespace) -> None:
         print("\n### 3 ArduCopter SITL copters (speed-up 5), small mission with its pop-up zone\n")
         print(
             "| run | spurious breaches | re-arms | affected | replan latency s | of it planning s "
-            "| hold acked s | uploaded s | resumed (AUTO) s | resumed from "
+            "| hold acked s | uploaded s | resumed (AUTO) s | resumed from | at rest past the bound m "
             "| arrival spread s | arrival s | entered zones | landed at goals | ok |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|:---:|:---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|---:|---:|:---:|:---:|")
         rows: list[dict[str, Any]] = []
         for i in range(args.repeats):
             try:
@@ -285,7 +287,7 @@ async def main(args: argparse.Namespace) -> None:
                 f"| {i + 1} | {r['breaches']} | {r['rearms']} | {r['affected']} | "
                 f"{r['latency_s']:.2f} | {r['planning_s']:.2f} | {r['hold_s']:.2f} | "
                 f"{r['uploaded_s']:.2f} | {r['resumed_s']:.2f} | {', '.join(r['resumed_from'])} | "
-                f"{r['spread_s']:.2f} | "
+                f"{', '.join(f'{x:.1f}' for x in r['stop_past_m']) or '-'} | {r['spread_s']:.2f} | "
                 f"{r['arrival_s']:.1f} | {r['zones']} | "
                 f"{'yes' if r['landed'] else 'NO'} | {'yes' if r['ok'] else 'NO'} |",
                 flush=True,
@@ -317,10 +319,10 @@ async def main(args: argparse.Namespace) -> None:
         )
         print(
             "| vehicles | loss each way | affected | latency s | planning s | hold acked s "
-            "| uploaded s | resumed (AUTO) s | resumed from | refused | all uploads ok "
-            "| initial plan + upload + launch s |"
+            "| uploaded s | resumed (AUTO) s | resumed from | at rest past the bound m | refused "
+            "| all uploads ok | initial plan + upload + launch s |"
         )
-        print("|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|:---:|---:|")
+        print("|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|:---:|---:|")
         for n in args.sizes:
             for loss in args.losses if n <= 3 else [0.0]:
                 for seed in range(args.repeats if n <= 3 else 1):
@@ -332,6 +334,7 @@ async def main(args: argparse.Namespace) -> None:
                         f"| {n} | {loss:.0%} | {r['affected']} | {r['latency_s']:.2f} "
                         f"| {r['planning_s']:.2f} | {r['hold_s']:.2f} | {r['uploaded_s']:.2f} "
                         f"| {r['resumed_s']:.2f} | {', '.join(r['resumed_from']) or '-'} "
+                        f"| {', '.join(f'{x:.1f}' for x in r['stop_past_m']) or '-'} "
                         f"| {r['refused']} | {'yes' if r['ok'] else 'NO'} | {r['initial_s']:.1f} |",
                         flush=True,
                     )

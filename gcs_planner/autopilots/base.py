@@ -55,6 +55,11 @@ class Autopilot(ABC):
     # (parameter, factor to SI) of the horizontal acceleration it brakes with (m/s^2) and of its
     # top horizontal speed (m/s): the bound of where a vehicle told to hold comes to rest
     stop_params: tuple[tuple[str, float], tuple[str, float]]
+    # how its hold mode brakes, where it does not follow the braking parameter above: it flies
+    # on about ``hold_response_s`` at its speed, then decelerates at ``hold_decel_mps2`` at least
+    # (None: the braking parameter's), so it stops within v r + v^2 / (2 a) (supervisor.hold)
+    hold_response_s: float = 0.0
+    hold_decel_mps2: float | None = None
 
     @abstractmethod
     def mode_name(self, custom_mode: int) -> str:

@@ -717,6 +717,11 @@ class ReplanMixin(DaemonState):
                 if o.ok
             },
             flown_on=flown_on,
+            stop_past_m={
+                str(s): round(o.stop_past_m, 2)
+                for s, o in outcomes.items()
+                if o.stop_past_m is not None
+            },
             refused={str(k): v for k, v in refused.items()},
             deferred={str(s): o.deferred for s, o in outcomes.items() if o.deferred},
             uploads_ok={str(k): v for k, v in ok.items()},
@@ -944,13 +949,17 @@ class ReplanMixin(DaemonState):
 
     # -- resuming a replanned vehicle (supervisor.hold through daemon.resume) ---------------------
     def _stop_limits(self, vc: VehicleControl) -> StopLimits:
-        """Its braking deceleration (the smaller of its WPNAV_ACCEL and ``brake_decel_mps2``) and
-        top speed (the larger of its WPNAV_SPEED and the mission's)."""
+        """How its hold mode brakes (its autopilot's model, or the smaller of its braking
+        parameter and ``brake_decel_mps2``) and its top speed (the larger of its WPNAV_SPEED
+        and the mission's)."""
+        ap = vc.autopilot
         decel, speed = self.cfg.brake_decel_mps2, vc.vehicle.speed_max_mps
         read = self.stop_limits_read.get(vc.sysid)
         if read is not None:
             decel, speed = min(decel, read[0]), max(speed, read[1])
-        return StopLimits(decel_mps2=decel, speed_max_mps=speed)
+        if ap.hold_decel_mps2 is not None:
+            decel = ap.hold_decel_mps2
+        return StopLimits(decel_mps2=decel, speed_max_mps=speed, response_s=ap.hold_response_s)
 
     async def _read_stop_limits(self, vc: VehicleControl) -> None:
         """The autopilot's braking acceleration and top speed parameters (in the background)."""
@@ -998,7 +1007,12 @@ class ReplanMixin(DaemonState):
         return ok, t, None
 
     async def _gated_once(
-        self, vc: VehicleControl, fm: FlownMission, lim: StopLimits, speed_mps: float
+        self,
+        vc: VehicleControl,
+        fm: FlownMission,
+        lim: StopLimits,
+        speed_mps: float,
+        bound: StopBound | None = None,
     ) -> Outcome:
         """One gated upload and resume; a failed upload is retried in the background (it holds
         meanwhile), a refused resume is reported (it holds for an operator)."""
@@ -1009,6 +1023,7 @@ class ReplanMixin(DaemonState):
             self._leg_check(vc, speed_mps),
             policy=UPLOADS.with_attempts(self.cfg.upload_attempts),
             may_resume=lambda: self.team.may_resume(vc.sysid),
+            bound=bound,
         )
         if fm.unsafe is not None:  # never to be uploaded: planned anew from where it holds
             self._event_record(Record.UPLOAD_FAILED, affected=[vc.sysid], error=out.refused)
@@ -1199,7 +1214,7 @@ class ReplanMixin(DaemonState):
                     vc.vehicle.name,
                     np.round(b.point_m, 1).tolist(),
                 )
-            out = await self._gated_once(vc, fm, lim, speed_mps)
+            out = await self._gated_once(vc, fm, lim, speed_mps, b)
             return out.ok, out.current_at_s or time.monotonic(), out
 
         return gated()

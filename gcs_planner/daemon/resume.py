@@ -34,13 +34,19 @@ from gcs_planner.supervisor.hold import (
     Step,
     StopBound,
     StopLimits,
+    hold_confirmed,
     stop_bound,
+    stop_error,
 )
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 
 HOLD_RESEND_S = 1.0  # ask for the hold again when telemetry has not shown it for this long
 GIVE_UP_S = 20.0  # wall seconds without a safe way back: refused (it keeps holding)
+# the new plan starts this much of a vehicle's speed (vehicle seconds) past its expected stop:
+# its first sample seen braking may come that late after the hold took effect, and it still
+# resumes straight on (supervisor.hold's lead_s)
+HOLD_LEAD_S = 0.5
 
 
 def sample_now(vc: VehicleControl) -> Sample | None:
@@ -65,7 +71,18 @@ def bound_now(vc: VehicleControl, lim: StopLimits, time_scale: float = 1.0) -> S
         return None
     age_s = max(0.0, vc.registry.clock() - vc.track.position_time_s)
     lag_s = (vc.hub.quality(vc.sysid).rtt.rto_s() + age_s) * time_scale
-    return stop_bound(s, lim, lag_s=lag_s)
+    b = stop_bound(s, lim, lag_s=lag_s, lead_s=HOLD_LEAD_S)
+    log.debug(
+        "vehicle %s: stopping point bounded at %.1f m/s (%s, lag %.2f s): %.1f m ahead, "
+        "radius %.1f m",
+        vc.vehicle.name,
+        float(np.linalg.norm(s.velocity_mps)),
+        "holding" if s.holding else "not holding yet",
+        lag_s,
+        float(np.linalg.norm(b.point_m - b.from_m)),
+        b.radius_m,
+    )
+    return b
 
 
 @dataclass
@@ -78,6 +95,10 @@ class Outcome:
     uploaded_at_s: float | None = None
     confirmed: bool = False  # resumed from a confirmed hold (else from the bounded stop)
     waits: int = 0
+    # where its hold was first confirmed, against the bound the plan started from: metres past
+    # the bound's stopping point along its braking line (negative: short of it), and off it
+    stop_past_m: float | None = None
+    stop_off_m: float | None = None
 
 
 class _Feed:
@@ -134,6 +155,7 @@ async def gated_apply(
     policy: RetryPolicy,
     may_resume: Any = lambda: True,
     upload: bool = True,
+    bound: StopBound | None = None,
 ) -> Outcome:
     """Upload ``fm`` to the holding ``vc``, then resume it as its gate allows (module docstring).
     ``may_resume()`` False (the team or an operator holds it) leaves it holding, mission on board.
@@ -176,6 +198,8 @@ async def gated_apply(
             end = time.monotonic() + GIVE_UP_S
             last_hold_s = time.monotonic()
             while True:
+                if bound is not None and out.stop_past_m is None:
+                    _measure_stop(vc, gate, bound, out)
                 d = gate.step()
                 if d.step is Step.REFUSE:
                     out.refused = d.reason
@@ -213,6 +237,27 @@ async def gated_apply(
     finally:
         feed.unsubscribe()
     return out
+
+
+def _measure_stop(vc: VehicleControl, gate: ResumeGate, b: StopBound, out: Outcome) -> None:
+    """Its rest point against ``b``, once telemetry confirms the hold: logged, and a warning
+    where it came to rest outside the bound."""
+    s = gate.latest
+    if s is None or not hold_confirmed(s, gate.limits):
+        return
+    past, off = stop_error(b, s.position_m)
+    out.stop_past_m, out.stop_off_m = past, off
+    level = logging.INFO if past <= b.radius_m and off <= b.radius_m else logging.WARNING
+    log.log(
+        level,
+        "vehicle %s: at rest %.1f m %s its new plan's start, %.1f m off its braking line "
+        "(bound radius %.1f m)",
+        vc.vehicle.name,
+        abs(past),
+        "past" if past > 0 else "short of",
+        off,
+        b.radius_m,
+    )
 
 
 def other_paths(vehicles: dict[int, VehicleControl], sysid: int) -> list[tuple[np.ndarray, float]]:

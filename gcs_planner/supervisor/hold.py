@@ -21,16 +21,22 @@ The mission mode is never asked for before the new mission is verified on board 
 item confirmed on the waypoint the gate chose: :meth:`ResumeGate.step` answers ``SET_CURRENT``
 first, then ``RESUME`` only for that same target, re-checked against the latest sample.
 
-The bound (documented, conservative). With ``a`` the deceleration the vehicle is sure to brake with
-(ArduCopter: WPNAV_ACCEL; the smaller of it and the daemon's ``brake_decel_mps2``), ``v`` the
-measured velocity, ``p`` the measured position and ``lag`` the time until the hold can take effect
-(its command still in flight, plus the sample's age):
+The bound (documented, conservative). A hold mode brakes within ``d(v) = v r + v^2/(2a)`` from
+speed ``v``: ``r`` its response (it flies on about that long at its speed before its braking
+shows) and ``a`` the deceleration it is sure of once braking, both the autopilot's
+(``autopilots``: ArduCopter's BRAKE measured in SITL; otherwise the smaller of its braking
+parameter and the daemon's ``brake_decel_mps2``, no response). With ``v`` the measured velocity,
+``p`` the measured position and ``lag`` the time until the hold can take effect (its command
+still in flight, plus the sample's age):
 
-- seen holding: it brakes straight along ``v`` and rests on the segment ``p -> p + v|v|/(2a)``,
+- seen holding: it brakes straight along ``v`` and rests on the segment ``p -> p + d(v) v/|v|``,
   within ``lateral_m`` of it;
 - not seen holding: it may fly on for ``lag`` at up to ``speed_max_mps`` and in any direction its
-  mission turns, then brake: it rests within ``vmax lag + vmax^2/(2a) + lateral_m`` of ``p``; the
-  expected point is ``p + v(|v| lag + |v|^2/(2a))/|v|`` and the bound's radius covers the rest.
+  mission turns, then brake: it rests within ``vmax lag + d(vmax) + lateral_m`` of ``p``. The
+  plan's start (``point_m``) is ``p + v(|v| (lag + lead_s) + d(|v|))/|v|``: ``lead_s`` of its
+  speed past the expected stop, so that a vehicle first seen braking up to ``lead_s`` after its
+  hold took effect still has that start ahead of its braking distance, and resumes straight on
+  instead of waiting for its stop (the gate's condition below).
 """
 
 from __future__ import annotations
@@ -56,6 +62,7 @@ class StopLimits:
     speed_max_mps: float = 15.0  # the fastest it flies (WPNAV_SPEED)
     stopped_mps: float = 0.3  # slower than this (and in the hold mode) counts as stopped
     lateral_m: float = 1.0  # how far off its velocity line a braking vehicle may come to rest
+    response_s: float = 0.0  # the hold's response: it flies on this long before braking shows
 
 
 @dataclass(frozen=True)
@@ -84,11 +91,12 @@ def hold_confirmed(s: Sample, lim: StopLimits) -> bool:
 
 
 def braking_distance_m(speed_mps: float, lim: StopLimits) -> float:
-    return speed_mps * speed_mps / (2.0 * lim.decel_mps2)
+    return speed_mps * lim.response_s + speed_mps * speed_mps / (2.0 * lim.decel_mps2)
 
 
-def stop_bound(s: Sample, lim: StopLimits, lag_s: float = 0.0) -> StopBound:
-    """Where a vehicle told to hold comes to rest (see the module docstring)."""
+def stop_bound(s: Sample, lim: StopLimits, lag_s: float = 0.0, lead_s: float = 0.0) -> StopBound:
+    """Where a vehicle told to hold comes to rest, and where its new plan starts (see the module
+    docstring)."""
     p = np.asarray(s.position_m, dtype=float)
     v = np.asarray(s.velocity_mps, dtype=float)
     speed = float(np.linalg.norm(v))
@@ -96,9 +104,22 @@ def stop_bound(s: Sample, lim: StopLimits, lag_s: float = 0.0) -> StopBound:
     if s.holding:
         return StopBound(p, p + u * braking_distance_m(speed, lim), lim.lateral_m)
     lag = max(0.0, lag_s)
-    expected = p + u * (speed * lag + braking_distance_m(speed, lim))
+    expected = p + u * (speed * (lag + max(0.0, lead_s)) + braking_distance_m(speed, lim))
     worst = lim.speed_max_mps * lag + braking_distance_m(lim.speed_max_mps, lim)
     return StopBound(p, expected, worst + lim.lateral_m)
+
+
+def stop_error(b: StopBound, rest_m: FloatArray) -> tuple[float, float]:
+    """Where a vehicle came to rest against its bound: how far past ``b.point_m`` along the
+    braking line (negative: short of it), and how far off that line."""
+    a, e, r = (np.asarray(x, dtype=float) for x in (b.from_m, b.point_m, rest_m))
+    line = e - a
+    n = float(np.linalg.norm(line))
+    if n < 1e-9:
+        return 0.0, float(np.linalg.norm(r - e))
+    u = line / n
+    along = float((r - a) @ u)
+    return along - n, float(np.linalg.norm((r - a) - along * u))
 
 
 class Step(Enum):

@@ -22,6 +22,7 @@ from gcs_planner.supervisor.hold import (
     braking_distance_m,
     hold_confirmed,
     stop_bound,
+    stop_error,
 )
 
 LIM = StopLimits(decel_mps2=2.5, speed_max_mps=12.0, stopped_mps=0.3, lateral_m=1.0)
@@ -59,6 +60,8 @@ def test_stop_bound_seen_holding_is_the_braking_line() -> None:
     decel_factor=st.floats(1.0, 2.0),
     turn_rate=st.floats(-0.5, 0.5),
     speed_rate=st.floats(-2.5, 2.5),
+    response=st.sampled_from([0.0, 1.5]),
+    lead=st.floats(0.0, 1.0),
 )
 def test_a_vehicle_comes_to_rest_within_its_bound(
     speed: float,
@@ -67,12 +70,16 @@ def test_a_vehicle_comes_to_rest_within_its_bound(
     decel_factor: float,
     turn_rate: float,
     speed_rate: float,
+    response: float,
+    lead: float,
 ) -> None:
-    """Flying on for ``lag`` (turning, speeding up or slowing within its limits), then braking
-    at no less than the declared deceleration: it rests inside the bound the GCS computed."""
+    """Flying on for ``lag`` (turning, speeding up or slowing within its limits), then for its
+    hold's response, then braking at no less than the declared deceleration: it rests inside
+    the bound the GCS computed (whatever lead the plan's start has)."""
+    lim = StopLimits(2.5, 12.0, 0.3, 1.0, response_s=response)
     p = np.array([0.0, 0.0, 40.0])
     v = speed * np.array([math.cos(heading), math.sin(heading), 0.0])
-    b = stop_bound(Sample(0.0, p, v, False), LIM, lag_s=lag)
+    b = stop_bound(Sample(0.0, p, v, False), lim, lag_s=lag, lead_s=lead)
     dt, t, h, s = 0.01, 0.0, heading, speed
     q = p.copy()
     while t < lag:
@@ -80,6 +87,7 @@ def test_a_vehicle_comes_to_rest_within_its_bound(
         s = min(LIM.speed_max_mps, max(0.0, s + speed_rate * dt))
         q = q + s * dt * np.array([math.cos(h), math.sin(h), 0.0])
         t += dt
+    q = q + s * response * np.array([math.cos(h), math.sin(h), 0.0])
     decel = LIM.decel_mps2 * decel_factor
     while s > 0.0:
         s_new = max(0.0, s - decel * dt)
@@ -148,6 +156,34 @@ def test_a_braking_vehicle_resumes_only_onto_the_stop_ahead_of_its_braking_dista
     assert d.step is Step.SET_CURRENT and d.first_index == 1 and not d.confirmed
     gate.observe(Sample(1.2, np.array([0.0, 15.0, 30.0]), np.array([0, 12.0, 0]), True))
     assert gate.step().step is Step.WAIT  # 28.8 m to stop, 15 m to it: it would turn back
+
+
+@pytest.mark.parametrize("late_s", [0.0, 0.25, 0.5])
+def test_a_vehicle_first_seen_braking_within_the_lead_resumes_straight_on(late_s: float) -> None:
+    """The plan starts ``lead_s`` of its speed past the expected stop: a vehicle whose first
+    sample in the hold comes up to that late (still at full speed: the hold's response) is
+    resumed onto it at once; later than that, the gate waits for its stop."""
+    lim = StopLimits(5.0, 12.0, 0.3, 1.0, response_s=1.5)
+    p0, v = np.array([0.0, 0.0, 30.0]), np.array([0.0, 8.0, 0.0])
+    lag_s, lead_s = 0.2, 0.5
+    b = stop_bound(Sample(0.0, p0, v, False), lim, lag_s=lag_s, lead_s=lead_s)
+    path = np.array([p0, b.point_m, b.point_m + np.array([30.0, 30.0, 0.0])])
+
+    def first(late: float) -> Step:
+        gate = ResumeGate(lim, _clear([]))
+        gate.verified(path, 1)
+        gate.observe(Sample(lag_s + late, p0 + v * (lag_s + late), v, True))
+        return gate.step().step
+
+    assert first(late_s) is Step.SET_CURRENT
+    assert first(lead_s + 0.1) is Step.WAIT  # its stop lies past the start: no turn back
+
+
+def test_stop_error_is_measured_along_and_off_the_braking_line() -> None:
+    p, v = np.array([0.0, 0.0, 30.0]), np.array([0.0, 10.0, 0.0])
+    b = stop_bound(Sample(0.0, p, v, True), LIM)  # 20 m ahead
+    assert stop_error(b, np.array([0.0, 23.0, 30.0])) == pytest.approx((3.0, 0.0))
+    assert stop_error(b, np.array([2.0, 15.0, 30.0])) == pytest.approx((-5.0, 2.0))
 
 
 # -- the sequence in virtual time -----------------------------------------------------------
@@ -364,3 +400,5 @@ def test_the_replan_sequence_is_safe_under_loss_delay_duplication_and_reordering
 
 def test_braking_distance() -> None:
     assert braking_distance_m(10.0, LIM) == pytest.approx(20.0)
+    # a hold with a response flies on that long first (ArduCopter's BRAKE)
+    assert braking_distance_m(10.0, StopLimits(5.0, response_s=1.5)) == pytest.approx(25.0)

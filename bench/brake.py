@@ -1,0 +1,236 @@
+"""How a copter told to hold (BRAKE) comes to rest: ArduCopter SITL (run by hand).
+
+One SITL copter takes off in GUIDED, flies straight at each speed of ``--speeds`` until it is
+steady (at that speed, or as fast as GUIDED flies it), and is switched to BRAKE. From its LOCAL_POSITION_NED stream: how far it flew on along its
+line before it came to rest, how long until it was slower than 0.3 m/s (the daemon's "stopped"),
+and the daemon's bound of that distance for an ArduPilot vehicle (``autopilots.ardupilot``'s
+hold model through ``supervisor.hold.braking_distance_m``), which must not be smaller.
+
+    python bench/brake.py [--speeds 1.5,3,5,7,10] [--speedup 5]
+
+Prints a Markdown table. SITL is ``../shared/ardupilot-sitl/arducopter`` (or ``GCS_PLANNER_SITL``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import math
+import os
+import signal
+import socket
+import subprocess
+import tempfile
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from pymavlink import mavutil
+
+from gcs_planner.autopilots.ardupilot import ArduPilot
+from gcs_planner.console import HelpFormatter
+from gcs_planner.supervisor.hold import StopLimits, braking_distance_m
+
+ROOT = Path(__file__).resolve().parents[1]
+HOME = (47.397742, 8.545594, 488.0)
+STOPPED_MPS = 0.3
+M = mavutil.mavlink
+ACM = {name: num for num, name in mavutil.mode_mapping_acm.items()}
+
+
+@dataclass
+class Stop:
+    speed_mps: float
+    distance_m: float
+    to_stopped_s: float  # vehicle seconds from the BRAKE request to slower than STOPPED_MPS
+
+
+def _free_instance() -> int:
+    for i in range(20, 60):
+        ok = True
+        for port in (5760 + 10 * i, 5762 + 10 * i, 5763 + 10 * i):
+            with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+                try:
+                    s.bind(("0.0.0.0", port))
+                except OSError:
+                    ok = False
+        if ok:
+            return i
+    raise SystemExit("no free SITL instance ports")
+
+
+@contextlib.contextmanager
+def _process(cmd: list[str], cwd: str | None = None) -> Iterator[subprocess.Popen[bytes]]:
+    proc = subprocess.Popen(
+        cmd,
+        cwd=cwd,
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        start_new_session=True,
+    )
+    try:
+        yield proc
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(10)
+
+
+@contextlib.contextmanager
+def sitl(speedup: float) -> Iterator[mavutil.mavfile]:
+    binary = Path(
+        os.environ.get("GCS_PLANNER_SITL", ROOT.parent / "shared/ardupilot-sitl/arducopter")
+    )
+    if not binary.is_file():
+        raise SystemExit(f"no ArduCopter SITL binary at {binary} (set GCS_PLANNER_SITL)")
+    i = _free_instance()
+    home = ",".join(str(x) for x in (*HOME, 0))
+    with tempfile.TemporaryDirectory() as wd:
+        cmd = (
+            f"exec {binary} --model + --speedup {speedup} --defaults {binary.parent}/copter.parm "
+            f"-I {i} --sysid 1 --home {home} --serial0 tcp:0"
+        )
+        with _process(["bash", "-c", cmd], cwd=wd):
+            end = time.monotonic() + 20
+            while True:
+                try:
+                    m = mavutil.mavlink_connection(
+                        f"tcp:127.0.0.1:{5760 + 10 * i}",
+                        source_system=255,
+                        source_component=190,
+                        autoreconnect=False,
+                    )
+                    break
+                except OSError:
+                    if time.monotonic() > end:
+                        raise
+                    time.sleep(0.2)
+            try:
+                yield m
+            finally:
+                m.close()
+
+
+def _mode(m: mavutil.mavfile, name: str) -> None:
+    m.mav.set_mode_send(1, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, ACM[name])
+
+
+def _goto(m: mavutil.mavfile, north_m: float, alt_m: float) -> None:
+    """GUIDED: fly to ``north_m`` of home (a local NED position target)."""
+    m.mav.set_position_target_local_ned_send(
+        0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, north_m, 0, -alt_m, 0, 0, 0, 0, 0, 0, 0, 0
+    )
+
+
+def _lpos(m: mavutil.mavfile, timeout_s: float = 2.0) -> mavutil.mavlink.MAVLink_message:
+    msg = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=timeout_s)
+    if msg is None:
+        raise RuntimeError("no LOCAL_POSITION_NED")
+    return msg
+
+
+def fly(m: mavutil.mavfile, speeds: list[float], speedup: float) -> list[Stop]:
+    """Arm, take off, then one straight run and BRAKE per speed."""
+    m.wait_heartbeat(timeout=30)
+    m.mav.param_set_send(1, 1, b"WPNAV_SPEED", 1600.0, M.MAV_PARAM_TYPE_REAL32)
+    m.mav.command_long_send(
+        1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+        20_000, 0, 0, 0, 0, 0,
+    )  # fmt: skip
+    end = time.monotonic() + 120
+    while True:  # SITL refuses to arm until its EKF is ready
+        _mode(m, "GUIDED")
+        m.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        hb = m.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        if hb is not None and hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED:
+            break
+        if time.monotonic() > end:
+            raise RuntimeError("never armed")
+        time.sleep(1.0 / speedup)
+    m.mav.command_long_send(1, 1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 30)
+    while -_lpos(m).z < 29.5:
+        pass
+    out = []
+    for k, v in enumerate(speeds):
+        north = _lpos(m).x + (1 if k % 2 == 0 else -1) * 1500.0
+        _goto(m, north, 30.0)
+        m.mav.command_long_send(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, v, -1, 0, 0, 0, 0)
+        sent_s = time.monotonic()
+        window: list[tuple[int, float]] = []  # (boot ms, speed) of the last 2 s
+        give_up = time.monotonic() + 120.0 / speedup + 30
+        while True:
+            q = _lpos(m)
+            speed = math.hypot(q.vx, q.vy)
+            window = [w for w in window if q.time_boot_ms - w[0] <= 2000] + [
+                (q.time_boot_ms, speed)
+            ]
+            spread = max(w[1] for w in window) - min(w[1] for w in window)
+            # steady: at the speed asked for, or as fast as it gets (its tilt limit), for 2 s
+            if (
+                window[-1][0] - window[0][0] > 1900
+                and spread < 0.1
+                and speed > min(v - 0.2, 0.5 * v)
+            ):
+                break
+            if speed < 0.3 and time.monotonic() - sent_s > 1.0:
+                # GUIDED ignores a target while a takeoff or mode change completes: again
+                _goto(m, north, 30.0)
+                m.mav.command_long_send(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, v, -1, 0, 0, 0, 0)
+                sent_s = time.monotonic()
+            if time.monotonic() > give_up:
+                raise RuntimeError(f"never steady at {v} m/s")
+        p0, v0, t0 = np.array([q.x, q.y]), np.array([q.vx, q.vy]), q.time_boot_ms
+        u = v0 / np.linalg.norm(v0)
+        _mode(m, "BRAKE")
+        stopped_s = None
+        while True:
+            q = _lpos(m)
+            speed = math.hypot(q.vx, q.vy)
+            if stopped_s is None and speed < STOPPED_MPS:
+                stopped_s = (q.time_boot_ms - t0) / 1000.0
+            if speed < 0.05 and q.time_boot_ms - t0 > 1000:
+                break
+        along = float((np.array([q.x, q.y]) - p0) @ u)
+        out.append(Stop(float(np.linalg.norm(v0)), along, stopped_s or float("nan")))
+        _mode(m, "GUIDED")
+        while (hb := m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)) is None or (
+            hb.custom_mode != ACM["GUIDED"]
+        ):
+            _mode(m, "GUIDED")
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=HelpFormatter)
+    p.add_argument("--speeds", type=lambda s: [float(x) for x in s.split(",")],
+                   default=[1.5, 3.0, 5.0, 7.0, 10.0])  # fmt: skip
+    p.add_argument("--speedup", type=float, default=5.0)
+    args = p.parse_args()
+    ap = ArduPilot()
+    assert ap.hold_decel_mps2 is not None
+    lim = StopLimits(decel_mps2=ap.hold_decel_mps2, response_s=ap.hold_response_s)
+    rows: dict[str, list[Stop]] = {}
+    with sitl(args.speedup) as m:
+        rows["ArduCopter SITL"] = fly(m, args.speeds, args.speedup)
+    names = list(rows)
+    print(f"\n### BRAKE from steady flight (speed-up {args.speedup:g})\n")
+    head = " | ".join(f"{n}: rest m | {n}: < {STOPPED_MPS} m/s after s" for n in names)
+    print(f"| asked m/s | flown m/s | {head} | daemon's bound m | bound holds |")
+    print("|---:|---:|" + "---:|---:|" * len(names) + "---:|:---:|")
+    for i, v in enumerate(args.speeds):
+        cells = " | ".join(
+            f"{rows[n][i].distance_m:.2f} | {rows[n][i].to_stopped_s:.2f}" for n in names
+        )
+        flown = max(rows[n][i].speed_mps for n in names)
+        bound = braking_distance_m(flown, lim)
+        holds = all(
+            rows[n][i].distance_m <= braking_distance_m(rows[n][i].speed_mps, lim) for n in names
+        )
+        print(f"| {v:g} | {flown:.2f} | {cells} | {bound:.2f} | {'yes' if holds else 'NO'} |")
+
+
+if __name__ == "__main__":
+    main()
