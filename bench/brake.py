@@ -1,12 +1,12 @@
-"""How a copter told to hold (BRAKE) comes to rest: ArduCopter SITL (run by hand).
+"""How a copter told to hold (BRAKE) comes to rest: ArduCopter SITL and vehicles_sim (run by hand).
 
-One SITL copter takes off in GUIDED, flies straight at each speed of ``--speeds`` until it is
+One copter of each takes off in GUIDED, flies straight at each speed of ``--speeds`` until it is
 steady (at that speed, or as fast as GUIDED flies it), and is switched to BRAKE. From its LOCAL_POSITION_NED stream: how far it flew on along its
 line before it came to rest, how long until it was slower than 0.3 m/s (the daemon's "stopped"),
 and the daemon's bound of that distance for an ArduPilot vehicle (``autopilots.ardupilot``'s
 hold model through ``supervisor.hold.braking_distance_m``), which must not be smaller.
 
-    python bench/brake.py [--speeds 1.5,3,5,7,10] [--speedup 5]
+    python bench/brake.py [--speeds 1.5,3,5,7,10] [--speedup 5] [--only sitl|sim]
 
 Prints a Markdown table. SITL is ``../shared/ardupilot-sitl/arducopter`` (or ``GCS_PLANNER_SITL``).
 """
@@ -15,11 +15,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import json
 import math
 import os
 import signal
 import socket
 import subprocess
+import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -45,6 +47,7 @@ class Stop:
     speed_mps: float
     distance_m: float
     to_stopped_s: float  # vehicle seconds from the BRAKE request to slower than STOPPED_MPS
+    profile: list[tuple[float, float, float]]  # (s since the request, metres on, speed m/s)
 
 
 def _free_instance() -> int:
@@ -77,6 +80,25 @@ def _process(cmd: list[str], cwd: str | None = None) -> Iterator[subprocess.Pope
         with contextlib.suppress(ProcessLookupError):
             os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(10)
+
+
+@contextlib.contextmanager
+def sim(speedup: float) -> Iterator[mavutil.mavfile]:
+    """One vehicles_sim copter (its own process group) sending to a free UDP port of ours."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        port = int(s.getsockname()[1])
+    cmd = [sys.executable, "-m", "vehicles_sim.cli", "--vehicles", "1"]
+    cmd += ["--origin", ",".join(str(x) for x in HOME), "--gcs", f"127.0.0.1:{port}"]
+    cmd += ["--base-port", "0", "--speedup", str(speedup), "--telemetry-hz", "25"]
+    m = mavutil.mavlink_connection(
+        f"udpin:127.0.0.1:{port}", source_system=255, source_component=190
+    )
+    try:
+        with _process(cmd):
+            yield m
+    finally:
+        m.close()
 
 
 @contextlib.contextmanager
@@ -119,10 +141,12 @@ def _mode(m: mavutil.mavfile, name: str) -> None:
 
 
 def _goto(m: mavutil.mavfile, north_m: float, alt_m: float) -> None:
-    """GUIDED: fly to ``north_m`` of home (a local NED position target)."""
-    m.mav.set_position_target_local_ned_send(
-        0, 1, 1, M.MAV_FRAME_LOCAL_NED, 0b110111111000, north_m, 0, -alt_m, 0, 0, 0, 0, 0, 0, 0, 0
-    )
+    """GUIDED: fly to ``north_m`` of home (SET_POSITION_TARGET_GLOBAL_INT)."""
+    lat = HOME[0] + north_m / 111_320.0
+    m.mav.set_position_target_global_int_send(
+        0, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, 0b110111111000,
+        int(lat * 1e7), int(HOME[1] * 1e7), alt_m, 0, 0, 0, 0, 0, 0, 0, 0,
+    )  # fmt: skip
 
 
 def _lpos(m: mavutil.mavfile, timeout_s: float = 2.0) -> mavutil.mavlink.MAVLink_message:
@@ -186,15 +210,18 @@ def fly(m: mavutil.mavfile, speeds: list[float], speedup: float) -> list[Stop]:
         u = v0 / np.linalg.norm(v0)
         _mode(m, "BRAKE")
         stopped_s = None
+        profile = []
         while True:
             q = _lpos(m)
             speed = math.hypot(q.vx, q.vy)
+            along_m = float((np.array([q.x, q.y]) - p0) @ u)
+            profile.append(((q.time_boot_ms - t0) / 1000.0, along_m, speed))
             if stopped_s is None and speed < STOPPED_MPS:
                 stopped_s = (q.time_boot_ms - t0) / 1000.0
             if speed < 0.05 and q.time_boot_ms - t0 > 1000:
                 break
         along = float((np.array([q.x, q.y]) - p0) @ u)
-        out.append(Stop(float(np.linalg.norm(v0)), along, stopped_s or float("nan")))
+        out.append(Stop(float(np.linalg.norm(v0)), along, stopped_s or float("nan"), profile))
         _mode(m, "GUIDED")
         while (hb := m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)) is None or (
             hb.custom_mode != ACM["GUIDED"]
@@ -208,14 +235,27 @@ def main() -> None:
     p.add_argument("--speeds", type=lambda s: [float(x) for x in s.split(",")],
                    default=[1.5, 3.0, 5.0, 7.0, 10.0])  # fmt: skip
     p.add_argument("--speedup", type=float, default=5.0)
+    p.add_argument("--only", choices=("sitl", "sim"))
+    p.add_argument("--profiles", type=Path, help="write every stop's profile here (JSON)")
     args = p.parse_args()
     ap = ArduPilot()
     assert ap.hold_decel_mps2 is not None
     lim = StopLimits(decel_mps2=ap.hold_decel_mps2, response_s=ap.hold_response_s)
     rows: dict[str, list[Stop]] = {}
-    with sitl(args.speedup) as m:
-        rows["ArduCopter SITL"] = fly(m, args.speeds, args.speedup)
+    for name, rig in (("ArduCopter SITL", sitl), ("vehicles_sim", sim)):
+        if args.only is None or (args.only == "sitl") == (rig is sitl):
+            with rig(args.speedup) as m:
+                rows[name] = fly(m, args.speeds, args.speedup)
     names = list(rows)
+    if args.profiles:
+        args.profiles.write_text(
+            json.dumps(
+                {
+                    n: [{"speed_mps": r.speed_mps, "profile": r.profile} for r in rows[n]]
+                    for n in names
+                }
+            )
+        )
     print(f"\n### BRAKE from steady flight (speed-up {args.speedup:g})\n")
     head = " | ".join(f"{n}: rest m | {n}: < {STOPPED_MPS} m/s after s" for n in names)
     print(f"| asked m/s | flown m/s | {head} | daemon's bound m | bound holds |")

@@ -53,6 +53,7 @@ __all__ = [
 ON_GROUND_M = 0.05
 TAKEOFF_TOLERANCE_M = 0.5
 HOLD_CAPTURE_MPS = 0.5
+BRAKE_CAPTURE_MPS = 0.1  # BRAKE's profile runs to (near) rest before it holds the point
 STOP_SETTLE_S = 0.9  # a held waypoint's time beyond its hold (measured in SITL)
 BLEND_MAX_TURN_RAD = math.radians(60.0)  # corners blended into the next leg up to this turn
 STOP_TURN_RAD = math.radians(120.0)  # ... and braked to rest from this turn on
@@ -90,6 +91,7 @@ class Autopilot:
         self._leg_from: np.ndarray | None = None  # set while sequencing from a completed item
         self.speed_mps = self.cruise_default()
         self.hold_m: np.ndarray | None = None
+        self.brake_t0: float | None = None  # when BRAKE began (its stop profile runs from there)
         self.guided_target_m: np.ndarray | None = None
         self.rtl_phase = "climb"
         self._rtl_up = 0.0
@@ -186,6 +188,7 @@ class Autopilot:
         self.mode = new
         self.hold_m = None
         self.guided_target_m = None
+        self.brake_t0 = now if new == Mode.BRAKE else None
         if new != old:
             self.events.append(ModeChanged(new, reason))
         if new == Mode.AUTO:
@@ -425,6 +428,9 @@ class Autopilot:
             return self._update_land(now, on_ground, self._hold_point())
         if self.mode == Mode.GUIDED and self.guided_target_m is not None:
             return self._fly(self.guided_target_m, self.speed_mps, True)
+        if self.mode == Mode.BRAKE and self.brake_t0 is not None and not self.landed:
+            if self._hold_point() is None:  # still braking: ArduCopter's BRAKE profile
+                return Guidance(self.pos_m, 0.0, True, True, brake_s=now - self.brake_t0)
         return self._hold()
 
     def _idle(self) -> Guidance:
@@ -435,7 +441,8 @@ class Autopilot:
 
     def _hold_point(self) -> np.ndarray | None:
         """Brake to a stop, then hold where the vehicle came to rest."""
-        if self.hold_m is None and math.hypot(self.vel_mps[0], self.vel_mps[1]) < HOLD_CAPTURE_MPS:
+        capture = BRAKE_CAPTURE_MPS if self.brake_t0 is not None else HOLD_CAPTURE_MPS
+        if self.hold_m is None and math.hypot(self.vel_mps[0], self.vel_mps[1]) < capture:
             self.hold_m = self.pos_m.copy()
         return self.hold_m
 

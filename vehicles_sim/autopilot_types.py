@@ -34,6 +34,8 @@ class Guidance:
     stop: bool
     active: bool
     origin_m: np.ndarray | None = None  # start of the leg to track (None: fly at the target)
+    # seconds since BRAKE began, while it still brakes along its line (model.brake_decel_mps2)
+    brake_s: float | None = None
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,13 @@ FloatArray = NDArray[np.float64]
 
 HOVER_SPEED_MPS = 0.5
 JERK_MPS3 = 1.0  # ArduCopter's WPNAV_JERK default
+# ArduCopter's BRAKE (its position controller run to a stop, not WPNAV_ACCEL), as measured in SITL
+# (bench/brake.py): after BRAKE_DELAY_S the deceleration builds up at PSC_JERK_XY until it is the
+# speed over BRAKE_TAU_S, which it then follows (an exponential decay). From 1.5 and 10.1 m/s SITL
+# came to rest 2.3 and 21.0 m on, where v^2 / (2 WPNAV_ACCEL) says 0.5 and 20.5 m.
+BRAKE_DELAY_S = 0.1
+BRAKE_JERK_MPS3 = 5.0  # PSC_JERK_XY default
+BRAKE_TAU_S = 1.4
 AIRBORNE_CLEARANCE_M = 0.1
 
 
@@ -69,6 +76,8 @@ class Commands:
 
     vel_mps: FloatArray  # (n, 3)
     extra: dict[str, FloatArray] = field(default_factory=dict)
+    # (n,) seconds since each vehicle's BRAKE began while it brakes (NaN: not braking)
+    brake_s: FloatArray | None = None
 
 
 def make_fleet(
@@ -173,6 +182,11 @@ def step(
     slower = np.maximum(speed - dv_max, 0.0) / np.maximum(speed, 1e-9)
     v_h_new = np.where(moving[:, None], v_moving, v_hover)
     v_h_new = np.where(behind[:, None], v_h * slower[:, None], v_h_new)
+    if commands.brake_s is not None:  # in BRAKE: slowing along its line on BRAKE's profile
+        braking = np.isfinite(commands.brake_s)
+        decel = brake_decel_mps2(speed, np.nan_to_num(commands.brake_s))
+        kept = np.maximum(speed - decel * dt_s, 0.0) / np.maximum(speed, 1e-9)
+        v_h_new = np.where(braking[:, None], v_h * kept[:, None], v_h_new)
 
     # Vertical channel.
     vz_d = np.clip(cmd[:, 2], -state.descent_rate_mps, state.climb_rate_mps)
@@ -251,6 +265,12 @@ def _carrot(
     s = np.clip(along + ahead, 0.0, safe)
     aim = np.nan_to_num(origin_m) + s[:, None] * np.nan_to_num(u)
     return np.where(ok[:, None], aim, target_m)
+
+
+def brake_decel_mps2(speed_mps: FloatArray, brake_s: FloatArray) -> FloatArray:
+    """ArduCopter BRAKE's deceleration at ``brake_s`` seconds into it from ``speed_mps``."""
+    ramp = BRAKE_JERK_MPS3 * np.maximum(np.asarray(brake_s, dtype=float) - BRAKE_DELAY_S, 0.0)
+    return np.minimum(ramp, np.asarray(speed_mps, dtype=float) / BRAKE_TAU_S)
 
 
 def stopping_speed_mps(

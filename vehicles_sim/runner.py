@@ -278,8 +278,13 @@ class Simulation:
             [g.origin_m if g.origin_m is not None else np.full(3, np.nan) for g in guidance]
         ).reshape(-1, 3)
         cmd = model.pursuit_velocity(fleet, targets, speeds, stops, active, origins)
+        brake_s = np.array([np.nan if g.brake_s is None else g.brake_s for g in guidance])
         self.fleet = model.step(
-            fleet, model.Commands(cmd), self.cfg.physics_dt_s, self.wind, self.rng
+            fleet,
+            model.Commands(cmd, brake_s=brake_s if np.isfinite(brake_s).any() else None),
+            self.cfg.physics_dt_s,
+            self.wind,
+            self.rng,
         )
         self._sim_t = t + self.cfg.physics_dt_s
         self.steps += 1

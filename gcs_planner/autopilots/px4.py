@@ -27,6 +27,9 @@ class PX4(Autopilot):
     atomic_upload = True  # double-buffered mission storage: a completed upload switches at once
     vertical_speed_params = (("MPC_Z_VEL_MAX_UP", 1.0), ("MPC_Z_VEL_MAX_DN", 1.0))
     stop_params = (("MPC_ACC_HOR", 1.0), ("MPC_XY_VEL_MAX", 1.0))
+    # not measured on PX4 (no PX4 SITL here): as long a response as ArduCopter's BRAKE, which
+    # vehicles_sim's PX4 personality flies too
+    hold_response_s = 1.6
     launch_steps = (LaunchStep.MODE_ARM, LaunchStep.ARM, LaunchStep.MODE_MISSION)
 
     def mode_name(self, custom_mode: int) -> str:

@@ -25,7 +25,7 @@ class Rig:
         self.t = 0.0
         self.events: list[object] = []
 
-    def run(self, seconds: float, until=None) -> None:  # noqa: ANN001
+    def run(self, seconds: float, until=None, dt: float = DT) -> None:  # noqa: ANN001
         end = self.t + seconds
         while self.t < end:
             g = self.ap.update(self.t, self.state.pos_m[0], self.state.vel_mps[0])
@@ -36,9 +36,10 @@ class Rig:
                 np.array([g.stop]),
                 np.array([g.active]),
             )
-            self.state = model.step(self.state, model.Commands(cmd), DT)
+            brake_s = None if g.brake_s is None else np.array([g.brake_s])
+            self.state = model.step(self.state, model.Commands(cmd, brake_s=brake_s), dt)
             self.events += self.ap.drain_events()
-            self.t += DT
+            self.t += dt
             if until is not None and until(self):
                 return
 
@@ -171,6 +172,40 @@ def test_fence_breach_actions(action: str, mode: Mode) -> None:
         assert np.hypot(*rig.pos[:2]) < 3.0 and rig.ap.landed and not rig.ap.armed
     if action == "report":
         assert rig.ap.breach_count == 1  # still breached: counted once
+
+
+# ArduCopter SITL 4.7-dev from steady GUIDED flight to BRAKE (bench/brake.py, speed-up 5):
+# speed m/s -> metres flown on along its line until at rest
+SITL_BRAKE_M = {1.49: 2.33, 3.05: 5.17, 5.10: 9.30, 7.16: 13.71, 10.13: 20.96}
+
+
+@pytest.mark.parametrize("speed_mps", sorted(SITL_BRAKE_M))
+def test_brake_stops_where_arducopter_sitl_does(speed_mps: float) -> None:
+    """BRAKE from steady flight: at rest as far on as ArduCopter's (within 0.5 m), and within
+    the daemon's bound of an ArduPilot hold (autopilots.ardupilot, supervisor.hold)."""
+    from gcs_planner.autopilots.ardupilot import ArduPilot
+    from gcs_planner.supervisor.hold import StopLimits, braking_distance_m
+
+    rig = Rig()
+    mission = [
+        it.MissionItem(0, 0, it.NAV_WAYPOINT),
+        item(1, it.NAV_TAKEOFF, u=20),
+        it.MissionItem(2, 2, it.DO_CHANGE_SPEED, param1=1, param2=speed_mps),
+        item(3, it.NAV_WAYPOINT, 0, 3000, 20),
+    ]
+    start(rig, mission)
+    rig.run(600, until=lambda r: r.pos[1] > 200.0)
+    assert abs(rig.state.vel_mps[0, 1] - speed_mps) < 0.05  # steady on its leg
+    p0 = rig.pos.copy()
+    assert rig.ap.set_mode(Mode.BRAKE, rig.t)
+    rig.run(30, until=lambda r: np.hypot(*r.state.vel_mps[0, :2]) < 0.02)
+    rig.run(2.0)  # it holds where it came to rest
+    flown_m = float(rig.pos[1] - p0[1])
+    assert flown_m == pytest.approx(SITL_BRAKE_M[speed_mps], abs=0.5)
+    ap = ArduPilot()
+    assert ap.hold_decel_mps2 is not None
+    lim = StopLimits(ap.hold_decel_mps2, response_s=ap.hold_response_s)
+    assert flown_m <= braking_distance_m(speed_mps, lim)
 
 
 def test_altitude_fence() -> None:
