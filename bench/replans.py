@@ -1,6 +1,7 @@
 """In-flight pop-up replans (``emergency.replan``) with and without ``replan_clear_of_others``.
 
     python bench/replans.py [--missions small paper] [--seeds 2 3 4] [--delays 0 15]
+        [--against FIELD=VALUE ...]
 
 Each mission is planned once (seed 1); then its pop-up is replanned in 12 cases by default:
 the mission's own zone and a zone of the same size on uav1's remaining path (30 % along it,
@@ -53,7 +54,19 @@ def _team_m(p) -> float:  # type: ignore[no-untyped-def]
     )
 
 
-def run(name: str, seeds: list[int], delays: list[float]) -> list[dict[str, float | str]]:
+def _parse(items: list[str]) -> dict[str, object]:
+    out: dict[str, object] = {}
+    for it in items:
+        key, _, value = it.partition("=")
+        if key not in PlannerConfig.__dataclass_fields__:
+            raise SystemExit(f"--against: PlannerConfig has no field {key!r}")
+        out[key] = None if value == "None" else type(getattr(PlannerConfig(), key) or 0.0)(value)
+    return out
+
+
+def run(
+    name: str, seeds: list[int], delays: list[float], against: dict[str, object]
+) -> list[dict[str, float | str]]:
     m = load_mission(name)
     base = PlannerConfig(settings=m.planner)
     own, at_s = scenarios.popup_zone(m)
@@ -64,8 +77,16 @@ def run(name: str, seeds: list[int], delays: list[float]) -> list[dict[str, floa
         for zone in (own, scenarios.zone_on_path(p0, states, 0, 0.3, own)):
             cases += [(states, zone, seed) for seed in seeds]
     rows = []
-    for on in (False, True):
-        cfg = replace(base, replan_clear_of_others=on)
+    label = ", ".join(f"{k}={v}" for k, v in against.items())
+    settings = (
+        [("default", base), (label, replace(base, **against))]  # type: ignore[arg-type]
+        if against
+        else [
+            ("alone, then rounds", replace(base, replan_clear_of_others=False)),
+            ("clear of the others", replace(base, replan_clear_of_others=True)),
+        ]
+    )
+    for setting, cfg in settings:
         walls, plans, length, rounds, failed = [], 0, 0.0, 0, 0
         for states, zone, seed in cases:
             PLANS[0] = 0
@@ -81,7 +102,7 @@ def run(name: str, seeds: list[int], delays: list[float]) -> list[dict[str, floa
         rows.append(
             {
                 "mission": name,
-                "setting": "clear of the others" if on else "alone, then rounds",
+                "setting": setting,
                 "cases": len(cases),
                 "plans": plans,
                 "rounds": rounds,
@@ -100,7 +121,9 @@ def main() -> None:
     ap.add_argument("--missions", nargs="+", default=["small", "paper"])
     ap.add_argument("--seeds", nargs="+", type=int, default=[2, 3, 4])
     ap.add_argument("--delays", nargs="+", type=float, default=[0.0, 15.0])
+    ap.add_argument("--against", nargs="+", default=[], metavar="FIELD=VALUE")
     args = ap.parse_args()
+    against = _parse(args.against)
     print(
         "| mission | replan | cases | plans | separation rounds | wall s (median, max) | "
         "team length m | failed |"
@@ -108,7 +131,7 @@ def main() -> None:
     print("|---|---|---:|---:|---:|---:|---:|---:|")
     changes = []
     for name in args.missions:
-        off, on = run(name, args.seeds, args.delays)
+        off, on = run(name, args.seeds, args.delays, against)
         for r in (off, on):
             print(
                 f"| {r['mission']} | {r['setting']} | {r['cases']} | {r['plans']} | "
