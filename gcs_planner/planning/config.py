@@ -79,6 +79,12 @@ class PlannerConfig:
     replan_pigeons: int | None = 20
     replan_iterations_geomagnetic: int | None = 60
     replan_iterations_landmark: int | None = 10
+    # ... and an in-flight replan (``for_replans(in_flight=True)``, emergency.replan: the
+    # vehicles wait in the air for it) at most this many geomagnetic iterations. Since its
+    # vehicles are planned clear of the others (replan_clear_of_others) no separation round
+    # followed in 48 pop-up cases, and 20 instead of 60 gave the same team lengths (small
+    # -0.06 %, paper -0.01 %) in 0.99x and 0.80x the time (bench/replans.py --against)
+    inflight_iterations_geomagnetic: int | None = 20
     # None: the plan's own polish (300 by default); the daemon's tiny test missions, whose
     # pigeons and iterations are below the caps, then replan exactly as without the budget
     replan_polish_evaluations: int | None = None
@@ -131,20 +137,22 @@ class PlannerConfig:
             return float(self.sample_spacing_m)
         return float(min(max(self.settings.building_safety_m, 2.0), 20.0))
 
-    def for_replans(self) -> PlannerConfig:
-        """This config with the replan budget in force (see the fields above); the smaller of
-        each limit and the mission's own, so a replan never optimises longer than a plan."""
+    def for_replans(self, in_flight: bool = False) -> PlannerConfig:
+        """This config with the replan budget in force (see the fields above; ``in_flight``:
+        an emergency replan's); the smaller of each limit and the mission's own, so a replan
+        never optimises longer than a plan."""
         s = self.settings
 
         def cap(own: int, limit: int | None) -> int:
             return own if limit is None else min(own, limit)
 
+        geomagnetic = cap(s.iterations_geomagnetic, self.replan_iterations_geomagnetic)
+        if in_flight:
+            geomagnetic = cap(geomagnetic, self.inflight_iterations_geomagnetic)
         return replace(
             self.with_settings(
                 pigeons=cap(s.pigeons, self.replan_pigeons),
-                iterations_geomagnetic=cap(
-                    s.iterations_geomagnetic, self.replan_iterations_geomagnetic
-                ),
+                iterations_geomagnetic=geomagnetic,
                 iterations_landmark=cap(s.iterations_landmark, self.replan_iterations_landmark),
             ),
             polish_evaluations=cap(self.polish_evaluations, self.replan_polish_evaluations),

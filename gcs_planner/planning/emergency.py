@@ -21,8 +21,8 @@
    radius ahead of where it is (``ReplanResult.replanned`` lists every new path).
 
 Every optimisation of a replan (the affected vehicles and the separation rounds after them)
-runs on the replan budget, ``PlannerConfig.for_replans`` (at most 20 pigeons, 60 + 10
-iterations by default, the plan's own polish; a documented setting, recorded in
+runs on the in-flight replan budget, ``PlannerConfig.for_replans(in_flight=True)`` (at most 20
+pigeons, 20 + 10 iterations by default, the plan's own polish; a documented setting, recorded in
 ``Plan.settings``): the vehicles are in the air, and the corridor seeds already clear the zone.
 
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position. A
@@ -234,7 +234,7 @@ def replan(
     # airborne: a vehicle that cannot be made to arrive with the others arrives early instead
     cfg = replace(config or PlannerConfig(settings=mission.planner), arrive_early_if_no_loiter=True)
     s = cfg.settings
-    rcfg = cfg.for_replans()  # in flight: the replan budget (PlannerConfig.replan_pigeons, ...)
+    rcfg = cfg.for_replans(in_flight=True)  # the in-flight budget (PlannerConfig.replan_*)
     new_mission = mission.with_world(mission.world.with_no_fly_zone(zone))
     geo = geometry_for(new_mission, cfg)
     by_id = {st.sysid: st for st in states}

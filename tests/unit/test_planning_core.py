@@ -256,6 +256,9 @@ def test_the_replan_budget_is_the_smaller_of_its_limits_and_the_missions() -> No
     r = big.for_replans()
     s = r.settings
     assert (s.pigeons, s.iterations_geomagnetic, s.iterations_landmark) == (20, 60, 10)
+    f = big.for_replans(in_flight=True).settings  # an emergency replan, waited for in the air
+    assert (f.pigeons, f.iterations_geomagnetic, f.iterations_landmark) == (20, 20, 10)
+    assert replace(big, inflight_iterations_geomagnetic=None).for_replans(True).settings == s
     assert r.polish_evaluations == big.polish_evaluations and r.for_replans() == r
     assert replace(big, replan_polish_evaluations=100).for_replans().polish_evaluations == 100
     assert big.settings.pigeons == 50  # the plan's own config is left as it was
