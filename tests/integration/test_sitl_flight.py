@@ -206,6 +206,11 @@ def test_three_sitl_copters_fly_through_popup_link_cut_and_restarts(
     popup = next(e for e in first["events"] if e["kind"] == "add_no_fly_zone")
     assert popup["affected"] and "error" not in popup, popup
     assert all(popup["uploads_ok"].values()), popup
+    # a held copter came to rest short of the start its new path was planned from (the daemon's
+    # bound of ArduCopter's BRAKE, plus its lead): what it flew before that start is its braking
+    # line, checked; one that resumed straight on while braking has no rest point to report
+    for rec in (popup, out["api_result"]):
+        assert all(x <= 1.0 for x in rec.get("stop_past_m", {}).values()), rec
     # the link cut was a loss, not a reboot
     assert out["after_cut"]["losses"] >= 1 and out["after_cut"]["reboots"] == 0, out["after_cut"]
     assert out["airborne_at_restart"], "the mid-flight restart happened after everyone landed"
