@@ -40,7 +40,9 @@ class DaemonConfig:
     # split legs steeper than this (sync.densify_slopes) for autopilots that climb to the next
     # altitude first instead of along the leg; ArduCopter and vehicles_sim track the 3-D leg
     max_leg_climb_m: float | None = None
-    brake_decel_mps2: float = 2.5  # to predict where a braking vehicle stops (ArduCopter-like)
+    # to predict where a braking vehicle stops, where its autopilot has no hold model of its own
+    # (autopilots: ArduPilot's BRAKE has one)
+    brake_decel_mps2: float = 2.5
     arrival_control_s: float | None = 2.0  # mission-time period of the speed trim (None: off)
     plan: Plan | None = None  # a precomputed plan (tests, benchmarks)
     planner_memory_limit_bytes: int | None = 4 << 30  # RLIMIT_AS of a planner worker process

@@ -96,9 +96,8 @@ class Outcome:
     confirmed: bool = False  # resumed from a confirmed hold (else from the bounded stop)
     waits: int = 0
     # where its hold was first confirmed, against the bound the plan started from: metres past
-    # the bound's stopping point along its braking line (negative: short of it), and off it
+    # the new plan's start along its braking line (negative: short of it)
     stop_past_m: float | None = None
-    stop_off_m: float | None = None
 
 
 class _Feed:
@@ -246,7 +245,7 @@ def _measure_stop(vc: VehicleControl, gate: ResumeGate, b: StopBound, out: Outco
     if s is None or not hold_confirmed(s, gate.limits):
         return
     past, off = stop_error(b, s.position_m)
-    out.stop_past_m, out.stop_off_m = past, off
+    out.stop_past_m = past
     level = logging.INFO if past <= b.radius_m and off <= b.radius_m else logging.WARNING
     log.log(
         level,
