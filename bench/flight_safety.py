@@ -16,7 +16,7 @@ spread, the largest distance flown from the planned polylines, and the pass rate
 it was in force, pop-up zones included, true arrival spread <= 3 s at 0 % loss), and per loss and over all lossy flights (issue 14's row) the safe runs (clearance and
 separation), the worst clearance against its limit, the worst separation, and the daemon's false
 reboots (its ``reboot`` events: vehicles_sim is never rebooted here) and lost vehicles (its
-"lost: no heartbeat" declarations, counted from its log). The daemon's arrival times are when it heard of the arrival; the true spread is from the
+"vehicle ... lost:" declarations, counted from its log and printed under the run). The daemon's arrival times are when it heard of the arrival; the true spread is from the
 simulator's positions (within 2 m of each final plan's arrival point, its earlier waypoints passed in order).
 ``ratio``: the whole-flight length over ``gcs-planner reference``'s bound per vehicle.
 """
@@ -225,14 +225,18 @@ def flown(
     import logging
 
     class LostCounter(logging.Handler):
-        """Counts the daemon registry's "vehicle ... lost: no heartbeat" declarations."""
+        """Counts (and keeps) the daemon registry's "vehicle ... lost: ..." declarations."""
 
         def __init__(self) -> None:
             super().__init__(logging.WARNING)
             self.count = 0
+            self.messages: list[str] = []
 
         def emit(self, record: logging.LogRecord) -> None:
-            self.count += " lost: no heartbeat" in record.getMessage()
+            text = record.getMessage()
+            if text.startswith("vehicle ") and ") lost: " in text:
+                self.count += 1
+                self.messages.append(text)
 
     lost_counter = LostCounter()
     registry_log = logging.getLogger("gcs_planner.daemon.registry")
@@ -366,6 +370,8 @@ def flown(
                     f"{'ok' if ok else 'FAIL'}  ({wall:.0f} s wall)",
                     flush=True,
                 )
+                for msg in lost_counter.messages[lost_before:]:
+                    print(f"      {msg}", flush=True)
                 for msg in fs["violations"] + true.violations + fs["unobserved"][:3]:
                     print(f"      {msg}", flush=True)
                 if out_dir is not None:

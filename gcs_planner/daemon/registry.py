@@ -3,8 +3,9 @@
 Vehicles are discovered by their autopilot heartbeat and matched to the mission's vehicles by system
 id (an unknown system id is ignored and logged once). Each :class:`VehicleTrack` keeps the latest
 telemetry in mission terms (ENU metres about the mission origin, z above home), the mission
-progress, fence status and flight mode. A vehicle is *lost* after a timeout scaled to its
-link's heartbeat gaps (``supervisor.liveness.LinkMonitor``, at least ``lost_after_s``); a reboot is
+progress, fence status and flight mode. A vehicle is *lost* when nothing from its autopilot
+(heartbeat or any other frame) has been heard for a timeout scaled to its link's heartbeat gaps
+(``supervisor.liveness.LinkMonitor``, at least ``lost_after_s``); a reboot is
 told only from its boot clock (``BootClock``: SYSTEM_TIME and the position messages), never from a
 silence. Readiness to arm (SYS_STATUS, EKF_STATUS_REPORT, HOME_POSITION) and the autopilot's
 STATUSTEXT are kept per vehicle; mode names come from its autopilot personality.
@@ -214,6 +215,8 @@ class Registry:
         if mtype == "HEARTBEAT":
             self._heartbeat(track, msg, now)
         elif track.ever_seen:
+            if msg.get_srcComponent() == track.compid:
+                track.link.heard(now)  # any frame of its autopilot proves the link up
             handler = _HANDLERS.get(mtype)
             if handler is not None:
                 handler(self, track, msg, now)
@@ -394,10 +397,13 @@ class Registry:
                 t.connected = False
                 t.losses += 1
                 log.warning(
-                    "vehicle %s (system %d) lost: no heartbeat for %.1f s",
+                    "vehicle %s (system %d) lost: nothing heard for %.1f s (no heartbeat for "
+                    "%.1f s; timeout %.1f s)",
                     t.name,
                     t.sysid,
-                    now - t.last_heartbeat_s,
+                    t.link.silence_s(now),
+                    now - t.link.last_heartbeat_s,
+                    t.link.timeout_s(),
                 )
                 self._emit("lost", t)
             elif (

@@ -1,8 +1,12 @@
 """Link liveness and reboot detection for one vehicle (pure, virtual time).
 
-:class:`LinkMonitor` declares a vehicle lost after a timeout scaled to the heartbeat gaps seen
-on its link (a lossy radio drops a few heartbeats in a row now and then; that is not a loss), at
-least ``base_s``; a stall of the daemon itself (``excuse``) does not count as silence. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
+:class:`LinkMonitor` declares a vehicle lost when nothing at all has been heard from it (its
+heartbeats, and every other frame of its autopilot: each one proves the link up) for a timeout
+scaled to the heartbeat gaps seen on its link, at least ``base_s``. Heartbeats alone are too
+few to tell: at 1 Hz a link losing 30 % of its frames drops 5 of them in a row about once in
+400 s, while the telemetry streamed beside them (tens of frames a second) is never silent that
+long unless the link (or the vehicle) really is gone. A stall of the daemon itself (``excuse``)
+does not count as silence. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
 clock (``time_boot_ms`` of SYSTEM_TIME and the position messages): after a link loss it has run
 on; after a reboot it went back, or advanced far less than the wall time since (at the rate it
 was seen to run, so a SITL speed-up is no reboot). A silence alone is never a reboot.
@@ -22,6 +26,7 @@ class LinkMonitor:
     cap_s: float = 30.0  # ... nor later than this
     window: int = 60  # heartbeat gaps remembered
     last_heartbeat_s: float = -math.inf
+    last_heard_s: float = -math.inf  # the last frame of any kind (a heartbeat too)
     connected: bool = False
     gaps_s: deque[float] = field(default_factory=lambda: deque(maxlen=60))
 
@@ -31,8 +36,18 @@ class LinkMonitor:
             self.gaps_s.append(max(0.0, now_s - self.last_heartbeat_s))
         back = not self.connected
         self.last_heartbeat_s = now_s
+        self.heard(now_s)
         self.connected = True
         return back
+
+    def heard(self, now_s: float) -> None:
+        """Any other frame of the vehicle's autopilot at ``now_s``: the link is up. (It keeps a
+        connected vehicle from being declared lost; only a heartbeat brings a lost one back.)"""
+        self.last_heard_s = max(self.last_heard_s, now_s)
+
+    def silence_s(self, now_s: float) -> float:
+        """How long nothing has been heard from the vehicle at ``now_s``."""
+        return now_s - self.last_heard_s
 
     def typical_gap_s(self) -> float:
         if not self.gaps_s:
@@ -48,10 +63,12 @@ class LinkMonitor:
         the socket): that time is no silence of the vehicle's."""
         if stalled_s > 0.0 and math.isfinite(self.last_heartbeat_s):
             self.last_heartbeat_s += stalled_s
+        if stalled_s > 0.0 and math.isfinite(self.last_heard_s):
+            self.last_heard_s += stalled_s
 
     def check(self, now_s: float) -> bool:
         """True exactly once when the vehicle becomes lost at ``now_s``."""
-        if self.connected and now_s - self.last_heartbeat_s > self.timeout_s():
+        if self.connected and self.silence_s(now_s) > self.timeout_s():
             self.connected = False
             return True
         return False
