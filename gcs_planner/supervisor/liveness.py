@@ -3,10 +3,11 @@
 :class:`LinkMonitor` declares a vehicle lost when nothing at all has been heard from it (its
 heartbeats, and every other frame of its autopilot: each one proves the link up) for a timeout
 scaled to the heartbeat gaps seen on its link, at least ``base_s``. Heartbeats alone are too
-few to tell: at 1 Hz a link losing 30 % of its frames drops 5 of them in a row about once in
-400 s, while the telemetry streamed beside them (tens of frames a second) is never silent that
-long unless the link (or the vehicle) really is gone. A stall of the daemon itself (``excuse``)
-does not count as silence. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
+few to tell, above all before any gaps are learnt (the timeout then is ``base_s``): at 1 Hz a
+link losing 30 % of its frames drops 5 in a row about once in 600 heartbeats, while the
+telemetry streamed beside them (tens of frames a second) is never silent that long unless the
+link (or the vehicle) really is gone. A stall of the daemon itself (``excuse``) does not count
+as silence. :class:`BootClock` tells a reboot from a link loss by the vehicle's own boot
 clock (``time_boot_ms`` of SYSTEM_TIME and the position messages): after a link loss it has run
 on; after a reboot it went back, or advanced far less than the wall time since (at the rate it
 was seen to run, so a SITL speed-up is no reboot). A silence alone is never a reboot.

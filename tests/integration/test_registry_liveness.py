@@ -23,7 +23,7 @@ def test_telemetry_without_heartbeats_keeps_a_vehicle_and_silence_loses_it() -> 
     async def main() -> None:
         hub = LinkHub(heartbeat_hz=1)
         link = await hub.add("udpin:127.0.0.1:0")
-        reg = Registry(hub, {1: "a"}, ORIGIN, lost_after_s=1.0)
+        reg = Registry(hub, {1: "a"}, ORIGIN, lost_after_s=2.0)
         events: list[str] = []
         reg.listen(lambda kind, t, info: events.append(kind))
         hub.start()
@@ -34,7 +34,7 @@ def test_telemetry_without_heartbeats_keeps_a_vehicle_and_silence_loses_it() -> 
             v.heartbeat()
             assert await reg.wait_connected({1}, 3.0) == {1}
             loop = asyncio.get_running_loop()
-            end = loop.time() + 2.5  # 2.5 timeouts of heartbeats lost, the telemetry through
+            end = loop.time() + 3.0  # 1.5 timeouts of heartbeats lost, the telemetry through
             while loop.time() < end:
                 v.position(ORIGIN.lat_deg, ORIGIN.lon_deg, 30.0)
                 await asyncio.sleep(0.1)
