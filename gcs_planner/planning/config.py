@@ -83,7 +83,8 @@ class PlannerConfig:
     # vehicles wait in the air for it) at most this many geomagnetic iterations. Since its
     # vehicles are planned clear of the others (replan_clear_of_others) no separation round
     # followed in 48 pop-up cases, and 20 instead of 60 gave the same team lengths (small
-    # -0.06 %, paper -0.01 %) in 0.99x and 0.80x the time (bench/replans.py --against)
+    # -0.06 %, paper -0.01 %) in 0.76x and 0.53x the time (bench/replans.py --against, a
+    # loaded machine: the ratios are rough)
     inflight_iterations_geomagnetic: int | None = 20
     # None: the plan's own polish (300 by default); the daemon's tiny test missions, whose
     # pigeons and iterations are below the caps, then replan exactly as without the budget
