@@ -64,6 +64,13 @@ def _run_within(coro_fn, stages: Stages, limit_s: float) -> None:
             await asyncio.wait_for(coro_fn(), limit_s)
         except TimeoutError:
             pytest.fail(f"stuck after {limit_s:.0f} s in step {stages.done[-1][0]!r} ({stages})")
+        except Exception as e:  # a step's own wait or assertion: say which step it was in
+            e.add_note(
+                f"in step after {stages.done[-1][0]!r} ({stages})"
+                if stages.done
+                else "before any step"
+            )
+            raise
 
     asyncio.run(bounded())
 
