@@ -25,6 +25,10 @@ from gcs_planner.mission import load
 pytestmark = pytest.mark.integration
 TOKEN = "live-test-token-1234"
 PUBLIC = {"/live/", "/live/app.js", "/live/style.css"}
+# a page wait for what the daemon does (a replan, a hold confirmed by heartbeat, a fence upload
+# finishing before a resume): 10 s timed out once in CI on a loaded 2-core machine, at a step
+# not recorded then (the failure now names its step); alone each takes under 1.5 s
+WAIT_S = 30
 
 
 def _status(url: str, token: str | None = None) -> int:
@@ -108,7 +112,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await _wait(
                     page,
                     "document.getElementById('login-error').textContent.includes('refused')",
-                    10,
+                    WAIT_S,
                 )
                 assert {u[len(base) :] for u in accepted} <= PUBLIC, accepted
                 assert await page.evaluate("window.__live.tick") is None
@@ -188,7 +192,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     40,
                 )
                 stage("replan shown")
-                await _wait(page, f"window.__live.plan.revision > {rev0}", 10)
+                await _wait(page, f"window.__live.plan.revision > {rev0}", WAIT_S)
                 zones = await page.evaluate("window.__live.zones.map(z => z.name)")
                 assert "drawn" in zones
                 assert [z.name for z, _ in orch.team.zones] == ["drawn"]  # through the real API
@@ -200,7 +204,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 # remove the zone from the page
                 stage("zone removal")
                 await page.click("#zones button[data-z='drawn']")
-                await _wait(page, "window.__live.zones.length === 0", 10)
+                await _wait(page, "window.__live.zones.length === 0", WAIT_S)
                 assert not orch.team.zones
                 # a polygon far from every path: added, fenced, nobody replanned
                 stage("polygon zone")
@@ -228,19 +232,19 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await _wait(
                     page,
                     "window.__live.events.some(e => e.kind === 'hold' && e.affected[0] === 2)",
-                    10,
+                    WAIT_S,
                 )
-                await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", 10)
+                await _wait(page, "window.__live.tick.vehicles[1].mode === 'BRAKE'", WAIT_S)
                 # through the control API: the orchestrator's operator hold, shown on the page
                 assert orch.team.operator_held == {2}
-                await _wait(page, "window.__live.tick.vehicles[1].op_held", 5)
+                await _wait(page, "window.__live.tick.vehicles[1].op_held", WAIT_S)
                 # confirmed by its heartbeat: the hold event has no failure (the toast saying so
                 # is transient, and a later one may replace it before it is read)
                 await _wait(
                     page,
                     "window.__live.events.some(e => e.kind === 'hold' && e.affected[0] === 2 "
                     "&& (e.failed || []).length === 0)",
-                    10,
+                    WAIT_S,
                 )
                 from playwright.async_api import TimeoutError as PageTimeout
 
@@ -248,7 +252,7 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                     await _wait(
                         page,
                         "document.querySelectorAll('.veh')[1].innerText.includes('OPERATOR HOLD')",
-                        10,
+                        WAIT_S,
                     )
                 except PageTimeout:
                     # seen once, in a full suite on a loaded 2-core machine: the operator-held
@@ -267,11 +271,11 @@ def test_live_page_in_chromium(tmp_path: Path) -> None:
                 await page.screenshot(path=str(tmp_path / "held.png"))
                 stage("resume")
                 await page.click("#btn-vresume")
-                await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", 10)
+                await _wait(page, "window.__live.tick.vehicles[1].mode === 'AUTO'", WAIT_S)
                 await _wait(
                     page,
                     "window.__live.events.some(e => e.kind === 'resume' && e.affected[0] === 2)",
-                    10,
+                    WAIT_S,
                 )  # recorded once the daemon has let go of it
                 assert not orch.vehicles[2].held and not orch.team.operator_held
                 assert page.errors == []  # type: ignore[attr-defined]
