@@ -114,8 +114,23 @@ def _warm() -> bool:
 
     for moves in (8, 16):  # the corridor search's A* (and the labelling before it)
         shortest_cells(np.ones((8, 8), dtype=bool), (0, 0), (7, 5), 1.0, moves)
-    for frame, route_m in (("route", route), ("line", None)):
-        c = build_cost(vehicle, start, goal, geo, cfg, frame=frame, route_m=route_m)
+    tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
+    for frame, route_m, tubes in (
+        ("route", route, ()),
+        ("route", route, (tube,)),
+        ("line", None, ()),
+    ):
+        c = build_cost(
+            vehicle,
+            start,
+            goal,
+            geo,
+            cfg,
+            frame=frame,
+            route_m=route_m,
+            tubes=tubes,
+            tube_radius_m=16.0 if tubes else 0.0,
+        )
         c.evaluate(rng.random((3, c.encoding.dim)))
         c.evaluate(rng.random(c.encoding.dim))
     return True

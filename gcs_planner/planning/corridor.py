@@ -65,22 +65,45 @@ def free_grid(
     cells = np.maximum(np.ceil((hi - lo) / cell_m), 1)
     limits.check_grid(float(cells[0]), float(cells[1]), "the corridor grid")
     nx, ny = (int(v) for v in cells)
-    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-    xy = np.stack([lo[0] + (ix.ravel() + 0.5) * cell_m, lo[1] + (iy.ravel() + 0.5) * cell_m], -1)
-    pts = np.concatenate([xy, np.full((len(xy), 1), altitude_m)], axis=1)
+
+    def centres() -> FloatArray:
+        """Every cell's centre (nx * ny, 3), row-major."""
+        ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+        pts = np.empty((ix.size, 3))
+        pts[:, 0] = lo[0] + (ix.ravel() + 0.5) * cell_m
+        pts[:, 1] = lo[1] + (iy.ravel() + 0.5) * cell_m
+        pts[:, 2] = altitude_m
+        return pts
+
     pad = cell_m * math.sqrt(2.0) / 2.0 if pad_m is None else float(pad_m)
     need = geometry.building_required_m + pad
     key = ("free_grid", *lo.tolist(), *hi.tolist(), float(cell_m), float(altitude_m))
-    ok = geometry.clear_of_buildings(pts, need, key)  # remembered per world: zones vary
-    # the zones are a handful of prisms: only the cells near one's bounding box are queried
-    # (the others are farther than ``pad`` from it, hence clear: the same answer)
+    # remembered per world (zones vary): the cells are built only when it is not
+    ok = geometry.clear_of_buildings(centres, need, key).reshape(nx, ny)
+    # the zones are a handful of prisms: only the cells whose centre lies in one's bounding
+    # box grown by ``pad`` are queried (the others are farther than ``pad`` from every zone,
+    # hence clear: ``PrismSet.may_be_within``'s answer, as index ranges of the grid)
     for zones, hard in ((geometry.no_fly, True), (geometry.wind, geometry.wind_hard)):
-        if zones is not None and hard:
-            near = np.flatnonzero(ok & zones.may_be_within(pts, pad))
-            ok[near] = zones.signed_distance(pts[near], pad + 1.0) >= pad
-    return FreeGrid(
-        float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), ok.reshape(nx, ny)
-    )
+        if zones is None or not hard:
+            continue
+        for x0, x1, y0, y1, z0, z1 in zones.boxes_within(pad):
+            if not z0 <= altitude_m <= z1:
+                continue
+            # a superset of the cells whose centre is in [x0, x1] x [y0, y1]
+            i0 = max(int(math.floor((x0 - lo[0]) / cell_m - 0.5)), 0)
+            i1 = min(int(math.ceil((x1 - lo[0]) / cell_m - 0.5)) + 1, nx)
+            j0 = max(int(math.floor((y0 - lo[1]) / cell_m - 0.5)), 0)
+            j1 = min(int(math.ceil((y1 - lo[1]) / cell_m - 0.5)) + 1, ny)
+            if i0 >= i1 or j0 >= j1:
+                continue
+            ii, jj = np.nonzero(ok[i0:i1, j0:j1])
+            if ii.size:
+                pts = np.empty((ii.size, 3))
+                pts[:, 0] = lo[0] + (i0 + ii + 0.5) * cell_m
+                pts[:, 1] = lo[1] + (j0 + jj + 0.5) * cell_m
+                pts[:, 2] = altitude_m
+                ok[i0 + ii, j0 + jj] = zones.signed_distance(pts, pad + 1.0) >= pad
+    return FreeGrid(float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), ok)
 
 
 def grid_route(

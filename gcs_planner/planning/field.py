@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.spatial import cKDTree
 
 from gcs_planner.planning import kernels
 from gcs_planner.planning.geometry import WorldGeometry
@@ -131,22 +130,16 @@ class SlackField:
                 w2[near_w] = np.minimum(w2[near_w], np.minimum(d3, cap_m))
         segs = [np.asarray(t, dtype=float) for t in tubes if len(t) >= 2]
         if segs:
-            step = 1.0
-            pieces = []
-            for t in segs:
-                for a, b in zip(t[:-1], t[1:], strict=True):
-                    k = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
-                    pieces.append(a + np.linspace(0.0, 1.0, k + 1)[:, None] * (b - a))
-            tp = np.concatenate(pieces)
-            reach = tube_radius_m + cap_m + step
-            # the horizontal distance bounds the 3D one: far columns read the cap at every z
-            d2, _ = cKDTree(tp[:, :2]).query(cxy, k=1, distance_upper_bound=reach)
-            near_c = np.flatnonzero(np.isfinite(d2))
-            if near_c.size:
-                ni = node_index(near_c)
-                d, _ = cKDTree(tp).query(nodes(near_c), k=1, distance_upper_bound=reach)
-                d = np.where(np.isfinite(d), d - step / 2.0 - tube_radius_m, cap_m)
-                slack[ni] = np.minimum(slack[ni], d)
+            # the exact distance to each segment of the others' paths (compiled): a column
+            # farther than the cap plus the radius reads the cap, which the table never exceeds
+            kernels.tube_column_slack(
+                slack.reshape(s * nl, nz),
+                np.ascontiguousarray(cxy, dtype=float),
+                np.ascontiguousarray(z, dtype=float),
+                np.ascontiguousarray(np.concatenate([t[:-1] for t in segs])),
+                np.ascontiguousarray(np.concatenate([t[1:] for t in segs])),
+                float(tube_radius_m),
+            )
         return cls(
             slack.reshape(s, nl, nz).astype(np.float32),
             float(-lateral_m),

@@ -144,12 +144,17 @@ def static_key(world: World, building_required_m: float) -> bytes:
     h = hashlib.blake2b(digest_size=20)
     h.update(np.float64(building_required_m).tobytes())
     h.update(np.int64(len(world.buildings)).tobytes())
-    for b in world.buildings:
-        _digest_arrays(h, b.footprint_m, [b.height_m])
+    if world.buildings:
+        # the footprints in one pass (their vertex counts say where each ends): a city of
+        # thousands of buildings is digested in ~2 ms instead of ~9 ms one by one
+        feet = [np.asarray(b.footprint_m, dtype=float).reshape(-1, 2) for b in world.buildings]
+        h.update(np.asarray([len(f) for f in feet], dtype=np.int64).tobytes())
+        h.update(np.asarray([b.height_m for b in world.buildings], dtype=float).tobytes())
+        h.update(np.ascontiguousarray(np.concatenate(feet)).tobytes())
+    for k, b in enumerate(world.buildings):
         if b.solid is not None:
+            h.update(np.int64(k).tobytes())
             _digest_arrays(h, b.solid.vertices_m, b.solid.faces)
-        else:
-            h.update(b"-")
     h.update(np.int64(len(world.wind_zones)).tobytes())
     for z in world.wind_zones:
         _digest_arrays(h, z.center_m, [z.radius_m, z.floor_m, z.ceiling_m])
@@ -186,17 +191,22 @@ class WorldGeometry:
     static_memo: dict[Any, Any] = field(default_factory=dict)  # shared by the same world's builds
 
     def clear_of_buildings(
-        self, points_m: FloatArray, need_m: float, key: Any = None
+        self,
+        points_m: FloatArray | Callable[[], FloatArray],
+        need_m: float,
+        key: Any = None,
     ) -> NDArray[np.bool_]:
         """Per point (N,), the signed distance to the buildings is at least ``need_m`` (points
         the height cap proves clear are not queried). With ``key`` (which must determine the
         points, e.g. a corridor grid's bounds, cell and altitude), the answer is remembered with
         the world's zone-independent parts: a replan's corridor grid (the same cells, one zone
-        more) only tests the zones. Returns a new array."""
+        more) only tests the zones. ``points_m`` may be a function making the points, called
+        only when the answer is not remembered. Returns a new array."""
         memo_key = None if key is None else (key, float(need_m))
         if memo_key is not None and memo_key in self.static_memo:
             return np.array(self.static_memo[memo_key])
-        pts = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        made = points_m() if callable(points_m) else points_m
+        pts = np.asarray(made, dtype=float).reshape(-1, 3)
         need = float(need_m)
         ok = np.ones(len(pts), dtype=bool)
         if self.cap is not None:

@@ -247,6 +247,54 @@ def box_column_slack(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=_CACHE, nogil=True)
+def tube_column_slack(  # type: ignore[no-untyped-def]
+    out,
+    cxy,
+    z,
+    a,
+    b,
+    radius,
+):
+    """``out[c, j] = min(out[c, j], dist((cxy[c], z[j]), segments) - radius)``: the exact 3D
+    distance of every node of grid column ``c`` to the segments ``a[m] -> b[m]`` (other
+    vehicles' paths), less the tube radius. A column farther from a segment's bounding box
+    than the largest value it could lower (``out``'s own, at most the field's cap) plus the
+    radius skips that segment: ``field.SlackField.build``'s tube term."""
+    nc = cxy.shape[0]
+    nz = z.shape[0]
+    top = -math.inf
+    for c in range(nc):
+        for j in range(nz):
+            if out[c, j] > top:
+                top = out[c, j]
+    reach = top + radius
+    for m in range(a.shape[0]):
+        ax, ay, az = a[m, 0], a[m, 1], a[m, 2]
+        dx, dy, dz = b[m, 0] - ax, b[m, 1] - ay, b[m, 2] - az
+        ll = dx * dx + dy * dy + dz * dz
+        x0 = min(ax, b[m, 0]) - reach
+        x1 = max(ax, b[m, 0]) + reach
+        y0 = min(ay, b[m, 1]) - reach
+        y1 = max(ay, b[m, 1]) + reach
+        for c in range(nc):
+            px, py = cxy[c, 0], cxy[c, 1]
+            if px < x0 or px > x1 or py < y0 or py > y1:
+                continue
+            for j in range(nz):
+                pz = z[j]
+                t = 0.0
+                if ll > 0.0:
+                    t = ((px - ax) * dx + (py - ay) * dy + (pz - az) * dz) / ll
+                    t = min(max(t, 0.0), 1.0)
+                ex = ax + t * dx - px
+                ey = ay + t * dy - py
+                ez = az + t * dz - pz
+                d = math.sqrt(ex * ex + ey * ey + ez * ez) - radius
+                if d < out[c, j]:
+                    out[c, j] = d
+
+
+@njit(cache=_CACHE, nogil=True)
 def line_paths(  # type: ignore[no-untyped-def]
     j0,
     w,

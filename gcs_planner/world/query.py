@@ -350,6 +350,25 @@ class PrismSet:
             )
         return out.reshape(shape)
 
+    def boxes_within(self, distance_m: float) -> FloatArray:
+        """(n, 6): each prism's bounding box grown by ``distance_m`` (plus the inflation), as
+        ``x_lo, x_hi, y_lo, y_hi, z_lo, z_hi``: a point outside all of them is farther than
+        ``distance_m`` from every prism (``may_be_within``'s test, for callers that can turn
+        the boxes into index ranges of a regular grid instead of testing every point)."""
+        b = self._box[: self.n]
+        r = float(distance_m) + self.inflate_m
+        return np.stack(
+            [
+                b[:, 0] - b[:, 2] - r,
+                b[:, 0] + b[:, 2] + r,
+                b[:, 1] - b[:, 3] - r,
+                b[:, 1] + b[:, 3] + r,
+                b[:, 4] - r,
+                b[:, 5] + r,
+            ],
+            axis=1,
+        )
+
     def penetration(self, points_m: ArrayLike) -> FloatArray:
         """Depth ``(...) >= 0`` of points ``(..., 3)`` inside any prism (0 outside)."""
         return np.maximum(-self.signed_distance(points_m, 0.0), 0.0)

@@ -103,3 +103,28 @@ def test_deficit_sum_with_a_lateral_bound_skips_only_no_ops() -> None:
     assert_close(f.deficit_sum(lat, alt, need, 30.0), want)
     # a bound reaching the grid's edge keeps the full path
     assert_close(f.deficit_sum(lat, alt, need, 32.0), want)
+
+
+def test_tube_slack_is_the_exact_distance_to_the_other_paths_less_the_radius() -> None:
+    """The field's tube term (compiled, with columns far from a segment skipped) against the
+    plain point-to-segment distance of every node to every segment."""
+    from gcs_planner.planning import kernels
+    from gcs_planner.planning.separation import segment_distances
+
+    rng = np.random.default_rng(3)
+    cxy = columns(60)
+    z = np.linspace(10.0, 100.0, 19)
+    a = rng.uniform([0, 0, 10], [400, 400, 100], (12, 3))
+    b = a + rng.uniform(-120, 120, (12, 3))
+    b[3] = a[3]  # a degenerate segment (a point) too
+    cap, radius = 8.0, 16.0
+    before = np.minimum(rng.uniform(-3.0, 12.0, (len(cxy), len(z))), cap)  # other terms
+    got = before.copy()
+    kernels.tube_column_slack(got, cxy, z, a, b, radius)
+    nodes = np.concatenate(
+        [np.repeat(cxy, len(z), axis=0), np.tile(z, len(cxy))[:, None]], axis=1
+    )
+    d = segment_distances(nodes[:, None], nodes[:, None], a[None], b[None]).min(axis=1)
+    want = np.minimum(before, (d - radius).reshape(len(cxy), len(z)))
+    assert (want < before).any() and (want == before).any()  # both near and far nodes occur
+    assert_close(got, want, atol=1e-9)
