@@ -121,9 +121,7 @@ def test_tube_slack_is_the_exact_distance_to_the_other_paths_less_the_radius() -
     before = np.minimum(rng.uniform(-3.0, 12.0, (len(cxy), len(z))), cap)  # other terms
     got = before.copy()
     kernels.tube_column_slack(got, cxy, z, a, b, radius)
-    nodes = np.concatenate(
-        [np.repeat(cxy, len(z), axis=0), np.tile(z, len(cxy))[:, None]], axis=1
-    )
+    nodes = np.concatenate([np.repeat(cxy, len(z), axis=0), np.tile(z, len(cxy))[:, None]], axis=1)
     d = segment_distances(nodes[:, None], nodes[:, None], a[None], b[None]).min(axis=1)
     want = np.minimum(before, (d - radius).reshape(len(cxy), len(z)))
     assert (want < before).any() and (want == before).any()  # both near and far nodes occur
