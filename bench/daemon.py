@@ -2,7 +2,8 @@
 
 1. Upload time of a 100-item mission to one simulated vehicle at 0 %, 10 % and 30 % packet loss
    (each direction), verified (opaque id or download and compare) every time.
-2. Replan latency: a no-fly zone raised mid-flight across the paths, from the event to every
+2. Replan latency: a no-fly zone (70 m radius) raised mid-flight across the first vehicle's
+   remaining path (40 % of the way along it), from the event to every
    affected vehicle confirmed (MISSION_CURRENT) on its new first waypoint, for 3 and 20 vehicles,
    the 3-vehicle rows at each of ``--losses`` (each way); where the time goes: the hold acked,
    planning (in parallel with the hold), every new mission verified on board, every vehicle back
@@ -23,6 +24,7 @@ import argparse
 import asyncio
 import logging
 import statistics
+import sys
 import tempfile
 import time
 from dataclasses import replace
@@ -42,6 +44,9 @@ from gcs_planner.mission import load
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.world.model import NoFlyZone
 from vehicles_sim.runner import SimConfig, Simulation, SimVehicleSpec
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import scenarios  # noqa: E402  (bench/ is not a package)
 
 SMALL = Path(__file__).resolve().parents[1] / "missions" / "small.yaml"
 
@@ -123,9 +128,12 @@ def team_mission(n: int):
     return replace(m, vehicles=vehicles, planner=planner, events=())
 
 
+BENCH_ZONE = NoFlyZone("bench", center_m=np.zeros(2), radius_m=70.0, floor_m=0, ceiling_m=400)
+
+
 async def replan_once(mission: Mission, speedup: float, **impairment: float) -> dict[str, Any]:
     """Fly ``mission`` on the simulator (with its ``impairment``: loss, seed, ...) under the daemon
-    and raise a no-fly zone across the paths 30 s into the flight: the zone's replan record
+    and raise a no-fly zone across the first vehicle's path 30 s into the flight: the zone's replan record
     (affected, planning_s, latency_s, ok), the initial plan + upload + launch time and each
     vehicle's link estimates. bench/links.py runs it on lossy links."""
     o = mission.origin
@@ -167,9 +175,12 @@ async def replan_once(mission: Mission, speedup: float, **impairment: float) -> 
                     serving.result()
                 await asyncio.sleep(0.1)
             plan_s = time.monotonic() - t_plan
-            zone = NoFlyZone(
-                "bench", center_m=np.array([520.0, 560.0]), radius_m=70.0, floor_m=0, ceiling_m=400
+            # across the first vehicle's remaining path, 40 % of the way along it (a fixed
+            # circle missed every path once a planner change moved them)
+            on = scenarios.zone_on_path(
+                orch.plan_view(), orch.vehicle_states(0.0), 0, 0.4, BENCH_ZONE
             )
+            zone = replace(on, name="bench")
             rec = (await orch.add_zone(zone))["result"]
             links = [vc.describe()["link"] for vc in orch.vehicles.values()]
         finally:
@@ -194,8 +205,6 @@ async def replan_once(mission: Mission, speedup: float, **impairment: float) -> 
 
 
 async def sitl_once(speedup: float) -> dict[str, float | int | bool]:
-    import sys
-
     sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "integration"))
     from sitl_rig import SitlFleet, Watcher, find_sitl
 

@@ -229,6 +229,49 @@ def route(
     return found
 
 
+# the most an 8-connected grid chain is longer than the straight line it follows (octile over
+# Euclidean distance, at a slope of tan(22.5 deg)): sqrt(4 - 2 sqrt(2))
+GRID_STRETCH_8 = math.sqrt(4.0 - 2.0 * math.sqrt(2.0))
+
+
+def open_length_bound_m(
+    geometry: WorldGeometry,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    altitude_m: float,
+    cell_m: float,
+    *,
+    cache: dict[Any, Any] | None = None,
+    pad_m: float | None = None,
+    moves: int = 8,
+) -> float | None:
+    """A lower bound of the plan length of any route at ``altitude_m`` through the grid's free
+    cells from above the start to above the goal: the shortest chain's length over the grid's
+    stretch (every chain through fewer free cells, the others' tubes closed, is no shorter), or
+    None when the free cells do not join the ends (nor do they with tubes). The search alone,
+    without the string pulling a route gets: what ``vehicle_path.corridor_routes`` bounds a
+    separation replan's level with."""
+    memo = (
+        "open bound",
+        np.asarray(start_m[:2], float).tobytes(),
+        np.asarray(goal_m[:2], float).tobytes(),
+        *_grid_key(altitude_m, cell_m, pad_m),
+        moves,
+    )
+    if cache is not None and memo in cache:  # separation rounds ask again and again
+        hit: float | None = cache[memo]
+        return hit
+    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
+    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
+    stretch = GRID_STRETCH_8 if moves == 8 else 1.0
+    found = (
+        None if xy is None else float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) / stretch
+    )
+    if cache is not None:
+        cache[memo] = found
+    return found
+
+
 def _route(
     geometry: WorldGeometry,
     start_m: FloatArray,

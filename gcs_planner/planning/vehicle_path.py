@@ -283,10 +283,10 @@ def corridor_routes(
     level is searched only while the straight line at it could still beat the best route.
 
     With ``tubes`` (a separation replan; its rounds search the same vehicle again and again)
-    the route at a level clear of nothing but the world (remembered in the geometry's route
-    cache) bounds the one that must also keep clear of the tubes: a level without such a route
-    has none with tubes (its free cells are fewer), and one whose route could not enter the two
-    best is not searched with tubes."""
+    the grid search at a level clear of nothing but the world (``corridor.open_length_bound_m``,
+    no string pulling) bounds the route that must also keep clear of the tubes: a level without
+    such a chain has no route with tubes (its free cells are fewer), and one whose bound could
+    not enter the two best is not searched with tubes."""
     _, cell = corridor_grid_key(geometry, config)
     start = np.asarray(start_m, float)
     found: list[tuple[float, FloatArray]] = []
@@ -314,12 +314,26 @@ def corridor_routes(
             if route_estimate_m(straight, start, vehicle.goal_m, vehicle) >= found[0][0]:
                 continue
         if tubes:
-            open_route = search(level, False)
-            if open_route is None:
+            open_m = corridor.open_length_bound_m(
+                geometry,
+                start,
+                vehicle.goal_m,
+                level,
+                cell,
+                cache=geometry.route_cache,
+                pad_m=CORRIDOR_PAD_CELLS * cell,
+                moves=CORRIDOR_MOVES,
+            )
+            if open_m is None:
                 continue
-            bound = route_estimate_m(open_route, start, vehicle.goal_m, vehicle)
-            if len(found) >= 2 and bound >= found[1][0]:
-                continue
+            if len(found) >= 2:
+                flat = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
+                straight_m = float(np.hypot(*(vehicle.goal_m[:2] - start[:2])))
+                bound = route_estimate_m(flat, start, vehicle.goal_m, vehicle) + max(
+                    open_m - straight_m, 0.0
+                )
+                if bound >= found[1][0]:
+                    continue
         r = search(level, True)
         if r is not None:
             found.append((route_estimate_m(r, start, vehicle.goal_m, vehicle), r))

@@ -258,3 +258,34 @@ def test_a_free_grid_with_zones_equals_the_zone_test_of_every_cell(wall) -> None
         want &= zones.signed_distance(pts, pad + 1.0) >= pad
     np.testing.assert_array_equal(grid.free.ravel(), want)
     assert (~want & geo.clear_of_buildings(pts, 8.0 + pad)).sum() > 20  # the zones close cells
+
+
+def test_open_length_bound_is_below_every_route_and_none_without_one(wall) -> None:
+    """The grid search alone bounds the string-pulled route from below (with and without other
+    vehicles' tubes closing cells), and says None where the free cells do not join the ends."""
+    v = vehicle()
+    bound = corridor.open_length_bound_m(wall, v.start_m, v.goal_m, 100.0, 4.0)
+    assert bound is not None
+    r = corridor.route(wall, v.start_m, v.goal_m, 100.0, 4.0, spacing_m=8.0)
+    assert r is not None
+    length = float(np.linalg.norm(np.diff(r[:, :2], axis=0), axis=1).sum())
+    tube = np.array([[150.0, 60.0, 100.0], [250.0, 60.0, 100.0]])  # across the approach
+    rt = corridor.route(
+        wall, v.start_m, v.goal_m, 100.0, 4.0, spacing_m=8.0, tubes=[tube], tube_radius_m=16.0
+    )
+    assert rt is not None
+    tubed = float(np.linalg.norm(np.diff(rt[:, :2], axis=0), axis=1).sum())
+    straight = float(np.hypot(*(v.goal_m[:2] - v.start_m[:2])))
+    assert straight < bound <= min(length, tubed)
+    # the gap closed: no chain, so no route either
+    shut = WorldGeometry.build(
+        World(
+            (*wall.world.buildings, box(180, 100, 220, 140, 200.0)),
+            wall.world.bounds_min_m,
+            wall.world.bounds_max_m,
+        ),
+        building_required_m=8.0,
+        no_fly_margin_m=5.0,
+    )
+    assert corridor.open_length_bound_m(shut, v.start_m, v.goal_m, 100.0, 4.0) is None
+    assert corridor.route(shut, v.start_m, v.goal_m, 100.0, 4.0, spacing_m=8.0) is None
