@@ -328,11 +328,12 @@ class ReplanMixin(DaemonState):
         return p
 
     def vehicle_states(
-        self, lead_s: float, braking: Mapping[int, np.ndarray] | None = None
+        self, lead_s: float, braking: Mapping[int, StopBound] | None = None
     ) -> list[Any]:
-        """Planner states: vehicles in ``braking`` at rest at the stopping point given (their
-        ``supervisor.hold.stop_bound``), the others walked ``lead_s`` (wall) ahead along their
-        paths."""
+        """Planner states: vehicles in ``braking`` at rest at the stopping point of their
+        ``supervisor.hold.stop_bound``, moving on along its braking line (their course: the
+        new start lies straight ahead on it, where the resume gate lets a vehicle still braking
+        go on without stopping), the others walked ``lead_s`` (wall) ahead along their paths."""
         from gcs_planner.planning.emergency import VehicleState
 
         assert self.team.plan is not None
@@ -346,8 +347,13 @@ class ReplanMixin(DaemonState):
                 continue
             k = fm.next_waypoint_index(t.current_seq)
             if braking and s in braking:
-                stop = np.asarray(braking[s], dtype=float)
-                out.append(VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived))
+                b = braking[s]
+                stop = np.asarray(b.point_m, dtype=float)
+                line = (stop - np.asarray(b.from_m, dtype=float))[:2]
+                course = line if float(np.hypot(*line)) > 1e-6 else None
+                out.append(
+                    VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived, course=course)
+                )
                 continue
             speed = fm.speed_mps or vp.cruise_speed_mps
             lead = lead_s * self.cfg.time_scale
@@ -494,7 +500,7 @@ class ReplanMixin(DaemonState):
                 *(vc.hold(confirm=False) for vc in targets), return_exceptions=True
             )
         t_snapshot_s = self.mission_time_s()
-        states = self.vehicle_states(self.lead_s, {s: b.point_m for s, b in bounds.items()})
+        states = self.vehicle_states(self.lead_s, bounds)
         # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
         # planned from there: plan it from the nearest point outside, and fly it out first.
         # The way out is checked as a flown leg (buildings, the other zones, its end clear of

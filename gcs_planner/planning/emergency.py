@@ -3,8 +3,9 @@
 1. ``affected_vehicles``: whose remaining path (current position, then the waypoints from the one
    it is flying towards) enters the zone grown by the no-fly margin.
 2. ``replan``: the zone joins the world; each affected vehicle's new start is one minimum turning
-   radius ahead of its position along its current course (velocity direction; the direction to
-   its next waypoint when hovering), because its course cannot change at once. If that point is
+   radius ahead of its position along its current course (the state's ``course``: a held
+   vehicle's braking line; else its velocity direction; the direction to its next waypoint when
+   hovering), because its course cannot change at once. If that point is
    not clear (inside the grown zone, too close to a building), the nearest clear point along the
    course (1/2, 1/4 of the radius) is taken, and failing that the current position (the vehicle
    brakes and turns on the spot, which a multicopter can do); this is recorded in ``notes``.
@@ -71,6 +72,10 @@ class VehicleState:
     velocity_mps: FloatArray  # (3,) ENU
     next_waypoint_index: int  # into that vehicle's VehiclePlan.waypoints_m: the one it flies to
     arrived: bool = False
+    # (2,) the horizontal direction it moves on from ``position_m`` when that is not its
+    # velocity's: a vehicle told to hold, planned from its bounded stopping point (at rest
+    # there), comes to it along its braking line and resumes straight on along that line
+    course: FloatArray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -167,7 +172,12 @@ def unchecked_joins(
 
 
 def course_of(state: VehicleState, vp: VehiclePlan) -> FloatArray | None:
-    """Unit horizontal course: the velocity's, or towards the next waypoint when hovering."""
+    """Unit horizontal course: the state's ``course`` when given, else the velocity's, or
+    towards the next waypoint when hovering."""
+    if state.course is not None:
+        c = np.asarray(state.course, dtype=float)[:2]
+        if np.hypot(*c) > 1e-9:
+            return c / np.hypot(*c)
     v = np.asarray(state.velocity_mps, dtype=float)[:2]
     if np.hypot(*v) > 0.5:
         return v / np.hypot(*v)
