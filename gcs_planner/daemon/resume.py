@@ -196,6 +196,7 @@ async def gated_apply(
             seqs = waypoint_seqs(fm.items)
             end = time.monotonic() + GIVE_UP_S
             last_hold_s = time.monotonic()
+            last_reason = ""
             while True:
                 if bound is not None and out.stop_past_m is None:
                     _measure_stop(vc, gate, bound, out)
@@ -221,6 +222,9 @@ async def gated_apply(
                     await vc.set_speed(fm.speed_mps)  # entering AUTO may reset the speed
                     break
                 out.waits += 1
+                if d.reason != last_reason:  # what it waits for, once per change
+                    last_reason = d.reason
+                    log.debug("vehicle %s: the resume waits: %s", vc.vehicle.name, d.reason)
                 now = time.monotonic()
                 if now >= end:
                     out.refused = f"no safe way back within {GIVE_UP_S:g} s ({d.reason})"

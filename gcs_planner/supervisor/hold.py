@@ -11,9 +11,11 @@ which waypoint it may go back to the mission mode:
   path from there (``rejoin``: never a vertex behind it), and that connecting leg is checked.
 - **Not confirmed in time**: the plan started from :func:`stop_bound`, a stopping point bounded from
   the measured state and the vehicle's limits. A vehicle seen braking (hold mode, still moving)
-  resumes onto that point only when it lies straight ahead along its velocity, no nearer than its
-  own braking distance (so AUTO flies the braking line itself, never a turn back), and the leg is
-  checked. Otherwise the gate waits for the hold to be confirmed.
+  resumes onto that point only when it lies ahead along its velocity, no nearer than its own
+  braking distance (never a turn back), on its braking line (within ``lateral_m``) or at most
+  ``RESUME_TURN_MAX_DEG`` off its heading with the speed across the leg shed within
+  ``lateral_m`` (so AUTO flies within ``lateral_m`` of the leg), and the leg is checked with
+  ``lateral_m`` to spare. Otherwise the gate waits for the hold to be confirmed.
 - **Refused**: no clear connecting leg from where the vehicle rests. It keeps holding, and the
   caller says so loudly.
 
@@ -63,6 +65,14 @@ class StopLimits:
     stopped_mps: float = 0.3  # slower than this (and in the hold mode) counts as stopped
     lateral_m: float = 1.0  # how far off its velocity line a braking vehicle may come to rest
     response_s: float = 0.0  # the hold's response: it flies on this long before braking shows
+    # the lateral acceleration the mission mode turns onto a new leg with (WPNAV_ACCEL)
+    turn_accel_mps2: float = 2.5
+
+
+# a vehicle still braking may be sent on to a start at most this far off its braking line's
+# heading (the lag before its hold took effect can turn that line a little from the one the
+# plan predicted): it turns onto the leg while it shakes off its speed across it
+RESUME_TURN_MAX_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -120,6 +130,19 @@ def stop_error(b: StopBound, rest_m: FloatArray) -> tuple[float, float]:
     u = line / n
     along = float((r - a) @ u)
     return along - n, float(np.linalg.norm((r - a) - along * u))
+
+
+def _turns_onto(along_m: float, off_m: float, speed_mps: float, lim: StopLimits) -> bool:
+    """A vehicle braking at ``speed_mps`` whose target lies ``along_m`` ahead on its line and
+    ``off_m`` beside it stays within ``lim.lateral_m`` of the straight leg to it: the heading
+    change is at most ``RESUME_TURN_MAX_DEG``, and the speed across the leg is shed within
+    ``lateral_m`` at ``turn_accel_mps2`` (``v_perp^2 / 2a``)."""
+    angle = np.arctan2(off_m, along_m)
+    across = speed_mps * float(np.sin(angle))
+    return bool(
+        angle <= np.radians(RESUME_TURN_MAX_DEG)
+        and across * across / (2.0 * lim.turn_accel_mps2) <= lim.lateral_m
+    )
 
 
 class Step(Enum):
@@ -220,7 +243,9 @@ class ResumeGate:
         d = target - p
         along = float(d @ u)
         off = float(np.linalg.norm(d - along * u))
-        if along < braking_distance_m(speed, lim) or off > lim.lateral_m:
+        if along < braking_distance_m(speed, lim):
+            return None
+        if off > lim.lateral_m and not _turns_onto(along, off, speed, lim):
             return None
         if not self._check(p, target, lim.lateral_m):
             return None

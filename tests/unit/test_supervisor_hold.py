@@ -289,6 +289,7 @@ class VirtualVehicle:
     planning_s=st.floats(0.1, 4.0),
     turn_deg=st.floats(-120.0, 120.0),
     lag_s=st.floats(0.0, 1.5),
+    corner=st.booleans(),
 )
 def test_the_replan_sequence_is_safe_under_loss_delay_duplication_and_reordering(
     seed: int,
@@ -299,6 +300,7 @@ def test_the_replan_sequence_is_safe_under_loss_delay_duplication_and_reordering
     planning_s: float,
     turn_deg: float,
     lag_s: float,
+    corner: bool,
 ) -> None:
     """Never AUTO on an unverified mission; never a first waypoint behind a moving vehicle; from
     the moment it is back in AUTO until it reaches the waypoint it was sent to, it flies the
@@ -306,7 +308,13 @@ def test_the_replan_sequence_is_safe_under_loss_delay_duplication_and_reordering
     rng = random.Random(seed)
     up = Link(rng, loss, delay, jitter, dup)
     down = Link(rng, loss, delay, jitter, dup)
-    old = np.array([[0.0, -200, 30], [0, 300, 30]])
+    # with ``corner`` the old path turns right just ahead: the vehicle turns on while its hold
+    # is on the way, so it brakes along a line turned from the one the plan predicted
+    old = (
+        np.array([[0.0, -200, 30], [0, 4, 30], [150, 80, 30]])
+        if corner
+        else np.array([[0.0, -200, 30], [0, 300, 30]])
+    )
     veh = VirtualVehicle(
         np.array([0.0, 0, 30]), np.array([0.0, 10, 0]), 2.5 * rng.uniform(1, 1.6), old
     )
