@@ -351,9 +351,7 @@ class ReplanMixin(DaemonState):
                 stop = np.asarray(b.point_m, dtype=float)
                 line = (stop - np.asarray(b.from_m, dtype=float))[:2]
                 course = line if float(np.hypot(*line)) > 1e-6 else None
-                out.append(
-                    VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived, course=course)
-                )
+                out.append(VehicleState(s, stop, np.zeros(3), k, arrived=vc.arrived, course=course))
                 continue
             speed = fm.speed_mps or vp.cruise_speed_mps
             lead = lead_s * self.cfg.time_scale
