@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -66,14 +66,18 @@ def free_grid(
     limits.check_grid(float(cells[0]), float(cells[1]), "the corridor grid")
     nx, ny = (int(v) for v in cells)
 
+    grid = FreeGrid(
+        float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), np.zeros((0, 0), dtype=bool)
+    )
+
+    def at_altitude(ix: NDArray[np.int64], iy: NDArray[np.int64]) -> FloatArray:
+        """The centres (N, 3) of cells ``(ix, iy)``, at the grid's altitude."""
+        return np.column_stack([grid.centre(ix, iy), np.full(len(ix), altitude_m)])
+
     def centres() -> FloatArray:
         """Every cell's centre (nx * ny, 3), row-major."""
         ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
-        pts = np.empty((ix.size, 3))
-        pts[:, 0] = lo[0] + (ix.ravel() + 0.5) * cell_m
-        pts[:, 1] = lo[1] + (iy.ravel() + 0.5) * cell_m
-        pts[:, 2] = altitude_m
-        return pts
+        return at_altitude(ix.ravel(), iy.ravel())
 
     pad = cell_m * math.sqrt(2.0) / 2.0 if pad_m is None else float(pad_m)
     need = geometry.building_required_m + pad
@@ -98,12 +102,9 @@ def free_grid(
                 continue
             ii, jj = np.nonzero(ok[i0:i1, j0:j1])
             if ii.size:
-                pts = np.empty((ii.size, 3))
-                pts[:, 0] = lo[0] + (i0 + ii + 0.5) * cell_m
-                pts[:, 1] = lo[1] + (j0 + jj + 0.5) * cell_m
-                pts[:, 2] = altitude_m
+                pts = at_altitude(i0 + ii, j0 + jj)
                 ok[i0 + ii, j0 + jj] = zones.signed_distance(pts, pad + 1.0) >= pad
-    return FreeGrid(float(lo[0]), float(lo[1]), float(cell_m), float(altitude_m), ok)
+    return replace(grid, free=ok)
 
 
 def grid_route(

@@ -257,14 +257,20 @@ def route_estimate_m(
     length plus what climbing to that level and coming down to the goal add when flown at the
     climb angle (a height h climbed over a horizontal run costs ``h tan(angle / 2)`` more than
     the run), the takeoff column to the takeoff altitude being vertical anyway."""
-    z = float(route_m[0, 2])
+    plan = float(np.linalg.norm(np.diff(route_m[:, :2], axis=0), axis=1).sum())
+    return level_estimate_m(plan, float(route_m[0, 2]), start_m, goal_m, vehicle)
+
+
+def level_estimate_m(
+    plan_m: float, level_m: float, start_m: FloatArray, goal_m: FloatArray, vehicle: Vehicle
+) -> float:
+    """``route_estimate_m`` of a route of plan length ``plan_m`` at altitude ``level_m``."""
     half = math.tan(math.radians(vehicle.max_climb_angle_deg) / 2.0)
     z0 = float(start_m[2])
     if z0 < flight.ON_GROUND_M:
-        z0 = max(z0, min(vehicle.takeoff_altitude_m, z))
-    climb = max(z - z0, 0.0) + max(z - float(goal_m[2]), 0.0)
-    plan = float(np.linalg.norm(np.diff(route_m[:, :2], axis=0), axis=1).sum())
-    return plan + half * climb
+        z0 = max(z0, min(vehicle.takeoff_altitude_m, level_m))
+    climb = max(level_m - z0, 0.0) + max(level_m - float(goal_m[2]), 0.0)
+    return plan_m + half * climb
 
 
 def corridor_routes(
@@ -327,10 +333,9 @@ def corridor_routes(
             if open_m is None:
                 continue
             if len(found) >= 2:
-                flat = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
                 straight_m = float(np.hypot(*(vehicle.goal_m[:2] - start[:2])))
-                bound = route_estimate_m(flat, start, vehicle.goal_m, vehicle) + max(
-                    open_m - straight_m, 0.0
+                bound = level_estimate_m(
+                    max(open_m, straight_m), level, start, vehicle.goal_m, vehicle
                 )
                 if bound >= found[1][0]:
                     continue
