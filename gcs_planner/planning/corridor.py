@@ -174,6 +174,68 @@ def cached_grid(
     return grid
 
 
+def chain(
+    geometry: WorldGeometry,
+    start_m: FloatArray,
+    goal_m: FloatArray,
+    altitude_m: float,
+    cell_m: float,
+    *,
+    cache: dict[Any, Any] | None = None,
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+    plan_view: bool = False,
+    pad_m: float | None = None,
+    moves: int = 8,
+) -> FloatArray | None:
+    """The grid search alone: the shortest chain (K, 2) of free cells' centres at
+    ``altitude_m`` from above the start to above the goal (its ends the exact start and goal),
+    the cells near the ``tubes`` closed (in plan view with ``plan_view``), or None when the free
+    cells do not join the ends. Remembered in ``cache`` (separation rounds ask again and again);
+    the caller gets a copy. ``route`` string-pulls it."""
+    memo = None
+    if cache is not None:
+        memo = (
+            "chain",
+            np.asarray(start_m[:2], float).tobytes(),
+            np.asarray(goal_m[:2], float).tobytes(),
+            *_grid_key(altitude_m, cell_m, pad_m),
+            moves,
+            plan_view,
+            float(tube_radius_m),
+            tuple(np.asarray(t, float).tobytes() for t in tubes),
+        )
+        if memo in cache:
+            hit: FloatArray | None = cache[memo]
+            return None if hit is None else hit.copy()
+    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
+    if tubes:
+        walls = [flatten(t, altitude_m) for t in tubes] if plan_view else list(tubes)
+        grid = block_tubes(grid, walls, tube_radius_m)
+    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
+    if memo is not None and cache is not None:
+        cache[memo] = None if xy is None else xy.copy()
+    return xy
+
+
+def chain_length_m(xy: FloatArray) -> float:
+    return float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum())
+
+
+# the most an 8-connected grid chain is longer than the straight line it follows (octile over
+# Euclidean distance, at a slope of tan(22.5 deg)): sqrt(4 - 2 sqrt(2))
+GRID_STRETCH_8 = math.sqrt(4.0 - 2.0 * math.sqrt(2.0))
+
+
+def length_bounds_m(xy: FloatArray, moves: int = 8) -> tuple[float, float]:
+    """Bounds of the plan length of the route string-pulled from the chain ``xy``: the pulled
+    legs join chain points, so no longer than the chain; and no route through the same free
+    cells is shorter than the chain over the grid's stretch (the lower bound is the grid
+    metric's, not exact: a route only seeds the optimiser)."""
+    length = chain_length_m(xy)
+    return length / (GRID_STRETCH_8 if moves == 8 else 1.0), length
+
+
 def route(
     geometry: WorldGeometry,
     start_m: FloatArray,
@@ -194,7 +256,6 @@ def route(
     goal, or None when the grid has none. With ``tubes``, also clear of those paths: in 3D, or
     with ``plan_view`` in plan view (the tubes are walls at every altitude, so the route keeps
     to the space between them and crosses none; None when that space does not join the ends)."""
-    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
     memo = None
     if cache is not None:  # the same search again (a separation round repeats some): same route
         memo = (
@@ -212,27 +273,26 @@ def route(
         if memo in cache:
             hit: FloatArray | None = cache[memo]
             return None if hit is None else hit.copy()
-    found = _route(
+    xy = chain(
         geometry,
         start_m,
         goal_m,
         altitude_m,
         cell_m,
-        grid,
-        tubes,
-        tube_radius_m,
-        spacing_m,
-        plan_view,
-        moves,
+        cache=cache,
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+        plan_view=plan_view,
+        pad_m=pad_m,
+        moves=moves,
     )
+    found = None
+    if xy is not None:
+        walls = [flatten(t, altitude_m) for t in tubes] if plan_view else list(tubes)
+        found = pull(geometry, xy, altitude_m, cell_m, walls, tube_radius_m, spacing_m)
     if memo is not None and cache is not None:
         cache[memo] = None if found is None else found.copy()
     return found
-
-
-# the most an 8-connected grid chain is longer than the straight line it follows (octile over
-# Euclidean distance, at a slope of tan(22.5 deg)): sqrt(4 - 2 sqrt(2))
-GRID_STRETCH_8 = math.sqrt(4.0 - 2.0 * math.sqrt(2.0))
 
 
 def open_length_bound_m(
@@ -247,54 +307,24 @@ def open_length_bound_m(
     moves: int = 8,
 ) -> float | None:
     """A lower bound of the plan length of any route at ``altitude_m`` through the grid's free
-    cells from above the start to above the goal: the shortest chain's length over the grid's
-    stretch (every chain through fewer free cells, the others' tubes closed, is no shorter), or
-    None when the free cells do not join the ends (nor do they with tubes). The search alone,
-    without the string pulling a route gets: what ``vehicle_path.corridor_routes`` bounds a
-    separation replan's level with."""
-    memo = (
-        "open bound",
-        np.asarray(start_m[:2], float).tobytes(),
-        np.asarray(goal_m[:2], float).tobytes(),
-        *_grid_key(altitude_m, cell_m, pad_m),
-        moves,
-    )
-    if cache is not None and memo in cache:  # separation rounds ask again and again
-        hit: float | None = cache[memo]
-        return hit
-    grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
-    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
-    stretch = GRID_STRETCH_8 if moves == 8 else 1.0
-    found = (
-        None if xy is None else float(np.linalg.norm(np.diff(xy, axis=0), axis=1).sum()) / stretch
-    )
-    if cache is not None:
-        cache[memo] = found
-    return found
+    cells from above the start to above the goal (``length_bounds_m`` of the open grid's
+    chain: every chain through fewer free cells, the others' tubes closed, is no shorter), or
+    None when the free cells do not join the ends (nor do they with tubes)."""
+    xy = chain(geometry, start_m, goal_m, altitude_m, cell_m, cache=cache, pad_m=pad_m, moves=moves)
+    return None if xy is None else length_bounds_m(xy, moves)[0]
 
 
-def _route(
+def pull(
     geometry: WorldGeometry,
-    start_m: FloatArray,
-    goal_m: FloatArray,
+    xy: FloatArray,
     altitude_m: float,
     cell_m: float,
-    grid: FreeGrid,
     tubes: Sequence[FloatArray],
     tube_radius_m: float,
     spacing_m: float,
-    plan_view: bool,
-    moves: int,
-) -> FloatArray | None:
-    if plan_view:
-        tubes = [flatten(t, altitude_m) for t in tubes]
-    start_xy = np.asarray(start_m[:2], float)
-    goal_xy = np.asarray(goal_m[:2], float)
-    if tubes:
-        grid = block_tubes(grid, tubes, tube_radius_m)
-    xy = grid_route(grid, start_xy, goal_xy, moves)
-    if xy is None:
-        return None
+) -> FloatArray:
+    """The chain ``xy`` string-pulled to straight legs at ``altitude_m`` that pass the exact
+    leg test (clear of the ``tubes`` too, given as the walls the chain was searched among)."""
     # densify to half a cell so the string pulling can choose good corners
     seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
     cum = np.r_[0.0, np.cumsum(seg)]

@@ -58,12 +58,17 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Vehicle
 from gcs_planner.planning import cooperation, flight, separation
 from gcs_planner.planning.config import PlannerConfig
-from gcs_planner.planning.flown import climb_margins, polyline_length, tube_margins
+from gcs_planner.planning.flown import polyline_length
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import VehiclePlan
 from gcs_planner.planning.single import SingleResult
-from gcs_planner.planning.vehicle_path import corridor_routes, is_acceptable, plan_vehicle
+from gcs_planner.planning.vehicle_path import (
+    corridor_routes,
+    is_acceptable,
+    legs_pass,
+    plan_vehicle,
+)
 
 FloatArray = NDArray[np.float64]
 MapFn = Callable[[Callable[[Any], Any], Iterable[Any]], Iterable[Any]]
@@ -365,33 +370,6 @@ def replan_apart(
         if res.feasible or legs_pass(res, tubes, radius_m):
             return res, how
     return None
-
-
-# what the flown legs are tested on themselves (``WorldGeometry.leg_margins``, and the tubes in
-# ``legs_pass``): a spline that misses only these may still give legs that pass them
-LEG_TESTED_PARTS = frozenset({"buildings", "field", "no_fly", "wind", "separation"})
-
-
-def legs_pass(res: SingleResult, tubes: Sequence[FloatArray], radius_m: float) -> bool:
-    """True when the flown legs of a result whose spline is infeasible are a flyable path all
-    the same: the spline missed only constraints the legs are tested on themselves (the caller
-    checks ``is_acceptable``: the legs' clearance and range), the legs keep ``radius_m`` less
-    1 m from the ``tubes`` and no leg that is not a vertical column climbs or descends more
-    steeply than the vehicle may. The vehicle flies the legs; the spline is the optimiser's.
-    (Seen with the small replan budget: legs clear of everything, a spline through a roof.)"""
-    parts = res.evaluation.parts
-    if any(float(v[0]) > 0.0 for k, v in parts.items() if k not in LEG_TESTED_PARTS):
-        return False
-    w = np.asarray(res.waypoints_m, dtype=float)
-    if len(w) < 2:
-        return False
-    a, b = w[:-1], w[1:]
-    sloped = np.hypot(*(b - a)[:, :2].T) > 1e-6  # vertical columns are flown between stops
-    tan_max = float(np.tan(np.radians(res.vehicle.max_climb_angle_deg)))
-    if bool((climb_margins(tan_max)(a[sloped], b[sloped]) < -1e-6).any()):
-        return False
-    apart = tube_margins(tubes, radius_m - 1.0)
-    return apart is None or bool((apart(a, b) >= 0.0).all())
 
 
 def plan_view_distance_m(wa: FloatArray, wb: FloatArray) -> float:

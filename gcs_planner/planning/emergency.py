@@ -43,7 +43,6 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, PlannerSettings, Vehicle
 from gcs_planner.planning import flight, limits
 from gcs_planner.planning.config import PlannerConfig
-from gcs_planner.planning.deconflict import legs_pass
 from gcs_planner.planning.flown import climb_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.planner import (
@@ -59,6 +58,7 @@ from gcs_planner.planning.planner import (
 from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
+from gcs_planner.planning.vehicle_path import legs_pass
 from gcs_planner.world.model import NoFlyZone, World
 from gcs_planner.world.query import PrismSet
 

@@ -21,6 +21,7 @@ from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import Mission, Vehicle
 from gcs_planner.planning import corridor, flight
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.flown import climb_margins, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
@@ -99,6 +100,33 @@ def is_acceptable(res: SingleResult, config: PlannerConfig) -> bool:
 
 
 FLOWN_ATTEMPTS = 3  # searches per plan_vehicle call while the spline passes and the legs do not
+
+
+# what the flown legs are tested on themselves (``WorldGeometry.leg_margins``, and the tubes in
+# ``legs_pass``): a spline that misses only these may still give legs that pass them
+LEG_TESTED_PARTS = frozenset({"buildings", "field", "no_fly", "wind", "separation"})
+
+
+def legs_pass(res: SingleResult, tubes: Sequence[FloatArray], radius_m: float) -> bool:
+    """True when the flown legs of a result whose spline is infeasible are a flyable path all
+    the same: the spline missed only constraints the legs are tested on themselves (the caller
+    checks ``is_acceptable``: the legs' clearance and range), the legs keep ``radius_m`` less
+    1 m from the ``tubes`` and no leg that is not a vertical column climbs or descends more
+    steeply than the vehicle may. The vehicle flies the legs; the spline is the optimiser's.
+    (Seen with the small replan budget: legs clear of everything, a spline through a roof.)"""
+    parts = res.evaluation.parts
+    if any(float(v[0]) > 0.0 for k, v in parts.items() if k not in LEG_TESTED_PARTS):
+        return False
+    w = np.asarray(res.waypoints_m, dtype=float)
+    if len(w) < 2:
+        return False
+    a, b = w[:-1], w[1:]
+    sloped = np.hypot(*(b - a)[:, :2].T) > 1e-6  # vertical columns are flown between stops
+    tan_max = float(np.tan(np.radians(res.vehicle.max_climb_angle_deg)))
+    if bool((climb_margins(tan_max)(a[sloped], b[sloped]) < -1e-6).any()):
+        return False
+    apart = tube_margins(tubes, radius_m - 1.0)
+    return apart is None or bool((apart(a, b) >= 0.0).all())
 
 
 def plan_vehicle(
@@ -218,7 +246,8 @@ def plan_once(
         )
         res = optimise(cost, config, rng, progress=progress, label=label)
         spent += res.evaluations
-        if (is_acceptable(res, config) and res.feasible) or k == len(routes) - 1:
+        passes = res.feasible or (bool(tubes) and legs_pass(res, tubes, tube_radius_m))
+        if (is_acceptable(res, config) and passes) or k == len(routes) - 1:
             break
         if res.stats.get("ends_blocked"):
             break  # the next route has the same start and goal in the same tubes
@@ -285,63 +314,79 @@ def corridor_routes(
 ) -> list[FloatArray]:
     """Corridor routes at the levels of ``corridor_levels``, the one with the shortest
     ``route_estimate_m`` first (the lowest safe cruise wins over climbing to the ceiling when
-    the roofs below can be passed round), at most two; empty when no level has one. A lower
-    level is searched only while the straight line at it could still beat the best route.
+    the roofs below can be passed round), at most two; empty when no level has one.
 
-    With ``tubes`` (a separation replan; its rounds search the same vehicle again and again)
-    the grid search at a level clear of nothing but the world (``corridor.open_length_bound_m``,
-    no string pulling) bounds the route that must also keep clear of the tubes: a level without
-    such a chain has no route with tubes (its free cells are fewer), and one whose bound could
-    not enter the two best is not searched with tubes."""
+    Each level's grid search runs first (``corridor.chain``); its chain bounds the estimate of
+    the route string-pulled from it (``corridor.length_bounds_m``), and the string pulling, the
+    costly part, is done in the order of the lower bounds and only while a level could still
+    enter the two best. With ``tubes`` (a separation replan; its rounds search the same vehicle
+    again and again) the search at a level clear of nothing but the world
+    (``corridor.open_length_bound_m``) bounds that level's chain with tubes from below: a level
+    without an open chain has none with tubes, and one whose bound could not enter the two
+    best chains found is not searched with tubes."""
     _, cell = corridor_grid_key(geometry, config)
     start = np.asarray(start_m, float)
-    found: list[tuple[float, FloatArray]] = []
+    goal = np.asarray(vehicle.goal_m, float)
+    straight_m = float(np.hypot(*(goal[:2] - start[:2])))
+    grid_kw = dict(
+        cache=geometry.route_cache, pad_m=CORRIDOR_PAD_CELLS * cell, moves=CORRIDOR_MOVES
+    )
 
-    def search(level: float, with_tubes: bool) -> FloatArray | None:
-        return corridor.route(
-            geometry,
-            start,
-            vehicle.goal_m,
-            level,
-            cell,
-            pad_m=CORRIDOR_PAD_CELLS * cell,
-            moves=CORRIDOR_MOVES,
-            tolerance_m=config.flown_tolerance_m,
-            cache=geometry.route_cache,
-            spacing_m=config.spacing_m(),
-            tubes=tubes if with_tubes else (),
-            tube_radius_m=tube_radius_m if with_tubes else 0.0,
-            plan_view=plan_view and with_tubes,
-        )
+    def estimate(plan_m: float, level: float) -> float:
+        return level_estimate_m(max(plan_m, straight_m), level, start, goal, vehicle)
 
+    # (lower, upper) bounds of each level's route estimate, and its chain
+    chains: list[tuple[float, float, float, FloatArray]] = []
     for level in corridor_levels(geometry, config):
-        if found:
-            straight = np.array([[*start[:2], level], [*vehicle.goal_m[:2], level]])
-            if route_estimate_m(straight, start, vehicle.goal_m, vehicle) >= found[0][0]:
-                continue
+        uppers = sorted(c[1] for c in chains)
         if tubes:
             open_m = corridor.open_length_bound_m(
                 geometry,
                 start,
-                vehicle.goal_m,
+                goal,
                 level,
                 cell,
-                cache=geometry.route_cache,
-                pad_m=CORRIDOR_PAD_CELLS * cell,
-                moves=CORRIDOR_MOVES,
+                **grid_kw,  # type: ignore[arg-type]
             )
             if open_m is None:
                 continue
-            if len(found) >= 2:
-                straight_m = float(np.hypot(*(vehicle.goal_m[:2] - start[:2])))
-                bound = level_estimate_m(
-                    max(open_m, straight_m), level, start, vehicle.goal_m, vehicle
-                )
-                if bound >= found[1][0]:
-                    continue
-        r = search(level, True)
+            if len(uppers) >= 2 and estimate(open_m, level) >= uppers[1]:
+                continue
+        elif uppers and estimate(straight_m, level) >= uppers[0]:
+            continue  # not even the straight line at this level beats a route found
+        xy = corridor.chain(
+            geometry,
+            start,
+            goal,
+            level,
+            cell,
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+            plan_view=plan_view,
+            **grid_kw,  # type: ignore[arg-type]
+        )
+        if xy is not None:
+            lo_m, hi_m = corridor.length_bounds_m(xy, CORRIDOR_MOVES)
+            chains.append((estimate(lo_m, level), estimate(hi_m, level), level, xy))
+    found: list[tuple[float, FloatArray]] = []
+    for lower, _, level, _xy in sorted(chains, key=lambda c: c[0]):
+        if len(found) >= 2 and lower >= found[1][0]:
+            break  # sorted: no later level enters the two best either
+        r = corridor.route(
+            geometry,
+            start,
+            goal,
+            level,
+            cell,
+            tolerance_m=config.flown_tolerance_m,
+            spacing_m=config.spacing_m(),
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
+            plan_view=plan_view,
+            **grid_kw,  # type: ignore[arg-type]
+        )
         if r is not None:
-            found.append((route_estimate_m(r, start, vehicle.goal_m, vehicle), r))
+            found.append((route_estimate_m(r, start, goal, vehicle), r))
             found.sort(key=lambda e: e[0])
     return [r for _, r in found[:2]]
 

@@ -289,3 +289,66 @@ def test_open_length_bound_is_below_every_route_and_none_without_one(wall) -> No
     )
     assert corridor.open_length_bound_m(shut, v.start_m, v.goal_m, 100.0, 4.0) is None
     assert corridor.route(shut, v.start_m, v.goal_m, 100.0, 4.0, spacing_m=8.0) is None
+
+
+@pytest.mark.parametrize("with_tubes", [False, True])
+def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
+    with_tubes, monkeypatch
+) -> None:
+    """``corridor_routes`` string-pulls lazily (the grid chains bound each level's estimate);
+    its routes are the two best of pulling every level that has a chain (without tubes the
+    second only when its level's straight line beats the best), on the ``small`` city."""
+    from pathlib import Path
+
+    from gcs_planner.mission.loader import load_mission
+    from gcs_planner.planning.vehicle_path import (
+        CORRIDOR_PAD_CELLS,
+        corridor_grid_key,
+        corridor_levels,
+        corridor_routes,
+        geometry_for,
+        route_estimate_m,
+    )
+
+    m = load_mission(Path(__file__).parents[2] / "missions" / "small.yaml")
+    cfg = PlannerConfig(settings=m.planner)
+    geo = geometry_for(m, cfg)
+    _, cell = corridor_grid_key(geo, cfg)
+    vs = list(m.vehicles)
+    pulls: list[float] = []
+    real_pull = corridor.pull
+    monkeypatch.setattr(
+        corridor, "pull", lambda g, xy, alt, *a: pulls.append(alt) or real_pull(g, xy, alt, *a)
+    )
+    skipped = 0
+    for v in vs:
+        tubes = [np.stack([o.start_m, o.goal_m]) for o in vs if o is not v] if with_tubes else []
+        radius = m.planner.separation_m + 1.0 if with_tubes else 0.0
+        pulls.clear()
+        got = corridor_routes(v, v.start_m, geo, cfg, tubes, radius)
+        lazy = len(pulls)
+        every = []
+        for level in corridor_levels(geo, cfg):
+            r = corridor.route(
+                geo,
+                v.start_m,
+                v.goal_m,
+                level,
+                cell,
+                tolerance_m=cfg.flown_tolerance_m,
+                spacing_m=cfg.spacing_m(),
+                tubes=tubes,
+                tube_radius_m=radius,
+                pad_m=CORRIDOR_PAD_CELLS * cell,
+            )
+            if r is not None:
+                every.append((route_estimate_m(r, v.start_m, v.goal_m, v), r))
+        every.sort(key=lambda e: e[0])
+        assert got, v.name
+        np.testing.assert_array_equal(got[0], every[0][1])  # the best of all levels
+        if with_tubes:
+            assert len(got) == min(2, len(every))
+            for g, (_, want) in zip(got, every, strict=False):
+                np.testing.assert_array_equal(g, want)
+        skipped += len(every) - lazy
+    assert skipped > 0  # some level's route was never pulled (the test has something to say)

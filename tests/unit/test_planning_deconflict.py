@@ -349,7 +349,7 @@ def test_a_replan_whose_spline_misses_is_kept_only_when_its_flown_legs_pass() ->
     replan budget left through a roof is kept when the legs keep clear (the caller tests their
     clearance) and apart from the tubes, within the climb limit; never for a violation the legs
     are not tested on (the altitude band), a leg near a tube or a leg too steep."""
-    from gcs_planner.planning.deconflict import legs_pass
+    from gcs_planner.planning.vehicle_path import legs_pass
 
     world = World((), np.array([-100.0, -100, 0]), np.array([700.0, 400, 150]))
     geo = geometry_for(Mission("m", Origin(47.0, 8.0, 400.0), world, (), SETTINGS), PAPER)
