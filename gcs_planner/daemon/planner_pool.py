@@ -110,11 +110,14 @@ def _warm() -> bool:
         geo.buildings.signed_distance(points, cap_m)
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m, stop_below=(5.0, 0.05))
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m)
+    from gcs_planner.planning import corridor
     from gcs_planner.planning.grid_search import shortest_cells
 
     for moves in (8, 16):  # the corridor search's A* (and the labelling before it)
         shortest_cells(np.ones((8, 8), dtype=bool), (0, 0), (7, 5), 1.0, moves)
     tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
+    # the corridor chain with tubes: the open chain's cells tested, then the cells closed
+    corridor.chain(geo, start, goal, 40.0, 10.0, tubes=[tube], tube_radius_m=16.0)
     for frame, route_m, tubes in (
         ("route", route, ()),
         ("route", route, (tube,)),

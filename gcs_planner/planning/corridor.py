@@ -29,8 +29,11 @@ from gcs_planner.planning import limits
 from gcs_planner.planning.cost import sampling_margin
 from gcs_planner.planning.flown import select_legs, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
-from gcs_planner.planning.grid_search import shortest_cells
-from gcs_planner.planning.separation import segment_distances
+from gcs_planner.planning.grid_search import (
+    cells_near_segments,
+    close_near_segments,
+    shortest_cells,
+)
 
 FloatArray = NDArray[np.float64]
 
@@ -123,26 +126,42 @@ def grid_route(
     return xy
 
 
+def _tube_segments(tubes: Sequence[FloatArray]) -> tuple[FloatArray, FloatArray]:
+    legs = [np.asarray(t, dtype=float) for t in tubes if len(t) > 1]
+    if not legs:
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    return np.concatenate([t[:-1] for t in legs]), np.concatenate([t[1:] for t in legs])
+
+
+def _tube_reach_m(grid: FreeGrid, radius_m: float) -> float:
+    return radius_m + grid.cell_m * math.sqrt(2.0) / 2.0
+
+
 def block_tubes(grid: FreeGrid, tubes: Sequence[FloatArray], radius_m: float) -> FreeGrid:
     """A copy of the grid with the cells near other vehicles' paths (3D, at the grid's altitude)
     marked occupied, so a separation replan searches a corridor that keeps clear of them."""
     free = grid.free.copy()
-    nx, ny = free.shape
-    r = radius_m + grid.cell_m * math.sqrt(2.0) / 2.0
-    for t in tubes:
-        t = np.asarray(t, dtype=float)
-        for a, b in zip(t[:-1], t[1:], strict=True):
-            lo = np.minimum(a[:2], b[:2]) - r
-            hi = np.maximum(a[:2], b[:2]) + r
-            i0, j0 = grid.index(lo)
-            i1, j1 = grid.index(hi)
-            ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1), indexing="ij")
-            c = grid.centre(ii.ravel(), jj.ravel())
-            p = np.concatenate([c, np.full((len(c), 1), grid.altitude_m)], axis=1)
-            d = segment_distances(p, p, a[None], b[None])
-            hit = d < r
-            free[ii.ravel()[hit], jj.ravel()[hit]] = False
+    a, b = _tube_segments(tubes)
+    close_near_segments(
+        free, grid.x0, grid.y0, grid.cell_m, grid.altitude_m, a, b, _tube_reach_m(grid, radius_m)
+    )
     return FreeGrid(grid.x0, grid.y0, grid.cell_m, grid.altitude_m, free)
+
+
+def _clear_of_tubes(
+    grid: FreeGrid, xy: FloatArray, tubes: Sequence[FloatArray], radius_m: float
+) -> bool:
+    """No inner cell of the chain ``xy`` (its ends are searchable whatever) is one that
+    ``block_tubes`` closes."""
+    inner = xy[1:-1]
+    if not len(inner):
+        return True
+    cells = np.rint((inner - [grid.x0, grid.y0]) / grid.cell_m - 0.5).astype(np.int64)
+    a, b = _tube_segments(tubes)
+    near = cells_near_segments(
+        cells, grid.x0, grid.y0, grid.cell_m, grid.altitude_m, a, b, _tube_reach_m(grid, radius_m)
+    )
+    return not bool(near.any())
 
 
 def flatten(path_m: FloatArray, altitude_m: float) -> FloatArray:
@@ -209,10 +228,18 @@ def chain(
             hit: FloatArray | None = cache[memo]
             return None if hit is None else hit.copy()
     grid = cached_grid(geometry, altitude_m, cell_m, cache, pad_m)
+    ends = np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float)
     if tubes:
+        # the open grid's chain, when no cell of it is near a tube, is a shortest chain with
+        # the tubes too (their grid has no more free cells): no second search
         walls = [flatten(t, altitude_m) for t in tubes] if plan_view else list(tubes)
-        grid = block_tubes(grid, walls, tube_radius_m)
-    xy = grid_route(grid, np.asarray(start_m[:2], float), np.asarray(goal_m[:2], float), moves)
+        xy = chain(
+            geometry, start_m, goal_m, altitude_m, cell_m, cache=cache, pad_m=pad_m, moves=moves
+        )
+        if xy is not None and not _clear_of_tubes(grid, xy, walls, tube_radius_m):
+            xy = grid_route(block_tubes(grid, walls, tube_radius_m), *ends, moves)
+    else:
+        xy = grid_route(grid, *ends, moves)
     if memo is not None and cache is not None:
         cache[memo] = None if xy is None else xy.copy()
     return xy

@@ -15,6 +15,10 @@ are told first by labelling them (a search that cannot reach its goal visits eve
 Nothing else is built per search, so a grid that differs from the last one (a new no-fly zone,
 cells near other vehicles' paths closed) costs no graph construction. The remaining ties between
 chains of equal length are broken by the order cells were reached: a search is deterministic.
+
+``close_near_segments`` closes the cells whose centre (at the grid's altitude) is nearer than a
+radius to any of a set of segments (other vehicles' paths), ``cells_near_segments`` tells which
+of given cells it would close: one distance function for both.
 """
 
 from __future__ import annotations
@@ -203,6 +207,75 @@ def _astar(
         out[r, 0] = w // ny
         out[r, 1] = w % ny
         w = parent[w]
+    return out
+
+
+@njit(cache=_CACHE)
+def _point_segment_distance(
+    px: float, py: float, pz: float, a: NDArray[np.float64], b: NDArray[np.float64]
+) -> float:
+    dx, dy, dz = b[0] - a[0], b[1] - a[1], b[2] - a[2]
+    wx, wy, wz = px - a[0], py - a[1], pz - a[2]
+    ll = dx * dx + dy * dy + dz * dz
+    t = 0.0
+    if ll > 0.0:
+        t = min(max((wx * dx + wy * dy + wz * dz) / ll, 0.0), 1.0)
+    ex, ey, ez = wx - t * dx, wy - t * dy, wz - t * dz
+    return math.sqrt(ex * ex + ey * ey + ez * ez)
+
+
+@njit(cache=_CACHE)
+def close_near_segments(
+    free: NDArray[np.bool_],
+    x0: float,
+    y0: float,
+    cell_m: float,
+    altitude_m: float,
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    radius_m: float,
+) -> None:
+    """In place: every cell whose centre ``(x0 + (i + 0.5) cell, y0 + (j + 0.5) cell,
+    altitude)`` is nearer than ``radius_m`` to a segment ``a[k] -> b[k]`` (M, 3) is closed."""
+    nx, ny = free.shape
+    for k in range(len(a)):
+        lo_x = min(a[k, 0], b[k, 0]) - radius_m
+        hi_x = max(a[k, 0], b[k, 0]) + radius_m
+        lo_y = min(a[k, 1], b[k, 1]) - radius_m
+        hi_y = max(a[k, 1], b[k, 1]) + radius_m
+        i0 = max(int(math.floor((lo_x - x0) / cell_m)), 0)
+        i1 = min(int(math.floor((hi_x - x0) / cell_m)), nx - 1)
+        j0 = max(int(math.floor((lo_y - y0) / cell_m)), 0)
+        j1 = min(int(math.floor((hi_y - y0) / cell_m)), ny - 1)
+        for i in range(i0, i1 + 1):
+            px = x0 + (i + 0.5) * cell_m
+            for j in range(j0, j1 + 1):
+                if free[i, j]:
+                    py = y0 + (j + 0.5) * cell_m
+                    if _point_segment_distance(px, py, altitude_m, a[k], b[k]) < radius_m:
+                        free[i, j] = False
+
+
+@njit(cache=_CACHE)
+def cells_near_segments(
+    cells: NDArray[np.int64],
+    x0: float,
+    y0: float,
+    cell_m: float,
+    altitude_m: float,
+    a: NDArray[np.float64],
+    b: NDArray[np.float64],
+    radius_m: float,
+) -> NDArray[np.bool_]:
+    """Per cell (K, 2): ``close_near_segments`` would close it."""
+    out = np.zeros(len(cells), dtype=np.bool_)
+    for c in range(len(cells)):
+        px = x0 + (cells[c, 0] + 0.5) * cell_m
+        py = y0 + (cells[c, 1] + 0.5) * cell_m
+        for k in range(len(a)):
+            if _point_segment_distance(px, py, altitude_m, a[k], b[k]) < radius_m:
+                out[c] = True
+                break
     return out
 
 

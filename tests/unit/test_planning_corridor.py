@@ -352,3 +352,37 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
                 np.testing.assert_array_equal(g, want)
         skipped += len(every) - lazy
     assert skipped > 0  # some level's route was never pulled (the test has something to say)
+
+
+def test_blocked_tube_cells_are_those_near_a_tube_and_the_open_chain_is_kept_when_clear(
+    wall,
+) -> None:
+    """``block_tubes`` closes exactly the free cells whose centre is nearer than the radius
+    plus half a cell diagonal to a tube (every cell against every leg, with the planner's own
+    segment distance); a chain with tubes is as long as a fresh search of the blocked grid,
+    and is the open grid's own chain when the tubes keep clear of it."""
+    from gcs_planner.planning.separation import segment_distances
+
+    grid = corridor.free_grid(wall, 100.0, 4.0)
+    tube = np.array([[100.0, -60.0, 90.0], [130.0, 60.0, 100.0], [300.0, 80.0, 110.0]])
+    blocked = corridor.block_tubes(grid, [tube], 6.0)
+    nx, ny = grid.free.shape
+    ix, iy = np.meshgrid(np.arange(nx), np.arange(ny), indexing="ij")
+    c = np.column_stack([grid.centre(ix.ravel(), iy.ravel()), np.full(nx * ny, 100.0)])
+    legs = zip(tube[:-1], tube[1:], strict=True)
+    d = np.min([segment_distances(c, c, a[None], b[None]) for a, b in legs], axis=0)
+    want = grid.free.ravel() & ~(d < 6.0 + 4.0 * np.sqrt(0.5))
+    np.testing.assert_array_equal(blocked.free.ravel(), want)
+    assert (grid.free.ravel() & ~want).sum() > 50
+
+    v = vehicle()
+    open_xy = corridor.chain(wall, v.start_m, v.goal_m, 100.0, 4.0)
+    assert open_xy is not None
+    for t, reused in ((tube, False), (tube + [0.0, 250.0, 0.0], True)):
+        got = corridor.chain(wall, v.start_m, v.goal_m, 100.0, 4.0, tubes=[t], tube_radius_m=6.0)
+        fresh = corridor.grid_route(
+            corridor.block_tubes(grid, [t], 6.0), v.start_m[:2], v.goal_m[:2]
+        )
+        assert got is not None and fresh is not None
+        assert corridor.chain_length_m(got) == pytest.approx(corridor.chain_length_m(fresh))
+        assert np.array_equal(got, open_xy) is reused
