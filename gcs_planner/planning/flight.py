@@ -346,6 +346,11 @@ def arrival_time_s(
     return float(t[arrival_index(w)])
 
 
+# how closely ``speed_for_time_mps`` finds the speed: DO_CHANGE_SPEED carries it as a float32
+# (7 digits: ~1e-6 m/s at cruise speeds); the arrival time moves by (length / speed^2) times this
+SPEED_RESOLUTION_MPS = 1e-6
+
+
 def speed_for_time_mps(
     waypoints_m: FloatArray,
     time_s: float,
@@ -377,7 +382,7 @@ def speed_for_time_mps(
         return hi
     if duration_s(lo) <= time_s:
         return lo
-    for _ in range(50):  # the duration does not rise with the speed
+    while hi - lo > SPEED_RESOLUTION_MPS:  # the duration does not rise with the speed
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if duration_s(mid) > time_s else (lo, mid)
     return 0.5 * (lo + hi)
