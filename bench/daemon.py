@@ -14,7 +14,7 @@
    each copter's second port), replan latency, arrival spread, landed at the goal.
 
     python bench/daemon.py [--repeats N] [--sizes 3,20] [--losses 0,0.1,0.2,0.3] [--skip-upload]
-        [--skip-replan]
+        [--skip-replan] [--debug]
     python bench/daemon.py --sitl [--repeats N]
 """
 
@@ -363,5 +363,10 @@ if __name__ == "__main__":
     p.add_argument("--skip-upload", action="store_true")
     p.add_argument("--skip-replan", action="store_true")
     p.add_argument("--sitl", action="store_true", help="3 ArduCopter SITL copters instead")
-    logging.basicConfig(level=logging.ERROR)
-    asyncio.run(main(p.parse_args()))
+    p.add_argument("--debug", action="store_true", help="the daemon's and simulator's debug log")
+    args = p.parse_args()
+    logging.basicConfig(
+        level=logging.DEBUG if args.debug else logging.ERROR,
+        format="%(relativeCreated)8.0f ms %(name)s %(message)s",
+    )
+    asyncio.run(main(args))
