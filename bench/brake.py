@@ -9,6 +9,12 @@ hold model through ``supervisor.hold.braking_distance_m``), which must not be sm
     python bench/brake.py [--speeds 1.5,3,5,7,10] [--speedup 5] [--only sitl|sim]
 
 Prints a Markdown table. SITL is ``../shared/ardupilot-sitl/arducopter`` (or ``GCS_PLANNER_SITL``).
+
+SITL flies a speed above its WPNAV_SPEED (default 10 m/s) only with its limits raised first: before
+such a run WPNAV_SPEED is set to that speed + 2 m/s and ANGLE_MAX (its lean limit, which really
+caps it: at the default 30 degrees its "+" frame flies no faster than 10.2 m/s; 15 m/s takes about
+45) to 55 degrees, each PARAM_SET confirmed by its PARAM_VALUE. Runs within the default fly with
+the defaults (put back if an earlier run raised them). The table says what each rig really flew.
 """
 
 from __future__ import annotations
@@ -38,6 +44,9 @@ from gcs_planner.supervisor.hold import StopLimits, braking_distance_m
 ROOT = Path(__file__).resolve().parents[1]
 HOME = (47.397742, 8.545594, 488.0)
 STOPPED_MPS = 0.3
+# SITL, asked to fly faster than its WPNAV_SPEED: that speed + this, and ANGLE_MAX (centidegrees)
+SPEED_MARGIN_MPS = 2.0
+RAISED_ANGLE_MAX_CDEG = 5500.0
 M = mavutil.mavlink
 ACM = {name: num for num, name in mavutil.mode_mapping_acm.items()}
 
@@ -48,6 +57,7 @@ class Stop:
     distance_m: float
     to_stopped_s: float  # vehicle seconds from the BRAKE request to slower than STOPPED_MPS
     profile: list[tuple[float, float, float]]  # (s since the request, metres on, speed m/s)
+    raised: dict[str, float]  # parameters raised above their defaults for this run
 
 
 def _free_instance() -> int:
@@ -149,6 +159,38 @@ def _goto(m: mavutil.mavfile, north_m: float, alt_m: float) -> None:
     )  # fmt: skip
 
 
+def _param(m: mavutil.mavfile, name: str, value: float | None = None) -> float:
+    """Read ``name`` (PARAM_REQUEST_READ), or set it to ``value`` (PARAM_SET); its PARAM_VALUE."""
+    for _ in range(10):
+        if value is None:
+            m.mav.param_request_read_send(1, 1, name.encode(), -1)
+        else:
+            m.mav.param_set_send(1, 1, name.encode(), value, M.MAV_PARAM_TYPE_REAL32)
+        end = time.monotonic() + 1.0
+        while (left := end - time.monotonic()) > 0:
+            p = m.recv_match(type="PARAM_VALUE", blocking=True, timeout=left)
+            if p is not None and p.param_id == name:
+                if value is None or abs(p.param_value - value) < 0.5:
+                    return float(p.param_value)
+                break  # not (yet) the value asked for: again
+    raise RuntimeError(f"no PARAM_VALUE {name}" + ("" if value is None else f" = {value:g}"))
+
+
+def _limits(
+    m: mavutil.mavfile, v: float, defaults: dict[str, float], now: dict[str, float]
+) -> dict[str, float]:
+    """Set the SITL speed limits ``v`` needs (the defaults when within WPNAV_SPEED); ``now`` (what
+    is set) is updated. Returns those raised above their defaults."""
+    want = dict(defaults)
+    if v > defaults["WPNAV_SPEED"] / 100.0:
+        want["WPNAV_SPEED"] = round((v + SPEED_MARGIN_MPS) * 100.0)
+        want["ANGLE_MAX"] = max(defaults["ANGLE_MAX"], RAISED_ANGLE_MAX_CDEG)
+    for name, value in want.items():
+        if now.get(name) != value:
+            now[name] = _param(m, name, value)
+    return {k: x for k, x in want.items() if x != defaults[k]}
+
+
 def _lpos(m: mavutil.mavfile, timeout_s: float = 2.0) -> mavutil.mavlink.MAVLink_message:
     msg = m.recv_match(type="LOCAL_POSITION_NED", blocking=True, timeout=timeout_s)
     if msg is None:
@@ -156,10 +198,16 @@ def _lpos(m: mavutil.mavfile, timeout_s: float = 2.0) -> mavutil.mavlink.MAVLink
     return msg
 
 
-def fly(m: mavutil.mavfile, speeds: list[float], speedup: float) -> list[Stop]:
-    """Arm, take off, then one straight run and BRAKE per speed."""
+def fly(
+    m: mavutil.mavfile, speeds: list[float], speedup: float, raise_limits: bool = False
+) -> list[Stop]:
+    """Arm, take off, then one straight run and BRAKE per speed (``raise_limits``: SITL's speed
+    limits raised for a speed beyond them, see the module docstring)."""
     m.wait_heartbeat(timeout=30)
-    m.mav.param_set_send(1, 1, b"WPNAV_SPEED", 1600.0, M.MAV_PARAM_TYPE_REAL32)
+    defaults: dict[str, float] = {}
+    if raise_limits:
+        defaults = {name: _param(m, name) for name in ("WPNAV_SPEED", "ANGLE_MAX")}
+    now = dict(defaults)
     m.mav.command_long_send(
         1, 1, M.MAV_CMD_SET_MESSAGE_INTERVAL, 0, M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
         20_000, 0, 0, 0, 0, 0,
@@ -179,6 +227,7 @@ def fly(m: mavutil.mavfile, speeds: list[float], speedup: float) -> list[Stop]:
         pass
     out = []
     for k, v in enumerate(speeds):
+        raised = _limits(m, v, defaults, now) if raise_limits else {}
         north = _lpos(m).x + (1 if k % 2 == 0 else -1) * 1500.0
         _goto(m, north, 30.0)
         m.mav.command_long_send(1, 1, M.MAV_CMD_DO_CHANGE_SPEED, 0, 1, v, -1, 0, 0, 0, 0)
@@ -221,7 +270,9 @@ def fly(m: mavutil.mavfile, speeds: list[float], speedup: float) -> list[Stop]:
             if speed < 0.05 and q.time_boot_ms - t0 > 1000:
                 break
         along = float((np.array([q.x, q.y]) - p0) @ u)
-        out.append(Stop(float(np.linalg.norm(v0)), along, stopped_s or float("nan"), profile))
+        out.append(
+            Stop(float(np.linalg.norm(v0)), along, stopped_s or float("nan"), profile, raised)
+        )
         _mode(m, "GUIDED")
         while (hb := m.recv_match(type="HEARTBEAT", blocking=True, timeout=2)) is None or (
             hb.custom_mode != ACM["GUIDED"]
@@ -245,7 +296,7 @@ def main() -> None:
     for name, rig in (("ArduCopter SITL", sitl), ("vehicles_sim", sim)):
         if args.only is None or (args.only == "sitl") == (rig is sitl):
             with rig(args.speedup) as m:
-                rows[name] = fly(m, args.speeds, args.speedup)
+                rows[name] = fly(m, args.speeds, args.speedup, raise_limits=rig is sitl)
     names = list(rows)
     if args.profiles:
         args.profiles.write_text(
@@ -257,19 +308,30 @@ def main() -> None:
             )
         )
     print(f"\n### BRAKE from steady flight (speed-up {args.speedup:g})\n")
-    head = " | ".join(f"{n}: rest m | {n}: < {STOPPED_MPS} m/s after s" for n in names)
-    print(f"| asked m/s | flown m/s | {head} | daemon's bound m | bound holds |")
-    print("|---:|---:|" + "---:|---:|" * len(names) + "---:|:---:|")
+    head = " | ".join(
+        f"{n}: flown m/s | {n}: rest m | {n}: < {STOPPED_MPS} m/s after s" for n in names
+    )
+    print(f"| asked m/s | {head} | daemon's bound m | bound holds |")
+    print("|---:|" + "---:|---:|---:|" * len(names) + "---:|:---:|")
     for i, v in enumerate(args.speeds):
         cells = " | ".join(
-            f"{rows[n][i].distance_m:.2f} | {rows[n][i].to_stopped_s:.2f}" for n in names
+            f"{r.speed_mps:.2f} | {r.distance_m:.2f} | {r.to_stopped_s:.2f}"
+            for r in (rows[n][i] for n in names)
         )
         flown = max(rows[n][i].speed_mps for n in names)
         bound = braking_distance_m(flown, lim)
         holds = all(
             rows[n][i].distance_m <= braking_distance_m(rows[n][i].speed_mps, lim) for n in names
         )
-        print(f"| {v:g} | {flown:.2f} | {cells} | {bound:.2f} | {'yes' if holds else 'NO'} |")
+        print(f"| {v:g} | {cells} | {bound:.2f} | {'yes' if holds else 'NO'} |")
+    raised = [
+        f"{v:g} m/s: " + ", ".join(f"{k} {x:g}" for k, x in r.raised.items())
+        for n in names
+        for v, r in zip(args.speeds, rows[n], strict=True)
+        if r.raised
+    ]
+    if raised:
+        print(f"\nSITL limits raised for the run at {'; '.join(raised)}.")
 
 
 if __name__ == "__main__":

@@ -33,8 +33,9 @@ class ArduPilot(Autopilot):
     # limit 7.5 m/s^2, jerk-limited), which from slow speeds takes far longer than v^2/(2a).
     # Measured in SITL (``bench/brake.py``, 4.7-dev): from 1.5, 3.0, 5.1, 7.2 and 10.1 m/s it
     # came to rest 2.3, 5.2, 9.3, 13.7 and 21.0 m on (vehicles_sim, which models BRAKE on these
-    # runs: 2.5, 4.8, 9.2, 13.7, 21.2 m); this bound gives 2.6, 5.8, 10.8, 16.6 and 26.5 m (from
-    # 15 m/s, not measured: 46.5 m, more than v^2 / (2 WPNAV_ACCEL))
+    # runs: 2.5, 4.8, 9.2, 13.7, 21.2 m); this bound gives 2.6, 5.8, 10.8, 16.6 and 26.5 m. From
+    # 12.2 and 15.0 m/s (ANGLE_MAX raised so that GUIDED flies that fast) it rested 26.4 and
+    # 34.3-34.5 m on (vehicles_sim 25.4-27.8 and 35.3 m); the bound gives 34.6 and 46.7 m
     hold_response_s = 1.6
     hold_decel_mps2 = 5.0
     launch_steps = (
