@@ -293,7 +293,12 @@ class VehicleControl:
 
     async def set_current(self, seq: int) -> None:
         await self.retrying(
-            lambda: SetCurrent(seq, target_system=self.sysid, target_component=self.track.compid),
+            lambda: SetCurrent(
+                seq,
+                target_system=self.sysid,
+                target_component=self.track.compid,
+                rtt=self.hub.quality(self.sysid).rtt,
+            ),
             COMMANDS,
             f"setting current item {seq}",
         )

@@ -23,6 +23,35 @@ from gcs_planner.mavlink.transfer_base import (
     mav_result_name,
 )
 
+POLL_MIN_S = 0.1  # the fastest a machine asks for a report it waits for (REQUEST_MESSAGE)
+MAV_CMD_REQUEST_MESSAGE = mavlink2.MAV_CMD_REQUEST_MESSAGE
+
+
+def poll_mission_current(target_system: int, target_component: int) -> Any:
+    """COMMAND_LONG REQUEST_MESSAGE(MISSION_CURRENT): the vehicle sends its report now."""
+    return mavlink2.MAVLink_command_long_message(
+        target_system,
+        target_component,
+        MAV_CMD_REQUEST_MESSAGE,
+        0,
+        float(mavlink2.MAVLINK_MSG_ID_MISSION_CURRENT),
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def refuses_poll(msg: Any) -> bool:
+    """A COMMAND_ACK saying the vehicle will not answer REQUEST_MESSAGE."""
+    return (
+        msg.get_type() == "COMMAND_ACK"
+        and int(msg.command) == MAV_CMD_REQUEST_MESSAGE
+        and int(msg.result) not in (MAV_RESULT_ACCEPTED, MAV_RESULT_IN_PROGRESS)
+    )
+
 
 class SetCurrent(TransferBase):
     """Make ``seq`` the current mission item; Done(seq) only once MISSION_CURRENT reports it.
@@ -31,7 +60,11 @@ class SetCurrent(TransferBase):
     UNSUPPORTED ack switches to the legacy MISSION_SET_CURRENT message, and while no COMMAND_ACK
     has come at all, each resend carries the legacy message too. An ACCEPTED ack alone does
     not finish: the vehicle's MISSION_CURRENT is the confirmation (it may stream at only 1 Hz, so
-    after an ACCEPTED we wait ``confirm_timeout_s`` before resending).
+    after an ACCEPTED we wait ``confirm_timeout_s`` before resending). Timed by the link's round
+    trip (``rtt``), that wait asks for MISSION_CURRENT (``poll_mission_current``, REQUEST_MESSAGE)
+    every retransmission timeout, at least ``POLL_MIN_S`` apart, rather than waiting for the
+    stream when the report after the change was lost; a vehicle that refuses the request is not
+    asked again.
     """
 
     def __init__(
@@ -64,6 +97,9 @@ class SetCurrent(TransferBase):
         self.last_result: int | None = None
         self.rtt = rtt
         self._sent_at = 0.0
+        self._confirm_by: float | None = None  # after an ACCEPTED: resend the command then
+        self.polls = 0
+        self._may_poll = rtt is not None
 
     def _timeout(self) -> float:
         # a confirmed command waits for MISSION_CURRENT; with an estimator the resend comes after
@@ -89,6 +125,17 @@ class SetCurrent(TransferBase):
             0.0,
         )
 
+    def _wait_confirmation(self, now: float) -> None:
+        """After an ACCEPTED: resend the command at ``confirm_timeout_s``, poll before that."""
+        self._confirm_by = now + self.confirm_timeout_s
+        self._schedule_poll(now)
+
+    def _schedule_poll(self, now: float) -> None:
+        assert self._confirm_by is not None
+        self._deadline = self._confirm_by
+        if self._may_poll and self.rtt is not None:
+            self._deadline = min(self._deadline, now + max(self.rtt.rto_s(0), POLL_MIN_S))
+
     def start(self, now: float) -> list[Event]:
         self._sent_at = now
         self._deadline = now + self._timeout()
@@ -102,6 +149,9 @@ class SetCurrent(TransferBase):
             if int(msg.seq) == self.seq:
                 return self._finish(Done(self.seq))
             return []
+        if refuses_poll(msg):
+            self._may_poll = False
+            return []
         if kind != "COMMAND_ACK" or int(msg.command) != MAV_CMD_DO_SET_MISSION_CURRENT:
             return []
         result = int(msg.result)
@@ -110,10 +160,10 @@ class SetCurrent(TransferBase):
         self.last_result = result
         if result == MAV_RESULT_ACCEPTED:
             self.acked = True
-            self._deadline = now + self.confirm_timeout_s
+            self._wait_confirmation(now)
             return []
         if result == MAV_RESULT_IN_PROGRESS:
-            self._deadline = now + self.confirm_timeout_s
+            self._wait_confirmation(now)
             return []
         if result == MAV_RESULT_TEMPORARILY_REJECTED:
             return []  # resent at the deadline
@@ -128,8 +178,16 @@ class SetCurrent(TransferBase):
         )
 
     def on_timer(self, now: float) -> list[Event]:
+        by = self._confirm_by
+        if by is not None and self._deadline is not None and self._deadline <= now < by:
+            self._schedule_poll(now)
+            if not self._may_poll:  # refused meanwhile: the stream, until the resend
+                return []
+            self.polls += 1
+            return [Send(poll_mission_current(self.target_system, self.target_component))]
         if not self._timed_out(now):
             return []
+        self._confirm_by = None
         if self._spent(now):
             return self._finish(
                 Failed(

@@ -8,6 +8,8 @@ One attempt (:class:`VerifiedAttempt`) composes ``MissionUpload`` and ``MissionD
    is (``IdProof.ACK``), or only once its MISSION_CURRENT streams that id for this mission type
    (``IdProof.STREAM``, what the daemon asks of a vehicle seen streaming ids; PX4 and the
    simulator do), falling back to a download when that does not come within ``id_confirm_s``;
+   timed by the round trip, that wait asks for MISSION_CURRENT (REQUEST_MESSAGE, as
+   ``set_current`` does) instead of waiting for a report lost on a lossy link;
 2. otherwise (ArduPilot leaves opaque ids at 0, or ``IdProof.DOWNLOAD``) download and compare
    with ``items_match`` (ArduPilot's frame and home-item quirks included);
 3. an upload that timed out after every item went out (the final ACK lost: MAVSDK's server, for
@@ -31,8 +33,9 @@ from typing import Any
 from gcs_planner.mavlink.codec import GCS_SYSTEM_ID
 from gcs_planner.mavlink.items import MissionItem
 from gcs_planner.mavlink.link_quality import RttEstimator
-from gcs_planner.mavlink.protocol import Done, Event, Failed
+from gcs_planner.mavlink.protocol import Done, Event, Failed, Send
 from gcs_planner.mavlink.retry import UPLOADS, Retrying, RetryPolicy
+from gcs_planner.mavlink.set_current import POLL_MIN_S, poll_mission_current, refuses_poll
 from gcs_planner.mavlink.transfer import (
     MAV_MISSION_OPERATION_CANCELLED,
     DownloadResult,
@@ -100,6 +103,10 @@ class VerifiedAttempt:
         self.attempt = attempt
         self.id_proof = id_proof
         self.id_confirm_s = id_confirm_s
+        self.target_component = target_component
+        self.rtt = rtt
+        self.polls = 0
+        self._poll_at: float | None = None  # the next REQUEST_MESSAGE of the id wait
         common: dict[str, Any] = dict(
             target_system=target_system,
             target_component=target_component,
@@ -128,6 +135,8 @@ class VerifiedAttempt:
         if self.finished:
             return None
         if self.stage is Stage.CONFIRM_ID:
+            if self._poll_at is not None and self._id_deadline is not None:
+                return min(self._poll_at, self._id_deadline)
             return self._id_deadline
         return self._sub.deadline()
 
@@ -147,11 +156,21 @@ class VerifiedAttempt:
         if self.stage is Stage.CONFIRM_ID:
             if self._id_deadline is not None and now >= self._id_deadline:
                 return self._start_download(now)  # the id was not streamed back: compare items
+            if self._poll_at is not None and now >= self._poll_at:
+                self._schedule_poll(now)
+                self.polls += 1
+                return [Send(poll_mission_current(self.target_system, self.target_component))]
             return []
         return self._handle(self._sub.on_timer(now), now)
 
     # -- stages -------------------------------------------------------------------------------
+    def _schedule_poll(self, now: float) -> None:
+        self._poll_at = None if self.rtt is None else now + max(self.rtt.rto_s(0), POLL_MIN_S)
+
     def _confirm(self, msg: Any) -> list[Event]:
+        if msg.get_srcSystem() == self.target_system and refuses_poll(msg):
+            self._poll_at = None  # it will not be asked: its stream it is
+            return []
         if msg.get_type() != "MISSION_CURRENT" or msg.get_srcSystem() != self.target_system:
             return []
         if int(getattr(msg, ID_FIELD.get(self.mission_type, ""), 0) or 0) != self.opaque_id:
@@ -188,6 +207,7 @@ class VerifiedAttempt:
                 return self._done(VerifiedBy.OPAQUE_ID, [])
             if self.opaque_id and self.id_proof is IdProof.STREAM:
                 self.stage, self._id_deadline = Stage.CONFIRM_ID, now + self.id_confirm_s
+                self._schedule_poll(now)  # its report after the change may be on its way
                 return []
             return self._start_download(now)
         assert isinstance(ev.value, DownloadResult)

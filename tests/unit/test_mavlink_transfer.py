@@ -100,8 +100,11 @@ class FakeVehicle:
         stream_current: bool = True,
         frame_map: bool = False,
         on_duplicate: str = "nack",
+        request_message: bool | None = None,
     ) -> None:
         self.sysid = sysid
+        # REQUEST_MESSAGE(MISSION_CURRENT): None ignores it, True answers, False refuses it
+        self.request_message = request_message
         self.on_duplicate = on_duplicate  # nack (ArduPilot), request (PX4 1.x), ignore (PX4 1.14)
         self.legacy = legacy
         self.rerequest_s = rerequest_s
@@ -247,6 +250,13 @@ class FakeVehicle:
                 else []
             )
             return out  # MISSION_CURRENT follows on the 1 Hz stream
+        if kind == "COMMAND_LONG" and msg.command == 512 and self.request_message is not None:
+            result = 0 if self.request_message and int(msg.param1) == 42 else 3
+            out = [mavlink2.MAVLink_command_ack_message(512, result, 0, 0, 255, 190)]
+            if result == 0:
+                current = len(self.stores[0])
+                out.append(mavlink2.MAVLink_mission_current_message(self.current, current, 0, 0))
+            return out
         if kind == "MISSION_SET_CURRENT":
             self.current = int(msg.seq)
             return [
@@ -516,6 +526,29 @@ def test_set_current_under_loss_counts_confirmation() -> None:
         assert res == Done(5), seed
         assert veh.current == 5
         assert veh.set_current_confirmations == sorted(veh.set_current_confirmations)
+
+
+def test_set_current_asks_for_mission_current_instead_of_waiting_for_the_stream() -> None:
+    """Timed by the round trip, an ACCEPTED set-current asks for MISSION_CURRENT (REQUEST_MESSAGE)
+    and is confirmed in a few round trips, without the stream; a vehicle that refuses the request
+    is asked once and confirms on its stream. Under loss it is confirmed every time."""
+    from gcs_planner.mavlink.link_quality import RttEstimator
+
+    veh = FakeVehicle(stream_current=False, request_message=True)
+    sc = SetCurrent(4, target_system=VEHICLE, rtt=RttEstimator())
+    res, t_s = Link(random.Random(0), latency_s=(0.01, 0.02)).run(sc, veh)
+    assert res == Done(4) and veh.current == 4
+    assert sc.polls == 1 and t_s < 0.3  # the 1 Hz stream, off here, would have taken up to 1 s
+    assert veh.set_current_confirmations == [0]  # confirmed without resending the command
+    refusing = FakeVehicle(request_message=False)
+    sc = SetCurrent(4, target_system=VEHICLE, rtt=RttEstimator())
+    res, _ = Link(random.Random(0), latency_s=(0.01, 0.02)).run(sc, refusing)
+    assert res == Done(4) and sc.polls == 1
+    for seed in range(30):
+        veh = FakeVehicle(stream_current=False, request_message=True)
+        sc = SetCurrent(5, target_system=VEHICLE, rtt=RttEstimator())
+        res, _ = Link(random.Random(seed), loss=0.3, dup=0.1).run(sc, veh)
+        assert res == Done(5), seed
 
 
 def test_set_current_falls_back_to_legacy_message() -> None:

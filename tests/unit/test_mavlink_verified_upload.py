@@ -172,6 +172,45 @@ def test_stream_proof_falls_back_to_download_when_the_id_never_comes() -> None:
     assert [e.message.get_type() for e in out if isinstance(e, Send)] == ["MISSION_REQUEST_LIST"]
 
 
+def test_stream_proof_asks_for_the_id_every_round_trip_until_it_comes() -> None:
+    """Timed by the round trip, the id wait asks for MISSION_CURRENT (REQUEST_MESSAGE) at most
+    every POLL_MIN_S instead of waiting for a stream report that loss may have eaten; a vehicle
+    refusing the request is not asked again (its stream, or the download, decides)."""
+    from gcs_planner.mavlink.set_current import POLL_MIN_S
+
+    def waiting() -> VerifiedAttempt:
+        att = VerifiedAttempt(
+            make_items(1),
+            target_system=VEHICLE,
+            autopilot="px4",
+            id_proof=IdProof.STREAM,
+            rtt=RttEstimator(),
+        )
+        att.start(0.0)
+        req = mavlink2.MAVLink_mission_request_int_message(255, 190, 0, 0)
+        att.receive(_from_vehicle(req), 0.01)
+        ack = mavlink2.MAVLink_mission_ack_message(255, 190, 0, 0)
+        assert att.receive(_from_vehicle(ack, opaque_id=9), 0.02) == []
+        assert att.stage is Stage.CONFIRM_ID
+        return att
+
+    att = waiting()
+    t = att.deadline()
+    assert t is not None and 0.02 + POLL_MIN_S <= t < 1.0
+    out = att.on_timer(t)
+    assert [(e.message.command, e.message.param1) for e in out] == [(512, 42.0)]
+    cur = mavlink2.MAVLink_mission_current_message(0, 1, 0, 0)
+    done = att.receive(_from_vehicle(cur, mission_id=9), t + 0.01)
+    assert len(done) == 1 and isinstance(done[0], Done) and att.polls == 1
+
+    att = waiting()
+    t = att.deadline()
+    assert t is not None and att.on_timer(t)  # asked once
+    refused = mavlink2.MAVLink_command_ack_message(512, 3, 0, 0, 255, 190)
+    assert att.receive(_from_vehicle(refused), t + 0.01) == []
+    assert att.deadline() == pytest.approx(0.02 + att.id_confirm_s)  # no more asking
+
+
 class ArmingVehicle:
     """Answers COMPONENT_ARM_DISARM with FAILED until ``ready_at_s``, then ACCEPTED."""
 
