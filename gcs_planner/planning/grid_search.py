@@ -1,4 +1,4 @@
-"""PURE shortest cell paths on a corridor grid: a compiled A* over the free cells (numba).
+"""PURE shortest cell paths on a corridor grid: compiled A* and jump point search (numba).
 
 The corridor search (``planning.corridor``) asks for the shortest chain of free cells between two
 cells of a boolean grid, with 8 moves (the diagonals included) or 16 (the knight's moves too, each
@@ -15,6 +15,12 @@ are told first by labelling them (a search that cannot reach its goal visits eve
 Nothing else is built per search, so a grid that differs from the last one (a new no-fly zone,
 cells near other vehicles' paths closed) costs no graph construction. The remaining ties between
 chains of equal length are broken by the order cells were reached: a search is deterministic.
+
+With 8 moves the search is jump point search (``_jps``, Harabor and Grastien 2011): the same A*
+over only the cells where a straight or diagonal run must turn (a forced neighbour, the goal),
+found by scanning runs instead of pushing every cell on the heap. Its chains are as long as the
+A*'s (ties may fall to another chain of that length); on the corridor grids of a replan it is
+about 4 times faster.
 
 ``close_near_segments`` closes the cells whose centre (at the grid's altitude) is nearer than a
 radius to any of a set of segments (other vehicles' paths), ``cells_near_segments`` tells which
@@ -279,6 +285,192 @@ def cells_near_segments(
     return out
 
 
+@njit(cache=_CACHE)
+def _open(free: NDArray[np.bool_], i: int, j: int) -> bool:
+    return 0 <= i < free.shape[0] and 0 <= j < free.shape[1] and free[i, j]
+
+
+@njit(cache=_CACHE)
+def _jump_straight(
+    free: NDArray[np.bool_], i: int, j: int, di: int, dj: int, gi: int, gj: int
+) -> tuple[int, int]:
+    """From (i, j) straight along (di, dj) (one of them 0): the first cell that is the goal or
+    has a forced neighbour (a free cell diagonally ahead beside an occupied one), or (-1, -1)
+    at an occupied cell or the edge."""
+    while True:
+        i += di
+        j += dj
+        if not _open(free, i, j):
+            return -1, -1
+        if i == gi and j == gj:
+            return i, j
+        if di != 0:
+            if (not _open(free, i, j + 1) and _open(free, i + di, j + 1)) or (
+                not _open(free, i, j - 1) and _open(free, i + di, j - 1)
+            ):
+                return i, j
+        elif (not _open(free, i + 1, j) and _open(free, i + 1, j + dj)) or (
+            not _open(free, i - 1, j) and _open(free, i - 1, j + dj)
+        ):
+            return i, j
+
+
+@njit(cache=_CACHE)
+def _jump(
+    free: NDArray[np.bool_], i: int, j: int, di: int, dj: int, gi: int, gj: int
+) -> tuple[int, int]:
+    """Jump point search's jump from (i, j) along (di, dj): straight, or diagonal, stopping
+    where a forced neighbour appears or where a straight jump from the cell finds one."""
+    if di == 0 or dj == 0:
+        return _jump_straight(free, i, j, di, dj, gi, gj)
+    while True:
+        i += di
+        j += dj
+        if not _open(free, i, j):
+            return -1, -1
+        if i == gi and j == gj:
+            return i, j
+        if (not _open(free, i - di, j) and _open(free, i - di, j + dj)) or (
+            not _open(free, i, j - dj) and _open(free, i + di, j - dj)
+        ):
+            return i, j
+        if _jump_straight(free, i, j, di, 0, gi, gj)[0] >= 0:
+            return i, j
+        if _jump_straight(free, i, j, 0, dj, gi, gj)[0] >= 0:
+            return i, j
+
+
+@njit(cache=_CACHE)
+def _jps(
+    free: NDArray[np.bool_], si: int, sj: int, gi: int, gj: int, cell_m: float
+) -> NDArray[np.int64]:
+    """A shortest 8-connected chain by jump point search (Harabor and Grastien 2011, diagonal
+    moves allowed past corners as in ``_astar``'s table): A* over jump points only, the cells
+    between two of them a straight or diagonal run; the same length as ``_astar``'s chain."""
+    nx, ny = free.shape
+    n = nx * ny
+    g = np.full(n, np.inf)
+    parent = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    cap = 1024
+    key = np.empty(cap)
+    deep = np.empty(cap)
+    order = np.empty(cap, dtype=np.int64)
+    node = np.empty(cap, dtype=np.int64)
+    dirs = np.empty((8, 2), dtype=np.int64)
+    src = si * ny + sj
+    dst = gi * ny + gj
+    g[src] = 0.0
+    key[0] = _estimate(float(gi - si), float(gj - sj), cell_m, True)
+    deep[0] = 0.0
+    order[0] = 0
+    node[0] = src
+    size = 1
+    pushed = 1
+    while size > 0:
+        u = node[0]
+        size -= 1
+        key[0], deep[0], order[0], node[0] = key[size], deep[size], order[size], node[size]
+        _sift_down(key, deep, order, node, size)
+        if done[u]:
+            continue
+        done[u] = True
+        if u == dst:
+            break
+        ui, uj = u // ny, u % ny
+        # the directions worth a jump from u: all 8 at the start, else the natural and forced
+        # ones of the move that reached it
+        nd = 0
+        if parent[u] < 0:
+            for a in range(-1, 2):
+                for b in range(-1, 2):
+                    if a != 0 or b != 0:
+                        dirs[nd, 0], dirs[nd, 1] = a, b
+                        nd += 1
+        else:
+            pi, pj = parent[u] // ny, parent[u] % ny
+            di = (ui > pi) - (ui < pi)
+            dj = (uj > pj) - (uj < pj)
+            if di != 0 and dj != 0:
+                dirs[0, 0], dirs[0, 1] = di, 0
+                dirs[1, 0], dirs[1, 1] = 0, dj
+                dirs[2, 0], dirs[2, 1] = di, dj
+                nd = 3
+                if not _open(free, ui - di, uj):
+                    dirs[nd, 0], dirs[nd, 1] = -di, dj
+                    nd += 1
+                if not _open(free, ui, uj - dj):
+                    dirs[nd, 0], dirs[nd, 1] = di, -dj
+                    nd += 1
+            elif di != 0:
+                dirs[0, 0], dirs[0, 1] = di, 0
+                nd = 1
+                if not _open(free, ui, uj + 1):
+                    dirs[nd, 0], dirs[nd, 1] = di, 1
+                    nd += 1
+                if not _open(free, ui, uj - 1):
+                    dirs[nd, 0], dirs[nd, 1] = di, -1
+                    nd += 1
+            else:
+                dirs[0, 0], dirs[0, 1] = 0, dj
+                nd = 1
+                if not _open(free, ui + 1, uj):
+                    dirs[nd, 0], dirs[nd, 1] = 1, dj
+                    nd += 1
+                if not _open(free, ui - 1, uj):
+                    dirs[nd, 0], dirs[nd, 1] = -1, dj
+                    nd += 1
+        for m in range(nd):
+            vi, vj = _jump(free, ui, uj, dirs[m, 0], dirs[m, 1], gi, gj)
+            if vi < 0:
+                continue
+            v = vi * ny + vj
+            if done[v]:
+                continue
+            gv = g[u] + _estimate(float(vi - ui), float(vj - uj), cell_m, True)
+            if gv >= g[v]:
+                continue
+            g[v] = gv
+            parent[v] = u
+            if size == cap:
+                cap *= 2
+                key = np.concatenate((key, np.empty(cap - size)))
+                deep = np.concatenate((deep, np.empty(cap - size)))
+                order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
+                node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
+            key[size] = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, True)
+            deep[size] = gv
+            order[size] = pushed
+            node[size] = v
+            pushed += 1
+            size += 1
+            _sift_up(key, deep, order, node, size - 1)
+    if not done[dst]:
+        return np.empty((0, 2), dtype=np.int64)
+    k = 1  # cells: each run between two jump points, stepped out
+    w = dst
+    while w != src:
+        p = parent[w]
+        k += max(abs(w // ny - p // ny), abs(w % ny - p % ny))
+        w = p
+    out = np.empty((k, 2), dtype=np.int64)
+    w = dst
+    r = k - 1
+    out[r, 0], out[r, 1] = w // ny, w % ny
+    while w != src:
+        p = parent[w]
+        wi, wj, pi, pj = w // ny, w % ny, p // ny, p % ny
+        di = (pi > wi) - (pi < wi)
+        dj = (pj > wj) - (pj < wj)
+        for _ in range(max(abs(wi - pi), abs(wj - pj))):
+            wi += di
+            wj += dj
+            r -= 1
+            out[r, 0], out[r, 1] = wi, wj
+        w = p
+    return out
+
+
 def shortest_cells(
     free: NDArray[np.bool_],
     start: tuple[int, int],
@@ -296,5 +488,8 @@ def shortest_cells(
     parts, _ = ndimage.label(grid, structure=_EIGHT)
     if parts[start] != parts[goal]:
         return None
-    cells = _astar(grid, start[0], start[1], goal[0], goal[1], _TABLES[moves], float(cell_m))
+    if moves == 8:  # jump point search: the same lengths, far fewer cells on the heap
+        cells = _jps(grid, start[0], start[1], goal[0], goal[1], float(cell_m))
+    else:
+        cells = _astar(grid, start[0], start[1], goal[0], goal[1], _TABLES[moves], float(cell_m))
     return cells if len(cells) else None

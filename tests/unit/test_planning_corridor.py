@@ -218,6 +218,44 @@ def test_compiled_search_finds_the_shortest_chain(moves: int) -> None:
     assert found >= 10  # the trials do reach the goal often enough to test the lengths
 
 
+def test_jump_point_search_is_as_short_as_the_plain_search_on_city_grids() -> None:
+    """8 moves run jump point search (``grid_search._jps``): on grids of blocks and streets
+    (and scattered occupied cells) its chains are 8-connected through free cells from start to
+    goal, exactly as long as the plain A*'s (itself checked against Dijkstra above), and absent
+    exactly where the A* finds none."""
+    from gcs_planner.planning import grid_search as gs
+
+    rng = np.random.default_rng(0)
+    found = 0
+    for _ in range(150):
+        nx, ny = (int(v) for v in rng.integers(20, 90, 2))
+        free = np.ones((nx, ny), dtype=bool)
+        for _ in range(int(rng.integers(5, 60))):
+            x, y = int(rng.integers(nx)), int(rng.integers(ny))
+            w, h = rng.integers(1, 12, 2)
+            free[x : x + w, y : y + h] = False
+        free &= rng.random((nx, ny)) > rng.choice([0.0, 0.05, 0.3])
+        s = (int(rng.integers(nx)), int(rng.integers(ny)))
+        g = (int(rng.integers(nx)), int(rng.integers(ny)))
+        if s == g:
+            continue
+        grid = free.copy()
+        grid[s] = grid[g] = True
+        plain = gs._astar(grid, s[0], s[1], g[0], g[1], gs._TABLES[8], 3.0)
+        jumps = gs._jps(grid, s[0], s[1], g[0], g[1], 3.0)
+        assert (len(plain) == 0) == (len(jumps) == 0)
+        if not len(plain):
+            continue
+        found += 1
+        assert tuple(jumps[0]) == s and tuple(jumps[-1]) == g
+        assert all(grid[i, j] for i, j in jumps)
+        steps = np.diff(jumps, axis=0)
+        assert np.abs(steps).max() <= 1 and (np.abs(steps).sum(axis=1) > 0).all()
+        lengths = [float(np.hypot(*np.diff(c, axis=0).T).sum()) for c in (plain, jumps)]
+        assert lengths[1] == pytest.approx(lengths[0], abs=1e-9)
+    assert found > 60  # most pairs are joined: the lengths are tested often
+
+
 def test_route_with_tubes_is_remembered_and_equal_to_a_fresh_search(wall) -> None:
     """With a cache, a route around another vehicle's path (searched on the open grid's graph
     with those cells closed) equals the one searched without any cache, and a repeated search
