@@ -69,6 +69,10 @@ ARRIVAL_SLIDE_MARGIN_S = 5.0  # of the 4d buffer, kept for tracking when the arr
 # a connecting leg may come this much closer to a building than the safety distance (its start
 # is on a path planned at exactly that distance; the flown check allows 1 m of tracking)
 CONNECT_TOLERANCE_M = 0.25
+# an affected vehicle whose stop is not clear flies on when the zone is farther than this many
+# seconds at its top speed: a replan, retried seeds included, is done well within it (a failed
+# one holds it)
+FLY_ON_HORIZON_S = 30.0
 REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
@@ -488,12 +492,19 @@ class ReplanMixin(DaemonState):
         # the vehicle out of its mission (brake, RTL), and only a vehicle the daemon holds is
         # sent back to it once its way out is verified on board (it stayed in BRAKE for good)
         breach = ev.kind is EventKind.FENCE_BREACH
+        # An affected vehicle far from the zone whose stop would come close to a building
+        # (a BRAKE on a climbing leg over a roof ends below the leg) flies on along its checked
+        # path instead, and into the new one as a vehicle moved by separation does.
+        flies_on: set[int] = set()
         if (self.cfg.replan_hold or breach) and self.clock.launched:
             targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
             for vc in targets:
                 b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)
-                if b is not None:
+                if b is not None and not breach and self._flies_on_instead(vc, b, zone):
+                    flies_on.add(vc.sysid)
+                elif b is not None:
                     bounds[vc.sysid] = b
+            targets = [vc for vc in targets if vc.sysid not in flies_on]
             hold_task = asyncio.gather(
                 *(vc.hold(confirm=False) for vc in targets), return_exceptions=True
             )
@@ -660,7 +671,9 @@ class ReplanMixin(DaemonState):
             # moved by separation only: its old path is clear of the zone, and it flies on
             # into its new one (no braking to a hold first) where the leg from where it is
             # checks out, as a held vehicle's way back would
-            fly_on = vc.sysid not in affected and vc.sysid not in held and not vc.held
+            fly_on = (vc.sysid not in affected or vc.sysid in flies_on) and (
+                vc.sysid not in held and not vc.held
+            )
             if fly_on:
                 flying_on.add(vc.sysid)
             applies.append(
@@ -988,18 +1001,56 @@ class ReplanMixin(DaemonState):
             upload=upload,
         )
 
+    def _flies_on_instead(self, vc: VehicleControl, b: StopBound, zone: NoFlyZone) -> bool:
+        """Better not held: its stop (the braking line from ``b``, and the same stop level at
+        the altitude it brakes at, since ArduCopter stops climbing or descending well before it
+        stops moving on) is not clear by the bound's lateral spread, while the zone is farther
+        than FLY_ON_HORIZON_S of its speed (plus the margin): its checked path is the safer
+        place to be while the replan runs. Logged."""
+        lim = self._stop_limits(vc)
+        level = np.asarray(b.point_m, dtype=float).copy()
+        level[2] = float(b.from_m[2])
+        a = np.repeat(np.asarray(b.from_m, dtype=float)[None], 2, axis=0)
+        ends = np.stack([np.asarray(b.point_m, dtype=float), level])
+        if bool(self._geometry().legs_clear(a, ends, -lim.lateral_m).all()):
+            return False
+        p = vc.track.position_m
+        v = vc.track.velocity_mps
+        if p is None:
+            return False
+        speed = float(np.linalg.norm(v)) if v is not None else 0.0
+        speed = max(speed, vc.vehicle.speed_max_mps)
+        reach_m = self.mission.planner.no_fly_margin_m + speed * FLY_ON_HORIZON_S
+        if inside_margin(zone, np.asarray(p, dtype=float), reach_m):
+            return False  # the zone is near: it holds, however close the stop comes
+        log.warning(
+            "vehicle %s: braking here would come close to a building; %s is more than %.0f m "
+            "away, so it flies on along its checked path while its new one is planned",
+            vc.vehicle.name,
+            zone.name,
+            reach_m,
+        )
+        return True
+
     def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:
         """A connecting leg as the planner checks a leg: clear of buildings and zones (within
         CONNECT_TOLERANCE_M, ``extra_m`` more), and ``separation_m`` (+ ``extra_m``) from the
         others. (A vehicle holds on its path, which passes buildings at the safety distance: a
-        leg from there onto the next vertex may undercut it by centimetres.)"""
+        leg from there onto the next vertex may undercut it by centimetres.) A vehicle at rest
+        closer than that, within the tracking tolerance it flew its path by, may leave by a leg
+        that comes no closer than it is (``emergency.way_out``'s rule)."""
         sep = self.mission.planner.separation_m
 
         def ok(a: np.ndarray, b: np.ndarray, extra_m: float) -> bool:
             a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
             tol_m = CONNECT_TOLERANCE_M - extra_m
-            if not bool(self._geometry().legs_clear(a[None], b[None], tol_m)[0]):
-                return False
+            geo = self._geometry()
+            if not bool(geo.legs_clear(a[None], b[None], tol_m)[0]):
+                here_m = float(geo.leg_margins(a[None], a[None])[0])
+                if extra_m > 0.0 or not -flight.TRACKING_TOLERANCE_M <= here_m < -tol_m:
+                    return False  # (a leg that must spare extra_m: a vehicle still moving)
+                if float(geo.leg_margins(a[None], b[None])[0]) < here_m - 1e-6:
+                    return False
             return separated(a, b, speed_mps, other_paths(self.vehicles, vc.sysid), sep + extra_m)
 
         return ok
@@ -1163,10 +1214,7 @@ class ReplanMixin(DaemonState):
                 # clear of), from where it is by then
                 now = self._from_here(vc, wps)
                 if now is not None and self._leg_check(vc, speed_mps)(now[0], now[1], 0.0):
-                    log.info(
-                        "vehicle %s: flies on into its new path (moved to keep the paths apart)",
-                        vc.vehicle.name,
-                    )
+                    log.info("vehicle %s: flies on into its new path", vc.vehicle.name)
                     return await self._plain_apply(vc, self._flown(vc, now, speed_mps, rev))
                 log.warning(
                     "vehicle %s: the leg from where it is onto its new path is not clear of "

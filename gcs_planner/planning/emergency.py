@@ -28,7 +28,9 @@ pigeons, 20 + 10 iterations by default, the plan's own polish; a documented sett
 
 Every VehiclePlan in the new Plan has ``waypoints_m[0]`` = the vehicle's current position. A
 vehicle the zone popped up on (``exits``) flies out by the given way first: that leg is the first
-of its path, in the separation tests like every other.
+of its path, in the separation tests like every other. So does a vehicle whose start is a little
+inside a building's safety distance (it flew its path within ``flight.TRACKING_TOLERANCE_M`` and
+holds there): ``way_out`` steps it clear along a leg that comes no closer than it already is.
 """
 
 from __future__ import annotations
@@ -221,6 +223,57 @@ def start_ahead(
     )
 
 
+WAY_OUT_STEPS_M = (0.5, 1.0, 1.5, 2.0, 3.0)  # how far ``way_out`` looks, nearest first
+_WAY_OUT_DIRS = np.vstack(
+    [
+        np.column_stack(
+            [np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8), np.zeros(16)]
+        ),
+        [[0.0, 0.0, 1.0]],
+    ]
+)
+
+
+def way_out(start_m: FloatArray, geometry: WorldGeometry, tolerance_m: float) -> FloatArray | None:
+    """For a start inside the safety distance by no more than ``flight.TRACKING_TOLERANCE_M``:
+    the nearest point (16 directions level, and up, ``WAY_OUT_STEPS_M`` away) that is clear
+    with ``tolerance_m`` to spare, reached by a straight leg that comes no closer to anything
+    than the start is (the vehicle is there already: the leg makes nothing worse). None when
+    the start is deeper inside, or no such point is found."""
+    p = np.asarray(start_m, dtype=float)
+    m0 = float(geometry.leg_margins(p[None], p[None])[0])
+    if m0 < -flight.TRACKING_TOLERANCE_M:
+        return None
+    for step_m in WAY_OUT_STEPS_M:
+        cand = p[None] + step_m * _WAY_OUT_DIRS
+        at = geometry.leg_margins(cand, cand)
+        leg = geometry.leg_margins(np.repeat(p[None], len(cand), axis=0), cand)
+        ok = (at >= tolerance_m) & (leg >= m0 - 1e-6)
+        if ok.any():
+            return cand[int(np.argmax(np.where(ok, at, -np.inf)))]
+    return None
+
+
+def _start_inside(
+    geometry: WorldGeometry, p_m: FloatArray, zone: NoFlyZone, settings: PlannerSettings
+) -> str:
+    """Why no path can start at ``p_m``: which keep-out it is inside, and by how much."""
+    at = np.round(p_m, 1).tolist()
+    zone_m = geometry.no_fly_clearance(p_m[None])
+    if zone_m < 0.0:
+        return (
+            f"it is inside a no-fly zone ({zone.name!r} is the new one) or its "
+            f"{settings.no_fly_margin_m} m margin at {at}: it must leave the zone before a path "
+            f"can be planned"
+        )
+    d = geometry.building_clearance(p_m[None])
+    return (
+        f"it is {d:.2f} m from a building at {at}, inside the {geometry.building_required_m:g} m "
+        f"safety distance by more than the {flight.TRACKING_TOLERANCE_M:g} m tracking tolerance "
+        f"(or in a keep-out volume): no path can start there"
+    )
+
+
 def replan(
     mission: Mission,
     plan: Plan,
@@ -311,11 +364,14 @@ def replan(
         if note:
             notes.append(note)
         if geo.leg_margins(p0[None], p0[None])[0] < -cfg.flown_tolerance_m:
-            raise InfeasibleMissionError(
-                f"it is inside no-fly zone {zone.name!r} (or its {s.no_fly_margin_m} m margin) "
-                f"at {np.round(pos, 1).tolist()}: it must leave the zone before a path can be planned",
-                vehicle=v.name,
+            out = way_out(p0, geo, cfg.flown_tolerance_m)
+            if out is None:
+                raise InfeasibleMissionError(_start_inside(geo, p0, zone, s), vehicle=v.name)
+            notes.append(
+                f"{v.name}: its start {np.round(p0, 1).tolist()} is inside the safety distance "
+                f"(within the tracking tolerance); it steps clear to {np.round(out, 1).tolist()}"
             )
+            p0 = out
         res = None
         tubes = [*kept_paths, *new_paths]
         if cfg.replan_clear_of_others and tubes:
