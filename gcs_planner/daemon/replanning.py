@@ -56,11 +56,11 @@ from gcs_planner.planning import flight
 from gcs_planner.planning.deconflict import ARRIVES_EARLY
 from gcs_planner.planning.result import Plan
 from gcs_planner.supervisor import arrival_trim
-from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits
+from gcs_planner.supervisor.hold import LegCheck, StopBound, StopLimits, braking_distance_m
 from gcs_planner.world.model import NoFlyZone, World
 
 if TYPE_CHECKING:
-    pass
+    from gcs_planner.planning.geometry import WorldGeometry
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 REPLAN_SEEDS = 3  # an infeasible replan is tried again with another seed, this many in all
@@ -70,9 +70,10 @@ ARRIVAL_SLIDE_MARGIN_S = 5.0  # of the 4d buffer, kept for tracking when the arr
 # is on a path planned at exactly that distance; the flown check allows 1 m of tracking)
 CONNECT_TOLERANCE_M = 0.25
 # an affected vehicle whose stop is not clear flies on when the zone is farther than this many
-# seconds at its top speed: a replan, retried seeds included, is done well within it (a failed
-# one holds it)
-FLY_ON_HORIZON_S = 30.0
+# (wall) seconds at its top speed beyond where its guard would hold it (a replan takes 0.2-0.5 s
+# at 0 % loss; a slower one, the guard holds)
+FLY_ON_HORIZON_S = 1.0
+FLY_ON_GUARD_STEP_S = 0.05  # how often the guard of a vehicle flying on looks (wall seconds)
 REJOINS = 3  # a vehicle whose way back was refused is replanned from where it holds, at most
 
 
@@ -199,6 +200,26 @@ def way_out_check(world: World, zone: NoFlyZone, settings: PlannerSettings) -> L
         )
 
     return clear
+
+
+def leaves_no_closer(geo: WorldGeometry, a: np.ndarray, b: np.ndarray, tol_m: float) -> bool:
+    """For a vehicle at rest at ``a`` a little inside a building's safety distance (by more
+    than ``tol_m``, within the tracking tolerance it flew its path by): the leg to ``b`` comes
+    no closer to the buildings than ``a`` is (EXIT_NO_CLOSER_M for precision) and keeps clear of
+    the zones (and hard wind zones) within ``tol_m``, as ``way_out_check``'s way out does."""
+    a2, b2 = a[None], b[None]
+    req = geo.building_required_m
+    here_m = float(geo.buildings.segment_clearance(a2, a2, req + 1.0)[0]) - req
+    if not -flight.TRACKING_TOLERANCE_M <= here_m < -tol_m:
+        return False
+    leg_m = float(geo.buildings.segment_clearance(a2, b2, req + 1.0)[0]) - req
+    if leg_m < here_m - EXIT_NO_CLOSER_M:
+        return False
+    if geo.no_fly is not None and geo.no_fly.segment_clearance(a2, b2, 1.0)[0] < -tol_m:
+        return False
+    return not (
+        geo.wind is not None and geo.wind_hard and geo.wind_leg_clearance(a2, b2, 1.0)[0] < -tol_m
+    )
 
 
 def goal_blocked(zone: NoFlyZone, goal_m: np.ndarray, margin_m: float) -> bool:
@@ -502,6 +523,8 @@ class ReplanMixin(DaemonState):
                 b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)
                 if b is not None and not breach and self._flies_on_instead(vc, b, zone):
                     flies_on.add(vc.sysid)
+                    guard = self._guard_flying_on(vc, zone, vc.mission)
+                    self._tasks.append(asyncio.create_task(guard))
                 elif b is not None:
                     bounds[vc.sysid] = b
             targets = [vc for vc in targets if vc.sysid not in flies_on]
@@ -668,9 +691,10 @@ class ReplanMixin(DaemonState):
                 vc.wanted = fm
                 applies.append((vc.sysid, self._plain_apply(vc, fm)))
                 continue
-            # moved by separation only: its old path is clear of the zone, and it flies on
-            # into its new one (no braking to a hold first) where the leg from where it is
-            # checks out, as a held vehicle's way back would
+            # moved by separation only (its old path is clear of the zone), or affected but
+            # not held (its stop is not clear, the zone far: its guard holds it should the new
+            # mission be slow): it flies on into its new one (no braking to a hold first)
+            # where the leg from where it is checks out, as a held vehicle's way back would
             fly_on = (vc.sysid not in affected or vc.sysid in flies_on) and (
                 vc.sysid not in held and not vc.held
             )
@@ -1015,12 +1039,11 @@ class ReplanMixin(DaemonState):
         if bool(self._geometry().legs_clear(a, ends, -lim.lateral_m).all()):
             return False
         p = vc.track.position_m
-        v = vc.track.velocity_mps
         if p is None:
             return False
-        speed = float(np.linalg.norm(v)) if v is not None else 0.0
-        speed = max(speed, vc.vehicle.speed_max_mps)
-        reach_m = self.mission.planner.no_fly_margin_m + speed * FLY_ON_HORIZON_S
+        speed = max(float(np.linalg.norm(vc.track.velocity_mps)), vc.vehicle.speed_max_mps)
+        ahead_m = speed * FLY_ON_HORIZON_S * self.cfg.time_scale  # (time_scale: a sped-up sim)
+        reach_m = self._guard_reach_m(vc) + ahead_m
         if inside_margin(zone, np.asarray(p, dtype=float), reach_m):
             return False  # the zone is near: it holds, however close the stop comes
         log.warning(
@@ -1032,13 +1055,45 @@ class ReplanMixin(DaemonState):
         )
         return True
 
+    def _guard_reach_m(self, vc: VehicleControl) -> float:
+        """How near the zone a vehicle flying on (``_flies_on_instead``) may come before it is
+        held after all: the margin, its hold's stopping distance at its top speed, and what it
+        flies in two of the guard's looks."""
+        v = vc.vehicle.speed_max_mps
+        stop_m = braking_distance_m(v, self._stop_limits(vc))
+        look_m = v * 2.0 * FLY_ON_GUARD_STEP_S * self.cfg.time_scale
+        return self.mission.planner.no_fly_margin_m + stop_m + look_m
+
+    async def _guard_flying_on(self, vc: VehicleControl, zone: NoFlyZone, old: Any) -> None:
+        """While a vehicle flies on along ``old`` (its mission when the zone came) during a
+        replan: hold it once it comes within ``_guard_reach_m`` of the zone, should the new
+        mission be slow to come (a long or retried replan, a lossy upload). Ends when another
+        mission is wanted on board, it holds, or it lands."""
+        reach_m = self._guard_reach_m(vc)
+        while not self._stop.is_set():
+            if vc.mission is not old or vc.held or not vc.track.armed:
+                return
+            p = vc.track.position_m
+            if p is not None and inside_margin(zone, np.asarray(p, dtype=float), reach_m):
+                log.warning(
+                    "vehicle %s: within %.0f m of %s before its new mission is on board: holds",
+                    vc.vehicle.name,
+                    reach_m,
+                    zone.name,
+                )
+                with contextlib.suppress(GcsPlannerError):
+                    await vc.hold(confirm=False)
+                return
+            await asyncio.sleep(FLY_ON_GUARD_STEP_S)
+
     def _leg_check(self, vc: VehicleControl, speed_mps: float) -> LegCheck:
         """A connecting leg as the planner checks a leg: clear of buildings and zones (within
         CONNECT_TOLERANCE_M, ``extra_m`` more), and ``separation_m`` (+ ``extra_m``) from the
         others. (A vehicle holds on its path, which passes buildings at the safety distance: a
         leg from there onto the next vertex may undercut it by centimetres.) A vehicle at rest
-        closer than that, within the tracking tolerance it flew its path by, may leave by a leg
-        that comes no closer than it is (``emergency.way_out``'s rule)."""
+        (slower than ``stopped_mps``, no ``extra_m`` asked) closer than that to a building,
+        within the tracking tolerance it flew its path by, may leave by a leg that comes no
+        closer to the buildings than it is and keeps clear of the zones (``leaves_no_closer``)."""
         sep = self.mission.planner.separation_m
 
         def ok(a: np.ndarray, b: np.ndarray, extra_m: float) -> bool:
@@ -1046,10 +1101,9 @@ class ReplanMixin(DaemonState):
             tol_m = CONNECT_TOLERANCE_M - extra_m
             geo = self._geometry()
             if not bool(geo.legs_clear(a[None], b[None], tol_m)[0]):
-                here_m = float(geo.leg_margins(a[None], a[None])[0])
-                if extra_m > 0.0 or not -flight.TRACKING_TOLERANCE_M <= here_m < -tol_m:
-                    return False  # (a leg that must spare extra_m: a vehicle still moving)
-                if float(geo.leg_margins(a[None], b[None])[0]) < here_m - 1e-6:
+                speed = float(np.linalg.norm(vc.track.velocity_mps))
+                at_rest = extra_m <= 0.0 and speed <= self._stop_limits(vc).stopped_mps
+                if not (at_rest and leaves_no_closer(geo, a, b, tol_m)):
                     return False
             return separated(a, b, speed_mps, other_paths(self.vehicles, vc.sysid), sep + extra_m)
 
@@ -1193,7 +1247,7 @@ class ReplanMixin(DaemonState):
         """The new path ``wps`` (planned from ``bound.point_m`` or a predicted position) onto a
         flying vehicle: held (if not yet), uploaded while it holds, and resumed only as its
         ``ResumeGate`` allows. With ``replan_hold`` off (or on the ground), or ``fly_on`` (a
-        vehicle moved only to keep the paths apart: its old path is clear of the zone), from
+        vehicle moved only to keep the paths apart, or one affected but not held), from
         where it is, uploaded while it flies on, once the leg from there onto the new path is
         checked like a way back (buildings, zones, the others' paths); else held. Builds
         ``vc.wanted`` now (the journal's intent); the coroutine does the rest: (resumed, when

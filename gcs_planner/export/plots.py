@@ -315,7 +315,7 @@ def _progress_curve(
         else np.arange(len(c), dtype=float)
     )
     ok = np.flatnonzero(c < plateau)
-    if not ok.size:  # a separation replan kept for its legs (deconflict.legs_pass): no curve
+    if not ok.size:  # a separation replan kept for its legs (vehicle_path.legs_pass): no curve
         axc.plot(
             [], [], color=col, lw=1.6, label=f"{vp.name}: no feasible spline; its flown legs pass"
         )

@@ -234,12 +234,15 @@ _WAY_OUT_DIRS = np.vstack(
 )
 
 
-def way_out(start_m: FloatArray, geometry: WorldGeometry, tolerance_m: float) -> FloatArray | None:
+def way_out(
+    start_m: FloatArray, geometry: WorldGeometry, tolerance_m: float, ceiling_m: float
+) -> FloatArray | None:
     """For a start inside the safety distance by no more than ``flight.TRACKING_TOLERANCE_M``:
     the nearest point (16 directions level, and up, ``WAY_OUT_STEPS_M`` away) that is clear
     with ``tolerance_m`` to spare, reached by a straight leg that comes no closer to anything
     than the start is (the vehicle is there already: the leg makes nothing worse). None when
-    the start is deeper inside, or no such point is found."""
+    the start is deeper inside, or no such point is found. Nothing above ``ceiling_m`` (the
+    altitude band's top) is taken."""
     p = np.asarray(start_m, dtype=float)
     m0 = float(geometry.leg_margins(p[None], p[None])[0])
     if m0 < -flight.TRACKING_TOLERANCE_M:
@@ -248,7 +251,7 @@ def way_out(start_m: FloatArray, geometry: WorldGeometry, tolerance_m: float) ->
         cand = p[None] + step_m * _WAY_OUT_DIRS
         at = geometry.leg_margins(cand, cand)
         leg = geometry.leg_margins(np.repeat(p[None], len(cand), axis=0), cand)
-        ok = (at >= tolerance_m) & (leg >= m0 - 1e-6)
+        ok = (at >= tolerance_m) & (leg >= m0 - 1e-6) & (cand[:, 2] <= ceiling_m)
         if ok.any():
             return cand[int(np.argmax(np.where(ok, at, -np.inf)))]
     return None
@@ -364,7 +367,8 @@ def replan(
         if note:
             notes.append(note)
         if geo.leg_margins(p0[None], p0[None])[0] < -cfg.flown_tolerance_m:
-            out = way_out(p0, geo, cfg.flown_tolerance_m)
+            top_m = min(s.altitude_max_m, float(mission.world.bounds_max_m[2]))
+            out = way_out(p0, geo, cfg.flown_tolerance_m, top_m)
             if out is None:
                 raise InfeasibleMissionError(_start_inside(geo, p0, zone, s), vehicle=v.name)
             notes.append(

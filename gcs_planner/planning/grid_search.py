@@ -389,8 +389,8 @@ def _jps(
                         nd += 1
         else:
             pi, pj = parent[u] // ny, parent[u] % ny
-            di = (ui > pi) - (ui < pi)
-            dj = (uj > pj) - (uj < pj)
+            di = int(ui > pi) - int(ui < pi)
+            dj = int(uj > pj) - int(uj < pj)
             if di != 0 and dj != 0:
                 dirs[0, 0], dirs[0, 1] = di, 0
                 dirs[1, 0], dirs[1, 1] = 0, dj
@@ -460,8 +460,8 @@ def _jps(
     while w != src:
         p = parent[w]
         wi, wj, pi, pj = w // ny, w % ny, p // ny, p % ny
-        di = (pi > wi) - (pi < wi)
-        dj = (pj > wj) - (pj < wj)
+        di = int(pi > wi) - int(pi < wi)
+        dj = int(pj > wj) - int(pj < wj)
         for _ in range(max(abs(wi - pi), abs(wj - pj))):
             wi += di
             wj += dj

@@ -64,12 +64,12 @@ def test_a_vehicle_held_just_inside_the_safety_distance_steps_clear_and_is_repla
     world = World((box,), np.array([-200.0, -200, 0]), np.array([200.0, 200, 150]))
     geo = WorldGeometry.build(world, building_required_m=8.0, no_fly_margin_m=5.0)
     here = np.array([27.5, 10.0, 30.0])  # 7.5 m from the wall: 0.5 m inside
-    out = emergency.way_out(here, geo, 0.25)
+    out = emergency.way_out(here, geo, 0.25, 150.0)
     assert out is not None and np.linalg.norm(out - here) <= 3.0 + 1e-9
     assert geo.leg_margins(out[None], out[None])[0] >= 0.25
     assert geo.leg_margins(here[None], out[None])[0] >= geo.leg_margins(here[None], here[None])[0]
     deep = np.array([26.0, 10.0, 30.0])  # 2 m inside: more than the tracking tolerance
-    assert flight.TRACKING_TOLERANCE_M < 2.0 and emergency.way_out(deep, geo, 0.25) is None
+    assert flight.TRACKING_TOLERANCE_M < 2.0 and emergency.way_out(deep, geo, 0.25, 150.0) is None
     box_geo = geo
 
     m = load_mission(Path(__file__).parents[2] / "missions" / "small.yaml")

@@ -137,3 +137,36 @@ def test_a_vehicle_already_too_near_a_building_leaves_by_a_leg_that_comes_no_nea
     assert not clear(HERE, past)
     assert clear(HERE, np.array([40.0, 45.0, 30.0]))  # away from it: clear
     assert clearance_m(w, HERE, q) >= here_m - 0.1
+
+
+def test_a_vehicle_at_rest_just_inside_a_buildings_distance_leaves_by_no_closer_leg() -> None:
+    """``leaves_no_closer`` (the resume gate's leg check for a vehicle at rest a little inside
+    a building's safety distance): a leg that comes no closer to the building (shapely's
+    distance) and keeps clear of the zones passes; one that comes closer, one into a zone's
+    margin, and any leg from deeper inside than the tracking tolerance do not."""
+    from gcs_planner.daemon.replanning import leaves_no_closer
+    from gcs_planner.planning.geometry import WorldGeometry
+
+    w = world(box(20.0, -50.0, 60.0, 50.0)).with_no_fly_zone(
+        NoFlyZone("z", center_m=np.array([-60.0, 0.0]), radius_m=15.0, ceiling_m=400.0)
+    )
+    geo = WorldGeometry.build(w, building_required_m=10.0, no_fly_margin_m=5.0)
+    here = np.array([10.5, 0.0, 30.0])  # 9.5 m from the wall: 0.5 m inside, 1 m tolerance
+    fp = Polygon([(20, -50), (60, -50), (60, 50), (20, 50)])
+    assert fp.distance(Point(10.5, 0.0)) == pytest.approx(9.5)
+    away = np.array([-5.0, 10.0, 30.0])
+    along = np.array([10.5, 40.0, 30.0])  # along the wall, as close all the way
+    closer = np.array([11.0, 30.0, 30.0])
+    assert fp.distance(LineString([(10.5, 0), (11.0, 30)])) < 9.5
+    assert leaves_no_closer(geo, here, away, 0.25)
+    assert leaves_no_closer(geo, here, along, 0.25)
+    assert not leaves_no_closer(geo, here, closer, 0.25)
+    near_zone = np.array([-39.0, 0.0, 30.0])  # 6 m from the zone's edge: outside its margin
+    assert leaves_no_closer(geo, here, near_zone, 0.25)
+    inside_margin = np.array([-43.0, 0.0, 30.0])  # 2 m from the edge: inside the 5 m margin
+    assert not leaves_no_closer(geo, here, inside_margin, 0.25)
+    deep = np.array([12.0, 0.0, 30.0])  # 8 m from the wall: 2 m inside, more than the tolerance
+    assert fp.distance(Point(12.0, 0.0)) == pytest.approx(8.0)
+    assert not leaves_no_closer(geo, deep, away, 0.25)
+    clear = np.array([0.0, 0.0, 30.0])  # 20 m from the wall: not inside, nothing to relax
+    assert not leaves_no_closer(geo, clear, away, 0.25)
