@@ -117,6 +117,31 @@ def _sift_down(key, deep, order, node, n: int) -> None:  # type: ignore[no-untyp
 
 
 @njit(cache=_CACHE)
+def _pop(key, deep, order, node, size: int) -> tuple[int, int]:  # type: ignore[no-untyped-def]
+    """The heap's first node, and its size once that is taken off."""
+    u = node[0]
+    size -= 1
+    key[0], deep[0], order[0], node[0] = key[size], deep[size], order[size], node[size]
+    _sift_down(key, deep, order, node, size)
+    return u, size
+
+
+@njit(cache=_CACHE)
+def _push(key, deep, order, node, size: int, pushed: int, k: float, d: float, v: int):  # type: ignore[no-untyped-def]
+    """Node ``v`` onto the heap with estimate ``k`` and length so far ``d`` (the arrays grow
+    when full): the arrays, the new size and the push count."""
+    if size == len(key):
+        cap = 2 * len(key)
+        key = np.concatenate((key, np.empty(cap - size)))
+        deep = np.concatenate((deep, np.empty(cap - size)))
+        order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
+        node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
+    key[size], deep[size], order[size], node[size] = k, d, pushed, v
+    _sift_up(key, deep, order, node, size)
+    return key, deep, order, node, size + 1, pushed + 1
+
+
+@njit(cache=_CACHE)
 def _estimate(di: float, dj: float, cell_m: float, octile: bool) -> float:
     """The estimate of the remaining length: exact on an empty 8-connected grid (octile), the
     straight line with the knight's moves (shorter than octile, so octile would overestimate)."""
@@ -145,25 +170,15 @@ def _astar(
     for m in range(len(table)):
         step[m] = cell_m * math.sqrt(float(table[m, 0] ** 2 + table[m, 1] ** 2))
     octile = len(table) == 8
-    cap = 1024
-    key = np.empty(cap)
-    deep = np.empty(cap)
-    order = np.empty(cap, dtype=np.int64)
-    node = np.empty(cap, dtype=np.int64)
+    key, deep = np.empty(1024), np.empty(1024)  # the heap: estimate, length so far,
+    order, node = np.empty(1024, dtype=np.int64), np.empty(1024, dtype=np.int64)  # push no., cell
     src = si * ny + sj
     dst = gi * ny + gj
     g[src] = 0.0
-    key[0] = _estimate(float(gi - si), float(gj - sj), cell_m, octile)
-    deep[0] = 0.0
-    order[0] = 0
-    node[0] = src
-    size = 1
-    pushed = 1
+    k0 = _estimate(float(gi - si), float(gj - sj), cell_m, octile)
+    key, deep, order, node, size, pushed = _push(key, deep, order, node, 0, 0, k0, 0.0, src)
     while size > 0:
-        u = node[0]
-        size -= 1
-        key[0], deep[0], order[0], node[0] = key[size], deep[size], order[size], node[size]
-        _sift_down(key, deep, order, node, size)
+        u, size = _pop(key, deep, order, node, size)
         if done[u]:
             continue
         done[u] = True
@@ -187,19 +202,10 @@ def _astar(
                 continue
             g[v] = gv
             parent[v] = u
-            if size == cap:
-                cap *= 2
-                key = np.concatenate((key, np.empty(cap - size)))
-                deep = np.concatenate((deep, np.empty(cap - size)))
-                order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
-                node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
-            key[size] = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, octile)
-            deep[size] = gv
-            order[size] = pushed
-            node[size] = v
-            pushed += 1
-            size += 1
-            _sift_up(key, deep, order, node, size - 1)
+            k = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, octile)
+            key, deep, order, node, size, pushed = _push(
+                key, deep, order, node, size, pushed, k, gv, v
+            )
     if not done[dst]:
         return np.empty((0, 2), dtype=np.int64)
     k = 1
@@ -352,26 +358,16 @@ def _jps(
     g = np.full(n, np.inf)
     parent = np.full(n, -1, dtype=np.int64)
     done = np.zeros(n, dtype=np.bool_)
-    cap = 1024
-    key = np.empty(cap)
-    deep = np.empty(cap)
-    order = np.empty(cap, dtype=np.int64)
-    node = np.empty(cap, dtype=np.int64)
+    key, deep = np.empty(1024), np.empty(1024)  # the heap: estimate, length so far,
+    order, node = np.empty(1024, dtype=np.int64), np.empty(1024, dtype=np.int64)  # push no., cell
     dirs = np.empty((8, 2), dtype=np.int64)
     src = si * ny + sj
     dst = gi * ny + gj
     g[src] = 0.0
-    key[0] = _estimate(float(gi - si), float(gj - sj), cell_m, True)
-    deep[0] = 0.0
-    order[0] = 0
-    node[0] = src
-    size = 1
-    pushed = 1
+    k0 = _estimate(float(gi - si), float(gj - sj), cell_m, True)
+    key, deep, order, node, size, pushed = _push(key, deep, order, node, 0, 0, k0, 0.0, src)
     while size > 0:
-        u = node[0]
-        size -= 1
-        key[0], deep[0], order[0], node[0] = key[size], deep[size], order[size], node[size]
-        _sift_down(key, deep, order, node, size)
+        u, size = _pop(key, deep, order, node, size)
         if done[u]:
             continue
         done[u] = True
@@ -432,19 +428,10 @@ def _jps(
                 continue
             g[v] = gv
             parent[v] = u
-            if size == cap:
-                cap *= 2
-                key = np.concatenate((key, np.empty(cap - size)))
-                deep = np.concatenate((deep, np.empty(cap - size)))
-                order = np.concatenate((order, np.empty(cap - size, dtype=np.int64)))
-                node = np.concatenate((node, np.empty(cap - size, dtype=np.int64)))
-            key[size] = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, True)
-            deep[size] = gv
-            order[size] = pushed
-            node[size] = v
-            pushed += 1
-            size += 1
-            _sift_up(key, deep, order, node, size - 1)
+            k = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, True)
+            key, deep, order, node, size, pushed = _push(
+                key, deep, order, node, size, pushed, k, gv, v
+            )
     if not done[dst]:
         return np.empty((0, 2), dtype=np.int64)
     k = 1  # cells: each run between two jump points, stepped out
