@@ -142,6 +142,20 @@ def _push(key, deep, order, node, size: int, pushed: int, k: float, d: float, v:
 
 
 @njit(cache=_CACHE)
+def _begin(n: int, src: int, k0: float):  # type: ignore[no-untyped-def]
+    """A search's state over ``n`` cells: lengths (``src`` at 0), parents, settled cells, and
+    the heap (estimate, length so far, push number, cell) holding ``src`` with estimate ``k0``."""
+    g = np.full(n, np.inf)
+    g[src] = 0.0
+    parent = np.full(n, -1, dtype=np.int64)
+    done = np.zeros(n, dtype=np.bool_)
+    key, deep = np.empty(1024), np.empty(1024)
+    order, node = np.empty(1024, dtype=np.int64), np.empty(1024, dtype=np.int64)
+    key, deep, order, node, size, pushed = _push(key, deep, order, node, 0, 0, k0, 0.0, src)
+    return g, parent, done, key, deep, order, node, size, pushed
+
+
+@njit(cache=_CACHE)
 def _estimate(di: float, dj: float, cell_m: float, octile: bool) -> float:
     """The estimate of the remaining length: exact on an empty 8-connected grid (octile), the
     straight line with the knight's moves (shorter than octile, so octile would overestimate)."""
@@ -162,21 +176,14 @@ def _astar(
     cell_m: float,
 ) -> NDArray[np.int64]:
     nx, ny = free.shape
-    n = nx * ny
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    done = np.zeros(n, dtype=np.bool_)
     step = np.empty(len(table))
     for m in range(len(table)):
         step[m] = cell_m * math.sqrt(float(table[m, 0] ** 2 + table[m, 1] ** 2))
     octile = len(table) == 8
-    key, deep = np.empty(1024), np.empty(1024)  # the heap: estimate, length so far,
-    order, node = np.empty(1024, dtype=np.int64), np.empty(1024, dtype=np.int64)  # push no., cell
     src = si * ny + sj
     dst = gi * ny + gj
-    g[src] = 0.0
     k0 = _estimate(float(gi - si), float(gj - sj), cell_m, octile)
-    key, deep, order, node, size, pushed = _push(key, deep, order, node, 0, 0, k0, 0.0, src)
+    g, parent, done, key, deep, order, node, size, pushed = _begin(nx * ny, src, k0)
     while size > 0:
         u, size = _pop(key, deep, order, node, size)
         if done[u]:
@@ -354,18 +361,11 @@ def _jps(
     moves allowed past corners as in ``_astar``'s table): A* over jump points only, the cells
     between two of them a straight or diagonal run; the same length as ``_astar``'s chain."""
     nx, ny = free.shape
-    n = nx * ny
-    g = np.full(n, np.inf)
-    parent = np.full(n, -1, dtype=np.int64)
-    done = np.zeros(n, dtype=np.bool_)
-    key, deep = np.empty(1024), np.empty(1024)  # the heap: estimate, length so far,
-    order, node = np.empty(1024, dtype=np.int64), np.empty(1024, dtype=np.int64)  # push no., cell
     dirs = np.empty((8, 2), dtype=np.int64)
     src = si * ny + sj
     dst = gi * ny + gj
-    g[src] = 0.0
     k0 = _estimate(float(gi - si), float(gj - sj), cell_m, True)
-    key, deep, order, node, size, pushed = _push(key, deep, order, node, 0, 0, k0, 0.0, src)
+    g, parent, done, key, deep, order, node, size, pushed = _begin(nx * ny, src, k0)
     while size > 0:
         u, size = _pop(key, deep, order, node, size)
         if done[u]:
