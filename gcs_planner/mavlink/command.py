@@ -76,7 +76,7 @@ class CommandLong:
         self.progress: int | None = None  # percent, from IN_PROGRESS acks when given
         self.last_result: int | None = None
         self.result: Done | Failed | None = None
-        self._deadline: float | None = None
+        self._deadline_s: float | None = None
         self._sent_at = 0.0
         self._quiet_since = 0.0
 
@@ -94,12 +94,12 @@ class CommandLong:
         )
 
     def deadline(self) -> float | None:
-        return None if self.finished else self._deadline
+        return None if self.finished else self._deadline_s
 
     def _finish(self, event: Done | Failed) -> list[Event]:
         self.finished = True
         self.result = event
-        self._deadline = None
+        self._deadline_s = None
         return [event]
 
     def _timeout(self) -> float:
@@ -107,7 +107,7 @@ class CommandLong:
 
     def start(self, now: float) -> list[Event]:
         self._sent_at = now
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         return [Send(self.message())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -128,7 +128,7 @@ class CommandLong:
             self.in_progress = True
             progress = int(getattr(msg, "progress", 255) or 0)
             self.progress = progress if progress <= 100 else None
-            self._deadline = now + self.in_progress_timeout_s
+            self._deadline_s = now + self.in_progress_timeout_s
             return []
         if result == MAV_RESULT_TEMPORARILY_REJECTED:
             self.in_progress = False
@@ -136,7 +136,7 @@ class CommandLong:
         return self._finish(Failed(f"{self.name} refused: {mav_result_name(result)}", result))
 
     def on_timer(self, now: float) -> list[Event]:
-        if self.finished or self._deadline is None or now < self._deadline:
+        if self.finished or self._deadline_s is None or now < self._deadline_s:
             return []
         if self.in_progress:
             return self._finish(
@@ -158,7 +158,7 @@ class CommandLong:
                 Failed(f"{self.name}: {what} after {self.max_retries} retries", self.last_result)
             )
         self.confirmation += 1
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         return [Send(self.message())]
 
 

@@ -71,7 +71,7 @@ class ParamSet:
         self.other_values: list[float] = []
         self.finished = False
         self.result: Done | Failed | None = None
-        self._deadline: float | None = None
+        self._deadline_s: float | None = None
         self._sent_at = 0.0
         self._quiet_since = 0.0
 
@@ -91,18 +91,18 @@ class ParamSet:
         return self.timeout_s if self.rtt is None else self.rtt.rto_s(self.retries)
 
     def deadline(self) -> float | None:
-        return None if self.finished else self._deadline
+        return None if self.finished else self._deadline_s
 
     def _finish(self, ev: Done | Failed) -> list[Event]:
         self.finished = True
         self.result = ev
-        self._deadline = None
+        self._deadline_s = None
         return [ev]
 
     def start(self, now: float) -> list[Event]:
         self.sends = 1
         self._sent_at = now
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         return [Send(self._set())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -118,7 +118,7 @@ class ParamSet:
         return []
 
     def on_timer(self, now: float) -> list[Event]:
-        if self.finished or self._deadline is None or now < self._deadline:
+        if self.finished or self._deadline_s is None or now < self._deadline_s:
             return []
         if self.retries == 0:
             self._quiet_since = now
@@ -133,7 +133,7 @@ class ParamSet:
             )
         self.sends += 1
         self._sent_at = now
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         return [Send(self._set()), Send(self._read())]
 
 
@@ -156,16 +156,16 @@ class ParamRead:
         self.max_retries = max_retries
         self.retries = 0
         self.finished = False
-        self._deadline: float | None = None
+        self._deadline_s: float | None = None
 
     def _msg(self) -> Any:
         return _read_request(self.target_system, self.target_component, self.name)
 
     def deadline(self) -> float | None:
-        return None if self.finished else self._deadline
+        return None if self.finished else self._deadline_s
 
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self.timeout_s
+        self._deadline_s = now + self.timeout_s
         return [Send(self._msg())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -175,11 +175,11 @@ class ParamRead:
         return [Done(float(msg.param_value))]
 
     def on_timer(self, now: float) -> list[Event]:
-        if self.finished or self._deadline is None or now < self._deadline:
+        if self.finished or self._deadline_s is None or now < self._deadline_s:
             return []
         self.retries += 1
         if self.retries > self.max_retries:
             self.finished = True
             return [Failed(f"no PARAM_VALUE for {self.name}")]
-        self._deadline = now + self.timeout_s
+        self._deadline_s = now + self.timeout_s
         return [Send(self._msg())]

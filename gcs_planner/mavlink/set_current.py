@@ -97,7 +97,7 @@ class SetCurrent(TransferBase):
         self.last_result: int | None = None
         self.rtt = rtt
         self._sent_at = 0.0
-        self._confirm_by: float | None = None  # after an ACCEPTED: resend the command then
+        self._confirm_by_s: float | None = None  # after an ACCEPTED: resend the command then
         self.polls = 0
         self._may_poll = rtt is not None
 
@@ -127,18 +127,18 @@ class SetCurrent(TransferBase):
 
     def _wait_confirmation(self, now: float) -> None:
         """After an ACCEPTED: resend the command at ``confirm_timeout_s``, poll before that."""
-        self._confirm_by = now + self.confirm_timeout_s
+        self._confirm_by_s = now + self.confirm_timeout_s
         self._schedule_poll(now)
 
     def _schedule_poll(self, now: float) -> None:
-        assert self._confirm_by is not None
-        self._deadline = self._confirm_by
+        assert self._confirm_by_s is not None
+        self._deadline_s = self._confirm_by_s
         if self._may_poll and self.rtt is not None:
-            self._deadline = min(self._deadline, now + max(self.rtt.rto_s(0), POLL_MIN_S))
+            self._deadline_s = min(self._deadline_s, now + max(self.rtt.rto_s(0), POLL_MIN_S))
 
     def start(self, now: float) -> list[Event]:
         self._sent_at = now
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         return [Send(self._request())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -169,7 +169,7 @@ class SetCurrent(TransferBase):
             return []  # resent at the deadline
         if result == MAV_RESULT_UNSUPPORTED and not self.legacy:
             self.legacy = True
-            self._deadline = now + self._timeout()
+            self._deadline_s = now + self._timeout()
             return [Send(self._request())]
         return self._finish(
             Failed(
@@ -178,8 +178,8 @@ class SetCurrent(TransferBase):
         )
 
     def on_timer(self, now: float) -> list[Event]:
-        by = self._confirm_by
-        if by is not None and self._deadline is not None and self._deadline <= now < by:
+        by = self._confirm_by_s
+        if by is not None and self._deadline_s is not None and self._deadline_s <= now < by:
             self._schedule_poll(now)
             if not self._may_poll:  # refused meanwhile: the stream, until the resend
                 return []
@@ -187,7 +187,7 @@ class SetCurrent(TransferBase):
             return [Send(poll_mission_current(self.target_system, self.target_component))]
         if not self._timed_out(now):
             return []
-        self._confirm_by = None
+        self._confirm_by_s = None
         if self._spent(now):
             return self._finish(
                 Failed(
@@ -197,7 +197,7 @@ class SetCurrent(TransferBase):
                 )
             )
         self.confirmation += 1
-        self._deadline = now + self._timeout()
+        self._deadline_s = now + self._timeout()
         if self.last_result is None and not self.legacy:
             # No COMMAND_ACK at all (e.g. MAVSDK's mission server ignores the command): send the
             # legacy message alongside; both are idempotent and MISSION_CURRENT decides.

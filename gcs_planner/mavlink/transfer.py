@@ -153,16 +153,16 @@ class MissionUpload(TransferBase):
         return Send(self._count() if seq < 0 else self._item(seq))
 
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self._timeout(True)
+        self._deadline_s = now + self._timeout(True)
         self._progress_at = now
         return [self._send(-1, now)]
 
     def deadline(self) -> float | None:
-        if self.finished or self._deadline is None:
+        if self.finished or self._deadline_s is None:
             return None
         if self._progress_at is None:
-            return self._deadline
-        return min(self._deadline, self._progress_at + self.stall_timeout_s)
+            return self._deadline_s
+        return min(self._deadline_s, self._progress_at + self.stall_timeout_s)
 
     def _crossed(self, seq: int, now: float) -> bool:
         """A repeated request for an item we sent less than a round trip ago: it crossed ours."""
@@ -191,7 +191,7 @@ class MissionUpload(TransferBase):
             self._last_sent = seq if self._last_sent is None else max(self._last_sent, seq)
             self._expect = self._last_sent
             self.requests_answered += 1
-            self._deadline = now + self._timeout(False)
+            self._deadline_s = now + self._timeout(False)
             return [self._send(seq, now)]
         if kind == "MISSION_ACK":
             result = int(msg.type)
@@ -225,7 +225,7 @@ class MissionUpload(TransferBase):
             return []
         nxt = hi + 1 if k == hi and hi + 1 < len(self.items) else hi
         self._expect = nxt
-        self._deadline = now + self._timeout(False)
+        self._deadline_s = now + self._timeout(False)
         return [self._send(nxt, now)]
 
     def on_timer(self, now: float) -> list[Event]:
@@ -245,9 +245,9 @@ class MissionUpload(TransferBase):
             )
         self.resends += 1
         if self._expect is None:
-            self._deadline = now + self._timeout(True)
+            self._deadline_s = now + self._timeout(True)
             return [self._send(-1, now)]
-        self._deadline = now + self._timeout(False)
+        self._deadline_s = now + self._timeout(False)
         return [self._send(self._expect, now)]
 
 
@@ -338,7 +338,7 @@ class MissionDownload(TransferBase):
         )
 
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self._timeout(True)
+        self._deadline_s = now + self._timeout(True)
         return [self._ask(-1, now)]
 
     def _complete(self) -> list[Event]:
@@ -373,7 +373,7 @@ class MissionDownload(TransferBase):
             self.retries = 0
             if self.count == 0:
                 return self._complete()
-            self._deadline = now + self._timeout(False)
+            self._deadline_s = now + self._timeout(False)
             return self._fill(now)
         if kind in ("MISSION_ITEM_INT", "MISSION_ITEM"):
             seq = int(msg.seq)
@@ -386,7 +386,7 @@ class MissionDownload(TransferBase):
             self.retries = 0
             if len(self._got) == self.count:
                 return self._complete()
-            self._deadline = now + self._timeout(False)
+            self._deadline_s = now + self._timeout(False)
             return self._fill(now)
         if kind == "MISSION_ACK":
             result = int(msg.type)
@@ -409,9 +409,9 @@ class MissionDownload(TransferBase):
                 Failed(f"no answer from the vehicle to {stage} ({self.max_retries} retries)")
             )
         if self.count is None:
-            self._deadline = now + self._timeout(True)
+            self._deadline_s = now + self._timeout(True)
             return [self._ask(-1, now)]
-        self._deadline = now + self._timeout(False)
+        self._deadline_s = now + self._timeout(False)
         return [self._ask(s, now) for s in self._outstanding()]
 
 
@@ -447,7 +447,7 @@ class MissionClear(TransferBase):
         )
 
     def start(self, now: float) -> list[Event]:
-        self._deadline = now + self.timeout_s
+        self._deadline_s = now + self.timeout_s
         return [Send(self._clear())]
 
     def receive(self, msg: Any, now: float) -> list[Event]:
@@ -471,5 +471,5 @@ class MissionClear(TransferBase):
             return self._finish(
                 Failed(f"no MISSION_ACK to MISSION_CLEAR_ALL ({self.max_retries} retries)")
             )
-        self._deadline = now + self.timeout_s
+        self._deadline_s = now + self.timeout_s
         return [Send(self._clear())]

@@ -59,11 +59,11 @@ class TransferBase:
         self.retries = 0  # consecutive timeouts without progress
         self.timeouts = 0  # total, for reports
         self.result: Done | Failed | None = None
-        self._deadline: float | None = None
+        self._deadline_s: float | None = None
         self._quiet_since: float | None = None  # first timeout of the current silence
 
     def deadline(self) -> float | None:
-        return None if self.finished else self._deadline
+        return None if self.finished else self._deadline_s
 
     def _from_target(self, msg: Any) -> bool:
         if msg.get_srcSystem() != self.target_system:
@@ -81,12 +81,12 @@ class TransferBase:
     def _finish(self, event: Done | Failed) -> list[Event]:
         self.finished = True
         self.result = event
-        self._deadline = None
+        self._deadline_s = None
         return [event]
 
     def _timed_out(self, now: float) -> bool:
         """True (and counts a retry) when the deadline has passed."""
-        if self.finished or self._deadline is None or now < self._deadline:
+        if self.finished or self._deadline_s is None or now < self._deadline_s:
             return False
         if self.retries == 0:
             self._quiet_since = now

@@ -106,7 +106,7 @@ class VerifiedAttempt:
         self.target_component = target_component
         self.rtt = rtt
         self.polls = 0
-        self._poll_at: float | None = None  # the next REQUEST_MESSAGE of the id wait
+        self._poll_at_s: float | None = None  # the next REQUEST_MESSAGE of the id wait
         common: dict[str, Any] = dict(
             target_system=target_system,
             target_component=target_component,
@@ -122,7 +122,7 @@ class VerifiedAttempt:
         self.stage = Stage.UPLOAD
         self.problems: list[str] = []  # of the verification
         self.opaque_id = 0
-        self._id_deadline: float | None = None
+        self._id_deadline_s: float | None = None
         self._sub: MissionUpload | MissionDownload = MissionUpload(
             self.items,
             handshake_timeout_s=handshake_timeout_s,
@@ -135,9 +135,9 @@ class VerifiedAttempt:
         if self.finished:
             return None
         if self.stage is Stage.CONFIRM_ID:
-            if self._poll_at is not None and self._id_deadline is not None:
-                return min(self._poll_at, self._id_deadline)
-            return self._id_deadline
+            if self._poll_at_s is not None and self._id_deadline_s is not None:
+                return min(self._poll_at_s, self._id_deadline_s)
+            return self._id_deadline_s
         return self._sub.deadline()
 
     def start(self, now: float) -> list[Event]:
@@ -154,9 +154,9 @@ class VerifiedAttempt:
         if self.finished:
             return []
         if self.stage is Stage.CONFIRM_ID:
-            if self._id_deadline is not None and now >= self._id_deadline:
+            if self._id_deadline_s is not None and now >= self._id_deadline_s:
                 return self._start_download(now)  # the id was not streamed back: compare items
-            if self._poll_at is not None and now >= self._poll_at:
+            if self._poll_at_s is not None and now >= self._poll_at_s:
                 self._schedule_poll(now)
                 self.polls += 1
                 return [Send(poll_mission_current(self.target_system, self.target_component))]
@@ -165,11 +165,11 @@ class VerifiedAttempt:
 
     # -- stages -------------------------------------------------------------------------------
     def _schedule_poll(self, now: float) -> None:
-        self._poll_at = None if self.rtt is None else now + max(self.rtt.rto_s(0), POLL_MIN_S)
+        self._poll_at_s = None if self.rtt is None else now + max(self.rtt.rto_s(0), POLL_MIN_S)
 
     def _confirm(self, msg: Any) -> list[Event]:
         if msg.get_srcSystem() == self.target_system and refuses_poll(msg):
-            self._poll_at = None  # it will not be asked: its stream it is
+            self._poll_at_s = None  # it will not be asked: its stream it is
             return []
         if msg.get_type() != "MISSION_CURRENT" or msg.get_srcSystem() != self.target_system:
             return []
@@ -206,7 +206,7 @@ class VerifiedAttempt:
             if self.opaque_id and self.id_proof is IdProof.ACK:
                 return self._done(VerifiedBy.OPAQUE_ID, [])
             if self.opaque_id and self.id_proof is IdProof.STREAM:
-                self.stage, self._id_deadline = Stage.CONFIRM_ID, now + self.id_confirm_s
+                self.stage, self._id_deadline_s = Stage.CONFIRM_ID, now + self.id_confirm_s
                 self._schedule_poll(now)  # its report after the change may be on its way
                 return []
             return self._start_download(now)
