@@ -378,7 +378,6 @@ def corridor_routes(
             goal,
             level,
             cell,
-            tolerance_m=config.flown_tolerance_m,
             spacing_m=config.spacing_m(),
             tubes=tubes,
             tube_radius_m=tube_radius_m,

@@ -373,7 +373,6 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
                 v.goal_m,
                 level,
                 cell,
-                tolerance_m=cfg.flown_tolerance_m,
                 spacing_m=cfg.spacing_m(),
                 tubes=tubes,
                 tube_radius_m=radius,
