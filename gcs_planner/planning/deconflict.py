@@ -340,6 +340,10 @@ def replan_apart(
     if config.separation_replan_budget:
         config = config.for_replans()  # the replan budget (PlannerConfig.replan_pigeons, ...)
     hows = ("between", "3d") if config.deconfliction == "between" else ("3d",)
+
+    def apart_in_plan_view(res: SingleResult) -> bool:
+        return all(plan_view_distance_m(res.waypoints_m, t) >= 1.0 for t in tubes)
+
     for how in (h for h in hows for _ in range(REPLAN_ATTEMPTS)):
         routes = None
         cfg = config
@@ -359,13 +363,14 @@ def replan_apart(
             tube_radius_m=radius_m,
             stage_label=v.name,
             routes=routes,
+            keep=apart_in_plan_view if how == "between" else None,
         )
         team.evaluations += res.evaluations
         if res.stats.get("ends_blocked"):
             return None  # its start or goal lies in a tube: no attempt can clear it
         if not is_acceptable(res, config):
             continue
-        if how == "between" and any(plan_view_distance_m(res.waypoints_m, t) < 1.0 for t in tubes):
+        if how == "between" and not apart_in_plan_view(res):
             continue  # the optimiser's offsets took it across one after all
         if res.feasible or legs_pass(res, tubes, radius_m):
             return res, how

@@ -11,7 +11,7 @@ paper's "between its neighbours": no crossing, not even above or below).
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 
 import numpy as np
@@ -141,6 +141,7 @@ def plan_vehicle(
     tube_radius_m: float = 0.0,
     stage_label: str | None = None,
     routes: Sequence[FloatArray] | None = None,
+    keep: Callable[[SingleResult], bool] | None = None,
 ) -> SingleResult:
     """``plan_once``, run again on the same random stream (up to ``FLOWN_ATTEMPTS`` searches,
     every evaluation counted) when its best spline passes every hard constraint but the straight
@@ -159,6 +160,7 @@ def plan_vehicle(
             tube_radius_m=tube_radius_m,
             stage_label=stage_label,
             routes=routes,
+            keep=keep,
         )
         spent += res.evaluations
         if not res.feasible or is_acceptable(res, config):
@@ -178,6 +180,7 @@ def plan_once(
     tube_radius_m: float = 0.0,
     stage_label: str | None = None,
     routes: Sequence[FloatArray] | None = None,
+    keep: Callable[[SingleResult], bool] | None = None,
 ) -> SingleResult:
     """One vehicle's path. ``frame = "auto"``: a corridor route is searched first; if a
     deterministic line-frame seed (straight line at some altitude, or the route's line-frame
@@ -188,7 +191,9 @@ def plan_once(
     it, and on the next given route only if that one's flown path is not acceptable (every
     evaluation counted).
     ``routes``: candidate routes the caller searched (e.g. in plan view, ``corridor_routes(...,
-    plan_view=True)``) instead of the default search."""
+    plan_view=True)``) instead of the default search. ``keep``: the caller's own test of a
+    route-frame result (e.g. no crossing in plan view); a result failing it is no reason to stop
+    at its route."""
     label = stage_label or vehicle.name
     if routes is None:
         routes = (
@@ -247,7 +252,8 @@ def plan_once(
         res = optimise(cost, config, rng, progress=progress, label=label)
         spent += res.evaluations
         passes = res.feasible or (bool(tubes) and legs_pass(res, tubes, tube_radius_m))
-        if (is_acceptable(res, config) and passes) or k == len(routes) - 1:
+        kept = is_acceptable(res, config) and passes and (keep is None or keep(res))
+        if kept or k == len(routes) - 1:
             break
         if res.stats.get("ends_blocked"):
             break  # the next route has the same start and goal in the same tubes

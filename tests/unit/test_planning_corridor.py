@@ -423,3 +423,24 @@ def test_blocked_tube_cells_are_those_near_a_tube_and_the_open_chain_is_kept_whe
         assert got is not None and fresh is not None
         assert corridor.chain_length_m(got) == pytest.approx(corridor.chain_length_m(fresh))
         assert np.array_equal(got, open_xy) is reused
+
+
+def test_route_loop_goes_on_when_the_caller_rejects_the_first_routes_result(wall) -> None:
+    """``keep`` is the caller's own test (the paper's rule: no crossing in plan view): a result
+    failing it is no reason to stop at its route, so the next route is optimised as well."""
+    from gcs_planner.planning.vehicle_path import corridor_routes
+
+    v = vehicle()
+    cfg = PlannerConfig(settings=S, frame="route")
+    routes = corridor_routes(v, v.start_m, wall, cfg)
+    assert len(routes) == 2
+    seen: list[float] = []
+
+    def keep(res) -> bool:
+        seen.append(res.length_m)
+        return len(seen) > 1  # the first route's result is rejected
+
+    res = plan_vehicle(v, v.start_m, wall, cfg, np.random.default_rng(1), routes=routes, keep=keep)
+    assert len(seen) == 2 and res.stats["route_rank"] == 1.0
+    plain = plan_vehicle(v, v.start_m, wall, cfg, np.random.default_rng(1), routes=routes)
+    assert plain.stats["route_rank"] == 0.0  # without it the first route's result was kept
