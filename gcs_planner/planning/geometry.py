@@ -228,6 +228,12 @@ class WorldGeometry:
         cap proves clear (most samples of a path flying over the roofs)."""
         if self.cap is None or radius_m > self.cap.radius_m:
             return self.buildings.near_pairs(points_m, radius_m)
+        cap = self.cap
+        fused = self.buildings.near_pairs_below(
+            points_m, radius_m, cap.top_m, (cap.x0, cap.y0), cap.cell_m
+        )
+        if fused is not None:
+            return fused
         keep = np.flatnonzero(self.cap.may_be_near(points_m, radius_m))
         ip, ib, d = self.buildings.near_pairs(points_m[keep], radius_m)
         return keep[ip], ib, d

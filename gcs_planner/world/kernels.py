@@ -74,6 +74,48 @@ def near_pairs(p, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate):  # 
 
 
 @njit(cache=_CACHE, nogil=True)
+def near_pairs_below(  # type: ignore[no-untyped-def]
+    p, top, tx0, ty0, tcell, reach, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate
+):
+    """``near_pairs`` of only the points below ``top + reach`` of a float32 raster (cell
+    ``tcell`` from ``tx0, ty0``; a point outside the raster is dropped too), the pairs' point
+    indices into ``p``: ``WorldGeometry.near_buildings``'s height cap (``HeightCap.may_be_near``)
+    and ``near_pairs`` of the kept points in one pass, with the same (float32) comparison."""
+    n = p.shape[0]
+    kmax = table.shape[1]
+    tnx = top.shape[0]
+    tny = top.shape[1]
+    lift = np.float32(reach)
+    cap = n * kmax
+    pt = np.empty(cap, np.int64)
+    pr = np.empty(cap, np.int64)
+    dd = np.empty(cap)
+    m = 0
+    for i in range(n):
+        x = p[i, 0]
+        y = p[i, 1]
+        z = p[i, 2]
+        ix = math.floor((x - tx0) / tcell)
+        iy = math.floor((y - ty0) / tcell)
+        if ix < 0 or ix >= tnx or iy < 0 or iy >= tny:
+            continue
+        if not z < top[int(ix), int(iy)] + lift:
+            continue
+        row = _row(x, y, x0, y0, cell_m, nx, ny)
+        for k in range(kmax):
+            j = table[row, k]
+            if j == pad:
+                continue
+            d = _box_sd3(x, y, z, box[j])
+            if d < radius:
+                pt[m] = i
+                pr[m] = j
+                dd[m] = d - inflate
+                m += 1
+    return pt[:m].copy(), pr[:m].copy(), dd[:m].copy()
+
+
+@njit(cache=_CACHE, nogil=True)
 def min_sd(p, table, x0, y0, cell_m, nx, ny, box, pad):  # type: ignore[no-untyped-def]
     """Per point, the smallest signed distance (internal units) to its candidates, inf when the
     grid row lists none: ``PrismSet._pair_sd(...).min(axis=1)`` of box prisms."""

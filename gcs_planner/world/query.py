@@ -411,6 +411,44 @@ class PrismSet:
             np.concatenate(ds),
         )
 
+    def near_pairs_below(
+        self,
+        points_m: ArrayLike,
+        radius_m: float,
+        top_m: NDArray[np.float32],
+        origin_m: tuple[float, float],
+        cell_m: float,
+    ) -> tuple[IntArray, IntArray, FloatArray] | None:
+        """``near_pairs`` of only the points below ``top_m + radius_m`` of a raster of roof
+        heights (cells of ``cell_m`` from ``origin_m``; points outside it are dropped too), with
+        the point indices into ``points_m``: one compiled pass (None when this set's queries are
+        not compiled: the caller filters, then asks ``near_pairs``)."""
+        if not self._compiled:
+            return None
+        if self.n == 0 or np.size(points_m) == 0:
+            return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
+        r = float(radius_m) + self.inflate_m
+        grid = self._grid(r)
+        p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        return kernels.near_pairs_below(  # type: ignore[no-any-return]
+            np.ascontiguousarray(p),
+            top_m,
+            float(origin_m[0]),
+            float(origin_m[1]),
+            float(cell_m),
+            float(radius_m),
+            grid.table,
+            grid.x0,
+            grid.y0,
+            grid.cell_m,
+            grid.nx,
+            grid.ny,
+            self._box,
+            self.n,
+            r,
+            float(self.inflate_m),
+        )
+
     def path_obstacle_distances(
         self, paths_m: ArrayLike, radius_m: float
     ) -> tuple[IntArray, IntArray, FloatArray]:

@@ -53,3 +53,28 @@ def test_polygon_sets_keep_the_numpy_path() -> None:
     assert not tri._compiled  # a triangle needs the exact polygon test
     d = tri.signed_distance(np.array([[6.0, 6.0, 5.0]]), 50.0)
     assert d[0] == pytest.approx(np.hypot(1.0, 1.0), abs=1e-9)  # beyond the hypotenuse
+
+
+def test_near_buildings_below_the_height_cap_in_one_pass_is_the_filtered_query(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """``WorldGeometry.near_buildings``: the fused kernel (height cap and pairs in one pass)
+    gives the pairs of the cap's filter followed by ``near_pairs``, bit for bit."""
+    from gcs_planner.planning.geometry import WorldGeometry
+
+    geo = WorldGeometry.build(small_city_world(), building_required_m=8.0, no_fly_margin_m=5.0)
+    assert geo.cap is not None and geo.buildings._compiled
+    rng = np.random.default_rng(4)
+    # most points above the roofs (the cap drops them), some beside and inside buildings, some
+    # beyond the raster
+    p = rng.uniform([-200.0, -200.0, -5.0], [600.0, 600.0, 150.0], (20000, 3))
+    for radius in (3.0, 12.0, geo.cap.radius_m):
+        fast = geo.near_buildings(p, radius)
+        monkeypatch.setattr(PrismSet, "near_pairs_below", lambda self, *a, **k: None)
+        slow = geo.near_buildings(p, radius)
+        monkeypatch.undo()
+        assert fast[0].size > 0
+        kept = geo.cap.may_be_near(p, radius)
+        assert 0 < kept.sum() < len(p)  # the cap drops points and keeps others
+        for a, b in zip(fast, slow, strict=True):
+            np.testing.assert_array_equal(a, b)
