@@ -365,7 +365,11 @@ class PathCost:
             deficit = np.maximum(req[path] - d, 0.0)
             v_solid = np.bincount(path, weights=deficit, minlength=n_p) * h
             close = d < self.l_solid_safe
-            if close.any():
+            if close.any() and self.use_kernels:  # the same sums, compiled
+                f_solid = kernels.inverse_nearest_sum(
+                    path[close], ib[close], d[close], n_p, self.buildings.n, eps
+                )
+            elif close.any():
                 key = path[close] * self.buildings.n + ib[close]
                 uk, inv = np.unique(key, return_inverse=True)
                 lmin = np.full(uk.size, np.inf)

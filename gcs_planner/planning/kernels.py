@@ -215,6 +215,39 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
 
 
 @njit(cache=_CACHE, nogil=True)
+def inverse_nearest_sum(path, prism, d, n_paths, n_prisms, eps):  # type: ignore[no-untyped-def]
+    """Per path (``n_paths``,), the sum over the prisms it comes near of ``1 / max(l, eps)``,
+    ``l`` the smallest ``d`` of its pairs with that prism (the paper's ``l_i``, eqs. 9-10), the
+    prisms summed in ascending order: the unique / ``minimum.at`` / ``bincount`` pass of
+    ``PathCost.evaluate``. ``path`` must be ascending (pairs sorted by point, points path by
+    path), so each path's pairs are one block."""
+    out = np.zeros(n_paths)
+    lmin = np.full(n_prisms, np.inf)
+    touched = np.empty(d.shape[0], np.int64)
+    k = 0
+    n = d.shape[0]
+    while k < n:
+        p = path[k]
+        m = 0
+        while k < n and path[k] == p:
+            j = prism[k]
+            if lmin[j] == np.inf:
+                touched[m] = j
+                m += 1
+            if d[k] < lmin[j]:
+                lmin[j] = d[k]
+            k += 1
+        ids = np.sort(touched[:m])
+        acc = 0.0
+        for q in range(m):
+            j = ids[q]
+            acc += 1.0 / max(lmin[j], eps)
+            lmin[j] = np.inf
+        out[p] = acc
+    return out
+
+
+@njit(cache=_CACHE, nogil=True)
 def box_column_slack(  # type: ignore[no-untyped-def]
     out,
     rows,

@@ -85,6 +85,7 @@ def test_compiled_route_cost_is_the_numpy_cost(kind: str) -> None:
     # the obstacles are in the comparison (the route frame's field holds all but the columns')
     if kind.startswith("line"):
         assert slow.parts["buildings"].max() > 0.0
+        assert slow.f_solid.max() > 0.0  # the paper's l_i term (kernels.inverse_nearest_sum)
         assert slow.parts["curvature"].max() > 0.0 and slow.parts["climb"].max() > 0.0
         assert kind == "line" or slow.parts["separation"].max() > 0.0
     else:
