@@ -33,7 +33,7 @@ pop-up zone may appear anywhere, next to a vehicle too, so coming within the mar
 The rule for a zone that appears on top of a vehicle: a vehicle inside the zone at the moment it
 took effect (its track covers ``since_s`` and the position there is inside) is not in violation
 for the part of its track from then until it first leaves the zone (the daemon brakes it and
-flies it out by the nearest safe way, ``daemon.replanning.exit_point``; the braking may carry it
+flies it out by the nearest safe way, ``supervisor.zone_exit.exit_point``; the braking may carry it
 deeper first): the pass records ``inside_at_activation``, ``left_at_s`` and how deep it was.
 One that never leaves (the daemon found no safe way out and holds it there) is a note, not a
 violation. Any other time inside a zone while it is in force is a violation, named with the

@@ -16,7 +16,10 @@ No clock, no I/O: times are given (seconds, any monotonic origin).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from dataclasses import replace as dc_replace
 from typing import Any
+
+from gcs_planner.mission.model import Mission
 
 
 @dataclass(frozen=True)
@@ -144,3 +147,22 @@ class FailedReplans:
     def waiting(self) -> set[int]:
         """Vehicles held by a failed replan (stranded or not yet)."""
         return {s for f in self.failures.values() for s in f.sysids}
+
+
+def relaxed(mission: Mission, attempts: int) -> Mission:
+    """The mission a retry plans with after ``attempts`` failures: a larger search (pigeons and
+    iterations doubled per failure, at most 4x), the same constraints (never a smaller safety
+    distance)."""
+    k = 2 ** min(max(attempts, 0), 2)
+    if k == 1:
+        return mission
+    p = mission.planner
+    return dc_replace(
+        mission,
+        planner=dc_replace(
+            p,
+            pigeons=p.pigeons * k,
+            iterations_geomagnetic=p.iterations_geomagnetic * k,
+            iterations_landmark=p.iterations_landmark * k,
+        ),
+    )

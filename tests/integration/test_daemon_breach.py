@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from daemon_rig import daemon_with_sim, tiny_mission_file
 
-from gcs_planner.daemon.replanning import exit_point
 from gcs_planner.mission import load
+from gcs_planner.supervisor.zone_exit import exit_point
 from gcs_planner.world.model import NoFlyZone
 
 SMALL = Path(__file__).resolve().parents[2] / "missions" / "small.yaml"

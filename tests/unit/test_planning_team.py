@@ -433,7 +433,7 @@ def test_a_vehicle_inside_the_zone_leaves_by_its_exit_and_that_leg_is_in_the_pla
 ) -> None:
     """The way out is the first leg of the replanned path (position, exit, then the path), so
     the team's separation tests count it: the daemon no longer prepends it after planning."""
-    from gcs_planner.daemon.replanning import exit_point, way_out_check
+    from gcs_planner.supervisor.zone_exit import exit_point, way_out_check
 
     m, p = city_plan
     states = [state_at(v, 12.0) for v in p.vehicles]

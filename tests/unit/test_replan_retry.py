@@ -14,10 +14,10 @@ from hypothesis import strategies as st
 
 from gcs_planner.daemon.config import DaemonConfig, DaemonEvent
 from gcs_planner.daemon.orchestrator import Orchestrator
-from gcs_planner.daemon.replanning import goal_blocked, relaxed
 from gcs_planner.mission import load
 from gcs_planner.planning.result import Plan, VehiclePlan
-from gcs_planner.supervisor.replan_retry import FailedReplans, RetrySchedule
+from gcs_planner.supervisor.replan_retry import FailedReplans, RetrySchedule, relaxed
+from gcs_planner.supervisor.zone_exit import goal_blocked
 from gcs_planner.world.model import NoFlyZone
 
 MISSION = load(Path(__file__).resolve().parents[2] / "missions" / "small.yaml")

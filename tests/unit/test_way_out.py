@@ -1,4 +1,4 @@
-"""The way out of a zone that popped up on a vehicle (``daemon.replanning.exit_point``): the
+"""The way out of a zone that popped up on a vehicle (``supervisor.zone_exit.exit_point``): the
 nearest exit whose point and straight leg keep the safety distance from buildings (as the
 planner's flown-leg check reads it), climbing over the zone when that is the shortest safe way,
 and none at all (an error: the vehicle holds) when every way out passes too close to a building.
@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 from shapely.geometry import LineString, Point, Polygon
 
-from gcs_planner.daemon.replanning import exit_candidates, exit_point, way_out_check
 from gcs_planner.errors import InfeasibleMissionError
 from gcs_planner.mission.model import PlannerSettings
+from gcs_planner.supervisor.zone_exit import exit_candidates, exit_point, way_out_check
 from gcs_planner.world.model import Building, NoFlyZone, World
 
 SETTINGS = PlannerSettings()  # 10 m from buildings, 5 m from zones, altitudes 10-120 m
@@ -144,8 +144,8 @@ def test_a_vehicle_at_rest_just_inside_a_buildings_distance_leaves_by_no_closer_
     a building's safety distance): a leg that comes no closer to the building (shapely's
     distance) and keeps clear of the zones passes; one that comes closer, one into a zone's
     margin, and any leg from deeper inside than the tracking tolerance do not."""
-    from gcs_planner.daemon.replanning import leaves_no_closer
     from gcs_planner.planning.geometry import WorldGeometry
+    from gcs_planner.supervisor.zone_exit import leaves_no_closer
 
     w = world(box(20.0, -50.0, 60.0, 50.0)).with_no_fly_zone(
         NoFlyZone("z", center_m=np.array([-60.0, 0.0]), radius_m=15.0, ceiling_m=400.0)
