@@ -337,76 +337,11 @@ class ReplanMixin(DaemonState):
         # Hold the affected vehicles and plan at once, in parallel: the plan starts from each
         # one's stopping point bounded from its state now (supervisor.hold), not from where a
         # hold confirmed seconds later would tell.
-        bounds: dict[int, StopBound] = {}
-        hold_task: asyncio.Future[list[Any]] | None = None
-        targets: list[VehicleControl] = []
-        # A breach of our zone is held in fly-on mode too: the autopilot's fence already took
-        # the vehicle out of its mission (brake, RTL), and only a vehicle the daemon holds is
-        # sent back to it once its way out is verified on board (it stayed in BRAKE for good)
         breach = ev.kind is EventKind.FENCE_BREACH
-        # An affected vehicle far from the zone whose stop would come close to a building
-        # (a BRAKE on a climbing leg over a roof ends below the leg) flies on along its checked
-        # path instead, and into the new one as a vehicle moved by separation does.
-        flies_on: set[int] = set()
-        if (self.cfg.replan_hold or breach) and self.clock.launched:
-            targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
-            for vc in targets:
-                b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)
-                if b is not None and not breach and self._flies_on_instead(vc, b, zone):
-                    flies_on.add(vc.sysid)
-                    guard = self._guard_flying_on(vc, zone, vc.mission)
-                    self._tasks.append(asyncio.create_task(guard))
-                elif b is not None:
-                    bounds[vc.sysid] = b
-            targets = [vc for vc in targets if vc.sysid not in flies_on]
-            hold_task = asyncio.gather(
-                *(vc.hold(confirm=False) for vc in targets), return_exceptions=True
-            )
+        bounds, targets, flies_on, hold_task = self._hold_affected(affected, zone, breach)
         t_snapshot_s = self.mission_time_s()
         states = self.vehicle_states(self.lead_s, bounds)
-        # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
-        # planned from there: plan it from the nearest point outside, and fly it out first.
-        # The way out is checked as a flown leg (buildings, the other zones, its end clear of
-        # every zone); a vehicle with no safe way out holds where it is, loudly, and the
-        # replan fails (retried while it holds) rather than fly it an unchecked leg.
-        exits: dict[int, np.ndarray] = {}
-        trapped: dict[int, str] = {}
-        margin_m = self.mission.planner.no_fly_margin_m + 3.0
-        clear: LegClear | None = None
-        for st in states:
-            pos = np.asarray(st.position_m, dtype=float)
-            if st.sysid not in affected or not inside_margin(zone, pos, margin_m):
-                continue
-            if clear is None:
-                clear = way_out_check(self.world(), zone, self.mission.planner)
-            name = self.vehicles[st.sysid].vehicle.name
-            try:
-                ps = self.mission.planner
-                out = exit_point(zone, pos, margin_m, clear, (ps.altitude_min_m, ps.altitude_max_m))
-            except InfeasibleMissionError as exc:
-                trapped[st.sysid] = f"vehicle {name}: {exc.reason}"
-                log.error(
-                    "vehicle %s is within %.0f m of %s and has NO SAFE WAY OUT (%s): it holds "
-                    "there for an operator",
-                    name,
-                    margin_m,
-                    zone.name,
-                    exc.reason,
-                )
-                self._event_record(
-                    Record.NO_WAY_OUT, at_s, zone=zone.name, affected=[st.sysid], error=exc.reason
-                )
-                continue
-            if out is not None:  # the planner starts its path there, after this first leg
-                exits[st.sysid] = out
-                log.warning(
-                    "vehicle %s is within %.0f m of %s: leaving it by (%.0f, %.0f) first",
-                    self.vehicles[st.sysid].vehicle.name,
-                    margin_m,
-                    zone.name,
-                    out[0],
-                    out[1],
-                )
+        exits, trapped = self._ways_out(states, affected, zone, at_s)
         seed = self.mission.planner.seed * 1000 + self.team.plan_rev
         # a retry of a failed replan searches harder (and with other seeds)
         failure = (
@@ -433,11 +368,20 @@ class ReplanMixin(DaemonState):
                 failure is not None and failure.kind == EventKind.REJOIN
             )
             also = tuple(sorted(force or ())) if rejoin else ()
-            planning = asyncio.ensure_future(
-                self.pool.replan(
-                    planning_mission, view, states, zone, seed, force=True, also=also, exits=exits
+
+            def plan(attempt: int) -> Coroutine[Any, Any, Any]:
+                return self.pool.replan(
+                    planning_mission,
+                    view,
+                    states,
+                    zone,
+                    seed + 7919 * attempt,
+                    force=True,
+                    also=also,
+                    exits=exits,
                 )
-            )
+
+            planning = asyncio.ensure_future(plan(0))
             if hold_task is not None:
                 res = await hold_task
                 hold_s = time.monotonic() - t_event
@@ -455,18 +399,7 @@ class ReplanMixin(DaemonState):
                     if attempt == REPLAN_SEEDS:
                         raise
                     log.warning("replan around %s: %s; trying another seed", zone.name, exc)
-                    planning = asyncio.ensure_future(
-                        self.pool.replan(
-                            planning_mission,
-                            view,
-                            states,
-                            zone,
-                            seed + 7919 * attempt,
-                            force=True,
-                            also=also,
-                            exits=exits,
-                        )
-                    )
+                    planning = asyncio.ensure_future(plan(attempt))
         except Exception as exc:  # a failed, killed or timed-out planner is a reported failure
             # the others fly on with paths that are clear of the zone; these hold, and the
             # replan is tried again (supervisor.replan_retry) until it succeeds
@@ -611,6 +544,90 @@ class ReplanMixin(DaemonState):
         )
         self.save()
         return rec
+
+    def _hold_affected(
+        self, affected: set[int], zone: NoFlyZone, breach: bool
+    ) -> tuple[
+        dict[int, StopBound], list[VehicleControl], set[int], asyncio.Future[list[Any]] | None
+    ]:
+        """Tell the affected vehicles that fly to hold (not waiting for it: the plan starts from
+        each one's stopping point bounded from its state now), or to fly on: the bounds, the
+        vehicles told to hold, those flying on, and the holds' task (None: nobody is held).
+
+        A breach of our zone is held in fly-on mode too: the autopilot's fence already took
+        the vehicle out of its mission (brake, RTL), and only a vehicle the daemon holds is
+        sent back to it once its way out is verified on board (it stayed in BRAKE for good).
+        An affected vehicle far from the zone whose stop would come close to a building (a
+        BRAKE on a climbing leg over a roof ends below the leg) flies on along its checked
+        path instead, guarded, and into the new one as a vehicle moved by separation does."""
+        bounds: dict[int, StopBound] = {}
+        flies_on: set[int] = set()
+        if not ((self.cfg.replan_hold or breach) and self.clock.launched):
+            return bounds, [], flies_on, None
+        targets = [self.vehicles[s] for s in sorted(affected) if self.vehicles[s].track.armed]
+        for vc in targets:
+            b = bound_now(vc, self._stop_limits(vc), self.cfg.time_scale)
+            if b is not None and not breach and self._flies_on_instead(vc, b, zone):
+                flies_on.add(vc.sysid)
+                guard = self._guard_flying_on(vc, zone, vc.mission)
+                self._tasks.append(asyncio.create_task(guard))
+            elif b is not None:
+                bounds[vc.sysid] = b
+        targets = [vc for vc in targets if vc.sysid not in flies_on]
+        hold_task = asyncio.gather(
+            *(vc.hold(confirm=False) for vc in targets), return_exceptions=True
+        )
+        return bounds, targets, flies_on, hold_task
+
+    def _ways_out(
+        self, states: list[Any], affected: set[int], zone: NoFlyZone, at_s: float
+    ) -> tuple[dict[int, np.ndarray], dict[int, str]]:
+        """Per affected vehicle inside ``zone``'s margin, the point its way out ends at (the
+        planner starts its path there), or why it has none (``trapped``: it holds there)."""
+        # A vehicle inside the zone (it popped up on top of it, or a fence breach) cannot be
+        # planned from there: plan it from the nearest point outside, and fly it out first.
+        # The way out is checked as a flown leg (buildings, the other zones, its end clear of
+        # every zone); a vehicle with no safe way out holds where it is, loudly, and the
+        # replan fails (retried while it holds) rather than fly it an unchecked leg.
+        exits: dict[int, np.ndarray] = {}
+        trapped: dict[int, str] = {}
+        margin_m = self.mission.planner.no_fly_margin_m + 3.0
+        clear: LegClear | None = None
+        for st in states:
+            pos = np.asarray(st.position_m, dtype=float)
+            if st.sysid not in affected or not inside_margin(zone, pos, margin_m):
+                continue
+            if clear is None:
+                clear = way_out_check(self.world(), zone, self.mission.planner)
+            name = self.vehicles[st.sysid].vehicle.name
+            try:
+                ps = self.mission.planner
+                out = exit_point(zone, pos, margin_m, clear, (ps.altitude_min_m, ps.altitude_max_m))
+            except InfeasibleMissionError as exc:
+                trapped[st.sysid] = f"vehicle {name}: {exc.reason}"
+                log.error(
+                    "vehicle %s is within %.0f m of %s and has NO SAFE WAY OUT (%s): it holds "
+                    "there for an operator",
+                    name,
+                    margin_m,
+                    zone.name,
+                    exc.reason,
+                )
+                self._event_record(
+                    Record.NO_WAY_OUT, at_s, zone=zone.name, affected=[st.sysid], error=exc.reason
+                )
+                continue
+            if out is not None:  # the planner starts its path there, after this first leg
+                exits[st.sysid] = out
+                log.warning(
+                    "vehicle %s is within %.0f m of %s: leaving it by (%.0f, %.0f) first",
+                    self.vehicles[st.sysid].vehicle.name,
+                    margin_m,
+                    zone.name,
+                    out[0],
+                    out[1],
+                )
+        return exits, trapped
 
     async def _recoordinate(
         self, replanned: set[int], arrival_s: float, new_plan: Plan
