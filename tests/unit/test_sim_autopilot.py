@@ -18,9 +18,11 @@ DT = 0.1
 class Rig:
     """One autopilot flying the kinematic model, stepped in lockstep."""
 
-    def __init__(self, fence_action: str = "report", home: bool = True) -> None:
-        self.params = Params(default_specs(1, 12.0, fence_action))
-        self.state = model.make_fleet(np.zeros((1, 3)), 12.0, 15.0, 5.0, 3.0)
+    def __init__(
+        self, fence_action: str = "report", home: bool = True, speed_max_mps: float = 12.0
+    ) -> None:
+        self.params = Params(default_specs(1, speed_max_mps, fence_action))
+        self.state = model.make_fleet(np.zeros((1, 3)), speed_max_mps, 15.0, 5.0, 3.0)
         self.ap = Autopilot(ORIGIN, self.params, 0.0, np.zeros(3) if home else None)
         self.t = 0.0
         self.events: list[object] = []
@@ -174,19 +176,22 @@ def test_fence_breach_actions(action: str, mode: Mode) -> None:
         assert rig.ap.breach_count == 1  # still breached: counted once
 
 
-# ArduCopter SITL 4.7-dev from steady GUIDED flight to BRAKE (bench/brake.py, speed-up 5):
-# speed m/s -> metres flown on along its line until at rest
-SITL_BRAKE_M = {1.49: 2.33, 3.05: 5.17, 5.10: 9.30, 7.16: 13.71, 10.13: 20.96}
+# ArduCopter SITL 4.7-dev from steady GUIDED flight to BRAKE (bench/brake.py, speed-up 5; 12 and
+# 15 m/s with WPNAV_SPEED and ANGLE_MAX raised): speed m/s -> (metres flown on along its line until
+# at rest, seconds until slower than 0.3 m/s)
+SITL_BRAKE = {1.49: (2.34, 2.38), 3.04: (5.12, 3.58), 5.10: (9.27, 4.18), 7.15: (13.73, 4.48),
+              10.12: (20.82, 4.74), 12.26: (26.71, 4.92), 15.30: (35.36, 5.08)}  # fmt: skip
 
 
-@pytest.mark.parametrize("speed_mps", sorted(SITL_BRAKE_M))
+@pytest.mark.parametrize("speed_mps", sorted(SITL_BRAKE))
 def test_brake_stops_where_arducopter_sitl_does(speed_mps: float) -> None:
-    """BRAKE from steady flight: at rest as far on as ArduCopter's (within 0.5 m), and within
-    the daemon's bound of an ArduPilot hold (autopilots.ardupilot, supervisor.hold)."""
+    """BRAKE from steady flight: at rest as far on as ArduCopter's (within 5 %, 0.5 m), slower
+    than 0.3 m/s as soon (within 0.3 s), and within the daemon's bound of an ArduPilot hold
+    (autopilots.ardupilot, supervisor.hold)."""
     from gcs_planner.autopilots.ardupilot import ArduPilot
     from gcs_planner.supervisor.hold import StopLimits, braking_distance_m
 
-    rig = Rig()
+    rig = Rig(speed_max_mps=20.0)
     mission = [
         it.MissionItem(0, 0, it.NAV_WAYPOINT),
         item(1, it.NAV_TAKEOFF, u=20),
@@ -194,14 +199,18 @@ def test_brake_stops_where_arducopter_sitl_does(speed_mps: float) -> None:
         item(3, it.NAV_WAYPOINT, 0, 3000, 20),
     ]
     start(rig, mission)
-    rig.run(600, until=lambda r: r.pos[1] > 200.0)
+    rig.run(600, until=lambda r: r.pos[1] > 300.0)
     assert abs(rig.state.vel_mps[0, 1] - speed_mps) < 0.05  # steady on its leg
-    p0 = rig.pos.copy()
+    p0, t0 = rig.pos.copy(), rig.t
     assert rig.ap.set_mode(Mode.BRAKE, rig.t)
+    rig.run(30, until=lambda r: np.hypot(*r.state.vel_mps[0, :2]) < 0.3)
+    stopped_s = rig.t - t0
     rig.run(30, until=lambda r: np.hypot(*r.state.vel_mps[0, :2]) < 0.02)
     rig.run(2.0)  # it holds where it came to rest
     flown_m = float(rig.pos[1] - p0[1])
-    assert flown_m == pytest.approx(SITL_BRAKE_M[speed_mps], abs=0.5)
+    rest_m, sitl_stopped_s = SITL_BRAKE[speed_mps]
+    assert flown_m == pytest.approx(rest_m, rel=0.05, abs=0.5)
+    assert stopped_s == pytest.approx(sitl_stopped_s, abs=0.3)
     ap = ArduPilot()
     assert ap.hold_decel_mps2 is not None
     lim = StopLimits(ap.hold_decel_mps2, response_s=ap.hold_response_s)

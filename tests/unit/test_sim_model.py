@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -193,3 +194,37 @@ def test_a_leg_flown_from_rest_keeps_its_line_while_the_speed_builds_up() -> Non
         worst = max(worst, abs(s.pos_m[0, 2] - (119.0 - 34.5 * frac)))
     assert np.linalg.norm(s.pos_m[0] - target[0]) < 0.5
     assert worst < 0.5, worst
+
+
+# ArduCopter SITL 4.7-dev's BRAKE from steady flight (bench/brake.py, speed-up 5): flown m/s ->
+# (metres on until at rest, seconds until slower than 0.3 m/s, seconds from 1 to 0.3 m/s)
+SITL_BRAKE = {1.49: (2.34, 2.38, 1.64), 5.10: (9.27, 4.18, 1.36), 10.12: (20.82, 4.74, 0.94),
+              15.30: (35.36, 5.08, 0.70)}  # fmt: skip
+
+
+def test_brake_profile_is_arducopters_over_the_fleet() -> None:
+    # one fleet, one numpy step for all: each copter braked from steady flight as BRAKE's profile
+    # says, one more flying on (not braking); at rest within 5 % (0.5 m) of SITL, below 0.3 m/s
+    # within 0.3 s of it, and the tail from 1 to 0.3 m/s as short as SITL's (an exponential decay
+    # with the profile's 1.4 s, the earlier model, took 1.7 s: 0.7-1.0 s longer from 10-15 m/s)
+    speeds = np.array([*SITL_BRAKE, 10.0])
+    n = speeds.size
+    s = model.make_fleet(np.zeros((n, 3)), 20.0, 15.0, 5.0, 3.0)
+    vel = np.zeros((n, 3))
+    vel[:, 1] = speeds
+    s = model.replace(s, pos_m=np.tile([0.0, 0.0, 30.0], (n, 1)), vel_mps=vel, ground_m=np.zeros(n))
+    brake_s = np.where(np.arange(n) < n - 1, 0.0, np.nan)
+    below_1, below_03 = np.full(n, np.nan), np.full(n, np.nan)
+    for k in range(1, 101):  # 10 s
+        s = model.step(s, model.Commands(vel, brake_s=brake_s), DT)
+        t, brake_s = k * DT, brake_s + DT
+        speed = np.hypot(s.vel_mps[:, 0], s.vel_mps[:, 1])
+        below_1 = np.where(np.isnan(below_1) & (speed < 1.0), t, below_1)
+        below_03 = np.where(np.isnan(below_03) & (speed < 0.3), t, below_03)
+    assert s.vel_mps[-1, 1] == pytest.approx(10.0) and s.pos_m[-1, 1] == pytest.approx(100.0)
+    flown_m = s.pos_m[:, 1]
+    for i, (rest_m, stopped_s, tail_s) in enumerate(SITL_BRAKE.values()):
+        # slower than 0.1 m/s the autopilot holds (BRAKE_CAPTURE_MPS): what is left is < 0.1 m
+        assert flown_m[i] == pytest.approx(rest_m, rel=0.05, abs=0.5), speeds[i]
+        assert below_03[i] == pytest.approx(stopped_s, abs=0.3), speeds[i]
+        assert below_03[i] - below_1[i] == pytest.approx(tail_s, abs=0.3), speeds[i]
