@@ -28,24 +28,25 @@ JERK_MPS3 = 1.0  # ArduCopter's WPNAV_JERK default
 # ArduCopter's BRAKE (its position controller run to a stop, not WPNAV_ACCEL), fitted to SITL's
 # speed profiles (bench/brake.py, ArduCopter 4.7-dev, from 1.5-15.3 m/s). After BRAKE_DELAY_S the
 # deceleration builds up at PSC_JERK_XY until it is a sqrt controller of the speed (the shape of
-# AC_PosControl's velocity shaping; BRAKE_SQRT_MPS3 is fitted): near rest BRAKE_K_PER_S times the
-# speed (PSC_JERK_XY over BRAKE's 7.5 m/s^2, an exponential decay with a 1.5 s time constant),
-# sqrt(2 BRAKE_SQRT_MPS3 v) above BRAKE_SQRT_MPS3 / K^2 (4 m/s), so that a fast copter's
-# deceleration peaks lower than the speed over 1.5 s (SITL and sim: 4.6 m/s^2 at most from 10 m/s,
-# 5.9-6.0 from 15 m/s). From BRAKE_PULL_START_S on, that deceleration is multiplied by
-# 1 + ((t - BRAKE_PULL_START_S) / BRAKE_PULL_S)^2: the position loop pulling the copter onto the
-# stop point it has run past ends SITL's tail faster than an exponential (measured: deceleration
-# over speed ~0.65/s 2 s in, 1.4-2/s 4.5-5 s in from 10-15 m/s). Before, with the plain exponential
-# (1.4 s), the sim rested within 1 m of SITL but fell below 0.3 m/s 0.5-1.4 s later from 7-15 m/s;
-# SITL's profiles replayed at the sim's 0.1 s step with this shape (BRAKE starting at a step): at
-# rest 0.1-0.6 m (< 3 %) short of SITL, below 0.3 m/s 0.0-0.2 s later.
+# AC_PosControl's velocity shaping, its constants fitted): near rest BRAKE_K_PER_S times the speed
+# (an exponential decay, time constant 1.4 s), sqrt(2 BRAKE_SQRT_MPS3 v) above BRAKE_SQRT_MPS3 / K^2
+# (3.3 m/s), so that a fast copter's deceleration peaks lower than the speed over 1.4 s (SITL:
+# 4.6 m/s^2 at most from 10 m/s, 5.9 from 15 m/s), never above BRAKE_DECEL_MAX_MPS2. From
+# BRAKE_PULL_START_S on, that deceleration is multiplied by 1 + ((t - BRAKE_PULL_START_S) /
+# BRAKE_PULL_S)^2: the position loop pulling the copter onto the stop point it has run past ends
+# SITL's tail faster than an exponential (measured: deceleration over speed ~0.65/s 2 s in,
+# 1.4-2/s 4.5-5 s in from 10-15 m/s). Before, with the plain exponential, the sim rested within
+# 1 m of SITL but fell below 0.3 m/s 0.5-1.4 s later from 7-15 m/s. SITL's profiles replayed at
+# the sim's 0.1 s step with this shape, BRAKE starting 0-0.1 s after the request (the runner waits
+# for its next step): at rest within 0.6 m (6 %) short and 1.2 m (3 %) long of SITL, below 0.3 m/s
+# 0.1 s sooner to 0.2 s later.
 BRAKE_DELAY_S = 0.1
 BRAKE_JERK_MPS3 = 5.0  # PSC_JERK_XY default
-BRAKE_DECEL_MAX_MPS2 = 7.5  # ArduCopter's BRAKE_MODE_DECEL_RATE
-BRAKE_K_PER_S = BRAKE_JERK_MPS3 / BRAKE_DECEL_MAX_MPS2
-BRAKE_SQRT_MPS3 = 1.8
+BRAKE_K_PER_S = 0.7
+BRAKE_SQRT_MPS3 = 1.6
 BRAKE_PULL_START_S = 2.2
 BRAKE_PULL_S = 2.2
+BRAKE_DECEL_MAX_MPS2 = 7.5  # ArduCopter's BRAKE_MODE_DECEL_RATE
 AIRBORNE_CLEARANCE_M = 0.1
 
 

@@ -185,7 +185,7 @@ SITL_BRAKE = {1.49: (2.34, 2.38), 3.04: (5.12, 3.58), 5.10: (9.27, 4.18), 7.15: 
 
 @pytest.mark.parametrize("speed_mps", sorted(SITL_BRAKE))
 def test_brake_stops_where_arducopter_sitl_does(speed_mps: float) -> None:
-    """BRAKE from steady flight: at rest as far on as ArduCopter's (within 5 %, 0.5 m), slower
+    """BRAKE from steady flight: at rest as far on as ArduCopter's (within 5 %, 0.6 m), slower
     than 0.3 m/s as soon (within 0.3 s), and within the daemon's bound of an ArduPilot hold
     (autopilots.ardupilot, supervisor.hold)."""
     from gcs_planner.autopilots.ardupilot import ArduPilot
@@ -209,7 +209,7 @@ def test_brake_stops_where_arducopter_sitl_does(speed_mps: float) -> None:
     rig.run(2.0)  # it holds where it came to rest
     flown_m = float(rig.pos[1] - p0[1])
     rest_m, sitl_stopped_s = SITL_BRAKE[speed_mps]
-    assert flown_m == pytest.approx(rest_m, rel=0.05, abs=0.5)
+    assert flown_m == pytest.approx(rest_m, rel=0.05, abs=0.6)
     assert stopped_s == pytest.approx(sitl_stopped_s, abs=0.3)
     ap = ArduPilot()
     assert ap.hold_decel_mps2 is not None

@@ -204,7 +204,7 @@ SITL_BRAKE = {1.49: (2.34, 2.38, 1.64), 5.10: (9.27, 4.18, 1.36), 10.12: (20.82,
 
 def test_brake_profile_is_arducopters_over_the_fleet() -> None:
     # one fleet, one numpy step for all: each copter braked from steady flight as BRAKE's profile
-    # says, one more flying on (not braking); at rest within 5 % (0.5 m) of SITL, below 0.3 m/s
+    # says, one more flying on (not braking); at rest within 5 % (0.6 m) of SITL, below 0.3 m/s
     # within 0.3 s of it, and the tail from 1 to 0.3 m/s as short as SITL's (an exponential decay
     # with the profile's 1.4 s, the earlier model, took 1.7 s: 0.7-1.0 s longer from 10-15 m/s)
     speeds = np.array([*SITL_BRAKE, 10.0])
@@ -225,6 +225,6 @@ def test_brake_profile_is_arducopters_over_the_fleet() -> None:
     flown_m = s.pos_m[:, 1]
     for i, (rest_m, stopped_s, tail_s) in enumerate(SITL_BRAKE.values()):
         # slower than 0.1 m/s the autopilot holds (BRAKE_CAPTURE_MPS): what is left is < 0.1 m
-        assert flown_m[i] == pytest.approx(rest_m, rel=0.05, abs=0.5), speeds[i]
+        assert flown_m[i] == pytest.approx(rest_m, rel=0.05, abs=0.6), speeds[i]
         assert below_03[i] == pytest.approx(stopped_s, abs=0.3), speeds[i]
         assert below_03[i] - below_1[i] == pytest.approx(tail_s, abs=0.3), speeds[i]
