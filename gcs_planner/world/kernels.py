@@ -44,32 +44,57 @@ def _row(x, y, x0, y0, cell_m, nx, ny):  # type: ignore[no-untyped-def]
     return nx * ny
 
 
+@njit(cache=_CACHE, nogil=True, inline="always")
+def _point_pairs(
+    i, x, y, z, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate, pt, pr, dd, m
+):  # type: ignore[no-untyped-def]
+    """Append point ``i``'s (point, prism, distance - inflate) pairs closer than ``radius`` at
+    ``m`` (in its grid row's order); returns the new count."""
+    row = _row(x, y, x0, y0, cell_m, nx, ny)
+    for k in range(table.shape[1]):
+        j = table[row, k]
+        if j == pad:
+            continue
+        d = _box_sd3(x, y, z, box[j])
+        if d < radius:
+            pt[m] = i
+            pr[m] = j
+            dd[m] = d - inflate
+            m += 1
+    return m
+
+
 @njit(cache=_CACHE, nogil=True)
 def near_pairs(p, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate):  # type: ignore[no-untyped-def]
     """(point, prism, distance - inflate) of every candidate closer than ``radius`` (internal
     units), sorted by point: ``PrismSet.near_pairs`` of box prisms."""
     n = p.shape[0]
-    kmax = table.shape[1]
-    cap = n * kmax
+    cap = n * table.shape[1]
     pt = np.empty(cap, np.int64)
     pr = np.empty(cap, np.int64)
     dd = np.empty(cap)
     m = 0
     for i in range(n):
-        x = p[i, 0]
-        y = p[i, 1]
-        z = p[i, 2]
-        row = _row(x, y, x0, y0, cell_m, nx, ny)
-        for k in range(kmax):
-            j = table[row, k]
-            if j == pad:
-                continue
-            d = _box_sd3(x, y, z, box[j])
-            if d < radius:
-                pt[m] = i
-                pr[m] = j
-                dd[m] = d - inflate
-                m += 1
+        m = _point_pairs(
+            i,
+            p[i, 0],
+            p[i, 1],
+            p[i, 2],
+            table,
+            x0,
+            y0,
+            cell_m,
+            nx,
+            ny,
+            box,
+            pad,
+            radius,
+            inflate,
+            pt,
+            pr,
+            dd,
+            m,
+        )
     return pt[:m].copy(), pr[:m].copy(), dd[:m].copy()
 
 
@@ -82,11 +107,10 @@ def near_pairs_below(  # type: ignore[no-untyped-def]
     indices into ``p``: ``WorldGeometry.near_buildings``'s height cap (``HeightCap.may_be_near``)
     and ``near_pairs`` of the kept points in one pass, with the same (float32) comparison."""
     n = p.shape[0]
-    kmax = table.shape[1]
     tnx = top.shape[0]
     tny = top.shape[1]
     lift = np.float32(reach)
-    cap = n * kmax
+    cap = n * table.shape[1]
     pt = np.empty(cap, np.int64)
     pr = np.empty(cap, np.int64)
     dd = np.empty(cap)
@@ -101,17 +125,9 @@ def near_pairs_below(  # type: ignore[no-untyped-def]
             continue
         if not z < top[int(ix), int(iy)] + lift:
             continue
-        row = _row(x, y, x0, y0, cell_m, nx, ny)
-        for k in range(kmax):
-            j = table[row, k]
-            if j == pad:
-                continue
-            d = _box_sd3(x, y, z, box[j])
-            if d < radius:
-                pt[m] = i
-                pr[m] = j
-                dd[m] = d - inflate
-                m += 1
+        m = _point_pairs(
+            i, x, y, z, table, x0, y0, cell_m, nx, ny, box, pad, radius, inflate, pt, pr, dd, m
+        )
     return pt[:m].copy(), pr[:m].copy(), dd[:m].copy()
 
 

@@ -19,6 +19,7 @@ polygon or circle distance. The cost per point depends on the local density, not
 from __future__ import annotations
 
 from collections.abc import Callable, Iterable, Sequence
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -384,18 +385,8 @@ class PrismSet:
         grid = self._grid(r)
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
         if self._compiled:
-            return kernels.near_pairs(  # type: ignore[no-any-return]
-                np.ascontiguousarray(p),
-                grid.table,
-                grid.x0,
-                grid.y0,
-                grid.cell_m,
-                grid.nx,
-                grid.ny,
-                self._box,
-                self.n,
-                r,
-                float(self.inflate_m),
+            return kernels.near_pairs(  # type: ignore[no-any-return,call-arg]
+                np.ascontiguousarray(p), *self._kernel_grid(grid), r, float(self.inflate_m)
             )
         pts, prs, ds = [], [], []
         for s in self._slices(len(p), grid):
@@ -430,24 +421,15 @@ class PrismSet:
         r = float(radius_m) + self.inflate_m
         grid = self._grid(r)
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
-        return kernels.near_pairs_below(  # type: ignore[no-any-return]
-            np.ascontiguousarray(p),
-            top_m,
-            float(origin_m[0]),
-            float(origin_m[1]),
-            float(cell_m),
-            float(radius_m),
-            grid.table,
-            grid.x0,
-            grid.y0,
-            grid.cell_m,
-            grid.nx,
-            grid.ny,
-            self._box,
-            self.n,
-            r,
-            float(self.inflate_m),
+        raster = (top_m, float(origin_m[0]), float(origin_m[1]), float(cell_m), float(radius_m))
+        return kernels.near_pairs_below(  # type: ignore[no-any-return,call-arg]
+            np.ascontiguousarray(p), *raster, *self._kernel_grid(grid), r, float(self.inflate_m)
         )
+
+    def _kernel_grid(self, grid: BucketGrid) -> tuple[Any, ...]:
+        """The bucket grid and the boxes as the pair kernels take them (table, x0, y0, cell,
+        nx, ny, boxes, the padding id)."""
+        return (grid.table, grid.x0, grid.y0, grid.cell_m, grid.nx, grid.ny, self._box, self.n)
 
     def path_obstacle_distances(
         self, paths_m: ArrayLike, radius_m: float
