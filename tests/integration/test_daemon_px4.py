@@ -52,7 +52,20 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
         assert rates[v.sysid] == pytest.approx((v.climb_rate_mps, v.descent_rate_mps)), rates
     assert all(v["arrived"] and not v["entered_no_fly_zone"] for v in report["vehicles"]), report
     popup = next(e for e in report["events"] if e["kind"] == "add_no_fly_zone")
-    assert popup["affected"] and all(popup["uploads_ok"].values()), popup
+    assert popup["affected"], popup
+    # a vehicle refused its way onto the new path (flying on, or braked, and the connecting leg
+    # not clear: at speed-up 25 it flies on far while a loaded machine plans) holds and is
+    # replanned from there; its rejoin must then upload
+    failed = {s for s, ok in popup["uploads_ok"].items() if not ok}
+    assert failed <= set(popup["refused"]), popup
+    rejoined = {
+        s
+        for e in report["events"]
+        if e["kind"] == "rejoin"
+        for s, ok in (e.get("uploads_ok") or {}).items()
+        if ok
+    }
+    assert failed <= rejoined, (popup, [e for e in report["events"] if e["kind"] == "rejoin"])
     for s, vc in vcs.items():
         assert vc.autopilot.name == "px4"
         assert vc.mission is not None and vc.mission.items[0].command != 16  # no home item
