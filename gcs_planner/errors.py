@@ -82,6 +82,19 @@ class MissionTransferError(GcsPlannerError):
         return f"{who}mission transfer failed: {self.reason}{code}"
 
 
+class ParameterError(GcsPlannerError):
+    """A parameter could not be read or set: no PARAM_VALUE confirmed it (``sysid``: whose)."""
+
+    def __init__(self, reason: str, *, sysid: int | None = None) -> None:
+        self.reason = reason
+        self.sysid = sysid
+        super().__init__(str(self))
+
+    def __str__(self) -> str:
+        who = f"vehicle {self.sysid}: " if self.sysid is not None else ""
+        return f"{who}parameter transfer failed: {self.reason}"
+
+
 class CommandError(GcsPlannerError):
     """A MAVLink command was refused or never acknowledged."""
 

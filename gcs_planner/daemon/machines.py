@@ -3,8 +3,8 @@
 It feeds the machine every message from that vehicle's system id, fires ``on_timer`` at
 ``deadline()``, sends what the machine says to send, hands every ``Retry`` (an attempt that
 failed and will be tried again, ``mavlink/retry.py``) to ``on_retry``, and returns the Done value
-or raises MissionTransferError (transfers) / CommandError (``command=True``) with the machine's
-reason. The mission layer's timeouts are in seconds on the monotonic clock used here.
+or raises MissionTransferError (mission, fence and rally transfers) / ParameterError
+(``ParamSet``, ``ParamRead``) / CommandError (``command=True``) with the machine's reason. The mission layer's timeouts are in seconds on the monotonic clock used here.
 """
 
 from __future__ import annotations
@@ -16,8 +16,10 @@ from typing import Any
 
 from gcs_planner.daemon.link import LinkHub
 from gcs_planner.daemon.registry import Registry
-from gcs_planner.errors import CommandError, MissionTransferError
+from gcs_planner.errors import CommandError, MissionTransferError, ParameterError
+from gcs_planner.mavlink.param import ParamRead, ParamSet
 from gcs_planner.mavlink.protocol import Done, Failed, Machine, Retry, Send
+from gcs_planner.mavlink.retry import Retrying
 
 
 async def run_machine(
@@ -54,6 +56,8 @@ async def run_machine(
                 if isinstance(ev, Failed):
                     if is_command:
                         raise CommandError(f"vehicle {sysid}: {ev.reason}")
+                    if isinstance(_attempt(machine), (ParamSet, ParamRead)):
+                        raise ParameterError(ev.reason, sysid=sysid)
                     raise MissionTransferError(ev.reason, result=ev.result, sysid=sysid)
             deadline = machine.deadline()
             wait_s = idle_timeout_s if deadline is None else max(0.0, deadline - clock())
@@ -75,3 +79,8 @@ async def run_machine(
                 events = machine.on_timer(clock())
     finally:
         unsubscribe()
+
+
+def _attempt(machine: Any) -> Any:
+    """The machine that really talks to the vehicle: a ``Retrying``'s current attempt."""
+    return machine.current if isinstance(machine, Retrying) else machine

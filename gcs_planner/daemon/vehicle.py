@@ -36,7 +36,12 @@ from gcs_planner.autopilots import Autopilot, FlightRole, LaunchStep, ModeReques
 from gcs_planner.daemon.link import LinkHub, mavlink2
 from gcs_planner.daemon.machines import run_machine
 from gcs_planner.daemon.registry import Registry, VehicleTrack
-from gcs_planner.errors import CommandError, GcsPlannerError, MissionTransferError
+from gcs_planner.errors import (
+    CommandError,
+    GcsPlannerError,
+    MissionTransferError,
+    ParameterError,
+)
 from gcs_planner.mavlink import command as cmd
 from gcs_planner.mavlink.items import MissionItem, waypoint_seqs
 from gcs_planner.mavlink.param import ParamRead, ParamSet
@@ -479,7 +484,7 @@ class VehicleControl:
                 f"reading {p.name}",
             )
             if abs(float(got) - p.value) > 1e-3:
-                raise MissionTransferError(
+                raise ParameterError(
                     f"{p.name} reads back {got:g}, not {p.value:g}", sysid=self.sysid
                 )
         log.info(
@@ -540,7 +545,7 @@ class VehicleControl:
                     f"reading {name}",
                 )
                 if abs(float(got) - value) > 1e-3 * max(1.0, abs(value)):
-                    raise MissionTransferError(
+                    raise ParameterError(
                         f"{name} reads back {got:g}, not {value:g}", sysid=self.sysid
                     )
         except GcsPlannerError as exc:

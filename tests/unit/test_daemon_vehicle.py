@@ -270,3 +270,28 @@ def test_the_mode_confirmation_window_grows_with_the_links_heartbeat_gaps() -> N
     for k in range(40):  # a heartbeat every 2.5 s
         vc.track.link.heartbeat(2.5 * k)
     assert vc.mode_confirm_s() == pytest.approx(7.5)
+
+
+@pytest.mark.timeout(20)
+def test_an_unanswered_parameter_read_is_a_parameter_error_not_a_mission_transfer() -> None:
+    """The store answers no PARAM_REQUEST_READ: the optional read gives None, and a retried
+    read fails as a parameter transfer (the log says so), not as a mission transfer."""
+    from gcs_planner.errors import ParameterError
+    from gcs_planner.mavlink.param import ParamRead
+    from gcs_planner.mavlink.retry import PARAMS
+
+    async def main() -> None:
+        store, hub, reg, vc = _setup()
+        assert await vc.read_optional_params([("WPNAV_ACCEL", 0.01)]) is None
+        with pytest.raises(ParameterError) as err:
+            await vc.retrying(
+                lambda: ParamRead(
+                    "WPNAV_ACCEL", target_system=1, target_component=1, max_retries=1
+                ),
+                PARAMS.with_attempts(2),
+                "reading WPNAV_ACCEL",
+            )
+        assert err.value.sysid == 1 and "parameter transfer failed" in str(err.value)
+        assert not isinstance(err.value, MissionTransferError)
+
+    asyncio.run(main())
