@@ -229,12 +229,12 @@ class WorldGeometry:
         if self.cap is None or radius_m > self.cap.radius_m:
             return self.buildings.near_pairs(points_m, radius_m)
         cap = self.cap
-        fused = self.buildings.near_pairs_below(
-            points_m, radius_m, cap.top_m, (cap.x0, cap.y0), cap.cell_m
+        fused = self.buildings.near_pairs_below(  # a Python float: the cap's float32 test
+            points_m, float(radius_m), cap.top_m, (cap.x0, cap.y0), cap.cell_m
         )
         if fused is not None:
             return fused
-        keep = np.flatnonzero(self.cap.may_be_near(points_m, radius_m))
+        keep = np.flatnonzero(self.cap.may_be_near(points_m, float(radius_m)))
         ip, ib, d = self.buildings.near_pairs(points_m[keep], radius_m)
         return keep[ip], ib, d
 

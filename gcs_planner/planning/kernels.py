@@ -214,7 +214,7 @@ def field_deficit_sum(  # type: ignore[no-untyped-def]
     return out
 
 
-@njit(cache=_CACHE, nogil=True)
+@njit(cache=_CACHE, nogil=True, error_model="numpy")  # 1 / 0 is inf, as numpy's
 def inverse_nearest_sum(path, prism, d, n_paths, n_prisms, eps):  # type: ignore[no-untyped-def]
     """Per path (``n_paths``,), the sum over the prisms it comes near of ``1 / max(l, eps)``,
     ``l`` the smallest ``d`` of its pairs with that prism (the paper's ``l_i``, eqs. 9-10), the

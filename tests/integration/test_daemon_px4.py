@@ -7,6 +7,7 @@ replan and resumes in AUTO.MISSION; everyone arrives."""
 from __future__ import annotations
 
 import asyncio
+import re
 from pathlib import Path
 
 import pytest
@@ -58,6 +59,8 @@ def test_px4_vehicles_are_flown_with_px4_modes_and_no_home_item(tmp_path: Path) 
     # replanned from there; its rejoin must then upload
     failed = {s for s, ok in popup["uploads_ok"].items() if not ok}
     assert failed <= set(popup["refused"]), popup
+    # refused by the gate (no clear leg), not an error the gate caught ("CommandError: ...")
+    assert not any(re.match(r"[A-Za-z]+Error: ", popup["refused"][s]) for s in failed), popup
     rejoined = {
         s
         for e in report["events"]

@@ -112,3 +112,15 @@ def test_band_holds_every_non_zero_of_the_basis() -> None:
         np.testing.assert_array_equal(full, b0)  # nothing outside the band was dropped
     with pytest.raises(ValueError):
         kernels.band(np.eye(6)[:, ::-1] + np.eye(6))  # a row whose non-zeros are 5 apart
+
+
+def test_inverse_nearest_sum_is_the_numpy_sum_also_at_zero_distance() -> None:
+    """Per path, the prisms' ``1 / max(l, eps)`` in ascending prism order; a sample on a prism
+    with ``eps = 0`` gives inf, as numpy's division does, instead of raising."""
+    path = np.array([0, 0, 0, 2, 2])
+    prism = np.array([3, 1, 3, 0, 0])
+    d = np.array([4.0, 2.0, 1.0, 0.5, 0.25])
+    got = kernels.inverse_nearest_sum(path, prism, d, 3, 5, 1e-3)
+    np.testing.assert_array_equal(got, [1.0 / 2.0 + 1.0 / 1.0, 0.0, 4.0])
+    inf = kernels.inverse_nearest_sum(np.array([1]), np.array([0]), np.array([0.0]), 2, 1, 0.0)
+    assert inf[0] == 0.0 and inf[1] == np.inf  # path 1 sits on prism 0
