@@ -5,6 +5,7 @@ a connecting leg that cannot be made safe keeps it holding, loudly."""
 from __future__ import annotations
 
 import asyncio
+import time
 from pathlib import Path
 from typing import Any
 
@@ -76,6 +77,11 @@ def test_the_held_vehicle_flies_its_new_mission_only_once_it_is_verified(tmp_pat
             _spy_modes(sim, 1, modes)
             out = (await orch.add_zone(_zone_on_path(orch)))["result"]
             vc = orch.vehicles[1]
+            # the resume does not wait for its mode in telemetry (confirm=False): at 20 % loss
+            # the next HEARTBEAT that shows AUTO may come a few of its periods later
+            end = time.monotonic() + 5.0
+            while vc.track.mode_name != "AUTO" and time.monotonic() < end:
+                await asyncio.sleep(0.05)
             return out, modes, vc.mission, vc.track.mode_name
 
     out, modes, fm, mode = asyncio.run(main())
