@@ -50,6 +50,8 @@ FloatArray = NDArray[np.float64]
 # the documented flight model's constants (README "Flown as planned"), restated on purpose
 ACCEL_MPS2 = 2.5
 VERT_ACCEL_MPS2 = 2.5
+# a takeoff from the ground: on it for 2.5 s, then up at 1 m/s/s, easing in at 0.5 m/s/s
+TAKEOFF_WAIT_S, TAKEOFF_UP_MPS2, TAKEOFF_IN_MPS2 = 2.5, 1.0, 0.5
 JERK_MPS3 = 1.0  # WPNAV_JERK: horizontal stretches are jerk-limited S-curves
 SETTLE_S = 0.9  # a held stop lasts this much beyond its hold
 CORNER_BUDGET_M = 0.5
@@ -203,26 +205,33 @@ def times_s(f: Flight, vehicle: Vehicle) -> FloatArray:
     w = f.points_m
     seg = np.diff(w, axis=0)
     length = np.linalg.norm(seg, axis=1)
+    horiz = np.hypot(seg[:, 0], seg[:, 1])  # the cruise speed is a horizontal speed
     dz = seg[:, 2]
     rate = np.where(dz > 0, vehicle.climb_rate_mps, vehicle.descent_rate_mps)
     vert_s = np.abs(dz) / rate
     v = f.speed_mps
     t = [0.0]
     stop_idx = np.flatnonzero(f.stop)
-    leg_t = np.where(f.vertical, vert_s, np.maximum(length / v, vert_s))
+    leg_t = np.where(f.vertical, vert_s, np.maximum(horiz / v, vert_s))
     extra = np.zeros(len(seg))
     for a, b in zip(stop_idx[:-1], stop_idx[1:], strict=True):
         legs = np.arange(a, b)
         if f.vertical[legs].all():
             r = float(rate[legs[0]])
-            loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2) - float(
-                vert_s[legs].sum()
-            )
+            h = float(np.abs(dz[legs]).sum())
+            if a == 0 and w[0, 2] < 1.0 and dz[0] > 0:  # the takeoff
+                # the climb's speed-time profile is a trapezoid (or a triangle) of area h
+                peak = min(r, math.sqrt(2.0 * h / (1.0 / TAKEOFF_UP_MPS2 + 1.0 / TAKEOFF_IN_MPS2)))
+                ramp_s = peak / TAKEOFF_UP_MPS2 + peak / TAKEOFF_IN_MPS2
+                total_s = TAKEOFF_WAIT_S + ramp_s + (h - 0.5 * peak * ramp_s) / peak
+                loss = total_s - float(vert_s[legs].sum())
+            else:
+                loss = _stretch_s(h, r, VERT_ACCEL_MPS2) - float(vert_s[legs].sum())
             up = down = max(loss, 0.0)
         else:
             # each end ramps at the speed its leg is flown at (below the cruise on a leg the
             # climb or descent rate limits)
-            total = float(length[legs].sum())
+            total = float(length[legs].sum())  # the S-curve runs along the 3-D legs
             u0 = float(length[legs[0]] / leg_t[legs[0]])
             u1 = float(length[legs[-1]] / leg_t[legs[-1]])
             up = max(_scurve_s(total, u0, ACCEL_MPS2, JERK_MPS3) - total / u0, 0.0)

@@ -19,7 +19,11 @@ and both ends of every vertical column, is a *stop*: the item gets a hold time (
 the flown geometry is the checked polyline there. Flown clearance is then the planned clearance
 minus at most the corner budget and the tracking error: ``TRACKING_TOLERANCE_M`` in all.
 
-Time. Between two stops the vehicle accelerates from rest, cruises and brakes to rest again
+Time. The cruise speed is a horizontal speed: DO_CHANGE_SPEED sets ArduCopter's horizontal
+WPNAV speed, and its S-curve flies a sloped leg with the horizontal component at that speed
+(the vertical one at most the climb or descent rate), so a leg's time is its horizontal length
+over the speed (SITL flew a 100 m leg descending 33 m at 4.16 m/s in the time of its 100 m, not
+of its 106 m). Between two stops the vehicle accelerates from rest, cruises and brakes to rest again
 on ArduCopter's jerk-limited S-curve (acceleration at most ``ACCEL_MPS2``, its rate of change
 at most ``JERK_MPS3``, WPNAV_JERK: ``l / v + v / a + a / j`` on a long stretch, ``l / v + 2
 sqrt(v / j)`` when ``v < a^2 / j``, the peak speed's profile when the stretch is too short to
@@ -29,8 +33,8 @@ vertex by ~0.6 m, comes to rest and creeps back before it sets off: measured wit
 bench/corners.py --stops, 3.5-3.9 s per stop over the trapezoid at 4-10 m/s, of which the
 S-curve explains 2.4-2.5 s); each leg takes at least its height change over the climb
 or descent rate (a steep leg is flown at the vertical rate whatever the cruise speed); vertical
-columns are flown at the climb / descent rate with ``VERT_ACCEL_MPS2``; a stop corner adds its
-hold. The time is non-increasing in the cruise speed, so a speed for a given time is found by
+columns are flown at the climb / descent rate with ``VERT_ACCEL_MPS2``, a takeoff from the
+ground on ArduCopter's takeoff profile (``takeoff_s``); a stop corner adds its hold. The time is non-increasing in the cruise speed, so a speed for a given time is found by
 bisection. Arrival is at the last airborne waypoint: a final landing column (a vertical leg
 down to the ground) is flown after arrival.
 """
@@ -48,7 +52,14 @@ BoolArray = NDArray[np.bool_]
 ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL default, 250 cm/s/s
 JERK_MPS3 = 1.0  # ArduCopter WPNAV_JERK default, 1 m/s/s/s
 STOP_SETTLE_S = 0.9  # a held stop's time beyond its hold and the S-curve (SITL, bench/corners.py)
-VERT_ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL_Z default, 250 cm/s/s
+VERT_ACCEL_MPS2 = 2.5  # vertical columns in flight (not measured; WPNAV_ACCEL_Z is 1 m/s/s)
+# A takeoff column from the ground (NAV_TAKEOFF) on ArduCopter's profile, fitted to SITL (4.7-dev,
+# to 30 m at 2.5 and 5 m/s: 16.3 and 13.9 s to within 1 m of the top): ~2.5 s on the ground
+# (TKOFF_SLEW_TIME, motor spool), the climb speeding up at WPNAV_ACCEL_Z (1 m/s/s) and easing
+# into the altitude at half that, complete at rest on it
+TAKEOFF_DELAY_S = 2.5
+TAKEOFF_ACCEL_MPS2 = 1.0
+TAKEOFF_DECEL_MPS2 = 0.5
 CORNER_CUT_BUDGET_M = 0.5  # a pass-through corner may leave the polyline by at most this
 SCURVE_CUT_K = 0.3  # ArduCopter SITL cut 6-14 deg corners by 0.26 v^2 / a sin(turn / 2)
 TRACKING_TOLERANCE_M = 1.0  # flown clearance may undercut the planned safety by at most this
@@ -196,6 +207,19 @@ def _stretch_s(
     return 2.0 * _ramp(peak, a, j)[0]
 
 
+def takeoff_s(height_m: float, climb_rate_mps: float) -> float:
+    """Time of a takeoff column of ``height_m`` from the ground to rest on its top (``TAKEOFF_*``):
+    the delay, then a climb speeding up at one rate and slowing down at another."""
+    if height_m <= 0.0:
+        return 0.0
+    a, b, c = TAKEOFF_ACCEL_MPS2, TAKEOFF_DECEL_MPS2, max(climb_rate_mps, 1e-9)
+    ramps_m = 0.5 * c * c * (1.0 / a + 1.0 / b)
+    if height_m >= ramps_m:
+        return TAKEOFF_DELAY_S + height_m / c + 0.5 * c * (1.0 / a + 1.0 / b)
+    peak = math.sqrt(2.0 * height_m / (1.0 / a + 1.0 / b))
+    return TAKEOFF_DELAY_S + peak / a + peak / b
+
+
 def waypoint_times_s(
     waypoints_m: FloatArray,
     speed_mps: float,
@@ -242,7 +266,8 @@ class _Timing:
         self.start_hold: tuple[int, float] | None = None
         if k < 2:
             return
-        seg, self.length, horiz = _legs(w)
+        seg, self.length, self.horiz = _legs(w)
+        horiz = self.horiz
         dz = seg[:, 2]
         self.vertical = horiz < VERTICAL_H_M
         self.rate = np.where(dz > 0, climb_rate_mps, descent_rate_mps)
@@ -258,9 +283,13 @@ class _Timing:
             vloss: float | None = None
             if self.vertical[legs].all():
                 r = float(self.rate[legs[0]])
-                loss = _stretch_s(float(np.abs(dz[legs]).sum()), r, VERT_ACCEL_MPS2, None) - float(
-                    self.vert_s[legs].sum()
-                )
+                height = float(np.abs(dz[legs]).sum())
+                if a == 0 and from_rest and w[0, 2] < ON_GROUND_M and dz[0] > 0.0:
+                    loss = takeoff_s(height, r) - float(self.vert_s[legs].sum())
+                else:
+                    loss = _stretch_s(height, r, VERT_ACCEL_MPS2, None) - float(
+                        self.vert_s[legs].sum()
+                    )
                 vloss = max(loss, 0.0)
             ramps_up = not (a == 0 and not from_rest)  # cruising already at the first point
             held = 0.0
@@ -274,18 +303,18 @@ class _Timing:
         k = self.k
         if k < 2:
             return np.zeros(k)
-        length, vert_s, accel = self.length, self.vert_s, self.accel_mps2
+        length, horiz, vert_s, accel = self.length, self.horiz, self.vert_s, self.accel_mps2
         v = max(float(speed_mps), 1e-9)
-        leg_s = np.where(self.vertical, vert_s, np.maximum(length / v, vert_s))
+        leg_s = np.where(self.vertical, vert_s, np.maximum(horiz / v, vert_s))
         # the acceleration loss of each stretch between stops, split over its first and last legs
         extra = np.zeros(k - 1)
         for legs, vloss, ramps_up, held in self.stretches:
             if vloss is not None:
                 up = down = vloss
             else:
-                # the speed ramps at the speed each end leg is flown at: a climb- or descent-
-                # limited leg is flown slower than the cruise speed, and its S-curve ramps are
-                # shorter
+                # the speed ramps at the speed each end leg is flown at along it (the S-curve
+                # runs along the 3-D leg): a climb- or descent-limited leg is flown slower than
+                # the cruise speed, and its S-curve ramps are shorter
                 lsum = float(length[legs].sum())
 
                 def ramps_s(leg: int, lsum: float = lsum) -> float:

@@ -102,6 +102,23 @@ def test_a_short_path_waits_at_its_takeoff_top_instead_of_flying_a_loiter() -> N
     assert r.ok, r.violations
 
 
+def test_flight_time_of_a_sloped_leg_is_its_horizontal_length_over_the_speed() -> None:
+    # the cruise speed is horizontal (DO_CHANGE_SPEED sets ArduCopter's horizontal WPNAV speed):
+    # SITL flew 100 m descending 33 m at 4.16 m/s in 29.5 s, which the 3-D length (106 m) over
+    # the speed overstated by 1.3 s
+    level = np.array([[0.0, 0, 70], [100.0, 0, 70]])
+    sloped = np.array([[0.0, 0, 70], [100.0, 0, 37]])  # 33 m down at 4 m/s: 1.3 m/s < 3
+    t_level = flight.arrival_time_s(level, 4.0, 5.0, 3.0)
+    t_sloped = flight.arrival_time_s(sloped, 4.0, 5.0, 3.0)
+    cruise_level = 100.0 / 4.0
+    assert t_level - cruise_level == pytest.approx(2.0 * np.sqrt(4.0 / flight.JERK_MPS3))
+    # only the ramps differ (they run along the 3-D leg, at its 3-D speed)
+    assert abs(t_sloped - t_level) < 0.15
+    along_m = np.hypot(100.0, 33.0)
+    timed_3d_s = along_m / 4.0 + 2.0 * np.sqrt(along_m / 100.0 * 4.0 / flight.JERK_MPS3)
+    assert t_sloped < timed_3d_s - 1.0
+
+
 def test_flight_time_counts_steep_legs_at_the_vertical_rate() -> None:
     # 100 m level, then a 30 m descent over 10 m: at 5 m/s the descent takes 30 / 3 = 10 s, not
     # its length over the speed (6.3 s); the 72 deg corner is a stop (1 s hold and the settle),
@@ -148,9 +165,12 @@ def test_shallow_corners_are_passed_sharp_ones_stopped_on() -> None:
 def test_landing_column_is_flown_after_arrival() -> None:
     w = np.array([[0.0, 0, 0], [0.0, 0, 30], [300.0, 0, 30], [300.0, 0, 0]])
     assert flight.landing_column(w) and flight.arrival_index(w) == 2
-    # takeoff: 30 m at 5 m/s with 2.5 m/s/s (2 s of acceleration loss), then 300 m at 10 m/s
-    # on the S-curve (v / a + a / j = 6.5 s of ramps)
-    assert flight.arrival_time_s(w, 10.0, 5.0, 3.0) == pytest.approx(6.0 + 2.0 + 30.0 + 6.5)
+    # takeoff (ArduCopter's, fitted to SITL): 2.5 s on the ground, then 30 m speeding up at
+    # 1 m/s/s and slowing at 0.5 m/s/s, which never reaches 5 m/s (the peak v has v^2 / 2 +
+    # v^2 = 30 m); then 300 m at 10 m/s on the S-curve (v / a + a / j = 6.5 s of ramps)
+    peak = np.sqrt(30.0 / 1.5)
+    takeoff_s = 2.5 + peak / 1.0 + peak / 0.5
+    assert flight.arrival_time_s(w, 10.0, 5.0, 3.0) == pytest.approx(takeoff_s + 30.0 + 6.5)
 
 
 def test_loiter_polygon_is_closed_with_exact_length_and_min_radius() -> None:
