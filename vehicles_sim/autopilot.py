@@ -35,7 +35,7 @@ from .autopilot_types import (
 )
 from .fence import BREACH_NONE, Fence
 from .geo import GeoOrigin, lla_to_enu
-from .model import SCURVE_BLEND_K
+from .model import JERK_MPS3, SCURVE_BLEND_K
 from .params import Params
 
 # re-exported: the vehicle glue and tests take the autopilot's vocabulary from here
@@ -52,6 +52,14 @@ __all__ = [
 
 ON_GROUND_M = 0.05
 TAKEOFF_TOLERANCE_M = 0.5
+# ArduCopter's auto takeoff (SITL, 4.7-dev, WPNAV_SPEED_UP 2.5 and 5 m/s to 30 m): on the
+# ground for ~2.5 s after the command (TKOFF_SLEW_TIME 2 s, MOT_SPOOL_TIME 0.5 s), the climb
+# speeding up at WPNAV_ACCEL_Z (1 m/s/s) and easing into the altitude at half that (its sqrt
+# controller), complete at rest on it: 13.9 s to within 1 m of 30 m at 5 m/s (16.3 s at 2.5)
+TAKEOFF_DELAY_S = 2.5
+TAKEOFF_ACCEL_MPS2 = 1.0
+TAKEOFF_DECEL_MPS2 = 0.5
+TAKEOFF_DONE_M = 0.05  # ... within this of the altitude
 HOLD_CAPTURE_MPS = 0.5
 BRAKE_CAPTURE_MPS = 0.1  # BRAKE's profile runs to (near) rest before it holds the point
 STOP_SETTLE_S = 0.9  # a held waypoint's time beyond its hold (measured in SITL)
@@ -496,10 +504,7 @@ class Autopilot:
         if not self.running or nav is None:
             return self._hold()
         if nav.command == it.NAV_TAKEOFF:
-            if self.pos_m[2] >= nav.target_m[2] - TAKEOFF_TOLERANCE_M:
-                self._finish_nav(now)
-                return self._update_auto_next(now, on_ground)
-            return self._fly(nav.target_m, self.speed_mps, True)
+            return self._update_takeoff(now, on_ground, nav)
         if nav.command == it.NAV_LAND:
             if nav.phase == "go":
                 if _dist_h(self.pos_m, nav.target_m) <= nav.radius_m:
@@ -531,12 +536,16 @@ class Autopilot:
             k = max(nav.turn_k, SCURVE_BLEND_K)
             arc = min(v_h * v_h / max(accel, 0.1) * k, nav.blend_max_m)
             reach = max(reach, arc)
-        # a hold counts from when the vehicle is at rest on the waypoint (the S-curve ends
-        # there), not from when it comes within the radius still braking
+        # a waypoint the vehicle stops on is reached (and its hold counts) when the S-curve's
+        # stop ends on it, not when the vehicle comes within the radius still braking (SITL
+        # reported its last waypoint 2.4 s after coming within 2 m, at rest): caught slow
+        # (HOLD_CAPTURE_MPS), the stop's tail (v = j t^2 / 2, model.scurve_stop_speed_mps)
+        # still takes sqrt(2 v / j)
         v_now = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
-        settled = nav.hold_s <= 0.0 or v_now < HOLD_CAPTURE_MPS
+        settled = not nav.stop or v_now < HOLD_CAPTURE_MPS
         if nav.t_arrived is None and dist <= reach and settled:
-            nav.t_arrived = now
+            tail_s = math.sqrt(2.0 * v_now / JERK_MPS3) if nav.stop else 0.0
+            nav.t_arrived = now + tail_s
         settle_s = 0.0
         if nav.hold_s > 0.0 and nav.origin_m is not None and _dist_h(nav.origin_m, q) >= 0.5:
             # ArduCopter stops ~0.6 m past a held waypoint and creeps back onto it before its
@@ -553,6 +562,27 @@ class Autopilot:
             True,
             nav.origin_m if nav.command == it.NAV_WAYPOINT else None,
         )
+
+    def _update_takeoff(self, now: float, on_ground: bool, nav: NavLeg) -> Guidance:
+        """NAV_TAKEOFF on ArduCopter's profile (``TAKEOFF_*``): the climb speed is set through
+        the target, a climb rate's second above the vehicle (the model closes that in one)."""
+        if nav.t_arrived is None:  # the takeoff's start (a NAV_TAKEOFF never holds)
+            nav.t_arrived = now + (TAKEOFF_DELAY_S if on_ground else 0.0)
+        left_m = float(nav.target_m[2] - self.pos_m[2])
+        if left_m <= TAKEOFF_DONE_M:
+            self._finish_nav(now)
+            return self._update_auto_next(now, on_ground)
+        if now < nav.t_arrived:
+            return Guidance(self.pos_m.copy(), 0.0, True, True)
+        climb = self.params.get("WPNAV_SPEED_UP", 250.0) / 100.0
+        vz = min(
+            climb,
+            TAKEOFF_ACCEL_MPS2 * (now - nav.t_arrived) + 0.1,
+            math.sqrt(2.0 * TAKEOFF_DECEL_MPS2 * left_m),
+        )
+        target = nav.target_m.copy()
+        target[2] = self.pos_m[2] + vz
+        return self._fly(target, 0.0, True)
 
     def _update_auto_next(self, now: float, on_ground: bool) -> Guidance:
         if self.running and self.nav is not None:

@@ -165,7 +165,7 @@ def step(
     # speeding up, the acceleration builds up at most at the jerk limit and eases off as the
     # wanted speed nears (sqrt(2 j dv): no overshoot), as an S-curve does; slowing down follows
     # the wanted speed within the acceleration limit (the stopping profile the autopilot asks
-    # for, ``stopping_speed_mps``, is itself the jerk-limited one)
+    # for, ``scurve_stop_speed_mps``, is itself the jerk-limited one)
     dv_want = speed_wanted - speed
     j = state.jerk_mps3
     acc_goal = np.minimum(
@@ -298,17 +298,43 @@ def brake_decel_mps2(speed_mps: FloatArray, brake_s: FloatArray) -> FloatArray:
     return np.minimum(np.minimum(ramp, shaped * pull), BRAKE_DECEL_MAX_MPS2)
 
 
-def stopping_speed_mps(
-    dist_m: FloatArray, accel_mps2: FloatArray, jerk_mps3: FloatArray
+def scurve_stop_speed_mps(
+    dist_m: FloatArray, cruise_mps: FloatArray, accel_mps2: FloatArray, jerk_mps3: FloatArray
 ) -> FloatArray:
-    """The speed from which a jerk-limited stop (deceleration at most ``accel_mps2``, its rate
-    of change at most ``jerk_mps3``) ends in ``dist_m``: the inverse of the stopping distance
-    ``v (v / a + a / j) / 2`` (``v sqrt(v / j)`` below ``v = a^2 / j``)."""
+    """The speed at ``dist_m`` before the end of ArduCopter's jerk-limited stop from
+    ``cruise_mps``: its deceleration builds up at ``jerk_mps3`` to at most ``accel_mps2``, holds,
+    and eases off at the jerk limit to nothing at rest. Flying this speed against the distance
+    left reproduces the S-curve's stop in time (the inverse of the stopping distance from
+    cruise, a stop started afresh at every point, decelerated ever more gently near the end and
+    made each stop 0.5-1 s longer than SITL's at 7-10 m/s); ``cruise_mps`` beyond the stop.
+
+    Measured backwards from rest: the last ``tj = ap / j`` seconds ``v = j t^2 / 2`` (``ap`` the
+    peak deceleration, ``min(a, sqrt(V j))``), then ``ap`` constant, then the first ``tj``
+    seconds of the stop, where the speed is a cubic's root (Newton, from below)."""
     d = np.maximum(np.asarray(dist_m, dtype=float), 0.0)
-    a, j = accel_mps2, jerk_mps3
-    low = np.cbrt(d * d * j)
-    high = 0.5 * (-a * a / j + np.sqrt((a * a / j) ** 2 + 8.0 * a * d))
-    return np.where(low < a * a / j, low, high)
+    V = np.maximum(np.asarray(cruise_mps, dtype=float), 1e-6)  # noqa: N806
+    j = np.asarray(jerk_mps3, dtype=float)
+    ap = np.minimum(np.asarray(accel_mps2, dtype=float), np.sqrt(V * j))
+    tj = ap / j
+    v_a, d_a = 0.5 * ap * tj, ap * tj * tj / 6.0
+    tb = np.maximum(V - 2.0 * v_a, 0.0) / ap
+    v_b = v_a + ap * tb
+    d_b = d_a + v_a * tb + 0.5 * ap * tb * tb
+    d_c = d_b + v_b * tj + 0.5 * ap * tj * tj - j * tj**3 / 6.0
+    # the end: the deceleration easing off
+    v_end = 0.5 * j * np.cbrt(6.0 * d / j) ** 2
+    # the middle: constant deceleration
+    s_mid = (np.sqrt(v_a * v_a + 2.0 * ap * np.maximum(d - d_a, 0.0)) - v_a) / ap
+    v_mid = v_a + ap * s_mid
+    # the start: the deceleration building up; d(s) is increasing and concave there, so Newton
+    # from s = 0 stays below the root
+    s = np.zeros_like(d)
+    for _ in range(4):
+        f = d_b + v_b * s + 0.5 * ap * s * s - j * s**3 / 6.0 - d
+        df = v_b + ap * s - 0.5 * j * s * s
+        s = np.clip(s - f / np.maximum(df, 1e-9), 0.0, tj)
+    v_start = v_b + ap * s - 0.5 * j * s * s
+    return np.where(d <= d_a, v_end, np.where(d <= d_b, v_mid, np.where(d < d_c, v_start, V)))
 
 
 def pursuit_velocity(
@@ -342,8 +368,8 @@ def pursuit_velocity(
     dz = delta[:, 2]
     speed = np.minimum(np.asarray(speed_mps, dtype=float), state.speed_max_mps)
     stop = np.asarray(stop_at_target, dtype=bool)
-    brake = stopping_speed_mps(dist_target_h, state.accel_mps2, state.jerk_mps3)
-    speed = np.where(stop, np.minimum(speed, np.minimum(brake, dist_target_h / 0.5)), speed)
+    brake = scurve_stop_speed_mps(dist_target_h, speed, state.accel_mps2, state.jerk_mps3)
+    speed = np.where(stop, np.minimum(speed, brake), speed)
     # Fly a straight 3-D line: the horizontal part waits for the vertical part when the height
     # to gain or lose is large, so a vehicle does not arrive above or below its target and orbit.
     rate_z = np.where(dz >= 0.0, state.climb_rate_mps, state.descent_rate_mps)

@@ -149,16 +149,20 @@ def test_full_mission_popup_zone_replan_and_arrival_together(
     replans = [e for e in report["events"] if e["kind"] == "add_no_fly_zone"]
     assert len(replans) == 1 and 1 in replans[0]["affected"], replans
     assert replans[0]["uploads_ok"]["1"] is True
-    # a vehicle refused its way back by the gate (on a loaded machine a held one may rest
-    # where its leg onto its path is not clear of the others) is replanned from where it
-    # holds, and that rejoin may move uav1 again: each extra replan of uav1 is such a rejoin,
-    # and no refusal is an error the gate caught
+    # a vehicle refused its way back by the gate (a held one may rest where its leg onto its
+    # path is not clear of the others) is replanned from where it holds, and that rejoin may
+    # move uav1 again (replanned with it, or re-coordinated: a new arrival time it meets only
+    # with a new path): each extra replan of uav1 is such a rejoin, one upload each, and no
+    # refusal is an error the gate caught
     refused = replans[0].get("refused", {})
     assert not any(re.match(r"[A-Za-z]+Error: ", why) for why in refused.values()), replans
     rejoins = [e for e in report["events"] if e["kind"] == "rejoin"]
     assert all("error" not in e for e in rejoins), rejoins
-    extra = sum(1 for e in rejoins if 1 in e.get("affected", []))
-    assert vehicles[1]["replans"] == 1 + extra and vehicles[1]["uploads"] == 2 + extra
+    moved = sum(
+        1 for e in rejoins if 1 in e.get("affected", []) or "1" in map(str, e.get("speeds_mps", {}))
+    )
+    assert 1 <= vehicles[1]["replans"] <= 1 + moved, report["events"]
+    assert vehicles[1]["uploads"] == 1 + vehicles[1]["replans"], report["events"]
     arrivals = [v["arrival_time_s"] for v in vehicles.values()]
     assert max(arrivals) - min(arrivals) < 20.0, arrivals  # one common arrival time (sim s)
     planned = replans[0]["arrival_time_s"]

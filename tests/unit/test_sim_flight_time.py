@@ -70,6 +70,7 @@ def test_vehicles_sim_flies_a_path_of_stops_in_the_model_time(speed: float) -> N
     reached = _reached_s(_items(w, speed), speed)
     first, last = 1, len(w) + 1  # item seq of w[0] (NAV_TAKEOFF to its top) and of w[-1]
     flown = reached[last] - reached[first]
-    # measured: within 2 % (0.3-0.8 s per stop slower than the model; ArduCopter SITL flew such
-    # stops 0.2 s faster to 0.2 s slower than the model, bench/corners.py --stops)
-    assert flown == pytest.approx(t_model[-1] - t_model[0], rel=0.03)
+    # measured: 151.5 s against the model's 151.6 at 5 m/s, 95.0 against 95.7 at 10 m/s (the
+    # simulator stops on ArduCopter's S-curve and reports a stop reached at its end, as SITL
+    # does; SITL flew planned paths 0.05-0.4 s per stretch faster than the model)
+    assert flown == pytest.approx(t_model[-1] - t_model[0], rel=0.015)

@@ -169,11 +169,29 @@ def test_speeding_up_is_jerk_limited_as_an_s_curve() -> None:
     assert abs(reached_s - (10.0 / 2.5 + 2.5 / 1.0)) < 0.5, reached_s
 
 
-def test_stopping_speed_inverts_the_jerk_limited_stopping_distance() -> None:
-    a, j = 2.5, 1.0
-    v = np.array([0.5, 2.0, 6.0, 6.25, 8.0, 15.0])
-    t = np.where(v >= a * a / j, v / a + a / j, 2.0 * np.sqrt(v / j))
-    np.testing.assert_allclose(model.stopping_speed_mps(0.5 * v * t, a, j), v, rtol=1e-9)
+@pytest.mark.parametrize("cruise", [2.0, 4.0, 6.25, 9.5, 15.0])
+def test_stop_speed_is_the_jerk_limited_stop_against_the_distance_left(cruise: float) -> None:
+    # the S-curve stop integrated forward in time: the deceleration builds up at j to at most a,
+    # holds, eases off to nothing at rest; the speed at each distance left must be the profile's
+    a, j, dt = 2.5, 1.0, 1e-4
+    peak = min(a, np.sqrt(cruise * j))
+    t_j, t_b = peak / j, max(cruise - peak * peak / j, 0.0) / peak
+    t = np.arange(0.0, 2 * t_j + t_b, dt)
+    decel = np.minimum.reduce([j * t, np.full_like(t, peak), peak - j * (t - t_j - t_b)])
+    v = np.maximum(cruise - np.cumsum(decel) * dt, 0.0)
+    x = np.cumsum(v) * dt
+    left = x[-1] - x
+    got = model.scurve_stop_speed_mps(left, np.full_like(left, cruise), a, j)
+    np.testing.assert_allclose(got, v, atol=2e-3)
+    # the stopping distance is the familiar one: v (v / a + a / j) / 2, v sqrt(v / j) below a^2 / j
+    want = (
+        cruise * (cruise / a + a / j) / 2 if cruise >= a * a / j else cruise * np.sqrt(cruise / j)
+    )
+    assert x[-1] == pytest.approx(want, rel=1e-3)
+    # beyond it the cruise is kept
+    assert (
+        model.scurve_stop_speed_mps(np.array([want + 1.0]), np.array([cruise]), a, j)[0] == cruise
+    )
 
 
 def test_a_leg_flown_from_rest_keeps_its_line_while_the_speed_builds_up() -> None:
