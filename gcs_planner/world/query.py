@@ -34,7 +34,7 @@ IntArray = NDArray[np.int64]
 KIND_BOX, KIND_POLYGON, KIND_CIRCLE = 0, 1, 2
 _FAR_M = 1e12  # where the padding dummy prism lives: never within any radius
 _CHUNK = 32768  # most points per vectorised pass
-USE_KERNELS = True  # box-only sets query through ``kernels``; False: numpy (the reference)
+USE_KERNELS = True  # box and circle sets query through ``kernels``; False: numpy (the reference)
 _PAIRS_PER_PASS = 1 << 18  # most (point, candidate) pairs per pass: bounds the temporaries
 _FIRST_RING_M = 16.0  # smallest radius of signed_distance's expanding search
 _SEGMENT_TOL_M = 0.04  # branch-and-bound tolerance, below the promised 0.05 m
@@ -89,6 +89,7 @@ class PrismSet:
             vinv = np.where(len2 > 0, 1.0 / np.where(len2 > 0, len2, 1.0), 0.0)
             self._buckets.append((va, ve, vinv))
         self._needs_refine = bool((self._kind[: self.n] != KIND_BOX).any())
+        self._has_polygons = bool((self._kind[: self.n] == KIND_POLYGON).any())
 
         self._grids: dict[float, BucketGrid] = {}
         ext = np.maximum(self._box[: self.n, 2], self._box[: self.n, 3]) * 2
@@ -236,24 +237,33 @@ class PrismSet:
 
     @property
     def _compiled(self) -> bool:
-        """Only boxes (and a plain ``PrismSet``, not a subclass with its own kernels): the
-        queries run compiled (``kernels``, the same values); ``USE_KERNELS = False`` keeps numpy
-        (the reference the kernels are tested against)."""
-        return USE_KERNELS and not self._needs_refine and type(self) is PrismSet
+        """Only boxes and circles (and a plain ``PrismSet``, not a subclass with its own
+        kernels): the queries run compiled (``kernels``, the same values; circles take the
+        ``*_prisms`` kernels); ``USE_KERNELS = False`` keeps numpy (the reference the kernels
+        are tested against)."""
+        return USE_KERNELS and type(self) is PrismSet and not self._has_polygons
 
-    def _kernel_min_sd(self, q: FloatArray, grid: BucketGrid) -> FloatArray:
-        """``_pair_sd(q, candidates).min(axis=1)`` compiled (box prisms only; inf where a
-        point has no candidate, where the numpy path reads the far dummy: both are far)."""
+    def _kernel_min_sd(self, q: FloatArray, grid: BucketGrid, threshold: float) -> FloatArray:
+        """``_pair_sd(q, candidates, threshold).min(axis=1)`` compiled (inf where a point has
+        no candidate, where the numpy path reads the far dummy: both are far)."""
+        q = np.ascontiguousarray(q)
+        if self._needs_refine:  # circles among the boxes
+            return kernels.min_sd_prisms(  # type: ignore[no-any-return]
+                q,
+                grid.table,
+                grid.x0,
+                grid.y0,
+                grid.cell_m,
+                grid.nx,
+                grid.ny,
+                self._box,
+                self._kind,
+                self._circle,
+                self.n,
+                float(threshold),
+            )
         return kernels.min_sd(  # type: ignore[no-any-return]
-            np.ascontiguousarray(q),
-            grid.table,
-            grid.x0,
-            grid.y0,
-            grid.cell_m,
-            grid.nx,
-            grid.ny,
-            self._box,
-            self.n,
+            q, grid.table, grid.x0, grid.y0, grid.cell_m, grid.nx, grid.ny, self._box, self.n
         )
 
     def _pair_sd(self, p: FloatArray, ids: NDArray[np.int32], threshold: float) -> FloatArray:
@@ -312,7 +322,7 @@ class PrismSet:
             settled = []
             if self._compiled:
                 q = p[todo]
-                d = self._kernel_min_sd(q, grid) - self.inflate_m
+                d = self._kernel_min_sd(q, grid, r + self.inflate_m) - self.inflate_m
                 near = d < r
                 out[todo[near]] = d[near]
                 if r >= cap:
@@ -384,6 +394,12 @@ class PrismSet:
         r = float(radius_m) + self.inflate_m
         grid = self._grid(r)
         p = np.asarray(points_m, dtype=float).reshape(-1, 3)
+        if self._compiled and self._needs_refine:  # circles among the boxes
+            g = self._kernel_grid(grid)
+            return kernels.near_pairs_prisms(  # type: ignore[no-any-return,call-arg]
+                np.ascontiguousarray(p), *g[:-1], self._kind, self._circle, g[-1], r,
+                float(self.inflate_m),
+            )  # fmt: skip
         if self._compiled:
             return kernels.near_pairs(  # type: ignore[no-any-return,call-arg]
                 np.ascontiguousarray(p), *self._kernel_grid(grid), r, float(self.inflate_m)
@@ -413,8 +429,8 @@ class PrismSet:
         """``near_pairs`` of only the points below ``top_m + radius_m`` of a raster of roof
         heights (cells of ``cell_m`` from ``origin_m``; points outside it are dropped too), with
         the point indices into ``points_m``: one compiled pass (None when this set's queries are
-        not compiled: the caller filters, then asks ``near_pairs``)."""
-        if not self._compiled:
+        not compiled, or has circles: the caller filters, then asks ``near_pairs``)."""
+        if not self._compiled or self._needs_refine:
             return None
         if self.n == 0 or np.size(points_m) == 0:
             return np.zeros(0, np.int64), np.zeros(0, np.int64), np.zeros(0)
@@ -490,7 +506,12 @@ class PrismSet:
             rings = self._rings(inner)
             if len(rings) <= 2:
                 (g1, f1), (g2, f2) = rings[0], rings[-1]
-                return kernels.segment_clearance(  # type: ignore[no-any-return]
+                prisms: tuple[Any, ...] = (self._box,)
+                fn: Any = kernels.segment_clearance
+                if self._needs_refine:  # circles among the boxes
+                    prisms = (self._box, self._kind, self._circle)
+                    fn = kernels.segment_clearance_prisms
+                return fn(  # type: ignore[no-any-return]
                     np.ascontiguousarray(a),
                     np.ascontiguousarray(b),
                     seg_len,
@@ -502,7 +523,7 @@ class PrismSet:
                     g2,
                     f2,
                     len(rings),
-                    self._box,
+                    *prisms,
                     self.n,
                     self.inflate_m,
                     _SEGMENT_TOL_M,
