@@ -358,6 +358,28 @@ def segment_clearance(  # type: ignore[no-untyped-def]
     return best
 
 
+_FEW_PRISMS = 64  # sets up to this size bound a segment's distance prism by prism first
+
+
+@njit(cache=_CACHE, nogil=True, inline="always")
+def _plan_lower_bound(ax, ay, dx, dy, box, kind, circle, pad):  # type: ignore[no-untyped-def]
+    """A lower bound of the distance from the segment ``a -> a + d`` to every prism: in plan
+    view, to the circle itself, or to the circle round a box's footprint box (which holds the
+    footprint); the 3D distance to a prism is never less than the horizontal one."""
+    lb = np.inf
+    l2 = dx * dx + dy * dy
+    for j in range(pad):
+        if kind[j] == KIND_CIRCLE:
+            cx, cy, r = circle[j, 0], circle[j, 1], circle[j, 2]
+        else:
+            cx, cy, r = box[j, 0], box[j, 1], math.hypot(box[j, 2], box[j, 3])
+        t = 0.0
+        if l2 > 0.0:
+            t = min(max(((cx - ax) * dx + (cy - ay) * dy) / l2, 0.0), 1.0)
+        lb = min(lb, math.hypot(ax + t * dx - cx, ay + t * dy - cy) - r)
+    return lb
+
+
 @njit(cache=_CACHE, nogil=True)
 def segment_clearance_prisms(  # type: ignore[no-untyped-def]
     a, b, seg_len, n_int, cap, inner, g1, f1, g2, f2, nring, box, kind, circle, pad, inflate,
@@ -365,14 +387,24 @@ def segment_clearance_prisms(  # type: ignore[no-untyped-def]
 ):  # fmt: skip
     """``segment_clearance`` of box and circle prisms: the same body with ``_ring_sd_prisms``
     for ``_ring_sd`` (a copy: one body given the point query as a function argument was
-    slower for the buildings and not cached)."""
+    slower for the buildings and not cached).
+
+    A set of a few prisms (the zones) first bounds each segment's distance from below in plan
+    view (``_plan_lower_bound``): a segment farther than ``inner`` from every prism has every
+    sample read ``inner``, so the branch and bound would return ``cap`` at once; it gets
+    ``cap`` without sampling (the same value; 0.01 m to spare for the roundings)."""
     m = a.shape[0]
     best = np.full(m, cap)
+    few = pad <= _FEW_PRISMS
     for i in range(m):
         n = n_int[i]
         ax, ay, az = a[i, 0], a[i, 1], a[i, 2]
         dx, dy, dz = b[i, 0] - ax, b[i, 1] - ay, b[i, 2] - az
         length = seg_len[i]
+        if few and _plan_lower_bound(ax, ay, dx, dy, box, kind, circle, pad) - inflate >= (
+            inner + 0.01
+        ):
+            continue  # best[i] = cap
         t0 = np.empty(n)
         t1 = np.empty(n)
         d0 = np.empty(n)

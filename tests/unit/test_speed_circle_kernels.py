@@ -116,3 +116,27 @@ def test_polygon_zones_keep_the_numpy_path() -> None:
     )  # fmt: skip
     ps = PrismSet.from_no_fly_zones([z], inflate_m=5.0)
     assert not ps._compiled
+
+
+@pytest.mark.parametrize("inflate", [0.0, 10.0])
+def test_segments_beside_a_zone_skip_no_nearer_sample(
+    monkeypatch: pytest.MonkeyPatch, inflate: float
+) -> None:
+    """Legs passing a zone at about the query's reach: those the plan-view bound proves far
+    read ``cap`` without sampling, the others are sampled; every value is the numpy one."""
+    zone = NoFlyZone(name="a", center_m=np.array([200.0, 180.0]), radius_m=60.0, ceiling_m=120.0)
+    ps = PrismSet.from_no_fly_zones([zone], inflate_m=inflate)
+    for cap in (1.0, 11.0):
+        step = min(max(cap, 2.0), 50.0)
+        reach = 60.0 + inflate + cap + step
+        offsets = np.array([-3.0, -0.5, -0.01, 0.0, 0.005, 0.02, 0.5, 3.0, 40.0])
+        y = 180.0 + reach + offsets
+        # level legs tangent to the grown circle (its top), and slanted ones through the zone
+        a = np.column_stack([np.full_like(y, -100.0), y, np.full_like(y, 50.0)])
+        b = np.column_stack([np.full_like(y, 500.0), y, np.full_like(y, 60.0)])
+        a2 = a + [0.0, -reach - 5.0, 0.0]
+        aa, bb = np.concatenate([a, a2]), np.concatenate([b, b])
+        fast, slow = both(monkeypatch, lambda c=cap, p=aa, q=bb: ps.segment_clearance(p, q, c))
+        np.testing.assert_array_equal(fast, slow)
+        assert (fast[: len(y)][offsets > 0.02] == cap).all()
+        assert (fast < cap).any()
