@@ -338,12 +338,8 @@ class WorldGeometry:
         step = min(max(cap, 2.0), 50.0)
         seg_len = np.linalg.norm(b - a, axis=1)
         n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
-        m = n_int // 4 + 1  # points j = 0, 4, 8, ... of each leg's n_int + 1
-        seg = np.repeat(np.arange(len(a)), m)
-        j = 4 * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
-        t = j / n_int[seg]
-        d = self.buildings.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap + step)
-        bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
+        # points j = 0, 4, 8, ... of each leg's n_int + 1 (compiled for box buildings)
+        bad = self.buildings.samples_below(a, b, n_int, 4, cap + step, threshold)
         return np.flatnonzero(~bad)
 
     def _margins_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:

@@ -291,6 +291,31 @@ def _ring_sd_prisms(x, y, z, g1, f1, g2, f2, nring, box, kind, circle, pad, infl
 
 
 @njit(cache=_CACHE, nogil=True)
+def samples_below(  # type: ignore[no-untyped-def]
+    a, b, n_int, every, cap, g1, f1, g2, f2, nring, box, pad, inflate, threshold
+):
+    """Per segment, whether one of the samples ``j / n_int`` (j = 0, every, 2 every, ... up
+    to n_int) of ``a -> b`` is closer than ``threshold`` (``_ring_sd`` capped at ``cap``):
+    ``PrismSet.samples_below`` of box prisms, a segment's samples read until one is."""
+    m = a.shape[0]
+    out = np.zeros(m, np.bool_)
+    for i in range(m):
+        n = n_int[i]
+        ax, ay, az = a[i, 0], a[i, 1], a[i, 2]
+        dx, dy, dz = b[i, 0] - ax, b[i, 1] - ay, b[i, 2] - az
+        for j in range(0, n + 1, every):
+            t = j / n
+            d = _ring_sd(
+                ax + t * dx, ay + t * dy, az + t * dz, g1, f1, g2, f2, nring, box, pad, inflate,
+                cap,
+            )  # fmt: skip
+            if d < threshold:
+                out[i] = True
+                break
+    return out
+
+
+@njit(cache=_CACHE, nogil=True)
 def segment_clearance(  # type: ignore[no-untyped-def]
     a, b, seg_len, n_int, cap, inner, g1, f1, g2, f2, nring, box, pad, inflate, tol,
     use_stop, stop_req, stop_tol, use_settle, settle,

@@ -466,6 +466,51 @@ class PrismSet:
         uk = key[start]
         return uk // self.n, uk % self.n, np.minimum.reduceat(d, start)
 
+    def samples_below(
+        self,
+        a_m: ArrayLike,
+        b_m: ArrayLike,
+        n_int: IntArray,
+        every: int,
+        max_distance_m: float,
+        threshold_m: float,
+    ) -> NDArray[np.bool_]:
+        """Per segment ``a -> b`` ((M, 3) each), whether one of the points ``a + (j / n_int)
+        (b - a)`` for ``j = 0, every, 2 every, ...`` up to ``n_int`` (M,) has a signed distance
+        (capped at ``max_distance_m``) below ``threshold_m``: a cheap rejection test before
+        the full ``segment_clearance``. Compiled for box prisms (each segment's points read
+        until one is below: the same booleans)."""
+        a = np.asarray(a_m, dtype=float).reshape(-1, 3)
+        b = np.asarray(b_m, dtype=float).reshape(-1, 3)
+        n_int = np.asarray(n_int, dtype=np.int64)
+        cap = float(max_distance_m)
+        if self._compiled and not self._needs_refine and self.n and len(a):
+            rings = self._rings(cap)
+            if len(rings) <= 2:
+                (g1, f1), (g2, f2) = rings[0], rings[-1]
+                return kernels.samples_below(  # type: ignore[no-any-return]
+                    np.ascontiguousarray(a),
+                    np.ascontiguousarray(b),
+                    n_int,
+                    int(every),
+                    cap,
+                    g1,
+                    f1,
+                    g2,
+                    f2,
+                    len(rings),
+                    self._box,
+                    self.n,
+                    self.inflate_m,
+                    float(threshold_m),
+                )
+        m = n_int // every + 1  # points j = 0, every, 2 every, ... of each leg's n_int + 1
+        seg = np.repeat(np.arange(len(a)), m)
+        j = every * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
+        t = j / n_int[seg]
+        d = self.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap)
+        return np.asarray(np.bincount(seg, weights=d < threshold_m, minlength=len(a)) > 0)
+
     def segment_clearance(
         self,
         a_m: ArrayLike,
