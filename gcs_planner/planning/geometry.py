@@ -18,12 +18,14 @@ import hashlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import maximum_filter
 
+from gcs_planner.planning import kernels
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import World
 from gcs_planner.world.query import PrismSet
@@ -32,6 +34,7 @@ FloatArray = NDArray[np.float64]
 
 
 _SETTLE_M = 1e-6  # above a test's threshold: intervals that far need no refinement
+USE_KERNELS = True  # wind_leg_clearance's closed form compiled; False: numpy (the reference)
 
 
 def slack_cap(tolerance_m: float) -> float:
@@ -377,6 +380,21 @@ class WorldGeometry:
         zone's floor and ceiling is that far from it. Other legs (entering a zone, or passing
         above or below one) take the sampled query."""
         assert self.wind is not None
+        if USE_KERNELS:
+            c, r, lo, hi = self._wind_cylinders
+            out, exact_all = kernels.wind_leg_bounds(
+                np.ascontiguousarray(a, dtype=float),
+                np.ascontiguousarray(b, dtype=float),
+                c,
+                r,
+                lo,
+                hi,
+                float(cap_m),
+            )
+            redo = np.flatnonzero(~exact_all)
+            if redo.size:
+                out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m, settle_m=settle_m)
+            return np.asarray(out)
         zones = self.world.wind_zones
         c = np.array([z.center_m for z in zones], dtype=float).reshape(-1, 2)
         r = np.array([z.radius_m for z in zones], dtype=float)
@@ -400,6 +418,18 @@ class WorldGeometry:
         if redo.size:
             out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m, settle_m=settle_m)
         return out
+
+    @cached_property
+    def _wind_cylinders(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The wind zones' centres (W, 2), radii, floors and ceilings (W,), for
+        ``wind_leg_clearance``."""
+        zones = self.world.wind_zones
+        return (
+            np.array([z.center_m for z in zones], dtype=float).reshape(-1, 2),
+            np.array([z.radius_m for z in zones], dtype=float),
+            np.array([z.floor_m for z in zones], dtype=float),
+            np.array([z.ceiling_m for z in zones], dtype=float),
+        )
 
     def building_clearance(self, waypoints_m: FloatArray, cap_m: float = 1000.0) -> float:
         """Smallest distance from the legs of a polyline (K, 3) to any building (capped)."""

@@ -418,3 +418,38 @@ def line_paths(  # type: ignore[no-untyped-def]
                     dz = zr[i + 1] - zr[i]
                     bend += over * math.sqrt(dx * dx + dy * dy + dz * dz)
         curvature[p] = bend
+
+
+@njit(cache=_CACHE, nogil=True)
+def wind_leg_bounds(a, b, c, r, lo, hi, cap):  # type: ignore[no-untyped-def]
+    """Per leg ``a -> b`` (M, 3), ``WorldGeometry.wind_leg_clearance``'s closed form against
+    the cylinders (centres ``c`` (W, 2), radii ``r``, floors ``lo``, ceilings ``hi``): the
+    smallest plan-view signed distance to a circle (the closest point's, capped at ``cap``),
+    and whether it is exact for every zone (outside it with both ends between its floor and
+    ceiling, or at least ``cap`` away). The same operations as the numpy version in the same
+    order (its two-term dot products have one order), so the same values bit for bit
+    (``tests/unit/test_speed_wind_kernel.py``)."""
+    m = a.shape[0]
+    out = np.empty(m)
+    exact = np.empty(m, np.bool_)
+    for i in range(m):
+        ax, ay = a[i, 0], a[i, 1]
+        abx, aby = b[i, 0] - ax, b[i, 1] - ay
+        zmin = min(a[i, 2], b[i, 2])
+        zmax = max(a[i, 2], b[i, 2])
+        l2 = max(abx * abx + aby * aby, 1e-12)
+        best = np.inf
+        ok = True
+        for w in range(c.shape[0]):
+            acx, acy = c[w, 0] - ax, c[w, 1] - ay
+            t = min(max((acx * abx + acy * aby) / l2, 0.0), 1.0)
+            dx = acx - t * abx
+            dy = acy - t * aby
+            sd = math.sqrt(dx * dx + dy * dy) - r[w]
+            if sd < best:
+                best = sd
+            if not ((sd >= 0.0 and zmin >= lo[w] and zmax <= hi[w]) or sd >= cap):
+                ok = False
+        out[i] = min(best, cap)
+        exact[i] = ok
+    return out, exact
