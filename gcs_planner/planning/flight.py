@@ -267,6 +267,13 @@ class _Timing:
             if hold[a]:
                 held = STOP_HOLD_S + (STOP_SETTLE_S if a > 0 and not self.vertical[a - 1] else 0.0)
             self.stretches.append((legs, vloss, ramps_up, held))
+        # what ``times_s`` reads of each stretch, as Python numbers: its first and last legs
+        # and its length (the same sum as before, taken once instead of at every speed)
+        self._ends = [
+            (int(legs[0]), int(legs[-1]), float(self.length[legs].sum()), vloss, ramps_up, held)
+            for legs, vloss, ramps_up, held in self.stretches
+        ]
+        self._length_list = [float(v) for v in self.length]
         if start_hold_s > 0.0:
             self.start_hold = (start_hold_index(w), float(start_hold_s))
 
@@ -277,30 +284,30 @@ class _Timing:
         length, vert_s, accel = self.length, self.vert_s, self.accel_mps2
         v = max(float(speed_mps), 1e-9)
         leg_s = np.where(self.vertical, vert_s, np.maximum(length / v, vert_s))
-        # the acceleration loss of each stretch between stops, split over its first and last legs
-        extra = np.zeros(k - 1)
-        for legs, vloss, ramps_up, held in self.stretches:
+        # the acceleration loss of each stretch between stops, split over its first and last
+        # legs: the speed ramps at the speed each end leg is flown at (a climb- or descent-
+        # limited leg is flown slower than the cruise speed, and its S-curve ramps are shorter)
+        # (Python floats: the same IEEE operations as on numpy scalars, without their cost)
+        lengths = self._length_list
+        secs = leg_s.tolist()
+        extra = [0.0] * (k - 1)
+        for first, last, lsum, vloss, ramps_up, held in self._ends:
             if vloss is not None:
                 up = down = vloss
             else:
-                # the speed ramps at the speed each end leg is flown at: a climb- or descent-
-                # limited leg is flown slower than the cruise speed, and its S-curve ramps are
-                # shorter
-                lsum = float(length[legs].sum())
-
-                def ramps_s(leg: int, lsum: float = lsum) -> float:
-                    u = float(length[leg] / max(leg_s[leg], 1e-9))
-                    return max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
-
-                up = ramps_s(int(legs[0])) if ramps_up else 0.0
-                down = ramps_s(int(legs[-1]))
-            extra[legs[0]] += 0.5 * up
-            extra[legs[-1]] += 0.5 * down
+                up = 0.0
+                if ramps_up:
+                    u = lengths[first] / max(secs[first], 1e-9)
+                    up = max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
+                u = lengths[last] / max(secs[last], 1e-9)
+                down = max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
+            extra[first] += 0.5 * up
+            extra[last] += 0.5 * down
             if held:
-                extra[legs[0]] += held
+                extra[first] += held
         if self.start_hold is not None:
             extra[self.start_hold[0]] += self.start_hold[1]
-        return np.concatenate([[0.0], np.cumsum(leg_s + extra)])
+        return np.concatenate([[0.0], np.cumsum(leg_s + np.array(extra))])
 
 
 def can_hold_at_start(waypoints_m: FloatArray) -> bool:
