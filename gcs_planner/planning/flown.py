@@ -15,11 +15,13 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs_planner.planning import kernels
 from gcs_planner.planning.geometry import WorldGeometry, slack_cap
 from gcs_planner.planning.separation import segment_distances
 
 FloatArray = NDArray[np.float64]
 Margins = Callable[[FloatArray, FloatArray], FloatArray]
+USE_KERNELS = True  # tube_margins compiled (kernels.tube_leg_margins); False: numpy
 
 
 def tube_margins(tubes: Sequence[FloatArray], radius_m: float) -> Margins | None:
@@ -31,6 +33,16 @@ def tube_margins(tubes: Sequence[FloatArray], radius_m: float) -> Margins | None
     qb = np.concatenate([b for _, b in segs])
 
     def margins(a: FloatArray, b: FloatArray) -> FloatArray:
+        if USE_KERNELS:  # the same values, pair by pair, compiled
+            return np.asarray(
+                kernels.tube_leg_margins(
+                    np.ascontiguousarray(a, dtype=float),
+                    np.ascontiguousarray(b, dtype=float),
+                    qa,
+                    qb,
+                    float(radius_m),
+                )
+            )
         d = segment_distances(a[:, None], b[:, None], qa[None], qb[None])
         return np.asarray(d.min(axis=1) - radius_m, dtype=float)
 

@@ -14,6 +14,11 @@ tens of thousands of elements per call. These kernels do the same arithmetic sam
 The values equal the numpy path's to rounding (sums are sequential instead of pairwise, dot
 products in another order: ~1e-15 relative; ``tests/unit/test_speed_kernels.py`` compares them
 within 1e-9). Compiled once per machine and cached where ``gcs_planner.numba_cache`` finds room.
+
+Two leg tests of string pulling are here too, and they give the numpy values bit for bit (they
+decide which legs are clear): ``wind_leg_bounds`` (``WorldGeometry.wind_leg_clearance``'s closed
+form) and ``tube_leg_margins`` (``flown.tube_margins``: the distance to other vehicles' paths,
+its dot products summed in the order numpy's ``einsum`` sums three terms).
 """
 
 from __future__ import annotations
@@ -453,3 +458,63 @@ def wind_leg_bounds(a, b, c, r, lo, hi, cap):  # type: ignore[no-untyped-def]
         out[i] = min(best, cap)
         exact[i] = ok
     return out, exact
+
+
+@njit(cache=_CACHE, nogil=True, inline="always")
+def _dot3(x0, x1, x2, y0, y1, y2):  # type: ignore[no-untyped-def]
+    """A 3-vector dot product in the order numpy's ``einsum("...k,...k->...")`` sums three
+    terms: (x0 y0 + x2 y2) + x1 y1 (``tests/unit/test_speed_tube_kernel.py`` holds it to
+    ``separation.segment_distances`` bit for bit)."""
+    return (x0 * y0 + x2 * y2) + x1 * y1
+
+
+@njit(cache=_CACHE, nogil=True, inline="always")
+def _clip01(v):  # type: ignore[no-untyped-def]
+    return min(max(v, 0.0), 1.0)
+
+
+@njit(cache=_CACHE, nogil=True)
+def tube_leg_margins(a, b, qa, qb, radius):  # type: ignore[no-untyped-def]
+    """Per leg ``a -> b`` (M, 3), the smallest distance to the segments ``qa -> qb`` (Q, 3)
+    less ``radius``: ``flown.tube_margins``, i.e. ``separation.segment_distances(a[:, None],
+    b[:, None], qa[None], qb[None]).min(axis=1) - radius`` with the same operations pair by
+    pair (Ericson's closest points, ``separation._closest_params``'s selections in order)."""
+    m = a.shape[0]
+    out = np.empty(m)
+    tiny = 1e-12
+    for i in range(m):
+        p0x, p0y, p0z = a[i, 0], a[i, 1], a[i, 2]
+        d1x, d1y, d1z = b[i, 0] - p0x, b[i, 1] - p0y, b[i, 2] - p0z
+        aa = _dot3(d1x, d1y, d1z, d1x, d1y, d1z)
+        best = np.inf
+        for j in range(qa.shape[0]):
+            q0x, q0y, q0z = qa[j, 0], qa[j, 1], qa[j, 2]
+            d2x, d2y, d2z = qb[j, 0] - q0x, qb[j, 1] - q0y, qb[j, 2] - q0z
+            rx, ry, rz = p0x - q0x, p0y - q0y, p0z - q0z
+            e = _dot3(d2x, d2y, d2z, d2x, d2y, d2z)
+            f = _dot3(d2x, d2y, d2z, rx, ry, rz)
+            c = _dot3(d1x, d1y, d1z, rx, ry, rz)
+            bb = _dot3(d1x, d1y, d1z, d2x, d2y, d2z)
+            denom = aa * e - bb * bb
+            s = 0.0
+            if denom > tiny * max(aa * e, tiny):
+                s = _clip01((bb * f - c * e) / (denom if denom > 0 else 1.0))
+            t = (bb * s + f) / e if e > tiny else 0.0
+            a_div = aa if aa > tiny else 1.0
+            if t < 0:
+                s = _clip01(-c / a_div)
+            if t > 1:
+                s = _clip01((bb - c) / a_div)
+            if not e > tiny:
+                s = _clip01(-c / a_div)
+            if not aa > tiny:
+                s = 0.0
+            t = _clip01(t)
+            ex = (p0x + s * d1x) - (q0x + t * d2x)
+            ey = (p0y + s * d1y) - (q0y + t * d2y)
+            ez = (p0z + s * d1z) - (q0z + t * d2z)
+            d = math.sqrt(_dot3(ex, ey, ez, ex, ey, ez))
+            if d < best:
+                best = d
+        out[i] = best - radius
+    return out
