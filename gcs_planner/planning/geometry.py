@@ -447,3 +447,35 @@ class WorldGeometry:
         if len(w) < 2:
             return float(self.no_fly.signed_distance(w, cap_m).min(initial=cap_m))
         return float(self.no_fly.segment_clearance(w[:-1], w[1:], cap_m).min())
+
+
+def warm_leg_kernels() -> bool:
+    """Run the leg tests' compiled kernels once, with the signatures a (re)plan uses: string
+    pulling past a circular no-fly zone and a wind zone, clear of another vehicle's path, and
+    the zones' point queries (``world.kernels``' ``*_prisms`` and ``samples_below``,
+    ``planning.kernels``' ``wind_leg_bounds`` and ``tube_leg_margins``). For a planner
+    worker's warm-up, so that its first replan neither loads nor compiles them."""
+    from gcs_planner.planning.flown import select_legs, tube_margins
+    from gcs_planner.world.model import Building, NoFlyZone, WindZone
+
+    square = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])
+    world = World(
+        (Building(square + [40.0, 40.0], 30.0), Building(square + [40.0, 100.0], 50.0)),
+        np.array([0.0, 0.0, 0.0]),
+        np.array([160.0, 160.0, 100.0]),
+        wind_zones=(WindZone(np.array([120.0, 40.0]), 10.0, 10.0, 0.0, 60.0),),
+        no_fly_zones=(NoFlyZone("warm", center_m=np.array([110.0, 110.0]), radius_m=12.0),),
+    )
+    geo = WorldGeometry.build(world, building_required_m=5.0, no_fly_margin_m=5.0, reuse=False)
+    t = np.linspace(0.0, 1.0, 40)[:, None]
+    samples = np.array([10.0, 10.0, 40.0]) + t * np.array([140.0, 140.0, 20.0])
+    tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
+    select_legs(samples, geo, tolerance_m=0.25, extra=tube_margins([tube], 16.0))
+    select_legs(samples, geo, tolerance_m=-1.0)
+    geo.leg_margins(samples[:-1], samples[1:])
+    for zones in (geo.no_fly, geo.wind):
+        assert zones is not None
+        zones.signed_distance(samples, 50.0)
+        zones.near_pairs(samples, 5.0)
+        zones.segment_clearance(samples[:-1], samples[1:], 1.0, stop_below=(0.0, 0.25))
+    return True
