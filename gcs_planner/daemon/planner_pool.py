@@ -136,7 +136,9 @@ def _warm() -> bool:
         )
         c.evaluate(rng.random((3, c.encoding.dim)))
         c.evaluate(rng.random(c.encoding.dim))
-    return True
+    from gcs_planner.planning.geometry import warm_leg_kernels
+
+    return warm_leg_kernels()  # string pulling past zones, clear of the others
 
 
 def worker_pid() -> int:

@@ -18,12 +18,14 @@ import hashlib
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 from scipy.ndimage import maximum_filter
 
+from gcs_planner.planning import kernels
 from gcs_planner.world.mesh import building_obstacles
 from gcs_planner.world.model import World
 from gcs_planner.world.query import PrismSet
@@ -32,6 +34,7 @@ FloatArray = NDArray[np.float64]
 
 
 _SETTLE_M = 1e-6  # above a test's threshold: intervals that far need no refinement
+USE_KERNELS = True  # wind_leg_clearance's closed form compiled; False: numpy (the reference)
 
 
 def slack_cap(tolerance_m: float) -> float:
@@ -338,12 +341,8 @@ class WorldGeometry:
         step = min(max(cap, 2.0), 50.0)
         seg_len = np.linalg.norm(b - a, axis=1)
         n_int = np.maximum(np.ceil(seg_len / step).astype(np.int64), 1)
-        m = n_int // 4 + 1  # points j = 0, 4, 8, ... of each leg's n_int + 1
-        seg = np.repeat(np.arange(len(a)), m)
-        j = 4 * (np.arange(seg.size) - np.repeat(np.cumsum(m) - m, m))
-        t = j / n_int[seg]
-        d = self.buildings.signed_distance(a[seg] + t[:, None] * (b - a)[seg], cap + step)
-        bad = np.bincount(seg, weights=d < threshold, minlength=len(a)) > 0
+        # points j = 0, 4, 8, ... of each leg's n_int + 1 (compiled for box buildings)
+        bad = self.buildings.samples_below(a, b, n_int, 4, cap + step, threshold)
         return np.flatnonzero(~bad)
 
     def _margins_clear(self, a: FloatArray, b: FloatArray, tolerance_m: float) -> NDArray[np.bool_]:
@@ -381,6 +380,21 @@ class WorldGeometry:
         zone's floor and ceiling is that far from it. Other legs (entering a zone, or passing
         above or below one) take the sampled query."""
         assert self.wind is not None
+        if USE_KERNELS:
+            c, r, lo, hi = self._wind_cylinders
+            out, exact_all = kernels.wind_leg_bounds(
+                np.ascontiguousarray(a, dtype=float),
+                np.ascontiguousarray(b, dtype=float),
+                c,
+                r,
+                lo,
+                hi,
+                float(cap_m),
+            )
+            redo = np.flatnonzero(~exact_all)
+            if redo.size:
+                out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m, settle_m=settle_m)
+            return np.asarray(out)
         zones = self.world.wind_zones
         c = np.array([z.center_m for z in zones], dtype=float).reshape(-1, 2)
         r = np.array([z.radius_m for z in zones], dtype=float)
@@ -405,6 +419,18 @@ class WorldGeometry:
             out[redo] = self.wind.segment_clearance(a[redo], b[redo], cap_m, settle_m=settle_m)
         return out
 
+    @cached_property
+    def _wind_cylinders(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """The wind zones' centres (W, 2), radii, floors and ceilings (W,), for
+        ``wind_leg_clearance``."""
+        zones = self.world.wind_zones
+        return (
+            np.array([z.center_m for z in zones], dtype=float).reshape(-1, 2),
+            np.array([z.radius_m for z in zones], dtype=float),
+            np.array([z.floor_m for z in zones], dtype=float),
+            np.array([z.ceiling_m for z in zones], dtype=float),
+        )
+
     def building_clearance(self, waypoints_m: FloatArray, cap_m: float = 1000.0) -> float:
         """Smallest distance from the legs of a polyline (K, 3) to any building (capped)."""
         w = np.asarray(waypoints_m, dtype=float)
@@ -421,3 +447,35 @@ class WorldGeometry:
         if len(w) < 2:
             return float(self.no_fly.signed_distance(w, cap_m).min(initial=cap_m))
         return float(self.no_fly.segment_clearance(w[:-1], w[1:], cap_m).min())
+
+
+def warm_leg_kernels() -> bool:
+    """Run the leg tests' compiled kernels once, with the signatures a (re)plan uses: string
+    pulling past a circular no-fly zone and a wind zone, clear of another vehicle's path, and
+    the zones' point queries (``world.kernels``' ``*_prisms`` and ``samples_below``,
+    ``planning.kernels``' ``wind_leg_bounds`` and ``tube_leg_margins``). For a planner
+    worker's warm-up, so that its first replan neither loads nor compiles them."""
+    from gcs_planner.planning.flown import select_legs, tube_margins
+    from gcs_planner.world.model import Building, NoFlyZone, WindZone
+
+    square = np.array([[0.0, 0.0], [20.0, 0.0], [20.0, 20.0], [0.0, 20.0]])
+    world = World(
+        (Building(square + [40.0, 40.0], 30.0), Building(square + [40.0, 100.0], 50.0)),
+        np.array([0.0, 0.0, 0.0]),
+        np.array([160.0, 160.0, 100.0]),
+        wind_zones=(WindZone(np.array([120.0, 40.0]), 10.0, 10.0, 0.0, 60.0),),
+        no_fly_zones=(NoFlyZone("warm", center_m=np.array([110.0, 110.0]), radius_m=12.0),),
+    )
+    geo = WorldGeometry.build(world, building_required_m=5.0, no_fly_margin_m=5.0, reuse=False)
+    t = np.linspace(0.0, 1.0, 40)[:, None]
+    samples = np.array([10.0, 10.0, 40.0]) + t * np.array([140.0, 140.0, 20.0])
+    tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
+    select_legs(samples, geo, tolerance_m=0.25, extra=tube_margins([tube], 16.0))
+    select_legs(samples, geo, tolerance_m=-1.0)
+    geo.leg_margins(samples[:-1], samples[1:])
+    for zones in (geo.no_fly, geo.wind):
+        assert zones is not None
+        zones.signed_distance(samples, 50.0)
+        zones.near_pairs(samples, 5.0)
+        zones.segment_clearance(samples[:-1], samples[1:], 1.0, stop_below=(0.0, 0.25))
+    return True
