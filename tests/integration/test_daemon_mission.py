@@ -165,7 +165,8 @@ def test_full_mission_popup_zone_replan_and_arrival_together(
     assert vehicles[1]["uploads"] == 1 + vehicles[1]["replans"], report["events"]
     arrivals = [v["arrival_time_s"] for v in vehicles.values()]
     assert max(arrivals) - min(arrivals) < 20.0, arrivals  # one common arrival time (sim s)
-    planned = replans[0]["arrival_time_s"]
+    # the last plan's arrival: a rejoin's plan comes in later by the time its vehicles held
+    planned = [e for e in (*replans, *rejoins) if "arrival_time_s" in e][-1]["arrival_time_s"]
     assert all(abs(a - planned) < 25.0 for a in arrivals), (arrivals, planned)
 
 
