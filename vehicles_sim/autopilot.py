@@ -59,7 +59,7 @@ TAKEOFF_TOLERANCE_M = 0.5
 TAKEOFF_DELAY_S = 2.5
 TAKEOFF_ACCEL_MPS2 = 1.0
 TAKEOFF_DECEL_MPS2 = 0.5
-TAKEOFF_DONE_M = 0.05  # ... within this of the altitude
+TAKEOFF_DONE_M = 0.01  # ... within this of the altitude (at 0.1 m/s, 0.2 s from rest)
 HOLD_CAPTURE_MPS = 0.5
 BRAKE_CAPTURE_MPS = 0.1  # BRAKE's profile runs to (near) rest before it holds the point
 STOP_SETTLE_S = 0.9  # a held waypoint's time beyond its hold (measured in SITL)
@@ -414,7 +414,8 @@ class Autopilot:
 
     # ------------------------------------------------------------------ per tick
     def update(self, now: float, pos_m: np.ndarray, vel_mps: np.ndarray) -> Guidance:
-        """Advance modes and mission given the vehicle's state; returns what to fly."""
+        """Advance modes and mission given the vehicle's state (``vel_mps`` over the ground, as
+        its EKF has it: ``model.ground_velocity_mps``); returns what to fly."""
         self.pos_m = np.asarray(pos_m, dtype=float)
         self.vel_mps = np.asarray(vel_mps, dtype=float)
         on_ground = self.pos_m[2] <= self.ground_m + ON_GROUND_M
@@ -536,11 +537,11 @@ class Autopilot:
             k = max(nav.turn_k, SCURVE_BLEND_K)
             arc = min(v_h * v_h / max(accel, 0.1) * k, nav.blend_max_m)
             reach = max(reach, arc)
-        # a waypoint the vehicle stops on is reached (and its hold counts) when the S-curve's
-        # stop ends on it, not when the vehicle comes within the radius still braking (SITL
-        # reported its last waypoint 2.4 s after coming within 2 m, at rest): caught slow
-        # (HOLD_CAPTURE_MPS), the stop's tail (v = j t^2 / 2, model.scurve_stop_speed_mps)
-        # still takes sqrt(2 v / j)
+        # a waypoint the vehicle stops on is arrived at (its hold counting from then) when the
+        # S-curve's stop ends on it, not when the vehicle comes within the radius still braking
+        # (SITL reported its last waypoint 2.4 s after coming within 2 m, at rest): caught slow
+        # over the ground (HOLD_CAPTURE_MPS; ``vel_mps`` is the ground velocity), the stop's tail
+        # (v = j t^2 / 2, model.scurve_stop_speed_mps) still takes sqrt(2 v / j)
         v_now = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
         settled = not nav.stop or v_now < HOLD_CAPTURE_MPS
         if nav.t_arrived is None and dist <= reach and settled:
@@ -564,10 +565,15 @@ class Autopilot:
         )
 
     def _update_takeoff(self, now: float, on_ground: bool, nav: NavLeg) -> Guidance:
-        """NAV_TAKEOFF on ArduCopter's profile (``TAKEOFF_*``): the climb speed is set through
-        the target, a climb rate's second above the vehicle (the model closes that in one)."""
-        if nav.t_arrived is None:  # the takeoff's start (a NAV_TAKEOFF never holds)
-            nav.t_arrived = now + (TAKEOFF_DELAY_S if on_ground else 0.0)
+        """NAV_TAKEOFF on ArduCopter's profile (``TAKEOFF_*``): it keeps over its takeoff point
+        (against the wind too) and climbs at the profile's rate (``Guidance.climb_mps``; the
+        target is also a second of that climb above it, for a caller flying targets only)."""
+        if nav.t_arrived is None:  # the takeoff's start (a NAV_TAKEOFF never holds): from the
+            # ground after the delay, in the air (a mission changed in the climb) at its climb
+            vz_now = max(float(self.vel_mps[2]), 0.0)
+            nav.t_arrived = (
+                now + TAKEOFF_DELAY_S if on_ground else now - vz_now / TAKEOFF_ACCEL_MPS2
+            )
         left_m = float(nav.target_m[2] - self.pos_m[2])
         if left_m <= TAKEOFF_DONE_M:
             self._finish_nav(now)
@@ -577,12 +583,12 @@ class Autopilot:
         climb = self.params.get("WPNAV_SPEED_UP", 250.0) / 100.0
         vz = min(
             climb,
-            TAKEOFF_ACCEL_MPS2 * (now - nav.t_arrived) + 0.1,
+            TAKEOFF_ACCEL_MPS2 * (now - nav.t_arrived),
             math.sqrt(2.0 * TAKEOFF_DECEL_MPS2 * left_m),
         )
         target = nav.target_m.copy()
         target[2] = self.pos_m[2] + vz
-        return self._fly(target, 0.0, True)
+        return Guidance(target, 2.0, True, True, climb_mps=vz)
 
     def _update_auto_next(self, now: float, on_ground: bool) -> Guidance:
         if self.running and self.nav is not None:

@@ -36,6 +36,7 @@ class Guidance:
     origin_m: np.ndarray | None = None  # start of the leg to track (None: fly at the target)
     # seconds since BRAKE began, while it still brakes along its line (model.brake_decel_mps2)
     brake_s: float | None = None
+    climb_mps: float | None = None  # a vertical rate to fly whatever the target's height
 
 
 @dataclass(frozen=True)

@@ -131,6 +131,25 @@ def make_fleet(
     )
 
 
+def ground_velocity_mps(state: FleetState, wind: Wind | None) -> FloatArray:
+    """Each vehicle's velocity over the ground (n, 3): its own plus the wind that moved it in
+    the last step (the airborne ones; what an autopilot's EKF measures)."""
+    vel = state.vel_mps.copy()
+    if wind is not None:
+        w = np.asarray(wind.steady_mps, dtype=float)[None, :] + state.gust_mps
+        vel[:, :2] += w * state.airborne()[:, None]
+    return vel
+
+
+def into_wind(cmd_mps: FloatArray, state: FleetState, wind: Wind | None) -> FloatArray:
+    """Velocity commands over the ground (n, 3) as the velocities to fly through the air: the
+    position controller flies into the wind it measures (ArduCopter holds a point in wind;
+    uncompensated, a stop sat downwind of its waypoint, outside the radius, in 4 m/s)."""
+    out = np.array(cmd_mps, dtype=float)
+    out[:, :2] -= ground_velocity_mps(state, wind)[:, :2] - state.vel_mps[:, :2]
+    return out
+
+
 def _wrap(angle_rad: FloatArray) -> FloatArray:
     return (angle_rad + np.pi) % (2.0 * np.pi) - np.pi
 
@@ -310,7 +329,7 @@ def scurve_stop_speed_mps(
 
     Measured backwards from rest: the last ``tj = ap / j`` seconds ``v = j t^2 / 2`` (``ap`` the
     peak deceleration, ``min(a, sqrt(V j))``), then ``ap`` constant, then the first ``tj``
-    seconds of the stop, where the speed is a cubic's root (Newton, from below)."""
+    seconds of the stop, where the speed is a cubic's root (Newton)."""
     d = np.maximum(np.asarray(dist_m, dtype=float), 0.0)
     V = np.maximum(np.asarray(cruise_mps, dtype=float), 1e-6)  # noqa: N806
     j = np.asarray(jerk_mps3, dtype=float)
@@ -326,8 +345,8 @@ def scurve_stop_speed_mps(
     # the middle: constant deceleration
     s_mid = (np.sqrt(v_a * v_a + 2.0 * ap * np.maximum(d - d_a, 0.0)) - v_a) / ap
     v_mid = v_a + ap * s_mid
-    # the start: the deceleration building up; d(s) is increasing and concave there, so Newton
-    # from s = 0 stays below the root
+    # the start: the deceleration building up; d(s) is increasing there, Newton from s = 0
+    # (the first step lands past the root, convexity brings the next ones back onto it)
     s = np.zeros_like(d)
     for _ in range(4):
         f = d_b + v_b * s + 0.5 * ap * s * s - j * s**3 / 6.0 - d
@@ -344,11 +363,14 @@ def pursuit_velocity(
     stop_at_target: NDArray[np.bool_],
     active: NDArray[np.bool_],
     origin_m: FloatArray | None = None,
+    climb_mps: FloatArray | None = None,
 ) -> FloatArray:
     """Velocity commands that fly each vehicle straight at its target point (vectorised).
 
     Horizontal speed is ``speed_mps``, reduced near targets where the vehicle must stop so it
-    arrives at rest (sqrt(2 a d)); the vertical rate closes the height error proportionally.
+    arrives at rest (on the S-curve's stop, ``scurve_stop_speed_mps``); the vertical rate
+    follows the 3-D leg, or closes the height error proportionally close in, or is
+    ``climb_mps`` where that is given (finite: a takeoff's profile).
     Inactive vehicles (disarmed, landed) get zero.
     With ``origin_m`` (leg starts, NaN rows for none) a vehicle tracks the straight leg from its
     origin to its target, as ArduCopter's WPNav does, instead of flying at the target from
@@ -387,6 +409,9 @@ def pursuit_velocity(
     v_now = np.hypot(state.vel_mps[:, 0], state.vel_mps[:, 1])
     vz_line = dz * np.minimum(speed, v_now + 0.25) / np.maximum(dist_h, 1e-9)
     vz = np.where(dist_h > 1.0, vz_line, 1.0 * dz)
+    if climb_mps is not None:
+        climb = np.asarray(climb_mps, dtype=float)
+        vz = np.where(np.isfinite(climb), climb, vz)
     vz = np.clip(vz, -state.descent_rate_mps, state.climb_rate_mps)
     out = np.concatenate([v_h, vz[:, None]], axis=1)
     return np.where(np.asarray(active, dtype=bool)[:, None], out, 0.0)

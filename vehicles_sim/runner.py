@@ -269,7 +269,8 @@ class Simulation:
         vs = list(self.vehicles.values())
         self._vertical_rates(vs)
         fleet, t = self.fleet, self._sim_t
-        guidance = [v.ap.update(t, fleet.pos_m[v.index], fleet.vel_mps[v.index]) for v in vs]
+        ground = model.ground_velocity_mps(fleet, self.wind)
+        guidance = [v.ap.update(t, fleet.pos_m[v.index], ground[v.index]) for v in vs]
         targets = np.array([g.target_m for g in guidance]).reshape(-1, 3)
         speeds = np.array([g.speed_mps for g in guidance])
         stops = np.array([g.stop for g in guidance], dtype=bool)
@@ -277,7 +278,9 @@ class Simulation:
         origins = np.array(
             [g.origin_m if g.origin_m is not None else np.full(3, np.nan) for g in guidance]
         ).reshape(-1, 3)
-        cmd = model.pursuit_velocity(fleet, targets, speeds, stops, active, origins)
+        climbs = np.array([np.nan if g.climb_mps is None else g.climb_mps for g in guidance])
+        cmd = model.pursuit_velocity(fleet, targets, speeds, stops, active, origins, climbs)
+        cmd = model.into_wind(cmd, fleet, self.wind)
         brake_s = np.array([np.nan if g.brake_s is None else g.brake_s for g in guidance])
         self.fleet = model.step(
             fleet,
@@ -311,9 +314,10 @@ class Simulation:
     def _refresh_kinematics(self) -> None:
         fleet = self.fleet
         lla = enu_to_lla(fleet.pos_m, self.origin).reshape(-1, 3)
+        ground = model.ground_velocity_mps(fleet, self.wind)  # as GLOBAL_POSITION_INT has it
         for v in self.vehicles.values():
             i = v.index
-            v.kin = Kinematics(fleet.pos_m[i], fleet.vel_mps[i], float(fleet.yaw_rad[i]), lla[i])
+            v.kin = Kinematics(fleet.pos_m[i], ground[i], float(fleet.yaw_rad[i]), lla[i])
 
     async def _telemetry_loop(self) -> None:
         while True:

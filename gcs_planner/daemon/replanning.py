@@ -500,7 +500,7 @@ class ReplanMixin(DaemonState):
         for s in held - replanned - self.team.operator_held:
             await self.vehicles[s].set_mode(FlightRole.MISSION, confirm=False)
             self.vehicles[s].held = False
-        speeds = await self._recoordinate(replanned, arrival_s, new_plan)
+        speeds, repathed = await self._recoordinate(replanned, arrival_s, new_plan)
         self.team.adopt(new_plan, arrival_s - new_plan.arrival_time_s)
         self.lead_s = max(0.5 * self.lead_s + 0.5 * (time.monotonic() - t_event), 0.2)
         await self._upload_fences()
@@ -531,6 +531,7 @@ class ReplanMixin(DaemonState):
             deferred={str(s): o.deferred for s, o in outcomes.items() if o.deferred},
             uploads_ok={str(k): v for k, v in ok.items()},
             speeds_mps={str(k): round(v, 2) for k, v in speeds.items()},
+            recoordinated_paths=sorted(repathed),
             plan_revision=rev,
             arrival_time_s=round(arrival_s, 2),
             notes=list(result.notes),
@@ -631,11 +632,12 @@ class ReplanMixin(DaemonState):
 
     async def _recoordinate(
         self, replanned: set[int], arrival_s: float, new_plan: Plan
-    ) -> dict[int, float]:
+    ) -> tuple[dict[int, float], set[int]]:
         """Vehicles whose path did not change keep their mission and get a new speed so that they
         arrive at ``arrival_s`` from where they are now (re-uploaded only if the planner changed
-        their path, e.g. added a loiter)."""
+        their path, e.g. added a loiter). Returns each one's speed, and those re-uploaded."""
         out: dict[int, float] = {}
+        repathed: set[int] = set()
         now = self.mission_time_s()
         for vc in self.vehicles.values():
             if vc.arrived or vc.sysid in replanned or vc.mission is None:
@@ -657,12 +659,13 @@ class ReplanMixin(DaemonState):
                 self.save()
                 await apply
                 out[vc.sysid] = vp.cruise_speed_mps
+                repathed.add(vc.sysid)
                 continue
             speed = self._speed_for_arrival_mps(vc, max(arrival_s - now, 1e-3))
             if abs(speed - fm.speed_mps) > 0.05 and await vc.set_speed(speed):
                 fm.speed_mps = speed
             out[vc.sysid] = fm.speed_mps
-        return out
+        return out, repathed
 
     # -- a replan that failed: held, retried, given up on loudly (supervisor.replan_retry) -------
     def _goals_blocked(self, sysids: set[int] | list[int]) -> dict[int, str]:

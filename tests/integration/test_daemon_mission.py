@@ -151,15 +151,15 @@ def test_full_mission_popup_zone_replan_and_arrival_together(
     assert replans[0]["uploads_ok"]["1"] is True
     # a vehicle refused its way back by the gate (a held one may rest where its leg onto its
     # path is not clear of the others) is replanned from where it holds, and that rejoin may
-    # move uav1 again (replanned with it, or re-coordinated: a new arrival time it meets only
-    # with a new path): each extra replan of uav1 is such a rejoin, one upload each, and no
-    # refusal is an error the gate caught
+    # move uav1 again (replanned with it, or re-coordinated with a new path: a new arrival time
+    # it meets only with a loiter): each extra replan of uav1 is such a rejoin, one upload
+    # each, and no refusal is an error the gate caught
     refused = replans[0].get("refused", {})
     assert not any(re.match(r"[A-Za-z]+Error: ", why) for why in refused.values()), replans
     rejoins = [e for e in report["events"] if e["kind"] == "rejoin"]
     assert all("error" not in e for e in rejoins), rejoins
     moved = sum(
-        1 for e in rejoins if 1 in e.get("affected", []) or "1" in map(str, e.get("speeds_mps", {}))
+        1 for e in rejoins if 1 in e.get("affected", []) or 1 in e.get("recoordinated_paths", [])
     )
     assert 1 <= vehicles[1]["replans"] <= 1 + moved, report["events"]
     assert vehicles[1]["uploads"] == 1 + vehicles[1]["replans"], report["events"]
