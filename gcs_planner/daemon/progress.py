@@ -125,17 +125,36 @@ def predict_state(
     next_index: int,
     lead_s: float,
     cruise_speed_mps: float,
+    stops: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray, int]:
     """Where a vehicle flying ``waypoints_m`` from ``position_m`` towards ``waypoints_m[next_index]``
-    will be in ``lead_s``: (position, velocity, index of the waypoint it will be flying to)."""
+    will be in ``lead_s``: (position, velocity, index of the waypoint it will be flying to).
+
+    ``stops`` (per waypoint, ``planning.flight.stops``): a waypoint the vehicle comes to rest on
+    ends the walk, at rest on it (its stop and hold outlast a replan's lead). Walked past such a
+    corner at speed, a replanned path started beyond it while the vehicle still rested on it,
+    and the leg from there onto the new path cut the building the corner turns round (the tiny
+    mission's pop-up replan: 6.8 m inside the safety distance, refused by the resume gate)."""
     speed = float(np.linalg.norm(velocity_mps))
     if speed < 0.5:
         speed = 0.0  # hovering or held: it stays where it is
     speed = min(speed, max(cruise_speed_mps, speed))
     rest = np.asarray(waypoints_m[next_index:], dtype=float)
+    if stops is not None and len(rest):
+        ahead = np.flatnonzero(np.asarray(stops, dtype=bool)[next_index:])
+        if len(ahead):  # the walk ends on the first stop ahead
+            rest = rest[: int(ahead[0]) + 1]
     path = np.vstack([position_m[None, :], rest]) if len(rest) else position_m[None, :]
-    point, i, direction = walk_along(path, speed * max(lead_s, 0.0))
+    distance_m = speed * max(lead_s, 0.0)
+    point, i, direction = walk_along(path, distance_m)
+    at_stop = stops is not None and len(rest) > 0 and distance_m >= _length_m(path)
+    if at_stop and bool(np.asarray(stops, dtype=bool)[next_index + len(rest) - 1]):
+        return rest[-1].copy(), np.zeros(3), next_index + len(rest) - 1
     if speed == 0.0:
         direction = np.zeros(3)
     idx = min(next_index + max(i - 1, 0), len(waypoints_m) - 1)
     return point, direction * speed, idx
+
+
+def _length_m(points: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(points, axis=0), axis=1).sum()) if len(points) > 1 else 0.0

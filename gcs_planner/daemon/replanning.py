@@ -211,8 +211,9 @@ class ReplanMixin(DaemonState):
                 continue
             speed = fm.speed_mps or vp.cruise_speed_mps
             lead = lead_s * self.cfg.time_scale
+            stops = flight.stops(fm.waypoints_m, vc.vehicle.speed_max_mps)
             pos, vel, idx = predict_state(
-                t.position_m, t.velocity_mps, fm.waypoints_m, k, lead, speed
+                t.position_m, t.velocity_mps, fm.waypoints_m, k, lead, speed, stops
             )
             out.append(VehicleState(s, pos, vel, idx, arrived=vc.arrived))
         return out

@@ -45,6 +45,35 @@ def test_prediction_walks_along_the_remaining_waypoints() -> None:
     assert end == pytest.approx(wps[-1]) and i == 3
 
 
+def test_prediction_ends_on_a_corner_the_vehicle_stops_on() -> None:
+    # a 90 degree corner at 10 m/s is a stop (a held waypoint): the vehicle rests on it for its
+    # hold, so a lead that would carry it 20 m past it leaves it there, at rest
+    from gcs_planner.planning import flight
+
+    wps = np.array([[0.0, 0, 0], [100, 0, 30], [100, 100, 30], [200, 100, 30]])
+    stops = flight.stops(wps, 12.0)
+    assert stops[1] and stops[2]
+    pos, vel, idx = predict_state(
+        np.array([90.0, 0, 30]), np.array([10.0, 0, 0]), wps, 1, 3.0, 10.0, stops
+    )
+    assert pos == pytest.approx([100.0, 0.0, 30.0]) and idx == 1
+    assert vel == pytest.approx([0.0, 0.0, 0.0])
+    # short of the corner it is still on its way there
+    pos, vel, idx = predict_state(
+        np.array([80.0, 0, 30]), np.array([10.0, 0, 0]), wps, 1, 1.0, 10.0, stops
+    )
+    assert pos == pytest.approx([90.0, 0.0, 30.0]) and idx == 1
+    assert vel == pytest.approx([10.0, 0.0, 0.0])
+    # a corner passed through at speed does not stop the walk
+    shallow = np.array([[0.0, 0, 30], [100, 0, 30], [200, 1, 30], [300, 1, 30]])
+    passing = flight.stops(shallow, 4.0)
+    assert not passing[1]
+    pos, _, idx = predict_state(
+        np.array([90.0, 0, 30]), np.array([4.0, 0, 0]), shallow, 1, 5.0, 4.0, passing
+    )
+    assert pos[0] == pytest.approx(110.0, abs=0.1) and idx == 2
+
+
 def test_steep_legs_are_split_but_takeoff_and_vertical_legs_are_not() -> None:
     from gcs_planner.daemon.sync import densify_slopes
 
