@@ -124,8 +124,18 @@ def test_operator_hold_of_one_vehicle_survives_a_replan_and_only_resume_lets_it_
             zone_event = orch.submit_zone(_zone_ahead(orch, 1, 60.0, 20.0, "ahead-1"))
             res = await orch.resume()  # at once: the zone is accepted, its replan not yet run
             assert orch.tickets[zone_event]["state"] in ("done", "failed")  # it waited for it
-            assert sorted(res["resumed"]) == [1, 2, 3] and res["failed"] == [], res
-            assert all(vc.flying_mission and not vc.held for vc in orch.vehicles.values())
+            # a vehicle whose leg from where it rests onto its new path is not clear is refused
+            # by the resume gate and replanned from where it holds (a rejoin; seen under load,
+            # where the team holds elsewhere): it must then fly on too, and nothing else fails
+            rejoining = (
+                res["failed"] if "replanning it from where it holds" in res.get("error", "") else []
+            )
+            assert sorted([*res["resumed"], *rejoining]) == [1, 2, 3], res
+            await _until(
+                "the team flies its missions",
+                lambda: all(vc.flying_mission and not vc.held for vc in orch.vehicles.values()),
+                45,
+            )
             report = await asyncio.wait_for(serving, 120)
         return report
 

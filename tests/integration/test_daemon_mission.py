@@ -439,7 +439,9 @@ def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operato
         second = _daemon(path, port, state, log)
         try:
             url, token = _wait_api(state, second, log)
-            end = time.monotonic() + 60
+            # (a vehicle the resume gate refuses is replanned from where it holds first: a
+            # rejoin, up to 3 attempts, seen under load)
+            end = time.monotonic() + 100
             while True:  # until the replan is redone and the others fly on (heartbeats say so)
                 st = api_call(url, token, "/status")[1]
                 v = {x["sysid"]: x for x in st["vehicles"]}
