@@ -92,14 +92,29 @@ def mission_items(waypoints_m: np.ndarray, speed_mps: float, origin):  # type: i
     return out
 
 
-def fly_vehicles_sim(items, origin, speed_mps: float, dt_s: float = 0.1) -> np.ndarray:  # type: ignore[no-untyped-def]
-    """(t, e, n, u) of vehicles_sim flying ``items`` from the ground at home."""
+def fly_vehicles_sim(  # type: ignore[no-untyped-def]
+    items,
+    origin,
+    speed_mps: float,
+    dt_s: float = 0.1,
+    *,
+    climb_mps: float | None = None,
+    descent_mps: float = 3.0,
+    speed_max_mps: float | None = None,
+) -> np.ndarray:
+    """(t, e, n, u) of vehicles_sim flying ``items`` from the ground at home; ``climb_mps``
+    and ``descent_mps`` set WPNAV_SPEED_UP/DN as the daemon does (None: the simulator's
+    defaults, its fleet climbing at 5 m/s)."""
     from vehicles_sim import model
     from vehicles_sim.autopilot import Autopilot, ItemReached, Mode
     from vehicles_sim.params import Params, default_specs
 
-    params = Params(default_specs(1, speed_mps, "report"))
-    state = model.make_fleet(np.zeros((1, 3)), speed_mps, 15.0, 5.0, 3.0)
+    top = speed_max_mps or speed_mps
+    params = Params(default_specs(1, top, "report"))
+    if climb_mps is not None:
+        params.set("WPNAV_SPEED_UP", climb_mps * 100.0)
+        params.set("WPNAV_SPEED_DN", descent_mps * 100.0)
+    state = model.make_fleet(np.zeros((1, 3)), top, 15.0, climb_mps or 5.0, descent_mps)
     ap = Autopilot(origin, params, 0.0, np.zeros(3))
     ap.set_mission(items, 0.0)
     ap.set_mode(Mode.GUIDED, 0.0)
@@ -107,9 +122,10 @@ def fly_vehicles_sim(items, origin, speed_mps: float, dt_s: float = 0.1) -> np.n
     ap.set_mode(Mode.AUTO, 0.0)
     t, rows = 0.0, []
     rng = np.random.default_rng(0)
-    while t < 1200.0:
+    while t < 3000.0:
         g = ap.update(t, state.pos_m[0], state.vel_mps[0])
         origin_m = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
+        climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
         cmd = model.pursuit_velocity(
             state,
             g.target_m[None],
@@ -117,6 +133,7 @@ def fly_vehicles_sim(items, origin, speed_mps: float, dt_s: float = 0.1) -> np.n
             np.array([g.stop]),
             np.array([g.active]),
             origin_m,
+            climb,
         )
         state = model.step(state, model.Commands(cmd), dt_s, None, rng)
         t += dt_s

@@ -26,41 +26,9 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "bench"))
 
-from corners import fly_sitl, reach_times_s  # noqa: E402
+from corners import fly_sitl, fly_vehicles_sim, reach_times_s  # noqa: E402
 
 from gcs_planner.console import HelpFormatter  # noqa: E402
-
-
-def fly_sim(items, origin, climb_mps: float, descent_mps: float, speed_max_mps: float):  # type: ignore[no-untyped-def]
-    """(t, e, n, u) of vehicles_sim flying ``items`` from the ground at the origin."""
-    from vehicles_sim import model
-    from vehicles_sim.autopilot import Autopilot, ItemReached, Mode
-    from vehicles_sim.params import Params, default_specs
-
-    params = Params(default_specs(1, speed_max_mps, "report"))
-    params.set("WPNAV_SPEED_UP", climb_mps * 100.0)
-    params.set("WPNAV_SPEED_DN", descent_mps * 100.0)
-    state = model.make_fleet(np.zeros((1, 3)), speed_max_mps, 15.0, climb_mps, descent_mps)
-    ap = Autopilot(origin, params, 0.0, np.zeros(3))
-    ap.set_mission(items, 0.0)
-    ap.set_mode(Mode.GUIDED, 0.0)
-    ap.arm(0.0)
-    ap.set_mode(Mode.AUTO, 0.0)
-    t, rows = 0.0, []
-    while t < 3000.0:
-        g = ap.update(t, state.pos_m[0], state.vel_mps[0])
-        origin_m = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
-        climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
-        cmd = model.pursuit_velocity(
-            state, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
-            np.array([g.active]), origin_m, climb,
-        )  # fmt: skip
-        state = model.step(state, model.Commands(cmd), 0.1)
-        t += 0.1
-        rows.append((t, *state.pos_m[0]))
-        if any(isinstance(e, ItemReached) and e.seq == len(items) - 1 for e in ap.drain_events()):
-            break
-    return np.array(rows)
 
 
 def main() -> None:
@@ -120,7 +88,16 @@ def main() -> None:
             for i in items
         ]  # fmt: skip
         climb, descent = v.climb_rate_mps, v.descent_rate_mps
-        tracks = {"sim": fly_sim(si, origin, climb, descent, v.speed_max_mps)}
+        tracks = {
+            "sim": fly_vehicles_sim(
+                si,
+                origin,
+                vp.cruise_speed_mps,
+                climb_mps=climb,
+                descent_mps=descent,
+                speed_max_mps=v.speed_max_mps,
+            )
+        }
         if binary is not None:
             rates = {"WPNAV_SPEED_UP": climb * 100.0, "WPNAV_SPEED_DN": descent * 100.0}
             tracks["sitl"] = fly_sitl(binary, si, origin, a.speedup, timeout_s=900, params=rates)
