@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs_planner.autopilots import FlightRole
 from gcs_planner.daemon import journal as jn
 from gcs_planner.daemon.api import ApiServer
 from gcs_planner.daemon.config import DaemonConfig, DaemonEvent, EventKind, EventSource
@@ -321,6 +322,8 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
         if found != want and not self.clock.launched:
             missing = ", ".join(self.vehicles[s].vehicle.name for s in sorted(want - found))
             raise LinkError(f"no heartbeat from {missing} within {self.cfg.wait_vehicles_s:g} s")
+        if restored and self.clock.launched:
+            self._adopt_holds()
         if not restored:
             # built once the vehicles are heard: the autopilot decides the home placeholder
             assert self.team.plan is not None
@@ -413,6 +416,24 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 break
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 0.2)
+
+    def _adopt_holds(self) -> None:
+        """After a restart: a vehicle found in its hold mode was held by the run before (its
+        journal may not have learnt it: killed between the hold and the next save). It stays
+        held, and only its resume gate sends it on (``_resume_after_restart``, or the redone
+        replan's gated apply); it is never taken for one flying its mission."""
+        for vc in self.vehicles.values():
+            t = vc.track
+            if vc.held or vc.arrived or not (t.connected and t.armed):
+                continue
+            if vc.autopilot.is_role(t.custom_mode, FlightRole.HOLD):
+                vc.held = True
+                log.warning(
+                    "vehicle %s is holding (%s) as the previous run left it: it resumes only "
+                    "through its gate",
+                    vc.vehicle.name,
+                    t.mode_name,
+                )
 
     def _begin_zone(self, zone: NoFlyZone) -> None:
         """The zone is in force (fence, checks, journal) before its replan starts."""

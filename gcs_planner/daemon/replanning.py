@@ -129,13 +129,18 @@ class ReplanMixin(DaemonState):
                     if await vc.set_speed(cmd.speed_mps):
                         fm.speed_mps = cmd.speed_mps
 
-    async def _resume_after_restart(self) -> list[int]:
+    async def _resume_after_restart(
+        self, skip: set[int] | frozenset[int] = frozenset()
+    ) -> list[int]:
         """Completing a replan a killed daemon had started: the vehicles it held whose new
-        mission is on board (verified) resume it; the others stay held for an operator."""
+        mission is on board (verified) resume it; the others stay held for an operator.
+        ``skip``: those the redone replan itself brought through their gates."""
         out: list[int] = []
         if self.team.team_held or not self.clock.launched:
             return out
         for vc in self.vehicles.values():
+            if vc.sysid in skip:
+                continue
             fm, want = vc.mission, vc.wanted
             # held by the killed daemon, even when its journal did not learn it (killed between
             # the hold and the next save: kill bench point 15 sat in BRAKE for ever)
@@ -159,6 +164,17 @@ class ReplanMixin(DaemonState):
             out.append(vc.sysid)
             log.warning("vehicle %s resumes the mission its replan uploaded", vc.vehicle.name)
         return out
+
+    def _position_unknown(self) -> list[str]:
+        """Flying vehicles the daemon has no position of (it would plan them from their start)."""
+        return [
+            vc.vehicle.name
+            for vc in self.vehicles.values()
+            if self.clock.launched
+            and vc.track.armed
+            and not vc.arrived
+            and vc.track.position_m is None
+        ]
 
     def _nearest_zone(self, vc: VehicleControl) -> NoFlyZone | None:
         here = vc.track.position_m
@@ -316,6 +332,14 @@ class ReplanMixin(DaemonState):
         assert self.team.plan is not None
         t_event = ev.raised_wall_s
         at_s = ev.at_s if ev.at_s is not None else self.mission_time_s()
+        if self.clock.launched:  # planned from where each flying one is, never from its start
+            await asyncio.gather(
+                *(
+                    self._wait_position(vc)
+                    for vc in self.vehicles.values()
+                    if vc.track.armed and not vc.arrived
+                )
+            )
         view = self.plan_view()
         now_states = self.vehicle_states(0.0)
         affected = set(emergency.affected_vehicles(view, now_states, zone, self.mission.planner))
@@ -361,6 +385,9 @@ class ReplanMixin(DaemonState):
             blocked = self._goals_blocked(affected)
             if blocked:
                 raise InfeasibleMissionError("; ".join(blocked.values()))
+            unknown = self._position_unknown()
+            if unknown:
+                raise GcsPlannerError(f"no position from {', '.join(unknown)} yet")
             if trapped:
                 raise InfeasibleMissionError("; ".join(trapped.values()))
             # a rejoin (and its retries): the held vehicle is planned anew from where it holds,
@@ -503,6 +530,11 @@ class ReplanMixin(DaemonState):
             self.vehicles[s].held = False
         speeds, repathed = await self._recoordinate(replanned, arrival_s, new_plan)
         self.team.adopt(new_plan, arrival_s - new_plan.arrival_time_s)
+        # completing a killed daemon's replan: a vehicle it held that this replan did not move
+        # (its mission on board is what is wanted) resumes through its gate too
+        resumed = (
+            await self._resume_after_restart(replanned) if ev.source is EventSource.JOURNAL else []
+        )
         self.lead_s = max(0.5 * self.lead_s + 0.5 * (time.monotonic() - t_event), 0.2)
         await self._upload_fences()
         rec = self._event_record(
@@ -536,6 +568,7 @@ class ReplanMixin(DaemonState):
             plan_revision=rev,
             arrival_time_s=round(arrival_s, 2),
             notes=list(result.notes),
+            **({"resumed": resumed} if resumed else {}),
         )
         log.info(
             "replanned around %s: affected %s, latency %.2f s (planning %.2f s)",
@@ -883,6 +916,8 @@ class ReplanMixin(DaemonState):
         stops moving on) is not clear by the bound's lateral spread, while the zone is farther
         than FLY_ON_HORIZON_S of its speed (plus the margin): its checked path is the safer
         place to be while the replan runs. Logged."""
+        if vc.held or not vc.flying_mission:
+            return False  # not flying along its checked path: there is nothing to fly on
         lim = self._stop_limits(vc)
         level = np.asarray(b.point_m, dtype=float).copy()
         level[2] = float(b.from_m[2])

@@ -37,6 +37,7 @@ from gcs_planner.supervisor.rejoin import rejoin
 
 log = logging.getLogger("gcs_planner.daemon.orchestrator")
 UNSAFE_LEG_M = 1.0  # a mission leg this far inside the safety distance is never uploaded
+POSITION_WAIT_S = 5.0  # how long a flying vehicle's first position is waited for (a restart)
 
 
 def densify_slopes(wps: np.ndarray, max_dz_m: float | None, takeoff: bool) -> np.ndarray:
@@ -80,8 +81,23 @@ class SyncMixin(DaemonState):
                     )
                     return True
             if self.clock.launched and not vc.arrived:
+                if vc.track.armed and not await self._wait_position(vc):
+                    # what is left is counted from where it is: never from the path's start
+                    log.error(
+                        "vehicle %s: no position within %.0f s; its mission is left as it is",
+                        vc.vehicle.name,
+                        POSITION_WAIT_S,
+                    )
+                    return False
                 return await self._apply_remaining(vc, fm)  # never re-fly a finished leg
         return await self._apply(vc, fm)
+
+    async def _wait_position(self, vc: VehicleControl, timeout_s: float = POSITION_WAIT_S) -> bool:
+        """Its first position (a restarted daemon may have heard only heartbeats yet)."""
+        end = time.monotonic() + timeout_s
+        while vc.track.position_m is None and time.monotonic() < end:
+            await asyncio.sleep(0.05)
+        return vc.track.position_m is not None
 
     async def _apply_remaining(self, vc: VehicleControl, fm: FlownMission) -> bool:
         """What is left of ``fm`` from where the vehicle is. When the leg from there to its next

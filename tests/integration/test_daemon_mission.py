@@ -394,13 +394,6 @@ def _follow(url: str, token: str, accepted: dict, timeout_s: float = 30.0) -> di
 
 
 @pytest.mark.timeout(180)
-@pytest.mark.xfail(
-    strict=False,
-    reason="known defect (found 2026-12-18, open): under load the restarted daemon's resync of "
-    "uav2/uav3 is denied ('another transfer is in progress', MAV_MISSION_RESULT 14), the "
-    "redone replan's next revision is verified, and uav1/uav3 are never resumed from BRAKE "
-    "(3 of 3 loaded runs; 3 of 3 passed alone)",
-)
 def test_daemon_killed_during_an_operator_replan_redoes_it_and_keeps_the_operators_hold(
     tmp_path: Path, free_udp_port: Callable[[], int]
 ) -> None:
