@@ -400,6 +400,12 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             self.save()
         self.phase = "flying" if self.clock.launched else "ready"
         self.requeue_pending()
+        if restored and self.clock.launched and not self.team.pending:
+            # held by the run before for nothing left to redo (its journal closed the replan,
+            # or never learnt the hold): back to the mission through each one's gate
+            self._tasks.append(
+                asyncio.create_task(self._resume_after_restart(), name="resume after restart")
+            )
         while not self._stop.is_set():
             if self.cfg.exit_when_done and self.clock.launched and self._all_done():
                 self.phase = "done"

@@ -162,7 +162,7 @@ class ReplanMixin(DaemonState):
                 self._request_rejoin(vc, res.refused)  # a new path from where it holds
                 continue
             out.append(vc.sysid)
-            log.warning("vehicle %s resumes the mission its replan uploaded", vc.vehicle.name)
+            log.warning("vehicle %s resumes its verified mission through its gate", vc.vehicle.name)
         return out
 
     def _position_unknown(self) -> list[str]:

@@ -383,6 +383,78 @@ def test_daemon_killed_mid_flight_resumes_from_its_journal(
     assert all(s >= 1 for s in seq_before.values())
 
 
+def _brake_while_no_daemon(port: int, sysid: int, timeout_s: float = 10.0) -> None:
+    """With the daemon dead, another ground station on its port switches ``sysid`` to BRAKE
+    (ArduCopter custom mode 17), confirmed by the vehicle's heartbeat."""
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", port))
+    sock.settimeout(0.2)
+    gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    parser = mavlink2.MAVLink(None)
+    parser.robust_parsing = True
+    end = time.monotonic() + timeout_s
+    try:
+        while True:
+            assert time.monotonic() < end, "the vehicle never showed BRAKE"
+            try:
+                data, addr = sock.recvfrom(65536)
+            except TimeoutError:
+                continue
+            for msg in parser.parse_buffer(data) or []:
+                if msg.get_type() != "HEARTBEAT" or msg.get_srcSystem() != sysid:
+                    continue
+                if msg.custom_mode == 17:
+                    return
+                cmd = mavlink2.MAVLink_command_long_message(sysid, 1, 176, 0, 1, 17, 0, 0, 0, 0, 0)
+                sock.sendto(cmd.pack(gcs), addr)
+    finally:
+        sock.close()
+
+
+@pytest.mark.timeout(180)
+def test_a_vehicle_found_braked_after_a_restart_is_held_and_resumed_through_its_gate(
+    tmp_path: Path, free_udp_port: Callable[[], int]
+) -> None:
+    """SIGKILL mid-flight, nothing pending; while no daemon runs, uav1 is put in BRAKE. The
+    restarted daemon takes it for held (never for one flying its mission), brings it back to
+    its verified mission through its resume gate, and the team arrives."""
+    path = tiny_mission_file(tmp_path)
+    state, log = tmp_path / "state", tmp_path / "daemon.log"
+    port = free_udp_port()
+    with sim_process(path, port, tmp_path):
+        first = _daemon(path, port, state, log)
+        try:
+            url, token = _wait_api(state, first, log)
+            end = time.monotonic() + 60
+            while True:  # airborne, well into its mission
+                st = api_call(url, token, "/status")[1]
+                v1 = {v["sysid"]: v for v in st["vehicles"]}[1]
+                if st["launched"] and st["mission_time_s"] > 40 and v1["current_seq"] >= 2:
+                    break
+                assert time.monotonic() < end, st
+                time.sleep(0.2)
+        finally:
+            first.kill()
+            first.wait(10)
+        assert json.loads((state / "state.json").read_text())["pending"] == []
+        _brake_while_no_daemon(port, 1)
+        second = _daemon(path, port, state, log)
+        try:
+            url, token = _wait_api(state, second, log)
+            second.wait(150)
+        finally:
+            if second.poll() is None:
+                second.kill()
+                second.wait(10)
+    text = log.read_text()
+    assert second.returncode == 0, text[-3000:]
+    assert "uav1 is holding (BRAKE) as the previous run left it" in text, text[-3000:]
+    assert "vehicle uav1 resumes its verified mission through its gate" in text, text[-3000:]
+    report = json.loads((tmp_path / "report.json").read_text())
+    assert all(v["arrived"] for v in report["vehicles"]), report
+    assert report["flown_safety"]["ok"], report["flown_safety"]
+
+
 def _follow(url: str, token: str, accepted: dict, timeout_s: float = 30.0) -> dict:
     end = time.monotonic() + timeout_s
     while True:
