@@ -151,6 +151,8 @@ class ReplanMixin(DaemonState):
                 continue
             if vc.sysid in self.team.operator_held:
                 continue  # held by the operator: only the operator's resume lets it go
+            if vc.sysid in self.team.failed_replans.waiting():
+                continue  # its replan failed: what it has on board may cross the zone
             # through its gate: from where it holds now, on a checked leg
             res = await self._through_gate(vc, fm, upload=False)
             if res.deferred:
