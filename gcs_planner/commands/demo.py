@@ -151,9 +151,12 @@ async def run_demo(
             exit_when_done=True,
             plan=plan,
             fresh=True,
-            # flying on while replanning: expect a replan to take about one vehicle's share of
-            # the initial planning time (only affected vehicles are replanned)
-            replan_lead_s=max(0.5, plan_wall_s / len(mission.vehicles)),
+            # the vehicles flying on are planned from where they will be when the new plan takes
+            # effect: half a second (wall) to start with (replans take 0.2-1.3 s at 0-20 %
+            # loss), then as measured. Not the initial planning time: a cold start (numba's
+            # cache loading, a loaded machine) made it 4 s, 80 s of flight at 20x, and the
+            # vehicles flying on were planned from 430 m ahead of where they were
+            replan_lead_s=0.5,
             replan_hold=replan_hold,
         )
         orch = Orchestrator(mission, cfg)

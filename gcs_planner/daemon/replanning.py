@@ -367,6 +367,9 @@ class ReplanMixin(DaemonState):
         breach = ev.kind is EventKind.FENCE_BREACH
         bounds, targets, flies_on, hold_task = self._hold_affected(affected, zone, breach)
         t_snapshot_s = self.mission_time_s()
+        # the ones flying on are planned from where they will be when the new plan takes
+        # effect, ``lead_s`` (wall) from now: the plan's clock starts then
+        lead_mission_s = self.lead_s * self.cfg.time_scale
         states = self.vehicle_states(self.lead_s, bounds)
         exits, trapped = self._ways_out(states, affected, zone, at_s)
         seed = self.mission.planner.seed * 1000 + self.team.plan_rev
@@ -525,7 +528,7 @@ class ReplanMixin(DaemonState):
         self._replan_succeeded(ev, replanned, set(refused))
         # Held vehicles start their new paths now, not at the snapshot: the team's arrival moves
         # with them, and the others' speeds are set for it from where they really are.
-        t_start_s = self.mission_time_s() if held else t_snapshot_s
+        t_start_s = self.mission_time_s() if held else t_snapshot_s + lead_mission_s
         arrival_s = t_start_s + new_plan.arrival_time_s
         for s in held - replanned - self.team.operator_held:
             await self.vehicles[s].set_mode(FlightRole.MISSION, confirm=False)
@@ -537,7 +540,9 @@ class ReplanMixin(DaemonState):
         resumed = (
             await self._resume_after_restart(replanned) if ev.source is EventSource.JOURNAL else []
         )
-        self.lead_s = max(0.5 * self.lead_s + 0.5 * (time.monotonic() - t_event), 0.2)
+        # the next replan's lead: how long this one took to take effect (each new first item
+        # confirmed), not the whole handler (re-coordination, fences)
+        self.lead_s = max(0.5 * self.lead_s + 0.5 * latency_s, 0.2)
         await self._upload_fences()
         rec = self._event_record(
             ev.kind,
