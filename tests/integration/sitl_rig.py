@@ -21,6 +21,7 @@ import subprocess
 import tempfile
 import threading
 import time
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -76,6 +77,76 @@ class SitlInstance:
     def watch_port(self) -> int:
         return 5762 + 10 * self.instance
 
+    @property
+    def serial2_port(self) -> int:
+        return 5763 + 10 * self.instance
+
+    def output(self) -> str:
+        """The firmware's stdout and stderr so far (its working directory's sitl.out)."""
+        out = Path(self.workdir.name, "sitl.out")
+        return out.read_text(errors="replace") if out.exists() else ""
+
+
+def free_instance(first: int, used: Collection[int] = ()) -> int:
+    """The first instance number from ``first`` whose three TCP ports are free (and not in
+    ``used``)."""
+    return next(i for i in range(first, first + 400) if i not in used and _ports_free(i))
+
+
+def launch_sitl(
+    binary: Path,
+    sysid: int,
+    home: tuple[float, float, float],
+    instance: int,
+    speedup: float,
+) -> SitlInstance:
+    """One SITL instance as the README says: its own temporary working directory, a new session
+    (its process group is ours to kill), stdin /dev/null; serial0..2 on TCP 5760/5762/5763 + 10 i.
+    Does not wait for it: ``wait_listening``."""
+    parm = binary.parent / "copter.parm"
+    lat, lon, alt = home
+    wd = tempfile.TemporaryDirectory(prefix=f"sitl{sysid}-")
+    cmd = (
+        f"exec {binary} --model + --speedup {speedup:g} "
+        + (f"--defaults {parm} " if parm.exists() else "")
+        + f"-I {instance} --sysid {sysid} --home {lat:.7f},{lon:.7f},{alt:.2f},0 "
+        "--serial0 tcp:0 --serial1 tcp:2 > sitl.out 2>&1"
+    )
+    # start_new_session is the README's setsid (without setsid(1)'s fork, so that this
+    # pid is the firmware's once bash execs it, and its process group is ours to kill)
+    proc = subprocess.Popen(
+        ["bash", "-c", cmd], cwd=wd.name, stdin=subprocess.DEVNULL, start_new_session=True
+    )
+    return SitlInstance(sysid, instance, proc, wd)
+
+
+def wait_listening(si: SitlInstance, timeout_s: float = 20.0) -> None:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if si.proc.poll() is not None:
+            raise RuntimeError(f"SITL {si.sysid} exited: {si.output()[-500:]}")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", si.watch_port)) == 0:
+                return
+        time.sleep(0.1)
+    raise RuntimeError(f"SITL {si.sysid} does not listen on {si.watch_port}")
+
+
+def stop_sitl(instances: list[SitlInstance]) -> None:
+    """SIGTERM every instance's process group, SIGKILL what is left after 5 s; remove the
+    working directories."""
+    for si in instances:
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(si.proc.pid, signal.SIGTERM)
+    for si in instances:
+        try:
+            si.proc.wait(5)
+        except subprocess.TimeoutExpired:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(si.proc.pid, signal.SIGKILL)
+            si.proc.wait(5)
+        si.workdir.cleanup()
+
 
 class SitlFleet:
     def __init__(self, binary: Path, mission: Mission, speedup: float = 5.0) -> None:
@@ -85,67 +156,31 @@ class SitlFleet:
         self.instances: dict[int, SitlInstance] = {}
 
     def start(self) -> None:
-        parm = self.binary.parent / "copter.parm"
         used: set[int] = set()
         first = 20 + (os.getpid() % 50) * 3  # spread concurrent test runs apart
         for v in self.mission.vehicles:
-            inst = next(i for i in range(first, first + 400) if i not in used and _ports_free(i))
+            inst = free_instance(first, used)
             used.add(inst)
             lat, lon, alt = enu_to_lla(np.asarray(v.start_m, dtype=float), self.mission.origin)
-            wd = tempfile.TemporaryDirectory(prefix=f"sitl{v.sysid}-")
-            cmd = (
-                f"exec {self.binary} --model + --speedup {self.speedup:g} "
-                + (f"--defaults {parm} " if parm.exists() else "")
-                + f"-I {inst} --sysid {v.sysid} --home {lat:.7f},{lon:.7f},{alt:.2f},0 "
-                "--serial0 tcp:0 --serial1 tcp:2 > sitl.out 2>&1"
+            self.instances[v.sysid] = launch_sitl(
+                self.binary, v.sysid, (lat, lon, alt), inst, self.speedup
             )
-            # start_new_session is the README's setsid (without setsid(1)'s fork, so that this
-            # pid is the firmware's once bash execs it, and its process group is ours to kill)
-            proc = subprocess.Popen(
-                ["bash", "-c", cmd],
-                cwd=wd.name,
-                stdin=subprocess.DEVNULL,
-                start_new_session=True,
-            )
-            self.instances[v.sysid] = SitlInstance(v.sysid, inst, proc, wd)
         for si in self.instances.values():
-            self._wait_listening(si)
-
-    def _wait_listening(self, si: SitlInstance, timeout_s: float = 20.0) -> None:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if si.proc.poll() is not None:
-                out = Path(si.workdir.name, "sitl.out")
-                raise RuntimeError(
-                    f"SITL {si.sysid} exited: {out.read_text()[-500:] if out.exists() else ''}"
-                )
-            with socket.socket() as s:
-                if s.connect_ex(("127.0.0.1", si.watch_port)) == 0:
-                    return
-            time.sleep(0.1)
-        raise RuntimeError(f"SITL {si.sysid} does not listen on {si.watch_port}")
+            wait_listening(si)
 
     def close(self) -> None:
-        for si in self.instances.values():
-            with contextlib.suppress(ProcessLookupError, PermissionError):
-                os.killpg(si.proc.pid, signal.SIGTERM)
-        for si in self.instances.values():
-            try:
-                si.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                with contextlib.suppress(ProcessLookupError):
-                    os.killpg(si.proc.pid, signal.SIGKILL)
-                si.proc.wait(5)
-            si.workdir.cleanup()
+        stop_sitl(list(self.instances.values()))
 
 
 class TcpRelay:
     """127.0.0.1:port -> the SITL's serial0; ``cut()`` drops every byte both ways until
-    ``restore()`` (what a radio out of range does; TCP itself stays up)."""
+    ``restore()`` (what a radio out of range does; TCP itself stays up). With ``record`` every
+    byte the target sent is kept in ``from_target`` (a wire tap, independent of any parser)."""
 
-    def __init__(self, target_port: int) -> None:
+    def __init__(self, target_port: int, *, record: bool = False) -> None:
         self.target_port = target_port
         self.cut_now = False
+        self.from_target: bytearray | None = bytearray() if record else None
         self.server: asyncio.base_events.Server | None = None
         self._tasks: set[asyncio.Task[None]] = set()
 
@@ -160,14 +195,18 @@ class TcpRelay:
             w.close()
             return
 
-        async def pump(src: asyncio.StreamReader, dst: asyncio.StreamWriter) -> None:
+        async def pump(
+            src: asyncio.StreamReader, dst: asyncio.StreamWriter, tap: bytearray | None
+        ) -> None:
             with contextlib.suppress(OSError, asyncio.CancelledError):
                 while data := await src.read(65536):
                     if not self.cut_now:
+                        if tap is not None:
+                            tap.extend(data)
                         dst.write(data)
             dst.close()
 
-        for t in (pump(r, uw), pump(ur, w)):
+        for t in (pump(r, uw, None), pump(ur, w, self.from_target)):
             task = asyncio.create_task(t)
             self._tasks.add(task)
             task.add_done_callback(self._tasks.discard)
