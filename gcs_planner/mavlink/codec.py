@@ -87,7 +87,7 @@ class Codec:
         self.mav.robust_parsing = True  # bad bytes become MAVLink_bad_data instead of exceptions
         self.signing = signing
         self.rejected_signature = 0  # well-formed frames the signing check refused
-        self.unsigned_from: set[int] = set()  # system ids whose unsigned frames were refused
+        self.unsigned_from: set[int] = set()  # system ids heard unsigned (refused or accepted)
         self.now_ts = 0  # signing timestamp of "now" (10 us units since 2015), set by the caller
         self.bad_packets = 0  # garbage, CRC errors, undecodable frames
         self.unknown_packets = 0  # valid framing but a message id this dialect does not know
@@ -172,9 +172,9 @@ class Codec:
             return None
         if self.signing is not None:
             verdict = self.signing.check(bytes(buf[i : i + size]), self.now_ts)
+            if verdict is Verdict.UNSIGNED:  # refused or (without require) accepted
+                self.unsigned_from.add(msg.get_srcSystem())
             if not self.signing.accepts(verdict):
-                if verdict is Verdict.UNSIGNED:
-                    self.unsigned_from.add(msg.get_srcSystem())
                 return _REJECTED
         read_extensions(msg)
         return msg

@@ -9,6 +9,7 @@ against unsigned, wrongly keyed and replayed traffic (dropped and counted), and 
 from __future__ import annotations
 
 import asyncio
+import contextlib
 import hashlib
 import json
 import socket
@@ -321,3 +322,39 @@ def test_signed_daemon_uploads_a_signed_team_and_never_writes_the_key(tmp_path) 
         if f.is_file():
             data = f.read_bytes()
             assert KEY not in data and KEY.hex().encode() not in data, f
+
+
+@pytest.mark.parametrize("require", [True, False])
+def test_tcp_link_provisions_a_vehicle_heard_unsigned(require: bool) -> None:
+    """A vehicle behind a TCP server sending unsigned heartbeats gets SETUP_SIGNING with our key,
+    whether unsigned frames are dropped or (``--signing-allow-unsigned``) accepted."""
+
+    async def main() -> list:
+        got: list = []
+
+        async def vehicle(r: asyncio.StreamReader, w: asyncio.StreamWriter) -> None:
+            mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+            with contextlib.suppress(OSError):
+                for _ in range(20):
+                    w.write(mavlink2.MAVLink_heartbeat_message(2, 3, 1, 4, 3, 3).pack(mav))
+                    with contextlib.suppress(asyncio.TimeoutError):
+                        got.extend(
+                            mav.parse_buffer(await asyncio.wait_for(r.read(4096), 0.1)) or []
+                        )
+            w.close()
+
+        server = await asyncio.start_server(vehicle, "127.0.0.1", 0)
+        port = server.sockets[0].getsockname()[1]
+        hub = LinkHub(signing_key=KEY, signing_require=require, signing_provision=True)
+        await hub.add(f"tcp:127.0.0.1:{port}")
+        try:
+            end = time.monotonic() + 3.0
+            while not any(m.get_type() == "SETUP_SIGNING" for m in got) and time.monotonic() < end:
+                await asyncio.sleep(0.05)
+        finally:
+            await hub.close()
+            server.close()
+        return got
+
+    setups = [m for m in asyncio.run(main()) if m.get_type() == "SETUP_SIGNING"]
+    assert setups and bytes(setups[0].secret_key) == KEY and setups[0].target_system == 1

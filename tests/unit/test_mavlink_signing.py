@@ -89,3 +89,13 @@ def test_codec_signs_checks_and_skips_a_rejected_frame_whole() -> None:
         got += rx.decode(stream[i : i + 7])
     assert [m.get_header().seq for m in got] == [0, 1]  # the two good ones, once each
     assert rx.rejected_signature == 3 and rx.unsigned_from == {1}
+
+
+def test_codec_notes_unsigned_senders_also_when_it_accepts_them() -> None:
+    """Provisioning (TcpLink) reads ``unsigned_from``: a link that accepts unsigned frames
+    (``--signing-allow-unsigned``) must still learn who sends them, or it never provisions."""
+    rx = Codec(255, 190, Signing(KEY, require=False))
+    rx.now_ts = NOW
+    got = rx.decode(frame(sysid=3))
+    assert [m.get_srcSystem() for m in got] == [3] and rx.unsigned_from == {3}
+    assert rx.rejected_signature == 0
