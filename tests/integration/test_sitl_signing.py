@@ -14,7 +14,12 @@ by link id, system and component). The checks, in order, on one instance:
 3. on SERIAL2 an unsigned pymavlink client's request is not answered, pymavlink's own signing with
    the key is, and a hub with a wrong key delivers nothing and counts bad signatures;
 4. our signed request, captured and resent verbatim later, is not answered on SERIAL1 nor from a
-   fresh connection on SERIAL2 (a fresh signed one is); on SERIAL0 it is (channel 0).
+   fresh connection on SERIAL2 (a fresh signed one is); on SERIAL0 it is (channel 0);
+5. an unsigned all-zero SETUP_SIGNING on SERIAL0 turns signing off, and a hub that accepts
+   unsigned frames (``--signing-allow-unsigned``) with ``signing_provision`` keys it again.
+
+SITL also forwards other ground stations' frames between its channels (our SERIAL1 hub's TIMESYNC
+pings reach SERIAL0, signed by that hub): the wire counts are of SITL's own frames (system 1).
 
 Skips, saying why, where the SITL binary is absent (``GCS_PLANNER_SITL`` points at another).
 """
@@ -107,6 +112,37 @@ def _frames(wire: bytes) -> list[bytes]:
     return out
 
 
+def _signed(msg: Any) -> bool:
+    """Whether a decoded message came signed (its frame's flag: pymavlink's ``get_signed`` is
+    True only when pymavlink itself checked a key)."""
+    buf = bytes(msg.get_msgbuf() or b"")
+    return len(buf) > 2 and buf[0] == 0xFD and bool(buf[2] & 1)
+
+
+def _signed_heartbeats(msgs: list[Any]) -> int:
+    return sum(
+        1 for m in msgs if m.get_type() == "HEARTBEAT" and m.get_srcSystem() == SYSID and _signed(m)
+    )
+
+
+def _tally(frames: list[bytes]) -> tuple[dict[str, int], bytes | None]:
+    """SITL's own frames on a tap: how many came before its first signed one, and after it how
+    many are signed with our key in timestamp order (our own check), unsigned, or neither; the
+    other ground stations' frames it forwarded; and that first signed frame."""
+    own = [f for f in frames if (f[5] if f[0] == 0xFD else f[3]) == SYSID]
+    first = next((i for i, f in enumerate(own) if frame_parts(f) is not None), len(own))
+    check = Signing(KEY)
+    verdicts = [check.check(f, 0) for f in own[first:]]
+    return {
+        "before_first_signed": first,
+        "signed_after": verdicts.count(Verdict.OK),
+        "unsigned_after": verdicts.count(Verdict.UNSIGNED),
+        "bad_after": len(verdicts) - verdicts.count(Verdict.OK) - verdicts.count(Verdict.UNSIGNED),
+        "v1_frames": sum(f[0] == 0xFE for f in own),
+        "forwarded": len(frames) - len(own),
+    }, (own[first] if first < len(own) else None)
+
+
 def _tap_sends(link: Link) -> list[tuple[str, bytes]]:
     """Every frame ``link`` sends, as (message type, the bytes on the wire)."""
     sent: list[tuple[str, bytes]] = []
@@ -126,6 +162,7 @@ class Peer:
 
     def __init__(self, key: bytes | None) -> None:
         self.mav = mavlink2.MAVLink(None, srcSystem=254, srcComponent=191)
+        self.mav.robust_parsing = True  # SITL writes console text to SERIAL0 too
         if key is not None:
             self.mav.signing.secret_key = key
             self.mav.signing.sign_outgoing = True
@@ -159,8 +196,10 @@ class Peer:
             await asyncio.gather(self._task, return_exceptions=True)
 
 
-async def _hub(port: int, key: bytes, *, provision: bool = False) -> tuple[LinkHub, list[Any]]:
-    hub = LinkHub(signing_key=key, signing_require=True, signing_provision=provision)
+async def _hub(
+    port: int, key: bytes, *, provision: bool = False, require: bool = True
+) -> tuple[LinkHub, list[Any]]:
+    hub = LinkHub(signing_key=key, signing_require=require, signing_provision=provision)
     await hub.add(f"tcp:127.0.0.1:{port}")
     got: list[Any] = []
     hub.subscribe(got.append)
@@ -299,34 +338,64 @@ def test_sitl_signing_provisioned_enforced_and_replay_refused(sitl: SitlInstance
                 mavlink2.MAVLink(None).decode(bytearray(setups[0])).initial_timestamp
             )
             out["setup_signing_serial1"] = sum(k == "SETUP_SIGNING" for k, _ in sent1)
+
+            # 5. SERIAL0 again: an all-zero SETUP_SIGNING turns signing off; a hub that accepts
+            # unsigned frames (--signing-allow-unsigned) and provisions keys it again
+            await hub0.close()
+            hubs.remove(hub0)
+            await relay.close()
+            assert relay.from_target is not None
+            out["wire0"] = bytes(relay.from_target)
+            peer = Peer(None)
+            await peer.connect(sitl.port)
+            await _until(lambda: any(m.get_type() == "HEARTBEAT" for m in peer.got), 5)
+            peer.send(mavlink2.MAVLink_setup_signing_message(SYSID, 1, [0] * 32, 0))
+            off_at = len(peer.got)
+            await asyncio.sleep(2.0)
+            off = [
+                _signed(m)
+                for m in peer.got[off_at:]
+                if m.get_type() != "BAD_DATA" and m.get_srcSystem() == SYSID
+            ]
+            flight = off.index(False) if False in off else len(off)  # signed ones in flight
+            out["signing_off"] = {
+                "signed_before_zero_key": _signed_heartbeats(peer.got[:off_at]),
+                "signed_in_flight": flight,
+                "unsigned": off[flight:].count(False),
+                "signed_after": off[flight:].count(True),
+            }
+            await peer.close()
+            relay3 = TcpRelay(sitl.port, record=True)
+            hub3, got3 = await _hub(await relay3.start(), KEY, provision=True, require=False)
+            hubs.append(hub3)
+            sent3 = _tap_sends(hub3.links[0])
+            await _until(lambda: _signed_heartbeats(got3) >= 2, 10)
+            out["allow_unsigned_provision"] = {
+                "setup_signing_sent": sum(k == "SETUP_SIGNING" for k, _ in sent3),
+                **_counters(hub3.links[0]),
+            }
+            await hub3.close()
+            hubs.remove(hub3)
+            await relay3.close()
+            assert relay3.from_target is not None
+            out["wire3"] = bytes(relay3.from_target)
         finally:
             for h in hubs:
                 await h.close()
             await relay.close()
-        assert relay.from_target is not None
-        out["wire0"] = bytes(relay.from_target)
         return out
 
     out = asyncio.run(main())
     out["wall_s"] = time.monotonic() - t0
 
-    # the wire tap on SERIAL0: frames before the first signed one, and after it
-    frames = _frames(out.pop("wire0"))
-    first = next(i for i, f in enumerate(frames) if frame_parts(f) is not None)
-    check = Signing(KEY)  # our own check of SITL's signatures and its timestamps' order
-    after = frames[first:]
-    verdicts = [check.check(f, 0) for f in after]
-    out["wire0_frames"] = {
-        "before_first_signed": first,
-        "signed_after": sum(v is Verdict.OK for v in verdicts),
-        "unsigned_after": sum(v is Verdict.UNSIGNED for v in verdicts),
-        "bad_after": sum(v in (Verdict.BAD_SIGNATURE, Verdict.REPLAY) for v in verdicts),
-        "v1_frames": sum(f[0] == 0xFE for f in frames),
-    }
+    # the wire taps on SERIAL0: SITL's own frames before its first signed one, and after it
+    # (SITL also forwards other ground stations' frames, e.g. hub1's TIMESYNC: counted apart)
+    out["wire0_frames"], first = _tally(_frames(out.pop("wire0")))
     # ArduPilot starts its own timestamps one minute past the key's (load_signing_key)
-    parts = frame_parts(frames[first])
+    parts = frame_parts(first)
     assert parts is not None
     out["sitl_ts_ahead_of_initial_s"] = (parts[1] - out.pop("initial_timestamp")) / 1e5
+    out["wire3_frames"], _ = _tally(_frames(out.pop("wire3")))
     print(out)
 
     w = out["wire0_frames"]
@@ -349,3 +418,11 @@ def test_sitl_signing_provisioned_enforced_and_replay_refused(sitl: SitlInstance
     assert out["replay_serial1_answers"] == 0 and out["replay_serial2_answers"] == 0, out
     assert out["fresh_serial1_answers"] >= 1, out
     assert out["replay_serial0_answers"] >= 1, out  # channel 0 accepts even a replay
+    # 5. all-zero key: signing off; the allow-unsigned hub provisioned it again (the fix)
+    o = out["signing_off"]
+    assert o["signed_before_zero_key"] >= 1, out
+    assert o["unsigned"] >= 1 and o["signed_after"] == 0, out
+    a, w3 = out["allow_unsigned_provision"], out["wire3_frames"]
+    assert a["setup_signing_sent"] >= 1 and a["unsigned_accepted"] >= 1, out
+    assert w3["before_first_signed"] >= 1 and w3["signed_after"] >= 2, out
+    assert w3["unsigned_after"] == 0 and w3["bad_after"] == 0, out
