@@ -246,9 +246,10 @@ def test_sitl_signing_provisioned_enforced_and_replay_refused(sitl: SitlInstance
             out["serial0_answers"] = _answers(got0)
 
             # 2. SERIAL1: a hub with the key requiring signing. SITL keeps one stream table for
-            # all its channels, keyed by (link id, system, component): two hubs in one process
-            # with the same ids and link id 0 would be one stream with two senders, racing
-            # (see the report); a daemon with two links numbers them 0, 1.
+            # all its channels, keyed by (link id, system, component): two hubs with our ids and
+            # both link id 0 are one stream with two clocks (measured: 40 requests on SERIAL1,
+            # each followed at once by one on SERIAL0, got 0 answers; with link ids 0 and 1, 40).
+            # One daemon numbers its links 0, 1, ...; this second hub plays its second link.
             hub1, got1 = await _hub(sitl.watch_port, KEY)
             hubs.append(hub1)
             link1 = hub1.links[0]
