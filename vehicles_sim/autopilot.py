@@ -61,6 +61,7 @@ TAKEOFF_ACCEL_MPS2 = 1.0
 TAKEOFF_DECEL_MPS2 = 0.5
 TAKEOFF_DONE_M = 0.01  # ... within this of the altitude (at 0.1 m/s, 0.2 s from rest)
 HOLD_CAPTURE_MPS = 0.5
+COLUMN_H_M = 0.5  # a waypoint leg with less horizontal extent than this is a vertical column
 BRAKE_CAPTURE_MPS = 0.1  # BRAKE's profile runs to (near) rest before it holds the point
 STOP_SETTLE_S = 0.9  # a held waypoint's time beyond its hold (measured in SITL)
 BLEND_MAX_TURN_RAD = math.radians(60.0)  # corners blended into the next leg up to this turn
@@ -372,7 +373,9 @@ class Autopilot:
             hold = max(0.0, float(item.param1))
             stop = hold > 0.0 or not self._next_nav_is_waypoint(item.seq)
             target = self._item_target(item)
-            self.nav = NavLeg(item.seq, item.command, target, radius, hold, stop, origin_m=prev)
+            self.nav = NavLeg(
+                item.seq, item.command, target, radius, hold, stop, origin_m=prev, t_start=now
+            )
             nxt = None if stop else self._next_waypoint_target(item.seq)
             if nxt is not None:  # a pass-through corner: the turn's arc starts before it
                 a, b = target - prev, nxt - target
@@ -525,6 +528,7 @@ class Autopilot:
             return self._update_rtl(now, on_ground)
         # WAYPOINT, LOITER_TIME, LOITER_UNLIM
         p, q = self.pos_m, nav.target_m
+        column = self._column_climb_mps(now, nav)
         dist = math.sqrt((p[0] - q[0]) ** 2 + (p[1] - q[1]) ** 2 + (p[2] - q[2]) ** 2)
         reach = nav.radius_m
         if not nav.stop and nav.turn_k > 0.0:
@@ -544,6 +548,8 @@ class Autopilot:
         # (v = j t^2 / 2, model.scurve_stop_speed_mps) still takes sqrt(2 v / j)
         v_now = math.hypot(float(self.vel_mps[0]), float(self.vel_mps[1]))
         settled = not nav.stop or v_now < HOLD_CAPTURE_MPS
+        if column is not None:  # a column's end: when its climb or descent has stopped too
+            settled = settled and abs(float(self.vel_mps[2])) < HOLD_CAPTURE_MPS
         if nav.t_arrived is None and dist <= reach and settled:
             tail_s = math.sqrt(2.0 * v_now / JERK_MPS3) if nav.stop else 0.0
             nav.t_arrived = now + tail_s
@@ -562,7 +568,30 @@ class Autopilot:
             nav.stop or nav.t_arrived is not None,
             True,
             nav.origin_m if nav.command == it.NAV_WAYPOINT else None,
+            climb_mps=column if nav.t_arrived is None else None,
         )
+
+    def _column_climb_mps(self, now: float, nav: NavLeg) -> float | None:
+        """A vertical column (a waypoint straight above or below the last one) on ArduCopter's
+        vertical limits: from rest at WPNAV_ACCEL_Z up to WPNAV_SPEED_UP / DN, and stopping on
+        the waypoint's height at WPNAV_ACCEL_Z (the position controller's square-root stop).
+        SITL took 2.2 s longer over an 18.5 m descent than a 2.5 m/s/s ramp gives. None for
+        any other leg."""
+        if nav.command != it.NAV_WAYPOINT or nav.origin_m is None or nav.t_start is None:
+            return None
+        q = nav.target_m
+        if _dist_h(nav.origin_m, q) >= COLUMN_H_M or abs(float(q[2] - nav.origin_m[2])) < 1.0:
+            return None
+        left_m = float(q[2] - self.pos_m[2])
+        up = left_m > 0.0
+        rate = self.params.get("WPNAV_SPEED_UP" if up else "WPNAV_SPEED_DN", 250.0 if up else 150.0)
+        accel = max(self.params.get("WPNAV_ACCEL_Z", 100.0) / 100.0, 0.1)
+        vz = min(
+            rate / 100.0,
+            accel * max(now - nav.t_start, 0.0),
+            math.sqrt(2.0 * accel * abs(left_m)),
+        )
+        return vz if up else -vz
 
     def _update_takeoff(self, now: float, on_ground: bool, nav: NavLeg) -> Guidance:
         """NAV_TAKEOFF on ArduCopter's profile (``TAKEOFF_*``): it keeps over its takeoff point

@@ -82,3 +82,4 @@ class NavLeg:
     origin_m: np.ndarray | None = None  # where the leg starts (the previous waypoint)
     turn_k: float = 0.0  # tan(turn / 2) at the next waypoint: the arc starts v^2 / a * this early
     blend_max_m: float = 0.0  # ... but no earlier than half of either leg
+    t_start: float | None = None  # when it began (a vertical column's climb or descent ramps up)

@@ -49,7 +49,7 @@ FloatArray = NDArray[np.float64]
 
 # the documented flight model's constants (README "Flown as planned"), restated on purpose
 ACCEL_MPS2 = 2.5
-VERT_ACCEL_MPS2 = 2.5
+VERT_ACCEL_MPS2 = 1.0
 # a takeoff from the ground: on it for 2.5 s, then up at 1 m/s/s, easing in at 0.5 m/s/s
 TAKEOFF_WAIT_S, TAKEOFF_UP_MPS2, TAKEOFF_IN_MPS2 = 2.5, 1.0, 0.5
 JERK_MPS3 = 1.0  # WPNAV_JERK: horizontal stretches are jerk-limited S-curves

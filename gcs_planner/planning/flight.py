@@ -52,7 +52,9 @@ BoolArray = NDArray[np.bool_]
 ACCEL_MPS2 = 2.5  # ArduCopter WPNAV_ACCEL default, 250 cm/s/s
 JERK_MPS3 = 1.0  # ArduCopter WPNAV_JERK default, 1 m/s/s/s
 STOP_SETTLE_S = 0.9  # a held stop's time beyond its hold and the S-curve (SITL, bench/corners.py)
-VERT_ACCEL_MPS2 = 2.5  # vertical columns in flight (not measured; WPNAV_ACCEL_Z is 1 m/s/s)
+# vertical columns in flight ramp at ArduCopter's WPNAV_ACCEL_Z default (100 cm/s/s, read back
+# from SITL); SITL took 11.5 s over an 18.5 m descent after a held stop (2.5 m/s/s gave 9.3 s)
+VERT_ACCEL_MPS2 = 1.0
 # A takeoff column from the ground (NAV_TAKEOFF) on ArduCopter's profile, fitted to SITL (4.7-dev,
 # to 30 m at 2.5 and 5 m/s: 16.3 and 13.9 s to within 1 m of the top): ~2.5 s on the ground
 # (TKOFF_SLEW_TIME, motor spool), the climb speeding up at WPNAV_ACCEL_Z (1 m/s/s) and easing
