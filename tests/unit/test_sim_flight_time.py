@@ -4,6 +4,8 @@ corner, corners passed through at speed) and the simulator's autopilot and physi
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -35,8 +37,15 @@ def _items(w: np.ndarray, speed: float) -> list[it.MissionItem]:
     return out
 
 
-def _reached_s(items: list[it.MissionItem], speed: float) -> dict[int, float]:
-    params = Params(default_specs(1, speed, "report"))
+def _reached_s(
+    items: list[it.MissionItem],
+    speed: float,
+    params: Params | None = None,
+    on_step: Callable[[float, model.FleetState, list[int]], None] | None = None,
+) -> dict[int, float]:
+    """When each item was reported reached, flown as the runner flies it (the autopilot's climb
+    rate where it gives one); ``on_step(t, state, seqs reached in that step)`` after each."""
+    params = params or Params(default_specs(1, speed, "report"))
     s = model.make_fleet(np.zeros((1, 3)), speed, 15.0, 5.0, 3.0)
     ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
     ap.set_mission(items, 0.0)
@@ -47,13 +56,17 @@ def _reached_s(items: list[it.MissionItem], speed: float) -> dict[int, float]:
     while t < 600.0 and len(items) - 1 not in out:
         g = ap.update(t, s.pos_m[0], s.vel_mps[0])
         origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
+        climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
         cmd = model.pursuit_velocity(
             s, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
-            np.array([g.active]), origin,
+            np.array([g.active]), origin, climb,
         )  # fmt: skip
         s = model.step(s, model.Commands(cmd), 0.1)
         t += 0.1
-        out.update({e.seq: t for e in ap.drain_events() if isinstance(e, ItemReached)})
+        seqs = [e.seq for e in ap.drain_events() if isinstance(e, ItemReached)]
+        out.update({q: t for q in seqs})
+        if on_step is not None:
+            on_step(t, s, seqs)
     return out
 
 
@@ -120,44 +133,29 @@ def test_takeoff_and_the_last_stop_are_reached_in_wind(wind: tuple[float, float]
 def test_a_vertical_column_is_flown_on_the_vertical_limits_and_reached_at_rest() -> None:
     """A held stop, then an 18.5 m descent straight down (uav1's last leg in ``small``): the
     simulator speeds up and stops at WPNAV_ACCEL_Z (SITL took 11.5 s over it from the held
-    stop, the model says 11.1 s; at 2.5 m/s/s it said 9.3 s), reports the column's foot reached only once the descent has
-    stopped, and never sinks below it."""
+    stop, the model says 11.1 s; at 2.5 m/s/s it said 9.3 s), reports the column's foot
+    reached only once the descent has stopped, and never sinks below it."""
     speed = 6.0
     w = np.array([[0, 0, 50], [120, 0, 50], [120, 0, 31.5], [250, 0, 31.5]], dtype=float)
     st = flight.stops(w, speed)
     assert st[1] and st[2]
     t_model = flight.waypoint_times_s(w, speed, 5.0, 3.0, stop_speed_mps=speed)
-    items = _items(w, speed)
+    top, foot = 3, 4  # item seqs of w[1] and w[2] (w[0] is the takeoff, seq 1)
     params = Params(default_specs(1, speed, "report"))
     params.set("WPNAV_SPEED_DN", 300.0)
-    s = model.make_fleet(np.zeros((1, 3)), speed, 15.0, 5.0, 3.0)
-    ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
-    ap.set_mission(items, 0.0)
-    ap.set_mode(Mode.GUIDED, 0.0)
-    ap.arm(0.0)
-    ap.set_mode(Mode.AUTO, 0.0)
-    t, reached, vz_at, low = 0.0, {}, {}, np.inf
-    while t < 300.0 and len(items) - 1 not in reached:
-        g = ap.update(t, s.pos_m[0], s.vel_mps[0])
-        origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
-        climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
-        cmd = model.pursuit_velocity(
-            s, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
-            np.array([g.active]), origin, climb,
-        )  # fmt: skip
-        s = model.step(s, model.Commands(cmd), 0.1)
-        t += 0.1
-        if 3 in reached:  # from the column's top on
-            low = min(low, float(s.pos_m[0, 2]))
-        for e in ap.drain_events():
-            if isinstance(e, ItemReached):
-                reached[e.seq] = t
-                vz_at[e.seq] = float(s.vel_mps[0, 2])
-    top, foot = 3, 4  # item seqs of w[1] and w[2] (w[0] is the takeoff, seq 1)
+    vz_at: dict[int, float] = {}
+    low = [np.inf]
+
+    def watch(t: float, s: model.FleetState, seqs: list[int]) -> None:
+        vz_at.update({q: float(s.vel_mps[0, 2]) for q in seqs})
+        if top in vz_at:  # from the column's top on
+            low[0] = min(low[0], float(s.pos_m[0, 2]))
+
+    reached = _reached_s(_items(w, speed), speed, params, watch)
     flown = reached[foot] - reached[top]
     # each waypoint is reported after its hold: the top's (and its settle after a level
     # approach) before the column, the foot's (no settle: a vertical approach) after it
     column_s = t_model[2] - t_model[1] - flight.STOP_SETTLE_S
     assert flown == pytest.approx(column_s, abs=0.5), (flown, column_s)  # measured 9.9 / 10.17
     assert abs(vz_at[foot]) < 0.5
-    assert low >= 31.5 - 0.3
+    assert low[0] >= 31.5 - 0.3
