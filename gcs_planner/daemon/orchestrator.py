@@ -404,7 +404,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
             # held by the run before for nothing left to redo (its journal closed the replan,
             # or never learnt the hold): back to the mission through each one's gate
             self._tasks.append(
-                asyncio.create_task(self._resume_after_restart(), name="resume after restart")
+                asyncio.create_task(self._resume_when_idle(), name="resume after restart")
             )
         while not self._stop.is_set():
             if self.cfg.exit_when_done and self.clock.launched and self._all_done():
@@ -422,6 +422,12 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 break
             with contextlib.suppress(asyncio.TimeoutError):
                 await asyncio.wait_for(self._stop.wait(), 0.2)
+
+    async def _resume_when_idle(self) -> None:
+        """``_resume_after_restart`` once no event is being handled or waiting (a zone or a
+        breach the restart heard first may cross the path or hold the vehicle for a new one)."""
+        if await self._events_done(self.cfg.planner_time_limit_s + 60.0):
+            await self._resume_after_restart()
 
     def _adopt_holds(self) -> None:
         """After a restart: a vehicle found in its hold mode was held by the run before (its

@@ -1009,6 +1009,20 @@ class ReplanMixin(DaemonState):
         ok, t = await self._timed_apply(vc, fm)
         return ok, t, None
 
+    async def _plain_then_takeoff(
+        self, vc: VehicleControl, fm: FlownMission
+    ) -> tuple[bool, float, Outcome | None]:
+        """A vehicle held (BRAKE) early in its takeoff, below ``ON_GROUND_BELOW_M``: its new
+        mission (a NAV_TAKEOFF from where it is first) uploaded and verified, then back to the
+        mission mode, as a launch would (the team or an operator holding it keeps it held).
+        Without this it stayed in BRAKE a metre up for good (a replan right after a launch)."""
+        ok, t = await self._timed_apply(vc, fm)
+        if ok and vc.mission is fm and self.team.may_resume(vc.sysid):
+            await vc.set_mode(FlightRole.MISSION, confirm=False)
+            vc.held = False
+            log.info("vehicle %s: takes off again on mission revision %d", vc.vehicle.name, fm.rev)
+        return ok, t, None
+
     async def _gated_once(
         self,
         vc: VehicleControl,
@@ -1154,6 +1168,9 @@ class ReplanMixin(DaemonState):
         if here is not None:
             fm = self._flown(vc, here, speed_mps, rev)
             vc.wanted = fm
+            if flying and not airborne and (held or vc.held):
+                # held in its takeoff, still on the ground: the new mission takes off from here
+                return self._plain_then_takeoff(vc, fm)
             if not (fly_on and self.cfg.replan_hold and airborne):
                 return self._plain_apply(vc, fm)
 
