@@ -114,30 +114,47 @@ def lengthen(
     legs_clear: Callable[[FloatArray, FloatArray], bool],
     altitude_min_m: float,
     vertices: int = 12,
+    *,
+    points_fail: Callable[[FloatArray], NDArray[np.bool_]] | None = None,
 ) -> tuple[FloatArray, int] | None:
     """Insert a clear loiter of ``extra_m`` into a flown path (K, 3); returns (new waypoints,
     index of the waypoint the loiter starts at) or None. Tried at each airborne waypoint, the
-    last (closest to the goal) first, on both sides and with smaller radii (more laps)."""
+    last (closest to the goal) first, on both sides and with smaller radii (more laps).
+
+    ``points_fail`` (per point (N,), True where no leg ending there can be clear): the vertices
+    of a waypoint's eight rings are tested in one call first, and ``legs_clear`` asked only of
+    the rings with none failing; the first ring ``legs_clear`` passes is the same. (In a dense
+    city most rings cross a building, and testing their legs one ring at a time is costly.)"""
     w = np.asarray(waypoints_m, dtype=float)
     if extra_m <= 0:
         return w, -1
     order = [i for i in range(len(w) - 1, -1, -1) if w[i, 2] >= altitude_min_m - 1e-6]
     for i in order:
         heading = w[i] - w[i - 1] if i > 0 else w[min(i + 1, len(w) - 1)] - w[i]
-        for max_r in (150.0, 80.0, 40.0, max(min_radius_m, 10.0)):
-            for side in (1.0, -1.0):
-                ring = loiter_polygon(
-                    w[i],
-                    heading,
-                    extra_m,
-                    min_radius_m,
-                    vertices=vertices,
-                    side=side,
-                    max_radius_m=max(max_r, min_radius_m),
-                )
-                legs = np.concatenate([w[i : i + 1], ring])
-                if legs_clear(legs[:-1], legs[1:]):
-                    return np.concatenate([w[: i + 1], ring, w[i + 1 :]]), i
+        rings = [
+            loiter_polygon(
+                w[i],
+                heading,
+                extra_m,
+                min_radius_m,
+                vertices=vertices,
+                side=side,
+                max_radius_m=max(max_r, min_radius_m),
+            )
+            for max_r in (150.0, 80.0, 40.0, max(min_radius_m, 10.0))
+            for side in (1.0, -1.0)
+        ]
+        skip = [False] * len(rings)
+        if points_fail is not None:
+            bad = points_fail(np.concatenate(rings))
+            bounds = np.cumsum([0] + [len(r) for r in rings])
+            skip = [bool(bad[bounds[k] : bounds[k + 1]].any()) for k in range(len(rings))]
+        for ring, skipped in zip(rings, skip, strict=True):
+            if skipped:
+                continue
+            legs = np.concatenate([w[i : i + 1], ring])
+            if legs_clear(legs[:-1], legs[1:]):
+                return np.concatenate([w[: i + 1], ring, w[i + 1 :]]), i
     return None
 
 

@@ -169,6 +169,11 @@ def coordinate_team(
 
         return clear
 
+    def points_fail(p: FloatArray) -> NDArray[np.bool_]:
+        # a leg's margin is no more than its end points' (1 um for the roundings): a ring with a
+        # vertex this far inside the clearance has a leg that fails ``clear``
+        return geometry.leg_margins(p, p) < -config.flown_tolerance_m - 1e-6
+
     base = {i: team.waypoints[i] for i in idx}
     lengths = [polyline_length(base[i]) for i in idx]
     early: list[int] = []  # no clear loiter (arrive_early_if_no_loiter): they arrive early
@@ -190,20 +195,22 @@ def coordinate_team(
                 )
         return got
 
+    # the base paths' model times at the top and the lowest speed: the same in every attempt
+    t_fast = max(
+        flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
+        for i, b, c, d in zip(idx, vmax, climb, descent, strict=True)
+    )
+    t_slows = [
+        flight.arrival_time_s(base[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k])
+        for k, i in enumerate(idx)
+    ]
     for attempt in range(4):
         # a new attempt's loiters replace the last one's (and their notes)
         _drop_arrival_notes(team)
-        t_fast = max(
-            flight.arrival_time_s(base[i], b, c, d, stop_speed_mps=b)
-            for i, b, c, d in zip(idx, vmax, climb, descent, strict=True)
-        )
         goal_s = t_fast * (1.0 + config.loiter_slack * (1 + attempt))
         for k, i in enumerate(idx):
             v = vs[k]
-            t_slow = flight.arrival_time_s(
-                base[i], vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
-            )
-            extra = (goal_s - t_slow) * vmin[k]
+            extra = (goal_s - t_slows[k]) * vmin[k]
             team.waypoints[i] = base[i]
             team.unloitered.pop(i, None)
             team.loiter[i] = 0.0
@@ -218,6 +225,7 @@ def coordinate_team(
                 clear_of_others(i),
                 config.settings.altitude_min_m,
                 k_vert,
+                points_fail=points_fail,
             )
             if got is None and config.arrive_early_if_no_loiter:
                 early.append(i)

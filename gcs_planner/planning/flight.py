@@ -42,6 +42,7 @@ down to the ground) is flown after arrival.
 from __future__ import annotations
 
 import math
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -240,10 +241,51 @@ def waypoint_times_s(
     vehicle's maximum so the stops do not change with the assigned speed); ``from_rest=False``
     for a vehicle already cruising at the first point (the daemon's remaining path)."""
     sv = float(stop_speed_mps if stop_speed_mps is not None else speed_mps)
-    timing = _Timing(
+    timing = _timing(
         waypoints_m, sv, climb_rate_mps, descent_rate_mps, from_rest, accel_mps2, start_hold_s
     )
     return timing.times_s(speed_mps)
+
+
+def _timing(
+    waypoints_m: FloatArray,
+    stop_speed_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    from_rest: bool,
+    accel_mps2: float,
+    start_hold_s: float,
+) -> _Timing:
+    """``_Timing`` of a path, remembered for the last paths asked about: a coordination asks
+    for the same path's times at its top and lowest speeds and then searches its speed (three
+    builds of the same speed-independent part), and the loiter attempts ask again."""
+    w = np.ascontiguousarray(np.asarray(waypoints_m, dtype=float).reshape(-1, 3))
+    return _timing_of(
+        w.tobytes(),
+        float(stop_speed_mps),
+        float(climb_rate_mps),
+        float(descent_rate_mps),
+        bool(from_rest),
+        float(accel_mps2),
+        float(start_hold_s),
+    )
+
+
+@lru_cache(maxsize=64)
+def _timing_of(
+    w_bytes: bytes,
+    stop_speed_mps: float,
+    climb_rate_mps: float,
+    descent_rate_mps: float,
+    from_rest: bool,
+    accel_mps2: float,
+    start_hold_s: float,
+) -> _Timing:
+    """(A pure function of its arguments: a ``_Timing`` is never changed after it is built.)"""
+    w = np.frombuffer(w_bytes, dtype=float).reshape(-1, 3)
+    return _Timing(
+        w, stop_speed_mps, climb_rate_mps, descent_rate_mps, from_rest, accel_mps2, start_hold_s
+    )
 
 
 class _Timing:
@@ -406,7 +448,7 @@ def speed_for_time_mps(
     if len(w) < 2:
         return float(speed_min_mps)
 
-    timing = _Timing(
+    timing = _timing(
         w, speed_max_mps, climb_rate_mps, descent_rate_mps, from_rest, ACCEL_MPS2, start_hold_s
     )
     k_arrival = arrival_index(w)

@@ -78,6 +78,38 @@ def test_empty_window_and_the_loiter_that_fixes_it() -> None:
     assert cooperation.lengthen(w, 50.0, 10.0, lambda a, b: False, 10.0) is None
 
 
+def test_a_loiter_found_with_the_vertex_prefilter_is_the_one_found_without() -> None:
+    """``lengthen``'s ``points_fail`` only skips rings whose legs could not pass: with a tower
+    beside the last waypoints (its rings on one side, the big ones, cross it) the loiter and
+    its waypoint are the same with and without it, and fewer rings reach ``legs_clear``."""
+    w = np.array([[0.0, 0.0, 50.0], [300.0, 0.0, 50.0], [600.0, 0.0, 50.0], [900.0, 0.0, 50.0]])
+    tower = (np.array([820.0, 90.0]), 60.0)  # a disc the legs must keep out of
+
+    def seg_clear(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        ab = b[:, :2] - a[:, :2]
+        t = np.clip(((tower[0] - a[:, :2]) * ab).sum(1) / np.maximum((ab * ab).sum(1), 1e-12), 0, 1)
+        closest = a[:, :2] + t[:, None] * ab
+        return np.linalg.norm(closest - tower[0], axis=1) >= tower[1]
+
+    calls: list[int] = []
+
+    def legs_clear(a: np.ndarray, b: np.ndarray) -> bool:
+        calls.append(len(a))
+        return bool(seg_clear(a, b).all())
+
+    def points_fail(p: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(p[:, :2] - tower[0], axis=1) < tower[1]
+
+    plain = cooperation.lengthen(w, 700.0, 20.0, legs_clear, 10.0)
+    n_plain = len(calls)
+    calls.clear()
+    fast = cooperation.lengthen(w, 700.0, 20.0, legs_clear, 10.0, points_fail=points_fail)
+    assert plain is not None and fast is not None
+    np.testing.assert_array_equal(fast[0], plain[0])
+    assert fast[1] == plain[1]
+    assert n_plain > 1 and len(calls) < n_plain  # rings were rejected, some without their legs
+
+
 def test_a_short_path_waits_at_its_takeoff_top_instead_of_flying_a_loiter() -> None:
     """900 m and 120 m paths cannot arrive together within 4-12 m/s: the short one waits at the
     top of its takeoff column (whole seconds, the hold of that NAV_WAYPOINT), adds no length,

@@ -53,3 +53,27 @@ def test_times_are_the_per_call_numpy_times() -> None:
             t = flight._Timing(w, 12.0, 3.0, 2.0, from_rest, flight.ACCEL_MPS2, case % 2 * 7.5)
             for speed in (0.5, 2.0, 5.3, 8.0, 12.0, 15.0):
                 np.testing.assert_array_equal(t.times_s(speed), _times_reference(t, speed))
+
+
+def test_remembered_timings_are_a_fresh_timings_and_follow_the_path_not_the_array() -> None:
+    """``waypoint_times_s`` and ``speed_for_time_mps`` reuse a path's speed-independent part
+    (``flight._timing``): the times are a fresh ``_Timing``'s bit for bit, and a path changed in
+    place (the same array object) gets its new times, not the remembered ones."""
+    rng = np.random.default_rng(5)
+    w = np.cumsum(rng.normal(0.0, 1.0, (12, 3)) * [80.0, 80.0, 15.0], axis=0)
+    w[:, 2] = np.abs(w[:, 2]) + 10.0
+    w = np.vstack([[w[0, 0], w[0, 1], 0.0], w])
+    for _ in range(2):  # the second time from the memo
+        for speed in (3.0, 9.5, 12.0):
+            fresh = flight._Timing(w, 12.0, 3.0, 2.0, True, flight.ACCEL_MPS2, 0.0)
+            got = flight.waypoint_times_s(w, speed, 3.0, 2.0, stop_speed_mps=12.0)
+            np.testing.assert_array_equal(got, fresh.times_s(speed))
+    before = flight.arrival_time_s(w, 9.5, 3.0, 2.0, stop_speed_mps=12.0)
+    w[5:, :2] += 300.0  # in place: a longer leg 4
+    after = flight.arrival_time_s(w, 9.5, 3.0, 2.0, stop_speed_mps=12.0)
+    fresh = flight._Timing(w, 12.0, 3.0, 2.0, True, flight.ACCEL_MPS2, 0.0)
+    assert after == float(fresh.times_s(9.5)[flight.arrival_index(w)])
+    assert after > before
+    t_s = 0.5 * (before + after)
+    v = flight.speed_for_time_mps(w, t_s, 2.0, 12.0, 3.0, 2.0)
+    assert abs(flight.arrival_time_s(w, v, 3.0, 2.0, stop_speed_mps=12.0) - t_s) < 1e-3
