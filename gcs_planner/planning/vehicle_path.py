@@ -30,11 +30,17 @@ FloatArray = NDArray[np.float64]
 ENDPOINT_TOLERANCE_M = 1e-6  # a start or goal inside the safety distance cannot be reached
 
 # The corridor search: an 8-connected grid whose free cells' centres keep the required clearance
-# plus sqrt(1/2) cell from the buildings (then every point of the cell would; the route's legs are
-# checked exactly afterwards). A 16-connected grid is within 2.7 % of the Euclidean metric instead
-# of 8.2 %, but the route only seeds the optimiser, so the cheaper grid serves.
+# plus 0.4 cell from the buildings. sqrt(1/2) cell (then every point of the cell would keep it)
+# closes the streets narrower than the clearance on both sides plus ~1.4-2.4 cells: on `paper`
+# (10.4 m cells, 10 m clearance, 25 m streets) every street between towers, so its routes went
+# round whole blocks (team 1.08 x the vehicles' own bounds; 1.029 at 0.4, bench/RESULTS.md,
+# fourteenth round; 0.35 and 0.45 measured longer, 0 left uav1 with no feasible path). A chain
+# through cells that do not keep the clearance everywhere is no harm: the string pulling tests
+# every leg exactly (``corridor.pull``), and the route only guides the optimiser. A 16-connected
+# grid is within 2.7 % of the Euclidean metric instead of 8.2 %, but the route only seeds the
+# optimiser, so the cheaper grid serves.
 CORRIDOR_MOVES = 8
-CORRIDOR_PAD_CELLS = math.sqrt(0.5)
+CORRIDOR_PAD_CELLS = 0.4
 
 
 def geometry_for(mission: Mission, config: PlannerConfig) -> WorldGeometry:
