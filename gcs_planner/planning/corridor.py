@@ -4,8 +4,8 @@ A smooth path of D waypoints across a city whose towers reach above the altitude
 through the gaps, and a random swarm rarely finds the one corridor that is open. So, before
 optimising, the planner looks for a corridor: at one altitude (the top of the band by default,
 where the fewest buildings are in the way), cells of a horizontal grid are free when their centre
-is at least ``required + pad`` from every building (exact 3D signed distance; the planner's pad is
-0.4 cell, ``vehicle_path.CORRIDOR_PAD_CELLS``, this module's default half a cell diagonal), from
+is at least ``required + pad`` from every building (exact 3D signed distance; the pad is half a
+cell diagonal, the planner's capped at a few metres: ``vehicle_path.corridor_pad_m``), from
 the grown no-fly zones and from the wind cylinders; the shortest chain of 8-connected free cells
 (``grid_search``, a compiled A*) gives a route, which is string-pulled to straight legs that pass
 the exact leg test.

@@ -34,9 +34,9 @@ from gcs_planner.planning.progress import Progress, ProgressEvent
 from gcs_planner.planning.result import Plan, VehiclePlan
 from gcs_planner.planning.single import SingleResult
 from gcs_planner.planning.vehicle_path import (
-    CORRIDOR_PAD_CELLS,
     check_endpoints,
     corridor_grid_key,
+    corridor_pad_m,
     corridor_route,
     describe_failure,
     geometry_for,
@@ -106,7 +106,7 @@ def plan(
         # the corridor grid depends on the world only: build it once here, so every worker
         # receives it with the geometry instead of building its own
         hi, cell = corridor_grid_key(geo, cfg)
-        corridor.cached_grid(geo, hi, cell, geo.route_cache, CORRIDOR_PAD_CELLS * cell)
+        corridor.cached_grid(geo, hi, cell, geo.route_cache, corridor_pad_m(cell))
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

@@ -339,19 +339,15 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
     from pathlib import Path
 
     from gcs_planner.mission.loader import load_mission
-    from gcs_planner.planning import vehicle_path
     from gcs_planner.planning.vehicle_path import (
         corridor_grid_key,
         corridor_levels,
+        corridor_pad_m,
         corridor_routes,
         geometry_for,
         route_estimate_m,
     )
 
-    # at the planner's pad every level of small is worth pulling without tubes; at half a cell
-    # diagonal some is not, and the laziness has something to show
-    pad_cells = float(np.sqrt(0.5))
-    monkeypatch.setattr(vehicle_path, "CORRIDOR_PAD_CELLS", pad_cells)
     m = load_mission(Path(__file__).parents[2] / "missions" / "small.yaml")
     cfg = PlannerConfig(settings=m.planner)
     geo = geometry_for(m, cfg)
@@ -380,7 +376,7 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
                 spacing_m=cfg.spacing_m(),
                 tubes=tubes,
                 tube_radius_m=radius,
-                pad_m=pad_cells * cell,
+                pad_m=corridor_pad_m(cell),
             )
             if r is not None:
                 every.append((route_estimate_m(r, v.start_m, v.goal_m, v), r))
@@ -450,12 +446,13 @@ def test_route_loop_goes_on_when_the_caller_rejects_the_first_routes_result(wall
     assert plain.stats["route_rank"] == 0.0  # without it the first route's result was kept
 
 
-def test_the_planner_pad_opens_a_street_half_a_cell_diagonal_closes() -> None:
+def test_the_planner_pad_opens_a_street_that_half_a_cell_diagonal_closes() -> None:
     """A 33 m street through a wall of towers, 10 m clearance, 10 m cells centred on the
-    street: its centre line keeps 16.5 m, less than 10 + sqrt(1/2) x 10 = 17.1 m (the old pad:
-    no chain, the vehicle would go round the wall) and more than the planner's 10 + 4 = 14 m;
-    the route found through it keeps the clearance on every leg."""
-    from gcs_planner.planning.vehicle_path import CORRIDOR_PAD_CELLS, corridor_route
+    street: its centre line keeps 16.5 m, less than 10 + sqrt(1/2) x 10 = 17.1 m (half a
+    diagonal: no chain, the vehicle would go round the wall) and more than 10 m plus the
+    planner's pad (capped at ``CORRIDOR_PAD_MAX_M``); the route found through it keeps the
+    clearance on every leg."""
+    from gcs_planner.planning.vehicle_path import corridor_pad_m, corridor_route
 
     gap0, gap1 = 88.5, 121.5  # centred on the cell row y = 105 (the grid starts at y = -300)
     b = [box(180, y, 220, y + 40, 200.0) for y in range(-300, 60, 40)]
@@ -465,8 +462,9 @@ def test_the_planner_pad_opens_a_street_half_a_cell_diagonal_closes() -> None:
     geo = WorldGeometry.build(world, building_required_m=10.0, no_fly_margin_m=5.0)
     v = vehicle()
     assert corridor.chain(geo, v.start_m, v.goal_m, 100.0, 10.0) is None  # sqrt(1/2) cell
-    assert corridor.chain(geo, v.start_m, v.goal_m, 100.0, 10.0, pad_m=4.0) is not None
-    assert CORRIDOR_PAD_CELLS * 10.0 <= 16.5 - 10.0
+    assert corridor.chain(geo, v.start_m, v.goal_m, 100.0, 10.0, pad_m=4.2) is not None
+    assert corridor_pad_m(10.0) <= 16.5 - 10.0
+    assert corridor_pad_m(4.0) == pytest.approx(4.0 * np.sqrt(0.5))  # fine grids: as before
 
     settings = PlannerSettings(building_safety_m=10.0, altitude_min_m=10.0, altitude_max_m=100.0)
     cfg = PlannerConfig(settings=settings, corridor_cell_m=10.0)
