@@ -11,6 +11,7 @@ The vertical takeoff / landing columns are kept as legs of their own.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -67,12 +68,34 @@ def climb_margins(
     return margins
 
 
+@lru_cache(maxsize=4096)
+def _far_offsets(m: int, count: int) -> tuple[int, ...]:
+    """``round(geomspace(1, m, count))`` as ints: the far candidates' offsets (they depend on
+    the samples left, not on where the chord starts; string pulling asks again and again)."""
+    return tuple(int(v) for v in np.round(np.geomspace(1, m, count)).astype(np.int64))
+
+
 def _candidates(i: int, n: int, count: int) -> NDArray[np.int64]:
-    near = np.arange(i + 1, min(i + 5, n))
-    far = np.unique(np.round(np.geomspace(1, n - 1 - i, count)).astype(np.int64) + i)
-    lin = np.unique(np.linspace(i + 1, n - 1, count).astype(np.int64))
-    c = np.unique(np.concatenate([near, far, lin]))
-    return c[(c > i) & (c < n)]
+    """The chord ends tried from sample ``i`` of ``n`` (ascending): the next four, ``count``
+    geometrically spaced and ``count`` evenly spaced to the last. The even ones are numpy's
+    ``linspace(i + 1, n - 1, count)`` truncated, computed the way numpy computes it
+    (``k * step + start``, the last exactly ``stop``) on Python floats: the same integers
+    (``tests/unit/test_speed_candidates.py`` compares them with the numpy version), without the
+    cost of five small numpy calls per chord end, which was most of a replan's string
+    pulling through a dense city."""
+    got = set(range(i + 1, min(i + 5, n)))
+    got.update(i + o for o in _far_offsets(n - 1 - i, count))
+    start, stop = float(i + 1), float(n - 1)
+    if count > 1:
+        step = (stop - start) / (count - 1)
+        if step == 0.0:
+            got.add(int(start))
+        else:
+            got.update(int(float(k) * step + start) for k in range(count - 1))
+            got.add(int(stop))
+    elif count == 1:
+        got.add(int(start))
+    return np.array(sorted(c for c in got if i < c < n), dtype=np.int64)
 
 
 def select_legs(
