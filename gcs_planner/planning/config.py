@@ -22,6 +22,15 @@ class PlannerConfig:
     route_lateral_m: float = 30.0  # route frame: lateral offsets within +- this
     field_step_m: float = 2.0  # lateral and vertical node spacing of that table
     corridor_cell_m: float | None = None  # grid of the corridor search (None: from the world size)
+    # the corridor grid's pad (vehicle_path.corridor_pad_m): half a cell diagonal, at most this
+    # (None: no cap). Only cells above 5.9 m feel it (paper's 10.4 m: its 25 m streets open)
+    corridor_pad_max_m: float | None = 4.2
+    # ... for an in-flight replan (``for_replans(in_flight=True)``; None: no cap). Its routes
+    # through the opened streets were ~15 % slower to find and fly on paper (more corners, more
+    # levels worth pulling, loiters that do not fit): 0.16-0.20 s against 0.16-0.17 s without
+    # the cap, for a remaining team 2 % longer (bench/RESULTS.md, fourteenth round). A worker's
+    # first such replan builds the uncapped grids' building test (paper: up to 0.14 s)
+    inflight_corridor_pad_max_m: float | None = None
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     # smoothing / sampling
@@ -157,6 +166,9 @@ class PlannerConfig:
                 iterations_landmark=cap(s.iterations_landmark, self.replan_iterations_landmark),
             ),
             polish_evaluations=cap(self.polish_evaluations, self.replan_polish_evaluations),
+            corridor_pad_max_m=(
+                self.inflight_corridor_pad_max_m if in_flight else self.corridor_pad_max_m
+            ),
         )
 
     def with_settings(self, **changes: object) -> PlannerConfig:

@@ -106,7 +106,8 @@ def plan(
         # the corridor grid depends on the world only: build it once here, so every worker
         # receives it with the geometry instead of building its own
         hi, cell = corridor_grid_key(geo, cfg)
-        corridor.cached_grid(geo, hi, cell, geo.route_cache, corridor_pad_m(cell))
+        pad = corridor_pad_m(cell, cfg.corridor_pad_max_m)
+        corridor.cached_grid(geo, hi, cell, geo.route_cache, pad)
     tasks = [
         _InitialTask(v, geo, cfg, r, progress if serial else None)
         for v, r in zip(vehicles, streams, strict=True)

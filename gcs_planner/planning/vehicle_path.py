@@ -31,24 +31,26 @@ ENDPOINT_TOLERANCE_M = 1e-6  # a start or goal inside the safety distance cannot
 
 # The corridor search: an 8-connected grid whose free cells' centres keep the required clearance
 # plus a pad from the buildings: sqrt(1/2) cell (then every point of the cell would keep it), but
-# no more than ``CORRIDOR_PAD_MAX_M``. On a coarse grid half a diagonal closes the streets
-# narrower than the clearance on both sides plus ~1.4-2.4 cells: on `paper` (10.4 m cells, 10 m
-# clearance, 25 m streets) every street between towers, and its routes went round whole blocks
-# (team 1.08 x the vehicles' own bounds; 1.028-1.031 with a 4.2 m pad, bench/RESULTS.md,
-# fourteenth round). Measured there: pads of 3.6 and 4.7 m were longer, 0 left uav1 with no
-# feasible path; on the 1 km family (4 m cells: 2.8 m, unchanged by the cap) 2.8-4.2 m gave the
-# same lengths and 1.6 m longer ones. A chain through cells that do not keep the clearance
-# everywhere is no harm: the string pulling tests every leg exactly (``corridor.pull``) and the
-# route only guides the optimiser. A 16-connected grid is within 2.7 % of the Euclidean metric
-# instead of 8.2 %, but the route only seeds the optimiser, so the cheaper grid serves.
+# no more than ``PlannerConfig.corridor_pad_max_m``. On a coarse grid half a diagonal closes the
+# streets narrower than the clearance on both sides plus ~1.4-2.4 cells: on `paper` (10.4 m
+# cells, 10 m clearance, 25 m streets) every street between towers, and its routes went round
+# whole blocks (team 1.08 x the vehicles' own bounds; median 1.029 with a 4.2 m pad,
+# bench/RESULTS.md, fourteenth round). Measured there: pads of 3.6 and 4.7 m were longer, 4.16 m
+# failed a seed, 0 left uav1 with no feasible path; on the 1 km family (4 m cells: 2.8 m, which
+# the cap leaves as it was) 2.8-4.2 m gave the same lengths and 1.6 m longer ones. A chain
+# through cells that do not keep the clearance everywhere is no harm: the string pulling tests
+# every leg exactly (``corridor.pull``) and the route only guides the optimiser. A 16-connected
+# grid is within 2.7 % of the Euclidean metric instead of 8.2 %, but the route only seeds the
+# optimiser, so the cheaper grid serves.
 CORRIDOR_MOVES = 8
 CORRIDOR_PAD_CELLS = math.sqrt(0.5)
-CORRIDOR_PAD_MAX_M = 4.2
 
 
-def corridor_pad_m(cell_m: float) -> float:
-    """The corridor grid's pad (see ``CORRIDOR_PAD_CELLS``) for cells of ``cell_m``."""
-    return min(CORRIDOR_PAD_CELLS * float(cell_m), CORRIDOR_PAD_MAX_M)
+def corridor_pad_m(cell_m: float, max_m: float | None) -> float:
+    """The corridor grid's pad (see ``CORRIDOR_PAD_CELLS``) for cells of ``cell_m``, capped at
+    ``max_m`` (``PlannerConfig.corridor_pad_max_m``; None: no cap)."""
+    pad = CORRIDOR_PAD_CELLS * float(cell_m)
+    return pad if max_m is None else min(pad, float(max_m))
 
 
 def geometry_for(mission: Mission, config: PlannerConfig) -> WorldGeometry:
@@ -348,7 +350,11 @@ def corridor_routes(
     start = np.asarray(start_m, float)
     goal = np.asarray(vehicle.goal_m, float)
     straight_m = float(np.hypot(*(goal[:2] - start[:2])))
-    grid_kw = dict(cache=geometry.route_cache, pad_m=corridor_pad_m(cell), moves=CORRIDOR_MOVES)
+    grid_kw = dict(
+        cache=geometry.route_cache,
+        pad_m=corridor_pad_m(cell, config.corridor_pad_max_m),
+        moves=CORRIDOR_MOVES,
+    )
 
     def estimate(plan_m: float, level: float) -> float:
         return level_estimate_m(max(plan_m, straight_m), level, start, goal, vehicle)

@@ -376,7 +376,7 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
                 spacing_m=cfg.spacing_m(),
                 tubes=tubes,
                 tube_radius_m=radius,
-                pad_m=corridor_pad_m(cell),
+                pad_m=corridor_pad_m(cell, cfg.corridor_pad_max_m),
             )
             if r is not None:
                 every.append((route_estimate_m(r, v.start_m, v.goal_m, v), r))
@@ -463,8 +463,10 @@ def test_the_planner_pad_opens_a_street_that_half_a_cell_diagonal_closes() -> No
     v = vehicle()
     assert corridor.chain(geo, v.start_m, v.goal_m, 100.0, 10.0) is None  # sqrt(1/2) cell
     assert corridor.chain(geo, v.start_m, v.goal_m, 100.0, 10.0, pad_m=4.2) is not None
-    assert corridor_pad_m(10.0) <= 16.5 - 10.0
-    assert corridor_pad_m(4.0) == pytest.approx(4.0 * np.sqrt(0.5))  # fine grids: as before
+    pad_max = PlannerConfig().corridor_pad_max_m
+    assert corridor_pad_m(10.0, pad_max) <= 16.5 - 10.0
+    assert corridor_pad_m(4.0, pad_max) == pytest.approx(4.0 * np.sqrt(0.5))  # fine grids
+    assert corridor_pad_m(10.0, None) == pytest.approx(10.0 * np.sqrt(0.5))
 
     settings = PlannerSettings(building_safety_m=10.0, altitude_min_m=10.0, altitude_max_m=100.0)
     cfg = PlannerConfig(settings=settings, corridor_cell_m=10.0)
@@ -474,3 +476,17 @@ def test_the_planner_pad_opens_a_street_that_half_a_cell_diagonal_closes() -> No
     assert np.all(np.diff(r[:, 0]) > 0)  # no detour back: the wall is crossed once
     crossing = np.interp(200.0, r[:, 0], r[:, 1])
     assert gap0 + 10.0 <= crossing <= gap1 - 10.0
+
+
+def test_in_flight_replans_search_the_uncapped_grid_and_plans_the_capped_one() -> None:
+    """``for_replans(in_flight=True)`` swaps in ``inflight_corridor_pad_max_m`` (default: no
+    cap, half a cell diagonal); a plan's separation replans (``for_replans()``) keep the plan's."""
+    from gcs_planner.planning.vehicle_path import corridor_pad_m
+
+    cfg = PlannerConfig()
+    assert cfg.corridor_pad_max_m == 4.2 and cfg.inflight_corridor_pad_max_m is None
+    assert cfg.for_replans().corridor_pad_max_m == 4.2
+    flying = cfg.for_replans(in_flight=True)
+    assert flying.corridor_pad_max_m is None
+    assert corridor_pad_m(10.4, flying.corridor_pad_max_m) == pytest.approx(10.4 * np.sqrt(0.5))
+    assert flying.for_replans().corridor_pad_max_m is None  # a round after it: still in flight
