@@ -68,7 +68,9 @@ class StatusOnly:
         return {"vehicles": vehicles, "links": self.hub.stats()}
 
     def __getattr__(self, name: str):  # noqa: ANN204
-        raise NotImplementedError(name)
+        # an AttributeError (not NotImplementedError): the API probes optional parts with
+        # getattr(controller, name, None), the live page's feed among them
+        raise AttributeError(f"{type(self).__name__} serves /status only, not {name!r}")
 
 
 def _get_status(url: str, token: str) -> float:
