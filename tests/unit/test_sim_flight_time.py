@@ -42,11 +42,15 @@ def _reached_s(
     speed: float,
     params: Params | None = None,
     on_step: Callable[[float, model.FleetState, list[int]], None] | None = None,
+    wind_mps: tuple[float, float] | None = None,
 ) -> dict[int, float]:
-    """When each item was reported reached, flown as the runner flies it (the autopilot's climb
-    rate where it gives one); ``on_step(t, state, seqs reached in that step)`` after each."""
+    """When each item was reported reached, flown as the simulator's runner flies it (ground
+    velocity to the autopilot, commands into the wind, the autopilot's climb rate where it gives
+    one); ``on_step(t, state, seqs reached in that step)`` after each step."""
     params = params or Params(default_specs(1, speed, "report"))
     s = model.make_fleet(np.zeros((1, 3)), speed, 15.0, 5.0, 3.0)
+    wind = None if wind_mps is None else model.Wind(wind_mps)
+    rng = np.random.default_rng(0)
     ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
     ap.set_mission(items, 0.0)
     ap.set_mode(Mode.GUIDED, 0.0)
@@ -54,14 +58,14 @@ def _reached_s(
     ap.set_mode(Mode.AUTO, 0.0)
     t, out = 0.0, {}
     while t < 600.0 and len(items) - 1 not in out:
-        g = ap.update(t, s.pos_m[0], s.vel_mps[0])
+        g = ap.update(t, s.pos_m[0], model.ground_velocity_mps(s, wind)[0])
         origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
         climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
         cmd = model.pursuit_velocity(
             s, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
             np.array([g.active]), origin, climb,
         )  # fmt: skip
-        s = model.step(s, model.Commands(cmd), 0.1)
+        s = model.step(s, model.Commands(model.into_wind(cmd, s, wind)), 0.1, wind, rng)
         t += 0.1
         seqs = [e.seq for e in ap.drain_events() if isinstance(e, ItemReached)]
         out.update({q: t for q in seqs})
@@ -89,33 +93,6 @@ def test_vehicles_sim_flies_a_path_of_stops_in_the_model_time(speed: float) -> N
     assert flown == pytest.approx(t_model[-1] - t_model[0], rel=0.015)
 
 
-def _fly_in_wind(items: list[it.MissionItem], wind_mps: tuple[float, float]) -> dict[int, float]:
-    """As the simulator's runner flies a vehicle: ground velocity to the autopilot, commands
-    into the wind, the takeoff's climb rate."""
-    params = Params(default_specs(1, 10.0, "report"))
-    s = model.make_fleet(np.zeros((1, 3)), 10.0, 15.0, 5.0, 3.0)
-    wind = model.Wind(wind_mps)
-    ap = Autopilot(ORIGIN, params, 0.0, np.zeros(3))
-    ap.set_mission(items, 0.0)
-    ap.set_mode(Mode.GUIDED, 0.0)
-    ap.arm(0.0)
-    ap.set_mode(Mode.AUTO, 0.0)
-    t, out = 0.0, {}
-    rng = np.random.default_rng(0)
-    while t < 300.0 and len(items) - 1 not in out:
-        g = ap.update(t, s.pos_m[0], model.ground_velocity_mps(s, wind)[0])
-        origin = np.full((1, 3), np.nan) if g.origin_m is None else g.origin_m[None]
-        climb = np.array([np.nan if g.climb_mps is None else g.climb_mps])
-        cmd = model.pursuit_velocity(
-            s, g.target_m[None], np.array([g.speed_mps]), np.array([g.stop]),
-            np.array([g.active]), origin, climb,
-        )  # fmt: skip
-        s = model.step(s, model.Commands(model.into_wind(cmd, s, wind)), 0.1, wind, rng)
-        t += 0.1
-        out.update({e.seq: t for e in ap.drain_events() if isinstance(e, ItemReached)})
-    return out
-
-
 @pytest.mark.parametrize("wind", [(0.0, 0.0), (1.0, 0.0), (0.0, -2.5), (-4.0, 0.0)])
 def test_takeoff_and_the_last_stop_are_reached_in_wind(wind: tuple[float, float]) -> None:
     # the takeoff climbs on its profile over its point whatever the wind, and the last
@@ -124,7 +101,7 @@ def test_takeoff_and_the_last_stop_are_reached_in_wind(wind: tuple[float, float]
     # its waypoint (its speed through the air never under the capture speed)
     w = np.array([[0.0, 0.0, 30.0], [200.0, 0.0, 30.0]])
     items = _items(w, 10.0)
-    reached = _fly_in_wind(items, wind)
+    reached = _reached_s(items, 10.0, wind_mps=wind)
     assert 1 in reached and len(items) - 1 in reached, reached
     calm = flight.takeoff_s(30.0, 2.5)  # default_specs' WPNAV_SPEED_UP
     assert reached[1] == pytest.approx(calm, abs=0.8)
