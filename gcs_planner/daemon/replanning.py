@@ -306,6 +306,7 @@ class ReplanMixin(DaemonState):
             self._remaining_path_m(vc),
             vc.mission.speed_mps,
             math.hypot(*vc.track.velocity_mps[:2]),
+            float(np.linalg.norm(vc.track.velocity_mps)),
             v.speed_min_mps,
             v.speed_max_mps,
             climb,

@@ -186,6 +186,18 @@ def _ramp(speed_mps: float, accel_mps2: float, jerk_mps3: float) -> tuple[float,
     return t, 0.5 * v * t
 
 
+def _moving_loss_s(start_mps: float, speed_mps: float, length_m: float, accel_mps2: float) -> float:
+    """Time a stretch of ``length_m`` (rest at its end) takes beyond ``length_m / speed_mps``
+    when it starts at ``start_mps``: as the S-curve from rest that passes ``start_mps`` where
+    this stretch starts (a stretch longer by the ramp's distance to that speed, less the ramp's
+    time); a start faster than the cruise speed is taken as the cruise speed (the time it gains
+    slowing down is not counted)."""
+    u = max(speed_mps, 1e-9)
+    v0 = min(max(start_mps, 0.0), u)
+    t0, d0 = _ramp(v0, accel_mps2, JERK_MPS3)
+    return max(_stretch_s(length_m + d0, u, accel_mps2) - t0 - length_m / u, 0.0)
+
+
 def _stretch_s(
     length_m: float, speed_mps: float, accel_mps2: float, jerk_mps3: float | None = JERK_MPS3
 ) -> float:
@@ -233,6 +245,7 @@ def waypoint_times_s(
     from_rest: bool = True,
     accel_mps2: float = ACCEL_MPS2,
     start_hold_s: float = 0.0,
+    start_speed_mps: float | None = None,
 ) -> FloatArray:
     """Times (K,) at which the vehicle reaches each waypoint, from 0 at the first.
 
@@ -241,12 +254,13 @@ def waypoint_times_s(
 
     ``stop_speed_mps`` decides the stop corners (default ``speed_mps``; the planner passes the
     vehicle's maximum so the stops do not change with the assigned speed); ``from_rest=False``
-    for a vehicle already cruising at the first point (the daemon's remaining path)."""
+    for a vehicle already cruising at the first point; ``start_speed_mps`` for one moving at
+    that speed along the first leg (the daemon's remaining path: ``_Timing.times_s``)."""
     sv = float(stop_speed_mps if stop_speed_mps is not None else speed_mps)
     timing = _timing(
         waypoints_m, sv, climb_rate_mps, descent_rate_mps, from_rest, accel_mps2, start_hold_s
     )
-    return timing.times_s(speed_mps)
+    return timing.times_s(speed_mps, start_speed_mps)
 
 
 def _timing(
@@ -350,7 +364,10 @@ class _Timing:
         if start_hold_s > 0.0:
             self.start_hold = (start_hold_index(w), float(start_hold_s))
 
-    def times_s(self, speed_mps: float) -> FloatArray:
+    def times_s(self, speed_mps: float, start_speed_mps: float | None = None) -> FloatArray:
+        """Times (K,) at each waypoint at cruise speed ``speed_mps``; ``start_speed_mps`` the
+        speed along the first leg at the first point (a vehicle in motion): the first stretch
+        then ramps from it (``_moving_loss_s``) instead of from rest."""
         k = self.k
         if k < 2:
             return np.zeros(k)
@@ -369,19 +386,23 @@ class _Timing:
             if vloss is not None:
                 up = down = vloss
             else:
+                u_last = lengths[last] / max(secs[last], 1e-9)
+                down = max(_stretch_s(lsum, u_last, accel) - lsum / u_last, 0.0)
                 up = 0.0
                 if ramps_up:
                     u = lengths[first] / max(secs[first], 1e-9)
-                    up = max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
-                u = lengths[last] / max(secs[last], 1e-9)
-                down = max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
+                    if first == 0 and start_speed_mps is not None:
+                        # its whole loss from its speed now, less the share its end takes
+                        up = 2.0 * (_moving_loss_s(start_speed_mps, u, lsum, accel) - 0.5 * down)
+                    else:
+                        up = max(_stretch_s(lsum, u, accel) - lsum / u, 0.0)
             extra[first] += 0.5 * up
             extra[last] += 0.5 * down
             if held:
                 extra[first] += held
         if self.start_hold is not None:
             extra[self.start_hold[0]] += self.start_hold[1]
-        return np.concatenate([[0.0], np.cumsum(leg_s + np.array(extra))])
+        return np.concatenate([[0.0], np.cumsum(np.maximum(leg_s + np.array(extra), 0.0))])
 
 
 def can_hold_at_start(waypoints_m: FloatArray) -> bool:
@@ -410,6 +431,7 @@ def arrival_time_s(
     stop_speed_mps: float | None = None,
     from_rest: bool = True,
     start_hold_s: float = 0.0,
+    start_speed_mps: float | None = None,
 ) -> float:
     """Time from the first waypoint to arrival (``arrival_index``) under this model."""
     w = np.asarray(waypoints_m, dtype=float).reshape(-1, 3)
@@ -423,6 +445,7 @@ def arrival_time_s(
         stop_speed_mps=stop_speed_mps,
         from_rest=from_rest,
         start_hold_s=start_hold_s,
+        start_speed_mps=start_speed_mps,
     )
     return float(t[arrival_index(w)])
 
@@ -442,6 +465,7 @@ def speed_for_time_mps(
     *,
     from_rest: bool = True,
     start_hold_s: float = 0.0,
+    start_speed_mps: float | None = None,
 ) -> float:
     """The cruise speed in [min, max] whose ``arrival_time_s`` is ``time_s`` (the nearer limit
     when none is); stops are decided at ``speed_max_mps``. Where several speeds give the time
@@ -456,7 +480,7 @@ def speed_for_time_mps(
     k_arrival = arrival_index(w)
 
     def duration_s(speed: float) -> float:
-        return float(timing.times_s(speed)[k_arrival])
+        return float(timing.times_s(speed, start_speed_mps)[k_arrival])
 
     lo, hi = float(speed_min_mps), float(speed_max_mps)
     if duration_s(hi) >= time_s:

@@ -13,9 +13,14 @@ in the air with a mission to finish) cannot make it (``cooperation.slid_arrival_
 know the hold will end), nor in the last ``MIN_TIME_LEFT_S`` before the arrival (the stops ahead
 dominate), nor by less than ``DEADBAND_MPS``.
 
-The remaining flight is timed from rest at the vehicle's position (``flight``'s default), also
-for a vehicle in motion: timing it from its motion was tried and made the flown arrival spread
-worse (bench/RESULTS.md, eighth round).
+The remaining flight is timed from the vehicle's motion: the first stretch's ramp from its
+speed now to the cruise speed (``flight._Timing.times_s``). Timed from rest, a vehicle cruising
+into its last stretches was seen seconds late, sped up and arrived early (family-12's v1: 2.6 s
+before the team; bench/RESULTS.md, fifteenth round). (Timing it as if already at the cruise
+speed, ramp-free, was tried in the eighth round and made the spread worse: a vehicle just out
+of a stop corner is slow.) A command that would move the predicted arrival by less than
+``LEVER_S`` is not sent: near the end the remaining stretches are too short to reach any cruise
+speed, every speed gives about the same time, and the search answers the top or the lowest one.
 """
 
 from __future__ import annotations
@@ -31,29 +36,44 @@ from gcs_planner.planning import cooperation, flight
 FloatArray = NDArray[np.float64]
 
 MOVING_MPS = 1.0  # a vehicle slower than this over the ground is at rest: not trimmed
-MIN_TIME_LEFT_S = 5.0  # no trim this close to the common arrival
+# no trim this close to the common arrival: braking from 10 m/s on the S-curve takes 6.5 s, and
+# in the last seconds a command mostly changes ramps the model times least well (5 s let the
+# toy team of test_supervisor_arrival_trim end 3 s apart, 10 s 1 s)
+MIN_TIME_LEFT_S = 10.0
 DEADBAND_MPS = 0.05  # smaller changes are not sent (0.15 m/s let a vehicle end 4-5 s late)
+LEVER_S = 0.2  # a change that moves the predicted arrival by less than this is not sent
 
 
 @dataclass(frozen=True, eq=False)
 class TrimVehicle:
     """What the trim needs of one vehicle: ``remaining_m`` its position then the waypoints it
-    has still to fly (K, 3); ``speed_mps`` the cruise speed it was last confirmed to fly."""
+    has still to fly (K, 3); ``speed_mps`` the cruise speed it was last confirmed to fly;
+    ``speed_now_mps`` how fast it moves now (3-D)."""
 
     sysid: int
     remaining_m: FloatArray
     speed_mps: float
     ground_speed_mps: float
+    speed_now_mps: float
     speed_min_mps: float
     speed_max_mps: float
     climb_mps: float
     descent_mps: float
 
     def earliest_s(self) -> float:
-        """Seconds until it arrives at its top speed (the flight-time model, from rest where it
-        is: see the module docstring)."""
+        """Seconds until it arrives at its top speed (the flight-time model, from its motion:
+        see the module docstring)."""
+        return self.time_at_s(self.speed_max_mps)
+
+    def time_at_s(self, speed_mps: float) -> float:
+        """Seconds until it arrives at cruise speed ``speed_mps`` (stops decided at its top)."""
         return flight.arrival_time_s(
-            self.remaining_m, self.speed_max_mps, self.climb_mps, self.descent_mps
+            self.remaining_m,
+            speed_mps,
+            self.climb_mps,
+            self.descent_mps,
+            stop_speed_mps=self.speed_max_mps,
+            start_speed_mps=self.speed_now_mps,
         )
 
     def speed_for_mps(self, time_left_s: float) -> float:
@@ -65,6 +85,7 @@ class TrimVehicle:
             self.speed_max_mps,
             self.climb_mps,
             self.descent_mps,
+            start_speed_mps=self.speed_now_mps,
         )
 
 
@@ -109,6 +130,9 @@ def trim(
         if v.ground_speed_mps < MOVING_MPS:
             continue
         speed = v.speed_for_mps(left_s)
-        if abs(speed - v.speed_mps) > DEADBAND_MPS:
-            commands.append(SetSpeed(v.sysid, speed))
+        if abs(speed - v.speed_mps) <= DEADBAND_MPS:
+            continue
+        if abs(v.time_at_s(speed) - v.time_at_s(v.speed_mps)) < LEVER_S:
+            continue  # no lever: the remaining time hardly depends on the speed
+        commands.append(SetSpeed(v.sysid, speed))
     return Trim(arrival_s, arrival_s - planned_arrival_s, tuple(commands))

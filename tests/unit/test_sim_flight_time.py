@@ -136,3 +136,40 @@ def test_a_vertical_column_is_flown_on_the_vertical_limits_and_reached_at_rest()
     assert flown == pytest.approx(column_s, abs=0.5), (flown, column_s)  # measured 9.9 / 10.17
     assert abs(vz_at[foot]) < 0.5
     assert low[0] >= 31.5 - 0.3
+
+
+@pytest.mark.parametrize("speed", [6.0, 10.0])
+def test_the_time_left_of_a_vehicle_in_motion_is_timed_from_its_speed(speed: float) -> None:
+    """The arrival trim times each vehicle's remaining flight from where it is, moving as it
+    moves (``start_speed_mps``). Flown in vehicles_sim: mid-leg at cruise speed, and just out of
+    a held corner while speeding up again, the model's time left matches the flight; timed from
+    rest it is seconds too long, which made the trim speed vehicles up into early arrivals."""
+    w = np.array([[0, 0, 40], [0, 300, 40], [160, 300, 40], [160, 360, 40]], dtype=float)
+    assert flight.stops(w, speed)[1:3].all()
+    samples: list[tuple[float, np.ndarray, np.ndarray]] = []
+
+    def watch(t: float, s: model.FleetState, seqs: list[int]) -> None:
+        samples.append((t, s.pos_m[0].copy(), s.vel_mps[0].copy()))
+
+    reached = _reached_s(_items(w, speed), speed, on_step=watch)
+    end_s = reached[len(w) + 1]  # the last waypoint's item
+    corner_s = reached[3]  # w[1]'s item, reported after its hold: setting off again
+    checked = 0
+    for t, pos, vel in samples:
+        mid_leg = 10.0 < pos[1] < 150.0 and pos[0] < 1.0
+        leaving = corner_s < t < corner_s + 4.0
+        if not (mid_leg or leaving):
+            continue
+        k = 1 if pos[0] < 1.0 and pos[1] < 299.0 else 2
+        rest = np.vstack([pos, w[k:]])
+        v0 = float(np.linalg.norm(vel))
+        left_s = end_s - t
+        moving = flight.arrival_time_s(rest, speed, 5.0, 3.0, start_speed_mps=v0)
+        from_rest = flight.arrival_time_s(rest, speed, 5.0, 3.0)
+        # measured: within -0.58..+0.05 s at 6 m/s, -0.50..+0.40 s at 10; from rest up to
+        # +2.5 and +3.65 s
+        assert moving == pytest.approx(left_s, abs=0.8), (t, v0, moving, left_s)
+        if v0 > 0.8 * speed:
+            assert from_rest - left_s > 1.5  # the ramp from rest it does not fly
+        checked += 1
+    assert checked > 20

@@ -37,7 +37,15 @@ def _path(length_m: float, y_m: float) -> np.ndarray:
 
 def _vehicle(sysid: int, remaining: np.ndarray, speed: float, ground: float) -> TrimVehicle:
     return TrimVehicle(
-        sysid, remaining, speed, ground, SPEED_MIN_MPS, SPEED_MAX_MPS, CLIMB_MPS, DESCENT_MPS
+        sysid,
+        remaining,
+        speed,
+        ground,
+        ground,
+        SPEED_MIN_MPS,
+        SPEED_MAX_MPS,
+        CLIMB_MPS,
+        DESCENT_MPS,
     )
 
 
@@ -107,19 +115,18 @@ def test_without_the_trim_the_team_spreads() -> None:
 
 @pytest.mark.parametrize("seed", range(4))
 def test_the_trim_brings_them_in_together_through_loss_and_duplicates(seed: int) -> None:
-    # (here 2.2 s, lossy 1.2-3.1 s: the trim times each vehicle from rest where it is, so in
-    # this model, which never stops on the way, every time left has a ramp-up too many; timed
-    # from their motion they came in within 0.3 s, but flown in vehicles_sim that was worse)
+    # (here 1.5 s, lossy 1.5-1.6 s; timed from rest, which adds a ramp-up to every time left,
+    # 2.2 and 1.2-3.1 s; these vehicles ramp on a trapezoid, the model on ArduCopter's S-curve)
     arr, _ = _fly(trimmed=True)
-    assert max(arr) - min(arr) < 3.0
+    assert max(arr) - min(arr) < 2.0
     lossy, _ = _fly(trimmed=True, loss=0.3, duplicate=0.2, seed=seed)
-    assert max(lossy) - min(lossy) < 4.0
+    assert max(lossy) - min(lossy) < 2.5
 
 
 def test_a_held_vehicle_moves_the_common_arrival_later_within_the_slide() -> None:
     free, free_slides = _fly(trimmed=True)
     held, slides = _fly(trimmed=True, hold_s=40.0)
-    assert max(free_slides) < 2.0  # (1.6 s: the last seconds, timed from rest)
+    assert max(free_slides) < 1.0  # (0 s; timed from rest, the last seconds slid it 1.6 s)
     assert 5.0 < max(slides) <= 25.0  # the others were slowed for it, by at most the slide
     assert max(held) - min(held) < 2.0
     assert min(held) > min(free) + 5.0
@@ -127,7 +134,9 @@ def test_a_held_vehicle_moves_the_common_arrival_later_within_the_slide() -> Non
 
 def test_no_command_at_rest_within_the_deadband_or_near_the_arrival() -> None:
     path = _path(600.0, 0.0)
-    t_left = flight.arrival_time_s(path, 8.0, CLIMB_MPS, DESCENT_MPS)
+    t_left = flight.arrival_time_s(
+        path, 8.0, CLIMB_MPS, DESCENT_MPS, stop_speed_mps=SPEED_MAX_MPS, start_speed_mps=8.0
+    )
     on_time = _vehicle(1, path, 8.0, 8.0)
     d = trim(0.0, t_left, [on_time], [], slide_max_s=25.0)
     assert d is not None and d.commands == ()  # already on time: within the deadband
