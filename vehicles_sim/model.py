@@ -195,7 +195,14 @@ def step(
     acc = np.where(dv_want >= 0.0, acc_up, np.maximum(dv_want / dt_s, -state.accel_mps2))
     speed_new = speed + acc * dt_s
     speed_new = np.clip(speed_new, 0.0, state.speed_max_mps)
-    turn_max = speed_new / state.turn_radius_m * dt_s
+    # the heading turns at v / R, or faster where the lateral acceleration allows it (a / v: a
+    # copter slow off a stop turns on the spot; at v / R alone, one setting off from a held
+    # corner while drifting sideways at 0.5 m/s kept that heading as it sped up and flew 1.9 m
+    # off its next leg at 16 m/s, 8.65 m from a building with 10 m safety: paper, flown)
+    turn_max = (
+        np.maximum(speed_new / state.turn_radius_m, state.accel_mps2 / np.maximum(speed_new, 1e-6))
+        * dt_s
+    )
     theta_new = theta + np.clip(err, -turn_max, turn_max)
     v_moving = speed_new[:, None] * np.stack([np.cos(theta_new), np.sin(theta_new)], axis=1)
 

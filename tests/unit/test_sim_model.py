@@ -43,12 +43,14 @@ def test_limits_never_exceeded_under_random_commands(seed: int, n: int) -> None:
         assert np.all(new.vel_mps[:, 2] <= s.climb_rate_mps + 1e-9)
         assert np.all(new.vel_mps[:, 2] >= -s.descent_rate_mps - 1e-9)
         assert np.all(new.pos_m[:, 2] >= s.ground_m - 1e-9)
-        # Turn rate bound v / R where the vehicle was moving (hover allows turning in place).
+        # Turn rate bound where the vehicle was moving (hover allows turning in place): v / R,
+        # or a / v where the lateral acceleration allows more (slow, a copter turns quickly)
         moving = (v0 > model.HOVER_SPEED_MPS) & (v1 > 1e-6)
         h0 = np.arctan2(s.vel_mps[:, 1], s.vel_mps[:, 0])
         h1 = np.arctan2(new.vel_mps[:, 1], new.vel_mps[:, 0])
         dh = np.abs((h1 - h0 + np.pi) % (2 * np.pi) - np.pi)
-        assert np.all(dh[moving] <= (v1 / s.turn_radius_m * DT)[moving] + 1e-9)
+        rate = np.maximum(v1 / s.turn_radius_m, s.accel_mps2 / np.maximum(v1, 1e-6))
+        assert np.all(dh[moving] <= (rate * DT)[moving] + 1e-9)
         s = new
 
 
@@ -212,6 +214,32 @@ def test_a_leg_flown_from_rest_keeps_its_line_while_the_speed_builds_up() -> Non
         worst = max(worst, abs(s.pos_m[0, 2] - (119.0 - 34.5 * frac)))
     assert np.linalg.norm(s.pos_m[0] - target[0]) < 0.5
     assert worst < 0.5, worst
+
+
+def test_setting_off_from_a_held_corner_keeps_the_next_leg() -> None:
+    """paper, flown: uav2 crept back 0.87 m past a 48 degree corner during its hold and set off
+    from there drifting east at 0.5 m/s; its heading then turned at v / R (0.02 rad/s) while it
+    sped up, and it flew 1.9 m off its next leg at 16 m/s, 8.65 m from a building with 10 m
+    safety. A copter that slow turns at the lateral acceleration's a / v: it keeps the leg."""
+    corner = np.array([[0.0, 0.0, 100.0]])
+    s = model.make_fleet(np.zeros((1, 3)), 20.0, 30.0, 5.0, 3.0)
+    s = model.replace(
+        s, pos_m=np.array([[0.0, -0.87, 100.0]]), vel_mps=np.array([[0.55, 0.0, 0.0]]),
+        ground_m=np.zeros(1),
+    )  # fmt: skip
+    target = np.array([[90.0, 78.5, 100.0]])
+    u = (target[0, :2] - corner[0, :2]) / np.linalg.norm(target[0, :2] - corner[0, :2])
+    worst = 0.0
+    for _ in range(150):
+        cmd = model.pursuit_velocity(
+            s, target, np.array([19.0]), np.array([True]), np.array([True]), corner
+        )
+        s = model.step(s, model.Commands(cmd), DT)
+        rel = s.pos_m[0, :2] - corner[0, :2]
+        if rel @ u > 5.0:
+            worst = max(worst, abs(rel[0] * u[1] - rel[1] * u[0]))
+    # measured 0.59 m (it starts 0.66 m off the leg); turning at v / R alone, 7.8 m
+    assert worst < 0.8, worst
 
 
 # ArduCopter SITL 4.7-dev's BRAKE from steady flight (bench/brake.py, speed-up 5): flown m/s ->
