@@ -47,6 +47,7 @@ the replans (one process, a process pool, Ray). The rounds above are then not ru
 from __future__ import annotations
 
 import copy
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -177,6 +178,10 @@ def coordinate_team(
     base = {i: team.waypoints[i] for i in idx}
     lengths = [polyline_length(base[i]) for i in idx]
     early: list[int] = []  # no clear loiter (arrive_early_if_no_loiter): they arrive early
+    # ... or the smallest that fits would make them later, even at the top speed, than the
+    # others can wait (paper at 10 % loss: a loiter of 2,670 m to lose 56 s moved the team's
+    # arrival 800 s later, and uav1 still arrived 576 s before the others)
+    too_long: list[int] = []
 
     def arrive_early(why: str) -> cooperation.Coordination:
         """In flight, without a common arrival: each vehicle as near the slowest one's as its
@@ -218,15 +223,30 @@ def coordinate_team(
                 continue
             # corners passed through at the top speed: the loiter adds length, not stops
             k_vert, r_min = flight.loiter_shape(v.speed_max_mps, v.turn_radius_m)
-            got = cooperation.lengthen(
-                base[i],
-                float(extra),
-                r_min,
-                clear_of_others(i),
-                config.settings.altitude_min_m,
-                k_vert,
-                points_fail=points_fail,
-            )
+
+            def loiter(
+                m: float, i: int = i, r_min: float = r_min, k_vert: int = k_vert
+            ) -> tuple[FloatArray, int] | None:
+                return cooperation.lengthen(
+                    base[i], float(m), r_min, clear_of_others(i),
+                    config.settings.altitude_min_m, k_vert, points_fail=points_fail,
+                )  # fmt: skip
+
+            def time_s(w: FloatArray, fast: bool, k: int = k) -> float:
+                return flight.arrival_time_s(
+                    w, vmax[k] if fast else vmin[k], climb[k], descent[k], stop_speed_mps=vmax[k]
+                )
+
+            got = loiter(extra)
+            if got is not None:
+                # the others at their lowest speeds: a loiter later than that at its top
+                # speed leaves no common arrival
+                wait_s = min((t for j, t in enumerate(t_slows) if j != k), default=math.inf)
+                got = _loiter_by_time(got, extra, goal_s, t_slows[k], time_s, loiter)
+                if time_s(got[0], True) > wait_s and config.arrive_early_if_no_loiter:
+                    too_long.append(i)
+                    early.append(i)
+                    continue
             if got is None and config.arrive_early_if_no_loiter:
                 early.append(i)
                 continue
@@ -248,7 +268,11 @@ def coordinate_team(
         if co is not None:
             return co
         if early:  # a longer loiter fits no better: the next attempts cannot help
-            return arrive_early("no clear loiter fits along its path")
+            return arrive_early(
+                "the smallest loiter that fits along its path would make it too late"
+                if set(early) <= set(too_long)
+                else "no clear loiter fits along its path"
+            )
     if config.arrive_early_if_no_loiter:
         # the loiters that fit overshoot (at least one lap at the turn radius): none, then
         for i in idx:
@@ -258,6 +282,38 @@ def coordinate_team(
         _drop_arrival_notes(team)
         return arrive_early("no loiter that fits brings the team together")
     raise InfeasibleMissionError("cannot coordinate arrival times after lengthening")
+
+
+LOITER_SIZING_STEPS = 4  # _loiter_by_time: secant steps on the loiter's length
+LOITER_TIME_TOLERANCE = 0.02  # ... until it adds at most this much more time than needed
+
+
+def _loiter_by_time(
+    got: tuple[FloatArray, int],
+    extra_m: float,
+    goal_s: float,
+    slow_s: float,
+    time_s: Callable[[FloatArray, bool], float],
+    lengthen: Callable[[float], tuple[FloatArray, int] | None],
+) -> tuple[FloatArray, int]:
+    """A loiter that brings the path's time at its lowest speed (``slow_s`` without it) to
+    about ``goal_s``: ``extra_m`` is that time at the lowest speed, but a loiter's corners are
+    stops (``flight.loiter_shape``), so it is flown at a fraction of that speed and adds 5-10
+    times the time. Its length is scaled by the time it adds (secant steps), keeping the last
+    loiter that fits. (The smallest ring may still add too much: at a 20 m/s vehicle's radius
+    it is a 1,027 m lap, 467 s stop-and-go; the caller refuses one later at the top speed than
+    the others can wait.)"""
+    need_s = goal_s - slow_s
+    for _ in range(LOITER_SIZING_STEPS):
+        added_s = time_s(got[0], False) - slow_s
+        if added_s <= need_s * (1.0 + LOITER_TIME_TOLERANCE) or added_s <= 0.0:
+            break
+        extra_m *= need_s / added_s
+        shorter = lengthen(extra_m)
+        if shorter is None:
+            break
+        got = shorter
+    return got
 
 
 def _rates(team: Team, idx: Sequence[int]) -> list[tuple[float, float, float]]:

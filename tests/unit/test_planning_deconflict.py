@@ -440,3 +440,54 @@ def test_in_flight_loiters_that_do_not_bring_the_team_together_give_way_to_early
     assert [n for n in t.notes if "loiter of" in n] == []  # no stale notes of the attempts
     (note,) = [n for n in t.notes if "before the others" in n]
     assert note.startswith("uav1: arrives ") and "no loiter that fits" in note
+
+
+def _open_pair(length_m: float, vmax_short_mps: float = 12.0):  # type: ignore[no-untyped-def]
+    """A 300 m path 600 m beside a long one in an open city (every loiter is clear)."""
+    short = np.array([[0.0, 0, 60], [300.0, 0, 60]])
+    long_ = np.array([[0.0, 600, 60], [length_m, 600, 60]])
+    vs = [
+        replace(vehicle(1, short[0], short[-1]), speed_max_mps=vmax_short_mps),
+        vehicle(2, long_[0], long_[-1]),
+    ]
+    cfg = replace(
+        PlannerConfig(settings=SETTINGS), start_hold_max_s=0.0, arrive_early_if_no_loiter=True
+    )
+    world = World((), np.array([-600.0, -600, 0]), np.array([length_m + 200.0, 1200, 150]))
+    geo = geometry_for(Mission("pair", Origin(47.0, 8.0, 400.0), world, tuple(vs), SETTINGS), cfg)
+    team = Team(list(vs), [None, None], [short.copy(), long_.copy()], [0.0, 0.0], [])
+    return vs, cfg, geo, team
+
+
+def test_a_loiter_is_sized_by_the_time_it_adds_not_by_its_length_at_the_lowest_speed() -> None:
+    """A loiter's corners are stops: flown at a fraction of the lowest speed, one sized as the
+    time to lose times that speed (816 m here) made the team arrive 389 s in, the long path
+    slowed from its 257 s. Sized by the model's time it adds (371 m): 305 s, all together."""
+    from gcs_planner.planning import flight
+
+    vs, cfg, geo, t = _open_pair(3000.0)
+    co = coordinate_team(t, geo, cfg)
+    assert t.loiter[0] > 0.0 and t.loiter[1] == 0.0
+    t_fast = flight.arrival_time_s(t.waypoints[1], 12.0, 5.0, 3.0, stop_speed_mps=12.0)
+    assert co.arrival_time_s < 1.25 * t_fast, (co.arrival_time_s, t_fast)  # 305 / 257
+    for w, v, s in zip(t.waypoints, vs, co.speeds_mps, strict=True):
+        arrival = flight.arrival_time_s(
+            w, s, v.climb_rate_mps, v.descent_rate_mps, stop_speed_mps=v.speed_max_mps
+        )
+        assert arrival == pytest.approx(co.arrival_time_s, abs=0.5)
+
+
+def test_in_flight_a_loiter_later_than_the_others_can_wait_is_refused() -> None:
+    """At 20 m/s the smallest loiter ring is a 1,027 m lap flown stop-and-go (paper at 10 %
+    loss: a 2,670 m loiter to lose 56 s moved the team's arrival 800 s later, and a third
+    vehicle still arrived 576 s early). One that makes its vehicle later even at its top speed
+    than the others can wait at their lowest is refused: it arrives early, and says why."""
+    from gcs_planner.planning import flight
+
+    vs, cfg, geo, t = _open_pair(1300.0, vmax_short_mps=20.0)
+    co = coordinate_team(t, geo, cfg)
+    assert t.loiter == [0.0, 0.0]
+    t_fast = flight.arrival_time_s(t.waypoints[1], 12.0, 5.0, 3.0, stop_speed_mps=12.0)
+    assert co.arrival_time_s == pytest.approx(t_fast)
+    (note,) = [n for n in t.notes if "before the others" in n]
+    assert note.startswith("uav1: arrives ") and "would make it too late" in note
