@@ -382,8 +382,18 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 raise GcsPlannerError(
                     f"not launching: the journal cannot record the launch ({self.journal_error})"
                 )
+            # each vehicle's boot clock when its own launch was confirmed: the mission starts
+            # with the first to go (MissionClock.now is the longest time since a launch); from
+            # the last one's, at 30 % loss the first ones flew 30-60 s ahead of the clock, were
+            # slowed to it, and those at their lowest speed arrived 40-57 s early
+            started: dict[int, float] = {}
+
+            async def launch(vc: VehicleControl) -> None:
+                await vc.launch(deadline_s)
+                started[vc.sysid] = self.boot_s().get(vc.sysid, 0.0)
+
             res = await asyncio.gather(
-                *(vc.launch(deadline_s) for vc in self.vehicles.values()), return_exceptions=True
+                *(launch(vc) for vc in self.vehicles.values()), return_exceptions=True
             )
             failed = [(vc, r) for vc, r in zip(self.vehicles.values(), res, strict=True) if r]
             if failed:
@@ -395,7 +405,7 @@ class Orchestrator(JournalMixin, SyncMixin, ReplanMixin, YieldMixin, ControllerM
                 raise GcsPlannerError(
                     "launch failed: " + "; ".join(f"{vc.vehicle.name}: {r}" for vc, r in failed)
                 )
-            self.clock.launch(self.boot_s())
+            self.clock.launch({**self.boot_s(), **started})
             self._event_record(Record.LAUNCH, affected=sorted(self.vehicles))
             self.save()
         self.phase = "flying" if self.clock.launched else "ready"

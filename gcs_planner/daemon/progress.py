@@ -28,7 +28,9 @@ class MissionClock:
     time_scale: float = 1.0
     launched: bool = False
     launch_wall_s: float = 0.0  # time.time() at launch (survives a daemon restart)
-    offsets_s: dict[int, float] = field(default_factory=dict)  # sysid -> boot seconds at launch
+    # sysid -> its boot seconds when its launch was confirmed: the mission's time is the longest
+    # since any of them (the team's first launch)
+    offsets_s: dict[int, float] = field(default_factory=dict)
 
     def launch(self, boot_s: dict[int, float]) -> None:
         self.launched = True
