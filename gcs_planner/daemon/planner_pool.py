@@ -111,9 +111,10 @@ def _warm() -> bool:
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m, stop_below=(5.0, 0.05))
         geo.buildings.segment_clearance(points[:-1], points[1:], cap_m)
     from gcs_planner.planning import corridor
-    from gcs_planner.planning.grid_search import shortest_cells
+    from gcs_planner.planning.grid_search import ANY_ANGLE, shortest_cells
 
-    for moves in (8, 16):  # the corridor search's A* (and the labelling before it)
+    # the corridor search's A*, its any-angle search (and the labelling before them)
+    for moves in (8, 16, ANY_ANGLE):
         shortest_cells(np.ones((8, 8), dtype=bool), (0, 0), (7, 5), 1.0, moves)
     tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
     # the corridor chain with tubes: the open chain's cells tested, then the cells closed

@@ -31,6 +31,14 @@ class PlannerConfig:
     # the cap, for a remaining team 2 % longer (bench/RESULTS.md, fourteenth round). A worker's
     # first such replan builds the uncapped grids' building test (paper: up to 0.14 s)
     inflight_corridor_pad_max_m: float | None = None
+    # True: the first corridor route of a search clear of nothing but the world (a plan's own
+    # vehicles, not its separation replans, which keep to the others' tubes) is searched again
+    # at its level any-angle (``grid_search.ANY_ANGLE``, lazy Theta*) and that route is taken
+    # when it is shorter: an 8-connected chain keeps the grid's corners (staircases along the
+    # streets). About 20-30 ms a vehicle on paper's 500 x 500 grid. ``inflight_...``: the
+    # same for an in-flight replan (``for_replans(in_flight=True)``; off: it is waited for)
+    corridor_any_angle: bool = True
+    inflight_corridor_any_angle: bool = False
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     # smoothing / sampling
@@ -168,6 +176,9 @@ class PlannerConfig:
             polish_evaluations=cap(self.polish_evaluations, self.replan_polish_evaluations),
             corridor_pad_max_m=(
                 self.inflight_corridor_pad_max_m if in_flight else self.corridor_pad_max_m
+            ),
+            corridor_any_angle=(
+                self.inflight_corridor_any_angle if in_flight else self.corridor_any_angle
             ),
         )
 

@@ -117,7 +117,8 @@ def grid_route(
     """Cell-centre polyline (K, 2) from start to goal through free cells, or None. The end
     cells are always searchable (their legs are checked exactly by the caller); ``moves``: 8,
     or 16 with the knight's moves (``grid_search``; the 16 bring the grid metric within 2.7 %
-    of the Euclidean one, the 8 within 8.2 %)."""
+    of the Euclidean one, the 8 within 8.2 %), or ``grid_search.ANY_ANGLE`` (the turning cells
+    of an any-angle chain: straight lines through free cells between them)."""
     s, g = grid.index(start_xy), grid.index(goal_xy)
     cells = shortest_cells(grid.free, s, g, grid.cell_m, moves)
     if cells is None:
@@ -153,7 +154,13 @@ def _clear_of_tubes(
     grid: FreeGrid, xy: FloatArray, tubes: Sequence[FloatArray], radius_m: float
 ) -> bool:
     """No inner cell of the chain ``xy`` (its ends are searchable whatever) is one that
-    ``block_tubes`` closes."""
+    ``block_tubes`` closes. The chain is stepped out at a quarter cell first: an any-angle
+    chain's points are not neighbours."""
+    seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+    if len(seg) and float(seg.max()) > grid.cell_m * 1.5:
+        cum = np.r_[0.0, np.cumsum(seg)]
+        s = np.linspace(0.0, cum[-1], int(cum[-1] / (grid.cell_m / 4.0)) + 2)
+        xy = np.stack([np.interp(s, cum, xy[:, 0]), np.interp(s, cum, xy[:, 1])], -1)
     inner = xy[1:-1]
     if not len(inner):
         return True

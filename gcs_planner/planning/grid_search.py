@@ -66,6 +66,7 @@ def _move_table(moves: int) -> NDArray[np.int64]:
 
 
 _TABLES = {m: _move_table(m) for m in (8, 16)}
+ANY_ANGLE = 0  # ``shortest_cells``' moves for the any-angle search (``_theta``)
 _EIGHT = np.ones((3, 3), dtype=bool)
 
 
@@ -458,6 +459,124 @@ def _jps(
     return out
 
 
+@njit(cache=_CACHE)
+def _sign(v: int) -> int:
+    return int(v > 0) - int(v < 0)
+
+
+@njit(cache=_CACHE)
+def _sight(free: NDArray[np.bool_], i0: int, j0: int, i1: int, j1: int) -> bool:
+    """Whether the segment between the centres of cells ``(i0, j0)`` and ``(i1, j1)`` passes
+    only through free cells (the first cell is not tested; where it passes exactly through a
+    cell corner, both cells beside the corner must be free as well)."""
+    si, sj = _sign(i1 - i0), _sign(j1 - j0)
+    ni, nj = abs(i1 - i0), abs(j1 - j0)
+    i, j, ki, kj = i0, j0, 0, 0
+    while ki < ni or kj < nj:
+        # the next cell boundary crossed: a column's at t = (2 ki + 1) / (2 ni), a row's at
+        # (2 kj + 1) / (2 nj) (cross-multiplied: exact integers)
+        d = (1 + 2 * ki) * nj - (1 + 2 * kj) * ni
+        if d == 0:
+            if not (free[i + si, j] and free[i, j + sj]):
+                return False
+            i += si
+            j += sj
+            ki += 1
+            kj += 1
+        elif d < 0:
+            i += si
+            ki += 1
+        else:
+            j += sj
+            kj += 1
+        if not free[i, j]:
+            return False
+    return True
+
+
+@njit(cache=_CACHE)
+def _theta(
+    free: NDArray[np.bool_], si: int, sj: int, gi: int, gj: int, cell_m: float
+) -> NDArray[np.int64]:
+    """The turning cells (K, 2), start first, of an any-angle chain by lazy Theta* (Nash,
+    Koenig and Tovey 2010): A* over the 8 moves in which a cell's parent may be any cell it
+    sees (``_sight``), so the chain's legs are straight lines between its turning cells, each
+    through free cells only, instead of runs in the grid's 8 directions. An 8-connected chain
+    is up to 8.2 % longer than the line it stands for, and many chains have the same octile
+    length: the one the search keeps need not be the one whose string-pulled route is
+    shortest. Empty when the goal is not reached."""
+    nx, ny = free.shape
+    src = si * ny + sj
+    dst = gi * ny + gj
+    k0 = _estimate(float(gi - si), float(gj - sj), cell_m, False)
+    g, parent, done, key, deep, order, node, size, pushed = _begin(nx * ny, src, k0)
+    parent[src] = src
+    while size > 0:
+        u, size = _pop(key, deep, order, node, size)
+        if done[u]:
+            continue
+        ui, uj = u // ny, u % ny
+        p = parent[u]
+        if p != u and not _sight(free, p // ny, p % ny, ui, uj):
+            # the lazy guess failed: the best settled neighbour instead (one exists: the one
+            # that reached u)
+            best, bp = np.inf, -1
+            for a in range(-1, 2):
+                for b in range(-1, 2):
+                    vi, vj = ui + a, uj + b
+                    if (a == 0 and b == 0) or vi < 0 or vi >= nx or vj < 0 or vj >= ny:
+                        continue
+                    v = vi * ny + vj
+                    if not done[v]:
+                        continue
+                    c = g[v] + cell_m * math.sqrt(float(a * a + b * b))
+                    if c < best:
+                        best, bp = c, v
+            g[u], parent[u] = best, bp
+        done[u] = True
+        if u == dst:
+            break
+        pu = parent[u]
+        pi, pj = pu // ny, pu % ny
+        for a in range(-1, 2):
+            for b in range(-1, 2):
+                vi, vj = ui + a, uj + b
+                if (a == 0 and b == 0) or vi < 0 or vi >= nx or vj < 0 or vj >= ny:
+                    continue
+                if not free[vi, vj]:
+                    continue
+                v = vi * ny + vj
+                if done[v]:
+                    continue
+                gv = g[pu] + cell_m * math.hypot(float(vi - pi), float(vj - pj))
+                if gv >= g[v]:
+                    continue
+                g[v] = gv
+                parent[v] = pu
+                kv = gv + _estimate(float(gi - vi), float(gj - vj), cell_m, False)
+                key, deep, order, node, size, pushed = _push(
+                    key, deep, order, node, size, pushed, kv, gv, v
+                )
+    if not done[dst]:
+        return np.empty((0, 2), dtype=np.int64)
+    cnt = 1
+    w = dst
+    while w != src:
+        p = parent[w]
+        cnt += abs(w // ny - p // ny) + abs(w % ny - p % ny)  # a walk's most cells
+        w = p
+    turns = np.empty((cnt, 2), dtype=np.int64)  # the turning cells, goal first
+    n = 0
+    w = dst
+    while True:
+        turns[n, 0], turns[n, 1] = w // ny, w % ny
+        n += 1
+        if w == src:
+            break
+        w = parent[w]
+    return turns[:n][::-1].copy()
+
+
 def shortest_cells(
     free: NDArray[np.bool_],
     start: tuple[int, int],
@@ -466,7 +585,9 @@ def shortest_cells(
     moves: int = 8,
 ) -> NDArray[np.int64] | None:
     """The cells (K, 2) of a shortest chain from ``start`` to ``goal`` through the ``free``
-    cells (the two end cells count as free), or None when the free cells do not join them."""
+    cells (the two end cells count as free), or None when the free cells do not join them.
+    ``moves = ANY_ANGLE``: the turning cells of an any-angle chain (``_theta``; consecutive
+    cells need not be neighbours, the straight line between them crosses free cells only)."""
     grid = np.array(free, dtype=np.bool_, order="C")
     grid[start] = grid[goal] = True
     # no chain when the two ends lie in different 8-connected parts of the free cells (a
@@ -475,7 +596,9 @@ def shortest_cells(
     parts, _ = ndimage.label(grid, structure=_EIGHT)
     if parts[start] != parts[goal]:
         return None
-    if moves == 8:  # jump point search: the same lengths, far fewer cells on the heap
+    if moves == ANY_ANGLE:
+        cells = _theta(grid, start[0], start[1], goal[0], goal[1], float(cell_m))
+    elif moves == 8:  # jump point search: the same lengths, far fewer cells on the heap
         cells = _jps(grid, start[0], start[1], goal[0], goal[1], float(cell_m))
     else:
         cells = _astar(grid, start[0], start[1], goal[0], goal[1], _TABLES[moves], float(cell_m))

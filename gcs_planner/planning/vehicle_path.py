@@ -23,6 +23,7 @@ from gcs_planner.planning import corridor, flight
 from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.flown import climb_margins, tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
+from gcs_planner.planning.grid_search import ANY_ANGLE
 from gcs_planner.planning.progress import Progress
 from gcs_planner.planning.single import SingleResult, build_cost, deterministic_seeds, optimise
 
@@ -411,6 +412,21 @@ def corridor_routes(
         if r is not None:
             found.append((route_estimate_m(r, start, goal, vehicle), r))
             found.sort(key=lambda e: e[0])
+    if found and config.corridor_any_angle and not tubes:
+        # the best level again, any-angle (``PlannerConfig.corridor_any_angle``)
+        level = float(found[0][1][0, 2])
+        r = corridor.route(
+            geometry,
+            start,
+            goal,
+            level,
+            cell,
+            spacing_m=config.spacing_m(),
+            plan_view=plan_view,
+            **{**grid_kw, "moves": ANY_ANGLE},  # type: ignore[arg-type]
+        )
+        if r is not None and route_estimate_m(r, start, goal, vehicle) < found[0][0]:
+            found[0] = (route_estimate_m(r, start, goal, vehicle), r)
     return [r for _, r in found[:2]]
 
 

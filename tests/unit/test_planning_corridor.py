@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -335,7 +337,9 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
 ) -> None:
     """``corridor_routes`` string-pulls lazily (the grid chains bound each level's estimate);
     its routes are the two best of pulling every level that has a chain (without tubes the
-    second only when its level's straight line beats the best), on the ``small`` city."""
+    second only when its level's straight line beats the best), on the ``small`` city. (The
+    8-connected search alone; with ``corridor_any_angle`` the first route without tubes is
+    the any-angle one at the same level when that is shorter, the second is the same.)"""
     from pathlib import Path
 
     from gcs_planner.mission.loader import load_mission
@@ -349,7 +353,7 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
     )
 
     m = load_mission(Path(__file__).parents[2] / "missions" / "small.yaml")
-    cfg = PlannerConfig(settings=m.planner)
+    cfg = PlannerConfig(settings=m.planner, corridor_any_angle=False)
     geo = geometry_for(m, cfg)
     _, cell = corridor_grid_key(geo, cfg)
     vs = list(m.vehicles)
@@ -388,6 +392,17 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
             for g, (_, want) in zip(got, every, strict=False):
                 np.testing.assert_array_equal(g, want)
         skipped += len(every) - lazy
+        on = replace(cfg, corridor_any_angle=True)
+        any_angle = corridor_routes(v, v.start_m, geo, on, tubes, radius)
+        assert len(any_angle) == len(got)
+        for g, a in zip(got[1:], any_angle[1:], strict=True):
+            np.testing.assert_array_equal(g, a)
+        if with_tubes:
+            np.testing.assert_array_equal(any_angle[0], got[0])
+        else:
+            assert any_angle[0][0, 2] == got[0][0, 2]  # the same level
+            est = route_estimate_m(any_angle[0], v.start_m, v.goal_m, v)
+            assert est <= route_estimate_m(got[0], v.start_m, v.goal_m, v)
     assert skipped > 0  # some level's route was never pulled (the test has something to say)
 
 
