@@ -39,6 +39,11 @@ class PlannerConfig:
     # same for an in-flight replan (``for_replans(in_flight=True)``; off: it is waited for)
     corridor_any_angle: bool = True
     inflight_corridor_any_angle: bool = False
+    # True: the flown path's vertical profile is made taut over the roofs under its plan view
+    # (``flown.taut_profile``: the shortest profile above them, every leg tested exactly, the
+    # takeoff and approach columns vertical); ``inflight_...``: in an in-flight replan
+    taut_profile: bool = True
+    inflight_taut_profile: bool = False
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     # smoothing / sampling
@@ -180,6 +185,7 @@ class PlannerConfig:
             corridor_any_angle=(
                 self.inflight_corridor_any_angle if in_flight else self.corridor_any_angle
             ),
+            taut_profile=self.inflight_taut_profile if in_flight else self.taut_profile,
         )
 
     def with_settings(self, **changes: object) -> PlannerConfig:

@@ -290,3 +290,175 @@ def tauten(
     if goal_column_lo_m is not None and len(w) >= 3:
         slide(len(w) - 2, len(w) - 3, goal_column_lo_m)
     return w
+
+
+def _upper_hull(s: FloatArray, z: FloatArray) -> NDArray[np.int64]:
+    """Indices of the upper convex hull of the points ``(s, z)`` (``s`` strictly increasing),
+    first and last included: the taut string above them."""
+    hull: list[int] = []
+    for k in range(len(s)):
+        while len(hull) >= 2:
+            o, a = hull[-2], hull[-1]
+            cross = (s[a] - s[o]) * (z[k] - z[o]) - (z[a] - z[o]) * (s[k] - s[o])
+            if cross < 0.0:
+                break
+            hull.pop()
+        hull.append(k)
+    return np.array(hull, dtype=np.int64)
+
+
+def _chord_gap(s: FloatArray, z: FloatArray, a: int, b: int) -> float:
+    """How far the chord from point ``a`` to point ``b`` passes below the points between."""
+    if b - a < 2:
+        return 0.0
+    mid = np.arange(a + 1, b)
+    chord = z[a] + (z[b] - z[a]) * (s[mid] - s[a]) / (s[b] - s[a])
+    return float((z[mid] - chord).max())
+
+
+def _thin_string(
+    s: FloatArray, z: FloatArray, forced: NDArray[np.bool_], lift_m: float
+) -> NDArray[np.bool_]:
+    """Which points ``(s, z)`` of a concave string (``s`` increasing; its first and last and
+    the ``forced`` ones kept) a string through only the kept ones needs: from each kept point
+    the farthest later one whose chord passes no skipped point by more than ``lift_m`` below
+    it; then a kept point closer than ``PROFILE_MIN_LEG_M`` to a neighbour goes too when the
+    chord between its neighbours allows it (short legs make corners an autopilot cannot pass
+    within the corner budget)."""
+    n = len(s)
+    keep = np.zeros(n, dtype=bool)
+    keep[0] = keep[-1] = True
+    keep |= forced
+    k = 0
+    while k < n - 1:
+        j = k + 1
+        while j < n - 1 and not keep[j] and _chord_gap(s, z, k, j + 1) <= lift_m:
+            j += 1
+        keep[j] = True
+        k = j
+    idx = [int(i) for i in np.flatnonzero(keep)]
+    m = 1
+    while m < len(idx) - 1:
+        a, i, b = idx[m - 1], idx[m], idx[m + 1]
+        short = min(s[i] - s[a], s[b] - s[i]) < PROFILE_MIN_LEG_M
+        if not forced[i] and short and _chord_gap(s, z, a, b) <= lift_m:
+            del idx[m]
+            continue
+        m += 1
+    out = np.zeros(n, dtype=bool)
+    out[idx] = True
+    return out
+
+
+def _roof_heights(geometry: WorldGeometry) -> FloatArray | None:
+    """The buildings' roof heights in ``geometry.buildings``' order, or None when those are
+    not prisms (a mesh world: its solids, not its prisms, are what the legs are tested on)."""
+    from gcs_planner.world.query import PrismSet
+
+    if not isinstance(geometry.buildings, PrismSet):
+        return None
+    key = ("roof_heights",)
+    if key not in geometry.static_memo:
+        geometry.static_memo[key] = np.array(
+            [b.height_m for b in geometry.world.buildings], dtype=float
+        )
+    heights: FloatArray = geometry.static_memo[key]
+    return heights if len(heights) == geometry.buildings.n else None
+
+
+PROFILE_SPACING_M = 2.0  # the plan-view step of ``taut_profile``'s roof terrain
+# the string is laid over the terrain raised by this much and thinned to the knots that keep it
+# no lower than the terrain itself: a few knots instead of one every few metres over the roofs
+PROFILE_LIFT_M = 0.5
+PROFILE_MIN_LEG_M = 5.0  # see ``_thin_string``
+PROFILE_ATTEMPTS = 3  # profiles tried (the failing legs' stretches kept at their old height)
+
+
+def taut_profile(
+    waypoints_m: FloatArray,
+    geometry: WorldGeometry,
+    *,
+    ground_start: bool,
+    ground_goal: bool,
+    start_column_lo_m: float | None,
+    goal_column_lo_m: float | None,
+    altitude_lo_m: float,
+    max_climb_tan: float,
+    legs_ok: Callable[[FloatArray, FloatArray], NDArray[np.bool_]],
+    spacing_m: float = PROFILE_SPACING_M,
+) -> FloatArray:
+    """The path with the same plan view and the shortest vertical profile over the roofs under
+    it (a documented post-process of the flown path; ``PlannerConfig.taut_profile``).
+
+    Unrolled along the plan view (arc length ``s``), a path over prisms is clear when it stays
+    above a terrain: at each point, the roofs within the clearance ``r`` horizontally, each
+    plus ``sqrt(r^2 - d^2)`` at horizontal distance ``d``. The shortest profile above a
+    terrain is the taut string over it (its upper convex hull; the terrain first raised where
+    it climbs more steeply than ``max_climb_tan``), from the top of the takeoff
+    column (no lower than ``start_column_lo_m``) to the approach point above the goal (no
+    lower than ``goal_column_lo_m``); the columns stay vertical and take what the string does
+    not. The terrain is sampled every ``spacing_m`` with the clearance grown by half a step
+    and is never taken above the path's own height (where the path is, it is clear). Every
+    leg of the result is tested with ``legs_ok`` (the planner's exact leg test: clearance,
+    zones, tubes, climb limit); the stretches of failing legs keep their old height in the
+    next try, and after ``PROFILE_ATTEMPTS`` the path is returned unchanged. The result is
+    returned only when it is shorter."""
+    w = np.asarray(waypoints_m, dtype=float)
+    heights = _roof_heights(geometry)
+    i0 = 1 if ground_start else 0
+    i1 = len(w) - 2 if ground_goal else len(w) - 1
+    if heights is None or i1 - i0 < 1 or len(w) < 3:
+        return w
+    cruise = w[i0 : i1 + 1]
+    seg = np.linalg.norm(np.diff(cruise[:, :2], axis=0), axis=1)
+    if float(seg.min()) <= 1e-6:
+        return w  # a vertical leg inside the cruise: not a profile over a plan view
+    cum = np.r_[0.0, np.cumsum(seg)]
+    total = float(cum[-1])
+    s = np.unique(np.r_[np.linspace(0.0, total, int(total / spacing_m) + 2), cum])
+    xy = np.stack([np.interp(s, cum, cruise[:, 0]), np.interp(s, cum, cruise[:, 1])], -1)
+    z_old = np.interp(s, cum, cruise[:, 2])
+    req = geometry.building_required_m
+    reach = req + spacing_m / 2.0 + 0.05
+    ip, ib, d = geometry.buildings.near_pairs(np.column_stack([xy, np.zeros(len(s))]), reach)
+    terrain = np.full(len(s), float(altitude_lo_m))
+    if ip.size:
+        dh = np.maximum(d, 0.0)
+        np.maximum.at(terrain, ip, heights[ib] + np.sqrt(np.maximum(reach * reach - dh * dh, 0.0)))
+    # no climb steeper than the limit: the least terrain above it whose slopes keep it (a cone
+    # of slope ``max_climb_tan`` under every sample, one cumulative maximum each way); the old
+    # path keeps the limit above the terrain, so it stays above this one too
+    up = np.maximum.accumulate(terrain + max_climb_tan * s) - max_climb_tan * s
+    down = np.maximum.accumulate((terrain - max_climb_tan * s)[::-1])[::-1] + max_climb_tan * s
+    terrain = np.minimum(np.maximum(up, down), z_old)
+    z_start = (
+        float(w[i0, 2]) if not ground_start or start_column_lo_m is None else start_column_lo_m
+    )
+    z_goal = float(w[i1, 2]) if not ground_goal or goal_column_lo_m is None else goal_column_lo_m
+    old_m = polyline_length(w)
+    for _ in range(PROFILE_ATTEMPTS):
+        z = terrain.copy()
+        z[0] = max(z[0], min(z_start, float(w[i0, 2])))
+        z[-1] = max(z[-1], min(z_goal, float(w[i1, 2])))
+        # lifted a little (no higher than the old path: the band), for the thinning below
+        z[1:-1] = np.minimum(z[1:-1] + PROFILE_LIFT_M, np.maximum(z_old[1:-1], z[1:-1]))
+        hull = _upper_hull(s, z)
+        # the string's corners and the plan view's, thinned (the plan view's are kept)
+        knots = np.unique(np.r_[cum, s[hull]])
+        kz = np.interp(knots, s[hull], z[hull])
+        keep = _thin_string(knots, kz, np.isin(knots, cum), PROFILE_LIFT_M)
+        knots, kz = knots[keep], kz[keep]
+        pts = np.column_stack(
+            [np.interp(knots, cum, cruise[:, 0]), np.interp(knots, cum, cruise[:, 1]), kz]
+        )
+        new = np.concatenate([w[:i0], pts, w[i1 + 1 :]])
+        at = np.r_[np.zeros(i0), knots, np.full(len(w) - 1 - i1, total)]  # each point's s
+        keep = np.r_[True, np.linalg.norm(np.diff(new, axis=0), axis=1) > 1e-6]
+        new, at = new[keep], at[keep]
+        ok = legs_ok(new[:-1], new[1:])
+        if bool(ok.all()):
+            return new if polyline_length(new) < old_m - 1e-6 else w
+        for k in np.flatnonzero(~ok):  # those stretches keep the old height next time
+            near = (s >= at[k] - spacing_m) & (s <= at[k + 1] + spacing_m)
+            terrain[near] = z_old[near]
+    return w

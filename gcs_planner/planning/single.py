@@ -23,7 +23,13 @@ from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.cost import Evaluation, PathCost
 from gcs_planner.planning.encoding import Encoding
 from gcs_planner.planning.field import SlackField
-from gcs_planner.planning.flown import flown_waypoints, polyline_length, tauten, tube_margins
+from gcs_planner.planning.flown import (
+    flown_waypoints,
+    polyline_length,
+    taut_profile,
+    tauten,
+    tube_margins,
+)
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.optimisers.base import IterationInfo
 from gcs_planner.planning.problem import Problem
@@ -341,6 +347,23 @@ def finish(
         )
         keep = np.r_[True, np.linalg.norm(np.diff(wps, axis=0), axis=1) > 1e-6]
         wps = wps[keep]
+        if config.taut_profile:
+            wps = taut_profile(
+                wps,
+                geo,
+                ground_start=enc.ground_start,
+                ground_goal=enc.ground_goal,
+                start_column_lo_m=min(enc.takeoff_lo_m, enc.altitude_hi_m),
+                goal_column_lo_m=min(enc.approach_lo_m, enc.altitude_hi_m),
+                altitude_lo_m=enc.altitude_lo_m,
+                max_climb_tan=cost.tan_climb,
+                legs_ok=legs_check(
+                    geo,
+                    cost.tan_climb,
+                    config.flown_tolerance_m,
+                    tube_margins(cost.tubes, cost.tube_radius_m),
+                ),
+            )
     wps = drop_close_waypoints(
         wps,
         leg_check(
@@ -420,6 +443,31 @@ def leg_check(
         if not bool(geometry.legs_clear(aa, bb, tolerance_m)[0]):
             return False
         return extra is None or bool(extra(aa, bb)[0] >= -tolerance_m)
+
+    return ok
+
+
+def legs_check(
+    geometry: WorldGeometry,
+    max_climb_tan: float,
+    tolerance_m: float,
+    extra: Callable[[FloatArray, FloatArray], FloatArray] | None = None,
+) -> Callable[[FloatArray, FloatArray], NDArray[np.bool_]]:
+    """``leg_check`` of many legs at once (M,): the same test, leg by leg."""
+
+    def ok(a: FloatArray, b: FloatArray) -> NDArray[np.bool_]:
+        a = np.asarray(a, dtype=float).reshape(-1, 3)
+        b = np.asarray(b, dtype=float).reshape(-1, 3)
+        d = b - a
+        h = np.hypot(d[:, 0], d[:, 1])
+        out = (h <= 1e-6) | (np.abs(d[:, 2]) <= max_climb_tan * h + 1e-6)
+        idx = np.flatnonzero(out)
+        if idx.size:
+            out[idx] = geometry.legs_clear(a[idx], b[idx], tolerance_m)
+        idx = np.flatnonzero(out)
+        if extra is not None and idx.size:
+            out[idx] = extra(a[idx], b[idx]) >= -tolerance_m
+        return out
 
     return ok
 
