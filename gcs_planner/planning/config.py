@@ -39,6 +39,10 @@ class PlannerConfig:
     # same for an in-flight replan (``for_replans(in_flight=True)``; off: it is waited for)
     corridor_any_angle: bool = True
     inflight_corridor_any_angle: bool = False
+    # ... also for a plan's separation replans (the first route among the others' tubes): on
+    # paper the team went from 1.0213 to 1.0191 of the upper bounds, but one of the 50 family
+    # missions (14) could then not be separated (bench/flight_safety.py offline): off
+    separation_any_angle: bool = False
     # True: the flown path's vertical profile is made taut over the roofs under its plan view
     # (``flown.taut_profile``: the shortest profile above them, every leg tested exactly, the
     # takeoff and approach columns vertical); ``inflight_...``: in an in-flight replan

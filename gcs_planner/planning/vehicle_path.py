@@ -412,7 +412,7 @@ def corridor_routes(
         if r is not None:
             found.append((route_estimate_m(r, start, goal, vehicle), r))
             found.sort(key=lambda e: e[0])
-    if found and config.corridor_any_angle and not tubes:
+    if found and config.corridor_any_angle and (not tubes or config.separation_any_angle):
         # the best level again, any-angle (``PlannerConfig.corridor_any_angle``)
         level = float(found[0][1][0, 2])
         r = corridor.route(
@@ -422,6 +422,8 @@ def corridor_routes(
             level,
             cell,
             spacing_m=config.spacing_m(),
+            tubes=tubes,
+            tube_radius_m=tube_radius_m,
             plan_view=plan_view,
             **{**grid_kw, "moves": ANY_ANGLE},  # type: ignore[arg-type]
         )

@@ -9,6 +9,7 @@ import pytest
 from gcs_planner.mission.model import PlannerSettings, Vehicle
 from gcs_planner.planning import corridor
 from gcs_planner.planning.config import PlannerConfig
+from gcs_planner.planning.flown import tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.grid_search import ANY_ANGLE, shortest_cells
 from gcs_planner.planning.vehicle_path import corridor_route, corridor_routes, plan_vehicle
@@ -148,6 +149,13 @@ def test_separation_replans_and_in_flight_replans_keep_the_8_connected_search(lo
     assert len(with_tubes) == len(plain)
     for a, b in zip(with_tubes, plain, strict=True):
         assert np.array_equal(a, b)
+    # the option: the separation replan's first route any-angle too, clear of the tube
+    sep = PlannerConfig(settings=S, corridor_cell_m=4.0, separation_any_angle=True)
+    low_wall.route_cache.clear()
+    got = corridor_routes(v, v.start_m, low_wall, sep, [tube], 20.0)
+    assert plan_m(got[0]) < plan_m(plain[0]) - 20.0
+    apart = tube_margins([tube], 20.0)
+    assert apart is not None and (apart(got[0][:-1], got[0][1:]) >= 0.0).all()
 
 
 def test_the_tube_test_of_an_any_angle_chain_looks_between_its_turning_cells() -> None:
