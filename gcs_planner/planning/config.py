@@ -31,12 +31,13 @@ class PlannerConfig:
     # the cap, for a remaining team 2 % longer (bench/RESULTS.md, fourteenth round). A worker's
     # first such replan builds the uncapped grids' building test (paper: up to 0.14 s)
     inflight_corridor_pad_max_m: float | None = None
-    # True: the first corridor route of a search clear of nothing but the world (a plan's own
-    # vehicles, not its separation replans, which keep to the others' tubes) is searched again
-    # at its level any-angle (``grid_search.ANY_ANGLE``, lazy Theta*) and that route is taken
-    # when it is shorter: an 8-connected chain keeps the grid's corners (staircases along the
-    # streets). About 20-30 ms a vehicle on paper's 500 x 500 grid. ``inflight_...``: the
-    # same for an in-flight replan (``for_replans(in_flight=True)``; off: it is waited for)
+    # True: when the route frame is optimised, its first corridor route, from a search clear of
+    # nothing but the world (a plan's own vehicles, not its separation replans, which keep to
+    # the others' tubes), is searched again at its level any-angle (``grid_search.ANY_ANGLE``,
+    # lazy Theta*; ``vehicle_path.any_angle_first``) and that route is taken when it is
+    # shorter: an 8-connected chain keeps the grid's corners (staircases along the streets).
+    # About 20-30 ms a vehicle on paper's 500 x 500 grid; none for a line-frame plan.
+    # ``inflight_...``: the same for an in-flight replan (``for_replans(in_flight=True)``; off)
     corridor_any_angle: bool = True
     inflight_corridor_any_angle: bool = False
     # ... also for a plan's separation replans (the first route among the others' tubes): on

@@ -212,6 +212,7 @@ def plan_once(
     route-frame result (e.g. no crossing in plan view); a result failing it is no reason to stop
     at its route."""
     label = stage_label or vehicle.name
+    searched = routes is None  # its own search (a caller's routes are used as they are)
     if routes is None:
         routes = (
             corridor_routes(vehicle, start_m, geometry, config, tubes, tube_radius_m)
@@ -252,6 +253,8 @@ def plan_once(
                 stats={**res.stats, "frame_line": 1.0},
             )
         spent = len(probe.cost)
+    if searched:  # the route frame follows the first route: any-angle (corridor_any_angle)
+        routes = any_angle_first(vehicle, start_m, geometry, config, routes, tubes, tube_radius_m)
     # the route frame, in the routes' order (the probe's evaluations are counted); the next only
     # if the first's flown path is not acceptable (its cost, with its slack field, built only then)
     for k, r in enumerate(routes):
@@ -412,24 +415,48 @@ def corridor_routes(
         if r is not None:
             found.append((route_estimate_m(r, start, goal, vehicle), r))
             found.sort(key=lambda e: e[0])
-    if found and config.corridor_any_angle and (not tubes or config.separation_any_angle):
-        # the best level again, any-angle (``PlannerConfig.corridor_any_angle``)
-        level = float(found[0][1][0, 2])
-        r = corridor.route(
-            geometry,
-            start,
-            goal,
-            level,
-            cell,
-            spacing_m=config.spacing_m(),
-            tubes=tubes,
-            tube_radius_m=tube_radius_m,
-            plan_view=plan_view,
-            **{**grid_kw, "moves": ANY_ANGLE},  # type: ignore[arg-type]
-        )
-        if r is not None and route_estimate_m(r, start, goal, vehicle) < found[0][0]:
-            found[0] = (route_estimate_m(r, start, goal, vehicle), r)
     return [r for _, r in found[:2]]
+
+
+def any_angle_first(
+    vehicle: Vehicle,
+    start_m: FloatArray,
+    geometry: WorldGeometry,
+    config: PlannerConfig,
+    routes: Sequence[FloatArray],
+    tubes: Sequence[FloatArray] = (),
+    tube_radius_m: float = 0.0,
+) -> list[FloatArray]:
+    """``routes`` (``corridor_routes``') with the first one searched again at its level
+    any-angle (``grid_search.ANY_ANGLE``, lazy Theta*) and replaced by that route when it is
+    shorter (``route_estimate_m``), with ``PlannerConfig.corridor_any_angle`` and, among the
+    ``tubes`` of a separation replan, ``separation_any_angle``; else ``routes`` as they are.
+    ``plan_once`` asks for it only when the route frame is optimised (a line-frame plan uses
+    the routes as seeds only)."""
+    out = list(routes)
+    if not out or not config.corridor_any_angle or (tubes and not config.separation_any_angle):
+        return out
+    _, cell = corridor_grid_key(geometry, config)
+    start = np.asarray(start_m, float)
+    goal = np.asarray(vehicle.goal_m, float)
+    r = corridor.route(
+        geometry,
+        start,
+        goal,
+        float(out[0][0, 2]),
+        cell,
+        cache=geometry.route_cache,
+        spacing_m=config.spacing_m(),
+        tubes=tubes,
+        tube_radius_m=tube_radius_m,
+        pad_m=corridor_pad_m(cell, config.corridor_pad_max_m),
+        moves=ANY_ANGLE,
+    )
+    if r is not None and route_estimate_m(r, start, goal, vehicle) < route_estimate_m(
+        out[0], start, goal, vehicle
+    ):
+        out[0] = r
+    return out
 
 
 def corridor_route(

@@ -12,7 +12,12 @@ from gcs_planner.planning.config import PlannerConfig
 from gcs_planner.planning.flown import tube_margins
 from gcs_planner.planning.geometry import WorldGeometry
 from gcs_planner.planning.grid_search import ANY_ANGLE, shortest_cells
-from gcs_planner.planning.vehicle_path import corridor_route, corridor_routes, plan_vehicle
+from gcs_planner.planning.vehicle_path import (
+    any_angle_first,
+    corridor_route,
+    corridor_routes,
+    plan_vehicle,
+)
 from gcs_planner.world.model import Building, World
 
 S = PlannerSettings(
@@ -108,9 +113,12 @@ def test_the_first_corridor_route_is_the_any_angle_one_and_keeps_the_clearance(l
     assert on.corridor_any_angle
     low_wall.route_cache.clear()
     r8 = corridor_route(v, v.start_m, low_wall, off)
+    assert r8 is not None
+    assert any_angle_first(v, v.start_m, low_wall, off, [r8])[0] is r8  # off: as it was
     low_wall.route_cache.clear()
-    ra = corridor_route(v, v.start_m, low_wall, on)
-    assert r8 is not None and ra is not None
+    routes = corridor_routes(v, v.start_m, low_wall, on)
+    assert np.array_equal(routes[0], r8)  # the search itself is the 8-connected one
+    ra = any_angle_first(v, v.start_m, low_wall, on, routes)[0]
     straight = float(np.hypot(400.0, 160.0))
     assert plan_m(r8) > 1.05 * straight  # the staircase's corner
     assert plan_m(ra) < 1.01 * straight
@@ -118,6 +126,22 @@ def test_the_first_corridor_route_is_the_any_angle_one_and_keeps_the_clearance(l
     # safety: every leg is clear by the exact test (the string pulling's own margin too)
     assert (low_wall.leg_margins(ra[:-1], ra[1:]) >= 0.0).all()
     assert np.allclose(ra[0, :2], v.start_m[:2]) and np.allclose(ra[-1, :2], v.goal_m[:2])
+
+
+def test_a_line_frame_plan_searches_no_any_angle_route(low_wall, monkeypatch) -> None:
+    """The any-angle search is for the route frame only: a line-frame plan (its corridor
+    routes only seed it) costs no Theta* search."""
+    import gcs_planner.planning.vehicle_path as vp
+
+    calls: list[int] = []
+    real = vp.any_angle_first
+    monkeypatch.setattr(vp, "any_angle_first", lambda *a, **k: calls.append(1) or real(*a, **k))
+    v = vehicle()
+    for frame, want in (("line", 0), ("route", 1)):
+        calls.clear()
+        cfg = PlannerConfig(settings=S, corridor_cell_m=4.0, frame=frame)
+        vp.plan_vehicle(v, v.start_m, low_wall, cfg, np.random.default_rng(3))
+        assert len(calls) == want
 
 
 def test_a_planned_path_along_the_any_angle_route_is_flyable_and_shorter(low_wall) -> None:
@@ -141,18 +165,15 @@ def test_separation_replans_and_in_flight_replans_keep_the_8_connected_search(lo
     assert cfg.for_replans().corridor_any_angle
     assert not cfg.for_replans(in_flight=True).corridor_any_angle
     tube = np.array([[0.0, 200.0, 60.0], [400.0, 300.0, 60.0]])
-    off = PlannerConfig(settings=S, corridor_cell_m=4.0, corridor_any_angle=False)
     low_wall.route_cache.clear()
-    with_tubes = corridor_routes(v, v.start_m, low_wall, cfg, [tube], 20.0)
-    low_wall.route_cache.clear()
-    plain = corridor_routes(v, v.start_m, low_wall, off, [tube], 20.0)
-    assert len(with_tubes) == len(plain)
-    for a, b in zip(with_tubes, plain, strict=True):
-        assert np.array_equal(a, b)
+    plain = corridor_routes(v, v.start_m, low_wall, cfg, [tube], 20.0)
+    kept = any_angle_first(v, v.start_m, low_wall, cfg, plain, [tube], 20.0)
+    assert len(kept) == len(plain)
+    for a, b in zip(kept, plain, strict=True):
+        assert a is b
     # the option: the separation replan's first route any-angle too, clear of the tube
     sep = PlannerConfig(settings=S, corridor_cell_m=4.0, separation_any_angle=True)
-    low_wall.route_cache.clear()
-    got = corridor_routes(v, v.start_m, low_wall, sep, [tube], 20.0)
+    got = any_angle_first(v, v.start_m, low_wall, sep, plain, [tube], 20.0)
     assert plan_m(got[0]) < plan_m(plain[0]) - 20.0
     apart = tube_margins([tube], 20.0)
     assert apart is not None and (apart(got[0][:-1], got[0][1:]) >= 0.0).all()

@@ -338,12 +338,13 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
     """``corridor_routes`` string-pulls lazily (the grid chains bound each level's estimate);
     its routes are the two best of pulling every level that has a chain (without tubes the
     second only when its level's straight line beats the best), on the ``small`` city. (The
-    8-connected search alone; with ``corridor_any_angle`` the first route without tubes is
-    the any-angle one at the same level when that is shorter, the second is the same.)"""
+    8-connected search; ``any_angle_first`` makes the first route without tubes the
+    any-angle one at the same level when that is shorter, the second is the same.)"""
     from pathlib import Path
 
     from gcs_planner.mission.loader import load_mission
     from gcs_planner.planning.vehicle_path import (
+        any_angle_first,
         corridor_grid_key,
         corridor_levels,
         corridor_pad_m,
@@ -393,7 +394,11 @@ def test_corridor_routes_pull_only_what_can_win_and_find_the_best_two(
                 np.testing.assert_array_equal(g, want)
         skipped += len(every) - lazy
         on = replace(cfg, corridor_any_angle=True)
-        any_angle = corridor_routes(v, v.start_m, geo, on, tubes, radius)
+        assert all(
+            np.array_equal(a, b)
+            for a, b in zip(corridor_routes(v, v.start_m, geo, on, tubes, radius), got, strict=True)
+        )  # the search is the 8-connected one; the any-angle route is the route frame's
+        any_angle = any_angle_first(v, v.start_m, geo, on, got, tubes, radius)
         assert len(any_angle) == len(got)
         for g, a in zip(got[1:], any_angle[1:], strict=True):
             np.testing.assert_array_equal(g, a)
