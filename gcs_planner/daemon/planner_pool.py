@@ -116,6 +116,9 @@ def _warm() -> bool:
     # the corridor search's A*, its any-angle search (and the labelling before them)
     for moves in (8, 16, ANY_ANGLE):
         shortest_cells(np.ones((8, 8), dtype=bool), (0, 0), (7, 5), 1.0, moves)
+    from gcs_planner.planning import kernels as planning_kernels
+
+    planning_kernels.upper_hull(np.arange(4.0), np.array([0.0, 2.0, 1.0, 0.0]))  # taut_profile
     tube = np.array([[10.0, 150.0, 40.0], [150.0, 10.0, 40.0]])  # another vehicle's path
     # the corridor chain with tubes: the open chain's cells tested, then the cells closed
     corridor.chain(geo, start, goal, 40.0, 10.0, tubes=[tube], tube_radius_m=16.0)

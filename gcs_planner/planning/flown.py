@@ -294,17 +294,12 @@ def tauten(
 
 def _upper_hull(s: FloatArray, z: FloatArray) -> NDArray[np.int64]:
     """Indices of the upper convex hull of the points ``(s, z)`` (``s`` strictly increasing),
-    first and last included: the taut string above them."""
-    hull: list[int] = []
-    for k in range(len(s)):
-        while len(hull) >= 2:
-            o, a = hull[-2], hull[-1]
-            cross = (s[a] - s[o]) * (z[k] - z[o]) - (z[a] - z[o]) * (s[k] - s[o])
-            if cross < 0.0:
-                break
-            hull.pop()
-        hull.append(k)
-    return np.array(hull, dtype=np.int64)
+    first and last included: the taut string above them (compiled: ``kernels.upper_hull``)."""
+    return np.asarray(
+        kernels.upper_hull(
+            np.ascontiguousarray(s, dtype=float), np.ascontiguousarray(z, dtype=float)
+        )
+    )
 
 
 def _chord_gap(s: FloatArray, z: FloatArray, a: int, b: int) -> float:

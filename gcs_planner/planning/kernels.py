@@ -518,3 +518,20 @@ def tube_leg_margins(a, b, qa, qb, radius):  # type: ignore[no-untyped-def]
                 best = d
         out[i] = best - radius
     return out
+
+
+@njit(cache=_CACHE, nogil=True)
+def upper_hull(s: FloatArray, z: FloatArray) -> NDArray[np.int64]:  # pragma: no cover - compiled
+    """Indices of the upper convex hull of the points ``(s, z)`` (``s`` increasing), first and
+    last included (Andrew's monotone chain): ``flown.taut_profile``'s taut string."""
+    hull = np.empty(len(s), dtype=np.int64)
+    n = 0
+    for k in range(len(s)):
+        while n >= 2:
+            o, a = hull[n - 2], hull[n - 1]
+            if (s[a] - s[o]) * (z[k] - z[o]) - (z[a] - z[o]) * (s[k] - s[o]) < 0.0:
+                break
+            n -= 1
+        hull[n] = k
+        n += 1
+    return hull[:n].copy()

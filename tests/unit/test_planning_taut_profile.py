@@ -146,3 +146,16 @@ def test_legs_check_is_leg_check_leg_by_leg(tolerance: float) -> None:
     many = legs_check(geo, TAN, tolerance)(a, b)
     one = leg_check(geo, TAN, tolerance)
     assert many.tolist() == [one(x, y) for x, y in zip(a, b, strict=True)]
+
+
+def test_the_compiled_upper_hull_is_concave_and_above_every_point() -> None:
+    from gcs_planner.planning import kernels
+
+    rng = np.random.default_rng(7)
+    s = np.cumsum(rng.uniform(0.1, 3.0, 400))
+    z = rng.uniform(0.0, 50.0, 400)
+    hull = kernels.upper_hull(s, z)
+    assert hull[0] == 0 and hull[-1] == len(s) - 1
+    assert (np.interp(s, s[hull], z[hull]) >= z - 1e-9).all()
+    slopes = np.diff(z[hull]) / np.diff(s[hull])
+    assert (np.diff(slopes) < 0.0).all()
