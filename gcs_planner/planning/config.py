@@ -31,6 +31,24 @@ class PlannerConfig:
     # the cap, for a remaining team 2 % longer (bench/RESULTS.md, fourteenth round). A worker's
     # first such replan builds the uncapped grids' building test (paper: up to 0.14 s)
     inflight_corridor_pad_max_m: float | None = None
+    # True: when the route frame is optimised, its first corridor route, from a search clear of
+    # nothing but the world (a plan's own vehicles, not its separation replans, which keep to
+    # the others' tubes), is searched again at its level any-angle (``grid_search.ANY_ANGLE``,
+    # lazy Theta*; ``vehicle_path.any_angle_first``) and that route is taken when it is
+    # shorter: an 8-connected chain keeps the grid's corners (staircases along the streets).
+    # About 20-30 ms a vehicle on paper's 500 x 500 grid; none for a line-frame plan.
+    # ``inflight_...``: the same for an in-flight replan (``for_replans(in_flight=True)``; off)
+    corridor_any_angle: bool = True
+    inflight_corridor_any_angle: bool = False
+    # ... also for a plan's separation replans (the first route among the others' tubes): on
+    # paper the team went from 1.0213 to 1.0191 of the upper bounds, but one of the 50 family
+    # missions (14) could then not be separated (bench/flight_safety.py offline): off
+    separation_any_angle: bool = False
+    # True: the flown path's vertical profile is made taut over the roofs under its plan view
+    # (``flown.taut_profile``: the shortest profile above them, every leg tested exactly, the
+    # takeoff and approach columns vertical); ``inflight_...``: in an in-flight replan
+    taut_profile: bool = True
+    inflight_taut_profile: bool = False
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
     # smoothing / sampling
@@ -169,6 +187,10 @@ class PlannerConfig:
             corridor_pad_max_m=(
                 self.inflight_corridor_pad_max_m if in_flight else self.corridor_pad_max_m
             ),
+            corridor_any_angle=(
+                self.inflight_corridor_any_angle if in_flight else self.corridor_any_angle
+            ),
+            taut_profile=self.inflight_taut_profile if in_flight else self.taut_profile,
         )
 
     def with_settings(self, **changes: object) -> PlannerConfig:
