@@ -13,7 +13,8 @@ bench/corners.py), so it misses the vertex by ~0.26 r sin(theta / 2), far more o
 corner; the bound is the larger of the two, the blend's with ``SCURVE_CUT_K`` = 0.3 (at 12 m/s
 a corner of at most ~3.3 degrees is passed through). A corner is passed through
 only when that cut, at the vehicle's *maximum* speed, is at most ``CORNER_CUT_BUDGET_M`` and the
-arc's tangent length ``r tan(theta / 2)`` fits in half of each adjacent leg; every other corner,
+arc's tangent length ``r tan(theta / 2)`` fits in half of each adjacent leg, neither shorter
+than ``PASS_LEG_MIN_M``; every other corner,
 and both ends of every vertical column, is a *stop*: the item gets a hold time (param1 =
 ``STOP_HOLD_S``), which makes ArduCopter (and vehicles_sim) decelerate to rest on the waypoint, so
 the flown geometry is the checked polyline there. Flown clearance is then the planned clearance
@@ -67,6 +68,10 @@ CORNER_CUT_BUDGET_M = 0.5  # a pass-through corner may leave the polyline by at 
 SCURVE_CUT_K = 0.3  # ArduCopter SITL cut 6-14 deg corners by 0.26 v^2 / a sin(turn / 2)
 TRACKING_TOLERANCE_M = 1.0  # flown clearance may undercut the planned safety by at most this
 STOP_HOLD_S = 1.0  # hold at a stop corner (ArduCopter stores whole seconds)
+# a corner beside a shorter leg is a stop: the exported items' rounding (1e-7 deg, 1 cm) turns
+# the angle of a 1.9 m leg by 0.12 deg, and an arc that fitted it by 2 cm no longer did in the
+# validator (family mission 33, seed 2, after the taut profile)
+PASS_LEG_MIN_M = 5.0
 VERTICAL_H_M = 0.5  # a leg with less horizontal extent than this is a vertical column
 ON_GROUND_M = 1.0  # below this a point is on the ground
 
@@ -146,7 +151,8 @@ def stops(
     cut = corner_cut_m(th, speed_max_mps, accel_mps2)
     tan = corner_tangent_m(th, speed_max_mps, accel_mps2)
     inner = np.arange(1, k - 1)
-    fits = tan[inner] <= 0.5 * np.minimum(length[inner - 1], length[inner])
+    shorter = np.minimum(length[inner - 1], length[inner])
+    fits = (tan[inner] <= 0.5 * shorter) & (shorter >= PASS_LEG_MIN_M)
     passing = (cut[inner] <= CORNER_CUT_BUDGET_M) & fits
     passing &= ~vertical[inner - 1] & ~vertical[inner]
     out[inner] = ~passing
