@@ -156,6 +156,17 @@ def stops(
     passing = (cut[inner] <= CORNER_CUT_BUDGET_M) & fits
     passing &= ~vertical[inner - 1] & ~vertical[inner]
     out[inner] = ~passing
+    # a corner passed at speed must leave room to stop at the next stop: closer than the
+    # S-curve's stopping distance at the top speed, it is a stop itself (vehicles_sim flew
+    # through such a corner 6 m before a landing column's top and came back: 10.7 s more than
+    # the model, 8 s late at the goal after the taut profile; family-1 at 0 % loss)
+    stop_m = _ramp(float(speed_max_mps), accel_mps2, JERK_MPS3)[1]
+    to_stop_m = 0.0
+    for i in range(k - 2, 0, -1):
+        to_stop_m = 0.0 if out[i + 1] else to_stop_m
+        to_stop_m += float(length[i])
+        if not out[i] and to_stop_m < stop_m:
+            out[i] = True
     return out
 
 
