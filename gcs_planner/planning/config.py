@@ -47,7 +47,10 @@ class PlannerConfig:
     # True: the flown path's vertical profile is made taut over the roofs under its plan view
     # (``flown.taut_profile``: the shortest profile above them, every leg tested exactly, the
     # takeoff and approach columns vertical); ``inflight_...``: in an in-flight replan
-    taut_profile: bool = True
+    # off by default: its profile left legs of 1.8 m between held stops, which vehicles_sim flew
+    # 3.6 s faster than the model times them, and family-16 then arrived 6.0-6.6 s apart at
+    # 0 % loss (1.8-2.0 s without it; bench/RESULTS.md, fifteenth round)
+    taut_profile: bool = False
     inflight_taut_profile: bool = False
     corridor_fraction: float = 0.5  # lateral half width as a fraction of the start->goal distance
     lateral_min_m: float = 150.0  # ... but at least this
