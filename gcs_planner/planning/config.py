@@ -38,7 +38,9 @@ class PlannerConfig:
     # shorter: an 8-connected chain keeps the grid's corners (staircases along the streets).
     # About 20-30 ms a vehicle on paper's 500 x 500 grid; none for a line-frame plan.
     # ``inflight_...``: the same for an in-flight replan (``for_replans(in_flight=True)``; off)
-    corridor_any_angle: bool = True
+    # off by default: with it, two of test_replan_resume's pop-up scenarios on small change (uav1
+    # flies on instead of holding; bench/RESULTS.md, fifteenth round) and were not looked into
+    corridor_any_angle: bool = False
     inflight_corridor_any_angle: bool = False
     # ... also for a plan's separation replans (the first route among the others' tubes): on
     # paper the team went from 1.0213 to 1.0191 of the upper bounds, but one of the 50 family

@@ -109,7 +109,7 @@ def plan_m(route: np.ndarray) -> float:
 def test_the_first_corridor_route_is_the_any_angle_one_and_keeps_the_clearance(low_wall) -> None:
     v = vehicle()
     off = PlannerConfig(settings=S, corridor_cell_m=4.0, corridor_any_angle=False)
-    on = PlannerConfig(settings=S, corridor_cell_m=4.0)
+    on = PlannerConfig(settings=S, corridor_cell_m=4.0, corridor_any_angle=True)
     assert on.corridor_any_angle
     low_wall.route_cache.clear()
     r8 = corridor_route(v, v.start_m, low_wall, off)
@@ -161,7 +161,7 @@ def test_a_planned_path_along_the_any_angle_route_is_flyable_and_shorter(low_wal
 
 def test_separation_replans_and_in_flight_replans_keep_the_8_connected_search(low_wall) -> None:
     v = vehicle()
-    cfg = PlannerConfig(settings=S, corridor_cell_m=4.0)
+    cfg = PlannerConfig(settings=S, corridor_cell_m=4.0, corridor_any_angle=True)
     assert cfg.for_replans().corridor_any_angle
     assert not cfg.for_replans(in_flight=True).corridor_any_angle
     tube = np.array([[0.0, 200.0, 60.0], [400.0, 300.0, 60.0]])
@@ -172,7 +172,9 @@ def test_separation_replans_and_in_flight_replans_keep_the_8_connected_search(lo
     for a, b in zip(kept, plain, strict=True):
         assert a is b
     # the option: the separation replan's first route any-angle too, clear of the tube
-    sep = PlannerConfig(settings=S, corridor_cell_m=4.0, separation_any_angle=True)
+    sep = PlannerConfig(
+        settings=S, corridor_cell_m=4.0, corridor_any_angle=True, separation_any_angle=True
+    )
     got = any_angle_first(v, v.start_m, low_wall, sep, plain, [tube], 20.0)
     assert plan_m(got[0]) < plan_m(plain[0]) - 20.0
     apart = tube_margins([tube], 20.0)
